@@ -1,0 +1,56 @@
+# fruitapp: `make app` serves the dashboard, `make test` runs every test. Both install what they need
+# into .venv first (once: the stamp file makes the second run fast).
+SHELL := /bin/bash
+.SHELLFLAGS := -o pipefail -c
+
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.fruitapp-installed
+PORT ?= 8866
+# This machine's pip configuration points at local wheel folders that may not exist; hide those warnings.
+QUIET_PIP := grep -v "is ignored: it is neither a file nor a directory" || true
+PIP := $(PY) -m pip --disable-pip-version-check --quiet
+
+.PHONY: install app test test-fast bench chromium clean help
+
+help:
+	@echo "make app     install (first time) and serve the dashboard on http://127.0.0.1:$(PORT)/"
+	@echo "make test    install (first time) and run every test: unit, notebook (nbval), browser"
+	@echo "make bench   run the benchmarks in bench/ (slow)"
+
+install: $(STAMP)
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+
+# torch==2.13.0 first: it is the CPU build on this machine's disk; any other spec pulls a CUDA build.
+$(STAMP): pyproject.toml | $(PY)
+	$(PIP) install torch==2.13.0 2>&1 | $(QUIET_PIP)
+	$(PIP) install -e '.[app,dev]' 2>&1 | $(QUIET_PIP)
+	$(PY) -c "import fruitapp, torch, cv2, pycolmap, filterpy, voila, plotly, viser"
+	touch $@
+
+# Browser tests drive Debian's chromium (never a downloaded browser).
+chromium:
+	@command -v chromium >/dev/null 2>&1 || { \
+	  echo "installing Debian's chromium for the browser tests"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq --no-install-recommends chromium >/dev/null; }
+
+app: install
+	$(VENV)/bin/fruitapp app --port $(PORT)
+
+test: install chromium
+	$(PY) -m pytest --nbval-lax -p no:cacheprovider
+
+# Unit tests only (no notebook, no browser): the quick loop while developing.
+test-fast: install
+	$(PY) -m pytest -p no:cacheprovider -m "not browser and not slow" tests
+
+bench: install
+	@ls bench/*.py >/dev/null 2>&1 || { echo "no benchmarks yet"; exit 0; }
+	for script in bench/*.py; do $(PY) $$script || exit 1; done
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -1,0 +1,11 @@
+# For conda users: `conda env create -f environment.yml && conda activate fruitapp`.
+# pip installs the package itself with its extras; torch comes from PyPI as the CPU build.
+name: fruitapp
+channels:
+  - conda-forge
+dependencies:
+  - python=3.11
+  - pip
+  - pip:
+      - torch==2.13.0
+      - -e .[app,dev]
