@@ -1,0 +1,268 @@
+"""Pipeline configuration: one frozen dataclass per stage inside one :class:`PipelineConfig`.
+
+Configs are plain values: change one with :func:`dataclasses.replace`, save with
+:meth:`PipelineConfig.to_json`, load with :meth:`PipelineConfig.from_json` (unknown keys and wrong
+types are rejected with a :class:`~fruitapp.errors.ConfigError` naming the key). Named presets
+live in :data:`PRESETS`.
+
+Which section a stage reads decides when its cached output is reused: changing a ``correct``
+threshold never re-runs segmentation, tracking or SfM (see :mod:`fruitapp.runfolder`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from .errors import ConfigError
+
+DepthRule = Literal["paper", "near_cluster"]
+
+
+def _check(ok: bool, key: str, message: str) -> None:
+    if not ok:
+        raise ConfigError(f"{key}: {message}")
+
+
+@dataclass(frozen=True)
+class InputConfig:
+    """How frames are read from a sequence."""
+
+    frame_step: int = 1
+    """Use every n-th frame (1 = all). Applies to image folders and videos alike."""
+
+    def __post_init__(self) -> None:
+        _check(self.frame_step >= 1, "input.frame_step", f"must be >= 1, got {self.frame_step}")
+
+
+@dataclass(frozen=True)
+class SegmentConfig:
+    """Fruit segmentation (FCN) and blob extraction."""
+
+    model: str | None = None
+    """Path of a model file from ``fruitapp train``; None = the model shipped with the package."""
+    threshold: float = 0.5
+    """Fruit probability above which a pixel is fruit."""
+    min_area_px: int = 20
+    """Blobs smaller than this many pixels are dropped (noise, specks)."""
+    split_touching: bool = False
+    """Split touching fruit with a distance transform + watershed."""
+    max_side: int = 1280
+    """Frames are resized so their longer side is at most this before inference (0 = never)."""
+    threads: int = 2
+    """Torch intra-op threads for inference."""
+
+    def __post_init__(self) -> None:
+        _check(0.0 < self.threshold < 1.0, "segment.threshold", f"must be in (0, 1), got {self.threshold}")
+        _check(self.min_area_px >= 0, "segment.min_area_px", f"must be >= 0, got {self.min_area_px}")
+        _check(self.max_side >= 0, "segment.max_side", f"must be >= 0, got {self.max_side}")
+        _check(self.threads >= 1, "segment.threads", f"must be >= 1, got {self.threads}")
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """KLT optical flow + Kalman filter + Hungarian assignment (paper, "Tracking between frames")."""
+
+    klt_window: int = 21
+    """Side of the KLT search window in pixels."""
+    klt_levels: int = 3
+    """Pyramid levels of the KLT tracker."""
+    q_along: float = 4.0
+    """Process noise variance along the camera motion direction (pixels^2); the paper makes it larger."""
+    q_across: float = 1.0
+    """Process noise variance across the camera motion direction (pixels^2)."""
+    r_position: float = 4.0
+    """Measurement noise variance of the flow-predicted position (pixels^2)."""
+    r_velocity: float = 1.0
+    """Measurement noise variance of the mean-flow velocity (pixels^2 / frame^2)."""
+    max_cost: float = 1.5
+    """Assignments costing more than this are refused (gating); 1 + (distance^2 / area-sum) <= max_cost."""
+
+    def __post_init__(self) -> None:
+        _check(self.klt_window >= 3 and self.klt_window % 2 == 1, "track.klt_window",
+               f"must be an odd number >= 3, got {self.klt_window}")
+        _check(self.klt_levels >= 0, "track.klt_levels", f"must be >= 0, got {self.klt_levels}")
+        for key in ("q_along", "q_across", "r_position", "r_velocity", "max_cost"):
+            value = getattr(self, key)
+            _check(value > 0, f"track.{key}", f"must be > 0, got {value}")
+
+
+@dataclass(frozen=True)
+class SfmConfig:
+    """Structure from motion on fruit-focused images (paper, "3D Fruit Localization")."""
+
+    fruit_focused: bool = True
+    """Mask everything but the fruit boxes before SIFT, as the paper does."""
+    margin_px: int = 25
+    """Margin added to each side of a fruit box in the fruit-focused image."""
+    blur_px: int = 5
+    """Side of the average-blur window applied along the edge of the kept regions."""
+    min_fruit_features: int = 200
+    """Below this many SIFT features per image near fruit, fall back to whole images."""
+    max_image_side: int = 1600
+    """SIFT runs on images resized to at most this side."""
+    sequential_overlap: int = 10
+    """Sequential matching: each frame is matched with this many following frames."""
+
+    def __post_init__(self) -> None:
+        _check(self.margin_px >= 0, "sfm.margin_px", f"must be >= 0, got {self.margin_px}")
+        _check(self.blur_px >= 1 and self.blur_px % 2 == 1, "sfm.blur_px",
+               f"must be an odd number >= 1, got {self.blur_px}")
+        _check(self.min_fruit_features >= 0, "sfm.min_fruit_features", f"must be >= 0, got {self.min_fruit_features}")
+        _check(self.max_image_side >= 64, "sfm.max_image_side", f"must be >= 64, got {self.max_image_side}")
+        _check(self.sequential_overlap >= 1, "sfm.sequential_overlap", f"must be >= 1, got {self.sequential_overlap}")
+
+
+@dataclass(frozen=True)
+class CorrectConfig:
+    """Counting and count correction: cheap, applied from cache on every re-count.
+
+    The track-age threshold lives here, not in :class:`TrackConfig`, so that changing it re-counts
+    from the cached tracks instead of re-tracking.
+    """
+
+    track_age: int | None = None
+    """A lost track is counted if its age reaches this; None = auto, the paper's one third of the
+    number of frames a fruit stays in view."""
+    size_min: float = 0.5
+    """Landmarks smaller than this times the mean relative size are rejected (size_small)."""
+    size_max: float = 4.0
+    """Landmarks larger than this times the mean relative size are rejected (size_large)."""
+    depth_factor: float = 1.5
+    """Landmarks deeper than this times the reference depth are rejected as the row behind (depth)."""
+    depth_rule: DepthRule = "paper"
+    """Reference depth: "paper" = mean depth of all fruit; "near_cluster" = robust, the near row's."""
+    duplicate_distance: float = 1.0
+    """Two tracks whose 3D centres are closer than this times their mean radius are one fruit."""
+
+    def __post_init__(self) -> None:
+        _check(self.track_age is None or self.track_age >= 1, "correct.track_age",
+               f"must be >= 1 or null (auto), got {self.track_age}")
+        _check(self.size_min >= 0, "correct.size_min", f"must be >= 0, got {self.size_min}")
+        _check(self.size_max > self.size_min, "correct.size_max",
+               f"must be greater than size_min ({self.size_min}), got {self.size_max}")
+        _check(self.depth_factor > 0, "correct.depth_factor", f"must be > 0, got {self.depth_factor}")
+        _check(self.duplicate_distance >= 0, "correct.duplicate_distance",
+               f"must be >= 0, got {self.duplicate_distance}")
+
+
+@dataclass(frozen=True)
+class PipelineConfig:
+    """Everything a run depends on, one section per stage."""
+
+    input: InputConfig = field(default_factory=InputConfig)
+    segment: SegmentConfig = field(default_factory=SegmentConfig)
+    track: TrackConfig = field(default_factory=TrackConfig)
+    sfm: SfmConfig = field(default_factory=SfmConfig)
+    correct: CorrectConfig = field(default_factory=CorrectConfig)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    def to_json(self, path: str | Path | None = None) -> str:
+        """The config as JSON text; also written (atomically) to ``path`` when given."""
+        text = json.dumps(self.to_dict(), indent=2, sort_keys=True) + "\n"
+        if path is not None:
+            from .runfolder import atomic_write_text
+
+            atomic_write_text(Path(path), text)
+        return text
+
+    @classmethod
+    def from_dict(cls, data: Any) -> PipelineConfig:
+        return _from_dict(cls, data, prefix="")
+
+    @classmethod
+    def from_json(cls, source: str | Path) -> PipelineConfig:
+        """Load from a JSON file path or a JSON string; missing keys take their defaults."""
+        text, where = str(source), "config"
+        if not text.lstrip().startswith("{"):
+            path = Path(source)
+            where = str(path)
+            try:
+                text = path.read_text(encoding="utf-8")
+            except OSError as exc:
+                raise ConfigError(f"{path}: cannot read config ({exc.strerror})") from exc
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"{where}: not valid JSON (line {exc.lineno}: {exc.msg})") from exc
+        return cls.from_dict(data)
+
+    def fingerprint(self, *sections: str) -> str:
+        """A short hash of the named sections (all when none named), for stage caching."""
+        data = self.to_dict()
+        chosen = {name: data[name] for name in (sections or data)}
+        blob = json.dumps(chosen, sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+PRESETS: dict[str, PipelineConfig] = {
+    # The paper's settings: thresholds 0.5-4 x mean size, 1.5 x mean depth, track age auto.
+    "default": PipelineConfig(),
+    # For a quick look on a laptop: smaller inference and SfM images, every second frame.
+    "fast": PipelineConfig(
+        input=InputConfig(frame_step=2),
+        segment=SegmentConfig(max_side=960),
+        sfm=SfmConfig(max_image_side=1024, sequential_overlap=6),
+    ),
+}
+
+
+def preset(name: str) -> PipelineConfig:
+    """The named preset; the error lists the known names."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        raise ConfigError(f"unknown preset {name!r}; known presets: {', '.join(sorted(PRESETS))}") from None
+
+
+def _from_dict(cls: type, data: Any, prefix: str) -> Any:
+    where = prefix.rstrip(".") or "config"
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: expected an object, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in names:
+            raise ConfigError(f"unknown config key '{prefix}{key}'; known keys in {where}: {', '.join(sorted(names))}")
+    kwargs = {key: _coerce(hints[key], value, f"{prefix}{key}") for key, value in data.items()}
+    return cls(**kwargs)
+
+
+def _coerce(hint: Any, value: Any, key: str) -> Any:
+    if dataclasses.is_dataclass(hint):
+        return _from_dict(hint, value, prefix=f"{key}.")
+    origin = typing.get_origin(hint)
+    args = typing.get_args(hint)
+    if origin is Literal:
+        if value not in args:
+            raise ConfigError(f"{key}: must be one of {', '.join(map(repr, args))}, got {value!r}")
+        return value
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        return _coerce(inner[0], value, key)
+    # bool is an int in Python: refuse it where a number is expected, and numbers where a bool is.
+    if hint is bool:
+        if isinstance(value, bool):
+            return value
+    elif hint is int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            return value
+    elif hint is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+    elif hint is str:
+        if isinstance(value, str):
+            return value
+    else:  # pragma: no cover - a field type this loader does not know is a programming error
+        raise TypeError(f"config field {key} has unsupported type {hint!r}")
+    raise ConfigError(f"{key}: expected {hint.__name__}, got {type(value).__name__} {value!r}")

@@ -1,0 +1,56 @@
+"""The package's own error types: every failure a user can cause comes out as one of these.
+
+Each error names the bad input (a file, a line, a config key, a field) so the message alone tells
+the user what to fix.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+class FruitappError(Exception):
+    """Base of every error fruitapp raises on purpose."""
+
+
+class ConfigError(FruitappError, ValueError):
+    """A configuration value or key is wrong; the message names the key."""
+
+
+class InputError(FruitappError, ValueError):
+    """An input file or folder is missing or malformed.
+
+    ``path`` and ``line`` (1-based), when known, are part of the message and kept as attributes.
+    """
+
+    def __init__(self, message: str, path: str | Path | None = None, line: int | None = None):
+        self.path = Path(path) if path is not None else None
+        self.line = line
+        where = ""
+        if path is not None:
+            where = f"{path}"
+            if line is not None:
+                where += f", line {line}"
+            where += ": "
+        super().__init__(where + message)
+
+
+class RunFolderError(FruitappError):
+    """The run folder cannot be used (locked by another run, not a run folder, unreadable cache)."""
+
+
+class StageNotImplemented(FruitappError, NotImplementedError):
+    """A pipeline stage that is not built yet was asked for.
+
+    Raised instead of producing a fake result; the CLI turns it into a clear message.
+    """
+
+    def __init__(self, stage: str, issue: int | None = None):
+        self.stage = stage
+        self.issue = issue
+        tail = f" (tracked in issue #{issue})" if issue is not None else ""
+        super().__init__(f"{stage} is not implemented yet{tail}")
+
+
+class RunCancelled(FruitappError):
+    """A run was cancelled through its progress callback; finished stages stay cached."""

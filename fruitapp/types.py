@@ -1,0 +1,469 @@
+"""The small typed data model that flows between the stages.
+
+Arrays are parallel: row ``i`` of every array of a :class:`Detections` or :class:`Landmarks`
+describes the same fruit. Shapes are checked in ``__post_init__``, so a malformed object fails where
+it is made, not three stages later. Pixel coordinates are ``x`` = column, ``y`` = row, origin at the
+top-left pixel corner; boxes are ``[x1, y1, x2, y2]``.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .errors import InputError
+
+
+def _as_array(value: Any, dtype: Any, shape: tuple[int | None, ...], name: str) -> np.ndarray:
+    array = np.asarray(value, dtype=dtype)
+    if array.ndim != len(shape) or any(want is not None and got != want for got, want in zip(array.shape, shape)):
+        dims = ", ".join("n" if s is None else str(s) for s in shape)
+        raise ValueError(f"{name} must have shape ({dims}), got {array.shape}")
+    return array
+
+
+# --------------------------------------------------------------------------------------------------
+# Camera
+
+
+@dataclass(frozen=True)
+class CameraIntrinsics:
+    """A pinhole camera as in ``camera.json`` (COLMAP's PINHOLE model), pixels."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    model: str = "PINHOLE"
+
+    def __post_init__(self) -> None:
+        if self.model != "PINHOLE":
+            raise ValueError(f"model must be 'PINHOLE', got {self.model!r}")
+        for name in ("width", "height", "fx", "fy"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a positive number, got {value!r}")
+        for name, limit in (("cx", self.width), ("cy", self.height)):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and 0 <= value <= limit):
+                raise ValueError(f"{name} must lie in [0, {limit}], got {value!r}")
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """The 3x3 calibration matrix K."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @classmethod
+    def guess(cls, width: int, height: int) -> CameraIntrinsics:
+        """A fallback when a sequence has no camera.json: focal = 1.2 x the longer side (a common
+        ~45 degree field of view, COLMAP's own default), principal point at the centre."""
+        focal = 1.2 * max(width, height)
+        return cls(width=width, height=height, fx=focal, fy=focal, cx=width / 2, cy=height / 2)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"model": self.model, "width": self.width, "height": self.height,
+                "fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy}
+
+
+# --------------------------------------------------------------------------------------------------
+# Detections
+
+
+@dataclass(eq=False)
+class Detections:
+    """The fruit candidates (blobs) of one frame, ``n`` of them.
+
+    Attributes:
+        boxes: ``(n, 4)`` float64, ``[x1, y1, x2, y2]`` pixels, ``x1 <= x2`` and ``y1 <= y2``.
+        centers: ``(n, 2)`` float64, ``[x, y]`` pixels (the blob's centroid, or the box centre).
+        areas: ``(n,)`` float64, blob area in pixels (> 0).
+        scores: ``(n,)`` float32 in ``[0, 1]``, mean fruit probability inside the blob.
+        contours: ``n`` int32 arrays of shape ``(k_i, 2)``, the blob outlines ``[x, y]``; an empty
+            tuple when the outlines are unknown (e.g. detections imported from boxes).
+    """
+
+    boxes: np.ndarray
+    centers: np.ndarray
+    areas: np.ndarray
+    scores: np.ndarray
+    contours: tuple[np.ndarray, ...] = ()
+
+    def __post_init__(self) -> None:
+        self.boxes = _as_array(self.boxes, np.float64, (None, 4), "boxes")
+        n = len(self.boxes)
+        self.centers = _as_array(self.centers, np.float64, (n, 2), "centers")
+        self.areas = _as_array(self.areas, np.float64, (n,), "areas")
+        self.scores = _as_array(self.scores, np.float32, (n,), "scores")
+        self.contours = tuple(_as_array(c, np.int32, (None, 2), f"contours[{i}]") for i, c in enumerate(self.contours))
+        if self.contours and len(self.contours) != n:
+            raise ValueError(f"contours must hold {n} outlines (one per detection) or none, got {len(self.contours)}")
+        for name in ("boxes", "centers", "areas", "scores"):
+            if not np.isfinite(getattr(self, name)).all():
+                raise ValueError(f"{name} must be finite")
+        if (self.boxes[:, 2] < self.boxes[:, 0]).any() or (self.boxes[:, 3] < self.boxes[:, 1]).any():
+            raise ValueError("boxes must be [x1, y1, x2, y2] with x1 <= x2 and y1 <= y2")
+        if (self.areas <= 0).any():
+            raise ValueError("areas must be > 0")
+        if ((self.scores < 0) | (self.scores > 1)).any():
+            raise ValueError("scores must lie in [0, 1]")
+
+    def __len__(self) -> int:
+        return len(self.boxes)
+
+    def __getitem__(self, index: Any) -> Detections:
+        """Select with a boolean mask, an index array or a slice: ``d[d.scores > 0.5]``."""
+        rows = np.arange(len(self))[index]
+        rows = np.atleast_1d(rows)
+        return Detections(
+            boxes=self.boxes[rows],
+            centers=self.centers[rows],
+            areas=self.areas[rows],
+            scores=self.scores[rows],
+            contours=tuple(self.contours[i] for i in rows) if self.contours else (),
+        )
+
+    @property
+    def box_areas(self) -> np.ndarray:
+        """``(n,)`` areas of the boxes in pixels (the tracking cost uses these)."""
+        return (self.boxes[:, 2] - self.boxes[:, 0]) * (self.boxes[:, 3] - self.boxes[:, 1])
+
+    @classmethod
+    def empty(cls) -> Detections:
+        return cls(boxes=np.zeros((0, 4)), centers=np.zeros((0, 2)), areas=np.zeros(0), scores=np.zeros(0))
+
+    @classmethod
+    def from_boxes(cls, boxes: Any, scores: Any | None = None) -> Detections:
+        """Detections known only by their boxes: centre = box centre, area = inscribed ellipse."""
+        boxes = _as_array(boxes, np.float64, (None, 4), "boxes")
+        centers = np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2], axis=1)
+        areas = np.pi / 4 * (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+        if scores is None:
+            scores = np.ones(len(boxes), dtype=np.float32)
+        return cls(boxes=boxes, centers=centers.reshape(-1, 2), areas=areas, scores=scores)
+
+
+@dataclass(eq=False)
+class SequenceDetections:
+    """The detections of every frame of one sequence, with the frames' names and size."""
+
+    frame_names: tuple[str, ...]
+    image_size: tuple[int, int]
+    """``(width, height)`` of the frames the detections are in."""
+    frames: tuple[Detections, ...]
+
+    def __post_init__(self) -> None:
+        self.frame_names = tuple(self.frame_names)
+        self.frames = tuple(self.frames)
+        if len(self.frame_names) != len(self.frames):
+            raise ValueError(f"frame_names ({len(self.frame_names)}) and frames ({len(self.frames)}) differ in length")
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Flat arrays for ``np.savez``: frames concatenated, with offsets (no pickle)."""
+        counts = np.array([len(d) for d in self.frames], dtype=np.int64)
+        has_contours = all(bool(d.contours) or len(d) == 0 for d in self.frames)
+        contours = [c for d in self.frames for c in d.contours] if has_contours else []
+        lengths = np.array([len(c) for c in contours], dtype=np.int64)
+
+        def cat(name: str, width: int | None, dtype: Any) -> np.ndarray:
+            shape = (0, width) if width else (0,)
+            parts = [getattr(d, name) for d in self.frames]
+            return np.concatenate(parts).astype(dtype) if parts else np.zeros(shape, dtype)
+
+        return {
+            "frame_names": np.array(self.frame_names, dtype=np.str_),
+            "image_size": np.array(self.image_size, dtype=np.int64),
+            "counts": counts,
+            "boxes": cat("boxes", 4, np.float64),
+            "centers": cat("centers", 2, np.float64),
+            "areas": cat("areas", None, np.float64),
+            "scores": cat("scores", None, np.float32),
+            "has_contours": np.array(has_contours),
+            "contour_lengths": lengths,
+            "contour_points": np.concatenate(contours).astype(np.int32) if contours else np.zeros((0, 2), np.int32),
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> SequenceDetections:
+        counts = arrays["counts"]
+        ends = np.cumsum(counts)
+        starts = ends - counts
+        has_contours = bool(arrays["has_contours"])
+        outlines = np.split(arrays["contour_points"], np.cumsum(arrays["contour_lengths"])[:-1]) if has_contours else []
+        if has_contours and len(arrays["contour_lengths"]) == 0:
+            outlines = []
+        frames = []
+        for start, end in zip(starts, ends):
+            frames.append(Detections(
+                boxes=arrays["boxes"][start:end],
+                centers=arrays["centers"][start:end],
+                areas=arrays["areas"][start:end],
+                scores=arrays["scores"][start:end],
+                contours=tuple(outlines[start:end]) if has_contours else (),
+            ))
+        return cls(frame_names=tuple(str(n) for n in arrays["frame_names"]),
+                   image_size=(int(arrays["image_size"][0]), int(arrays["image_size"][1])),
+                   frames=tuple(frames))
+
+
+# --------------------------------------------------------------------------------------------------
+# Tracks
+
+
+class TrackState(str, enum.Enum):
+    """The paper's three kinds of track (its tracking figure: blue, cyan, green)."""
+
+    NEW = "new"
+    """Seen in one frame only (age 1)."""
+    TRACKED = "tracked"
+    """Seen in 2 or more frames, fewer than the counting threshold."""
+    COUNTED = "counted"
+    """Age reached the threshold: counted once the track is lost."""
+
+    @classmethod
+    def of_age(cls, age: int, min_age: int) -> TrackState:
+        if age >= min_age:
+            return cls.COUNTED
+        return cls.NEW if age <= 1 else cls.TRACKED
+
+
+@dataclass(eq=False)
+class Track:
+    """One fruit followed over ``k`` frames.
+
+    Attributes:
+        track_id: unique within its sequence, >= 0.
+        frames: ``(k,)`` int64 frame indices, strictly increasing.
+        detection_indices: ``(k,)`` int64, the row of the detection in that frame's :class:`Detections`.
+        centers: ``(k, 2)`` float64 observed centres ``[x, y]``.
+        boxes: ``(k, 4)`` float64 observed boxes ``[x1, y1, x2, y2]``.
+        areas: ``(k,)`` float64 blob areas in pixels.
+    """
+
+    track_id: int
+    frames: np.ndarray
+    detection_indices: np.ndarray
+    centers: np.ndarray
+    boxes: np.ndarray
+    areas: np.ndarray
+
+    def __post_init__(self) -> None:
+        if self.track_id < 0:
+            raise ValueError(f"track_id must be >= 0, got {self.track_id}")
+        self.frames = _as_array(self.frames, np.int64, (None,), "frames")
+        k = len(self.frames)
+        if k == 0:
+            raise ValueError(f"track {self.track_id} has no observations")
+        if (np.diff(self.frames) <= 0).any():
+            raise ValueError(f"track {self.track_id}: frames must be strictly increasing")
+        self.detection_indices = _as_array(self.detection_indices, np.int64, (k,), "detection_indices")
+        self.centers = _as_array(self.centers, np.float64, (k, 2), "centers")
+        self.boxes = _as_array(self.boxes, np.float64, (k, 4), "boxes")
+        self.areas = _as_array(self.areas, np.float64, (k,), "areas")
+
+    @property
+    def age(self) -> int:
+        """The paper's age: the number of frames the fruit has been tracked in."""
+        return len(self.frames)
+
+    @property
+    def first_frame(self) -> int:
+        return int(self.frames[0])
+
+    @property
+    def last_frame(self) -> int:
+        return int(self.frames[-1])
+
+    def state(self, min_age: int) -> TrackState:
+        return TrackState.of_age(self.age, min_age)
+
+
+@dataclass(eq=False)
+class SequenceTracks:
+    """All tracks of one sequence, lost or flushed at its end."""
+
+    tracks: tuple[Track, ...]
+    num_frames: int
+    frames_in_view: float
+    """Estimated number of frames a fruit stays in view (from the mean flow and the image width);
+    the auto track-age threshold is a third of it."""
+
+    def __post_init__(self) -> None:
+        self.tracks = tuple(self.tracks)
+        ids = [t.track_id for t in self.tracks]
+        if len(set(ids)) != len(ids):
+            raise ValueError("track ids must be unique")
+        if self.num_frames < 0:
+            raise ValueError(f"num_frames must be >= 0, got {self.num_frames}")
+        if not (self.frames_in_view >= 0 and math.isfinite(self.frames_in_view)):
+            raise ValueError(f"frames_in_view must be a finite number >= 0, got {self.frames_in_view}")
+
+    def auto_min_age(self) -> int:
+        """The paper's threshold: one third of the frames of overlap, at least 2."""
+        return max(2, int(round(self.frames_in_view / 3)))
+
+    def counted(self, min_age: int | None = None) -> list[Track]:
+        """Tracks that reach the age threshold (auto when None)."""
+        threshold = self.auto_min_age() if min_age is None else min_age
+        return [t for t in self.tracks if t.age >= threshold]
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        lengths = np.array([t.age for t in self.tracks], dtype=np.int64)
+
+        def cat(name: str, width: int | None) -> np.ndarray:
+            parts = [getattr(t, name) for t in self.tracks]
+            if parts:
+                return np.concatenate(parts)
+            return np.zeros((0, width) if width else (0,))
+
+        return {
+            "track_ids": np.array([t.track_id for t in self.tracks], dtype=np.int64),
+            "lengths": lengths,
+            "frames": cat("frames", None).astype(np.int64),
+            "detection_indices": cat("detection_indices", None).astype(np.int64),
+            "centers": cat("centers", 2),
+            "boxes": cat("boxes", 4),
+            "areas": cat("areas", None),
+            "num_frames": np.array(self.num_frames),
+            "frames_in_view": np.array(self.frames_in_view),
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> SequenceTracks:
+        ends = np.cumsum(arrays["lengths"])
+        starts = ends - arrays["lengths"]
+        tracks = tuple(
+            Track(track_id=int(tid), frames=arrays["frames"][s:e], detection_indices=arrays["detection_indices"][s:e],
+                  centers=arrays["centers"][s:e], boxes=arrays["boxes"][s:e], areas=arrays["areas"][s:e])
+            for tid, s, e in zip(arrays["track_ids"], starts, ends)
+        )
+        return cls(tracks=tracks, num_frames=int(arrays["num_frames"]), frames_in_view=float(arrays["frames_in_view"]))
+
+
+# --------------------------------------------------------------------------------------------------
+# Landmarks
+
+
+class Reason(enum.IntEnum):
+    """Why a landmark is kept or rejected by the count correction."""
+
+    KEPT = 0
+    SIZE_SMALL = 1
+    SIZE_LARGE = 2
+    DEPTH = 3
+    """From the row behind: deeper than the depth factor x the reference depth."""
+    DUPLICATE = 4
+    """A second track of a fruit already counted; ``duplicate_of`` names the first."""
+    UNLOCALIZED = 5
+    """Could not be placed in 3D (too few points, not seen from registered frames): kept in the
+    count, since no evidence rejects it."""
+
+    @property
+    def label(self) -> str:
+        return self.name.lower()
+
+
+@dataclass(eq=False)
+class Landmarks:
+    """The counted tracks of one tree placed in 3D, ``n`` of them, in the SfM model's units.
+
+    Attributes:
+        track_ids: ``(n,)`` int64, the :class:`Track` each landmark comes from.
+        positions_world: ``(n, 3)`` float64 3D centres in the SfM world frame (NaN when unlocalized).
+        depths: ``(n,)`` float64 mean depth (camera z) over the frames the fruit was seen in.
+        relative_depths: ``(n,)`` float64, ``depths`` over the tree's reference depth.
+        relative_sizes: ``(n,)`` float64, pixel area x depth^2 over the tree's mean of that.
+        radii: ``(n,)`` float64, 3D radius estimate in model units (for the duplicate rule).
+        reasons: ``(n,)`` int8 :class:`Reason` codes.
+        duplicate_of: ``(n,)`` int64, the track id this one duplicates, -1 where not a duplicate.
+    """
+
+    track_ids: np.ndarray
+    positions_world: np.ndarray
+    depths: np.ndarray
+    relative_depths: np.ndarray
+    relative_sizes: np.ndarray
+    radii: np.ndarray
+    reasons: np.ndarray = field(default=None)  # type: ignore[assignment]
+    duplicate_of: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        self.track_ids = _as_array(self.track_ids, np.int64, (None,), "track_ids")
+        n = len(self.track_ids)
+        self.positions_world = _as_array(self.positions_world, np.float64, (n, 3), "positions_world")
+        for name in ("depths", "relative_depths", "relative_sizes", "radii"):
+            setattr(self, name, _as_array(getattr(self, name), np.float64, (n,), name))
+        if self.reasons is None:
+            self.reasons = np.zeros(n, dtype=np.int8)
+        self.reasons = _as_array(self.reasons, np.int8, (n,), "reasons")
+        if self.duplicate_of is None:
+            self.duplicate_of = np.full(n, -1, dtype=np.int64)
+        self.duplicate_of = _as_array(self.duplicate_of, np.int64, (n,), "duplicate_of")
+        valid = {int(r) for r in Reason}
+        if not set(np.unique(self.reasons).tolist()) <= valid:
+            raise ValueError(f"reasons must be Reason codes {sorted(valid)}")
+        if ((self.duplicate_of >= 0) != (self.reasons == Reason.DUPLICATE)).any():
+            raise ValueError("duplicate_of must be set exactly where the reason is DUPLICATE")
+
+    def __len__(self) -> int:
+        return len(self.track_ids)
+
+    @property
+    def kept(self) -> np.ndarray:
+        """``(n,)`` bool: the landmarks that stay in the corrected count."""
+        return (self.reasons == Reason.KEPT) | (self.reasons == Reason.UNLOCALIZED)
+
+    def reason_labels(self) -> list[str]:
+        """One label per landmark: ``kept``, ``size_small``, ... , ``duplicate_of 12``."""
+        return [f"duplicate_of {d}" if r == Reason.DUPLICATE else Reason(r).label
+                for r, d in zip(self.reasons.tolist(), self.duplicate_of.tolist())]
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {name: getattr(self, name) for name in (
+            "track_ids", "positions_world", "depths", "relative_depths", "relative_sizes", "radii",
+            "reasons", "duplicate_of")}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> Landmarks:
+        return cls(**{name: arrays[name] for name in (
+            "track_ids", "positions_world", "depths", "relative_depths", "relative_sizes", "radii",
+            "reasons", "duplicate_of")})
+
+
+# --------------------------------------------------------------------------------------------------
+# Results
+
+
+@dataclass(frozen=True)
+class TreeResult:
+    """The count of one tree, as written to ``counts.csv``."""
+
+    tree: str
+    uncorrected: int
+    """Counted tracks (age threshold), before the 3D correction."""
+    corrected: int
+    """After the 3D correction; equals ``uncorrected`` when the tree could not be corrected."""
+    ground_truth: int | None = None
+    rejected: dict[str, int] = field(default_factory=dict)
+    """How many landmarks each rejection reason removed."""
+    sfm_mode: str = ""
+    """``fruit`` (fruit-focused images), ``full`` (fallback to whole images), or ``failed``."""
+    note: str = ""
+    """Why the correction did not apply, or other warnings for this tree."""
+
+    def __post_init__(self) -> None:
+        if not self.tree:
+            raise ValueError("tree must be a non-empty name")
+        for name in ("uncorrected", "corrected"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0")
+        if self.ground_truth is not None and self.ground_truth < 0:
+            raise InputError(f"ground truth of tree {self.tree!r} must be >= 0, got {self.ground_truth}")

@@ -1,0 +1,55 @@
+"""Small fixtures: tiny datasets written with OpenCV into tmp_path (no bundled data needed)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+CAMERA = {"model": "PINHOLE", "width": 64, "height": 48, "fx": 70.0, "fy": 70.0, "cx": 32.0, "cy": 24.0}
+
+
+def frame_image(index: int, width: int = 64, height: int = 48) -> np.ndarray:
+    """A frame whose content encodes its index: a red disc moving right by 3 px per frame."""
+    image = np.full((height, width, 3), 40, np.uint8)
+    cv2.circle(image, (8 + 3 * index, height // 2), 5, (0, 0, 220), -1)
+    cv2.putText(image, str(index), (2, 10), cv2.FONT_HERSHEY_PLAIN, 0.7, (255, 255, 255), 1)
+    return image
+
+
+def write_sequence(folder: Path, frames: int = 5, camera: dict | None = CAMERA, names: list[str] | None = None) -> Path:
+    (folder / "frames").mkdir(parents=True, exist_ok=True)
+    names = names or [f"{i:04d}.png" for i in range(frames)]
+    for i, name in enumerate(names):
+        cv2.imwrite(str(folder / "frames" / name), frame_image(i))
+    if camera is not None:
+        (folder / "camera.json").write_text(json.dumps(camera))
+    return folder
+
+
+def write_video(path: Path, frames: int = 10) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"MJPG"), 10.0, (64, 48))
+    assert writer.isOpened()
+    for i in range(frames):
+        writer.write(frame_image(i))
+    writer.release()
+    return path
+
+
+def write_dataset(root: Path, trees: dict[str, int] | None = None, truth: dict[str, int] | None = None) -> Path:
+    trees = trees or {"tree1": 4, "tree2": 3}
+    for name, frames in trees.items():
+        write_sequence(root / name, frames)
+    if truth is not None:
+        lines = ["tree,count"] + [f"{k},{v}" for k, v in truth.items()]
+        (root / "ground_truth.csv").write_text("\n".join(lines) + "\n")
+    return root
+
+
+@pytest.fixture
+def dataset(tmp_path: Path) -> Path:
+    return write_dataset(tmp_path / "orchard", truth={"tree1": 3, "tree2": 2})

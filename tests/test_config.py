@@ -1,0 +1,91 @@
+import dataclasses
+import json
+
+import pytest
+
+from fruitapp.config import PRESETS, CorrectConfig, PipelineConfig, TrackConfig, preset
+from fruitapp.errors import ConfigError
+
+
+@pytest.mark.parametrize("name", sorted(PRESETS))
+def test_every_preset_round_trips_through_json(name, tmp_path):
+    config = preset(name)
+    path = tmp_path / "config.json"
+    config.to_json(path)
+    assert PipelineConfig.from_json(path) == config
+    assert PipelineConfig.from_json(config.to_json()) == config
+
+
+def test_missing_keys_take_defaults():
+    config = PipelineConfig.from_dict({"correct": {"size_max": 3}})
+    assert config.correct.size_max == 3.0
+    assert config.correct.size_min == 0.5
+    assert config.track == TrackConfig()
+
+
+def test_configs_are_frozen():
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        PipelineConfig().correct.size_min = 1  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("data, names", [
+    ({"corect": {}}, "'corect'"),
+    ({"correct": {"size_mni": 1}}, "'correct.size_mni'"),
+    ({"segment": {"threshold": 0.5, "colour": 1}}, "'segment.colour'"),
+])
+def test_unknown_keys_are_rejected_by_name(data, names):
+    with pytest.raises(ConfigError, match=names):
+        PipelineConfig.from_dict(data)
+
+
+@pytest.mark.parametrize("data, message", [
+    ({"correct": {"size_min": "big"}}, "correct.size_min: expected float"),
+    ({"correct": {"track_age": 2.5}}, "correct.track_age: expected int"),
+    ({"correct": {"track_age": True}}, "correct.track_age: expected int"),
+    ({"sfm": {"fruit_focused": 1}}, "sfm.fruit_focused: expected bool"),
+    ({"correct": {"depth_rule": "median"}}, "correct.depth_rule: must be one of"),
+    ({"correct": {"size_min": 5, "size_max": 4}}, "correct.size_max: must be greater than size_min"),
+    ({"track": {"klt_window": 20}}, "track.klt_window: must be an odd number"),
+    ({"input": {"frame_step": 0}}, "input.frame_step: must be >= 1"),
+    ({"segment": []}, "segment: expected an object"),
+])
+def test_bad_values_name_the_key(data, message):
+    with pytest.raises(ConfigError, match=message):
+        PipelineConfig.from_dict(data)
+
+
+def test_int_given_for_float_is_accepted_and_null_means_auto():
+    config = PipelineConfig.from_dict({"correct": {"depth_factor": 2, "track_age": None}})
+    assert config.correct.depth_factor == 2.0 and isinstance(config.correct.depth_factor, float)
+    assert config.correct.track_age is None
+
+
+def test_bad_json_file_names_file_and_line(tmp_path):
+    path = tmp_path / "c.json"
+    path.write_text('{\n "correct": {\n  "size_min": ,\n }\n}')
+    with pytest.raises(ConfigError, match=r"c\.json: not valid JSON \(line 3"):
+        PipelineConfig.from_json(path)
+
+
+def test_missing_file_is_a_config_error(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read config"):
+        PipelineConfig.from_json(tmp_path / "nope.json")
+
+
+def test_unknown_preset_lists_the_known_ones():
+    with pytest.raises(ConfigError, match="known presets: default, fast"):
+        preset("turbo")
+
+
+def test_fingerprint_depends_only_on_named_sections():
+    base = PipelineConfig()
+    changed = dataclasses.replace(base, correct=CorrectConfig(size_min=0.3))
+    assert base.fingerprint("segment", "track") == changed.fingerprint("segment", "track")
+    assert base.fingerprint("correct") != changed.fingerprint("correct")
+    assert base.fingerprint() != changed.fingerprint()
+
+
+def test_json_is_stable_and_sorted():
+    text = PipelineConfig().to_json()
+    assert list(json.loads(text)) == sorted(json.loads(text))
+    assert text == PipelineConfig().to_json()
