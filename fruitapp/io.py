@@ -1,0 +1,364 @@
+"""Reading inputs, following the data contract (README, "Data contract").
+
+* A **sequence** is a folder holding ``frames/`` (images, sorted naturally by name) or one video
+  file, with an optional ``camera.json``. A video file path is a sequence too.
+* A **dataset** is a folder of sequences, one subfolder per tree, with an optional
+  ``ground_truth.csv`` (``tree,count``). A lone sequence folder is a one-tree dataset.
+
+Frames are streamed one at a time: nothing here holds a whole sequence of full frames in memory.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .errors import InputError
+from .types import CameraIntrinsics
+
+log = logging.getLogger(__name__)
+
+IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"})
+VIDEO_SUFFIXES = frozenset({".mp4", ".avi", ".mov", ".mkv", ".m4v", ".mpg", ".mpeg", ".webm"})
+FRAMES_DIR = "frames"
+CAMERA_FILE = "camera.json"
+GROUND_TRUTH_FILE = "ground_truth.csv"
+
+
+def natural_key(name: str) -> tuple[tuple, str]:
+    """Sort key under which ``frame2`` < ``frame10`` (digit runs compare as numbers)."""
+    parts = [p for p in re.split(r"(\d+)", name) if p]
+    # Case and leading zeros only break ties, so "F3" sorts between "f2" and "f10".
+    return tuple((0, int(p)) if p.isdigit() else (1, p.casefold()) for p in parts), name
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One decoded frame: ``image`` is ``(H, W, 3)`` uint8 BGR (OpenCV's order)."""
+
+    index: int
+    """Position in the (stepped) sequence, 0-based."""
+    name: str
+    """File name for image folders, ``frame_000123`` (source frame number) for videos."""
+    image: np.ndarray
+
+
+class FrameSource:
+    """Streams the frames of a sequence; ``len()`` and ``names`` are known without decoding."""
+
+    path: Path
+    names: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __iter__(self) -> Iterator[Frame]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def signature(self) -> list:
+        """What identifies the input for caching: names, sizes and modification times."""
+        raise NotImplementedError  # pragma: no cover - abstract
+
+    def first_frame(self) -> Frame:
+        for frame in self:
+            return frame
+        raise InputError("the sequence has no frames", self.path)
+
+
+def _read_image(path: Path) -> np.ndarray:
+    # imdecode over imread: works with any characters in the path and reports unreadable files.
+    try:
+        data = np.fromfile(str(path), dtype=np.uint8)
+    except OSError as exc:
+        raise InputError(f"cannot read image ({exc.strerror})", path) from exc
+    image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+    if image is None:
+        raise InputError("not a readable image", path)
+    return image
+
+
+class ImageFolderSource(FrameSource):
+    """The images of a folder in natural order, every ``step``-th one."""
+
+    def __init__(self, folder: str | Path, step: int = 1):
+        self.path = Path(folder)
+        if step < 1:
+            raise InputError(f"frame step must be >= 1, got {step}", self.path)
+        if not self.path.is_dir():
+            raise InputError("frames folder not found", self.path)
+        files = sorted((p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()),
+                       key=lambda p: natural_key(p.name))
+        if not files:
+            raise InputError(f"no images ({', '.join(sorted(IMAGE_SUFFIXES))}) in the frames folder", self.path)
+        self.files = tuple(files[::step])
+        self.names = tuple(p.name for p in self.files)
+
+    def __iter__(self) -> Iterator[Frame]:
+        for index, path in enumerate(self.files):
+            yield Frame(index=index, name=path.name, image=_read_image(path))
+
+    def signature(self) -> list:
+        out = []
+        for p in self.files:
+            st = p.stat()
+            out.append([p.name, st.st_size, st.st_mtime_ns])
+        return out
+
+
+class VideoSource(FrameSource):
+    """The frames of a video file (cv2.VideoCapture), every ``step``-th one."""
+
+    def __init__(self, path: str | Path, step: int = 1):
+        self.path = Path(path)
+        if step < 1:
+            raise InputError(f"frame step must be >= 1, got {step}", self.path)
+        if not self.path.is_file():
+            raise InputError("video file not found", self.path)
+        self.step = step
+        capture = cv2.VideoCapture(str(self.path))
+        try:
+            if not capture.isOpened():
+                raise InputError("cannot open as a video", self.path)
+            reported = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+            self.fps = float(capture.get(cv2.CAP_PROP_FPS)) or 0.0
+        finally:
+            capture.release()
+        if reported <= 0:
+            # Some containers do not store a frame count: count by decoding once (grab, no decode).
+            reported = self._count_frames()
+        if reported <= 0:
+            raise InputError("the video has no frames", self.path)
+        self.names = tuple(f"frame_{i:06d}" for i in range(0, reported, step))
+
+    def _count_frames(self) -> int:
+        capture = cv2.VideoCapture(str(self.path))
+        count = 0
+        while capture.grab():
+            count += 1
+        capture.release()
+        return count
+
+    def __iter__(self) -> Iterator[Frame]:
+        capture = cv2.VideoCapture(str(self.path))
+        if not capture.isOpened():
+            raise InputError("cannot open as a video", self.path)
+        try:
+            source_index, index = 0, 0
+            while index < len(self.names):
+                if source_index % self.step == 0:
+                    ok, image = capture.read()
+                    if not ok:
+                        break  # the header over-reported the frame count
+                    yield Frame(index=index, name=f"frame_{source_index:06d}", image=image)
+                    index += 1
+                elif not capture.grab():
+                    break
+                source_index += 1
+        finally:
+            capture.release()
+
+    def signature(self) -> list:
+        st = self.path.stat()
+        return [[self.path.name, st.st_size, st.st_mtime_ns, self.step]]
+
+
+# --------------------------------------------------------------------------------------------------
+# camera.json
+
+_CAMERA_FIELDS = ("width", "height", "fx", "fy", "cx", "cy")
+
+
+def read_camera(path: str | Path) -> CameraIntrinsics:
+    """Read and validate a ``camera.json``; errors name the file and the field."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(f"cannot read camera file ({exc.strerror})", path) from exc
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        line = getattr(exc, "lineno", None)
+        raise InputError(f"not valid JSON ({getattr(exc, 'msg', exc)})", path, line) from exc
+    if not isinstance(data, dict):
+        raise InputError("expected a JSON object with model, width, height, fx, fy, cx, cy", path)
+    model = data.get("model", "PINHOLE")
+    if model != "PINHOLE":
+        raise InputError(f"field 'model': only 'PINHOLE' is supported, got {model!r}", path)
+    unknown = sorted(set(data) - {"model", *_CAMERA_FIELDS})
+    if unknown:
+        raise InputError(f"unknown field {unknown[0]!r}; expected model, {', '.join(_CAMERA_FIELDS)}", path)
+    values: dict[str, float] = {}
+    for name in _CAMERA_FIELDS:
+        if name not in data:
+            raise InputError(f"field {name!r} is missing", path)
+        value = data[name]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise InputError(f"field {name!r} must be a number, got {value!r}", path)
+        values[name] = value
+    for name in ("width", "height"):
+        if values[name] != int(values[name]) or values[name] <= 0:
+            raise InputError(f"field {name!r} must be a positive integer, got {values[name]!r}", path)
+    try:
+        return CameraIntrinsics(width=int(values["width"]), height=int(values["height"]), fx=float(values["fx"]),
+                                fy=float(values["fy"]), cx=float(values["cx"]), cy=float(values["cy"]))
+    except ValueError as exc:
+        raise InputError(f"field {exc}", path) from exc
+
+
+# --------------------------------------------------------------------------------------------------
+# Sequences and datasets
+
+
+@dataclass(frozen=True)
+class Sequence:
+    """One tree's images: where they are and how to read them."""
+
+    name: str
+    """The tree's name: the sequence folder's name (or the video's stem)."""
+    path: Path
+    frames_path: Path
+    """The ``frames/`` folder or the video file."""
+    camera: CameraIntrinsics | None
+
+    @property
+    def is_video(self) -> bool:
+        return self.frames_path.is_file()
+
+    def open(self, step: int = 1) -> FrameSource:
+        if self.is_video:
+            return VideoSource(self.frames_path, step=step)
+        return ImageFolderSource(self.frames_path, step=step)
+
+
+def _find_frames(folder: Path) -> Path | None:
+    frames = folder / FRAMES_DIR
+    if frames.is_dir():
+        return frames
+    videos = sorted((p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in VIDEO_SUFFIXES),
+                    key=lambda p: natural_key(p.name))
+    if len(videos) > 1:
+        raise InputError(f"more than one video in a sequence folder ({', '.join(p.name for p in videos)}); "
+                         "put one video per tree folder", folder)
+    return videos[0] if videos else None
+
+
+def is_sequence(path: str | Path) -> bool:
+    path = Path(path)
+    if path.is_file():
+        return path.suffix.lower() in VIDEO_SUFFIXES
+    return path.is_dir() and _find_frames(path) is not None
+
+
+def open_sequence(path: str | Path) -> Sequence:
+    """A sequence folder (``frames/`` or one video, optional ``camera.json``) or a video file."""
+    path = Path(path)
+    if path.is_file():
+        if path.suffix.lower() not in VIDEO_SUFFIXES:
+            raise InputError(f"not a video file (expected one of {', '.join(sorted(VIDEO_SUFFIXES))})", path)
+        camera_path = path.parent / CAMERA_FILE
+        camera = read_camera(camera_path) if camera_path.is_file() else None
+        return Sequence(name=path.stem, path=path, frames_path=path, camera=camera)
+    if not path.is_dir():
+        raise InputError("sequence not found", path)
+    frames = _find_frames(path)
+    if frames is None:
+        raise InputError(f"not a sequence: no {FRAMES_DIR}/ folder and no video file", path)
+    camera_path = path / CAMERA_FILE
+    camera = read_camera(camera_path) if camera_path.is_file() else None
+    return Sequence(name=path.name, path=path, frames_path=frames, camera=camera)
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """Trees to count: one sequence each, with ground truth where known."""
+
+    root: Path
+    sequences: tuple[Sequence, ...]
+    ground_truth: dict[str, int]
+    """Tree name -> true count; trees without a row are absent."""
+
+    @property
+    def trees(self) -> list[str]:
+        return [s.name for s in self.sequences]
+
+    def sequence(self, tree: str) -> Sequence:
+        for s in self.sequences:
+            if s.name == tree:
+                return s
+        raise InputError(f"no tree named {tree!r}; trees: {', '.join(self.trees)}", self.root)
+
+
+def open_dataset(path: str | Path) -> Dataset:
+    """Discover the sequences of a dataset folder (or a lone sequence) and its ground truth."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError("dataset not found", path)
+    if is_sequence(path):
+        sequence = open_sequence(path)
+        root = path.parent if path.is_file() else path
+        gt_path = root / GROUND_TRUTH_FILE
+        truth = read_ground_truth(gt_path, known_trees=[sequence.name]) if gt_path.is_file() else {}
+        return Dataset(root=root, sequences=(sequence,), ground_truth=truth)
+    if not path.is_dir():
+        raise InputError("not a dataset folder, a sequence folder or a video file", path)
+    sequences = []
+    for child in sorted((p for p in path.iterdir() if p.is_dir() and not p.name.startswith(".")),
+                        key=lambda p: natural_key(p.name)):
+        if is_sequence(child):
+            sequences.append(open_sequence(child))
+        else:
+            log.debug("skipping %s: not a sequence", child)
+    if not sequences:
+        raise InputError(f"no sequences found: expected one subfolder per tree, each with a {FRAMES_DIR}/ "
+                         "folder or a video file", path)
+    gt_path = path / GROUND_TRUTH_FILE
+    truth = read_ground_truth(gt_path, known_trees=[s.name for s in sequences]) if gt_path.is_file() else {}
+    return Dataset(root=path, sequences=tuple(sequences), ground_truth=truth)
+
+
+def read_ground_truth(path: str | Path, known_trees: list[str] | None = None) -> dict[str, int]:
+    """Parse ``ground_truth.csv`` (header ``tree,count``); errors name the file and the line.
+
+    Rows naming a tree that is not in ``known_trees`` are an error too: a typo in a tree name would
+    otherwise silently drop that tree from the evaluation.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except OSError as exc:
+        raise InputError(f"cannot read ground truth ({exc.strerror})", path) from exc
+    except UnicodeDecodeError as exc:
+        raise InputError("not UTF-8 text", path) from exc
+    rows = list(csv.reader(text.splitlines()))
+    if not rows or [c.strip().lower() for c in rows[0]][:2] != ["tree", "count"]:
+        raise InputError("the first line must be the header 'tree,count'", path, 1)
+    truth: dict[str, int] = {}
+    for line_no, row in enumerate(rows[1:], start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) < 2:
+            raise InputError(f"expected 'tree,count', got {','.join(row)!r}", path, line_no)
+        tree, count_text = row[0].strip(), row[1].strip()
+        if not tree:
+            raise InputError("empty tree name", path, line_no)
+        try:
+            count = int(count_text)
+        except ValueError:
+            raise InputError(f"count of tree {tree!r} must be a whole number, got {count_text!r}", path, line_no) from None
+        if count < 0:
+            raise InputError(f"count of tree {tree!r} must be >= 0, got {count}", path, line_no)
+        if tree in truth:
+            raise InputError(f"tree {tree!r} is listed twice", path, line_no)
+        if known_trees is not None and tree not in known_trees:
+            raise InputError(f"tree {tree!r} has no sequence folder in the dataset "
+                             f"(trees: {', '.join(known_trees)})", path, line_no)
+        truth[tree] = count
+    return truth
