@@ -1,0 +1,251 @@
+"""The counting pipeline: stages run per tree, each cached in the run folder by fingerprint.
+
+A stage is a function of (config sections, upstream outputs, frames) returning a typed output. Its
+fingerprint hashes exactly what it depends on: its own code version, the config sections it reads,
+the fingerprints of its upstream stages and, for stages that read frames, the frames' names, sizes
+and modification times plus the camera. An unchanged fingerprint means the cached output is reused;
+``force=True`` re-runs everything. Counting and correction are cheap and never cached: they run on
+every count and every re-count.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence as Seq
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from . import __version__
+from .config import CorrectConfig, PipelineConfig
+from .errors import RunFolderError, StageNotImplemented
+from .io import Dataset, Sequence, open_dataset
+from .progress import ProgressCallback, ProgressEvent, iterate, no_progress
+from .report import write_counts
+from .runfolder import RunFolder, TreeCache, atomic_save_npz, atomic_write_json, load_npz
+from .types import Landmarks, SequenceDetections, SequenceTracks, TreeResult
+
+log = logging.getLogger(__name__)
+
+RUN_INFO = "run.json"
+
+
+@dataclass(frozen=True)
+class StageContext:
+    """What a stage's compute function gets."""
+
+    tree: str
+    sequence: Sequence
+    config: PipelineConfig
+    upstream: Mapping[str, Any]
+    """Outputs of the stages named in ``depends_on``, loaded from cache on first access."""
+    cache: TreeCache
+    report: ProgressCallback
+
+    def progress(self, task: str, done: int, total: int | None, unit: str = "frame") -> None:
+        self.report(ProgressEvent(task=task, done=done, total=total, tree=self.tree, unit=unit))
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One cached step of the per-tree pipeline."""
+
+    name: str
+    sections: tuple[str, ...]
+    """The PipelineConfig sections the output depends on."""
+    depends_on: tuple[str, ...]
+    reads_frames: bool
+    version: int
+    """Bump when the stage's algorithm changes, so old caches are recomputed."""
+    compute: Callable[[StageContext], Any]
+    save: Callable[[Path, Any], None]
+    load: Callable[[Path], Any]
+    suffix: str = ".npz"
+    """File suffix of the cached output; "" for a folder."""
+    extra_key: Callable[[PipelineConfig], Any] | None = None
+    """More inputs to fingerprint (e.g. the segmentation model file's hash)."""
+
+
+def npz_codec(cls: Any) -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
+    """save/load for a type with ``to_arrays``/``from_arrays``."""
+    return (lambda path, value: atomic_save_npz(path, value.to_arrays()),
+            lambda path: cls.from_arrays(load_npz(path)))
+
+
+def not_built(stage: str, issue: int) -> Callable[[StageContext], Any]:
+    def compute(ctx: StageContext) -> Any:
+        raise StageNotImplemented(stage, issue)
+    return compute
+
+
+def _not_built_folder(path: Path, value: Any) -> None:  # pragma: no cover - unreachable until SfM lands
+    raise StageNotImplemented("saving the SfM model", 6)
+
+
+DEFAULT_STAGES: tuple[Stage, ...] = (
+    Stage("detections", ("input", "segment"), (), True, 1, not_built("segmentation", 4),
+          *npz_codec(SequenceDetections)),
+    Stage("tracks", ("track",), ("detections",), False, 1, not_built("tracking", 5), *npz_codec(SequenceTracks)),
+    Stage("sfm", ("input", "sfm"), ("detections",), True, 1, not_built("structure from motion", 6),
+          _not_built_folder, lambda path: path, suffix=""),
+    Stage("landmarks", (), ("tracks", "sfm"), False, 1, not_built("3D fruit landmarks", 6), *npz_codec(Landmarks)),
+)
+
+
+def count_tree(tree: str, outputs: Mapping[str, Any], correct: CorrectConfig, ground_truth: int | None) -> TreeResult:
+    """Count by track age, then correct with the landmarks (not built yet: issue #6)."""
+    tracks: SequenceTracks = outputs["tracks"]
+    tracks.counted(correct.track_age)
+    raise StageNotImplemented("count correction", 6)
+
+
+Counter = Callable[[str, Mapping[str, Any], CorrectConfig, "int | None"], TreeResult]
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    """The stages, in dependency order, and the cheap counting step after them."""
+
+    stages: tuple[Stage, ...] = DEFAULT_STAGES
+    counter: Counter = count_tree
+
+    def __post_init__(self) -> None:
+        seen: set[str] = set()
+        for stage in self.stages:
+            missing = [d for d in stage.depends_on if d not in seen]
+            if missing:
+                raise ValueError(f"stage {stage.name!r} depends on {missing} which do not come before it")
+            seen.add(stage.name)
+
+
+class _LazyOutputs(Mapping[str, Any]):
+    """Stage outputs, loaded from the cache only if a later stage or the counter reads them."""
+
+    def __init__(self) -> None:
+        self._values: dict[str, Any] = {}
+        self._loaders: dict[str, Callable[[], Any]] = {}
+
+    def set_loader(self, name: str, loader: Callable[[], Any]) -> None:
+        self._values.pop(name, None)
+        self._loaders[name] = loader
+
+    def set(self, name: str, value: Any) -> None:
+        self._values[name] = value
+
+    def __getitem__(self, name: str) -> Any:
+        if name not in self._values:
+            self._values[name] = self._loaders[name]()
+        return self._values[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter({**self._loaders, **self._values})
+
+    def __len__(self) -> int:
+        return len({**self._loaders, **self._values})
+
+
+def _fingerprint(key: dict[str, Any]) -> str:
+    return hashlib.sha256(json.dumps(key, sort_keys=True, default=str).encode()).hexdigest()[:20]
+
+
+def run_tree(run: RunFolder, sequence: Sequence, config: PipelineConfig, pipeline: Pipeline, *,
+             force: bool = False, report: ProgressCallback = no_progress) -> Mapping[str, Any]:
+    """Bring every stage of one tree up to date; returns the outputs (lazily loaded)."""
+    cache = run.tree(sequence.name)
+    cache.folder.mkdir(parents=True, exist_ok=True)
+    outputs = _LazyOutputs()
+    fingerprints: dict[str, str] = {}
+    frames_key: list | None = None
+    for stage in pipeline.stages:
+        key: dict[str, Any] = {
+            "stage": stage.name, "version": stage.version,
+            "config": config.fingerprint(*stage.sections) if stage.sections else "",
+            "upstream": {d: fingerprints[d] for d in stage.depends_on},
+        }
+        if stage.reads_frames:
+            if frames_key is None:
+                source = sequence.open(step=config.input.frame_step)
+                frames_key = [source.signature(), sequence.camera.to_dict() if sequence.camera else None]
+            key["frames"] = frames_key
+        if stage.extra_key is not None:
+            key["extra"] = stage.extra_key(config)
+        fingerprint = fingerprints[stage.name] = _fingerprint(key)
+        path = cache.path(stage.name, stage.suffix)
+        if not force and cache.is_fresh(stage.name, fingerprint, path):
+            log.debug("%s/%s: cached", sequence.name, stage.name)
+            outputs.set_loader(stage.name, lambda s=stage, p=path: s.load(p))
+            continue
+        cache.invalidate(stage.name)
+        ctx = StageContext(tree=sequence.name, sequence=sequence, config=config, upstream=outputs,
+                           cache=cache, report=report)
+        started = time.perf_counter()
+        value = stage.compute(ctx)
+        stage.save(path, value)
+        cache.mark_done(stage.name, fingerprint, time.perf_counter() - started)
+        log.debug("%s/%s: computed in %.2fs", sequence.name, stage.name, time.perf_counter() - started)
+        outputs.set(stage.name, value)
+    return outputs
+
+
+def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: PipelineConfig | None = None, *,
+                  pipeline: Pipeline | None = None, force: bool = False, trees: Seq[str] | None = None,
+                  report: ProgressCallback = no_progress) -> list[TreeResult]:
+    """Count every tree of a dataset into a run folder; finished stages are reused from the cache."""
+    dataset = dataset if isinstance(dataset, Dataset) else open_dataset(dataset)
+    config = config or PipelineConfig()
+    pipeline = pipeline or Pipeline()
+    sequences = dataset.sequences if trees is None else tuple(dataset.sequence(t) for t in trees)
+    run = RunFolder(run_path)
+    with run.lock():
+        config.to_json(run.config_path)
+        atomic_write_json(run.path / RUN_INFO, {
+            "dataset": str(Path(dataset.root).resolve()), "trees": [s.name for s in sequences],
+            "ground_truth": {s.name: dataset.ground_truth[s.name] for s in sequences if s.name in dataset.ground_truth},
+            "fruitapp_version": __version__,
+        })
+        results = []
+        for sequence in iterate(sequences, report, "trees", unit="tree"):
+            outputs = run_tree(run, sequence, config, pipeline, force=force, report=report)
+            results.append(pipeline.counter(sequence.name, outputs, config.correct,
+                                            dataset.ground_truth.get(sequence.name)))
+        write_counts(run.path, results)
+    return results
+
+
+def recount(run_path: str | Path, correct: CorrectConfig | None = None, *, pipeline: Pipeline | None = None) -> list[TreeResult]:
+    """Re-apply the counting thresholds to a finished run's cache: no segmentation, tracking or SfM.
+
+    ``correct`` replaces the run's ``correct`` section (and is saved in its config.json).
+    """
+    import dataclasses
+
+    run = RunFolder(run_path)
+    if not run.exists():
+        raise RunFolderError(f"{run.path}: not a run folder (no config.json); run `fruitapp count` first")
+    pipeline = pipeline or Pipeline()
+    config = PipelineConfig.from_json(run.config_path)
+    if correct is not None:
+        config = dataclasses.replace(config, correct=correct)
+    info_path = run.path / RUN_INFO
+    try:
+        info = json.loads(info_path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise RunFolderError(f"{info_path}: cannot read the run's record ({exc})") from exc
+    with run.lock():
+        results = []
+        for tree in info["trees"]:
+            cache = run.tree(tree)
+            outputs = _LazyOutputs()
+            for stage in pipeline.stages:
+                path = cache.path(stage.name, stage.suffix)
+                if cache.record(stage.name) is None or not path.exists():
+                    raise RunFolderError(f"{run.path}: tree {tree!r} has no cached {stage.name}; "
+                                         "run `fruitapp count` on it first")
+                outputs.set_loader(stage.name, lambda s=stage, p=path: s.load(p))
+            results.append(pipeline.counter(tree, outputs, config.correct, info["ground_truth"].get(tree)))
+        config.to_json(run.config_path)
+        write_counts(run.path, results)
+    return results

@@ -1,0 +1,84 @@
+"""Per-tree count reports: ``counts.csv`` (read and written) and the summary."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Iterable
+from pathlib import Path
+
+from .errors import InputError
+from .evaluate import summarize
+from .runfolder import atomic_write_json, atomic_write_text
+from .types import Reason, TreeResult
+
+REJECTION_COLUMNS = tuple(r.label for r in Reason if r not in (Reason.KEPT, Reason.UNLOCALIZED))
+COUNT_COLUMNS = ("tree", "uncorrected", "corrected", "ground_truth", *REJECTION_COLUMNS, "sfm_mode", "note")
+
+
+def counts_csv_text(results: Iterable[TreeResult]) -> str:
+    buffer = io.StringIO()
+    writer = csv.writer(buffer, lineterminator="\n")
+    writer.writerow(COUNT_COLUMNS)
+    for r in results:
+        writer.writerow([r.tree, r.uncorrected, r.corrected, "" if r.ground_truth is None else r.ground_truth,
+                         *(r.rejected.get(c, 0) for c in REJECTION_COLUMNS), r.sfm_mode, r.note])
+    return buffer.getvalue()
+
+
+def write_counts(run_path: Path, results: list[TreeResult]) -> None:
+    """Write ``counts.csv`` and ``summary.json`` into the run folder (each atomically)."""
+    atomic_write_text(run_path / "counts.csv", counts_csv_text(results))
+    atomic_write_json(run_path / "summary.json", summarize(results))
+
+
+def read_counts(path: Path) -> list[TreeResult]:
+    """Read a ``counts.csv``; errors name the file and line."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(f"cannot read counts ({exc.strerror})", path) from exc
+    reader = csv.DictReader(io.StringIO(text))
+    missing = {"tree", "uncorrected", "corrected", "ground_truth"} - set(reader.fieldnames or ())
+    if missing:
+        raise InputError(f"missing columns: {', '.join(sorted(missing))}", path, 1)
+    results = []
+    for line_no, row in enumerate(reader, start=2):
+        try:
+            gt = row["ground_truth"].strip()
+            results.append(TreeResult(
+                tree=row["tree"],
+                uncorrected=int(row["uncorrected"]),
+                corrected=int(row["corrected"]),
+                ground_truth=int(gt) if gt else None,
+                rejected={c: int(row[c]) for c in REJECTION_COLUMNS if row.get(c)},
+                sfm_mode=row.get("sfm_mode") or "",
+                note=row.get("note") or "",
+            ))
+        except (ValueError, TypeError) as exc:
+            raise InputError(f"bad row ({exc})", path, line_no) from None
+    return results
+
+
+def summary_text(summary: dict) -> str:
+    """A few human lines for the terminal."""
+    lines = [f"trees: {summary['trees']} ({summary['trees_with_ground_truth']} with ground truth)"]
+    for stage in ("uncorrected", "corrected"):
+        m = summary[stage]
+        if m["trees"]:
+            mean = "n/a" if m["error_mean_pct"] is None else f"{m['error_mean_pct']:+.1f}%"
+            std = "n/a" if m["error_std_pct"] is None else f"{m['error_std_pct']:.1f}%"
+            lines.append(f"{stage:>11}: total {m['total']} / truth {m['ground_truth_total']}, "
+                         f"L1 {m['l1']}, error mean {mean}, std {std}")
+        else:
+            lines.append(f"{stage:>11}: total {m['total']} (no ground truth)")
+    return "\n".join(lines)
+
+
+def load_summary(path: Path) -> dict:
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(f"cannot read summary ({exc})", path) from exc

@@ -1,0 +1,117 @@
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from fruitapp.errors import RunFolderError
+from fruitapp.runfolder import (
+    RunFolder,
+    atomic_directory,
+    atomic_save_npz,
+    atomic_write_text,
+    load_npz,
+    remove_stale_temporaries,
+)
+
+
+def leftovers(folder):
+    return [p.name for p in folder.rglob("*") if ".tmp-" in p.name]
+
+
+def test_atomic_write_replaces_whole_file(tmp_path):
+    target = tmp_path / "sub" / "counts.csv"
+    atomic_write_text(target, "old\n")
+    atomic_write_text(target, "new\n")
+    assert target.read_text() == "new\n"
+    assert leftovers(tmp_path) == []
+
+
+def test_failed_write_keeps_old_file_and_leaves_no_temporary(tmp_path, monkeypatch):
+    target = tmp_path / "summary.json"
+    atomic_write_text(target, "old")
+
+    def crash(src, dst):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "replace", crash)
+    with pytest.raises(OSError, match="disk full"):
+        atomic_write_text(target, "new")
+    with pytest.raises(OSError):
+        atomic_save_npz(tmp_path / "x.npz", {"a": np.zeros(3)})
+    monkeypatch.undo()
+    assert target.read_text() == "old"
+    assert leftovers(tmp_path) == []
+
+
+def test_npz_round_trip_without_pickle(tmp_path):
+    atomic_save_npz(tmp_path / "d.npz", {"a": np.arange(4), "names": np.array(["x", "ü"])})
+    back = load_npz(tmp_path / "d.npz")
+    assert back["a"].tolist() == [0, 1, 2, 3] and back["names"].tolist() == ["x", "ü"]
+
+
+def test_atomic_directory_swaps_in_whole_or_not_at_all(tmp_path):
+    target = tmp_path / "sfm"
+    with atomic_directory(target) as tmp:
+        (tmp / "cameras.bin").write_text("v1")
+    with pytest.raises(RuntimeError):
+        with atomic_directory(target) as tmp:
+            (tmp / "cameras.bin").write_text("half")
+            raise RuntimeError("killed")
+    assert (target / "cameras.bin").read_text() == "v1"
+    with atomic_directory(target) as tmp:
+        (tmp / "cameras.bin").write_text("v2")
+    assert (target / "cameras.bin").read_text() == "v2"
+    assert leftovers(tmp_path) == []
+
+
+def test_second_writer_is_refused_by_the_lock(tmp_path):
+    run = RunFolder(tmp_path / "run")
+    with run.lock():
+        with pytest.raises(RunFolderError, match=r"another fruitapp run is writing this run folder \(pid \d+\)"):
+            with RunFolder(tmp_path / "run").lock():
+                pass
+    with run.lock():  # released: usable again
+        pass
+
+
+def test_lock_held_by_another_process_is_refused(tmp_path):
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import sys, time; from fruitapp.runfolder import RunFolder\n"
+        f"with RunFolder({str(tmp_path / 'run')!r}).lock():\n"
+        "    print('locked', flush=True); time.sleep(30)")], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        with pytest.raises(RunFolderError, match=f"pid {holder.pid}"):
+            with RunFolder(tmp_path / "run").lock():
+                pass
+    finally:
+        holder.kill()
+        holder.wait()
+    with RunFolder(tmp_path / "run").lock():  # a killed holder's lock is gone with it
+        pass
+
+
+def test_stale_temporaries_are_removed_when_a_run_starts(tmp_path):
+    tree = tmp_path / "run" / "trees" / "t1"
+    tree.mkdir(parents=True)
+    (tree / ".tmp-detections.npz-abc.npz").write_bytes(b"half")
+    (tree / ".tmp-sfm-xyz").mkdir()
+    (tree / "detections.npz").write_bytes(b"keep")
+    with RunFolder(tmp_path / "run").lock():
+        pass
+    assert sorted(p.name for p in tree.iterdir()) == ["detections.npz"]
+    assert remove_stale_temporaries(tmp_path / "missing") == 0
+
+
+@pytest.mark.parametrize("name", ["", ".", "..", "a/b"])
+def test_tree_names_that_escape_the_folder_are_refused(tmp_path, name):
+    with pytest.raises(RunFolderError):
+        RunFolder(tmp_path).tree(name)
+
+
+def test_run_path_that_is_a_file_is_refused(tmp_path):
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(RunFolderError, match="not a folder"):
+        RunFolder(tmp_path / "f")
