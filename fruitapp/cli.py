@@ -1,0 +1,291 @@
+"""The ``fruitapp`` command line. ``fruitapp SUBCOMMAND --help`` explains each subcommand."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from . import __version__
+from .config import PRESETS, PipelineConfig, preset
+from .errors import FruitappError, StageNotImplemented
+
+log = logging.getLogger("fruitapp")
+
+EXIT_ERROR = 2
+EXIT_NOT_IMPLEMENTED = 3
+EXIT_INTERRUPTED = 130
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DEFAULT_PORT = 8866
+
+
+def _track_age(text: str) -> int | None:
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number or 'auto', got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _add_threshold_options(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("count thresholds (applied from cache, cheap to change)")
+    g.add_argument("--track-age", type=_track_age, metavar="N|auto", default=argparse.SUPPRESS,
+                   help="count a lost track if it was seen in at least N frames; auto = one third of the "
+                        "frames a fruit stays in view (the paper's rule; default)")
+    g.add_argument("--size-min", type=float, metavar="X", default=argparse.SUPPRESS,
+                   help="reject fruit smaller than X times the mean relative size (default 0.5)")
+    g.add_argument("--size-max", type=float, metavar="X", default=argparse.SUPPRESS,
+                   help="reject fruit larger than X times the mean relative size (default 4)")
+    g.add_argument("--depth-factor", type=float, metavar="X", default=argparse.SUPPRESS,
+                   help="reject fruit deeper than X times the reference depth: the row behind (default 1.5)")
+    g.add_argument("--depth-rule", choices=["paper", "near_cluster"], default=argparse.SUPPRESS,
+                   help="reference depth: the mean of all fruit (paper, default) or the near row's (robust)")
+    g.add_argument("--duplicate-distance", type=float, metavar="X", default=argparse.SUPPRESS,
+                   help="two tracks closer in 3D than X times their radius are one fruit (default 1)")
+
+
+_THRESHOLD_KEYS = ("track_age", "size_min", "size_max", "depth_factor", "depth_rule", "duplicate_distance")
+
+
+def _config_from_args(args: argparse.Namespace, base: PipelineConfig) -> PipelineConfig:
+    correct = dataclasses.replace(base.correct, **{k: getattr(args, k) for k in _THRESHOLD_KEYS if hasattr(args, k)})
+    config = dataclasses.replace(base, correct=correct)
+    if getattr(args, "model", None):
+        config = dataclasses.replace(config, segment=dataclasses.replace(config.segment, model=str(Path(args.model).resolve())))
+    if getattr(args, "frame_step", None):
+        config = dataclasses.replace(config, input=dataclasses.replace(config.input, frame_step=args.frame_step))
+    return config
+
+
+def _base_config(args: argparse.Namespace) -> PipelineConfig:
+    if getattr(args, "config", None):
+        return PipelineConfig.from_json(Path(args.config))
+    return preset(getattr(args, "preset", None) or "default")
+
+
+def _progress(args: argparse.Namespace):
+    from .progress import TqdmProgress
+
+    return TqdmProgress(disable=args.quiet)
+
+
+def cmd_count(args: argparse.Namespace) -> int:
+    from .pipeline import count_dataset
+    from .report import load_summary, summary_text
+
+    config = _config_from_args(args, _base_config(args))
+    progress = _progress(args)
+    try:
+        results = count_dataset(args.dataset, args.out, config, force=args.force, trees=args.tree or None,
+                                report=progress)
+    finally:
+        progress.close()
+    if not args.quiet:
+        for r in results:
+            print(f"{r.tree}: {r.corrected} (uncorrected {r.uncorrected}"
+                  + (f", truth {r.ground_truth}" if r.ground_truth is not None else "") + ")")
+        print(summary_text(load_summary(Path(args.out) / "summary.json")))
+        print(f"wrote {Path(args.out) / 'counts.csv'} and summary.json")
+    return 0
+
+
+def cmd_recount(args: argparse.Namespace) -> int:
+    from .pipeline import recount
+    from .report import load_summary, summary_text
+
+    run = Path(args.run)
+    base = PipelineConfig.from_json(run / "config.json") if (run / "config.json").is_file() else PipelineConfig()
+    config = _config_from_args(args, base)
+    recount(run, config.correct)
+    if not args.quiet:
+        print(summary_text(load_summary(run / "summary.json")))
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    import json
+
+    from .evaluate import summarize
+    from .io import read_ground_truth
+    from .report import read_counts, summary_text, write_counts
+    from .runfolder import RunFolder
+
+    run = RunFolder(args.run)
+    results = read_counts(run.counts_path)
+    if args.ground_truth:
+        truth = read_ground_truth(args.ground_truth, known_trees=None)
+        results = [dataclasses.replace(r, ground_truth=truth.get(r.tree)) for r in results]
+    summary = summarize(results)
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(summary_text(summary))
+    if args.write:
+        if not args.ground_truth:
+            raise FruitappError("--write needs --ground-truth (there is nothing new to store)")
+        with run.lock():
+            write_counts(run.path, results)
+    return 0
+
+
+def cmd_not_built(stage: str, issue: int):
+    def run(args: argparse.Namespace) -> int:
+        raise StageNotImplemented(stage, issue)
+    return run
+
+
+def cmd_config(args: argparse.Namespace) -> int:
+    text = _base_config(args).to_json()
+    if args.out:
+        from .runfolder import atomic_write_text
+
+        atomic_write_text(Path(args.out), text)
+        print(f"wrote {args.out}")
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def find_notebook() -> Path:
+    for candidate in (Path.cwd() / "app.ipynb", REPO_ROOT / "app.ipynb"):
+        if candidate.is_file():
+            return candidate
+    raise FruitappError("app.ipynb not found in the current folder or the fruitapp checkout")
+
+
+def cmd_app(args: argparse.Namespace) -> int:
+    voila = shutil.which("voila", path=os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")]))
+    if voila is None:
+        raise FruitappError("voila is not installed: install the app extra (pip install 'fruitapp[app]') or run `make app`")
+    notebook = find_notebook()
+    env = dict(os.environ)
+    if args.data_root:
+        env["FRUITAPP_DATA_ROOTS"] = os.pathsep.join(str(Path(p).resolve()) for p in args.data_root)
+    command = [voila, str(notebook), f"--port={args.port}", f"--Voila.ip={args.host}", "--no-browser",
+               "--Voila.root_dir=" + str(notebook.parent), "--show_tracebacks=False"]
+    print(f"fruitapp dashboard: http://{args.host}:{args.port}/  (Ctrl-C to stop)", flush=True)
+    try:
+        return subprocess.call(command, env=env, cwd=notebook.parent)
+    except KeyboardInterrupt:
+        return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="fruitapp",
+        description="Count fruit per tree in orchard video: FCN segmentation, KLT + Kalman tracking, "
+                    "structure-from-motion correction (Liu et al., Robust Fruit Counting).",
+        epilog="Data layout: a dataset is a folder with one subfolder per tree, each holding frames/ "
+               "(images) or one video, an optional camera.json, and an optional ground_truth.csv "
+               "(tree,count) at the top. See README.md.")
+    parser.add_argument("--version", action="version", version=f"fruitapp {__version__}")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("-q", "--quiet", action="store_true", help="no progress bars, only errors")
+    common.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("count", parents=[common], help="count the fruit of every tree of a dataset",
+                       description="Run segmentation, tracking, SfM and correction on every tree of DATASET and "
+                                   "write RUN/counts.csv and RUN/summary.json. Finished stages are cached in RUN: "
+                                   "running again redoes only what changed.")
+    p.add_argument("dataset", type=Path, metavar="DATASET", help="dataset folder, sequence folder or video file")
+    p.add_argument("--out", required=True, type=Path, metavar="RUN", help="run folder (created if missing)")
+    p.add_argument("--config", type=Path, metavar="JSON", help="a config file (see `fruitapp config`)")
+    p.add_argument("--preset", choices=sorted(PRESETS), help="a named preset instead of --config (default: default)")
+    p.add_argument("--model", type=Path, metavar="PATH", help="segmentation model from `fruitapp train` "
+                                                              "(default: the shipped apple model)")
+    p.add_argument("--frame-step", type=int, metavar="N", help="use every N-th frame")
+    p.add_argument("--tree", action="append", metavar="NAME", help="count only this tree (repeatable)")
+    p.add_argument("--force", action="store_true", help="recompute every stage, ignoring the cache")
+    _add_threshold_options(p)
+    p.set_defaults(func=cmd_count)
+
+    p = sub.add_parser("recount", parents=[common], help="re-apply count thresholds to a finished run, from cache",
+                       description="Re-count a run with new thresholds without re-running segmentation, tracking "
+                                   "or SfM; rewrites RUN/counts.csv and RUN/summary.json.")
+    p.add_argument("run", type=Path, metavar="RUN", help="a run folder written by `fruitapp count`")
+    _add_threshold_options(p)
+    p.set_defaults(func=cmd_recount)
+
+    p = sub.add_parser("detect", parents=[common], help="detect fruit in images (COCO results JSON)",
+                       description="Segment fruit in every image of IMAGES and write DIR/detections.json as COCO "
+                                   "results (image, bbox [x,y,w,h], score, area).")
+    p.add_argument("images", type=Path, metavar="IMAGES", help="an image file or a folder of images")
+    p.add_argument("--out", required=True, type=Path, metavar="DIR")
+    p.add_argument("--model", type=Path, metavar="PATH", help="model from `fruitapp train` (default: shipped)")
+    p.set_defaults(func=cmd_not_built("fruit detection (`fruitapp detect`)", 4))
+
+    p = sub.add_parser("train", parents=[common], help="train or fine-tune the segmentation model",
+                       description="Train the FCN from labelled images. Labels pair with images by file stem: "
+                                   "YOLO txt, COCO JSON, SVG circles or mask PNGs.")
+    p.add_argument("--images", required=True, type=Path, metavar="DIR")
+    p.add_argument("--labels", required=True, type=Path, metavar="DIR")
+    p.add_argument("--out", required=True, type=Path, metavar="MODEL.pt")
+    p.add_argument("--model", type=Path, metavar="PATH", help="start from this model (fine-tuning)")
+    p.set_defaults(func=cmd_not_built("training (`fruitapp train`)", 4))
+
+    p = sub.add_parser("synth", parents=[common], help="render a synthetic orchard dataset with exact truth",
+                       description="Render orchard sequences (one per tree) with ground-truth counts, 3D fruit "
+                                   "positions and per-frame boxes.")
+    p.add_argument("--preset", choices=["day", "night"], default="day")
+    p.add_argument("--trees", type=int, default=6)
+    p.add_argument("--frames", type=int, default=80)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, type=Path, metavar="DIR")
+    p.set_defaults(func=cmd_not_built("the synthetic orchard renderer (`fruitapp synth`)", 3))
+
+    p = sub.add_parser("evaluate", parents=[common], help="score a run's counts against ground truth",
+                       description="Print L1, error mean and std (%) of RUN/counts.csv before and after correction, "
+                                   "against the run's ground truth or --ground-truth CSV.")
+    p.add_argument("run", type=Path, metavar="RUN")
+    p.add_argument("--ground-truth", type=Path, metavar="CSV", help="a tree,count CSV to score against instead")
+    p.add_argument("--write", action="store_true", help="with --ground-truth: store it in counts.csv and summary.json")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    p.set_defaults(func=cmd_evaluate)
+
+    p = sub.add_parser("config", parents=[common], help="print a config preset as JSON, to edit and pass to --config")
+    p.add_argument("--preset", choices=sorted(PRESETS), default="default")
+    p.add_argument("--out", type=Path, metavar="JSON", help="write to this file instead of printing")
+    p.set_defaults(func=cmd_config, config=None)
+
+    p = sub.add_parser("app", parents=[common], help="serve the dashboard (Voila) on this machine",
+                       description="Serve app.ipynb with Voila. Binds to 127.0.0.1 unless --host says otherwise.")
+    p.add_argument("--port", type=int, default=DEFAULT_PORT)
+    p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    p.add_argument("--data-root", action="append", type=Path, metavar="DIR",
+                   help="folder the dashboard may open datasets from (repeatable; default data_samples/)")
+    p.set_defaults(func=cmd_app)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(format="%(levelname)s %(name)s: %(message)s",
+                        level=logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO)
+    try:
+        return args.func(args)
+    except StageNotImplemented as exc:
+        print(f"fruitapp {args.command}: {exc}; nothing was produced.", file=sys.stderr)
+        return EXIT_NOT_IMPLEMENTED
+    except FruitappError as exc:
+        print(f"fruitapp {args.command}: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print(f"fruitapp {args.command}: interrupted; finished stages are cached, run the same command to resume.",
+              file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,106 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from fruitapp.cli import main
+
+SUBCOMMANDS = ["count", "recount", "detect", "train", "synth", "evaluate", "app"]
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "fruitapp.cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, timeout=120)
+
+
+def test_help_lists_every_subcommand():
+    out = run_cli("--help")
+    assert out.returncode == 0
+    for name in SUBCOMMANDS:
+        assert f"    {name} " in out.stdout
+
+
+@pytest.mark.parametrize("name", SUBCOMMANDS + ["config"])
+def test_every_subcommand_has_help(name, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main([name, "--help"])
+    assert exit_info.value.code == 0
+    text = capsys.readouterr().out
+    assert text.startswith(f"usage: fruitapp {name}") and len(text) > 200
+
+
+@pytest.mark.parametrize("argv, stage", [
+    (["detect", "imgs", "--out", "o"], "fruit detection"),
+    (["train", "--images", "i", "--labels", "l", "--out", "m.pt"], "training"),
+    (["synth", "--out", "o"], "the synthetic orchard renderer"),
+])
+def test_unbuilt_commands_say_so_and_produce_nothing(argv, stage, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(argv) == 3
+    err = capsys.readouterr().err
+    assert f"{stage}" in err and "is not implemented yet (tracked in issue #" in err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_count_stops_at_the_first_unbuilt_stage(dataset, tmp_path, capsys):
+    assert main(["count", str(dataset), "--out", str(tmp_path / "run"), "-q"]) == 3
+    assert "segmentation is not implemented yet" in capsys.readouterr().err
+    assert not (tmp_path / "run" / "counts.csv").exists()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["count", "{tmp}/missing", "--out", "{tmp}/run"], "dataset not found"),
+    (["count", "{dataset}", "--out", "{tmp}/run", "--size-min", "5", "--size-max", "4"],
+     "correct.size_max: must be greater than size_min"),
+    (["count", "{dataset}", "--out", "{tmp}/run", "--config", "{tmp}/nope.json"], "cannot read config"),
+    (["recount", "{tmp}/run"], "not a run folder"),
+    (["evaluate", "{tmp}/run"], "cannot read counts"),
+])
+def test_bad_inputs_exit_2_with_a_message_naming_them(argv, message, dataset, tmp_path, capsys):
+    argv = [a.format(tmp=tmp_path, dataset=dataset) for a in argv]
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"fruitapp {argv[0]}: error:") and message in err
+
+
+def test_bad_track_age_is_refused_by_the_parser(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["recount", "run", "--track-age", "soon"])
+    assert exit_info.value.code == 2
+    assert "expected a whole number or 'auto'" in capsys.readouterr().err
+
+
+def test_config_prints_a_preset_that_loads_back(tmp_path, capsys):
+    assert main(["config", "--preset", "fast", "--out", str(tmp_path / "c.json")]) == 0
+    from fruitapp.config import PipelineConfig, preset
+
+    assert PipelineConfig.from_json(tmp_path / "c.json") == preset("fast")
+    assert main(["config"]) == 0
+    assert json.loads(capsys.readouterr().out.split("\n", 1)[1])["correct"]["size_max"] == 4.0
+
+
+def test_evaluate_scores_counts_against_given_truth(tmp_path, capsys):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "counts.csv").write_text("tree,uncorrected,corrected,ground_truth\na,12,10,\nb,8,9,\n")
+    (tmp_path / "gt.csv").write_text("tree,count\na,10\nb,10\n")
+    assert main(["evaluate", str(run), "--ground-truth", str(tmp_path / "gt.csv"), "--json", "--write"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["uncorrected"]["l1"] == 4 and summary["corrected"]["l1"] == 1
+    assert json.loads((run / "summary.json").read_text()) == summary
+    assert "a,12,10,10" in (run / "counts.csv").read_text()
+
+
+def test_count_and_recount_through_the_cli_with_a_working_pipeline(dataset, tmp_path, monkeypatch, capsys):
+    import toy_pipeline
+
+    import fruitapp.pipeline as pipeline
+
+    monkeypatch.setattr(pipeline, "Pipeline", lambda: toy_pipeline.PIPELINE)
+    run = tmp_path / "run"
+    assert main(["count", str(dataset), "--out", str(run)]) == 0
+    out = capsys.readouterr().out
+    assert "tree1: 1 (uncorrected 1, truth 3)" in out and "L1 3" in out
+    assert main(["recount", str(run), "--track-age", "4", "-q"]) == 0
+    assert (run / "counts.csv").read_text().splitlines()[1:] == ["tree1,1,1,3,0,0,0,0,,", "tree2,0,0,2,0,0,0,0,,"]
