@@ -1,0 +1,97 @@
+"""Setup benchmark: the README's two commands on a fresh clone, timed.
+
+Clones this repository into a temporary folder, then times `make test` (first: creates .venv and
+installs), `make test` again (must be fast: nothing to install), and `make app` until the dashboard
+answers HTTP 200 on 127.0.0.1. Prints a Markdown table for docs/BENCHMARKS.md.
+
+    python bench/bench_setup.py [--keep]
+
+The pip cache of the machine is used as it is (a machine that never installed these packages
+downloads them once more).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def timed(command: list[str], cwd: Path, log: Path) -> float:
+    started = time.perf_counter()
+    with open(log, "w") as out:
+        code = subprocess.call(command, cwd=cwd, stdout=out, stderr=subprocess.STDOUT)
+    seconds = time.perf_counter() - started
+    if code != 0:
+        sys.exit(f"{' '.join(command)} failed with code {code}; see {log}")
+    return seconds
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def time_app(clone: Path, log: Path, timeout: float = 300) -> float:
+    port = free_port()
+    started = time.perf_counter()
+    with open(log, "w") as out:
+        proc = subprocess.Popen(["make", "app", f"PORT={port}"], cwd=clone, stdout=out, stderr=subprocess.STDOUT,
+                                start_new_session=True)
+        try:
+            while time.perf_counter() - started < timeout:
+                if proc.poll() is not None:
+                    sys.exit(f"make app exited with code {proc.returncode}; see {log}")
+                try:
+                    with urllib.request.urlopen(f"http://127.0.0.1:{port}/", timeout=60) as response:
+                        if response.status == 200:
+                            return time.perf_counter() - started
+                except OSError:
+                    time.sleep(0.3)
+            sys.exit(f"make app did not serve within {timeout}s; see {log}")
+        finally:
+            os.killpg(proc.pid, signal.SIGTERM)
+            proc.wait(timeout=30)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--keep", action="store_true", help="keep the temporary clone")
+    args = parser.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="fruitapp-setup-"))
+    clone = work / "fruitapp"
+    subprocess.check_call(["git", "clone", "-q", str(REPO), str(clone)])
+    commit = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=clone, text=True).strip()
+    rows = [
+        ("make test (fresh clone: venv + install + all tests)", timed(["make", "test"], clone, work / "test1.log")),
+        ("make test (second time)", timed(["make", "test"], clone, work / "test2.log")),
+        ("make app (until the page answers 200)", time_app(clone, work / "app.log")),
+    ]
+    tail = (work / "test2.log").read_text().strip().splitlines()[-1]
+    print(f"Setup benchmark, {datetime.date.today()}, commit {commit}, {platform.node() or 'this machine'}: "
+          f"{os.cpu_count()} CPUs, Python {platform.python_version()}")
+    print(f"Command: python bench/bench_setup.py; last line of the test run: `{tail}`\n")
+    print("| step | seconds |\n| --- | ---: |")
+    for name, seconds in rows:
+        print(f"| {name} | {seconds:.0f} |")
+    if args.keep:
+        print(f"\nclone kept in {clone}")
+    else:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
