@@ -85,9 +85,20 @@ def _not_built_folder(path: Path, value: Any) -> None:  # pragma: no cover - unr
     raise StageNotImplemented("saving the SfM model", 6)
 
 
+def model_signature(config: PipelineConfig) -> Any:
+    """Identifies the segmentation model file, so retraining into the same path invalidates detections."""
+    if config.segment.model is None:
+        return None
+    path = Path(config.segment.model)
+    if not path.is_file():
+        return str(path)
+    st = path.stat()
+    return [str(path.resolve()), st.st_size, st.st_mtime_ns]
+
+
 DEFAULT_STAGES: tuple[Stage, ...] = (
     Stage("detections", ("input", "segment"), (), True, 1, not_built("segmentation", 4),
-          *npz_codec(SequenceDetections)),
+          *npz_codec(SequenceDetections), extra_key=model_signature),
     Stage("tracks", ("track",), ("detections",), False, 1, not_built("tracking", 5), *npz_codec(SequenceTracks)),
     Stage("sfm", ("input", "sfm"), ("detections",), True, 1, not_built("structure from motion", 6),
           _not_built_folder, lambda path: path, suffix=""),

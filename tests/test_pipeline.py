@@ -184,3 +184,15 @@ def test_killed_run_resumes_without_redoing_work_or_leaving_partial_files(datase
     assert toy_pipeline.calls == expected
     uninterrupted = count(dataset, tmp_path / "clean")
     assert [(r.tree, r.uncorrected) for r in results] == [(r.tree, r.uncorrected) for r in uninterrupted]
+
+
+def test_retrained_model_in_the_same_path_changes_the_detection_fingerprint(tmp_path):
+    from fruitapp.pipeline import model_signature
+
+    model = tmp_path / "model.pt"
+    model.write_bytes(b"v1")
+    config = dataclasses.replace(PipelineConfig(), segment=SegmentConfig(model=str(model)))
+    before = model_signature(config)
+    model.write_bytes(b"version 2")
+    assert model_signature(config) != before
+    assert model_signature(PipelineConfig()) is None
