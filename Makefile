@@ -9,7 +9,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.fruitapp-installed
 PORT ?= 8866
 # This machine's pip configuration points at local wheel folders that may not exist; hide those warnings.
-QUIET_PIP := grep -v "is ignored: it is neither a file nor a directory" || true
+QUIET_PIP := { grep -v "is ignored: it is neither a file nor a directory" || true; }
 PIP := $(PY) -m pip --disable-pip-version-check --quiet
 
 .PHONY: install app test test-fast bench chromium clean help
