@@ -1,0 +1,1 @@
+"""Fruit segmentation: the FCN, label import, training, and probability map -> blobs."""

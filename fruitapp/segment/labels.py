@@ -1,0 +1,295 @@
+"""Fruit labels in the formats users have, turned into one form: shapes on an image, or a mask.
+
+Formats, paired with images by file stem (``labels/NAME.*`` for ``images/NAME.jpg|png``):
+
+* YOLO txt: ``class x_center y_center width height`` per line, normalised to 0..1;
+* COCO JSON: one file for a folder, ``images`` (``file_name``, ``width``, ``height``) and
+  ``annotations`` (``bbox [x, y, w, h]``, optional ``segmentation`` polygons);
+* label.ag-style SVG (the paper's own format): ``<circle cx= cy= r=>`` in image pixels;
+* mask PNG: ``labels/NAME.png``, non-zero pixels are fruit.
+
+A box becomes the ellipse inscribed in it (the fruit is round; the box corners are leaves). Every
+parse error is an :class:`~fruitapp.errors.InputError` naming the file and, where there is one, the line.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import xml.parsers.expat
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..errors import InputError
+from ..io import IMAGE_SUFFIXES, natural_key
+
+LABEL_SUFFIXES = (".txt", ".svg", ".png")
+
+
+@dataclass(frozen=True)
+class FruitLabels:
+    """The labelled fruit of one image, ``(width, height)`` pixels.
+
+    Attributes:
+        boxes: ``(n, 4)`` float64 ``[x1, y1, x2, y2]`` of every fruit (for circles and polygons, their
+            bounding box); used for blob-level precision / recall.
+        ellipses: ``(n, 4)`` float64 ``[cx, cy, rx, ry]`` drawn into the mask for box and circle labels.
+        polygons: outlines ``(k, 2)`` float64 drawn into the mask as they are.
+        mask: a ``(height, width)`` uint8 0/1 mask given directly (mask PNG), or None.
+    """
+
+    width: int
+    height: int
+    boxes: np.ndarray
+    ellipses: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    polygons: tuple[np.ndarray, ...] = ()
+    mask: np.ndarray | None = None
+
+    def to_mask(self) -> np.ndarray:
+        """``(height, width)`` uint8 training target: 1 = fruit."""
+        if self.mask is not None:
+            return self.mask.copy()
+        target = np.zeros((self.height, self.width), np.uint8)
+        # Our coordinates put pixel corners on integers; cv2 rasterises around pixel centres and fills
+        # the outline itself, so shift by half a pixel and draw half a pixel smaller to keep the area.
+        # shift=4 keeps sub-pixel precision.
+        for cx, cy, rx, ry in self.ellipses:
+            cv2.ellipse(target, (int(round((cx - 0.5) * 16)), int(round((cy - 0.5) * 16))),
+                        (int(round(max(rx - 0.5, 0.5) * 16)), int(round(max(ry - 0.5, 0.5) * 16))), 0, 0, 360, 1, -1,
+                        lineType=cv2.LINE_8, shift=4)
+        for polygon in self.polygons:
+            cv2.fillPoly(target, [np.round((polygon - 0.5) * 16).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=4)
+        return target
+
+    def __len__(self) -> int:
+        return len(self.boxes)
+
+
+def _ellipses_from_boxes(boxes: np.ndarray) -> np.ndarray:
+    return np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2,
+                     (boxes[:, 2] - boxes[:, 0]) / 2, (boxes[:, 3] - boxes[:, 1]) / 2], axis=1).reshape(-1, 4)
+
+
+def _number(text: str, path: Path, line: int, what: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"{what} must be a number, got {text!r}", path, line) from None
+    if not math.isfinite(value):
+        raise InputError(f"{what} must be finite, got {text!r}", path, line)
+    return value
+
+
+def read_yolo(path: str | Path, width: int, height: int, classes: set[int] | None = None) -> FruitLabels:
+    """A YOLO txt file for an image of ``width`` x ``height``; ``classes`` None keeps every class."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read label file ({exc})", path) from exc
+    boxes = []
+    for line_no, line in enumerate(text.splitlines(), start=1):
+        fields = line.split()
+        if not fields:
+            continue
+        if len(fields) != 5:
+            raise InputError(f"expected 'class x_center y_center width height', got {len(fields)} fields", path, line_no)
+        cls = _number(fields[0], path, line_no, "class")
+        if cls != int(cls) or cls < 0:
+            raise InputError(f"class must be a whole number >= 0, got {fields[0]!r}", path, line_no)
+        xc, yc, w, h = (_number(f, path, line_no, name) for f, name in zip(fields[1:], ("x_center", "y_center", "width", "height")))
+        for name, value in (("x_center", xc), ("y_center", yc), ("width", w), ("height", h)):
+            if not 0.0 <= value <= 1.0:
+                raise InputError(f"{name} must be normalised to 0..1, got {value}", path, line_no)
+        if w <= 0 or h <= 0:
+            raise InputError("width and height must be > 0", path, line_no)
+        if classes is not None and int(cls) not in classes:
+            continue
+        boxes.append([(xc - w / 2) * width, (yc - h / 2) * height, (xc + w / 2) * width, (yc + h / 2) * height])
+    array = np.clip(np.array(boxes, dtype=np.float64).reshape(-1, 4), 0, [width, height, width, height])
+    return FruitLabels(width=width, height=height, boxes=array, ellipses=_ellipses_from_boxes(array))
+
+
+def read_svg_circles(path: str | Path, width: int | None = None, height: int | None = None) -> FruitLabels:
+    """label.ag-style SVG: ``<circle cx cy r>`` per fruit; the image size from the ``<svg>`` when not given."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read label file ({exc.strerror})", path) from exc
+    circles: list[tuple[float, float, float]] = []
+    size: dict[str, float] = {}
+    parser = xml.parsers.expat.ParserCreate()
+
+    def start(tag: str, attrs: dict[str, str]) -> None:
+        line = parser.CurrentLineNumber
+        name = tag.rsplit(":", 1)[-1].rsplit("}", 1)[-1]
+        if name == "svg":
+            for key in ("width", "height"):
+                if key in attrs:
+                    size[key] = _number(attrs[key].removesuffix("px"), path, line, f"svg {key}")
+        elif name == "circle":
+            try:
+                values = [attrs[k] for k in ("cx", "cy", "r")]
+            except KeyError as exc:
+                raise InputError(f"circle without {exc.args[0]!r}", path, line) from None
+            cx, cy, r = (_number(v.removesuffix("px"), path, line, k) for v, k in zip(values, ("cx", "cy", "r")))
+            if r <= 0:
+                raise InputError(f"circle radius must be > 0, got {r}", path, line)
+            circles.append((cx, cy, r))
+
+    parser.StartElementHandler = start
+    try:
+        parser.Parse(data, True)
+    except xml.parsers.expat.ExpatError as exc:
+        raise InputError(f"not valid SVG/XML ({xml.parsers.expat.ErrorString(exc.code)})", path, exc.lineno) from None
+    width = width or (int(size["width"]) if "width" in size else None)
+    height = height or (int(size["height"]) if "height" in size else None)
+    if not width or not height:
+        raise InputError("image size unknown: the <svg> has no width/height and no image was paired", path)
+    c = np.array(circles, dtype=np.float64).reshape(-1, 3)
+    boxes = np.stack([c[:, 0] - c[:, 2], c[:, 1] - c[:, 2], c[:, 0] + c[:, 2], c[:, 1] + c[:, 2]], axis=1)
+    boxes = np.clip(boxes.reshape(-1, 4), 0, [width, height, width, height])
+    ellipses = np.stack([c[:, 0], c[:, 1], c[:, 2], c[:, 2]], axis=1).reshape(-1, 4)
+    return FruitLabels(width=width, height=height, boxes=boxes, ellipses=ellipses)
+
+
+def read_mask(path: str | Path, width: int | None = None, height: int | None = None) -> FruitLabels:
+    """A mask PNG (non-zero = fruit); boxes are those of its connected components."""
+    path = Path(path)
+    data = np.fromfile(str(path), dtype=np.uint8) if path.is_file() else np.zeros(0, np.uint8)
+    image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
+    if image is None:
+        raise InputError("not a readable mask image", path)
+    if (width and image.shape[1] != width) or (height and image.shape[0] != height):
+        raise InputError(f"mask is {image.shape[1]}x{image.shape[0]} but its image is {width}x{height}", path)
+    mask = (image > 0).astype(np.uint8)
+    n, _, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    boxes = np.array([[x, y, x + w, y + h] for x, y, w, h, _ in stats[1:]], dtype=np.float64).reshape(-1, 4)
+    return FruitLabels(width=mask.shape[1], height=mask.shape[0], boxes=boxes, mask=mask)
+
+
+def read_coco(path: str | Path) -> dict[str, FruitLabels]:
+    """A COCO JSON file: labels keyed by image file stem. Polygons are used where given, else boxes."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(f"cannot read COCO file ({exc.strerror})", path) from exc
+    except json.JSONDecodeError as exc:
+        raise InputError(f"not valid JSON ({exc.msg})", path, exc.lineno) from None
+    if not isinstance(data, dict) or not isinstance(data.get("images"), list) or not isinstance(data.get("annotations"), list):
+        raise InputError("a COCO file needs 'images' and 'annotations' lists", path)
+    images: dict[object, dict] = {}
+    for i, image in enumerate(data["images"]):
+        try:
+            images[image["id"]] = {"stem": Path(image["file_name"]).stem, "width": int(image["width"]),
+                                   "height": int(image["height"]), "boxes": [], "polygons": [], "ellipses": []}
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"images[{i}]: needs id, file_name, width and height ({exc})", path) from None
+    for i, ann in enumerate(data["annotations"]):
+        where = f"annotations[{i}]"
+        if not isinstance(ann, dict) or ann.get("image_id") not in images:
+            raise InputError(f"{where}: image_id {ann.get('image_id') if isinstance(ann, dict) else ann!r} "
+                             "is not in 'images'", path)
+        entry = images[ann["image_id"]]
+        polygons = []
+        segmentation = ann.get("segmentation")
+        if isinstance(segmentation, list):
+            for poly in segmentation:
+                if not isinstance(poly, list) or len(poly) < 6 or len(poly) % 2:
+                    raise InputError(f"{where}: a polygon must be a flat list of at least 3 x,y pairs", path)
+                try:
+                    polygons.append(np.array(poly, dtype=np.float64).reshape(-1, 2))
+                except (TypeError, ValueError):
+                    raise InputError(f"{where}: polygon coordinates must be numbers", path) from None
+        bbox = ann.get("bbox")
+        if bbox is not None:
+            try:
+                x, y, w, h = (float(v) for v in bbox)
+            except (TypeError, ValueError):
+                raise InputError(f"{where}: bbox must be [x, y, width, height] numbers, got {bbox!r}", path) from None
+            if w <= 0 or h <= 0 or not all(map(math.isfinite, (x, y, w, h))):
+                raise InputError(f"{where}: bbox width and height must be > 0, got {bbox!r}", path)
+            box = [x, y, x + w, y + h]
+        elif polygons:
+            points = np.concatenate(polygons)
+            box = [*points.min(axis=0), *points.max(axis=0)]
+        else:
+            raise InputError(f"{where}: needs a bbox or a polygon segmentation", path)
+        entry["boxes"].append(box)
+        if polygons:
+            entry["polygons"].extend(polygons)
+        else:
+            entry["ellipses"].append(box)
+    out = {}
+    for entry in images.values():
+        boxes = np.array(entry["boxes"], dtype=np.float64).reshape(-1, 4)
+        ellipses = _ellipses_from_boxes(np.array(entry["ellipses"], dtype=np.float64).reshape(-1, 4))
+        out[entry["stem"]] = FruitLabels(width=entry["width"], height=entry["height"], boxes=boxes,
+                                         ellipses=ellipses, polygons=tuple(entry["polygons"]))
+    return out
+
+
+@dataclass(frozen=True)
+class LabelledImage:
+    image_path: Path
+    labels: FruitLabels
+
+
+def _image_size(path: Path) -> tuple[int, int]:
+    data = np.fromfile(str(path), dtype=np.uint8)
+    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
+    if image is None:
+        raise InputError("not a readable image", path)
+    return image.shape[1], image.shape[0]
+
+
+def load_labelled_images(images: str | Path, labels: str | Path, classes: set[int] | None = None) -> list[LabelledImage]:
+    """Pair ``images/NAME.jpg|png`` with ``labels/NAME.txt|.svg|.png`` (or one COCO ``.json``).
+
+    An image without a label file has no labelled fruit (as in the shared tile sets); a label file
+    without an image is an error, since it usually means a misnamed image.
+    """
+    images, labels = Path(images), Path(labels)
+    if not images.is_dir():
+        raise InputError("images folder not found", images)
+    if not labels.exists():
+        raise InputError("labels folder or COCO file not found", labels)
+    image_files = sorted((p for p in images.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES),
+                         key=lambda p: natural_key(p.name))
+    if not image_files:
+        raise InputError("no images in the folder", images)
+    coco_files = [labels] if labels.is_file() else sorted(labels.glob("*.json"))
+    coco: dict[str, FruitLabels] = {}
+    for f in coco_files:
+        coco.update(read_coco(f))
+    stems = {p.stem for p in image_files}
+    if labels.is_dir():
+        for f in labels.iterdir():
+            if f.suffix.lower() in LABEL_SUFFIXES and f.stem not in stems:
+                raise InputError(f"label file has no image named {f.stem}.* in {images}", f)
+    out = []
+    for image_path in image_files:
+        width, height = _image_size(image_path)
+        found = None
+        if image_path.stem in coco:
+            found = coco[image_path.stem]
+        elif labels.is_dir():
+            for suffix, reader in ((".txt", lambda p: read_yolo(p, width, height, classes)),
+                                   (".svg", lambda p: read_svg_circles(p, width, height)),
+                                   (".png", lambda p: read_mask(p, width, height))):
+                candidate = labels / f"{image_path.stem}{suffix}"
+                if candidate.is_file():
+                    found = reader(candidate)
+                    break
+        if found is None:
+            found = FruitLabels(width=width, height=height, boxes=np.zeros((0, 4)))
+        elif (found.width, found.height) != (width, height):
+            raise InputError(f"labels are for a {found.width}x{found.height} image, the image is {width}x{height}",
+                             image_path)
+        out.append(LabelledImage(image_path=image_path, labels=found))
+    return out
