@@ -1,0 +1,95 @@
+"""From a fruit probability map to fruit blobs: threshold, contours, and optional splitting of
+touching fruit (distance transform + watershed). The paper: "the region inside every contour
+represents our initial guess for the fruit".
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from ..types import Detections
+
+
+def _split_touching(mask: np.ndarray, min_radius: float) -> np.ndarray:
+    """Label image where touching round blobs get one label per distance-transform peak.
+
+    Seeds are the local maxima of the distance transform at least ``min_radius`` deep. Inside a blob
+    with several seeds, each pixel goes to its nearest seed (a watershed of the distance to the
+    seeds), so two touching discs are cut along the bisector through the neck between them.
+    """
+    dist = cv2.distanceTransform(mask, cv2.DIST_L2, 5)
+    size = max(3, int(2 * min_radius) | 1)
+    local_max = dist >= cv2.dilate(dist, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
+    seeds = (local_max & (dist >= min_radius)).astype(np.uint8)
+    _, seed_labels = cv2.connectedComponents(seeds, connectivity=8)
+    count, labels = cv2.connectedComponents(mask, connectivity=8)
+    labels = labels.astype(np.int32)
+    for index, window in enumerate(ndimage.find_objects(labels), start=1):
+        if window is None:
+            continue
+        inside = labels[window] == index
+        own_seeds = np.where(inside, seed_labels[window], 0)
+        if len(np.unique(own_seeds[own_seeds > 0])) < 2:
+            continue
+        # nearest seed pixel of this blob for every pixel of the window
+        _, nearest = ndimage.distance_transform_edt(own_seeds == 0, return_indices=True)
+        parts = own_seeds[nearest[0], nearest[1]]
+        first = True
+        for seed in np.unique(parts[inside]):
+            region = inside & (parts == seed)
+            if first:
+                first = False  # the first part keeps the blob's label
+                continue
+            labels[window][region] = count
+            count += 1
+    return labels
+
+
+def blobs_from_probability(probability: np.ndarray, threshold: float = 0.5, min_area_px: int = 20,
+                           split_touching: bool = False, min_radius_px: float = 3.0) -> Detections:
+    """Fruit blobs of one frame.
+
+    Args:
+        probability: ``(H, W)`` float fruit probability in [0, 1].
+        threshold: pixels above it are fruit.
+        min_area_px: smaller blobs are dropped.
+        split_touching: split blobs with several distance-transform peaks (watershed).
+        min_radius_px: with ``split_touching``, peaks closer than about twice this merge.
+
+    Returns:
+        Detections with centroid centres, bounding boxes, pixel areas, mean probability as score,
+        and outer contours.
+    """
+    probability = np.asarray(probability, dtype=np.float32)
+    if probability.ndim != 2:
+        raise ValueError(f"probability must be (H, W), got {probability.shape}")
+    mask = (probability > threshold).astype(np.uint8)
+    if split_touching:
+        labels = _split_touching(mask, min_radius_px)
+    else:
+        _, labels = cv2.connectedComponents(mask, connectivity=8)
+    flat = labels.ravel()
+    counts = np.bincount(flat)
+    sums = np.bincount(flat, weights=probability.ravel(), minlength=len(counts))
+    boxes, centers, areas, scores, contours = [], [], [], [], []
+    # Work inside each blob's bounding slice: whole-frame masks per blob would cost O(blobs x pixels).
+    for index, window in enumerate(ndimage.find_objects(labels), start=1):
+        if window is None or counts[index] < max(1, min_area_px):
+            continue
+        rows, cols = window
+        blob = (labels[window] == index).astype(np.uint8)
+        found, _ = cv2.findContours(blob, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE, offset=(cols.start, rows.start))
+        moments = cv2.moments(blob, binaryImage=True)
+        area = float(counts[index])
+        boxes.append([cols.start, rows.start, cols.stop, rows.stop])
+        # +0.5: pixel (i, j) covers [i, i+1) x [j, j+1), its centre is at (i + 0.5, j + 0.5).
+        centers.append([cols.start + moments["m10"] / moments["m00"] + 0.5,
+                        rows.start + moments["m01"] / moments["m00"] + 0.5])
+        areas.append(area)
+        scores.append(float(np.clip(sums[index] / area, 0, 1)))
+        contours.append(max(found, key=len).reshape(-1, 2))
+    if not boxes:
+        return Detections.empty()
+    return Detections(boxes=boxes, centers=centers, areas=areas, scores=scores, contours=tuple(contours))
