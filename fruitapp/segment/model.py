@@ -1,0 +1,98 @@
+"""The paper's segmentation network: FCN-8s (Long et al.) with 2 classes, scaled by a width multiplier.
+
+Layout as in FCN-8s: a VGG-16 encoder (blocks of 2, 2, 3, 3, 3 3x3 convolutions, each block ending
+in a 2x2 max-pool), fc6/fc7 as convolutions, class scores at 1/32, upsampled x2 and added to scores
+from pool4, x2 again and added to scores from pool3, then x8 to the input size.
+
+Two deliberate differences, because no pretrained VGG weights can be had and the network trains from
+scratch on a few hundred tiles: batch normalisation after every convolution, and bilinear
+upsampling in place of learned deconvolutions (FCN initialises those to bilinear anyway). fc6 is a
+3x3 convolution instead of 7x7: the fruit are small and 7x7 at 1/32 would see far past a fruit.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+VGG16_BLOCKS = ((64, 2), (128, 2), (256, 3), (512, 3), (512, 3))
+FC_CHANNELS = 4096
+
+
+def _channels(base: int, width: float) -> int:
+    return max(8, int(round(base * width / 8)) * 8)
+
+
+def _block(c_in: int, c_out: int, convs: int) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for i in range(convs):
+        layers += [nn.Conv2d(c_in if i == 0 else c_out, c_out, 3, padding=1, bias=False),
+                   nn.BatchNorm2d(c_out), nn.ReLU(inplace=True)]
+    layers.append(nn.MaxPool2d(2, 2, ceil_mode=True))
+    return nn.Sequential(*layers)
+
+
+class FCN8s(nn.Module):
+    """FCN-8s with channels scaled by ``width`` (1.0 = VGG-16's 64..512, fc 4096).
+
+    ``forward`` takes ``(B, 3, H, W)`` float images normalised by :meth:`normalize` and returns
+    ``(B, 2, H, W)`` class logits (0 = not fruit, 1 = fruit) for any ``H``, ``W``.
+    """
+
+    def __init__(self, width: float = 0.25, num_classes: int = 2):
+        super().__init__()
+        if not 0 < width <= 1:
+            raise ValueError(f"width must be in (0, 1], got {width}")
+        self.width = width
+        self.num_classes = num_classes
+        chans = [_channels(c, width) for c, _ in VGG16_BLOCKS]
+        blocks, c_in = [], 3
+        for (_, convs), c_out in zip(VGG16_BLOCKS, chans):
+            blocks.append(_block(c_in, c_out, convs))
+            c_in = c_out
+        self.block1, self.block2, self.block3, self.block4, self.block5 = blocks
+        fc = _channels(FC_CHANNELS, width)
+        self.fc = nn.Sequential(
+            nn.Conv2d(chans[4], fc, 3, padding=1, bias=False), nn.BatchNorm2d(fc), nn.ReLU(inplace=True),
+            nn.Dropout2d(0.2),
+            nn.Conv2d(fc, fc, 1, bias=False), nn.BatchNorm2d(fc), nn.ReLU(inplace=True),
+            nn.Dropout2d(0.2),
+        )
+        self.score_fr = nn.Conv2d(fc, num_classes, 1)
+        self.score_pool4 = nn.Conv2d(chans[3], num_classes, 1)
+        self.score_pool3 = nn.Conv2d(chans[2], num_classes, 1)
+        # FCN-8s zero-initialises the skip scores, so training starts from the coarse prediction.
+        for layer in (self.score_pool4, self.score_pool3):
+            nn.init.zeros_(layer.weight)
+            nn.init.zeros_(layer.bias)
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d) and m not in (self.score_fr, self.score_pool4, self.score_pool3):
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+        # Small initial scores: the first steps start near p = 0.5 instead of saturated logits.
+        nn.init.normal_(self.score_fr.weight, std=0.01)
+        nn.init.zeros_(self.score_fr.bias)
+
+    @staticmethod
+    def normalize(images_uint8_rgb: torch.Tensor) -> torch.Tensor:
+        """``(B, 3, H, W)`` uint8 RGB -> float in about [-1, 1]."""
+        return images_uint8_rgb.float().div_(127.5).sub_(1.0)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        size = x.shape[-2:]
+        pool3 = self.block3(self.block2(self.block1(x)))          # 1/8
+        pool4 = self.block4(pool3)                                 # 1/16
+        score = self.score_fr(self.fc(self.block5(pool4)))         # 1/32
+        score = F.interpolate(score, size=pool4.shape[-2:], mode="bilinear", align_corners=False)
+        score = score + self.score_pool4(pool4)                    # fuse at 1/16
+        score = F.interpolate(score, size=pool3.shape[-2:], mode="bilinear", align_corners=False)
+        score = score + self.score_pool3(pool3)                    # fuse at 1/8
+        return F.interpolate(score, size=size, mode="bilinear", align_corners=False)
+
+    def fruit_probability(self, logits: torch.Tensor) -> torch.Tensor:
+        """``(B, H, W)`` probability of the fruit class."""
+        return logits.softmax(dim=1)[:, 1]
+
+
+def parameter_count(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())

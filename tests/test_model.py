@@ -1,0 +1,51 @@
+import pytest
+import torch
+
+from fruitapp.segment.model import FCN8s, parameter_count
+
+
+@pytest.mark.parametrize("size", [(64, 64), (75, 101), (33, 47)])
+def test_logits_match_any_input_size(size):
+    torch.manual_seed(0)
+    model = FCN8s(width=0.125).eval()
+    image = torch.randint(0, 256, (1, 3, *size), dtype=torch.uint8)
+    with torch.inference_mode():
+        logits = model(FCN8s.normalize(image))
+        prob = model.fruit_probability(logits)
+    assert logits.shape == (1, 2, *size)
+    assert prob.shape == (1, *size) and float(prob.min()) >= 0 and float(prob.max()) <= 1
+
+
+def test_width_scales_the_parameter_count():
+    small, larger = parameter_count(FCN8s(width=0.125)), parameter_count(FCN8s(width=0.25))
+    assert 3.5 < larger / small < 4.5  # conv parameters grow with the square of the width
+    with pytest.raises(ValueError, match="width must be in"):
+        FCN8s(width=0)
+
+
+def test_skip_connections_from_pool3_and_pool4_carry_gradient():
+    torch.manual_seed(0)
+    model = FCN8s(width=0.125)
+    x = FCN8s.normalize(torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8))
+    loss = model(x)[:, 1].mean()
+    loss.backward()
+    assert model.score_pool3.weight.grad.abs().sum() > 0
+    assert model.score_pool4.weight.grad.abs().sum() > 0
+
+
+def test_one_training_step_lowers_the_loss_on_a_fixed_batch():
+    torch.manual_seed(0)
+    model = FCN8s(width=0.125)
+    x = FCN8s.normalize(torch.randint(0, 256, (2, 3, 32, 32), dtype=torch.uint8))
+    target = torch.zeros(2, 32, 32, dtype=torch.long)
+    target[:, 8:20, 8:20] = 1
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    losses = []
+    for _ in range(10):
+        optimizer.zero_grad()
+        loss = torch.nn.functional.cross_entropy(model(x), target)
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert losses[0] == pytest.approx(0.69, abs=0.1)  # starts near p = 0.5
+    assert losses[-1] < 0.8 * losses[0]
