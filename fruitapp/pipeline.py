@@ -10,12 +10,13 @@ every count and every re-count.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import logging
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence as Seq
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -107,9 +108,7 @@ DEFAULT_STAGES: tuple[Stage, ...] = (
 
 
 def count_tree(tree: str, outputs: Mapping[str, Any], correct: CorrectConfig, ground_truth: int | None) -> TreeResult:
-    """Count by track age, then correct with the landmarks (not built yet: issue #6)."""
-    tracks: SequenceTracks = outputs["tracks"]
-    tracks.counted(correct.track_age)
+    """Count by track age (``SequenceTracks.counted``), then correct with the landmarks (issue #6)."""
     raise StageNotImplemented("count correction", 6)
 
 
@@ -231,8 +230,6 @@ def recount(run_path: str | Path, correct: CorrectConfig | None = None, *, pipel
 
     ``correct`` replaces the run's ``correct`` section (and is saved in its config.json).
     """
-    import dataclasses
-
     run = RunFolder(run_path)
     if not run.exists():
         raise RunFolderError(f"{run.path}: not a run folder (no config.json); run `fruitapp count` first")
