@@ -138,6 +138,64 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_detect(args: argparse.Namespace) -> int:
+    from .segment.detect import detect_images
+
+    segment = PipelineConfig().segment
+    changes = {"model": str(args.model) if args.model else None}
+    for key, value in (("threshold", args.threshold), ("min_area_px", args.min_area), ("max_side", args.max_side)):
+        if value is not None:
+            changes[key] = value
+    if args.split_touching:
+        changes["split_touching"] = True
+    config = dataclasses.replace(segment, **changes)
+    progress = _progress(args)
+    try:
+        results = detect_images(args.images, args.out, config, overlays=args.overlays, report=progress)
+    finally:
+        progress.close()
+    if not args.quiet:
+        print(f"{len(results)} fruit in {len({r['image'] for r in results})} images; wrote {args.out / 'detections.json'}")
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from .segment.infer import SHIPPED_MODEL
+    from .segment.labels import load_labelled_images
+    from .segment.train import TrainConfig, train_to_file
+
+    base = None
+    if args.model is not None:
+        base = SHIPPED_MODEL if str(args.model) == "shipped" else args.model
+    config = TrainConfig.fine_tune() if base is not None else TrainConfig()
+    changes = {k: v for k, v in (("epochs", args.epochs), ("steps_per_epoch", args.steps_per_epoch),
+                                 ("width", args.width), ("validation_fraction", args.validation_fraction),
+                                 ("seed", args.seed)) if v is not None}
+    try:
+        config = dataclasses.replace(config, **changes)
+    except ValueError as exc:
+        raise FruitappError(str(exc)) from None
+    items = load_labelled_images(args.images, args.labels, classes=set(args.classes) if args.classes else None)
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=config.epochs, desc="train", unit="epoch", disable=args.quiet)
+
+    def progress(epoch: int, total: int, row: dict) -> None:
+        bar.update(1)
+        bar.set_postfix({k: v for k, v in row.items() if k != "epoch"}, refresh=False)
+
+    try:
+        card = train_to_file(items, args.out, config, base_model=base,
+                             data_note=f"{len(items)} images from {args.images}", progress=progress)
+    finally:
+        bar.close()
+    if not args.quiet:
+        print(f"wrote {args.out} and {args.out}.card.md (best epoch {card['best_epoch']})")
+        for scale, m in card.get("validation", {}).items():
+            print(f"  validation at scale {scale}: precision {m['precision']:.3f} recall {m['recall']:.3f} F1 {m['f1']:.3f}")
+    return 0
+
+
 def cmd_not_built(stage: str, issue: int):
     def run(args: argparse.Namespace) -> int:
         raise StageNotImplemented(stage, issue)
@@ -223,16 +281,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("images", type=Path, metavar="IMAGES", help="an image file or a folder of images")
     p.add_argument("--out", required=True, type=Path, metavar="DIR")
     p.add_argument("--model", type=Path, metavar="PATH", help="model from `fruitapp train` (default: shipped)")
-    p.set_defaults(func=cmd_not_built("fruit detection (`fruitapp detect`)", 4))
+    p.add_argument("--threshold", type=float, help="fruit probability threshold (default 0.5)")
+    p.add_argument("--min-area", type=int, metavar="PX", help="drop blobs smaller than this (default 20 px)")
+    p.add_argument("--max-side", type=int, metavar="PX",
+                   help="resize images whose longer side exceeds this before inference (default 1280; 0 = never)")
+    p.add_argument("--split-touching", action="store_true", help="split touching fruit (distance transform)")
+    p.add_argument("--overlays", action="store_true", help="also write DIR/overlays/NAME.jpg with the blobs drawn")
+    p.set_defaults(func=cmd_detect)
 
     p = sub.add_parser("train", parents=[common], help="train or fine-tune the segmentation model",
                        description="Train the FCN from labelled images. Labels pair with images by file stem: "
                                    "YOLO txt, COCO JSON, SVG circles or mask PNGs.")
     p.add_argument("--images", required=True, type=Path, metavar="DIR")
-    p.add_argument("--labels", required=True, type=Path, metavar="DIR")
-    p.add_argument("--out", required=True, type=Path, metavar="MODEL.pt")
-    p.add_argument("--model", type=Path, metavar="PATH", help="start from this model (fine-tuning)")
-    p.set_defaults(func=cmd_not_built("training (`fruitapp train`)", 4))
+    p.add_argument("--labels", required=True, type=Path, metavar="DIR",
+                   help="label folder (NAME.txt YOLO, NAME.svg circles, NAME.png masks) or a COCO .json")
+    p.add_argument("--out", required=True, type=Path, metavar="MODEL.pt",
+                   help="the model file to write; its model card goes to MODEL.pt.card.md")
+    p.add_argument("--model", type=Path, metavar="PATH",
+                   help="fine-tune from this model; `--model shipped` starts from the shipped apple model")
+    p.add_argument("--epochs", type=int, help="epochs (default 40 from scratch, 12 when fine-tuning)")
+    p.add_argument("--steps-per-epoch", type=int, help="batches per epoch (default 60, 25 when fine-tuning)")
+    p.add_argument("--width", type=float, help="network width multiplier from scratch (default 0.125)")
+    p.add_argument("--validation-fraction", type=float,
+                   help="share of trees held out for early stopping (default 0.2; 0 = none)")
+    p.add_argument("--classes", type=int, nargs="+", metavar="ID", help="YOLO classes that are fruit (default: all)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=cmd_train)
 
     p = sub.add_parser("synth", parents=[common], help="render a synthetic orchard dataset with exact truth",
                        description="Render orchard sequences (one per tree) with ground-truth counts, 3D fruit "

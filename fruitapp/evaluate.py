@@ -60,3 +60,90 @@ def summarize(results: Iterable[TreeResult]) -> dict:
         "corrected": count_metrics({r.tree: r.corrected for r in results}, truth).to_dict(),
         "notes": {r.tree: r.note for r in results if r.note},
     }
+
+
+# --------------------------------------------------------------------------------------------------
+# Detection accuracy
+
+
+@dataclass(frozen=True)
+class DetectionMetrics:
+    """Blob-level precision / recall / F1 summed over images."""
+
+    true_positives: int
+    false_positives: int
+    false_negatives: int
+
+    @property
+    def precision(self) -> float:
+        found = self.true_positives + self.false_positives
+        return self.true_positives / found if found else 0.0
+
+    @property
+    def recall(self) -> float:
+        wanted = self.true_positives + self.false_negatives
+        return self.true_positives / wanted if wanted else 0.0
+
+    @property
+    def f1(self) -> float:
+        p, r = self.precision, self.recall
+        return 2 * p * r / (p + r) if p + r else 0.0
+
+    def __add__(self, other: DetectionMetrics) -> DetectionMetrics:
+        return DetectionMetrics(self.true_positives + other.true_positives,
+                                self.false_positives + other.false_positives,
+                                self.false_negatives + other.false_negatives)
+
+    def to_dict(self) -> dict:
+        return {"tp": self.true_positives, "fp": self.false_positives, "fn": self.false_negatives,
+                "precision": round(self.precision, 4), "recall": round(self.recall, 4), "f1": round(self.f1, 4)}
+
+
+def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``(n, m)`` IoU of boxes ``[x1, y1, x2, y2]``."""
+    a = np.asarray(a, dtype=np.float64).reshape(-1, 4)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, 4)
+    x1 = np.maximum(a[:, None, 0], b[None, :, 0])
+    y1 = np.maximum(a[:, None, 1], b[None, :, 1])
+    x2 = np.minimum(a[:, None, 2], b[None, :, 2])
+    y2 = np.minimum(a[:, None, 3], b[None, :, 3])
+    inter = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)
+    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
+    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
+    union = area_a[:, None] + area_b[None, :] - inter
+    return np.where(union > 0, inter / np.where(union > 0, union, 1), 0.0)
+
+
+def match_detections(centers: np.ndarray, det_boxes: np.ndarray, scores: np.ndarray, truth_boxes: np.ndarray,
+                     rule: str = "center") -> DetectionMetrics:
+    """Match one image's detections to its labelled boxes, each box used at most once.
+
+    ``rule="center"``: a detection matches a box when its centre lies inside the box (the nearest
+    such box by centre distance); ``rule="iou"``: when their IoU is at least 0.5 (the largest).
+    Detections are taken in order of decreasing score.
+    """
+    centers = np.asarray(centers, dtype=np.float64).reshape(-1, 2)
+    truth_boxes = np.asarray(truth_boxes, dtype=np.float64).reshape(-1, 4)
+    if rule == "center":
+        inside = ((centers[:, None, 0] >= truth_boxes[None, :, 0]) & (centers[:, None, 0] <= truth_boxes[None, :, 2])
+                  & (centers[:, None, 1] >= truth_boxes[None, :, 1]) & (centers[:, None, 1] <= truth_boxes[None, :, 3]))
+        box_centers = np.stack([(truth_boxes[:, 0] + truth_boxes[:, 2]) / 2, (truth_boxes[:, 1] + truth_boxes[:, 3]) / 2], 1)
+        distance = np.linalg.norm(centers[:, None, :] - box_centers[None, :, :], axis=2) if len(truth_boxes) else \
+            np.zeros((len(centers), 0))
+        affinity = np.where(inside, -distance, -np.inf)
+    elif rule == "iou":
+        iou = box_iou(det_boxes, truth_boxes)
+        affinity = np.where(iou >= 0.5, iou, -np.inf)
+    else:
+        raise ValueError(f"rule must be 'center' or 'iou', got {rule!r}")
+    used = np.zeros(len(truth_boxes), dtype=bool)
+    tp = 0
+    for i in np.argsort(-np.asarray(scores, dtype=np.float64), kind="stable"):
+        if not len(truth_boxes):
+            break
+        row = np.where(used, -np.inf, affinity[i])
+        j = int(np.argmax(row))
+        if np.isfinite(row[j]):
+            used[j] = True
+            tp += 1
+    return DetectionMetrics(true_positives=tp, false_positives=len(centers) - tp, false_negatives=len(truth_boxes) - tp)

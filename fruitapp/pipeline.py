@@ -87,18 +87,33 @@ def _not_built_folder(path: Path, value: Any) -> None:  # pragma: no cover - unr
 
 
 def model_signature(config: PipelineConfig) -> Any:
-    """Identifies the segmentation model file, so retraining into the same path invalidates detections."""
-    if config.segment.model is None:
-        return None
-    path = Path(config.segment.model)
+    """Identifies the segmentation model file by content, so retraining into the same path (or a new
+    shipped model) invalidates the cached detections."""
+    from .segment.infer import SHIPPED_MODEL
+
+    path = Path(config.segment.model) if config.segment.model is not None else SHIPPED_MODEL
     if not path.is_file():
         return str(path)
-    st = path.stat()
-    return [str(path.resolve()), st.st_size, st.st_mtime_ns]
+    return hashlib.sha256(path.read_bytes()).hexdigest()[:20]
+
+
+def detect_sequence(ctx: StageContext) -> SequenceDetections:
+    """Segmentation stage: every frame through the FCN, blobs from the fruit pixels."""
+    from .segment.infer import Segmenter
+
+    segmenter = Segmenter.from_config(ctx.config.segment)
+    source = ctx.sequence.open(step=ctx.config.input.frame_step)
+    frames, size = [], (0, 0)
+    ctx.progress("detections", 0, len(source))
+    for frame in source:
+        size = (frame.image.shape[1], frame.image.shape[0])
+        frames.append(segmenter.detect(frame.image))
+        ctx.progress("detections", frame.index + 1, len(source))
+    return SequenceDetections(frame_names=source.names[:len(frames)], image_size=size, frames=tuple(frames))
 
 
 DEFAULT_STAGES: tuple[Stage, ...] = (
-    Stage("detections", ("input", "segment"), (), True, 1, not_built("segmentation", 4),
+    Stage("detections", ("input", "segment"), (), True, 1, detect_sequence,
           *npz_codec(SequenceDetections), extra_key=model_signature),
     Stage("tracks", ("track",), ("detections",), False, 1, not_built("tracking", 5), *npz_codec(SequenceTracks)),
     Stage("sfm", ("input", "sfm"), ("detections",), True, 1, not_built("structure from motion", 6),

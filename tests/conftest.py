@@ -53,3 +53,21 @@ def write_dataset(root: Path, trees: dict[str, int] | None = None, truth: dict[s
 @pytest.fixture
 def dataset(tmp_path: Path) -> Path:
     return write_dataset(tmp_path / "orchard", truth={"tree1": 3, "tree2": 2})
+
+
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE_TILES = REPO / "data_samples" / "tiles"
+
+
+@pytest.fixture(scope="session")
+def tiny_model(tmp_path_factory) -> Path:
+    """An untrained (random) but valid fruitapp model file: for plumbing, not accuracy."""
+    import torch
+
+    from fruitapp.segment.infer import save_model
+    from fruitapp.segment.model import FCN8s
+
+    torch.manual_seed(0)
+    path = tmp_path_factory.mktemp("models") / "tiny.pt"
+    save_model(path, FCN8s(width=0.125), {"note": "random weights for tests"})
+    return path

@@ -31,8 +31,6 @@ def test_every_subcommand_has_help(name, capsys):
 
 
 @pytest.mark.parametrize("argv, stage", [
-    (["detect", "imgs", "--out", "o"], "fruit detection"),
-    (["train", "--images", "i", "--labels", "l", "--out", "m.pt"], "training"),
     (["synth", "--out", "o"], "the synthetic orchard renderer"),
 ])
 def test_unbuilt_commands_say_so_and_produce_nothing(argv, stage, capsys, tmp_path, monkeypatch):
@@ -43,10 +41,51 @@ def test_unbuilt_commands_say_so_and_produce_nothing(argv, stage, capsys, tmp_pa
     assert list(tmp_path.iterdir()) == []
 
 
-def test_count_stops_at_the_first_unbuilt_stage(dataset, tmp_path, capsys):
-    assert main(["count", str(dataset), "--out", str(tmp_path / "run"), "-q"]) == 3
-    assert "segmentation is not implemented yet" in capsys.readouterr().err
+def test_count_stops_at_the_first_unbuilt_stage(dataset, tmp_path, capsys, tiny_model):
+    assert main(["count", str(dataset), "--out", str(tmp_path / "run"), "-q", "--model", str(tiny_model)]) == 3
+    assert "tracking is not implemented yet" in capsys.readouterr().err
     assert not (tmp_path / "run" / "counts.csv").exists()
+    assert (tmp_path / "run" / "trees" / "tree1" / "detections.done.json").exists()
+
+
+def test_detect_writes_coco_results_and_overlays(tmp_path, tiny_model, capsys):
+    from conftest import SAMPLE_TILES
+
+    images = SAMPLE_TILES / "pear" / "images"
+    assert main(["detect", str(images), "--out", str(tmp_path / "det"), "--model", str(tiny_model),
+                 "--threshold", "0.5", "--overlays", "-q"]) == 0
+    rows = json.loads((tmp_path / "det" / "detections.json").read_text())
+    names = {p.name for p in images.iterdir()}
+    for row in rows:
+        assert row["image"] in names and len(row["bbox"]) == 4 and row["bbox"][2] > 0
+        assert 0 <= row["score"] <= 1 and row["area"] > 0
+    assert len(list((tmp_path / "det" / "overlays").iterdir())) == len(names)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["detect", "{tmp}/none", "--out", "{tmp}/o"], "image file or folder not found"),
+    (["detect", "{tmp}", "--out", "{tmp}/o", "--model", "{tmp}/fake.pt"], "not a fruitapp model file"),
+    (["train", "--images", "{tmp}/none", "--labels", "{tmp}", "--out", "{tmp}/m.pt"], "images folder not found"),
+])
+def test_detect_and_train_bad_inputs(argv, message, tmp_path, capsys):
+    import cv2
+    import numpy as np
+
+    cv2.imwrite(str(tmp_path / "a.png"), np.zeros((8, 8, 3), np.uint8))
+    (tmp_path / "fake.pt").write_text("hello")
+    assert main([a.format(tmp=tmp_path) for a in argv]) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "o" / "detections.json").exists() and not (tmp_path / "m.pt").exists()
+
+
+def test_train_command_fine_tunes_on_a_few_tiles(tmp_path, tiny_model, capsys):
+    from conftest import SAMPLE_TILES
+
+    out = tmp_path / "pear.pt"
+    assert main(["train", "--images", str(SAMPLE_TILES / "pear" / "images"), "--labels",
+                 str(SAMPLE_TILES / "pear" / "labels"), "--out", str(out), "--model", str(tiny_model),
+                 "--epochs", "1", "--steps-per-epoch", "1", "-q"]) == 0
+    assert out.is_file() and (tmp_path / "pear.pt.card.md").is_file()
 
 
 @pytest.mark.parametrize("argv, message", [

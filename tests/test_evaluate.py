@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 
 from fruitapp.evaluate import count_metrics, summarize
@@ -36,3 +37,37 @@ def test_summarize_before_and_after():
     assert s["trees"] == 2 and s["trees_with_ground_truth"] == 1
     assert s["uncorrected"]["l1"] == 2 and s["corrected"]["l1"] == 0
     assert s["notes"] == {"b": "SfM failed"}
+
+
+from fruitapp.evaluate import DetectionMetrics, box_iou, match_detections  # noqa: E402
+
+
+def test_center_rule_uses_each_box_once():
+    truth = [[0, 0, 10, 10], [20, 0, 30, 10]]
+    # two detections inside box 0, one inside box 1, one outside everything
+    centers = [[5, 5], [6, 6], [25, 5], [50, 50]]
+    boxes = [[0, 0, 10, 10], [1, 1, 11, 11], [20, 0, 30, 10], [45, 45, 55, 55]]
+    m = match_detections(centers, boxes, [0.9, 0.8, 0.7, 0.6], truth)
+    assert (m.true_positives, m.false_positives, m.false_negatives) == (2, 2, 0)
+    assert m.precision == 0.5 and m.recall == 1.0 and m.f1 == 2 * 0.5 / 1.5
+
+
+def test_iou_rule_needs_half_overlap():
+    truth = [[0, 0, 10, 10]]
+    m = match_detections([[5, 5]], [[5, 0, 15, 10]], [1.0], truth, rule="iou")  # IoU 50/150
+    assert m.true_positives == 0
+    m = match_detections([[5, 5]], [[1, 0, 11, 10]], [1.0], truth, rule="iou")  # IoU 90/110
+    assert m.true_positives == 1
+
+
+def test_empty_cases_and_sums():
+    assert match_detections(np.zeros((0, 2)), np.zeros((0, 4)), [], [[0, 0, 1, 1]]).false_negatives == 1
+    assert match_detections([[1, 1]], [[0, 0, 2, 2]], [1], np.zeros((0, 4))).false_positives == 1
+    total = DetectionMetrics(1, 2, 3) + DetectionMetrics(1, 0, 0)
+    assert (total.true_positives, total.false_positives, total.false_negatives) == (2, 2, 3)
+    assert DetectionMetrics(0, 0, 0).f1 == 0.0
+
+
+def test_box_iou_table():
+    iou = box_iou([[0, 0, 2, 2]], [[1, 1, 3, 3], [0, 0, 2, 2], [5, 5, 6, 6]])
+    assert iou.tolist() == [[1 / 7, 1.0, 0.0]]

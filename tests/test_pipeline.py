@@ -142,10 +142,17 @@ def test_progress_events_cover_trees_and_frames(dataset, tmp_path):
     assert frames[-1].done == frames[-1].total == 4
 
 
-def test_default_pipeline_says_what_is_not_built(dataset, tmp_path):
-    with pytest.raises(StageNotImplemented, match=r"segmentation is not implemented yet \(tracked in issue #4\)"):
-        count_dataset(dataset, tmp_path / "run")
+def test_default_pipeline_detects_then_says_what_is_not_built(dataset, tmp_path, tiny_model):
+    config = dataclasses.replace(PipelineConfig(), segment=SegmentConfig(model=str(tiny_model), threads=1))
+    with pytest.raises(StageNotImplemented, match=r"tracking is not implemented yet \(tracked in issue #5\)"):
+        count_dataset(dataset, tmp_path / "run", config)
     assert not (tmp_path / "run" / "counts.csv").exists()
+    from fruitapp.runfolder import load_npz
+    from fruitapp.types import SequenceDetections
+
+    detections = SequenceDetections.from_arrays(load_npz(tmp_path / "run" / "trees" / "tree1" / "detections.npz"))
+    assert detections.frame_names == ("0000.png", "0001.png", "0002.png", "0003.png")
+    assert detections.image_size == (64, 48)
 
 
 KILLED_RUN = """
@@ -195,4 +202,4 @@ def test_retrained_model_in_the_same_path_changes_the_detection_fingerprint(tmp_
     before = model_signature(config)
     model.write_bytes(b"version 2")
     assert model_signature(config) != before
-    assert model_signature(PipelineConfig()) is None
+    assert model_signature(PipelineConfig()) != before  # the shipped model, by its content

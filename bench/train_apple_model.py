@@ -1,0 +1,72 @@
+"""Train the shipped apple model on ../shared/data/applebbch81 and score it on held-out trees.
+
+Trees (tree codes in the file names) are split three ways with a fixed seed: TEST trees are never
+seen in training; the rest are split again by ``train()`` into training and validation (early
+stopping). The held-out F1 printed here is the number to quote.
+
+    python bench/train_apple_model.py [--width 0.125] [--out fruitapp/segment/weights/apple_fcn8s.pt]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from fruitapp.segment.infer import load_model  # noqa: E402
+from fruitapp.segment.labels import load_labelled_images  # noqa: E402
+from fruitapp.segment.train import TrainConfig, evaluate_samples, group_of, load_samples, train_to_file  # noqa: E402
+
+DATA = REPO.parent / "shared" / "data" / "applebbch81"
+ATTRIBUTION = ("AppleBBCH81 (LatHort orchard, Dobele, Latvia; CC BY 4.0), Kaggle set projectlzp201910094/applebbch81, "
+               "commit 982445d15077531a3bff0da27aa1764c64863fca")
+TEST_TREES = 10
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--width", type=float, default=0.125)
+    parser.add_argument("--epochs", type=int, default=TrainConfig.epochs)
+    parser.add_argument("--out", type=Path, default=REPO / "fruitapp" / "segment" / "weights" / "apple_fcn8s.pt")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    items = load_labelled_images(DATA / "images", DATA / "labels")
+    trees = sorted({group_of(i.image_path) for i in items})
+    rng = np.random.default_rng(args.seed)
+    test_trees = set(rng.choice(trees, TEST_TREES, replace=False).tolist())
+    train_items = [i for i in items if group_of(i.image_path) not in test_trees]
+    test_items = [i for i in items if group_of(i.image_path) in test_trees]
+    config = dataclasses.replace(TrainConfig(), width=args.width, epochs=args.epochs, seed=args.seed)
+    started = time.perf_counter()
+    card = train_to_file(train_items, args.out, config,
+                         data_note=f"{ATTRIBUTION}; {len(train_items)} tiles of {len(trees) - TEST_TREES} trees "
+                                   f"(test trees held out: {', '.join(sorted(test_trees))})",
+                         progress=lambda e, n, row: print(f"epoch {e}/{n}: {row}", flush=True))
+    seconds = time.perf_counter() - started
+    model = load_model(args.out).model
+    test = load_samples(test_items)
+    print(f"\n{datetime.date.today()} width {args.width}, {len(train_items)} training tiles, "
+          f"{len(test_items)} test tiles from {TEST_TREES} held-out trees, {seconds / 60:.1f} min training")
+    print("| test scale | precision | recall | F1 |\n| --- | ---: | ---: | ---: |")
+    results = {}
+    for scale in (1.0, 0.45):
+        m = evaluate_samples(model, test, scale)
+        results[str(scale)] = m.to_dict()
+        print(f"| {scale} | {m.precision:.3f} | {m.recall:.3f} | {m.f1:.3f} |")
+    card["test"] = {"trees": sorted(test_trees), "tiles": len(test_items), "metrics": results}
+    Path(str(args.out) + ".test.json").write_text(json.dumps(card["test"], indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()

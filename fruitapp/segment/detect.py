@@ -1,0 +1,69 @@
+"""``fruitapp detect``: fruit detections of image files as COCO results JSON, with optional overlays."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..config import SegmentConfig
+from ..errors import InputError
+from ..io import IMAGE_SUFFIXES, _read_image, natural_key
+from ..progress import ProgressCallback, iterate, no_progress
+from ..runfolder import atomic_write_bytes, atomic_write_text
+from ..types import Detections
+from .infer import Segmenter
+
+
+def list_images(path: Path) -> list[Path]:
+    path = Path(path)
+    if path.is_file():
+        if path.suffix.lower() not in IMAGE_SUFFIXES:
+            raise InputError(f"not an image file (expected one of {', '.join(sorted(IMAGE_SUFFIXES))})", path)
+        return [path]
+    if not path.is_dir():
+        raise InputError("image file or folder not found", path)
+    images = sorted((p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES), key=lambda p: natural_key(p.name))
+    if not images:
+        raise InputError("no images in the folder", path)
+    return images
+
+
+def coco_results(image_name: str, detections: Detections) -> list[dict]:
+    """COCO results rows: ``bbox`` is ``[x, y, width, height]`` in pixels."""
+    rows = []
+    for box, score, area in zip(detections.boxes, detections.scores, detections.areas):
+        x1, y1, x2, y2 = (float(v) for v in box)
+        rows.append({"image": image_name, "category_id": 1, "bbox": [x1, y1, x2 - x1, y2 - y1],
+                     "score": round(float(score), 4), "area": float(area)})
+    return rows
+
+
+def draw_overlay(image_bgr: np.ndarray, detections: Detections) -> np.ndarray:
+    out = image_bgr.copy()
+    if detections.contours:
+        cv2.drawContours(out, [c.reshape(-1, 1, 2) for c in detections.contours], -1, (255, 255, 0), 2)
+    for x1, y1, x2, y2 in detections.boxes.astype(int):
+        cv2.rectangle(out, (x1, y1), (x2, y2), (0, 255, 0), 1)
+    return out
+
+
+def detect_images(images: Path, out: Path, config: SegmentConfig, *, overlays: bool = False,
+                  report: ProgressCallback = no_progress,
+                  segmenter_factory: Callable[[SegmentConfig], Segmenter] = Segmenter.from_config) -> list[dict]:
+    """Detect fruit in every image; writes ``out/detections.json`` (and ``out/overlays/``)."""
+    paths = list_images(images)
+    segmenter = segmenter_factory(config)
+    results: list[dict] = []
+    for path in iterate(paths, report, "detect", unit="image"):
+        image = _read_image(path)
+        detections = segmenter.detect(image)
+        results.extend(coco_results(path.name, detections))
+        if overlays:
+            ok, data = cv2.imencode(".jpg", draw_overlay(image, detections), [cv2.IMWRITE_JPEG_QUALITY, 90])
+            atomic_write_bytes(out / "overlays" / f"{path.stem}.jpg", data.tobytes())
+    atomic_write_text(out / "detections.json", json.dumps(results, indent=1) + "\n")
+    return results

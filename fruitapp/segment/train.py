@@ -1,0 +1,302 @@
+"""Training and fine-tuning the FCN from a few labelled images (the paper: "training the FCN for
+fruit segmentation using only a few labeled images ... achieves reasonable performance").
+
+* Augmentation: flips, scale, rotation, colour and brightness jitter, blur. The shared tiles are
+  640 px crops of 3008x2000 photos, while a 1280x960 frame shows fruit at about 0.4-0.5x their tile
+  size, so the default scale range (0.3-1.2) covers both.
+* Loss: class-weighted cross-entropy plus soft Dice on the fruit class, which copes with images
+  where fruit are a few percent of the pixels.
+* Validation split by tree (``DSC_<photo>_<tree>_<tile>`` names; any other name is its own group),
+  never by tile; blob F1 at tile scale and at frame scale; early stopping on their mean.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import re
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .. import __version__
+from ..config import SegmentConfig
+from ..errors import InputError
+from ..evaluate import DetectionMetrics, match_detections
+from ..io import _read_image
+from .infer import Segmenter, load_model, save_model
+from .labels import LabelledImage
+from .model import FCN8s, parameter_count
+
+log = logging.getLogger(__name__)
+
+TREE_CODE = re.compile(r"^DSC_\d+_(?P<tree>.+)_\d+$")
+
+
+def group_of(image_path: Path) -> str:
+    """The tree an image shows, from ``DSC_<photo>_<tree>_<tile>``; otherwise the file stem."""
+    match = TREE_CODE.match(image_path.stem)
+    return match.group("tree") if match else image_path.stem
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings. ``fine_tune()`` gives the defaults for starting from a trained model."""
+
+    width: float = 0.125
+    crop: int = 256
+    batch_size: int = 8
+    epochs: int = 40
+    steps_per_epoch: int = 60
+    learning_rate: float = 3e-3
+    weight_decay: float = 1e-4
+    scale_min: float = 0.3
+    scale_max: float = 1.2
+    rotation_deg: float = 25.0
+    hue_shift: float = 6.0
+    """Max hue shift in OpenCV units (0-180)."""
+    saturation: float = 0.3
+    brightness: float = 0.35
+    blur_probability: float = 0.25
+    fruit_weight: float = 3.0
+    dice_weight: float = 1.0
+    validation_fraction: float = 0.2
+    patience: int = 8
+    """Stop after this many epochs without a better validation F1."""
+    eval_scales: tuple[float, ...] = (1.0, 0.45)
+    """Validation image scales: the tiles as they are, and at the fruit size of a 1280x960 frame."""
+    seed: int = 0
+    threads: int = 2
+
+    def __post_init__(self) -> None:
+        if not 0 < self.scale_min <= self.scale_max:
+            raise ValueError(f"need 0 < scale_min <= scale_max, got {self.scale_min}, {self.scale_max}")
+        if self.crop % 32:
+            raise ValueError(f"crop must be a multiple of 32, got {self.crop}")
+        if not 0 <= self.validation_fraction < 1:
+            raise ValueError(f"validation_fraction must be in [0, 1), got {self.validation_fraction}")
+
+    @classmethod
+    def fine_tune(cls, **changes: Any) -> TrainConfig:
+        """Defaults for fine-tuning: fewer, gentler steps (10 frames train in a few minutes)."""
+        return dataclasses.replace(cls(epochs=12, steps_per_epoch=25, learning_rate=1e-3, patience=5), **changes)
+
+
+@dataclass
+class Sample:
+    image: np.ndarray  # (H, W, 3) uint8 RGB
+    mask: np.ndarray   # (H, W) uint8 0/1
+    boxes: np.ndarray  # (n, 4) truth boxes
+    group: str
+    name: str
+
+
+def load_samples(items: Sequence[LabelledImage], max_side: int = 1600) -> list[Sample]:
+    """Decode images and draw their masks; very large images are downscaled to ``max_side``."""
+    samples = []
+    for item in items:
+        bgr = _read_image(item.image_path)
+        mask = item.labels.to_mask()
+        boxes = item.labels.boxes.copy()
+        scale = min(1.0, max_side / max(bgr.shape[:2]))
+        if scale < 1.0:
+            size = (round(bgr.shape[1] * scale), round(bgr.shape[0] * scale))
+            bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
+            mask = cv2.resize(mask, size, interpolation=cv2.INTER_NEAREST)
+            boxes = boxes * scale
+        samples.append(Sample(image=np.ascontiguousarray(bgr[:, :, ::-1]), mask=mask, boxes=boxes,
+                              group=group_of(item.image_path), name=item.image_path.name))
+    return samples
+
+
+def split_by_group(samples: Sequence[Sample], fraction: float, seed: int) -> tuple[list[Sample], list[Sample]]:
+    """Hold out whole trees (groups); at least one group each way when there are two or more."""
+    groups = sorted({s.group for s in samples})
+    if fraction <= 0 or len(groups) < 2:
+        return list(samples), []
+    rng = np.random.default_rng(seed)
+    rng.shuffle(groups)
+    held = set(groups[:max(1, round(fraction * len(groups)))])
+    return [s for s in samples if s.group not in held], [s for s in samples if s.group in held]
+
+
+def augment(sample: Sample, config: TrainConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """One random crop ``(crop, crop, 3)`` RGB and its ``(crop, crop)`` mask."""
+    height, width = sample.mask.shape
+    scale = math.exp(rng.uniform(math.log(config.scale_min), math.log(config.scale_max)))
+    angle = rng.uniform(-config.rotation_deg, config.rotation_deg)
+    # Crop centres favour fruit half of the time, so a crop is rarely all leaves.
+    ys, xs = np.nonzero(sample.mask) if rng.random() < 0.5 else (np.array([]), np.array([]))
+    if len(xs):
+        k = rng.integers(len(xs))
+        cx, cy = xs[k] + rng.normal(0, 20), ys[k] + rng.normal(0, 20)
+    else:
+        cx, cy = rng.uniform(0, width), rng.uniform(0, height)
+    half = config.crop / 2
+    matrix = cv2.getRotationMatrix2D((float(cx), float(cy)), angle, scale)
+    matrix[:, 2] += (half - cx, half - cy)
+    if rng.random() < 0.5:  # horizontal flip
+        matrix[0] = -matrix[0]
+        matrix[0, 2] += config.crop
+    if rng.random() < 0.2:  # vertical flip
+        matrix[1] = -matrix[1]
+        matrix[1, 2] += config.crop
+    size = (config.crop, config.crop)
+    image = cv2.warpAffine(sample.image, matrix, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
+    mask = cv2.warpAffine(sample.mask, matrix, size, flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_REFLECT_101)
+    hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV).astype(np.float32)
+    hsv[..., 0] = (hsv[..., 0] + rng.uniform(-config.hue_shift, config.hue_shift)) % 180
+    hsv[..., 1] *= rng.uniform(1 - config.saturation, 1 + config.saturation)
+    hsv[..., 2] *= rng.uniform(1 - config.brightness, 1 + config.brightness)
+    image = cv2.cvtColor(np.clip(hsv, 0, 255).astype(np.uint8), cv2.COLOR_HSV2RGB)
+    if rng.random() < config.blur_probability:
+        k = int(rng.choice([3, 5]))
+        kernel = np.zeros((k, k), np.float32)
+        kernel[k // 2] = 1.0 / k  # motion blur along the walking direction
+        image = cv2.filter2D(image, -1, kernel)
+    return image, mask
+
+
+def segmentation_loss(logits: torch.Tensor, target: torch.Tensor, config: TrainConfig) -> torch.Tensor:
+    """Weighted cross-entropy + soft Dice of the fruit class."""
+    weight = torch.tensor([1.0, config.fruit_weight], device=logits.device)
+    ce = F.cross_entropy(logits, target, weight=weight)
+    prob = logits.softmax(dim=1)[:, 1]
+    fruit = (target == 1).float()
+    dice = 1 - (2 * (prob * fruit).sum() + 1) / (prob.sum() + fruit.sum() + 1)
+    return ce + config.dice_weight * dice
+
+
+def evaluate_samples(model: FCN8s, samples: Sequence[Sample], scale: float,
+                     segment: SegmentConfig = SegmentConfig()) -> DetectionMetrics:
+    """Blob precision / recall / F1 (centre-in-box) on samples resized by ``scale``."""
+    segmenter = Segmenter(model, dataclasses.replace(segment, max_side=0))
+    total = DetectionMetrics(0, 0, 0)
+    for s in samples:
+        bgr = np.ascontiguousarray(s.image[:, :, ::-1])
+        if scale != 1.0:
+            bgr = cv2.resize(bgr, (round(bgr.shape[1] * scale), round(bgr.shape[0] * scale)), interpolation=cv2.INTER_AREA)
+        det = segmenter.detect(bgr)
+        total = total + match_detections(det.centers, det.boxes, det.scores, s.boxes * scale)
+    model.train()
+    return total
+
+
+@dataclass
+class TrainResult:
+    model: FCN8s
+    card: dict[str, Any]
+
+
+def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, base_model: Path | None = None,
+          progress: Callable[[int, int, dict], None] | None = None) -> TrainResult:
+    """Train (or fine-tune from ``base_model``) and return the best model by validation F1."""
+    if not samples:
+        raise InputError("no labelled images to train on")
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    torch.set_num_threads(config.threads)
+    train_set, val_set = split_by_group(samples, config.validation_fraction, config.seed)
+    if base_model is not None:
+        loaded = load_model(base_model)
+        model, width = loaded.model, loaded.model.width
+    else:
+        model, width = FCN8s(width=config.width), config.width
+    model.train()
+    optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+    total_steps = config.epochs * config.steps_per_epoch
+    scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=config.learning_rate, total_steps=total_steps,
+                                                    pct_start=0.15 if base_model is None else 0.05)
+    best_score, best_state, best_epoch, history = -math.inf, None, 0, []
+    started = time.perf_counter()
+    weights = np.array([1.0 + s.mask.mean() * 5 for s in train_set])  # images with more fruit a bit more often
+    weights /= weights.sum()
+    for epoch in range(1, config.epochs + 1):
+        losses = []
+        for _ in range(config.steps_per_epoch):
+            batch = [augment(train_set[i], config, rng) for i in rng.choice(len(train_set), config.batch_size, p=weights)]
+            x = torch.from_numpy(np.stack([b[0] for b in batch])).permute(0, 3, 1, 2)
+            y = torch.from_numpy(np.stack([b[1] for b in batch]).astype(np.int64))
+            loss = segmentation_loss(model(FCN8s.normalize(x)), y, config)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            scheduler.step()
+            losses.append(loss.item())
+        row: dict[str, Any] = {"epoch": epoch, "loss": round(float(np.mean(losses)), 4)}
+        if val_set:
+            scores = {scale: evaluate_samples(model, val_set, scale) for scale in config.eval_scales}
+            for scale, m in scores.items():
+                row[f"f1@{scale}"] = round(m.f1, 4)
+            score = float(np.mean([m.f1 for m in scores.values()]))
+        else:
+            score = -row["loss"]
+        history.append(row)
+        if score > best_score:
+            best_score, best_epoch = score, epoch
+            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+        if progress:
+            progress(epoch, config.epochs, row)
+        log.info("epoch %d: %s", epoch, row)
+        if epoch - best_epoch >= config.patience:
+            log.info("early stop: no better validation F1 for %d epochs", config.patience)
+            break
+    assert best_state is not None
+    model.load_state_dict(best_state)
+    model.eval()
+    card: dict[str, Any] = {
+        "fruitapp_version": __version__,
+        "architecture": f"FCN-8s (VGG-16 layout, batch norm, bilinear upsampling), width {width}, "
+                        f"{parameter_count(model)} parameters",
+        "trained_from": str(base_model) if base_model else "scratch (no pretrained weights)",
+        "train_images": len(train_set), "train_groups": sorted({s.group for s in train_set}),
+        "validation_images": len(val_set), "validation_groups": sorted({s.group for s in val_set}),
+        "best_epoch": best_epoch, "epochs_run": len(history), "seconds": round(time.perf_counter() - started, 1),
+        "settings": {k: v for k, v in dataclasses.asdict(config).items()},
+        "history": history,
+    }
+    if val_set:
+        final = {str(scale): evaluate_samples(model, val_set, scale).to_dict() for scale in config.eval_scales}
+        card["validation"] = final
+    return TrainResult(model=model, card=card)
+
+
+def train_to_file(items: Sequence[LabelledImage], out: Path, config: TrainConfig, *, base_model: Path | None = None,
+                  data_note: str = "", progress: Callable[[int, int, dict], None] | None = None) -> dict[str, Any]:
+    """Train, then write ``out`` (weights with the card embedded) and ``out`` + ``.card.md``."""
+    from ..runfolder import atomic_write_text
+
+    result = train(load_samples(items), config, base_model=base_model, progress=progress)
+    card = dict(result.card, data=data_note)
+    save_model(out, result.model, card)
+    atomic_write_text(Path(str(out) + ".card.md"), model_card_markdown(card))
+    return card
+
+
+def model_card_markdown(card: dict[str, Any]) -> str:
+    lines = ["# Model card: fruitapp fruit segmentation", "",
+             f"- Architecture: {card['architecture']}",
+             f"- Trained from: {card['trained_from']}",
+             f"- Data: {card.get('data') or 'see train groups below'}",
+             f"- Training images: {card['train_images']} from groups {', '.join(card['train_groups'])}",
+             f"- Validation images: {card['validation_images']} from groups "
+             f"{', '.join(card['validation_groups']) or '(none)'} (split by tree, never by tile)",
+             f"- Best epoch: {card['best_epoch']} of {card['epochs_run']} run; training time {card['seconds']} s",
+             ""]
+    if "validation" in card:
+        lines += ["## Validation (blob centre inside a labelled box, each box once)", "",
+                  "| image scale | precision | recall | F1 |", "| --- | ---: | ---: | ---: |"]
+        for scale, m in card["validation"].items():
+            lines.append(f"| {scale} | {m['precision']:.3f} | {m['recall']:.3f} | {m['f1']:.3f} |")
+        lines += ["", "Scale 0.45 is the fruit size of a 1280x960 orchard frame; only fruit on the photographed tree "
+                      "is labelled, so detections of fruit on the row behind count as false positives here.", ""]
+    lines += ["## Settings", "", "```", *(f"{k} = {v}" for k, v in card["settings"].items()), "```", ""]
+    return "\n".join(lines)

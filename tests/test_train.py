@@ -1,0 +1,94 @@
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import SAMPLE_TILES
+from fruitapp.segment.infer import load_model
+from fruitapp.segment.labels import FruitLabels, LabelledImage, load_labelled_images
+from fruitapp.segment.train import (
+    Sample,
+    TrainConfig,
+    augment,
+    group_of,
+    load_samples,
+    split_by_group,
+    train_to_file,
+)
+
+TINY = TrainConfig(width=0.125, crop=64, batch_size=2, epochs=2, steps_per_epoch=2, eval_scales=(0.5,), threads=1)
+
+
+def test_tree_code_groups():
+    assert group_of(Path("DSC_1043_17kv1r17k_12.jpg")) == "17kv1r17k"
+    assert group_of(Path("frame_0007.png")) == "frame_0007"
+
+
+def test_split_keeps_each_tree_on_one_side():
+    samples = [Sample(np.zeros((4, 4, 3), np.uint8), np.zeros((4, 4), np.uint8), np.zeros((0, 4)), f"t{i % 5}", str(i))
+               for i in range(20)]
+    train, val = split_by_group(samples, 0.2, seed=0)
+    assert {s.group for s in train}.isdisjoint({s.group for s in val})
+    assert len({s.group for s in val}) == 1 and len(train) + len(val) == 20
+    assert split_by_group(samples[:1], 0.5, seed=0)[1] == []  # one tree: nothing to hold out
+
+
+def test_augment_keeps_image_and_mask_aligned():
+    rng = np.random.default_rng(1)
+    mask = np.zeros((200, 300), np.uint8)
+    mask[50:120, 80:150] = 1
+    image = np.zeros((200, 300, 3), np.uint8)
+    image[..., 0] = mask * 255  # red where the mask is
+    sample = Sample(image, mask, np.zeros((0, 4)), "t", "x")
+    config = dataclasses.replace(TINY, crop=96, hue_shift=0, saturation=0, brightness=0, blur_probability=0)
+    for _ in range(10):
+        crop, crop_mask = augment(sample, config, rng)
+        assert crop.shape == (96, 96, 3) and crop_mask.shape == (96, 96)
+        assert set(np.unique(crop_mask)) <= {0, 1}
+        agree = ((crop[..., 0] > 127) == (crop_mask == 1)).mean()
+        assert agree > 0.97
+
+
+@pytest.fixture(scope="module")
+def pear_items():
+    return load_labelled_images(SAMPLE_TILES / "pear" / "images", SAMPLE_TILES / "pear" / "labels")
+
+
+def test_training_writes_a_loadable_model_with_its_card(pear_items, tmp_path):
+    out = tmp_path / "pear.pt"
+    # two trees so there is a validation split: the pear tiles, and two of them copied as another tree
+    import shutil
+
+    copies = []
+    for k, item in enumerate(pear_items[:2]):
+        shutil.copy(item.image_path, tmp_path / f"DSC_1_othertree_{k}.jpg")
+        copies.append(LabelledImage(tmp_path / f"DSC_1_othertree_{k}.jpg", item.labels))
+    items = pear_items + copies
+    card = train_to_file(items, out, TINY, data_note="bundled pear tiles")
+    loaded = load_model(out)
+    assert loaded.card["data"] == "bundled pear tiles"
+    assert loaded.card["epochs_run"] == 2 and len(loaded.card["history"]) == 2
+    assert loaded.card["trained_from"].startswith("scratch")
+    text = (tmp_path / "pear.pt.card.md").read_text()
+    assert "# Model card" in text and "split by tree, never by tile" in text
+    assert card["train_images"] + card["validation_images"] == len(items)
+    assert card["validation_images"] in (2, len(pear_items)) and "validation" in card
+
+
+def test_fine_tuning_starts_from_the_given_model(pear_items, tiny_model, tmp_path):
+    config = TrainConfig.fine_tune(crop=64, batch_size=2, epochs=1, steps_per_epoch=1, eval_scales=(0.5,), threads=1)
+    card = train_to_file(pear_items[:3], tmp_path / "ft.pt", config, base_model=tiny_model)
+    assert card["trained_from"] == str(tiny_model)
+    assert load_model(tmp_path / "ft.pt").model.width == 0.125
+
+
+def test_images_without_fruit_are_fine(tmp_path):
+    import cv2
+
+    cv2.imwrite(str(tmp_path / "a.png"), np.full((64, 64, 3), 90, np.uint8))
+    items = [LabelledImage(tmp_path / "a.png", FruitLabels(width=64, height=64, boxes=np.zeros((0, 4))))]
+    samples = load_samples(items)
+    assert samples[0].mask.sum() == 0
+    train_to_file(items, tmp_path / "m.pt", dataclasses.replace(TINY, epochs=1, validation_fraction=0.0))
+    assert load_model(tmp_path / "m.pt").card["validation_images"] == 0
