@@ -123,3 +123,17 @@ def test_reads_the_shared_apple_tiles():
     pairs = load_labelled_images(SHARED / "applebbch81" / "images", SHARED / "applebbch81" / "labels")
     assert len(pairs) == 738
     assert sum(len(p.labels) for p in pairs) > 5000
+
+
+def test_separated_mask_keeps_touching_fruit_apart():
+    from fruitapp.segment.labels import FruitLabels
+
+    boxes = np.array([[0, 0, 20, 20], [19, 0, 39, 20], [60, 0, 80, 20]], dtype=float)
+    ellipses = np.stack([(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2,
+                         (boxes[:, 2] - boxes[:, 0]) / 2, (boxes[:, 3] - boxes[:, 1]) / 2], 1)
+    labels = FruitLabels(width=90, height=20, boxes=boxes, ellipses=ellipses)
+    joined, apart = labels.to_mask(), labels.to_mask(separate=True)
+    assert cv2.connectedComponents(joined)[0] - 1 == 2
+    assert cv2.connectedComponents(apart)[0] - 1 == 3
+    assert apart.sum() > 0.93 * joined.sum()
+    assert (apart[:, 55:] == joined[:, 55:]).all()  # a lone fruit is untouched

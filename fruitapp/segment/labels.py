@@ -48,24 +48,53 @@ class FruitLabels:
     polygons: tuple[np.ndarray, ...] = ()
     mask: np.ndarray | None = None
 
-    def to_mask(self) -> np.ndarray:
-        """``(height, width)`` uint8 training target: 1 = fruit."""
+    def to_mask(self, separate: bool = False) -> np.ndarray:
+        """``(height, width)`` uint8 training target: 1 = fruit.
+
+        ``separate``: pixels within a pixel of two different labelled fruit become background, so
+        touching fruit stay separate blobs (counting needs one blob per fruit; the network learns the
+        gap). Sizes shrink by a pixel at most, and only where fruit touch.
+        """
         if self.mask is not None:
             return self.mask.copy()
+        target = self._draw()
+        if separate and len(self.ellipses) + len(self.polygons) > 1:
+            covered = np.zeros((self.height, self.width), np.uint8)
+            for k in range(len(self.ellipses)):
+                covered += _grown(self, ellipse=k)
+            for k in range(len(self.polygons)):
+                covered += _grown(self, polygon=k)
+            target[covered >= 2] = 0
+        return target
+
+    def _draw(self, ellipses: np.ndarray | None = None, polygons: tuple[np.ndarray, ...] | None = None,
+              grow: float = 0.0) -> np.ndarray:
+        ellipses = self.ellipses if ellipses is None else ellipses
+        polygons = self.polygons if polygons is None else polygons
         target = np.zeros((self.height, self.width), np.uint8)
         # Our coordinates put pixel corners on integers; cv2 rasterises around pixel centres and fills
         # the outline itself, so shift by half a pixel and draw half a pixel smaller to keep the area.
         # shift=4 keeps sub-pixel precision.
-        for cx, cy, rx, ry in self.ellipses:
+        for cx, cy, rx, ry in ellipses:
             cv2.ellipse(target, (int(round((cx - 0.5) * 16)), int(round((cy - 0.5) * 16))),
-                        (int(round(max(rx - 0.5, 0.5) * 16)), int(round(max(ry - 0.5, 0.5) * 16))), 0, 0, 360, 1, -1,
-                        lineType=cv2.LINE_8, shift=4)
-        for polygon in self.polygons:
+                        (int(round(max(rx - 0.5 + grow, 0.5) * 16)), int(round(max(ry - 0.5 + grow, 0.5) * 16))),
+                        0, 0, 360, 1, -1, lineType=cv2.LINE_8, shift=4)
+        for polygon in polygons:
             cv2.fillPoly(target, [np.round((polygon - 0.5) * 16).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=4)
+            if grow:
+                cv2.polylines(target, [np.round((polygon - 0.5) * 16).astype(np.int32)], True, 1,
+                              thickness=int(2 * grow), lineType=cv2.LINE_8, shift=4)
         return target
 
     def __len__(self) -> int:
         return len(self.boxes)
+
+
+def _grown(labels: FruitLabels, ellipse: int | None = None, polygon: int | None = None) -> np.ndarray:
+    """One labelled fruit drawn a pixel larger (to find where two fruit touch)."""
+    if ellipse is not None:
+        return labels._draw(ellipses=labels.ellipses[ellipse:ellipse + 1], polygons=(), grow=1.0)
+    return labels._draw(ellipses=np.zeros((0, 4)), polygons=(labels.polygons[polygon],), grow=1.0)
 
 
 def _ellipses_from_boxes(boxes: np.ndarray) -> np.ndarray:

@@ -66,6 +66,8 @@ class TrainConfig:
     saturation: float = 0.3
     brightness: float = 0.35
     blur_probability: float = 0.25
+    separate_touching: bool = True
+    """Train on masks where touching fruit are kept apart by a background gap (one blob per fruit)."""
     fruit_weight: float = 3.0
     dice_weight: float = 1.0
     validation_fraction: float = 0.2
@@ -99,12 +101,12 @@ class Sample:
     name: str
 
 
-def load_samples(items: Sequence[LabelledImage], max_side: int = 1600) -> list[Sample]:
+def load_samples(items: Sequence[LabelledImage], max_side: int = 1600, separate: bool = True) -> list[Sample]:
     """Decode images and draw their masks; very large images are downscaled to ``max_side``."""
     samples = []
     for item in items:
         bgr = _read_image(item.image_path)
-        mask = item.labels.to_mask()
+        mask = item.labels.to_mask(separate=separate)
         boxes = item.labels.boxes.copy()
         scale = min(1.0, max_side / max(bgr.shape[:2]))
         if scale < 1.0:
@@ -274,7 +276,8 @@ def train_to_file(items: Sequence[LabelledImage], out: Path, config: TrainConfig
     """Train, then write ``out`` (weights with the card embedded) and ``out`` + ``.card.md``."""
     from ..runfolder import atomic_write_text
 
-    result = train(load_samples(items), config, base_model=base_model, progress=progress)
+    result = train(load_samples(items, separate=config.separate_touching), config, base_model=base_model,
+                   progress=progress)
     card = dict(result.card, data=data_note)
     save_model(out, result.model, card)
     atomic_write_text(Path(str(out) + ".card.md"), model_card_markdown(card))

@@ -1,0 +1,93 @@
+"""Fine-tuning benchmark: the shipped apple model adapted to pears with 10 and 30 labelled tiles,
+scored on pear trees held out of fine-tuning; and the time to fine-tune on 10 frames of 1280x960.
+
+    python bench/bench_finetune.py [--base fruitapp/segment/weights/apple_fcn8s.pt]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import os
+import platform
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from fruitapp.segment.infer import SHIPPED_MODEL, load_model  # noqa: E402
+from fruitapp.segment.labels import FruitLabels, LabelledImage, load_labelled_images  # noqa: E402
+from fruitapp.segment.train import TrainConfig, evaluate_samples, group_of, load_samples, train_to_file  # noqa: E402
+
+PEARS = REPO.parent / "shared" / "data" / "pear640"
+TEST_TREES = 3
+
+
+def frame_items(items, folder: Path, count: int = 10) -> list[LabelledImage]:
+    """``count`` 1280x960 frames, each 2 x 2 pear tiles at the fruit size of an orchard frame."""
+    frames = []
+    for k in range(count):
+        frame = np.zeros((960, 1280, 3), np.uint8)
+        boxes = []
+        for j, item in enumerate(items[4 * k:4 * k + 4]):
+            image = cv2.imread(str(item.image_path))
+            r, c = divmod(j, 2)
+            frame[r * 480:(r + 1) * 480, c * 640:(c + 1) * 640] = cv2.resize(image, (640, 480))
+            b = item.labels.boxes * [1, 0.75, 1, 0.75] + [c * 640, r * 480, c * 640, r * 480]
+            boxes.append(b)
+        path = folder / f"frame_{k:02d}.jpg"
+        cv2.imwrite(str(path), frame)
+        b = np.concatenate(boxes)
+        ellipses = np.stack([(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2, (b[:, 2] - b[:, 0]) / 2,
+                             (b[:, 3] - b[:, 1]) / 2], 1)
+        frames.append(LabelledImage(path, FruitLabels(width=1280, height=960, boxes=b, ellipses=ellipses)))
+    return frames
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--base", type=Path, default=SHIPPED_MODEL)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    items = load_labelled_images(PEARS / "images", PEARS / "labels")
+    trees = sorted({group_of(i.image_path) for i in items})
+    rng = np.random.default_rng(args.seed)
+    held = set(rng.choice(trees, TEST_TREES, replace=False).tolist())
+    pool = [i for i in items if group_of(i.image_path) not in held]
+    test = load_samples([i for i in items if group_of(i.image_path) in held])
+    print(f"Fine-tuning benchmark, {datetime.date.today()}, {platform.node()}: {os.cpu_count()} CPUs; base "
+          f"{args.base.name}; pear test: {len(test)} tiles of held-out trees {', '.join(sorted(held))}")
+    print(f"Command: python bench/bench_finetune.py {' '.join(sys.argv[1:])}\n")
+    print("| training | tiles | minutes | test P | test R | test F1 (tile scale) | test F1 (frame scale 0.45) |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    base = load_model(args.base).model
+    for scale_name, model in (("apple model as shipped", base),):
+        m1, m2 = evaluate_samples(model, test, 1.0), evaluate_samples(model, test, 0.45)
+        print(f"| {scale_name} | 0 | 0 | {m1.precision:.3f} | {m1.recall:.3f} | {m1.f1:.3f} | {m2.f1:.3f} |", flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        for count in (10, 30):
+            chosen = [pool[i] for i in sorted(rng.choice(len(pool), count, replace=False))]
+            started = time.perf_counter()
+            out = Path(tmp) / f"pear{count}.pt"
+            train_to_file(chosen, out, TrainConfig.fine_tune(seed=args.seed), base_model=args.base)
+            minutes = (time.perf_counter() - started) / 60
+            model = load_model(out).model
+            m1, m2 = evaluate_samples(model, test, 1.0), evaluate_samples(model, test, 0.45)
+            print(f"| fine-tuned (defaults) | {count} | {minutes:.1f} | {m1.precision:.3f} | {m1.recall:.3f} | "
+                  f"{m1.f1:.3f} | {m2.f1:.3f} |", flush=True)
+        frames = frame_items(pool, Path(tmp))
+        started = time.perf_counter()
+        train_to_file(frames, Path(tmp) / "frames.pt", TrainConfig.fine_tune(seed=args.seed), base_model=args.base)
+        print(f"\nFine-tuning with default settings on 10 labelled 1280x960 frames: "
+              f"{(time.perf_counter() - started) / 60:.1f} minutes")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,103 @@
+"""Segmentation benchmark: accuracy on held-out apple trees and speed on 1280x960 frames.
+
+Frames: the held-out test tiles (trees never used in training, see bench/train_apple_model.py),
+shrunk by 0.45 (the fruit size of a 1280x960 orchard frame, since the tiles are 640 px crops of
+3008x2000 photos) and laid out 4 x 3 into 1280x960 mosaics with their boxes moved along. Speed is end
+to end from a decoded frame to Detections (resize, network, blobs), on this machine's threads.
+
+    python bench/bench_segment.py MODEL.pt [MODEL.pt ...] [--max-side 1280 960 640]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from fruitapp.config import SegmentConfig  # noqa: E402
+from fruitapp.evaluate import DetectionMetrics, match_detections  # noqa: E402
+from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
+from fruitapp.segment.labels import load_labelled_images  # noqa: E402
+from fruitapp.segment.train import evaluate_samples, group_of, load_samples  # noqa: E402
+
+DATA = REPO.parent / "shared" / "data" / "applebbch81"
+FRAME_W, FRAME_H, FRUIT_SCALE = 1280, 960, 0.45
+
+
+def test_trees(seed: int = 0, count: int = 10) -> set[str]:
+    """The same held-out trees as bench/train_apple_model.py."""
+    items = load_labelled_images(DATA / "images", DATA / "labels")
+    trees = sorted({group_of(i.image_path) for i in items})
+    return set(np.random.default_rng(seed).choice(trees, count, replace=False).tolist())
+
+
+def mosaics(samples, cols: int = 4, rows: int = 3):
+    """1280x960 BGR frames of shrunk tiles, with their truth boxes."""
+    cell = round(640 * FRUIT_SCALE)
+    frames = []
+    for start in range(0, len(samples), cols * rows):
+        frame = np.zeros((FRAME_H, FRAME_W, 3), np.uint8)
+        boxes = []
+        for k, s in enumerate(samples[start:start + cols * rows]):
+            r, c = divmod(k, cols)
+            x0, y0 = c * (FRAME_W // cols), r * (FRAME_H // rows)
+            tile = cv2.resize(s.image[:, :, ::-1], (cell, cell), interpolation=cv2.INTER_AREA)
+            h, w = min(cell, FRAME_H - y0), min(cell, FRAME_W - x0)
+            frame[y0:y0 + h, x0:x0 + w] = tile[:h, :w]
+            b = s.boxes * FRUIT_SCALE + [x0, y0, x0, y0]
+            b = np.clip(b, [x0, y0, x0, y0], [x0 + w, y0 + h, x0 + w, y0 + h])
+            boxes.append(b[(b[:, 2] - b[:, 0] > 2) & (b[:, 3] - b[:, 1] > 2)])
+        frames.append((frame, np.concatenate(boxes) if boxes else np.zeros((0, 4))))
+    return frames
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("models", type=Path, nargs="+")
+    parser.add_argument("--max-side", type=int, nargs="+", default=[1280, 960, 640])
+    parser.add_argument("--threads", type=int, default=os.cpu_count() or 2)
+    parser.add_argument("--split-touching", action="store_true")
+    args = parser.parse_args()
+    held = test_trees()
+    items = [i for i in load_labelled_images(DATA / "images", DATA / "labels") if group_of(i.image_path) in held]
+    samples = load_samples(items)
+    frames = mosaics(samples)
+    print(f"Segmentation benchmark, {datetime.date.today()}, {platform.node()}: {os.cpu_count()} CPUs, "
+          f"{args.threads} torch threads; {len(samples)} test tiles of {len(held)} held-out trees, "
+          f"{len(frames)} mosaic frames of {FRAME_W}x{FRAME_H}{', split touching' if args.split_touching else ''}")
+    print(f"Command: python bench/bench_segment.py {' '.join(sys.argv[1:])}\n")
+    print("| model | width | params | tile F1 | inference size | frame P | frame R | frame F1 | frames/s |")
+    print("| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: |")
+    for path in args.models:
+        loaded = load_model(path)
+        params = sum(p.numel() for p in loaded.model.parameters())
+        tile_f1 = evaluate_samples(loaded.model, samples, 1.0).f1
+        for max_side in args.max_side:
+            config = SegmentConfig(max_side=max_side, threads=args.threads, split_touching=args.split_touching)
+            segmenter = Segmenter(loaded.model, config)
+            segmenter.detect(frames[0][0])  # warm-up
+            total, seconds = DetectionMetrics(0, 0, 0), 0.0
+            for frame, boxes in frames:
+                started = time.perf_counter()
+                det = segmenter.detect(frame)
+                seconds += time.perf_counter() - started
+                total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
+            size = f"{max_side}x{round(max_side * FRAME_H / FRAME_W)}"
+            print(f"| {path.name} | {loaded.model.width} | {params / 1e6:.2f} M | {tile_f1:.3f} | {size} | "
+                  f"{total.precision:.3f} | {total.recall:.3f} | {total.f1:.3f} | {len(frames) / seconds:.1f} |",
+                  flush=True)
+
+
+if __name__ == "__main__":
+    main()
