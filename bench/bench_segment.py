@@ -77,8 +77,8 @@ def main() -> None:
           f"{args.threads} torch threads; {len(samples)} test tiles of {len(held)} held-out trees, "
           f"{len(frames)} mosaic frames of {FRAME_W}x{FRAME_H}{', split touching' if args.split_touching else ''}")
     print(f"Command: python bench/bench_segment.py {' '.join(sys.argv[1:])}\n")
-    print("| model | width | params | tile F1 | inference size | frame P | frame R | frame F1 | frames/s |")
-    print("| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: |")
+    print("| model | width | params | tile F1 | inference size | frame P | frame R | frame F1 | frame F1 (IoU>=0.5) | frames/s |")
+    print("| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |")
     for path in args.models:
         loaded = load_model(path)
         params = sum(p.numel() for p in loaded.model.parameters())
@@ -87,15 +87,16 @@ def main() -> None:
             config = SegmentConfig(max_side=max_side, threads=args.threads, split_touching=args.split_touching)
             segmenter = Segmenter(loaded.model, config)
             segmenter.detect(frames[0][0])  # warm-up
-            total, seconds = DetectionMetrics(0, 0, 0), 0.0
+            total, by_iou, seconds = DetectionMetrics(0, 0, 0), DetectionMetrics(0, 0, 0), 0.0
             for frame, boxes in frames:
                 started = time.perf_counter()
                 det = segmenter.detect(frame)
                 seconds += time.perf_counter() - started
                 total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
+                by_iou = by_iou + match_detections(det.centers, det.boxes, det.scores, boxes, rule="iou")
             size = f"{max_side}x{round(max_side * FRAME_H / FRAME_W)}"
             print(f"| {path.name} | {loaded.model.width} | {params / 1e6:.2f} M | {tile_f1:.3f} | {size} | "
-                  f"{total.precision:.3f} | {total.recall:.3f} | {total.f1:.3f} | {len(frames) / seconds:.1f} |",
+                  f"{total.precision:.3f} | {total.recall:.3f} | {total.f1:.3f} | {by_iou.f1:.3f} | {len(frames) / seconds:.1f} |",
                   flush=True)
 
 

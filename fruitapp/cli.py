@@ -281,7 +281,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("images", type=Path, metavar="IMAGES", help="an image file or a folder of images")
     p.add_argument("--out", required=True, type=Path, metavar="DIR")
     p.add_argument("--model", type=Path, metavar="PATH", help="model from `fruitapp train` (default: shipped)")
-    p.add_argument("--threshold", type=float, help="fruit probability threshold (default 0.5)")
+    p.add_argument("--threshold", type=float,
+                   help="fruit probability threshold (default: the one calibrated for the model, in its card)")
     p.add_argument("--min-area", type=int, metavar="PX", help="drop blobs smaller than this (default 20 px)")
     p.add_argument("--max-side", type=int, metavar="PX",
                    help="resize images whose longer side exceeds this before inference (default 1280; 0 = never)")

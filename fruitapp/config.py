@@ -47,8 +47,9 @@ class SegmentConfig:
 
     model: str | None = None
     """Path of a model file from ``fruitapp train``; None = the model shipped with the package."""
-    threshold: float = 0.5
-    """Fruit probability above which a pixel is fruit."""
+    threshold: float | None = None
+    """Fruit probability above which a pixel is fruit; None = the model's own, calibrated on its
+    validation trees when it was trained (0.5 for a model without one)."""
     min_area_px: int = 20
     """Blobs smaller than this many pixels are dropped (noise, specks)."""
     split_touching: bool = False
@@ -59,7 +60,8 @@ class SegmentConfig:
     """Torch intra-op threads for inference."""
 
     def __post_init__(self) -> None:
-        _check(0.0 < self.threshold < 1.0, "segment.threshold", f"must be in (0, 1), got {self.threshold}")
+        _check(self.threshold is None or 0.0 < self.threshold < 1.0, "segment.threshold",
+               f"must be in (0, 1) or null (the model's own), got {self.threshold}")
         _check(self.min_area_px >= 0, "segment.min_area_px", f"must be >= 0, got {self.min_area_px}")
         _check(self.max_side >= 0, "segment.max_side", f"must be >= 0, got {self.max_side}")
         _check(self.threads >= 1, "segment.threads", f"must be >= 1, got {self.threads}")

@@ -147,3 +147,12 @@ def match_detections(centers: np.ndarray, det_boxes: np.ndarray, scores: np.ndar
             used[j] = True
             tp += 1
     return DetectionMetrics(true_positives=tp, false_positives=len(centers) - tp, false_negatives=len(truth_boxes) - tp)
+
+
+def pixel_iou(predicted: np.ndarray, truth: np.ndarray) -> float:
+    """Intersection over union of two fruit masks (non-zero = fruit); 1.0 when both are empty."""
+    predicted, truth = np.asarray(predicted) > 0, np.asarray(truth) > 0
+    if predicted.shape != truth.shape:
+        raise ValueError(f"mask shapes differ: {predicted.shape} vs {truth.shape}")
+    union = np.logical_or(predicted, truth).sum()
+    return float(np.logical_and(predicted, truth).sum() / union) if union else 1.0

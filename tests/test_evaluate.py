@@ -71,3 +71,14 @@ def test_empty_cases_and_sums():
 def test_box_iou_table():
     iou = box_iou([[0, 0, 2, 2]], [[1, 1, 3, 3], [0, 0, 2, 2], [5, 5, 6, 6]])
     assert iou.tolist() == [[1 / 7, 1.0, 0.0]]
+
+
+def test_pixel_iou():
+    from fruitapp.evaluate import pixel_iou
+
+    a = np.zeros((4, 4)); a[:2] = 1
+    b = np.zeros((4, 4)); b[1:3] = 1
+    assert pixel_iou(a, b) == 4 / 12
+    assert pixel_iou(np.zeros((2, 2)), np.zeros((2, 2))) == 1.0
+    with pytest.raises(ValueError, match="mask shapes differ"):
+        pixel_iou(a, np.zeros((3, 3)))

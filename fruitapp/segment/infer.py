@@ -77,13 +77,15 @@ def load_model(path: str | Path | None = None) -> LoadedModel:
 class Segmenter:
     """Frames in (BGR uint8, any size), fruit probability maps and Detections out."""
 
-    def __init__(self, model: FCN8s, config: SegmentConfig = SegmentConfig()):
+    def __init__(self, model: FCN8s, config: SegmentConfig = SegmentConfig(), model_threshold: float = 0.5):
         self.model = model.eval().to(memory_format=torch.channels_last)
         self.config = config
+        self.threshold = config.threshold if config.threshold is not None else model_threshold
 
     @classmethod
     def from_config(cls, config: SegmentConfig) -> Segmenter:
-        return cls(load_model(config.model).model, config)
+        loaded = load_model(config.model)
+        return cls(loaded.model, config, model_threshold=float(loaded.card.get("threshold", 0.5)))
 
     def _inference_scale(self, height: int, width: int) -> float:
         longest = max(height, width)
@@ -111,6 +113,6 @@ class Segmenter:
         return prob.astype(np.float32, copy=False)
 
     def detect(self, image_bgr: np.ndarray) -> Detections:
-        return blobs_from_probability(self.probability(image_bgr), threshold=self.config.threshold,
+        return blobs_from_probability(self.probability(image_bgr), threshold=self.threshold,
                                       min_area_px=self.config.min_area_px,
                                       split_touching=self.config.split_touching)

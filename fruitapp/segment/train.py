@@ -177,19 +177,50 @@ def segmentation_loss(logits: torch.Tensor, target: torch.Tensor, config: TrainC
     return ce + config.dice_weight * dice
 
 
+def _scaled_bgr(sample: Sample, scale: float) -> np.ndarray:
+    bgr = np.ascontiguousarray(sample.image[:, :, ::-1])
+    if scale == 1.0:
+        return bgr
+    return cv2.resize(bgr, (round(bgr.shape[1] * scale), round(bgr.shape[0] * scale)), interpolation=cv2.INTER_AREA)
+
+
 def evaluate_samples(model: FCN8s, samples: Sequence[Sample], scale: float,
-                     segment: SegmentConfig = SegmentConfig()) -> DetectionMetrics:
+                     segment: SegmentConfig = SegmentConfig(), threshold: float = 0.5) -> DetectionMetrics:
     """Blob precision / recall / F1 (centre-in-box) on samples resized by ``scale``."""
-    segmenter = Segmenter(model, dataclasses.replace(segment, max_side=0))
+    was_training = model.training
+    segmenter = Segmenter(model, dataclasses.replace(segment, max_side=0), model_threshold=threshold)
     total = DetectionMetrics(0, 0, 0)
     for s in samples:
-        bgr = np.ascontiguousarray(s.image[:, :, ::-1])
-        if scale != 1.0:
-            bgr = cv2.resize(bgr, (round(bgr.shape[1] * scale), round(bgr.shape[0] * scale)), interpolation=cv2.INTER_AREA)
-        det = segmenter.detect(bgr)
+        det = segmenter.detect(_scaled_bgr(s, scale))
         total = total + match_detections(det.centers, det.boxes, det.scores, s.boxes * scale)
-    model.train()
+    model.train(was_training)
     return total
+
+
+CALIBRATION_THRESHOLDS = (0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8)
+
+
+def calibrate_threshold(model: FCN8s, samples: Sequence[Sample], scales: Sequence[float],
+                        segment: SegmentConfig = SegmentConfig()) -> tuple[float, dict[str, float]]:
+    """The probability threshold with the best mean F1 over ``scales`` on ``samples``."""
+    from .blobs import blobs_from_probability
+
+    was_training = model.training
+    segmenter = Segmenter(model, dataclasses.replace(segment, max_side=0))
+    maps = [(segmenter.probability(_scaled_bgr(s, scale)), s.boxes * scale) for scale in scales for s in samples]
+    model.train(was_training)
+    scores: dict[str, float] = {}
+    for threshold in CALIBRATION_THRESHOLDS:
+        per_scale = []
+        for k in range(len(scales)):
+            total = DetectionMetrics(0, 0, 0)
+            for prob, boxes in maps[k * len(samples):(k + 1) * len(samples)]:
+                det = blobs_from_probability(prob, threshold=threshold, min_area_px=segment.min_area_px)
+                total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
+            per_scale.append(total.f1)
+        scores[str(threshold)] = round(float(np.mean(per_scale)), 4)
+    best = max(CALIBRATION_THRESHOLDS, key=lambda t: scores[str(t)])
+    return best, scores
 
 
 @dataclass
@@ -238,6 +269,8 @@ def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, bas
             scores = {scale: evaluate_samples(model, val_set, scale) for scale in config.eval_scales}
             for scale, m in scores.items():
                 row[f"f1@{scale}"] = round(m.f1, 4)
+                row[f"p@{scale}"] = round(m.precision, 3)
+                row[f"r@{scale}"] = round(m.recall, 3)
             score = float(np.mean([m.f1 for m in scores.values()]))
         else:
             score = -row["loss"]
@@ -266,8 +299,11 @@ def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, bas
         "history": history,
     }
     if val_set:
-        final = {str(scale): evaluate_samples(model, val_set, scale).to_dict() for scale in config.eval_scales}
-        card["validation"] = final
+        threshold, by_threshold = calibrate_threshold(model, val_set, config.eval_scales)
+        card["threshold"] = threshold
+        card["threshold_f1"] = by_threshold
+        card["validation"] = {str(scale): evaluate_samples(model, val_set, scale, threshold=threshold).to_dict()
+                              for scale in config.eval_scales}
     return TrainResult(model=model, card=card)
 
 
@@ -293,6 +329,8 @@ def model_card_markdown(card: dict[str, Any]) -> str:
              f"- Validation images: {card['validation_images']} from groups "
              f"{', '.join(card['validation_groups']) or '(none)'} (split by tree, never by tile)",
              f"- Best epoch: {card['best_epoch']} of {card['epochs_run']} run; training time {card['seconds']} s",
+             f"- Probability threshold: {card.get('threshold', 0.5)} (best mean validation F1; used when the "
+             "config's segment.threshold is null)",
              ""]
     if "validation" in card:
         lines += ["## Validation (blob centre inside a labelled box, each box once)", "",
