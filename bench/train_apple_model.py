@@ -39,6 +39,7 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, default=TrainConfig.epochs)
     parser.add_argument("--out", type=Path, default=REPO / "fruitapp" / "segment" / "weights" / "apple_fcn8s.pt")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     items = load_labelled_images(DATA / "images", DATA / "labels")
@@ -47,21 +48,23 @@ def main() -> None:
     test_trees = set(rng.choice(trees, TEST_TREES, replace=False).tolist())
     train_items = [i for i in items if group_of(i.image_path) not in test_trees]
     test_items = [i for i in items if group_of(i.image_path) in test_trees]
-    config = dataclasses.replace(TrainConfig(), width=args.width, epochs=args.epochs, seed=args.seed)
+    config = dataclasses.replace(TrainConfig(), width=args.width, epochs=args.epochs, seed=args.seed, threads=args.threads)
     started = time.perf_counter()
     card = train_to_file(train_items, args.out, config,
                          data_note=f"{ATTRIBUTION}; {len(train_items)} tiles of {len(trees) - TEST_TREES} trees "
                                    f"(test trees held out: {', '.join(sorted(test_trees))})",
                          progress=lambda e, n, row: print(f"epoch {e}/{n}: {row}", flush=True))
     seconds = time.perf_counter() - started
-    model = load_model(args.out).model
+    loaded = load_model(args.out)
+    model, threshold = loaded.model, float(loaded.card.get("threshold", 0.5))
     test = load_samples(test_items)
     print(f"\n{datetime.date.today()} width {args.width}, {len(train_items)} training tiles, "
-          f"{len(test_items)} test tiles from {TEST_TREES} held-out trees, {seconds / 60:.1f} min training")
+          f"{len(test_items)} test tiles from {TEST_TREES} held-out trees, {seconds / 60:.1f} min training, "
+          f"threshold {threshold} (calibrated on validation trees)")
     print("| test scale | precision | recall | F1 |\n| --- | ---: | ---: | ---: |")
     results = {}
     for scale in (1.0, 0.45):
-        m = evaluate_samples(model, test, scale)
+        m = evaluate_samples(model, test, scale, threshold=threshold)
         results[str(scale)] = m.to_dict()
         print(f"| {scale} | {m.precision:.3f} | {m.recall:.3f} | {m.f1:.3f} |")
     card["test"] = {"trees": sorted(test_trees), "tiles": len(test_items), "metrics": results}

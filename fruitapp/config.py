@@ -52,8 +52,11 @@ class SegmentConfig:
     validation trees when it was trained (0.5 for a model without one)."""
     min_area_px: int = 20
     """Blobs smaller than this many pixels are dropped (noise, specks)."""
-    split_touching: bool = False
-    """Split touching fruit with a distance transform + watershed."""
+    split_touching: bool = True
+    """Split touching fruit (distance-transform seeds + watershed); on by default because it
+    raised blob F1 at frame scale from 0.64 to 0.73 on validation apple trees (docs/BENCHMARKS.md)."""
+    min_radius_px: float = 5.0
+    """With split_touching: the smallest fruit radius, in frame pixels, that gets its own seed."""
     max_side: int = 1280
     """Frames are resized so their longer side is at most this before inference (0 = never)."""
     threads: int = 2
@@ -64,6 +67,7 @@ class SegmentConfig:
                f"must be in (0, 1) or null (the model's own), got {self.threshold}")
         _check(self.min_area_px >= 0, "segment.min_area_px", f"must be >= 0, got {self.min_area_px}")
         _check(self.max_side >= 0, "segment.max_side", f"must be >= 0, got {self.max_side}")
+        _check(self.min_radius_px > 0, "segment.min_radius_px", f"must be > 0, got {self.min_radius_px}")
         _check(self.threads >= 1, "segment.threads", f"must be >= 1, got {self.threads}")
 
 

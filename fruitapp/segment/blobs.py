@@ -12,18 +12,35 @@ from scipy import ndimage
 from ..types import Detections
 
 
-def _split_touching(mask: np.ndarray, min_radius: float) -> np.ndarray:
-    """Label image where touching round blobs get one label per distance-transform peak.
+def _fruit_seeds(dist: np.ndarray, min_radius: float, overlap: float) -> np.ndarray:
+    """Seed points ``(k, 2)`` [row, col]: centres of the largest inscribed circles, greedily.
 
-    Seeds are the local maxima of the distance transform at least ``min_radius`` deep. Inside a blob
-    with several seeds, each pixel goes to its nearest seed (a watershed of the distance to the
-    seeds), so two touching discs are cut along the bisector through the neck between them.
+    Local maxima of the distance transform are taken deepest first; one is dropped when it lies
+    within ``overlap`` x the radius of an accepted seed (the same fruit), so the rule does not depend
+    on the fruit's size in pixels.
+    """
+    local_max = (dist >= cv2.dilate(dist, np.ones((3, 3), np.uint8))) & (dist >= min_radius)
+    rows, cols = np.nonzero(local_max)
+    order = np.argsort(-dist[rows, cols], kind="stable")
+    accepted: list[tuple[int, int, float]] = []
+    for i in order:
+        r, c, d = rows[i], cols[i], dist[rows[i], cols[i]]
+        if all((r - ar) ** 2 + (c - ac) ** 2 >= (overlap * ad) ** 2 for ar, ac, ad in accepted):
+            accepted.append((r, c, d))
+    return np.array([(r, c) for r, c, _ in accepted], dtype=np.int64).reshape(-1, 2)
+
+
+def _split_touching(mask: np.ndarray, min_radius: float, overlap: float = 1.0) -> np.ndarray:
+    """Label image where touching round blobs get one label per fruit seed.
+
+    Seeds come from the distance transform (:func:`_fruit_seeds`). Inside a blob with several
+    seeds, each pixel goes to its nearest seed (a watershed of the distance to the seeds), so two
+    touching discs are cut along the bisector through the neck between them.
     """
     dist = cv2.distanceTransform(mask, cv2.DIST_L2, 5)
-    size = max(3, int(2 * min_radius) | 1)
-    local_max = dist >= cv2.dilate(dist, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (size, size)))
-    seeds = (local_max & (dist >= min_radius)).astype(np.uint8)
-    _, seed_labels = cv2.connectedComponents(seeds, connectivity=8)
+    seed_labels = np.zeros(mask.shape, np.int32)
+    seeds = _fruit_seeds(dist, min_radius, overlap)
+    seed_labels[seeds[:, 0], seeds[:, 1]] = np.arange(1, len(seeds) + 1)
     count, labels = cv2.connectedComponents(mask, connectivity=8)
     labels = labels.astype(np.int32)
     for index, window in enumerate(ndimage.find_objects(labels), start=1):
@@ -31,18 +48,13 @@ def _split_touching(mask: np.ndarray, min_radius: float) -> np.ndarray:
             continue
         inside = labels[window] == index
         own_seeds = np.where(inside, seed_labels[window], 0)
-        if len(np.unique(own_seeds[own_seeds > 0])) < 2:
+        if np.count_nonzero(own_seeds) < 2:
             continue
-        # nearest seed pixel of this blob for every pixel of the window
+        # nearest seed of this blob for every pixel of the window
         _, nearest = ndimage.distance_transform_edt(own_seeds == 0, return_indices=True)
         parts = own_seeds[nearest[0], nearest[1]]
-        first = True
-        for seed in np.unique(parts[inside]):
-            region = inside & (parts == seed)
-            if first:
-                first = False  # the first part keeps the blob's label
-                continue
-            labels[window][region] = count
+        for seed in np.unique(parts[inside])[1:]:  # the first part keeps the blob's label
+            labels[window][inside & (parts == seed)] = count
             count += 1
     return labels
 

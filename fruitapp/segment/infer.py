@@ -115,4 +115,5 @@ class Segmenter:
     def detect(self, image_bgr: np.ndarray) -> Detections:
         return blobs_from_probability(self.probability(image_bgr), threshold=self.threshold,
                                       min_area_px=self.config.min_area_px,
-                                      split_touching=self.config.split_touching)
+                                      split_touching=self.config.split_touching,
+                                      min_radius_px=self.config.min_radius_px)

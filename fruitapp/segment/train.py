@@ -215,7 +215,8 @@ def calibrate_threshold(model: FCN8s, samples: Sequence[Sample], scales: Sequenc
         for k in range(len(scales)):
             total = DetectionMetrics(0, 0, 0)
             for prob, boxes in maps[k * len(samples):(k + 1) * len(samples)]:
-                det = blobs_from_probability(prob, threshold=threshold, min_area_px=segment.min_area_px)
+                det = blobs_from_probability(prob, threshold=threshold, min_area_px=segment.min_area_px,
+                                             split_touching=segment.split_touching, min_radius_px=segment.min_radius_px)
                 total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
             per_scale.append(total.f1)
         scores[str(threshold)] = round(float(np.mean(per_scale)), 4)
