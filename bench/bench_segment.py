@@ -82,10 +82,10 @@ def main() -> None:
     for path in args.models:
         loaded = load_model(path)
         params = sum(p.numel() for p in loaded.model.parameters())
-        tile_f1 = evaluate_samples(loaded.model, samples, 1.0).f1
+        tile_f1 = evaluate_samples(loaded.model, samples, 1.0, threshold=float(loaded.card.get("threshold", 0.5))).f1
         for max_side in args.max_side:
             config = SegmentConfig(max_side=max_side, threads=args.threads, split_touching=args.split_touching)
-            segmenter = Segmenter(loaded.model, config)
+            segmenter = Segmenter(loaded.model, config, model_threshold=float(loaded.card.get("threshold", 0.5)))
             segmenter.detect(frames[0][0])  # warm-up
             total, by_iou, seconds = DetectionMetrics(0, 0, 0), DetectionMetrics(0, 0, 0), 0.0
             for frame, boxes in frames:
