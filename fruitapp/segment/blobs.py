@@ -35,25 +35,32 @@ def _split_touching(mask: np.ndarray, min_radius: float, overlap: float = 1.0) -
 
     Seeds come from the distance transform (:func:`_fruit_seeds`). Inside a blob with several
     seeds, each pixel goes to its nearest seed (a watershed of the distance to the seeds), so two
-    touching discs are cut along the bisector through the neck between them.
+    touching discs are cut along the bisector through the neck between them. A blob no larger than
+    1.3 x the disc of its deepest point is one round fruit and is left alone (most blobs: fast).
     """
     dist = cv2.distanceTransform(mask, cv2.DIST_L2, 5)
-    seed_labels = np.zeros(mask.shape, np.int32)
-    seeds = _fruit_seeds(dist, min_radius, overlap)
-    seed_labels[seeds[:, 0], seeds[:, 1]] = np.arange(1, len(seeds) + 1)
     count, labels = cv2.connectedComponents(mask, connectivity=8)
     labels = labels.astype(np.int32)
-    for index, window in enumerate(ndimage.find_objects(labels), start=1):
+    if count <= 1:
+        return labels
+    areas = np.bincount(labels.ravel(), minlength=count)
+    for label, window in enumerate(ndimage.find_objects(labels), start=1):
         if window is None:
             continue
-        inside = labels[window] == index
-        own_seeds = np.where(inside, seed_labels[window], 0)
-        if np.count_nonzero(own_seeds) < 2:
+        inside = labels[window] == label
+        depth_map = np.where(inside, dist[window], 0)
+        depth = float(depth_map.max())
+        if depth < min_radius or areas[label] <= 1.3 * np.pi * depth ** 2:
             continue
+        seeds = _fruit_seeds(depth_map, min_radius, overlap)
+        if len(seeds) < 2:
+            continue
+        own_seeds = np.zeros(inside.shape, np.int32)
+        own_seeds[seeds[:, 0], seeds[:, 1]] = np.arange(1, len(seeds) + 1)
         # nearest seed of this blob for every pixel of the window
         _, nearest = ndimage.distance_transform_edt(own_seeds == 0, return_indices=True)
         parts = own_seeds[nearest[0], nearest[1]]
-        for seed in np.unique(parts[inside])[1:]:  # the first part keeps the blob's label
+        for seed in range(2, len(seeds) + 1):  # seed 1 keeps the blob's label
             labels[window][inside & (parts == seed)] = count
             count += 1
     return labels
