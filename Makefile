@@ -12,12 +12,12 @@ PORT ?= 8866
 QUIET_PIP := { grep -v "is ignored: it is neither a file nor a directory" || true; }
 PIP := $(PY) -m pip --disable-pip-version-check --quiet
 
-.PHONY: install app test test-fast bench chromium clean help
+.PHONY: install app test test-fast bench train-model chromium clean help
 
 help:
 	@echo "make app     install (first time) and serve the dashboard on http://127.0.0.1:$(PORT)/"
 	@echo "make test    install (first time) and run every test: unit, notebook (nbval), browser"
-	@echo "make bench   run the benchmarks in bench/ (slow)"
+	@echo "make bench   run the benchmarks in bench/ (slow; needs ../shared/data)"
 
 install: $(STAMP)
 
@@ -48,9 +48,16 @@ test: install chromium
 test-fast: install
 	$(PY) -m pytest -p no:cacheprovider -m "not browser and not slow" tests
 
+# Benchmarks print Markdown tables for docs/BENCHMARKS.md. They read ../shared/data (the real tiles).
 bench: install
-	@ls bench/*.py >/dev/null 2>&1 || { echo "no benchmarks yet"; exit 0; }
-	for script in bench/*.py; do $(PY) $$script || exit 1; done
+	$(PY) bench/bench_segment.py fruitapp/segment/weights/apple_fcn8s.pt
+	$(PY) bench/bench_segment.py fruitapp/segment/weights/apple_fcn8s.pt --split-touching-off --max-side 960
+	$(PY) bench/bench_finetune.py
+	$(PY) bench/bench_setup.py
+
+# Retrains the shipped model from scratch (about 20 minutes on 2 cores); review its card before committing.
+train-model: install
+	$(PY) bench/train_apple_model.py --out fruitapp/segment/weights/apple_fcn8s.pt
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -26,7 +26,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
 from fruitapp.config import SegmentConfig  # noqa: E402
-from fruitapp.evaluate import DetectionMetrics, match_detections  # noqa: E402
+from fruitapp.evaluate import DetectionMetrics, match_detections, matched_detections  # noqa: E402
 from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
 from fruitapp.segment.train import evaluate_samples, group_of, load_samples  # noqa: E402
@@ -67,7 +67,7 @@ def main() -> None:
     parser.add_argument("models", type=Path, nargs="+")
     parser.add_argument("--max-side", type=int, nargs="+", default=[1280, 960, 640])
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 2)
-    parser.add_argument("--split-touching", action="store_true")
+    parser.add_argument("--split-touching-off", action="store_true", help="measure without splitting touching fruit")
     args = parser.parse_args()
     held = test_trees()
     items = [i for i in load_labelled_images(DATA / "images", DATA / "labels") if group_of(i.image_path) in held]
@@ -75,28 +75,37 @@ def main() -> None:
     frames = mosaics(samples)
     print(f"Segmentation benchmark, {datetime.date.today()}, {platform.node()}: {os.cpu_count()} CPUs, "
           f"{args.threads} torch threads; {len(samples)} test tiles of {len(held)} held-out trees, "
-          f"{len(frames)} mosaic frames of {FRAME_W}x{FRAME_H}{', split touching' if args.split_touching else ''}")
+          f"{len(frames)} mosaic frames of {FRAME_W}x{FRAME_H}, split touching {'off' if args.split_touching_off else 'on'}")
     print(f"Command: python bench/bench_segment.py {' '.join(sys.argv[1:])}\n")
-    print("| model | width | params | tile F1 | inference size | frame P | frame R | frame F1 | frame F1 (IoU>=0.5) | frames/s |")
-    print("| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |")
+    print("| model | width | params | tile F1 | inference size | frame P | frame R | frame F1 | frame F1 (IoU>=0.5) "
+          "| small FP | frames/s |")
+    print("| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for path in args.models:
         loaded = load_model(path)
         params = sum(p.numel() for p in loaded.model.parameters())
         tile_f1 = evaluate_samples(loaded.model, samples, 1.0, threshold=float(loaded.card.get("threshold", 0.5))).f1
         for max_side in args.max_side:
-            config = SegmentConfig(max_side=max_side, threads=args.threads, split_touching=args.split_touching)
+            config = SegmentConfig(max_side=max_side, threads=args.threads, split_touching=not args.split_touching_off)
             segmenter = Segmenter(loaded.model, config, model_threshold=float(loaded.card.get("threshold", 0.5)))
             segmenter.detect(frames[0][0])  # warm-up
             total, by_iou, seconds = DetectionMetrics(0, 0, 0), DetectionMetrics(0, 0, 0), 0.0
+            fp_areas, tp_areas = [], []
             for frame, boxes in frames:
                 started = time.perf_counter()
                 det = segmenter.detect(frame)
                 seconds += time.perf_counter() - started
                 total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
                 by_iou = by_iou + match_detections(det.centers, det.boxes, det.scores, boxes, rule="iou")
+                hit = matched_detections(det.centers, det.boxes, det.scores, boxes)
+                tp_areas += det.areas[hit].tolist()
+                fp_areas += det.areas[~hit].tolist()
+            # False positives under a third of the typical labelled-fruit blob: mostly fruit of the row
+            # behind, which the labels leave out and the pipeline's depth rule is there to remove.
+            small = float(np.mean(np.array(fp_areas) < np.median(tp_areas) / 3)) if fp_areas and tp_areas else 0.0
             size = f"{max_side}x{round(max_side * FRAME_H / FRAME_W)}"
             print(f"| {path.name} | {loaded.model.width} | {params / 1e6:.2f} M | {tile_f1:.3f} | {size} | "
-                  f"{total.precision:.3f} | {total.recall:.3f} | {total.f1:.3f} | {by_iou.f1:.3f} | {len(frames) / seconds:.1f} |",
+                  f"{total.precision:.3f} | {total.recall:.3f} | {total.f1:.3f} | {by_iou.f1:.3f} | {small:.0%} | "
+                  f"{len(frames) / seconds:.1f} |",
                   flush=True)
 
 

@@ -116,7 +116,16 @@ def box_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def match_detections(centers: np.ndarray, det_boxes: np.ndarray, scores: np.ndarray, truth_boxes: np.ndarray,
                      rule: str = "center") -> DetectionMetrics:
-    """Match one image's detections to its labelled boxes, each box used at most once.
+    """Match one image's detections to its labelled boxes (see :func:`matched_detections`)."""
+    matched = matched_detections(centers, det_boxes, scores, truth_boxes, rule)
+    tp = int(matched.sum())
+    return DetectionMetrics(true_positives=tp, false_positives=len(matched) - tp,
+                            false_negatives=len(np.asarray(truth_boxes).reshape(-1, 4)) - tp)
+
+
+def matched_detections(centers: np.ndarray, det_boxes: np.ndarray, scores: np.ndarray, truth_boxes: np.ndarray,
+                       rule: str = "center") -> np.ndarray:
+    """``(n,)`` bool: which detections match a labelled box, each box used at most once.
 
     ``rule="center"``: a detection matches a box when its centre lies inside the box (the nearest
     such box by centre distance); ``rule="iou"``: when their IoU is at least 0.5 (the largest).
@@ -137,7 +146,7 @@ def match_detections(centers: np.ndarray, det_boxes: np.ndarray, scores: np.ndar
     else:
         raise ValueError(f"rule must be 'center' or 'iou', got {rule!r}")
     used = np.zeros(len(truth_boxes), dtype=bool)
-    tp = 0
+    matched = np.zeros(len(centers), dtype=bool)
     for i in np.argsort(-np.asarray(scores, dtype=np.float64), kind="stable"):
         if not len(truth_boxes):
             break
@@ -145,8 +154,8 @@ def match_detections(centers: np.ndarray, det_boxes: np.ndarray, scores: np.ndar
         j = int(np.argmax(row))
         if np.isfinite(row[j]):
             used[j] = True
-            tp += 1
-    return DetectionMetrics(true_positives=tp, false_positives=len(centers) - tp, false_negatives=len(truth_boxes) - tp)
+            matched[i] = True
+    return matched
 
 
 def pixel_iou(predicted: np.ndarray, truth: np.ndarray) -> float:
