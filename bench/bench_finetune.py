@@ -67,10 +67,15 @@ def main() -> None:
     print(f"Command: python bench/bench_finetune.py {' '.join(sys.argv[1:])}\n")
     print("| training | tiles | minutes | test P | test R | test F1 (tile scale) | test F1 (frame scale 0.45) |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
-    base = load_model(args.base).model
-    for scale_name, model in (("apple model as shipped", base),):
-        m1, m2 = evaluate_samples(model, test, 1.0), evaluate_samples(model, test, 0.45)
-        print(f"| {scale_name} | 0 | 0 | {m1.precision:.3f} | {m1.recall:.3f} | {m1.f1:.3f} | {m2.f1:.3f} |", flush=True)
+    def scores(path: Path):
+        loaded = load_model(path)
+        threshold = float(loaded.card.get("threshold", 0.5))
+        return (evaluate_samples(loaded.model, test, 1.0, threshold=threshold),
+                evaluate_samples(loaded.model, test, 0.45, threshold=threshold))
+
+    m1, m2 = scores(args.base)
+    print(f"| apple model as shipped | 0 | 0 | {m1.precision:.3f} | {m1.recall:.3f} | {m1.f1:.3f} | {m2.f1:.3f} |",
+          flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         for count in (10, 30):
             chosen = [pool[i] for i in sorted(rng.choice(len(pool), count, replace=False))]
@@ -78,8 +83,7 @@ def main() -> None:
             out = Path(tmp) / f"pear{count}.pt"
             train_to_file(chosen, out, TrainConfig.fine_tune(seed=args.seed), base_model=args.base)
             minutes = (time.perf_counter() - started) / 60
-            model = load_model(out).model
-            m1, m2 = evaluate_samples(model, test, 1.0), evaluate_samples(model, test, 0.45)
+            m1, m2 = scores(out)
             print(f"| fine-tuned (defaults) | {count} | {minutes:.1f} | {m1.precision:.3f} | {m1.recall:.3f} | "
                   f"{m1.f1:.3f} | {m2.f1:.3f} |", flush=True)
         frames = frame_items(pool, Path(tmp))

@@ -36,6 +36,8 @@ from .errors import RunFolderError
 
 TMP_MARK = ".tmp-"
 TREES_DIR = "trees"
+# mkstemp makes files readable by their owner only; results are meant to be shared like any file.
+FILE_MODE = 0o644
 
 
 def _tmp_name(path: Path) -> str:
@@ -48,6 +50,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=_tmp_name(path), dir=path.parent)
     try:
+        os.fchmod(fd, FILE_MODE)
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
@@ -73,6 +76,7 @@ def atomic_save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=_tmp_name(path), suffix=".npz", dir=path.parent)
     try:
+        os.fchmod(fd, FILE_MODE)
         with os.fdopen(fd, "wb") as f:
             np.savez_compressed(f, **arrays)
             f.flush()

@@ -29,13 +29,19 @@ def test_yolo_box_becomes_its_inscribed_ellipse(tmp_path):
     ("0 0.5 0.5 0.2 0.2\n0 0.5 half 0.2 0.2\n", "line 2: y_center must be a number, got 'half'"),
     ("0 1.5 0.5 0.2 0.2\n", "line 1: x_center must be normalised to 0..1"),
     ("-1 0.5 0.5 0.2 0.2\n", "line 1: class must be a whole number >= 0"),
-    ("0 0.5 0.5 0 0.2\n", "line 1: width and height must be > 0"),
 ])
 def test_bad_yolo_lines_are_named(tmp_path, text, message):
     path = tmp_path / "bad.txt"
     path.write_text(text)
     with pytest.raises(InputError, match=r"bad\.txt, " + message):
         read_yolo(path, 10, 10)
+
+
+def test_zero_size_yolo_boxes_are_skipped_with_a_warning(tmp_path, caplog):
+    path = tmp_path / "a.txt"
+    path.write_text("0 0.5 0.5 0.2 0.0\n0 0.5 0.5 0.2 0.2\n")
+    assert len(read_yolo(path, 10, 10)) == 1
+    assert "a.txt, line 1: skipping a box of zero width or height" in caplog.text
 
 
 def test_svg_circles_as_label_ag_writes_them(tmp_path):

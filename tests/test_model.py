@@ -49,3 +49,13 @@ def test_one_training_step_lowers_the_loss_on_a_fixed_batch():
         losses.append(loss.item())
     assert losses[0] == pytest.approx(0.69, abs=0.1)  # starts near p = 0.5
     assert losses[-1] < 0.8 * losses[0]
+
+
+def test_fast_probability_map_equals_softmax_of_full_logits():
+    torch.manual_seed(0)
+    model = FCN8s(width=0.125).eval()
+    x = FCN8s.normalize(torch.randint(0, 256, (1, 3, 72, 100), dtype=torch.uint8))
+    with torch.inference_mode():
+        slow = model.fruit_probability(model(x))
+        fast = model.fruit_probability_map(x)
+    assert torch.allclose(slow, fast, atol=1e-5)

@@ -115,3 +115,10 @@ def test_run_path_that_is_a_file_is_refused(tmp_path):
     (tmp_path / "f").write_text("x")
     with pytest.raises(RunFolderError, match="not a folder"):
         RunFolder(tmp_path / "f")
+
+
+def test_written_files_are_readable_by_others(tmp_path):
+    atomic_write_text(tmp_path / "a.txt", "x")
+    atomic_save_npz(tmp_path / "b.npz", {"a": np.zeros(1)})
+    assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o644
+    assert (tmp_path / "b.npz").stat().st_mode & 0o777 == 0o644

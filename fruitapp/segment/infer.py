@@ -105,11 +105,10 @@ class Segmenter:
         try:
             with torch.inference_mode():
                 x = torch.from_numpy(rgb).permute(2, 0, 1).unsqueeze(0).contiguous(memory_format=torch.channels_last)
-                prob = self.model.fruit_probability(self.model(FCN8s.normalize(x)))[0].numpy()
+                # straight to the frame's own size, from the network's 1/8 scores
+                prob = self.model.fruit_probability_map(FCN8s.normalize(x), size=(height, width))[0].numpy()
         finally:
             torch.set_num_threads(previous)
-        if scale != 1.0:
-            prob = cv2.resize(prob, (width, height), interpolation=cv2.INTER_LINEAR)
         return prob.astype(np.float32, copy=False)
 
     def detect(self, image_bgr: np.ndarray) -> Detections:

@@ -15,6 +15,7 @@ parse error is an :class:`~fruitapp.errors.InputError` naming the file and, wher
 from __future__ import annotations
 
 import json
+import logging
 import math
 import xml.parsers.expat
 from dataclasses import dataclass, field
@@ -27,6 +28,8 @@ from ..errors import InputError
 from ..io import IMAGE_SUFFIXES, natural_key
 
 LABEL_SUFFIXES = (".txt", ".svg", ".png")
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -134,7 +137,9 @@ def read_yolo(path: str | Path, width: int, height: int, classes: set[int] | Non
             if not 0.0 <= value <= 1.0:
                 raise InputError(f"{name} must be normalised to 0..1, got {value}", path, line_no)
         if w <= 0 or h <= 0:
-            raise InputError("width and height must be > 0", path, line_no)
+            # Annotation tools leave such slivers behind (the shared pear set has some): skip, say so.
+            log.warning("%s, line %d: skipping a box of zero width or height", path, line_no)
+            continue
         if classes is not None and int(cls) not in classes:
             continue
         boxes.append([(xc - w / 2) * width, (yc - h / 2) * height, (xc + w / 2) * width, (yc + h / 2) * height])

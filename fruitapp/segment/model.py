@@ -78,20 +78,34 @@ class FCN8s(nn.Module):
         """``(B, 3, H, W)`` uint8 RGB -> float in about [-1, 1]."""
         return images_uint8_rgb.float().div_(127.5).sub_(1.0)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        size = x.shape[-2:]
+    def scores_at_eighth(self, x: torch.Tensor) -> torch.Tensor:
+        """Class scores at 1/8 of the input size, after both skip fusions."""
         pool3 = self.block3(self.block2(self.block1(x)))          # 1/8
         pool4 = self.block4(pool3)                                 # 1/16
         score = self.score_fr(self.fc(self.block5(pool4)))         # 1/32
         score = F.interpolate(score, size=pool4.shape[-2:], mode="bilinear", align_corners=False)
         score = score + self.score_pool4(pool4)                    # fuse at 1/16
         score = F.interpolate(score, size=pool3.shape[-2:], mode="bilinear", align_corners=False)
-        score = score + self.score_pool3(pool3)                    # fuse at 1/8
-        return F.interpolate(score, size=size, mode="bilinear", align_corners=False)
+        return score + self.score_pool3(pool3)                     # fuse at 1/8
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.interpolate(self.scores_at_eighth(x), size=x.shape[-2:], mode="bilinear", align_corners=False)
 
     def fruit_probability(self, logits: torch.Tensor) -> torch.Tensor:
-        """``(B, H, W)`` probability of the fruit class."""
+        """``(B, H, W)`` probability of the fruit class from full-size logits."""
         return logits.softmax(dim=1)[:, 1]
+
+    def fruit_probability_map(self, x: torch.Tensor, size: tuple[int, int] | None = None) -> torch.Tensor:
+        """``(B, H, W)`` fruit probability at ``size`` (default: the input's), for inference.
+
+        Same result as ``fruit_probability(forward(x))`` at less cost: with two classes the softmax is
+        the sigmoid of the score difference, and bilinear upsampling is linear, so only that one
+        channel is upsampled, straight to the output size.
+        """
+        score = self.scores_at_eighth(x)
+        margin = (score[:, 1:2] - score[:, 0:1])
+        margin = F.interpolate(margin, size=size or tuple(x.shape[-2:]), mode="bilinear", align_corners=False)
+        return torch.sigmoid(margin)[:, 0]
 
 
 def parameter_count(model: nn.Module) -> int:
