@@ -52,6 +52,7 @@ test-fast: install
 bench: install
 	$(PY) bench/bench_segment.py fruitapp/segment/weights/apple_fcn8s.pt
 	$(PY) bench/bench_segment.py fruitapp/segment/weights/apple_fcn8s.pt --split-touching-off --max-side 960
+	$(PY) bench/bench_widths.py
 	$(PY) bench/bench_finetune.py
 	$(PY) bench/bench_setup.py
 

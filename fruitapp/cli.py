@@ -300,8 +300,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the model file to write; its model card goes to MODEL.pt.card.md")
     p.add_argument("--model", type=Path, metavar="PATH",
                    help="fine-tune from this model; `--model shipped` starts from the shipped apple model")
-    p.add_argument("--epochs", type=int, help="epochs (default 40 from scratch, 12 when fine-tuning)")
-    p.add_argument("--steps-per-epoch", type=int, help="batches per epoch (default 60, 25 when fine-tuning)")
+    p.add_argument("--epochs", type=int, help="epochs (default 40 from scratch, 18 when fine-tuning)")
+    p.add_argument("--steps-per-epoch", type=int, help="batches per epoch (default 60, 30 when fine-tuning)")
     p.add_argument("--width", type=float, help="network width multiplier from scratch (default 0.125)")
     p.add_argument("--validation-fraction", type=float,
                    help="share of trees held out for early stopping (default 0.2; 0 = none)")

@@ -88,8 +88,9 @@ class TrainConfig:
 
     @classmethod
     def fine_tune(cls, **changes: Any) -> TrainConfig:
-        """Defaults for fine-tuning: fewer, gentler steps (10 frames train in a few minutes)."""
-        return dataclasses.replace(cls(epochs=12, steps_per_epoch=25, learning_rate=1e-3, patience=5), **changes)
+        """Defaults for fine-tuning: fewer steps from a trained start, sized so that 10 labelled
+        1280x960 frames fine-tune in under 5 minutes on 2 cores (docs/BENCHMARKS.md)."""
+        return dataclasses.replace(cls(epochs=18, steps_per_epoch=30, learning_rate=2e-3, patience=6), **changes)
 
 
 @dataclass
