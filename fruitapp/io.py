@@ -74,7 +74,8 @@ class FrameSource:
         raise InputError("the sequence has no frames", self.path)
 
 
-def _read_image(path: Path) -> np.ndarray:
+def read_image(path: Path) -> np.ndarray:
+    """Decode an image file to (H, W, 3) uint8 BGR; an InputError names a missing or unreadable file."""
     # imdecode over imread: works with any characters in the path and reports unreadable files.
     try:
         data = np.fromfile(str(path), dtype=np.uint8)
@@ -104,7 +105,7 @@ class ImageFolderSource(FrameSource):
 
     def __iter__(self) -> Iterator[Frame]:
         for index, path in enumerate(self.files):
-            yield Frame(index=index, name=path.name, image=_read_image(path))
+            yield Frame(index=index, name=path.name, image=read_image(path))
 
     def signature(self) -> list:
         out = []

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..config import SegmentConfig
 from ..errors import InputError
-from ..io import IMAGE_SUFFIXES, _read_image, natural_key
+from ..io import IMAGE_SUFFIXES, read_image, natural_key
 from ..progress import ProgressCallback, iterate, no_progress
 from ..runfolder import atomic_write_bytes, atomic_write_text
 from ..types import Detections
@@ -59,7 +59,7 @@ def detect_images(images: Path, out: Path, config: SegmentConfig, *, overlays: b
     segmenter = segmenter_factory(config)
     results: list[dict] = []
     for path in iterate(paths, report, "detect", unit="image"):
-        image = _read_image(path)
+        image = read_image(path)
         detections = segmenter.detect(image)
         results.extend(coco_results(path.name, detections))
         if overlays:

@@ -31,7 +31,7 @@ from .. import __version__
 from ..config import SegmentConfig
 from ..errors import InputError
 from ..evaluate import DetectionMetrics, match_detections
-from ..io import _read_image
+from ..io import read_image
 from .infer import Segmenter, load_model, save_model
 from .labels import LabelledImage
 from .model import FCN8s, parameter_count
@@ -106,7 +106,7 @@ def load_samples(items: Sequence[LabelledImage], max_side: int = 1600, separate:
     """Decode images and draw their masks; very large images are downscaled to ``max_side``."""
     samples = []
     for item in items:
-        bgr = _read_image(item.image_path)
+        bgr = read_image(item.image_path)
         mask = item.labels.to_mask(separate=separate)
         boxes = item.labels.boxes.copy()
         scale = min(1.0, max_side / max(bgr.shape[:2]))
