@@ -42,6 +42,7 @@ app: install
 	$(VENV)/bin/fruitapp app --port $(PORT)
 
 test: install chromium
+	$(PY) -m ruff check fruitapp tests bench
 	$(PY) -m pytest --nbval-lax -p no:cacheprovider
 
 # Unit tests only (no notebook, no browser): the quick loop while developing.

@@ -7,7 +7,6 @@ scored on pear trees held out of fine-tuning; and the time to fine-tune on 10 fr
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import datetime
 import os
 import platform

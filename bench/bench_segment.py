@@ -11,7 +11,6 @@ to end from a decoded frame to Detections (resize, network, blobs), on this mach
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import datetime
 import os
 import platform
