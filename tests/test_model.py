@@ -59,18 +59,3 @@ def test_fast_probability_map_equals_softmax_of_full_logits():
         slow = model.fruit_probability(model(x))
         fast = model.fruit_probability_map(x)
     assert torch.allclose(slow, fast, atol=1e-5)
-
-
-def test_fused_model_gives_the_same_probabilities_and_leaves_the_original_alone():
-    from fruitapp.segment.model import fused_for_inference
-
-    torch.manual_seed(0)
-    model = FCN8s(width=0.125)
-    x = FCN8s.normalize(torch.randint(0, 256, (2, 3, 64, 64), dtype=torch.uint8))
-    model(x)  # one training-mode pass moves the batch-norm statistics off their defaults
-    model.train()
-    fused = fused_for_inference(model)
-    assert model.training and not any(isinstance(m, torch.nn.BatchNorm2d) for m in fused.modules())
-    model.eval()
-    with torch.inference_mode():
-        assert torch.allclose(model.fruit_probability_map(x), fused.fruit_probability_map(x), atol=1e-5)

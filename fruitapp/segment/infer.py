@@ -19,7 +19,7 @@ from ..config import SegmentConfig
 from ..errors import InputError
 from ..types import Detections
 from .blobs import blobs_from_probability
-from .model import FCN8s, fused_for_inference
+from .model import FCN8s
 
 MODEL_FORMAT = "fruitapp.fcn8s"
 MODEL_FORMAT_VERSION = 1
@@ -78,8 +78,7 @@ class Segmenter:
     """Frames in (BGR uint8, any size), fruit probability maps and Detections out."""
 
     def __init__(self, model: FCN8s, config: SegmentConfig = SegmentConfig(), model_threshold: float = 0.5):
-        # A fused copy: the caller's model (perhaps mid-training) is left as it is.
-        self.model = fused_for_inference(model).to(memory_format=torch.channels_last)
+        self.model = model.eval().to(memory_format=torch.channels_last)
         self.config = config
         self.threshold = config.threshold if config.threshold is not None else model_threshold
 

@@ -108,30 +108,5 @@ class FCN8s(nn.Module):
         return torch.sigmoid(margin)[:, 0]
 
 
-def _fuse_sequence(sequence: nn.Sequential) -> nn.Sequential:
-    from torch.nn.utils.fusion import fuse_conv_bn_eval
-
-    layers, fused, i = list(sequence), [], 0
-    while i < len(layers):
-        if isinstance(layers[i], nn.Conv2d) and i + 1 < len(layers) and isinstance(layers[i + 1], nn.BatchNorm2d):
-            fused.append(fuse_conv_bn_eval(layers[i], layers[i + 1]))
-            i += 2
-        else:
-            fused.append(layers[i])
-            i += 1
-    return nn.Sequential(*fused)
-
-
-def fused_for_inference(model: FCN8s) -> FCN8s:
-    """An eval-mode copy with every batch norm folded into its convolution: the same outputs (to
-    float rounding) at about 1.7x the speed on the CPU (docs/BENCHMARKS.md). Not for training."""
-    import copy
-
-    fused = copy.deepcopy(model).eval()
-    for name in ("block1", "block2", "block3", "block4", "block5", "fc"):
-        setattr(fused, name, _fuse_sequence(getattr(fused, name)))
-    return fused
-
-
 def parameter_count(model: nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())

@@ -188,11 +188,13 @@ def _scaled_bgr(sample: Sample, scale: float) -> np.ndarray:
 def evaluate_samples(model: FCN8s, samples: Sequence[Sample], scale: float,
                      segment: SegmentConfig = SegmentConfig(), threshold: float = 0.5) -> DetectionMetrics:
     """Blob precision / recall / F1 (centre-in-box) on samples resized by ``scale``."""
+    was_training = model.training
     segmenter = Segmenter(model, dataclasses.replace(segment, max_side=0), model_threshold=threshold)
     total = DetectionMetrics(0, 0, 0)
     for s in samples:
         det = segmenter.detect(_scaled_bgr(s, scale))
         total = total + match_detections(det.centers, det.boxes, det.scores, s.boxes * scale)
+    model.train(was_training)
     return total
 
 
@@ -204,8 +206,10 @@ def calibrate_threshold(model: FCN8s, samples: Sequence[Sample], scales: Sequenc
     """The probability threshold with the best mean F1 over ``scales`` on ``samples``."""
     from .blobs import blobs_from_probability
 
+    was_training = model.training
     segmenter = Segmenter(model, dataclasses.replace(segment, max_side=0))
     maps = [(segmenter.probability(_scaled_bgr(s, scale)), s.boxes * scale) for scale in scales for s in samples]
+    model.train(was_training)
     scores: dict[str, float] = {}
     for threshold in CALIBRATION_THRESHOLDS:
         per_scale = []
