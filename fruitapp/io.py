@@ -74,17 +74,24 @@ class FrameSource:
         raise InputError("the sequence has no frames", self.path)
 
 
-def read_image(path: Path) -> np.ndarray:
-    """Decode an image file to (H, W, 3) uint8 BGR; an InputError names a missing or unreadable file."""
+def read_image(path: Path, flags: int = cv2.IMREAD_COLOR, what: str = "image") -> np.ndarray:
+    """Decode an image file (``(H, W, 3)`` uint8 BGR by default); an InputError names a missing or
+    unreadable file. ``flags`` are OpenCV's (e.g. ``cv2.IMREAD_GRAYSCALE`` for masks)."""
     # imdecode over imread: works with any characters in the path and reports unreadable files.
     try:
         data = np.fromfile(str(path), dtype=np.uint8)
     except OSError as exc:
-        raise InputError(f"cannot read image ({exc.strerror})", path) from exc
-    image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+        raise InputError(f"cannot read {what} ({exc.strerror})", path) from exc
+    image = cv2.imdecode(data, flags) if data.size else None
     if image is None:
-        raise InputError("not a readable image", path)
+        raise InputError(f"not a readable {what}", path)
     return image
+
+
+def image_files(folder: Path) -> list[Path]:
+    """The image files of a folder, in natural order (may be empty)."""
+    return sorted((p for p in Path(folder).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()),
+                  key=lambda p: natural_key(p.name))
 
 
 class ImageFolderSource(FrameSource):
@@ -96,8 +103,7 @@ class ImageFolderSource(FrameSource):
             raise InputError(f"frame step must be >= 1, got {step}", self.path)
         if not self.path.is_dir():
             raise InputError("frames folder not found", self.path)
-        files = sorted((p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()),
-                       key=lambda p: natural_key(p.name))
+        files = image_files(self.path)
         if not files:
             raise InputError(f"no images ({', '.join(sorted(IMAGE_SUFFIXES))}) in the frames folder", self.path)
         self.files = tuple(files[::step])

@@ -11,7 +11,7 @@ import numpy as np
 
 from ..config import SegmentConfig
 from ..errors import InputError
-from ..io import IMAGE_SUFFIXES, read_image, natural_key
+from ..io import IMAGE_SUFFIXES, image_files, read_image
 from ..progress import ProgressCallback, iterate, no_progress
 from ..runfolder import atomic_write_bytes, atomic_write_text
 from ..types import Detections
@@ -26,7 +26,7 @@ def list_images(path: Path) -> list[Path]:
         return [path]
     if not path.is_dir():
         raise InputError("image file or folder not found", path)
-    images = sorted((p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES), key=lambda p: natural_key(p.name))
+    images = image_files(path)
     if not images:
         raise InputError("no images in the folder", path)
     return images

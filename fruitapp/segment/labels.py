@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from ..errors import InputError
-from ..io import IMAGE_SUFFIXES, natural_key
+from ..io import image_files, read_image
 
 LABEL_SUFFIXES = (".txt", ".svg", ".png")
 
@@ -194,10 +194,7 @@ def read_svg_circles(path: str | Path, width: int | None = None, height: int | N
 def read_mask(path: str | Path, width: int | None = None, height: int | None = None) -> FruitLabels:
     """A mask PNG (non-zero = fruit); boxes are those of its connected components."""
     path = Path(path)
-    data = np.fromfile(str(path), dtype=np.uint8) if path.is_file() else np.zeros(0, np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_GRAYSCALE) if data.size else None
-    if image is None:
-        raise InputError("not a readable mask image", path)
+    image = read_image(path, cv2.IMREAD_GRAYSCALE, what="mask image")
     if (width and image.shape[1] != width) or (height and image.shape[0] != height):
         raise InputError(f"mask is {image.shape[1]}x{image.shape[0]} but its image is {width}x{height}", path)
     mask = (image > 0).astype(np.uint8)
@@ -275,10 +272,7 @@ class LabelledImage:
 
 
 def _image_size(path: Path) -> tuple[int, int]:
-    data = np.fromfile(str(path), dtype=np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if image is None:
-        raise InputError("not a readable image", path)
+    image = read_image(path, cv2.IMREAD_UNCHANGED)
     return image.shape[1], image.shape[0]
 
 
@@ -293,21 +287,20 @@ def load_labelled_images(images: str | Path, labels: str | Path, classes: set[in
         raise InputError("images folder not found", images)
     if not labels.exists():
         raise InputError("labels folder or COCO file not found", labels)
-    image_files = sorted((p for p in images.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES),
-                         key=lambda p: natural_key(p.name))
-    if not image_files:
+    found_images = image_files(images)
+    if not found_images:
         raise InputError("no images in the folder", images)
     coco_files = [labels] if labels.is_file() else sorted(labels.glob("*.json"))
     coco: dict[str, FruitLabels] = {}
     for f in coco_files:
         coco.update(read_coco(f))
-    stems = {p.stem for p in image_files}
+    stems = {p.stem for p in found_images}
     if labels.is_dir():
         for f in labels.iterdir():
             if f.suffix.lower() in LABEL_SUFFIXES and f.stem not in stems:
                 raise InputError(f"label file has no image named {f.stem}.* in {images}", f)
     out = []
-    for image_path in image_files:
+    for image_path in found_images:
         width, height = _image_size(image_path)
         found = None
         if image_path.stem in coco:
