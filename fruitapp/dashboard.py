@@ -50,10 +50,7 @@ def find_datasets(roots: list[Path], max_depth: int = 2) -> list[Path]:
             children = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
         except OSError:
             return
-        if is_sequence(folder):
-            found.append(folder)
-            return
-        if any(is_sequence(c) for c in children):
+        if is_sequence(folder) or any(is_sequence(c) for c in children):
             found.append(folder)
             return
         if depth < max_depth:

@@ -197,9 +197,8 @@ class SequenceDetections:
         ends = np.cumsum(counts)
         starts = ends - counts
         has_contours = bool(arrays["has_contours"])
-        outlines = np.split(arrays["contour_points"], np.cumsum(arrays["contour_lengths"])[:-1]) if has_contours else []
-        if has_contours and len(arrays["contour_lengths"]) == 0:
-            outlines = []
+        offsets = np.cumsum(arrays["contour_lengths"])
+        outlines = [arrays["contour_points"][e - n:e] for e, n in zip(offsets, arrays["contour_lengths"])]
         frames = []
         for start, end in zip(starts, ends):
             frames.append(Detections(
