@@ -30,17 +30,6 @@ def test_every_subcommand_has_help(name, capsys):
     assert text.startswith(f"usage: fruitapp {name}") and len(text) > 200
 
 
-@pytest.mark.parametrize("argv, stage", [
-    (["synth", "--out", "o"], "the synthetic orchard renderer"),
-])
-def test_unbuilt_commands_say_so_and_produce_nothing(argv, stage, capsys, tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    assert main(argv) == 3
-    err = capsys.readouterr().err
-    assert f"{stage}" in err and "is not implemented yet (tracked in issue #" in err
-    assert list(tmp_path.iterdir()) == []
-
-
 def test_count_stops_at_the_first_unbuilt_stage(dataset, tmp_path, capsys, tiny_model):
     assert main(["count", str(dataset), "--out", str(tmp_path / "run"), "-q", "--model", str(tiny_model)]) == 3
     assert "tracking is not implemented yet" in capsys.readouterr().err

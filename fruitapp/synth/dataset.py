@@ -1,0 +1,160 @@
+"""Render a dataset that follows the data contract, with exact truth beside every sequence.
+
+Layout written (each tree folder appears whole or not at all)::
+
+    OUT/ground_truth.csv            tree,count (the counted-in-truth rule below)
+    OUT/synth.json                  preset, seed, every setting, the rule, the renderer version
+    OUT/tree_01/frames/frame_0001.jpg ...
+    OUT/tree_01/camera.json
+    OUT/tree_01/gt/fruits.csv       id,x,y,z,radius,row,kind,max_visible
+    OUT/tree_01/gt/mot_gt.txt       MOTChallenge: frame,id,left,top,width,height,1,1,visibility
+    OUT/tree_01/gt/poses.csv        frame,image,qw,qx,qy,qz,tx,ty,tz (cam_from_world, COLMAP convention)
+    OUT/tree_01/gt/masks/*.png      optional (--masks): 16-bit id of the object seen at each pixel
+
+Counted in the ground truth: a target-row fruit (not a decoy, not the row behind) of which at least
+``visible_min`` (default 30%) shows unoccluded inside the image in at least one frame. A MOT box is the
+projection of the fruit's sphere (centre +- f r / z) clipped to the image, written for every frame in
+which at least ``MOT_MIN_PIXELS`` of a target fruit are visible.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from fruitapp import __version__
+from fruitapp.errors import InputError
+from fruitapp.progress import ProgressEvent, no_progress
+from fruitapp.runfolder import atomic_directory, atomic_write_json, atomic_write_text
+from fruitapp.synth.render import FrameTruth, Pose, render_frame, trajectory
+from fruitapp.synth.scene import FRUIT, TARGET, SynthPreset, build_scene
+
+RENDERER_VERSION = 1
+MOT_MIN_PIXELS = 4
+
+
+def tree_name(index: int) -> str:
+    return f"tree_{index + 1:02d}"
+
+
+def mot_boxes(truth: FrameTruth, p: SynthPreset) -> tuple[np.ndarray, np.ndarray]:
+    """Boxes [left, top, width, height] of the projected spheres, clipped to the image; and a keep mask."""
+    x0 = np.clip(truth.centre_px[:, 0] - truth.radius_px[:, 0], 0, p.width)
+    x1 = np.clip(truth.centre_px[:, 0] + truth.radius_px[:, 0], 0, p.width)
+    y0 = np.clip(truth.centre_px[:, 1] - truth.radius_px[:, 1], 0, p.height)
+    y1 = np.clip(truth.centre_px[:, 1] + truth.radius_px[:, 1], 0, p.height)
+    boxes = np.stack([x0, y0, x1 - x0, y1 - y0], axis=1)
+    keep = (truth.depth > 0) & (boxes[:, 2] > 0) & (boxes[:, 3] > 0)
+    return boxes, keep
+
+
+def render_tree(out: Path, p: SynthPreset, frames: int, seed: int, index: int, *, masks: bool = False,
+                progress: Callable[[ProgressEvent], None] = no_progress) -> int:
+    """Render one tree's sequence into ``out`` (which must not exist yet); returns its true count."""
+    rng = np.random.default_rng([seed, index])
+    scene = build_scene(p, rng)
+    poses = trajectory(p, frames, rng)
+    objects = scene.objects
+    target_fruit = (objects["row"] == TARGET) & (objects["kind"] == FRUIT)
+    max_visible = np.zeros(len(objects["id"]))
+    mot = io.StringIO()
+    (out / "frames").mkdir(parents=True)
+    (out / "gt").mkdir()
+    if masks:
+        (out / "gt" / "masks").mkdir()
+    name = tree_name(index)
+    for k, pose in enumerate(poses):
+        jpeg, truth = render_frame(scene, pose, p, rng, keep_ids=masks)
+        image = f"frame_{k + 1:04d}"
+        (out / "frames" / f"{image}.jpg").write_bytes(jpeg)
+        if masks:
+            cv2.imwrite(str(out / "gt" / "masks" / f"{image}.png"), truth.id_image.astype(np.uint16))
+        fraction = truth.visible_fraction
+        max_visible = np.maximum(max_visible, fraction)
+        boxes, keep = mot_boxes(truth, p)
+        for i in np.flatnonzero(keep & target_fruit & (truth.visible_pixels >= MOT_MIN_PIXELS)):
+            left, top, w, h = boxes[i]
+            mot.write(f"{k + 1},{objects['id'][i]},{left:.2f},{top:.2f},{w:.2f},{h:.2f},1,1,{fraction[i]:.3f}\n")
+        progress(ProgressEvent("render", k + 1, frames, tree=name, unit="frame"))
+    (out / "gt" / "mot_gt.txt").write_text(mot.getvalue())
+    _write_fruits(out / "gt" / "fruits.csv", objects, max_visible)
+    _write_poses(out / "gt" / "poses.csv", poses)
+    camera = {"model": "PINHOLE", "width": p.width, "height": p.height, "fx": p.fx, "fy": p.fx,
+              "cx": p.width / 2, "cy": p.height / 2}
+    (out / "camera.json").write_text(json.dumps(camera, indent=2) + "\n")
+    return int(np.sum(target_fruit & (max_visible >= p.visible_min)))
+
+
+def _write_fruits(path: Path, objects: dict[str, np.ndarray], max_visible: np.ndarray) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["id", "x", "y", "z", "radius", "row", "kind", "max_visible"])
+        for i in range(len(objects["id"])):
+            writer.writerow([int(objects["id"][i]), f"{objects['x'][i]:.5f}", f"{objects['y'][i]:.5f}",
+                             f"{objects['z'][i]:.5f}", f"{objects['radius'][i]:.5f}", objects["row"][i],
+                             objects["kind"][i], f"{max_visible[i]:.3f}"])
+
+
+def _write_poses(path: Path, poses: list[Pose]) -> None:
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["frame", "image", "qw", "qx", "qy", "qz", "tx", "ty", "tz"])
+        for k, pose in enumerate(poses):
+            q, t = pose.quaternion_wxyz(), pose.translation
+            writer.writerow([k + 1, f"frame_{k + 1:04d}.jpg", *(f"{x:.9f}" for x in q), *(f"{x:.9f}" for x in t)])
+
+
+def read_poses(path: Path) -> list[Pose]:
+    """Poses written by :func:`render_tree` (for tests and evaluation)."""
+    from scipy.spatial.transform import Rotation
+
+    poses = []
+    with open(path, newline="") as f:
+        for row in csv.DictReader(f):
+            w, x, y, z = (float(row[k]) for k in ("qw", "qx", "qy", "qz"))
+            rotation = Rotation.from_quat([x, y, z, w]).as_matrix()
+            poses.append(Pose(rotation, np.array([float(row[k]) for k in ("tx", "ty", "tz")])))
+    return poses
+
+
+def render_dataset(out: str | Path, p: SynthPreset, *, trees: int, frames: int, seed: int = 0, masks: bool = False,
+                   progress: Callable[[ProgressEvent], None] = no_progress) -> dict[str, int]:
+    """Render ``trees`` sequences into the dataset folder ``out``; returns the true count per tree.
+
+    A tree folder that is already complete (same settings, recorded in synth.json) is kept, so an
+    interrupted render resumes where it stopped.
+    """
+    out = Path(out)
+    if trees < 1 or frames < 2:
+        raise InputError(f"need at least 1 tree and 2 frames, got trees={trees}, frames={frames}", out)
+    if out.exists() and not out.is_dir():
+        raise InputError("output exists and is not a folder", out)
+    settings = {"renderer_version": RENDERER_VERSION, "fruitapp": __version__, "seed": seed, "frames": frames,
+                "masks": masks, "preset": asdict(p),
+                "counted_rule": f"target-row fruit with at least {p.visible_min:.0%} visible in at least one frame"}
+    out.mkdir(parents=True, exist_ok=True)
+    meta_path = out / "synth.json"
+    previous = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+    if previous.get("settings") != settings:
+        previous = {}
+    counts: dict[str, int] = dict(previous.get("counts", {}))
+    for index in range(trees):
+        name = tree_name(index)
+        if name in counts and (out / name / "gt" / "fruits.csv").exists():
+            progress(ProgressEvent("trees", index + 1, trees, unit="tree"))
+            continue
+        with atomic_directory(out / name) as tmp:
+            counts[name] = render_tree(tmp, p, frames, seed, index, masks=masks, progress=progress)
+        atomic_write_json(meta_path, {"settings": settings, "counts": counts})
+        progress(ProgressEvent("trees", index + 1, trees, unit="tree"))
+    counts = {name: counts[name] for name in (tree_name(i) for i in range(trees))}
+    atomic_write_text(out / "ground_truth.csv", "tree,count\n" + "".join(f"{t},{c}\n" for t, c in counts.items()))
+    atomic_write_json(meta_path, {"settings": settings, "counts": counts})
+    return counts
