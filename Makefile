@@ -12,7 +12,7 @@ PORT ?= 8866
 QUIET_PIP := { grep -v "is ignored: it is neither a file nor a directory" || true; }
 PIP := $(PY) -m pip --disable-pip-version-check --quiet
 
-.PHONY: install app test test-fast bench train-model chromium clean help
+.PHONY: install app test test-fast bench train-model demo-data chromium clean help
 
 help:
 	@echo "make app     install (first time) and serve the dashboard on http://127.0.0.1:$(PORT)/"
@@ -56,6 +56,14 @@ bench: install
 	$(PY) bench/bench_widths.py
 	$(PY) bench/bench_finetune.py
 	$(PY) bench/bench_setup.py
+
+# Re-renders the bundled demo orchard (data_samples/demo, about 20 MB, committed); same seed, same bytes.
+DEMO_ARGS := --trees 3 --frames 30 --size 800x600 --seed 0 -q
+demo-data: install
+	rm -rf data_samples/demo
+	$(VENV)/bin/fruitapp synth --preset day $(DEMO_ARGS) --out data_samples/demo/day
+	$(VENV)/bin/fruitapp synth --preset night $(DEMO_ARGS) --out data_samples/demo/night
+	du -sh data_samples/demo
 
 # Retrains the shipped model from scratch (about 20 minutes on 2 cores); review its card before committing.
 train-model: install
