@@ -12,7 +12,7 @@ PORT ?= 8866
 QUIET_PIP := { grep -v "is ignored: it is neither a file nor a directory" || true; }
 PIP := $(PY) -m pip --disable-pip-version-check --quiet
 
-.PHONY: install app test test-fast bench train-model demo-data chromium clean help
+.PHONY: install bench-install app test test-fast bench train-model demo-data chromium clean help
 
 help:
 	@echo "make app     install (first time) and serve the dashboard on http://127.0.0.1:$(PORT)/"
@@ -28,7 +28,17 @@ $(PY):
 $(STAMP): pyproject.toml | $(PY)
 	$(PIP) install torch==2.13.0 2>&1 | $(QUIET_PIP)
 	$(PIP) install -e '.[app,dev]' 2>&1 | $(QUIET_PIP)
-	$(PY) -c "import fruitapp, torch, cv2, pycolmap, filterpy, voila, plotly, viser"
+	$(PIP) install --no-deps 'trackeval==1.3.0' 2>&1 | $(QUIET_PIP)
+	$(PY) -c "import fruitapp, torch, cv2, pycolmap, filterpy, voila, plotly, viser, motmetrics, trackeval"
+	touch $@
+
+# The generic trackers compared in bench/bench_trackers.py (without their opencv-python pin).
+BENCH_STAMP := $(VENV)/.fruitapp-bench-installed
+bench-install: $(BENCH_STAMP)
+$(BENCH_STAMP): $(STAMP)
+	$(PIP) install -e '.[bench]' 2>&1 | $(QUIET_PIP)
+	$(PIP) install --no-deps 'trackers==2.6.1' 'supervision==0.31.3' 2>&1 | $(QUIET_PIP)
+	$(PY) -c "import trackers, supervision"
 	touch $@
 
 # Browser tests drive Debian's chromium (never a downloaded browser).
@@ -50,7 +60,7 @@ test-fast: install
 	$(PY) -m pytest -p no:cacheprovider -m "not browser and not slow" tests
 
 # Benchmarks print Markdown tables for docs/BENCHMARKS.md. They read ../shared/data (the real tiles).
-bench: install
+bench: bench-install
 	$(PY) bench/bench_segment.py fruitapp/segment/weights/apple_fcn8s.pt
 	$(PY) bench/bench_segment.py fruitapp/segment/weights/apple_fcn8s.pt --split-touching-off --max-side 960
 	$(PY) bench/bench_widths.py
@@ -58,7 +68,7 @@ bench: install
 	$(PY) bench/bench_setup.py
 
 # Re-renders the bundled demo orchard (data_samples/demo, about 20 MB, committed); same seed, same bytes.
-DEMO_ARGS := --trees 3 --frames 30 --size 800x600 --seed 0 -q
+DEMO_ARGS := --trees 3 --frames 40 --size 800x600 --seed 0 --set jpeg_quality=85 -q
 demo-data: install
 	rm -rf data_samples/demo
 	$(VENV)/bin/fruitapp synth --preset day $(DEMO_ARGS) --out data_samples/demo/day

@@ -43,7 +43,19 @@ def fruit_mask_fraction(bgr: np.ndarray, pear: bool) -> float:
     return float(red.mean())
 
 
-def cut_fruit(items, count: int, rng: np.random.Generator) -> list[np.ndarray]:
+def clear_fruit(crop: np.ndarray, kind: str) -> bool:
+    """The crop shows the fruit itself, not a leaf over it: the renderer's truth counts every pixel of
+    the disc as fruit, so crops with occluders (or, for red apples, unripe green ones) are left out."""
+    if kind != "apple":
+        return True
+    yy, xx = np.mgrid[:FRUIT_CELL, :FRUIT_CELL] + 0.5
+    disc = np.hypot(xx - FRUIT_CELL / 2, yy - FRUIT_CELL / 2) < 0.8 * FRUIT_CELL / 2
+    hsv = cv2.cvtColor(crop, cv2.COLOR_BGR2HSV)
+    red = ((hsv[..., 0] < 12) | (hsv[..., 0] > 160)) & (hsv[..., 1] > 70)
+    return float(red[disc].mean()) >= 0.6
+
+
+def cut_fruit(items, count: int, rng: np.random.Generator, kind: str) -> list[np.ndarray]:
     crops = []
     order = rng.permutation(len(items))
     for index in order:
@@ -61,6 +73,8 @@ def cut_fruit(items, count: int, rng: np.random.Generator) -> list[np.ndarray]:
             if crop.shape[0] < side - 1 or crop.shape[1] < side - 1:
                 continue
             crop = cv2.resize(crop, (FRUIT_CELL, FRUIT_CELL), interpolation=cv2.INTER_AREA)
+            if not clear_fruit(crop, kind):
+                continue
             yy, xx = np.mgrid[:FRUIT_CELL, :FRUIT_CELL] + 0.5
             r = np.hypot(xx - FRUIT_CELL / 2, yy - FRUIT_CELL / 2) / (FRUIT_CELL / 2)
             alpha = np.clip((1.0 - r) * FRUIT_CELL / 2 / 1.5 + 0.5, 0, 1)  # 1.5 px feather at the rim
@@ -115,7 +129,7 @@ def main() -> None:
     held_out = _test_trees(trees)
     apples = [i for i in apples if group_of(i.image_path) not in held_out]
     pears = load_labelled_images(args.shared / "pear640" / "images", args.shared / "pear640" / "labels")
-    fruit = {"apple": cut_fruit(apples, 96, rng), "pear": cut_fruit(pears, 48, rng)}
+    fruit = {"apple": cut_fruit(apples, 96, rng, "apple"), "pear": cut_fruit(pears, 48, rng, "pear")}
     for kind, crops in fruit.items():
         cv2.imwrite(str(ASSETS / f"fruit_{kind}.png"), atlas(crops, 12), [cv2.IMWRITE_PNG_COMPRESSION, 9])
         print(f"fruit_{kind}.png: {len(crops)} crops")

@@ -138,6 +138,45 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_export_tracks(args: argparse.Namespace) -> int:
+    """MOTChallenge files and annotated frames (or MP4) of a run's cached tracks."""
+    import json
+
+
+    from .draw import export_annotated
+    from .io import open_dataset
+    from .mot import write_mot
+    from .runfolder import RunFolder, load_npz
+    from .types import SequenceTracks
+
+    run = RunFolder(args.run)
+    info_path = run.path / "run.json"
+    if not info_path.is_file():
+        raise FruitappError(f"{run.path}: not a run folder (no run.json); run `fruitapp count` first")
+    info = json.loads(info_path.read_text(encoding="utf-8"))
+    trees = args.tree or info["trees"]
+    config = PipelineConfig.from_json(run.config_path)
+    dataset = open_dataset(info["dataset"]) if args.frames or args.video else None
+    out = Path(args.out)
+    for tree in trees:
+        path = run.tree(tree).path("tracks")
+        if not path.is_file():
+            raise FruitappError(f"{run.path}: tree {tree!r} has no cached tracks; run `fruitapp count` on it first")
+        tracks = SequenceTracks.from_arrays(load_npz(path))
+        min_age = args.track_age or config.correct.track_age or tracks.auto_min_age()
+        write_mot(out / tree / "mot.txt", tracks)
+        write_mot(out / tree / "mot_counted.txt", tracks, min_age=min_age)
+        if dataset is not None:
+            source = dataset.sequence(tree).open(step=config.input.frame_step)
+            images = (frame.image for frame in source)
+            target = out / tree / ("tracks.mp4" if args.video else "frames")
+            export_annotated(images, tracks, min_age, target, video=args.video)
+        if not args.quiet:
+            print(f"{tree}: {len(tracks.tracks)} tracks, {len(tracks.counted(min_age))} counted (age >= {min_age}) "
+                  f"-> {out / tree}")
+    return 0
+
+
 def cmd_detect(args: argparse.Namespace) -> int:
     from .segment.detect import detect_images
 
@@ -389,6 +428,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override any preset field, e.g. --set background_fruit_factor=2 --set canopy=(1.2,1.1,0.8)")
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="dataset folder to write (resumes if present)")
     p.set_defaults(func=cmd_synth)
+
+    p = sub.add_parser("export-tracks", parents=[common], help="write a run's tracks as MOTChallenge files and annotated frames",
+                       description="For each tree of RUN: OUT/TREE/mot.txt (every track), mot_counted.txt (the counted "
+                                   "ones) and, with --frames or --video, the frames with boxes coloured by state "
+                                   "(blue new, cyan tracked, green counted) and trajectories.")
+    p.add_argument("run", type=Path, metavar="RUN")
+    p.add_argument("--out", required=True, type=Path, metavar="DIR")
+    p.add_argument("--tree", action="append", metavar="NAME", help="only this tree (repeatable)")
+    p.add_argument("--track-age", type=int, metavar="N", help="counting threshold to draw (default: the run's)")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--frames", action="store_true", help="write annotated JPEG frames to OUT/TREE/frames/")
+    group.add_argument("--video", action="store_true", help="write an annotated OUT/TREE/tracks.mp4")
+    p.set_defaults(func=cmd_export_tracks)
 
     p = sub.add_parser("evaluate", parents=[common], help="score a run's counts against ground truth",
                        description="Print L1, error mean and std (%) of RUN/counts.csv before and after correction, "

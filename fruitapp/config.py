@@ -59,6 +59,10 @@ class SegmentConfig:
     """With split_touching: the smallest fruit radius, in frame pixels, that gets its own seed."""
     max_side: int = 1280
     """Frames are resized so their longer side is at most this before inference (0 = never)."""
+    min_side: int = 1280
+    """Smaller frames are enlarged so their longer side is this before inference (0 = never): the
+    network sees fruit at the scale it was trained for (an 800x600 frame's apples are too small).
+    Capped by max_side."""
     threads: int = 2
     """Torch intra-op threads for inference."""
 
@@ -67,6 +71,7 @@ class SegmentConfig:
                f"must be in (0, 1) or null (the model's own), got {self.threshold}")
         _check(self.min_area_px >= 0, "segment.min_area_px", f"must be >= 0, got {self.min_area_px}")
         _check(self.max_side >= 0, "segment.max_side", f"must be >= 0, got {self.max_side}")
+        _check(self.min_side >= 0, "segment.min_side", f"must be >= 0, got {self.min_side}")
         _check(self.min_radius_px > 0, "segment.min_radius_px", f"must be > 0, got {self.min_radius_px}")
         _check(self.threads >= 1, "segment.threads", f"must be >= 1, got {self.threads}")
 
@@ -89,11 +94,15 @@ class TrackConfig:
     """Measurement noise variance of the mean-flow velocity (pixels^2 / frame^2)."""
     max_cost: float = 1.5
     """Assignments costing more than this are refused (gating); 1 + (distance^2 / area-sum) <= max_cost."""
+    max_missed: int = 0
+    """Frames a track may go unmatched (carried on by its Kalman prediction) before it is lost.
+    0 = the paper: a track is lost at its first missed detection."""
 
     def __post_init__(self) -> None:
         _check(self.klt_window >= 3 and self.klt_window % 2 == 1, "track.klt_window",
                f"must be an odd number >= 3, got {self.klt_window}")
         _check(self.klt_levels >= 0, "track.klt_levels", f"must be >= 0, got {self.klt_levels}")
+        _check(self.max_missed >= 0, "track.max_missed", f"must be >= 0, got {self.max_missed}")
         for key in ("q_along", "q_across", "r_position", "r_velocity", "max_cost"):
             value = getattr(self, key)
             _check(value > 0, f"track.{key}", f"must be > 0, got {value}")

@@ -112,10 +112,23 @@ def detect_sequence(ctx: StageContext) -> SequenceDetections:
     return SequenceDetections(frame_names=source.names[:len(frames)], image_size=size, frames=tuple(frames))
 
 
+def track_sequence_stage(ctx: StageContext) -> SequenceTracks:
+    """Tracking stage: the paper's KLT + Kalman + Hungarian tracker over the cached detections."""
+    import cv2
+
+    from .track import track_sequence
+
+    detections: SequenceDetections = ctx.upstream["detections"]
+    source = ctx.sequence.open(step=ctx.config.input.frame_step)
+    grays = (cv2.cvtColor(frame.image, cv2.COLOR_BGR2GRAY) for frame in source)
+    return track_sequence(grays, detections, ctx.config.track,
+                          progress=lambda done, total: ctx.progress("tracks", done, total))
+
+
 DEFAULT_STAGES: tuple[Stage, ...] = (
     Stage("detections", ("input", "segment"), (), True, 1, detect_sequence,
           *npz_codec(SequenceDetections), extra_key=model_signature),
-    Stage("tracks", ("track",), ("detections",), False, 1, not_built("tracking", 5), *npz_codec(SequenceTracks)),
+    Stage("tracks", ("input", "track"), ("detections",), True, 1, track_sequence_stage, *npz_codec(SequenceTracks)),
     Stage("sfm", ("input", "sfm"), ("detections",), True, 1, not_built("structure from motion", 6),
           _not_built_folder, lambda path: path, suffix=""),
     Stage("landmarks", (), ("tracks", "sfm"), False, 1, not_built("3D fruit landmarks", 6), *npz_codec(Landmarks)),

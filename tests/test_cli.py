@@ -2,11 +2,13 @@ import json
 import subprocess
 import sys
 
+import re
+
 import pytest
 
 from fruitapp.cli import main
 
-SUBCOMMANDS = ["count", "recount", "detect", "train", "synth", "evaluate", "app"]
+SUBCOMMANDS = ["count", "recount", "detect", "train", "synth", "export-tracks", "evaluate", "app"]
 
 
 def run_cli(*args, cwd=None):
@@ -18,7 +20,7 @@ def test_help_lists_every_subcommand():
     out = run_cli("--help")
     assert out.returncode == 0
     for name in SUBCOMMANDS:
-        assert f"    {name} " in out.stdout
+        assert re.search(rf"^    {re.escape(name)}(\s|$)", out.stdout, re.M), name
 
 
 @pytest.mark.parametrize("name", SUBCOMMANDS + ["config"])
@@ -32,9 +34,10 @@ def test_every_subcommand_has_help(name, capsys):
 
 def test_count_stops_at_the_first_unbuilt_stage(dataset, tmp_path, capsys, tiny_model):
     assert main(["count", str(dataset), "--out", str(tmp_path / "run"), "-q", "--model", str(tiny_model)]) == 3
-    assert "tracking is not implemented yet" in capsys.readouterr().err
+    assert "structure from motion is not implemented yet" in capsys.readouterr().err
     assert not (tmp_path / "run" / "counts.csv").exists()
-    assert (tmp_path / "run" / "trees" / "tree1" / "detections.done.json").exists()
+    for stage in ("detections", "tracks"):
+        assert (tmp_path / "run" / "trees" / "tree1" / f"{stage}.done.json").exists()
 
 
 def test_detect_writes_coco_results_and_overlays(tmp_path, tiny_model, capsys):

@@ -144,15 +144,17 @@ def test_progress_events_cover_trees_and_frames(dataset, tmp_path):
 
 def test_default_pipeline_detects_then_says_what_is_not_built(dataset, tmp_path, tiny_model):
     config = dataclasses.replace(PipelineConfig(), segment=SegmentConfig(model=str(tiny_model), threads=1))
-    with pytest.raises(StageNotImplemented, match=r"tracking is not implemented yet \(tracked in issue #5\)"):
+    with pytest.raises(StageNotImplemented, match=r"structure from motion is not implemented yet \(tracked in issue #6\)"):
         count_dataset(dataset, tmp_path / "run", config)
     assert not (tmp_path / "run" / "counts.csv").exists()
     from fruitapp.runfolder import load_npz
-    from fruitapp.types import SequenceDetections
+    from fruitapp.types import SequenceDetections, SequenceTracks
 
     detections = SequenceDetections.from_arrays(load_npz(tmp_path / "run" / "trees" / "tree1" / "detections.npz"))
     assert detections.frame_names == ("0000.png", "0001.png", "0002.png", "0003.png")
     assert detections.image_size == (64, 48)
+    tracks = SequenceTracks.from_arrays(load_npz(tmp_path / "run" / "trees" / "tree1" / "tracks.npz"))
+    assert tracks.num_frames == 4
 
 
 KILLED_RUN = """

@@ -89,7 +89,12 @@ class Segmenter:
 
     def _inference_scale(self, height: int, width: int) -> float:
         longest = max(height, width)
-        return 1.0 if not self.config.max_side or longest <= self.config.max_side else self.config.max_side / longest
+        if self.config.max_side and longest > self.config.max_side:
+            return self.config.max_side / longest
+        target = min(self.config.min_side, self.config.max_side) if self.config.max_side else self.config.min_side
+        if target and longest < target:
+            return target / longest
+        return 1.0
 
     def probability(self, image_bgr: np.ndarray) -> np.ndarray:
         """``(H, W)`` float32 fruit probability, at the frame's own size."""
@@ -98,7 +103,8 @@ class Segmenter:
         height, width = image_bgr.shape[:2]
         scale = self._inference_scale(height, width)
         small = image_bgr if scale == 1.0 else cv2.resize(
-            image_bgr, (max(1, round(width * scale)), max(1, round(height * scale))), interpolation=cv2.INTER_AREA)
+            image_bgr, (max(1, round(width * scale)), max(1, round(height * scale))),
+            interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
         rgb = np.ascontiguousarray(small[:, :, ::-1])
         previous = torch.get_num_threads()
         torch.set_num_threads(self.config.threads)

@@ -56,7 +56,7 @@ class SynthPreset:
     clump_size: tuple[float, float] = (0.22, 0.42)
     fruit_count: tuple[int, int] = (110, 170)
     fruit_radius: tuple[float, float] = (0.035, 0.045)
-    fruit_shell: float = 0.6
+    fruit_shell: float = 0.85
     """Share of fruit placed in the outer shell of the canopy (the rest anywhere inside)."""
     background_fruit_factor: float = 1.0
     """Fruit on a background tree relative to a target tree."""
@@ -308,7 +308,7 @@ def _add_tree(b: _Builder, rng: np.random.Generator, p: SynthPreset, x: float, z
     attempts = 0
     while len(placed) < n_fruit and attempts < n_fruit * 40:
         attempts += 1
-        offset = _canopy_points(rng, 1, p, shell=p.fruit_shell, lo=0.7)[0] * 0.95
+        offset = _canopy_points(rng, 1, p, shell=p.fruit_shell, lo=0.8)[0] * 0.95
         radius = rng.uniform(*p.fruit_radius)
         position = centre + offset
         if np.any(np.linalg.norm(placed[:, :3] - position, axis=1) < placed[:, 3] + radius + 0.01):

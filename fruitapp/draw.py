@@ -1,0 +1,76 @@
+"""Drawing tracks on frames, like the paper's tracking figure: blue = new, cyan = tracked, green = counted.
+
+Used by ``fruitapp export-tracks`` (annotated frames or an MP4) and by the dashboard's tree preview.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .types import SequenceTracks, TrackState
+
+# BGR, after the paper's figure.
+STATE_COLOURS = {TrackState.NEW: (255, 80, 0), TrackState.TRACKED: (255, 255, 0), TrackState.COUNTED: (0, 220, 0)}
+TRAIL = 12
+"""Frames of trajectory drawn behind each fruit."""
+
+
+def draw_frame(image: np.ndarray, tracks: SequenceTracks, frame: int, min_age: int) -> np.ndarray:
+    """A copy of ``image`` with every track seen in ``frame``: its box coloured by its state at that
+    frame (age so far vs ``min_age``), its trajectory, and the running count in the corner."""
+    out = image.copy()
+    counted_so_far = 0
+    for track in tracks.tracks:
+        if track.last_frame < frame and track.age >= min_age:
+            counted_so_far += 1   # lost before this frame and old enough: already counted
+        where = np.flatnonzero(track.frames == frame)
+        if not len(where):
+            continue
+        i = int(where[0])
+        state = TrackState.of_age(i + 1, min_age)
+        colour = STATE_COLOURS[state]
+        trail = track.centers[max(0, i - TRAIL):i + 1].round().astype(np.int32)
+        if len(trail) > 1:
+            cv2.polylines(out, [trail.reshape(-1, 1, 2)], False, colour, 1, cv2.LINE_AA)
+        x1, y1, x2, y2 = track.boxes[i].round().astype(int)
+        cv2.rectangle(out, (x1, y1), (x2, y2), colour, 2 if state is TrackState.COUNTED else 1)
+    label = f"frame {frame + 1}  counted {counted_so_far}"
+    cv2.putText(out, label, (10, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (0, 0, 0), 4, cv2.LINE_AA)
+    cv2.putText(out, label, (10, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (255, 255, 255), 2, cv2.LINE_AA)
+    return out
+
+
+def export_annotated(images: Iterable[np.ndarray], tracks: SequenceTracks, min_age: int, out: Path, *,
+                     video: bool = False, fps: float = 10.0,
+                     progress: Callable[[int, int], None] | None = None) -> list[Path]:
+    """Write annotated frames (``out/frame_0001.jpg`` ...) or one ``out`` MP4; returns the files written."""
+    out = Path(out)
+    written: list[Path] = []
+    writer = None
+    try:
+        for k, image in enumerate(images):
+            frame = draw_frame(image, tracks, k, min_age)
+            if video:
+                if writer is None:
+                    out.parent.mkdir(parents=True, exist_ok=True)
+                    writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), fps,
+                                             (frame.shape[1], frame.shape[0]))
+                    if not writer.isOpened():
+                        raise OSError(f"cannot write video {out} (no MP4 encoder in this OpenCV build)")
+                writer.write(frame)
+            else:
+                out.mkdir(parents=True, exist_ok=True)
+                path = out / f"frame_{k + 1:04d}.jpg"
+                cv2.imwrite(str(path), frame, [cv2.IMWRITE_JPEG_QUALITY, 90])
+                written.append(path)
+            if progress is not None:
+                progress(k + 1, tracks.num_frames)
+    finally:
+        if writer is not None:
+            writer.release()
+            written.append(out)
+    return written
