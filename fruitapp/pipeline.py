@@ -20,9 +20,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from . import __version__
 from .config import CorrectConfig, PipelineConfig
-from .errors import RunFolderError, StageNotImplemented
+from .errors import RunFolderError
 from .io import Dataset, Sequence, open_dataset
 from .progress import ProgressCallback, ProgressEvent, iterate, no_progress
 from .report import write_counts
@@ -76,16 +78,6 @@ def npz_codec(cls: Any) -> tuple[Callable[[Path, Any], None], Callable[[Path], A
             lambda path: cls.from_arrays(load_npz(path)))
 
 
-def not_built(stage: str, issue: int) -> Callable[[StageContext], Any]:
-    def compute(ctx: StageContext) -> Any:
-        raise StageNotImplemented(stage, issue)
-    return compute
-
-
-def _not_built_folder(path: Path, value: Any) -> None:  # pragma: no cover - unreachable until SfM lands
-    raise StageNotImplemented("saving the SfM model", 6)
-
-
 def model_signature(config: PipelineConfig) -> Any:
     """Identifies the segmentation model file by content, so retraining into the same path (or a new
     shipped model) invalidates the cached detections."""
@@ -125,19 +117,88 @@ def track_sequence_stage(ctx: StageContext) -> SequenceTracks:
                           progress=lambda done, total: ctx.progress("tracks", done, total))
 
 
+def sfm_stage(ctx: StageContext) -> Any:
+    """SfM stage: fruit-focused (or whole) images through pycolmap; a failed model is an output, not an error."""
+    import tempfile
+
+    from .sfm import reconstruct_sequence
+    from .types import CameraIntrinsics
+
+    detections: SequenceDetections = ctx.upstream["detections"]
+    source = ctx.sequence.open(step=ctx.config.input.frame_step)
+    images = [frame.image for frame in source]
+    camera = ctx.sequence.camera
+    if camera is None:
+        height, width = images[0].shape[:2] if images else (1, 1)
+        camera = CameraIntrinsics.guess(width, height)
+    with tempfile.TemporaryDirectory(prefix="fruitapp-sfm-") as work:
+        result = reconstruct_sequence(images, list(source.names[:len(images)]), detections, camera, ctx.config.sfm,
+                                      Path(work), threads=ctx.config.segment.threads, progress=ctx.report,
+                                      tree=ctx.tree)
+    if ctx.sequence.camera is None:
+        note = (f"no camera.json: assumed fx = fy = {camera.fx:.0f} px (1.2 x the longer side), "
+                "principal point at the centre")
+        result.message = "; ".join(m for m in (result.message, note) if m)
+    return result
+
+
+def landmarks_stage(ctx: StageContext) -> Landmarks:
+    """Landmarks stage: every track placed in 3D with its depth and raw size."""
+    from .landmarks import localize
+    from .types import CameraIntrinsics
+
+    tracks: SequenceTracks = ctx.upstream["tracks"]
+    sfm = ctx.upstream["sfm"]
+    camera = ctx.sequence.camera
+    if camera is None:
+        width, height = ctx.upstream["detections"].image_size
+        camera = CameraIntrinsics.guess(max(width, 1), max(height, 1))
+    return localize(tracks, sfm, camera)
+
+
+def _sfm_codec() -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
+    from .sfm import SfmResult
+
+    return npz_codec(SfmResult)
+
+
 DEFAULT_STAGES: tuple[Stage, ...] = (
     Stage("detections", ("input", "segment"), (), True, 1, detect_sequence,
           *npz_codec(SequenceDetections), extra_key=model_signature),
     Stage("tracks", ("input", "track"), ("detections",), True, 1, track_sequence_stage, *npz_codec(SequenceTracks)),
-    Stage("sfm", ("input", "sfm"), ("detections",), True, 1, not_built("structure from motion", 6),
-          _not_built_folder, lambda path: path, suffix=""),
-    Stage("landmarks", (), ("tracks", "sfm"), False, 1, not_built("3D fruit landmarks", 6), *npz_codec(Landmarks)),
+    Stage("sfm", ("input", "sfm"), ("detections",), True, 1, sfm_stage, *_sfm_codec(),
+          extra_key=lambda config: config.segment.threads),
+    Stage("landmarks", (), ("tracks", "sfm"), True, 1, landmarks_stage, *npz_codec(Landmarks)),
 )
 
 
+def corrected_landmarks(outputs: Mapping[str, Any], correct: CorrectConfig) -> tuple[list, Landmarks]:
+    """The counted tracks (age threshold) and their landmarks with reasons: the cheap part of a count."""
+    from .correct import correct as apply_correction
+
+    tracks: SequenceTracks = outputs["tracks"]
+    counted = tracks.counted(correct.track_age)
+    landmarks: Landmarks = outputs["landmarks"]
+    row_of = {int(t): i for i, t in enumerate(landmarks.track_ids)}
+    subset = landmarks[np.array([row_of[t.track_id] for t in counted], dtype=np.int64)]
+    return counted, apply_correction(subset, correct)
+
+
 def count_tree(tree: str, outputs: Mapping[str, Any], correct: CorrectConfig, ground_truth: int | None) -> TreeResult:
-    """Count by track age (``SequenceTracks.counted``), then correct with the landmarks (issue #6)."""
-    raise StageNotImplemented("count correction", 6)
+    """Count by track age (``SequenceTracks.counted``), then correct with the landmarks."""
+    from .correct import rejected_counts
+
+    counted, landmarks = corrected_landmarks(outputs, correct)
+    sfm = outputs["sfm"]
+    notes = [sfm.message] if sfm.message else []
+    if sfm.mode == "failed":
+        return TreeResult(tree, len(counted), len(counted), ground_truth, sfm_mode="failed",
+                          note="; ".join(notes + ["not corrected: no 3D model"]))
+    unlocalized = int((~landmarks.localized).sum())
+    if unlocalized:
+        notes.append(f"{unlocalized} counted fruit could not be placed in 3D (kept)")
+    return TreeResult(tree, len(counted), int(landmarks.kept.sum()), ground_truth, rejected=rejected_counts(landmarks),
+                      sfm_mode=sfm.mode, note="; ".join(notes))
 
 
 Counter = Callable[[str, Mapping[str, Any], CorrectConfig, "int | None"], TreeResult]

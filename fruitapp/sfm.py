@@ -16,8 +16,11 @@ from pathlib import Path
 
 import numpy as np
 
+import cv2
+
+from fruitapp.config import SfmConfig
 from fruitapp.progress import ProgressEvent, no_progress
-from fruitapp.types import CameraIntrinsics
+from fruitapp.types import CameraIntrinsics, SequenceDetections
 
 log = logging.getLogger(__name__)
 
@@ -35,10 +38,47 @@ class SfmResult:
     """image name -> ((K, 2) pixel positions, (K,) point index) of its triangulated features."""
     models: int
     mean_reprojection_error: float
+    mode: str = ""
+    """``fruit`` (fruit-focused images), ``full`` (whole images) or ``failed``."""
+    features_per_image: float = 0.0
+    message: str = ""
+    """Why the reconstruction fell back or failed, for the summary."""
 
     @property
     def registered_fraction(self) -> float:
         return float(self.registered.mean()) if len(self.registered) else 0.0
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        names = sorted(self.observations)
+        xy = [self.observations[n][0] for n in names]
+        rows = [self.observations[n][1] for n in names]
+        return {
+            "image_names": np.array(self.image_names, dtype=np.str_),
+            "registered": self.registered, "cam_from_world": self.cam_from_world,
+            "points": self.points, "point_error": self.point_error,
+            "obs_names": np.array(names, dtype=np.str_),
+            "obs_lengths": np.array([len(r) for r in rows], dtype=np.int64),
+            "obs_xy": np.concatenate(xy) if xy else np.zeros((0, 2)),
+            "obs_rows": np.concatenate(rows) if rows else np.zeros(0, np.int64),
+            "models": np.array(self.models), "mean_reprojection_error": np.array(self.mean_reprojection_error),
+            "mode": np.array(self.mode), "features_per_image": np.array(self.features_per_image),
+            "message": np.array(self.message),
+        }
+
+    @classmethod
+    def from_arrays(cls, a: dict[str, np.ndarray]) -> "SfmResult":
+        ends = np.cumsum(a["obs_lengths"])
+        observations = {str(n): (a["obs_xy"][e - k:e], a["obs_rows"][e - k:e].astype(np.int64))
+                        for n, e, k in zip(a["obs_names"], ends, a["obs_lengths"])}
+        return cls([str(n) for n in a["image_names"]], a["registered"].astype(bool), a["cam_from_world"],
+                   a["points"].reshape(-1, 3), a["point_error"], observations, int(a["models"]),
+                   float(a["mean_reprojection_error"]), str(a["mode"]), float(a["features_per_image"]),
+                   str(a["message"]))
+
+    @classmethod
+    def failed(cls, names: list[str], message: str) -> "SfmResult":
+        return cls(list(names), np.zeros(len(names), bool), np.full((len(names), 3, 4), np.nan), np.zeros((0, 3)),
+                   np.zeros(0), {}, 0, float("nan"), "failed", 0.0, message)
 
 
 def _quiet_colmap() -> None:
@@ -47,14 +87,15 @@ def _quiet_colmap() -> None:
     import pycolmap
 
     try:
-        pycolmap.logging.minloglevel = 2  # errors only
-        pycolmap.logging.stderrthreshold = 2
+        pycolmap.logging.minloglevel = 3  # fatal only: failed models are reported in the summary instead
+        pycolmap.logging.stderrthreshold = 3
     except AttributeError:  # older pycolmap: nothing to set
         pass
 
 
 def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, image_names: Sequence[str] | None = None,
                 max_features: int = 4096, overlap: int = 10, threads: int = 2, mask_dir: Path | None = None,
+                max_image_size: int = 1600,
                 progress: Callable[[ProgressEvent], None] = no_progress, tree: str | None = None) -> SfmResult:
     """Run SIFT + sequential matching + incremental mapping on ``image_dir``; ``work_dir`` is scratch."""
     import pycolmap
@@ -76,9 +117,15 @@ def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, im
     extraction.num_threads = threads
     extraction.use_gpu = False
     extraction.sift.max_num_features = max_features
+    extraction.max_image_size = max_image_size
     progress(ProgressEvent("sfm", 0, 3, tree=tree, unit="step", message="features"))
     pycolmap.extract_features(database, image_dir, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
                               reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
+    db = pycolmap.Database.open(str(database))
+    try:
+        features = db.num_keypoints() / max(db.num_images(), 1)
+    finally:
+        db.close()
     progress(ProgressEvent("sfm", 1, 3, tree=tree, unit="step", message="matching"))
     pairing = pycolmap.SequentialPairingOptions()
     pairing.overlap = overlap
@@ -96,7 +143,9 @@ def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, im
     options.random_seed = 0
     models = pycolmap.incremental_mapping(database, image_dir, work_dir / "sparse", options=options)
     progress(ProgressEvent("sfm", 3, 3, tree=tree, unit="step", message="done"))
-    return _to_result(models, names)
+    result = _to_result(models, names)
+    result.features_per_image = float(features)
+    return result
 
 
 def _to_result(models: dict, names: list[str]) -> SfmResult:
@@ -125,3 +174,79 @@ def _to_result(models: dict, names: list[str]) -> SfmResult:
         observations[image.name] = (np.array(xy).reshape(-1, 2), np.array(rows, dtype=np.int64))
     return SfmResult(names, registered, poses, points, errors, observations, len(models),
                      float(best.compute_mean_reprojection_error()))
+
+
+# ---------------------------------------------------------------------------------------------------
+# Fruit-focused images (paper, "3D Fruit Localization and Relative Size Estimation")
+
+
+def fruit_mask(shape: tuple[int, int], boxes: np.ndarray, margin: int) -> np.ndarray:
+    """uint8 mask (255 = keep) of every box grown by ``margin`` pixels on each side."""
+    height, width = shape
+    mask = np.zeros((height, width), np.uint8)
+    for x1, y1, x2, y2 in np.asarray(boxes).reshape(-1, 4):
+        a, b = max(int(np.floor(x1)) - margin, 0), max(int(np.floor(y1)) - margin, 0)
+        c, d = min(int(np.ceil(x2)) + margin, width), min(int(np.ceil(y2)) + margin, height)
+        mask[b:d, a:c] = 255
+    return mask
+
+
+def background_colour(images: Sequence[np.ndarray]) -> np.ndarray:
+    """The mean colour of the lower third of the images (mostly leaves and ground, the paper's choice)."""
+    means = [img[2 * img.shape[0] // 3:].reshape(-1, img.shape[2]).mean(axis=0) for img in images]
+    return np.mean(means, axis=0) if means else np.zeros(3)
+
+
+def fruit_focused(image: np.ndarray, boxes: np.ndarray, background: np.ndarray, config: SfmConfig) -> np.ndarray:
+    """The boxes plus their margin kept, everything else the background colour, blended over a
+    ``blur_px`` average window along the edge so the cut-out's border makes no strong features."""
+    mask = fruit_mask(image.shape[:2], boxes, config.margin_px).astype(np.float32) / 255
+    alpha = cv2.blur(mask, (config.blur_px, config.blur_px))[..., None]
+    out = image.astype(np.float32) * alpha + background.astype(np.float32) * (1 - alpha)
+    return np.clip(out, 0, 255).astype(np.uint8)
+
+
+def reconstruct_sequence(images: Sequence[np.ndarray], names: Sequence[str], detections: SequenceDetections,
+                         camera: CameraIntrinsics, config: SfmConfig, work_dir: Path, *, threads: int = 2,
+                         progress: Callable[[ProgressEvent], None] = no_progress,
+                         tree: str | None = None) -> SfmResult:
+    """The paper's SfM: fruit-focused images first, whole images when too few features lie near fruit
+    (or the fruit-focused model registers under half the frames). Never raises on a failed model."""
+    work_dir = Path(work_dir)
+    names = [Path(n).with_suffix(".png").name for n in names]
+    if len(images) < 3:
+        return SfmResult.failed(names, f"only {len(images)} frames: SfM needs at least 3")
+    modes = ["fruit", "full"] if config.fruit_focused else ["full"]
+    background = background_colour(images)
+    notes = []
+    result = None
+    for mode in modes:
+        folder = work_dir / f"images_{mode}"
+        folder.mkdir(parents=True, exist_ok=True)
+        for image, name, det in zip(images, names, detections.frames):
+            out = fruit_focused(image, det.boxes, background, config) if mode == "fruit" else image
+            cv2.imwrite(str(folder / name), out)
+        try:
+            result = reconstruct(folder, camera, work_dir / f"colmap_{mode}", image_names=names,
+                                 overlap=config.sequential_overlap, threads=threads,
+                                 max_image_size=config.max_image_side, progress=progress, tree=tree)
+        except Exception as exc:  # COLMAP raises RuntimeError on degenerate input; a tree must never crash a run
+            log.warning("%s: SfM on %s images failed: %s", tree, mode, exc)
+            notes.append(f"SfM on {mode} images failed ({exc})")
+            result = None
+            continue
+        result.mode = mode
+        if mode == "fruit" and result.features_per_image < config.min_fruit_features:
+            notes.append(f"{result.features_per_image:.0f} features per fruit-focused image "
+                         f"(< {config.min_fruit_features}): used whole images")
+            continue
+        if mode == "fruit" and result.registered_fraction < 0.5:
+            notes.append(f"fruit-focused SfM registered {result.registered_fraction:.0%} of the frames: "
+                         "used whole images")
+            continue
+        break
+    if result is None or result.registered.sum() < 3:
+        registered = 0 if result is None else int(result.registered.sum())
+        return SfmResult.failed(names, "; ".join(notes + [f"SfM registered {registered} of {len(names)} frames"]))
+    result.message = "; ".join(notes)
+    return result

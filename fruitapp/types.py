@@ -383,6 +383,10 @@ class Landmarks:
         radii: ``(n,)`` float64, 3D radius estimate in model units (for the duplicate rule).
         reasons: ``(n,)`` int8 :class:`Reason` codes.
         duplicate_of: ``(n,)`` int64, the track id this one duplicates, -1 where not a duplicate.
+        sizes: ``(n,)`` float64 raw size, mean of pixel area x depth^2 over the frames (model units);
+            the relative size divides it by the mean over the counted fruit of the tree.
+        first_frames, last_frames: ``(n,)`` int64, the track's first and last frame (two tracks of one
+            fruit follow each other in time; the duplicate rule uses this).
     """
 
     track_ids: np.ndarray
@@ -393,6 +397,9 @@ class Landmarks:
     radii: np.ndarray
     reasons: np.ndarray = field(default=None)  # type: ignore[assignment]
     duplicate_of: np.ndarray = field(default=None)  # type: ignore[assignment]
+    sizes: np.ndarray = field(default=None)  # type: ignore[assignment]
+    first_frames: np.ndarray = field(default=None)  # type: ignore[assignment]
+    last_frames: np.ndarray = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         self.track_ids = _as_array(self.track_ids, np.int64, (None,), "track_ids")
@@ -406,6 +413,10 @@ class Landmarks:
         if self.duplicate_of is None:
             self.duplicate_of = np.full(n, -1, dtype=np.int64)
         self.duplicate_of = _as_array(self.duplicate_of, np.int64, (n,), "duplicate_of")
+        self.sizes = _as_array(self.relative_sizes if self.sizes is None else self.sizes, np.float64, (n,), "sizes")
+        for name in ("first_frames", "last_frames"):
+            value = getattr(self, name)
+            setattr(self, name, _as_array(np.zeros(n) if value is None else value, np.int64, (n,), name))
         valid = {int(r) for r in Reason}
         if not set(np.unique(self.reasons).tolist()) <= valid:
             raise ValueError(f"reasons must be Reason codes {sorted(valid)}")
@@ -425,16 +436,24 @@ class Landmarks:
         return [f"duplicate_of {d}" if r == Reason.DUPLICATE else Reason(r).label
                 for r, d in zip(self.reasons.tolist(), self.duplicate_of.tolist())]
 
+    FIELDS = ("track_ids", "positions_world", "depths", "relative_depths", "relative_sizes", "radii",
+              "reasons", "duplicate_of", "sizes", "first_frames", "last_frames")
+
+    def __getitem__(self, index: Any) -> Landmarks:
+        rows = np.atleast_1d(np.arange(len(self))[index])
+        return Landmarks(**{name: getattr(self, name)[rows] for name in self.FIELDS})
+
+    @property
+    def localized(self) -> np.ndarray:
+        """``(n,)`` bool: placed in 3D (finite position and depth)."""
+        return np.isfinite(self.positions_world).all(axis=1) & np.isfinite(self.depths) & (self.depths > 0)
+
     def to_arrays(self) -> dict[str, np.ndarray]:
-        return {name: getattr(self, name) for name in (
-            "track_ids", "positions_world", "depths", "relative_depths", "relative_sizes", "radii",
-            "reasons", "duplicate_of")}
+        return {name: getattr(self, name) for name in self.FIELDS}
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> Landmarks:
-        return cls(**{name: arrays[name] for name in (
-            "track_ids", "positions_world", "depths", "relative_depths", "relative_sizes", "radii",
-            "reasons", "duplicate_of")})
+        return cls(**{name: arrays[name] for name in cls.FIELDS if name in arrays})
 
 
 # --------------------------------------------------------------------------------------------------

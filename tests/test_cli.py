@@ -32,12 +32,21 @@ def test_every_subcommand_has_help(name, capsys):
     assert text.startswith(f"usage: fruitapp {name}") and len(text) > 200
 
 
-def test_count_stops_at_the_first_unbuilt_stage(dataset, tmp_path, capsys, tiny_model):
-    assert main(["count", str(dataset), "--out", str(tmp_path / "run"), "-q", "--model", str(tiny_model)]) == 3
-    assert "structure from motion is not implemented yet" in capsys.readouterr().err
-    assert not (tmp_path / "run" / "counts.csv").exists()
-    for stage in ("detections", "tracks"):
-        assert (tmp_path / "run" / "trees" / "tree1" / f"{stage}.done.json").exists()
+def test_count_then_recount_from_cache(dataset, tmp_path, capsys, tiny_model):
+    run = tmp_path / "run"
+    assert main(["count", str(dataset), "--out", str(run), "-q", "--model", str(tiny_model)]) == 0
+    for stage in ("detections", "tracks", "sfm", "landmarks"):
+        assert (run / "trees" / "tree1" / f"{stage}.done.json").exists()
+    rows = (run / "counts.csv").read_text().splitlines()
+    assert rows[0].startswith("tree,uncorrected,corrected,ground_truth")
+    # 64x48 frames give SfM nothing to work with: the tree keeps its uncorrected count and says why
+    assert "failed" in rows[1] and "not corrected" in rows[1]
+    summary = json.loads((run / "summary.json").read_text())
+    assert "uncorrected" in summary and "corrected" in summary
+    marker = (run / "trees" / "tree1" / "detections.done.json").stat().st_mtime_ns
+    assert main(["recount", str(run), "--track-age", "1", "-q"]) == 0
+    assert (run / "trees" / "tree1" / "detections.done.json").stat().st_mtime_ns == marker  # nothing re-run
+    assert json.loads((run / "config.json").read_text())["correct"]["track_age"] == 1
 
 
 def test_detect_writes_coco_results_and_overlays(tmp_path, tiny_model, capsys):

@@ -12,7 +12,7 @@ import pytest
 import toy_pipeline
 from conftest import frame_image
 from fruitapp.config import CorrectConfig, PipelineConfig, SegmentConfig, TrackConfig
-from fruitapp.errors import RunFolderError, StageNotImplemented
+from fruitapp.errors import RunFolderError
 from fruitapp.pipeline import count_dataset, recount
 from fruitapp.progress import ProgressEvent
 from fruitapp.report import read_counts
@@ -142,11 +142,10 @@ def test_progress_events_cover_trees_and_frames(dataset, tmp_path):
     assert frames[-1].done == frames[-1].total == 4
 
 
-def test_default_pipeline_detects_then_says_what_is_not_built(dataset, tmp_path, tiny_model):
+def test_default_pipeline_runs_every_stage_and_survives_a_failed_sfm(dataset, tmp_path, tiny_model):
     config = dataclasses.replace(PipelineConfig(), segment=SegmentConfig(model=str(tiny_model), threads=1))
-    with pytest.raises(StageNotImplemented, match=r"structure from motion is not implemented yet \(tracked in issue #6\)"):
-        count_dataset(dataset, tmp_path / "run", config)
-    assert not (tmp_path / "run" / "counts.csv").exists()
+    results = count_dataset(dataset, tmp_path / "run", config)
+    assert (tmp_path / "run" / "counts.csv").exists()
     from fruitapp.runfolder import load_npz
     from fruitapp.types import SequenceDetections, SequenceTracks
 
@@ -155,6 +154,8 @@ def test_default_pipeline_detects_then_says_what_is_not_built(dataset, tmp_path,
     assert detections.image_size == (64, 48)
     tracks = SequenceTracks.from_arrays(load_npz(tmp_path / "run" / "trees" / "tree1" / "tracks.npz"))
     assert tracks.num_frames == 4
+    for r in results:  # tiny frames: no 3D model, so no correction, and the note says so
+        assert r.sfm_mode == "failed" and r.corrected == r.uncorrected and "not corrected" in r.note
 
 
 KILLED_RUN = """

@@ -1,0 +1,108 @@
+"""The count correction (paper, end of "3D Fruit Localization"): pure functions on landmarks.
+
+Each counted landmark gets one reason, in this order:
+
+1. ``unlocalized``: not placed in 3D; kept (no evidence rejects it).
+2. ``depth``: deeper than ``depth_factor`` x the reference depth, i.e. the row behind (paper: 1.5 x
+   the mean depth). The reference is, with ``depth_rule="paper"``, the mean depth of the localized
+   counted fruit; with ``"near_cluster"``, the median depth of the nearer of two depth clusters
+   (split where the sorted log-depths leave the widest gap, if that gap is wide; otherwise of all).
+   When the row behind shows as many fruit as the target row, the paper's mean moves back and its
+   rule keeps them; the near cluster does not move.
+3. ``size_small`` / ``size_large``: relative size (size over the mean size of the fruit left after
+   the depth rule) below ``size_min`` or above ``size_max`` (paper: 0.5 and 4). The paper applies
+   size before depth; here depth comes first because the far row's blobs, bloated by the
+   segmentation at a few pixels across, inflate the mean size and make the near row's fruit look
+   small (measured on rendered trees: docs/BENCHMARKS.md).
+4. ``duplicate_of N``: two tracks of one fruit (lost, then found again). Criterion: their 3D centres
+   lie closer than ``duplicate_distance`` x the mean of their two radii, and they were never seen in
+   the same frame (their frame spans do not overlap). The later track is the duplicate of the
+   earlier one.
+
+The corrected count is the number of ``kept`` and ``unlocalized`` landmarks.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import CorrectConfig
+from .types import Landmarks, Reason
+
+MIN_CLUSTER_GAP = np.log(1.3)
+"""The near-cluster rule splits the depths only where neighbouring fruit differ by at least 30%."""
+
+
+def reference_depth(depths: np.ndarray, rule: str) -> float:
+    """The depth the depth rule compares with (see the module docstring)."""
+    depths = depths[np.isfinite(depths) & (depths > 0)]
+    if not len(depths):
+        return float("nan")
+    if rule == "paper":
+        return float(depths.mean())
+    if rule != "near_cluster":
+        raise ValueError(f"depth_rule must be 'paper' or 'near_cluster', got {rule!r}")
+    logs = np.sort(np.log(depths))
+    if len(logs) >= 4:
+        gaps = np.diff(logs)
+        # only splits that leave at least a quarter of the fruit in the near cluster
+        lo = max(len(logs) // 4 - 1, 0)
+        candidates = np.arange(lo, len(gaps))
+        if len(candidates):
+            best = candidates[np.argmax(gaps[candidates])]
+            if gaps[best] >= MIN_CLUSTER_GAP:
+                return float(np.exp(np.median(logs[:best + 1])))
+    return float(np.exp(np.median(logs)))
+
+
+def correct(landmarks: Landmarks, config: CorrectConfig) -> Landmarks:
+    """Give every landmark its reason; returns a new Landmarks with relative sizes and depths filled."""
+    n = len(landmarks)
+    reasons = np.full(n, Reason.KEPT, dtype=np.int8)
+    duplicate_of = np.full(n, -1, dtype=np.int64)
+    localized = landmarks.localized & np.isfinite(landmarks.sizes)
+    reasons[~localized] = Reason.UNLOCALIZED
+    relative_sizes = np.full(n, np.nan)
+    relative_depths = np.full(n, np.nan)
+    if localized.any():
+        reference = reference_depth(landmarks.depths[localized], config.depth_rule)
+        relative_depths[localized] = landmarks.depths[localized] / reference
+        deep = localized & (relative_depths > config.depth_factor)
+        reasons[deep] = Reason.DEPTH
+        near = localized & ~deep
+        if near.any():
+            mean_size = landmarks.sizes[near].mean()
+            relative_sizes[localized] = landmarks.sizes[localized] / mean_size
+            reasons[near & (relative_sizes < config.size_min)] = Reason.SIZE_SMALL
+            reasons[near & (relative_sizes > config.size_max)] = Reason.SIZE_LARGE
+        _mark_duplicates(landmarks, reasons, duplicate_of, config.duplicate_distance)
+    return Landmarks(track_ids=landmarks.track_ids, positions_world=landmarks.positions_world,
+                     depths=landmarks.depths, relative_depths=relative_depths, relative_sizes=relative_sizes,
+                     radii=landmarks.radii, reasons=reasons, duplicate_of=duplicate_of, sizes=landmarks.sizes,
+                     first_frames=landmarks.first_frames, last_frames=landmarks.last_frames)
+
+
+def _mark_duplicates(landmarks: Landmarks, reasons: np.ndarray, duplicate_of: np.ndarray, factor: float) -> None:
+    if factor <= 0:
+        return
+    candidates = np.flatnonzero(reasons == Reason.KEPT)
+    order = candidates[np.argsort(landmarks.first_frames[candidates], kind="stable")]
+    positions = landmarks.positions_world
+    for a_index, a in enumerate(order):
+        if reasons[a] != Reason.KEPT:
+            continue
+        for b in order[a_index + 1:]:
+            if reasons[b] != Reason.KEPT:
+                continue
+            if landmarks.first_frames[b] <= landmarks.last_frames[a] and landmarks.first_frames[a] <= landmarks.last_frames[b]:
+                continue  # seen together in some frame: two fruit
+            limit = factor * (landmarks.radii[a] + landmarks.radii[b]) / 2
+            if np.linalg.norm(positions[a] - positions[b]) < limit:
+                reasons[b] = Reason.DUPLICATE
+                duplicate_of[b] = landmarks.track_ids[a]
+
+
+def rejected_counts(corrected: Landmarks) -> dict[str, int]:
+    """How many landmarks each rejection reason removed (the counts.csv columns)."""
+    return {reason.label: int(np.sum(corrected.reasons == reason))
+            for reason in (Reason.SIZE_SMALL, Reason.SIZE_LARGE, Reason.DEPTH, Reason.DUPLICATE)}

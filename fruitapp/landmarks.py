@@ -1,0 +1,101 @@
+"""Fruit landmarks: each track placed in 3D from the SfM model, with its depth and size.
+
+Paper: "To compute the 3D location of the fruit centers, we average the 3D locations of each feature
+associated with that fruit ... we can compute the relative depth by projecting the 3D fruit center
+from the global frame to the local camera frame. The relative sizes can then be estimated by
+multiplying the fruit area in image pixels with the square of the relative depth."
+
+Here a feature belongs to a fruit when its keypoint lies inside the ellipse inscribed in the fruit's
+box in a registered frame; the average is robust (points farther than 3 median absolute deviations
+from the median are dropped first, since a box also shows leaves behind the fruit). With fewer than
+``min_points`` such points, the centre is triangulated from the blob centres seen from the
+registered cameras (linear least squares); a track seen from fewer than two registered frames, or
+landing behind a camera, stays unlocalized (and is kept in the count: nothing rejects it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .sfm import SfmResult
+from .types import CameraIntrinsics, Landmarks, SequenceTracks, Track
+
+MIN_POINTS = 3
+
+
+def _points_on_fruit(track: Track, sfm: SfmResult) -> np.ndarray:
+    rows: list[np.ndarray] = []
+    for frame, box in zip(track.frames, track.boxes):
+        if frame >= len(sfm.image_names) or not sfm.registered[frame]:
+            continue
+        xy, point_rows = sfm.observations.get(sfm.image_names[frame], (np.zeros((0, 2)), np.zeros(0, np.int64)))
+        if not len(xy):
+            continue
+        cx, cy = (box[0] + box[2]) / 2, (box[1] + box[3]) / 2
+        rx, ry = max((box[2] - box[0]) / 2, 1.0), max((box[3] - box[1]) / 2, 1.0)
+        inside = ((xy[:, 0] - cx) / rx) ** 2 + ((xy[:, 1] - cy) / ry) ** 2 <= 1.0
+        rows.append(point_rows[inside])
+    if not rows:
+        return np.zeros((0, 3))
+    return sfm.points[np.unique(np.concatenate(rows))]
+
+
+def robust_mean(points: np.ndarray) -> np.ndarray:
+    """Mean of the points within 3 median absolute deviations (of the distance) from the median."""
+    median = np.median(points, axis=0)
+    distance = np.linalg.norm(points - median, axis=1)
+    mad = np.median(np.abs(distance - np.median(distance))) + 1e-12
+    keep = distance <= np.median(distance) + 3 * 1.4826 * mad
+    return points[keep].mean(axis=0) if keep.any() else median
+
+
+def triangulate(centres: np.ndarray, poses: np.ndarray, camera: CameraIntrinsics) -> np.ndarray | None:
+    """3D point from its pixel positions (k, 2) in cameras ``poses`` (k, 3, 4) by linear least squares."""
+    if len(centres) < 2:
+        return None
+    k_inv = np.linalg.inv(camera.matrix)
+    rows = []
+    for (u, v), pose in zip(centres, poses):
+        x, y, _ = k_inv @ np.array([u, v, 1.0])
+        rows.append(x * pose[2] - pose[0])
+        rows.append(y * pose[2] - pose[1])
+    _, s, vt = np.linalg.svd(np.array(rows))
+    point = vt[-1]
+    if abs(point[3]) < 1e-12:
+        return None
+    # two nearly parallel rays (no baseline) give no depth
+    if s[-2] < 1e-9:
+        return None
+    return point[:3] / point[3]
+
+
+def localize(tracks: SequenceTracks, sfm: SfmResult, camera: CameraIntrinsics, min_points: int = MIN_POINTS) -> Landmarks:
+    """A landmark for every track (NaN position where it cannot be placed)."""
+    n = len(tracks.tracks)
+    positions = np.full((n, 3), np.nan)
+    depths = np.full(n, np.nan)
+    sizes = np.full(n, np.nan)
+    radii = np.full(n, np.nan)
+    focal = (camera.fx + camera.fy) / 2
+    for i, track in enumerate(tracks.tracks):
+        registered = np.array([f < len(sfm.registered) and sfm.registered[f] for f in track.frames], dtype=bool)
+        if registered.sum() == 0:
+            continue
+        points = _points_on_fruit(track, sfm)
+        centre = robust_mean(points) if len(points) >= min_points else \
+            triangulate(track.centers[registered], sfm.cam_from_world[track.frames[registered]], camera)
+        if centre is None:
+            continue
+        poses = sfm.cam_from_world[track.frames[registered]]
+        z = np.einsum("kj,j->k", poses[:, 2, :3], centre) + poses[:, 2, 3]
+        if np.any(z <= 0):
+            continue  # behind a camera: a bad fit, not a fruit position
+        areas = track.areas[registered]
+        positions[i] = centre
+        depths[i] = z.mean()
+        sizes[i] = float(np.mean(areas * z ** 2))
+        radii[i] = float(np.mean(np.sqrt(areas / np.pi) * z / focal))
+    return Landmarks(
+        track_ids=[t.track_id for t in tracks.tracks], positions_world=positions, depths=depths,
+        relative_depths=np.full(n, np.nan), relative_sizes=np.full(n, np.nan), radii=radii, sizes=sizes,
+        first_frames=[t.first_frame for t in tracks.tracks], last_frames=[t.last_frame for t in tracks.tracks])
