@@ -9,7 +9,7 @@ from fruitapp.config import CorrectConfig, SfmConfig
 from fruitapp.correct import correct, reference_depth, rejected_counts
 from fruitapp.landmarks import localize, robust_mean, triangulate
 from fruitapp.sfm import SfmResult, fruit_focused
-from fruitapp.types import CameraIntrinsics, Landmarks, Reason, SequenceTracks, Track
+from fruitapp.types import CameraIntrinsics, Landmarks, SequenceTracks, Track
 
 
 def _landmarks(depths, sizes, positions=None, radii=None, spans=None) -> Landmarks:
