@@ -87,19 +87,24 @@ def _mark_duplicates(landmarks: Landmarks, reasons: np.ndarray, duplicate_of: np
         return
     candidates = np.flatnonzero(reasons == Reason.KEPT)
     order = candidates[np.argsort(landmarks.first_frames[candidates], kind="stable")]
-    positions = landmarks.positions_world
-    for a_index, a in enumerate(order):
-        if reasons[a] != Reason.KEPT:
+    if len(order) < 2:
+        return
+    positions = landmarks.positions_world[order]
+    first, last = landmarks.first_frames[order], landmarks.last_frames[order]
+    radii = landmarks.radii[order]
+    distance = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=2)
+    apart = (first[None, :] > last[:, None]) | (first[:, None] > last[None, :])  # never in one frame together
+    close = apart & (distance < factor * (radii[:, None] + radii[None, :]) / 2)
+    np.fill_diagonal(close, False)
+    taken = np.zeros(len(order), bool)
+    for i in range(len(order)):  # earliest first: a kept fruit claims the later tracks close to it
+        if taken[i] or not close[i].any():
             continue
-        for b in order[a_index + 1:]:
-            if reasons[b] != Reason.KEPT:
-                continue
-            if landmarks.first_frames[b] <= landmarks.last_frames[a] and landmarks.first_frames[a] <= landmarks.last_frames[b]:
-                continue  # seen together in some frame: two fruit
-            limit = factor * (landmarks.radii[a] + landmarks.radii[b]) / 2
-            if np.linalg.norm(positions[a] - positions[b]) < limit:
-                reasons[b] = Reason.DUPLICATE
-                duplicate_of[b] = landmarks.track_ids[a]
+        later = np.flatnonzero(close[i] & ~taken)
+        later = later[later > i]
+        taken[later] = True
+        reasons[order[later]] = Reason.DUPLICATE
+        duplicate_of[order[later]] = landmarks.track_ids[order[i]]
 
 
 def rejected_counts(corrected: Landmarks) -> dict[str, int]:

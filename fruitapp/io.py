@@ -73,6 +73,15 @@ class FrameSource:
             return frame
         raise InputError("the sequence has no frames", self.path)
 
+    def frame(self, index: int) -> Frame:
+        """The ``index``-th frame (0-based, after the step)."""
+        if not 0 <= index < len(self):
+            raise InputError(f"frame {index} out of range (0..{len(self) - 1})", self.path)
+        for frame in self:
+            if frame.index == index:
+                return frame
+        raise InputError(f"frame {index} could not be decoded", self.path)
+
 
 def read_image(path: Path, flags: int = cv2.IMREAD_COLOR, what: str = "image") -> np.ndarray:
     """Decode an image file (``(H, W, 3)`` uint8 BGR by default); an InputError names a missing or
@@ -112,6 +121,11 @@ class ImageFolderSource(FrameSource):
     def __iter__(self) -> Iterator[Frame]:
         for index, path in enumerate(self.files):
             yield Frame(index=index, name=path.name, image=read_image(path))
+
+    def frame(self, index: int) -> Frame:
+        if not 0 <= index < len(self.files):
+            raise InputError(f"frame {index} out of range (0..{len(self.files) - 1})", self.path)
+        return Frame(index=index, name=self.files[index].name, image=read_image(self.files[index]))
 
     def signature(self) -> list:
         out = []

@@ -71,3 +71,13 @@ def tiny_model(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("models") / "tiny.pt"
     save_model(path, FCN8s(width=0.125), {"note": "random weights for tests"})
     return path
+
+
+@pytest.fixture(scope="session")
+def rendered_orchard(tmp_path_factory) -> Path:
+    """Two small rendered day trees (400x300, 16 frames) with exact truth: enough for SfM and the correction."""
+    from fruitapp.synth import preset, render_dataset
+
+    root = tmp_path_factory.mktemp("rendered") / "orchard"
+    render_dataset(root, preset("day", width=400, height=300), trees=2, frames=16, seed=4)
+    return root

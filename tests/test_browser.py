@@ -1,22 +1,30 @@
-"""The served dashboard in a real browser: Voila on 127.0.0.1, Debian's chromium driven by Playwright."""
+"""The served dashboard in a real browser: Voila on 127.0.0.1, Debian's chromium driven by Playwright.
+
+The test counts a small rendered orchard from the page, moves the size slider and sees the corrected
+count change, downloads the report, and checks that the 3D map draws. Screenshots go to
+$FRUITAPP_TEST_ARTIFACTS (or the test's tmp folder).
+"""
 
 from __future__ import annotations
 
 import os
+import re
+import shutil
 import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
-
-from conftest import write_dataset
 
 pytestmark = pytest.mark.browser
 
 CHROMIUM = "/usr/bin/chromium"
-ARTIFACTS = Path(os.environ.get("FRUITAPP_TEST_ARTIFACTS", "")) if os.environ.get("FRUITAPP_TEST_ARTIFACTS") else None
+ARTIFACTS = Path(os.environ["FRUITAPP_TEST_ARTIFACTS"]) if os.environ.get("FRUITAPP_TEST_ARTIFACTS") else None
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+        "--disable-sync", "--no-first-run"]
 
 
 def free_port() -> int:
@@ -38,16 +46,18 @@ def wait_for_port(port: int, proc: subprocess.Popen, timeout: float = 90) -> Non
 
 
 @pytest.fixture
-def served_dashboard(tmp_path):
-    data = write_dataset(tmp_path / "data" / "demo orchard", trees={"tree A": 3, "tree B": 2}, truth={"tree A": 4})
+def served_dashboard(tmp_path, rendered_orchard):
+    data = tmp_path / "data"
+    shutil.copytree(rendered_orchard, data / "small orchard")
     port = free_port()
     log = open(tmp_path / "voila.log", "w")
+    env = dict(os.environ, FRUITAPP_RUNS_DIR=str(tmp_path / "runs"))
     proc = subprocess.Popen([sys.executable, "-m", "fruitapp.cli", "app", "--port", str(port),
-                             "--data-root", str(data.parent)], stdout=log, stderr=subprocess.STDOUT,
-                            start_new_session=True)
+                             "--data-root", str(data)], stdout=log, stderr=subprocess.STDOUT,
+                            start_new_session=True, env=env)
     try:
         wait_for_port(port, proc)
-        yield f"http://127.0.0.1:{port}/"
+        yield f"http://127.0.0.1:{port}/", tmp_path / "runs"
     finally:
         os.killpg(proc.pid, 15)
         try:
@@ -58,28 +68,70 @@ def served_dashboard(tmp_path):
         log.close()
 
 
+def _corrected_total(page) -> str:
+    text = page.locator("table.fruitapp-summary").inner_text()
+    return re.search(r"Count / ground truth\s+\S+ / \S+\s+(\d+) /", text).group(1)
+
+
 @pytest.mark.skipif(not Path(CHROMIUM).exists(), reason="Debian's chromium is not installed (make test installs it)")
-def test_dashboard_page_shows_the_dataset(served_dashboard, tmp_path):
+def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
     from playwright.sync_api import sync_playwright
 
+    url, runs = served_dashboard
+    shots = ARTIFACTS or tmp_path
+    shots.mkdir(parents=True, exist_ok=True)
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=[
-            "--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-            "--disable-sync", "--no-first-run"])
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
         try:
-            page = browser.new_page(viewport={"width": 1100, "height": 900})
-            page.goto(served_dashboard, timeout=90_000)
+            page = browser.new_page(viewport={"width": 1366, "height": 768}, accept_downloads=True)
+            page.goto(url, timeout=90_000)
             page.get_by_text("fruitapp: fruit counts per tree").wait_for(timeout=90_000)
-            table = page.locator("table.fruitapp-trees")
-            table.wait_for(timeout=30_000)
-            assert "tree A" in table.inner_text() and "tree B" in table.inner_text()
-            page.wait_for_function("() => [...document.images].some(i => i.naturalWidth > 0)", timeout=30_000)
-            # picking another tree goes through the kernel; the page must survive it without an error
-            page.locator("select").nth(1).select_option("tree B")
-            page.wait_for_timeout(500)
-            shot = (ARTIFACTS or tmp_path) / "dashboard.png"
-            shot.parent.mkdir(parents=True, exist_ok=True)
-            page.screenshot(path=str(shot), full_page=True)
+            page.get_by_text("Not counted yet").wait_for(timeout=30_000)
+            page.get_by_role("button", name="Count fruit").click()
+            page.locator("table.fruitapp-summary").wait_for(timeout=240_000)
+            page.get_by_text("Counted.").wait_for(timeout=30_000)
+            page.locator(".js-plotly-plot").first.wait_for(timeout=30_000)
+            page.screenshot(path=str(shots / "dashboard_counted.png"))
+            before = _corrected_total(page)
+            # drag the size range's lower handle to the right: fruit below it are now "too small"
+            handle = page.locator(".noUi-target:has(.noUi-handle-upper) .noUi-handle-lower").first  # the size range
+            box = handle.bounding_box()
+            page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+            page.mouse.down()
+            page.mouse.move(box["x"] + 70, box["y"] + box["height"] / 2, steps=8)
+            page.mouse.up()
+            page.wait_for_timeout(1500)
+            page.screenshot(path=str(shots / "dashboard_after_drag.png"))
+            page.wait_for_function(
+                "(before) => { const t = document.querySelector('table.fruitapp-summary');"
+                " const m = t && t.innerText.match(/Count \\/ ground truth\\s+\\S+ \\/ \\S+\\s+(\\d+) \\//);"
+                " return m && m[1] !== before; }", arg=before, timeout=30_000)
+            assert int(_corrected_total(page)) < int(before)
+            page.get_by_role("button", name="Export report").click()
+            link = page.get_by_role("link", name="report.html")
+            link.wait_for(timeout=60_000)
+            with page.expect_download() as download:
+                link.click()
+            report = tmp_path / "report.html"
+            download.value.save_as(report)
+            text = report.read_text()
+            assert "Fruit count report" in text and "Thresholds used" in text and "plotly" in text
+            assert (next(runs.iterdir()) / "report.html").exists() and (next(runs.iterdir()) / "counts.csv").exists()
+            page.get_by_role("tab", name="3D map").click()
+            map_link = page.get_by_role("link", name="Open the map full-page")
+            map_link.wait_for(timeout=60_000)
+            page.screenshot(path=str(shots / "dashboard_map_tab.png"))
+            map_url = map_link.get_attribute("href")
+            assert map_url.startswith("http://127.0.0.1:")
+            viewer = browser.new_page(viewport={"width": 1000, "height": 700})
+            viewer.goto(map_url, timeout=60_000)
+            viewer.locator("canvas").first.wait_for(timeout=60_000)
+            viewer.wait_for_timeout(4000)
+            viewer.screenshot(path=str(shots / "map.png"))
+            import cv2
+
+            image = cv2.imread(str(shots / "map.png"))
+            assert image is not None and float(np.std(image)) > 5, "the 3D map drew a blank page"
             assert "Traceback" not in page.content()
         finally:
             browser.close()

@@ -1,0 +1,125 @@
+"""Plotly figures of a run: per-tree counts, per-tree error, the relative-size histogram (the paper's
+size figure) and the paper-style summary table. The dashboard wraps them in FigureWidgets (updated in
+place when a threshold moves); the HTML report embeds them."""
+
+from __future__ import annotations
+
+import html
+
+import numpy as np
+import plotly.graph_objects as go
+
+from .config import CorrectConfig
+from .evaluate import summarize
+from .session import TreeView
+from .types import Reason
+
+COLOURS = {"uncorrected": "#9aa5b1", "corrected": "#c0392b", "truth": "#2c3e50"}
+FONT = dict(family="Segoe UI, Helvetica, Arial, sans-serif", size=13)
+
+
+def _layout(title: str, **kw) -> dict:
+    return dict(title=dict(text=title, x=0.01), font=FONT, margin=dict(l=50, r=10, t=40, b=40), height=300,
+                template="plotly_white", **kw)
+
+
+def counts_figure(views: dict[str, TreeView]) -> go.Figure:
+    trees = list(views)
+    fig = go.Figure(layout=_layout("Fruit per tree", barmode="group", legend=dict(orientation="h", y=-0.2)))
+    before, after, truth = counts_series(views)
+    fig.add_bar(name="before correction", x=trees, y=before,
+                marker_color=COLOURS["uncorrected"], hovertemplate="%{x}: %{y} before correction<extra></extra>")
+    fig.add_bar(name="corrected count", x=trees, y=after,
+                marker_color=COLOURS["corrected"], hovertemplate="%{x}: %{y} after correction<extra></extra>")
+    fig.add_bar(name="ground truth", x=trees, y=truth,
+                marker_color=COLOURS["truth"], hovertemplate="%{x}: %{y} counted by hand<extra></extra>")
+    return fig
+
+
+def _errors(views: dict[str, TreeView], field: str) -> list[float | None]:
+    out = []
+    for v in views.values():
+        truth = v.result.ground_truth
+        out.append(None if not truth else 100.0 * (getattr(v.result, field) - truth) / truth)
+    return out
+
+
+def error_figure(views: dict[str, TreeView]) -> go.Figure:
+    trees = list(views)
+    fig = go.Figure(layout=_layout("Error per tree (% of the ground truth)", barmode="group",
+                                   legend=dict(orientation="h", y=-0.2), yaxis=dict(ticksuffix="%")))
+    fig.add_bar(name="before correction", x=trees, y=_errors(views, "uncorrected"), marker_color=COLOURS["uncorrected"],
+                hovertemplate="%{x}: %{y:.1f}%<extra></extra>")
+    fig.add_bar(name="corrected count", x=trees, y=_errors(views, "corrected"), marker_color=COLOURS["corrected"],
+                hovertemplate="%{x}: %{y:.1f}%<extra></extra>")
+    return fig
+
+
+def size_figure(views: dict[str, TreeView], correct: CorrectConfig) -> go.Figure:
+    """Histogram of relative sizes of the fruit in the counted row, with the two size limits."""
+    sizes = size_histogram_data(views)
+    fig = go.Figure(layout=_layout("Relative fruit size (1 = the tree's average)", showlegend=False,
+                                   xaxis=dict(title="relative size"), yaxis=dict(title="fruit")))
+    fig.add_histogram(x=sizes, xbins=dict(start=0, end=8.0, size=0.1),
+                      marker_color="#e67e22", hovertemplate="size %{x}: %{y} fruit<extra></extra>")
+    for value, colour, label in ((correct.size_min, "#2471a3", "too small"), (correct.size_max, "#c0392b", "too large")):
+        fig.add_vline(x=value, line=dict(color=colour, width=2, dash="dash"),
+                      annotation=dict(text=f"{label} ({value:g})", font=dict(color=colour)))
+    return fig
+
+
+def summary_table_html(views: dict[str, TreeView]) -> str:
+    """The paper's table: count / ground truth, L1, error mean, error std, before and after correction."""
+    summary = summarize([v.result for v in views.values()])
+
+    def cell(part: dict, key: str, fmt: str) -> str:
+        value = part.get(key)
+        return "n/a" if value is None else fmt.format(value)
+
+    rows = [("Count / ground truth", "count_over_truth"), ("L1 (fruit)", "l1"), ("Error mean", "error_mean_pct"),
+            ("Error std dev", "error_std_pct")]
+    body = []
+    for label, key in rows:
+        values = []
+        for part in ("uncorrected", "corrected"):
+            p = summary.get(part, {})
+            if key == "count_over_truth":
+                values.append(f"{p['total']} / {p['ground_truth_total']}" if p.get("trees") else "n/a")
+            elif key == "l1":
+                values.append(cell(p, "l1", "{}"))
+            else:
+                values.append(cell(p, key, "{:.1f}%"))
+        body.append(f"<tr><th>{html.escape(label)}</th><td>{values[0]}</td><td><b>{values[1]}</b></td></tr>")
+    return ("<table class='fruitapp-summary'><thead><tr><th></th><th>before correction</th>"
+            "<th>after correction</th></tr></thead><tbody>" + "".join(body) + "</tbody></table>")
+
+
+def counts_series(views: dict[str, TreeView]) -> list[list]:
+    """y values of the counts chart's three bars: before, after, ground truth."""
+    return [[v.result.uncorrected for v in views.values()], [v.result.corrected for v in views.values()],
+            [v.result.ground_truth for v in views.values()]]
+
+
+def update_charts(counts: go.Figure, errors: go.Figure, sizes: go.Figure, views: dict[str, TreeView],
+                  correct: CorrectConfig) -> None:
+    """Move new numbers into figures built by the functions above, in place (no figure is rebuilt:
+    rebuilding plotly figures costs most of a threshold change's time)."""
+    trees = list(views)
+    for fig, series in ((counts, counts_series(views)),
+                        (errors, [_errors(views, "uncorrected"), _errors(views, "corrected")])):
+        with fig.batch_update():
+            for trace, y in zip(fig.data, series):
+                trace.x, trace.y = trees, y
+    with sizes.batch_update():
+        sizes.data[0].x = size_histogram_data(views)
+        for shape, annotation, value, label in zip(sizes.layout.shapes, sizes.layout.annotations,
+                                                   (correct.size_min, correct.size_max), ("too small", "too large")):
+            shape.x0 = shape.x1 = value
+            annotation.x = value
+            annotation.text = f"{label} ({value:g})"
+
+
+def size_histogram_data(views: dict[str, TreeView]) -> np.ndarray:
+    sizes = np.concatenate([v.landmarks.relative_sizes[v.landmarks.reasons != Reason.DEPTH] for v in views.values()]
+                           or [np.zeros(0)])
+    return sizes[np.isfinite(sizes)]

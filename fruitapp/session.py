@@ -1,0 +1,100 @@
+"""A finished run held in memory, so that a threshold change re-counts in milliseconds.
+
+The dashboard and ``fruitapp recount`` share this: the cached tracks, landmarks and SfM model of every
+tree are loaded once; :meth:`LoadedRun.count` applies a :class:`CorrectConfig` to them without touching
+the disk; :meth:`LoadedRun.save` writes counts.csv and summary.json.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from .config import CorrectConfig, PipelineConfig
+from .errors import RunFolderError
+from .pipeline import RUN_INFO, Pipeline, corrected_landmarks, count_tree
+from .report import write_counts
+from .runfolder import RunFolder
+from .types import Landmarks, TreeResult
+
+
+def default_runs_dir() -> Path:
+    """Where the dashboard keeps its runs: ``$FRUITAPP_RUNS_DIR`` or ``~/.cache/fruitapp/runs``."""
+    if os.environ.get("FRUITAPP_RUNS_DIR"):
+        return Path(os.environ["FRUITAPP_RUNS_DIR"])
+    cache = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    return cache / "fruitapp" / "runs"
+
+
+def run_dir_for(dataset_root: Path, runs_dir: Path | None = None) -> Path:
+    """One run folder per dataset folder (its name plus a hash of its absolute path)."""
+    root = Path(dataset_root).resolve()
+    digest = hashlib.sha256(str(root).encode()).hexdigest()[:10]
+    return (runs_dir or default_runs_dir()) / f"{root.name}-{digest}"
+
+
+@dataclass
+class TreeView:
+    """What the charts and the 3D map show for one tree at the current thresholds."""
+
+    result: TreeResult
+    landmarks: Landmarks          # the counted tracks' landmarks, with reasons
+    min_age: int                  # the track-age threshold in use (auto resolved)
+
+
+class LoadedRun:
+    """Every tree's cached outputs, loaded once."""
+
+    def __init__(self, path: str | Path, pipeline: Pipeline | None = None):
+        self.run = RunFolder(path)
+        if not (self.run.path / RUN_INFO).is_file():
+            raise RunFolderError(f"{self.run.path}: not a finished run (no {RUN_INFO}); run `fruitapp count` first")
+        self.info = json.loads((self.run.path / RUN_INFO).read_text(encoding="utf-8"))
+        self.config = PipelineConfig.from_json(self.run.config_path)
+        pipeline = pipeline or Pipeline()
+        self.outputs: dict[str, dict] = {}
+        for tree in self.info["trees"]:
+            cache = self.run.tree(tree)
+            outputs = {}
+            for stage in pipeline.stages:
+                path = cache.path(stage.name, stage.suffix)
+                if cache.record(stage.name) is None or not path.exists():
+                    raise RunFolderError(f"{self.run.path}: tree {tree!r} has no cached {stage.name}; "
+                                         "run `fruitapp count` on it first")
+                outputs[stage.name] = stage.load(path)
+            self.outputs[tree] = outputs
+
+    @property
+    def trees(self) -> list[str]:
+        return list(self.info["trees"])
+
+    @property
+    def dataset(self) -> Path:
+        return Path(self.info["dataset"])
+
+    def ground_truth(self, tree: str) -> int | None:
+        return self.info.get("ground_truth", {}).get(tree)
+
+    def count(self, correct: CorrectConfig | None = None) -> dict[str, TreeView]:
+        """Counts and reasons of every tree under ``correct`` (the run's own thresholds when None)."""
+        correct = correct or self.config.correct
+        views = {}
+        for tree, outputs in self.outputs.items():
+            result = count_tree(tree, outputs, correct, self.ground_truth(tree))
+            _, landmarks = corrected_landmarks(outputs, correct)
+            min_age = correct.track_age or outputs["tracks"].auto_min_age()
+            views[tree] = TreeView(result, landmarks, min_age)
+        return views
+
+    def save(self, correct: CorrectConfig) -> list[TreeResult]:
+        """Write counts.csv and summary.json for ``correct`` and keep it as the run's thresholds."""
+        results = [v.result for v in self.count(correct).values()]
+        with self.run.lock():
+            self.config = dataclasses.replace(self.config, correct=correct)
+            self.config.to_json(self.run.config_path)
+            write_counts(self.run.path, results)
+        return results
