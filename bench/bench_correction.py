@@ -59,7 +59,7 @@ def evaluate(trees, config: CorrectConfig):
     estimates, truth = {}, {}
     removed = {r: Counter() for r in Reason}
     for key, tracks, landmarks, labels, gt in trees:
-        counted = tracks.counted(config.track_age)
+        counted = tracks.counted(config.min_age(tracks))
         row_of = {int(t): i for i, t in enumerate(landmarks.track_ids)}
         subset = correct(landmarks[np.array([row_of[t.track_id] for t in counted], dtype=np.int64)], config)
         seen = set()
@@ -90,7 +90,7 @@ def main() -> None:
             print(f"| {reason.label} | {sum(c.values())} | {c['target']} | {c['duplicate']} | {c['other']} |")
     print("\n| depth rule | depth factor | corrected / truth | L1 | error mean % | error std % |")
     print("| --- | ---: | --- | ---: | ---: | ---: |")
-    uncorrected = {k: len(tr.counted(base.track_age)) for k, tr, *_ in trees}
+    uncorrected = {k: len(tr.counted(base.min_age(tr))) for k, tr, *_ in trees}
     m = count_metrics(uncorrected, truth)
     print(f"| (uncorrected) | | {sum(uncorrected.values())} / {sum(truth.values())} | {m.l1} | "
           f"{m.error_mean_pct:.1f} | {m.error_std_pct:.1f} |")

@@ -40,8 +40,10 @@ def _track_age(text: str) -> int | None:
 def _add_threshold_options(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("count thresholds (applied from cache, cheap to change)")
     g.add_argument("--track-age", type=_track_age, metavar="N|auto", default=argparse.SUPPRESS,
-                   help="count a lost track if it was seen in at least N frames; auto = one third of the "
-                        "frames a fruit stays in view (the paper's rule; default)")
+                   help="count a lost track if it was seen in at least N frames; auto (default) = "
+                        "--track-age-fraction of the frames a fruit stays in view")
+    g.add_argument("--track-age-fraction", type=float, metavar="F", default=argparse.SUPPRESS,
+                   help="the auto threshold's share of the frames in view (default 0.125; the paper's is 0.333)")
     g.add_argument("--size-min", type=float, metavar="X", default=argparse.SUPPRESS,
                    help="reject fruit smaller than X times the mean relative size (default 0.5)")
     g.add_argument("--size-max", type=float, metavar="X", default=argparse.SUPPRESS,
@@ -49,12 +51,14 @@ def _add_threshold_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--depth-factor", type=float, metavar="X", default=argparse.SUPPRESS,
                    help="reject fruit deeper than X times the reference depth: the row behind (default 1.5)")
     g.add_argument("--depth-rule", choices=["paper", "near_cluster"], default=argparse.SUPPRESS,
-                   help="reference depth: the mean of all fruit (paper, default) or the near row's (robust)")
+                   help="reference depth: the near row's (near_cluster, default: robust to a wide gap) or "
+                        "the mean of all fruit (the paper's)")
     g.add_argument("--duplicate-distance", type=float, metavar="X", default=argparse.SUPPRESS,
                    help="two tracks closer in 3D than X times their radius are one fruit (default 1)")
 
 
-_THRESHOLD_KEYS = ("track_age", "size_min", "size_max", "depth_factor", "depth_rule", "duplicate_distance")
+_THRESHOLD_KEYS = ("track_age", "track_age_fraction", "size_min", "size_max", "depth_factor", "depth_rule",
+                   "duplicate_distance")
 
 
 def _config_from_args(args: argparse.Namespace, base: PipelineConfig) -> PipelineConfig:
@@ -163,7 +167,7 @@ def cmd_export_tracks(args: argparse.Namespace) -> int:
         if not path.is_file():
             raise FruitappError(f"{run.path}: tree {tree!r} has no cached tracks; run `fruitapp count` on it first")
         tracks = SequenceTracks.from_arrays(load_npz(path))
-        min_age = args.track_age or config.correct.track_age or tracks.auto_min_age()
+        min_age = args.track_age or config.correct.min_age(tracks)
         write_mot(out / tree / "mot.txt", tracks)
         write_mot(out / tree / "mot_counted.txt", tracks, min_age=min_age)
         if dataset is not None:

@@ -22,6 +22,9 @@ from typing import Any, Literal
 
 from .errors import ConfigError
 
+if typing.TYPE_CHECKING:
+    from .types import SequenceTracks
+
 DepthRule = Literal["paper", "near_cluster"]
 
 
@@ -120,6 +123,9 @@ class SfmConfig:
     """Side of the average-blur window applied along the edge of the kept regions."""
     min_fruit_features: int = 200
     """Below this many SIFT features per image near fruit, fall back to whole images."""
+    min_registered_fraction: float = 0.8
+    """When fruit-focused SfM registers fewer frames than this share, whole images are tried too and
+    the model registering more frames is kept (frames at the ends of a pass show few fruit)."""
     max_image_side: int = 1600
     """SIFT runs on images resized to at most this side."""
     sequential_overlap: int = 10
@@ -131,6 +137,8 @@ class SfmConfig:
                f"must be an odd number >= 1, got {self.blur_px}")
         _check(self.min_fruit_features >= 0, "sfm.min_fruit_features", f"must be >= 0, got {self.min_fruit_features}")
         _check(self.max_image_side >= 64, "sfm.max_image_side", f"must be >= 64, got {self.max_image_side}")
+        _check(0 <= self.min_registered_fraction <= 1, "sfm.min_registered_fraction",
+               f"must be in [0, 1], got {self.min_registered_fraction}")
         _check(self.sequential_overlap >= 1, "sfm.sequential_overlap", f"must be >= 1, got {self.sequential_overlap}")
 
 
@@ -143,15 +151,20 @@ class CorrectConfig:
     """
 
     track_age: int | None = None
-    """A lost track is counted if its age reaches this; None = auto, the paper's one third of the
+    """A lost track is counted if its age reaches this; None = auto: ``track_age_fraction`` of the
     number of frames a fruit stays in view."""
+    track_age_fraction: float = 0.125
+    """The auto threshold's share of the frames in view. The paper uses 1/3; with the 3D correction
+    behind it, 1/8 counted best on rendered day and night orchards (docs/BENCHMARKS.md), because fruit
+    behind leaves are seen in short stretches: a lower bar counts them, and the correction then
+    drops the row behind and the doubles that a lower bar lets in."""
     size_min: float = 0.5
     """Landmarks smaller than this times the mean relative size are rejected (size_small)."""
     size_max: float = 4.0
     """Landmarks larger than this times the mean relative size are rejected (size_large)."""
     depth_factor: float = 1.5
     """Landmarks deeper than this times the reference depth are rejected as the row behind (depth)."""
-    depth_rule: DepthRule = "paper"
+    depth_rule: DepthRule = "near_cluster"
     """Reference depth: "paper" = mean depth of all fruit; "near_cluster" = robust, the near row's."""
     duplicate_distance: float = 1.0
     """Two tracks whose 3D centres are closer than this times their mean radius are one fruit."""
@@ -159,12 +172,18 @@ class CorrectConfig:
     def __post_init__(self) -> None:
         _check(self.track_age is None or self.track_age >= 1, "correct.track_age",
                f"must be >= 1 or null (auto), got {self.track_age}")
+        _check(0 < self.track_age_fraction <= 1, "correct.track_age_fraction",
+               f"must be in (0, 1], got {self.track_age_fraction}")
         _check(self.size_min >= 0, "correct.size_min", f"must be >= 0, got {self.size_min}")
         _check(self.size_max > self.size_min, "correct.size_max",
                f"must be greater than size_min ({self.size_min}), got {self.size_max}")
         _check(self.depth_factor > 0, "correct.depth_factor", f"must be > 0, got {self.depth_factor}")
         _check(self.duplicate_distance >= 0, "correct.duplicate_distance",
                f"must be >= 0, got {self.duplicate_distance}")
+
+    def min_age(self, tracks: "SequenceTracks") -> int:
+        """The track-age threshold for ``tracks``: ``track_age``, or the automatic one."""
+        return self.track_age if self.track_age is not None else tracks.auto_min_age(self.track_age_fraction)
 
 
 @dataclass(frozen=True)

@@ -177,7 +177,7 @@ def corrected_landmarks(outputs: Mapping[str, Any], correct: CorrectConfig) -> t
     from .correct import correct as apply_correction
 
     tracks: SequenceTracks = outputs["tracks"]
-    counted = tracks.counted(correct.track_age)
+    counted = tracks.counted(correct.min_age(tracks))
     landmarks: Landmarks = outputs["landmarks"]
     row_of = {int(t): i for i, t in enumerate(landmarks.track_ids)}
     subset = landmarks[np.array([row_of[t.track_id] for t in counted], dtype=np.int64)]

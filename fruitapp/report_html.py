@@ -39,7 +39,7 @@ pre { background: #f7f7f7; padding: 8px; overflow-x: auto; font-size: 85%; }
 
 def _threshold_value(key: str, value) -> str:
     if key == "track_age" and value is None:
-        return "auto (a third of the frames a fruit stays in view)"
+        return "auto (a share of the frames a fruit stays in view)"
     if key == "depth_rule":
         return {"paper": "the mean distance of all fruit (paper)", "near_cluster": "the nearest row's distance"}[value]
     return html.escape(str(value))

@@ -86,7 +86,7 @@ class LoadedRun:
         for tree, outputs in self.outputs.items():
             result = count_tree(tree, outputs, correct, self.ground_truth(tree))
             _, landmarks = corrected_landmarks(outputs, correct)
-            min_age = correct.track_age or outputs["tracks"].auto_min_age()
+            min_age = correct.min_age(outputs["tracks"])
             views[tree] = TreeView(result, landmarks, min_age)
         return views
 

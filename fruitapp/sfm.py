@@ -218,8 +218,8 @@ def reconstruct_sequence(images: Sequence[np.ndarray], names: Sequence[str], det
         return SfmResult.failed(names, f"only {len(images)} frames: SfM needs at least 3")
     modes = ["fruit", "full"] if config.fruit_focused else ["full"]
     background = background_colour(images)
-    notes = []
-    result = None
+    notes: list[str] = []
+    best: SfmResult | None = None
     for mode in modes:
         folder = work_dir / f"images_{mode}"
         folder.mkdir(parents=True, exist_ok=True)
@@ -233,20 +233,25 @@ def reconstruct_sequence(images: Sequence[np.ndarray], names: Sequence[str], det
         except Exception as exc:  # COLMAP raises RuntimeError on degenerate input; a tree must never crash a run
             log.warning("%s: SfM on %s images failed: %s", tree, mode, exc)
             notes.append(f"SfM on {mode} images failed ({exc})")
-            result = None
             continue
         result.mode = mode
-        if mode == "fruit" and result.features_per_image < config.min_fruit_features:
+        if best is None or result.registered.sum() > best.registered.sum():
+            best = result
+        if mode != "fruit":
+            break
+        if result.features_per_image < config.min_fruit_features:
             notes.append(f"{result.features_per_image:.0f} features per fruit-focused image "
-                         f"(< {config.min_fruit_features}): used whole images")
-            continue
-        if mode == "fruit" and result.registered_fraction < 0.5:
+                         f"(< {config.min_fruit_features}): tried whole images")
+            best = None  # too few features near fruit: the paper's fallback, whatever registered
+        elif result.registered_fraction < config.min_registered_fraction:
             notes.append(f"fruit-focused SfM registered {result.registered_fraction:.0%} of the frames: "
-                         "used whole images")
-            continue
-        break
-    if result is None or result.registered.sum() < 3:
-        registered = 0 if result is None else int(result.registered.sum())
+                         "tried whole images too")
+        else:
+            break
+    if best is None or best.registered.sum() < 3:
+        registered = 0 if best is None else int(best.registered.sum())
         return SfmResult.failed(names, "; ".join(notes + [f"SfM registered {registered} of {len(names)} frames"]))
-    result.message = "; ".join(notes)
-    return result
+    if notes:
+        notes.append(f"kept the {best.mode} model ({int(best.registered.sum())}/{len(names)} frames)")
+    best.message = "; ".join(notes)
+    return best

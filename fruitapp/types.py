@@ -305,13 +305,14 @@ class SequenceTracks:
         if not (self.frames_in_view >= 0 and math.isfinite(self.frames_in_view)):
             raise ValueError(f"frames_in_view must be a finite number >= 0, got {self.frames_in_view}")
 
-    def auto_min_age(self) -> int:
-        """The paper's threshold: one third of the frames of overlap, at least 2."""
-        return max(2, int(round(self.frames_in_view / 3)))
+    def auto_min_age(self, fraction: float = 1 / 3) -> int:
+        """The automatic threshold: ``fraction`` of the frames a fruit stays in view, at least 2. The
+        paper's is one third; fruitapp's default (``CorrectConfig.track_age_fraction``) is lower."""
+        return max(2, int(round(self.frames_in_view * fraction)))
 
-    def counted(self, min_age: int | None = None) -> list[Track]:
-        """Tracks that reach the age threshold (auto when None)."""
-        threshold = self.auto_min_age() if min_age is None else min_age
+    def counted(self, min_age: int | None = None, fraction: float = 1 / 3) -> list[Track]:
+        """Tracks that reach the age threshold (automatic, with ``fraction``, when None)."""
+        threshold = self.auto_min_age(fraction) if min_age is None else min_age
         return [t for t in self.tracks if t.age >= threshold]
 
     def to_arrays(self) -> dict[str, np.ndarray]:

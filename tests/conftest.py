@@ -81,3 +81,13 @@ def rendered_orchard(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("rendered") / "orchard"
     render_dataset(root, preset("day", width=400, height=300), trees=2, frames=16, seed=4)
     return root
+
+
+@pytest.fixture(scope="session")
+def counted_orchard(rendered_orchard, tmp_path_factory) -> Path:
+    """``rendered_orchard`` counted once with the shipped model (a finished run folder, read-only for tests)."""
+    from fruitapp.pipeline import count_dataset
+
+    run = tmp_path_factory.mktemp("counted") / "run"
+    count_dataset(rendered_orchard, run)
+    return run

@@ -1,4 +1,6 @@
 
+import json
+
 import pytest
 
 from conftest import write_dataset, write_sequence, write_video
@@ -70,3 +72,86 @@ def test_bad_folder_message_names_it(tmp_path):
     board = Dashboard(roots=[tmp_path.resolve()])
     board.open(str(tmp_path / "junk"))
     assert "no sequences found" in board.message.value and "junk" in board.message.value
+
+
+def _board_on(tmp_path, rendered_orchard, counted_orchard, show_map=False):
+    import shutil
+
+    from fruitapp.session import run_dir_for
+
+    data = tmp_path / "data"
+    shutil.copytree(rendered_orchard, data / "orchard")
+    runs = tmp_path / "runs"
+    shutil.copytree(counted_orchard, run_dir_for(data / "orchard", runs))
+    # the copied run points at the original dataset; point it at the copy
+    info_path = run_dir_for(data / "orchard", runs) / "run.json"
+    info = json.loads(info_path.read_text())
+    info["dataset"] = str((data / "orchard").resolve())
+    info_path.write_text(json.dumps(info))
+    return Dashboard(roots=[data.resolve()], runs_dir=runs, show_map=show_map)
+
+
+def test_a_counted_dataset_reopens_from_its_cache_and_thresholds_recount(tmp_path, rendered_orchard, counted_orchard):
+    board = _board_on(tmp_path, rendered_orchard, counted_orchard)
+    assert "Opened the saved counts" in board.status.value
+    assert board.loaded is not None and set(board.views) == {"tree_01", "tree_02"}
+    assert "Count / ground truth" in board.summary.value
+    assert [list(t.y) for t in board.counts_chart.data][0] == [v.result.uncorrected for v in board.views.values()]
+    before = sum(v.result.corrected for v in board.views.values())
+    board.size_range.value = (2.5, 4.0)            # most fruit are now "too small"
+    after = sum(v.result.corrected for v in board.views.values())
+    assert after < before
+    assert list(board.size_chart.layout.shapes)[0].x0 == 2.5
+    board.auto_age.value = False                   # the slider starts from the auto value in use
+    assert not board.track_age.disabled
+    board.track_age.value = 2
+    assert all(v.min_age == 2 for v in board.views.values())
+    assert board.tree_view.value[:2] == b"\xff\xd8" and "counted" in board.tree_caption.value
+
+
+def test_export_writes_counts_and_a_self_contained_report(tmp_path, rendered_orchard, counted_orchard):
+    board = _board_on(tmp_path, rendered_orchard, counted_orchard)
+    board.depth_factor.value = 1.3
+    board.export()
+    run = board.loaded.run.path
+    report = (run / "report.html").read_text()
+    assert "Fruit count report" in report and "1.3" in report and "plotly" in report.lower()
+    assert "<script src=" not in report  # nothing fetched from the network
+    rows = (run / "counts.csv").read_text().splitlines()
+    assert rows[0].startswith("tree,uncorrected,corrected") and len(rows) == 3
+    assert json.loads((run / "config.json").read_text())["correct"]["depth_factor"] == 1.3
+    assert "download='report.html'" in board.download.value
+
+
+def test_run_and_cancel_from_the_dashboard(tmp_path, tiny_model, monkeypatch):
+    from fruitapp.config import PipelineConfig, SegmentConfig
+
+    write_dataset(tmp_path / "data" / "orchard", trees={"t1": 3, "t2": 3}, truth={"t1": 1})
+    monkeypatch.setattr(PipelineConfig, "__init__", _with_model(PipelineConfig.__init__, SegmentConfig, tiny_model))
+    board = Dashboard(roots=[(tmp_path / "data").resolve()], runs_dir=tmp_path / "runs", show_map=False)
+    assert "Not counted yet" in board.status.value
+    board._cancel = False
+    board.cancel()                                  # a cancel before the run starts is forgotten by start_run
+    board.start_run(wait=True)
+    assert board.loaded is not None and "Counted." in board.status.value
+    assert board.tree_progress.value == board.tree_progress.max == 2
+    # a cancelled run says so and keeps the finished steps
+    board2 = Dashboard(roots=[(tmp_path / "data").resolve()], runs_dir=tmp_path / "runs2", show_map=False)
+    original = board2._progress
+
+    def cancel_soon(event):
+        if event.task == "tracks":
+            board2._cancel = True
+        original(event)
+
+    board2._progress = cancel_soon
+    board2.start_run(wait=True)
+    assert "Cancelled" in board2.status.value and not board2.run_button.disabled
+
+
+def _with_model(init, segment_cls, model):
+    def patched(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        if self.segment.model is None:
+            object.__setattr__(self, "segment", segment_cls(model=str(model), threads=1))
+    return patched

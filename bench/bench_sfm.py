@@ -1,0 +1,107 @@
+"""SfM modes on one rendered tree: fruit-focused images (the paper's), whole images, and whole images
+with COLMAP's own masks (mask_path: the same fruit boxes + margin). Time, registered frames, mean
+reprojection error, and landmark error against the rendered truth after a similarity alignment.
+
+    python bench/bench_sfm.py [--frames 60] [--size 1280x960] [--preset day]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_correction import label_tracks  # noqa: E402
+
+from fruitapp.config import PipelineConfig, SfmConfig  # noqa: E402
+from fruitapp.io import open_dataset, read_camera  # noqa: E402
+from fruitapp.landmarks import localize  # noqa: E402
+from fruitapp.mot import read_mot  # noqa: E402
+from fruitapp.pipeline import DEFAULT_STAGES, Pipeline, count_dataset  # noqa: E402
+from fruitapp.runfolder import load_npz  # noqa: E402
+from fruitapp.sfm import background_colour, fruit_focused, fruit_mask, reconstruct  # noqa: E402
+from fruitapp.synth import preset, render_dataset  # noqa: E402
+from fruitapp.types import SequenceDetections, SequenceTracks, TreeResult  # noqa: E402
+
+
+def umeyama(source: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Similarity (scale, R, t) minimising |target - (s R source + t)|."""
+    mu_s, mu_t = source.mean(0), target.mean(0)
+    a, b = source - mu_s, target - mu_t
+    u, d, vt = np.linalg.svd(b.T @ a / len(source))
+    sign = np.eye(3)
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:
+        sign[2, 2] = -1
+    rotation = u @ sign @ vt
+    scale = np.trace(np.diag(d) @ sign) / a.var(0).sum()
+    return scale, rotation, mu_t - scale * rotation @ mu_s
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--frames", type=int, default=60)
+    parser.add_argument("--size", default="1280x960")
+    parser.add_argument("--preset", default="day")
+    args = parser.parse_args()
+    width, height = (int(x) for x in args.size.split("x"))
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        render_dataset(tmp / "d", preset(args.preset, width=width, height=height), trees=1, frames=args.frames, seed=11)
+
+        def counter(tree, outputs, correct, gt):
+            return TreeResult(tree, 0, 0, gt)
+
+        count_dataset(tmp / "d", tmp / "run", PipelineConfig(), pipeline=Pipeline(stages=DEFAULT_STAGES[:2], counter=counter))
+        tree = tmp / "d" / "tree_01"
+        det = SequenceDetections.from_arrays(load_npz(tmp / "run" / "trees" / "tree_01" / "detections.npz"))
+        tracks = SequenceTracks.from_arrays(load_npz(tmp / "run" / "trees" / "tree_01" / "tracks.npz"))
+        camera = read_camera(tree / "camera.json")
+        images = [f.image for f in open_dataset(tmp / "d").sequence("tree_01").open()]
+        names = [f"{k:04d}.png" for k in range(len(images))]
+        config = SfmConfig()
+        background = background_colour(images)
+        folders = {m: tmp / m for m in ("fruit", "full", "masks")}
+        for folder in folders.values():
+            folder.mkdir()
+        (tmp / "mask_files").mkdir()
+        for image, name, d in zip(images, names, det.frames):
+            cv2.imwrite(str(folders["fruit"] / name), fruit_focused(image, d.boxes, background, config))
+            cv2.imwrite(str(folders["full"] / name), image)
+            cv2.imwrite(str(folders["masks"] / name), image)
+            cv2.imwrite(str(tmp / "mask_files" / f"{name}.png"), fruit_mask(image.shape[:2], d.boxes, config.margin_px))
+        fruits = np.genfromtxt(tree / "gt" / "fruits.csv", delimiter=",", names=True, dtype=None, encoding=None)
+        truth_xyz = {int(r["id"]): np.array([r["x"], r["y"], r["z"]]) for r in fruits}
+        labels = label_tracks(tracks.tracks, read_mot(tree / "gt" / "mot_gt.txt"))
+        print(f"{args.preset} tree, {args.frames} frames at {args.size}, {sum(len(d) for d in det.frames) / len(det.frames):.0f} "
+              "fruit blobs per frame\n")
+        print("| images | SfM seconds | registered | mean reprojection error (px) | SIFT features per image | "
+              "landmark error (median, % of canopy width) |")
+        print("| --- | ---: | ---: | ---: | ---: | ---: |")
+        for mode, folder in folders.items():
+            start = time.perf_counter()
+            result = reconstruct(folder, camera, tmp / f"colmap_{mode}", image_names=names, overlap=config.sequential_overlap,
+                                 max_image_size=config.max_image_side,
+                                 mask_dir=tmp / "mask_files" if mode == "masks" else None)
+            seconds = time.perf_counter() - start
+            landmarks = localize(tracks, result, camera)
+            ids = [i for i, t in enumerate(tracks.tracks) if labels[t.track_id] and landmarks.localized[i]]
+            error = float("nan")
+            if len(ids) >= 4:
+                found = landmarks.positions_world[ids]
+                truth = np.array([truth_xyz[labels[tracks.tracks[i].track_id]] for i in ids])
+                s, r, t = umeyama(found, truth)
+                residual = np.linalg.norm(truth - (s * found @ r.T + t), axis=1)
+                error = 100 * float(np.median(residual)) / (2 * preset(args.preset).canopy[0])
+            label = {"fruit": "fruit-focused (paper)", "full": "whole images", "masks": "whole images + COLMAP masks"}[mode]
+            print(f"| {label} | {seconds:.1f} | {int(result.registered.sum())}/{len(names)} | "
+                  f"{result.mean_reprojection_error:.2f} | {result.features_per_image:.0f} | {error:.1f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,90 @@
+"""The whole pipeline on a small rendered orchard, scored against the renderer's truth."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from bench_correction import label_tracks  # noqa: E402
+from bench_sfm import umeyama  # noqa: E402
+
+from fruitapp.config import CorrectConfig  # noqa: E402
+from fruitapp.mot import read_mot  # noqa: E402
+from fruitapp.session import LoadedRun  # noqa: E402
+from fruitapp.types import Reason  # noqa: E402
+
+
+def _truth_positions(tree: Path) -> dict[int, np.ndarray]:
+    fruits = np.genfromtxt(tree / "gt" / "fruits.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    return {int(r["id"]): np.array([r["x"], r["y"], r["z"]]) for r in fruits}
+
+
+def test_every_tree_gets_a_3d_model_and_the_counts_are_written(counted_orchard):
+    rows = (counted_orchard / "counts.csv").read_text().splitlines()
+    assert len(rows) == 3
+    summary = json.loads((counted_orchard / "summary.json").read_text())
+    assert summary["trees_with_ground_truth"] == 2
+    loaded = LoadedRun(counted_orchard)
+    for tree, outputs in loaded.outputs.items():
+        sfm = outputs["sfm"]
+        # fruit-focused images of the first and last frames show few fruit, so those may stay unregistered
+        assert sfm.mode in ("fruit", "full") and sfm.registered.mean() >= 0.75, (tree, sfm.message)
+        assert sfm.mean_reprojection_error < 1.0
+
+
+def test_landmarks_lie_where_the_fruit_are(counted_orchard, rendered_orchard):
+    loaded = LoadedRun(counted_orchard)
+    for tree, outputs in loaded.outputs.items():
+        tracks, landmarks = outputs["tracks"], outputs["landmarks"]
+        labels = label_tracks(tracks.tracks, read_mot(rendered_orchard / tree / "gt" / "mot_gt.txt"))
+        truth = _truth_positions(rendered_orchard / tree)
+        rows = [i for i, t in enumerate(tracks.tracks) if labels[t.track_id] and landmarks.localized[i] and t.age >= 3]
+        assert len(rows) >= 10
+        found = landmarks.positions_world[rows]
+        expected = np.array([truth[labels[tracks.tracks[i].track_id]] for i in rows])
+        scale, rotation, shift = umeyama(found, expected)
+        residual = np.linalg.norm(expected - (scale * found @ rotation.T + shift), axis=1)
+        # the canopy is 2.6 m wide: fruit land within a few centimetres of where they hang
+        assert np.median(residual) < 0.15, np.median(residual)
+
+
+def test_the_row_behind_is_rejected_by_depth_and_the_target_row_kept(counted_orchard, rendered_orchard):
+    loaded = LoadedRun(counted_orchard)
+    views = loaded.count(CorrectConfig(track_age=3))
+    on_target = behind = target_rejected = behind_rejected = 0
+    for tree, view in views.items():
+        tracks = loaded.outputs[tree]["tracks"]
+        labels = label_tracks(tracks.tracks, read_mot(rendered_orchard / tree / "gt" / "mot_gt.txt"))
+        for track_id, reason, depth in zip(view.landmarks.track_ids, view.landmarks.reasons, view.landmarks.relative_depths):
+            if labels[int(track_id)]:
+                on_target += 1
+                target_rejected += reason == Reason.DEPTH
+            elif np.isfinite(depth) and depth > 1.8:   # truly far: the row behind stands at 2.5x
+                behind += 1
+                behind_rejected += reason == Reason.DEPTH
+    assert on_target >= 20 and target_rejected <= 0.05 * on_target
+    assert behind >= 5 and behind_rejected >= 0.9 * behind
+
+
+def test_what_the_correction_removes_is_mostly_not_this_trees_fruit(counted_orchard, rendered_orchard):
+    # On this short 16-frame pass the tracker undercounts, so no correction can lower L1 here (bench/ has
+    # the longer rendered datasets); what must hold is that the removed tracks are the row behind,
+    # decoys, false blobs or second tracks of one fruit, not fruit of the tree.
+    loaded = LoadedRun(counted_orchard)
+    views = loaded.count(CorrectConfig(track_age=2))
+    removed = wrong = 0
+    for tree, view in views.items():
+        tracks = {t.track_id: t for t in loaded.outputs[tree]["tracks"].tracks}
+        labels = label_tracks(tracks.values(), read_mot(rendered_orchard / tree / "gt" / "mot_gt.txt"))
+        kept_fruit = {labels[int(t)] for t, k in zip(view.landmarks.track_ids, view.landmarks.kept) if k}
+        for track_id, kept in zip(view.landmarks.track_ids, view.landmarks.kept):
+            if kept:
+                continue
+            removed += 1
+            fruit = labels[int(track_id)]
+            wrong += bool(fruit) and fruit not in kept_fruit   # a fruit of the tree now missing from the count
+    assert removed >= 10 and wrong <= 0.35 * removed, (wrong, removed)
