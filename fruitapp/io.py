@@ -119,13 +119,26 @@ class ImageFolderSource(FrameSource):
         self.names = tuple(p.name for p in self.files)
 
     def __iter__(self) -> Iterator[Frame]:
-        for index, path in enumerate(self.files):
-            yield Frame(index=index, name=path.name, image=read_image(path))
+        """Decodable frames in order; an unreadable file (a corrupt JPEG mid-sequence) is skipped with a
+        warning and listed in ``skipped``, so one bad frame does not stop a whole row."""
+        self.skipped: list[str] = []
+        index = 0
+        for path in self.files:
+            try:
+                image = read_image(path)
+            except InputError as exc:
+                log.warning("skipping %s", exc)
+                self.skipped.append(path.name)
+                continue
+            yield Frame(index=index, name=path.name, image=image)
+            index += 1
 
     def frame(self, index: int) -> Frame:
         if not 0 <= index < len(self.files):
             raise InputError(f"frame {index} out of range (0..{len(self.files) - 1})", self.path)
-        return Frame(index=index, name=self.files[index].name, image=read_image(self.files[index]))
+        if not getattr(self, "skipped", None):
+            return Frame(index=index, name=self.files[index].name, image=read_image(self.files[index]))
+        return FrameSource.frame(self, index)
 
     def signature(self) -> list:
         out = []

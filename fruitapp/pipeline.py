@@ -24,7 +24,7 @@ import numpy as np
 
 from . import __version__
 from .config import CorrectConfig, PipelineConfig
-from .errors import RunFolderError
+from .errors import InputError, RunFolderError
 from .io import Dataset, Sequence, open_dataset
 from .progress import ProgressCallback, ProgressEvent, iterate, no_progress
 from .report import write_counts
@@ -95,13 +95,23 @@ def detect_sequence(ctx: StageContext) -> SequenceDetections:
 
     segmenter = Segmenter.from_config(ctx.config.segment)
     source = ctx.sequence.open(step=ctx.config.input.frame_step)
-    frames, size = [], (0, 0)
+    frames, names, size = [], [], None
     ctx.progress("detections", 0, len(source))
     for frame in source:
-        size = (frame.image.shape[1], frame.image.shape[0])
+        frame_size = (frame.image.shape[1], frame.image.shape[0])
+        if size is None:
+            size = frame_size
+        elif frame_size != size:
+            raise InputError(f"frame {frame.name} is {frame_size[0]}x{frame_size[1]} but the sequence's first frame is "
+                             f"{size[0]}x{size[1]}; all frames of a tree must have one size (one camera)",
+                             ctx.sequence.path)
         frames.append(segmenter.detect(frame.image))
-        ctx.progress("detections", frame.index + 1, len(source))
-    return SequenceDetections(frame_names=source.names[:len(frames)], image_size=size, frames=tuple(frames))
+        names.append(frame.name)
+        ctx.progress("detections", len(frames), len(source))
+    if not frames:
+        raise InputError("no frame of this sequence could be decoded", ctx.sequence.path)
+    skipped = tuple(getattr(source, "skipped", ()))
+    return SequenceDetections(frame_names=tuple(names), image_size=size, frames=tuple(frames), skipped=skipped)
 
 
 def track_sequence_stage(ctx: StageContext) -> SequenceTracks:
@@ -125,16 +135,19 @@ def sfm_stage(ctx: StageContext) -> Any:
     from .types import CameraIntrinsics
 
     detections: SequenceDetections = ctx.upstream["detections"]
-    source = ctx.sequence.open(step=ctx.config.input.frame_step)
-    images = [frame.image for frame in source]
-    camera = ctx.sequence.camera
-    if camera is None:
-        height, width = images[0].shape[:2] if images else (1, 1)
-        camera = CameraIntrinsics.guess(width, height)
+    camera = ctx.sequence.camera or CameraIntrinsics.guess(*detections.image_size)
+
+    def frames():  # streamed: a 2,000-frame row never sits in memory at once
+        source = ctx.sequence.open(step=ctx.config.input.frame_step)
+        return ((frame.name, frame.image) for frame in source)
+
     with tempfile.TemporaryDirectory(prefix="fruitapp-sfm-") as work:
-        result = reconstruct_sequence(images, list(source.names[:len(images)]), detections, camera, ctx.config.sfm,
-                                      Path(work), threads=ctx.config.segment.threads, progress=ctx.report,
-                                      tree=ctx.tree)
+        result = reconstruct_sequence(frames, detections, camera, ctx.config.sfm, Path(work),
+                                      threads=ctx.config.segment.threads, progress=ctx.report, tree=ctx.tree)
+    if detections.skipped:
+        shown = ", ".join(detections.skipped[:5]) + (" ..." if len(detections.skipped) > 5 else "")
+        note = f"skipped {len(detections.skipped)} unreadable frame(s): {shown}"
+        result.message = "; ".join(m for m in (result.message, note) if m)
     if ctx.sequence.camera is None:
         note = (f"no camera.json: assumed fx = fy = {camera.fx:.0f} px (1.2 x the longer side), "
                 "principal point at the centre")

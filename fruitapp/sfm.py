@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 import os
 import shutil
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -191,7 +191,7 @@ def fruit_mask(shape: tuple[int, int], boxes: np.ndarray, margin: int) -> np.nda
     return mask
 
 
-def background_colour(images: Sequence[np.ndarray]) -> np.ndarray:
+def background_colour(images: Iterable[np.ndarray]) -> np.ndarray:
     """The mean colour of the lower third of the images (mostly leaves and ground, the paper's choice)."""
     means = [img[2 * img.shape[0] // 3:].reshape(-1, img.shape[2]).mean(axis=0) for img in images]
     return np.mean(means, axis=0) if means else np.zeros(3)
@@ -206,24 +206,31 @@ def fruit_focused(image: np.ndarray, boxes: np.ndarray, background: np.ndarray, 
     return np.clip(out, 0, 255).astype(np.uint8)
 
 
-def reconstruct_sequence(images: Sequence[np.ndarray], names: Sequence[str], detections: SequenceDetections,
+def reconstruct_sequence(frames: Callable[[], Iterable[tuple[str, np.ndarray]]], detections: SequenceDetections,
                          camera: CameraIntrinsics, config: SfmConfig, work_dir: Path, *, threads: int = 2,
                          progress: Callable[[ProgressEvent], None] = no_progress,
                          tree: str | None = None) -> SfmResult:
     """The paper's SfM: fruit-focused images first, whole images when too few features lie near fruit
-    (or the fruit-focused model registers under half the frames). Never raises on a failed model."""
+    (or the fruit-focused model registers under ``min_registered_fraction`` of the frames, keeping the
+    model that registers more). ``frames()`` yields (name, image) pairs of the frames that have
+    detections, and is called once per pass, so the images are streamed. Never raises on a failed model."""
     work_dir = Path(work_dir)
-    names = [Path(n).with_suffix(".png").name for n in names]
-    if len(images) < 3:
-        return SfmResult.failed(names, f"only {len(images)} frames: SfM needs at least 3")
+    names = [Path(n).with_suffix(".png").name for n in detections.frame_names]
+    if len(names) < 3:
+        return SfmResult.failed(names, f"only {len(names)} frames: SfM needs at least 3")
+    wanted = set(detections.frame_names)
     modes = ["fruit", "full"] if config.fruit_focused else ["full"]
-    background = background_colour(images)
+    background = background_colour(image for name, image in frames() if name in wanted)
     notes: list[str] = []
     best: SfmResult | None = None
     for mode in modes:
         folder = work_dir / f"images_{mode}"
         folder.mkdir(parents=True, exist_ok=True)
-        for image, name, det in zip(images, names, detections.frames):
+        by_name = dict(zip(detections.frame_names, zip(names, detections.frames)))
+        for source_name, image in frames():
+            if source_name not in by_name:
+                continue
+            name, det = by_name[source_name]
             out = fruit_focused(image, det.boxes, background, config) if mode == "fruit" else image
             cv2.imwrite(str(folder / name), out)
         try:

@@ -156,10 +156,13 @@ class SequenceDetections:
     image_size: tuple[int, int]
     """``(width, height)`` of the frames the detections are in."""
     frames: tuple[Detections, ...]
+    skipped: tuple[str, ...] = ()
+    """Frames of the sequence that could not be decoded and were left out."""
 
     def __post_init__(self) -> None:
         self.frame_names = tuple(self.frame_names)
         self.frames = tuple(self.frames)
+        self.skipped = tuple(self.skipped)
         if len(self.frame_names) != len(self.frames):
             raise ValueError(f"frame_names ({len(self.frame_names)}) and frames ({len(self.frames)}) differ in length")
 
@@ -180,6 +183,7 @@ class SequenceDetections:
 
         return {
             "frame_names": np.array(self.frame_names, dtype=np.str_),
+            "skipped": np.array(self.skipped, dtype=np.str_),
             "image_size": np.array(self.image_size, dtype=np.int64),
             "counts": counts,
             "boxes": cat("boxes", 4, np.float64),
@@ -210,7 +214,7 @@ class SequenceDetections:
             ))
         return cls(frame_names=tuple(str(n) for n in arrays["frame_names"]),
                    image_size=(int(arrays["image_size"][0]), int(arrays["image_size"][1])),
-                   frames=tuple(frames))
+                   frames=tuple(frames), skipped=tuple(str(n) for n in arrays.get("skipped", ())))
 
 
 # --------------------------------------------------------------------------------------------------

@@ -210,6 +210,8 @@ def read_coco(path: str | Path) -> dict[str, FruitLabels]:
         data = json.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise InputError(f"cannot read COCO file ({exc.strerror})", path) from exc
+    except UnicodeDecodeError as exc:
+        raise InputError(f"not a UTF-8 text file ({exc.reason} at byte {exc.start})", path) from None
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON ({exc.msg})", path, exc.lineno) from None
     if not isinstance(data, dict) or not isinstance(data.get("images"), list) or not isinstance(data.get("annotations"), list):
@@ -219,11 +221,12 @@ def read_coco(path: str | Path) -> dict[str, FruitLabels]:
         try:
             images[image["id"]] = {"stem": Path(image["file_name"]).stem, "width": int(image["width"]),
                                    "height": int(image["height"]), "boxes": [], "polygons": [], "ellipses": []}
-        except (KeyError, TypeError, ValueError) as exc:
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise InputError(f"images[{i}]: needs id, file_name, width and height ({exc})", path) from None
     for i, ann in enumerate(data["annotations"]):
         where = f"annotations[{i}]"
-        if not isinstance(ann, dict) or ann.get("image_id") not in images:
+        image_id = ann.get("image_id") if isinstance(ann, dict) else None
+        if not isinstance(image_id, (int, str)) or image_id not in images:
             raise InputError(f"{where}: image_id {ann.get('image_id') if isinstance(ann, dict) else ann!r} "
                              "is not in 'images'", path)
         entry = images[ann["image_id"]]
@@ -234,8 +237,11 @@ def read_coco(path: str | Path) -> dict[str, FruitLabels]:
                 if not isinstance(poly, list) or len(poly) < 6 or len(poly) % 2:
                     raise InputError(f"{where}: a polygon must be a flat list of at least 3 x,y pairs", path)
                 try:
-                    polygons.append(np.array(poly, dtype=np.float64).reshape(-1, 2))
-                except (TypeError, ValueError):
+                    polygon = np.array(poly, dtype=np.float64).reshape(-1, 2)
+                    if not np.isfinite(polygon).all():
+                        raise ValueError("not finite")
+                    polygons.append(polygon)
+                except (TypeError, ValueError, OverflowError):
                     raise InputError(f"{where}: polygon coordinates must be numbers", path) from None
         bbox = ann.get("bbox")
         if bbox is not None:

@@ -1,0 +1,105 @@
+"""Bad input, end to end through `fruitapp count`: a clear message naming the culprit (exit 2), or a
+warning and a skip, and never a half-written run. (Parser-level cases: test_io, test_labels, test_infer.)"""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+
+from conftest import write_dataset, write_sequence
+from fruitapp.cli import main
+
+
+def _count(dataset, run, model, *extra) -> int:
+    return main(["count", str(dataset), "--out", str(run), "-q", "--model", str(model), *extra])
+
+
+def test_a_corrupt_jpeg_mid_sequence_is_skipped_and_listed(tmp_path, tiny_model):
+    root = write_dataset(tmp_path / "orchard", trees={"t1": 5})
+    frames = root / "t1" / "frames"
+    bad = sorted(frames.iterdir())[2]
+    bad.write_bytes(b"\xff\xd8\xff\xe0 this is not really a JPEG")
+    assert _count(root, tmp_path / "run", tiny_model) == 0
+    counts = (tmp_path / "run" / "counts.csv").read_text()
+    assert f"skipped 1 unreadable frame(s): {bad.name}" in counts
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert bad.name in summary["notes"]["t1"]
+
+
+def test_frames_of_mixed_sizes_are_refused_by_name(tmp_path, tiny_model, capsys):
+    root = write_dataset(tmp_path / "orchard", trees={"t1": 4})
+    odd = sorted((root / "t1" / "frames").iterdir())[3]
+    cv2.imwrite(str(odd), np.zeros((60, 80, 3), np.uint8))
+    assert _count(root, tmp_path / "run", tiny_model) == 2
+    err = capsys.readouterr().err
+    assert odd.name in err and "80x60" in err and "one size" in err
+    assert not (tmp_path / "run" / "counts.csv").exists()
+
+
+def test_a_one_frame_sequence_counts_without_a_3d_model(tmp_path, tiny_model):
+    root = write_dataset(tmp_path / "orchard", trees={"single": 1})
+    assert _count(root, tmp_path / "run", tiny_model) == 0
+    row = (tmp_path / "run" / "counts.csv").read_text().splitlines()[1]
+    assert row.startswith("single,") and "only 1 frames" in row and "not corrected" in row
+
+
+def test_a_sequence_without_fruit_counts_zero(tmp_path):
+    seq = tmp_path / "orchard" / "bare"
+    (seq / "frames").mkdir(parents=True)
+    for k in range(4):  # plain grey frames: nothing fruit-like
+        cv2.imwrite(str(seq / "frames" / f"{k}.png"), np.full((48, 64, 3), 120, np.uint8))
+    assert main(["count", str(tmp_path / "orchard"), "--out", str(tmp_path / "run"), "-q"]) == 0  # shipped model
+    row = (tmp_path / "run" / "counts.csv").read_text().splitlines()[1].split(",")
+    assert row[:3] == ["bare", "0", "0"]
+
+
+def test_black_frames_make_sfm_fail_cleanly(tmp_path, tiny_model):
+    seq = tmp_path / "orchard" / "night"
+    (seq / "frames").mkdir(parents=True)
+    for k in range(5):
+        cv2.imwrite(str(seq / "frames" / f"{k}.png"), np.zeros((48, 64, 3), np.uint8))
+    assert _count(tmp_path / "orchard", tmp_path / "run", tiny_model) == 0
+    assert ",failed," in (tmp_path / "run" / "counts.csv").read_text()
+
+
+def test_every_fruit_rejected_gives_zero_and_says_why(counted_orchard, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(counted_orchard, run)
+    assert main(["recount", str(run), "--size-min", "7.9", "--size-max", "8", "-q"]) == 0
+    for line in (run / "counts.csv").read_text().splitlines()[1:]:
+        tree, uncorrected, corrected, truth, small, *_ = line.split(",")
+        # only fruit that could not be placed in 3D survive (nothing rejects them), and the note says so
+        assert int(small) > 0
+        assert corrected == "0" or f"{corrected} counted fruit could not be placed in 3D" in line
+
+
+def test_a_model_file_that_is_not_ours_is_named(tmp_path, capsys):
+    root = write_dataset(tmp_path / "orchard", trees={"t1": 2})
+    fake = tmp_path / "weights.pt"
+    fake.write_bytes(b"not a model at all")
+    assert main(["count", str(root), "--out", str(tmp_path / "run"), "-q", "--model", str(fake)]) == 2
+    assert "weights.pt" in capsys.readouterr().err
+    assert not (tmp_path / "run" / "counts.csv").exists()
+
+
+@pytest.mark.parametrize("name", ["tree with spaces", "äpfel-baum ñ"])
+def test_spaces_and_non_ascii_in_paths(tmp_path, tiny_model, name):
+    root = tmp_path / "my orchard"
+    write_sequence(root / name, frames=3)
+    assert _count(root, tmp_path / "run ü", tiny_model) == 0
+    assert (tmp_path / "run ü" / "counts.csv").read_text().splitlines()[1].startswith(name + ",")
+
+
+def test_an_empty_dataset_and_a_folder_of_non_images(tmp_path, tiny_model, capsys):
+    (tmp_path / "empty").mkdir()
+    assert _count(tmp_path / "empty", tmp_path / "run1", tiny_model) == 2
+    assert "empty" in capsys.readouterr().err
+    junk = tmp_path / "junk" / "t1" / "frames"
+    junk.mkdir(parents=True)
+    (junk / "notes.txt").write_text("hello")
+    assert _count(tmp_path / "junk", tmp_path / "run2", tiny_model) == 2
+    assert "no images" in capsys.readouterr().err
