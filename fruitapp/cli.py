@@ -89,18 +89,33 @@ def cmd_count(args: argparse.Namespace) -> int:
 
     config = _config_from_args(args, _base_config(args))
     progress = _progress(args)
+    failed = {}
     try:
-        results = count_dataset(args.dataset, args.out, config, force=args.force, trees=args.tree or None,
-                                report=progress)
+        if args.workers or args.scheduler:
+            from .batch import count_dataset_distributed
+
+            if args.force:
+                raise FruitappError("--force is not supported with --workers/--scheduler; delete the run folder instead")
+            if args.workers is not None and args.workers < 1:
+                raise FruitappError(f"--workers must be >= 1, got {args.workers}")
+            batch = count_dataset_distributed(args.dataset, args.out, config, workers=args.workers,
+                                              scheduler=args.scheduler, retries=args.retries,
+                                              trees=args.tree or None, report=progress)
+            results, failed = batch.results, batch.failed
+        else:
+            results = count_dataset(args.dataset, args.out, config, force=args.force, trees=args.tree or None,
+                                    report=progress)
     finally:
         progress.close()
+    for tree, error in failed.items():
+        print(f"{tree}: FAILED ({error})", file=sys.stderr)
     if not args.quiet:
         for r in results:
             print(f"{r.tree}: {r.corrected} (uncorrected {r.uncorrected}"
                   + (f", truth {r.ground_truth}" if r.ground_truth is not None else "") + ")")
         print(summary_text(load_summary(Path(args.out) / "summary.json")))
         print(f"wrote {Path(args.out) / 'counts.csv'} and summary.json")
-    return 0
+    return EXIT_ERROR if failed else 0
 
 
 def cmd_recount(args: argparse.Namespace) -> int:
@@ -130,8 +145,15 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         truth = read_ground_truth(args.ground_truth, known_trees=None)
         results = [dataclasses.replace(r, ground_truth=truth.get(r.tree)) for r in results]
     summary = summarize(results)
+    tracking = _tracking_metrics(run) if (args.markdown or args.json) else {}
+    if tracking:
+        summary["tracking"] = tracking
     if args.json:
         print(json.dumps(summary, indent=2))
+    elif args.markdown:
+        from .report import paper_table_markdown
+
+        print(paper_table_markdown(summary, results, tracking))
     else:
         print(summary_text(summary))
     if args.write:
@@ -140,6 +162,30 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         with run.lock():
             write_counts(run.path, results)
     return 0
+
+
+def _tracking_metrics(run) -> dict[str, dict]:
+    """MOTA / IDF1 / HOTA of the counted tracks per tree, where the dataset has gt/mot_gt.txt."""
+    import json
+
+    from .mot import read_mot, tracking_metrics, tracks_to_rows
+    from .runfolder import load_npz
+    from .types import SequenceTracks
+
+    info_path = run.path / "run.json"
+    if not info_path.is_file():
+        return {}
+    info = json.loads(info_path.read_text(encoding="utf-8"))
+    config = PipelineConfig.from_json(run.config_path)
+    out = {}
+    for tree in info["trees"]:
+        truth = Path(info["dataset"]) / tree / "gt" / "mot_gt.txt"
+        cached = run.tree(tree).path("tracks")
+        if not truth.is_file() or not cached.is_file():
+            continue
+        tracks = SequenceTracks.from_arrays(load_npz(cached))
+        out[tree] = tracking_metrics(read_mot(truth), tracks_to_rows(tracks, config.correct.min_age(tracks)))
+    return out
 
 
 def cmd_export_tracks(args: argparse.Namespace) -> int:
@@ -178,6 +224,36 @@ def cmd_export_tracks(args: argparse.Namespace) -> int:
         if not args.quiet:
             print(f"{tree}: {len(tracks.tracks)} tracks, {len(tracks.counted(min_age))} counted (age >= {min_age}) "
                   f"-> {out / tree}")
+    return 0
+
+
+def cmd_split(args: argparse.Namespace) -> int:
+    """A whole row in one video -> a dataset with one sequence per tree."""
+    from .io import VideoSource
+    from .split import blob_areas_per_frame, gaps_to_ranges, near_row_counts, read_ranges, write_dataset_from_video
+
+    video = VideoSource(args.video)
+    progress = _progress(args)
+    try:
+        if args.ranges:
+            ranges = read_ranges(args.ranges, frames=len(video))
+        else:
+            from .segment.infer import Segmenter
+
+            segment = PipelineConfig().segment
+            if args.model:
+                segment = dataclasses.replace(segment, model=str(args.model))
+            segmenter = Segmenter.from_config(segment)
+            areas = blob_areas_per_frame(args.video, lambda image: segmenter.detect(image).areas, step=args.step,
+                                         progress=progress)
+            ranges = gaps_to_ranges(near_row_counts(areas), step=args.step, frames=len(video), trees=args.trees)
+        write_dataset_from_video(args.video, ranges, args.out, camera=args.camera, progress=progress)
+    finally:
+        progress.close()
+    if not args.quiet:
+        for r in ranges:
+            print(f"{r.tree}: frames {r.start}-{r.end - 1}")
+        print(f"wrote {len(ranges)} trees to {args.out}")
     return 0
 
 
@@ -370,6 +446,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame-step", type=int, metavar="N", help="use every N-th frame")
     p.add_argument("--tree", action="append", metavar="NAME", help="count only this tree (repeatable)")
     p.add_argument("--force", action="store_true", help="recompute every stage, ignoring the cache")
+    g = p.add_argument_group("many trees at once (Dask)")
+    g.add_argument("--workers", type=int, metavar="N",
+                   help="count N trees in parallel on a local Dask cluster (default: one process, no Dask)")
+    g.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="send the trees to this Dask scheduler; RUN must be on storage its workers can reach")
+    g.add_argument("--retries", type=int, default=1, metavar="N", help="retries of a failed tree (default 1)")
     _add_threshold_options(p)
     p.set_defaults(func=cmd_count)
 
@@ -446,13 +528,32 @@ def build_parser() -> argparse.ArgumentParser:
     group.add_argument("--video", action="store_true", help="write an annotated OUT/TREE/tracks.mp4")
     p.set_defaults(func=cmd_export_tracks)
 
+    p = sub.add_parser("split", parents=[common], help="split a whole-row video into one sequence per tree",
+                       description="Write a dataset (one frames/ folder per tree) from a video of a whole row: at the "
+                                   "frame ranges of --ranges (tree,start,end; 0-based, end exclusive), or "
+                                   "automatically where the number of fruit per frame drops between trees.")
+    p.add_argument("video", type=Path, metavar="VIDEO")
+    p.add_argument("--out", required=True, type=Path, metavar="DATASET", help="dataset folder to create (must be empty)")
+    p.add_argument("--ranges", type=Path, metavar="CSV", help="tree,start,end rows; without it, split automatically")
+    p.add_argument("--trees", type=int, metavar="N",
+                   help="automatic split: the row has N trees (cut at the N-1 deepest dips of the fruit count)")
+    p.add_argument("--step", type=int, default=2, metavar="N", help="automatic split: look at every N-th frame (default 2)")
+    p.add_argument("--camera", type=Path, metavar="JSON", help="camera.json to copy into every tree")
+    p.add_argument("--model", type=Path, metavar="PATH", help="segmentation model for the automatic split")
+    p.set_defaults(func=cmd_split)
+
     p = sub.add_parser("evaluate", parents=[common], help="score a run's counts against ground truth",
-                       description="Print L1, error mean and std (%) of RUN/counts.csv before and after correction, "
-                                   "against the run's ground truth or --ground-truth CSV.")
+                       description="Print the paper's table for RUN/counts.csv (count / ground truth, L1, error mean "
+                                   "and std, before and after correction) against the run's ground truth or "
+                                   "--ground-truth CSV.")
     p.add_argument("run", type=Path, metavar="RUN")
     p.add_argument("--ground-truth", type=Path, metavar="CSV", help="a tree,count CSV to score against instead")
     p.add_argument("--write", action="store_true", help="with --ground-truth: store it in counts.csv and summary.json")
-    p.add_argument("--json", action="store_true", help="print the summary as JSON")
+    group = p.add_mutually_exclusive_group()
+    group.add_argument("--json", action="store_true", help="print the summary (and tracking metrics) as JSON")
+    group.add_argument("--markdown", action="store_true",
+                       help="print the paper's table, per tree, and tracking metrics (MOTA, IDF1, HOTA) where the "
+                            "dataset has truth boxes (gt/mot_gt.txt, as `fruitapp synth` writes)")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser("config", parents=[common], help="print a config preset as JSON, to edit and pass to --config")

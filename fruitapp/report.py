@@ -82,3 +82,32 @@ def load_summary(path: Path) -> dict:
         return json.loads(Path(path).read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as exc:
         raise InputError(f"cannot read summary ({exc})", path) from exc
+
+
+def paper_table_markdown(summary: dict, results: list[TreeResult], tracking: dict[str, dict] | None = None) -> str:
+    """The paper's table (count / ground truth, L1, error mean, error std; before and after correction),
+    then one row per tree, then tracking metrics per tree where the dataset has truth boxes."""
+    def pct(value) -> str:
+        return "n/a" if value is None else f"{value:.1f}%"
+
+    u, c = summary["uncorrected"], summary["corrected"]
+    lines = ["| measure | uncorrected | corrected |", "| --- | ---: | ---: |",
+             f"| count / ground truth | {u['total']} / {u['ground_truth_total']} | {c['total']} / {c['ground_truth_total']} |",
+             f"| L1 loss | {u['l1']} | {c['l1']} |",
+             f"| error mean | {pct(u['error_mean_pct'])} | {pct(c['error_mean_pct'])} |",
+             f"| error std dev | {pct(u['error_std_pct'])} | {pct(c['error_std_pct'])} |", "",
+             "| tree | uncorrected | corrected | ground truth | error before | error after | 3D model | notes |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
+    for r in results:
+        truth = r.ground_truth
+        before = "" if not truth else f"{100 * (r.uncorrected - truth) / truth:+.1f}%"
+        after = "" if not truth else f"{100 * (r.corrected - truth) / truth:+.1f}%"
+        lines.append(f"| {r.tree} | {r.uncorrected} | {r.corrected} | {'' if truth is None else truth} | {before} | "
+                     f"{after} | {r.sfm_mode} | {r.note.replace('|', '/')} |")
+    if tracking:
+        lines += ["", "| tree | MOTA | IDF1 | HOTA | ID switches | precision | recall |",
+                  "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        for tree, m in tracking.items():
+            lines.append(f"| {tree} | {m['mota']:.3f} | {m['idf1']:.3f} | {m['hota']:.3f} | {m['id_switches']} | "
+                         f"{m['precision']:.3f} | {m['recall']:.3f} |")
+    return "\n".join(lines) + "\n"

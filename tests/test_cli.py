@@ -8,7 +8,7 @@ import pytest
 
 from fruitapp.cli import main
 
-SUBCOMMANDS = ["count", "recount", "detect", "train", "synth", "export-tracks", "evaluate", "app"]
+SUBCOMMANDS = ["count", "recount", "detect", "train", "synth", "export-tracks", "split", "evaluate", "app"]
 
 
 def run_cli(*args, cwd=None):
