@@ -155,6 +155,12 @@ class Dashboard:
                                    tooltip="find, follow and count the fruit of every tree (kept for next time)")
         self.cancel_button = w.Button(description="Cancel", icon="stop", disabled=True,
                                       tooltip="stop after the current step; finished steps are kept")
+        self.workers = w.BoundedIntText(value=1, min=1, max=64, description="Trees at once",
+                                        tooltip="more than 1 runs trees in parallel on a local Dask cluster",
+                                        style={"description_width": "initial"}, layout=w.Layout(width="180px"))
+        self.scheduler = w.Text(placeholder="tcp://host:8786 (optional)", description="Dask scheduler",
+                                tooltip="send the trees to an existing Dask cluster (the run folder must be shared)",
+                                style={"description_width": "initial"}, layout=w.Layout(width="360px"))
         self.tree_progress = w.IntProgress(description="Trees", min=0, max=1, value=0, layout=w.Layout(width="420px"))
         self.stage_progress = w.IntProgress(description="Step", min=0, max=1, value=0, layout=w.Layout(width="420px"))
         self.status = w.HTML()
@@ -231,6 +237,7 @@ class Dashboard:
             header,
             w.HBox([self.dataset_picker, self.path_box, self.open_button]),
             w.HBox([self.run_button, self.cancel_button, self.status]),
+            w.Accordion(children=[w.HBox([self.workers, self.scheduler])], titles=("Many trees: parallel runs",)),
             w.HBox([self.tree_progress, self.stage_progress]),
             self.message,
             w.HBox([thresholds, self.tabs]),
@@ -318,6 +325,8 @@ class Dashboard:
         if event.task == "trees":
             self.tree_progress.max = max(event.total or 1, 1)
             self.tree_progress.value = event.done
+            if event.message:  # a batch reports finished trees, not their steps
+                self.status.value = f"{event.done} of {event.total} trees done (last: {html.escape(event.message)})"
             return
         if event.total:
             self.stage_progress.max = event.total
@@ -355,8 +364,17 @@ class Dashboard:
                     config = PipelineConfig.from_json(run_path / "config.json")
                 except FruitappError:
                     pass
-            count_dataset(self.dataset, run_path, config, report=self._progress)
-            self._loaded(LoadedRun(run_path), "Counted.")
+            scheduler = self.scheduler.value.strip()
+            if self.workers.value > 1 or scheduler:
+                from .batch import count_dataset_distributed
+
+                batch = count_dataset_distributed(self.dataset, run_path, config, workers=self.workers.value,
+                                                  scheduler=scheduler or None, report=self._progress)
+                if batch.failed:
+                    self._error("Not counted: " + "; ".join(f"{t} ({e})" for t, e in batch.failed.items()))
+            else:
+                count_dataset(self.dataset, run_path, config, report=self._progress)
+            self._loaded(LoadedRun(run_path, skip_incomplete=True), "Counted.")
         except RunCancelled:
             self.status.value = "<b>Cancelled.</b> Finished steps are kept; Count fruit resumes from there."
         except FruitappError as exc:

@@ -49,7 +49,7 @@ class TreeView:
 class LoadedRun:
     """Every tree's cached outputs, loaded once."""
 
-    def __init__(self, path: str | Path, pipeline: Pipeline | None = None):
+    def __init__(self, path: str | Path, pipeline: Pipeline | None = None, skip_incomplete: bool = False):
         self.run = RunFolder(path)
         if not (self.run.path / RUN_INFO).is_file():
             raise RunFolderError(f"{self.run.path}: not a finished run (no {RUN_INFO}); run `fruitapp count` first")
@@ -57,20 +57,26 @@ class LoadedRun:
         self.config = PipelineConfig.from_json(self.run.config_path)
         pipeline = pipeline or Pipeline()
         self.outputs: dict[str, dict] = {}
+        self.incomplete: list[str] = []
+        """Trees without every stage cached (a failed tree of a batch), left out with ``skip_incomplete``."""
         for tree in self.info["trees"]:
             cache = self.run.tree(tree)
             outputs = {}
             for stage in pipeline.stages:
                 path = cache.path(stage.name, stage.suffix)
                 if cache.record(stage.name) is None or not path.exists():
+                    if skip_incomplete:
+                        self.incomplete.append(tree)
+                        break
                     raise RunFolderError(f"{self.run.path}: tree {tree!r} has no cached {stage.name}; "
                                          "run `fruitapp count` on it first")
                 outputs[stage.name] = stage.load(path)
-            self.outputs[tree] = outputs
+            else:
+                self.outputs[tree] = outputs
 
     @property
     def trees(self) -> list[str]:
-        return list(self.info["trees"])
+        return list(self.outputs)
 
     @property
     def dataset(self) -> Path:

@@ -155,3 +155,16 @@ def _with_model(init, segment_cls, model):
         if self.segment.model is None:
             object.__setattr__(self, "segment", segment_cls(model=str(model), threads=1))
     return patched
+
+
+@pytest.mark.slow
+def test_a_parallel_run_from_the_dashboard(tmp_path, tiny_model, monkeypatch):
+    from fruitapp.config import PipelineConfig, SegmentConfig
+
+    write_dataset(tmp_path / "data" / "orchard", trees={"t1": 3, "t2": 3, "t3": 3})
+    monkeypatch.setattr(PipelineConfig, "__init__", _with_model(PipelineConfig.__init__, SegmentConfig, tiny_model))
+    board = Dashboard(roots=[(tmp_path / "data").resolve()], runs_dir=tmp_path / "runs", show_map=False)
+    board.workers.value = 2
+    board.start_run(wait=True)
+    assert "Counted." in board.status.value, board.message.value
+    assert set(board.views) == {"t1", "t2", "t3"} and board.tree_progress.value == 3
