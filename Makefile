@@ -17,7 +17,7 @@ PIP := $(PY) -m pip --disable-pip-version-check --quiet
 help:
 	@echo "make app     install (first time) and serve the dashboard on http://127.0.0.1:$(PORT)/"
 	@echo "make test    install (first time) and run every test: unit, notebook (nbval), browser"
-	@echo "make bench   run the benchmarks in bench/ (slow; needs ../shared/data)"
+	@echo "make bench   render the benchmark orchards, run every benchmark, rewrite docs/BENCHMARKS.md (hours)"
 
 install: $(STAMP)
 
@@ -61,11 +61,7 @@ test-fast: install
 
 # Benchmarks print Markdown tables for docs/BENCHMARKS.md. They read ../shared/data (the real tiles).
 bench: bench-install
-	$(PY) bench/bench_segment.py fruitapp/segment/weights/apple_fcn8s.pt
-	$(PY) bench/bench_segment.py fruitapp/segment/weights/apple_fcn8s.pt --split-touching-off --max-side 960
-	$(PY) bench/bench_widths.py
-	$(PY) bench/bench_finetune.py
-	$(PY) bench/bench_setup.py
+	$(PY) bench/run_all.py
 
 # Re-renders the bundled demo orchard (data_samples/demo, about 20 MB, committed); same seed, same bytes.
 DEMO_ARGS := --trees 3 --frames 40 --size 800x600 --seed 0 --set jpeg_quality=85 -q

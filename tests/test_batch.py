@@ -59,3 +59,14 @@ def test_a_worker_killed_mid_run_still_finishes_with_the_right_counts(tmp_path, 
     assert marker.exists(), "the worker was not killed: the test did not test anything"
     assert batch.failed == {}
     assert [(r.tree, r.corrected) for r in batch.results] == [(r.tree, r.corrected) for r in expected]
+
+
+def test_an_existing_scheduler_gets_the_trees(tmp_path, tiny_model):
+    from dask.distributed import LocalCluster
+
+    root = write_dataset(tmp_path / "orchard", trees={"a": 3, "b": 3})
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        assert main(["count", str(root), "--out", str(tmp_path / "run"), "-q", "--model", str(tiny_model),
+                     "--scheduler", cluster.scheduler_address]) == 0
+    rows = (tmp_path / "run" / "counts.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in rows[1:]] == ["a", "b"]

@@ -43,8 +43,9 @@ def test_frames_are_streamed_not_preloaded(tmp_path):
     next(frames)
     (tmp_path / "s" / "frames" / "0002.png").write_bytes(b"broken")  # damaged after the start: read lazily
     next(frames)
-    with pytest.raises(InputError, match=r"0002\.png: not a readable image"):
-        next(frames)
+    third = next(frames)  # the unreadable frame is skipped and listed, the row goes on
+    assert third.name == "0003.png" and third.index == 2
+    assert source.skipped == ["0002.png"]
 
 
 def test_empty_frames_folder_is_named(tmp_path):

@@ -1,0 +1,117 @@
+"""`make bench`: render the benchmark datasets (fixed seeds, both presets), run every benchmark, and
+rewrite docs/BENCHMARKS.md from their output (machine, date and command of each section).
+
+    python bench/run_all.py [--data /tmp/fruitapp-bench] [--only NAME ...] [--out docs/BENCHMARKS.md]
+
+Sections whose inputs are missing (the segmentation benchmarks need ../shared/data) are reported as
+skipped, never filled with old numbers. Takes a few hours on the 2-core machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared" / "data"
+PY = sys.executable
+SEEDS = (1, 2, 3)
+TREES, FRAMES, SIZE = 6, 50, "960x720"
+
+
+def datasets(data: Path) -> list[Path]:
+    return [data / f"{p}_s{s}" for p in ("day", "night") for s in SEEDS]
+
+
+def render(data: Path) -> None:
+    for d in datasets(data):
+        preset, seed = d.name.split("_s")
+        subprocess.run([PY, "-m", "fruitapp.cli", "synth", "--preset", preset, "--seed", seed, "--trees", str(TREES),
+                        "--frames", str(FRAMES), "--size", SIZE, "--out", str(d), "-q"], check=True)
+
+
+def count(data: Path) -> list[Path]:
+    runs = []
+    for d in datasets(data):
+        run = data / "runs" / d.name
+        subprocess.run([PY, "-m", "fruitapp.cli", "count", str(d), "--out", str(run), "-q"], check=True)
+        runs.append(run)
+    return runs
+
+
+def sections(data: Path) -> list[tuple[str, str, list[str], bool]]:
+    """(name, title, command, available)"""
+    day = [str(d) for d in datasets(data) if d.name.startswith("day")]
+    night = [str(d) for d in datasets(data) if d.name.startswith("night")]
+    runs = data / "runs"
+    model = str(ROOT / "fruitapp" / "segment" / "weights" / "apple_fcn8s.pt")
+    shared = SHARED.is_dir()
+    return [
+        ("segment", "Segmentation: the shipped apple model on held-out trees (frame mosaics)",
+         [PY, "bench/bench_segment.py", model], shared),
+        ("segment-split-off", "Segmentation: touching-fruit splitting off, 960 px",
+         [PY, "bench/bench_segment.py", model, "--split-touching-off", "--max-side", "960"], shared),
+        ("widths", "Segmentation: network width vs speed", [PY, "bench/bench_widths.py"], True),
+        ("finetune", "Fine-tuning on pears (10 and 30 tiles)", [PY, "bench/bench_finetune.py"], shared),
+        ("synth", "Renderer speed", [PY, "bench/bench_synth.py"], True),
+        ("synth-detection", "The shipped segmenter on rendered frames (day)",
+         [PY, "bench/bench_synth_detection.py", day[0]], True),
+        ("trackers", "Tracking: the paper's tracker against SORT, ByteTrack, OC-SORT, BoT-SORT (uncorrected counts)",
+         [PY, "bench/bench_trackers.py", *day, *night, "--run-root", str(runs)], True),
+        ("tracking-speed", "Tracking speed with 50 fruit per frame", [PY, "bench/bench_tracking_speed.py"], True),
+        ("correction-day", "Count correction on rendered day orchards", [PY, "bench/bench_correction.py",
+                                                                        *[str(runs / Path(d).name) for d in day]], True),
+        ("correction-night", "Count correction on rendered night orchards", [PY, "bench/bench_correction.py",
+                                                                            *[str(runs / Path(d).name) for d in night]], True),
+        ("sfm", "SfM: fruit-focused vs whole images vs COLMAP masks (60 frames, 1280x960)", [PY, "bench/bench_sfm.py"], True),
+        ("recount", "Re-count latency", [PY, "bench/bench_recount.py", *[str(runs / Path(d).name) for d in day + night]],
+         True),
+        ("batch", "Dask: trees per minute with 1 and 2 workers", [PY, "bench/bench_batch.py"], True),
+        ("setup", "Setup: the README's two commands on a fresh clone", [PY, "bench/bench_setup.py"], True),
+    ]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=Path(os.environ.get("TMPDIR", "/tmp")) / "fruitapp-bench")
+    parser.add_argument("--only", nargs="+", metavar="NAME", help="run only these sections (names as listed)")
+    parser.add_argument("--out", type=Path, default=ROOT / "docs" / "BENCHMARKS.md")
+    args = parser.parse_args()
+    os.chdir(ROOT)
+    wanted = sections(args.data)
+    if args.only:
+        wanted = [s for s in wanted if s[0] in args.only]
+    needs_runs = {"trackers", "correction-day", "correction-night", "recount", "synth-detection"}
+    if any(s[0] in needs_runs for s in wanted):
+        render(args.data)
+        count(args.data)
+    machine = f"{platform.node()}: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, no GPU"
+    parts = ["# Benchmarks", "",
+             f"Written by `make bench` (`python bench/run_all.py`) on {time.strftime('%Y-%m-%d %H:%M %Z')}, "
+             f"machine {machine}. Rendered datasets: both presets, seeds {', '.join(map(str, SEEDS))}, {TREES} trees x "
+             f"{FRAMES} frames at {SIZE} each. Every number below is this run's output.", ""]
+    for name, title, command, available in wanted:
+        shown = " ".join(Path(c).name if c == PY else c for c in command)
+        parts += [f"## {title}", "", f"`{shown}`", ""]
+        if not available:
+            parts += ["Skipped: its input (../shared/data) is not on this machine.", ""]
+            continue
+        start = time.perf_counter()
+        done = subprocess.run(command, capture_output=True, text=True)
+        seconds = time.perf_counter() - start
+        output = done.stdout.strip() or "(no output)"
+        if done.returncode:
+            output += f"\n\nFAILED with exit code {done.returncode}:\n```\n{done.stderr.strip()[-2000:]}\n```"
+        parts += [output, "", f"({seconds:.0f} s)", ""]
+        print(f"{name}: {seconds:.0f} s, exit {done.returncode}", flush=True)
+    args.out.write_text("\n".join(parts) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
