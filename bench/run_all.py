@@ -72,6 +72,12 @@ def sections(data: Path) -> list[tuple[str, str, list[str], bool]]:
         ("recount", "Re-count latency", [PY, "bench/bench_recount.py", *[str(runs / Path(d).name) for d in day + night]],
          True),
         ("batch", "Dask: trees per minute with 1 and 2 workers", [PY, "bench/bench_batch.py"], True),
+        ("memory", "Peak memory against sequence length (200 to 2,000 frames)", [PY, "bench/bench_memory.py"], True),
+        ("split", "Whole-row videos cut into trees, against the rendered boundaries",
+         [PY, "bench/bench_split.py", str(ROOT / "data_samples" / "demo" / "day"), str(ROOT / "data_samples" / "demo" / "night")],
+         True),
+        ("dashboard", "Dashboard: kernel-side latency of a threshold change (bundled day demo)",
+         [PY, "bench/bench_dashboard.py", str(ROOT / "data_samples" / "demo" / "day"), str(data / "dashboard_runs")], True),
         ("setup", "Setup: the README's two commands on a fresh clone", [PY, "bench/bench_setup.py"], True),
     ]
 
@@ -90,6 +96,12 @@ def main() -> None:
     if any(s[0] in needs_runs for s in wanted):
         render(args.data)
         count(args.data)
+    if any(s[0] == "dashboard" for s in wanted):
+        from fruitapp.session import run_dir_for
+
+        demo = ROOT / "data_samples" / "demo" / "day"
+        subprocess.run([PY, "-m", "fruitapp.cli", "count", str(demo), "-q", "--out",
+                        str(run_dir_for(demo, args.data / "dashboard_runs"))], check=True)
     machine = f"{platform.node()}: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, no GPU"
     parts = ["# Benchmarks", "",
              f"Written by `make bench` (`python bench/run_all.py`) on {time.strftime('%Y-%m-%d %H:%M %Z')}, "

@@ -115,6 +115,8 @@ class TrackConfig:
 class SfmConfig:
     """Structure from motion on fruit-focused images (paper, "3D Fruit Localization")."""
 
+    enabled: bool = True
+    """False skips SfM: every tree keeps its uncorrected count (a quick first look at a block)."""
     fruit_focused: bool = True
     """Mask everything but the fruit boxes before SIFT, as the paper does."""
     margin_px: int = 25

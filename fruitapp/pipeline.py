@@ -26,7 +26,7 @@ from . import __version__
 from .config import CorrectConfig, PipelineConfig
 from .errors import InputError, RunFolderError
 from .io import Dataset, Sequence, open_dataset
-from .progress import ProgressCallback, ProgressEvent, iterate, no_progress
+from .progress import ProgressCallback, ProgressEvent, iterate, no_progress, release_freed_memory
 from .report import write_counts
 from .runfolder import RunFolder, TreeCache, atomic_save_npz, atomic_write_json, load_npz
 from .types import Landmarks, SequenceDetections, SequenceTracks, TreeResult
@@ -108,6 +108,8 @@ def detect_sequence(ctx: StageContext) -> SequenceDetections:
         frames.append(segmenter.detect(frame.image))
         names.append(frame.name)
         ctx.progress("detections", len(frames), len(source))
+        if len(frames) % 25 == 0:
+            release_freed_memory()
     if not frames:
         raise InputError("no frame of this sequence could be decoded", ctx.sequence.path)
     skipped = tuple(getattr(source, "skipped", ()))
@@ -123,8 +125,12 @@ def track_sequence_stage(ctx: StageContext) -> SequenceTracks:
     detections: SequenceDetections = ctx.upstream["detections"]
     source = ctx.sequence.open(step=ctx.config.input.frame_step)
     grays = (cv2.cvtColor(frame.image, cv2.COLOR_BGR2GRAY) for frame in source)
-    return track_sequence(grays, detections, ctx.config.track,
-                          progress=lambda done, total: ctx.progress("tracks", done, total))
+    def progress(done: int, total: int) -> None:
+        ctx.progress("tracks", done, total)
+        if done % 25 == 0:
+            release_freed_memory()
+
+    return track_sequence(grays, detections, ctx.config.track, progress=progress)
 
 
 def sfm_stage(ctx: StageContext) -> Any:
@@ -135,6 +141,10 @@ def sfm_stage(ctx: StageContext) -> Any:
     from .types import CameraIntrinsics
 
     detections: SequenceDetections = ctx.upstream["detections"]
+    if not ctx.config.sfm.enabled:
+        from .sfm import SfmResult
+
+        return SfmResult.failed(list(detections.frame_names), "SfM switched off (sfm.enabled = false)")
     camera = ctx.sequence.camera or CameraIntrinsics.guess(*detections.image_size)
 
     def frames():  # streamed: a 2,000-frame row never sits in memory at once

@@ -108,7 +108,8 @@ def blobs_from_probability(probability: np.ndarray, threshold: float = 0.5, min_
                         rows.start + moments["m01"] / moments["m00"] + 0.5])
         areas.append(area)
         scores.append(float(np.clip(sums[index] / area, 0, 1)))
-        contours.append(max(found, key=len).reshape(-1, 2))
+        # a copy: OpenCV's arrays keep the whole frame's contour storage alive (about 1 MB a frame)
+        contours.append(max(found, key=len).reshape(-1, 2).copy())
     if not boxes:
         return Detections.empty()
     return Detections(boxes=boxes, centers=centers, areas=areas, scores=scores, contours=tuple(contours))
