@@ -48,6 +48,9 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=60)
     parser.add_argument("--size", default="1280x960")
     parser.add_argument("--preset", default="day")
+    parser.add_argument("--max-image-side", type=int, default=SfmConfig().max_image_side)
+    parser.add_argument("--overlap", type=int, default=SfmConfig().sequential_overlap)
+    parser.add_argument("--modes", nargs="+", default=["fruit", "full", "masks"])
     args = parser.parse_args()
     width, height = (int(x) for x in args.size.split("x"))
     with tempfile.TemporaryDirectory() as tmp:
@@ -64,22 +67,21 @@ def main() -> None:
         camera = read_camera(tree / "camera.json")
         images = [f.image for f in open_dataset(tmp / "d").sequence("tree_01").open()]
         names = [f"{k:04d}.png" for k in range(len(images))]
-        config = SfmConfig()
+        config = SfmConfig(max_image_side=args.max_image_side, sequential_overlap=args.overlap)
         background = background_colour(images)
-        folders = {m: tmp / m for m in ("fruit", "full", "masks")}
+        folders = {m: tmp / m for m in args.modes}
         for folder in folders.values():
             folder.mkdir()
         (tmp / "mask_files").mkdir()
         for image, name, d in zip(images, names, det.frames):
-            cv2.imwrite(str(folders["fruit"] / name), fruit_focused(image, d.boxes, background, config))
-            cv2.imwrite(str(folders["full"] / name), image)
-            cv2.imwrite(str(folders["masks"] / name), image)
+            for mode, folder in folders.items():
+                cv2.imwrite(str(folder / name), fruit_focused(image, d.boxes, background, config) if mode == "fruit" else image)
             cv2.imwrite(str(tmp / "mask_files" / f"{name}.png"), fruit_mask(image.shape[:2], d.boxes, config.margin_px))
         fruits = np.genfromtxt(tree / "gt" / "fruits.csv", delimiter=",", names=True, dtype=None, encoding=None)
         truth_xyz = {int(r["id"]): np.array([r["x"], r["y"], r["z"]]) for r in fruits}
         labels = label_tracks(tracks.tracks, read_mot(tree / "gt" / "mot_gt.txt"))
         print(f"{args.preset} tree, {args.frames} frames at {args.size}, {sum(len(d) for d in det.frames) / len(det.frames):.0f} "
-              "fruit blobs per frame\n")
+              f"fruit blobs per frame; SIFT at most {args.max_image_side} px, sequential overlap {args.overlap}\n")
         print("| images | SfM seconds | registered | mean reprojection error (px) | SIFT features per image | "
               "landmark error (median, % of canopy width) |")
         print("| --- | ---: | ---: | ---: | ---: | ---: |")
