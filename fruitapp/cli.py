@@ -43,7 +43,7 @@ def _add_threshold_options(p: argparse.ArgumentParser) -> None:
                    help="count a lost track if it was seen in at least N frames; auto (default) = "
                         "--track-age-fraction of the frames a fruit stays in view")
     g.add_argument("--track-age-fraction", type=float, metavar="F", default=argparse.SUPPRESS,
-                   help="the auto threshold's share of the frames in view (default 0.125; the paper's is 0.333)")
+                   help="the auto threshold's share of the frames in view (default 0.1; the paper's is 0.333)")
     g.add_argument("--size-min", type=float, metavar="X", default=argparse.SUPPRESS,
                    help="reject fruit smaller than X times the mean relative size (default 0.5)")
     g.add_argument("--size-max", type=float, metavar="X", default=argparse.SUPPRESS,

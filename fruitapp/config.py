@@ -155,9 +155,9 @@ class CorrectConfig:
     track_age: int | None = None
     """A lost track is counted if its age reaches this; None = auto: ``track_age_fraction`` of the
     number of frames a fruit stays in view."""
-    track_age_fraction: float = 0.125
+    track_age_fraction: float = 0.1
     """The auto threshold's share of the frames in view. The paper uses 1/3; with the 3D correction
-    behind it, 1/8 counted best on rendered day and night orchards (docs/BENCHMARKS.md), because fruit
+    behind it, 1/10 counted best on rendered day and night orchards (docs/BENCHMARKS.md), because fruit
     behind leaves are seen in short stretches: a lower bar counts them, and the correction then
     drops the row behind and the doubles that a lower bar lets in."""
     size_min: float = 0.5

@@ -6,7 +6,8 @@ Each counted landmark gets one reason, in this order:
 2. ``depth``: deeper than ``depth_factor`` x the reference depth, i.e. the row behind (paper: 1.5 x
    the mean depth). The reference is, with ``depth_rule="paper"``, the mean depth of the localized
    counted fruit; with ``"near_cluster"``, the median depth of the nearer of two depth clusters
-   (split where the sorted log-depths leave the widest gap, if that gap is wide; otherwise of all).
+   (log depths split by Otsu's rule, kept when the far cluster is at least 1.5 x as deep; otherwise
+   the median of all).
    When the row behind shows as many fruit as the target row, the paper's mean moves back and its
    rule keeps them; the near cluster does not move.
 3. ``size_small`` / ``size_large``: relative size (size over the mean size of the fruit left after
@@ -29,8 +30,9 @@ import numpy as np
 from .config import CorrectConfig
 from .types import Landmarks, Reason
 
-MIN_CLUSTER_GAP = np.log(1.3)
-"""The near-cluster rule splits the depths only where neighbouring fruit differ by at least 30%."""
+MIN_CLUSTER_GAP = np.log(1.5)
+"""The near-cluster rule keeps a two-cluster split only when the far cluster's median depth is at
+least 1.5 times the near one's (a row behind; within one canopy the depths spread far less)."""
 
 
 def reference_depth(depths: np.ndarray, rule: str) -> float:
@@ -43,15 +45,21 @@ def reference_depth(depths: np.ndarray, rule: str) -> float:
     if rule != "near_cluster":
         raise ValueError(f"depth_rule must be 'paper' or 'near_cluster', got {rule!r}")
     logs = np.sort(np.log(depths))
-    if len(logs) >= 4:
-        gaps = np.diff(logs)
-        # only splits that leave at least a quarter of the fruit in the near cluster
-        lo = max(len(logs) // 4 - 1, 0)
-        candidates = np.arange(lo, len(gaps))
-        if len(candidates):
-            best = candidates[np.argmax(gaps[candidates])]
-            if gaps[best] >= MIN_CLUSTER_GAP:
-                return float(np.exp(np.median(logs[:best + 1])))
+    n = len(logs)
+    if n >= 4:
+        # two clusters of log depth split where the between-class variance is largest (Otsu's rule on a
+        # line): a few fruit in between do not hide a gap as they would for a largest-gap rule
+        k = np.arange(1, n)
+        prefix = np.cumsum(logs)[:-1]
+        near_mean = prefix / k
+        far_mean = (logs.sum() - prefix) / (n - k)
+        between = k * (n - k) * (far_mean - near_mean) ** 2
+        allowed = k >= max(2, n // 10)   # at least a tenth of the fruit (and two) in the near cluster
+        if allowed.any():
+            best = int(np.argmax(np.where(allowed, between, -np.inf)))
+            near, far = logs[:best + 1], logs[best + 1:]
+            if np.median(far) - np.median(near) >= MIN_CLUSTER_GAP:
+                return float(np.exp(np.median(near)))
     return float(np.exp(np.median(logs)))
 
 

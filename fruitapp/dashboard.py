@@ -105,7 +105,7 @@ def preview_jpeg(dataset: Dataset, tree: str, width: int = PREVIEW_WIDTH) -> byt
     return np.asarray(data).tobytes()
 
 
-AUTO_AGE_HELP = ("auto: a share (1/8 by default) of the frames a fruit stays in view; the paper used 1/3, "
+AUTO_AGE_HELP = ("auto: a share (1/10 by default) of the frames a fruit stays in view; the paper used 1/3, "
                  "which misses fruit seen only between leaves")
 HELP_HTML = (
     "<details><summary><b>How to use this page</b></summary><ol>"
@@ -421,7 +421,7 @@ class Dashboard:
 
         low, high = self.size_range.value
         return CorrectConfig(track_age=None if self.auto_age.value else int(self.track_age.value),
-                             track_age_fraction=self.loaded.config.correct.track_age_fraction if self.loaded else 0.125,
+                             track_age_fraction=self.loaded.config.correct.track_age_fraction if self.loaded else 0.1,
                              size_min=float(low), size_max=float(max(high, low + 0.1)),
                              depth_factor=float(self.depth_factor.value), depth_rule=self.depth_rule.value,
                              duplicate_distance=float(self.duplicate_distance.value))
