@@ -128,9 +128,10 @@ class SfmConfig:
     min_registered_fraction: float = 0.8
     """When fruit-focused SfM registers fewer frames than this share, whole images are tried too and
     the model registering more frames is kept (frames at the ends of a pass show few fruit)."""
-    max_image_side: int = 1600
-    """SIFT runs on images resized to at most this side."""
-    sequential_overlap: int = 10
+    max_image_side: int = 1024
+    """SIFT runs on images resized to at most this side. 1024 with an overlap of 6 ran 17% faster than
+    1600 and 10 on a 60-frame 1280x960 tree, with the same landmark accuracy (docs/BENCHMARKS.md)."""
+    sequential_overlap: int = 6
     """Sequential matching: each frame is matched with this many following frames."""
 
     def __post_init__(self) -> None:

@@ -94,8 +94,8 @@ def _quiet_colmap() -> None:
 
 
 def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, image_names: Sequence[str] | None = None,
-                max_features: int = 4096, overlap: int = 10, threads: int = 2, mask_dir: Path | None = None,
-                max_image_size: int = 1600,
+                max_features: int = 4096, overlap: int = SfmConfig.sequential_overlap, threads: int = 2, mask_dir: Path | None = None,
+                max_image_size: int = SfmConfig.max_image_side,
                 progress: Callable[[ProgressEvent], None] = no_progress, tree: str | None = None) -> SfmResult:
     """Run SIFT + sequential matching + incremental mapping on ``image_dir``; ``work_dir`` is scratch."""
     import pycolmap
