@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .runfolder import atomic_write_text
-from .track import box_iou_matrix
+from .evaluate import box_iou
 from .types import SequenceTracks
 
 
@@ -69,7 +69,7 @@ def _per_frame(truth: np.ndarray, hyp: np.ndarray, min_visibility: float):
                 on_weak = ((cx[:, None] >= wb[None, :, 0]) & (cx[:, None] <= wb[None, :, 2])
                            & (cy[:, None] >= wb[None, :, 1]) & (cy[:, None] <= wb[None, :, 3])).any(axis=1)
                 if len(t):
-                    on_weak &= box_iou_matrix(hb, _xyxy(t)).max(axis=1) < 0.5
+                    on_weak &= box_iou(hb, _xyxy(t)).max(axis=1) < 0.5
                 h = h[~on_weak]
         yield f, t[:, 1].astype(int), _xyxy(t), h[:, 1].astype(int), _xyxy(h)
 
@@ -81,7 +81,7 @@ def tracking_metrics(truth: np.ndarray, hyp: np.ndarray, min_visibility: float =
     acc = mm.MOTAccumulator(auto_id=True)
     frames = list(_per_frame(truth, hyp, min_visibility))
     for _, t_ids, t_boxes, h_ids, h_boxes in frames:
-        distance = 1.0 - box_iou_matrix(t_boxes, h_boxes)
+        distance = 1.0 - box_iou(t_boxes, h_boxes)
         distance[distance > 1.0 - iou] = np.nan
         acc.update(t_ids.tolist(), h_ids.tolist(), distance)
     summary = mm.metrics.create().compute(acc, metrics=["mota", "idf1", "num_switches", "precision", "recall"],
@@ -105,7 +105,7 @@ def hota(frames: list) -> float:
     for _, t_ids, t_boxes, h_ids, h_boxes in frames:
         data["gt_ids"].append(np.array([gt_index.setdefault(i, len(gt_index)) for i in t_ids], dtype=int))
         data["tracker_ids"].append(np.array([hyp_index.setdefault(i, len(hyp_index)) for i in h_ids], dtype=int))
-        data["similarity_scores"].append(box_iou_matrix(t_boxes, h_boxes))
+        data["similarity_scores"].append(box_iou(t_boxes, h_boxes))
     data.update(num_timesteps=len(frames), num_gt_ids=len(gt_index), num_tracker_ids=len(hyp_index),
                 num_gt_dets=int(sum(len(x) for x in data["gt_ids"])),
                 num_tracker_dets=int(sum(len(x) for x in data["tracker_ids"])))

@@ -10,7 +10,6 @@ every count and every re-count.
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import logging
@@ -24,7 +23,7 @@ import numpy as np
 
 from . import __version__
 from .config import CorrectConfig, PipelineConfig
-from .errors import InputError, RunFolderError
+from .errors import InputError
 from .io import Dataset, Sequence, open_dataset
 from .progress import ProgressCallback, ProgressEvent, iterate, no_progress, release_freed_memory
 from .report import write_counts
@@ -180,9 +179,9 @@ def landmarks_stage(ctx: StageContext) -> Landmarks:
 
 
 def _sfm_codec() -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
-    from .sfm import SfmResult
+    from .sfm import LazySfmResult
 
-    return npz_codec(SfmResult)
+    return (lambda path, value: atomic_save_npz(path, value.to_arrays()), LazySfmResult)
 
 
 DEFAULT_STAGES: tuple[Stage, ...] = (
@@ -342,30 +341,7 @@ def recount(run_path: str | Path, correct: CorrectConfig | None = None, *, pipel
 
     ``correct`` replaces the run's ``correct`` section (and is saved in its config.json).
     """
-    run = RunFolder(run_path)
-    if not run.exists():
-        raise RunFolderError(f"{run.path}: not a run folder (no config.json); run `fruitapp count` first")
-    pipeline = pipeline or Pipeline()
-    config = PipelineConfig.from_json(run.config_path)
-    if correct is not None:
-        config = dataclasses.replace(config, correct=correct)
-    info_path = run.path / RUN_INFO
-    try:
-        info = json.loads(info_path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise RunFolderError(f"{info_path}: cannot read the run's record ({exc})") from exc
-    with run.lock():
-        results = []
-        for tree in info["trees"]:
-            cache = run.tree(tree)
-            outputs = _LazyOutputs()
-            for stage in pipeline.stages:
-                path = cache.path(stage.name, stage.suffix)
-                if cache.record(stage.name) is None or not path.exists():
-                    raise RunFolderError(f"{run.path}: tree {tree!r} has no cached {stage.name}; "
-                                         "run `fruitapp count` on it first")
-                outputs.set_loader(stage.name, lambda s=stage, p=path: s.load(p))
-            results.append(pipeline.counter(tree, outputs, config.correct, info["ground_truth"].get(tree)))
-        config.to_json(run.config_path)
-        write_counts(run.path, results)
-    return results
+    from .session import LoadedRun
+
+    loaded = LoadedRun(run_path, pipeline or Pipeline())
+    return loaded.save(correct or loaded.config.correct)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from .config import CorrectConfig, PipelineConfig
 from .errors import RunFolderError
-from .pipeline import RUN_INFO, Pipeline, corrected_landmarks, count_tree
+from .pipeline import RUN_INFO, Pipeline, _LazyOutputs, corrected_landmarks
 from .report import write_counts
 from .runfolder import RunFolder
 from .types import Landmarks, TreeResult
@@ -42,7 +42,7 @@ class TreeView:
     """What the charts and the 3D map show for one tree at the current thresholds."""
 
     result: TreeResult
-    landmarks: Landmarks          # the counted tracks' landmarks, with reasons
+    landmarks: Landmarks | None   # the counted tracks' landmarks, with reasons (None in pipelines without them)
     min_age: int                  # the track-age threshold in use (auto resolved)
 
 
@@ -52,16 +52,17 @@ class LoadedRun:
     def __init__(self, path: str | Path, pipeline: Pipeline | None = None, skip_incomplete: bool = False):
         self.run = RunFolder(path)
         if not (self.run.path / RUN_INFO).is_file():
-            raise RunFolderError(f"{self.run.path}: not a finished run (no {RUN_INFO}); run `fruitapp count` first")
+            raise RunFolderError(f"{self.run.path}: not a run folder (no {RUN_INFO}); run `fruitapp count` first")
         self.info = json.loads((self.run.path / RUN_INFO).read_text(encoding="utf-8"))
         self.config = PipelineConfig.from_json(self.run.config_path)
         pipeline = pipeline or Pipeline()
-        self.outputs: dict[str, dict] = {}
+        self.pipeline = pipeline
+        self.outputs: dict[str, _LazyOutputs] = {}
         self.incomplete: list[str] = []
         """Trees without every stage cached (a failed tree of a batch), left out with ``skip_incomplete``."""
         for tree in self.info["trees"]:
             cache = self.run.tree(tree)
-            outputs = {}
+            outputs = _LazyOutputs()  # a stage's output is read from disk the first time it is used
             for stage in pipeline.stages:
                 path = cache.path(stage.name, stage.suffix)
                 if cache.record(stage.name) is None or not path.exists():
@@ -70,7 +71,7 @@ class LoadedRun:
                         break
                     raise RunFolderError(f"{self.run.path}: tree {tree!r} has no cached {stage.name}; "
                                          "run `fruitapp count` on it first")
-                outputs[stage.name] = stage.load(path)
+                outputs.set_loader(stage.name, lambda s=stage, p=path: s.load(p))
             else:
                 self.outputs[tree] = outputs
 
@@ -90,9 +91,9 @@ class LoadedRun:
         correct = correct or self.config.correct
         views = {}
         for tree, outputs in self.outputs.items():
-            result = count_tree(tree, outputs, correct, self.ground_truth(tree))
-            _, landmarks = corrected_landmarks(outputs, correct)
-            min_age = correct.min_age(outputs["tracks"])
+            result = self.pipeline.counter(tree, outputs, correct, self.ground_truth(tree))
+            landmarks = corrected_landmarks(outputs, correct)[1] if "landmarks" in outputs else None
+            min_age = correct.min_age(outputs["tracks"]) if "tracks" in outputs else 0
             views[tree] = TreeView(result, landmarks, min_age)
         return views
 

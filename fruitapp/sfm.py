@@ -81,6 +81,33 @@ class SfmResult:
                    np.zeros(0), {}, 0, float("nan"), "failed", 0.0, message)
 
 
+class LazySfmResult:
+    """A cached SfmResult that reads only ``mode`` and ``message`` until something else is asked for:
+    a re-count needs just those, and the whole model (points, observations) is most of the cache."""
+
+    def __init__(self, path: Path):
+        self._path = Path(path)
+        self._full: SfmResult | None = None
+        with np.load(self._path, allow_pickle=False) as data:
+            self.mode = str(data["mode"])
+            self.message = str(data["message"])
+
+    def __getattr__(self, name: str):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        if self._full is None:
+            from fruitapp.runfolder import load_npz
+
+            self._full = SfmResult.from_arrays(load_npz(self._path))
+            self._full.message = self.message
+        return getattr(self._full, name)
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        arrays = self.__getattr__("to_arrays")()
+        arrays["message"] = np.array(self.message)
+        return arrays
+
+
 def _quiet_colmap() -> None:
     if os.environ.get("FRUITAPP_COLMAP_VERBOSE"):
         return

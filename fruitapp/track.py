@@ -34,6 +34,7 @@ from filterpy.kalman import update as kalman_update
 from scipy.optimize import linear_sum_assignment
 
 from .config import TrackConfig
+from .evaluate import box_iou
 from .types import Detections, SequenceDetections, SequenceTracks, Track
 
 A = np.array([[1.0, 0, 1, 0], [0, 1, 0, 1], [0, 0, 1, 0], [0, 0, 0, 1]])
@@ -64,19 +65,6 @@ def noise_matrices(config: TrackConfig, direction: np.ndarray) -> tuple[np.ndarr
     return np.block([[q, zero], [zero, q]]), np.block([[r_pos, zero], [zero, r_vel]])
 
 
-def box_iou_matrix(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """IoU of every box in ``a`` (n, 4) with every box in ``b`` (m, 4), [x1, y1, x2, y2]."""
-    x1 = np.maximum(a[:, None, 0], b[None, :, 0])
-    y1 = np.maximum(a[:, None, 1], b[None, :, 1])
-    x2 = np.minimum(a[:, None, 2], b[None, :, 2])
-    y2 = np.minimum(a[:, None, 3], b[None, :, 3])
-    inter = np.clip(x2 - x1, 0, None) * np.clip(y2 - y1, 0, None)
-    area_a = (a[:, 2] - a[:, 0]) * (a[:, 3] - a[:, 1])
-    area_b = (b[:, 2] - b[:, 0]) * (b[:, 3] - b[:, 1])
-    union = area_a[:, None] + area_b[None, :] - inter
-    return np.where(union > 0, inter / np.where(union > 0, union, 1.0), 0.0)
-
-
 def paper_cost(predicted: np.ndarray, boxes_k: np.ndarray, centres_k: np.ndarray, boxes_k1: np.ndarray,
                centres_k1: np.ndarray) -> np.ndarray:
     """The paper's final cost (n, m): centre distance^2 over the sum of box areas, plus 1 - overlap."""
@@ -84,7 +72,7 @@ def paper_cost(predicted: np.ndarray, boxes_k: np.ndarray, centres_k: np.ndarray
     area_k1 = np.maximum((boxes_k1[:, 2] - boxes_k1[:, 0]) * (boxes_k1[:, 3] - boxes_k1[:, 1]), 1.0)
     distance2 = np.sum((predicted[:, None, :] - centres_k1[None, :, :]) ** 2, axis=2)
     moved = boxes_k + np.tile(predicted - centres_k, 2)
-    return distance2 / (area_k[:, None] + area_k1[None, :]) + (1.0 - box_iou_matrix(moved, boxes_k1))
+    return distance2 / (area_k[:, None] + area_k1[None, :]) + (1.0 - box_iou(moved, boxes_k1))
 
 
 def assign(cost: np.ndarray, max_cost: float) -> tuple[np.ndarray, np.ndarray]:
