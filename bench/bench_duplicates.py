@@ -1,0 +1,52 @@
+"""Is the duplicate rule's distance right? For pairs of counted tracks never seen in one frame together,
+the 3D distance between their landmarks in units of their mean radius: pairs on the same true fruit
+(doubles the rule should merge) against pairs on different fruit (which it must not merge).
+
+    python bench/bench_duplicates.py RUN [RUN ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_correction import load  # noqa: E402
+
+from fruitapp.correct import correct  # noqa: E402
+from fruitapp.types import Reason  # noqa: E402
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("runs", type=Path, nargs="+")
+    args = parser.parse_args()
+    same, diff = [], []
+    for run in args.runs:
+        trees, base = load(run)
+        for _, tracks, landmarks, labels, _ in trees:
+            counted = tracks.counted(base.min_age(tracks))
+            row = {int(t): i for i, t in enumerate(landmarks.track_ids)}
+            lm = correct(landmarks[np.array([row[t.track_id] for t in counted], dtype=np.int64)], base)
+            keep = np.flatnonzero(lm.localized & (lm.reasons != Reason.DEPTH))
+            for i, a in enumerate(keep):
+                for b in keep[i + 1:]:
+                    fa, fb = labels[int(lm.track_ids[a])], labels[int(lm.track_ids[b])]
+                    together = lm.first_frames[b] <= lm.last_frames[a] and lm.first_frames[a] <= lm.last_frames[b]
+                    if not fa or not fb or together:
+                        continue
+                    d = np.linalg.norm(lm.positions_world[a] - lm.positions_world[b]) / ((lm.radii[a] + lm.radii[b]) / 2)
+                    (same if fa == fb else diff).append(d)
+    same, diff = np.array(same), np.array(diff)
+    print(f"{len(same)} pairs on one fruit (median distance {np.median(same):.1f} radii), {len(diff)} pairs on two\n")
+    print("| duplicate_distance (radii) | doubles merged | different fruit merged by mistake |")
+    print("| ---: | ---: | ---: |")
+    for factor in (1, 2, 3, 5):
+        print(f"| {factor} | {int((same < factor).sum())} of {len(same)} | {int((diff < factor).sum())} |")
+
+
+if __name__ == "__main__":
+    main()
