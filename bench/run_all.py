@@ -68,6 +68,8 @@ def sections(data: Path) -> list[tuple[str, str, list[str], bool]]:
                                                                         *[str(runs / Path(d).name) for d in day]], True),
         ("correction-night", "Count correction on rendered night orchards", [PY, "bench/bench_correction.py",
                                                                             *[str(runs / Path(d).name) for d in night]], True),
+        ("duplicates-day", "The duplicate rule's distance on day trees", [PY, "bench/bench_duplicates.py",
+                                                                        *[str(runs / Path(d).name) for d in day]], True),
         ("sfm", "SfM: fruit-focused vs whole images vs COLMAP masks (60 frames, 1280x960)", [PY, "bench/bench_sfm.py"], True),
         ("recount", "Re-count latency", [PY, "bench/bench_recount.py", *[str(runs / Path(d).name) for d in day + night]],
          True),
@@ -92,7 +94,7 @@ def main() -> None:
     wanted = sections(args.data)
     if args.only:
         wanted = [s for s in wanted if s[0] in args.only]
-    needs_runs = {"trackers", "correction-day", "correction-night", "recount", "synth-detection"}
+    needs_runs = {"trackers", "correction-day", "correction-night", "recount", "synth-detection", "duplicates-day"}
     if any(s[0] in needs_runs for s in wanted):
         render(args.data)
         count(args.data)
