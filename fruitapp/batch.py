@@ -24,6 +24,7 @@ from .pipeline import RUN_INFO, Pipeline, run_tree
 from .progress import ProgressCallback, ProgressEvent, no_progress
 from .report import write_counts
 from .runfolder import RunFolder, atomic_write_json
+from .session import LoadedRun
 from .types import TreeResult
 
 log = logging.getLogger(__name__)
@@ -89,12 +90,12 @@ def count_dataset_distributed(dataset: str | Path | Dataset, run_path: str | Pat
         failed: dict[str, str] = {}
         try:
             text = config.to_json()
-            futures = [client.submit(run_one_tree, root, s.name, str(run.path.resolve()), text, retries=retries,
-                                     pure=False, key=f"fruitapp-tree-{s.name}-{id(run)}") for s in sequences]
+            futures = {client.submit(run_one_tree, root, s.name, str(run.path.resolve()), text, retries=retries,
+                                     pure=False, key=f"fruitapp-tree-{s.name}-{id(run)}"): s.name for s in sequences}
             report(ProgressEvent("trees", 0, len(futures), unit="tree"))
             done = 0
             for future in as_completed(futures):
-                tree = sequences[futures.index(future)].name
+                tree = futures[future]
                 try:
                     future.result()
                 except (RunCancelled, KeyboardInterrupt):
@@ -108,13 +109,8 @@ def count_dataset_distributed(dataset: str | Path | Dataset, run_path: str | Pat
             client.close()
             if cluster is not None:
                 cluster.close()
-        results = []
-        for sequence in sequences:
-            if sequence.name in failed:
-                continue
-            outputs = _cached_outputs(run, sequence.name, pipeline)
-            results.append(pipeline.counter(sequence.name, outputs, config.correct,
-                                            dataset.ground_truth.get(sequence.name)))
+        loaded = LoadedRun(run.path, pipeline, skip_incomplete=True)
+        results = [view.result for tree, view in loaded.count(config.correct).items() if tree not in failed]
         if not results:
             raise FruitappError("every tree failed: " + "; ".join(f"{t}: {e}" for t, e in failed.items()))
         write_counts(run.path, results)
@@ -125,7 +121,3 @@ def count_dataset_distributed(dataset: str | Path | Dataset, run_path: str | Pat
             atomic_write_json(summary_path, summary)
     return BatchResult(results, failed)
 
-
-def _cached_outputs(run: RunFolder, tree: str, pipeline: Pipeline) -> dict:
-    cache = run.tree(tree)
-    return {stage.name: stage.load(cache.path(stage.name, stage.suffix)) for stage in pipeline.stages}

@@ -166,25 +166,18 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def _tracking_metrics(run) -> dict[str, dict]:
     """MOTA / IDF1 / HOTA of the counted tracks per tree, where the dataset has gt/mot_gt.txt."""
-    import json
-
     from .mot import read_mot, tracking_metrics, tracks_to_rows
-    from .runfolder import load_npz
-    from .types import SequenceTracks
+    from .session import LoadedRun
 
-    info_path = run.path / "run.json"
-    if not info_path.is_file():
+    if not (run.path / "run.json").is_file():
         return {}
-    info = json.loads(info_path.read_text(encoding="utf-8"))
-    config = PipelineConfig.from_json(run.config_path)
+    loaded = LoadedRun(run.path, skip_incomplete=True)
     out = {}
-    for tree in info["trees"]:
-        truth = Path(info["dataset"]) / tree / "gt" / "mot_gt.txt"
-        cached = run.tree(tree).path("tracks")
-        if not truth.is_file() or not cached.is_file():
-            continue
-        tracks = SequenceTracks.from_arrays(load_npz(cached))
-        out[tree] = tracking_metrics(read_mot(truth), tracks_to_rows(tracks, config.correct.min_age(tracks)))
+    for tree, outputs in loaded.outputs.items():
+        truth = loaded.dataset / tree / "gt" / "mot_gt.txt"
+        if truth.is_file():
+            tracks = outputs["tracks"]
+            out[tree] = tracking_metrics(read_mot(truth), tracks_to_rows(tracks, loaded.config.correct.min_age(tracks)))
     return out
 
 

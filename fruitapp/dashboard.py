@@ -143,6 +143,8 @@ class Dashboard:
         self._worker = None
         self._cancel = False
         self._map = None
+        self._quiet = False          # set while widgets are moved by code, so their observers do not re-count
+        self._frame: tuple | None = None  # (tree, frame index, image) last drawn: a re-count redraws it
         defaults = CorrectConfig()
 
         datasets = find_datasets(self.roots)
@@ -291,7 +293,7 @@ class Dashboard:
         self.tree_picker.options = dataset.trees
         self.tree_picker.value = dataset.trees[0]
         self.preview.value = preview_jpeg(dataset, dataset.trees[0])
-        self.loaded, self.views = None, {}
+        self.loaded, self.views, self._frame = None, {}, None
         self.export_button.disabled = True
         self.download.value = ""
         self._try_load_cached()
@@ -397,8 +399,8 @@ class Dashboard:
         self.tree_progress.max = self.tree_progress.value = max(len(loaded.trees), 1)
         self.export_button.disabled = False
         self.status.value = f"<b>{html.escape(note)}</b> Run folder: <code>{html.escape(str(loaded.run.path))}</code>"
+        self.select_tree(self.tree_picker.value)  # sets the tree and its frame; draws nothing before the count
         self.recount()
-        self.select_tree(self.tree_picker.value)
 
     def _set_thresholds(self, correct) -> None:
         self._quiet = True
@@ -438,7 +440,7 @@ class Dashboard:
         """Re-count every tree from the loaded cache and redraw everything (no file is written)."""
         from .charts import counts_figure, error_figure, size_figure, summary_table_html, update_charts
 
-        if self.loaded is None or getattr(self, "_quiet", False):
+        if self.loaded is None or self._quiet:
             return
         correct = self.correct_config()
         self.views = self.loaded.count(correct)
@@ -487,13 +489,14 @@ class Dashboard:
         from .draw import draw_frame
 
         tree = self.selected_tree
-        if self.loaded is None or tree not in self.views or getattr(self, "_quiet", False):
+        if self.loaded is None or tree not in self.views or self._quiet:
             return
         view = self.views[tree]
         k = self.tree_frame.value - 1
-        source = self.dataset.sequence(tree).open(step=self.loaded.config.input.frame_step)
-        image = source.frame(min(k, len(source) - 1)).image
-        drawn = draw_frame(image, self.loaded.outputs[tree]["tracks"], k, view.min_age)
+        if self._frame is None or self._frame[:2] != (tree, k):
+            source = self.dataset.sequence(tree).open(step=self.loaded.config.input.frame_step)
+            self._frame = (tree, k, source.frame(min(k, len(source) - 1)).image)
+        drawn = draw_frame(self._frame[2], self.loaded.outputs[tree]["tracks"], k, view.min_age)
         scale = 640 / drawn.shape[1]
         drawn = cv2.resize(drawn, (640, max(1, round(drawn.shape[0] * scale))), interpolation=cv2.INTER_AREA)
         self.tree_view.value = cv2.imencode(".jpg", drawn, [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes()

@@ -57,6 +57,8 @@ class FrameSource:
 
     path: Path
     names: tuple[str, ...]
+    skipped: tuple[str, ...] | list[str] = ()
+    """Frames that could not be decoded (image folders skip them; a video stops at the first)."""
 
     def __len__(self) -> int:
         return len(self.names)
@@ -117,11 +119,13 @@ class ImageFolderSource(FrameSource):
             raise InputError(f"no images ({', '.join(sorted(IMAGE_SUFFIXES))}) in the frames folder", self.path)
         self.files = tuple(files[::step])
         self.names = tuple(p.name for p in self.files)
+        self.skipped: list[str] = []
+        """Unreadable frames met by the last pass over the folder."""
 
     def __iter__(self) -> Iterator[Frame]:
         """Decodable frames in order; an unreadable file (a corrupt JPEG mid-sequence) is skipped with a
         warning and listed in ``skipped``, so one bad frame does not stop a whole row."""
-        self.skipped: list[str] = []
+        self.skipped = []
         index = 0
         for path in self.files:
             try:
@@ -136,7 +140,7 @@ class ImageFolderSource(FrameSource):
     def frame(self, index: int) -> Frame:
         if not 0 <= index < len(self.files):
             raise InputError(f"frame {index} out of range (0..{len(self.files) - 1})", self.path)
-        if not getattr(self, "skipped", None):
+        if not self.skipped:
             return Frame(index=index, name=self.files[index].name, image=read_image(self.files[index]))
         return FrameSource.frame(self, index)
 

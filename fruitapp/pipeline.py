@@ -25,7 +25,7 @@ from . import __version__
 from .config import CorrectConfig, PipelineConfig
 from .errors import InputError
 from .io import Dataset, Sequence, open_dataset
-from .progress import ProgressCallback, ProgressEvent, iterate, no_progress, release_freed_memory
+from .progress import ProgressCallback, ProgressEvent, iterate, no_progress
 from .report import write_counts
 from .runfolder import RunFolder, TreeCache, atomic_save_npz, atomic_write_json, load_npz
 from .types import Landmarks, SequenceDetections, SequenceTracks, TreeResult
@@ -33,6 +33,26 @@ from .types import Landmarks, SequenceDetections, SequenceTracks, TreeResult
 log = logging.getLogger(__name__)
 
 RUN_INFO = "run.json"
+
+
+def _load_malloc_trim():
+    try:
+        import ctypes
+
+        return ctypes.CDLL("libc.so.6").malloc_trim
+    except (OSError, AttributeError):  # not glibc: nothing to do
+        return None
+
+
+_MALLOC_TRIM = _load_malloc_trim()
+
+
+def release_freed_memory() -> None:
+    """Hand freed heap memory back to the OS (glibc's malloc_trim). Long loops that keep a few small
+    arrays per frame between large temporary ones fragment the heap: measured, the resident size of a
+    detection loop grew by about 1 MB per frame without this and stayed flat with it."""
+    if _MALLOC_TRIM is not None:
+        _MALLOC_TRIM(0)
 
 
 @dataclass(frozen=True)
@@ -111,7 +131,7 @@ def detect_sequence(ctx: StageContext) -> SequenceDetections:
             release_freed_memory()
     if not frames:
         raise InputError("no frame of this sequence could be decoded", ctx.sequence.path)
-    skipped = tuple(getattr(source, "skipped", ()))
+    skipped = tuple(source.skipped)
     return SequenceDetections(frame_names=tuple(names), image_size=size, frames=tuple(frames), skipped=skipped)
 
 
@@ -132,19 +152,26 @@ def track_sequence_stage(ctx: StageContext) -> SequenceTracks:
     return track_sequence(grays, detections, ctx.config.track, progress=progress)
 
 
+def _camera(ctx: StageContext) -> Any:
+    """The sequence's camera.json, or the documented guess from the frame size."""
+    from .types import CameraIntrinsics
+
+    width, height = ctx.upstream["detections"].image_size
+    return ctx.sequence.camera or CameraIntrinsics.guess(max(width, 1), max(height, 1))
+
+
 def sfm_stage(ctx: StageContext) -> Any:
     """SfM stage: fruit-focused (or whole) images through pycolmap; a failed model is an output, not an error."""
     import tempfile
 
     from .sfm import reconstruct_sequence
-    from .types import CameraIntrinsics
 
     detections: SequenceDetections = ctx.upstream["detections"]
     if not ctx.config.sfm.enabled:
         from .sfm import SfmResult
 
         return SfmResult.failed(list(detections.frame_names), "SfM switched off (sfm.enabled = false)")
-    camera = ctx.sequence.camera or CameraIntrinsics.guess(*detections.image_size)
+    camera = _camera(ctx)
 
     def frames():  # streamed: a 2,000-frame row never sits in memory at once
         source = ctx.sequence.open(step=ctx.config.input.frame_step)
@@ -167,15 +194,8 @@ def sfm_stage(ctx: StageContext) -> Any:
 def landmarks_stage(ctx: StageContext) -> Landmarks:
     """Landmarks stage: every track placed in 3D with its depth and raw size."""
     from .landmarks import localize
-    from .types import CameraIntrinsics
 
-    tracks: SequenceTracks = ctx.upstream["tracks"]
-    sfm = ctx.upstream["sfm"]
-    camera = ctx.sequence.camera
-    if camera is None:
-        width, height = ctx.upstream["detections"].image_size
-        camera = CameraIntrinsics.guess(max(width, 1), max(height, 1))
-    return localize(tracks, sfm, camera)
+    return localize(ctx.upstream["tracks"], ctx.upstream["sfm"], _camera(ctx))
 
 
 def _sfm_codec() -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
@@ -206,8 +226,9 @@ def corrected_landmarks(outputs: Mapping[str, Any], correct: CorrectConfig) -> t
     return counted, apply_correction(subset, correct)
 
 
-def count_tree(tree: str, outputs: Mapping[str, Any], correct: CorrectConfig, ground_truth: int | None) -> TreeResult:
-    """Count by track age (``SequenceTracks.counted``), then correct with the landmarks."""
+def count_tree_with_landmarks(tree: str, outputs: Mapping[str, Any], correct: CorrectConfig,
+                              ground_truth: int | None) -> tuple[TreeResult, Landmarks]:
+    """The count and the counted landmarks with their reasons (the dashboard draws both)."""
     from .correct import rejected_counts
 
     counted, landmarks = corrected_landmarks(outputs, correct)
@@ -215,12 +236,18 @@ def count_tree(tree: str, outputs: Mapping[str, Any], correct: CorrectConfig, gr
     notes = [sfm.message] if sfm.message else []
     if sfm.mode == "failed":
         return TreeResult(tree, len(counted), len(counted), ground_truth, sfm_mode="failed",
-                          note="; ".join(notes + ["not corrected: no 3D model"]))
+                          note="; ".join(notes + ["not corrected: no 3D model"])), landmarks
     unlocalized = int((~landmarks.localized).sum())
     if unlocalized:
         notes.append(f"{unlocalized} counted fruit could not be placed in 3D (kept)")
-    return TreeResult(tree, len(counted), int(landmarks.kept.sum()), ground_truth, rejected=rejected_counts(landmarks),
-                      sfm_mode=sfm.mode, note="; ".join(notes))
+    result = TreeResult(tree, len(counted), int(landmarks.kept.sum()), ground_truth,
+                        rejected=rejected_counts(landmarks), sfm_mode=sfm.mode, note="; ".join(notes))
+    return result, landmarks
+
+
+def count_tree(tree: str, outputs: Mapping[str, Any], correct: CorrectConfig, ground_truth: int | None) -> TreeResult:
+    """Count by track age (``SequenceTracks.counted``), then correct with the landmarks."""
+    return count_tree_with_landmarks(tree, outputs, correct, ground_truth)[0]
 
 
 Counter = Callable[[str, Mapping[str, Any], CorrectConfig, "int | None"], TreeResult]

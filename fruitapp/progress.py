@@ -88,22 +88,3 @@ def iterate(items: Iterable[T], report: ProgressCallback, task: str, total: int 
         yield item
         report(ProgressEvent(task=task, done=done, total=total, tree=tree, unit=unit))
 
-
-def _load_malloc_trim():
-    try:
-        import ctypes
-
-        return ctypes.CDLL("libc.so.6").malloc_trim
-    except (OSError, AttributeError):  # not glibc: nothing to do
-        return None
-
-
-_MALLOC_TRIM = _load_malloc_trim()
-
-
-def release_freed_memory() -> None:
-    """Hand freed heap memory back to the OS (glibc's malloc_trim). Long loops that keep a few small
-    arrays per frame between large temporary ones fragment the heap: measured, the resident size of a
-    detection loop grew by about 1 MB per frame without this and stayed flat with it."""
-    if _MALLOC_TRIM is not None:
-        _MALLOC_TRIM(0)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from .config import CorrectConfig, PipelineConfig
 from .errors import RunFolderError
-from .pipeline import RUN_INFO, Pipeline, _LazyOutputs, corrected_landmarks
+from .pipeline import RUN_INFO, Pipeline, _LazyOutputs, count_tree, count_tree_with_landmarks
 from .report import write_counts
 from .runfolder import RunFolder
 from .types import Landmarks, TreeResult
@@ -91,8 +91,10 @@ class LoadedRun:
         correct = correct or self.config.correct
         views = {}
         for tree, outputs in self.outputs.items():
-            result = self.pipeline.counter(tree, outputs, correct, self.ground_truth(tree))
-            landmarks = corrected_landmarks(outputs, correct)[1] if "landmarks" in outputs else None
+            if self.pipeline.counter is count_tree:  # one correction gives both the count and the reasons
+                result, landmarks = count_tree_with_landmarks(tree, outputs, correct, self.ground_truth(tree))
+            else:
+                result, landmarks = self.pipeline.counter(tree, outputs, correct, self.ground_truth(tree)), None
             min_age = correct.min_age(outputs["tracks"]) if "tracks" in outputs else 0
             views[tree] = TreeView(result, landmarks, min_age)
         return views

@@ -92,20 +92,21 @@ class LazySfmResult:
             self.mode = str(data["mode"])
             self.message = str(data["message"])
 
-    def __getattr__(self, name: str):
-        if name.startswith("_"):
-            raise AttributeError(name)
+    def _load(self) -> SfmResult:
         if self._full is None:
             from fruitapp.runfolder import load_npz
 
             self._full = SfmResult.from_arrays(load_npz(self._path))
-            self._full.message = self.message
-        return getattr(self._full, name)
+        self._full.message = self.message  # the caller may have amended it
+        return self._full
+
+    def __getattr__(self, name: str):
+        if name.startswith("_"):
+            raise AttributeError(name)
+        return getattr(self._load(), name)
 
     def to_arrays(self) -> dict[str, np.ndarray]:
-        arrays = self.__getattr__("to_arrays")()
-        arrays["message"] = np.array(self.message)
-        return arrays
+        return self._load().to_arrays()
 
 
 def _quiet_colmap() -> None:
@@ -248,12 +249,12 @@ def reconstruct_sequence(frames: Callable[[], Iterable[tuple[str, np.ndarray]]],
     wanted = set(detections.frame_names)
     modes = ["fruit", "full"] if config.fruit_focused else ["full"]
     background = background_colour(image for name, image in frames() if name in wanted)
+    by_name = dict(zip(detections.frame_names, zip(names, detections.frames)))
     notes: list[str] = []
     best: SfmResult | None = None
     for mode in modes:
         folder = work_dir / f"images_{mode}"
         folder.mkdir(parents=True, exist_ok=True)
-        by_name = dict(zip(detections.frame_names, zip(names, detections.frames)))
         for source_name, image in frames():
             if source_name not in by_name:
                 continue

@@ -83,7 +83,7 @@ def project_points(points: np.ndarray, pose: Pose, p: SynthPreset) -> tuple[np.n
     return uv, z
 
 
-def _ground(scene: Scene, pose: Pose, p: SynthPreset, canvas: np.ndarray, light: np.ndarray | None) -> None:
+def _ground(scene: Scene, pose: Pose, p: SynthPreset, canvas: np.ndarray) -> None:
     h, w = canvas.shape[:2]
     step = 2  # the ground is smooth enough to ray-cast at half resolution
     ys, xs = np.mgrid[0:h:step, 0:w:step].astype(np.float32)
@@ -161,7 +161,7 @@ def render_frame(scene: Scene, pose: Pose, p: SynthPreset, rng: np.random.Genera
         uv, z = project_points(corners_w, pose, p)
         if np.all(z > NEAR):
             _draw_quad(canvas, ids, tex, uv, 1.0, 0)
-    _ground(scene, pose, p, canvas, None)
+    _ground(scene, pose, p, canvas)
 
     corners = np.stack([scene.centres - scene.u - scene.v, scene.centres + scene.u - scene.v,
                         scene.centres + scene.u + scene.v, scene.centres - scene.u + scene.v], axis=1)
