@@ -66,6 +66,8 @@ def main() -> None:
     parser.add_argument("models", type=Path, nargs="+")
     parser.add_argument("--max-side", type=int, nargs="+", default=[1280, 960, 640])
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 2)
+    parser.add_argument("--precision", nargs="+", default=["float32", "bfloat16"],
+                        help="network arithmetic to measure (segment.precision values)")
     parser.add_argument("--split-touching-off", action="store_true", help="measure without splitting touching fruit")
     args = parser.parse_args()
     held = test_trees()
@@ -76,15 +78,16 @@ def main() -> None:
           f"{args.threads} torch threads; {len(samples)} test tiles of {len(held)} held-out trees, "
           f"{len(frames)} mosaic frames of {FRAME_W}x{FRAME_H}, split touching {'off' if args.split_touching_off else 'on'}")
     print(f"Command: python bench/bench_segment.py {' '.join(sys.argv[1:])}\n")
-    print("| model | width | params | tile F1 | inference size | frame P | frame R | frame F1 | frame F1 (IoU>=0.5) "
+    print("| model | width | params | tile F1 | precision | inference size | frame P | frame R | frame F1 | frame F1 (IoU>=0.5) "
           "| small FP | frames/s |")
-    print("| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print("| --- | ---: | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for path in args.models:
         loaded = load_model(path)
         params = sum(p.numel() for p in loaded.model.parameters())
         tile_f1 = evaluate_samples(loaded.model, samples, 1.0, threshold=float(loaded.card.get("threshold", 0.5))).f1
-        for max_side in args.max_side:
-            config = SegmentConfig(max_side=max_side, threads=args.threads, split_touching=not args.split_touching_off)
+        for precision, max_side in [(p, m) for m in args.max_side for p in args.precision]:
+            config = SegmentConfig(max_side=max_side, threads=args.threads, precision=precision,
+                                   split_touching=not args.split_touching_off)
             segmenter = Segmenter(loaded.model, config, model_threshold=float(loaded.card.get("threshold", 0.5)))
             segmenter.detect(frames[0][0])  # warm-up
             total, by_iou, seconds = DetectionMetrics(0, 0, 0), DetectionMetrics(0, 0, 0), 0.0
@@ -102,7 +105,7 @@ def main() -> None:
             # behind, which the labels leave out and the pipeline's depth rule is there to remove.
             small = float(np.mean(np.array(fp_areas) < np.median(tp_areas) / 3)) if fp_areas and tp_areas else 0.0
             size = f"{max_side}x{round(max_side * FRAME_H / FRAME_W)}"
-            print(f"| {path.name} | {loaded.model.width} | {params / 1e6:.2f} M | {tile_f1:.3f} | {size} | "
+            print(f"| {path.name} | {loaded.model.width} | {params / 1e6:.2f} M | {tile_f1:.3f} | {precision} | {size} | "
                   f"{total.precision:.3f} | {total.recall:.3f} | {total.f1:.3f} | {by_iou.f1:.3f} | {small:.0%} | "
                   f"{len(frames) / seconds:.1f} |",
                   flush=True)

@@ -36,6 +36,8 @@ TEST_TREES = 10
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--width", type=float, default=0.125)
+    parser.add_argument("--stem", choices=["vgg", "strided"], default=TrainConfig.stem)
+    parser.add_argument("--steps-per-epoch", type=int, default=TrainConfig.steps_per_epoch)
     parser.add_argument("--epochs", type=int, default=TrainConfig.epochs)
     parser.add_argument("--out", type=Path, default=REPO / "fruitapp" / "segment" / "weights" / "apple_fcn8s.pt")
     parser.add_argument("--seed", type=int, default=0)
@@ -48,7 +50,8 @@ def main() -> None:
     test_trees = set(rng.choice(trees, TEST_TREES, replace=False).tolist())
     train_items = [i for i in items if group_of(i.image_path) not in test_trees]
     test_items = [i for i in items if group_of(i.image_path) in test_trees]
-    config = dataclasses.replace(TrainConfig(), width=args.width, epochs=args.epochs, seed=args.seed, threads=args.threads)
+    config = dataclasses.replace(TrainConfig(), width=args.width, stem=args.stem, epochs=args.epochs,
+                                 steps_per_epoch=args.steps_per_epoch, seed=args.seed, threads=args.threads)
     started = time.perf_counter()
     card = train_to_file(train_items, args.out, config,
                          data_note=f"{ATTRIBUTION}; {len(train_items)} tiles of {len(trees) - TEST_TREES} trees "
@@ -58,7 +61,7 @@ def main() -> None:
     loaded = load_model(args.out)
     model, threshold = loaded.model, float(loaded.card.get("threshold", 0.5))
     test = load_samples(test_items)
-    print(f"\n{datetime.date.today()} width {args.width}, {len(train_items)} training tiles, "
+    print(f"\n{datetime.date.today()} width {args.width}, {args.stem} stem, {len(train_items)} training tiles, "
           f"{len(test_items)} test tiles from {TEST_TREES} held-out trees, {seconds / 60:.1f} min training, "
           f"threshold {threshold} (calibrated on validation trees)")
     print("| test scale | precision | recall | F1 |\n| --- | ---: | ---: | ---: |")

@@ -68,8 +68,14 @@ class SegmentConfig:
     Capped by max_side."""
     threads: int = 2
     """Torch intra-op threads for inference."""
+    precision: str = "auto"
+    """Network arithmetic: "float32", "bfloat16", or "auto" (bfloat16 where the CPU has native
+    bfloat16 instructions, e.g. AVX-512 BF16: about 2x faster at the same blob F1, see
+    docs/BENCHMARKS.md; float32 elsewhere)."""
 
     def __post_init__(self) -> None:
+        _check(self.precision in ("auto", "float32", "bfloat16"), "segment.precision",
+               f'must be "auto", "float32" or "bfloat16", got {self.precision!r}')
         _check(self.threshold is None or 0.0 < self.threshold < 1.0, "segment.threshold",
                f"must be in (0, 1) or null (the model's own), got {self.threshold}")
         _check(self.min_area_px >= 0, "segment.min_area_px", f"must be >= 0, got {self.min_area_px}")

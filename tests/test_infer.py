@@ -83,3 +83,50 @@ def test_shipped_model_finds_apples_on_unseen_trees():
     tile = evaluate_samples(loaded.model, samples, scale=1.0, threshold=threshold)
     assert frame.f1 >= 0.65, frame.to_dict()
     assert tile.recall >= 0.88, tile.to_dict()
+
+
+def test_segmenter_reads_bgr_frames_like_the_network_reads_rgb(tiny_model):
+    """The inference copy has batch norm folded and its first convolution reads BGR: same map."""
+    model = load_model(tiny_model).model
+    image = np.random.default_rng(1).integers(0, 256, (40, 56, 3), dtype=np.uint8)
+    prob = Segmenter(model, SegmentConfig(max_side=0, min_side=0, threads=1, precision="float32")).probability(image)
+    rgb = torch.from_numpy(np.ascontiguousarray(image[:, :, ::-1])).permute(2, 0, 1).unsqueeze(0)
+    with torch.inference_mode():
+        expected = model.fruit_probability(model(FCN8s.normalize(rgb)))[0].numpy()
+    np.testing.assert_allclose(prob, expected, atol=1e-4)
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())  # caller's model untouched
+
+
+def test_bfloat16_inference_stays_close_to_float32(tiny_model):
+    model = load_model(tiny_model).model
+    image = np.random.default_rng(2).integers(0, 256, (64, 80, 3), dtype=np.uint8)
+    maps = {p: Segmenter(model, SegmentConfig(max_side=0, min_side=0, threads=1, precision=p)).probability(image)
+            for p in ("float32", "bfloat16")}
+    assert maps["bfloat16"].dtype == np.float32
+    assert np.abs(maps["bfloat16"] - maps["float32"]).max() < 0.05
+
+
+def test_auto_precision_resolves_to_a_real_one():
+    from fruitapp.segment.infer import resolve_precision
+
+    assert resolve_precision("auto") in ("float32", "bfloat16")
+    assert resolve_precision("float32") == "float32"
+    with pytest.raises(ValueError, match="segment.precision"):
+        SegmentConfig(precision="int8")
+
+
+@pytest.mark.parametrize("stem", ["vgg", "strided"])
+def test_model_files_keep_their_stem(tmp_path, stem):
+    save_model(tmp_path / "m.pt", FCN8s(width=0.125, stem=stem), {})
+    assert load_model(tmp_path / "m.pt").model.stem == stem
+
+
+def test_version_1_model_files_without_a_stem_load_as_vgg(tmp_path):
+    state = FCN8s(width=0.125).state_dict()
+    torch.save({"format": "fruitapp.fcn8s", "format_version": 1, "width": 0.125, "state_dict": state,
+                "card": "{}"}, tmp_path / "old.pt")
+    assert load_model(tmp_path / "old.pt").model.stem == "vgg"
+    torch.save({"format": "fruitapp.fcn8s", "format_version": 2, "width": 0.125, "stem": "octopus",
+                "state_dict": state}, tmp_path / "bad.pt")
+    with pytest.raises(InputError, match="bad.pt: .*bad layout field"):
+        load_model(tmp_path / "bad.pt")

@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from fruitapp.segment.model import FCN8s, parameter_count
+from fruitapp.segment.model import FCN8s, fold_batch_norm, parameter_count
 
 
 @pytest.mark.parametrize("size", [(64, 64), (75, 101), (33, 47)])
@@ -59,3 +59,30 @@ def test_fast_probability_map_equals_softmax_of_full_logits():
         slow = model.fruit_probability(model(x))
         fast = model.fruit_probability_map(x)
     assert torch.allclose(slow, fast, atol=1e-5)
+
+
+@pytest.mark.parametrize("size", [(64, 96), (61, 33), (7, 9)])
+def test_strided_stem_gives_the_same_shapes_as_the_vgg_stem(size):
+    x = torch.randn(1, 3, *size)
+    vgg, strided = FCN8s(width=0.125).eval(), FCN8s(width=0.125, stem="strided").eval()
+    with torch.inference_mode():
+        assert strided(x).shape == vgg(x).shape == (1, 2, *size)
+        assert strided.block1(x).shape == vgg.block1(x).shape
+    with pytest.raises(ValueError, match="stem must be one of"):
+        FCN8s(stem="resnet")
+
+
+@pytest.mark.parametrize("stem", ["vgg", "strided"])
+def test_folding_batch_norm_keeps_the_outputs_and_leaves_the_model_alone(stem):
+    torch.manual_seed(0)
+    model = FCN8s(width=0.125, stem=stem)
+    model.train()
+    for _ in range(3):  # batch statistics away from the initial 0 / 1
+        model(torch.randn(2, 3, 64, 64) * 2 + 0.5)
+    model.eval()
+    folded = fold_batch_norm(model)
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in folded.modules())
+    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in model.modules())
+    x = torch.randn(1, 3, 72, 88)
+    with torch.inference_mode():
+        assert torch.allclose(folded(x), model(x), atol=1e-4)

@@ -19,10 +19,11 @@ from ..config import SegmentConfig
 from ..errors import InputError
 from ..types import Detections
 from .blobs import blobs_from_probability
-from .model import FCN8s
+from .model import FCN8s, fold_batch_norm
 
 MODEL_FORMAT = "fruitapp.fcn8s"
-MODEL_FORMAT_VERSION = 1
+MODEL_FORMAT_VERSION = 2
+"""2 added the ``stem`` field (version 1 files are all ``"vgg"``)."""
 SHIPPED_MODEL = Path(__file__).resolve().parent / "weights" / "apple_fcn8s.pt"
 
 
@@ -34,7 +35,7 @@ def save_model(path: str | Path, model: FCN8s, card: dict[str, Any]) -> None:
     buffer = io.BytesIO()
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
     torch.save({"format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION, "width": float(model.width),
-                "state_dict": state, "card": json.dumps(card, sort_keys=True)}, buffer)
+                "stem": model.stem, "state_dict": state, "card": json.dumps(card, sort_keys=True)}, buffer)
     atomic_write_bytes(Path(path), buffer.getvalue())
 
 
@@ -61,7 +62,10 @@ def load_model(path: str | Path | None = None) -> LoadedModel:
     if data.get("format_version", 0) > MODEL_FORMAT_VERSION:
         raise InputError(f"model format version {data['format_version']} is newer than this fruitapp reads "
                          f"({MODEL_FORMAT_VERSION}); upgrade fruitapp", path)
-    model = FCN8s(width=float(data["width"]))
+    try:
+        model = FCN8s(width=float(data["width"]), stem=str(data.get("stem", "vgg")))
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"model file has a bad layout field ({exc})", path) from None
     try:
         model.load_state_dict(data["state_dict"])
     except (RuntimeError, KeyError) as exc:
@@ -74,13 +78,33 @@ def load_model(path: str | Path | None = None) -> LoadedModel:
     return LoadedModel(model=model, card=card, path=path)
 
 
+def resolve_precision(precision: str) -> str:
+    """``"auto"`` -> ``"bfloat16"`` where oneDNN runs bfloat16 natively on this CPU, else ``"float32"``.
+
+    Emulated bfloat16 (CPUs without AVX-512 BF16 or AMX) is slower than float32, so auto never picks it.
+    """
+    if precision != "auto":
+        return precision
+    try:
+        native = bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        native = False
+    return "bfloat16" if native else "float32"
+
+
 class Segmenter:
     """Frames in (BGR uint8, any size), fruit probability maps and Detections out."""
 
     def __init__(self, model: FCN8s, config: SegmentConfig = SegmentConfig(), model_threshold: float = 0.5):
-        self.model = model.eval().to(memory_format=torch.channels_last)
+        # A folded copy: the caller's model (perhaps in the middle of training) is left as it is.
+        self.model = fold_batch_norm(model).to(memory_format=torch.channels_last)
+        # The network was trained on RGB; reversing its first convolution's input channels lets it
+        # read OpenCV's BGR frames as they are, without a flipped copy of every frame.
+        first = self.model.block1[0]
+        first.weight.data = first.weight.data.flip(1).contiguous(memory_format=torch.channels_last)
         self.config = config
         self.threshold = config.threshold if config.threshold is not None else model_threshold
+        self.bfloat16 = resolve_precision(config.precision) == "bfloat16"
 
     @classmethod
     def from_config(cls, config: SegmentConfig) -> Segmenter:
@@ -105,14 +129,14 @@ class Segmenter:
         small = image_bgr if scale == 1.0 else cv2.resize(
             image_bgr, (max(1, round(width * scale)), max(1, round(height * scale))),
             interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
-        rgb = np.ascontiguousarray(small[:, :, ::-1])
+        bgr = np.ascontiguousarray(small)
         previous = torch.get_num_threads()
         torch.set_num_threads(self.config.threads)
         try:
-            with torch.inference_mode():
-                x = torch.from_numpy(rgb).permute(2, 0, 1).unsqueeze(0).contiguous(memory_format=torch.channels_last)
+            with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bfloat16):
+                x = torch.from_numpy(bgr).permute(2, 0, 1).unsqueeze(0).contiguous(memory_format=torch.channels_last)
                 # straight to the frame's own size, from the network's 1/8 scores
-                prob = self.model.fruit_probability_map(FCN8s.normalize(x), size=(height, width))[0].numpy()
+                prob = self.model.fruit_probability_map(FCN8s.normalize(x), size=(height, width))[0].float().numpy()
         finally:
             torch.set_num_threads(previous)
         return prob.astype(np.float32, copy=False)

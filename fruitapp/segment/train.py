@@ -52,6 +52,8 @@ class TrainConfig:
     """Training settings. ``fine_tune()`` gives the defaults for starting from a trained model."""
 
     width: float = 0.125
+    stem: str = "vgg"
+    """Block 1 layout (``FCN8s`` stem): "vgg" or "strided" (half the inference time)."""
     crop: int = 256
     batch_size: int = 8
     epochs: int = 40
@@ -242,9 +244,9 @@ def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, bas
     train_set, val_set = split_by_group(samples, config.validation_fraction, config.seed)
     if base_model is not None:
         loaded = load_model(base_model)
-        model, width = loaded.model, loaded.model.width
+        model = loaded.model
     else:
-        model, width = FCN8s(width=config.width), config.width
+        model = FCN8s(width=config.width, stem=config.stem)
     model.train()
     optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
     total_steps = config.epochs * config.steps_per_epoch
@@ -293,8 +295,8 @@ def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, bas
     model.eval()
     card: dict[str, Any] = {
         "fruitapp_version": __version__,
-        "architecture": f"FCN-8s (VGG-16 layout, batch norm, bilinear upsampling), width {width}, "
-                        f"{parameter_count(model)} parameters",
+        "architecture": f"FCN-8s (VGG-16 layout, batch norm, bilinear upsampling), width {model.width}, "
+                        f"{model.stem} stem, {parameter_count(model)} parameters",
         "trained_from": str(base_model) if base_model else "scratch (no pretrained weights)",
         "train_images": len(train_set), "train_groups": sorted({s.group for s in train_set}),
         "validation_images": len(val_set), "validation_groups": sorted({s.group for s in val_set}),
