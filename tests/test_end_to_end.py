@@ -88,3 +88,42 @@ def test_what_the_correction_removes_is_mostly_not_this_trees_fruit(counted_orch
             fruit = labels[int(track_id)]
             wrong += bool(fruit) and fruit not in kept_fruit   # a fruit of the tree now missing from the count
     assert removed >= 10 and wrong <= 0.35 * removed, (wrong, removed)
+
+
+def test_a_planted_red_tag_is_rejected_by_size(tmp_path):
+    """The paper's size rule: a big red tag looks like fruit to the segmenter, but not in 3D size.
+
+    Leaves in front of the tag cut it into pieces, each tracked; the test holds the biggest piece (the
+    tag as the segmenter sees it) to the rule. Smaller pieces can pass as fruit: a known limit.
+    """
+    from fruitapp.io import read_camera
+    from fruitapp.pipeline import count_dataset
+    from fruitapp.synth import preset, render_dataset
+    from fruitapp.synth.dataset import read_poses
+
+    render_dataset(tmp_path / "d", preset("night", width=400, height=300, tag_size=(0.32, 0.32), tag_height=1.3),
+                   trees=1, frames=16, seed=5)
+    tree = tmp_path / "d" / "tree_01"
+    fruits = np.genfromtxt(tree / "gt" / "fruits.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    tag = next(r for r in fruits if r["kind"] == "non-fruit" and abs(r["radius"] - 0.16) < 1e-6)
+    count_dataset(tmp_path / "d", tmp_path / "run")
+    loaded = LoadedRun(tmp_path / "run")
+    view = loaded.count(CorrectConfig(track_age=3))["tree_01"]
+    camera, poses = read_camera(tree / "camera.json"), read_poses(tree / "gt" / "poses.csv")
+    tracks = {t.track_id: t for t in loaded.outputs["tree_01"]["tracks"].tracks}
+    centre = np.array([tag["x"], tag["y"], tag["z"]])
+
+    def distance_to_tag(track) -> float:
+        """Median distance of the track's blob centres from the tag's centre, in tag half-widths."""
+        distances = []
+        for frame, (u, v) in zip(track.frames, track.centers):
+            p = poses[int(frame)].rotation @ centre + poses[int(frame)].translation
+            x, y = camera.fx * p[0] / p[2] + camera.cx, camera.fy * p[1] / p[2] + camera.cy
+            distances.append(np.hypot(u - x, v - y) / (camera.fx * 0.16 / p[2]))
+        return float(np.median(distances))
+
+    on_tag = [(float(np.median(tracks[int(t)].areas)), Reason(r))
+              for t, r in zip(view.landmarks.track_ids, view.landmarks.reasons) if distance_to_tag(tracks[int(t)]) < 1]
+    assert on_tag, "the tag was not detected and counted as a track: nothing to reject"
+    biggest_area, reason = max(on_tag)
+    assert reason == Reason.SIZE_LARGE, on_tag

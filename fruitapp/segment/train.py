@@ -74,7 +74,7 @@ class TrainConfig:
     dice_weight: float = 1.0
     validation_fraction: float = 0.2
     patience: int = 8
-    """Stop after this many epochs without a better validation F1 (counted in the second half)."""
+    """Stop after this many epochs without a better validation F1 (counted in the last quarter)."""
     eval_scales: tuple[float, ...] = (1.0, 0.45)
     """Validation image scales: the tiles as they are, and at the fruit size of a 1280x960 frame."""
     seed: int = 0
@@ -285,9 +285,10 @@ def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, bas
         if progress:
             progress(epoch, config.epochs, row)
         log.info("epoch %d: %s", epoch, row)
-        # The one-cycle learning rate is high in the first half: validation F1 is noisy there, so
-        # patience only counts in the annealing half.
-        if epoch - max(best_epoch, config.epochs // 2) >= config.patience:
+        # The one-cycle learning rate is high for most of the run and validation F1 is noisy there;
+        # the best epochs come as it anneals, so patience only counts in the last quarter (counting
+        # from the half stopped an 80-epoch apple run at epoch 48, before the anneal).
+        if epoch - max(best_epoch, (3 * config.epochs) // 4) >= config.patience:
             log.info("early stop: no better validation F1 for %d epochs", config.patience)
             break
     assert best_state is not None

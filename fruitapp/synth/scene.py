@@ -64,6 +64,10 @@ class SynthPreset:
     """Distance between trees of the row behind."""
     non_fruit: int = 5
     """Red decoys per tree: one tag on the trunk and tiny red specks in the canopy."""
+    tag_size: tuple[float, float] = (0.06, 0.10)
+    """Width and height of the red tag on the trunk (m); a large one is the paper's size-outlier case."""
+    tag_height: float = 0.9
+    """Height of the tag above the ground (m)."""
     night: bool = False
     """Flash-lit: black sky, light falling off with the square of the distance."""
     jitter_height: float = 0.02
@@ -322,9 +326,10 @@ def _add_tree(b: _Builder, rng: np.random.Generator, p: SynthPreset, x: float, z
     if decoys is None:
         return
     tag, n_specks = decoys
-    position = np.array([x + 0.072, ground_y - 0.9, z - 0.03])
-    b.quad(position, np.array([0.03, 0, 0]), np.array([0, 0.05, 0]), tag, 1.0,
-           (position[0], position[1], position[2], 0.05, row, NON_FRUIT))
+    half_w, half_h = p.tag_size[0] / 2, p.tag_size[1] / 2
+    position = np.array([x + 0.042 + half_w, ground_y - p.tag_height, z - 0.03])
+    b.quad(position, np.array([half_w, 0, 0]), np.array([0, half_h, 0]), tag, 1.0,
+           (position[0], position[1], position[2], max(half_w, half_h), row, NON_FRUIT))
     for offset in _canopy_points(rng, n_specks, p, shell=1.0, lo=0.85):
         radius = rng.uniform(0.005, 0.009)
         u, v = _facing_quad(rng, radius, 0)
