@@ -50,6 +50,7 @@ def main() -> None:
     parser.add_argument("--preset", default="day")
     parser.add_argument("--max-image-side", type=int, default=SfmConfig().max_image_side)
     parser.add_argument("--overlap", type=int, default=SfmConfig().sequential_overlap)
+    parser.add_argument("--first-octave", type=int, default=SfmConfig().sift_first_octave)
     parser.add_argument("--modes", nargs="+", default=["fruit", "full", "masks"])
     args = parser.parse_args()
     width, height = (int(x) for x in args.size.split("x"))
@@ -67,7 +68,8 @@ def main() -> None:
         camera = read_camera(tree / "camera.json")
         images = [f.image for f in open_dataset(tmp / "d").sequence("tree_01").open()]
         names = [f"{k:04d}.png" for k in range(len(images))]
-        config = SfmConfig(max_image_side=args.max_image_side, sequential_overlap=args.overlap)
+        config = SfmConfig(max_image_side=args.max_image_side, sequential_overlap=args.overlap,
+                           sift_first_octave=args.first_octave)
         background = background_colour(images)
         folders = {m: tmp / m for m in args.modes}
         for folder in folders.values():
@@ -81,14 +83,14 @@ def main() -> None:
         truth_xyz = {int(r["id"]): np.array([r["x"], r["y"], r["z"]]) for r in fruits}
         labels = label_tracks(tracks.tracks, read_mot(tree / "gt" / "mot_gt.txt"))
         print(f"{args.preset} tree, {args.frames} frames at {args.size}, {sum(len(d) for d in det.frames) / len(det.frames):.0f} "
-              f"fruit blobs per frame; SIFT at most {args.max_image_side} px, sequential overlap {args.overlap}\n")
+              f"fruit blobs per frame; SIFT at most {args.max_image_side} px, first octave {args.first_octave}, sequential overlap {args.overlap}\n")
         print("| images | SfM seconds | registered | mean reprojection error (px) | SIFT features per image | "
               "landmark error (median, % of canopy width) |")
         print("| --- | ---: | ---: | ---: | ---: | ---: |")
         for mode, folder in folders.items():
             start = time.perf_counter()
             result = reconstruct(folder, camera, tmp / f"colmap_{mode}", image_names=names, overlap=config.sequential_overlap,
-                                 max_image_size=config.max_image_side,
+                                 max_image_size=config.max_image_side, first_octave=config.sift_first_octave,
                                  mask_dir=tmp / "mask_files" if mode == "masks" else None)
             seconds = time.perf_counter() - start
             landmarks = localize(tracks, result, camera)

@@ -281,7 +281,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         base = SHIPPED_MODEL if str(args.model) == "shipped" else args.model
     config = TrainConfig.fine_tune() if base is not None else TrainConfig()
     changes = {k: v for k, v in (("epochs", args.epochs), ("steps_per_epoch", args.steps_per_epoch),
-                                 ("width", args.width), ("validation_fraction", args.validation_fraction),
+                                 ("width", args.width), ("stem", args.stem),
+                                 ("validation_fraction", args.validation_fraction),
                                  ("seed", args.seed)) if v is not None}
     try:
         config = dataclasses.replace(config, **changes)
@@ -480,9 +481,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the model file to write; its model card goes to MODEL.pt.card.md")
     p.add_argument("--model", type=Path, metavar="PATH",
                    help="fine-tune from this model; `--model shipped` starts from the shipped apple model")
-    p.add_argument("--epochs", type=int, help="epochs (default 40 from scratch, 18 when fine-tuning)")
+    p.add_argument("--epochs", type=int, help="epochs (default 40 from scratch, 30 when fine-tuning)")
     p.add_argument("--steps-per-epoch", type=int, help="batches per epoch (default 60, 30 when fine-tuning)")
     p.add_argument("--width", type=float, help="network width multiplier from scratch (default 0.125)")
+    p.add_argument("--stem", choices=["vgg", "strided"],
+                   help="first block from scratch: vgg (as VGG-16) or strided (half resolution, about 2x faster "
+                        "inference); fine-tuning keeps the base model's")
     p.add_argument("--validation-fraction", type=float,
                    help="share of trees held out for early stopping (default 0.2; 0 = none)")
     p.add_argument("--classes", type=int, nargs="+", metavar="ID", help="YOLO classes that are fruit (default: all)")

@@ -139,6 +139,12 @@ class SfmConfig:
     1600 and 10 on a 60-frame 1280x960 tree, with the same landmark accuracy (docs/BENCHMARKS.md)."""
     sequential_overlap: int = 6
     """Sequential matching: each frame is matched with this many following frames."""
+    sift_first_octave: int | None = None
+    """SIFT's first octave; None = 0 for images of at least 720 px on their longer side (as SIFT
+    sees them, after max_image_side), else COLMAP's -1. -1 doubles every image first: 0 ran 3x faster
+    on a 60-frame 1280x960 tree (19 s against 60 s), registered all frames as well and placed the fruit
+    at least as accurately, but on 400x300 frames it found too few features to register half of them
+    (docs/BENCHMARKS.md)."""
 
     def __post_init__(self) -> None:
         _check(self.margin_px >= 0, "sfm.margin_px", f"must be >= 0, got {self.margin_px}")
@@ -148,6 +154,8 @@ class SfmConfig:
         _check(self.max_image_side >= 64, "sfm.max_image_side", f"must be >= 64, got {self.max_image_side}")
         _check(0 <= self.min_registered_fraction <= 1, "sfm.min_registered_fraction",
                f"must be in [0, 1], got {self.min_registered_fraction}")
+        _check(self.sift_first_octave is None or -1 <= self.sift_first_octave <= 3, "sfm.sift_first_octave",
+               f"must be in -1..3 or null (by image size), got {self.sift_first_octave}")
         _check(self.sequential_overlap >= 1, "sfm.sequential_overlap", f"must be >= 1, got {self.sequential_overlap}")
 
 

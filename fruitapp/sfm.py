@@ -121,9 +121,18 @@ def _quiet_colmap() -> None:
         pass
 
 
+FULL_OCTAVE_MIN_SIDE = 720
+"""SIFT starts at octave 0 (no doubling) on images at least this large; smaller ones start at -1."""
+
+
+def first_octave_for(longer_side: int, max_image_size: int = SfmConfig.max_image_side) -> int:
+    """The automatic ``sfm.sift_first_octave`` for images whose longer side is ``longer_side``."""
+    return 0 if min(longer_side, max_image_size) >= FULL_OCTAVE_MIN_SIDE else -1
+
+
 def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, image_names: Sequence[str] | None = None,
                 max_features: int = 4096, overlap: int = SfmConfig.sequential_overlap, threads: int = 2, mask_dir: Path | None = None,
-                max_image_size: int = SfmConfig.max_image_side,
+                max_image_size: int = SfmConfig.max_image_side, first_octave: int | None = SfmConfig.sift_first_octave,
                 progress: Callable[[ProgressEvent], None] = no_progress, tree: str | None = None) -> SfmResult:
     """Run SIFT + sequential matching + incremental mapping on ``image_dir``; ``work_dir`` is scratch."""
     import pycolmap
@@ -146,6 +155,11 @@ def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, im
     extraction.use_gpu = False
     extraction.sift.max_num_features = max_features
     extraction.max_image_size = max_image_size
+    if first_octave is None:
+        first = cv2.imread(str(Path(image_dir) / names[0]), cv2.IMREAD_REDUCED_GRAYSCALE_2) if names else None
+        longer = 2 * max(first.shape) if first is not None else 0
+        first_octave = first_octave_for(longer, max_image_size)
+    extraction.sift.first_octave = first_octave
     progress(ProgressEvent("sfm", 0, 3, tree=tree, unit="step", message="features"))
     pycolmap.extract_features(database, image_dir, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
                               reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
@@ -264,7 +278,8 @@ def reconstruct_sequence(frames: Callable[[], Iterable[tuple[str, np.ndarray]]],
         try:
             result = reconstruct(folder, camera, work_dir / f"colmap_{mode}", image_names=names,
                                  overlap=config.sequential_overlap, threads=threads,
-                                 max_image_size=config.max_image_side, progress=progress, tree=tree)
+                                 max_image_size=config.max_image_side, first_octave=config.sift_first_octave,
+                                 progress=progress, tree=tree)
         except Exception as exc:  # COLMAP raises RuntimeError on degenerate input; a tree must never crash a run
             log.warning("%s: SfM on %s images failed: %s", tree, mode, exc)
             notes.append(f"SfM on {mode} images failed ({exc})")

@@ -89,3 +89,15 @@ def test_json_is_stable_and_sorted():
     text = PipelineConfig().to_json()
     assert list(json.loads(text)) == sorted(json.loads(text))
     assert text == PipelineConfig().to_json()
+
+
+def test_sift_first_octave_follows_the_image_size_unless_set():
+    from fruitapp.config import SfmConfig
+    from fruitapp.sfm import first_octave_for
+
+    assert SfmConfig().sift_first_octave is None
+    assert first_octave_for(1280) == 0 and first_octave_for(960) == 0
+    assert first_octave_for(400) == -1
+    assert first_octave_for(1280, max_image_size=640) == -1  # SIFT sees the resized image
+    with pytest.raises(ValueError, match="sfm.sift_first_octave"):
+        SfmConfig(sift_first_octave=5)

@@ -77,7 +77,7 @@ def test_shipped_model_finds_apples_on_unseen_trees():
     loaded = load_model(None)
     threshold = loaded.card["threshold"]
     samples = load_samples(load_labelled_images(SAMPLE_TILES / "apple" / "images", SAMPLE_TILES / "apple" / "labels"))
-    # Measured when the model was committed: frame scale F1 0.689, tile scale recall 0.930. These two
+    # Measured when the model was committed: frame scale F1 0.746, tile scale recall 0.930. These two
     # trees show many unlabelled apples of the row behind, hence the low tile-scale precision.
     frame = evaluate_samples(loaded.model, samples, scale=0.45, threshold=threshold)
     tile = evaluate_samples(loaded.model, samples, scale=1.0, threshold=threshold)

@@ -52,8 +52,9 @@ class TrainConfig:
     """Training settings. ``fine_tune()`` gives the defaults for starting from a trained model."""
 
     width: float = 0.125
-    stem: str = "vgg"
-    """Block 1 layout (``FCN8s`` stem): "vgg" or "strided" (half the inference time)."""
+    stem: str = "strided"
+    """Block 1 layout (``FCN8s`` stem): "strided" (the shipped model's: half the network's time at the
+    same held-out F1, docs/BENCHMARKS.md) or "vgg" (block 1 as in VGG-16)."""
     crop: int = 256
     batch_size: int = 8
     epochs: int = 40
@@ -92,7 +93,7 @@ class TrainConfig:
     def fine_tune(cls, **changes: Any) -> TrainConfig:
         """Defaults for fine-tuning: fewer steps from a trained start, sized so that 10 labelled
         1280x960 frames fine-tune in under 5 minutes on 2 cores (docs/BENCHMARKS.md)."""
-        return dataclasses.replace(cls(epochs=18, steps_per_epoch=30, learning_rate=2e-3, patience=6), **changes)
+        return dataclasses.replace(cls(epochs=30, steps_per_epoch=30, learning_rate=2e-3, patience=6), **changes)
 
 
 @dataclass
