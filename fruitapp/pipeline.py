@@ -99,13 +99,15 @@ def npz_codec(cls: Any) -> tuple[Callable[[Path, Any], None], Callable[[Path], A
 
 def model_signature(config: PipelineConfig) -> Any:
     """Identifies the segmentation model file by content, so retraining into the same path (or a new
-    shipped model) invalidates the cached detections."""
-    from .segment.infer import SHIPPED_MODEL
+    shipped model) invalidates the cached detections; and the arithmetic ``precision: auto`` chose on
+    this machine, so a run folder moved to another CPU is not mixed."""
+    from .segment.infer import SHIPPED_MODEL, resolve_precision
 
     path = Path(config.segment.model) if config.segment.model is not None else SHIPPED_MODEL
+    precision = resolve_precision(config.segment.precision)
     if not path.is_file():
-        return str(path)
-    return hashlib.sha256(path.read_bytes()).hexdigest()[:20]
+        return [str(path), precision]
+    return [hashlib.sha256(path.read_bytes()).hexdigest()[:20], precision]
 
 
 def detect_sequence(ctx: StageContext) -> SequenceDetections:
