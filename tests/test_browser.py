@@ -89,7 +89,7 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             page.get_by_text("Not counted yet").wait_for(timeout=30_000)
             page.get_by_role("button", name="Count fruit").click()
             page.locator("table.fruitapp-summary").wait_for(timeout=240_000)
-            page.get_by_text("Counted.").wait_for(timeout=30_000)
+            page.get_by_text("Counted.", exact=True).wait_for(timeout=30_000)  # not "...once the fruit are counted."
             page.locator(".js-plotly-plot").first.wait_for(timeout=30_000)
             page.screenshot(path=str(shots / "dashboard_counted.png"))
             before = _corrected_total(page)
