@@ -342,14 +342,37 @@ class SequenceTracks:
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> SequenceTracks:
-        ends = np.cumsum(arrays["lengths"])
-        starts = ends - arrays["lengths"]
-        tracks = tuple(
-            Track(track_id=int(tid), frames=arrays["frames"][s:e], detection_indices=arrays["detection_indices"][s:e],
-                  centers=arrays["centers"][s:e], boxes=arrays["boxes"][s:e], areas=arrays["areas"][s:e])
-            for tid, s, e in zip(arrays["track_ids"], starts, ends)
-        )
-        return cls(tracks=tracks, num_frames=int(arrays["num_frames"]), frames_in_view=float(arrays["frames_in_view"]))
+        """Tracks from :meth:`to_arrays`' flat arrays, checked once for all tracks.
+
+        The checks are those of :class:`Track`, vectorised: building each Track through its own
+        checks cost 55 ms of a 65 ms re-count on a 4-tree run of 2,600 tracks a tree.
+        """
+        track_ids = _as_array(arrays["track_ids"], np.int64, (None,), "track_ids")
+        lengths = _as_array(arrays["lengths"], np.int64, (len(track_ids),), "lengths")
+        total = int(lengths.sum())
+        frames = _as_array(arrays["frames"], np.int64, (total,), "frames")
+        columns = {"detection_indices": _as_array(arrays["detection_indices"], np.int64, (total,), "detection_indices"),
+                   "centers": _as_array(arrays["centers"], np.float64, (total, 2), "centers"),
+                   "boxes": _as_array(arrays["boxes"], np.float64, (total, 4), "boxes"),
+                   "areas": _as_array(arrays["areas"], np.float64, (total,), "areas")}
+        if (track_ids < 0).any() or (lengths < 1).any():
+            raise ValueError("track ids must be >= 0 and every track must have an observation")
+        ends = np.cumsum(lengths)
+        starts = ends - lengths
+        steps = np.diff(frames)
+        inside = np.ones(len(steps), bool)
+        inside[ends[:-1] - 1] = False  # a step from one track's last frame to the next track's first
+        if (steps[inside] <= 0).any():
+            raise ValueError("track frames must be strictly increasing")
+        tracks = []
+        for tid, start, end in zip(track_ids.tolist(), starts.tolist(), ends.tolist()):
+            track = object.__new__(Track)  # already checked above
+            track.track_id, track.frames = tid, frames[start:end]
+            for name, column in columns.items():
+                setattr(track, name, column[start:end])
+            tracks.append(track)
+        return cls(tracks=tuple(tracks), num_frames=int(arrays["num_frames"]),
+                   frames_in_view=float(arrays["frames_in_view"]))
 
 
 # --------------------------------------------------------------------------------------------------

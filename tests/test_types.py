@@ -138,3 +138,18 @@ def test_camera_validation_and_guess():
 def test_tree_result_validation():
     with pytest.raises(ValueError, match="tree must be"):
         TreeResult(tree="", uncorrected=1, corrected=1)
+
+
+def test_tracks_from_arrays_are_checked_like_tracks_built_one_by_one():
+    a = Track(3, [5, 6, 7], [0, 1, 0], np.zeros((3, 2)), np.zeros((3, 4)), np.ones(3))
+    b = Track(4, [0, 2], [1, 1], np.ones((2, 2)), np.ones((2, 4)), np.ones(2))  # starts before a ends: fine
+    arrays = SequenceTracks((a, b), num_frames=8, frames_in_view=4.0).to_arrays()
+    again = SequenceTracks.from_arrays(arrays)
+    assert [t.track_id for t in again.tracks] == [3, 4] and again.tracks[1].frames.tolist() == [0, 2]
+    assert SequenceTracks.from_arrays(SequenceTracks((), 0, 0.0).to_arrays()).tracks == ()
+    for change, message in [({"frames": np.array([5, 7, 6, 0, 2])}, "strictly increasing"),
+                            ({"track_ids": np.array([-1, 4])}, "must be >= 0"),
+                            ({"lengths": np.array([3, 1])}, "shape"),
+                            ({"centers": np.zeros((5, 3))}, "centers must have shape")]:
+        with pytest.raises(ValueError, match=message):
+            SequenceTracks.from_arrays({**arrays, **change})
