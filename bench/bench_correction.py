@@ -88,6 +88,16 @@ def main() -> None:
     for reason, c in removed.items():
         if sum(c.values()):
             print(f"| {reason.label} | {sum(c.values())} | {c['target']} | {c['duplicate']} | {c['other']} |")
+    print("\n| duplicate_reprojection (blob radii) | corrected / truth | L1 | error mean % | error std % | "
+          "doubles removed | target fruit removed as duplicates |")
+    print("| ---: | --- | ---: | ---: | ---: | ---: | ---: |")
+    for reprojection in (0.0, 0.25, 0.35, 0.5):
+        config = dataclasses.replace(base, duplicate_reprojection=reprojection)
+        est, truth, by_reason = evaluate(trees, config)
+        m = count_metrics(est, truth)
+        dup = by_reason[Reason.DUPLICATE]
+        print(f"| {reprojection} | {sum(est.values())} / {sum(truth.values())} | {m.l1} | {m.error_mean_pct:.1f} | "
+              f"{m.error_std_pct:.1f} | {dup['duplicate']} | {dup['target']} |")
     print("\n| depth rule | depth factor | corrected / truth | L1 | error mean % | error std % |")
     print("| --- | ---: | --- | ---: | ---: | ---: |")
     uncorrected = {k: len(tr.counted(base.min_age(tr))) for k, tr, *_ in trees}

@@ -185,6 +185,9 @@ class CorrectConfig:
     """Reference depth: "paper" = mean depth of all fruit; "near_cluster" = robust, the near row's."""
     duplicate_distance: float = 1.0
     """Two tracks whose 3D centres are closer than this times their mean radius are one fruit."""
+    duplicate_reprojection: float = 0.25
+    """Two tracks never seen in one frame are also one fruit when their blob centres, triangulated
+    together as one point, reproject within this many blob radii (median over their frames); 0 = off."""
 
     def __post_init__(self) -> None:
         _check(self.track_age is None or self.track_age >= 1, "correct.track_age",
@@ -197,6 +200,8 @@ class CorrectConfig:
         _check(self.depth_factor > 0, "correct.depth_factor", f"must be > 0, got {self.depth_factor}")
         _check(self.duplicate_distance >= 0, "correct.duplicate_distance",
                f"must be >= 0, got {self.duplicate_distance}")
+        _check(self.duplicate_reprojection >= 0, "correct.duplicate_reprojection",
+               f"must be >= 0, got {self.duplicate_reprojection}")
 
     def min_age(self, tracks: "SequenceTracks") -> int:
         """The track-age threshold for ``tracks``: ``track_age``, or the automatic one."""

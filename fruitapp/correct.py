@@ -15,10 +15,12 @@ Each counted landmark gets one reason, in this order:
    size before depth; here depth comes first because the far row's blobs, bloated by the
    segmentation at a few pixels across, inflate the mean size and make the near row's fruit look
    small (measured on rendered trees: docs/BENCHMARKS.md).
-4. ``duplicate_of N``: two tracks of one fruit (lost, then found again). Criterion: their 3D centres
-   lie closer than ``duplicate_distance`` x the mean of their two radii, and they were never seen in
-   the same frame (their frame spans do not overlap). The later track is the duplicate of the
-   earlier one.
+4. ``duplicate_of N``: two tracks of one fruit (lost, then found again). They were never seen in
+   the same frame (their frame spans do not overlap), and either their 3D centres lie closer than
+   ``duplicate_distance`` x the mean of their two radii, or their blob centres, triangulated together
+   as one point, reproject within ``duplicate_reprojection`` blob radii (the landmarks'
+   ``rejoin_scores``; this test does not suffer the depth scatter of the 3D centres). The later
+   track is the duplicate of the earlier one.
 
 The corrected count is the number of ``kept`` and ``unlocalized`` landmarks.
 """
@@ -83,15 +85,17 @@ def correct(landmarks: Landmarks, config: CorrectConfig) -> Landmarks:
             relative_sizes[localized] = landmarks.sizes[localized] / mean_size
             reasons[near & (relative_sizes < config.size_min)] = Reason.SIZE_SMALL
             reasons[near & (relative_sizes > config.size_max)] = Reason.SIZE_LARGE
-        _mark_duplicates(landmarks, reasons, duplicate_of, config.duplicate_distance)
+        _mark_duplicates(landmarks, reasons, duplicate_of, config.duplicate_distance, config.duplicate_reprojection)
     return Landmarks(track_ids=landmarks.track_ids, positions_world=landmarks.positions_world,
                      depths=landmarks.depths, relative_depths=relative_depths, relative_sizes=relative_sizes,
                      radii=landmarks.radii, reasons=reasons, duplicate_of=duplicate_of, sizes=landmarks.sizes,
-                     first_frames=landmarks.first_frames, last_frames=landmarks.last_frames)
+                     first_frames=landmarks.first_frames, last_frames=landmarks.last_frames,
+                     rejoin_pairs=landmarks.rejoin_pairs, rejoin_scores=landmarks.rejoin_scores)
 
 
-def _mark_duplicates(landmarks: Landmarks, reasons: np.ndarray, duplicate_of: np.ndarray, factor: float) -> None:
-    if factor <= 0:
+def _mark_duplicates(landmarks: Landmarks, reasons: np.ndarray, duplicate_of: np.ndarray, factor: float,
+                     reprojection: float = 0.0) -> None:
+    if factor <= 0 and reprojection <= 0:
         return
     candidates = np.flatnonzero(reasons == Reason.KEPT)
     order = candidates[np.argsort(landmarks.first_frames[candidates], kind="stable")]
@@ -103,6 +107,11 @@ def _mark_duplicates(landmarks: Landmarks, reasons: np.ndarray, duplicate_of: np
     distance = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=2)
     apart = (first[None, :] > last[:, None]) | (first[:, None] > last[None, :])  # never in one frame together
     close = apart & (distance < factor * (radii[:, None] + radii[None, :]) / 2)
+    if reprojection > 0 and len(landmarks.rejoin_pairs):
+        column = {int(t): k for k, t in enumerate(landmarks.track_ids[order])}
+        for (a, b), score in zip(landmarks.rejoin_pairs.tolist(), landmarks.rejoin_scores.tolist()):
+            if score < reprojection and a in column and b in column:
+                close[column[a], column[b]] = close[column[b], column[a]] = True
     np.fill_diagonal(close, False)
     taken = np.zeros(len(order), bool)
     for i in range(len(order)):  # earliest first: a kept fruit claims the later tracks close to it

@@ -95,7 +95,71 @@ def localize(tracks: SequenceTracks, sfm: SfmResult, camera: CameraIntrinsics, m
         depths[i] = z.mean()
         sizes[i] = float(np.mean(areas * z ** 2))
         radii[i] = float(np.mean(np.sqrt(areas / np.pi) * z / focal))
+    pairs, scores = rejoin_candidates(tracks, sfm, camera, positions, radii)
     return Landmarks(
         track_ids=[t.track_id for t in tracks.tracks], positions_world=positions, depths=depths,
         relative_depths=np.full(n, np.nan), relative_sizes=np.full(n, np.nan), radii=radii, sizes=sizes,
-        first_frames=[t.first_frame for t in tracks.tracks], last_frames=[t.last_frame for t in tracks.tracks])
+        first_frames=[t.first_frame for t in tracks.tracks], last_frames=[t.last_frame for t in tracks.tracks],
+        rejoin_pairs=pairs, rejoin_scores=scores)
+
+
+REJOIN_SEARCH_RADII = 8.0
+"""Pairs of tracks whose landmarks lie within this many mean radii are tried as one fruit (the
+landmarks of two tracks of one fruit lie a median 3 radii apart, docs/BENCHMARKS.md)."""
+REJOIN_MAX_SCORE = 1.0
+"""Pairs whose joint reprojection error exceeds this many blob radii are not kept as candidates."""
+
+
+def joint_fit(first: Track, second: Track, sfm: SfmResult, camera: CameraIntrinsics) -> tuple[float, np.ndarray | None]:
+    """The blob centres of both tracks triangulated as one point: (median reprojection error in blob
+    radii, the point); ``(inf, None)`` when they cannot be.
+
+    Two tracks of one fruit (lost behind a leaf, then found again) see one 3D point, so their centres
+    triangulate together with an error of a fraction of the blob; two fruit side by side do not,
+    except on a straight pass at constant speed, where a point far deeper explains both (the caller
+    checks the point against the two landmarks).
+    """
+    frames = np.concatenate([first.frames, second.frames])
+    centres = np.concatenate([first.centers, second.centers])
+    areas = np.concatenate([first.areas, second.areas])
+    registered = np.array([f < len(sfm.registered) and sfm.registered[f] for f in frames], dtype=bool)
+    if registered.sum() < 3:
+        return np.inf, None
+    poses = sfm.cam_from_world[frames[registered]]
+    point = triangulate(centres[registered], poses, camera)
+    if point is None:
+        return np.inf, None
+    cam = np.einsum("kij,j->ki", poses[:, :, :3], point) + poses[:, :, 3]
+    if np.any(cam[:, 2] <= 0):
+        return np.inf, None
+    u = camera.fx * cam[:, 0] / cam[:, 2] + camera.cx
+    v = camera.fy * cam[:, 1] / cam[:, 2] + camera.cy
+    error = np.hypot(u - centres[registered, 0], v - centres[registered, 1])
+    return float(np.median(error / np.sqrt(np.maximum(areas[registered], 1.0) / np.pi))), point
+
+
+def rejoin_candidates(tracks: SequenceTracks, sfm: SfmResult, camera: CameraIntrinsics, positions: np.ndarray,
+                      radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(m, 2)`` track-id pairs (earlier, later) and their :func:`joint_fit` scores.
+
+    Only pairs never seen in one frame, with both landmarks placed and within
+    ``REJOIN_SEARCH_RADII`` mean radii, are tried; a pair is kept when its score is under
+    ``REJOIN_MAX_SCORE`` and the joint point lies within half that search distance of both landmarks.
+    """
+    ok = np.flatnonzero(np.isfinite(positions).all(axis=1) & np.isfinite(radii))
+    if len(ok) < 2:
+        return np.zeros((0, 2), np.int64), np.zeros(0)
+    items = [tracks.tracks[i] for i in ok]
+    first = np.array([t.first_frame for t in items])
+    last = np.array([t.last_frame for t in items])
+    distance = np.linalg.norm(positions[ok][:, None] - positions[ok][None, :], axis=2)
+    near = distance < REJOIN_SEARCH_RADII * (radii[ok][:, None] + radii[ok][None, :]) / 2
+    before = last[:, None] < first[None, :]  # i ends before j starts: never in one frame together
+    pairs, scores = [], []
+    for i, j in zip(*np.nonzero(near & before)):
+        score, point = joint_fit(items[i], items[j], sfm, camera)
+        reach = REJOIN_SEARCH_RADII / 2 * (radii[ok[i]] + radii[ok[j]]) / 2
+        if score < REJOIN_MAX_SCORE and all(np.linalg.norm(point - positions[ok[k]]) < reach for k in (i, j)):
+            pairs.append((items[i].track_id, items[j].track_id))
+            scores.append(score)
+    return np.array(pairs, np.int64).reshape(-1, 2), np.array(scores, np.float64)

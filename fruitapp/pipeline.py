@@ -212,7 +212,7 @@ DEFAULT_STAGES: tuple[Stage, ...] = (
     Stage("tracks", ("input", "track"), ("detections",), True, 1, track_sequence_stage, *npz_codec(SequenceTracks)),
     Stage("sfm", ("input", "sfm"), ("detections",), True, 1, sfm_stage, *_sfm_codec(),
           extra_key=lambda config: config.segment.threads),
-    Stage("landmarks", (), ("tracks", "sfm"), True, 1, landmarks_stage, *npz_codec(Landmarks)),
+    Stage("landmarks", (), ("tracks", "sfm"), True, 2, landmarks_stage, *npz_codec(Landmarks)),
 )
 
 

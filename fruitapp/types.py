@@ -415,6 +415,10 @@ class Landmarks:
             the relative size divides it by the mean over the counted fruit of the tree.
         first_frames, last_frames: ``(n,)`` int64, the track's first and last frame (two tracks of one
             fruit follow each other in time; the duplicate rule uses this).
+        rejoin_pairs: ``(m, 2)`` int64 track ids (earlier, later) of track pairs never seen in one
+            frame whose blob centres were triangulated together (candidates of the duplicate rule).
+        rejoin_scores: ``(m,)`` float64, for each pair the median reprojection error of that joint
+            triangulation over the blob radius: small when both tracks follow one fruit.
     """
 
     track_ids: np.ndarray
@@ -428,8 +432,14 @@ class Landmarks:
     sizes: np.ndarray = field(default=None)  # type: ignore[assignment]
     first_frames: np.ndarray = field(default=None)  # type: ignore[assignment]
     last_frames: np.ndarray = field(default=None)  # type: ignore[assignment]
+    rejoin_pairs: np.ndarray = field(default=None)  # type: ignore[assignment]
+    rejoin_scores: np.ndarray = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
+        self.rejoin_pairs = _as_array(np.zeros((0, 2)) if self.rejoin_pairs is None else self.rejoin_pairs,
+                                      np.int64, (None, 2), "rejoin_pairs")
+        self.rejoin_scores = _as_array(np.zeros(0) if self.rejoin_scores is None else self.rejoin_scores,
+                                       np.float64, (len(self.rejoin_pairs),), "rejoin_scores")
         self.track_ids = _as_array(self.track_ids, np.int64, (None,), "track_ids")
         n = len(self.track_ids)
         self.positions_world = _as_array(self.positions_world, np.float64, (n, 3), "positions_world")
@@ -467,9 +477,13 @@ class Landmarks:
     FIELDS = ("track_ids", "positions_world", "depths", "relative_depths", "relative_sizes", "radii",
               "reasons", "duplicate_of", "sizes", "first_frames", "last_frames")
 
+    PAIR_FIELDS = ("rejoin_pairs", "rejoin_scores")
+
     def __getitem__(self, index: Any) -> Landmarks:
+        """A subset of the landmarks; the rejoin pairs, named by track id, come along whole."""
         rows = np.atleast_1d(np.arange(len(self))[index])
-        return Landmarks(**{name: getattr(self, name)[rows] for name in self.FIELDS})
+        return Landmarks(**{name: getattr(self, name)[rows] for name in self.FIELDS},
+                         **{name: getattr(self, name) for name in self.PAIR_FIELDS})
 
     @property
     def localized(self) -> np.ndarray:
@@ -477,11 +491,11 @@ class Landmarks:
         return np.isfinite(self.positions_world).all(axis=1) & np.isfinite(self.depths) & (self.depths > 0)
 
     def to_arrays(self) -> dict[str, np.ndarray]:
-        return {name: getattr(self, name) for name in self.FIELDS}
+        return {name: getattr(self, name) for name in self.FIELDS + self.PAIR_FIELDS}
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> Landmarks:
-        return cls(**{name: arrays[name] for name in cls.FIELDS if name in arrays})
+        return cls(**{name: arrays[name] for name in cls.FIELDS + cls.PAIR_FIELDS if name in arrays})
 
 
 # --------------------------------------------------------------------------------------------------

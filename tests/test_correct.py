@@ -132,3 +132,49 @@ def test_fruit_focused_image_keeps_boxes_with_margin_and_fills_the_rest():
     assert np.all(out[:20] == background.astype(np.uint8))                  # far from any fruit
     edge = out[50, 38:42].astype(float)                                      # blended across the edge
     assert edge.std() > 0
+
+
+def _track_of(track_id: int, point: np.ndarray, frames, camera, poses, radius_px: float = 10.0) -> Track:
+    cam = np.einsum("kij,j->ki", poses[frames, :, :3], point) + poses[frames, :, 3]
+    centres = np.stack([camera.fx * cam[:, 0] / cam[:, 2] + camera.cx, camera.fy * cam[:, 1] / cam[:, 2] + camera.cy], 1)
+    boxes = np.hstack([centres - radius_px, centres + radius_px])
+    return Track(track_id, np.array(frames), np.zeros(len(frames), np.int64), centres, boxes,
+                 np.full(len(frames), np.pi * radius_px ** 2))
+
+
+def test_two_tracks_of_one_fruit_are_rejoin_candidates_and_two_neighbours_are_not():
+    from fruitapp.landmarks import joint_fit, rejoin_candidates
+
+    camera = CameraIntrinsics(width=640, height=480, fx=500, fy=500, cx=320, cy=240)
+    poses = np.array([np.hstack([np.eye(3), [[-0.05 * k], [0], [0]]]) for k in range(12)])
+    sfm = SfmResult([f"{k}.png" for k in range(12)], np.ones(12, bool), poses, np.zeros((0, 3)), np.zeros(0), {},
+                    1, 0.2, "fruit")
+    fruit, neighbour = np.array([0.2, 0.1, 2.0]), np.array([0.3, 0.1, 2.0])  # the next fruit, 10 cm along the row
+    before = _track_of(0, fruit, [0, 1, 2, 3], camera, poses)
+    again = _track_of(1, fruit, [7, 8, 9], camera, poses)
+    other = _track_of(2, neighbour, [7, 8, 9], camera, poses)
+    score, point = joint_fit(before, again, sfm, camera)
+    assert score < 0.05 and np.linalg.norm(point - fruit) < 0.01
+    # On a straight pass at constant speed a point far deeper explains both neighbours' centres...
+    score, point = joint_fit(before, other, sfm, camera)
+    assert point[2] > 2.5
+    # ...so candidates must also lie near both landmarks: the neighbour is not one.
+    tracks = SequenceTracks((before, again, other), num_frames=12, frames_in_view=6.0)
+    pairs, scores = rejoin_candidates(tracks, sfm, camera, np.array([fruit, fruit + [0, 0, 0.05], neighbour]),
+                                      np.full(3, 0.04))
+    assert pairs.tolist() == [[0, 1]] and scores[0] < 0.05
+
+
+def test_rejoined_tracks_are_duplicates_even_when_their_3d_centres_scatter():
+    lm = _landmarks([2.0, 2.1, 2.0], [1.0, 1.0, 1.0], positions=[[0, 0, 2], [0, 0, 2.5], [1, 0, 2]],
+                    radii=[0.04] * 3, spans=[(0, 3), (6, 9), (10, 12)])
+    lm = Landmarks(**{name: getattr(lm, name) for name in Landmarks.FIELDS},
+                   rejoin_pairs=[[lm.track_ids[0], lm.track_ids[1]], [lm.track_ids[0], lm.track_ids[2]]],
+                   rejoin_scores=[0.1, 0.6])
+    merged = correct(lm, CorrectConfig(duplicate_reprojection=0.25))
+    assert merged.reason_labels() == ["kept", f"duplicate_of {lm.track_ids[0]}", "kept"]
+    assert correct(lm, CorrectConfig(duplicate_reprojection=0)).reason_labels() == ["kept"] * 3
+    subset = lm[np.array([0, 1])]   # pairs are named by track id: a subset keeps them
+    assert correct(subset, CorrectConfig()).reason_labels() == ["kept", f"duplicate_of {lm.track_ids[0]}"]
+    again = Landmarks.from_arrays(lm.to_arrays())
+    assert np.array_equal(again.rejoin_pairs, lm.rejoin_pairs) and np.allclose(again.rejoin_scores, [0.1, 0.6])
