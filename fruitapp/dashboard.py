@@ -422,8 +422,10 @@ class Dashboard:
         from .config import CorrectConfig
 
         low, high = self.size_range.value
+        run_config = self.loaded.config.correct if self.loaded else CorrectConfig()  # what has no widget
         return CorrectConfig(track_age=None if self.auto_age.value else int(self.track_age.value),
-                             track_age_fraction=self.loaded.config.correct.track_age_fraction if self.loaded else 0.1,
+                             track_age_fraction=run_config.track_age_fraction,
+                             duplicate_reprojection=run_config.duplicate_reprojection,
                              size_min=float(low), size_max=float(max(high, low + 0.1)),
                              depth_factor=float(self.depth_factor.value), depth_rule=self.depth_rule.value,
                              duplicate_distance=float(self.duplicate_distance.value))
