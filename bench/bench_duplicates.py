@@ -1,6 +1,7 @@
 """Is the duplicate rule's distance right? For pairs of counted tracks never seen in one frame together,
 the 3D distance between their landmarks in units of their mean radius: pairs on the same true fruit
-(doubles the rule should merge) against pairs on different fruit (which it must not merge).
+(doubles the rule should merge) against pairs on different fruit (which it must not merge); and the
+same for the joint-triangulation scores of the landmarks' rejoin pairs.
 
     python bench/bench_duplicates.py RUN [RUN ...]
 """
@@ -25,9 +26,14 @@ def main() -> None:
     parser.add_argument("runs", type=Path, nargs="+")
     args = parser.parse_args()
     same, diff = [], []
+    joint_same, joint_diff = [], []
     for run in args.runs:
         trees, base = load(run)
         for _, tracks, landmarks, labels, _ in trees:
+            for (a, b), score in zip(landmarks.rejoin_pairs.tolist(), landmarks.rejoin_scores.tolist()):
+                fa, fb = labels.get(a, 0), labels.get(b, 0)
+                if fa and fb:
+                    (joint_same if fa == fb else joint_diff).append(score)
             counted = tracks.counted(base.min_age(tracks))
             row = {int(t): i for i, t in enumerate(landmarks.track_ids)}
             lm = correct(landmarks[np.array([row[t.track_id] for t in counted], dtype=np.int64)], base)
@@ -46,6 +52,13 @@ def main() -> None:
     print("| ---: | ---: | ---: |")
     for factor in (1, 2, 3, 5):
         print(f"| {factor} | {int((same < factor).sum())} of {len(same)} | {int((diff < factor).sum())} |")
+    joint_same, joint_diff = np.array(joint_same), np.array(joint_diff)
+    print(f"\nJoint triangulation (the landmarks' rejoin pairs, all tracks): {len(joint_same)} candidate pairs on one "
+          f"fruit, {len(joint_diff)} on two\n")
+    print("| duplicate_reprojection (blob radii) | pairs on one fruit | pairs on two fruit |")
+    print("| ---: | ---: | ---: |")
+    for threshold in (0.25, 0.35, 0.5, 0.75):
+        print(f"| {threshold} | {int((joint_same < threshold).sum())} | {int((joint_diff < threshold).sum())} |")
 
 
 if __name__ == "__main__":
