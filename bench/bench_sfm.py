@@ -11,6 +11,7 @@ import argparse
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -43,6 +44,54 @@ def umeyama(source: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray, 
     return scale, rotation, mu_t - scale * rotation @ mu_s
 
 
+@dataclass
+class RenderedTree:
+    """One rendered tree with its detections and tracks, and the truth to score landmarks against."""
+
+    preset: str
+    camera: object
+    images: list
+    names: list[str]
+    detections: SequenceDetections
+    tracks: SequenceTracks
+    labels: dict[int, int]
+    truth_xyz: dict[int, np.ndarray]
+
+
+def render_tree(tmp: Path, preset_name: str, width: int, height: int, frames: int) -> RenderedTree:
+    """Render one tree (seed 11) into ``tmp`` and run the detection and tracking stages on it."""
+    render_dataset(tmp / "d", preset(preset_name, width=width, height=height), trees=1, frames=frames, seed=11)
+
+    def counter(tree, outputs, correct, gt):
+        return TreeResult(tree, 0, 0, gt)
+
+    count_dataset(tmp / "d", tmp / "run", PipelineConfig(), pipeline=Pipeline(stages=DEFAULT_STAGES[:2], counter=counter))
+    tree = tmp / "d" / "tree_01"
+    tracks = SequenceTracks.from_arrays(load_npz(tmp / "run" / "trees" / "tree_01" / "tracks.npz"))
+    images = [f.image for f in open_dataset(tmp / "d").sequence("tree_01").open()]
+    fruits = np.genfromtxt(tree / "gt" / "fruits.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    return RenderedTree(
+        preset=preset_name, camera=read_camera(tree / "camera.json"), images=images,
+        names=[f"{k:04d}.png" for k in range(len(images))],
+        detections=SequenceDetections.from_arrays(load_npz(tmp / "run" / "trees" / "tree_01" / "detections.npz")),
+        tracks=tracks, labels=label_tracks(tracks.tracks, read_mot(tree / "gt" / "mot_gt.txt")),
+        truth_xyz={int(r["id"]): np.array([r["x"], r["y"], r["z"]]) for r in fruits})
+
+
+def landmark_error(tree: RenderedTree, result) -> float:
+    """Median distance of the tracks' landmarks from their true fruit after a similarity alignment,
+    as a percentage of the canopy width (NaN with fewer than 4 placed fruit)."""
+    landmarks = localize(tree.tracks, result, tree.camera)
+    ids = [i for i, t in enumerate(tree.tracks.tracks) if tree.labels[t.track_id] and landmarks.localized[i]]
+    if len(ids) < 4:
+        return float("nan")
+    found = landmarks.positions_world[ids]
+    truth = np.array([tree.truth_xyz[tree.labels[tree.tracks.tracks[i].track_id]] for i in ids])
+    s, r, t = umeyama(found, truth)
+    residual = np.linalg.norm(truth - (s * found @ r.T + t), axis=1)
+    return 100 * float(np.median(residual)) / (2 * preset(tree.preset).canopy[0])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=60)
@@ -56,55 +105,35 @@ def main() -> None:
     width, height = (int(x) for x in args.size.split("x"))
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        render_dataset(tmp / "d", preset(args.preset, width=width, height=height), trees=1, frames=args.frames, seed=11)
-
-        def counter(tree, outputs, correct, gt):
-            return TreeResult(tree, 0, 0, gt)
-
-        count_dataset(tmp / "d", tmp / "run", PipelineConfig(), pipeline=Pipeline(stages=DEFAULT_STAGES[:2], counter=counter))
-        tree = tmp / "d" / "tree_01"
-        det = SequenceDetections.from_arrays(load_npz(tmp / "run" / "trees" / "tree_01" / "detections.npz"))
-        tracks = SequenceTracks.from_arrays(load_npz(tmp / "run" / "trees" / "tree_01" / "tracks.npz"))
-        camera = read_camera(tree / "camera.json")
-        images = [f.image for f in open_dataset(tmp / "d").sequence("tree_01").open()]
-        names = [f"{k:04d}.png" for k in range(len(images))]
+        tree = render_tree(tmp, args.preset, width, height, args.frames)
         config = SfmConfig(max_image_side=args.max_image_side, sequential_overlap=args.overlap,
                            sift_first_octave=args.first_octave)
-        background = background_colour(images)
+        background = background_colour(tree.images)
         folders = {m: tmp / m for m in args.modes}
         for folder in folders.values():
             folder.mkdir()
         (tmp / "mask_files").mkdir()
-        for image, name, d in zip(images, names, det.frames):
+        for image, name, d in zip(tree.images, tree.names, tree.detections.frames):
             for mode, folder in folders.items():
                 cv2.imwrite(str(folder / name), fruit_focused(image, d.boxes, background, config) if mode == "fruit" else image)
             cv2.imwrite(str(tmp / "mask_files" / f"{name}.png"), fruit_mask(image.shape[:2], d.boxes, config.margin_px))
-        fruits = np.genfromtxt(tree / "gt" / "fruits.csv", delimiter=",", names=True, dtype=None, encoding=None)
-        truth_xyz = {int(r["id"]): np.array([r["x"], r["y"], r["z"]]) for r in fruits}
-        labels = label_tracks(tracks.tracks, read_mot(tree / "gt" / "mot_gt.txt"))
-        print(f"{args.preset} tree, {args.frames} frames at {args.size}, {sum(len(d) for d in det.frames) / len(det.frames):.0f} "
-              f"fruit blobs per frame; SIFT at most {args.max_image_side} px, first octave {args.first_octave}, sequential overlap {args.overlap}\n")
+        blobs = sum(len(d) for d in tree.detections.frames) / len(tree.detections.frames)
+        print(f"{args.preset} tree, {args.frames} frames at {args.size}, {blobs:.0f} fruit blobs per frame; SIFT at most "
+              f"{args.max_image_side} px, first octave {args.first_octave}, sequential overlap {args.overlap}\n")
         print("| images | SfM seconds | registered | mean reprojection error (px) | SIFT features per image | "
               "landmark error (median, % of canopy width) |")
         print("| --- | ---: | ---: | ---: | ---: | ---: |")
         for mode, folder in folders.items():
             start = time.perf_counter()
-            result = reconstruct(folder, camera, tmp / f"colmap_{mode}", image_names=names, overlap=config.sequential_overlap,
-                                 max_image_size=config.max_image_side, first_octave=config.sift_first_octave,
+            result = reconstruct(folder, tree.camera, tmp / f"colmap_{mode}", image_names=tree.names,
+                                 overlap=config.sequential_overlap, max_image_size=config.max_image_side,
+                                 first_octave=config.sift_first_octave,
                                  mask_dir=tmp / "mask_files" if mode == "masks" else None)
             seconds = time.perf_counter() - start
-            landmarks = localize(tracks, result, camera)
-            ids = [i for i, t in enumerate(tracks.tracks) if labels[t.track_id] and landmarks.localized[i]]
-            error = float("nan")
-            if len(ids) >= 4:
-                found = landmarks.positions_world[ids]
-                truth = np.array([truth_xyz[labels[tracks.tracks[i].track_id]] for i in ids])
-                s, r, t = umeyama(found, truth)
-                residual = np.linalg.norm(truth - (s * found @ r.T + t), axis=1)
-                error = 100 * float(np.median(residual)) / (2 * preset(args.preset).canopy[0])
             label = {"fruit": "fruit-focused (paper)", "full": "whole images", "masks": "whole images + COLMAP masks"}[mode]
-            print(f"| {label} | {seconds:.1f} | {int(result.registered.sum())}/{len(names)} | "
-                  f"{result.mean_reprojection_error:.2f} | {result.features_per_image:.0f} | {error:.1f} |", flush=True)
+            print(f"| {label} | {seconds:.1f} | {int(result.registered.sum())}/{len(tree.names)} | "
+                  f"{result.mean_reprojection_error:.2f} | {result.features_per_image:.0f} | "
+                  f"{landmark_error(tree, result):.1f} |", flush=True)
 
 
 if __name__ == "__main__":

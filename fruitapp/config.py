@@ -142,7 +142,7 @@ class SfmConfig:
     sift_first_octave: int | None = None
     """SIFT's first octave; None = 0 for images of at least 720 px on their longer side (as SIFT
     sees them, after max_image_side), else COLMAP's -1. -1 doubles every image first: 0 ran 3x faster
-    on a 60-frame 1280x960 tree (18 s against 54 s), registered all frames as well and placed the fruit
+    on a 60-frame 1280x960 tree (17 s against 51 s), registered all frames as well and placed the fruit
     at least as accurately, but on 400x300 frames it found too few features to register half of them
     (docs/BENCHMARKS.md)."""
 

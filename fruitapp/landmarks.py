@@ -69,6 +69,14 @@ def triangulate(centres: np.ndarray, poses: np.ndarray, camera: CameraIntrinsics
     return point[:3] / point[3]
 
 
+def _registered(frames: np.ndarray, sfm: SfmResult) -> np.ndarray:
+    """``(k,)`` bool: which of ``frames`` the SfM model registered (frames past its end: not)."""
+    inside = frames < len(sfm.registered)
+    registered = np.zeros(len(frames), bool)
+    registered[inside] = sfm.registered[frames[inside]]
+    return registered
+
+
 def localize(tracks: SequenceTracks, sfm: SfmResult, camera: CameraIntrinsics, min_points: int = MIN_POINTS) -> Landmarks:
     """A landmark for every track (NaN position where it cannot be placed)."""
     n = len(tracks.tracks)
@@ -78,7 +86,7 @@ def localize(tracks: SequenceTracks, sfm: SfmResult, camera: CameraIntrinsics, m
     radii = np.full(n, np.nan)
     focal = (camera.fx + camera.fy) / 2
     for i, track in enumerate(tracks.tracks):
-        registered = np.array([f < len(sfm.registered) and sfm.registered[f] for f in track.frames], dtype=bool)
+        registered = _registered(track.frames, sfm)
         if registered.sum() == 0:
             continue
         points = _points_on_fruit(track, sfm)
@@ -122,7 +130,7 @@ def joint_fit(first: Track, second: Track, sfm: SfmResult, camera: CameraIntrins
     frames = np.concatenate([first.frames, second.frames])
     centres = np.concatenate([first.centers, second.centers])
     areas = np.concatenate([first.areas, second.areas])
-    registered = np.array([f < len(sfm.registered) and sfm.registered[f] for f in frames], dtype=bool)
+    registered = _registered(frames, sfm)
     if registered.sum() < 3:
         return np.inf, None
     poses = sfm.cam_from_world[frames[registered]]

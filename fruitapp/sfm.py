@@ -10,8 +10,9 @@ from __future__ import annotations
 import logging
 import os
 import shutil
+import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -43,6 +44,8 @@ class SfmResult:
     features_per_image: float = 0.0
     message: str = ""
     """Why the reconstruction fell back or failed, for the summary."""
+    stage_seconds: dict[str, float] = field(default_factory=dict)
+    """Seconds of features / matching / mapping in this run (for benchmarks; not cached)."""
 
     @property
     def registered_fraction(self) -> float:
@@ -130,21 +133,24 @@ def first_octave_for(longer_side: int, max_image_size: int = SfmConfig.max_image
     return 0 if min(longer_side, max_image_size) >= FULL_OCTAVE_MIN_SIDE else -1
 
 
-def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, image_names: Sequence[str] | None = None,
-                max_features: int = 4096, overlap: int = SfmConfig.sequential_overlap, threads: int = 2, mask_dir: Path | None = None,
-                max_image_size: int = SfmConfig.max_image_side, first_octave: int | None = SfmConfig.sift_first_octave,
-                progress: Callable[[ProgressEvent], None] = no_progress, tree: str | None = None) -> SfmResult:
-    """Run SIFT + sequential matching + incremental mapping on ``image_dir``; ``work_dir`` is scratch."""
+@dataclass
+class ColmapOptions:
+    """pycolmap's option objects for one reconstruction, built by :func:`colmap_options` (a benchmark
+    may change a field before passing them to :func:`reconstruct`)."""
+
+    reader: object
+    extraction: object
+    pairing: object
+    matching: object
+    mapping: object
+
+
+def colmap_options(camera: CameraIntrinsics, *, first_octave: int, max_features: int = 4096,
+                   overlap: int = SfmConfig.sequential_overlap, threads: int = 2,
+                   max_image_size: int = SfmConfig.max_image_side, mask_dir: Path | None = None) -> ColmapOptions:
+    """SIFT on the CPU, sequential matching, incremental mapping with the intrinsics held fixed."""
     import pycolmap
 
-    _quiet_colmap()
-    work_dir = Path(work_dir)
-    if work_dir.exists():
-        shutil.rmtree(work_dir)
-    work_dir.mkdir(parents=True)
-    database = work_dir / "database.db"
-    names = list(image_names) if image_names is not None else sorted(p.name for p in Path(image_dir).iterdir()
-                                                                     if p.suffix.lower() in (".jpg", ".jpeg", ".png"))
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = "PINHOLE"
     reader.camera_params = f"{camera.fx},{camera.fy},{camera.cx},{camera.cy}"
@@ -155,38 +161,69 @@ def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, im
     extraction.use_gpu = False
     extraction.sift.max_num_features = max_features
     extraction.max_image_size = max_image_size
-    if first_octave is None:
-        first = cv2.imread(str(Path(image_dir) / names[0]), cv2.IMREAD_REDUCED_GRAYSCALE_2) if names else None
-        longer = 2 * max(first.shape) if first is not None else 0
-        first_octave = first_octave_for(longer, max_image_size)
     extraction.sift.first_octave = first_octave
-    progress(ProgressEvent("sfm", 0, 3, tree=tree, unit="step", message="features"))
-    pycolmap.extract_features(database, image_dir, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
-                              reader_options=reader, extraction_options=extraction, device=pycolmap.Device.cpu)
-    db = pycolmap.Database.open(str(database))
-    try:
-        features = db.num_keypoints() / max(db.num_images(), 1)
-    finally:
-        db.close()
-    progress(ProgressEvent("sfm", 1, 3, tree=tree, unit="step", message="matching"))
     pairing = pycolmap.SequentialPairingOptions()
     pairing.overlap = overlap
     pairing.num_threads = threads
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = threads
     matching.use_gpu = False
-    pycolmap.match_sequential(database, matching_options=matching, pairing_options=pairing, device=pycolmap.Device.cpu)
+    mapping = pycolmap.IncrementalPipelineOptions()
+    mapping.ba_refine_focal_length = False
+    mapping.ba_refine_principal_point = False
+    mapping.ba_refine_extra_params = False
+    mapping.num_threads = threads
+    mapping.random_seed = 0
+    return ColmapOptions(reader, extraction, pairing, matching, mapping)
+
+
+def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, image_names: Sequence[str] | None = None,
+                max_features: int = 4096, overlap: int = SfmConfig.sequential_overlap, threads: int = 2, mask_dir: Path | None = None,
+                max_image_size: int = SfmConfig.max_image_side, first_octave: int | None = SfmConfig.sift_first_octave,
+                options: ColmapOptions | None = None,
+                progress: Callable[[ProgressEvent], None] = no_progress, tree: str | None = None) -> SfmResult:
+    """Run SIFT + sequential matching + incremental mapping on ``image_dir``; ``work_dir`` is scratch.
+
+    ``options`` replaces the ones the other keyword arguments would build (:func:`colmap_options`).
+    """
+    import pycolmap
+
+    _quiet_colmap()
+    work_dir = Path(work_dir)
+    if work_dir.exists():
+        shutil.rmtree(work_dir)
+    work_dir.mkdir(parents=True)
+    database = work_dir / "database.db"
+    names = list(image_names) if image_names is not None else sorted(p.name for p in Path(image_dir).iterdir()
+                                                                     if p.suffix.lower() in (".jpg", ".jpeg", ".png"))
+    if options is None:
+        if first_octave is None:
+            first = cv2.imread(str(Path(image_dir) / names[0]), cv2.IMREAD_REDUCED_GRAYSCALE_2) if names else None
+            first_octave = first_octave_for(2 * max(first.shape) if first is not None else 0, max_image_size)
+        options = colmap_options(camera, first_octave=first_octave, max_features=max_features, overlap=overlap,
+                                 threads=threads, max_image_size=max_image_size, mask_dir=mask_dir)
+    times = [time.perf_counter()]
+    progress(ProgressEvent("sfm", 0, 3, tree=tree, unit="step", message="features"))
+    pycolmap.extract_features(database, image_dir, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
+                              reader_options=options.reader, extraction_options=options.extraction,
+                              device=pycolmap.Device.cpu)
+    db = pycolmap.Database.open(str(database))
+    try:
+        features = db.num_keypoints() / max(db.num_images(), 1)
+    finally:
+        db.close()
+    times.append(time.perf_counter())
+    progress(ProgressEvent("sfm", 1, 3, tree=tree, unit="step", message="matching"))
+    pycolmap.match_sequential(database, matching_options=options.matching, pairing_options=options.pairing,
+                              device=pycolmap.Device.cpu)
+    times.append(time.perf_counter())
     progress(ProgressEvent("sfm", 2, 3, tree=tree, unit="step", message="mapping"))
-    options = pycolmap.IncrementalPipelineOptions()
-    options.ba_refine_focal_length = False
-    options.ba_refine_principal_point = False
-    options.ba_refine_extra_params = False
-    options.num_threads = threads
-    options.random_seed = 0
-    models = pycolmap.incremental_mapping(database, image_dir, work_dir / "sparse", options=options)
+    models = pycolmap.incremental_mapping(database, image_dir, work_dir / "sparse", options=options.mapping)
+    times.append(time.perf_counter())
     progress(ProgressEvent("sfm", 3, 3, tree=tree, unit="step", message="done"))
     result = _to_result(models, names)
     result.features_per_image = float(features)
+    result.stage_seconds = dict(zip(("features", "matching", "mapping"), np.diff(times).tolist()))
     return result
 
 
