@@ -11,6 +11,7 @@ to end from a decoded frame to Detections (resize, network, blobs), on this mach
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import os
 import platform
@@ -64,7 +65,8 @@ def mosaics(samples, cols: int = 4, rows: int = 3):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("models", type=Path, nargs="+")
-    parser.add_argument("--max-side", type=int, nargs="+", default=[1280, 960, 640])
+    parser.add_argument("--max-side", type=int, nargs="+", default=[1280, 960, 640],
+                        help="fixed inference sizes to measure, besides the automatic scale (segment.fruit_radius_px)")
     parser.add_argument("--threads", type=int, default=os.cpu_count() or 2)
     parser.add_argument("--precision", nargs="+", default=["float32", "bfloat16"],
                         help="network arithmetic to measure (segment.precision values)")
@@ -78,17 +80,26 @@ def main() -> None:
           f"{args.threads} torch threads; {len(samples)} test tiles of {len(held)} held-out trees, "
           f"{len(frames)} mosaic frames of {FRAME_W}x{FRAME_H}, split touching {'off' if args.split_touching_off else 'on'}")
     print(f"Command: python bench/bench_segment.py {' '.join(sys.argv[1:])}\n")
-    print("| model | width | params | tile F1 | precision | inference size | frame P | frame R | frame F1 | frame F1 (IoU>=0.5) "
-          "| small FP | frames/s |")
+    print("| model | width | params | tile F1 | precision | inference size | frame P | frame R "
+          "| frame F1 | frame F1 (IoU>=0.5) | small FP | frames/s |")
     print("| --- | ---: | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for path in args.models:
         loaded = load_model(path)
+        threshold = float(loaded.card.get("threshold", 0.5))
         params = sum(p.numel() for p in loaded.model.parameters())
-        tile_f1 = evaluate_samples(loaded.model, samples, 1.0, threshold=float(loaded.card.get("threshold", 0.5))).f1
-        for precision, max_side in [(p, m) for m in args.max_side for p in args.precision]:
-            config = SegmentConfig(max_side=max_side, threads=args.threads, precision=precision,
-                                   split_touching=not args.split_touching_off)
-            segmenter = Segmenter(loaded.model, config, model_threshold=float(loaded.card.get("threshold", 0.5)))
+        tile_f1 = evaluate_samples(loaded.model, samples, 1.0, threshold=threshold).f1
+        runs = [(p, m) for m in [None, *args.max_side] for p in args.precision]
+        for precision, max_side in runs:
+            # None: the automatic scale, chosen once for the frames as the pipeline does for a sequence
+            config = SegmentConfig(threads=args.threads, precision=precision, split_touching=not args.split_touching_off)
+            if max_side is not None:
+                config = dataclasses.replace(config, max_side=max_side, fruit_radius_px=None)
+            segmenter = Segmenter(loaded.model, config, model_threshold=threshold)
+            if max_side is None:
+                scale, _ = segmenter.set_sequence_scale([frame for frame, _ in frames[:8]])
+                size = f"auto: {round(FRAME_W * scale)}x{round(FRAME_H * scale)}"
+            else:
+                size = f"{max_side}x{round(max_side * FRAME_H / FRAME_W)}"
             segmenter.detect(frames[0][0])  # warm-up
             total, by_iou, seconds = DetectionMetrics(0, 0, 0), DetectionMetrics(0, 0, 0), 0.0
             fp_areas, tp_areas = [], []
@@ -104,10 +115,9 @@ def main() -> None:
             # False positives under a third of the typical labelled-fruit blob: mostly fruit of the row
             # behind, which the labels leave out and the pipeline's depth rule is there to remove.
             small = float(np.mean(np.array(fp_areas) < np.median(tp_areas) / 3)) if fp_areas and tp_areas else 0.0
-            size = f"{max_side}x{round(max_side * FRAME_H / FRAME_W)}"
-            print(f"| {path.name} | {loaded.model.width} | {params / 1e6:.2f} M | {tile_f1:.3f} | {precision} | {size} | "
-                  f"{total.precision:.3f} | {total.recall:.3f} | {total.f1:.3f} | {by_iou.f1:.3f} | {small:.0%} | "
-                  f"{len(frames) / seconds:.1f} |",
+            print(f"| {path.name} | {loaded.model.width} | {params / 1e6:.2f} M | {tile_f1:.3f} | "
+                  f"{precision} | {size} | {total.precision:.3f} | {total.recall:.3f} | {total.f1:.3f} | {by_iou.f1:.3f} | "
+                  f"{small:.0%} | {len(frames) / seconds:.1f} |",
                   flush=True)
 
 

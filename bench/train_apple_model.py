@@ -40,6 +40,10 @@ def main() -> None:
     parser.add_argument("--steps-per-epoch", type=int, default=TrainConfig.steps_per_epoch)
     parser.add_argument("--epochs", type=int, default=TrainConfig.epochs)
     parser.add_argument("--out", type=Path, default=REPO / "fruitapp" / "segment" / "weights" / "apple_fcn8s.pt")
+    parser.add_argument("--scale-min", type=float, default=TrainConfig.scale_min)
+    parser.add_argument("--scale-max", type=float, default=TrainConfig.scale_max)
+    parser.add_argument("--eval-scales", type=float, nargs="+", default=list(TrainConfig.eval_scales),
+                        help="validation scales (early stopping and the threshold)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
@@ -51,7 +55,9 @@ def main() -> None:
     train_items = [i for i in items if group_of(i.image_path) not in test_trees]
     test_items = [i for i in items if group_of(i.image_path) in test_trees]
     config = dataclasses.replace(TrainConfig(), width=args.width, stem=args.stem, epochs=args.epochs,
-                                 steps_per_epoch=args.steps_per_epoch, seed=args.seed, threads=args.threads)
+                                 steps_per_epoch=args.steps_per_epoch, seed=args.seed, threads=args.threads,
+                                 scale_min=args.scale_min, scale_max=args.scale_max,
+                                 eval_scales=tuple(args.eval_scales))
     started = time.perf_counter()
     card = train_to_file(train_items, args.out, config,
                          data_note=f"{ATTRIBUTION}; {len(train_items)} tiles of {len(trees) - TEST_TREES} trees "
@@ -66,7 +72,7 @@ def main() -> None:
           f"threshold {threshold} (calibrated on validation trees)")
     print("| test scale | precision | recall | F1 |\n| --- | ---: | ---: | ---: |")
     results = {}
-    for scale in (1.0, 0.45):
+    for scale in (1.0, 0.7, 0.55, 0.45):
         m = evaluate_samples(model, test, scale, threshold=threshold)
         results[str(scale)] = m.to_dict()
         print(f"| {scale} | {m.precision:.3f} | {m.recall:.3f} | {m.f1:.3f} |")

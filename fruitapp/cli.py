@@ -237,8 +237,13 @@ def cmd_split(args: argparse.Namespace) -> int:
             if args.model:
                 segment = dataclasses.replace(segment, model=str(args.model))
             segmenter = Segmenter.from_config(segment)
-            areas = blob_areas_per_frame(args.video, lambda image: segmenter.detect(image).areas, step=args.step,
-                                         progress=progress)
+
+            def blob_areas(image):
+                if segmenter.sequence_scale is None:  # one scale for the whole video, as for a sequence
+                    segmenter.set_sequence_scale([image])
+                return segmenter.detect(image).areas
+
+            areas = blob_areas_per_frame(args.video, blob_areas, step=args.step, progress=progress)
             ranges = gaps_to_ranges(near_row_counts(areas), step=args.step, frames=len(video), trees=args.trees)
         write_dataset_from_video(args.video, ranges, args.out, camera=args.camera, progress=progress)
     finally:

@@ -54,18 +54,24 @@ class SegmentConfig:
     """Fruit probability above which a pixel is fruit; None = the model's own, calibrated on its
     validation trees when it was trained (0.5 for a model without one)."""
     min_area_px: int = 20
-    """Blobs smaller than this many pixels are dropped (noise, specks)."""
+    """Blobs smaller than this many pixels at the network's input size are dropped (noise, specks)."""
     split_touching: bool = True
     """Split touching fruit (distance-transform seeds + watershed); on by default because it
     raised blob F1 at frame scale from 0.64 to 0.73 on validation apple trees (docs/BENCHMARKS.md)."""
     min_radius_px: float = 5.0
-    """With split_touching: the smallest fruit radius, in frame pixels, that gets its own seed."""
+    """With split_touching: the smallest fruit radius, in network-input pixels, that gets its own seed."""
+    fruit_radius_px: float | None = 14.0
+    """Automatic inference scale: each image (``fruitapp detect``) or each sequence (from its first
+    frames) is resized so that its fruit blobs' upper-quartile radius is about this many pixels, the
+    fruit size the shipped model detects best (blob F1 by scale in docs/BENCHMARKS.md). A 640 px
+    tile of close-up apples is shrunk, a frame of small far fruit enlarged (up to max_side).
+    None = the fixed max_side / min_side sizes only."""
     max_side: int = 1280
-    """Frames are resized so their longer side is at most this before inference (0 = never)."""
+    """The network's input is at most this long (longer side; 0 = no limit): a speed limit, also
+    for the automatic scale. Larger frames are shrunk."""
     min_side: int = 1280
-    """Smaller frames are enlarged so their longer side is this before inference (0 = never): the
-    network sees fruit at the scale it was trained for (an 800x600 frame's apples are too small).
-    Capped by max_side."""
+    """Smaller frames are first enlarged so their longer side is this (0 = never), capped by
+    max_side; with fruit_radius_px the automatic scale starts from this size."""
     threads: int = 2
     """Torch intra-op threads for inference."""
     precision: str = "auto"
@@ -82,6 +88,8 @@ class SegmentConfig:
         _check(self.max_side >= 0, "segment.max_side", f"must be >= 0, got {self.max_side}")
         _check(self.min_side >= 0, "segment.min_side", f"must be >= 0, got {self.min_side}")
         _check(self.min_radius_px > 0, "segment.min_radius_px", f"must be > 0, got {self.min_radius_px}")
+        _check(self.fruit_radius_px is None or self.fruit_radius_px > 0, "segment.fruit_radius_px",
+               f"must be > 0 or null (fixed sizes), got {self.fruit_radius_px}")
         _check(self.threads >= 1, "segment.threads", f"must be >= 1, got {self.threads}")
 
 

@@ -110,14 +110,37 @@ def model_signature(config: PipelineConfig) -> Any:
     return [hashlib.sha256(path.read_bytes()).hexdigest()[:20], precision]
 
 
+SCALE_PROBE_FRAMES = 8
+"""The first frames of a sequence that choose its inference scale (``segment.fruit_radius_px``)."""
+
+
 def detect_sequence(ctx: StageContext) -> SequenceDetections:
-    """Segmentation stage: every frame through the FCN, blobs from the fruit pixels."""
+    """Segmentation stage: every frame through the FCN, blobs from the fruit pixels.
+
+    The first frames are held back until they have chosen the sequence's one inference scale;
+    their detections at that scale are kept, so no frame runs twice unless the scale moved."""
     from .segment.infer import Segmenter
 
     segmenter = Segmenter.from_config(ctx.config.segment)
     source = ctx.sequence.open(step=ctx.config.input.frame_step)
-    frames, names, size = [], [], None
+    frames: list = []
+    names: list[str] = []
+    size = None
+    held: list = []
     ctx.progress("detections", 0, len(source))
+
+    def keep(detections: list, frame_names: list[str]) -> None:
+        frames.extend(detections)
+        names.extend(frame_names)
+        ctx.progress("detections", len(frames), len(source))
+        if len(frames) // 25 > (len(frames) - len(detections)) // 25:  # every 25 frames
+            release_freed_memory()
+
+    def release_held() -> None:
+        _, detections = segmenter.set_sequence_scale([f.image for f in held])
+        keep(detections, [f.name for f in held])
+        held.clear()
+
     for frame in source:
         frame_size = (frame.image.shape[1], frame.image.shape[0])
         if size is None:
@@ -126,15 +149,19 @@ def detect_sequence(ctx: StageContext) -> SequenceDetections:
             raise InputError(f"frame {frame.name} is {frame_size[0]}x{frame_size[1]} but the sequence's first frame is "
                              f"{size[0]}x{size[1]}; all frames of a tree must have one size (one camera)",
                              ctx.sequence.path)
-        frames.append(segmenter.detect(frame.image))
-        names.append(frame.name)
-        ctx.progress("detections", len(frames), len(source))
-        if len(frames) % 25 == 0:
-            release_freed_memory()
+        if segmenter.sequence_scale is None:
+            held.append(frame)
+            if len(held) == SCALE_PROBE_FRAMES:
+                release_held()
+            continue
+        keep([segmenter.detect(frame.image)], [frame.name])
+    if held:
+        release_held()
     if not frames:
         raise InputError("no frame of this sequence could be decoded", ctx.sequence.path)
     skipped = tuple(source.skipped)
-    return SequenceDetections(frame_names=tuple(names), image_size=size, frames=tuple(frames), skipped=skipped)
+    return SequenceDetections(frame_names=tuple(names), image_size=size, frames=tuple(frames), skipped=skipped,
+                              inference_scale=float(segmenter.sequence_scale))
 
 
 def track_sequence_stage(ctx: StageContext) -> SequenceTracks:

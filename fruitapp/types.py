@@ -128,6 +128,21 @@ class Detections:
             contours=tuple(self.contours[i] for i in rows) if self.contours else (),
         )
 
+    def rescaled(self, fx: float, fy: float, image_size: tuple[int, int] | None = None) -> Detections:
+        """The same blobs in an image ``fx`` x ``fy`` times the size (e.g. from a resized network
+        input back to the frame); boxes and outlines are clipped to ``image_size`` (width, height)."""
+        if fx == 1.0 and fy == 1.0:
+            return self
+        scale = np.array([fx, fy])
+        boxes = self.boxes * np.tile(scale, 2)
+        contours = tuple(np.round((c + 0.5) * scale - 0.5).astype(np.int32) for c in self.contours)
+        if image_size is not None:
+            width, height = image_size
+            boxes = np.clip(boxes, 0, [width, height, width, height])
+            contours = tuple(np.clip(c, 0, [width - 1, height - 1]) for c in contours)
+        return Detections(boxes=boxes, centers=self.centers * scale, areas=self.areas * (fx * fy),
+                          scores=self.scores, contours=contours)
+
     @property
     def box_areas(self) -> np.ndarray:
         """``(n,)`` areas of the boxes in pixels (the tracking cost uses these)."""
@@ -158,6 +173,8 @@ class SequenceDetections:
     frames: tuple[Detections, ...]
     skipped: tuple[str, ...] = ()
     """Frames of the sequence that could not be decoded and were left out."""
+    inference_scale: float = 1.0
+    """Network input size / frame size the frames ran at (``segment.fruit_radius_px``)."""
 
     def __post_init__(self) -> None:
         self.frame_names = tuple(self.frame_names)
@@ -185,6 +202,7 @@ class SequenceDetections:
             "frame_names": np.array(self.frame_names, dtype=np.str_),
             "skipped": np.array(self.skipped, dtype=np.str_),
             "image_size": np.array(self.image_size, dtype=np.int64),
+            "inference_scale": np.array(self.inference_scale, dtype=np.float64),
             "counts": counts,
             "boxes": cat("boxes", 4, np.float64),
             "centers": cat("centers", 2, np.float64),
@@ -214,7 +232,8 @@ class SequenceDetections:
             ))
         return cls(frame_names=tuple(str(n) for n in arrays["frame_names"]),
                    image_size=(int(arrays["image_size"][0]), int(arrays["image_size"][1])),
-                   frames=tuple(frames), skipped=tuple(str(n) for n in arrays.get("skipped", ())))
+                   frames=tuple(frames), skipped=tuple(str(n) for n in arrays.get("skipped", ())),
+                   inference_scale=float(arrays.get("inference_scale", 1.0)))
 
 
 # --------------------------------------------------------------------------------------------------

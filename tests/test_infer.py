@@ -9,6 +9,7 @@ from fruitapp.config import SegmentConfig
 from fruitapp.errors import InputError
 from fruitapp.segment.infer import SHIPPED_MODEL, Segmenter, load_model, save_model
 from fruitapp.segment.model import FCN8s
+from fruitapp.types import Detections
 
 
 def test_model_file_round_trip_gives_the_same_output(tiny_model, tmp_path):
@@ -130,3 +131,120 @@ def test_version_1_model_files_without_a_stem_load_as_vgg(tmp_path):
                 "state_dict": state}, tmp_path / "bad.pt")
     with pytest.raises(InputError, match="bad.pt: .*bad layout field"):
         load_model(tmp_path / "bad.pt")
+
+
+class FixedFruit(Segmenter):
+    """A segmenter whose 'network' finds fruit of one true size: ``radius`` frame pixels seen at
+    any scale (``None``: no fruit). Records the scales it ran at."""
+
+    def __init__(self, radius, config=SegmentConfig()):
+        super().__init__(FCN8s(width=0.125), config)
+        self.radius, self.ran = radius, []
+
+    def _detect_at(self, image, scale):
+        self.ran.append(scale)
+        if self.radius is None:
+            return Detections.empty()
+        n = 5
+        r = np.full(n, float(self.radius))
+        centers = np.column_stack([np.linspace(50, 150, n), np.full(n, 60.0)])
+        return Detections(boxes=np.column_stack([centers - r[:, None], centers + r[:, None]]), centers=centers,
+                          areas=np.pi * r ** 2, scores=np.full(n, 0.9))
+
+
+@pytest.mark.parametrize("radius, longest, expected", [
+    (28.0, 640, 0.5),        # close-up tile: shrunk so its fruit are 14 px
+    (14.0, 1280, 1.0),       # already at the model's size: one pass
+    (7.0, 800, 1280 / 800),  # small fruit: enlarged up to max_side, no further
+])
+def test_the_automatic_scale_brings_fruit_to_the_models_size(radius, longest, expected):
+    segmenter = FixedFruit(radius)
+    image = np.zeros((longest * 3 // 4, longest, 3), np.uint8)
+    scale, detections = segmenter.choose_scale([image, image])
+    assert scale == pytest.approx(expected, rel=0.01)
+    assert segmenter.ran[-1] == scale and len(detections) == 2
+    if expected == 1.0:
+        assert segmenter.ran == [1.0, 1.0]  # one pass of each image
+
+
+def test_without_fruit_or_without_the_rule_the_size_limits_decide():
+    image = np.zeros((300, 400, 3), np.uint8)
+    empty = FixedFruit(None)
+    assert empty.choose_scale([image])[0] == pytest.approx(1280 / 400)  # tried at its own size, then min_side
+    assert empty.ran == [1.0, pytest.approx(1280 / 400)]
+    fixed = FixedFruit(28.0, SegmentConfig(fruit_radius_px=None))
+    assert fixed.choose_scale([image])[0] == pytest.approx(1280 / 400) and len(fixed.ran) == 1
+
+
+def test_a_sequence_scale_is_kept_for_every_later_frame():
+    segmenter = FixedFruit(28.0)
+    image = np.zeros((480, 640, 3), np.uint8)
+    scale, _ = segmenter.set_sequence_scale([image] * 3)
+    segmenter.ran.clear()
+    segmenter.detect(image)
+    segmenter.detect(image, scale=0.25)
+    assert segmenter.ran == [scale, 0.25]
+
+
+def test_detections_rescale_to_the_frame():
+    d = Detections(boxes=[[10, 20, 30, 40]], centers=[[20, 30]], areas=[300.0], scores=[0.8],
+                   contours=(np.array([[10, 20], [29, 39]]),))
+    big = d.rescaled(2.0, 2.0, image_size=(50, 60))
+    np.testing.assert_allclose(big.boxes, [[20, 40, 50, 60]])  # clipped to the 50 px width
+    np.testing.assert_allclose(big.centers, [[40, 60]])
+    assert big.areas[0] == 1200.0 and big.scores[0] == pytest.approx(0.8)
+    np.testing.assert_array_equal(big.contours[0], [[20, 40], [49, 59]])
+    assert d.rescaled(1.0, 1.0) is d
+
+
+@pytest.mark.skipif(not SHIPPED_MODEL.is_file(), reason="no shipped model in this checkout")
+def test_the_automatic_scale_follows_the_photos_resolution():
+    """The bundled apple tiles, as they are and enlarged 2x: the scale chosen halves, so the network
+    sees the fruit at one size, and the blob F1 beats the fixed enlargement to 1280 px."""
+    import cv2
+
+    from fruitapp.evaluate import DetectionMetrics, match_detections
+    from fruitapp.segment.labels import load_labelled_images
+    from fruitapp.segment.train import load_samples
+
+    samples = load_samples(load_labelled_images(SAMPLE_TILES / "apple" / "images", SAMPLE_TILES / "apple" / "labels"))
+    tiles = [np.ascontiguousarray(s.image[:, :, ::-1]) for s in samples]
+    segmenter = Segmenter.from_config(SegmentConfig())
+    scale, detections = segmenter.choose_scale(tiles)
+    doubled = [cv2.resize(t, None, fx=2, fy=2, interpolation=cv2.INTER_LINEAR) for t in tiles[:8]]
+    assert 0.3 <= scale <= 0.75, scale  # apples are about 27 px in radius on these tiles
+    assert segmenter.choose_scale(doubled)[0] == pytest.approx(segmenter.choose_scale(tiles[:8])[0] / 2, rel=0.25)
+
+    def f1(found):
+        total = DetectionMetrics(0, 0, 0)
+        for d, s in zip(found, samples):
+            total = total + match_detections(d.centers, d.boxes, d.scores, s.boxes)
+        return total.f1
+
+    enlarged = [segmenter.detect(t, scale=segmenter.size_scale(*t.shape[:2])) for t in tiles]
+    assert f1(detections) > f1(enlarged) + 0.1, (f1(detections), f1(enlarged))
+
+
+def test_detect_chooses_one_scale_per_image_size(tmp_path):
+    """A folder of photos: images of one size (one camera) share the scale their sample chose."""
+    import cv2
+
+    from fruitapp.segment.detect import detect_images, image_size, shared_scales
+
+    for i, (w, h) in enumerate([(64, 48), (64, 48), (64, 48), (96, 128), (96, 128)]):
+        cv2.imwrite(str(tmp_path / f"img{i}.png"), np.full((h, w, 3), 40 * i, np.uint8))
+    (tmp_path / "broken.jpg").write_bytes(b"not a jpeg")
+    assert image_size(tmp_path / "img3.png") == (96, 128) and image_size(tmp_path / "broken.jpg") is None
+
+    class Recording(FixedFruit):
+        def choose_scale(self, images):
+            self.groups = getattr(self, "groups", []) + [sorted({int(im[0, 0, 0]) for im in images})]
+            return images[0].shape[1] / 100, []
+
+    segmenter = Recording(10.0)
+    paths = sorted(tmp_path.glob("img*.png"))
+    assert shared_scales(paths, segmenter) == {(64, 48): 0.64, (96, 128): 0.96}
+    assert segmenter.groups == [[0, 40, 80], [120, 160]]
+    segmenter.ran.clear()
+    detect_images(tmp_path / "img3.png", tmp_path / "out", SegmentConfig(), segmenter_factory=lambda c: segmenter)
+    assert segmenter.ran == [0.96]

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 import toy_pipeline
-from conftest import frame_image
+from conftest import frame_image, write_dataset
 from fruitapp.config import CorrectConfig, PipelineConfig, SegmentConfig, TrackConfig
 from fruitapp.errors import RunFolderError
 from fruitapp.pipeline import count_dataset, recount
@@ -206,3 +206,25 @@ def test_retrained_model_in_the_same_path_changes_the_detection_fingerprint(tmp_
     model.write_bytes(b"version 2")
     assert model_signature(config) != before
     assert model_signature(PipelineConfig()) != before  # the shipped model, by its content
+
+
+def test_a_sequence_runs_at_one_scale_chosen_from_its_first_frames(tmp_path, monkeypatch):
+    """The first SCALE_PROBE_FRAMES frames choose the scale and are kept at it (no third pass); the
+    rest run once at it; frame order and the chosen scale reach the cache."""
+    from test_infer import FixedFruit
+
+    from fruitapp.pipeline import SCALE_PROBE_FRAMES
+    from fruitapp.segment.infer import Segmenter
+
+    root = write_dataset(tmp_path / "orchard", trees={"tree1": SCALE_PROBE_FRAMES + 3})
+    segmenter = FixedFruit(3.0)  # 3 px fruit in 64x48 frames: enlarged to 14 / 3
+    monkeypatch.setattr(Segmenter, "from_config", classmethod(lambda cls, config: segmenter))
+    config = dataclasses.replace(PipelineConfig(), sfm=dataclasses.replace(PipelineConfig().sfm, enabled=False))
+    count_dataset(root, tmp_path / "run", config)
+    from fruitapp.runfolder import load_npz
+    from fruitapp.types import SequenceDetections
+
+    detections = SequenceDetections.from_arrays(load_npz(tmp_path / "run" / "trees" / "tree1" / "detections.npz"))
+    assert detections.frame_names == tuple(f"{i:04d}.png" for i in range(SCALE_PROBE_FRAMES + 3))
+    assert detections.inference_scale == pytest.approx(14 / 3)
+    assert segmenter.ran == [1.0] * SCALE_PROBE_FRAMES + [pytest.approx(14 / 3)] * (SCALE_PROBE_FRAMES + 3)

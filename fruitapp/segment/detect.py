@@ -51,16 +51,51 @@ def draw_overlay(image_bgr: np.ndarray, detections: Detections) -> np.ndarray:
     return out
 
 
+SCALE_SAMPLE_IMAGES = 16
+"""Images of one size (one camera) that choose their shared inference scale."""
+
+
+def image_size(path: Path) -> tuple[int, int] | None:
+    """``(width, height)`` from the file's header, without decoding it; None when unreadable (the
+    full decode then reports the error)."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as image:
+            return image.size
+    except (OSError, UnidentifiedImageError, ValueError):
+        return None
+
+
+def shared_scales(paths: list[Path], segmenter: Segmenter) -> dict[tuple[int, int], float]:
+    """One inference scale per image size: photos of one camera share the fruit size the scale is
+    chosen for, and one image alone is a noisy judge of it (a tile of a few close fruit, another of
+    the row behind). Up to ``SCALE_SAMPLE_IMAGES`` evenly spread images of each size choose it."""
+    groups: dict[tuple[int, int], list[Path]] = {}
+    for path in paths:
+        size = image_size(path)
+        if size is not None:
+            groups.setdefault(size, []).append(path)
+    scales = {}
+    for size, members in groups.items():
+        picks = np.unique(np.linspace(0, len(members) - 1, min(len(members), SCALE_SAMPLE_IMAGES)).round().astype(int))
+        sample = [image for image in (read_image(members[i]) for i in picks) if image.shape[1::-1] == size]
+        if sample:
+            scales[size] = segmenter.choose_scale(sample)[0]
+    return scales
+
+
 def detect_images(images: Path, out: Path, config: SegmentConfig, *, overlays: bool = False,
                   report: ProgressCallback = no_progress,
                   segmenter_factory: Callable[[SegmentConfig], Segmenter] = Segmenter.from_config) -> list[dict]:
     """Detect fruit in every image; writes ``out/detections.json`` (and ``out/overlays/``)."""
     paths = list_images(images)
     segmenter = segmenter_factory(config)
+    scales = shared_scales(paths, segmenter) if config.fruit_radius_px is not None else {}
     results: list[dict] = []
     for path in iterate(paths, report, "detect", unit="image"):
         image = read_image(path)
-        detections = segmenter.detect(image)
+        detections = segmenter.detect(image, scales.get(image.shape[1::-1]))
         results.extend(coco_results(path.name, detections))
         if overlays:
             ok, data = cv2.imencode(".jpg", draw_overlay(image, detections), [cv2.IMWRITE_JPEG_QUALITY, 90])

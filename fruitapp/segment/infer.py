@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from collections.abc import Sequence
 from typing import Any
 
 import cv2
@@ -92,8 +93,35 @@ def resolve_precision(precision: str) -> str:
     return "bfloat16" if native else "float32"
 
 
+AUTO_SCALE_STEP = 1.15
+"""A sequence's or image's scale moves only when the fruit-size rule asks for at least this factor:
+smaller changes are within the spread of the size estimate and not worth another pass."""
+AUTO_SCALE_MIN_BLOBS = 1
+"""Fewer blobs than this give no fruit-size estimate."""
+AUTO_SCALE_ROUNDS = 3
+AUTO_SCALE_MIN_SIDE = 64
+
+
+def fruit_radius(detections: Sequence[Detections]) -> float | None:
+    """The 75th percentile of the blobs' equivalent radii, sqrt(area / pi), pooled over images.
+
+    The upper quartile follows the image scale nearly linearly (within 12% over a 3x range of scales
+    on validation tiles, docs/BENCHMARKS.md): the median is pulled down by the small blobs of the row
+    behind, which appear only at large scales, and by leaf-cut fragments."""
+    areas = np.concatenate([d.areas for d in detections]) if detections else np.zeros(0)
+    if len(areas) < AUTO_SCALE_MIN_BLOBS:
+        return None
+    return float(np.percentile(np.sqrt(areas / np.pi), 75))
+
+
 class Segmenter:
-    """Frames in (BGR uint8, any size), fruit probability maps and Detections out."""
+    """Frames in (BGR uint8, any size), fruit probability maps and Detections out.
+
+    Blobs are found at the network's input size and mapped back to the frame, so the blob rules
+    (``min_area_px``, ``min_radius_px``) apply at the fruit size the network sees, whatever the
+    frame's resolution. That size is chosen per image (``detect``) or once per sequence
+    (``set_sequence_scale``) from ``fruit_radius_px`` (see :meth:`choose_scale`).
+    """
 
     def __init__(self, model: FCN8s, config: SegmentConfig = SegmentConfig(), model_threshold: float = 0.5):
         # A folded copy: the caller's model (perhaps in the middle of training) is left as it is.
@@ -105,13 +133,16 @@ class Segmenter:
         self.config = config
         self.threshold = config.threshold if config.threshold is not None else model_threshold
         self.bfloat16 = resolve_precision(config.precision) == "bfloat16"
+        self.sequence_scale: float | None = None
+        """Set by :meth:`set_sequence_scale`: every frame then runs at this scale."""
 
     @classmethod
     def from_config(cls, config: SegmentConfig) -> Segmenter:
         loaded = load_model(config.model)
         return cls(loaded.model, config, model_threshold=float(loaded.card.get("threshold", 0.5)))
 
-    def _inference_scale(self, height: int, width: int) -> float:
+    def size_scale(self, height: int, width: int) -> float:
+        """The scale from ``max_side`` / ``min_side`` alone."""
         longest = max(height, width)
         if self.config.max_side and longest > self.config.max_side:
             return self.config.max_side / longest
@@ -120,29 +151,95 @@ class Segmenter:
             return target / longest
         return 1.0
 
-    def probability(self, image_bgr: np.ndarray) -> np.ndarray:
-        """``(H, W)`` float32 fruit probability, at the frame's own size."""
+    def _scale_limits(self, height: int, width: int) -> tuple[float, float]:
+        longest = max(height, width)
+        upper = self.config.max_side / longest if self.config.max_side else float("inf")
+        return min(1.0, AUTO_SCALE_MIN_SIDE / longest), upper
+
+    def choose_scale(self, images: Sequence[np.ndarray]) -> tuple[float, list[Detections]]:
+        """The inference scale for images of one size, and their detections at it.
+
+        Without ``fruit_radius_px``: the ``max_side``/``min_side`` size. With it, the images first
+        run at their own size (within ``max_side``), or at the ``min_side`` size when no fruit shows
+        there; the scale then moves so that the blobs' upper-quartile radius (:func:`fruit_radius`)
+        comes to ``fruit_radius_px`` network pixels, the fruit size the model detects best, and the
+        images run again (at most three rounds). The longer side stays within
+        ``AUTO_SCALE_MIN_SIDE`` .. ``max_side`` (speed).
+        """
+        if not images:
+            raise ValueError("choose_scale needs at least one image")
+        height, width = images[0].shape[:2]
+        target = self.config.fruit_radius_px
+        if target is None:
+            scale = self.size_scale(height, width)
+            return scale, [self._detect_at(image, scale) for image in images]
+        lower, upper = self._scale_limits(height, width)
+        scale = min(1.0, upper)
+        detections = [self._detect_at(image, scale) for image in images]
+        if fruit_radius(detections) is None and self.size_scale(height, width) != scale:
+            scale = self.size_scale(height, width)
+            detections = [self._detect_at(image, scale) for image in images]
+        for _ in range(AUTO_SCALE_ROUNDS):
+            radius = fruit_radius(detections)
+            if radius is None:
+                break
+            wanted = float(np.clip(target / radius, lower, upper))  # radius is in the image's pixels
+            if max(wanted / scale, scale / wanted) < AUTO_SCALE_STEP:
+                break
+            scale = wanted
+            detections = [self._detect_at(image, scale) for image in images]
+        return scale, detections
+
+    def set_sequence_scale(self, images: Sequence[np.ndarray]) -> tuple[float, list[Detections]]:
+        """Choose one scale for a whole sequence from some of its frames (:meth:`choose_scale`);
+        later :meth:`detect` calls use it, so a fruit keeps one blob scale along its track."""
+        self.sequence_scale = None
+        scale, detections = self.choose_scale(images)
+        self.sequence_scale = scale
+        return scale, detections
+
+    def _resized(self, image_bgr: np.ndarray, scale: float) -> np.ndarray:
         if image_bgr.ndim != 3 or image_bgr.shape[2] != 3:
             raise ValueError(f"expected an (H, W, 3) BGR image, got shape {image_bgr.shape}")
+        if scale == 1.0:
+            return np.ascontiguousarray(image_bgr)
         height, width = image_bgr.shape[:2]
-        scale = self._inference_scale(height, width)
-        small = image_bgr if scale == 1.0 else cv2.resize(
+        return np.ascontiguousarray(cv2.resize(
             image_bgr, (max(1, round(width * scale)), max(1, round(height * scale))),
-            interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
-        bgr = np.ascontiguousarray(small)
+            interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR))
+
+    def _network_probability(self, bgr: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+        """``size`` = (height, width) of the returned map."""
         previous = torch.get_num_threads()
         torch.set_num_threads(self.config.threads)
         try:
             with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bfloat16):
                 x = torch.from_numpy(bgr).permute(2, 0, 1).unsqueeze(0).contiguous(memory_format=torch.channels_last)
-                # straight to the frame's own size, from the network's 1/8 scores
-                prob = self.model.fruit_probability_map(FCN8s.normalize(x), size=(height, width))[0].float().numpy()
+                # straight to the wanted size, from the network's 1/8 scores
+                prob = self.model.fruit_probability_map(FCN8s.normalize(x), size=size)[0].float().numpy()
         finally:
             torch.set_num_threads(previous)
         return prob.astype(np.float32, copy=False)
 
-    def detect(self, image_bgr: np.ndarray) -> Detections:
-        return blobs_from_probability(self.probability(image_bgr), threshold=self.threshold,
-                                      min_area_px=self.config.min_area_px,
-                                      split_touching=self.config.split_touching,
-                                      min_radius_px=self.config.min_radius_px)
+    def probability(self, image_bgr: np.ndarray) -> np.ndarray:
+        """``(H, W)`` float32 fruit probability, at the frame's own size (``max_side``/``min_side`` scale)."""
+        height, width = image_bgr.shape[:2]
+        return self._network_probability(self._resized(image_bgr, self.size_scale(height, width)), (height, width))
+
+    def _detect_at(self, image_bgr: np.ndarray, scale: float) -> Detections:
+        small = self._resized(image_bgr, scale)
+        prob = self._network_probability(small, small.shape[:2])
+        blobs = blobs_from_probability(prob, threshold=self.threshold, min_area_px=self.config.min_area_px,
+                                       split_touching=self.config.split_touching,
+                                       min_radius_px=self.config.min_radius_px)
+        height, width = image_bgr.shape[:2]
+        return blobs.rescaled(width / small.shape[1], height / small.shape[0], (width, height))
+
+    def detect(self, image_bgr: np.ndarray, scale: float | None = None) -> Detections:
+        """Fruit blobs in the frame's pixels, at ``scale`` (network input / frame size) when given,
+        else at the sequence's scale when one is set, else at a scale chosen for this image alone."""
+        if scale is None:
+            scale = self.sequence_scale
+        if scale is not None:
+            return self._detect_at(image_bgr, scale)
+        return self.choose_scale([image_bgr])[1][0]

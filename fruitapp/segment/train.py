@@ -192,7 +192,7 @@ def evaluate_samples(model: FCN8s, samples: Sequence[Sample], scale: float,
                      segment: SegmentConfig = SegmentConfig(), threshold: float = 0.5) -> DetectionMetrics:
     """Blob precision / recall / F1 (centre-in-box) on samples resized by ``scale``."""
     was_training = model.training
-    segmenter = Segmenter(model, dataclasses.replace(segment, max_side=0, min_side=0), model_threshold=threshold)
+    segmenter = Segmenter(model, dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=None), model_threshold=threshold)
     total = DetectionMetrics(0, 0, 0)
     for s in samples:
         det = segmenter.detect(_scaled_bgr(s, scale))
@@ -210,7 +210,7 @@ def calibrate_threshold(model: FCN8s, samples: Sequence[Sample], scales: Sequenc
     from .blobs import blobs_from_probability
 
     was_training = model.training
-    segmenter = Segmenter(model, dataclasses.replace(segment, max_side=0, min_side=0))
+    segmenter = Segmenter(model, dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=None))
     maps = [(segmenter.probability(_scaled_bgr(s, scale)), s.boxes * scale) for scale in scales for s in samples]
     model.train(was_training)
     scores: dict[str, float] = {}
