@@ -64,17 +64,22 @@ def main() -> None:
     print(f"Fine-tuning benchmark, {datetime.date.today()}, {platform.node()}: {os.cpu_count()} CPUs; base "
           f"{args.base.name}; pear test: {len(test)} tiles of held-out trees {', '.join(sorted(held))}")
     print(f"Command: python bench/bench_finetune.py {' '.join(sys.argv[1:])}\n")
-    print("| training | tiles | minutes | test P | test R | test F1 (tile scale) | test F1 (frame scale 0.45) |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print("| training | tiles | minutes | test P | test R | test F1 (tile scale) | test F1 (frame scale 0.45) "
+          "| test P, R, F1 (automatic scale, as fruitapp detect) |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |")
     def scores(path: Path):
         loaded = load_model(path)
         threshold = float(loaded.card.get("threshold", 0.5))
         return (evaluate_samples(loaded.model, test, 1.0, threshold=threshold),
-                evaluate_samples(loaded.model, test, 0.45, threshold=threshold))
+                evaluate_samples(loaded.model, test, 0.45, threshold=threshold),
+                evaluate_samples(loaded.model, test, None, threshold=threshold))
 
-    m1, m2 = scores(args.base)
-    print(f"| apple model as shipped | 0 | 0 | {m1.precision:.3f} | {m1.recall:.3f} | {m1.f1:.3f} | {m2.f1:.3f} |",
-          flush=True)
+    def auto(m) -> str:
+        return f"{m.precision:.3f}, {m.recall:.3f}, **{m.f1:.3f}**"
+
+    m1, m2, m3 = scores(args.base)
+    print(f"| apple model as shipped | 0 | 0 | {m1.precision:.3f} | {m1.recall:.3f} | {m1.f1:.3f} | {m2.f1:.3f} | "
+          f"{auto(m3)} |", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         for count in (10, 30):
             chosen = [pool[i] for i in sorted(rng.choice(len(pool), count, replace=False))]
@@ -82,9 +87,9 @@ def main() -> None:
             out = Path(tmp) / f"pear{count}.pt"
             train_to_file(chosen, out, TrainConfig.fine_tune(seed=args.seed), base_model=args.base)
             minutes = (time.perf_counter() - started) / 60
-            m1, m2 = scores(out)
+            m1, m2, m3 = scores(out)
             print(f"| fine-tuned (defaults) | {count} | {minutes:.1f} | {m1.precision:.3f} | {m1.recall:.3f} | "
-                  f"{m1.f1:.3f} | {m2.f1:.3f} |", flush=True)
+                  f"{m1.f1:.3f} | {m2.f1:.3f} | {auto(m3)} |", flush=True)
         frames = frame_items(pool, Path(tmp))
         started = time.perf_counter()
         train_to_file(frames, Path(tmp) / "frames.pt", TrainConfig.fine_tune(seed=args.seed), base_model=args.base)

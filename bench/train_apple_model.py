@@ -72,10 +72,10 @@ def main() -> None:
           f"threshold {threshold} (calibrated on validation trees)")
     print("| test scale | precision | recall | F1 |\n| --- | ---: | ---: | ---: |")
     results = {}
-    for scale in (1.0, 0.7, 0.55, 0.45):
+    for scale in (1.0, 0.7, 0.55, 0.45, None):
         m = evaluate_samples(model, test, scale, threshold=threshold)
-        results[str(scale)] = m.to_dict()
-        print(f"| {scale} | {m.precision:.3f} | {m.recall:.3f} | {m.f1:.3f} |")
+        results[str(scale or "auto")] = m.to_dict()
+        print(f"| {scale or 'automatic (as fruitapp detect)'} | {m.precision:.3f} | {m.recall:.3f} | {m.f1:.3f} |")
     card["test"] = {"trees": sorted(test_trees), "tiles": len(test_items), "metrics": results}
     Path(str(args.out) + ".test.json").write_text(json.dumps(card["test"], indent=2) + "\n")
 

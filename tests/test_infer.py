@@ -84,6 +84,8 @@ def test_shipped_model_finds_apples_on_unseen_trees():
     tile = evaluate_samples(loaded.model, samples, scale=1.0, threshold=threshold)
     assert frame.f1 >= 0.65, frame.to_dict()
     assert tile.recall >= 0.88, tile.to_dict()
+    auto = evaluate_samples(loaded.model, samples, None, threshold=threshold)  # as `fruitapp detect` runs them
+    assert auto.f1 >= 0.65 and auto.precision > tile.precision + 0.2, auto.to_dict()
 
 
 def test_segmenter_reads_bgr_frames_like_the_network_reads_rgb(tiny_model):
@@ -207,13 +209,14 @@ def test_the_automatic_scale_follows_the_photos_resolution():
     from fruitapp.segment.labels import load_labelled_images
     from fruitapp.segment.train import load_samples
 
-    samples = load_samples(load_labelled_images(SAMPLE_TILES / "apple" / "images", SAMPLE_TILES / "apple" / "labels"))
+    items = load_labelled_images(SAMPLE_TILES / "apple" / "images", SAMPLE_TILES / "apple" / "labels")
+    samples = load_samples(items[::2])
     tiles = [np.ascontiguousarray(s.image[:, :, ::-1]) for s in samples]
     segmenter = Segmenter.from_config(SegmentConfig())
     scale, detections = segmenter.choose_scale(tiles)
-    doubled = [cv2.resize(t, None, fx=2, fy=2, interpolation=cv2.INTER_LINEAR) for t in tiles[:8]]
+    doubled = [cv2.resize(t, None, fx=2, fy=2, interpolation=cv2.INTER_LINEAR) for t in tiles]
     assert 0.3 <= scale <= 0.75, scale  # apples are about 27 px in radius on these tiles
-    assert segmenter.choose_scale(doubled)[0] == pytest.approx(segmenter.choose_scale(tiles[:8])[0] / 2, rel=0.25)
+    assert segmenter.choose_scale(doubled)[0] == pytest.approx(scale / 2, rel=0.25)
 
     def f1(found):
         total = DetectionMetrics(0, 0, 0)

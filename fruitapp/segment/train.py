@@ -188,15 +188,32 @@ def _scaled_bgr(sample: Sample, scale: float) -> np.ndarray:
     return cv2.resize(bgr, (round(bgr.shape[1] * scale), round(bgr.shape[0] * scale)), interpolation=cv2.INTER_AREA)
 
 
-def evaluate_samples(model: FCN8s, samples: Sequence[Sample], scale: float,
+AUTO_SCALE_SAMPLES = 16
+
+
+def evaluate_samples(model: FCN8s, samples: Sequence[Sample], scale: float | None,
                      segment: SegmentConfig = SegmentConfig(), threshold: float = 0.5) -> DetectionMetrics:
-    """Blob precision / recall / F1 (centre-in-box) on samples resized by ``scale``."""
+    """Blob precision / recall / F1 (centre-in-box) on samples resized by ``scale``; ``None`` = the
+    automatic scale (``segment.fruit_radius_px``), one per image size chosen from up to 16 of them,
+    as ``fruitapp detect`` runs a folder of photos."""
     was_training = model.training
-    segmenter = Segmenter(model, dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=None), model_threshold=threshold)
+    if scale is None:
+        segmenter = Segmenter(model, segment, model_threshold=threshold)
+        by_size: dict[tuple[int, ...], list[Sample]] = {}
+        for s in samples:
+            by_size.setdefault(s.image.shape, []).append(s)
+        scales = {}
+        for shape, group in by_size.items():
+            picks = np.unique(np.linspace(0, len(group) - 1, min(len(group), AUTO_SCALE_SAMPLES)).round().astype(int))
+            scales[shape] = segmenter.choose_scale([_scaled_bgr(group[i], 1.0) for i in picks])[0]
+        found = [(segmenter.detect(_scaled_bgr(s, 1.0), scale=scales[s.image.shape]), s.boxes) for s in samples]
+    else:
+        fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=None)
+        segmenter = Segmenter(model, fixed, model_threshold=threshold)
+        found = [(segmenter.detect(_scaled_bgr(s, scale)), s.boxes * scale) for s in samples]
     total = DetectionMetrics(0, 0, 0)
-    for s in samples:
-        det = segmenter.detect(_scaled_bgr(s, scale))
-        total = total + match_detections(det.centers, det.boxes, det.scores, s.boxes * scale)
+    for det, boxes in found:
+        total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
     model.train(was_training)
     return total
 
@@ -210,7 +227,8 @@ def calibrate_threshold(model: FCN8s, samples: Sequence[Sample], scales: Sequenc
     from .blobs import blobs_from_probability
 
     was_training = model.training
-    segmenter = Segmenter(model, dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=None))
+    fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=None)
+    segmenter = Segmenter(model, fixed)
     maps = [(segmenter.probability(_scaled_bgr(s, scale)), s.boxes * scale) for scale in scales for s in samples]
     model.train(was_training)
     scores: dict[str, float] = {}
