@@ -11,6 +11,11 @@ from the median are dropped first, since a box also shows leaves behind the frui
 ``min_points`` such points, the centre is triangulated from the blob centres seen from the
 registered cameras (linear least squares); a track seen from fewer than two registered frames, or
 landing behind a camera, stays unlocalized (and is kept in the count: nothing rejects it).
+
+A track's raw size is an upper percentile (``SIZE_PERCENTILE``) of its frames' pixel area x depth^2,
+not their mean: leaves and neighbours only ever hide part of a fruit, so its least hidden views tell
+its size, and a fruit half hidden in most frames is not taken for a small one (the size rule's
+misses, docs/BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -21,6 +26,10 @@ from .sfm import SfmResult
 from .types import CameraIntrinsics, Landmarks, SequenceTracks, Track
 
 MIN_POINTS = 3
+SIZE_PERCENTILE = 90.0
+"""Percentile of a track's per-frame area x depth^2 taken as its raw size. Measured on 16 rendered
+trees (docs/BENCHMARKS.md): the mean rejected 134 of the trees' own fruit as small, the 90th
+percentile 110; day L1 41 -> 27, night 39 -> 33."""
 
 
 def _points_on_fruit(track: Track, sfm: SfmResult) -> np.ndarray:
@@ -101,7 +110,7 @@ def localize(tracks: SequenceTracks, sfm: SfmResult, camera: CameraIntrinsics, m
         areas = track.areas[registered]
         positions[i] = centre
         depths[i] = z.mean()
-        sizes[i] = float(np.mean(areas * z ** 2))
+        sizes[i] = float(np.percentile(areas * z ** 2, SIZE_PERCENTILE))
         radii[i] = float(np.mean(np.sqrt(areas / np.pi) * z / focal))
     pairs, scores = rejoin_candidates(tracks, sfm, camera, positions, radii)
     return Landmarks(

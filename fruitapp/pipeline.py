@@ -239,7 +239,8 @@ DEFAULT_STAGES: tuple[Stage, ...] = (
     Stage("tracks", ("input", "track"), ("detections",), True, 1, track_sequence_stage, *npz_codec(SequenceTracks)),
     Stage("sfm", ("input", "sfm"), ("detections",), True, 1, sfm_stage, *_sfm_codec(),
           extra_key=lambda config: config.segment.threads),
-    Stage("landmarks", (), ("tracks", "sfm"), True, 2, landmarks_stage, *npz_codec(Landmarks)),
+    # version 3: raw sizes from the 90th percentile of the frames, not their mean
+    Stage("landmarks", (), ("tracks", "sfm"), True, 3, landmarks_stage, *npz_codec(Landmarks)),
 )
 
 

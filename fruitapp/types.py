@@ -430,7 +430,8 @@ class Landmarks:
         radii: ``(n,)`` float64, 3D radius estimate in model units (for the duplicate rule).
         reasons: ``(n,)`` int8 :class:`Reason` codes.
         duplicate_of: ``(n,)`` int64, the track id this one duplicates, -1 where not a duplicate.
-        sizes: ``(n,)`` float64 raw size, mean of pixel area x depth^2 over the frames (model units);
+        sizes: ``(n,)`` float64 raw size, the 90th percentile of pixel area x depth^2 over the frames
+            (model units; ``landmarks.SIZE_PERCENTILE``);
             the relative size divides it by the mean over the counted fruit of the tree.
         first_frames, last_frames: ``(n,)`` int64, the track's first and last frame (two tracks of one
             fruit follow each other in time; the duplicate rule uses this).

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -113,6 +115,11 @@ def test_landmark_from_points_on_the_fruit_and_from_triangulation():
     assert lm.depths[0] == pytest.approx(2.0, abs=0.01)
     assert lm.sizes[0] == pytest.approx(314.0 * 4.0, rel=0.02)
     assert lm.radii[0] == pytest.approx(np.sqrt(314 / np.pi) * 2 / 500, rel=0.02)
+    # half hidden by a leaf in two of its three frames: the size is its unhidden view's, not the mean's
+    hidden = dataclasses.replace(track, areas=np.array([157.0, 314.0, 157.0]))
+    lm = localize(SequenceTracks((hidden,), num_frames=3, frames_in_view=9), sfm, camera)
+    assert lm.sizes[0] == pytest.approx(np.percentile([157, 314, 157], 90) * 4.0, rel=0.02)
+    assert lm.sizes[0] > 0.9 * 314.0 * 4.0
     # no SfM points on it: triangulated from the centres
     bare = SfmResult(names, np.ones(3, bool), poses, np.zeros((0, 3)), np.zeros(0), {}, 1, 0.2, "fruit")
     assert np.allclose(localize(tracks, bare, camera).positions_world[0], fruit, atol=1e-6)
