@@ -36,10 +36,11 @@ from fruitapp.segment.labels import load_labelled_images  # noqa: E402
 from fruitapp.segment.train import group_of  # noqa: E402
 
 SETTINGS = {
-    "automatic scale (default, fruit_radius_px 14)": {},
-    "fixed: longer side enlarged to 1280 (the rule before)": {"fruit_radius_px": None},
-    "fixed: as they are": {"fruit_radius_px": None, "min_side": 0, "max_side": 0},
-    "fixed: 0.45 of the tiles (a 1280x960 frame's fruit size)": {"fruit_radius_px": None, "min_side": 0, "max_side": 288},
+    "automatic scale (default: the model's fruit_radius_px)": {},
+    "fixed: longer side enlarged to 1280 (the rule before)": {"fruit_radius_px": 0},
+    "fixed: as they are": {"fruit_radius_px": 0, "min_side": 0, "max_side": 0},
+    "fixed: longer side 288 px (0.45 of a 640 tile: a 1280x960 frame's fruit size)": {
+        "fruit_radius_px": 0, "min_side": 0, "max_side": 288},
 }
 
 
@@ -81,9 +82,6 @@ def main() -> None:
         for label, (folder, factor) in folders.items():
             truth = {f"{i.image_path.stem}.png": i.labels.boxes * factor for i in items}
             for name, changes in SETTINGS.items():
-                changes = dict(changes)
-                if factor != 1 and changes.get("max_side"):
-                    changes["max_side"] *= factor
                 config = dataclasses.replace(SegmentConfig(model=str(args.model) if args.model else None), **changes)
                 started = time.perf_counter()
                 results = detect_images(folder, Path(tmp) / "out", config)

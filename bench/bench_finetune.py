@@ -72,7 +72,8 @@ def main() -> None:
         threshold = float(loaded.card.get("threshold", 0.5))
         return (evaluate_samples(loaded.model, test, 1.0, threshold=threshold),
                 evaluate_samples(loaded.model, test, 0.45, threshold=threshold),
-                evaluate_samples(loaded.model, test, None, threshold=threshold))
+                evaluate_samples(loaded.model, test, None, threshold=threshold,
+                                 fruit_radius=loaded.card.get("fruit_radius_px")))
 
     def auto(m) -> str:
         return f"{m.precision:.3f}, {m.recall:.3f}, **{m.f1:.3f}**"

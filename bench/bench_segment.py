@@ -93,8 +93,9 @@ def main() -> None:
             # None: the automatic scale, chosen once for the frames as the pipeline does for a sequence
             config = SegmentConfig(threads=args.threads, precision=precision, split_touching=not args.split_touching_off)
             if max_side is not None:
-                config = dataclasses.replace(config, max_side=max_side, fruit_radius_px=None)
-            segmenter = Segmenter(loaded.model, config, model_threshold=threshold)
+                config = dataclasses.replace(config, max_side=max_side, fruit_radius_px=0)
+            segmenter = Segmenter(loaded.model, config, model_threshold=threshold,
+                                  model_fruit_radius=loaded.card.get("fruit_radius_px"))
             if max_side is None:
                 scale, _ = segmenter.set_sequence_scale([frame for frame, _ in frames[:8]])
                 size = f"auto: {round(FRAME_W * scale)}x{round(FRAME_H * scale)}"

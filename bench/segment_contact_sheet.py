@@ -43,7 +43,7 @@ def main() -> None:
         groups = test_trees()
     items = [i for i in load_labelled_images(args.data / "images", args.data / "labels") if group_of(i.image_path) in groups]
     items = items[:: max(1, len(items) // args.count)][: args.count]
-    segmenter = Segmenter(loaded.model, SegmentConfig(max_side=0, min_side=0, fruit_radius_px=None), model_threshold=float(loaded.card.get("threshold", 0.5)))
+    segmenter = Segmenter(loaded.model, SegmentConfig(max_side=0, min_side=0, fruit_radius_px=0), model_threshold=float(loaded.card.get("threshold", 0.5)))
     cells = []
     for item in items:
         image = cv2.imread(str(item.image_path))

@@ -73,7 +73,7 @@ def main() -> None:
     print("| test scale | precision | recall | F1 |\n| --- | ---: | ---: | ---: |")
     results = {}
     for scale in (1.0, 0.7, 0.55, 0.45, None):
-        m = evaluate_samples(model, test, scale, threshold=threshold)
+        m = evaluate_samples(model, test, scale, threshold=threshold, fruit_radius=loaded.card.get("fruit_radius_px"))
         results[str(scale or "auto")] = m.to_dict()
         print(f"| {scale or 'automatic (as fruitapp detect)'} | {m.precision:.3f} | {m.recall:.3f} | {m.f1:.3f} |")
     card["test"] = {"trees": sorted(test_trees), "tiles": len(test_items), "metrics": results}

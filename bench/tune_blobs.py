@@ -40,7 +40,7 @@ def main() -> None:
         sys.exit("the model card names no validation trees")
     items = [i for i in load_labelled_images(args.data / "images", args.data / "labels") if group_of(i.image_path) in groups]
     samples = load_samples(items)
-    segmenter = Segmenter(loaded.model, SegmentConfig(max_side=0, min_side=0, fruit_radius_px=None))
+    segmenter = Segmenter(loaded.model, SegmentConfig(max_side=0, min_side=0, fruit_radius_px=0))
     print(f"{args.model.name}: {len(samples)} validation tiles of {len(groups)} trees\n")
     print("| scale | threshold | min area | P | R | F1 |\n| ---: | ---: | ---: | ---: | ---: | ---: |")
     for scale in (1.0, 0.45):

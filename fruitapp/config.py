@@ -60,12 +60,12 @@ class SegmentConfig:
     raised blob F1 at frame scale from 0.64 to 0.73 on validation apple trees (docs/BENCHMARKS.md)."""
     min_radius_px: float = 5.0
     """With split_touching: the smallest fruit radius, in network-input pixels, that gets its own seed."""
-    fruit_radius_px: float | None = 14.0
+    fruit_radius_px: float | None = None
     """Automatic inference scale: each image (``fruitapp detect``) or each sequence (from its first
     frames) is resized so that its fruit blobs' upper-quartile radius is about this many pixels, the
-    fruit size the shipped model detects best (blob F1 by scale in docs/BENCHMARKS.md). A 640 px
-    tile of close-up apples is shrunk, a frame of small far fruit enlarged (up to max_side).
-    None = the fixed max_side / min_side sizes only."""
+    fruit size the model detects best. A 640 px tile of close-up apples is shrunk, a frame of small
+    far fruit enlarged (up to max_side). None = the model's own (calibrated on its validation trees
+    when it was trained, 14 for a model without one); 0 = off: the fixed max_side / min_side sizes."""
     max_side: int = 1280
     """The network's input is at most this long (longer side; 0 = no limit): a speed limit, also
     for the automatic scale. Larger frames are shrunk."""
@@ -88,8 +88,8 @@ class SegmentConfig:
         _check(self.max_side >= 0, "segment.max_side", f"must be >= 0, got {self.max_side}")
         _check(self.min_side >= 0, "segment.min_side", f"must be >= 0, got {self.min_side}")
         _check(self.min_radius_px > 0, "segment.min_radius_px", f"must be > 0, got {self.min_radius_px}")
-        _check(self.fruit_radius_px is None or self.fruit_radius_px > 0, "segment.fruit_radius_px",
-               f"must be > 0 or null (fixed sizes), got {self.fruit_radius_px}")
+        _check(self.fruit_radius_px is None or self.fruit_radius_px >= 0, "segment.fruit_radius_px",
+               f"must be >= 0 (0: fixed sizes) or null (the model's own), got {self.fruit_radius_px}")
         _check(self.threads >= 1, "segment.threads", f"must be >= 1, got {self.threads}")
 
 

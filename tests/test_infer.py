@@ -165,16 +165,16 @@ def test_the_automatic_scale_brings_fruit_to_the_models_size(radius, longest, ex
     scale, detections = segmenter.choose_scale([image, image])
     assert scale == pytest.approx(expected, rel=0.01)
     assert segmenter.ran[-1] == scale and len(detections) == 2
-    if expected == 1.0:
-        assert segmenter.ran == [1.0, 1.0]  # one pass of each image
+    start = 256 / longest  # the search starts small, then goes to the scale the fruit ask for
+    assert segmenter.ran == [start, start, scale, scale]
 
 
 def test_without_fruit_or_without_the_rule_the_size_limits_decide():
     image = np.zeros((300, 400, 3), np.uint8)
     empty = FixedFruit(None)
-    assert empty.choose_scale([image])[0] == pytest.approx(1280 / 400)  # tried at its own size, then min_side
-    assert empty.ran == [1.0, pytest.approx(1280 / 400)]
-    fixed = FixedFruit(28.0, SegmentConfig(fruit_radius_px=None))
+    assert empty.choose_scale([image])[0] == pytest.approx(1280 / 400)  # looked for from small to max_side
+    assert empty.ran == pytest.approx([0.64, 1.28, 2.56, 3.2, 3.2])
+    fixed = FixedFruit(28.0, SegmentConfig(fruit_radius_px=0))
     assert fixed.choose_scale([image])[0] == pytest.approx(1280 / 400) and len(fixed.ran) == 1
 
 

@@ -227,4 +227,5 @@ def test_a_sequence_runs_at_one_scale_chosen_from_its_first_frames(tmp_path, mon
     detections = SequenceDetections.from_arrays(load_npz(tmp_path / "run" / "trees" / "tree1" / "detections.npz"))
     assert detections.frame_names == tuple(f"{i:04d}.png" for i in range(SCALE_PROBE_FRAMES + 3))
     assert detections.inference_scale == pytest.approx(14 / 3)
-    assert segmenter.ran == [1.0] * SCALE_PROBE_FRAMES + [pytest.approx(14 / 3)] * (SCALE_PROBE_FRAMES + 3)
+    start = 256 / 64  # the scale search's first look
+    assert segmenter.ran == [start] * SCALE_PROBE_FRAMES + [pytest.approx(14 / 3)] * (SCALE_PROBE_FRAMES + 3)

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLE_TILES
-from fruitapp.segment.infer import load_model
+from fruitapp.config import SegmentConfig
+from fruitapp.segment.infer import Segmenter, load_model
 from fruitapp.segment.labels import FruitLabels, LabelledImage, load_labelled_images
 from fruitapp.segment.train import (
     Sample,
@@ -74,6 +75,13 @@ def test_training_writes_a_loadable_model_with_its_card(pear_items, tmp_path):
     assert "# Model card" in text and "split by tree, never by tile" in text
     assert card["train_images"] + card["validation_images"] == len(items)
     assert card["validation_images"] in (2, len(pear_items)) and "validation" in card
+    from fruitapp.segment.train import FRUIT_RADIUS_CANDIDATES
+
+    assert card["fruit_radius_px"] in FRUIT_RADIUS_CANDIDATES and "auto" in card["validation"]
+    assert "Fruit radius for the automatic scale" in text
+    assert Segmenter.from_config(SegmentConfig(model=str(out))).target_radius == card["fruit_radius_px"]
+    assert Segmenter.from_config(SegmentConfig(model=str(out), fruit_radius_px=9.0)).target_radius == 9.0
+    assert Segmenter.from_config(SegmentConfig(model=str(out), fruit_radius_px=0)).target_radius is None
 
 
 def test_fine_tuning_starts_from_the_given_model(pear_items, tiny_model, tmp_path):

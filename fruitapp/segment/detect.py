@@ -91,7 +91,7 @@ def detect_images(images: Path, out: Path, config: SegmentConfig, *, overlays: b
     """Detect fruit in every image; writes ``out/detections.json`` (and ``out/overlays/``)."""
     paths = list_images(images)
     segmenter = segmenter_factory(config)
-    scales = shared_scales(paths, segmenter) if config.fruit_radius_px is not None else {}
+    scales = shared_scales(paths, segmenter) if segmenter.target_radius else {}
     results: list[dict] = []
     for path in iterate(paths, report, "detect", unit="image"):
         image = read_image(path)

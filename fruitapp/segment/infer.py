@@ -93,16 +93,24 @@ def resolve_precision(precision: str) -> str:
     return "bfloat16" if native else "float32"
 
 
+DEFAULT_FRUIT_RADIUS_PX = 14.0
+"""The automatic scale's target for a model whose card has none (the apple model before 2026-12-13
+measured best there, docs/BENCHMARKS.md)."""
 AUTO_SCALE_STEP = 1.15
 """A sequence's or image's scale moves only when the fruit-size rule asks for at least this factor:
 smaller changes are within the spread of the size estimate and not worth another pass."""
 AUTO_SCALE_MIN_BLOBS = 1
 """Fewer blobs than this give no fruit-size estimate."""
-AUTO_SCALE_ROUNDS = 3
+AUTO_SCALE_ROUNDS = 4
+AUTO_SCALE_START_SIDE = 256
+"""The automatic scale's first look: the longer side this long (see ``Segmenter.choose_scale``)."""
+NETWORK_STRIDE = 8
+"""Network inputs are a multiple of this on each side: blob F1 on validation tiles at 290 px was
+0.820 against 0.831-0.841 at 280, 288, 296 and 304 (misaligned skip fusions; docs/BENCHMARKS.md)."""
 AUTO_SCALE_MIN_SIDE = 64
 
 
-def fruit_radius(detections: Sequence[Detections]) -> float | None:
+def upper_quartile_radius(detections: Sequence[Detections]) -> float | None:
     """The 75th percentile of the blobs' equivalent radii, sqrt(area / pi), pooled over images.
 
     The upper quartile follows the image scale nearly linearly (within 12% over a 3x range of scales
@@ -120,10 +128,11 @@ class Segmenter:
     Blobs are found at the network's input size and mapped back to the frame, so the blob rules
     (``min_area_px``, ``min_radius_px``) apply at the fruit size the network sees, whatever the
     frame's resolution. That size is chosen per image (``detect``) or once per sequence
-    (``set_sequence_scale``) from ``fruit_radius_px`` (see :meth:`choose_scale`).
+    (``set_sequence_scale``) from ``target_radius`` (see :meth:`choose_scale`).
     """
 
-    def __init__(self, model: FCN8s, config: SegmentConfig = SegmentConfig(), model_threshold: float = 0.5):
+    def __init__(self, model: FCN8s, config: SegmentConfig = SegmentConfig(), model_threshold: float = 0.5,
+                 model_fruit_radius: float | None = None):
         # A folded copy: the caller's model (perhaps in the middle of training) is left as it is.
         self.model = fold_batch_norm(model).to(memory_format=torch.channels_last)
         # The network was trained on RGB; reversing its first convolution's input channels lets it
@@ -133,13 +142,17 @@ class Segmenter:
         self.config = config
         self.threshold = config.threshold if config.threshold is not None else model_threshold
         self.bfloat16 = resolve_precision(config.precision) == "bfloat16"
+        radius = config.fruit_radius_px if config.fruit_radius_px is not None else model_fruit_radius
+        self.target_radius: float | None = (DEFAULT_FRUIT_RADIUS_PX if radius is None else radius) or None
+        """The automatic scale's target (network pixels); None: fixed sizes."""
         self.sequence_scale: float | None = None
         """Set by :meth:`set_sequence_scale`: every frame then runs at this scale."""
 
     @classmethod
     def from_config(cls, config: SegmentConfig) -> Segmenter:
         loaded = load_model(config.model)
-        return cls(loaded.model, config, model_threshold=float(loaded.card.get("threshold", 0.5)))
+        return cls(loaded.model, config, model_threshold=float(loaded.card.get("threshold", 0.5)),
+                   model_fruit_radius=loaded.card.get("fruit_radius_px"))
 
     def size_scale(self, height: int, width: int) -> float:
         """The scale from ``max_side`` / ``min_side`` alone."""
@@ -159,35 +172,43 @@ class Segmenter:
     def choose_scale(self, images: Sequence[np.ndarray]) -> tuple[float, list[Detections]]:
         """The inference scale for images of one size, and their detections at it.
 
-        Without ``fruit_radius_px``: the ``max_side``/``min_side`` size. With it, the images first
-        run at their own size (within ``max_side``), or at the ``min_side`` size when no fruit shows
-        there; the scale then moves so that the blobs' upper-quartile radius (:func:`fruit_radius`)
-        comes to ``fruit_radius_px`` network pixels, the fruit size the model detects best, and the
-        images run again (at most three rounds). The longer side stays within
-        ``AUTO_SCALE_MIN_SIDE`` .. ``max_side`` (speed).
+        Without ``target_radius`` (``segment.fruit_radius_px = 0``): the ``max_side``/``min_side``
+        size. With it, the scale at which the blobs' upper-quartile radius (:func:`upper_quartile_radius`)
+        measures ``target_radius`` network pixels, the fruit size the model detects best. The search
+        starts small (longer side ``AUTO_SCALE_START_SIDE``, doubled until fruit show) and moves to
+        the scale the measure asks for, at most ``AUTO_SCALE_ROUNDS`` times. Starting small matters:
+        a network shown fruit far above its size breaks them into fruit-sized pieces, whose measure
+        then barely changes with the scale, so a search from above stops short; fruit shown small
+        stay whole, and their measure follows the scale. The longer side stays within
+        ``AUTO_SCALE_MIN_SIDE`` .. ``max_side`` (speed). Without any fruit, the ``max_side`` /
+        ``min_side`` size.
         """
         if not images:
             raise ValueError("choose_scale needs at least one image")
         height, width = images[0].shape[:2]
-        target = self.config.fruit_radius_px
+        target = self.target_radius
+        fixed = self.size_scale(height, width)
         if target is None:
-            scale = self.size_scale(height, width)
-            return scale, [self._detect_at(image, scale) for image in images]
+            return fixed, [self._detect_at(image, fixed) for image in images]
         lower, upper = self._scale_limits(height, width)
-        scale = min(1.0, upper)
+        scale = float(np.clip(AUTO_SCALE_START_SIDE / max(height, width), lower, upper))
         detections = [self._detect_at(image, scale) for image in images]
-        if fruit_radius(detections) is None and self.size_scale(height, width) != scale:
-            scale = self.size_scale(height, width)
+        radius = upper_quartile_radius(detections)  # in the image's pixels
+        while radius is None and scale < upper:
+            scale = min(2 * scale, upper)
             detections = [self._detect_at(image, scale) for image in images]
+            radius = upper_quartile_radius(detections)
+        if radius is None:
+            return fixed, [self._detect_at(image, fixed) for image in images]
         for _ in range(AUTO_SCALE_ROUNDS):
-            radius = fruit_radius(detections)
-            if radius is None:
-                break
-            wanted = float(np.clip(target / radius, lower, upper))  # radius is in the image's pixels
+            wanted = float(np.clip(target / radius, lower, upper))
             if max(wanted / scale, scale / wanted) < AUTO_SCALE_STEP:
                 break
             scale = wanted
             detections = [self._detect_at(image, scale) for image in images]
+            radius = upper_quartile_radius(detections)
+            if radius is None:
+                break
         return scale, detections
 
     def set_sequence_scale(self, images: Sequence[np.ndarray]) -> tuple[float, list[Detections]]:
@@ -199,14 +220,15 @@ class Segmenter:
         return scale, detections
 
     def _resized(self, image_bgr: np.ndarray, scale: float) -> np.ndarray:
+        """The network's input: ``scale`` x the image, each side rounded to a multiple of
+        ``NETWORK_STRIDE``, so the 1/8 score grid lies on the input's pixels."""
         if image_bgr.ndim != 3 or image_bgr.shape[2] != 3:
             raise ValueError(f"expected an (H, W, 3) BGR image, got shape {image_bgr.shape}")
-        if scale == 1.0:
-            return np.ascontiguousarray(image_bgr)
         height, width = image_bgr.shape[:2]
-        return np.ascontiguousarray(cv2.resize(
-            image_bgr, (max(1, round(width * scale)), max(1, round(height * scale))),
-            interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR))
+        size = tuple(max(NETWORK_STRIDE, round(side * scale / NETWORK_STRIDE) * NETWORK_STRIDE) for side in (width, height))
+        if size == (width, height):
+            return np.ascontiguousarray(image_bgr)
+        return np.ascontiguousarray(cv2.resize(image_bgr, size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR))
 
     def _network_probability(self, bgr: np.ndarray, size: tuple[int, int]) -> np.ndarray:
         """``size`` = (height, width) of the returned map."""

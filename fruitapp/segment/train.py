@@ -192,13 +192,14 @@ AUTO_SCALE_SAMPLES = 16
 
 
 def evaluate_samples(model: FCN8s, samples: Sequence[Sample], scale: float | None,
-                     segment: SegmentConfig = SegmentConfig(), threshold: float = 0.5) -> DetectionMetrics:
+                     segment: SegmentConfig = SegmentConfig(), threshold: float = 0.5,
+                     fruit_radius: float | None = None) -> DetectionMetrics:
     """Blob precision / recall / F1 (centre-in-box) on samples resized by ``scale``; ``None`` = the
-    automatic scale (``segment.fruit_radius_px``), one per image size chosen from up to 16 of them,
-    as ``fruitapp detect`` runs a folder of photos."""
+    automatic scale for ``fruit_radius`` (the model card's ``fruit_radius_px``; ``segment``'s wins when
+    set), one per image size chosen from up to 16 of them, as ``fruitapp detect`` runs a folder."""
     was_training = model.training
     if scale is None:
-        segmenter = Segmenter(model, segment, model_threshold=threshold)
+        segmenter = Segmenter(model, segment, model_threshold=threshold, model_fruit_radius=fruit_radius)
         by_size: dict[tuple[int, ...], list[Sample]] = {}
         for s in samples:
             by_size.setdefault(s.image.shape, []).append(s)
@@ -208,7 +209,7 @@ def evaluate_samples(model: FCN8s, samples: Sequence[Sample], scale: float | Non
             scales[shape] = segmenter.choose_scale([_scaled_bgr(group[i], 1.0) for i in picks])[0]
         found = [(segmenter.detect(_scaled_bgr(s, 1.0), scale=scales[s.image.shape]), s.boxes) for s in samples]
     else:
-        fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=None)
+        fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=0)
         segmenter = Segmenter(model, fixed, model_threshold=threshold)
         found = [(segmenter.detect(_scaled_bgr(s, scale)), s.boxes * scale) for s in samples]
     total = DetectionMetrics(0, 0, 0)
@@ -216,6 +217,17 @@ def evaluate_samples(model: FCN8s, samples: Sequence[Sample], scale: float | Non
         total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
     model.train(was_training)
     return total
+
+
+FRUIT_RADIUS_CANDIDATES = (10.0, 12.0, 14.0, 16.0, 18.0)
+
+
+def calibrate_fruit_radius(model: FCN8s, samples: Sequence[Sample], threshold: float) -> tuple[float, dict[str, float]]:
+    """The automatic scale's target radius with the best F1 on ``samples`` (their own size as given,
+    the scale chosen as ``fruitapp detect`` does): the fruit size this model detects best."""
+    scores = {str(r): round(evaluate_samples(model, samples, None, threshold=threshold, fruit_radius=r).f1, 4)
+              for r in FRUIT_RADIUS_CANDIDATES}
+    return max(FRUIT_RADIUS_CANDIDATES, key=lambda r: scores[str(r)]), scores
 
 
 CALIBRATION_THRESHOLDS = (0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8)
@@ -227,7 +239,7 @@ def calibrate_threshold(model: FCN8s, samples: Sequence[Sample], scales: Sequenc
     from .blobs import blobs_from_probability
 
     was_training = model.training
-    fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=None)
+    fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=0)
     segmenter = Segmenter(model, fixed)
     maps = [(segmenter.probability(_scaled_bgr(s, scale)), s.boxes * scale) for scale in scales for s in samples]
     model.train(was_training)
@@ -328,8 +340,13 @@ def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, bas
         threshold, by_threshold = calibrate_threshold(model, val_set, config.eval_scales)
         card["threshold"] = threshold
         card["threshold_f1"] = by_threshold
+        card["fruit_radius_px"], card["fruit_radius_f1"] = calibrate_fruit_radius(model, val_set, threshold)
         card["validation"] = {str(scale): evaluate_samples(model, val_set, scale, threshold=threshold).to_dict()
                               for scale in config.eval_scales}
+        card["validation"]["auto"] = evaluate_samples(model, val_set, None, threshold=threshold,
+                                                      fruit_radius=card["fruit_radius_px"]).to_dict()
+    elif base_model is not None and "fruit_radius_px" in load_model(base_model).card:
+        card["fruit_radius_px"] = load_model(base_model).card["fruit_radius_px"]
     return TrainResult(model=model, card=card)
 
 
@@ -357,13 +374,16 @@ def model_card_markdown(card: dict[str, Any]) -> str:
              f"- Best epoch: {card['best_epoch']} of {card['epochs_run']} run; training time {card['seconds']} s",
              f"- Probability threshold: {card.get('threshold', 0.5)} (best mean validation F1; used when the "
              "config's segment.threshold is null)",
+             f"- Fruit radius for the automatic scale: {card.get('fruit_radius_px', 'none (14 px used)')} px "
+             "(best validation F1 at the automatic scale; used when segment.fruit_radius_px is null)",
              ""]
     if "validation" in card:
         lines += ["## Validation (blob centre inside a labelled box, each box once)", "",
                   "| image scale | precision | recall | F1 |", "| --- | ---: | ---: | ---: |"]
         for scale, m in card["validation"].items():
             lines.append(f"| {scale} | {m['precision']:.3f} | {m['recall']:.3f} | {m['f1']:.3f} |")
-        lines += ["", "Scale 0.45 is the fruit size of a 1280x960 orchard frame; only fruit on the photographed tree "
+        lines += ["", "Scale 0.45 is the fruit size of a 1280x960 orchard frame; auto is the automatic scale "
+                      "(`fruitapp detect` on a folder of these images); only fruit on the photographed tree "
                       "is labelled, so detections of fruit on the row behind count as false positives here.", ""]
     lines += ["## Settings", "", "```", *(f"{k} = {v}" for k, v in card["settings"].items()), "```", ""]
     return "\n".join(lines)
