@@ -94,8 +94,10 @@ def resolve_precision(precision: str) -> str:
 
 
 DEFAULT_FRUIT_RADIUS_PX = 14.0
-"""The automatic scale's target for a model whose card has none (the apple model before 2026-12-13
-measured best there, docs/BENCHMARKS.md)."""
+"""The automatic scale's target for a model whose card has none, the shipped one included. Its
+validation tile F1 peaks higher (0.804 at 18 px against 0.785 at 14), but counting rendered night
+sequences at 14 (0.8x of a 960 px frame, instead of the 1.33x enlargement of before) kept 53 second
+tracks of a fruit instead of 110 (docs/BENCHMARKS.md): near fruit shown large break into pieces."""
 AUTO_SCALE_STEP = 1.15
 """A sequence's or image's scale moves only when the fruit-size rule asks for at least this factor:
 smaller changes are within the spread of the size estimate and not worth another pass."""

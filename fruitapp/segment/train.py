@@ -3,13 +3,14 @@ fruit segmentation using only a few labeled images ... achieves reasonable perfo
 
 * Augmentation: flips, scale, rotation, colour and brightness jitter, blur. The shared tiles are
   640 px crops of 3008x2000 photos, while a 1280x960 frame shows fruit at about 0.4-0.5x their tile
-  size. The default scale range (0.3-0.75) trains for fruit of frame size only: inference brings any
-  image's fruit to the size the model detects best (``segment.fruit_radius_px``), and a model trained
-  on 0.3-1.2 scored held-out F1 0.805 at frame size against 0.845 (docs/BENCHMARKS.md).
+  size; the default scale range (0.3-1.2) covers both, and more: within one orchard frame, near
+  fruit are several times the size of far ones. (A model trained on 0.3-0.75 only scored held-out
+  F1 0.845 at frame size against 0.805, but broke near fruit into pieces in rendered sequences, and
+  counted them 14-28% high at night; docs/BENCHMARKS.md.)
 * Loss: class-weighted cross-entropy plus soft Dice on the fruit class, which copes with images
   where fruit are a few percent of the pixels.
 * Validation split by tree (``DSC_<photo>_<tree>_<tile>`` names; any other name is its own group),
-  never by tile; blob F1 at two frame-like scales; early stopping on their mean; then the probability
+  never by tile; blob F1 at tile scale and at frame scale; early stopping on their mean; then the probability
   threshold and the automatic scale's fruit radius are calibrated on it and written to the model card.
 """
 
@@ -65,7 +66,7 @@ class TrainConfig:
     learning_rate: float = 3e-3
     weight_decay: float = 1e-4
     scale_min: float = 0.3
-    scale_max: float = 0.75
+    scale_max: float = 1.2
     rotation_deg: float = 25.0
     hue_shift: float = 6.0
     """Max hue shift in OpenCV units (0-180)."""
@@ -79,9 +80,9 @@ class TrainConfig:
     validation_fraction: float = 0.2
     patience: int = 8
     """Stop after this many epochs without a better validation F1 (counted in the last quarter)."""
-    eval_scales: tuple[float, ...] = (0.6, 0.45)
-    """Validation image scales (of the labelled images as given): 0.45 is the fruit size of a 1280x960
-    frame for the shared 640 px tiles."""
+    eval_scales: tuple[float, ...] = (1.0, 0.45)
+    """Validation image scales: the labelled images as given, and (for the shared 640 px tiles) the
+    fruit size of a 1280x960 frame."""
     seed: int = 0
     threads: int = 2
 
