@@ -260,7 +260,8 @@ def cmd_detect(args: argparse.Namespace) -> int:
 
     segment = PipelineConfig().segment
     changes = {"model": str(args.model) if args.model else None}
-    for key, value in (("threshold", args.threshold), ("min_area_px", args.min_area), ("max_side", args.max_side)):
+    for key, value in (("threshold", args.threshold), ("min_area_px", args.min_area), ("max_side", args.max_side),
+                       ("fruit_radius_px", args.fruit_radius)):
         if value is not None:
             changes[key] = value
     if args.split_touching:
@@ -469,9 +470,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--model", type=Path, metavar="PATH", help="model from `fruitapp train` (default: shipped)")
     p.add_argument("--threshold", type=float,
                    help="fruit probability threshold (default: the one calibrated for the model, in its card)")
-    p.add_argument("--min-area", type=int, metavar="PX", help="drop blobs smaller than this (default 20 px)")
+    p.add_argument("--min-area", type=int, metavar="PX",
+                   help="drop blobs smaller than this at the network's input size (default 20 px)")
     p.add_argument("--max-side", type=int, metavar="PX",
-                   help="resize images whose longer side exceeds this before inference (default 1280; 0 = never)")
+                   help="the network's input is at most this long (default 1280; 0 = no limit)")
+    p.add_argument("--fruit-radius", type=float, metavar="PX",
+                   help="images of one size run at the scale that shows their fruit about this large "
+                        "(default: the model's own, 14 px for the shipped one; 0 = only --max-side decides)")
     p.add_argument("--split-touching", action="store_true", help="split touching fruit (distance transform)")
     p.add_argument("--overlays", action="store_true", help="also write DIR/overlays/NAME.jpg with the blobs drawn")
     p.set_defaults(func=cmd_detect)
