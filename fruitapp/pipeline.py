@@ -234,7 +234,8 @@ def _sfm_codec() -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
 
 
 DEFAULT_STAGES: tuple[Stage, ...] = (
-    Stage("detections", ("input", "segment"), (), True, 1, detect_sequence,
+    # version 2: the automatic inference scale, blobs cut at the network's input size
+    Stage("detections", ("input", "segment"), (), True, 2, detect_sequence,
           *npz_codec(SequenceDetections), extra_key=model_signature),
     Stage("tracks", ("input", "track"), ("detections",), True, 1, track_sequence_stage, *npz_codec(SequenceTracks)),
     Stage("sfm", ("input", "sfm"), ("detections",), True, 1, sfm_stage, *_sfm_codec(),

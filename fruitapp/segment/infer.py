@@ -98,12 +98,13 @@ DEFAULT_FRUIT_RADIUS_PX = 14.0
 validation tile F1 peaks higher (0.804 at 18 px against 0.785 at 14), but counting rendered night
 sequences at 14 (0.8x of a 960 px frame, instead of the 1.33x enlargement of before) kept 53 second
 tracks of a fruit instead of 110 (docs/BENCHMARKS.md): near fruit shown large break into pieces."""
-AUTO_SCALE_STEP = 1.15
-"""A sequence's or image's scale moves only when the fruit-size rule asks for at least this factor:
-smaller changes are within the spread of the size estimate and not worth another pass."""
+AUTO_SCALE_STEP = 1.05
+"""The search stops when the scale the fruit ask for is within this factor of the current one. With
+1.15, one rendered tree stopped at 1.17x where its neighbours went on to 1.33x, and counted 11% low
+(docs/BENCHMARKS.md): the count follows the scale, so the search goes close to its fixed point."""
 AUTO_SCALE_MIN_BLOBS = 1
 """Fewer blobs than this give no fruit-size estimate."""
-AUTO_SCALE_ROUNDS = 4
+AUTO_SCALE_ROUNDS = 6
 AUTO_SCALE_START_SIDE = 256
 """The automatic scale's first look: the longer side this long (see ``Segmenter.choose_scale``)."""
 NETWORK_STRIDE = 8
