@@ -175,7 +175,7 @@ def test_without_fruit_or_without_the_rule_the_size_limits_decide():
     image = np.zeros((300, 400, 3), np.uint8)
     empty = FixedFruit(None)
     assert empty.choose_scale([image])[0] == pytest.approx(1280 / 400)  # looked for from small to max_side
-    assert empty.ran == pytest.approx([0.64, 1.28, 2.56, 3.2, 3.2])
+    assert empty.ran == pytest.approx([0.64, 1.28, 2.56, 3.2])  # the last look is kept
     fixed = FixedFruit(28.0, SegmentConfig(fruit_radius_px=0))
     assert fixed.choose_scale([image])[0] == pytest.approx(1280 / 400) and len(fixed.ran) == 1
 

@@ -7,9 +7,9 @@ A model file is a ``torch.save`` of a plain dict (tensors, numbers, strings) loa
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from collections.abc import Sequence
 from typing import Any
 
 import cv2
@@ -202,7 +202,7 @@ class Segmenter:
             detections = [self._detect_at(image, scale) for image in images]
             radius = upper_quartile_radius(detections)
         if radius is None:
-            return fixed, [self._detect_at(image, fixed) for image in images]
+            return fixed, detections if fixed == scale else [self._detect_at(image, fixed) for image in images]
         for _ in range(AUTO_SCALE_ROUNDS):
             wanted = float(np.clip(target / radius, lower, upper))
             if max(wanted / scale, scale / wanted) < AUTO_SCALE_STEP:
