@@ -224,7 +224,9 @@ def evaluate_samples(model: FCN8s, samples: Sequence[Sample], scale: float | Non
     return total
 
 
-FRUIT_RADIUS_CANDIDATES = (10.0, 12.0, 14.0, 16.0, 18.0)
+FRUIT_RADIUS_CANDIDATES = (10.0, 12.0, 14.0, 17.0, 20.0, 24.0, 29.0, 35.0, 42.0)
+"""Up to the size of fruit on the shared 640 px tiles and beyond: a model fine-tuned on such tiles may
+detect best at their own size (pears fine-tuned on 10 tiles: F1 0.645 as they are, 0.519 at 0.45)."""
 
 
 def calibrate_fruit_radius(model: FCN8s, samples: Sequence[Sample], threshold: float) -> tuple[float, dict[str, float]]:
