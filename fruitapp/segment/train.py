@@ -224,6 +224,7 @@ def evaluate_samples(model: FCN8s, samples: Sequence[Sample], scale: float | Non
     return total
 
 
+CALIBRATION_MIN_FRUIT = 100
 FRUIT_RADIUS_CANDIDATES = (10.0, 12.0, 14.0, 17.0, 20.0, 24.0, 29.0, 35.0, 42.0)
 """Up to the size of fruit on the shared 640 px tiles and beyond: a model fine-tuned on such tiles may
 detect best at their own size (pears fine-tuned on 10 tiles: F1 0.645 as they are, 0.519 at 0.45)."""
@@ -347,7 +348,12 @@ def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, bas
         threshold, by_threshold = calibrate_threshold(model, val_set, config.eval_scales)
         card["threshold"] = threshold
         card["threshold_f1"] = by_threshold
-        card["fruit_radius_px"], card["fruit_radius_f1"] = calibrate_fruit_radius(model, val_set, threshold)
+        # A few validation fruit choose the radius badly (pears fine-tuned on 10 tiles: one held-out
+        # tree chose a radius that scored 0.43 on the test trees against 0.65 at the tiles' size):
+        # below CALIBRATION_MIN_FRUIT the training images help choose it too.
+        enough = sum(len(s.boxes) for s in val_set) >= CALIBRATION_MIN_FRUIT
+        card["fruit_radius_px"], card["fruit_radius_f1"] = calibrate_fruit_radius(
+            model, val_set if enough else [*val_set, *train_set], threshold)
         card["validation"] = {str(scale): evaluate_samples(model, val_set, scale, threshold=threshold).to_dict()
                               for scale in config.eval_scales}
         card["validation"]["auto"] = evaluate_samples(model, val_set, None, threshold=threshold,
