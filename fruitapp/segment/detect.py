@@ -15,7 +15,7 @@ from ..io import IMAGE_SUFFIXES, image_files, read_image
 from ..progress import ProgressCallback, iterate, no_progress
 from ..runfolder import atomic_write_bytes, atomic_write_text
 from ..types import Detections
-from .infer import Segmenter
+from .infer import Segmenter, spread_sample
 
 
 def list_images(path: Path) -> list[Path]:
@@ -51,10 +51,6 @@ def draw_overlay(image_bgr: np.ndarray, detections: Detections) -> np.ndarray:
     return out
 
 
-SCALE_SAMPLE_IMAGES = 16
-"""Images of one size (one camera) that choose their shared inference scale."""
-
-
 def image_size(path: Path) -> tuple[int, int] | None:
     """``(width, height)`` from the file's header, without decoding it; None when unreadable (the
     full decode then reports the error)."""
@@ -70,7 +66,7 @@ def image_size(path: Path) -> tuple[int, int] | None:
 def shared_scales(paths: list[Path], segmenter: Segmenter) -> dict[tuple[int, int], float]:
     """One inference scale per image size: photos of one camera share the fruit size the scale is
     chosen for, and one image alone is a noisy judge of it (a tile of a few close fruit, another of
-    the row behind). Up to ``SCALE_SAMPLE_IMAGES`` evenly spread images of each size choose it."""
+    the row behind). Up to ``infer.SCALE_SAMPLE_IMAGES`` evenly spread images of each size choose it."""
     groups: dict[tuple[int, int], list[Path]] = {}
     for path in paths:
         size = image_size(path)
@@ -78,8 +74,7 @@ def shared_scales(paths: list[Path], segmenter: Segmenter) -> dict[tuple[int, in
             groups.setdefault(size, []).append(path)
     scales = {}
     for size, members in groups.items():
-        picks = np.unique(np.linspace(0, len(members) - 1, min(len(members), SCALE_SAMPLE_IMAGES)).round().astype(int))
-        sample = [image for image in (read_image(members[i]) for i in picks) if image.shape[1::-1] == size]
+        sample = [image for image in map(read_image, spread_sample(members)) if image.shape[1::-1] == size]
         if sample:
             scales[size] = segmenter.choose_scale(sample)[0]
     return scales

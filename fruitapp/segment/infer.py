@@ -113,6 +113,16 @@ NETWORK_STRIDE = 8
 AUTO_SCALE_MIN_SIDE = 64
 
 
+SCALE_SAMPLE_IMAGES = 16
+"""Images of one size (one camera) that choose their shared inference scale in a folder of photos."""
+
+
+def spread_sample(items: Sequence[Any], count: int = SCALE_SAMPLE_IMAGES) -> list[Any]:
+    """Up to ``count`` of ``items``, evenly spread from the first to the last."""
+    picks = np.unique(np.linspace(0, len(items) - 1, min(len(items), count)).round().astype(int))
+    return [items[i] for i in picks] if len(items) else []
+
+
 def upper_quartile_radius(detections: Sequence[Detections]) -> float | None:
     """The 75th percentile of the blobs' equivalent radii, sqrt(area / pi), pooled over images.
 

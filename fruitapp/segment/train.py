@@ -36,7 +36,7 @@ from ..config import SegmentConfig
 from ..errors import InputError
 from ..evaluate import DetectionMetrics, match_detections
 from ..io import read_image
-from .infer import Segmenter, load_model, save_model
+from .infer import Segmenter, load_model, save_model, spread_sample
 from .labels import LabelledImage
 from .model import FCN8s, parameter_count
 
@@ -193,9 +193,6 @@ def _scaled_bgr(sample: Sample, scale: float) -> np.ndarray:
     return cv2.resize(bgr, (round(bgr.shape[1] * scale), round(bgr.shape[0] * scale)), interpolation=cv2.INTER_AREA)
 
 
-AUTO_SCALE_SAMPLES = 16
-
-
 def evaluate_samples(model: FCN8s, samples: Sequence[Sample], scale: float | None,
                      segment: SegmentConfig = SegmentConfig(), threshold: float = 0.5,
                      fruit_radius: float | None = None) -> DetectionMetrics:
@@ -210,8 +207,7 @@ def evaluate_samples(model: FCN8s, samples: Sequence[Sample], scale: float | Non
             by_size.setdefault(s.image.shape, []).append(s)
         scales = {}
         for shape, group in by_size.items():
-            picks = np.unique(np.linspace(0, len(group) - 1, min(len(group), AUTO_SCALE_SAMPLES)).round().astype(int))
-            scales[shape] = segmenter.choose_scale([_scaled_bgr(group[i], 1.0) for i in picks])[0]
+            scales[shape] = segmenter.choose_scale([_scaled_bgr(s, 1.0) for s in spread_sample(group)])[0]
         found = [(segmenter.detect(_scaled_bgr(s, 1.0), scale=scales[s.image.shape]), s.boxes) for s in samples]
     else:
         fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=0)
@@ -230,12 +226,14 @@ FRUIT_RADIUS_CANDIDATES = (10.0, 12.0, 14.0, 17.0, 20.0, 24.0, 29.0, 35.0, 42.0)
 detect best at their own size (pears fine-tuned on 10 tiles: F1 0.645 as they are, 0.519 at 0.45)."""
 
 
-def calibrate_fruit_radius(model: FCN8s, samples: Sequence[Sample], threshold: float) -> tuple[float, dict[str, float]]:
+def calibrate_fruit_radius(model: FCN8s, samples: Sequence[Sample],
+                           threshold: float) -> tuple[float, dict[float, DetectionMetrics]]:
     """The automatic scale's target radius with the best F1 on ``samples`` (their own size as given,
-    the scale chosen as ``fruitapp detect`` does): the fruit size this model detects best."""
-    scores = {str(r): round(evaluate_samples(model, samples, None, threshold=threshold, fruit_radius=r).f1, 4)
-              for r in FRUIT_RADIUS_CANDIDATES}
-    return max(FRUIT_RADIUS_CANDIDATES, key=lambda r: scores[str(r)]), scores
+    the scale chosen as ``fruitapp detect`` does): the fruit size this model detects best; and the
+    metrics of every candidate radius."""
+    metrics = {r: evaluate_samples(model, samples, None, threshold=threshold, fruit_radius=r)
+               for r in FRUIT_RADIUS_CANDIDATES}
+    return max(FRUIT_RADIUS_CANDIDATES, key=lambda r: metrics[r].f1), metrics
 
 
 CALIBRATION_THRESHOLDS = (0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8)
@@ -281,9 +279,10 @@ def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, bas
     rng = np.random.default_rng(config.seed)
     torch.set_num_threads(config.threads)
     train_set, val_set = split_by_group(samples, config.validation_fraction, config.seed)
+    base_card: dict[str, Any] = {}
     if base_model is not None:
         loaded = load_model(base_model)
-        model = loaded.model
+        model, base_card = loaded.model, loaded.card
     else:
         model = FCN8s(width=config.width, stem=config.stem)
     model.train()
@@ -352,14 +351,16 @@ def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, bas
         # tree chose a radius that scored 0.43 on the test trees against 0.65 at the tiles' size):
         # below CALIBRATION_MIN_FRUIT the training images help choose it too.
         enough = sum(len(s.boxes) for s in val_set) >= CALIBRATION_MIN_FRUIT
-        card["fruit_radius_px"], card["fruit_radius_f1"] = calibrate_fruit_radius(
-            model, val_set if enough else [*val_set, *train_set], threshold)
+        radius, by_radius = calibrate_fruit_radius(model, val_set if enough else [*val_set, *train_set], threshold)
+        card["fruit_radius_px"] = radius
+        card["fruit_radius_f1"] = {str(r): round(m.f1, 4) for r, m in by_radius.items()}
         card["validation"] = {str(scale): evaluate_samples(model, val_set, scale, threshold=threshold).to_dict()
                               for scale in config.eval_scales}
-        card["validation"]["auto"] = evaluate_samples(model, val_set, None, threshold=threshold,
-                                                      fruit_radius=card["fruit_radius_px"]).to_dict()
-    elif base_model is not None and "fruit_radius_px" in load_model(base_model).card:
-        card["fruit_radius_px"] = load_model(base_model).card["fruit_radius_px"]
+        auto = by_radius[radius] if enough else evaluate_samples(model, val_set, None, threshold=threshold,
+                                                                  fruit_radius=radius)
+        card["validation"]["auto"] = auto.to_dict()
+    elif "fruit_radius_px" in base_card:
+        card["fruit_radius_px"] = base_card["fruit_radius_px"]
     return TrainResult(model=model, card=card)
 
 
