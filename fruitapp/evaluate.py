@@ -125,7 +125,13 @@ def match_detections(centers: np.ndarray, det_boxes: np.ndarray, scores: np.ndar
 
 def matched_detections(centers: np.ndarray, det_boxes: np.ndarray, scores: np.ndarray, truth_boxes: np.ndarray,
                        rule: str = "center") -> np.ndarray:
-    """``(n,)`` bool: which detections match a labelled box, each box used at most once.
+    """``(n,)`` bool: which detections match a labelled box (see :func:`detection_matches`)."""
+    return detection_matches(centers, det_boxes, scores, truth_boxes, rule) >= 0
+
+
+def detection_matches(centers: np.ndarray, det_boxes: np.ndarray, scores: np.ndarray, truth_boxes: np.ndarray,
+                      rule: str = "center") -> np.ndarray:
+    """``(n,)`` int: the labelled box each detection matches, or -1; each box used at most once.
 
     ``rule="center"``: a detection matches a box when its centre lies inside the box (the nearest
     such box by centre distance); ``rule="iou"``: when their IoU is at least 0.5 (the largest).
@@ -146,7 +152,7 @@ def matched_detections(centers: np.ndarray, det_boxes: np.ndarray, scores: np.nd
     else:
         raise ValueError(f"rule must be 'center' or 'iou', got {rule!r}")
     used = np.zeros(len(truth_boxes), dtype=bool)
-    matched = np.zeros(len(centers), dtype=bool)
+    matches = np.full(len(centers), -1, dtype=np.int64)
     for i in np.argsort(-np.asarray(scores, dtype=np.float64), kind="stable"):
         if not len(truth_boxes):
             break
@@ -154,8 +160,8 @@ def matched_detections(centers: np.ndarray, det_boxes: np.ndarray, scores: np.nd
         j = int(np.argmax(row))
         if np.isfinite(row[j]):
             used[j] = True
-            matched[i] = True
-    return matched
+            matches[i] = j
+    return matches
 
 
 def pixel_iou(predicted: np.ndarray, truth: np.ndarray) -> float:

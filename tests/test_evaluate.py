@@ -39,7 +39,7 @@ def test_summarize_before_and_after():
     assert s["notes"] == {"b": "SfM failed"}
 
 
-from fruitapp.evaluate import DetectionMetrics, box_iou, match_detections  # noqa: E402
+from fruitapp.evaluate import DetectionMetrics, box_iou, detection_matches, match_detections  # noqa: E402
 
 
 def test_center_rule_uses_each_box_once():
@@ -50,6 +50,9 @@ def test_center_rule_uses_each_box_once():
     m = match_detections(centers, boxes, [0.9, 0.8, 0.7, 0.6], truth)
     assert (m.true_positives, m.false_positives, m.false_negatives) == (2, 2, 0)
     assert m.precision == 0.5 and m.recall == 1.0 and m.f1 == 2 * 0.5 / 1.5
+    # which box each one took: the higher score first, then the nearest box centre
+    assert detection_matches(centers, boxes, [0.9, 0.8, 0.7, 0.6], truth).tolist() == [0, -1, 1, -1]
+    assert detection_matches(centers, boxes, [0.1, 0.8, 0.7, 0.6], truth).tolist() == [-1, 0, 1, -1]
 
 
 def test_iou_rule_needs_half_overlap():
