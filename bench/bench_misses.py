@@ -41,20 +41,20 @@ from fruitapp.evaluate import DetectionMetrics, detection_matches, match_detecti
 from fruitapp.segment.blobs import blobs_from_probability  # noqa: E402
 from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
+from fruitapp.types import Detections  # noqa: E402
 from fruitapp.segment.train import _scaled_bgr, group_of, load_samples  # noqa: E402
 
 UNSEEN_BELOW = 0.3
 COVERED_FRACTION = 0.25
+CAUSES = ("merged", "covered", "glimpsed", "weak", "unseen")
 
 
-def miss_causes(probability: np.ndarray, boxes: np.ndarray, threshold: float, config: SegmentConfig,
-                misses: list[tuple[str, int]] | None = None) -> dict[str, int]:
-    """Missed fruit by cause; ``misses`` (when given) gets (cause, box index) of each."""
-    det = blobs_from_probability(probability, threshold, config.min_area_px, config.split_touching, config.min_radius_px)
+def miss_causes(probability: np.ndarray, boxes: np.ndarray, threshold: float, det: Detections) -> list[tuple[int, str]]:
+    """(box index, cause) of every labelled fruit that ``det`` (blobs at ``threshold``) misses."""
     matches = detection_matches(det.centers, det.boxes, det.scores, boxes)
     taken = set(matches[matches >= 0].tolist())
     centers = np.asarray(det.centers).reshape(-1, 2)
-    causes = dict(merged=0, covered=0, glimpsed=0, weak=0, unseen=0)
+    misses = []
     for k, (x0, y0, x1, y1) in enumerate(boxes):
         if k in taken:
             continue
@@ -67,10 +67,8 @@ def miss_causes(probability: np.ndarray, boxes: np.ndarray, threshold: float, co
             cause = "covered" if (window > threshold).mean() > COVERED_FRACTION else "glimpsed"
         else:
             cause = "weak" if peak >= UNSEEN_BELOW else "unseen"
-        causes[cause] += 1
-        if misses is not None:
-            misses.append((cause, k))
-    return causes
+        misses.append((k, cause))
+    return misses
 
 
 def miss_cell(image: np.ndarray, probability: np.ndarray, boxes: np.ndarray, k: int, threshold: float,
@@ -111,37 +109,32 @@ def main() -> None:
     print(f"Miss analysis, {datetime.date.today()}: {loaded.path.name} (threshold {threshold}), {len(samples)} test "
           f"tiles of {len(held)} held-out trees at scale {args.scale}, {fruit} labelled fruit")
     print(f"Command: python bench/bench_misses.py {' '.join(sys.argv[1:])}\n")
+    thresholds = sorted({0.5, 0.6, 0.7, 0.8, 0.9, threshold})
+    blobs = {(t, split): [blobs_from_probability(prob, t, config.min_area_px, split, config.min_radius_px)
+                          for prob, _ in maps]
+             for t in thresholds for split in (True, False)}
     print("| threshold | split touching | TP | FP | FN | F1 |\n| ---: | --- | ---: | ---: | ---: | ---: |")
-    for t in sorted({0.5, 0.6, 0.7, 0.8, 0.9, threshold}):
-        for split in (True, False):
-            total = DetectionMetrics(0, 0, 0)
-            for prob, boxes in maps:
-                det = blobs_from_probability(prob, t, config.min_area_px, split, config.min_radius_px)
-                total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
-            print(f"| {t} | {'on' if split else 'off'} | {total.true_positives} | {total.false_positives} | "
-                  f"{total.false_negatives} | {total.f1:.3f} |")
-    print("\n| threshold | missed | merged | covered | glimpsed | weak | unseen |\n"
-          "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
-    for t in sorted({0.5, threshold}):
-        causes: dict[str, int] = {}
-        for prob, boxes in maps:
-            for name, n in miss_causes(prob, boxes, t, config).items():
-                causes[name] = causes.get(name, 0) + n
-        print(f"| {t} | {sum(causes.values())} | " + " | ".join(str(causes[c]) for c in causes) + " |")
+    for (t, split), found in blobs.items():
+        total = DetectionMetrics(0, 0, 0)
+        for det, (_, boxes) in zip(found, maps):
+            total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
+        print(f"| {t} | {'on' if split else 'off'} | {total.true_positives} | {total.false_positives} | "
+              f"{total.false_negatives} | {total.f1:.3f} |")
+    print("\n| threshold | missed | " + " | ".join(CAUSES) + " |\n| ---: | ---: | " + " | ".join("---:" for _ in CAUSES) + " |")
+    misses = {t: [miss_causes(prob, boxes, t, det) for det, (prob, boxes) in zip(blobs[t, config.split_touching], maps)]
+              for t in sorted({0.5, threshold})}
+    for t, per_image in misses.items():
+        causes = [cause for image_misses in per_image for _, cause in image_misses]
+        print(f"| {t} | {len(causes)} | " + " | ".join(str(causes.count(c)) for c in CAUSES) + " |")
     if args.sheet:
-        cells = []
-        for image, (prob, boxes) in zip(images, maps):
-            misses: list[tuple[str, int]] = []
-            miss_causes(prob, boxes, threshold, config, misses)
-            det = blobs_from_probability(prob, threshold, config.min_area_px, config.split_touching, config.min_radius_px)
-            cells += [miss_cell(image, prob, boxes, k, threshold, np.asarray(det.centers).reshape(-1, 2))
-                      for cause, k in misses if cause in ("covered", "glimpsed")]
-        cells = cells[:48]
+        cells = [miss_cell(image, prob, boxes, k, threshold, np.asarray(det.centers).reshape(-1, 2))
+                 for image, (prob, boxes), det, image_misses in zip(images, maps, blobs[threshold, config.split_touching],
+                                                                    misses[threshold])
+                 for k, cause in image_misses if cause in ("covered", "glimpsed")][:48]
         if cells:
             cells += [np.zeros_like(cells[0])] * (-len(cells) % 8)
             cv2.imwrite(str(args.sheet), np.vstack([np.hstack(cells[i:i + 8]) for i in range(0, len(cells), 8)]))
             print(f"\n{args.sheet}: {len(cells)} cells")
-
 
 if __name__ == "__main__":
     main()
