@@ -22,7 +22,7 @@ from fruitapp.config import CorrectConfig, PipelineConfig
 from fruitapp.correct import correct
 from fruitapp.evaluate import count_metrics
 from fruitapp.mot import read_mot
-from fruitapp.runfolder import load_npz
+from fruitapp.atomic import load_npz
 from fruitapp.types import Landmarks, Reason, SequenceTracks
 
 

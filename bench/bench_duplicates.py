@@ -37,7 +37,7 @@ def main() -> None:
             counted = tracks.counted(base.min_age(tracks))
             row = {int(t): i for i, t in enumerate(landmarks.track_ids)}
             lm = correct(landmarks[np.array([row[t.track_id] for t in counted], dtype=np.int64)], base)
-            keep = np.flatnonzero(lm.localized & (lm.reasons != Reason.DEPTH))
+            keep = np.flatnonzero(lm.landmarks.localized & (lm.reasons != Reason.DEPTH))
             for i, a in enumerate(keep):
                 for b in keep[i + 1:]:
                     fa, fb = labels[int(lm.track_ids[a])], labels[int(lm.track_ids[b])]

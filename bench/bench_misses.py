@@ -42,7 +42,7 @@ from fruitapp.segment.blobs import blobs_from_probability  # noqa: E402
 from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
 from fruitapp.types import Detections  # noqa: E402
-from fruitapp.segment.train import _scaled_bgr, group_of, load_samples  # noqa: E402
+from fruitapp.segment.train import scaled_bgr, group_of, load_samples  # noqa: E402
 
 UNSEEN_BELOW = 0.3
 COVERED_FRACTION = 0.25
@@ -103,7 +103,7 @@ def main() -> None:
                             if group_of(i.image_path) in held])
     config = dataclasses.replace(SegmentConfig(), max_side=0, min_side=0, fruit_radius_px=0)
     segmenter = Segmenter(loaded.model, config)
-    images = [_scaled_bgr(s, args.scale) for s in samples]
+    images = [scaled_bgr(s, args.scale) for s in samples]
     maps = [(segmenter.probability(image), s.boxes * args.scale) for image, s in zip(images, samples)]
     fruit = sum(len(b) for _, b in maps)
     print(f"Miss analysis, {datetime.date.today()}: {loaded.path.name} (threshold {threshold}), {len(samples)} test "

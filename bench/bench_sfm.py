@@ -24,8 +24,10 @@ from fruitapp.config import PipelineConfig, SfmConfig  # noqa: E402
 from fruitapp.io import open_dataset, read_camera  # noqa: E402
 from fruitapp.landmarks import localize  # noqa: E402
 from fruitapp.mot import read_mot  # noqa: E402
-from fruitapp.pipeline import DEFAULT_STAGES, Pipeline, count_dataset  # noqa: E402
-from fruitapp.runfolder import load_npz  # noqa: E402
+from fruitapp.counting import TreeView  # noqa: E402
+from fruitapp.pipeline import count_dataset  # noqa: E402
+from fruitapp.stages import DEFAULT_STAGES, Pipeline  # noqa: E402
+from fruitapp.atomic import load_npz  # noqa: E402
 from fruitapp.sfm import background_colour, fruit_focused, fruit_mask, reconstruct  # noqa: E402
 from fruitapp.synth import preset, render_dataset  # noqa: E402
 from fruitapp.types import SequenceDetections, SequenceTracks, TreeResult  # noqa: E402
@@ -63,7 +65,7 @@ def render_tree(tmp: Path, preset_name: str, width: int, height: int, frames: in
     render_dataset(tmp / "d", preset(preset_name, width=width, height=height), trees=1, frames=frames, seed=11)
 
     def counter(tree, outputs, correct, gt):
-        return TreeResult(tree, 0, 0, gt)
+        return TreeView(TreeResult(tree, 0, 0, gt), None, 0)
 
     count_dataset(tmp / "d", tmp / "run", PipelineConfig(), pipeline=Pipeline(stages=DEFAULT_STAGES[:2], counter=counter))
     tree = tmp / "d" / "tree_01"

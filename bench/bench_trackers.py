@@ -25,15 +25,17 @@ from fruitapp.config import PipelineConfig, TrackConfig
 from fruitapp.evaluate import count_metrics
 from fruitapp.io import open_dataset
 from fruitapp.mot import read_mot, tracking_metrics, tracks_to_rows
-from fruitapp.pipeline import DEFAULT_STAGES, Pipeline, count_dataset
-from fruitapp.runfolder import load_npz
+from fruitapp.counting import TreeView  # noqa: E402
+from fruitapp.pipeline import count_dataset
+from fruitapp.stages import DEFAULT_STAGES, Pipeline
+from fruitapp.atomic import load_npz
 from fruitapp.track import track_sequence
 from fruitapp.types import SequenceDetections, TreeResult
 
 
 def _detections(dataset: Path, run: Path) -> dict[str, SequenceDetections]:
     def counter(tree, outputs, correct, gt):
-        return TreeResult(tree, 0, 0, gt)
+        return TreeView(TreeResult(tree, 0, 0, gt), None, 0)
 
     count_dataset(dataset, run, PipelineConfig(), pipeline=Pipeline(stages=DEFAULT_STAGES[:1], counter=counter))
     return {s.name: SequenceDetections.from_arrays(load_npz(run / "trees" / s.name / "detections.npz"))
@@ -94,7 +96,7 @@ def main() -> None:
             start = time.perf_counter()
             paper = track_sequence(grays, det, TrackConfig())
             paper_seconds = time.perf_counter() - start
-            min_age = paper.auto_min_age()
+            min_age = paper.auto_min_age(1 / 3)  # the paper's third
             for name in args.trackers:
                 if name.startswith("paper"):
                     config = TrackConfig(max_missed=2) if name == "paper+coast" else TrackConfig()

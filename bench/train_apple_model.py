@@ -25,7 +25,7 @@ sys.path.insert(0, str(REPO))
 
 from fruitapp.segment.infer import load_model  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.segment.train import TrainConfig, evaluate_samples, group_of, load_samples, train_to_file  # noqa: E402
+from fruitapp.segment.train import ENCODERS, TrainConfig, evaluate_samples, group_of, load_samples, train_to_file  # noqa: E402
 
 DATA = REPO.parent / "shared" / "data" / "applebbch81"
 ATTRIBUTION = ("AppleBBCH81 (LatHort orchard, Dobele, Latvia; CC BY 4.0), Kaggle set projectlzp201910094/applebbch81, "
@@ -35,6 +35,8 @@ TEST_TREES = 10
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--encoder", choices=list(ENCODERS), default=TrainConfig.encoder)
+    parser.add_argument("--learning-rate", type=float, default=TrainConfig.learning_rate)
     parser.add_argument("--width", type=float, default=0.125)
     parser.add_argument("--stem", choices=["vgg", "strided"], default=TrainConfig.stem)
     parser.add_argument("--steps-per-epoch", type=int, default=TrainConfig.steps_per_epoch)
@@ -54,7 +56,7 @@ def main() -> None:
     test_trees = set(rng.choice(trees, TEST_TREES, replace=False).tolist())
     train_items = [i for i in items if group_of(i.image_path) not in test_trees]
     test_items = [i for i in items if group_of(i.image_path) in test_trees]
-    config = dataclasses.replace(TrainConfig(), width=args.width, stem=args.stem, epochs=args.epochs,
+    config = dataclasses.replace(TrainConfig(), encoder=args.encoder, learning_rate=args.learning_rate, width=args.width, stem=args.stem, epochs=args.epochs,
                                  steps_per_epoch=args.steps_per_epoch, seed=args.seed, threads=args.threads,
                                  scale_min=args.scale_min, scale_max=args.scale_max,
                                  eval_scales=tuple(args.eval_scales))
@@ -67,7 +69,7 @@ def main() -> None:
     loaded = load_model(args.out)
     model, threshold = loaded.model, float(loaded.card.get("threshold", 0.5))
     test = load_samples(test_items)
-    print(f"\n{datetime.date.today()} width {args.width}, {args.stem} stem, {len(train_items)} training tiles, "
+    print(f"\n{datetime.date.today()} {loaded.card.get('architecture')}, {args.stem} stem, {len(train_items)} training tiles, "
           f"{len(test_items)} test tiles from {TEST_TREES} held-out trees, {seconds / 60:.1f} min training, "
           f"threshold {threshold} (calibrated on validation trees)")
     print("| test scale | precision | recall | F1 |\n| --- | ---: | ---: | ---: |")

@@ -13,9 +13,10 @@ logger = logging.getLogger("fruitapp")
 logger.addHandler(logging.NullHandler())
 
 from .config import PRESETS, CorrectConfig, InputConfig, PipelineConfig, SegmentConfig, SfmConfig, TrackConfig, preset  # noqa: E402
-from .errors import ConfigError, FruitappError, InputError, RunCancelled, RunFolderError, StageNotImplemented  # noqa: E402
+from .errors import ConfigError, FruitappError, InputError, RunCancelled, RunFolderError  # noqa: E402
 from .types import (  # noqa: E402
     CameraIntrinsics,
+    Correction,
     Detections,
     Landmarks,
     Reason,
@@ -29,6 +30,6 @@ from .types import (  # noqa: E402
 __all__ = [
     "__version__", "logger", "PRESETS", "preset", "PipelineConfig", "InputConfig", "SegmentConfig", "TrackConfig",
     "SfmConfig", "CorrectConfig", "FruitappError", "ConfigError", "InputError", "RunFolderError",
-    "StageNotImplemented", "RunCancelled", "CameraIntrinsics", "Detections", "SequenceDetections", "Track",
-    "TrackState", "SequenceTracks", "Landmarks", "Reason", "TreeResult",
+    "RunCancelled", "CameraIntrinsics", "Detections", "SequenceDetections", "Track",
+    "TrackState", "SequenceTracks", "Landmarks", "Correction", "Reason", "TreeResult",
 ]

@@ -9,44 +9,29 @@ without stopping the others. The run folder must be on storage every worker can 
 
 from __future__ import annotations
 
-import json
 import logging
-import os
-from collections.abc import Sequence as Seq
+from collections.abc import Callable, Sequence as Seq
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from . import __version__
 from .config import PipelineConfig
 from .errors import FruitappError, RunCancelled
 from .io import Dataset, open_dataset
-from .pipeline import RUN_INFO, Pipeline, run_tree
+from .pipeline import run_info, run_tree
 from .progress import ProgressCallback, ProgressEvent, no_progress
-from .report import write_counts
-from .runfolder import RunFolder, atomic_write_json
+from .runfolder import RunFolder
 from .session import LoadedRun
+from .stages import Pipeline
 from .types import TreeResult
 
 log = logging.getLogger(__name__)
 
-
-KILL_HOOK = "FRUITAPP_KILL_WORKER_ON"
-"""Fault injection for the tests: ``TREE:MARKER`` makes the first worker that starts TREE create the
-file MARKER and die at once (like an out-of-memory kill)."""
+TreeTask = Callable[[str, str, str, str], str]
+"""(dataset root, tree, run folder, config JSON) -> tree: what a worker runs."""
 
 
 def run_one_tree(dataset_root: str, tree: str, run_path: str, config_json: str) -> str:
     """The Dask task: every stage of one tree into the run folder (runs in a worker process)."""
-    hook = os.environ.get(KILL_HOOK, "")
-    if hook.partition(":")[0] == tree:
-        marker = Path(hook.partition(":")[2])
-        try:
-            fd = os.open(marker, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-        except FileExistsError:
-            pass
-        else:
-            os.close(fd)
-            os._exit(1)
     config = PipelineConfig.from_json(config_json)
     dataset = open_dataset(dataset_root)
     run_tree(RunFolder(run_path), dataset.sequence(tree), config, Pipeline())
@@ -62,8 +47,10 @@ class BatchResult:
 
 def count_dataset_distributed(dataset: str | Path | Dataset, run_path: str | Path, config: PipelineConfig | None = None,
                               *, workers: int | None = None, scheduler: str | None = None, retries: int = 1,
-                              trees: Seq[str] | None = None, report: ProgressCallback = no_progress) -> BatchResult:
-    """Like :func:`fruitapp.pipeline.count_dataset`, with the trees spread over Dask workers."""
+                              trees: Seq[str] | None = None, report: ProgressCallback = no_progress,
+                              task: TreeTask = run_one_tree) -> BatchResult:
+    """Like :func:`fruitapp.pipeline.count_dataset`, with the trees spread over Dask workers
+    (``task``: what each worker runs; the tests wrap it to kill a worker)."""
     from dask.distributed import Client, LocalCluster, as_completed
 
     dataset = dataset if isinstance(dataset, Dataset) else open_dataset(dataset)
@@ -71,15 +58,11 @@ def count_dataset_distributed(dataset: str | Path | Dataset, run_path: str | Pat
     pipeline = Pipeline()
     sequences = dataset.sequences if trees is None else tuple(dataset.sequence(t) for t in trees)
     run = RunFolder(run_path)
-    root = str(Path(dataset.root).resolve())
+    info = run_info(dataset, sequences)
+    root = info.dataset
     cluster = None
     with run.lock():
-        config.to_json(run.config_path)
-        atomic_write_json(run.path / RUN_INFO, {
-            "dataset": root, "trees": [s.name for s in sequences],
-            "ground_truth": {s.name: dataset.ground_truth[s.name] for s in sequences if s.name in dataset.ground_truth},
-            "fruitapp_version": __version__,
-        })
+        run.start(info, config)
         if scheduler:
             client = Client(scheduler, timeout="30s")
         else:
@@ -90,7 +73,7 @@ def count_dataset_distributed(dataset: str | Path | Dataset, run_path: str | Pat
         failed: dict[str, str] = {}
         try:
             text = config.to_json()
-            futures = {client.submit(run_one_tree, root, s.name, str(run.path.resolve()), text, retries=retries,
+            futures = {client.submit(task, root, s.name, str(run.path.resolve()), text, retries=retries,
                                      pure=False, key=f"fruitapp-tree-{s.name}-{id(run)}"): s.name for s in sequences}
             report(ProgressEvent("trees", 0, len(futures), unit="tree"))
             done = 0
@@ -113,11 +96,6 @@ def count_dataset_distributed(dataset: str | Path | Dataset, run_path: str | Pat
         results = [view.result for tree, view in loaded.count(config.correct).items() if tree not in failed]
         if not results:
             raise FruitappError("every tree failed: " + "; ".join(f"{t}: {e}" for t, e in failed.items()))
-        write_counts(run.path, results)
-        if failed:
-            summary_path = run.summary_path
-            summary = json.loads(summary_path.read_text(encoding="utf-8"))
-            summary["failed_trees"] = failed
-            atomic_write_json(summary_path, summary)
+        run.write_counts(results, failed)
     return BatchResult(results, failed)
 

@@ -11,7 +11,7 @@ import plotly.graph_objects as go
 
 from .config import CorrectConfig
 from .evaluate import summarize
-from .session import TreeView
+from .counting import TreeView
 from .types import Reason
 
 COLOURS = {"uncorrected": "#9aa5b1", "corrected": "#c0392b", "truth": "#2c3e50"}
@@ -120,6 +120,6 @@ def update_charts(counts: go.Figure, errors: go.Figure, sizes: go.Figure, views:
 
 
 def size_histogram_data(views: dict[str, TreeView]) -> np.ndarray:
-    sizes = np.concatenate([v.landmarks.relative_sizes[v.landmarks.reasons != Reason.DEPTH] for v in views.values()]
-                           or [np.zeros(0)])
+    sizes = np.concatenate([v.correction.relative_sizes[v.correction.reasons != Reason.DEPTH]
+                            for v in views.values() if v.correction is not None] or [np.zeros(0)])
     return sizes[np.isfinite(sizes)]

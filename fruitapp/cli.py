@@ -13,12 +13,11 @@ from pathlib import Path
 
 from . import __version__
 from .config import PRESETS, PipelineConfig, preset
-from .errors import ConfigError, FruitappError, StageNotImplemented
+from .errors import ConfigError, FruitappError
 
 log = logging.getLogger("fruitapp")
 
 EXIT_ERROR = 2
-EXIT_NOT_IMPLEMENTED = 3
 EXIT_INTERRUPTED = 130
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -85,7 +84,8 @@ def _progress(args: argparse.Namespace):
 
 def cmd_count(args: argparse.Namespace) -> int:
     from .pipeline import count_dataset
-    from .report import load_summary, summary_text
+    from .report import summary_text
+    from .runfolder import RunFolder
 
     config = _config_from_args(args, _base_config(args))
     progress = _progress(args)
@@ -113,21 +113,23 @@ def cmd_count(args: argparse.Namespace) -> int:
         for r in results:
             print(f"{r.tree}: {r.corrected} (uncorrected {r.uncorrected}"
                   + (f", truth {r.ground_truth}" if r.ground_truth is not None else "") + ")")
-        print(summary_text(load_summary(Path(args.out) / "summary.json")))
-        print(f"wrote {Path(args.out) / 'counts.csv'} and summary.json")
+        run = RunFolder(args.out)
+        print(summary_text(run.read_summary()))
+        print(f"wrote {run.counts_path} and {run.summary_path.name}")
     return EXIT_ERROR if failed else 0
 
 
 def cmd_recount(args: argparse.Namespace) -> int:
     from .pipeline import recount
-    from .report import load_summary, summary_text
+    from .report import summary_text
+    from .runfolder import RunFolder
 
-    run = Path(args.run)
-    base = PipelineConfig.from_json(run / "config.json") if (run / "config.json").is_file() else PipelineConfig()
-    config = _config_from_args(args, base)
-    recount(run, config.correct)
+    run = RunFolder(args.run)
+    run.read_info()  # not a run folder: say so before anything else
+    config = _config_from_args(args, run.read_config(default=PipelineConfig()))
+    recount(run.path, config.correct)
     if not args.quiet:
-        print(summary_text(load_summary(run / "summary.json")))
+        print(summary_text(run.read_summary()))
     return 0
 
 
@@ -136,11 +138,11 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
     from .evaluate import summarize
     from .io import read_ground_truth
-    from .report import read_counts, summary_text, write_counts
+    from .report import summary_text
     from .runfolder import RunFolder
 
     run = RunFolder(args.run)
-    results = read_counts(run.counts_path)
+    results = run.read_counts()
     if args.ground_truth:
         truth = read_ground_truth(args.ground_truth, known_trees=None)
         results = [dataclasses.replace(r, ground_truth=truth.get(r.tree)) for r in results]
@@ -160,7 +162,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if not args.ground_truth:
             raise FruitappError("--write needs --ground-truth (there is nothing new to store)")
         with run.lock():
-            write_counts(run.path, results)
+            run.write_counts(results)
     return 0
 
 
@@ -169,7 +171,7 @@ def _tracking_metrics(run) -> dict[str, dict]:
     from .mot import read_mot, tracking_metrics, tracks_to_rows
     from .session import LoadedRun
 
-    if not (run.path / "run.json").is_file():
+    if not run.is_run():
         return {}
     loaded = LoadedRun(run.path, skip_incomplete=True)
     out = {}
@@ -183,29 +185,21 @@ def _tracking_metrics(run) -> dict[str, dict]:
 
 def cmd_export_tracks(args: argparse.Namespace) -> int:
     """MOTChallenge files and annotated frames (or MP4) of a run's cached tracks."""
-    import json
-
-
     from .draw import export_annotated
     from .io import open_dataset
     from .mot import write_mot
-    from .runfolder import RunFolder, load_npz
-    from .types import SequenceTracks
+    from .session import LoadedRun
 
-    run = RunFolder(args.run)
-    info_path = run.path / "run.json"
-    if not info_path.is_file():
-        raise FruitappError(f"{run.path}: not a run folder (no run.json); run `fruitapp count` first")
-    info = json.loads(info_path.read_text(encoding="utf-8"))
-    trees = args.tree or info["trees"]
-    config = PipelineConfig.from_json(run.config_path)
-    dataset = open_dataset(info["dataset"]) if args.frames or args.video else None
+    loaded = LoadedRun(args.run, skip_incomplete=True)
+    trees = args.tree or loaded.info.trees
+    config = loaded.config
+    dataset = open_dataset(loaded.info.dataset) if args.frames or args.video else None
     out = Path(args.out)
     for tree in trees:
-        path = run.tree(tree).path("tracks")
-        if not path.is_file():
-            raise FruitappError(f"{run.path}: tree {tree!r} has no cached tracks; run `fruitapp count` on it first")
-        tracks = SequenceTracks.from_arrays(load_npz(path))
+        if tree not in loaded.outputs:
+            raise FruitappError(f"{loaded.run.path}: tree {tree!r} is not fully counted in this run; "
+                                "run `fruitapp count` on it first")
+        tracks = loaded.outputs[tree]["tracks"]
         min_age = args.track_age or config.correct.min_age(tracks)
         write_mot(out / tree / "mot.txt", tracks)
         write_mot(out / tree / "mot_counted.txt", tracks, min_age=min_age)
@@ -386,7 +380,7 @@ def cmd_synth(args: argparse.Namespace) -> int:
 def cmd_config(args: argparse.Namespace) -> int:
     text = _base_config(args).to_json()
     if args.out:
-        from .runfolder import atomic_write_text
+        from .atomic import atomic_write_text
 
         atomic_write_text(Path(args.out), text)
         print(f"wrote {args.out}")
@@ -585,9 +579,6 @@ def main(argv: list[str] | None = None) -> int:
                         level=logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO)
     try:
         return args.func(args)
-    except StageNotImplemented as exc:
-        print(f"fruitapp {args.command}: {exc}; nothing was produced.", file=sys.stderr)
-        return EXIT_NOT_IMPLEMENTED
     except FruitappError as exc:
         print(f"fruitapp {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_ERROR

@@ -233,7 +233,7 @@ class PipelineConfig:
         """The config as JSON text; also written (atomically) to ``path`` when given."""
         text = json.dumps(self.to_dict(), indent=2, sort_keys=True) + "\n"
         if path is not None:
-            from .runfolder import atomic_write_text
+            from .atomic import atomic_write_text
 
             atomic_write_text(Path(path), text)
         return text

@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 
 from .config import CorrectConfig
-from .types import Landmarks, Reason
+from .types import Correction, Landmarks, Reason
 
 MIN_CLUSTER_GAP = np.log(1.5)
 """The near-cluster rule keeps a two-cluster split only when the far cluster's median depth is at
@@ -65,8 +65,8 @@ def reference_depth(depths: np.ndarray, rule: str) -> float:
     return float(np.exp(np.median(logs)))
 
 
-def correct(landmarks: Landmarks, config: CorrectConfig) -> Landmarks:
-    """Give every landmark its reason; returns a new Landmarks with relative sizes and depths filled."""
+def correct(landmarks: Landmarks, config: CorrectConfig) -> Correction:
+    """Give every landmark its reason, with the relative sizes and depths the rules compared."""
     n = len(landmarks)
     reasons = np.full(n, Reason.KEPT, dtype=np.int8)
     duplicate_of = np.full(n, -1, dtype=np.int64)
@@ -86,11 +86,8 @@ def correct(landmarks: Landmarks, config: CorrectConfig) -> Landmarks:
             reasons[near & (relative_sizes < config.size_min)] = Reason.SIZE_SMALL
             reasons[near & (relative_sizes > config.size_max)] = Reason.SIZE_LARGE
         _mark_duplicates(landmarks, reasons, duplicate_of, config.duplicate_distance, config.duplicate_reprojection)
-    return Landmarks(track_ids=landmarks.track_ids, positions_world=landmarks.positions_world,
-                     depths=landmarks.depths, relative_depths=relative_depths, relative_sizes=relative_sizes,
-                     radii=landmarks.radii, reasons=reasons, duplicate_of=duplicate_of, sizes=landmarks.sizes,
-                     first_frames=landmarks.first_frames, last_frames=landmarks.last_frames,
-                     rejoin_pairs=landmarks.rejoin_pairs, rejoin_scores=landmarks.rejoin_scores)
+    return Correction(landmarks=landmarks, reasons=reasons, duplicate_of=duplicate_of,
+                      relative_depths=relative_depths, relative_sizes=relative_sizes)
 
 
 def _mark_duplicates(landmarks: Landmarks, reasons: np.ndarray, duplicate_of: np.ndarray, factor: float,
@@ -122,9 +119,3 @@ def _mark_duplicates(landmarks: Landmarks, reasons: np.ndarray, duplicate_of: np
         taken[later] = True
         reasons[order[later]] = Reason.DUPLICATE
         duplicate_of[order[later]] = landmarks.track_ids[order[i]]
-
-
-def rejected_counts(corrected: Landmarks) -> dict[str, int]:
-    """How many landmarks each rejection reason removed (the counts.csv columns)."""
-    return {reason.label: int(np.sum(corrected.reasons == reason))
-            for reason in (Reason.SIZE_SMALL, Reason.SIZE_LARGE, Reason.DEPTH, Reason.DUPLICATE)}

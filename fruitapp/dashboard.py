@@ -309,7 +309,9 @@ class Dashboard:
         from .session import LoadedRun
 
         self.status.value = "<i>Not counted yet: press Count fruit.</i>"
-        if not (self.run_path / "counts.csv").is_file():
+        from .runfolder import RunFolder
+
+        if not RunFolder(self.run_path).counts_path.is_file():
             return
         try:
             loaded = LoadedRun(self.run_path)
@@ -356,16 +358,15 @@ class Dashboard:
     def _run(self) -> None:
         from .config import PipelineConfig
         from .pipeline import count_dataset
+        from .runfolder import RunFolder
         from .session import LoadedRun
 
         try:
-            config = PipelineConfig()
             run_path = self.run_path
-            if (run_path / "config.json").is_file():
-                try:
-                    config = PipelineConfig.from_json(run_path / "config.json")
-                except FruitappError:
-                    pass
+            try:
+                config = RunFolder(run_path).read_config(default=PipelineConfig())
+            except FruitappError:
+                config = PipelineConfig()
             scheduler = self.scheduler.value.strip()
             if self.workers.value > 1 or scheduler:
                 from .batch import count_dataset_distributed
@@ -518,7 +519,7 @@ class Dashboard:
             if self._map is None:
                 self._map = FruitMap.shared()
             tree = self.selected_tree
-            shown = self._map.show(self.views[tree].landmarks, self.loaded.outputs[tree]["sfm"])
+            shown = self._map.show(self.views[tree].correction, self.loaded.outputs[tree]["sfm"].full())
         except Exception as exc:  # noqa: BLE001 - a 3D view problem must not break the counts
             self.map_box.value = f"<p class='bad'>The 3D map could not start: {html.escape(repr(exc))}</p>"
             return
@@ -536,24 +537,24 @@ class Dashboard:
         """counts.csv and report.html into the run folder, with the thresholds now set; and a download link."""
         import base64
 
-        from .report_html import REPORT_NAME, write_report
+        from .report_html import write_report
 
         if self.loaded is None:
             return
         correct = self.correct_config()
         try:
             self.loaded.save(correct)
-            path = write_report(self.loaded.run.path / REPORT_NAME, self.loaded.count(correct), correct,
+            path = write_report(self.loaded.run.report_path, self.loaded.count(correct), correct,
                                 self.loaded.config, str(self.loaded.dataset))
         except FruitappError as exc:
             self._error(str(exc))
             return
-        csv_data = base64.b64encode((self.loaded.run.path / "counts.csv").read_bytes()).decode()
+        csv_data = base64.b64encode(self.loaded.run.counts_path.read_bytes()).decode()
         report_data = base64.b64encode(path.read_bytes()).decode()
         self.download.value = (
             f"<p>Saved to <code>{html.escape(str(self.loaded.run.path))}</code>:<br>"
             f"<a download='counts.csv' href='data:text/csv;base64,{csv_data}'>counts.csv</a> &middot; "
-            f"<a download='{REPORT_NAME}' href='data:text/html;base64,{report_data}'>{REPORT_NAME}</a></p>")
+            f"<a download='{path.name}' href='data:text/html;base64,{report_data}'>{path.name}</a></p>")
 
 
 def build_dashboard(roots: list[Path] | None = None):

@@ -39,18 +39,5 @@ class RunFolderError(FruitappError):
     """The run folder cannot be used (locked by another run, not a run folder, unreadable cache)."""
 
 
-class StageNotImplemented(FruitappError, NotImplementedError):
-    """A pipeline stage that is not built yet was asked for.
-
-    Raised instead of producing a fake result; the CLI turns it into a clear message.
-    """
-
-    def __init__(self, stage: str, issue: int | None = None):
-        self.stage = stage
-        self.issue = issue
-        tail = f" (tracked in issue #{issue})" if issue is not None else ""
-        super().__init__(f"{stage} is not implemented yet{tail}")
-
-
 class RunCancelled(FruitappError):
     """A run was cancelled through its progress callback; finished stages stay cached."""

@@ -114,8 +114,7 @@ def localize(tracks: SequenceTracks, sfm: SfmResult, camera: CameraIntrinsics, m
         radii[i] = float(np.mean(np.sqrt(areas / np.pi) * z / focal))
     pairs, scores = rejoin_candidates(tracks, sfm, camera, positions, radii)
     return Landmarks(
-        track_ids=[t.track_id for t in tracks.tracks], positions_world=positions, depths=depths,
-        relative_depths=np.full(n, np.nan), relative_sizes=np.full(n, np.nan), radii=radii, sizes=sizes,
+        track_ids=[t.track_id for t in tracks.tracks], positions_world=positions, depths=depths, radii=radii, sizes=sizes,
         first_frames=[t.first_frame for t in tracks.tracks], last_frames=[t.last_frame for t in tracks.tracks],
         rejoin_pairs=pairs, rejoin_scores=scores)
 

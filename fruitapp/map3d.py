@@ -17,7 +17,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .sfm import SfmResult
-from .types import Landmarks, Reason
+from .types import Correction, Reason
 
 GROUPS = {
     "kept": ("Counted fruit", (200, 30, 30), (Reason.KEPT,)),
@@ -83,9 +83,10 @@ class FruitMap:
         if handle is not None:
             handle.visible = bool(self.toggles[key].value)
 
-    def show(self, landmarks: Landmarks, sfm: SfmResult | None) -> dict[str, int]:
+    def show(self, correction: Correction, sfm: SfmResult | None) -> dict[str, int]:
         """Draw one tree: fruit by group, and the registered cameras as frustums. Returns fruit per group."""
         vertices, faces = _icosahedron()
+        landmarks = correction.landmarks
         localized = landmarks.localized
         scene = self.server.scene
         counts = {}
@@ -93,7 +94,7 @@ class FruitMap:
             for key, (_, colour, reasons) in GROUPS.items():
                 if key in self._handles:
                     self._handles.pop(key).remove()
-                rows = np.flatnonzero(localized & np.isin(landmarks.reasons, [int(r) for r in reasons]))
+                rows = np.flatnonzero(localized & np.isin(correction.reasons, [int(r) for r in reasons]))
                 counts[key] = len(rows)
                 if not len(rows):
                     continue

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .runfolder import atomic_write_text
+from .atomic import atomic_write_text
 from .evaluate import box_iou
 from .types import SequenceTracks
 

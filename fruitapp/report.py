@@ -1,16 +1,13 @@
-"""Per-tree count reports: ``counts.csv`` (read and written) and the summary."""
+"""Per-tree count reports: ``counts.csv`` text (read and written), the summary for the terminal, the paper's table."""
 
 from __future__ import annotations
 
 import csv
 import io
-import json
 from collections.abc import Iterable
 from pathlib import Path
 
 from .errors import InputError
-from .evaluate import summarize
-from .runfolder import atomic_write_json, atomic_write_text
 from .types import Reason, TreeResult
 
 REJECTION_COLUMNS = tuple(r.label for r in Reason if r not in (Reason.KEPT, Reason.UNLOCALIZED))
@@ -25,12 +22,6 @@ def counts_csv_text(results: Iterable[TreeResult]) -> str:
         writer.writerow([r.tree, r.uncorrected, r.corrected, "" if r.ground_truth is None else r.ground_truth,
                          *(r.rejected.get(c, 0) for c in REJECTION_COLUMNS), r.sfm_mode, r.note])
     return buffer.getvalue()
-
-
-def write_counts(run_path: Path, results: list[TreeResult]) -> None:
-    """Write ``counts.csv`` and ``summary.json`` into the run folder (each atomically)."""
-    atomic_write_text(run_path / "counts.csv", counts_csv_text(results))
-    atomic_write_json(run_path / "summary.json", summarize(results))
 
 
 def read_counts(path: Path) -> list[TreeResult]:
@@ -75,13 +66,6 @@ def summary_text(summary: dict) -> str:
         else:
             lines.append(f"{stage:>11}: total {m['total']} (no ground truth)")
     return "\n".join(lines)
-
-
-def load_summary(path: Path) -> dict:
-    try:
-        return json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise InputError(f"cannot read summary ({exc})", path) from exc
 
 
 def paper_table_markdown(summary: dict, results: list[TreeResult], tracking: dict[str, dict] | None = None) -> str:

@@ -12,10 +12,9 @@ from . import __version__
 from .charts import counts_figure, error_figure, size_figure, summary_table_html
 from .config import CorrectConfig, PipelineConfig
 from .report import REJECTION_COLUMNS
-from .runfolder import atomic_write_text
-from .session import TreeView
+from .atomic import atomic_write_text
+from .counting import TreeView
 
-REPORT_NAME = "report.html"
 THRESHOLD_WORDS = {
     "track_age": "Frames a fruit must be followed before it counts",
     "size_min": "Smallest size kept (x the average fruit)",

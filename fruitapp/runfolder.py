@@ -3,17 +3,20 @@
 Layout::
 
     RUN/
+      run.json                 the dataset and trees counted (RunInfo)
       config.json              the PipelineConfig of the last run
       counts.csv               one row per tree
       summary.json             L1, error mean and std (%), before and after correction
+      report.html              written by the dashboard's export
       .lock                    held while a run writes here
       trees/<tree>/
         <stage>.npz | <stage>/ the cached output of a stage (detections, tracks, sfm, landmarks)
         <stage>.done.json      written last: the fingerprint the output was made with
 
-Every file is written to a temporary name in the same folder and renamed into place, so a killed
-run leaves either the old file or the new one, never half of one. A stage's ``.done.json`` marker
-is renamed in only after its output, so an output without a matching marker is never trusted.
+:class:`RunFolder` is the one place that knows these names: the pipeline, the session, batch runs,
+the CLI and the dashboard read and write them through it. Every file is written atomically
+(``atomic.py``). A stage's ``.done.json`` marker is renamed in only after its output, so an output
+without a matching marker is never trusted.
 """
 
 from __future__ import annotations
@@ -23,104 +26,108 @@ import errno
 import fcntl
 import json
 import os
-import shutil
-import tempfile
 import time
-from collections.abc import Iterator
+import zipfile
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
-import numpy as np
+from . import __version__
+from .atomic import atomic_write_json, atomic_write_text, remove_stale_temporaries
+from .config import PipelineConfig
+from .errors import FruitappError, RunFolderError
+from .evaluate import summarize
+from .report import counts_csv_text, read_counts
+from .types import TreeResult
 
-from .errors import RunFolderError
-
-TMP_MARK = ".tmp-"
 TREES_DIR = "trees"
-# mkstemp makes files readable by their owner only; results are meant to be shared like any file.
-FILE_MODE = 0o644
+RUN_INFO = "run.json"
+CONFIG = "config.json"
+COUNTS = "counts.csv"
+SUMMARY = "summary.json"
+REPORT = "report.html"
+LOCK = ".lock"
 
 
-def _tmp_name(path: Path) -> str:
-    return f"{TMP_MARK}{path.name}-"
+@dataclass(frozen=True)
+class RunInfo:
+    """``run.json``: which dataset and trees a run counted, with the ground truth it had then."""
+
+    dataset: str
+    """The dataset folder's absolute path."""
+    trees: tuple[str, ...]
+    ground_truth: dict[str, int] = field(default_factory=dict)
+    fruitapp_version: str = __version__
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"dataset": self.dataset, "trees": list(self.trees), "ground_truth": dict(self.ground_truth),
+                "fruitapp_version": self.fruitapp_version}
+
+    @classmethod
+    def from_dict(cls, data: Any, where: Path) -> RunInfo:
+        """Checked: a damaged run.json is a RunFolderError naming it, never a KeyError later."""
+        def bad(why: str) -> RunFolderError:
+            return RunFolderError(f"{where}: damaged run file ({why}); count the dataset again into a new --out")
+
+        if not isinstance(data, dict):
+            raise bad("not a JSON object")
+        dataset, trees, truth = data.get("dataset"), data.get("trees"), data.get("ground_truth", {})
+        if not isinstance(dataset, str) or not dataset:
+            raise bad("no dataset path")
+        if not isinstance(trees, list) or not all(isinstance(t, str) and t for t in trees):
+            raise bad("trees must be a list of names")
+        if not isinstance(truth, dict) or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
+                                                  for v in truth.values()):
+            raise bad("ground_truth must map trees to counts")
+        return cls(dataset=dataset, trees=tuple(trees), ground_truth=dict(truth),
+                   fruitapp_version=str(data.get("fruitapp_version", "")))
 
 
-@contextlib.contextmanager
-def _atomic_file(path: Path) -> Iterator[Any]:
-    """A binary file that replaces ``path`` (fsync'd, renamed into place) only if the block succeeds."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=_tmp_name(path), dir=path.parent)
+class StageFile(Protocol):
+    """What the run folder needs to know of a pipeline stage to find and read its cached output."""
+
+    name: str
+    suffix: str
+    load: Callable[[Path], Any]
+
+
+class LazyOutputs(Mapping[str, Any]):
+    """One tree's stage outputs, each read from the cache the first time something reads it; a
+    damaged cache file is a RunFolderError that names it."""
+
+    def __init__(self) -> None:
+        self._values: dict[str, Any] = {}
+        self._loaders: dict[str, Callable[[], Any]] = {}
+
+    def set_loader(self, name: str, loader: Callable[[], Any]) -> None:
+        self._values.pop(name, None)
+        self._loaders[name] = loader
+
+    def set(self, name: str, value: Any) -> None:
+        self._values[name] = value
+
+    def __getitem__(self, name: str) -> Any:
+        if name not in self._values:
+            self._values[name] = self._loaders[name]()
+        return self._values[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter({**self._loaders, **self._values})
+
+    def __len__(self) -> int:
+        return len({**self._loaders, **self._values})
+
+
+def load_cached(stage: StageFile, path: Path) -> Any:
+    """``stage.load(path)``, with a damaged file (truncated, foreign, wrong arrays) as a RunFolderError."""
     try:
-        os.fchmod(fd, FILE_MODE)
-        with os.fdopen(fd, "wb") as f:
-            yield f
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
+        return stage.load(path)
+    except FruitappError:
         raise
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename."""
-    with _atomic_file(path) as f:
-        f.write(data)
-
-
-def atomic_write_text(path: Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode("utf-8"))
-
-
-def atomic_write_json(path: Path, obj: Any) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, ensure_ascii=False) + "\n")
-
-
-def atomic_save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    """``np.savez_compressed`` through a temporary file; loading never needs pickle."""
-    with _atomic_file(path) as f:
-        np.savez_compressed(f, **arrays)
-
-
-def load_npz(path: Path) -> dict[str, np.ndarray]:
-    with np.load(path, allow_pickle=False) as data:
-        return {key: data[key] for key in data.files}
-
-
-@contextlib.contextmanager
-def atomic_directory(path: Path) -> Iterator[Path]:
-    """Fill a temporary folder, then swap it in for ``path`` (for multi-file outputs like an SfM model)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=_tmp_name(path), dir=path.parent))
-    try:
-        yield tmp
-        if path.exists():
-            old = Path(tempfile.mkdtemp(prefix=_tmp_name(path) + "old-", dir=path.parent))
-            os.replace(path, old / "x")
-            os.replace(tmp, path)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, path)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-
-
-def remove_stale_temporaries(folder: Path) -> int:
-    """Delete temporaries left by a killed run (only names this module makes); returns how many."""
-    removed = 0
-    if not folder.is_dir():
-        return 0
-    for p in folder.rglob(f"{TMP_MARK}*"):
-        if p.is_dir():
-            shutil.rmtree(p, ignore_errors=True)
-        else:
-            with contextlib.suppress(FileNotFoundError):
-                p.unlink()
-        removed += 1
-    return removed
+    except (OSError, EOFError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as exc:
+        raise RunFolderError(f"{path}: damaged cached {stage.name} ({type(exc).__name__}: {exc}); "
+                             "run `fruitapp count --force` on this tree to rebuild it") from None
 
 
 class TreeCache:
@@ -139,18 +146,19 @@ class TreeCache:
     def record(self, stage: str) -> dict[str, Any] | None:
         """The marker of a finished stage (fingerprint, time, seconds, info), or None."""
         try:
-            return json.loads(self._marker(stage).read_text(encoding="utf-8"))
-        except (FileNotFoundError, json.JSONDecodeError):
+            record = json.loads(self._marker(stage).read_text(encoding="utf-8"))
+        except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
             return None
+        return record if isinstance(record, dict) else None
 
     def is_fresh(self, stage: str, fingerprint: str, output: Path) -> bool:
         record = self.record(stage)
         return record is not None and record.get("fingerprint") == fingerprint and output.exists()
 
-    def mark_done(self, stage: str, fingerprint: str, seconds: float, info: dict[str, Any] | None = None) -> None:
+    def mark_done(self, stage: str, fingerprint: str, seconds: float) -> None:
         atomic_write_json(self._marker(stage), {
             "stage": stage, "fingerprint": fingerprint, "seconds": round(seconds, 3),
-            "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "info": info or {},
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         })
 
     def invalidate(self, stage: str) -> None:
@@ -168,30 +176,103 @@ class RunFolder:
         self._lock_file: Any = None
 
     @property
+    def info_path(self) -> Path:
+        return self.path / RUN_INFO
+
+    @property
     def config_path(self) -> Path:
-        return self.path / "config.json"
+        return self.path / CONFIG
 
     @property
     def counts_path(self) -> Path:
-        return self.path / "counts.csv"
+        return self.path / COUNTS
 
     @property
     def summary_path(self) -> Path:
-        return self.path / "summary.json"
+        return self.path / SUMMARY
+
+    @property
+    def report_path(self) -> Path:
+        return self.path / REPORT
 
     def tree(self, name: str) -> TreeCache:
         if not name or name in (".", "..") or "/" in name or "\\" in name:
             raise RunFolderError(f"{name!r} cannot be used as a tree folder name")
         return TreeCache(self.path / TREES_DIR / name)
 
-    def exists(self) -> bool:
-        return self.config_path.is_file()
+    # -- the run's own files ------------------------------------------------------------------------
+
+    def start(self, info: RunInfo, config: PipelineConfig) -> None:
+        """A run begins (under :meth:`lock`): its config and which trees it counts."""
+        self.write_config(config)
+        atomic_write_json(self.info_path, info.to_dict())
+
+    def read_info(self) -> RunInfo:
+        try:
+            text = self.info_path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise RunFolderError(f"{self.path}: not a run folder (no {RUN_INFO}); run `fruitapp count` first") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise RunFolderError(f"{self.info_path}: cannot read the run file ({exc})") from None
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise RunFolderError(f"{self.info_path}: damaged run file (not JSON: {exc.msg}); "
+                                 "count the dataset again into a new --out") from None
+        return RunInfo.from_dict(data, self.info_path)
+
+    def is_run(self) -> bool:
+        return self.info_path.is_file()
+
+    def read_config(self, default: PipelineConfig | None = None) -> PipelineConfig:
+        """The run's config.json; ``default`` when there is none yet (an error when there is none and no default)."""
+        if default is not None and not self.config_path.is_file():
+            return default
+        return PipelineConfig.from_json(self.config_path)
+
+    def write_config(self, config: PipelineConfig) -> None:
+        atomic_write_text(self.config_path, config.to_json())
+
+    def write_counts(self, results: Sequence[TreeResult], failed: Mapping[str, str] | None = None) -> None:
+        """counts.csv and summary.json (with the trees that failed, if any), each atomically."""
+        summary = summarize(list(results))
+        if failed:
+            summary["failed_trees"] = dict(failed)
+        atomic_write_text(self.counts_path, counts_csv_text(results))
+        atomic_write_json(self.summary_path, summary)
+
+    def read_counts(self) -> list[TreeResult]:
+        return read_counts(self.counts_path)
+
+    def read_summary(self) -> dict[str, Any]:
+        try:
+            summary = json.loads(self.summary_path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise RunFolderError(f"{self.summary_path}: cannot read the summary ({exc})") from None
+        if not isinstance(summary, dict):
+            raise RunFolderError(f"{self.summary_path}: damaged summary (not a JSON object)")
+        return summary
+
+    def cached_outputs(self, tree: str, stages: Sequence[StageFile]) -> LazyOutputs | str:
+        """The tree's cached outputs (read lazily), or the name of the first stage it lacks."""
+        cache = self.tree(tree)
+        outputs = LazyOutputs()
+        for stage in stages:
+            path = cache.path(stage.name, stage.suffix)
+            if cache.record(stage.name) is None or not path.exists():
+                return stage.name
+            outputs.set_loader(stage.name, lambda s=stage, p=path: load_cached(s, p))
+        return outputs
 
     @contextlib.contextmanager
     def lock(self) -> Iterator[RunFolder]:
         """Hold the run's lock; a second writer gets a RunFolderError instead of interleaving."""
-        self.path.mkdir(parents=True, exist_ok=True)
-        handle = open(self.path / ".lock", "a+")
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            handle = open(self.path / LOCK, "a+")
+        except OSError as exc:
+            raise RunFolderError(f"{self.path}: cannot write the run folder here ({exc.strerror or exc}); "
+                                 "choose another --out") from None
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:

@@ -14,10 +14,10 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-
-import numpy as np
+from typing import Union
 
 import cv2
+import numpy as np
 
 from fruitapp.config import SfmConfig
 from fruitapp.progress import ProgressEvent, no_progress
@@ -78,15 +78,19 @@ class SfmResult:
                    float(a["mean_reprojection_error"]), str(a["mode"]), float(a["features_per_image"]),
                    str(a["message"]))
 
+    def full(self) -> SfmResult:
+        """Itself (a :class:`CachedSfm` reads its model here)."""
+        return self
+
     @classmethod
     def failed(cls, names: list[str], message: str) -> "SfmResult":
         return cls(list(names), np.zeros(len(names), bool), np.full((len(names), 3, 4), np.nan), np.zeros((0, 3)),
                    np.zeros(0), {}, 0, float("nan"), "failed", 0.0, message)
 
 
-class LazySfmResult:
-    """A cached SfmResult that reads only ``mode`` and ``message`` until something else is asked for:
-    a re-count needs just those, and the whole model (points, observations) is most of the cache."""
+class CachedSfm:
+    """A cached sfm stage output: ``mode`` and ``message`` read at once, the model itself (points,
+    observations: most of the cache) by :meth:`full` on first use. A re-count needs only the first two."""
 
     def __init__(self, path: Path):
         self._path = Path(path)
@@ -95,21 +99,16 @@ class LazySfmResult:
             self.mode = str(data["mode"])
             self.message = str(data["message"])
 
-    def _load(self) -> SfmResult:
+    def full(self) -> SfmResult:
         if self._full is None:
-            from fruitapp.runfolder import load_npz
+            from fruitapp.atomic import load_npz
 
             self._full = SfmResult.from_arrays(load_npz(self._path))
-        self._full.message = self.message  # the caller may have amended it
         return self._full
 
-    def __getattr__(self, name: str):
-        if name.startswith("_"):
-            raise AttributeError(name)
-        return getattr(self._load(), name)
 
-    def to_arrays(self) -> dict[str, np.ndarray]:
-        return self._load().to_arrays()
+SfmOutput = Union[SfmResult, CachedSfm]
+"""What the pipeline holds for a tree's SfM: just computed, or read from the cache."""
 
 
 def _quiet_colmap() -> None:

@@ -20,7 +20,7 @@ import numpy as np
 from .errors import InputError
 from .io import VideoSource
 from .progress import ProgressEvent, no_progress
-from .runfolder import atomic_directory
+from .atomic import atomic_directory
 
 
 @dataclass(frozen=True)

@@ -316,7 +316,7 @@ class SequenceTracks:
     num_frames: int
     frames_in_view: float
     """Estimated number of frames a fruit stays in view (from the mean flow and the image width);
-    the auto track-age threshold is a third of it."""
+    the auto track-age threshold is a share of it (``CorrectConfig.track_age_fraction``)."""
 
     def __post_init__(self) -> None:
         self.tracks = tuple(self.tracks)
@@ -328,15 +328,14 @@ class SequenceTracks:
         if not (self.frames_in_view >= 0 and math.isfinite(self.frames_in_view)):
             raise ValueError(f"frames_in_view must be a finite number >= 0, got {self.frames_in_view}")
 
-    def auto_min_age(self, fraction: float = 1 / 3) -> int:
-        """The automatic threshold: ``fraction`` of the frames a fruit stays in view, at least 2. The
-        paper's is one third; fruitapp's default (``CorrectConfig.track_age_fraction``) is lower."""
+    def auto_min_age(self, fraction: float) -> int:
+        """The automatic threshold: ``fraction`` of the frames a fruit stays in view, at least 2
+        (the default fraction is ``CorrectConfig.track_age_fraction``; the paper's is one third)."""
         return max(2, int(round(self.frames_in_view * fraction)))
 
-    def counted(self, min_age: int | None = None, fraction: float = 1 / 3) -> list[Track]:
-        """Tracks that reach the age threshold (automatic, with ``fraction``, when None)."""
-        threshold = self.auto_min_age(fraction) if min_age is None else min_age
-        return [t for t in self.tracks if t.age >= threshold]
+    def counted(self, min_age: int) -> list[Track]:
+        """Tracks that reach the age threshold (``CorrectConfig.min_age`` gives it)."""
+        return [t for t in self.tracks if t.age >= min_age]
 
     def to_arrays(self) -> dict[str, np.ndarray]:
         lengths = np.array([t.age for t in self.tracks], dtype=np.int64)
@@ -398,6 +397,75 @@ class SequenceTracks:
 # Landmarks
 
 
+@dataclass(eq=False)
+class Landmarks:
+    """The tracks of one tree placed in 3D, ``n`` of them, in the SfM model's units: what the
+    landmarks stage measured, before any threshold.
+
+    Attributes:
+        track_ids: ``(n,)`` int64, the :class:`Track` each landmark comes from.
+        positions_world: ``(n, 3)`` float64 3D centres in the SfM world frame (NaN: not placed in 3D).
+        depths: ``(n,)`` float64 mean depth (camera z) over the frames the fruit was seen in (NaN: not placed).
+        radii: ``(n,)`` float64, 3D radius estimate in model units (for the duplicate rule; NaN: not placed).
+        sizes: ``(n,)`` float64 raw size, the 90th percentile of pixel area x depth^2 over the frames
+            (model units; ``landmarks.SIZE_PERCENTILE``; NaN: not placed).
+        first_frames, last_frames: ``(n,)`` int64, the track's first and last frame (two tracks of one
+            fruit follow each other in time; the duplicate rule uses this).
+        rejoin_pairs: ``(m, 2)`` int64 track ids (earlier, later) of track pairs never seen in one
+            frame whose blob centres were triangulated together (candidates of the duplicate rule).
+        rejoin_scores: ``(m,)`` float64, for each pair the median reprojection error of that joint
+            triangulation over the blob radius: small when both tracks follow one fruit.
+    """
+
+    track_ids: np.ndarray
+    positions_world: np.ndarray
+    depths: np.ndarray
+    radii: np.ndarray
+    sizes: np.ndarray
+    first_frames: np.ndarray
+    last_frames: np.ndarray
+    rejoin_pairs: np.ndarray
+    rejoin_scores: np.ndarray
+
+    FIELDS = ("track_ids", "positions_world", "depths", "radii", "sizes", "first_frames", "last_frames")
+    """The per-landmark arrays (a subset takes rows of each)."""
+    PAIR_FIELDS = ("rejoin_pairs", "rejoin_scores")
+
+    def __post_init__(self) -> None:
+        self.track_ids = _as_array(self.track_ids, np.int64, (None,), "track_ids")
+        n = len(self.track_ids)
+        self.positions_world = _as_array(self.positions_world, np.float64, (n, 3), "positions_world")
+        for name in ("depths", "radii", "sizes"):
+            setattr(self, name, _as_array(getattr(self, name), np.float64, (n,), name))
+        for name in ("first_frames", "last_frames"):
+            setattr(self, name, _as_array(getattr(self, name), np.int64, (n,), name))
+        self.rejoin_pairs = _as_array(self.rejoin_pairs, np.int64, (None, 2), "rejoin_pairs")
+        self.rejoin_scores = _as_array(self.rejoin_scores, np.float64, (len(self.rejoin_pairs),), "rejoin_scores")
+
+    def __len__(self) -> int:
+        return len(self.track_ids)
+
+    def __getitem__(self, index: Any) -> Landmarks:
+        """A subset of the landmarks; the rejoin pairs, named by track id, come along whole."""
+        rows = np.atleast_1d(np.arange(len(self))[index])
+        return Landmarks(**{name: getattr(self, name)[rows] for name in self.FIELDS},
+                         **{name: getattr(self, name) for name in self.PAIR_FIELDS})
+
+    @property
+    def localized(self) -> np.ndarray:
+        """``(n,)`` bool: placed in 3D (finite position and depth)."""
+        return np.isfinite(self.positions_world).all(axis=1) & np.isfinite(self.depths) & (self.depths > 0)
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {name: getattr(self, name) for name in self.FIELDS + self.PAIR_FIELDS}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> Landmarks:
+        """From :meth:`to_arrays` (caches of before the split also hold the correction's placeholder
+        arrays; they are not read)."""
+        return cls(**{name: arrays[name] for name in cls.FIELDS + cls.PAIR_FIELDS})
+
+
 class Reason(enum.IntEnum):
     """Why a landmark is kept or rejected by the count correction."""
 
@@ -418,63 +486,30 @@ class Reason(enum.IntEnum):
 
 
 @dataclass(eq=False)
-class Landmarks:
-    """The counted tracks of one tree placed in 3D, ``n`` of them, in the SfM model's units.
+class Correction:
+    """What the count correction (``correct.correct``) decided for the counted tracks' landmarks.
 
     Attributes:
-        track_ids: ``(n,)`` int64, the :class:`Track` each landmark comes from.
-        positions_world: ``(n, 3)`` float64 3D centres in the SfM world frame (NaN when unlocalized).
-        depths: ``(n,)`` float64 mean depth (camera z) over the frames the fruit was seen in.
-        relative_depths: ``(n,)`` float64, ``depths`` over the tree's reference depth.
-        relative_sizes: ``(n,)`` float64, pixel area x depth^2 over the tree's mean of that.
-        radii: ``(n,)`` float64, 3D radius estimate in model units (for the duplicate rule).
+        landmarks: the ``n`` counted tracks' :class:`Landmarks`.
         reasons: ``(n,)`` int8 :class:`Reason` codes.
         duplicate_of: ``(n,)`` int64, the track id this one duplicates, -1 where not a duplicate.
-        sizes: ``(n,)`` float64 raw size, the 90th percentile of pixel area x depth^2 over the frames
-            (model units; ``landmarks.SIZE_PERCENTILE``);
-            the relative size divides it by the mean over the counted fruit of the tree.
-        first_frames, last_frames: ``(n,)`` int64, the track's first and last frame (two tracks of one
-            fruit follow each other in time; the duplicate rule uses this).
-        rejoin_pairs: ``(m, 2)`` int64 track ids (earlier, later) of track pairs never seen in one
-            frame whose blob centres were triangulated together (candidates of the duplicate rule).
-        rejoin_scores: ``(m,)`` float64, for each pair the median reprojection error of that joint
-            triangulation over the blob radius: small when both tracks follow one fruit.
+        relative_depths: ``(n,)`` float64, depth over the tree's reference depth (NaN: not placed in 3D).
+        relative_sizes: ``(n,)`` float64, raw size over the mean raw size of the near row's fruit
+            (NaN: not placed in 3D, or no fruit left in the near row).
     """
 
-    track_ids: np.ndarray
-    positions_world: np.ndarray
-    depths: np.ndarray
+    landmarks: Landmarks
+    reasons: np.ndarray
+    duplicate_of: np.ndarray
     relative_depths: np.ndarray
     relative_sizes: np.ndarray
-    radii: np.ndarray
-    reasons: np.ndarray = field(default=None)  # type: ignore[assignment]
-    duplicate_of: np.ndarray = field(default=None)  # type: ignore[assignment]
-    sizes: np.ndarray = field(default=None)  # type: ignore[assignment]
-    first_frames: np.ndarray = field(default=None)  # type: ignore[assignment]
-    last_frames: np.ndarray = field(default=None)  # type: ignore[assignment]
-    rejoin_pairs: np.ndarray = field(default=None)  # type: ignore[assignment]
-    rejoin_scores: np.ndarray = field(default=None)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
-        self.rejoin_pairs = _as_array(np.zeros((0, 2)) if self.rejoin_pairs is None else self.rejoin_pairs,
-                                      np.int64, (None, 2), "rejoin_pairs")
-        self.rejoin_scores = _as_array(np.zeros(0) if self.rejoin_scores is None else self.rejoin_scores,
-                                       np.float64, (len(self.rejoin_pairs),), "rejoin_scores")
-        self.track_ids = _as_array(self.track_ids, np.int64, (None,), "track_ids")
-        n = len(self.track_ids)
-        self.positions_world = _as_array(self.positions_world, np.float64, (n, 3), "positions_world")
-        for name in ("depths", "relative_depths", "relative_sizes", "radii"):
-            setattr(self, name, _as_array(getattr(self, name), np.float64, (n,), name))
-        if self.reasons is None:
-            self.reasons = np.zeros(n, dtype=np.int8)
+        n = len(self.landmarks)
         self.reasons = _as_array(self.reasons, np.int8, (n,), "reasons")
-        if self.duplicate_of is None:
-            self.duplicate_of = np.full(n, -1, dtype=np.int64)
         self.duplicate_of = _as_array(self.duplicate_of, np.int64, (n,), "duplicate_of")
-        self.sizes = _as_array(self.relative_sizes if self.sizes is None else self.sizes, np.float64, (n,), "sizes")
-        for name in ("first_frames", "last_frames"):
-            value = getattr(self, name)
-            setattr(self, name, _as_array(np.zeros(n) if value is None else value, np.int64, (n,), name))
+        self.relative_depths = _as_array(self.relative_depths, np.float64, (n,), "relative_depths")
+        self.relative_sizes = _as_array(self.relative_sizes, np.float64, (n,), "relative_sizes")
         valid = {int(r) for r in Reason}
         if not set(np.unique(self.reasons).tolist()) <= valid:
             raise ValueError(f"reasons must be Reason codes {sorted(valid)}")
@@ -482,7 +517,11 @@ class Landmarks:
             raise ValueError("duplicate_of must be set exactly where the reason is DUPLICATE")
 
     def __len__(self) -> int:
-        return len(self.track_ids)
+        return len(self.landmarks)
+
+    @property
+    def track_ids(self) -> np.ndarray:
+        return self.landmarks.track_ids
 
     @property
     def kept(self) -> np.ndarray:
@@ -494,28 +533,10 @@ class Landmarks:
         return [f"duplicate_of {d}" if r == Reason.DUPLICATE else Reason(r).label
                 for r, d in zip(self.reasons.tolist(), self.duplicate_of.tolist())]
 
-    FIELDS = ("track_ids", "positions_world", "depths", "relative_depths", "relative_sizes", "radii",
-              "reasons", "duplicate_of", "sizes", "first_frames", "last_frames")
-
-    PAIR_FIELDS = ("rejoin_pairs", "rejoin_scores")
-
-    def __getitem__(self, index: Any) -> Landmarks:
-        """A subset of the landmarks; the rejoin pairs, named by track id, come along whole."""
-        rows = np.atleast_1d(np.arange(len(self))[index])
-        return Landmarks(**{name: getattr(self, name)[rows] for name in self.FIELDS},
-                         **{name: getattr(self, name) for name in self.PAIR_FIELDS})
-
-    @property
-    def localized(self) -> np.ndarray:
-        """``(n,)`` bool: placed in 3D (finite position and depth)."""
-        return np.isfinite(self.positions_world).all(axis=1) & np.isfinite(self.depths) & (self.depths > 0)
-
-    def to_arrays(self) -> dict[str, np.ndarray]:
-        return {name: getattr(self, name) for name in self.FIELDS + self.PAIR_FIELDS}
-
-    @classmethod
-    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> Landmarks:
-        return cls(**{name: arrays[name] for name in cls.FIELDS + cls.PAIR_FIELDS if name in arrays})
+    def rejected_counts(self) -> dict[str, int]:
+        """How many landmarks each rejection reason removed (the counts.csv columns)."""
+        return {reason.label: int(np.sum(self.reasons == reason))
+                for reason in (Reason.SIZE_SMALL, Reason.SIZE_LARGE, Reason.DEPTH, Reason.DUPLICATE)}
 
 
 # --------------------------------------------------------------------------------------------------

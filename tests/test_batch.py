@@ -49,13 +49,23 @@ def test_a_failing_tree_is_reported_and_the_others_finish(tmp_path, tiny_model, 
     assert "no frame of this sequence could be decoded" in summary["failed_trees"]["bad"]
 
 
-def test_a_worker_killed_mid_run_still_finishes_with_the_right_counts(tmp_path, tiny_model, monkeypatch):
+def test_a_worker_killed_mid_run_still_finishes_with_the_right_counts(tmp_path, tiny_model):
+    import functools
+
+    import cloudpickle
+
+    import faults
+
     root = write_dataset(tmp_path / "orchard", trees={"a": 4, "b": 4, "c": 4, "d": 4})
     expected = count_dataset(root, tmp_path / "single", _config(tiny_model))
     marker = tmp_path / "killed-once"
     # the first worker to start tree "b" dies (os._exit, like an OOM kill); Dask reschedules the task
-    monkeypatch.setenv("FRUITAPP_KILL_WORKER_ON", f"b:{marker}")
-    batch = count_dataset_distributed(root, tmp_path / "batch", _config(tiny_model), workers=2)
+    cloudpickle.register_pickle_by_value(faults)
+    try:
+        batch = count_dataset_distributed(root, tmp_path / "batch", _config(tiny_model), workers=2,
+                                          task=functools.partial(faults.die_once_on, "b", str(marker)))
+    finally:
+        cloudpickle.unregister_pickle_by_value(faults)
     assert marker.exists(), "the worker was not killed: the test did not test anything"
     assert batch.failed == {}
     assert [(r.tree, r.corrected) for r in batch.results] == [(r.tree, r.corrected) for r in expected]

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fruitapp.config import CorrectConfig, SfmConfig
-from fruitapp.correct import correct, reference_depth, rejected_counts
+from fruitapp.correct import correct, reference_depth
 from fruitapp.landmarks import localize, robust_mean, triangulate
 from fruitapp.sfm import SfmResult, fruit_focused
 from fruitapp.types import CameraIntrinsics, Landmarks, SequenceTracks, Track
@@ -19,9 +19,9 @@ def _landmarks(depths, sizes, positions=None, radii=None, spans=None) -> Landmar
     positions = np.column_stack([np.arange(n) * 1.0, np.zeros(n), depths]) if positions is None else positions
     spans = [(i * 10, i * 10 + 5) for i in range(n)] if spans is None else spans
     return Landmarks(track_ids=np.arange(n) + 100, positions_world=positions, depths=depths,
-                     relative_depths=np.full(n, np.nan), relative_sizes=np.full(n, np.nan),
                      radii=np.full(n, 0.05) if radii is None else radii, sizes=sizes,
-                     first_frames=[a for a, _ in spans], last_frames=[b for _, b in spans])
+                     first_frames=[a for a, _ in spans], last_frames=[b for _, b in spans],
+                     rejoin_pairs=np.zeros((0, 2)), rejoin_scores=np.zeros(0))
 
 
 def test_size_rule_rejects_outside_half_to_four_times_the_mean():
@@ -30,7 +30,7 @@ def test_size_rule_rejects_outside_half_to_four_times_the_mean():
     mean = sizes.mean()
     assert out.relative_sizes == pytest.approx(sizes / mean)
     assert out.reason_labels()[-2:] == ["size_small", "size_large"]
-    assert rejected_counts(out) == {"size_small": 1, "size_large": 1, "depth": 0, "duplicate": 0}
+    assert out.rejected_counts() == {"size_small": 1, "size_large": 1, "depth": 0, "duplicate": 0}
     assert out.kept.sum() == 8
 
 

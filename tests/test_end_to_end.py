@@ -30,7 +30,7 @@ def test_every_tree_gets_a_3d_model_and_the_counts_are_written(counted_orchard):
     assert summary["trees_with_ground_truth"] == 2
     loaded = LoadedRun(counted_orchard)
     for tree, outputs in loaded.outputs.items():
-        sfm = outputs["sfm"]
+        sfm = outputs["sfm"].full()
         # fruit-focused images of the first and last frames show few fruit, so those may stay unregistered
         assert sfm.mode in ("fruit", "full") and sfm.registered.mean() >= 0.75, (tree, sfm.message)
         assert sfm.mean_reprojection_error < 1.0
@@ -59,7 +59,7 @@ def test_the_row_behind_is_rejected_by_depth_and_the_target_row_kept(counted_orc
     for tree, view in views.items():
         tracks = loaded.outputs[tree]["tracks"]
         labels = label_tracks(tracks.tracks, read_mot(rendered_orchard / tree / "gt" / "mot_gt.txt"))
-        for track_id, reason, depth in zip(view.landmarks.track_ids, view.landmarks.reasons, view.landmarks.relative_depths):
+        for track_id, reason, depth in zip(view.correction.track_ids, view.correction.reasons, view.correction.relative_depths):
             if labels[int(track_id)]:
                 on_target += 1
                 target_rejected += reason == Reason.DEPTH
@@ -80,8 +80,8 @@ def test_what_the_correction_removes_is_mostly_not_this_trees_fruit(counted_orch
     for tree, view in views.items():
         tracks = {t.track_id: t for t in loaded.outputs[tree]["tracks"].tracks}
         labels = label_tracks(tracks.values(), read_mot(rendered_orchard / tree / "gt" / "mot_gt.txt"))
-        kept_fruit = {labels[int(t)] for t, k in zip(view.landmarks.track_ids, view.landmarks.kept) if k}
-        for track_id, kept in zip(view.landmarks.track_ids, view.landmarks.kept):
+        kept_fruit = {labels[int(t)] for t, k in zip(view.correction.track_ids, view.correction.kept) if k}
+        for track_id, kept in zip(view.correction.track_ids, view.correction.kept):
             if kept:
                 continue
             removed += 1
@@ -126,7 +126,7 @@ def test_a_planted_red_tag_is_rejected_by_size(tmp_path):
         return float(np.median(distances))
 
     on_tag = [(float(np.median(tracks[int(t)].areas)), Reason(r))
-              for t, r in zip(view.landmarks.track_ids, view.landmarks.reasons) if distance_to_tag(tracks[int(t)]) < 1]
+              for t, r in zip(view.correction.track_ids, view.correction.reasons) if distance_to_tag(tracks[int(t)]) < 1]
     assert on_tag, "the tag was not detected and counted as a track: nothing to reject"
     biggest_area, reason = max(on_tag)
     assert reason == Reason.SIZE_LARGE, on_tag

@@ -35,7 +35,7 @@ class NotWeights:
     (lambda p: torch.save({"format": "fruitapp.fcn8s", "format_version": 99, "width": 0.125,
                            "state_dict": {}}, p), "newer than this fruitapp reads"),
     (lambda p: torch.save({"format": "fruitapp.fcn8s", "format_version": 1, "width": 0.125,
-                           "state_dict": {"x": torch.zeros(1)}}, p), "do not fit the FCN-8s layout"),
+                           "state_dict": {"x": torch.zeros(1)}}, p), "do not fit the fcn8s layout"),
 ])
 def test_files_that_are_not_our_models_are_refused_by_name(tmp_path, make, message):
     path = tmp_path / "model.pt"

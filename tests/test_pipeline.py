@@ -146,7 +146,7 @@ def test_default_pipeline_runs_every_stage_and_survives_a_failed_sfm(dataset, tm
     config = dataclasses.replace(PipelineConfig(), segment=SegmentConfig(model=str(tiny_model), threads=1))
     results = count_dataset(dataset, tmp_path / "run", config)
     assert (tmp_path / "run" / "counts.csv").exists()
-    from fruitapp.runfolder import load_npz
+    from fruitapp.atomic import load_npz
     from fruitapp.types import SequenceDetections, SequenceTracks
 
     detections = SequenceDetections.from_arrays(load_npz(tmp_path / "run" / "trees" / "tree1" / "detections.npz"))
@@ -197,7 +197,7 @@ def test_killed_run_resumes_without_redoing_work_or_leaving_partial_files(datase
 
 
 def test_retrained_model_in_the_same_path_changes_the_detection_fingerprint(tmp_path):
-    from fruitapp.pipeline import model_signature
+    from fruitapp.stages import model_signature
 
     model = tmp_path / "model.pt"
     model.write_bytes(b"v1")
@@ -213,7 +213,7 @@ def test_a_sequence_runs_at_one_scale_chosen_from_its_first_frames(tmp_path, mon
     rest run once at it; frame order and the chosen scale reach the cache."""
     from test_infer import FixedFruit
 
-    from fruitapp.pipeline import SCALE_PROBE_FRAMES
+    from fruitapp.stages import SCALE_PROBE_FRAMES
     from fruitapp.segment.infer import Segmenter
 
     root = write_dataset(tmp_path / "orchard", trees={"tree1": SCALE_PROBE_FRAMES + 3})
@@ -221,7 +221,7 @@ def test_a_sequence_runs_at_one_scale_chosen_from_its_first_frames(tmp_path, mon
     monkeypatch.setattr(Segmenter, "from_config", classmethod(lambda cls, config: segmenter))
     config = dataclasses.replace(PipelineConfig(), sfm=dataclasses.replace(PipelineConfig().sfm, enabled=False))
     count_dataset(root, tmp_path / "run", config)
-    from fruitapp.runfolder import load_npz
+    from fruitapp.atomic import load_npz
     from fruitapp.types import SequenceDetections
 
     detections = SequenceDetections.from_arrays(load_npz(tmp_path / "run" / "trees" / "tree1" / "detections.npz"))

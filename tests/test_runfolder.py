@@ -6,14 +6,8 @@ import numpy as np
 import pytest
 
 from fruitapp.errors import RunFolderError
-from fruitapp.runfolder import (
-    RunFolder,
-    atomic_directory,
-    atomic_save_npz,
-    atomic_write_text,
-    load_npz,
-    remove_stale_temporaries,
-)
+from fruitapp.atomic import atomic_directory, atomic_save_npz, atomic_write_text, load_npz, remove_stale_temporaries
+from fruitapp.runfolder import RunFolder, RunInfo
 
 
 def leftovers(folder):
@@ -122,3 +116,42 @@ def test_written_files_are_readable_by_others(tmp_path):
     atomic_save_npz(tmp_path / "b.npz", {"a": np.zeros(1)})
     assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o644
     assert (tmp_path / "b.npz").stat().st_mode & 0o777 == 0o644
+
+
+def test_run_files_through_the_run_folder(tmp_path):
+    from fruitapp.config import CorrectConfig, PipelineConfig
+    from fruitapp.types import TreeResult
+
+    run = RunFolder(tmp_path / "run")
+    with pytest.raises(RunFolderError, match="not a run folder"):
+        run.read_info()
+    config = PipelineConfig(correct=CorrectConfig(size_min=0.4))
+    with run.lock():
+        run.start(RunInfo(dataset="/data/orchard", trees=("a", "b"), ground_truth={"a": 3}), config)
+        run.write_counts([TreeResult("a", 4, 3, 3), TreeResult("b", 2, 2)], failed={"c": "broken"})
+    assert run.read_info() == RunInfo(dataset="/data/orchard", trees=("a", "b"), ground_truth={"a": 3})
+    assert run.read_config() == config
+    assert [r.tree for r in run.read_counts()] == ["a", "b"]
+    assert run.read_summary()["failed_trees"] == {"c": "broken"}
+
+
+@pytest.mark.parametrize("text, why", [("{not json", "not JSON"), ('{"dataset": "/d", "trees": "a"}', "trees"),
+                                       ('{"dataset": "/d", "trees": ["a"], "ground_truth": {"a": -1}}', "ground_truth"),
+                                       ("[1, 2]", "not a JSON object")])
+def test_a_damaged_run_file_is_named(tmp_path, text, why):
+    run = RunFolder(tmp_path)
+    run.info_path.write_text(text)
+    with pytest.raises(RunFolderError, match=f"run.json: damaged run file.*{why}"):
+        run.read_info()
+
+
+def test_a_truncated_cache_file_is_a_run_folder_error(tmp_path):
+    from fruitapp.runfolder import load_cached
+    from fruitapp.stages import DEFAULT_STAGES
+
+    tracks = next(s for s in DEFAULT_STAGES if s.name == "tracks")
+    path = tmp_path / "tracks.npz"
+    atomic_save_npz(path, {"track_ids": np.arange(3)})
+    path.write_bytes(path.read_bytes()[:20])
+    with pytest.raises(RunFolderError, match="damaged cached tracks"):
+        load_cached(tracks, path)

@@ -132,7 +132,7 @@ def test_every_fruit_is_one_track_on_a_sliding_camera():
     for t in seen:
         assert np.allclose(np.diff(t.centers[:, 0]), -18.0, atol=1.01)
     assert tracks.frames_in_view == pytest.approx(480 / 18.0, rel=0.05)
-    assert len(tracks.counted()) == sum(t.age >= tracks.auto_min_age() for t in seen)
+    assert len(tracks.counted(tracks.auto_min_age(1 / 3))) == sum(t.age >= tracks.auto_min_age(1 / 3) for t in seen)
 
 
 def test_a_missed_detection_splits_a_track_unless_it_may_coast():
@@ -151,7 +151,7 @@ def test_degenerate_sequences():
     empty = SequenceDetections(("a", "b", "c"), (64, 48), (Detections.empty(),) * 3)
     blank = [np.zeros((48, 64), np.uint8)] * 3
     result = track_sequence(blank, empty)
-    assert result.tracks == () and result.num_frames == 3 and result.auto_min_age() >= 2
+    assert result.tracks == () and result.num_frames == 3 and result.auto_min_age(1 / 3) >= 2
     with pytest.raises(ValueError, match="got 2 frames"):
         track_sequence(blank[:2], empty)
 

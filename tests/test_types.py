@@ -4,6 +4,7 @@ import pytest
 from fruitapp.types import (
     CameraIntrinsics,
     Detections,
+    Correction,
     Landmarks,
     Reason,
     SequenceDetections,
@@ -96,8 +97,9 @@ def test_track_rejects_unordered_frames():
 def test_sequence_tracks_count_by_age_and_round_trip():
     tracks = SequenceTracks(tracks=(make_track(0, [0, 1, 2, 3]), make_track(1, [1]), make_track(2, [2, 3])),
                             num_frames=4, frames_in_view=9.0)
-    assert tracks.auto_min_age() == 3  # one third of 9 frames in view
-    assert [t.track_id for t in tracks.counted()] == [0]
+    assert tracks.auto_min_age(1 / 3) == 3  # one third of 9 frames in view
+    assert tracks.auto_min_age(0.1) == 2  # never below 2
+    assert [t.track_id for t in tracks.counted(3)] == [0]
     assert [t.track_id for t in tracks.counted(2)] == [0, 2]
     back = SequenceTracks.from_arrays(tracks.to_arrays())
     assert [t.frames.tolist() for t in back.tracks] == [[0, 1, 2, 3], [1], [2, 3]]
@@ -109,20 +111,33 @@ def test_duplicate_track_ids_are_refused():
         SequenceTracks(tracks=(make_track(0, [0]), make_track(0, [1])), num_frames=2, frames_in_view=1)
 
 
-def test_landmarks_reasons_and_round_trip():
-    lm = Landmarks(track_ids=[4, 7, 9], positions_world=np.zeros((3, 3)), depths=[1, 1, 3],
-                   relative_depths=[0.8, 0.8, 2.4], relative_sizes=[1, 1, 1], radii=[0.04] * 3,
-                   reasons=[Reason.KEPT, Reason.DUPLICATE, Reason.DEPTH], duplicate_of=[-1, 4, -1])
-    assert lm.kept.tolist() == [True, False, False]
-    assert lm.reason_labels() == ["kept", "duplicate_of 4", "depth"]
+def _three_landmarks() -> Landmarks:
+    return Landmarks(track_ids=[4, 7, 9], positions_world=np.zeros((3, 3)), depths=[1, 1, 3], radii=[0.04] * 3,
+                     sizes=[1, 1, 1], first_frames=[0, 5, 0], last_frames=[3, 8, 2], rejoin_pairs=[[4, 7]],
+                     rejoin_scores=[0.1])
+
+
+def test_landmarks_round_trip_and_subset():
+    lm = _three_landmarks()
     back = Landmarks.from_arrays(lm.to_arrays())
-    assert back.reason_labels() == lm.reason_labels()
+    assert back.track_ids.tolist() == [4, 7, 9] and back.last_frames.tolist() == [3, 8, 2]
+    assert lm[np.array([2])].track_ids.tolist() == [9] and lm[np.array([2])].rejoin_pairs.tolist() == [[4, 7]]
+    with pytest.raises(ValueError, match="sizes"):
+        Landmarks(**{**{k: getattr(lm, k) for k in Landmarks.FIELDS + Landmarks.PAIR_FIELDS}, "sizes": [1, 1]})
 
 
-def test_landmarks_duplicate_must_name_its_original():
+def test_correction_reasons_and_labels():
+    fix = Correction(landmarks=_three_landmarks(), reasons=[Reason.KEPT, Reason.DUPLICATE, Reason.DEPTH],
+                     duplicate_of=[-1, 4, -1], relative_depths=[0.8, 0.8, 2.4], relative_sizes=[1, 1, 1])
+    assert fix.kept.tolist() == [True, False, False]
+    assert fix.reason_labels() == ["kept", "duplicate_of 4", "depth"]
+    assert fix.rejected_counts() == {"size_small": 0, "size_large": 0, "depth": 1, "duplicate": 1}
+
+
+def test_correction_duplicate_must_name_its_original():
     with pytest.raises(ValueError, match="duplicate_of"):
-        Landmarks(track_ids=[1], positions_world=np.zeros((1, 3)), depths=[1], relative_depths=[1],
-                  relative_sizes=[1], radii=[1], reasons=[Reason.DUPLICATE])
+        Correction(landmarks=_three_landmarks(), reasons=[Reason.DUPLICATE, 0, 0], duplicate_of=[-1, -1, -1],
+                   relative_depths=[1, 1, 1], relative_sizes=[1, 1, 1])
 
 
 def test_camera_validation_and_guess():

@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from fruitapp.config import CorrectConfig
-from fruitapp.pipeline import Pipeline, Stage, StageContext, npz_codec
+from fruitapp.counting import TreeView
+from fruitapp.stages import Pipeline, Stage, StageContext, npz_codec
 from fruitapp.types import Detections, SequenceDetections, SequenceTracks, Track, TreeResult
 
 calls: Counter[str] = Counter()
@@ -64,10 +65,11 @@ def track(ctx: StageContext) -> SequenceTracks:
     return SequenceTracks(tracks=built, num_frames=len(detections), frames_in_view=len(detections))
 
 
-def count(tree: str, outputs: Mapping[str, Any], correct: CorrectConfig, truth: int | None) -> TreeResult:
+def count(tree: str, outputs: Mapping[str, Any], correct: CorrectConfig, truth: int | None) -> TreeView:
     tracks: SequenceTracks = outputs["tracks"]
-    n = len(tracks.counted(correct.track_age))
-    return TreeResult(tree=tree, uncorrected=n, corrected=n, ground_truth=truth)
+    min_age = correct.min_age(tracks)
+    n = len(tracks.counted(min_age))
+    return TreeView(TreeResult(tree=tree, uncorrected=n, corrected=n, ground_truth=truth), None, min_age)
 
 
 PIPELINE = Pipeline(

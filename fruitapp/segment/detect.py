@@ -13,7 +13,7 @@ from ..config import SegmentConfig
 from ..errors import InputError
 from ..io import IMAGE_SUFFIXES, image_files, read_image
 from ..progress import ProgressCallback, iterate, no_progress
-from ..runfolder import atomic_write_bytes, atomic_write_text
+from ..atomic import atomic_write_bytes, atomic_write_text
 from ..types import Detections
 from .infer import Segmenter, spread_sample
 

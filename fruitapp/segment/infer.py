@@ -20,31 +20,60 @@ from ..config import SegmentConfig
 from ..errors import InputError
 from ..types import Detections
 from .blobs import blobs_from_probability
-from .model import FCN8s, fold_batch_norm
+from .lite import LiteFCN8s
+from .model import FCN8s, SegmentationNet, fold_batch_norm
 
 MODEL_FORMAT = "fruitapp.fcn8s"
-MODEL_FORMAT_VERSION = 2
-"""2 added the ``stem`` field (version 1 files are all ``"vgg"``)."""
-SHIPPED_MODEL = Path(__file__).resolve().parent / "weights" / "apple_fcn8s.pt"
+MODEL_FORMAT_VERSION = 3
+"""2 added the ``stem`` field (version 1 files are all ``"vgg"``); 3 the ``architecture`` field
+(older files are all ``"fcn8s"``) with the network's layout under ``layout``."""
+ARCHITECTURES: dict[str, type[SegmentationNet]] = {cls.architecture: cls for cls in (FCN8s, LiteFCN8s)}
+WEIGHTS = Path(__file__).resolve().parent / "weights"
+SHIPPED_MODEL = WEIGHTS / "apple_fcn8s.pt"
 
 
-def save_model(path: str | Path, model: FCN8s, card: dict[str, Any]) -> None:
+def save_model(path: str | Path, model: SegmentationNet, card: dict[str, Any]) -> None:
     """Write a model file (atomically) with its model card embedded."""
-    from ..runfolder import atomic_write_bytes
+    from ..atomic import atomic_write_bytes
     import io
 
     buffer = io.BytesIO()
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
-    torch.save({"format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION, "width": float(model.width),
-                "stem": model.stem, "state_dict": state, "card": json.dumps(card, sort_keys=True)}, buffer)
+    torch.save({"format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION, "architecture": model.architecture,
+                "layout": model.layout(), "state_dict": state, "card": json.dumps(card, sort_keys=True)}, buffer)
     atomic_write_bytes(Path(path), buffer.getvalue())
 
 
 @dataclass(frozen=True)
 class LoadedModel:
-    model: FCN8s
+    model: SegmentationNet
     card: dict[str, Any]
     path: Path
+
+
+def _build(data: dict, path: Path) -> SegmentationNet:
+    """The network a model file describes (any field of the wrong type is an InputError)."""
+    version = data.get("format_version", 0)
+    if not isinstance(version, int) or isinstance(version, bool):
+        raise InputError(f"model file has a bad format_version ({version!r}, expected an integer)", path)
+    if version > MODEL_FORMAT_VERSION:
+        raise InputError(f"model format version {version} is newer than this fruitapp reads "
+                         f"({MODEL_FORMAT_VERSION}); upgrade fruitapp", path)
+    if version < 3:  # the layout was two top-level fields
+        architecture, layout = "fcn8s", {"width": data.get("width"), "stem": data.get("stem", "vgg")}
+    else:
+        architecture, layout = data.get("architecture"), data.get("layout")
+    if architecture not in ARCHITECTURES:
+        raise InputError(f"model file names an unknown architecture {architecture!r}; known: "
+                         f"{', '.join(ARCHITECTURES)}", path)
+    if not isinstance(layout, dict):
+        raise InputError("model file has a bad layout field (expected a mapping)", path)
+    try:
+        if architecture == "fcn8s":
+            return FCN8s(width=float(layout["width"]), stem=str(layout.get("stem", "vgg")))
+        return LiteFCN8s(decoder_channels=int(layout["decoder_channels"]))
+    except (TypeError, ValueError, KeyError, OverflowError) as exc:
+        raise InputError(f"model file has a bad layout field ({type(exc).__name__}: {exc})", path) from None
 
 
 def load_model(path: str | Path | None = None) -> LoadedModel:
@@ -60,22 +89,29 @@ def load_model(path: str | Path | None = None) -> LoadedModel:
                          path) from None
     if not isinstance(data, dict) or data.get("format") != MODEL_FORMAT:
         raise InputError("not a fruitapp model file (no fruitapp.fcn8s header); train one with `fruitapp train`", path)
-    if data.get("format_version", 0) > MODEL_FORMAT_VERSION:
-        raise InputError(f"model format version {data['format_version']} is newer than this fruitapp reads "
-                         f"({MODEL_FORMAT_VERSION}); upgrade fruitapp", path)
+    model = _build(data, path)
+    state = data.get("state_dict")
+    if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
+        raise InputError("model file's state_dict is not a mapping of tensors", path)
     try:
-        model = FCN8s(width=float(data["width"]), stem=str(data.get("stem", "vgg")))
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"model file has a bad layout field ({exc})", path) from None
-    try:
-        model.load_state_dict(data["state_dict"])
-    except (RuntimeError, KeyError) as exc:
-        raise InputError(f"model weights do not fit the FCN-8s layout ({str(exc).splitlines()[0]})", path) from None
+        model.load_state_dict(state)
+    except (RuntimeError, KeyError, TypeError) as exc:
+        raise InputError(f"model weights do not fit the {model.architecture} layout "
+                         f"({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})", path) from None
     model.eval()
     try:
         card = json.loads(data.get("card") or "{}")
-    except json.JSONDecodeError:
+    except (json.JSONDecodeError, TypeError):
         card = {}
+    if not isinstance(card, dict):
+        card = {}
+    for key in ("threshold", "fruit_radius_px"):
+        value = card.get(key)
+        if value is not None and not (isinstance(value, (int, float)) and not isinstance(value, bool)
+                                      and 0 <= value < 1e6):
+            raise InputError(f"model card's {key} is not a number ({value!r})", path)
+    if card.get("threshold") is not None and not 0 < card["threshold"] < 1:
+        raise InputError(f"model card's threshold must be in (0, 1), got {card['threshold']}", path)
     return LoadedModel(model=model, card=card, path=path)
 
 
@@ -144,13 +180,13 @@ class Segmenter:
     (``set_sequence_scale``) from ``target_radius`` (see :meth:`choose_scale`).
     """
 
-    def __init__(self, model: FCN8s, config: SegmentConfig = SegmentConfig(), model_threshold: float = 0.5,
+    def __init__(self, model: SegmentationNet, config: SegmentConfig = SegmentConfig(), model_threshold: float = 0.5,
                  model_fruit_radius: float | None = None):
         # A folded copy: the caller's model (perhaps in the middle of training) is left as it is.
         self.model = fold_batch_norm(model).to(memory_format=torch.channels_last)
         # The network was trained on RGB; reversing its first convolution's input channels lets it
         # read OpenCV's BGR frames as they are, without a flipped copy of every frame.
-        first = self.model.block1[0]
+        first = self.model.first_conv
         first.weight.data = first.weight.data.flip(1).contiguous(memory_format=torch.channels_last)
         self.config = config
         self.threshold = config.threshold if config.threshold is not None else model_threshold
@@ -251,7 +287,7 @@ class Segmenter:
             with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=self.bfloat16):
                 x = torch.from_numpy(bgr).permute(2, 0, 1).unsqueeze(0).contiguous(memory_format=torch.channels_last)
                 # straight to the wanted size, from the network's 1/8 scores
-                prob = self.model.fruit_probability_map(FCN8s.normalize(x), size=size)[0].float().numpy()
+                prob = self.model.fruit_probability_map(self.model.normalize(x), size=size)[0].float().numpy()
         finally:
             torch.set_num_threads(previous)
         return prob.astype(np.float32, copy=False)

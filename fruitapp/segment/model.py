@@ -50,7 +50,61 @@ def _block(c_in: int, c_out: int, convs: int) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-class FCN8s(nn.Module):
+def normalize(images_uint8_rgb: torch.Tensor) -> torch.Tensor:
+    """``(B, 3, H, W)`` uint8 RGB -> float in about [-1, 1] (both encoders' input: EfficientNet-Lite
+    was trained on (x - 127) / 128, near enough to this)."""
+    return images_uint8_rgb.float().div_(127.5).sub_(1.0)
+
+
+class SegmentationNet(nn.Module):
+    """What training and inference need of a fruit segmentation network.
+
+    A subclass gives ``scores_at_eighth`` (class scores at 1/8 of the input size), ``first_conv``
+    (the convolution that reads the image: inference flips its input channels to read BGR) and
+    ``layout()`` (the constructor arguments a model file stores); the rest is shared.
+    """
+
+    architecture = ""
+    """The model file's ``architecture`` field."""
+    train_channels_last = False
+    """Train in channels-last memory layout (depthwise convolutions: 0.64 s against 1.1 s a step)."""
+    normalize = staticmethod(normalize)
+
+    def scores_at_eighth(self, x: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    @property
+    def first_conv(self) -> nn.Conv2d:
+        raise NotImplementedError
+
+    def layout(self) -> dict:
+        raise NotImplementedError
+
+    def describe(self) -> str:
+        """One line for the model card."""
+        raise NotImplementedError
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.interpolate(self.scores_at_eighth(x), size=x.shape[-2:], mode="bilinear", align_corners=False)
+
+    def fruit_probability(self, logits: torch.Tensor) -> torch.Tensor:
+        """``(B, H, W)`` probability of the fruit class from full-size logits."""
+        return logits.softmax(dim=1)[:, 1]
+
+    def fruit_probability_map(self, x: torch.Tensor, size: tuple[int, int] | None = None) -> torch.Tensor:
+        """``(B, H, W)`` fruit probability at ``size`` (default: the input's), for inference.
+
+        Same result as ``fruit_probability(forward(x))`` at less cost: with two classes the softmax is
+        the sigmoid of the score difference, and bilinear upsampling is linear, so only that one
+        channel is upsampled, straight to the output size.
+        """
+        score = self.scores_at_eighth(x)
+        margin = (score[:, 1:2] - score[:, 0:1]).float()  # float32 even under bfloat16 autocast
+        margin = F.interpolate(margin, size=size or tuple(x.shape[-2:]), mode="bilinear", align_corners=False)
+        return torch.sigmoid(margin)[:, 0]
+
+
+class FCN8s(SegmentationNet):
     """FCN-8s with channels scaled by ``width`` (1.0 = VGG-16's 64..512, fc 4096) and a ``stem``
     (``"vgg"``: block 1 as in VGG-16; ``"strided"``: block 1 at half resolution, see the module text).
 
@@ -96,11 +150,6 @@ class FCN8s(nn.Module):
         nn.init.normal_(self.score_fr.weight, std=0.01)
         nn.init.zeros_(self.score_fr.bias)
 
-    @staticmethod
-    def normalize(images_uint8_rgb: torch.Tensor) -> torch.Tensor:
-        """``(B, 3, H, W)`` uint8 RGB -> float in about [-1, 1]."""
-        return images_uint8_rgb.float().div_(127.5).sub_(1.0)
-
     def scores_at_eighth(self, x: torch.Tensor) -> torch.Tensor:
         """Class scores at 1/8 of the input size, after both skip fusions."""
         pool3 = self.block3(self.block2(self.block1(x)))          # 1/8
@@ -111,27 +160,21 @@ class FCN8s(nn.Module):
         score = F.interpolate(score, size=pool3.shape[-2:], mode="bilinear", align_corners=False)
         return score + self.score_pool3(pool3)                     # fuse at 1/8
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return F.interpolate(self.scores_at_eighth(x), size=x.shape[-2:], mode="bilinear", align_corners=False)
+    architecture = "fcn8s"
 
-    def fruit_probability(self, logits: torch.Tensor) -> torch.Tensor:
-        """``(B, H, W)`` probability of the fruit class from full-size logits."""
-        return logits.softmax(dim=1)[:, 1]
+    @property
+    def first_conv(self) -> nn.Conv2d:
+        return self.block1[0]
 
-    def fruit_probability_map(self, x: torch.Tensor, size: tuple[int, int] | None = None) -> torch.Tensor:
-        """``(B, H, W)`` fruit probability at ``size`` (default: the input's), for inference.
+    def layout(self) -> dict:
+        return {"width": float(self.width), "stem": self.stem}
 
-        Same result as ``fruit_probability(forward(x))`` at less cost: with two classes the softmax is
-        the sigmoid of the score difference, and bilinear upsampling is linear, so only that one
-        channel is upsampled, straight to the output size.
-        """
-        score = self.scores_at_eighth(x)
-        margin = (score[:, 1:2] - score[:, 0:1]).float()  # float32 even under bfloat16 autocast
-        margin = F.interpolate(margin, size=size or tuple(x.shape[-2:]), mode="bilinear", align_corners=False)
-        return torch.sigmoid(margin)[:, 0]
+    def describe(self) -> str:
+        return (f"FCN-8s (VGG-16 layout, batch norm, bilinear upsampling), width {self.width}, {self.stem} stem, "
+                f"{parameter_count(self)} parameters")
 
 
-def fold_batch_norm(model: FCN8s) -> FCN8s:
+def fold_batch_norm(model: SegmentationNet) -> SegmentationNet:
     """An inference copy of ``model`` with every batch norm folded into the convolution before it.
 
     Same outputs in eval mode (up to float rounding) for about 20% less time on the CPU: batch norm

@@ -38,7 +38,8 @@ from ..evaluate import DetectionMetrics, match_detections
 from ..io import read_image
 from .infer import Segmenter, load_model, save_model, spread_sample
 from .labels import LabelledImage
-from .model import FCN8s, parameter_count
+from .lite import ENCODER, IMAGENET_ATTRIBUTION, LiteFCN8s
+from .model import FCN8s, SegmentationNet
 
 log = logging.getLogger(__name__)
 
@@ -51,10 +52,38 @@ def group_of(image_path: Path) -> str:
     return match.group("tree") if match else image_path.stem
 
 
+ENCODERS = ("scratch", ENCODER)
+
+
+def new_model(config: TrainConfig) -> SegmentationNet:
+    """An untrained network for ``config.encoder`` (the pretrained one with its ImageNet weights)."""
+    if config.encoder == "scratch":
+        return FCN8s(width=config.width, stem=config.stem)
+    model = LiteFCN8s(decoder_channels=config.decoder_channels)
+    model.load_imagenet()
+    return model
+
+
+def parameter_groups(model: SegmentationNet, config: TrainConfig) -> list[dict[str, Any]]:
+    """One learning rate for a scratch network; a pretrained encoder's at ``encoder_lr_factor``."""
+    if not isinstance(model, LiteFCN8s):
+        return [{"params": list(model.parameters()), "lr": config.learning_rate}]
+    encoder = {id(p) for p in model.encoder_parameters()}
+    return [{"params": model.encoder_parameters(), "lr": config.learning_rate * config.encoder_lr_factor},
+            {"params": [p for p in model.parameters() if id(p) not in encoder], "lr": config.learning_rate}]
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """Training settings. ``fine_tune()`` gives the defaults for starting from a trained model."""
 
+    encoder: str = "scratch"
+    """A new model's encoder: "scratch" (``FCN8s`` of ``width`` and ``stem``, no pretrained weights) or
+    "efficientnet-lite0" (``LiteFCN8s`` from ImageNet weights). Fine-tuning keeps the base model's."""
+    encoder_lr_factor: float = 0.3
+    """A pretrained encoder learns at this share of ``learning_rate`` (the decoder at all of it), so
+    a few hundred tiles adapt its ImageNet features without washing them out."""
+    decoder_channels: int = 64
     width: float = 0.125
     stem: str = "strided"
     """Block 1 layout (``FCN8s`` stem): "strided" (the shipped model's: half the network's time at the
@@ -93,6 +122,10 @@ class TrainConfig:
             raise ValueError(f"crop must be a multiple of 32, got {self.crop}")
         if not 0 <= self.validation_fraction < 1:
             raise ValueError(f"validation_fraction must be in [0, 1), got {self.validation_fraction}")
+        if self.encoder not in ENCODERS:
+            raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {self.encoder!r}")
+        if not 0 < self.encoder_lr_factor <= 1:
+            raise ValueError(f"encoder_lr_factor must be in (0, 1], got {self.encoder_lr_factor}")
 
     @classmethod
     def fine_tune(cls, **changes: Any) -> TrainConfig:
@@ -186,14 +219,15 @@ def segmentation_loss(logits: torch.Tensor, target: torch.Tensor, config: TrainC
     return ce + config.dice_weight * dice
 
 
-def _scaled_bgr(sample: Sample, scale: float) -> np.ndarray:
+def scaled_bgr(sample: Sample, scale: float) -> np.ndarray:
+    """The sample's image as OpenCV BGR, resized by ``scale``."""
     bgr = np.ascontiguousarray(sample.image[:, :, ::-1])
     if scale == 1.0:
         return bgr
     return cv2.resize(bgr, (round(bgr.shape[1] * scale), round(bgr.shape[0] * scale)), interpolation=cv2.INTER_AREA)
 
 
-def evaluate_samples(model: FCN8s, samples: Sequence[Sample], scale: float | None,
+def evaluate_samples(model: SegmentationNet, samples: Sequence[Sample], scale: float | None,
                      segment: SegmentConfig = SegmentConfig(), threshold: float = 0.5,
                      fruit_radius: float | None = None) -> DetectionMetrics:
     """Blob precision / recall / F1 (centre-in-box) on samples resized by ``scale``; ``None`` = the
@@ -207,12 +241,12 @@ def evaluate_samples(model: FCN8s, samples: Sequence[Sample], scale: float | Non
             by_size.setdefault(s.image.shape, []).append(s)
         scales = {}
         for shape, group in by_size.items():
-            scales[shape] = segmenter.choose_scale([_scaled_bgr(s, 1.0) for s in spread_sample(group)])[0]
-        found = [(segmenter.detect(_scaled_bgr(s, 1.0), scale=scales[s.image.shape]), s.boxes) for s in samples]
+            scales[shape] = segmenter.choose_scale([scaled_bgr(s, 1.0) for s in spread_sample(group)])[0]
+        found = [(segmenter.detect(scaled_bgr(s, 1.0), scale=scales[s.image.shape]), s.boxes) for s in samples]
     else:
         fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=0)
         segmenter = Segmenter(model, fixed, model_threshold=threshold)
-        found = [(segmenter.detect(_scaled_bgr(s, scale)), s.boxes * scale) for s in samples]
+        found = [(segmenter.detect(scaled_bgr(s, scale)), s.boxes * scale) for s in samples]
     total = DetectionMetrics(0, 0, 0)
     for det, boxes in found:
         total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
@@ -226,7 +260,7 @@ FRUIT_RADIUS_CANDIDATES = (10.0, 12.0, 14.0, 17.0, 20.0, 24.0, 29.0, 35.0, 42.0)
 detect best at their own size (pears fine-tuned on 10 tiles: F1 0.645 as they are, 0.519 at 0.45)."""
 
 
-def calibrate_fruit_radius(model: FCN8s, samples: Sequence[Sample],
+def calibrate_fruit_radius(model: SegmentationNet, samples: Sequence[Sample],
                            threshold: float) -> tuple[float, dict[float, DetectionMetrics]]:
     """The automatic scale's target radius with the best F1 on ``samples`` (their own size as given,
     the scale chosen as ``fruitapp detect`` does): the fruit size this model detects best; and the
@@ -239,7 +273,7 @@ def calibrate_fruit_radius(model: FCN8s, samples: Sequence[Sample],
 CALIBRATION_THRESHOLDS = (0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8)
 
 
-def calibrate_threshold(model: FCN8s, samples: Sequence[Sample], scales: Sequence[float],
+def calibrate_threshold(model: SegmentationNet, samples: Sequence[Sample], scales: Sequence[float],
                         segment: SegmentConfig = SegmentConfig()) -> tuple[float, dict[str, float]]:
     """The probability threshold with the best mean F1 over ``scales`` on ``samples``."""
     from .blobs import blobs_from_probability
@@ -247,7 +281,7 @@ def calibrate_threshold(model: FCN8s, samples: Sequence[Sample], scales: Sequenc
     was_training = model.training
     fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=0)
     segmenter = Segmenter(model, fixed)
-    maps = [(segmenter.probability(_scaled_bgr(s, scale)), s.boxes * scale) for scale in scales for s in samples]
+    maps = [(segmenter.probability(scaled_bgr(s, scale)), s.boxes * scale) for scale in scales for s in samples]
     model.train(was_training)
     scores: dict[str, float] = {}
     for threshold in CALIBRATION_THRESHOLDS:
@@ -266,7 +300,7 @@ def calibrate_threshold(model: FCN8s, samples: Sequence[Sample], scales: Sequenc
 
 @dataclass
 class TrainResult:
-    model: FCN8s
+    model: SegmentationNet
     card: dict[str, Any]
 
 
@@ -275,20 +309,32 @@ def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, bas
     """Train (or fine-tune from ``base_model``) and return the best model by validation F1."""
     if not samples:
         raise InputError("no labelled images to train on")
+    previous_threads = torch.get_num_threads()
+    torch.set_num_threads(config.threads)
+    try:
+        return _train(samples, config, base_model, progress)
+    finally:
+        torch.set_num_threads(previous_threads)
+
+
+def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | None,
+           progress: Callable[[int, int, dict], None] | None) -> TrainResult:
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
-    torch.set_num_threads(config.threads)
     train_set, val_set = split_by_group(samples, config.validation_fraction, config.seed)
     base_card: dict[str, Any] = {}
     if base_model is not None:
         loaded = load_model(base_model)
         model, base_card = loaded.model, loaded.card
     else:
-        model = FCN8s(width=config.width, stem=config.stem)
+        model = new_model(config)
     model.train()
-    optimizer = torch.optim.AdamW(model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay)
+    memory_format = torch.channels_last if model.train_channels_last else torch.contiguous_format
+    model = model.to(memory_format=memory_format)
+    groups = parameter_groups(model, config)
+    optimizer = torch.optim.AdamW(groups, lr=config.learning_rate, weight_decay=config.weight_decay)
     total_steps = config.epochs * config.steps_per_epoch
-    scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=config.learning_rate, total_steps=total_steps,
+    scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=[g["lr"] for g in groups], total_steps=total_steps,
                                                     pct_start=0.15 if base_model is None else 0.05)
     best_score, best_state, best_epoch, history = -math.inf, None, 0, []
     started = time.perf_counter()
@@ -298,9 +344,9 @@ def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, bas
         losses = []
         for _ in range(config.steps_per_epoch):
             batch = [augment(train_set[i], config, rng) for i in rng.choice(len(train_set), config.batch_size, p=weights)]
-            x = torch.from_numpy(np.stack([b[0] for b in batch])).permute(0, 3, 1, 2)
+            x = torch.from_numpy(np.stack([b[0] for b in batch])).permute(0, 3, 1, 2).contiguous(memory_format=memory_format)
             y = torch.from_numpy(np.stack([b[1] for b in batch]).astype(np.int64))
-            loss = segmentation_loss(model(FCN8s.normalize(x)), y, config)
+            loss = segmentation_loss(model(model.normalize(x)), y, config)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -334,9 +380,11 @@ def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, bas
     model.eval()
     card: dict[str, Any] = {
         "fruitapp_version": __version__,
-        "architecture": f"FCN-8s (VGG-16 layout, batch norm, bilinear upsampling), width {model.width}, "
-                        f"{model.stem} stem, {parameter_count(model)} parameters",
-        "trained_from": str(base_model) if base_model else "scratch (no pretrained weights)",
+        "architecture": model.describe(),
+        "trained_from": str(base_model) if base_model else
+        ("scratch (no pretrained weights)" if config.encoder == "scratch" else f"{ENCODER} ImageNet weights"),
+        "base_weights": base_card.get("base_weights") if base_model else
+        (IMAGENET_ATTRIBUTION if config.encoder != "scratch" else None),
         "train_images": len(train_set), "train_groups": sorted({s.group for s in train_set}),
         "validation_images": len(val_set), "validation_groups": sorted({s.group for s in val_set}),
         "best_epoch": best_epoch, "epochs_run": len(history), "seconds": round(time.perf_counter() - started, 1),
@@ -367,7 +415,7 @@ def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, bas
 def train_to_file(items: Sequence[LabelledImage], out: Path, config: TrainConfig, *, base_model: Path | None = None,
                   data_note: str = "", progress: Callable[[int, int, dict], None] | None = None) -> dict[str, Any]:
     """Train, then write ``out`` (weights with the card embedded) and ``out`` + ``.card.md``."""
-    from ..runfolder import atomic_write_text
+    from ..atomic import atomic_write_text
 
     result = train(load_samples(items, separate=config.separate_touching), config, base_model=base_model,
                    progress=progress)
@@ -381,6 +429,7 @@ def model_card_markdown(card: dict[str, Any]) -> str:
     lines = ["# Model card: fruitapp fruit segmentation", "",
              f"- Architecture: {card['architecture']}",
              f"- Trained from: {card['trained_from']}",
+             *([f"- Base weights: {card['base_weights']}"] if card.get("base_weights") else []),
              f"- Data: {card.get('data') or 'see train groups below'}",
              f"- Training images: {card['train_images']} from groups {', '.join(card['train_groups'])}",
              f"- Validation images: {card['validation_images']} from groups "

@@ -1,0 +1,249 @@
+"""The per-tree pipeline stages and the machinery that describes them.
+
+A stage is a function of (config sections, upstream outputs, frames) returning a typed output, with
+a codec that caches it in the run folder. Its fingerprint (``pipeline.run_tree``) hashes exactly what
+it depends on: its code version, the config sections it reads, the fingerprints of its upstream
+stages and, for stages that read frames, the frames' names, sizes and modification times plus the
+camera. The four stages: ``detections`` (segment/), ``tracks`` (track.py), ``sfm`` (sfm.py) and
+``landmarks`` (landmarks.py). Counting and correction (counting.py) are cheap and never cached.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .atomic import atomic_save_npz, load_npz
+from .config import PipelineConfig
+from .counting import Counter, count_tree
+from .errors import InputError
+from .io import Sequence
+from .progress import ProgressCallback, ProgressEvent
+from .types import CameraIntrinsics, Landmarks, SequenceDetections, SequenceTracks
+
+
+def _load_malloc_trim():
+    try:
+        import ctypes
+
+        return ctypes.CDLL("libc.so.6").malloc_trim
+    except (OSError, AttributeError):  # not glibc: nothing to do
+        return None
+
+
+_MALLOC_TRIM = _load_malloc_trim()
+
+
+def release_freed_memory() -> None:
+    """Hand freed heap memory back to the OS (glibc's malloc_trim). Long loops that keep a few small
+    arrays per frame between large temporary ones fragment the heap: measured, the resident size of a
+    detection loop grew by about 1 MB per frame without this and stayed flat with it."""
+    if _MALLOC_TRIM is not None:
+        _MALLOC_TRIM(0)
+
+
+@dataclass(frozen=True)
+class StageContext:
+    """What a stage's compute function gets."""
+
+    tree: str
+    sequence: Sequence
+    config: PipelineConfig
+    upstream: Mapping[str, Any]
+    """Outputs of the stages named in ``depends_on``, loaded from cache on first access."""
+    report: ProgressCallback
+
+    def progress(self, task: str, done: int, total: int | None, unit: str = "frame") -> None:
+        self.report(ProgressEvent(task=task, done=done, total=total, tree=self.tree, unit=unit))
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One cached step of the per-tree pipeline."""
+
+    name: str
+    sections: tuple[str, ...]
+    """The PipelineConfig sections the output depends on."""
+    depends_on: tuple[str, ...]
+    reads_frames: bool
+    version: int
+    """Bump when the stage's algorithm changes, so old caches are recomputed."""
+    compute: Callable[[StageContext], Any]
+    save: Callable[[Path, Any], None]
+    load: Callable[[Path], Any]
+    suffix: str = ".npz"
+    """File suffix of the cached output; "" for a folder."""
+    extra_key: Callable[[PipelineConfig], Any] | None = None
+    """More inputs to fingerprint (e.g. the segmentation model file's hash)."""
+
+
+def npz_codec(cls: Any) -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
+    """save/load for a type with ``to_arrays``/``from_arrays``."""
+    return (lambda path, value: atomic_save_npz(path, value.to_arrays()),
+            lambda path: cls.from_arrays(load_npz(path)))
+
+
+def model_signature(config: PipelineConfig) -> Any:
+    """Identifies the segmentation model file by content, so retraining into the same path (or a new
+    shipped model) invalidates the cached detections; and the arithmetic ``precision: auto`` chose on
+    this machine, so a run folder moved to another CPU is not mixed."""
+    from .segment.infer import SHIPPED_MODEL, resolve_precision
+
+    path = Path(config.segment.model) if config.segment.model is not None else SHIPPED_MODEL
+    precision = resolve_precision(config.segment.precision)
+    if not path.is_file():
+        return [str(path), precision]
+    return [hashlib.sha256(path.read_bytes()).hexdigest()[:20], precision]
+
+
+SCALE_PROBE_FRAMES = 8
+"""The first frames of a sequence that choose its inference scale (``segment.fruit_radius_px``)."""
+
+
+def detect_sequence(ctx: StageContext) -> SequenceDetections:
+    """Segmentation stage: every frame through the FCN, blobs from the fruit pixels.
+
+    The first frames are held back until they have chosen the sequence's one inference scale;
+    their detections at that scale are kept, so no frame runs twice unless the scale moved."""
+    from .segment.infer import Segmenter
+
+    segmenter = Segmenter.from_config(ctx.config.segment)
+    source = ctx.sequence.open(step=ctx.config.input.frame_step)
+    frames: list = []
+    names: list[str] = []
+    size = None
+    held: list = []
+    ctx.progress("detections", 0, len(source))
+
+    def keep(detections: list, frame_names: list[str]) -> None:
+        frames.extend(detections)
+        names.extend(frame_names)
+        ctx.progress("detections", len(frames), len(source))
+        if len(frames) // 25 > (len(frames) - len(detections)) // 25:  # every 25 frames
+            release_freed_memory()
+
+    def release_held() -> None:
+        _, detections = segmenter.set_sequence_scale([f.image for f in held])
+        keep(detections, [f.name for f in held])
+        held.clear()
+
+    for frame in source:
+        frame_size = (frame.image.shape[1], frame.image.shape[0])
+        if size is None:
+            size = frame_size
+        elif frame_size != size:
+            raise InputError(f"frame {frame.name} is {frame_size[0]}x{frame_size[1]} but the sequence's first frame is "
+                             f"{size[0]}x{size[1]}; all frames of a tree must have one size (one camera)",
+                             ctx.sequence.path)
+        if segmenter.sequence_scale is None:
+            held.append(frame)
+            if len(held) == SCALE_PROBE_FRAMES:
+                release_held()
+            continue
+        keep([segmenter.detect(frame.image)], [frame.name])
+    if held:
+        release_held()
+    if not frames:
+        raise InputError("no frame of this sequence could be decoded", ctx.sequence.path)
+    skipped = tuple(source.skipped)
+    return SequenceDetections(frame_names=tuple(names), image_size=size, frames=tuple(frames), skipped=skipped,
+                              inference_scale=float(segmenter.sequence_scale))
+
+
+def track_sequence_stage(ctx: StageContext) -> SequenceTracks:
+    """Tracking stage: the paper's KLT + Kalman + Hungarian tracker over the cached detections."""
+    import cv2
+
+    from .track import track_sequence
+
+    detections: SequenceDetections = ctx.upstream["detections"]
+    source = ctx.sequence.open(step=ctx.config.input.frame_step)
+    grays = (cv2.cvtColor(frame.image, cv2.COLOR_BGR2GRAY) for frame in source)
+    def progress(done: int, total: int) -> None:
+        ctx.progress("tracks", done, total)
+        if done % 25 == 0:
+            release_freed_memory()
+
+    return track_sequence(grays, detections, ctx.config.track, progress=progress)
+
+
+def _camera(ctx: StageContext) -> CameraIntrinsics:
+    """The sequence's camera.json, or the documented guess from the frame size."""
+    width, height = ctx.upstream["detections"].image_size
+    return ctx.sequence.camera or CameraIntrinsics.guess(max(width, 1), max(height, 1))
+
+
+def sfm_stage(ctx: StageContext) -> Any:
+    """SfM stage: fruit-focused (or whole) images through pycolmap; a failed model is an output, not an
+    error. Its message says why it fell back or failed, and what the tree's inputs lacked."""
+    import tempfile
+
+    from .sfm import SfmResult, reconstruct_sequence
+
+    detections: SequenceDetections = ctx.upstream["detections"]
+    if not ctx.config.sfm.enabled:
+        return SfmResult.failed(list(detections.frame_names), "SfM switched off (sfm.enabled = false)")
+    camera = _camera(ctx)
+
+    def frames():  # streamed: a 2,000-frame row never sits in memory at once
+        source = ctx.sequence.open(step=ctx.config.input.frame_step)
+        return ((frame.name, frame.image) for frame in source)
+
+    with tempfile.TemporaryDirectory(prefix="fruitapp-sfm-") as work:
+        result = reconstruct_sequence(frames, detections, camera, ctx.config.sfm, Path(work),
+                                      threads=ctx.config.segment.threads, progress=ctx.report, tree=ctx.tree)
+    notes = [result.message] if result.message else []
+    if detections.skipped:
+        shown = ", ".join(detections.skipped[:5]) + (" ..." if len(detections.skipped) > 5 else "")
+        notes.append(f"skipped {len(detections.skipped)} unreadable frame(s): {shown}")
+    if ctx.sequence.camera is None:
+        notes.append(f"no camera.json: assumed fx = fy = {camera.fx:.0f} px (1.2 x the longer side), "
+                     "principal point at the centre")
+    return dataclasses.replace(result, message="; ".join(notes))
+
+
+def landmarks_stage(ctx: StageContext) -> Landmarks:
+    """Landmarks stage: every track placed in 3D with its depth and raw size."""
+    from .landmarks import localize
+
+    return localize(ctx.upstream["tracks"], ctx.upstream["sfm"].full(), _camera(ctx))
+
+
+def _sfm_codec() -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
+    from .sfm import CachedSfm
+
+    return (lambda path, value: atomic_save_npz(path, value.full().to_arrays()), CachedSfm)
+
+
+DEFAULT_STAGES: tuple[Stage, ...] = (
+    # version 2: the automatic inference scale, blobs cut at the network's input size
+    Stage("detections", ("input", "segment"), (), True, 2, detect_sequence,
+          *npz_codec(SequenceDetections), extra_key=model_signature),
+    Stage("tracks", ("input", "track"), ("detections",), True, 1, track_sequence_stage, *npz_codec(SequenceTracks)),
+    Stage("sfm", ("input", "sfm"), ("detections",), True, 1, sfm_stage, *_sfm_codec(),
+          extra_key=lambda config: config.segment.threads),
+    # version 3: raw sizes from the 90th percentile of the frames, not their mean
+    Stage("landmarks", (), ("tracks", "sfm"), True, 3, landmarks_stage, *npz_codec(Landmarks)),
+)
+
+
+
+
+@dataclass(frozen=True)
+class Pipeline:
+    """The stages, in dependency order, and the cheap counting step after them."""
+
+    stages: tuple[Stage, ...] = DEFAULT_STAGES
+    counter: Counter = count_tree
+
+    def __post_init__(self) -> None:
+        seen: set[str] = set()
+        for stage in self.stages:
+            missing = [d for d in stage.depends_on if d not in seen]
+            if missing:
+                raise ValueError(f"stage {stage.name!r} depends on {missing} which do not come before it")
+            seen.add(stage.name)
