@@ -100,9 +100,8 @@ def counts_series(views: dict[str, TreeView]) -> list[list]:
             [v.result.ground_truth for v in views.values()]]
 
 
-def update_charts(counts: go.Figure, errors: go.Figure, sizes: go.Figure, views: dict[str, TreeView],
-                  correct: CorrectConfig) -> None:
-    """Move new numbers into figures built by the functions above, in place (no figure is rebuilt:
+def update_charts(counts: go.Figure, errors: go.Figure, views: dict[str, TreeView]) -> None:
+    """Move new numbers into the count and error figures, in place (no figure is rebuilt:
     rebuilding plotly figures costs most of a threshold change's time)."""
     trees = list(views)
     for fig, series in ((counts, counts_series(views)),
@@ -110,6 +109,10 @@ def update_charts(counts: go.Figure, errors: go.Figure, sizes: go.Figure, views:
         with fig.batch_update():
             for trace, y in zip(fig.data, series):
                 trace.x, trace.y = trees, y
+
+
+def update_size_chart(sizes: go.Figure, views: dict[str, TreeView], correct: CorrectConfig) -> None:
+    """The size histogram and its two threshold lines, in place."""
     with sizes.batch_update():
         sizes.data[0].x = size_histogram_data(views)
         for shape, annotation, value, label in zip(sizes.layout.shapes, sizes.layout.annotations,

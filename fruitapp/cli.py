@@ -37,23 +37,27 @@ def _track_age(text: str) -> int | None:
 
 
 def _add_threshold_options(p: argparse.ArgumentParser) -> None:
+    from .config import PAPER_TRACK_AGE_FRACTION, CorrectConfig
+
+    d = CorrectConfig()  # the help quotes the one source of the defaults
     g = p.add_argument_group("count thresholds (applied from cache, cheap to change)")
     g.add_argument("--track-age", type=_track_age, metavar="N|auto", default=argparse.SUPPRESS,
                    help="count a lost track if it was seen in at least N frames; auto (default) = "
                         "--track-age-fraction of the frames a fruit stays in view")
     g.add_argument("--track-age-fraction", type=float, metavar="F", default=argparse.SUPPRESS,
-                   help="the auto threshold's share of the frames in view (default 0.1; the paper's is 0.333)")
+                   help=f"the auto threshold's share of the frames in view (default {d.track_age_fraction:g}; "
+                        f"the paper's is {PAPER_TRACK_AGE_FRACTION:.3f})")
     g.add_argument("--size-min", type=float, metavar="X", default=argparse.SUPPRESS,
-                   help="reject fruit smaller than X times the mean relative size (default 0.5)")
+                   help=f"reject fruit smaller than X times the mean relative size (default {d.size_min:g})")
     g.add_argument("--size-max", type=float, metavar="X", default=argparse.SUPPRESS,
-                   help="reject fruit larger than X times the mean relative size (default 4)")
+                   help=f"reject fruit larger than X times the mean relative size (default {d.size_max:g})")
     g.add_argument("--depth-factor", type=float, metavar="X", default=argparse.SUPPRESS,
-                   help="reject fruit deeper than X times the reference depth: the row behind (default 1.5)")
+                   help=f"reject fruit deeper than X times the reference depth: the row behind (default {d.depth_factor:g})")
     g.add_argument("--depth-rule", choices=["paper", "near_cluster"], default=argparse.SUPPRESS,
-                   help="reference depth: the near row's (near_cluster, default: robust to a wide gap) or "
-                        "the mean of all fruit (the paper's)")
+                   help=f"reference depth: the near row's (near_cluster: robust to a wide gap) or "
+                        f"the mean of all fruit (paper); default {d.depth_rule}")
     g.add_argument("--duplicate-distance", type=float, metavar="X", default=argparse.SUPPRESS,
-                   help="two tracks closer in 3D than X times their radius are one fruit (default 1)")
+                   help=f"two tracks closer in 3D than X times their radius are one fruit (default {d.duplicate_distance:g})")
 
 
 _THRESHOLD_KEYS = ("track_age", "track_age_fraction", "size_min", "size_max", "depth_factor", "depth_rule",

@@ -167,6 +167,10 @@ class SfmConfig:
         _check(self.sequential_overlap >= 1, "sfm.sequential_overlap", f"must be >= 1, got {self.sequential_overlap}")
 
 
+PAPER_TRACK_AGE_FRACTION = 1 / 3
+"""The paper's automatic track-age threshold: a third of the frames a fruit stays in view."""
+
+
 @dataclass(frozen=True)
 class CorrectConfig:
     """Counting and count correction: cheap, applied from cache on every re-count.
@@ -179,7 +183,7 @@ class CorrectConfig:
     """A lost track is counted if its age reaches this; None = auto: ``track_age_fraction`` of the
     number of frames a fruit stays in view."""
     track_age_fraction: float = 0.1
-    """The auto threshold's share of the frames in view. The paper uses 1/3; with the 3D correction
+    """The auto threshold's share of the frames in view. The paper uses ``PAPER_TRACK_AGE_FRACTION``; with the 3D correction
     behind it, 1/10 counted best on rendered day and night orchards (docs/BENCHMARKS.md), because fruit
     behind leaves are seen in short stretches: a lower bar counts them, and the correction then
     drops the row behind and the doubles that a lower bar lets in."""
@@ -268,13 +272,17 @@ class PipelineConfig:
 
 
 PRESETS: dict[str, PipelineConfig] = {
-    # The paper's settings: thresholds 0.5-4 x mean size, 1.5 x mean depth, track age auto.
+    # fruitapp's defaults, chosen on rendered validation orchards (docs/BENCHMARKS.md). From the paper:
+    # the size rule (0.5-4 x the mean size) and the depth factor (1.5); our own: the near-cluster
+    # reference depth, the track-age share of 0.1 (the paper's is 1/3) and the duplicate rules.
     "default": PipelineConfig(),
-    # For a quick look on a laptop: smaller inference and SfM images, every second frame.
+    # The paper's counting rules as written: a third of the frames in view, the mean depth of all fruit.
+    "paper": PipelineConfig(correct=CorrectConfig(track_age_fraction=PAPER_TRACK_AGE_FRACTION, depth_rule="paper")),
+    # A quick look at a block: every second frame, the network's input at most 960 px (the SfM
+    # settings are the defaults: they are already the fast ones, docs/BENCHMARKS.md).
     "fast": PipelineConfig(
         input=InputConfig(frame_step=2),
         segment=SegmentConfig(max_side=960),
-        sfm=SfmConfig(max_image_side=1024, sequential_overlap=6),
     ),
 }
 

@@ -4,7 +4,8 @@ import json
 import pytest
 
 from conftest import write_dataset, write_sequence, write_video
-from fruitapp.dashboard import Dashboard, data_roots, find_datasets, resolve_inside_roots
+from fruitapp.browse import data_roots, find_datasets, resolve_inside_roots
+from fruitapp.dashboard import Dashboard
 from fruitapp.errors import InputError
 
 
@@ -130,21 +131,20 @@ def test_run_and_cancel_from_the_dashboard(tmp_path, tiny_model, monkeypatch):
     monkeypatch.setattr(PipelineConfig, "__init__", _with_model(PipelineConfig.__init__, SegmentConfig, tiny_model))
     board = Dashboard(roots=[(tmp_path / "data").resolve()], runs_dir=tmp_path / "runs", show_map=False)
     assert "Not counted yet" in board.status.value
-    board._cancel = False
     board.cancel()                                  # a cancel before the run starts is forgotten by start_run
     board.start_run(wait=True)
     assert board.loaded is not None and "Counted." in board.status.value
     assert board.tree_progress.value == board.tree_progress.max == 2
     # a cancelled run says so and keeps the finished steps
     board2 = Dashboard(roots=[(tmp_path / "data").resolve()], runs_dir=tmp_path / "runs2", show_map=False)
-    original = board2._progress
+    original = board2.on_progress
 
     def cancel_soon(event):
         if event.task == "tracks":
-            board2._cancel = True
+            board2.cancel()                         # as the Cancel button does, mid-run
         original(event)
 
-    board2._progress = cancel_soon
+    board2.on_progress = cancel_soon
     board2.start_run(wait=True)
     assert "Cancelled" in board2.status.value and not board2.run_button.disabled
 

@@ -1,0 +1,99 @@
+"""Finding and describing datasets for the dashboard: its data roots, the datasets under them, a
+table of a dataset's trees and a preview of a tree's first frame. No widgets here."""
+
+from __future__ import annotations
+
+import html
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .errors import InputError
+from .io import Dataset, is_sequence
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+DATA_ROOTS_ENV = "FRUITAPP_DATA_ROOTS"
+PREVIEW_WIDTH = 480
+
+
+def data_roots() -> list[Path]:
+    """Folders the dashboard may open: ``$FRUITAPP_DATA_ROOTS`` (os.pathsep-separated) or data_samples/."""
+    value = os.environ.get(DATA_ROOTS_ENV, "")
+    roots = [Path(p) for p in value.split(os.pathsep) if p] or [REPO_ROOT / "data_samples"]
+    return [r.resolve() for r in roots]
+
+
+def resolve_inside_roots(path: str | Path, roots: list[Path]) -> Path:
+    """The resolved path, if it lies under one of ``roots``; otherwise an InputError naming it."""
+    resolved = Path(path).expanduser().resolve()
+    for root in roots:
+        if resolved == root or root in resolved.parents:
+            return resolved
+    raise InputError("refused: the dashboard only opens folders under its data roots "
+                     f"({', '.join(map(str, roots))}); start it with --data-root to add one", resolved)
+
+
+def find_datasets(roots: list[Path], max_depth: int = 2) -> list[Path]:
+    """Dataset folders under the roots: folders with sequence subfolders, or lone sequences."""
+    found: list[Path] = []
+
+    def visit(folder: Path, depth: int) -> None:
+        try:
+            children = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
+        except OSError:
+            return
+        if is_sequence(folder) or any(is_sequence(c) for c in children):
+            found.append(folder)
+            return
+        if depth < max_depth:
+            for child in children:
+                visit(child, depth + 1)
+
+    for root in roots:
+        if root.is_dir():
+            visit(root, 0)
+    return found
+
+
+@dataclass(frozen=True)
+class TreeRow:
+    tree: str
+    frames: int
+    source: str
+    camera: str
+    ground_truth: int | None
+
+
+def describe(dataset: Dataset) -> list[TreeRow]:
+    rows = []
+    for s in dataset.sequences:
+        frames = len(s.open())
+        camera = (f"{s.camera.width}x{s.camera.height}, f={s.camera.fx:.0f}px" if s.camera
+                  else "none (a guess from the image size will be used)")
+        rows.append(TreeRow(tree=s.name, frames=frames, source="video" if s.is_video else "frames/",
+                            camera=camera, ground_truth=dataset.ground_truth.get(s.name)))
+    return rows
+
+
+def rows_html(rows: list[TreeRow]) -> str:
+    head = "<tr><th>tree</th><th>frames</th><th>source</th><th>camera</th><th>ground truth</th></tr>"
+    body = "".join(
+        f"<tr><td>{html.escape(r.tree)}</td><td>{r.frames}</td><td>{r.source}</td><td>{html.escape(r.camera)}</td>"
+        f"<td>{'' if r.ground_truth is None else r.ground_truth}</td></tr>" for r in rows)
+    style = ("<style>table.fruitapp-trees{border-collapse:collapse;margin:6px 0}"
+             "table.fruitapp-trees td,table.fruitapp-trees th{border:1px solid #ccc;padding:3px 10px;text-align:left}"
+             "table.fruitapp-trees th{background:#f3f3f3}</style>")
+    return f"{style}<table class='fruitapp-trees'>{head}{body}</table>"
+
+
+def preview_jpeg(dataset: Dataset, tree: str, width: int = PREVIEW_WIDTH) -> bytes:
+    """The first frame of a tree, resized to ``width``, as JPEG bytes."""
+    frame = dataset.sequence(tree).open().first_frame().image
+    scale = width / frame.shape[1]
+    small = cv2.resize(frame, (width, max(1, int(round(frame.shape[0] * scale)))), interpolation=cv2.INTER_AREA)
+    ok, data = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, 85])
+    assert ok
+    return np.asarray(data).tobytes()

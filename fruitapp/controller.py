@@ -1,0 +1,219 @@
+"""The dashboard's state and actions, without widgets: open a dataset, count it in the background,
+re-count at new thresholds, draw a tree's frame, export the report.
+
+``dashboard.py`` is a thin view over this: it turns widget events into calls here and redraws when
+the controller tells its :class:`Listener` that something changed. Tests drive the controller directly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+
+from .browse import TreeRow, data_roots, describe, resolve_inside_roots
+from .config import CorrectConfig, PipelineConfig
+from .counting import TreeView
+from .errors import FruitappError, RunCancelled
+from .io import Dataset, open_dataset
+from .progress import ProgressEvent
+from .runfolder import RunFolder
+from .session import LoadedRun, run_dir_for
+
+TREE_VIEW_WIDTH = 640
+
+
+class Listener:
+    """What the controller tells its view; every method may be called from the worker thread."""
+
+    def on_progress(self, event: ProgressEvent) -> None:
+        """A step of a running count."""
+
+    def on_status(self, text: str) -> None:
+        """One line on what the controller is doing or has done."""
+
+    def on_error(self, text: str) -> None:
+        """Something failed; ``text`` says what, naming the input."""
+
+    def on_opened(self, dataset: Dataset, rows: list[TreeRow]) -> None:
+        """A dataset was opened (nothing counted shown yet)."""
+
+    def on_loaded(self, note: str) -> None:
+        """Counts are in memory (a finished run, or one reopened from its cache)."""
+
+    def on_run_finished(self) -> None:
+        """The background run ended, whatever its outcome."""
+
+
+@dataclass(frozen=True)
+class ExportedReport:
+    counts: Path
+    report: Path
+
+
+class Controller:
+    """One dashboard session: the open dataset, its run in memory, the thresholds in use."""
+
+    def __init__(self, roots: list[Path] | None = None, runs_dir: Path | None = None, listener: Listener | None = None):
+        self.roots = roots if roots is not None else data_roots()
+        self.runs_dir = runs_dir
+        self.listener = listener or Listener()
+        self.dataset: Dataset | None = None
+        self.loaded: LoadedRun | None = None
+        self.views: dict[str, TreeView] = {}
+        self.correct = CorrectConfig()
+        """The thresholds in use (the run's own once one is loaded)."""
+        self._worker: threading.Thread | None = None
+        self._cancel = False
+        self._frame: tuple[str, int, object] | None = None  # (tree, frame index, image) last read
+
+    # -- datasets -----------------------------------------------------------------------------------
+
+    @property
+    def running(self) -> bool:
+        return self._worker is not None and self._worker.is_alive()
+
+    def open(self, path: str | Path | None) -> bool:
+        """Open a dataset folder; a bad or refused path is reported and the open dataset kept."""
+        if not path:
+            return False
+        if self.running:
+            self.listener.on_error("A count is running; cancel it or wait before opening another dataset.")
+            return False
+        try:
+            dataset = open_dataset(resolve_inside_roots(path, self.roots))
+            rows = describe(dataset)
+        except FruitappError as exc:
+            self.listener.on_error(str(exc))
+            return False
+        self.dataset = dataset
+        self.loaded, self.views, self._frame = None, {}, None
+        self.correct = CorrectConfig()
+        self.listener.on_opened(dataset, rows)
+        self._reopen_cached()
+        return True
+
+    @property
+    def run_path(self) -> Path:
+        if self.dataset is None:
+            raise FruitappError("no dataset is open")
+        return run_dir_for(self.dataset.root, self.runs_dir)
+
+    def _reopen_cached(self) -> None:
+        """A finished run of this dataset opens straight from its cache."""
+        self.listener.on_status("Not counted yet: press Count fruit.")
+        run = RunFolder(self.run_path)
+        if not run.counts_path.is_file():
+            return
+        try:
+            loaded = LoadedRun(run.path)
+        except FruitappError:
+            return
+        if sorted(loaded.trees) == sorted(self.dataset.trees):
+            self._set_loaded(loaded, "Opened the saved counts of this dataset.")
+
+    # -- running ------------------------------------------------------------------------------------
+
+    def start_run(self, workers: int = 1, scheduler: str = "", wait: bool = False) -> bool:
+        """Count the open dataset in a background thread (``wait`` for tests); False if it cannot start."""
+        if self.dataset is None or self.running:
+            return False
+        self._cancel = False
+        self.listener.on_status("Starting...")
+        self._worker = threading.Thread(target=self._run, args=(workers, scheduler.strip()), daemon=True)
+        self._worker.start()
+        if wait:
+            self._worker.join()
+        return True
+
+    def cancel(self) -> None:
+        self._cancel = True
+        self.listener.on_status("Cancelling after the current step...")
+
+    def _progress(self, event: ProgressEvent) -> None:
+        if self._cancel:
+            raise RunCancelled("cancelled from the dashboard")
+        self.listener.on_progress(event)
+
+    def _run(self, workers: int, scheduler: str) -> None:
+        from .pipeline import count_dataset
+
+        try:
+            run_path = self.run_path
+            try:
+                config = RunFolder(run_path).read_config(default=PipelineConfig())
+            except FruitappError:  # a damaged config.json: start again from the defaults
+                config = PipelineConfig()
+            if workers > 1 or scheduler:
+                from .batch import count_dataset_distributed
+
+                batch = count_dataset_distributed(self.dataset, run_path, config, workers=workers,
+                                                  scheduler=scheduler or None, report=self._progress)
+                if batch.failed:
+                    self.listener.on_error("Not counted: " + "; ".join(f"{t} ({e})" for t, e in batch.failed.items()))
+            else:
+                count_dataset(self.dataset, run_path, config, report=self._progress)
+            self._set_loaded(LoadedRun(run_path, skip_incomplete=True), "Counted.")
+        except RunCancelled:
+            self.listener.on_status("Cancelled. Finished steps are kept; Count fruit resumes from there.")
+        except FruitappError as exc:
+            self.listener.on_error(str(exc))
+            self.listener.on_status("Stopped by an error (see above).")
+        except Exception as exc:  # noqa: BLE001 - the page must say what went wrong, not die silently
+            self.listener.on_error(f"Unexpected error: {exc!r}")
+            self.listener.on_status("Stopped by an error (see above).")
+        finally:
+            self.listener.on_run_finished()
+
+    def _set_loaded(self, loaded: LoadedRun, note: str) -> None:
+        self.loaded = loaded
+        self.correct = loaded.config.correct
+        self.views = loaded.count(self.correct)
+        self.listener.on_loaded(note)
+
+    # -- thresholds ---------------------------------------------------------------------------------
+
+    def recount(self, **changes) -> dict[str, TreeView]:
+        """Re-count every tree from memory with some thresholds changed (``CorrectConfig`` fields);
+        nothing is written. A bad combination (e.g. size_max <= size_min) raises ConfigError."""
+        self.correct = dataclasses.replace(self.correct, **changes)
+        if self.loaded is not None:
+            self.views = self.loaded.count(self.correct)
+        return self.views
+
+    # -- one tree -----------------------------------------------------------------------------------
+
+    def frame_count(self, tree: str) -> int:
+        if self.loaded is None or tree not in self.loaded.outputs:
+            return 0
+        return self.loaded.outputs[tree]["tracks"].num_frames
+
+    def tree_frame_jpeg(self, tree: str, index: int, width: int = TREE_VIEW_WIDTH) -> bytes | None:
+        """Frame ``index`` (0-based) of a counted tree with its tracks drawn, as JPEG; None before a count."""
+        from .draw import draw_frame
+
+        if self.loaded is None or tree not in self.views:
+            return None
+        if self._frame is None or self._frame[:2] != (tree, index):
+            source = self.dataset.sequence(tree).open(step=self.loaded.config.input.frame_step)
+            self._frame = (tree, index, source.frame(min(index, len(source) - 1)).image)
+        drawn = draw_frame(self._frame[2], self.loaded.outputs[tree]["tracks"], index, self.views[tree].min_age)
+        scale = width / drawn.shape[1]
+        drawn = cv2.resize(drawn, (width, max(1, round(drawn.shape[0] * scale))), interpolation=cv2.INTER_AREA)
+        return cv2.imencode(".jpg", drawn, [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes()
+
+    # -- export -------------------------------------------------------------------------------------
+
+    def export(self) -> ExportedReport | None:
+        """counts.csv, summary.json and report.html into the run folder, at the thresholds in use."""
+        from .report_html import write_report
+
+        if self.loaded is None:
+            return None
+        self.loaded.save(self.correct)
+        path = write_report(self.loaded.run.report_path, self.loaded.count(self.correct), self.correct,
+                            self.loaded.config, str(self.loaded.dataset))
+        return ExportedReport(counts=self.loaded.run.counts_path, report=path)

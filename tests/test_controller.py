@@ -1,0 +1,85 @@
+"""The dashboard's controller, driven without any widget: what the page shows comes from here."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import pytest
+
+from conftest import write_dataset
+from fruitapp.controller import Controller, Listener
+from fruitapp.errors import ConfigError
+from fruitapp.session import run_dir_for
+
+
+class Recorder(Listener):
+    def __init__(self):
+        self.events = []
+
+    def on_status(self, text):
+        self.events.append(("status", text))
+
+    def on_error(self, text):
+        self.events.append(("error", text))
+
+    def on_opened(self, dataset, rows):
+        self.events.append(("opened", [r.tree for r in rows]))
+
+    def on_loaded(self, note):
+        self.events.append(("loaded", note))
+
+    def on_run_finished(self):
+        self.events.append(("finished", None))
+
+
+def _counted(tmp_path, rendered_orchard, counted_orchard):
+    data = tmp_path / "data"
+    shutil.copytree(rendered_orchard, data / "orchard")
+    runs = tmp_path / "runs"
+    run = run_dir_for(data / "orchard", runs)
+    shutil.copytree(counted_orchard, run)
+    info = json.loads((run / "run.json").read_text())
+    info["dataset"] = str((data / "orchard").resolve())
+    (run / "run.json").write_text(json.dumps(info))
+    recorder = Recorder()
+    controller = Controller([data.resolve()], runs, listener=recorder)
+    assert controller.open(data / "orchard")
+    return controller, recorder
+
+
+def test_open_refuses_outside_paths_and_keeps_the_open_dataset(tmp_path):
+    write_dataset(tmp_path / "data" / "orchard", trees={"t1": 2, "t2": 2})
+    recorder = Recorder()
+    controller = Controller([(tmp_path / "data").resolve()], tmp_path / "runs", listener=recorder)
+    assert controller.open(tmp_path / "data" / "orchard")
+    assert recorder.events[0] == ("opened", ["t1", "t2"]) and recorder.events[1][1].startswith("Not counted yet")
+    assert not controller.open("/etc")
+    assert recorder.events[-1][0] == "error" and "refused" in recorder.events[-1][1]
+    assert controller.dataset.trees == ["t1", "t2"] and controller.loaded is None
+
+
+def test_a_counted_dataset_reopens_and_recounts_in_memory(tmp_path, rendered_orchard, counted_orchard):
+    controller, recorder = _counted(tmp_path, rendered_orchard, counted_orchard)
+    assert ("loaded", "Opened the saved counts of this dataset.") in recorder.events
+    before = {t: v.result.corrected for t, v in controller.views.items()}
+    counts_csv = controller.loaded.run.counts_path.read_text()
+    controller.recount(size_min=2.5)                   # most fruit are now "too small"
+    assert sum(v.result.corrected for v in controller.views.values()) < sum(before.values())
+    assert controller.correct.size_min == 2.5 and controller.correct.depth_factor == 1.5  # the rest kept
+    assert controller.loaded.run.counts_path.read_text() == counts_csv  # a re-count writes nothing
+    with pytest.raises(ConfigError, match="size_max"):
+        controller.recount(size_min=5.0)              # above size_max: refused, nothing half-changed
+    image = controller.tree_frame_jpeg("tree_01", 3)
+    assert image[:2] == b"\xff\xd8"
+
+
+def test_export_writes_the_thresholds_in_use(tmp_path, rendered_orchard, counted_orchard):
+    controller, _ = _counted(tmp_path, rendered_orchard, counted_orchard)
+    controller.recount(depth_factor=1.3)
+    exported = controller.export()
+    assert exported.report.name == "report.html" and "1.3" in exported.report.read_text()
+    assert json.loads((controller.loaded.run.path / "config.json").read_text())["correct"]["depth_factor"] == 1.3
+    rows = exported.counts.read_text().splitlines()
+    assert len(rows) == 3 and [r.split(",")[2] for r in rows[1:]] == \
+        [str(v.result.corrected) for v in controller.views.values()]
