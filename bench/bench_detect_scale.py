@@ -33,7 +33,7 @@ from fruitapp.config import SegmentConfig  # noqa: E402
 from fruitapp.evaluate import DetectionMetrics, match_detections  # noqa: E402
 from fruitapp.segment.detect import detect_images  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.segment.train import group_of  # noqa: E402
+from fruitapp.segment.samples import group_of  # noqa: E402
 
 SETTINGS = {
     "automatic scale (default: the model's fruit_radius_px)": {},

@@ -23,7 +23,9 @@ sys.path.insert(0, str(REPO))
 
 from fruitapp.segment.infer import SHIPPED_MODEL, load_model  # noqa: E402
 from fruitapp.segment.labels import FruitLabels, LabelledImage, load_labelled_images  # noqa: E402
-from fruitapp.segment.train import TrainConfig, evaluate_samples, group_of, load_samples, train_to_file  # noqa: E402
+from fruitapp.segment.train import train_to_file, TrainConfig  # noqa: E402
+from fruitapp.segment.samples import group_of, load_samples  # noqa: E402
+from fruitapp.segment.validate import evaluate_samples  # noqa: E402
 
 PEARS = REPO.parent / "shared" / "data" / "pear640"
 TEST_TREES = 3

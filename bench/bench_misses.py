@@ -42,7 +42,7 @@ from fruitapp.segment.blobs import blobs_from_probability  # noqa: E402
 from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
 from fruitapp.types import Detections  # noqa: E402
-from fruitapp.segment.train import scaled_bgr, group_of, load_samples  # noqa: E402
+from fruitapp.segment.samples import group_of, load_samples, scaled_bgr  # noqa: E402
 
 UNSEEN_BELOW = 0.3
 COVERED_FRACTION = 0.25

@@ -29,7 +29,8 @@ from fruitapp.config import SegmentConfig  # noqa: E402
 from fruitapp.evaluate import DetectionMetrics, match_detections, matched_detections  # noqa: E402
 from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.segment.train import evaluate_samples, group_of, load_samples  # noqa: E402
+from fruitapp.segment.samples import group_of, load_samples  # noqa: E402
+from fruitapp.segment.validate import evaluate_samples  # noqa: E402
 
 DATA = REPO.parent / "shared" / "data" / "applebbch81"
 FRAME_W, FRAME_H, FRUIT_SCALE = 1280, 960, 0.45

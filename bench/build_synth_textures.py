@@ -23,7 +23,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from train_apple_model import TEST_TREES  # noqa: E402  (same split as the shipped model)
 
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.segment.train import group_of  # noqa: E402
+from fruitapp.segment.samples import group_of  # noqa: E402
 
 ASSETS = Path(__file__).resolve().parents[1] / "fruitapp" / "synth" / "assets"
 FRUIT_CELL, FOLIAGE_CELL = 64, 128

@@ -19,7 +19,7 @@ sys.path.insert(0, str(REPO))
 from fruitapp.config import SegmentConfig  # noqa: E402
 from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.segment.train import group_of  # noqa: E402
+from fruitapp.segment.samples import group_of  # noqa: E402
 
 DATA = REPO.parent / "shared" / "data" / "applebbch81"
 

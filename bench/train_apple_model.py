@@ -25,7 +25,9 @@ sys.path.insert(0, str(REPO))
 
 from fruitapp.segment.infer import load_model  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.segment.train import ENCODERS, TrainConfig, evaluate_samples, group_of, load_samples, train_to_file  # noqa: E402
+from fruitapp.segment.train import ENCODERS, train_to_file, TrainConfig  # noqa: E402
+from fruitapp.segment.samples import group_of, load_samples  # noqa: E402
+from fruitapp.segment.validate import evaluate_samples  # noqa: E402
 
 DATA = REPO.parent / "shared" / "data" / "applebbch81"
 ATTRIBUTION = ("AppleBBCH81 (LatHort orchard, Dobele, Latvia; CC BY 4.0), Kaggle set projectlzp201910094/applebbch81, "

@@ -23,7 +23,7 @@ from fruitapp.evaluate import DetectionMetrics, match_detections  # noqa: E402
 from fruitapp.segment.blobs import blobs_from_probability  # noqa: E402
 from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.segment.train import group_of, load_samples  # noqa: E402
+from fruitapp.segment.samples import group_of, load_samples  # noqa: E402
 
 
 def main() -> None:

@@ -188,7 +188,7 @@ def _tracking_metrics(run) -> dict[str, dict]:
 
 
 def cmd_export_tracks(args: argparse.Namespace) -> int:
-    """MOTChallenge files and annotated frames (or MP4) of a run's cached tracks."""
+    """MOTChallenge files and annotated frames (or a WebM video) of a run's cached tracks."""
     from .draw import export_annotated
     from .io import open_dataset
     from .mot import write_mot
@@ -210,7 +210,7 @@ def cmd_export_tracks(args: argparse.Namespace) -> int:
         if dataset is not None:
             source = dataset.sequence(tree).open(step=config.input.frame_step)
             images = (frame.image for frame in source)
-            target = out / tree / ("tracks.mp4" if args.video else "frames")
+            target = out / tree / ("tracks.webm" if args.video else "frames")
             export_annotated(images, tracks, min_age, target, video=args.video)
         if not args.quiet:
             print(f"{tree}: {len(tracks.tracks)} tracks, {len(tracks.counted(min_age))} counted (age >= {min_age}) "
@@ -530,7 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--track-age", type=int, metavar="N", help="counting threshold to draw (default: the run's)")
     group = p.add_mutually_exclusive_group()
     group.add_argument("--frames", action="store_true", help="write annotated JPEG frames to OUT/TREE/frames/")
-    group.add_argument("--video", action="store_true", help="write an annotated OUT/TREE/tracks.mp4")
+    group.add_argument("--video", action="store_true", help="write an annotated OUT/TREE/tracks.webm (VP8: plays in every browser)")
     p.set_defaults(func=cmd_export_tracks)
 
     p = sub.add_parser("split", parents=[common], help="split a whole-row video into one sequence per tree",

@@ -1,6 +1,6 @@
 """Drawing tracks on frames, like the paper's tracking figure: blue = new, cyan = tracked, green = counted.
 
-Used by ``fruitapp export-tracks`` (annotated frames or an MP4) and by the dashboard's tree preview.
+Used by ``fruitapp export-tracks`` (annotated frames or a WebM video) and by the dashboard's tree preview.
 """
 
 from __future__ import annotations
@@ -47,7 +47,9 @@ def draw_frame(image: np.ndarray, tracks: SequenceTracks, frame: int, min_age: i
 def export_annotated(images: Iterable[np.ndarray], tracks: SequenceTracks, min_age: int, out: Path, *,
                      video: bool = False, fps: float = 10.0,
                      progress: Callable[[int, int], None] | None = None) -> list[Path]:
-    """Write annotated frames (``out/frame_0001.jpg`` ...) or one ``out`` MP4; returns the files written."""
+    """Write annotated frames (``out/frame_0001.jpg`` ...) or one ``out`` WebM video (VP8, which browsers
+    play; OpenCV's MPEG-4 part 2 ``mp4v`` they do not, and its wheels have no H.264 encoder); returns the
+    files written."""
     out = Path(out)
     written: list[Path] = []
     writer = None
@@ -57,10 +59,10 @@ def export_annotated(images: Iterable[np.ndarray], tracks: SequenceTracks, min_a
             if video:
                 if writer is None:
                     out.parent.mkdir(parents=True, exist_ok=True)
-                    writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), fps,
+                    writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"VP80"), fps,
                                              (frame.shape[1], frame.shape[0]))
                     if not writer.isOpened():
-                        raise OSError(f"cannot write video {out} (no MP4 encoder in this OpenCV build)")
+                        raise OSError(f"cannot write video {out} (no VP8 encoder in this OpenCV build)")
                 writer.write(frame)
             else:
                 out.mkdir(parents=True, exist_ok=True)

@@ -58,16 +58,17 @@ def robust_mean(points: np.ndarray) -> np.ndarray:
     return points[keep].mean(axis=0) if keep.any() else median
 
 
-def triangulate(centres: np.ndarray, poses: np.ndarray, camera: CameraIntrinsics) -> np.ndarray | None:
-    """3D point from its pixel positions (k, 2) in cameras ``poses`` (k, 3, 4) by linear least squares."""
+def triangulate(centres: np.ndarray, cam_from_world: np.ndarray, camera: CameraIntrinsics) -> np.ndarray | None:
+    """3D point (world frame) from its pixel positions (k, 2) seen by cameras ``cam_from_world`` (k, 3, 4)
+    [R | t], by linear least squares (the DLT)."""
     if len(centres) < 2:
         return None
     k_inv = np.linalg.inv(camera.matrix)
     rows = []
-    for (u, v), pose in zip(centres, poses):
-        x, y, _ = k_inv @ np.array([u, v, 1.0])
-        rows.append(x * pose[2] - pose[0])
-        rows.append(y * pose[2] - pose[1])
+    for (u, v), projection in zip(centres, cam_from_world):
+        x, y, _ = k_inv @ np.array([u, v, 1.0])  # the ray in normalised camera coordinates
+        rows.append(x * projection[2] - projection[0])
+        rows.append(y * projection[2] - projection[1])
     _, s, vt = np.linalg.svd(np.array(rows))
     point = vt[-1]
     if abs(point[3]) < 1e-12:
@@ -103,8 +104,8 @@ def localize(tracks: SequenceTracks, sfm: SfmResult, camera: CameraIntrinsics, m
             triangulate(track.centers[registered], sfm.cam_from_world[track.frames[registered]], camera)
         if centre is None:
             continue
-        poses = sfm.cam_from_world[track.frames[registered]]
-        z = np.einsum("kj,j->k", poses[:, 2, :3], centre) + poses[:, 2, 3]
+        cam_from_world = sfm.cam_from_world[track.frames[registered]]
+        z = np.einsum("kj,j->k", cam_from_world[:, 2, :3], centre) + cam_from_world[:, 2, 3]  # depth in each camera
         if np.any(z <= 0):
             continue  # behind a camera: a bad fit, not a fruit position
         areas = track.areas[registered]
@@ -141,17 +142,17 @@ def joint_fit(first: Track, second: Track, sfm: SfmResult, camera: CameraIntrins
     registered = _registered(frames, sfm)
     if registered.sum() < 3:
         return np.inf, None
-    poses = sfm.cam_from_world[frames[registered]]
-    point = triangulate(centres[registered], poses, camera)
-    if point is None:
+    cam_from_world = sfm.cam_from_world[frames[registered]]
+    point_world = triangulate(centres[registered], cam_from_world, camera)
+    if point_world is None:
         return np.inf, None
-    cam = np.einsum("kij,j->ki", poses[:, :, :3], point) + poses[:, :, 3]
-    if np.any(cam[:, 2] <= 0):
+    point_cam = np.einsum("kij,j->ki", cam_from_world[:, :, :3], point_world) + cam_from_world[:, :, 3]
+    if np.any(point_cam[:, 2] <= 0):
         return np.inf, None
-    u = camera.fx * cam[:, 0] / cam[:, 2] + camera.cx
-    v = camera.fy * cam[:, 1] / cam[:, 2] + camera.cy
+    u = camera.fx * point_cam[:, 0] / point_cam[:, 2] + camera.cx
+    v = camera.fy * point_cam[:, 1] / point_cam[:, 2] + camera.cy
     error = np.hypot(u - centres[registered, 0], v - centres[registered, 1])
-    return float(np.median(error / np.sqrt(np.maximum(areas[registered], 1.0) / np.pi))), point
+    return float(np.median(error / np.sqrt(np.maximum(areas[registered], 1.0) / np.pi))), point_world
 
 
 def rejoin_candidates(tracks: SequenceTracks, sfm: SfmResult, camera: CameraIntrinsics, positions: np.ndarray,

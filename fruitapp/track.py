@@ -30,7 +30,6 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from filterpy.kalman import predict as kalman_predict
-from filterpy.kalman import update as kalman_update
 from scipy.optimize import linear_sum_assignment
 
 from .config import TrackConfig
@@ -93,9 +92,11 @@ def assign(cost: np.ndarray, max_cost: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def kalman_gain(p_prior: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """The Kalman gain shared by all fruit this frame, from filterpy's own update of one state."""
-    _, _, _, gain, _, _ = kalman_update(np.zeros((4, 1)), p_prior, np.zeros((4, 1)), r, H, return_all=True)
-    return gain
+    """The Kalman gain, shared by all fruit this frame (it does not depend on their states):
+    K = P⁻ Hᵀ (H P⁻ Hᵀ + R)⁻¹, computed as filterpy's ``update`` does (its own function takes one
+    state vector; here every fruit's state is a column of one matrix)."""
+    s = H @ p_prior @ H.T + r            # innovation covariance S = H P⁻ Hᵀ + R
+    return p_prior @ H.T @ np.linalg.inv(s)
 
 
 def kalman_correct(centres: np.ndarray, velocity: np.ndarray, flow: np.ndarray, mean_flow_prev: np.ndarray,
@@ -108,9 +109,9 @@ def kalman_correct(centres: np.ndarray, velocity: np.ndarray, flow: np.ndarray, 
     n = len(centres)
     x = np.vstack([centres.T, np.repeat(np.asarray(velocity, float)[:, None], n, axis=1)])        # (4, n)
     z = np.vstack([(centres + flow).T, np.repeat(np.asarray(mean_flow_prev, float)[:, None], n, axis=1)])
-    x_prior, p_prior = kalman_predict(x, r.copy(), A, q)
+    x_prior, p_prior = kalman_predict(x, r.copy(), A, q)   # x⁻ = A x, P⁻ = A P0 Aᵀ + Q (filterpy)
     gain = kalman_gain(p_prior, r)
-    return (x_prior + gain @ (z - H @ x_prior))[:2].T.reshape(-1, 2)
+    return (x_prior + gain @ (z - H @ x_prior))[:2].T.reshape(-1, 2)  # x̂ = x⁻ + K (z − H x⁻)
 
 
 def global_shift(prev_gray: np.ndarray, gray: np.ndarray) -> np.ndarray:
@@ -229,12 +230,10 @@ class _Head:
 
 
 def track_sequence(grays: Iterable[np.ndarray], detections: SequenceDetections, config: TrackConfig = TrackConfig(),
-                   progress: Callable[[int, int], None] | None = None,
-                   on_step: Callable[[int, StepResult | None, dict[int, int]], None] | None = None) -> SequenceTracks:
+                   progress: Callable[[int, int], None] | None = None) -> SequenceTracks:
     """Track every fruit of a sequence; returns all tracks (lost ones and those open at the end).
 
-    ``grays``: the frames as grey uint8 images, in the order of ``detections.frames``. ``on_step`` gets
-    the frame index, the step result and the open tracks seen in that frame (detection row -> track id).
+    ``grays``: the frames as grey uint8 images, in the order of ``detections.frames``.
     """
     tracker = PaperTracker(config)
     heads: list[_Head] = []
@@ -279,8 +278,6 @@ def track_sequence(grays: Iterable[np.ndarray], detections: SequenceDetections, 
                 next_id += 1
                 new_heads.append(_Head(track, current.centers[j], current.boxes[j], True))
         heads = new_heads
-        if on_step is not None:
-            on_step(k, result, {h.track.rows[-1]: h.track.track_id for h in heads if h.observed})
         if progress is not None:
             progress(k + 1, total)
     if seen < total:

@@ -73,7 +73,8 @@ def test_probability_has_the_frame_size(tiny_model, shape, max_side):
 def test_shipped_model_finds_apples_on_unseen_trees():
     """A regression guard: the bundled apple tiles come from trees held out of training."""
     from fruitapp.segment.labels import load_labelled_images
-    from fruitapp.segment.train import evaluate_samples, load_samples
+    from fruitapp.segment.samples import load_samples
+    from fruitapp.segment.validate import evaluate_samples
 
     loaded = load_model(None)
     threshold = loaded.card["threshold"]
@@ -209,7 +210,7 @@ def test_the_automatic_scale_follows_the_photos_resolution():
 
     from fruitapp.evaluate import DetectionMetrics, match_detections
     from fruitapp.segment.labels import load_labelled_images
-    from fruitapp.segment.train import load_samples
+    from fruitapp.segment.samples import load_samples
 
     items = load_labelled_images(SAMPLE_TILES / "apple" / "images", SAMPLE_TILES / "apple" / "labels")
     samples = load_samples(items[::2])

@@ -81,6 +81,35 @@ def test_coco_boxes_and_polygons(tmp_path):
     assert mask[15, 15] == 1 and mask[10, 35] == 1 and mask[10, 10] == 0
 
 
+def test_coco_rle_masks_are_decoded_not_turned_into_boxes(tmp_path):
+    import cv2
+    from pycocotools import mask as coco_mask
+
+    disc = np.zeros((40, 50), np.uint8)
+    cv2.circle(disc, (20, 18), 9, 1, -1)
+    compressed = coco_mask.encode(np.asfortranarray(disc))
+    compressed["counts"] = compressed["counts"].decode()
+    raw = {"size": [40, 50], "counts": [int(disc.T.size)]}  # uncompressed: one run of background
+    path = tmp_path / "coco.json"
+    path.write_text(json.dumps({
+        "images": [{"id": 1, "file_name": "a.jpg", "width": 50, "height": 40},
+                   {"id": 2, "file_name": "b.jpg", "width": 50, "height": 40}],
+        "annotations": [{"image_id": 1, "segmentation": compressed, "iscrowd": 1},
+                        {"image_id": 2, "segmentation": raw, "bbox": [1, 1, 3, 3]}]}))
+    with pytest.raises(InputError, match=r"annotations\[1\]: RLE mask is empty"):
+        read_coco(path)
+    data = json.loads(path.read_text())
+    data["annotations"] = data["annotations"][:1]
+    path.write_text(json.dumps(data))
+    mask = read_coco(path)["a"].to_mask()
+    overlap = (mask & disc).sum() / (mask | disc).sum()
+    assert overlap > 0.9 and mask[18, 20] == 1 and mask[2, 2] == 0  # the disc, not its box
+    data["annotations"][0]["segmentation"] = {"size": [10, 10], "counts": compressed["counts"]}
+    path.write_text(json.dumps(data))
+    with pytest.raises(InputError, match=r"annotations\[0\]: RLE mask is 10x10 but its image is 50x40"):
+        read_coco(path)
+
+
 @pytest.mark.parametrize("data, message", [
     ({"images": []}, "needs 'images' and 'annotations' lists"),
     ({"images": [{"id": 1}], "annotations": []}, r"images\[0\]: needs id, file_name"),

@@ -180,3 +180,30 @@ def test_mot_export_round_trip_and_metrics(tmp_path):
     assert not np.array_equal(ids, swapped[late, 1]) or a == b
     worse = tracking_metrics(truth, swapped)
     assert worse["recall"] == pytest.approx(1.0) and worse["idf1"] <= 1.0
+
+
+def test_the_batched_kalman_gain_is_filterpys():
+    from filterpy.kalman import update
+
+    from fruitapp.track import H, kalman_gain
+
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(4, 4))
+    p_prior, r = a @ a.T + 4 * np.eye(4), np.diag([4.0, 1.0, 2.0, 0.5])
+    _, _, _, expected, _, _ = update(np.zeros((4, 1)), p_prior, np.zeros((4, 1)), r, H, return_all=True)
+    assert np.array_equal(kalman_gain(p_prior, r), expected)
+
+
+def test_annotated_video_is_webm_that_reads_back(tmp_path):
+    from fruitapp.draw import export_annotated
+    from fruitapp.types import SequenceTracks
+
+    tracks = SequenceTracks(tracks=(), num_frames=6, frames_in_view=3)
+    images = (np.full((48, 64, 3), 30 * k, np.uint8) for k in range(6))
+    written = export_annotated(images, tracks, 2, tmp_path / "tracks.webm", video=True)
+    assert written == [tmp_path / "tracks.webm"]
+    capture = cv2.VideoCapture(str(written[0]))
+    frames = 0
+    while capture.read()[0]:
+        frames += 1
+    assert frames == 6

@@ -8,15 +8,8 @@ from conftest import SAMPLE_TILES
 from fruitapp.config import SegmentConfig
 from fruitapp.segment.infer import Segmenter, load_model
 from fruitapp.segment.labels import FruitLabels, LabelledImage, load_labelled_images
-from fruitapp.segment.train import (
-    Sample,
-    TrainConfig,
-    augment,
-    group_of,
-    load_samples,
-    split_by_group,
-    train_to_file,
-)
+from fruitapp.segment.train import augment, train_to_file, TrainConfig
+from fruitapp.segment.samples import group_of, load_samples, Sample, split_by_group
 
 TINY = TrainConfig(width=0.125, crop=64, batch_size=2, epochs=2, steps_per_epoch=2, eval_scales=(0.5,), threads=1)
 
@@ -75,7 +68,7 @@ def test_training_writes_a_loadable_model_with_its_card(pear_items, tmp_path):
     assert "# Model card" in text and "split by tree, never by tile" in text
     assert card["train_images"] + card["validation_images"] == len(items)
     assert card["validation_images"] in (2, len(pear_items)) and "validation" in card
-    from fruitapp.segment.train import FRUIT_RADIUS_CANDIDATES
+    from fruitapp.segment.validate import FRUIT_RADIUS_CANDIDATES
 
     assert card["fruit_radius_px"] in FRUIT_RADIUS_CANDIDATES and "auto" in card["validation"]
     assert "Fruit radius for the automatic scale" in text

@@ -203,8 +203,35 @@ def read_mask(path: str | Path, width: int | None = None, height: int | None = N
     return FruitLabels(width=mask.shape[1], height=mask.shape[0], boxes=boxes, mask=mask)
 
 
+def _rle_polygons(segmentation: dict, height: int, width: int, where: str, path: Path) -> list[np.ndarray]:
+    """A COCO run-length encoded mask (compressed or not) as the outlines of its pieces, decoded with
+    pycocotools (the COCO API's own codec)."""
+    from pycocotools import mask as coco_mask
+
+    try:
+        size = [int(v) for v in segmentation["size"]]
+    except (KeyError, TypeError, ValueError, OverflowError):
+        raise InputError(f"{where}: a COCO RLE mask needs 'size': [height, width]", path) from None
+    if size != [height, width]:
+        raise InputError(f"{where}: RLE mask is {size[1]}x{size[0]} but its image is {width}x{height}", path)
+    try:
+        counts = segmentation["counts"]
+        rle = coco_mask.frPyObjects(segmentation, *size) if isinstance(counts, list) else \
+            {"size": size, "counts": counts.encode() if isinstance(counts, str) else counts}
+        decoded = coco_mask.decode(rle)
+    except (KeyError, TypeError, ValueError, OverflowError, IndexError) as exc:
+        raise InputError(f"{where}: not a COCO RLE mask ({type(exc).__name__}: {exc})", path) from None
+    contours, _ = cv2.findContours(np.ascontiguousarray(decoded.astype(np.uint8)), cv2.RETR_EXTERNAL,
+                                   cv2.CHAIN_APPROX_NONE)
+    polygons = [c.reshape(-1, 2).astype(np.float64) for c in contours if len(c) >= 3]
+    if not polygons:
+        raise InputError(f"{where}: RLE mask is empty", path)
+    return polygons
+
+
 def read_coco(path: str | Path) -> dict[str, FruitLabels]:
-    """A COCO JSON file: labels keyed by image file stem. Polygons are used where given, else boxes."""
+    """A COCO JSON file: labels keyed by image file stem. Polygons and RLE masks are used where given,
+    else boxes."""
     path = Path(path)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
@@ -232,7 +259,9 @@ def read_coco(path: str | Path) -> dict[str, FruitLabels]:
         entry = images[ann["image_id"]]
         polygons = []
         segmentation = ann.get("segmentation")
-        if isinstance(segmentation, list):
+        if isinstance(segmentation, dict):  # run-length encoded mask (iscrowd, or exported masks)
+            polygons = _rle_polygons(segmentation, entry["height"], entry["width"], where, path)
+        elif isinstance(segmentation, list):
             for poly in segmentation:
                 if not isinstance(poly, list) or len(poly) < 6 or len(poly) % 2:
                     raise InputError(f"{where}: a polygon must be a flat list of at least 3 x,y pairs", path)

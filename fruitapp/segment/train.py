@@ -19,7 +19,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import re
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -32,25 +31,15 @@ import torch
 import torch.nn.functional as F
 
 from .. import __version__
-from ..config import SegmentConfig
 from ..errors import InputError
-from ..evaluate import DetectionMetrics, match_detections
-from ..io import read_image
-from .infer import Segmenter, load_model, save_model, spread_sample
+from .infer import load_model, save_model
 from .labels import LabelledImage
+from .samples import Sample, load_samples, split_by_group
+from .validate import CALIBRATION_MIN_FRUIT, calibrate_fruit_radius, calibrate_threshold, evaluate_samples
 from .lite import ENCODER, IMAGENET_ATTRIBUTION, LiteFCN8s
 from .model import FCN8s, SegmentationNet
 
 log = logging.getLogger(__name__)
-
-TREE_CODE = re.compile(r"^DSC_\d+_(?P<tree>.+)_\d+$")
-
-
-def group_of(image_path: Path) -> str:
-    """The tree an image shows, from ``DSC_<photo>_<tree>_<tile>``; otherwise the file stem."""
-    match = TREE_CODE.match(image_path.stem)
-    return match.group("tree") if match else image_path.stem
-
 
 ENCODERS = ("scratch", ENCODER)
 
@@ -134,44 +123,6 @@ class TrainConfig:
         return dataclasses.replace(cls(epochs=30, steps_per_epoch=30, learning_rate=2e-3, patience=6), **changes)
 
 
-@dataclass
-class Sample:
-    image: np.ndarray  # (H, W, 3) uint8 RGB
-    mask: np.ndarray   # (H, W) uint8 0/1
-    boxes: np.ndarray  # (n, 4) truth boxes
-    group: str
-    name: str
-
-
-def load_samples(items: Sequence[LabelledImage], max_side: int = 1600, separate: bool = True) -> list[Sample]:
-    """Decode images and draw their masks; very large images are downscaled to ``max_side``."""
-    samples = []
-    for item in items:
-        bgr = read_image(item.image_path)
-        mask = item.labels.to_mask(separate=separate)
-        boxes = item.labels.boxes.copy()
-        scale = min(1.0, max_side / max(bgr.shape[:2]))
-        if scale < 1.0:
-            size = (round(bgr.shape[1] * scale), round(bgr.shape[0] * scale))
-            bgr = cv2.resize(bgr, size, interpolation=cv2.INTER_AREA)
-            mask = cv2.resize(mask, size, interpolation=cv2.INTER_NEAREST)
-            boxes = boxes * scale
-        samples.append(Sample(image=np.ascontiguousarray(bgr[:, :, ::-1]), mask=mask, boxes=boxes,
-                              group=group_of(item.image_path), name=item.image_path.name))
-    return samples
-
-
-def split_by_group(samples: Sequence[Sample], fraction: float, seed: int) -> tuple[list[Sample], list[Sample]]:
-    """Hold out whole trees (groups); at least one group each way when there are two or more."""
-    groups = sorted({s.group for s in samples})
-    if fraction <= 0 or len(groups) < 2:
-        return list(samples), []
-    rng = np.random.default_rng(seed)
-    rng.shuffle(groups)
-    held = set(groups[:max(1, round(fraction * len(groups)))])
-    return [s for s in samples if s.group not in held], [s for s in samples if s.group in held]
-
-
 def augment(sample: Sample, config: TrainConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """One random crop ``(crop, crop, 3)`` RGB and its ``(crop, crop)`` mask."""
     height, width = sample.mask.shape
@@ -217,85 +168,6 @@ def segmentation_loss(logits: torch.Tensor, target: torch.Tensor, config: TrainC
     fruit = (target == 1).float()
     dice = 1 - (2 * (prob * fruit).sum() + 1) / (prob.sum() + fruit.sum() + 1)
     return ce + config.dice_weight * dice
-
-
-def scaled_bgr(sample: Sample, scale: float) -> np.ndarray:
-    """The sample's image as OpenCV BGR, resized by ``scale``."""
-    bgr = np.ascontiguousarray(sample.image[:, :, ::-1])
-    if scale == 1.0:
-        return bgr
-    return cv2.resize(bgr, (round(bgr.shape[1] * scale), round(bgr.shape[0] * scale)), interpolation=cv2.INTER_AREA)
-
-
-def evaluate_samples(model: SegmentationNet, samples: Sequence[Sample], scale: float | None,
-                     segment: SegmentConfig = SegmentConfig(), threshold: float = 0.5,
-                     fruit_radius: float | None = None) -> DetectionMetrics:
-    """Blob precision / recall / F1 (centre-in-box) on samples resized by ``scale``; ``None`` = the
-    automatic scale for ``fruit_radius`` (the model card's ``fruit_radius_px``; ``segment``'s wins when
-    set), one per image size chosen from up to 16 of them, as ``fruitapp detect`` runs a folder."""
-    was_training = model.training
-    if scale is None:
-        segmenter = Segmenter(model, segment, model_threshold=threshold, model_fruit_radius=fruit_radius)
-        by_size: dict[tuple[int, ...], list[Sample]] = {}
-        for s in samples:
-            by_size.setdefault(s.image.shape, []).append(s)
-        scales = {}
-        for shape, group in by_size.items():
-            scales[shape] = segmenter.choose_scale([scaled_bgr(s, 1.0) for s in spread_sample(group)])[0]
-        found = [(segmenter.detect(scaled_bgr(s, 1.0), scale=scales[s.image.shape]), s.boxes) for s in samples]
-    else:
-        fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=0)
-        segmenter = Segmenter(model, fixed, model_threshold=threshold)
-        found = [(segmenter.detect(scaled_bgr(s, scale)), s.boxes * scale) for s in samples]
-    total = DetectionMetrics(0, 0, 0)
-    for det, boxes in found:
-        total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
-    model.train(was_training)
-    return total
-
-
-CALIBRATION_MIN_FRUIT = 100
-FRUIT_RADIUS_CANDIDATES = (10.0, 12.0, 14.0, 17.0, 20.0, 24.0, 29.0, 35.0, 42.0)
-"""Up to the size of fruit on the shared 640 px tiles and beyond: a model fine-tuned on such tiles may
-detect best at their own size (pears fine-tuned on 10 tiles: F1 0.645 as they are, 0.519 at 0.45)."""
-
-
-def calibrate_fruit_radius(model: SegmentationNet, samples: Sequence[Sample],
-                           threshold: float) -> tuple[float, dict[float, DetectionMetrics]]:
-    """The automatic scale's target radius with the best F1 on ``samples`` (their own size as given,
-    the scale chosen as ``fruitapp detect`` does): the fruit size this model detects best; and the
-    metrics of every candidate radius."""
-    metrics = {r: evaluate_samples(model, samples, None, threshold=threshold, fruit_radius=r)
-               for r in FRUIT_RADIUS_CANDIDATES}
-    return max(FRUIT_RADIUS_CANDIDATES, key=lambda r: metrics[r].f1), metrics
-
-
-CALIBRATION_THRESHOLDS = (0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8)
-
-
-def calibrate_threshold(model: SegmentationNet, samples: Sequence[Sample], scales: Sequence[float],
-                        segment: SegmentConfig = SegmentConfig()) -> tuple[float, dict[str, float]]:
-    """The probability threshold with the best mean F1 over ``scales`` on ``samples``."""
-    from .blobs import blobs_from_probability
-
-    was_training = model.training
-    fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=0)
-    segmenter = Segmenter(model, fixed)
-    maps = [(segmenter.probability(scaled_bgr(s, scale)), s.boxes * scale) for scale in scales for s in samples]
-    model.train(was_training)
-    scores: dict[str, float] = {}
-    for threshold in CALIBRATION_THRESHOLDS:
-        per_scale = []
-        for k in range(len(scales)):
-            total = DetectionMetrics(0, 0, 0)
-            for prob, boxes in maps[k * len(samples):(k + 1) * len(samples)]:
-                det = blobs_from_probability(prob, threshold=threshold, min_area_px=segment.min_area_px,
-                                             split_touching=segment.split_touching, min_radius_px=segment.min_radius_px)
-                total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
-            per_scale.append(total.f1)
-        scores[str(threshold)] = round(float(np.mean(per_scale)), 4)
-    best = max(CALIBRATION_THRESHOLDS, key=lambda t: scores[str(t)])
-    return best, scores
 
 
 @dataclass

@@ -1,0 +1,86 @@
+"""Scoring a model on labelled samples, and calibrating what its card records: the probability
+threshold and the automatic scale's fruit radius, each the best on the validation trees."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..config import SegmentConfig
+from ..evaluate import DetectionMetrics, match_detections
+from .infer import Segmenter, spread_sample
+from .model import SegmentationNet
+from .samples import Sample, scaled_bgr
+
+
+def evaluate_samples(model: SegmentationNet, samples: Sequence[Sample], scale: float | None,
+                     segment: SegmentConfig = SegmentConfig(), threshold: float = 0.5,
+                     fruit_radius: float | None = None) -> DetectionMetrics:
+    """Blob precision / recall / F1 (centre-in-box) on samples resized by ``scale``; ``None`` = the
+    automatic scale for ``fruit_radius`` (the model card's ``fruit_radius_px``; ``segment``'s wins when
+    set), one per image size chosen from up to 16 of them, as ``fruitapp detect`` runs a folder."""
+    was_training = model.training
+    if scale is None:
+        segmenter = Segmenter(model, segment, model_threshold=threshold, model_fruit_radius=fruit_radius)
+        by_size: dict[tuple[int, ...], list[Sample]] = {}
+        for s in samples:
+            by_size.setdefault(s.image.shape, []).append(s)
+        scales = {}
+        for shape, group in by_size.items():
+            scales[shape] = segmenter.choose_scale([scaled_bgr(s, 1.0) for s in spread_sample(group)])[0]
+        found = [(segmenter.detect(scaled_bgr(s, 1.0), scale=scales[s.image.shape]), s.boxes) for s in samples]
+    else:
+        fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=0)
+        segmenter = Segmenter(model, fixed, model_threshold=threshold)
+        found = [(segmenter.detect(scaled_bgr(s, scale)), s.boxes * scale) for s in samples]
+    total = DetectionMetrics(0, 0, 0)
+    for det, boxes in found:
+        total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
+    model.train(was_training)
+    return total
+
+
+CALIBRATION_MIN_FRUIT = 100
+FRUIT_RADIUS_CANDIDATES = (10.0, 12.0, 14.0, 17.0, 20.0, 24.0, 29.0, 35.0, 42.0)
+"""Up to the size of fruit on the shared 640 px tiles and beyond: a model fine-tuned on such tiles may
+detect best at their own size (pears fine-tuned on 10 tiles: F1 0.645 as they are, 0.519 at 0.45)."""
+
+
+def calibrate_fruit_radius(model: SegmentationNet, samples: Sequence[Sample],
+                           threshold: float) -> tuple[float, dict[float, DetectionMetrics]]:
+    """The automatic scale's target radius with the best F1 on ``samples`` (their own size as given,
+    the scale chosen as ``fruitapp detect`` does): the fruit size this model detects best; and the
+    metrics of every candidate radius."""
+    metrics = {r: evaluate_samples(model, samples, None, threshold=threshold, fruit_radius=r)
+               for r in FRUIT_RADIUS_CANDIDATES}
+    return max(FRUIT_RADIUS_CANDIDATES, key=lambda r: metrics[r].f1), metrics
+
+
+CALIBRATION_THRESHOLDS = (0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75, 0.8)
+
+
+def calibrate_threshold(model: SegmentationNet, samples: Sequence[Sample], scales: Sequence[float],
+                        segment: SegmentConfig = SegmentConfig()) -> tuple[float, dict[str, float]]:
+    """The probability threshold with the best mean F1 over ``scales`` on ``samples``."""
+    from .blobs import blobs_from_probability
+
+    was_training = model.training
+    fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=0)
+    segmenter = Segmenter(model, fixed)
+    maps = [(segmenter.probability(scaled_bgr(s, scale)), s.boxes * scale) for scale in scales for s in samples]
+    model.train(was_training)
+    scores: dict[str, float] = {}
+    for threshold in CALIBRATION_THRESHOLDS:
+        per_scale = []
+        for k in range(len(scales)):
+            total = DetectionMetrics(0, 0, 0)
+            for prob, boxes in maps[k * len(samples):(k + 1) * len(samples)]:
+                det = blobs_from_probability(prob, threshold=threshold, min_area_px=segment.min_area_px,
+                                             split_touching=segment.split_touching, min_radius_px=segment.min_radius_px)
+                total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
+            per_scale.append(total.f1)
+        scores[str(threshold)] = round(float(np.mean(per_scale)), 4)
+    best = max(CALIBRATION_THRESHOLDS, key=lambda t: scores[str(t)])
+    return best, scores
