@@ -36,6 +36,17 @@ class NotWeights:
                            "state_dict": {}}, p), "newer than this fruitapp reads"),
     (lambda p: torch.save({"format": "fruitapp.fcn8s", "format_version": 1, "width": 0.125,
                            "state_dict": {"x": torch.zeros(1)}}, p), "do not fit the fcn8s layout"),
+    # crafted files: every field of the wrong type is named, never a traceback
+    (lambda p: torch.save({"format": "fruitapp.fcn8s", "format_version": "2", "width": 0.125,
+                           "state_dict": {}}, p), "bad format_version"),
+    (lambda p: torch.save({"format": "fruitapp.fcn8s", "format_version": 2, "width": 0.125,
+                           "state_dict": [torch.zeros(1)]}, p), "state_dict is not a mapping of tensors"),
+    (lambda p: torch.save({"format": "fruitapp.fcn8s", "format_version": 3, "architecture": "resnet",
+                           "layout": {}, "state_dict": {}}, p), "unknown architecture 'resnet'"),
+    (lambda p: torch.save({"format": "fruitapp.fcn8s", "format_version": 3, "architecture": "fcn8s",
+                           "layout": {"width": "wide"}, "state_dict": {}}, p), "bad layout field"),
+    (lambda p: torch.save({"format": "fruitapp.fcn8s", "format_version": 2, "width": 1e300,
+                           "state_dict": {}}, p), "bad layout field"),
 ])
 def test_files_that_are_not_our_models_are_refused_by_name(tmp_path, make, message):
     path = tmp_path / "model.pt"
@@ -254,3 +265,27 @@ def test_detect_chooses_one_scale_per_image_size(tmp_path):
     segmenter.ran.clear()
     detect_images(tmp_path / "img3.png", tmp_path / "out", SegmentConfig(), segmenter_factory=lambda c: segmenter)
     assert segmenter.ran == [0.96]
+
+
+def test_a_card_with_a_non_numeric_threshold_is_refused(tiny_model, tmp_path):
+    data = torch.load(tiny_model, weights_only=True)
+    data["card"] = '{"threshold": "high"}'
+    torch.save(data, tmp_path / "model.pt")
+    with pytest.raises(InputError, match="model.pt: model card's threshold is not a number"):
+        load_model(tmp_path / "model.pt")
+
+
+def test_pretrained_encoder_model_files_round_trip_and_read_bgr(tmp_path):
+    from fruitapp.segment.lite import LiteFCN8s
+
+    torch.manual_seed(0)
+    model = LiteFCN8s(decoder_channels=16).eval()
+    save_model(tmp_path / "lite.pt", model, {"threshold": 0.6})
+    loaded = load_model(tmp_path / "lite.pt")
+    assert isinstance(loaded.model, LiteFCN8s) and loaded.model.decoder_channels == 16
+    image = np.random.default_rng(2).integers(0, 256, (64, 96, 3), dtype=np.uint8)
+    prob = Segmenter(loaded.model, SegmentConfig(max_side=0, min_side=0, threads=1, precision="float32")).probability(image)
+    rgb = torch.from_numpy(np.ascontiguousarray(image[:, :, ::-1])).permute(2, 0, 1).unsqueeze(0)
+    with torch.inference_mode():
+        expected = model.fruit_probability(model(model.normalize(rgb)))[0].numpy()
+    np.testing.assert_allclose(prob, expected, atol=1e-4)  # folded, BGR-reading copy: the same map

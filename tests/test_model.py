@@ -86,3 +86,36 @@ def test_folding_batch_norm_keeps_the_outputs_and_leaves_the_model_alone(stem):
     x = torch.randn(1, 3, 72, 88)
     with torch.inference_mode():
         assert torch.allclose(folded(x), model(x), atol=1e-4)
+
+
+def test_the_imagenet_encoder_loads_every_tensor_and_the_decoder_fuses_three_strides():
+    from fruitapp.segment.lite import TAPS, LiteFCN8s, imagenet_to_fruitapp, imagenet_weights_path
+
+    state = torch.load(imagenet_weights_path(), map_location="cpu", weights_only=True)
+    model = LiteFCN8s()
+    encoder_keys = {k for k in model.state_dict() if k.startswith(("stem.", "blocks."))}
+    mapped = imagenet_to_fruitapp(state)
+    assert set(mapped) == encoder_keys                 # every encoder tensor, nothing else
+    model.load_imagenet()
+    assert torch.equal(model.stem[0].weight, state["_conv_stem.weight"])
+    assert torch.equal(model.blocks[15].body[6].weight, state["_blocks.15._project_conv.weight"])
+    x = torch.randn(1, 3, 96, 128)
+    strides = []
+    h = model.stem(x)
+    for i, block in enumerate(model.blocks):
+        h = block(h)
+        if i in TAPS.values():
+            strides.append(x.shape[-1] // h.shape[-1])
+    assert strides == [8, 16, 32]
+    assert model.eval()(x).shape == (1, 2, 96, 128)
+
+
+def test_a_pretrained_encoder_trains_at_a_lower_rate_than_its_decoder():
+    from fruitapp.segment.lite import LiteFCN8s
+    from fruitapp.segment.train import TrainConfig, parameter_groups
+
+    model = LiteFCN8s(decoder_channels=16)
+    config = TrainConfig(encoder="efficientnet-lite0", learning_rate=1e-3, encoder_lr_factor=0.3)
+    encoder, decoder = parameter_groups(model, config)
+    assert encoder["lr"] == pytest.approx(3e-4) and decoder["lr"] == 1e-3
+    assert len(encoder["params"]) + len(decoder["params"]) == len(list(model.parameters()))

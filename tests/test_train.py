@@ -93,3 +93,20 @@ def test_images_without_fruit_are_fine(tmp_path):
     assert samples[0].mask.sum() == 0
     train_to_file(items, tmp_path / "m.pt", dataclasses.replace(TINY, epochs=1, validation_fraction=0.0))
     assert load_model(tmp_path / "m.pt").card["validation_images"] == 0
+
+
+def test_a_pretrained_encoder_model_trains_and_names_its_base_weights(pear_items, tmp_path):
+    from fruitapp.segment.lite import LiteFCN8s
+
+    config = dataclasses.replace(TINY, encoder="efficientnet-lite0", epochs=1, steps_per_epoch=2, validation_fraction=0)
+    card = train_to_file(pear_items[:2], tmp_path / "lite.pt", config, data_note="two pear tiles")
+    loaded = load_model(tmp_path / "lite.pt")
+    assert isinstance(loaded.model, LiteFCN8s)
+    assert card["trained_from"] == "efficientnet-lite0 ImageNet weights"
+    assert "Apache License 2.0" in card["base_weights"] and "efficientnet-lite0" in card["architecture"]
+    text = (tmp_path / "lite.pt.card.md").read_text()
+    assert "Base weights: EfficientNet-Lite0 ImageNet-1k weights" in text
+    # fine-tuning keeps the architecture and passes the attribution on
+    tuned = train_to_file(pear_items[:2], tmp_path / "tuned.pt", dataclasses.replace(config, encoder="scratch"),
+                          base_model=tmp_path / "lite.pt")
+    assert isinstance(load_model(tmp_path / "tuned.pt").model, LiteFCN8s) and tuned["base_weights"] == card["base_weights"]
