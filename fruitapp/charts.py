@@ -90,8 +90,12 @@ def summary_table_html(views: dict[str, TreeView]) -> str:
             else:
                 values.append(cell(p, key, "{:.1f}%"))
         body.append(f"<tr><th>{html.escape(label)}</th><td>{values[0]}</td><td><b>{values[1]}</b></td></tr>")
+    warnings = "".join(f"<li><b>{html.escape(tree)}</b>: {html.escape(text)}</li>"
+                       for tree, text in summary.get("warnings", {}).items())
     return ("<table class='fruitapp-summary'><thead><tr><th></th><th>before correction</th>"
-            "<th>after correction</th></tr></thead><tbody>" + "".join(body) + "</tbody></table>")
+            "<th>after correction</th></tr></thead><tbody>" + "".join(body) + "</tbody></table>"
+            + (f"<div class='bad fruitapp-warnings' style='color:#b00'>Check these trees:<ul>{warnings}</ul></div>"
+               if warnings else ""))
 
 
 def counts_series(views: dict[str, TreeView]) -> list[list]:

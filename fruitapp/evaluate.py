@@ -53,7 +53,8 @@ def summarize(results: Iterable[TreeResult]) -> dict:
     """The content of ``summary.json``: metrics before and after correction, and per-tree notes."""
     results = list(results)
     truth = {r.tree: r.ground_truth for r in results if r.ground_truth is not None}
-    return {
+    warnings = {r.tree: r.warning for r in results if r.warning}
+    return {**({"warnings": warnings} if warnings else {}),
         "trees": len(results),
         "trees_with_ground_truth": len(truth),
         "uncorrected": count_metrics({r.tree: r.uncorrected for r in results}, truth).to_dict(),

@@ -131,7 +131,8 @@ class TreeViewTab(Tab):
         view = controller.views[tree]
         r = view.result
         truth = "" if r.ground_truth is None else f", {r.ground_truth} counted by hand"
-        self.tree_caption.value = (f"<b>{html.escape(tree)}</b>: {r.corrected} fruit after correction "
+        warning = f"<p class='bad' style='color:#b00'>Warning: {html.escape(r.warning)}</p>" if r.warning else ""
+        self.tree_caption.value = warning + (f"<b>{html.escape(tree)}</b>: {r.corrected} fruit after correction "
                                    f"({r.uncorrected} before){truth}. "
                                    f"Boxes: <span style='color:#0050ff'>blue</span> new, "
                                    f"<span style='color:#00b0b0'>cyan</span> followed, "

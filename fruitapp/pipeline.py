@@ -19,7 +19,8 @@ from .config import CorrectConfig, PipelineConfig
 from .io import Dataset, Sequence, open_dataset
 from .progress import ProgressCallback, iterate, no_progress
 from .runfolder import LazyOutputs, RunFolder, RunInfo, load_cached
-from .session import LoadedRun
+from .counting import with_warnings
+from .session import LoadedRun, detection_summaries
 from .stages import Pipeline, StageContext
 from .types import TreeResult
 
@@ -85,11 +86,12 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
     run = RunFolder(run_path)
     with run.lock():
         run.start(run_info(dataset, sequences), config)
-        results = []
+        views = {}
         for sequence in iterate(sequences, report, "trees", unit="tree"):
             outputs = run_tree(run, sequence, config, pipeline, force=force, report=report)
-            results.append(pipeline.counter(sequence.name, outputs, config.correct,
-                                            dataset.ground_truth.get(sequence.name)).result)
+            views[sequence.name] = pipeline.counter(sequence.name, outputs, config.correct,
+                                                    dataset.ground_truth.get(sequence.name))
+        results = [v.result for v in with_warnings(views, detection_summaries(run, views, pipeline)).values()]
         run.write_counts(results)
     return results
 

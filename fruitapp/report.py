@@ -19,8 +19,9 @@ def counts_csv_text(results: Iterable[TreeResult]) -> str:
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(COUNT_COLUMNS)
     for r in results:
+        note = "; ".join(part for part in (f"WARNING: {r.warning}" if r.warning else "", r.note) if part)
         writer.writerow([r.tree, r.uncorrected, r.corrected, "" if r.ground_truth is None else r.ground_truth,
-                         *(r.rejected.get(c, 0) for c in REJECTION_COLUMNS), r.sfm_mode, r.note])
+                         *(r.rejected.get(c, 0) for c in REJECTION_COLUMNS), r.sfm_mode, note])
     return buffer.getvalue()
 
 

@@ -13,10 +13,10 @@ import os
 from pathlib import Path
 
 from .config import CorrectConfig, PipelineConfig
-from .counting import TreeView
+from .counting import DetectionSummary, TreeView, with_warnings
 from .errors import RunFolderError
 from .runfolder import LazyOutputs, RunFolder
-from .stages import Pipeline
+from .stages import Pipeline, detection_summary
 from .types import TreeResult
 
 
@@ -33,6 +33,15 @@ def run_dir_for(dataset_root: Path, runs_dir: Path | None = None) -> Path:
     root = Path(dataset_root).resolve()
     digest = hashlib.sha256(str(root).encode()).hexdigest()[:10]
     return (runs_dir or default_runs_dir()) / f"{root.name}-{digest}"
+
+
+def detection_summaries(run: RunFolder, trees, pipeline: Pipeline) -> dict[str, DetectionSummary]:
+    """Each tree's cached detections in brief (none for a pipeline without a detections stage)."""
+    stage = next((s for s in pipeline.stages if s.name == "detections"), None)
+    if stage is None:
+        return {}
+    found = {tree: detection_summary(run.tree(tree).path(stage.name, stage.suffix)) for tree in trees}
+    return {tree: summary for tree, summary in found.items() if summary is not None}
 
 
 class LoadedRun:
@@ -53,6 +62,8 @@ class LoadedRun:
             elif not skip_incomplete:
                 raise RunFolderError(f"{self.run.path}: tree {tree!r} has no cached {outputs}; "
                                      "run `fruitapp count` on it first")
+        self.summaries = detection_summaries(self.run, self.outputs, self.pipeline)
+        """What each tree's segmentation found (for the warnings on unusual trees)."""
 
     @property
     def trees(self) -> list[str]:
@@ -68,8 +79,9 @@ class LoadedRun:
     def count(self, correct: CorrectConfig | None = None) -> dict[str, TreeView]:
         """Counts and reasons of every tree under ``correct`` (the run's own thresholds when None)."""
         correct = correct or self.config.correct
-        return {tree: self.pipeline.counter(tree, outputs, correct, self.ground_truth(tree))
-                for tree, outputs in self.outputs.items()}
+        views = {tree: self.pipeline.counter(tree, outputs, correct, self.ground_truth(tree))
+                 for tree, outputs in self.outputs.items()}
+        return with_warnings(views, self.summaries)
 
     def save(self, correct: CorrectConfig) -> list[TreeResult]:
         """Write counts.csv and summary.json for ``correct`` and keep it as the run's thresholds."""

@@ -17,9 +17,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .atomic import atomic_save_npz, load_npz
 from .config import PipelineConfig
-from .counting import Counter, count_tree
+from .counting import Counter, DetectionSummary, count_tree
 from .errors import InputError
 from .io import Sequence
 from .progress import ProgressCallback, ProgressEvent
@@ -91,9 +93,9 @@ def model_signature(config: PipelineConfig) -> Any:
     """Identifies the segmentation model file by content, so retraining into the same path (or a new
     shipped model) invalidates the cached detections; and the arithmetic ``precision: auto`` chose on
     this machine, so a run folder moved to another CPU is not mixed."""
-    from .segment.infer import SHIPPED_MODEL, resolve_precision
+    from .segment.infer import model_path, resolve_precision
 
-    path = Path(config.segment.model) if config.segment.model is not None else SHIPPED_MODEL
+    path = model_path(config.segment.model)
     precision = resolve_precision(config.segment.precision)
     if not path.is_file():
         return [str(path), precision]
@@ -101,14 +103,20 @@ def model_signature(config: PipelineConfig) -> Any:
 
 
 SCALE_PROBE_FRAMES = 8
-"""The first frames of a sequence that choose its inference scale (``segment.fruit_radius_px``)."""
+"""The first frames of a sequence, which choose its inference scale (``segment.fruit_radius_px``).
+Frames spread over the whole sequence were tried instead: on 4 held-out rendered day trees (960x720,
+seed 11) they chose smaller scales (the pass's far ends show fewer, larger blobs) and the corrected
+L1 went from 21 to 37, night 16 to 20 (docs/BENCHMARKS.md). The first frames stay; a decoy or an
+empty start among them is handled by the search's rules (``Segmenter.choose_scale``), and a tree
+whose scale or blob rate is still off is flagged (``counting.check_trees``)."""
 
 
 def detect_sequence(ctx: StageContext) -> SequenceDetections:
     """Segmentation stage: every frame through the FCN, blobs from the fruit pixels.
 
-    The first frames are held back until they have chosen the sequence's one inference scale;
-    their detections at that scale are kept, so no frame runs twice unless the scale moved."""
+    The first frames are held back until they have chosen the sequence's one inference scale (the
+    camera's focal length bounding it); their detections at that scale are kept, so no frame runs
+    twice."""
     from .segment.infer import Segmenter
 
     segmenter = Segmenter.from_config(ctx.config.segment)
@@ -127,7 +135,8 @@ def detect_sequence(ctx: StageContext) -> SequenceDetections:
             release_freed_memory()
 
     def release_held() -> None:
-        _, detections = segmenter.set_sequence_scale([f.image for f in held])
+        camera = ctx.sequence.camera or CameraIntrinsics.guess(*size)
+        _, detections = segmenter.set_sequence_scale([f.image for f in held], focal_px=(camera.fx + camera.fy) / 2)
         keep(detections, [f.name for f in held])
         held.clear()
 
@@ -149,9 +158,21 @@ def detect_sequence(ctx: StageContext) -> SequenceDetections:
         release_held()
     if not frames:
         raise InputError("no frame of this sequence could be decoded", ctx.sequence.path)
-    skipped = tuple(source.skipped)
-    return SequenceDetections(frame_names=tuple(names), image_size=size, frames=tuple(frames), skipped=skipped,
-                              inference_scale=float(segmenter.sequence_scale))
+    return SequenceDetections(frame_names=tuple(names), image_size=size, frames=tuple(frames),
+                              skipped=tuple(source.skipped), inference_scale=float(segmenter.sequence_scale))
+
+
+def detection_summary(path: Path) -> DetectionSummary | None:
+    """Frames, blobs per frame and inference scale of a cached detections stage, read without
+    loading its blobs (an npz reads each array on demand); None when it cannot be read."""
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            counts = data["counts"]
+            scale = float(data["inference_scale"]) if "inference_scale" in data.files else 1.0
+    except (OSError, ValueError, KeyError, EOFError):
+        return None
+    frames = len(counts)
+    return DetectionSummary(frames=frames, blobs_per_frame=float(counts.sum()) / max(frames, 1), inference_scale=scale)
 
 
 def track_sequence_stage(ctx: StageContext) -> SequenceTracks:
@@ -220,8 +241,9 @@ def _sfm_codec() -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
 
 
 DEFAULT_STAGES: tuple[Stage, ...] = (
-    # version 2: the automatic inference scale, blobs cut at the network's input size
-    Stage("detections", ("input", "segment"), (), True, 2, detect_sequence,
+    # version 2: the automatic inference scale, blobs cut at the network's input size; 3: the scale
+    # search needs enough blobs, refuses a collapse and is bounded by the camera
+    Stage("detections", ("input", "segment"), (), True, 3, detect_sequence,
           *npz_codec(SequenceDetections), extra_key=model_signature),
     Stage("tracks", ("input", "track"), ("detections",), True, 1, track_sequence_stage, *npz_codec(SequenceTracks)),
     Stage("sfm", ("input", "sfm"), ("detections",), True, 1, sfm_stage, *_sfm_codec(),

@@ -558,7 +558,10 @@ class TreeResult:
     sfm_mode: str = ""
     """``fruit`` (fruit-focused images), ``full`` (fallback to whole images), or ``failed``."""
     note: str = ""
-    """Why the correction did not apply, or other warnings for this tree."""
+    """Why the correction did not apply, or other remarks on this tree."""
+    warning: str = ""
+    """Something looks wrong with this tree's count (``counting.check_trees``): shown first in the
+    note column of counts.csv, in summary.json's ``warnings``, on the console and the dashboard."""
 
     def __post_init__(self) -> None:
         if not self.tree:

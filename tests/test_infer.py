@@ -289,3 +289,46 @@ def test_pretrained_encoder_model_files_round_trip_and_read_bgr(tmp_path):
     with torch.inference_mode():
         expected = model.fruit_probability(model(model.normalize(rgb)))[0].numpy()
     np.testing.assert_allclose(prob, expected, atol=1e-4)  # folded, BGR-reading copy: the same map
+
+
+def test_shipped_models_are_chosen_by_name():
+    from fruitapp.segment.infer import NAMED_MODELS, model_path
+    from fruitapp.segment.lite import LiteFCN8s
+
+    assert model_path(None) == model_path("fast") == model_path("shipped") == SHIPPED_MODEL
+    accurate = load_model("accurate")
+    assert isinstance(accurate.model, LiteFCN8s) and accurate.path == NAMED_MODELS["accurate"]
+    assert "Apache License 2.0" in accurate.card["base_weights"] and 0 < accurate.card["threshold"] < 1
+    assert model_path("my/model.pt").name == "model.pt"
+
+
+class TagThenFruit(FixedFruit):
+    """A big fruit-coloured tag (radius 120 frame px) shows at every scale; the fruit (radius 20 px,
+    ten of them) only once they are at least 6 network pixels in radius."""
+
+    def _detect_at(self, image, scale):
+        self.ran.append(scale)
+        radii = [120.0] + ([20.0] * 10 if 20.0 * scale >= 6 else [])
+        r = np.array(radii)
+        centers = np.column_stack([np.linspace(50, 600, len(r)), np.full(len(r), 200.0)])
+        return Detections(boxes=np.column_stack([centers - r[:, None], centers + r[:, None]]), centers=centers,
+                          areas=np.pi * r ** 2, scores=np.full(len(r), 0.9))
+
+
+def test_a_large_decoy_cannot_shrink_the_frames_away():
+    image = np.zeros((960, 1280, 3), np.uint8)
+    # at the first look (256 px: fruit 4 px across) only the tag shows; it must not be taken for the fruit
+    scale, detections = TagThenFruit(None).choose_scale([image] * 8, focal_px=1536)
+    assert scale == pytest.approx(14 / 20, rel=0.1)
+    assert all(len(d) == 11 for d in detections)
+
+
+def test_the_camera_bounds_the_automatic_scale():
+    from fruitapp.segment.infer import plausible_scales
+
+    low, high = plausible_scales(1536, 14)
+    assert low == pytest.approx(14 / (1536 * 0.06 / 0.5)) and high == pytest.approx(14 / (1536 * 0.02 / 5))
+    image = np.zeros((960, 1280, 3), np.uint8)
+    # a "fruit" 400 px in radius is no fruit this camera can film at orchard distances
+    scale, _ = FixedFruit(400.0).choose_scale([image] * 4, focal_px=1536)
+    assert scale == pytest.approx(low)

@@ -30,15 +30,33 @@ MODEL_FORMAT_VERSION = 3
 ARCHITECTURES: dict[str, type[SegmentationNet]] = {cls.architecture: cls for cls in (FCN8s, LiteFCN8s)}
 WEIGHTS = Path(__file__).resolve().parent / "weights"
 SHIPPED_MODEL = WEIGHTS / "apple_fcn8s.pt"
+NAMED_MODELS = {
+    "shipped": SHIPPED_MODEL,
+    "fast": SHIPPED_MODEL,
+    # the pretrained encoder: held-out F1 0.819 against 0.805 at frame scale, 0.785 against 0.668 on
+    # near fruit, at a third of the speed (5-6 against 13-18 frames/s at 1280x960; docs/BENCHMARKS.md)
+    "accurate": WEIGHTS / "apple_lite0.pt",
+}
+"""Models shipped with the package, by the name ``segment.model`` / ``--model`` may give instead of a path."""
 
 
-def save_model(path: str | Path, model: SegmentationNet, card: dict[str, Any]) -> None:
-    """Write a model file (atomically) with its model card embedded."""
+def model_path(model: str | Path | None) -> Path:
+    """The file ``segment.model`` names: None = the default shipped model, a name of ``NAMED_MODELS``, or a path."""
+    if model is None:
+        return SHIPPED_MODEL
+    return NAMED_MODELS.get(str(model), Path(model))
+
+
+def save_model(path: str | Path, model: SegmentationNet, card: dict[str, Any], *, half: bool = False) -> None:
+    """Write a model file (atomically) with its model card embedded. ``half`` stores the float
+    tensors as float16 (half the file; they load back as float32): for shipped weights."""
     from ..atomic import atomic_write_bytes
     import io
 
     buffer = io.BytesIO()
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+    if half:
+        state = {k: v.half() if v.is_floating_point() else v for k, v in state.items()}
     torch.save({"format": MODEL_FORMAT, "format_version": MODEL_FORMAT_VERSION, "architecture": model.architecture,
                 "layout": model.layout(), "state_dict": state, "card": json.dumps(card, sort_keys=True)}, buffer)
     atomic_write_bytes(Path(path), buffer.getvalue())
@@ -78,9 +96,9 @@ def _build(data: dict, path: Path) -> SegmentationNet:
 
 def load_model(path: str | Path | None = None) -> LoadedModel:
     """Load a fruitapp model file (None = the shipped apple model); anything else is an InputError."""
-    path = Path(path) if path is not None else SHIPPED_MODEL
+    path = model_path(path)
     if not path.is_file():
-        hint = " (the shipped model is missing from the installation)" if path == SHIPPED_MODEL else ""
+        hint = " (a shipped model is missing from the installation)" if path.parent == WEIGHTS else ""
         raise InputError(f"model file not found{hint}", path)
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
@@ -93,6 +111,7 @@ def load_model(path: str | Path | None = None) -> LoadedModel:
     state = data.get("state_dict")
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise InputError("model file's state_dict is not a mapping of tensors", path)
+    state = {k: v.float() if v.dtype == torch.float16 else v for k, v in state.items()}
     try:
         model.load_state_dict(state)
     except (RuntimeError, KeyError, TypeError) as exc:
@@ -138,8 +157,19 @@ AUTO_SCALE_STEP = 1.05
 """The search stops when the scale the fruit ask for is within this factor of the current one. With
 1.15, one rendered tree stopped at 1.17x where its neighbours went on to 1.33x, and counted 11% low
 (docs/BENCHMARKS.md): the count follows the scale, so the search goes close to its fixed point."""
-AUTO_SCALE_MIN_BLOBS = 1
-"""Fewer blobs than this give no fruit-size estimate."""
+AUTO_SCALE_MIN_BLOBS = 3
+AUTO_SCALE_MIN_BLOBS_PER_IMAGE = 2
+"""A fruit-size estimate needs at least max(AUTO_SCALE_MIN_BLOBS, this x the images) blobs: a rendered
+tree whose first frames showed a large red tag, and few fruit yet at the search's first small look,
+measured the tag as its fruit and shrank its frames to 165x124 px (1 fruit counted of about 220);
+with too few blobs the search looks larger first, where the fruit show and outnumber the tag."""
+AUTO_SCALE_COLLAPSE = 0.25
+"""A candidate scale at which fewer than this share of the blobs of the scale before remain (and
+fewer than the minimum) is refused: the fruit vanished there, only large objects are left."""
+PLAUSIBLE_FRUIT_RADIUS_M = (0.02, 0.06)
+PLAUSIBLE_DISTANCE_M = (0.5, 5.0)
+"""Fruit 4-12 cm across, filmed 0.5-5 m away: with the camera's focal length these bound the fruit
+radius a frame can show, and so the scales the automatic search may choose."""
 AUTO_SCALE_ROUNDS = 6
 AUTO_SCALE_START_SIDE = 256
 """The automatic scale's first look: the longer side this long (see ``Segmenter.choose_scale``)."""
@@ -159,14 +189,22 @@ def spread_sample(items: Sequence[Any], count: int = SCALE_SAMPLE_IMAGES) -> lis
     return [items[i] for i in picks] if len(items) else []
 
 
-def upper_quartile_radius(detections: Sequence[Detections]) -> float | None:
+def plausible_scales(focal_px: float, target_radius: float) -> tuple[float, float]:
+    """The scales at which fruit of a plausible size (``PLAUSIBLE_FRUIT_RADIUS_M`` at
+    ``PLAUSIBLE_DISTANCE_M``, seen with this focal length) would measure ``target_radius`` pixels."""
+    largest = focal_px * PLAUSIBLE_FRUIT_RADIUS_M[1] / PLAUSIBLE_DISTANCE_M[0]
+    smallest = focal_px * PLAUSIBLE_FRUIT_RADIUS_M[0] / PLAUSIBLE_DISTANCE_M[1]
+    return target_radius / largest, target_radius / smallest
+
+
+def upper_quartile_radius(detections: Sequence[Detections], min_blobs: int = AUTO_SCALE_MIN_BLOBS) -> float | None:
     """The 75th percentile of the blobs' equivalent radii, sqrt(area / pi), pooled over images.
 
     The upper quartile follows the image scale nearly linearly (within 12% over a 3x range of scales
     on validation tiles, docs/BENCHMARKS.md): the median is pulled down by the small blobs of the row
     behind, which appear only at large scales, and by leaf-cut fragments."""
     areas = np.concatenate([d.areas for d in detections]) if detections else np.zeros(0)
-    if len(areas) < AUTO_SCALE_MIN_BLOBS:
+    if len(areas) < max(1, min_blobs):
         return None
     return float(np.percentile(np.sqrt(areas / np.pi), 75))
 
@@ -218,19 +256,21 @@ class Segmenter:
         upper = self.config.max_side / longest if self.config.max_side else float("inf")
         return min(1.0, AUTO_SCALE_MIN_SIDE / longest), upper
 
-    def choose_scale(self, images: Sequence[np.ndarray]) -> tuple[float, list[Detections]]:
+    def choose_scale(self, images: Sequence[np.ndarray], focal_px: float | None = None) -> tuple[float, list[Detections]]:
         """The inference scale for images of one size, and their detections at it.
 
         Without ``target_radius`` (``segment.fruit_radius_px = 0``): the ``max_side``/``min_side``
         size. With it, the scale at which the blobs' upper-quartile radius (:func:`upper_quartile_radius`)
         measures ``target_radius`` network pixels, the fruit size the model detects best. The search
-        starts small (longer side ``AUTO_SCALE_START_SIDE``, doubled until fruit show) and moves to
-        the scale the measure asks for, at most ``AUTO_SCALE_ROUNDS`` times. Starting small matters:
-        a network shown fruit far above its size breaks them into fruit-sized pieces, whose measure
-        then barely changes with the scale, so a search from above stops short; fruit shown small
-        stay whole, and their measure follows the scale. The longer side stays within
-        ``AUTO_SCALE_MIN_SIDE`` .. ``max_side`` (speed). Without any fruit, the ``max_side`` /
-        ``min_side`` size.
+        starts small (longer side ``AUTO_SCALE_START_SIDE``) and doubles until enough blobs show
+        (``AUTO_SCALE_MIN_BLOBS_PER_IMAGE``: one large decoy is not a fruit size), then moves to the
+        scale the measure asks for, at most ``AUTO_SCALE_ROUNDS`` times, refusing a scale at which
+        the blobs collapse (``AUTO_SCALE_COLLAPSE``). Starting small matters: a network shown fruit
+        far above its size breaks them into fruit-sized pieces, whose measure then barely changes with
+        the scale, so a search from above stops short; fruit shown small stay whole, and their measure
+        follows the scale. The scale stays within ``AUTO_SCALE_MIN_SIDE`` .. ``max_side`` (speed) and,
+        given the camera's ``focal_px``, within :func:`plausible_scales`. Without enough fruit at any
+        scale, the ``max_side`` / ``min_side`` size.
         """
         if not images:
             raise ValueError("choose_scale needs at least one image")
@@ -240,31 +280,39 @@ class Segmenter:
         if target is None:
             return fixed, [self._detect_at(image, fixed) for image in images]
         lower, upper = self._scale_limits(height, width)
+        if focal_px:
+            low, high = plausible_scales(focal_px, target)
+            lower, upper = max(lower, min(low, upper)), max(min(upper, high), lower)
+        need = max(AUTO_SCALE_MIN_BLOBS, AUTO_SCALE_MIN_BLOBS_PER_IMAGE * len(images))
+
+        def look(at: float) -> tuple[list[Detections], float | None, int]:
+            found = [self._detect_at(image, at) for image in images]
+            return found, upper_quartile_radius(found, need), sum(len(d) for d in found)
+
         scale = float(np.clip(AUTO_SCALE_START_SIDE / max(height, width), lower, upper))
-        detections = [self._detect_at(image, scale) for image in images]
-        radius = upper_quartile_radius(detections)  # in the image's pixels
+        detections, radius, blobs = look(scale)
         while radius is None and scale < upper:
             scale = min(2 * scale, upper)
-            detections = [self._detect_at(image, scale) for image in images]
-            radius = upper_quartile_radius(detections)
+            detections, radius, blobs = look(scale)
         if radius is None:
             return fixed, detections if fixed == scale else [self._detect_at(image, fixed) for image in images]
         for _ in range(AUTO_SCALE_ROUNDS):
             wanted = float(np.clip(target / radius, lower, upper))
             if max(wanted / scale, scale / wanted) < AUTO_SCALE_STEP:
                 break
-            scale = wanted
-            detections = [self._detect_at(image, scale) for image in images]
-            radius = upper_quartile_radius(detections)
+            found, found_radius, found_blobs = look(wanted)
+            if found_blobs < AUTO_SCALE_COLLAPSE * blobs and found_radius is None:
+                break  # the fruit vanished at the smaller scale: keep the one they showed at
+            scale, detections, radius, blobs = wanted, found, found_radius, found_blobs
             if radius is None:
                 break
         return scale, detections
 
-    def set_sequence_scale(self, images: Sequence[np.ndarray]) -> tuple[float, list[Detections]]:
+    def set_sequence_scale(self, images: Sequence[np.ndarray], focal_px: float | None = None) -> tuple[float, list[Detections]]:
         """Choose one scale for a whole sequence from some of its frames (:meth:`choose_scale`);
         later :meth:`detect` calls use it, so a fruit keeps one blob scale along its track."""
         self.sequence_scale = None
-        scale, detections = self.choose_scale(images)
+        scale, detections = self.choose_scale(images, focal_px)
         self.sequence_scale = scale
         return scale, detections
 
