@@ -50,6 +50,7 @@ def sections(data: Path) -> list[tuple[str, str, list[str], bool]]:
     night = [str(d) for d in datasets(data) if d.name.startswith("night")]
     runs = data / "runs"
     model = str(ROOT / "fruitapp" / "segment" / "weights" / "apple_fcn8s.pt")
+    accurate = str(ROOT / "fruitapp" / "segment" / "weights" / "apple_lite0.pt")
     shared = SHARED.is_dir()
     return [
         ("segment", "Segmentation: the shipped apple model on held-out trees (frame mosaics)",
@@ -60,6 +61,12 @@ def sections(data: Path) -> list[tuple[str, str, list[str], bool]]:
          [PY, "bench/bench_detect_scale.py", "--enlarge"], shared),
         ("misses", "Segmentation: where the misses come from (held-out trees at frame scale)",
          [PY, "bench/bench_misses.py", model], shared),
+        ("models", "Segmentation: the fast (from scratch) and accurate (pretrained encoder) models side by side",
+         [PY, "bench/bench_models.py", model, accurate], shared),
+        ("misses-accurate", "Segmentation: where the accurate model's misses come from",
+         [PY, "bench/bench_misses.py", accurate], shared),
+        ("finetune-accurate", "Fine-tuning the accurate model on pears (10 and 30 tiles)",
+         [PY, "bench/bench_finetune.py", "--base", accurate], shared),
         ("widths", "Segmentation: network width, stem and precision vs speed", [PY, "bench/bench_widths.py"], True),
         ("finetune", "Fine-tuning on pears (10 and 30 tiles)", [PY, "bench/bench_finetune.py"], shared),
         ("synth", "Renderer speed", [PY, "bench/bench_synth.py"], True),

@@ -35,6 +35,15 @@ ATTRIBUTION = ("AppleBBCH81 (LatHort orchard, Dobele, Latvia; CC BY 4.0), Kaggle
 TEST_TREES = 10
 
 
+def split_apple(items, seed: int = 0):
+    """(training items, test items, test trees): TEST_TREES whole trees held out with ``seed``."""
+    trees = sorted({group_of(i.image_path) for i in items})
+    rng = np.random.default_rng(seed)
+    test_trees = set(rng.choice(trees, TEST_TREES, replace=False).tolist())
+    return ([i for i in items if group_of(i.image_path) not in test_trees],
+            [i for i in items if group_of(i.image_path) in test_trees], test_trees)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--encoder", choices=list(ENCODERS), default=TrainConfig.encoder)
@@ -54,10 +63,7 @@ def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     items = load_labelled_images(DATA / "images", DATA / "labels")
     trees = sorted({group_of(i.image_path) for i in items})
-    rng = np.random.default_rng(args.seed)
-    test_trees = set(rng.choice(trees, TEST_TREES, replace=False).tolist())
-    train_items = [i for i in items if group_of(i.image_path) not in test_trees]
-    test_items = [i for i in items if group_of(i.image_path) in test_trees]
+    train_items, test_items, test_trees = split_apple(items, args.seed)
     config = dataclasses.replace(TrainConfig(), encoder=args.encoder, learning_rate=args.learning_rate, width=args.width, stem=args.stem, epochs=args.epochs,
                                  steps_per_epoch=args.steps_per_epoch, seed=args.seed, threads=args.threads,
                                  scale_min=args.scale_min, scale_max=args.scale_max,

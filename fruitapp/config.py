@@ -49,7 +49,9 @@ class SegmentConfig:
     """Fruit segmentation (FCN) and blob extraction."""
 
     model: str | None = None
-    """Path of a model file from ``fruitapp train``; None = the model shipped with the package."""
+    """Path of a model file from ``fruitapp train``, or a shipped model's name: "fast" (the default,
+    trained from scratch) or "accurate" (the pretrained EfficientNet-Lite0 encoder: better on near and
+    partly hidden fruit, a third of the speed); None = "fast"."""
     threshold: float | None = None
     """Fruit probability above which a pixel is fruit; None = the model's own, calibrated on its
     validation trees when it was trained (0.5 for a model without one)."""

@@ -68,6 +68,8 @@ def test_detect_writes_coco_results_and_overlays(tmp_path, tiny_model, capsys):
     (["detect", "{tmp}", "--out", "{tmp}/o", "--model", "{tmp}/fake.pt"], "not a fruitapp model file"),
     (["detect", "{tmp}", "--out", "{tmp}/o", "--fruit-radius", "-1"], "segment.fruit_radius_px: must be >= 0"),
     (["train", "--images", "{tmp}/none", "--labels", "{tmp}", "--out", "{tmp}/m.pt"], "images folder not found"),
+    (["train", "--images", "{tmp}", "--labels", "{tmp}", "--out", "{tmp}/m.pt", "--model", "fast", "--encoder",
+      "efficientnet-lite0"], "--encoder is for a new model"),
 ])
 def test_detect_and_train_bad_inputs(argv, message, tmp_path, capsys):
     import cv2
