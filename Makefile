@@ -12,7 +12,7 @@ PORT ?= 8866
 QUIET_PIP := { grep -v "is ignored: it is neither a file nor a directory" || true; }
 PIP := $(PY) -m pip --disable-pip-version-check --quiet
 
-.PHONY: install bench-install app test test-fast bench train-model demo-data chromium clean help
+.PHONY: install bench-install app test test-fast bench train-model demo-data chromium clean help walkthrough
 
 help:
 	@echo "make app     install (first time) and serve the dashboard on http://127.0.0.1:$(PORT)/"
@@ -54,6 +54,12 @@ app: install
 test: install chromium
 	$(PY) -m ruff check fruitapp tests bench
 	$(PY) -m pytest --nbval-lax -p no:cacheprovider
+	$(PY) -m pytest --nbval -p no:cacheprovider notebooks/walkthrough.ipynb
+
+# Re-runs the walkthrough notebook and stores its outputs (after a deliberate change of a count);
+# review the diff before committing it.
+walkthrough: install
+	$(PY) -m jupyter nbconvert --to notebook --execute --inplace notebooks/walkthrough.ipynb
 
 # Unit tests only (no notebook, no browser): the quick loop while developing.
 test-fast: install
