@@ -72,7 +72,7 @@ def _config_from_args(args: argparse.Namespace, base: PipelineConfig) -> Pipelin
 
         model = str(args.model) if str(args.model) in NAMED_MODELS else str(Path(args.model).resolve())
         config = dataclasses.replace(config, segment=dataclasses.replace(config.segment, model=model))
-    if getattr(args, "frame_step", None):
+    if getattr(args, "frame_step", None) is not None:
         config = dataclasses.replace(config, input=dataclasses.replace(config.input, frame_step=args.frame_step))
     return config
 
@@ -98,7 +98,7 @@ def cmd_count(args: argparse.Namespace) -> int:
     progress = _progress(args)
     failed = {}
     try:
-        if args.workers or args.scheduler:
+        if args.workers is not None or args.scheduler:
             from .batch import count_dataset_distributed
 
             if args.force:

@@ -28,6 +28,8 @@ from .types import CameraIntrinsics
 log = logging.getLogger(__name__)
 
 IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"})
+MAX_FRUIT_PER_TREE = 10_000_000
+"""A ground-truth count above this is refused as a typo (and would overflow the metrics' integers)."""
 VIDEO_SUFFIXES = frozenset({".mp4", ".avi", ".mov", ".mkv", ".m4v", ".mpg", ".mpeg", ".webm"})
 FRAMES_DIR = "frames"
 CAMERA_FILE = "camera.json"
@@ -340,6 +342,7 @@ def open_dataset(path: str | Path) -> Dataset:
     if not path.exists():
         raise InputError("dataset not found", path)
     if is_sequence(path):
+        path = path.resolve()  # `.` inside a sequence folder: the tree is named after the folder
         sequence = open_sequence(path)
         root = path.parent if path.is_file() else path
         gt_path = root / GROUND_TRUTH_FILE
@@ -393,6 +396,9 @@ def read_ground_truth(path: str | Path, known_trees: list[str] | None = None) ->
             raise InputError(f"count of tree {tree!r} must be a whole number, got {count_text!r}", path, line_no) from None
         if count < 0:
             raise InputError(f"count of tree {tree!r} must be >= 0, got {count}", path, line_no)
+        if count > MAX_FRUIT_PER_TREE:
+            raise InputError(f"count of tree {tree!r} is {count_text[:30]}{'...' if len(count_text) > 30 else ''}: "
+                             f"more than {MAX_FRUIT_PER_TREE:,} fruit on one tree is not a count", path, line_no)
         if tree in truth:
             raise InputError(f"tree {tree!r} is listed twice", path, line_no)
         if known_trees is not None and tree not in known_trees:

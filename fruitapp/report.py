@@ -40,6 +40,9 @@ def read_counts(path: Path) -> list[TreeResult]:
     for line_no, row in enumerate(reader, start=2):
         try:
             gt = row["ground_truth"].strip()
+            numbers = [row["uncorrected"], row["corrected"], gt] + [row[c] for c in REJECTION_COLUMNS if row.get(c)]
+            if any(len(str(n).strip()) > 12 for n in numbers):
+                raise ValueError("a count has more than 12 digits")
             results.append(TreeResult(
                 tree=row["tree"],
                 uncorrected=int(row["uncorrected"]),

@@ -77,7 +77,7 @@ class RunInfo:
             raise bad("no dataset path")
         if not isinstance(trees, list) or not all(isinstance(t, str) and t for t in trees):
             raise bad("trees must be a list of names")
-        if not isinstance(truth, dict) or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
+        if not isinstance(truth, dict) or not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2 ** 53
                                                   for v in truth.values()):
             raise bad("ground_truth must map trees to counts")
         return cls(dataset=dataset, trees=tuple(trees), ground_truth=dict(truth),

@@ -111,6 +111,11 @@ empty start among them is handled by the search's rules (``Segmenter.choose_scal
 whose scale or blob rate is still off is flagged (``counting.check_trees``)."""
 
 
+MIN_FRAME_SIDE = 32
+"""Frames smaller than this on a side are refused: no fruit can be seen, and the tracker's global
+shift (phase correlation at 1/4 size) needs a few pixels to work on."""
+
+
 def detect_sequence(ctx: StageContext) -> SequenceDetections:
     """Segmentation stage: every frame through the FCN, blobs from the fruit pixels.
 
@@ -144,6 +149,14 @@ def detect_sequence(ctx: StageContext) -> SequenceDetections:
         frame_size = (frame.image.shape[1], frame.image.shape[0])
         if size is None:
             size = frame_size
+            if min(size) < MIN_FRAME_SIDE:
+                raise InputError(f"frames are {size[0]}x{size[1]} pixels: too small to find fruit in (at least "
+                                 f"{MIN_FRAME_SIDE} px on each side)", ctx.sequence.path)
+            camera = ctx.sequence.camera
+            if camera is not None and (camera.width, camera.height) != size:
+                raise InputError(f"camera.json is for {camera.width}x{camera.height} images but the frames are "
+                                 f"{size[0]}x{size[1]}: SfM needs the intrinsics of these frames (scale fx, fy, cx, "
+                                 "cy with the frames, or remove camera.json to use a guess)", ctx.sequence.path)
         elif frame_size != size:
             raise InputError(f"frame {frame.name} is {frame_size[0]}x{frame_size[1]} but the sequence's first frame is "
                              f"{size[0]}x{size[1]}; all frames of a tree must have one size (one camera)",

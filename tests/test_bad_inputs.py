@@ -103,3 +103,55 @@ def test_an_empty_dataset_and_a_folder_of_non_images(tmp_path, tiny_model, capsy
     (junk / "notes.txt").write_text("hello")
     assert _count(tmp_path / "junk", tmp_path / "run2", tiny_model) == 2
     assert "no images" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--frame-step", "0"], "input.frame_step: must be >= 1, got 0"),
+    (["--workers", "0"], "--workers must be >= 1, got 0"),
+])
+def test_zero_steps_and_workers_are_refused_not_ignored(tmp_path, tiny_model, capsys, extra, message):
+    root = write_dataset(tmp_path / "orchard", trees={"a": 3})
+    assert _count(root, tmp_path / "run", tiny_model, *extra) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "run" / "counts.csv").exists()
+
+
+def test_a_ground_truth_beyond_any_tree_is_refused_before_anything_is_written(tmp_path, tiny_model, capsys):
+    root = write_dataset(tmp_path / "orchard", trees={"a": 3})
+    (root / "ground_truth.csv").write_text("tree,count\na," + "9" * 400 + "\n")
+    assert _count(root, tmp_path / "run", tiny_model) == 2
+    err = capsys.readouterr().err
+    assert "ground_truth.csv, line 2: count of tree 'a' is 999999" in err and "not a count" in err and len(err) < 400
+    assert not (tmp_path / "run").exists()
+
+
+def test_frames_a_few_pixels_across_get_a_message(tmp_path, tiny_model, capsys):
+    seq = tmp_path / "tiny"
+    (seq / "frames").mkdir(parents=True)
+    for i in range(4):
+        cv2.imwrite(str(seq / "frames" / f"{i}.png"), np.full((4, 6, 3), 50 * i, np.uint8))
+    assert _count(seq, tmp_path / "run", tiny_model) == 2
+    assert "frames are 6x4 pixels: too small to find fruit in" in capsys.readouterr().err
+
+
+def test_count_dot_inside_a_sequence_folder_counts_that_tree(tmp_path, tiny_model, monkeypatch):
+    seq = write_sequence(tmp_path / "tree7", frames=4)
+    monkeypatch.chdir(seq)
+    assert _count(".", tmp_path / "run", tiny_model) == 0
+    assert (tmp_path / "run" / "counts.csv").read_text().splitlines()[1].startswith("tree7,")
+
+
+def test_counts_with_absurd_numbers_are_a_named_error(tmp_path, capsys):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "counts.csv").write_text("tree,uncorrected,corrected,ground_truth\na,1" + "0" * 30 + ",3,4\n")
+    assert main(["evaluate", str(run)]) == 2
+    assert "counts.csv, line 2: bad row (a count has more than 12 digits)" in capsys.readouterr().err
+
+
+def test_a_camera_json_for_other_frames_is_refused_by_name(tmp_path, tiny_model, capsys):
+    seq = write_sequence(tmp_path / "tree1", frames=3,
+                         camera={"model": "PINHOLE", "width": 1280, "height": 960, "fx": 1500.0, "fy": 1500.0,
+                                 "cx": 640.0, "cy": 480.0})
+    assert _count(seq, tmp_path / "run", tiny_model) == 2
+    assert "camera.json is for 1280x960 images but the frames are 64x48" in capsys.readouterr().err
