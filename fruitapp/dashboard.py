@@ -197,6 +197,7 @@ class Dashboard(Listener):
         self.refresh()
 
     def refresh(self) -> None:
+        self.thresholds.show_ages(self.controller.views)
         for tab in self.tabs_list:
             tab.refresh()
 

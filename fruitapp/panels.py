@@ -56,10 +56,12 @@ class CountsTab(Tab):
         import plotly.graph_objects as go
 
         super().__init__(board)
-        self.summary = w.HTML()
+        self.summary = w.HTML("<p><i>The counts, their charts and the paper's summary table appear here once the "
+                              "fruit are counted.</i></p>")
         self.counts_chart = go.FigureWidget()
         self.error_chart = go.FigureWidget()
-        self.widget = w.VBox([self.summary, self.counts_chart, self.error_chart])
+        self.charts = w.VBox([self.counts_chart, self.error_chart], layout=w.Layout(display="none"))
+        self.widget = w.VBox([self.summary, self.charts])
 
     def refresh(self) -> None:
         from .charts import counts_figure, error_figure, summary_table_html, update_charts
@@ -67,6 +69,7 @@ class CountsTab(Tab):
         views = self.board.controller.views
         if not views:
             return
+        self.charts.layout.display = None  # empty axes before a count say nothing
         if not self.counts_chart.data or list(self.counts_chart.data[0].x) != list(views):
             for widget, figure in ((self.counts_chart, counts_figure(views)), (self.error_chart, error_figure(views))):
                 _replace_figure(widget, figure)
@@ -83,9 +86,13 @@ class SizeTab(Tab):
     def __init__(self, board: "Board"):
         import plotly.graph_objects as go
 
+        import ipywidgets as w
+
         super().__init__(board)
         self.size_chart = go.FigureWidget()
-        self.widget = self.size_chart
+        self.empty = w.HTML("<p><i>The relative fruit sizes appear here once the fruit are counted.</i></p>")
+        self.chart_box = w.VBox([self.size_chart], layout=w.Layout(display="none"))
+        self.widget = w.VBox([self.empty, self.chart_box])
 
     def refresh(self) -> None:
         from .charts import size_figure, update_size_chart
@@ -93,6 +100,8 @@ class SizeTab(Tab):
         views, correct = self.board.controller.views, self.board.controller.correct
         if not views:
             return
+        self.empty.value = ""
+        self.chart_box.layout.display = None
         if not self.size_chart.data:
             _replace_figure(self.size_chart, size_figure(views, correct))
         else:
@@ -210,7 +219,8 @@ class ThresholdPanel:
         style = {"description_width": "0px"}
         slider = w.Layout(**SLIDER_LAYOUT)
         self.auto_age = w.Checkbox(value=defaults.track_age is None, description="auto", indent=False,
-                                   tooltip=AUTO_AGE_HELP, layout=w.Layout(**SLIDER_LAYOUT))
+                                   tooltip=AUTO_AGE_HELP, layout=w.Layout(width="80px"))
+        self.auto_age_in_use = w.HTML(layout=w.Layout(width="250px"))
         self.track_age = w.IntSlider(value=defaults.track_age or 6, min=1, max=40, disabled=defaults.track_age is None,
                                      style=style, layout=slider, continuous_update=False)
         self.size_range = w.FloatRangeSlider(value=(defaults.size_min, defaults.size_max), min=0.0, max=8.0, step=0.1,
@@ -231,7 +241,7 @@ class ThresholdPanel:
         self.rows = [
             labelled(self.track_age, "Frames a fruit must be followed to count",
                      "A fruit seen in fewer frames is not counted (flicker, leaves, passing glints)."),
-            self.auto_age,
+            w.HBox([self.auto_age, self.auto_age_in_use]),
             labelled(self.size_range, "Fruit size kept (x the average fruit)",
                      "Smaller or larger blobs are not fruit: specks, tags, clusters of leaves."),
             labelled(self.depth_factor, "Fruit from the row behind: farther than (x the row distance)",
@@ -264,6 +274,17 @@ class ThresholdPanel:
             self.depth_factor.value = correct.depth_factor
             self.depth_rule.value = correct.depth_rule
             self.duplicate_distance.value = correct.duplicate_distance
+
+    def show_ages(self, views) -> None:
+        """With auto on, the slider shows the age in use (the range when trees differ); off, nothing."""
+        if not self.auto_age.value or not views:
+            self.auto_age_in_use.value = ""
+            return
+        ages = sorted({v.min_age for v in views.values()})
+        with self.board.quiet():
+            self.track_age.value = ages[0]
+        text = f"{ages[0]}" if len(ages) == 1 else f"{ages[0]}-{ages[-1]} by tree"
+        self.auto_age_in_use.value = f"<span title='the automatic threshold per tree'>in use: {text} frames</span>"
 
     def _auto_toggled(self) -> None:
         self.track_age.disabled = self.auto_age.value

@@ -103,6 +103,8 @@ def test_a_counted_dataset_reopens_from_its_cache_and_thresholds_recount(tmp_pat
     after = sum(v.result.corrected for v in board.views.values())
     assert after < before
     assert list(board.size_chart.layout.shapes)[0].x0 == 2.5
+    ages = sorted({v.min_age for v in board.views.values()})
+    assert board.track_age.value == ages[0] and f"in use: {ages[0]}" in board.auto_age_in_use.value
     board.auto_age.value = False                   # the slider starts from the auto value in use
     assert not board.track_age.disabled
     board.track_age.value = 2
@@ -131,9 +133,11 @@ def test_run_and_cancel_from_the_dashboard(tmp_path, tiny_model, monkeypatch):
     monkeypatch.setattr(PipelineConfig, "__init__", _with_model(PipelineConfig.__init__, SegmentConfig, tiny_model))
     board = Dashboard(roots=[(tmp_path / "data").resolve()], runs_dir=tmp_path / "runs", show_map=False)
     assert "Not counted yet" in board.status.value
+    assert board.counts_tab.charts.layout.display == "none" and "appear here once" in board.summary.value
     board.cancel()                                  # a cancel before the run starts is forgotten by start_run
     board.start_run(wait=True)
     assert board.loaded is not None and "Counted." in board.status.value
+    assert board.counts_tab.charts.layout.display is None and "Count / ground truth" in board.summary.value
     assert board.tree_progress.value == board.tree_progress.max == 2
     # a cancelled run says so and keeps the finished steps
     board2 = Dashboard(roots=[(tmp_path / "data").resolve()], runs_dir=tmp_path / "runs2", show_map=False)
