@@ -14,7 +14,9 @@ to ``Dashboard.tabs_list``.
 from __future__ import annotations
 
 import base64
+import contextlib
 import html
+from collections.abc import Iterator
 from pathlib import Path
 
 from .browse import data_roots, rows_html
@@ -121,19 +123,14 @@ class Dashboard(Listener):
 
     # -- quiet updates ------------------------------------------------------------------------------
 
-    class _Quiet:
-        def __init__(self, board: "Dashboard"):
-            self.board = board
-
-        def __enter__(self):
-            self.board._quiet += 1
-
-        def __exit__(self, *exc):
-            self.board._quiet -= 1
-
-    def quiet(self) -> "Dashboard._Quiet":
+    @contextlib.contextmanager
+    def quiet(self) -> Iterator[None]:
         """Widgets moved inside this block do not re-count."""
-        return Dashboard._Quiet(self)
+        self._quiet += 1
+        try:
+            yield
+        finally:
+            self._quiet -= 1
 
     @property
     def is_quiet(self) -> bool:
@@ -264,6 +261,11 @@ class Dashboard(Listener):
         self.message.value = (f"<p>{html.escape(str(dataset.root))}: {len(rows)} trees, "
                               f"{sum(r.frames for r in rows)} frames, ground truth for {len(dataset.ground_truth)}.</p>")
         self.dataset_tab.table.value = rows_html(rows)
+        for tab in self.tabs_list:  # nothing of the dataset open before stays on screen
+            tab.clear()
+        self.thresholds.show(self.controller.correct)
+        self.thresholds.show_ages({})
+        self.tree_progress.value = self.stage_progress.value = 0
         with self.quiet():
             self.tree_picker.options = dataset.trees
             self.tree_picker.value = dataset.trees[0]

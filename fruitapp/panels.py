@@ -33,6 +33,10 @@ class Board(Protocol):
     def recount(self) -> None: ...
 
 SLIDER_LAYOUT = {"width": "330px"}
+EMPTY_COUNTS = ("<p><i>The counts, their charts and the paper's summary table appear here once the fruit are "
+                "counted.</i></p>")
+EMPTY_MAP = "<p>The 3D map appears once the fruit are counted.</p>"
+EMPTY_SIZES = "<p><i>The relative fruit sizes appear here once the fruit are counted.</i></p>"
 AUTO_AGE_HELP = (f"auto: a share ({CorrectConfig.track_age_fraction:g} by default) of the frames a fruit stays in view; "
                  f"the paper used {PAPER_TRACK_AGE_FRACTION:.2f}, which misses fruit seen only between leaves")
 class Tab:
@@ -47,6 +51,9 @@ class Tab:
     def refresh(self) -> None:
         """After a count or re-count, or another tree picked."""
 
+    def clear(self) -> None:
+        """Another dataset was opened: nothing of the old one may stay on screen."""
+
 
 class CountsTab(Tab):
     title = "Counts"
@@ -56,8 +63,7 @@ class CountsTab(Tab):
         import plotly.graph_objects as go
 
         super().__init__(board)
-        self.summary = w.HTML("<p><i>The counts, their charts and the paper's summary table appear here once the "
-                              "fruit are counted.</i></p>")
+        self.summary = w.HTML(EMPTY_COUNTS)
         self.counts_chart = go.FigureWidget()
         self.error_chart = go.FigureWidget()
         self.charts = w.VBox([self.counts_chart, self.error_chart], layout=w.Layout(display="none"))
@@ -71,13 +77,17 @@ class CountsTab(Tab):
             return
         self.charts.layout.display = None  # empty axes before a count say nothing
         if not self.counts_chart.data or list(self.counts_chart.data[0].x) != list(views):
-            for widget, figure in ((self.counts_chart, counts_figure(views)), (self.error_chart, error_figure(views))):
-                _replace_figure(widget, figure)
+            self.counts_chart, self.error_chart = _new_figures(self.charts, counts_figure(views), error_figure(views))
             for trace in self.counts_chart.data:
                 trace.on_click(lambda trace, points, state: self.board.show_tree(points.xs[0]) if points.xs else None)
         else:
             update_charts(self.counts_chart, self.error_chart, views)
         self.summary.value = summary_table_html(views)
+
+    def clear(self) -> None:
+        self.summary.value = EMPTY_COUNTS
+        self.charts.layout.display = "none"
+        self.counts_chart, self.error_chart = _new_figures(self.charts, go_figure(), go_figure())
 
 
 class SizeTab(Tab):
@@ -90,7 +100,7 @@ class SizeTab(Tab):
 
         super().__init__(board)
         self.size_chart = go.FigureWidget()
-        self.empty = w.HTML("<p><i>The relative fruit sizes appear here once the fruit are counted.</i></p>")
+        self.empty = w.HTML(EMPTY_SIZES)
         self.chart_box = w.VBox([self.size_chart], layout=w.Layout(display="none"))
         self.widget = w.VBox([self.empty, self.chart_box])
 
@@ -103,9 +113,14 @@ class SizeTab(Tab):
         self.empty.value = ""
         self.chart_box.layout.display = None
         if not self.size_chart.data:
-            _replace_figure(self.size_chart, size_figure(views, correct))
+            self.size_chart, = _new_figures(self.chart_box, size_figure(views, correct))
         else:
             update_size_chart(self.size_chart, views, correct)
+
+    def clear(self) -> None:
+        self.empty.value = EMPTY_SIZES
+        self.chart_box.layout.display = "none"
+        self.size_chart, = _new_figures(self.chart_box, go_figure())
 
 
 class TreeViewTab(Tab):
@@ -147,6 +162,10 @@ class TreeViewTab(Tab):
                                    f"<span style='color:#00b0b0'>cyan</span> followed, "
                                    f"<span style='color:#00a000'>green</span> counted (seen in {view.min_age}+ frames).")
 
+    def clear(self) -> None:
+        self.tree_view.value = b""
+        self.tree_caption.value = "<p><i>A frame of the picked tree, with its tracks, appears here once the fruit are counted.</i></p>"
+
 
 class MapTab(Tab):
     title = "3D map"
@@ -157,8 +176,11 @@ class MapTab(Tab):
         super().__init__(board)
         self.show_map = show_map
         self._map = None
-        self.map_box = w.HTML("<p>The 3D map appears once the fruit are counted.</p>")
+        self.map_box = w.HTML(EMPTY_MAP)
         self.widget = self.map_box
+
+    def clear(self) -> None:
+        self.map_box.value = EMPTY_MAP
 
     def refresh(self) -> None:
         controller, tree = self.board.controller, self.board.selected_tree
@@ -200,12 +222,21 @@ class DatasetTab(Tab):
             self.board.on_error(str(exc))
 
 
-def _replace_figure(widget, figure) -> None:
-    with widget.batch_update():
-        widget.data = ()
-        widget.layout = figure.layout
-        for trace in figure.data:
-            widget.add_trace(trace)
+def go_figure():
+    import plotly.graph_objects as go
+
+    return go.Figure()
+
+
+def _new_figures(box, *figures) -> tuple:
+    """Fresh FigureWidgets built with their data, put into ``box`` in place of the old ones. Filling an
+    existing FigureWidget before the page has drawn it left it blank in a reopened run (issue #17);
+    a widget that carries its data from the start draws it."""
+    import plotly.graph_objects as go
+
+    widgets = tuple(go.FigureWidget(figure) for figure in figures)
+    box.children = widgets
+    return widgets
 
 
 class ThresholdPanel:

@@ -172,3 +172,15 @@ def test_a_parallel_run_from_the_dashboard(tmp_path, tiny_model, monkeypatch):
     board.start_run(wait=True)
     assert "Counted." in board.status.value, board.message.value
     assert set(board.views) == {"t1", "t2", "t3"} and board.tree_progress.value == 3
+
+
+def test_switching_dataset_leaves_nothing_of_the_old_one_on_screen(tmp_path, rendered_orchard, counted_orchard):
+    board = _board_on(tmp_path, rendered_orchard, counted_orchard)
+    board.size_range.value = (1.0, 4.0)
+    assert "Count / ground truth" in board.summary.value and board.size_chart.data
+    write_dataset(tmp_path / "data" / "other", trees={"x1": 3})
+    board.open(str(tmp_path / "data" / "other"))
+    assert "Not counted yet" in board.status.value and board.views == {}
+    assert "appear here once" in board.summary.value and board.counts_tab.charts.layout.display == "none"
+    assert not board.counts_chart.data and not board.size_chart.data and board.tree_view.value == b""
+    assert board.size_range.value == (0.5, 4.0) and board.auto_age.value  # the new dataset's thresholds
