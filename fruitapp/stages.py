@@ -140,7 +140,7 @@ def detect_sequence(ctx: StageContext) -> SequenceDetections:
             release_freed_memory()
 
     def release_held() -> None:
-        camera = ctx.sequence.camera or CameraIntrinsics.guess(*size)
+        camera = _camera(ctx, size)
         _, detections = segmenter.set_sequence_scale([f.image for f in held], focal_px=(camera.fx + camera.fy) / 2)
         keep(detections, [f.name for f in held])
         held.clear()
@@ -205,9 +205,10 @@ def track_sequence_stage(ctx: StageContext) -> SequenceTracks:
     return track_sequence(grays, detections, ctx.config.track, progress=progress)
 
 
-def _camera(ctx: StageContext) -> CameraIntrinsics:
-    """The sequence's camera.json, or the documented guess from the frame size."""
-    width, height = ctx.upstream["detections"].image_size
+def _camera(ctx: StageContext, size: tuple[int, int] | None = None) -> CameraIntrinsics:
+    """The sequence's camera.json, or the documented guess from the frame size (``size``, else the
+    detections' image size)."""
+    width, height = size or ctx.upstream["detections"].image_size
     return ctx.sequence.camera or CameraIntrinsics.guess(max(width, 1), max(height, 1))
 
 
