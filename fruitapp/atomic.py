@@ -11,6 +11,7 @@ import json
 import os
 import shutil
 import tempfile
+import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -68,6 +69,16 @@ def atomic_save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
 def load_npz(path: Path) -> dict[str, np.ndarray]:
     with np.load(path, allow_pickle=False) as data:
         return {key: data[key] for key in data.files}
+
+
+def npz_damage(path: Path) -> str | None:
+    """Why the npz file at ``path`` cannot be read back whole (every member's CRC is checked), or None."""
+    try:
+        with zipfile.ZipFile(path) as archive:
+            bad = archive.testzip()
+    except (OSError, EOFError, zipfile.BadZipFile, ValueError) as exc:
+        return f"{type(exc).__name__}: {exc}"
+    return f"member {bad} fails its checksum" if bad else None
 
 
 @contextlib.contextmanager

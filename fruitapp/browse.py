@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 
 from .errors import InputError
-from .io import Dataset, is_sequence
+from .io import Dataset, image_files, is_sequence
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DATA_ROOTS_ENV = "FRUITAPP_DATA_ROOTS"
@@ -26,14 +26,49 @@ def data_roots() -> list[Path]:
     return [r.resolve() for r in roots]
 
 
+MAX_PATH_CHARS = 4096
+"""Linux's PATH_MAX: a longer path typed into the page is refused before the file system sees it."""
+
+
 def resolve_inside_roots(path: str | Path, roots: list[Path]) -> Path:
-    """The resolved path, if it lies under one of ``roots``; otherwise an InputError naming it."""
-    resolved = Path(path).expanduser().resolve()
+    """The resolved path (links followed), if it lies under one of ``roots``; otherwise an InputError."""
+    text = str(path)
+    shown = _shortened(text)
+    if "\0" in text:
+        raise InputError("refused: a path with a NUL character", shown.replace("\0", "\\0"))
+    if len(text) > MAX_PATH_CHARS:
+        raise InputError(f"refused: a path of {len(text)} characters (at most {MAX_PATH_CHARS})", shown)
+    try:
+        resolved = Path(path).expanduser().resolve()
+    except (OSError, RuntimeError, ValueError) as exc:  # a link loop, a name too long for the file system
+        raise InputError(f"refused: the path cannot be resolved ({exc})", shown) from None
     for root in roots:
         if resolved == root or root in resolved.parents:
             return resolved
     raise InputError("refused: the dashboard only opens folders under its data roots "
-                     f"({', '.join(map(str, roots))}); start it with --data-root to add one", resolved)
+                     f"({', '.join(map(str, roots))}); start it with --data-root to add one", _shortened(str(resolved)))
+
+
+def _shortened(text: str) -> str:
+    return text if len(text) <= 160 else text[:80] + f"... ({len(text)} characters)"
+
+
+def check_inside_roots(dataset: Dataset, roots: list[Path]) -> None:
+    """Every file the dashboard would read for ``dataset`` (tree folders, frames, videos, camera.json,
+    ground truth) lies under the roots once links are followed: a tree folder or frame that is a link
+    to elsewhere is refused, naming it."""
+    paths = [dataset.root / "ground_truth.csv"]
+    for sequence in dataset.sequences:
+        paths += [sequence.path, sequence.frames_path, sequence.path / "camera.json"]
+        if sequence.frames_path.is_dir():
+            paths += image_files(sequence.frames_path)
+    for path in paths:
+        if path.exists() or path.is_symlink():
+            try:
+                resolve_inside_roots(path, roots)
+            except InputError as exc:
+                raise InputError(f"refused: {path.name} of this dataset is a link to "
+                                 f"{Path(path).resolve()}, outside the data roots", path) from exc
 
 
 def find_datasets(roots: list[Path], max_depth: int = 2) -> list[Path]:

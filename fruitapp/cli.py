@@ -6,8 +6,6 @@ import argparse
 import dataclasses
 import logging
 import os
-import shutil
-import subprocess
 import sys
 from pathlib import Path
 
@@ -413,20 +411,13 @@ def find_notebook() -> Path:
 
 
 def cmd_app(args: argparse.Namespace) -> int:
-    voila = shutil.which("voila", path=os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")]))
-    if voila is None:
-        raise FruitappError("voila is not installed: install the app extra (pip install 'fruitapp[app]') or run `make app`")
+    from .appserver import serve
+
     notebook = find_notebook()
     env = dict(os.environ)
     if args.data_root:
         env["FRUITAPP_DATA_ROOTS"] = os.pathsep.join(str(Path(p).resolve()) for p in args.data_root)
-    command = [voila, str(notebook), f"--port={args.port}", f"--Voila.ip={args.host}", "--no-browser",
-               "--Voila.root_dir=" + str(notebook.parent), "--show_tracebacks=False"]
-    print(f"fruitapp dashboard: http://{args.host}:{args.port}/  (Ctrl-C to stop)", flush=True)
-    try:
-        return subprocess.call(command, env=env, cwd=notebook.parent)
-    except KeyboardInterrupt:
-        return 0
+    return serve(notebook, args.host, args.port, args.token, env, extra_hosts=tuple(args.allow_host or ()))
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -588,6 +579,11 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Serve app.ipynb with Voila. Binds to 127.0.0.1 unless --host says otherwise.")
     p.add_argument("--port", type=int, default=DEFAULT_PORT)
     p.add_argument("--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)")
+    p.add_argument("--token", default=None, help="the secret the page's URL must carry (default: a new random one "
+                   "per launch, printed with the URL)")
+    p.add_argument("--allow-host", action="append", metavar="NAME",
+                   help="a host name the page may be opened under besides 127.0.0.1/localhost (repeatable; "
+                        "e.g. this machine's name with --host 0.0.0.0)")
     p.add_argument("--data-root", action="append", type=Path, metavar="DIR",
                    help="folder the dashboard may open datasets from (repeatable; default data_samples/)")
     p.set_defaults(func=cmd_app)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import cv2
 
-from .browse import TreeRow, data_roots, describe, resolve_inside_roots
+from .browse import TreeRow, check_inside_roots, data_roots, describe, resolve_inside_roots
 from .config import CorrectConfig, PipelineConfig
 from .counting import TreeView
 from .errors import FruitappError, RunCancelled
@@ -85,6 +85,7 @@ class Controller:
             return False
         try:
             dataset = open_dataset(resolve_inside_roots(path, self.roots))
+            check_inside_roots(dataset, self.roots)
             rows = describe(dataset)
         except FruitappError as exc:
             self.listener.on_error(str(exc))

@@ -11,17 +11,19 @@ import hashlib
 import json
 import logging
 import time
-from collections.abc import Mapping, Sequence as Seq
+from collections.abc import Callable, Mapping, Sequence as Seq
 from pathlib import Path
 from typing import Any
 
 from .config import CorrectConfig, PipelineConfig
 from .io import Dataset, Sequence, open_dataset
 from .progress import ProgressCallback, iterate, no_progress
+from .atomic import npz_damage
+from .errors import RunFolderError
 from .runfolder import LazyOutputs, RunFolder, RunInfo, load_cached
 from .counting import with_warnings
 from .session import LoadedRun, detection_summaries
-from .stages import Pipeline, StageContext
+from .stages import Pipeline, Stage, StageContext
 from .types import TreeResult
 
 log = logging.getLogger(__name__)
@@ -60,18 +62,36 @@ def run_tree(run: RunFolder, sequence: Sequence, config: PipelineConfig, pipelin
             key["extra"] = stage.extra_key(config)
         fingerprint = fingerprints[stage.name] = _fingerprint(key)
         path = cache.path(stage.name, stage.suffix)
-        if not force and cache.is_fresh(stage.name, fingerprint, path):
+
+        def compute(stage: Stage = stage, path: Path = path, fingerprint: str = fingerprint) -> Any:
+            cache.invalidate(stage.name)
+            ctx = StageContext(tree=sequence.name, sequence=sequence, config=config, upstream=outputs, report=report,
+                               scratch=cache.folder)
+            started = time.perf_counter()
+            value = stage.compute(ctx)
+            stage.save(path, value)
+            cache.mark_done(stage.name, fingerprint, time.perf_counter() - started)
+            log.debug("%s/%s: computed in %.2fs", sequence.name, stage.name, time.perf_counter() - started)
+            return value
+
+        def load_or_heal(stage: Stage = stage, path: Path = path, compute: Callable[[], Any] = compute) -> Any:
+            try:
+                return load_cached(stage, path)
+            except RunFolderError as exc:
+                # A cache file damaged after it was written (disk, a copy cut short): the stage is
+                # computed again from its inputs, which give the same output.
+                log.warning("%s; computing the %s stage again", exc.args[0].split(";")[0], stage.name)
+                return compute()
+
+        damage = npz_damage(path) if stage.suffix == ".npz" and path.is_file() else None
+        if damage:
+            log.warning("%s: damaged cached %s (%s); computing the %s stage again", path, stage.name, damage,
+                        stage.name)
+        elif not force and cache.is_fresh(stage.name, fingerprint, path):
             log.debug("%s/%s: cached", sequence.name, stage.name)
-            outputs.set_loader(stage.name, lambda s=stage, p=path: load_cached(s, p))
+            outputs.set_loader(stage.name, load_or_heal)
             continue
-        cache.invalidate(stage.name)
-        ctx = StageContext(tree=sequence.name, sequence=sequence, config=config, upstream=outputs, report=report)
-        started = time.perf_counter()
-        value = stage.compute(ctx)
-        stage.save(path, value)
-        cache.mark_done(stage.name, fingerprint, time.perf_counter() - started)
-        log.debug("%s/%s: computed in %.2fs", sequence.name, stage.name, time.perf_counter() - started)
-        outputs.set(stage.name, value)
+        outputs.set(stage.name, compute())
     return outputs
 
 

@@ -30,6 +30,18 @@ def test_a_corrupt_jpeg_mid_sequence_is_skipped_and_listed(tmp_path, tiny_model)
     assert bad.name in summary["notes"]["t1"]
 
 
+def test_a_video_cut_short_mid_stream_is_counted_with_a_note(tmp_path, tiny_model):
+    from conftest import write_video
+
+    video = write_video(tmp_path / "orchard" / "t1.avi", frames=20)
+    video.write_bytes(video.read_bytes()[: video.stat().st_size * 6 // 10])  # a copy interrupted
+    assert _count(video, tmp_path / "run", tiny_model) == 0
+    counts = (tmp_path / "run" / "counts.csv").read_text()
+    assert "unreadable frame(s): frame_0000" in counts, counts
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert "unreadable frame(s)" in summary["notes"]["t1"]
+
+
 def test_frames_of_mixed_sizes_are_refused_by_name(tmp_path, tiny_model, capsys):
     root = write_dataset(tmp_path / "orchard", trees={"t1": 4})
     odd = sorted((root / "t1" / "frames").iterdir())[3]
@@ -155,3 +167,29 @@ def test_a_camera_json_for_other_frames_is_refused_by_name(tmp_path, tiny_model,
                                  "cx": 640.0, "cy": 480.0})
     assert _count(seq, tmp_path / "run", tiny_model) == 2
     assert "camera.json is for 1280x960 images but the frames are 64x48" in capsys.readouterr().err
+
+
+def test_sfm_scratch_files_live_in_the_run_folder_and_what_a_killed_run_left_is_removed(tmp_path, tiny_model, monkeypatch):
+    import tempfile
+
+    monkeypatch.setenv("TMPDIR", str(tmp_path / "tmp"))
+    (tmp_path / "tmp").mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", None)  # re-read TMPDIR
+    root = write_dataset(tmp_path / "orchard", trees={"t1": 6})
+    left = tmp_path / "run" / "trees" / "t1" / "sfm-work"
+    left.mkdir(parents=True)
+    (left / "database.db").write_bytes(b"what a killed run left")
+    assert _count(root, tmp_path / "run", tiny_model) == 0
+    assert not left.exists()
+    assert not list((tmp_path / "tmp").glob("fruitapp-*"))
+
+
+def test_a_frame_beyond_the_pixel_limit_is_refused_before_it_is_decoded(tmp_path, tiny_model, capsys):
+    root = write_dataset(tmp_path / "orchard", trees={"t1": 3})
+    huge = sorted((root / "t1" / "frames").iterdir())[0]
+    cv2.imwrite(str(huge.with_suffix(".jpg")), np.zeros((9000, 12000, 3), np.uint8))
+    huge.unlink()
+    assert _count(root, tmp_path / "run", tiny_model) == 2
+    err = capsys.readouterr().err
+    assert "12000x9000 (108 MP), above the 40 MP" in err and huge.stem in err
+    assert not (tmp_path / "run" / "counts.csv").exists()

@@ -57,7 +57,7 @@ def served_dashboard(tmp_path, rendered_orchard):
                             start_new_session=True, env=env)
     try:
         wait_for_port(port, proc)
-        yield f"http://127.0.0.1:{port}/", tmp_path / "runs"
+        yield served_url(tmp_path / "voila.log"), tmp_path / "runs"
     finally:
         os.killpg(proc.pid, 15)
         try:
@@ -66,6 +66,13 @@ def served_dashboard(tmp_path, rendered_orchard):
             os.killpg(proc.pid, 9)
             proc.wait()
         log.close()
+
+
+def served_url(log: Path) -> str:
+    """The URL `fruitapp app` printed, with its launch token."""
+    found = re.search(r"fruitapp dashboard: (http://\S+)", log.read_text())
+    assert found, log.read_text()
+    return found.group(1)
 
 
 def _corrected_total(page) -> str:

@@ -33,6 +33,34 @@ class Recorder(Listener):
         self.events.append(("finished", None))
 
 
+@pytest.mark.parametrize("link", ["tree folder", "frame"])
+def test_a_link_inside_a_data_root_to_frames_outside_it_is_refused(tmp_path, link):
+    outside = write_dataset(tmp_path / "private" / "orchard", trees={"secret": 2})
+    root = write_dataset(tmp_path / "data" / "orchard", trees={"t1": 2})
+    if link == "tree folder":
+        (root / "secret").symlink_to(outside / "secret")
+    else:
+        frame = sorted((root / "t1" / "frames").iterdir())[0]
+        frame.unlink()
+        frame.symlink_to(sorted((outside / "secret" / "frames").iterdir())[0])
+    recorder = Recorder()
+    controller = Controller([(tmp_path / "data").resolve()], tmp_path / "runs", listener=recorder)
+    assert not controller.open(root)
+    kind, text = recorder.events[-1]
+    assert kind == "error" and "outside the data roots" in text and str(tmp_path / "private") in text
+    assert controller.dataset is None
+
+
+@pytest.mark.parametrize("typed", ["/data/orchard\0/etc", "a" * 5000, "/" + "b/" * 3000, "x" * 300])
+def test_odd_paths_typed_into_the_page_get_a_message(tmp_path, typed):
+    write_dataset(tmp_path / "data" / "orchard", trees={"t1": 2})
+    recorder = Recorder()
+    controller = Controller([(tmp_path / "data").resolve()], tmp_path / "runs", listener=recorder)
+    assert not controller.open(typed)
+    kind, text = recorder.events[-1]
+    assert kind == "error" and text.count("\n") == 0 and len(text) < 400, text
+
+
 def _counted(tmp_path, rendered_orchard, counted_orchard):
     data = tmp_path / "data"
     shutil.copytree(rendered_orchard, data / "orchard")
