@@ -15,7 +15,7 @@ import json
 import logging
 import math
 import re
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -30,6 +30,9 @@ log = logging.getLogger(__name__)
 IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"})
 MAX_FRUIT_PER_TREE = 10_000_000
 """A ground-truth count above this is refused as a typo (and would overflow the metrics' integers)."""
+MAX_FRAME_PIXELS = 40_000_000
+"""Larger frames (8K video is 33 MP) are refused before they are decoded: a 12000x9000 frame took
+4.8 GB resident through the pipeline, and segmentation shrinks frames to 1280 px anyway."""
 VIDEO_SUFFIXES = frozenset({".mp4", ".avi", ".mov", ".mkv", ".m4v", ".mpg", ".mpeg", ".webm"})
 FRAMES_DIR = "frames"
 CAMERA_FILE = "camera.json"
@@ -77,6 +80,20 @@ class FrameSource:
             return frame
         raise InputError("the sequence has no frames", self.path)
 
+    def frames_at(self, indices: Iterable[int]) -> list[Frame]:
+        """The decodable frames among these positions (0-based, after the step), in one pass."""
+        wanted = set(indices)
+        if not wanted:
+            return []
+        last = max(wanted)
+        picked = []
+        for position, frame in enumerate(self):
+            if position in wanted:
+                picked.append(frame)
+            if position >= last:
+                break
+        return picked
+
     def frame(self, index: int) -> Frame:
         """The ``index``-th frame (0-based, after the step)."""
         if not 0 <= index < len(self):
@@ -95,10 +112,41 @@ def read_image(path: Path, flags: int = cv2.IMREAD_COLOR, what: str = "image") -
         data = np.fromfile(str(path), dtype=np.uint8)
     except OSError as exc:
         raise InputError(f"cannot read {what} ({exc.strerror})", path) from exc
+    _check_pixels(_header_size(data), path, what)
     image = cv2.imdecode(data, flags) if data.size else None
     if image is None:
         raise InputError(f"not a readable {what}", path)
     return image
+
+
+def _header_size(data: np.ndarray) -> tuple[int, int] | None:
+    """(width, height) from an encoded image's header, without decoding it; None if unknown."""
+    import io
+    import warnings
+
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(io.BytesIO(data.tobytes())) as image:
+                return image.size
+    except Image.DecompressionBombError:  # Pillow's own limit, far above ours
+        return (MAX_FRAME_PIXELS + 1, 1)
+    except (UnidentifiedImageError, OSError, ValueError):
+        return None  # OpenCV may still read it, or says it cannot
+
+
+class FrameTooLarge(InputError):
+    """An image above ``MAX_FRAME_PIXELS``: the sequence is refused, not the frame skipped."""
+
+
+def _check_pixels(size: tuple[int, int] | None, path: Path, what: str) -> None:
+    if size is not None and size[0] * size[1] > MAX_FRAME_PIXELS:
+        shown = f"{size[0]}x{size[1]} ({size[0] * size[1] / 1e6:.0f} MP)" if size[1] > 1 else "far too large"
+        raise FrameTooLarge(f"{what} is {shown}, above the "
+                         f"{MAX_FRAME_PIXELS // 1_000_000} MP this tool reads; downscale the frames first "
+                         "(and camera.json with them)", path)
 
 
 def image_files(folder: Path) -> list[Path]:
@@ -132,12 +180,25 @@ class ImageFolderSource(FrameSource):
         for path in self.files:
             try:
                 image = read_image(path)
+            except FrameTooLarge:
+                raise
             except InputError as exc:
                 log.warning("skipping %s", exc)
                 self.skipped.append(path.name)
                 continue
             yield Frame(index=index, name=path.name, image=image)
             index += 1
+
+    def frames_at(self, indices: Iterable[int]) -> list[Frame]:
+        picked = []
+        for index in sorted(set(indices)):
+            try:
+                picked.append(Frame(index=index, name=self.files[index].name, image=read_image(self.files[index])))
+            except FrameTooLarge:
+                raise
+            except InputError:
+                continue  # skipped (and reported) by the pass over every frame
+        return picked
 
     def frame(self, index: int) -> Frame:
         if not 0 <= index < len(self.files):
@@ -170,6 +231,8 @@ class VideoSource(FrameSource):
                 raise InputError("cannot open as a video", self.path)
             reported = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
             self.fps = float(capture.get(cv2.CAP_PROP_FPS)) or 0.0
+            _check_pixels((int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)), int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))),
+                          self.path, "the video's frame")
         finally:
             capture.release()
         if reported <= 0:
@@ -191,13 +254,19 @@ class VideoSource(FrameSource):
         capture = cv2.VideoCapture(str(self.path))
         if not capture.isOpened():
             raise InputError("cannot open as a video", self.path)
+        self.skipped = []
         try:
             source_index, index = 0, 0
             while index < len(self.names):
                 if source_index % self.step == 0:
                     ok, image = capture.read()
                     if not ok:
-                        break  # the header over-reported the frame count
+                        # Damaged mid-stream (or a header that over-reports): the frames not read
+                        # are listed, so the count's note says the video was cut short.
+                        self.skipped = list(self.names[index:])
+                        log.warning("%s: the video stops decoding at %s, %d of its %d frames unread", self.path,
+                                    self.names[index], len(self.names) - index, len(self.names))
+                        break
                     yield Frame(index=index, name=f"frame_{source_index:06d}", image=image)
                     index += 1
                 elif not capture.grab():

@@ -10,9 +10,13 @@ camera. The four stages: ``detections`` (segment/), ``tracks`` (track.py), ``sfm
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
-from collections.abc import Callable, Mapping
+import shutil
+import tempfile
+import zipfile
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -58,6 +62,9 @@ class StageContext:
     upstream: Mapping[str, Any]
     """Outputs of the stages named in ``depends_on``, loaded from cache on first access."""
     report: ProgressCallback
+    scratch: Path | None = None
+    """The tree's folder in the run folder, for a stage's temporary files (None: the system's temp
+    folder). Under the run, files a killed run leaves are found and replaced by the next one."""
 
     def progress(self, task: str, done: int, total: int | None, unit: str = "frame") -> None:
         self.report(ProgressEvent(task=task, done=done, total=total, tree=self.tree, unit=unit))
@@ -102,13 +109,11 @@ def model_signature(config: PipelineConfig) -> Any:
     return [hashlib.sha256(path.read_bytes()).hexdigest()[:20], precision]
 
 
-SCALE_PROBE_FRAMES = 8
-"""The first frames of a sequence, which choose its inference scale (``segment.fruit_radius_px``).
-Frames spread over the whole sequence were tried instead: on 4 held-out rendered day trees (960x720,
-seed 11) they chose smaller scales (the pass's far ends show fewer, larger blobs) and the corrected
-L1 went from 21 to 37, night 16 to 20 (docs/BENCHMARKS.md). The first frames stay; a decoy or an
-empty start among them is handled by the search's rules (``Segmenter.choose_scale``), and a tree
-whose scale or blob rate is still off is flagged (``counting.check_trees``)."""
+SCALE_PROBE_FRAMES = 12
+"""Frames spread evenly from a sequence's first to its last choose its inference scale
+(``Segmenter.choose_scale``). Spread, not the first ones: a decoy, a dark or sky start or a sparse
+first stretch then sways one or two of them, and the blob statistic (pooled over all of them, so
+weighted by blob count) barely moves (tests/test_scale_decoys.py)."""
 
 
 MIN_FRAME_SIDE = 32
@@ -119,60 +124,54 @@ shift (phase correlation at 1/4 size) needs a few pixels to work on."""
 def detect_sequence(ctx: StageContext) -> SequenceDetections:
     """Segmentation stage: every frame through the FCN, blobs from the fruit pixels.
 
-    The first frames are held back until they have chosen the sequence's one inference scale (the
+    ``SCALE_PROBE_FRAMES`` frames spread over the sequence first choose its one inference scale (the
     camera's focal length bounding it); their detections at that scale are kept, so no frame runs
     twice."""
-    from .segment.infer import Segmenter
+    from .segment.infer import Segmenter, spread_sample
 
     segmenter = Segmenter.from_config(ctx.config.segment)
     source = ctx.sequence.open(step=ctx.config.input.frame_step)
+    probes = source.frames_at(spread_sample(range(len(source)), SCALE_PROBE_FRAMES))
+    if not probes:
+        raise InputError("no frame of this sequence could be decoded", ctx.sequence.path)
+    size = _check_frame_size(ctx, probes[0].image)
+    camera = _camera(ctx, size)
+    _, probe_detections = segmenter.set_sequence_scale([f.image for f in probes], focal_px=(camera.fx + camera.fy) / 2)
+    known = {frame.name: found for frame, found in zip(probes, probe_detections)}
+    del probes
     frames: list = []
     names: list[str] = []
-    size = None
-    held: list = []
     ctx.progress("detections", 0, len(source))
-
-    def keep(detections: list, frame_names: list[str]) -> None:
-        frames.extend(detections)
-        names.extend(frame_names)
-        ctx.progress("detections", len(frames), len(source))
-        if len(frames) // 25 > (len(frames) - len(detections)) // 25:  # every 25 frames
-            release_freed_memory()
-
-    def release_held() -> None:
-        camera = _camera(ctx, size)
-        _, detections = segmenter.set_sequence_scale([f.image for f in held], focal_px=(camera.fx + camera.fy) / 2)
-        keep(detections, [f.name for f in held])
-        held.clear()
-
     for frame in source:
         frame_size = (frame.image.shape[1], frame.image.shape[0])
-        if size is None:
-            size = frame_size
-            if min(size) < MIN_FRAME_SIDE:
-                raise InputError(f"frames are {size[0]}x{size[1]} pixels: too small to find fruit in (at least "
-                                 f"{MIN_FRAME_SIDE} px on each side)", ctx.sequence.path)
-            camera = ctx.sequence.camera
-            if camera is not None and (camera.width, camera.height) != size:
-                raise InputError(f"camera.json is for {camera.width}x{camera.height} images but the frames are "
-                                 f"{size[0]}x{size[1]}: SfM needs the intrinsics of these frames (scale fx, fy, cx, "
-                                 "cy with the frames, or remove camera.json to use a guess)", ctx.sequence.path)
-        elif frame_size != size:
+        if frame_size != size:
             raise InputError(f"frame {frame.name} is {frame_size[0]}x{frame_size[1]} but the sequence's first frame is "
                              f"{size[0]}x{size[1]}; all frames of a tree must have one size (one camera)",
                              ctx.sequence.path)
-        if segmenter.sequence_scale is None:
-            held.append(frame)
-            if len(held) == SCALE_PROBE_FRAMES:
-                release_held()
-            continue
-        keep([segmenter.detect(frame.image)], [frame.name])
-    if held:
-        release_held()
+        found = known.pop(frame.name, None)
+        frames.append(found if found is not None else segmenter.detect(frame.image))
+        names.append(frame.name)
+        ctx.progress("detections", len(frames), len(source))
+        if len(frames) % 25 == 0:
+            release_freed_memory()
     if not frames:
         raise InputError("no frame of this sequence could be decoded", ctx.sequence.path)
     return SequenceDetections(frame_names=tuple(names), image_size=size, frames=tuple(frames),
                               skipped=tuple(source.skipped), inference_scale=float(segmenter.sequence_scale))
+
+
+def _check_frame_size(ctx: StageContext, image: np.ndarray) -> tuple[int, int]:
+    """The sequence's frame size (width, height), refused when too small or not camera.json's."""
+    size = (image.shape[1], image.shape[0])
+    if min(size) < MIN_FRAME_SIDE:
+        raise InputError(f"frames are {size[0]}x{size[1]} pixels: too small to find fruit in (at least "
+                         f"{MIN_FRAME_SIDE} px on each side)", ctx.sequence.path)
+    camera = ctx.sequence.camera
+    if camera is not None and (camera.width, camera.height) != size:
+        raise InputError(f"camera.json is for {camera.width}x{camera.height} images but the frames are "
+                         f"{size[0]}x{size[1]}: SfM needs the intrinsics of these frames (scale fx, fy, cx, "
+                         "cy with the frames, or remove camera.json to use a guess)", ctx.sequence.path)
+    return size
 
 
 def detection_summary(path: Path) -> DetectionSummary | None:
@@ -182,7 +181,7 @@ def detection_summary(path: Path) -> DetectionSummary | None:
         with np.load(path, allow_pickle=False) as data:
             counts = data["counts"]
             scale = float(data["inference_scale"]) if "inference_scale" in data.files else 1.0
-    except (OSError, ValueError, KeyError, EOFError):
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
         return None
     frames = len(counts)
     return DetectionSummary(frames=frames, blobs_per_frame=float(counts.sum()) / max(frames, 1), inference_scale=scale)
@@ -212,30 +211,45 @@ def _camera(ctx: StageContext, size: tuple[int, int] | None = None) -> CameraInt
     return ctx.sequence.camera or CameraIntrinsics.guess(max(width, 1), max(height, 1))
 
 
+@contextlib.contextmanager
+def _scratch_folder(ctx: StageContext, name: str) -> Iterator[Path]:
+    """An empty folder for a stage's temporary files, removed afterwards (a killed run's copy is
+    emptied by the next run of the stage)."""
+    if ctx.scratch is None:
+        with tempfile.TemporaryDirectory(prefix=f"fruitapp-{name}-") as work:
+            yield Path(work)
+        return
+    work = ctx.scratch / name
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True)
+    try:
+        yield work
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
 def sfm_stage(ctx: StageContext) -> Any:
     """SfM stage: fruit-focused (or whole) images through pycolmap; a failed model is an output, not an
     error. Its message says why it fell back or failed, and what the tree's inputs lacked."""
-    import tempfile
-
     from .sfm import SfmResult, reconstruct_sequence
 
     detections: SequenceDetections = ctx.upstream["detections"]
-    if not ctx.config.sfm.enabled:
-        return SfmResult.failed(list(detections.frame_names), "SfM switched off (sfm.enabled = false)")
     camera = _camera(ctx)
+    if not ctx.config.sfm.enabled:
+        result = SfmResult.failed(list(detections.frame_names), "SfM switched off (sfm.enabled = false)")
+    else:
+        def frames():  # streamed: a 2,000-frame row never sits in memory at once
+            source = ctx.sequence.open(step=ctx.config.input.frame_step)
+            return ((frame.name, frame.image) for frame in source)
 
-    def frames():  # streamed: a 2,000-frame row never sits in memory at once
-        source = ctx.sequence.open(step=ctx.config.input.frame_step)
-        return ((frame.name, frame.image) for frame in source)
-
-    with tempfile.TemporaryDirectory(prefix="fruitapp-sfm-") as work:
-        result = reconstruct_sequence(frames, detections, camera, ctx.config.sfm, Path(work),
-                                      threads=ctx.config.segment.threads, progress=ctx.report, tree=ctx.tree)
+        with _scratch_folder(ctx, "sfm-work") as work:
+            result = reconstruct_sequence(frames, detections, camera, ctx.config.sfm, work,
+                                          threads=ctx.config.segment.threads, progress=ctx.report, tree=ctx.tree)
     notes = [result.message] if result.message else []
     if detections.skipped:
         shown = ", ".join(detections.skipped[:5]) + (" ..." if len(detections.skipped) > 5 else "")
         notes.append(f"skipped {len(detections.skipped)} unreadable frame(s): {shown}")
-    if ctx.sequence.camera is None:
+    if ctx.sequence.camera is None and ctx.config.sfm.enabled:
         notes.append(f"no camera.json: assumed fx = fy = {camera.fx:.0f} px (1.2 x the longer side), "
                      "principal point at the centre")
     return dataclasses.replace(result, message="; ".join(notes))

@@ -208,16 +208,17 @@ def test_retrained_model_in_the_same_path_changes_the_detection_fingerprint(tmp_
     assert model_signature(PipelineConfig()) != before  # the shipped model, by its content
 
 
-def test_a_sequence_runs_at_one_scale_chosen_from_its_first_frames(tmp_path, monkeypatch):
-    """The first SCALE_PROBE_FRAMES frames choose the scale and are kept at it (no third pass); the
-    rest run once at it; frame order and the chosen scale reach the cache."""
+def test_a_sequence_runs_at_one_scale_chosen_from_frames_spread_over_it(tmp_path, monkeypatch):
+    """SCALE_PROBE_FRAMES frames from first to last choose the scale and are kept at it (not run
+    again); the others run once at it; frame order and the chosen scale reach the cache."""
     from test_infer import FixedFruit
 
     from fruitapp.stages import SCALE_PROBE_FRAMES
-    from fruitapp.segment.infer import Segmenter
+    from fruitapp.segment.infer import SEQUENCE_FRUIT_RADIUS_PX, Segmenter
 
-    root = write_dataset(tmp_path / "orchard", trees={"tree1": SCALE_PROBE_FRAMES + 3})
-    segmenter = FixedFruit(3.0)  # 3 px fruit in 64x48 frames: enlarged to 14 / 3
+    frames = 2 * SCALE_PROBE_FRAMES + 5
+    root = write_dataset(tmp_path / "orchard", trees={"tree1": frames})
+    segmenter = FixedFruit(3.0)  # 3 px fruit in 64x48 frames: enlarged to 16 / 3
     monkeypatch.setattr(Segmenter, "from_config", classmethod(lambda cls, config: segmenter))
     config = dataclasses.replace(PipelineConfig(), sfm=dataclasses.replace(PipelineConfig().sfm, enabled=False))
     count_dataset(root, tmp_path / "run", config)
@@ -225,7 +226,25 @@ def test_a_sequence_runs_at_one_scale_chosen_from_its_first_frames(tmp_path, mon
     from fruitapp.types import SequenceDetections
 
     detections = SequenceDetections.from_arrays(load_npz(tmp_path / "run" / "trees" / "tree1" / "detections.npz"))
-    assert detections.frame_names == tuple(f"{i:04d}.png" for i in range(SCALE_PROBE_FRAMES + 3))
-    assert detections.inference_scale == pytest.approx(14 / 3)
+    assert detections.frame_names == tuple(f"{i:04d}.png" for i in range(frames))
+    chosen = SEQUENCE_FRUIT_RADIUS_PX / 3
+    assert detections.inference_scale == pytest.approx(chosen)
     start = 256 / 64  # the scale search's first look
-    assert segmenter.ran == [start] * SCALE_PROBE_FRAMES + [pytest.approx(14 / 3)] * (SCALE_PROBE_FRAMES + 3)
+    assert segmenter.ran == [start] * SCALE_PROBE_FRAMES + [pytest.approx(chosen)] * frames
+
+
+@pytest.mark.parametrize("stage", ["detections", "tracks"])
+def test_a_damaged_cache_file_is_computed_again_with_a_warning(dataset, tmp_path, stage, caplog):
+    count(dataset, tmp_path / "run")
+    before = (tmp_path / "run" / "counts.csv").read_text()
+    damaged = tmp_path / "run" / "trees" / "tree1" / f"{stage}.npz"
+    damaged.write_bytes(damaged.read_bytes()[:40])  # a copy cut short
+    toy_pipeline.calls.clear()
+    with caplog.at_level("WARNING", logger="fruitapp.pipeline"):
+        count(dataset, tmp_path / "run")
+    assert toy_pipeline.calls == {stage: 1}
+    assert f"{stage}.npz: damaged cached {stage}" in caplog.text and "computing the" in caplog.text
+    assert (tmp_path / "run" / "counts.csv").read_text() == before
+    toy_pipeline.calls.clear()
+    count(dataset, tmp_path / "run")  # healed: nothing left to do
+    assert toy_pipeline.calls == {}

@@ -153,6 +153,12 @@ DEFAULT_FRUIT_RADIUS_PX = 14.0
 validation tile F1 peaks higher (0.804 at 18 px against 0.785 at 14), but counting rendered night
 sequences at 14 (0.8x of a 960 px frame, instead of the 1.33x enlargement of before) kept 53 second
 tracks of a fruit instead of 110 (docs/BENCHMARKS.md): near fruit shown large break into pieces."""
+SEQUENCE_FRUIT_RADIUS_PX = 16.0
+"""The automatic scale's target for a sequence (the scale chosen once from ``SCALE_PROBE_FRAMES``
+spread over it), where a model's card has none. Frames from the middle of a pass show the crown's
+nearest fruit, whose upper-quartile radius runs above a photo's; at 14 px the corrected counts of
+four validation trees per preset (seed 5) were 4% low in day (L1 26) and right at night (L1 13); at
+16, L1 9 and 24 (at 15: 22 and 19; the first-8-frames rule before: 16 and 26). docs/BENCHMARKS.md."""
 AUTO_SCALE_STEP = 1.05
 """The search stops when the scale the fruit ask for is within this factor of the current one. With
 1.15, one rendered tree stopped at 1.17x where its neighbours went on to 1.33x, and counted 11% low
@@ -231,7 +237,9 @@ class Segmenter:
         self.bfloat16 = resolve_precision(config.precision) == "bfloat16"
         radius = config.fruit_radius_px if config.fruit_radius_px is not None else model_fruit_radius
         self.target_radius: float | None = (DEFAULT_FRUIT_RADIUS_PX if radius is None else radius) or None
-        """The automatic scale's target (network pixels); None: fixed sizes."""
+        """The automatic scale's target (network pixels) for photos; None: fixed sizes."""
+        self.sequence_target_radius: float | None = (SEQUENCE_FRUIT_RADIUS_PX if radius is None else radius) or None
+        """The same for a sequence (:meth:`set_sequence_scale`)."""
         self.sequence_scale: float | None = None
         """Set by :meth:`set_sequence_scale`: every frame then runs at this scale."""
 
@@ -256,7 +264,8 @@ class Segmenter:
         upper = self.config.max_side / longest if self.config.max_side else float("inf")
         return min(1.0, AUTO_SCALE_MIN_SIDE / longest), upper
 
-    def choose_scale(self, images: Sequence[np.ndarray], focal_px: float | None = None) -> tuple[float, list[Detections]]:
+    def choose_scale(self, images: Sequence[np.ndarray], focal_px: float | None = None,
+                     target: float | None = None) -> tuple[float, list[Detections]]:
         """The inference scale for images of one size, and their detections at it.
 
         Without ``target_radius`` (``segment.fruit_radius_px = 0``): the ``max_side``/``min_side``
@@ -275,7 +284,7 @@ class Segmenter:
         if not images:
             raise ValueError("choose_scale needs at least one image")
         height, width = images[0].shape[:2]
-        target = self.target_radius
+        target = self.target_radius if target is None else target
         fixed = self.size_scale(height, width)
         if target is None:
             return fixed, [self._detect_at(image, fixed) for image in images]
@@ -312,7 +321,10 @@ class Segmenter:
         """Choose one scale for a whole sequence from some of its frames (:meth:`choose_scale`);
         later :meth:`detect` calls use it, so a fruit keeps one blob scale along its track."""
         self.sequence_scale = None
-        scale, detections = self.choose_scale(images, focal_px)
+        if self.sequence_target_radius is None:
+            scale, detections = self.choose_scale(images, focal_px)
+        else:
+            scale, detections = self.choose_scale(images, focal_px, target=self.sequence_target_radius)
         self.sequence_scale = scale
         return scale, detections
 
