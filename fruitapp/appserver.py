@@ -72,9 +72,12 @@ def serve(notebook: Path, host: str, port: int, token: str | None, env: dict[str
     allowed = {*LOOPBACK_NAMES, host.lower(), *(h.lower() for h in extra_hosts)}
     env = dict(env, **{ALLOWED_HOSTS_ENV: ",".join(sorted(allowed))})
     config_dir = Path(tempfile.mkdtemp(prefix="fruitapp-voila-"))
-    (config_dir / "voila.py").write_text("from fruitapp.appserver import configure\n\nconfigure(c)  # noqa: F821\n")
+    # The token goes in the launch's config file (a folder only this user can read), not in Voila's
+    # arguments, which any local user can list.
+    (config_dir / "voila.py").write_text("from fruitapp.appserver import configure\n\n"
+                                         f"configure(c)  # noqa: F821\nc.Voila.token = {token!r}  # noqa: F821\n")
     command = [voila, str(notebook), f"--port={port}", f"--Voila.ip={host}", "--no-browser",
-               f"--Voila.root_dir={notebook.parent}", "--show_tracebacks=False", f"--Voila.token={token}",
+               f"--Voila.root_dir={notebook.parent}", "--show_tracebacks=False",
                f"--Voila.config_file_paths={config_dir}"]
     shown = f"[{host}]" if ":" in host else host
     print(f"fruitapp dashboard: http://{shown}:{port}/?token={token}  (Ctrl-C to stop)", flush=True)

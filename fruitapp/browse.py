@@ -16,6 +16,7 @@ from .io import Dataset, image_files, is_sequence
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 DATA_ROOTS_ENV = "FRUITAPP_DATA_ROOTS"
+SCHEDULER_ENV = "FRUITAPP_SCHEDULER"
 PREVIEW_WIDTH = 480
 
 
@@ -28,6 +29,11 @@ def data_roots() -> list[Path]:
 
 MAX_PATH_CHARS = 4096
 """Linux's PATH_MAX: a longer path typed into the page is refused before the file system sees it."""
+
+
+def configured_scheduler() -> str:
+    """The Dask scheduler the dashboard was started with (``fruitapp app --scheduler``), or ""."""
+    return os.environ.get(SCHEDULER_ENV, "").strip()
 
 
 def resolve_inside_roots(path: str | Path, roots: list[Path]) -> Path:

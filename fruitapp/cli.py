@@ -417,6 +417,8 @@ def cmd_app(args: argparse.Namespace) -> int:
     env = dict(os.environ)
     if args.data_root:
         env["FRUITAPP_DATA_ROOTS"] = os.pathsep.join(str(Path(p).resolve()) for p in args.data_root)
+    if args.scheduler:
+        env["FRUITAPP_SCHEDULER"] = args.scheduler
     return serve(notebook, args.host, args.port, args.token, env, extra_hosts=tuple(args.allow_host or ()))
 
 
@@ -584,6 +586,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--allow-host", action="append", metavar="NAME",
                    help="a host name the page may be opened under besides 127.0.0.1/localhost (repeatable; "
                         "e.g. this machine's name with --host 0.0.0.0)")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
+                   help="the Dask scheduler the page's parallel runs go to (only here: the page cannot set one)")
     p.add_argument("--data-root", action="append", type=Path, metavar="DIR",
                    help="folder the dashboard may open datasets from (repeatable; default data_samples/)")
     p.set_defaults(func=cmd_app)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import cv2
 
-from .browse import TreeRow, check_inside_roots, data_roots, describe, resolve_inside_roots
+from .browse import TreeRow, check_inside_roots, configured_scheduler, data_roots, describe, resolve_inside_roots
 from .config import CorrectConfig, PipelineConfig
 from .counting import TreeView
 from .errors import FruitappError, RunCancelled
@@ -57,9 +57,13 @@ class ExportedReport:
 class Controller:
     """One dashboard session: the open dataset, its run in memory, the thresholds in use."""
 
-    def __init__(self, roots: list[Path] | None = None, runs_dir: Path | None = None, listener: Listener | None = None):
+    def __init__(self, roots: list[Path] | None = None, runs_dir: Path | None = None, listener: Listener | None = None,
+                 scheduler: str | None = None):
         self.roots = roots if roots is not None else data_roots()
         self.runs_dir = runs_dir
+        self.scheduler = scheduler if scheduler is not None else configured_scheduler()
+        """The Dask scheduler runs go to: set where the dashboard is started (``fruitapp app
+        --scheduler``), never from the page, so a visitor cannot point it at another local process."""
         self.listener = listener or Listener()
         self.dataset: Dataset | None = None
         self.loaded: LoadedRun | None = None
@@ -118,13 +122,13 @@ class Controller:
 
     # -- running ------------------------------------------------------------------------------------
 
-    def start_run(self, workers: int = 1, scheduler: str = "", wait: bool = False) -> bool:
+    def start_run(self, workers: int = 1, wait: bool = False) -> bool:
         """Count the open dataset in a background thread (``wait`` for tests); False if it cannot start."""
         if self.dataset is None or self.running:
             return False
         self._cancel = False
         self.listener.on_status("Starting...")
-        self._worker = threading.Thread(target=self._run, args=(workers, scheduler.strip()), daemon=True)
+        self._worker = threading.Thread(target=self._run, args=(workers, self.scheduler), daemon=True)
         self._worker.start()
         if wait:
             self._worker.join()

@@ -74,9 +74,10 @@ class Dashboard(Listener):
         self.workers = w.BoundedIntText(value=1, min=1, max=64, description="Trees at once",
                                         tooltip="more than 1 runs trees in parallel on a local Dask cluster",
                                         style={"description_width": "initial"}, layout=w.Layout(width="180px"))
-        self.scheduler = w.Text(placeholder="tcp://host:8786 (optional)", description="Dask scheduler",
-                                tooltip="send the trees to an existing Dask cluster (the run folder must be shared)",
-                                style={"description_width": "initial"}, layout=w.Layout(width="360px"))
+        scheduler = self.controller.scheduler
+        self.scheduler = w.HTML(f"Dask scheduler: <code>{html.escape(scheduler)}</code> (the run folder must be shared)"
+                                if scheduler else "Parallel trees run on this machine; a Dask cluster is chosen "
+                                "where the dashboard is started (<code>fruitapp app --scheduler tcp://HOST:PORT</code>).")
         self.tree_progress = w.IntProgress(description="Trees", min=0, max=1, value=0, layout=w.Layout(width="420px"))
         self.stage_progress = w.IntProgress(description="Step", min=0, max=1, value=0, layout=w.Layout(width="420px"))
         self.status = w.HTML()
@@ -176,7 +177,7 @@ class Dashboard(Listener):
             return
         self.run_button.disabled, self.cancel_button.disabled = True, False
         self.tree_progress.value = 0
-        self.controller.start_run(self.workers.value, self.scheduler.value, wait=wait)
+        self.controller.start_run(self.workers.value, wait=wait)
 
     def cancel(self) -> None:
         self.controller.cancel()

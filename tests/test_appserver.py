@@ -67,6 +67,7 @@ def test_the_served_dashboard_keeps_strangers_out_and_leaves_nothing_behind(tmp_
         url = re.search(r"fruitapp dashboard: (http://\S+)", log.read_text()).group(1)
         token = url.split("token=", 1)[1]
         assert len(token) >= 20
+        assert not any(token in " ".join(p.cmdline()) for p in [server, *server.children(recursive=True)])
         assert _get(url, "/") in (302, 403)  # no token: the login page, no kernel
         assert _get(url, "/?token=wrong") in (302, 403)
         assert not _kernels(server)
