@@ -41,7 +41,7 @@ def resolve_inside_roots(path: str | Path, roots: list[Path]) -> Path:
     text = str(path)
     shown = _shortened(text)
     if "\0" in text:
-        raise InputError("refused: a path with a NUL character", shown.replace("\0", "\\0"))
+        raise InputError("refused: a path with a NUL character", shown)
     if len(text) > MAX_PATH_CHARS:
         raise InputError(f"refused: a path of {len(text)} characters (at most {MAX_PATH_CHARS})", shown)
     try:
@@ -56,6 +56,8 @@ def resolve_inside_roots(path: str | Path, roots: list[Path]) -> Path:
 
 
 def _shortened(text: str) -> str:
+    """A path fit for a one-line message: control characters escaped, a long one cut."""
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
     return text if len(text) <= 160 else text[:80] + f"... ({len(text)} characters)"
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import atomic_write_text
+from .errors import InputError
 from .evaluate import box_iou
 from .types import SequenceTracks
 
@@ -39,11 +40,23 @@ def write_mot(path: str | Path, tracks: SequenceTracks, min_age: int = 1) -> Non
 
 
 def read_mot(path: str | Path) -> np.ndarray:
-    """(N, >= 6) rows of a MOT file (empty file -> no rows)."""
-    text = Path(path).read_text()
+    """(N, >= 6) rows of a MOT file (empty file -> no rows); a damaged file is an InputError naming it."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read the MOT file ({exc})", path) from None
     if not text.strip():
         return np.zeros((0, 9))
-    return np.loadtxt(io.StringIO(text), delimiter=",", ndmin=2)
+    try:
+        rows = np.loadtxt(io.StringIO(text), delimiter=",", ndmin=2)
+    except ValueError as exc:
+        raise InputError(f"not a MOT file ({str(exc).splitlines()[0]})", path) from None
+    if rows.shape[1] < 6:
+        raise InputError(f"a MOT row needs at least 6 numbers (frame,id,x,y,w,h), found {rows.shape[1]}", path)
+    if not np.isfinite(rows).all() or np.abs(rows).max() > 1e9:
+        raise InputError("a MOT file with a number that is not finite or beyond 1e9", path)
+    return rows
 
 
 def _xyxy(rows: np.ndarray) -> np.ndarray:

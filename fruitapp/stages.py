@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import hashlib
+import math
 import shutil
 import tempfile
 import zipfile
@@ -179,9 +180,11 @@ def detection_summary(path: Path) -> DetectionSummary | None:
     loading its blobs (an npz reads each array on demand); None when it cannot be read."""
     try:
         with np.load(path, allow_pickle=False) as data:
-            counts = data["counts"]
+            counts = np.asarray(data["counts"], dtype=np.float64).reshape(-1)
             scale = float(data["inference_scale"]) if "inference_scale" in data.files else 1.0
-    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+    except (OSError, ValueError, KeyError, EOFError, TypeError, zipfile.BadZipFile):
+        return None
+    if not (np.isfinite(counts).all() and math.isfinite(scale) and scale > 0):
         return None
     frames = len(counts)
     return DetectionSummary(frames=frames, blobs_per_frame=float(counts.sum()) / max(frames, 1), inference_scale=scale)
