@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import logging
+import math
 import os
 import sys
 from pathlib import Path
@@ -360,11 +361,20 @@ def _synth_overrides(args: argparse.Namespace) -> dict:
         if isinstance(default, (int, float)) and not isinstance(default, bool):
             if not isinstance(value, (int, float)) or isinstance(value, bool):
                 raise ConfigError(f"--set {key}: expected a number, got {text!r}")
+            if not (math.isfinite(value) and -1e6 <= value <= 1e6) if isinstance(value, float) else abs(value) > 10 ** 6:
+                raise ConfigError(f"--set {key}: {text[:20]!r} is not a finite number of at most a million")
             value = type(default)(value) if isinstance(default, float) or float(value).is_integer() else value
+            if isinstance(default, int) and value < 0:
+                raise ConfigError(f"--set {key}: must not be negative, got {value}")
         if isinstance(default, tuple):
-            if not (isinstance(value, tuple) and len(value) == len(default)):
-                raise ConfigError(f"--set {key}: expected {len(default)} numbers like {default}, got {text!r}")
+            if not (isinstance(value, tuple) and len(value) == len(default)
+                    and all(isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) <= 1e6
+                            and math.isfinite(v) for v in value)):
+                raise ConfigError(f"--set {key}: expected {len(default)} numbers like {default}, got {text[:40]!r}")
         changes[key] = value
+    width, height = changes.get("width", 64), changes.get("height", 48)
+    if not (64 <= width <= 8192 and 48 <= height <= 8192):
+        raise ConfigError(f"the frame size {width}x{height} must lie between 64x48 and 8192x8192")
     return changes
 
 

@@ -39,6 +39,8 @@ def read_counts(path: Path) -> list[TreeResult]:
     results = []
     for line_no, row in enumerate(reader, start=2):
         try:
+            if any(row.get(c) is None for c in ("tree", "uncorrected", "corrected", "ground_truth")):
+                raise ValueError("fewer fields than the header's columns")
             gt = row["ground_truth"].strip()
             numbers = [row["uncorrected"], row["corrected"], gt] + [row[c] for c in REJECTION_COLUMNS if row.get(c)]
             if any(len(str(n).strip()) > 12 for n in numbers):

@@ -1,0 +1,74 @@
+"""The robustness table of docs/BENCHMARKS.md: every bad-input and intrusion test, run and tallied by
+class of fault (issue #20). Hypothesis tests count their examples as tried inputs.
+
+    python bench/bench_robustness.py
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import tempfile
+import xml.etree.ElementTree as ET
+from collections import defaultdict
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+FILES = ["tests/test_bad_inputs.py", "tests/test_fuzz.py", "tests/test_fuzz_readers.py", "tests/test_appserver.py",
+         "tests/test_controller.py", "tests/test_io.py", "tests/test_labels.py", "tests/test_infer.py",
+         "tests/test_runfolder.py", "tests/test_config.py", "tests/test_cli.py", "tests/test_pipeline.py"]
+CLASSES = [  # (class, words in a test's name); the first match wins
+    ("intrusion: token, Host, kernels, links out of the roots", ("stranger", "kernel_cap", "own_names", "link",
+                                                                "outside", "refus")),
+    ("damaged run folder or cache", ("damaged", "truncated", "cache", "run_json", "done_markers", "npz")),
+    ("crafted model files", ("model_file", "pickle", "crafted", "card", "not_our_models")),
+    ("numbers too large or not finite", ("large", "huge", "digits", "int64", "1e", "overflow", "ground_truth")),
+    ("frames and videos (size, decoding, limits)", ("frame", "video", "jpeg", "pixel", "tiny", "camera")),
+    ("labels and annotation files", ("yolo", "coco", "svg", "mask", "label")),
+    ("paths, permissions and odd names", ("path", "unreadable", "permission", "writable", "odd", "unicode")),
+    ("config and command-line values", ("config", "set", "step", "workers", "argument", "option", "ranges", "mot")),
+]
+FUZZ_EXAMPLES = {"tests/test_fuzz.py": 150, "tests/test_fuzz_readers.py": 80}
+
+
+def classify(name: str) -> str:
+    lowered = name.lower()
+    for label, words in CLASSES:
+        if any(w in lowered for w in words):
+            return label
+    return "other bad input"
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        report = Path(tmp) / "junit.xml"
+        subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", f"--junitxml={report}",
+                        "-m", "not browser", *FILES], cwd=ROOT, check=False, stdout=subprocess.DEVNULL)
+        cases = ET.parse(report).getroot().iter("testcase")
+        tally: dict[str, list[int]] = defaultdict(lambda: [0, 0, 0])
+        for case in cases:
+            name, file = case.get("name", ""), case.get("classname", "").replace(".", "/") + ".py"
+            if not any(k in name.lower() for k in ("bad", "refus", "damaged", "fuzz", "crafted", "odd", "link",
+                                                   "stranger", "cap", "limit", "cut_short", "truncat", "unreadable",
+                                                   "named", "message", "pickle", "too", "error", "invalid", "wrong")) \
+                    and file not in FUZZ_EXAMPLES:
+                continue
+            examples = FUZZ_EXAMPLES.get(file, 1) if file in FUZZ_EXAMPLES and "extremes" not in name else 1
+            failed = case.find("failure") is not None or case.find("error") is not None
+            skipped = case.find("skipped") is not None
+            row = tally[classify(name)]
+            row[0] += examples
+            row[1] += 0 if failed or skipped else examples
+            row[2] += 1
+    print("| class of fault | inputs tried | handled | tests |")
+    print("| --- | ---: | ---: | ---: |")
+    for label in [c for c, _ in CLASSES] + ["other bad input"]:
+        if label in tally:
+            tried, handled, tests = tally[label]
+            print(f"| {label} | {tried} | {handled} | {tests} |")
+    tried, handled, tests = (sum(r[i] for r in tally.values()) for i in range(3))
+    print(f"| all | {tried} | {handled} | {tests} |")
+
+
+if __name__ == "__main__":
+    main()
