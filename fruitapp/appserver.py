@@ -19,6 +19,7 @@ from pathlib import Path
 
 from .errors import FruitappError
 
+TEMPLATES_ROOT = Path(__file__).with_name("jupyter")
 LOOPBACK_NAMES = ("127.0.0.1", "localhost", "::1", "[::1]")
 ALLOWED_HOSTS_ENV = "FRUITAPP_ALLOWED_HOSTS"
 MAX_KERNELS_ENV = "FRUITAPP_MAX_KERNELS"
@@ -70,7 +71,9 @@ def serve(notebook: Path, host: str, port: int, token: str | None, env: dict[str
         raise FruitappError("voila is not installed: install the app extra (pip install 'fruitapp[app]') or run `make app`")
     token = token or secrets.token_urlsafe(18)
     allowed = {*LOOPBACK_NAMES, host.lower(), *(h.lower() for h in extra_hosts)}
-    env = dict(env, **{ALLOWED_HOSTS_ENV: ",".join(sorted(allowed))})
+    # Our Voila template (jupyter/voila/templates/fruitapp: lab's, without its CDN links) is found on JUPYTER_PATH.
+    jupyter_path = os.pathsep.join(p for p in (str(TEMPLATES_ROOT), env.get("JUPYTER_PATH", "")) if p)
+    env = dict(env, **{ALLOWED_HOSTS_ENV: ",".join(sorted(allowed)), "JUPYTER_PATH": jupyter_path})
     config_dir = Path(tempfile.mkdtemp(prefix="fruitapp-voila-"))
     # The token goes in the launch's config file (a folder only this user can read), not in Voila's
     # arguments, which any local user can list.
@@ -78,7 +81,7 @@ def serve(notebook: Path, host: str, port: int, token: str | None, env: dict[str
                                          f"configure(c)  # noqa: F821\nc.Voila.token = {token!r}  # noqa: F821\n")
     command = [voila, str(notebook), f"--port={port}", f"--Voila.ip={host}", "--no-browser",
                f"--Voila.root_dir={notebook.parent}", "--show_tracebacks=False",
-               f"--Voila.config_file_paths={config_dir}"]
+               f"--Voila.config_file_paths={config_dir}", "--template=fruitapp"]
     shown = f"[{host}]" if ":" in host else host
     print(f"fruitapp dashboard: http://{shown}:{port}/?token={token}  (Ctrl-C to stop)", flush=True)
     child = subprocess.Popen(command, env=env, cwd=notebook.parent)

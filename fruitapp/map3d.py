@@ -54,8 +54,18 @@ class FruitMap:
 
         self.host = host
         self.port = port or free_port(host)
-        with contextlib.redirect_stdout(io.StringIO()):  # viser prints a banner; the dashboard shows the link
-            self.server = viser.ViserServer(host=host, port=self.port, label="fruitapp 3D fruit map", verbose=False)
+        # viser prints a banner whatever ``verbose`` says, through rich, which in a kernel displays it
+        # as a cell output (stdout redirection misses it): a quiet rich console keeps the page clean.
+        import rich
+
+        console = rich.get_console()
+        quiet = console.quiet
+        console.quiet = True
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):
+                self.server = viser.ViserServer(host=host, port=self.port, label="fruitapp 3D fruit map", verbose=False)
+        finally:
+            console.quiet = quiet
         self.server.scene.set_up_direction("-y")  # COLMAP's camera frame: y points down
         self.toggles = {}
         for key, (label, _, _) in GROUPS.items():

@@ -51,13 +51,13 @@ def served_dashboard(tmp_path, rendered_orchard):
     shutil.copytree(rendered_orchard, data / "small orchard")
     port = free_port()
     log = open(tmp_path / "voila.log", "w")
-    env = dict(os.environ, FRUITAPP_RUNS_DIR=str(tmp_path / "runs"))
+    env = dict(os.environ, FRUITAPP_RUNS_DIR=str(tmp_path / "runs"), FRUITAPP_KERNEL_IDLE_S="4")
     proc = subprocess.Popen([sys.executable, "-m", "fruitapp.cli", "app", "--port", str(port),
                              "--data-root", str(data)], stdout=log, stderr=subprocess.STDOUT,
                             start_new_session=True, env=env)
     try:
         wait_for_port(port, proc)
-        yield served_url(tmp_path / "voila.log"), tmp_path / "runs"
+        yield served_url(tmp_path / "voila.log"), tmp_path / "runs", proc.pid
     finally:
         os.killpg(proc.pid, 15)
         try:
@@ -75,6 +75,17 @@ def served_url(log: Path) -> str:
     return found.group(1)
 
 
+PLOTTED_POINTS = ("() => Array.from(document.querySelectorAll('.js-plotly-plot')).map(p => (p.data || [])"
+                  ".reduce((n, t) => n + ((t.x || t.values || t.z || []).length), 0))")
+"""Points in each drawn plotly chart: an empty chart has axes but no points."""
+
+
+def _kernels(pid: int) -> int:
+    import psutil
+
+    return sum("ipykernel" in " ".join(c.cmdline()) for c in psutil.Process(pid).children(recursive=True))
+
+
 def _corrected_total(page) -> str:
     text = page.locator("table.fruitapp-summary").inner_text()
     return re.search(r"Count / ground truth\s+\S+ / \S+\s+(\d+) /", text).group(1)
@@ -84,13 +95,25 @@ def _corrected_total(page) -> str:
 def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
     from playwright.sync_api import sync_playwright
 
-    url, runs = served_dashboard
+    url, runs, server = served_dashboard
     shots = ARTIFACTS or tmp_path
     shots.mkdir(parents=True, exist_ok=True)
+    outside: list[str] = []
+
+    def offline(route):  # the page must work without the internet: record and refuse anything else
+        target = route.request.url
+        if target.startswith(("http://127.0.0.1", "ws://127.0.0.1", "data:", "blob:", "about:")):
+            route.continue_()
+        else:
+            outside.append(target)
+            route.abort()
+
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
         try:
-            page = browser.new_page(viewport={"width": 1366, "height": 768}, accept_downloads=True)
+            context = browser.new_context(viewport={"width": 1366, "height": 768}, accept_downloads=True)
+            context.route("**/*", offline)
+            page = context.new_page()
             page.goto(url, timeout=90_000)
             page.get_by_text("fruitapp: fruit counts per tree").wait_for(timeout=90_000)
             page.get_by_text("Not counted yet").wait_for(timeout=30_000)
@@ -98,6 +121,7 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             page.locator("table.fruitapp-summary").wait_for(timeout=240_000)
             page.get_by_text("Counted.", exact=True).wait_for(timeout=30_000)  # not "...once the fruit are counted."
             page.locator(".js-plotly-plot").first.wait_for(timeout=30_000)
+            page.wait_for_function(f"() => ({PLOTTED_POINTS})().some(n => n > 0)", timeout=30_000)
             page.screenshot(path=str(shots / "dashboard_counted.png"))
             before = _corrected_total(page)
             # drag the size range's lower handle to the right: fruit below it are now "too small"
@@ -130,7 +154,8 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             page.screenshot(path=str(shots / "dashboard_map_tab.png"))
             map_url = map_link.get_attribute("href")
             assert map_url.startswith("http://127.0.0.1:")
-            viewer = browser.new_page(viewport={"width": 1000, "height": 700})
+            viewer = context.new_page()
+            viewer.set_viewport_size({"width": 1000, "height": 700})
             viewer.goto(map_url, timeout=60_000)
             viewer.locator("canvas").first.wait_for(timeout=60_000)
             viewer.wait_for_timeout(4000)
@@ -140,5 +165,17 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             image = cv2.imread(str(shots / "map.png"))
             assert image is not None and float(np.std(image)) > 5, "the 3D map drew a blank page"
             assert "Traceback" not in page.content()
+            viewer.close()
+            for _ in range(3):  # a user reloading: the run reopens with its charts drawn
+                page.reload(timeout=90_000)
+                page.get_by_text("Opened the saved counts").wait_for(timeout=90_000)
+            page.wait_for_function(f"() => ({PLOTTED_POINTS})().some(n => n > 0)", timeout=30_000)
+            page.screenshot(path=str(shots / "dashboard_reloaded.png"))
+            assert "Websocket" not in page.inner_text("body")  # no viser banner above the page
+            deadline = time.time() + 40  # the pages left behind lose their kernels
+            while _kernels(server) > 1 and time.time() < deadline:
+                time.sleep(1)
+            assert _kernels(server) <= 1
+            assert not outside, f"requests left this machine: {sorted(set(outside))[:5]}"
         finally:
             browser.close()
