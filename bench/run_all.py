@@ -93,6 +93,10 @@ def sections(data: Path) -> list[tuple[str, str, list[str], bool]]:
         ("dashboard", "Dashboard: kernel-side latency of a threshold change (bundled day demo)",
          [PY, "bench/bench_dashboard.py", str(ROOT / "data_samples" / "demo" / "day"), str(data / "dashboard_runs")], True),
         ("setup", "Setup: the README's two commands on a fresh clone", [PY, "bench/bench_setup.py"], True),
+        ("scale", "Inference scale: the automatic choice against a fixed scale, every rendered preset and seed",
+         [PY, "bench/bench_scale.py", *day, *night, "--runs", str(data / "scale_runs")], True),
+        ("robustness", "Robustness: the bad-input and intrusion tests by class of fault",
+         [PY, "bench/bench_robustness.py"], True),
     ]
 
 
