@@ -172,3 +172,16 @@ def test_separated_mask_keeps_touching_fruit_apart():
     assert cv2.connectedComponents(apart)[0] - 1 == 3
     assert apart.sum() > 0.93 * joined.sum()
     assert (apart[:, 55:] == joined[:, 55:]).all()  # a lone fruit is untouched
+
+
+@pytest.mark.parametrize("bbox, why", [("[1e300, 1, 5, 5]", "far outside"), ("[" + "9" * 400 + ", 1, 5, 5]", "numbers"),
+                                       ("[1e400, 1, 5, 5]", "> 0"), ("[-5, -5, 1e300, 1e300]", "far outside")])
+def test_coco_boxes_with_absurd_numbers_are_named_errors(tmp_path, bbox, why):
+    from fruitapp.segment.labels import read_coco
+
+    path = tmp_path / "labels.json"
+    path.write_text('{"images":[{"id":1,"file_name":"a.png","width":64,"height":64}],'
+                    '"annotations":[{"image_id":1,"bbox":%s,"category_id":1}]}' % bbox)
+    with pytest.raises(InputError, match=why) as error:
+        read_coco(path)
+    assert len(str(error.value)) < 300

@@ -250,6 +250,9 @@ def read_coco(path: str | Path) -> dict[str, FruitLabels]:
                                    "height": int(image["height"]), "boxes": [], "polygons": [], "ellipses": []}
         except (KeyError, TypeError, ValueError, OverflowError) as exc:
             raise InputError(f"images[{i}]: needs id, file_name, width and height ({exc})", path) from None
+        size = (images[image["id"]]["width"], images[image["id"]]["height"])
+        if not all(1 <= side <= 100_000 for side in size):
+            raise InputError(f"images[{i}]: width and height must lie in 1..100000, got {size[0]}x{size[1]}", path)
     for i, ann in enumerate(data["annotations"]):
         where = f"annotations[{i}]"
         image_id = ann.get("image_id") if isinstance(ann, dict) else None
@@ -274,18 +277,23 @@ def read_coco(path: str | Path) -> dict[str, FruitLabels]:
                     raise InputError(f"{where}: polygon coordinates must be numbers", path) from None
         bbox = ann.get("bbox")
         if bbox is not None:
+            shown = repr(bbox) if len(repr(bbox)) <= 80 else repr(bbox)[:60] + "...]"
             try:
                 x, y, w, h = (float(v) for v in bbox)
-            except (TypeError, ValueError):
-                raise InputError(f"{where}: bbox must be [x, y, width, height] numbers, got {bbox!r}", path) from None
+            except (TypeError, ValueError, OverflowError):
+                raise InputError(f"{where}: bbox must be [x, y, width, height] numbers, got {shown}", path) from None
             if w <= 0 or h <= 0 or not all(map(math.isfinite, (x, y, w, h))):
-                raise InputError(f"{where}: bbox width and height must be > 0, got {bbox!r}", path)
+                raise InputError(f"{where}: bbox numbers must be finite, width and height > 0, got {shown}", path)
             box = [x, y, x + w, y + h]
         elif polygons:
             points = np.concatenate(polygons)
             box = [*points.min(axis=0), *points.max(axis=0)]
         else:
             raise InputError(f"{where}: needs a bbox or a polygon segmentation", path)
+        reach = 2 * max(entry["width"], entry["height"])
+        if not (-reach <= box[0] and -reach <= box[1] and box[2] <= 2 * reach and box[3] <= 2 * reach):
+            raise InputError(f"{where}: the fruit's box {[round(v, 1) for v in box][:4]} lies far outside its "
+                             f"{entry['width']}x{entry['height']} image", path)
         entry["boxes"].append(box)
         if polygons:
             entry["polygons"].extend(polygons)
