@@ -116,7 +116,7 @@ def test_coco_rle_masks_are_decoded_not_turned_into_boxes(tmp_path):
     ({"images": [{"id": 1, "file_name": "a.jpg", "width": 5, "height": 5}],
       "annotations": [{"image_id": 2, "bbox": [0, 0, 1, 1]}]}, r"annotations\[0\]: image_id 2 is not in 'images'"),
     ({"images": [{"id": 1, "file_name": "a.jpg", "width": 5, "height": 5}],
-      "annotations": [{"image_id": 1, "bbox": [0, 0, -1, 1]}]}, r"annotations\[0\]: bbox width and height must be > 0"),
+      "annotations": [{"image_id": 1, "bbox": [0, 0, -1, 1]}]}, r"annotations\[0\]: bbox numbers must be finite, width and height > 0"),
     ({"images": [{"id": 1, "file_name": "a.jpg", "width": 5, "height": 5}],
       "annotations": [{"image_id": 1}]}, r"annotations\[0\]: needs a bbox or a polygon"),
 ])
