@@ -151,8 +151,11 @@ def _check_pixels(size: tuple[int, int] | None, path: Path, what: str) -> None:
 
 def image_files(folder: Path) -> list[Path]:
     """The image files of a folder, in natural order (may be empty)."""
-    return sorted((p for p in Path(folder).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()),
-                  key=lambda p: natural_key(p.name))
+    try:
+        return sorted((p for p in Path(folder).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()),
+                      key=lambda p: natural_key(p.name))
+    except OSError as exc:  # an unreadable folder (permissions), a folder gone meanwhile
+        raise InputError(f"cannot list the folder ({exc.strerror or exc})", folder) from None
 
 
 class ImageFolderSource(FrameSource):

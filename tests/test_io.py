@@ -159,3 +159,23 @@ def test_ground_truth_tolerates_bom_blank_lines_and_spaces(tmp_path):
     path = tmp_path / "ground_truth.csv"
     path.write_text("\ufefftree,count\n a , 12 \n\nb,0\n", encoding="utf-8")
     assert read_ground_truth(path, known_trees=["a", "b"]) == {"a": 12, "b": 0}
+
+
+def test_an_unreadable_frames_folder_is_a_named_error(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from fruitapp.errors import InputError
+    from fruitapp.io import ImageFolderSource
+
+    frames = tmp_path / "frames"
+    frames.mkdir()
+    real = Path.iterdir
+
+    def refused(self):  # chmod 000 does not stop root, who runs these tests in CI
+        if self == frames:
+            raise PermissionError(13, "Permission denied")
+        return real(self)
+
+    monkeypatch.setattr(Path, "iterdir", refused)
+    with pytest.raises(InputError, match="cannot list the folder \\(Permission denied\\)"):
+        ImageFolderSource(frames)
