@@ -2,8 +2,9 @@
 
 One rendered day tree, four ways: as rendered, with a large fruit-coloured tag over its first frames,
 with its first frames all sky, and with its first frames showing a thin strip of canopy only. Each
-must run at about the scale of the undisturbed sequence, and count within 10% of what the same
-frames count at that scale: the start sways the choice of scale no more than a fixed scale would.
+must run at about the scale of the undisturbed sequence and count within 10% of it (the tag), or of
+the same frames at its scale (sky and grass took fruit away): the start sways the choice of scale
+no more than a fixed scale would.
 """
 
 from __future__ import annotations
@@ -86,10 +87,15 @@ def test_a_misleading_start_does_not_move_the_scale_or_the_count(disturbed, star
     clean_scale = detection_summary(auto / "trees" / "clean" / "detections.npz").inference_scale
     scale = detection_summary(auto / "trees" / start / "detections.npz").inference_scale
     assert scale == pytest.approx(clean_scale, rel=0.08), (start, scale, clean_scale)
-    # the same frames at the undisturbed sequence's scale (fixed: no automatic search)
-    side = int(round(480 * clean_scale))
-    fixed = dataclasses.replace(NO_SFM, segment=dataclasses.replace(NO_SFM.segment, fruit_radius_px=0, min_side=side,
-                                                                    max_side=side))
-    count_dataset(dataset, tmp_path / "fixed", fixed, trees=[start])
-    at_clean_scale = _counts(tmp_path / "fixed")[start]
-    assert _counts(auto)[start] == pytest.approx(at_clean_scale, rel=0.10), (start, _counts(auto), at_clean_scale)
+    if start == "tag":
+        # the tag only covers part of six frames: the count is the undisturbed sequence's (counted at a
+        # fixed scale instead, the tag's own texture breaks into fruit-sized blobs that vary with it)
+        expected = _counts(auto)["clean"]
+    else:
+        # sky and grass took fruit away: the same frames at the undisturbed scale (fixed, no search)
+        side = int(round(480 * clean_scale))
+        fixed = dataclasses.replace(NO_SFM, segment=dataclasses.replace(NO_SFM.segment, fruit_radius_px=0,
+                                                                        min_side=side, max_side=side))
+        count_dataset(dataset, tmp_path / "fixed", fixed, trees=[start])
+        expected = _counts(tmp_path / "fixed")[start]
+    assert _counts(auto)[start] == pytest.approx(expected, rel=0.10), (start, _counts(auto), expected)
