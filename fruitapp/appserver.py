@@ -92,11 +92,7 @@ def serve(notebook: Path, host: str, port: int, token: str | None, env: dict[str
 
     previous = {s: signal.signal(s, pass_on) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     try:
-        while True:
-            try:
-                return child.wait()
-            except KeyboardInterrupt:
-                continue  # the handler passed it on; wait for Voila to stop its kernels
+        return child.wait()  # the handlers pass signals on; Voila stops its kernels, then exits
     finally:
         for s, handler in previous.items():
             signal.signal(s, handler)

@@ -361,7 +361,7 @@ def _synth_overrides(args: argparse.Namespace) -> dict:
         if isinstance(default, (int, float)) and not isinstance(default, bool):
             if not isinstance(value, (int, float)) or isinstance(value, bool):
                 raise ConfigError(f"--set {key}: expected a number, got {text!r}")
-            if not (math.isfinite(value) and -1e6 <= value <= 1e6) if isinstance(value, float) else abs(value) > 10 ** 6:
+            if abs(value) > 10 ** 6 or not math.isfinite(value):  # abs first: a 400-digit int overflows isfinite
                 raise ConfigError(f"--set {key}: {text[:20]!r} is not a finite number of at most a million")
             value = type(default)(value) if isinstance(default, float) or float(value).is_integer() else value
             if isinstance(default, int) and value < 0:
@@ -369,7 +369,7 @@ def _synth_overrides(args: argparse.Namespace) -> dict:
         if isinstance(default, tuple):
             if not (isinstance(value, tuple) and len(value) == len(default)
                     and all(isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) <= 1e6
-                            and math.isfinite(v) for v in value)):
+                            for v in value)):  # NaN and inf fail the comparison
                 raise ConfigError(f"--set {key}: expected {len(default)} numbers like {default}, got {text[:40]!r}")
         changes[key] = value
     width, height = changes.get("width", 64), changes.get("height", 48)

@@ -83,14 +83,15 @@ def run_tree(run: RunFolder, sequence: Sequence, config: PipelineConfig, pipelin
                 log.warning("%s; computing the %s stage again", exc.args[0].split(";")[0], stage.name)
                 return compute()
 
-        damage = npz_damage(path) if stage.suffix == ".npz" and path.is_file() else None
-        if damage:
-            log.warning("%s: damaged cached %s (%s); computing the %s stage again", path, stage.name, damage,
-                        stage.name)
-        elif not force and cache.is_fresh(stage.name, fingerprint, path):
+        fresh = not force and cache.is_fresh(stage.name, fingerprint, path)
+        damage = npz_damage(path) if fresh and stage.suffix == ".npz" else None  # only a file to be reused is read
+        if fresh and not damage:
             log.debug("%s/%s: cached", sequence.name, stage.name)
             outputs.set_loader(stage.name, load_or_heal)
             continue
+        if damage:
+            log.warning("%s: damaged cached %s (%s); computing the %s stage again", path, stage.name, damage,
+                        stage.name)
         outputs.set(stage.name, compute())
     return outputs
 

@@ -23,7 +23,7 @@ def _as_array(value: Any, dtype: Any, shape: tuple[int | None, ...], name: str) 
     if np.issubdtype(np.dtype(dtype), np.integer) and np.issubdtype(given.dtype, np.floating) \
             and not np.isfinite(given).all():
         raise ValueError(f"{name} holds a number that is not finite")  # a cast would make garbage of it
-    array = given.astype(dtype, copy=False) if given.dtype != object else np.asarray(value, dtype=dtype)
+    array = given.astype(dtype, copy=False)
     if array.ndim != len(shape) or any(want is not None and got != want for got, want in zip(array.shape, shape)):
         dims = ", ".join("n" if s is None else str(s) for s in shape)
         raise ValueError(f"{name} must have shape ({dims}), got {array.shape}")
