@@ -1,8 +1,11 @@
 """The 3D fruit map: a viser server on 127.0.0.1 showing one tree's fruit and camera path.
 
-Kept fruit are red spheres scaled by their estimated size; fruit rejected as too small or too large
-are blue, fruit of the row behind grey, second counts of one fruit orange. Each group has a checkbox
-in the map's panel. One server per kernel (``FruitMap.shared()``), stopped when the kernel exits.
+Each fruit is a sphere of its estimated size in the colour of its fate, as in the tree view
+(``review.FATE_COLOURS``): counted, too small, too large, row behind, duplicate. Each group has a
+checkbox in the map's panel; clicking a fruit names it there and calls ``on_pick`` (the dashboard
+jumps to it in the tree view). A threshold change moves fruit between the groups' handles and keeps
+the view; only a new tree re-aims the camera, framed on its counted fruit. One server per kernel
+(``FruitMap.shared()``), stopped when the kernel exits.
 """
 
 from __future__ import annotations
@@ -17,14 +20,17 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .sfm import SfmResult
+from .review import FATE_COLOURS, Fate
 from .types import Correction, Reason
 
 GROUPS = {
-    "kept": ("Counted fruit", (200, 30, 30), (Reason.KEPT,)),
-    "size": ("Too small or too large (not fruit)", (40, 90, 220), (Reason.SIZE_SMALL, Reason.SIZE_LARGE)),
-    "depth": ("Fruit from the row behind", (150, 150, 150), (Reason.DEPTH,)),
-    "duplicate": ("Counted twice (merged)", (240, 140, 20), (Reason.DUPLICATE,)),
+    "kept": (Fate.COUNTED, (Reason.KEPT, Reason.UNLOCALIZED)),
+    "size_small": (Fate.TOO_SMALL, (Reason.SIZE_SMALL,)),
+    "size_large": (Fate.TOO_LARGE, (Reason.SIZE_LARGE,)),
+    "depth": (Fate.ROW_BEHIND, (Reason.DEPTH,)),
+    "duplicate": (Fate.DUPLICATE, (Reason.DUPLICATE,)),
 }
+"""The map's groups: the fates a counted track can have, in the tree view's colours."""
 
 
 def _icosahedron() -> tuple[np.ndarray, np.ndarray]:
@@ -68,13 +74,22 @@ class FruitMap:
             console.quiet = quiet
         self.server.scene.set_up_direction("-y")  # COLMAP's camera frame: y points down
         self.toggles = {}
-        for key, (label, _, _) in GROUPS.items():
-            box = self.server.gui.add_checkbox(label, initial_value=True)
+        for key, (fate, _) in GROUPS.items():
+            box = self.server.gui.add_checkbox(fate.value, initial_value=True)
             box.on_update(lambda event, k=key: self._set_visible(k))
             self.toggles[key] = box
+        self.toggles["cameras"] = self.server.gui.add_checkbox("camera path", initial_value=True)
+        self.toggles["cameras"].on_update(lambda event: self._set_visible("cameras"))
+        self.picked = self.server.gui.add_markdown("Click a fruit to name it.")
+        self.on_pick = None
+        """Called with the track id of a clicked fruit (from viser's thread)."""
         self._handles: dict[str, object] = {}
+        self._rows: dict[str, np.ndarray] = {}
+        self._correction: Correction | None = None
         self._cameras_of: SfmResult | None = None
         self.shown: dict[str, int] = {}
+        self.updates = 0
+        """How many times the scene's fruit were redrawn (the tests see the map follow a slider)."""
 
     @classmethod
     def shared(cls) -> "FruitMap":
@@ -89,62 +104,90 @@ class FruitMap:
         return f"http://{self.host}:{self.port}/"
 
     def _set_visible(self, key: str) -> None:
-        handle = self._handles.get(key)
-        if handle is not None:
+        handles = self._handles.get(key)
+        for handle in handles if isinstance(handles, list) else [handles] if handles is not None else []:
             handle.visible = bool(self.toggles[key].value)
 
     def show(self, correction: Correction, sfm: SfmResult | None) -> dict[str, int]:
-        """Draw one tree: fruit by group, and the registered cameras as frustums. Returns fruit per group."""
+        """Draw one tree: fruit by fate, and the registered cameras as frustums. Returns fruit per group.
+        The same tree again (a threshold change) only moves fruit between groups; the view stays."""
         vertices, faces = _icosahedron()
         landmarks = correction.landmarks
         localized = landmarks.localized
         scene = self.server.scene
         counts = {}
         with self.server.atomic():
-            for key, (_, colour, reasons) in GROUPS.items():
-                if key in self._handles:
-                    self._handles.pop(key).remove()
+            for key, (fate, reasons) in GROUPS.items():
                 rows = np.flatnonzero(localized & np.isin(correction.reasons, [int(r) for r in reasons]))
                 counts[key] = len(rows)
+                self._rows[key] = rows
+                handle = self._handles.get(key)
                 if not len(rows):
+                    if handle is not None:
+                        self._handles.pop(key).remove()
                     continue
-                radius = np.nan_to_num(landmarks.radii[rows], nan=0.03)
-                self._handles[key] = scene.add_batched_meshes_simple(
-                    f"/fruit/{key}", vertices, faces,
-                    batched_wxyzs=np.tile([1.0, 0, 0, 0], (len(rows), 1)),
-                    batched_positions=landmarks.positions_world[rows].astype(np.float32),
-                    batched_scales=np.maximum(radius, 1e-3).astype(np.float32),
-                    batched_colors=np.array(colour, dtype=np.uint8), flat_shading=True,
-                    visible=bool(self.toggles[key].value))
-            if sfm is self._cameras_of:
-                self.shown = counts
-                return counts  # same tree: the cameras are already drawn
-            self._cameras_of = sfm
-            if "cameras" in self._handles:
-                for handle in self._handles.pop("cameras"):
-                    handle.remove()
-            frustums = []
-            if sfm is not None and sfm.registered.any():
-                centres = np.array([-p[:, :3].T @ p[:, 3] for p in sfm.cam_from_world[sfm.registered]])
-                target = (np.median(landmarks.positions_world[localized], axis=0) if localized.any()
-                          else centres.mean(axis=0) + [0, 0, 1])
-                distance = float(np.linalg.norm(target - centres.mean(axis=0))) or 1.0
-                scale = 0.03 * distance
-                self._aim(centres.mean(axis=0), target, distance)
-                for i in np.flatnonzero(sfm.registered)[::2]:
-                    pose = sfm.cam_from_world[i]
-                    rotation = pose[:, :3].T
-                    centre = -rotation @ pose[:, 3]
-                    x, y, z, w = Rotation.from_matrix(rotation).as_quat()
-                    frustums.append(scene.add_camera_frustum(f"/cameras/{i}", fov=1.0, aspect=4 / 3, scale=scale,
-                                                             wxyz=(w, x, y, z), position=centre, color=(30, 30, 30)))
-            self._handles["cameras"] = frustums
-        self.shown = counts
+                wxyzs = np.tile(np.array([1.0, 0, 0, 0], dtype=np.float32), (len(rows), 1))
+                positions = landmarks.positions_world[rows].astype(np.float32)
+                scales = np.maximum(np.nan_to_num(landmarks.radii[rows], nan=0.03), 1e-3).astype(np.float32)
+                if handle is not None:  # in place: the browser keeps its view and its scene
+                    handle.batched_wxyzs, handle.batched_positions, handle.batched_scales = wxyzs, positions, scales
+                    continue
+                handle = scene.add_batched_meshes_simple(
+                    f"/fruit/{key}", vertices, faces, batched_wxyzs=wxyzs, batched_positions=positions,
+                    batched_scales=scales, batched_colors=np.array(_rgb(FATE_COLOURS[fate]), dtype=np.uint8),
+                    flat_shading=True, visible=bool(self.toggles[key].value))
+                handle.on_click(lambda event, k=key: self._clicked(k, event.ray_origin, event.ray_direction))
+                self._handles[key] = handle
+            self._correction = correction
+            self.updates += 1
+            self.shown = counts
+            if sfm is not self._cameras_of:
+                self._cameras_of = sfm
+                self._draw_cameras(sfm, landmarks.positions_world[localized & correction.kept])
         return counts
 
-    def _aim(self, cameras: np.ndarray, target: np.ndarray, distance: float) -> None:
-        """Look at the fruit from behind and above the camera path, for new and connected viewers."""
-        eye = cameras - (target - cameras) * 0.8 + np.array([0.0, -0.6 * distance, 0.0])
+    def _draw_cameras(self, sfm: SfmResult | None, kept: np.ndarray) -> None:
+        for handle in self._handles.pop("cameras", []):
+            handle.remove()
+        frustums = []
+        if sfm is not None and sfm.registered.any():
+            centres = np.array([-p[:, :3].T @ p[:, 3] for p in sfm.cam_from_world[sfm.registered]])
+            target, extent = _frame_on(kept, centres)
+            self._aim(centres.mean(axis=0), target, extent)
+            for i in np.flatnonzero(sfm.registered)[::3]:
+                pose = sfm.cam_from_world[i]
+                rotation = pose[:, :3].T
+                x, y, z, w = Rotation.from_matrix(rotation).as_quat()
+                frustums.append(self.server.scene.add_camera_frustum(
+                    f"/cameras/{i}", fov=1.0, aspect=4 / 3, scale=0.08 * extent, wxyz=(w, x, y, z),
+                    position=-rotation @ pose[:, 3], color=(60, 60, 60), visible=bool(self.toggles["cameras"].value)))
+        self._handles["cameras"] = frustums
+
+    def _clicked(self, key: str, origin, direction) -> None:
+        """The fruit of group ``key`` nearest the clicked ray (viser gives no instance for meshes)."""
+        rows, correction = self._rows.get(key), self._correction
+        if correction is None or rows is None or not len(rows):
+            return
+        points = correction.landmarks.positions_world[rows]
+        o, d = np.asarray(origin, float), np.asarray(direction, float)
+        d = d / (np.linalg.norm(d) or 1.0)
+        offset = points - o
+        along = np.clip(offset @ d, 0, None)
+        miss = np.linalg.norm(offset - along[:, None] * d, axis=1)
+        row = int(rows[int(np.argmin(miss))])
+        track_id = int(correction.track_ids[row])
+        self.picked.content = (f"**Fruit #{track_id}**: {GROUPS[key][0].value}, frames "
+                               f"{int(correction.landmarks.first_frames[row]) + 1}-"
+                               f"{int(correction.landmarks.last_frames[row]) + 1}; shown in the tree view.")
+        if self.on_pick is not None:
+            self.on_pick(track_id)
+
+    def _aim(self, cameras: np.ndarray, target: np.ndarray, extent: float) -> None:
+        """Look at the counted fruit from the camera path's side, near enough that the crown fills the
+        view, for new and connected viewers."""
+        towards = cameras - target
+        towards = towards / (np.linalg.norm(towards) or 1.0)
+        eye = target + towards * 2.2 * extent + np.array([0.0, -0.5 * extent, 0.0])
         self.server.initial_camera.position = tuple(float(x) for x in eye)
         self.server.initial_camera.look_at = tuple(float(x) for x in target)
         self.server.initial_camera.up = (0.0, -1.0, 0.0)
@@ -157,3 +200,20 @@ class FruitMap:
             self.server.stop()
         except Exception:  # noqa: BLE001 - stopping at exit must never raise
             pass
+
+
+def _rgb(colour: str) -> tuple[int, int, int]:
+    value = colour.lstrip("#")
+    return tuple(int(value[i:i + 2], 16) for i in (0, 2, 4))
+
+
+def _frame_on(kept: np.ndarray, cameras: np.ndarray) -> tuple[np.ndarray, float]:
+    """The centre of the counted fruit and a radius holding most of them (the view's frame); the
+    camera path stands in when no fruit was placed."""
+    points = kept[np.isfinite(kept).all(axis=1)] if len(kept) else kept
+    if len(points) < 3:
+        centre = cameras.mean(axis=0) + [0, 0, 1]
+        return centre, 1.0
+    centre = np.median(points, axis=0)
+    extent = float(np.percentile(np.linalg.norm(points - centre, axis=1), 90)) or 1.0
+    return centre, extent
