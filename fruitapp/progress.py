@@ -88,3 +88,55 @@ def iterate(items: Iterable[T], report: ProgressCallback, task: str, total: int 
         yield item
         report(ProgressEvent(task=task, done=done, total=total, tree=tree, unit=unit))
 
+
+
+STAGE_SHARE = {"detections": 0.13, "tracks": 0.02, "sfm": 0.84, "landmarks": 0.01}
+"""Each stage's share of a tree's time, measured on rendered day trees (issue #24's breakdown: SfM is
+most of it). The estimate only needs the proportions."""
+
+
+def clock_text(seconds: float) -> str:
+    seconds = int(round(seconds))
+    return f"{seconds // 3600}:{seconds // 60 % 60:02d}:{seconds % 60:02d}" if seconds >= 3600 else \
+        f"{seconds // 60}:{seconds % 60:02d}"
+
+
+class RunClock:
+    """Elapsed time and an estimate of the time left, from a run's progress events: the trees done,
+    and within the current tree the stages done weighted by :data:`STAGE_SHARE`."""
+
+    def __init__(self, now=None):
+        import time
+
+        self._now = now or time.monotonic
+        self.start = self._now()
+        self.trees_total = 1
+        self.trees_done = 0
+        self._stage_done: dict[str, float] = {}
+
+    def update(self, event: ProgressEvent) -> None:
+        if event.task == "trees":
+            self.trees_total = max(event.total or 1, 1)
+            if event.done != self.trees_done:
+                self.trees_done, self._stage_done = event.done, {}
+        elif event.task in STAGE_SHARE and event.fraction is not None:
+            self._stage_done[event.task] = event.fraction
+
+    def fraction(self) -> float:
+        within = sum(STAGE_SHARE[s] * f for s, f in self._stage_done.items())
+        return min(1.0, (self.trees_done + min(within, 1.0)) / self.trees_total)
+
+    def elapsed(self) -> float:
+        return self._now() - self.start
+
+    def remaining(self) -> float | None:
+        """Seconds left, or None until there is enough done to say (5% and 3 s)."""
+        f, elapsed = self.fraction(), self.elapsed()
+        if f < 0.05 or elapsed < 3:
+            return None
+        return elapsed * (1 - f) / f
+
+    def text(self) -> str:
+        left = self.remaining()
+        estimate = "estimating the time left" if left is None else f"about {clock_text(left)} left"
+        return f"{clock_text(self.elapsed())} elapsed, {estimate}"
