@@ -12,6 +12,7 @@ import plotly.graph_objects as go
 from .config import CorrectConfig
 from .evaluate import summarize
 from .counting import TreeView
+from .report import REJECTION_COLUMNS, error_pct
 from .types import Reason
 
 COLOURS = {"uncorrected": "#9aa5b1", "corrected": "#c0392b", "truth": "#2c3e50"}
@@ -37,11 +38,7 @@ def counts_figure(views: dict[str, TreeView]) -> go.Figure:
 
 
 def _errors(views: dict[str, TreeView], field: str) -> list[float | None]:
-    out = []
-    for v in views.values():
-        truth = v.result.ground_truth
-        out.append(None if not truth else 100.0 * (getattr(v.result, field) - truth) / truth)
-    return out
+    return [error_pct(getattr(v.result, field), v.result.ground_truth) for v in views.values()]
 
 
 def error_figure(views: dict[str, TreeView]) -> go.Figure:
@@ -130,3 +127,64 @@ def size_histogram_data(views: dict[str, TreeView]) -> np.ndarray:
     sizes = np.concatenate([v.correction.relative_sizes[v.correction.reasons != Reason.DEPTH]
                             for v in views.values() if v.correction is not None] or [np.zeros(0)])
     return sizes[np.isfinite(sizes)]
+
+
+REJECTION_WORDS = {"size_small": "too small", "size_large": "too large", "depth": "row behind",
+                   "duplicate": "duplicate"}
+"""counts.csv's rejection columns in the words of the tree view's fates."""
+TABLE_COLUMNS = {"tree": "tree", "uncorrected": "before correction", "corrected": "corrected",
+                 "ground_truth": "ground truth", "error_pct": "error", **REJECTION_WORDS, "min_age": "track age",
+                 "sfm_mode": "3D model", "note": "notes"}
+"""The per-tree table's columns (key: heading); every one sorts."""
+
+
+def tree_rows(views: dict[str, TreeView]) -> list[dict]:
+    """One dict per tree with the per-tree table's columns (numbers, not text)."""
+    rows = []
+    for tree, v in views.items():
+        r = v.result
+        rows.append({"tree": tree, "uncorrected": r.uncorrected, "corrected": r.corrected,
+                     "ground_truth": r.ground_truth, "error_pct": error_pct(r.corrected, r.ground_truth),
+                     **{c: r.rejected.get(c, 0) for c in REJECTION_COLUMNS}, "min_age": v.min_age,
+                     "sfm_mode": r.sfm_mode, "note": "; ".join(p for p in (r.warning, r.note) if p)})
+    return rows
+
+
+def tree_table_html(views: dict[str, TreeView], sort_by: str = "tree", descending: bool = False) -> str:
+    """Every tree's counts before and after the correction, its ground truth and error, the fruit
+    each rule removed, the track age used; sorted by any column; a totals row under them."""
+    rows = tree_rows(views)
+    if sort_by not in TABLE_COLUMNS:
+        raise ValueError(f"no column {sort_by!r} to sort by")
+    present = [r for r in rows if r[sort_by] is not None]
+    present.sort(key=lambda r: r[sort_by], reverse=descending)
+    rows = present + [r for r in rows if r[sort_by] is None]  # no ground truth: always last
+    truths = [r for r in rows if r["ground_truth"] is not None]
+    totals = {"tree": f"all {len(rows)} trees", "uncorrected": sum(r["uncorrected"] for r in rows),
+              "corrected": sum(r["corrected"] for r in rows),
+              "ground_truth": sum(r["ground_truth"] for r in truths) if truths else None,
+              **{c: sum(r[c] for r in rows) for c in REJECTION_COLUMNS}, "min_age": "", "sfm_mode": "", "note": ""}
+    totals["error_pct"] = (error_pct(sum(r["corrected"] for r in truths), totals["ground_truth"])
+                           if truths else None)
+
+    def cells(row: dict, tag: str) -> str:
+        out = []
+        for key in TABLE_COLUMNS:
+            value = row[key]
+            if value is None:
+                text = ""
+            elif key == "error_pct":
+                text = f"{value:+.1f}%"
+            else:
+                text = html.escape(str(value))
+            if key == "corrected":
+                text = f"<b>{text}</b>"
+            style = " style='text-align:left'" if key == "note" else ""
+            out.append(f"<{tag}{style}>{text}</{tag}>")
+        return "".join(out)
+
+    arrow = " &#9660;" if descending else " &#9650;"
+    head = "".join(f"<th>{html.escape(label)}{arrow if key == sort_by else ''}</th>" for key, label in TABLE_COLUMNS.items())
+    body = "".join(f"<tr>{cells(r, 'td')}</tr>" for r in rows)
+    return (f"<table class='fruitapp-trees'><thead><tr>{head}</tr></thead><tbody>{body}</tbody>"
+            f"<tfoot><tr class='fruitapp-total'>{cells(totals, 'th')}</tr></tfoot></table>")

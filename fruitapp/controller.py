@@ -24,6 +24,9 @@ from .runfolder import RunFolder
 from .session import LoadedRun, run_dir_for
 
 TREE_VIEW_WIDTH = 640
+REPORT_THUMBNAILS = 6
+"""Trees with a picture in the report (the first ones; a block's report stays a few MB)."""
+REPORT_THUMBNAIL_WIDTH = 420
 
 
 class Listener:
@@ -50,6 +53,8 @@ class Listener:
 
 @dataclass(frozen=True)
 class ExportedReport:
+    """The exported files, named after the dataset and the date."""
+
     counts: Path
     report: Path
 
@@ -73,6 +78,8 @@ class Controller:
         self._worker: threading.Thread | None = None
         self._cancel = False
         self._frame: tuple[str, int, object] | None = None  # (tree, frame index, image) last read
+        self._sources: dict = {}  # tree -> its open FrameSource (a video is not reopened per frame)
+        self._crops: dict[str, dict[int, bytes]] = {}
 
     # -- datasets -----------------------------------------------------------------------------------
 
@@ -95,7 +102,7 @@ class Controller:
             self.listener.on_error(str(exc))
             return False
         self.dataset = dataset
-        self.loaded, self.views, self._frame = None, {}, None
+        self.loaded, self.views, self._frame, self._sources, self._crops = None, {}, None, {}, {}
         self.correct = CorrectConfig()
         self.listener.on_opened(dataset, rows)
         self._reopen_cached()
@@ -174,7 +181,7 @@ class Controller:
             self.listener.on_run_finished()
 
     def _set_loaded(self, loaded: LoadedRun, note: str) -> None:
-        self.loaded = loaded
+        self.loaded, self._frame, self._sources, self._crops = loaded, None, {}, {}
         self.correct = loaded.config.correct
         self.views = loaded.count(self.correct)
         self.listener.on_loaded(note)
@@ -189,6 +196,17 @@ class Controller:
             self.views = self.loaded.count(self.correct)
         return self.views
 
+    def fit(self, report=None):
+        """The counting rules fitted to the trees counted by hand, leave-one-tree-out (``fit.FitResult``);
+        nothing changes until the rules are applied."""
+        from .fit import fit_rules
+        from .progress import no_progress
+
+        if self.loaded is None:
+            raise FruitappError("count the fruit before fitting the rules")
+        truth = {t: self.loaded.ground_truth(t) for t in self.loaded.trees if self.loaded.ground_truth(t) is not None}
+        return fit_rules(self.loaded.count, self.correct, truth, report=report or no_progress)
+
     # -- one tree -----------------------------------------------------------------------------------
 
     def frame_count(self, tree: str) -> int:
@@ -196,29 +214,79 @@ class Controller:
             return 0
         return self.loaded.outputs[tree]["tracks"].num_frames
 
-    def tree_frame_jpeg(self, tree: str, index: int, width: int = TREE_VIEW_WIDTH) -> bytes | None:
-        """Frame ``index`` (0-based) of a counted tree with its tracks drawn, as JPEG; None before a count."""
-        from .draw import draw_frame
+    def fates(self, tree: str) -> dict:
+        """Every track of a counted tree with its fate at the thresholds in use (``review.TrackFate``)."""
+        from .review import track_fates
+
+        if self.loaded is None or tree not in self.views:
+            return {}
+        return track_fates(self.loaded.outputs[tree]["tracks"], self.views[tree])
+
+    def _read_frame(self, tree: str, index: int):
+        if self._frame is None or self._frame[:2] != (tree, index):
+            source = self._sources.get(tree)
+            if source is None:
+                source = self._sources[tree] = self.dataset.sequence(tree).open(step=self.loaded.config.input.frame_step)
+            self._frame = (tree, index, source.frame(min(index, len(source) - 1)).image)
+        return self._frame[2]
+
+    def tree_frame_jpeg(self, tree: str, index: int, width: int = TREE_VIEW_WIDTH, shown=None,
+                        highlight: int | None = None, quality: int = 85) -> bytes | None:
+        """Frame ``index`` (0-based) of a counted tree with its tracks boxed in their fates' colours
+        (``shown``: the fates drawn, all by default), as JPEG; None before a count."""
+        from .review import Fate, draw_fates
 
         if self.loaded is None or tree not in self.views:
             return None
-        if self._frame is None or self._frame[:2] != (tree, index):
-            source = self.dataset.sequence(tree).open(step=self.loaded.config.input.frame_step)
-            self._frame = (tree, index, source.frame(min(index, len(source) - 1)).image)
-        drawn = draw_frame(self._frame[2], self.loaded.outputs[tree]["tracks"], index, self.views[tree].min_age)
-        scale = width / drawn.shape[1]
-        drawn = cv2.resize(drawn, (width, max(1, round(drawn.shape[0] * scale))), interpolation=cv2.INTER_AREA)
-        return cv2.imencode(".jpg", drawn, [cv2.IMWRITE_JPEG_QUALITY, 85])[1].tobytes()
+        drawn = draw_fates(self._read_frame(tree, index), self.loaded.outputs[tree]["tracks"], index,
+                           self.fates(tree), tuple(Fate) if shown is None else shown, highlight)
+        return _jpeg(drawn, width, quality)
+
+    def fruit_crops(self, tree: str) -> dict[int, bytes]:
+        """A JPEG crop of every track of ``tree`` at its best view (read once per tree and kept)."""
+        from .review import fruit_crops
+
+        if self.loaded is None or tree not in self.views:
+            return {}
+        if tree not in self._crops:
+            self._crops[tree] = fruit_crops(self.loaded.outputs[tree]["tracks"],
+                                            lambda index: self._read_frame(tree, index))
+        return self._crops[tree]
 
     # -- export -------------------------------------------------------------------------------------
 
     def export(self) -> ExportedReport | None:
-        """counts.csv, summary.json and report.html into the run folder, at the thresholds in use."""
+        """counts.csv, summary.json and report.html into the run folder at the thresholds in use, and
+        copies named after the dataset and the date in ``RUN/exports`` (what the download offers)."""
+        import re
+        import shutil
+        import time
+
         from .report_html import write_report
 
         if self.loaded is None:
             return None
         self.loaded.save(self.correct)
-        path = write_report(self.loaded.run.report_path, self.loaded.count(self.correct), self.correct,
-                            self.loaded.config, str(self.loaded.dataset))
-        return ExportedReport(counts=self.loaded.run.counts_path, report=path)
+        views = self.loaded.count(self.correct)
+        thumbnails = {}
+        for tree in list(views)[:REPORT_THUMBNAILS]:
+            middle = max(self.frame_count(tree) // 2, 0)
+            thumbnails[tree] = self.tree_frame_jpeg(tree, middle, width=REPORT_THUMBNAIL_WIDTH, quality=70)
+        report = write_report(self.loaded.run.report_path, views, self.correct, self.loaded.config,
+                              str(self.loaded.dataset), {t: j for t, j in thumbnails.items() if j})
+        stem = re.sub(r"[^A-Za-z0-9._-]+", "_", self.loaded.dataset.name).strip("._") or "dataset"
+        stem = f"{stem}_{time.strftime('%Y-%m-%d')}"
+        exports = self.loaded.run.path / "exports"
+        exports.mkdir(exist_ok=True)
+        named = ExportedReport(counts=exports / f"{stem}_counts.csv", report=exports / f"{stem}_report.html")
+        for source, target in ((self.loaded.run.counts_path, named.counts), (report, named.report)):
+            temporary = target.with_name(target.name + ".part")
+            shutil.copyfile(source, temporary)
+            temporary.replace(target)  # a download never sees half a file
+        return named
+
+
+def _jpeg(image, width: int, quality: int = 85) -> bytes:
+    scale = width / image.shape[1]
+    image = cv2.resize(image, (width, max(1, round(image.shape[0] * scale))), interpolation=cv2.INTER_AREA)
+    return cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])[1].tobytes()

@@ -52,13 +52,14 @@ def count_tree(tree: str, outputs: Mapping[str, Any], correct: CorrectConfig, gr
     notes = [sfm.message] if sfm.message else []
     if sfm.mode == "failed":
         result = TreeResult(tree, counted, counted, ground_truth, sfm_mode="failed",
-                            note="; ".join(notes + ["not corrected: no 3D model"]))
+                            note="; ".join(notes + ["not corrected: no 3D model"]), min_age=min_age)
         return TreeView(result, correction, min_age)
     unlocalized = int((~correction.landmarks.localized).sum())
     if unlocalized:
         notes.append(f"{unlocalized} counted fruit could not be placed in 3D (kept)")
     result = TreeResult(tree, counted, int(correction.kept.sum()), ground_truth,
-                        rejected=correction.rejected_counts(), sfm_mode=sfm.mode, note="; ".join(notes))
+                        rejected=correction.rejected_counts(), sfm_mode=sfm.mode, note="; ".join(notes),
+                        min_age=min_age)
     return TreeView(result, correction, min_age)
 
 

@@ -23,12 +23,11 @@ from .browse import data_roots, rows_html
 from .controller import Controller, Listener
 from .errors import FruitappError
 from .io import Dataset
-from .panels import CountsTab, DatasetTab, MapTab, SizeTab, Tab, ThresholdPanel, TreeViewTab
+from .panels import CountsTab, DatasetTab, MapTab, SizeTab, Tab
+from .panels import ProgressPanel
 from .progress import ProgressEvent
-
-STAGE_WORDS = {"detections": "finding fruit", "tracks": "following fruit", "sfm": "building the 3D model",
-               "landmarks": "placing fruit in 3D"}
-
+from .rulespanel import FitPanel, ThresholdPanel
+from .treeview import TreeViewTab
 
 HELP_HTML = (
     "<details><summary><b>How to use this page</b></summary><ol>"
@@ -78,15 +77,15 @@ class Dashboard(Listener):
         self.scheduler = w.HTML(f"Dask scheduler: <code>{html.escape(scheduler)}</code> (the run folder must be shared)"
                                 if scheduler else "Parallel trees run on this machine; a Dask cluster is chosen "
                                 "where the dashboard is started (<code>fruitapp app --scheduler tcp://HOST:PORT</code>).")
-        self.tree_progress = w.IntProgress(description="Trees", min=0, max=1, value=0, layout=w.Layout(width="420px"))
-        self.stage_progress = w.IntProgress(description="Step", min=0, max=1, value=0, layout=w.Layout(width="420px"))
         self.status = w.HTML()
+        self.progress = ProgressPanel(self.status, lambda: self.controller.running)
         self.message = w.HTML()
         self.tree_picker = w.Dropdown(description="Tree", options=[])
         self.export_button = w.Button(description="Export report", icon="download", disabled=True,
                                       tooltip="write counts.csv and report.html to the run folder")
         self.download = w.HTML()
         self.thresholds = ThresholdPanel(self)
+        self.fit_panel = FitPanel(self, self.thresholds)
 
         self.counts_tab, self.size_tab = CountsTab(self), SizeTab(self)
         self.tree_tab, self.map_tab, self.dataset_tab = TreeViewTab(self), MapTab(self, show_map), DatasetTab(self)
@@ -97,14 +96,15 @@ class Dashboard(Listener):
 
         header = w.HTML(CSS + "<h2>fruitapp: fruit counts per tree</h2>"
                         f"<p>Data roots: {html.escape(', '.join(map(str, self.controller.roots)))}.</p>" + HELP_HTML)
-        panel = w.VBox([w.HTML("<b>Counting rules</b>"), *self.thresholds.rows, w.HTML("<hr>"), self.export_button,
+        panel = w.VBox([w.HTML("<b>Counting rules</b>"), *self.thresholds.rows, self.fit_panel.widget, w.HTML("<hr>"),
+                        self.export_button,
                         self.download], layout=w.Layout(width="360px", min_width="360px", padding="0 12px 0 0"))
         self.widget = w.VBox([
             header,
             w.HBox([self.dataset_picker, self.path_box, self.open_button]),
             w.HBox([self.run_button, self.cancel_button, self.status]),
             w.Accordion(children=[w.HBox([self.workers, self.scheduler])], titles=("Many trees: parallel runs",)),
-            w.HBox([self.tree_progress, self.stage_progress]),
+            self.progress.widget,
             self.message,
             w.HBox([panel, self.tabs]),
         ])
@@ -116,6 +116,8 @@ class Dashboard(Listener):
         self.cancel_button.on_click(lambda _: self.controller.cancel())
         self.export_button.on_click(lambda _: self.export())
         self.tree_picker.observe(lambda change: self.select_tree(change["new"]), names="value")
+        self.tabs.observe(lambda change: self._tab_picked(), names="selected_index")
+        self._stale: set[int] = set()  # lazy tabs changed while hidden
         if datasets:
             self.open(str(datasets[0]))
         else:
@@ -153,9 +155,9 @@ class Dashboard(Listener):
 
     def __getattr__(self, name: str):
         # the tabs' widgets (summary, size_chart, tree_view, ...) read as the board's own
-        if name.startswith("_") or name in ("tabs_list", "thresholds"):
+        if name.startswith("_") or name in ("tabs_list", "thresholds", "progress"):
             raise AttributeError(name)
-        for owner in [*self.__dict__.get("tabs_list", []), self.__dict__.get("thresholds")]:
+        for owner in [*self.__dict__.get("tabs_list", []), self.__dict__.get("thresholds"), self.__dict__.get("progress")]:
             if owner is not None and name in vars(owner):
                 return vars(owner)[name]
         raise AttributeError(name)
@@ -176,7 +178,7 @@ class Dashboard(Listener):
         if self.controller.running or self.controller.dataset is None:
             return
         self.run_button.disabled, self.cancel_button.disabled = True, False
-        self.tree_progress.value = 0
+        self.progress.start()
         self.controller.start_run(self.workers.value, wait=wait)
 
     def cancel(self) -> None:
@@ -194,15 +196,31 @@ class Dashboard(Listener):
         self.download.value = ""
         self.refresh()
 
-    def refresh(self) -> None:
+    def refresh(self, lazy_too: bool = False) -> None:
+        """Redraw every tab; a lazy tab (tree view, map) only if shown, else when it is next picked."""
         self.thresholds.show_ages(self.controller.views)
-        for tab in self.tabs_list:
-            tab.refresh()
+        for i, tab in enumerate(self.tabs_list):
+            if tab.lazy and not lazy_too and self.tabs.selected_index != i:
+                self._stale.add(i)
+            else:
+                self._stale.discard(i)
+                tab.refresh()
+
+    def _tab_picked(self) -> None:
+        i = self.tabs.selected_index
+        if i in self._stale:
+            self._stale.discard(i)
+            self.tabs_list[i].refresh()
 
     def show_tree(self, tree: str) -> None:
         """A bar clicked: that tree in the tree view."""
         self.tree_picker.value = tree
         self.tabs.selected_index = self.tabs_list.index(self.tree_tab)
+
+    def show_track(self, track_id: int) -> None:
+        """A fruit clicked in the 3D map: its best view in the tree view, marked."""
+        self.tabs.selected_index = self.tabs_list.index(self.tree_tab)
+        self.tree_tab.show_track(track_id)
 
     def select_tree(self, tree: str | None) -> None:
         if not tree or self.controller.dataset is None:
@@ -211,8 +229,12 @@ class Dashboard(Listener):
         self.dataset_tab.tree_changed(tree)
         self.tree_tab.tree_changed(tree)
         if self.controller.loaded is not None:
-            self.tree_tab.refresh()
-            self.map_tab.refresh()
+            for tab in (self.tree_tab, self.map_tab):
+                i = self.tabs_list.index(tab)
+                if self.tabs.selected_index == i:
+                    tab.refresh()
+                else:
+                    self._stale.add(i)
 
     def export(self) -> None:
         """counts.csv and report.html into the run folder, with the thresholds now set; and download links."""
@@ -223,13 +245,7 @@ class Dashboard(Listener):
             return
         if exported is None:
             return
-        csv_data = base64.b64encode(exported.counts.read_bytes()).decode()
-        report_data = base64.b64encode(exported.report.read_bytes()).decode()
-        name = exported.report.name
-        self.download.value = (
-            f"<p>Saved to <code>{html.escape(str(exported.report.parent))}</code>:<br>"
-            f"<a download='{exported.counts.name}' href='data:text/csv;base64,{csv_data}'>{exported.counts.name}</a> &middot; "
-            f"<a download='{name}' href='data:text/html;base64,{report_data}'>{name}</a></p>")
+        self.download.value = download_links_html(exported)
 
     # -- Listener: what the controller says ---------------------------------------------------------
 
@@ -246,17 +262,7 @@ class Dashboard(Listener):
             self.status.value = html.escape(text)
 
     def on_progress(self, event: ProgressEvent) -> None:
-        if event.task == "trees":
-            self.tree_progress.max = max(event.total or 1, 1)
-            self.tree_progress.value = event.done
-            if event.message:  # a batch reports finished trees, not their steps
-                self.status.value = f"{event.done} of {event.total} trees done (last: {html.escape(event.message)})"
-            return
-        if event.total:
-            self.stage_progress.max = event.total
-            self.stage_progress.value = min(event.done, event.total)
-        words = STAGE_WORDS.get(event.task, event.task)
-        self.status.value = f"{html.escape(event.tree or '')}: {words} ({event.done}/{event.total or '?'})"
+        self.progress.update(event)
 
     def on_opened(self, dataset: Dataset, rows) -> None:
         self.message.value = (f"<p>{html.escape(str(dataset.root))}: {len(rows)} trees, "
@@ -266,27 +272,46 @@ class Dashboard(Listener):
             tab.clear()
         self.thresholds.show(self.controller.correct)
         self.thresholds.show_ages({})
-        self.tree_progress.value = self.stage_progress.value = 0
+        self.progress.reset()
         with self.quiet():
             self.tree_picker.options = dataset.trees
             self.tree_picker.value = dataset.trees[0]
         self.select_tree(dataset.trees[0])
         self.export_button.disabled = True
+        self.fit_panel.enable(False)
         self.download.value = ""
+        self.tabs.selected_index = self.tabs_list.index(self.dataset_tab)  # nothing counted: show what is there
 
     def on_loaded(self, note: str) -> None:
         loaded = self.controller.loaded
         self.thresholds.show(self.controller.correct)
-        self.tree_progress.max = self.tree_progress.value = max(len(loaded.trees), 1)
+        self.progress.done(len(loaded.trees))
         self.export_button.disabled = False
+        self.fit_panel.enable(bool(loaded.info.ground_truth))
+        for tab in self.tabs_list:
+            tab.loaded()
+        self.tabs.selected_index = self.tabs_list.index(self.counts_tab)
         self.status.value = f"<b>{html.escape(note)}</b> Run folder: <code>{html.escape(str(loaded.run.path))}</code>"
         self.select_tree(self.tree_picker.value)
         self.refresh()
 
     def on_run_finished(self) -> None:
         self.run_button.disabled, self.cancel_button.disabled = False, True
+        self.progress.finished()
 
 
 def build_dashboard(roots: list[Path] | None = None):
     """The dashboard's root widget (display it, or let Voila render it)."""
     return Dashboard(roots).widget
+
+
+def download_links_html(exported) -> str:
+    """Where the report was saved, and links that download its two files under their own names."""
+    links = []
+    for path, kind in ((exported.counts, "text/csv"), (exported.report, "text/html")):
+        data = base64.b64encode(path.read_bytes()).decode()
+        size = f"{path.stat().st_size / 1e6:.1f} MB" if path.stat().st_size > 1e5 else f"{path.stat().st_size / 1e3:.0f} kB"
+        links.append(f"<a download='{html.escape(path.name)}' href='data:{kind};base64,{data}'>"
+                     f"{html.escape(path.name)}</a> ({size})")
+    return (f"<p>Saved to <code>{html.escape(str(exported.report.parent))}</code>:<br>"
+            + " &middot; ".join(links) + "</p>")

@@ -1,5 +1,5 @@
 """The dashboard's parts: the tabs (each a :class:`Tab`: a title, a widget, a ``refresh`` from the
-controller) and the threshold panel. ``dashboard.Dashboard`` lays them out; a new tab is one more
+controller) and ``dashboard.Dashboard`` lays them out; a new tab is one more
 :class:`Tab` subclass in its list."""
 
 from __future__ import annotations
@@ -9,7 +9,6 @@ from contextlib import AbstractContextManager
 from typing import Any, Protocol
 
 from .browse import PREVIEW_WIDTH, preview_jpeg
-from .config import PAPER_TRACK_AGE_FRACTION, CorrectConfig
 from .controller import Controller
 from .errors import FruitappError
 
@@ -28,21 +27,25 @@ class Board(Protocol):
 
     def show_tree(self, tree: str) -> None: ...
 
+    def show_track(self, track_id: int) -> None: ...
+
     def on_error(self, text: str) -> None: ...
 
     def recount(self) -> None: ...
 
-SLIDER_LAYOUT = {"width": "330px"}
 EMPTY_COUNTS = ("<p><i>The counts, their charts and the paper's summary table appear here once the fruit are "
                 "counted.</i></p>")
 EMPTY_MAP = "<p>The 3D map appears once the fruit are counted.</p>"
 EMPTY_SIZES = "<p><i>The relative fruit sizes appear here once the fruit are counted.</i></p>"
-AUTO_AGE_HELP = (f"auto: a share ({CorrectConfig.track_age_fraction:g} by default) of the frames a fruit stays in view; "
-                 f"the paper used {PAPER_TRACK_AGE_FRACTION:.2f}, which misses fruit seen only between leaves")
+
+
 class Tab:
     """One tab of the dashboard: ``widget`` under ``title``; ``refresh`` redraws it from the controller."""
 
     title = ""
+    lazy = False
+    """A lazy tab redraws only while it is shown (and once when it is picked after a change): its
+    redraw costs more than a slider change should wait for."""
 
     def __init__(self, board: "Board"):
         self.board = board
@@ -54,6 +57,9 @@ class Tab:
     def clear(self) -> None:
         """Another dataset was opened: nothing of the old one may stay on screen."""
 
+    def loaded(self) -> None:
+        """A run was loaded (counted or reopened): the next refresh draws it from scratch."""
+
 
 class CountsTab(Tab):
     title = "Counts"
@@ -62,12 +68,28 @@ class CountsTab(Tab):
         import ipywidgets as w
         import plotly.graph_objects as go
 
+        from .charts import TABLE_COLUMNS
+
         super().__init__(board)
         self.summary = w.HTML(EMPTY_COUNTS)
+        self.sort_by = w.Dropdown(options=[(label, key) for key, label in TABLE_COLUMNS.items()], value="tree",
+                                  description="Sort trees by", style={"description_width": "initial"},
+                                  layout=w.Layout(width="260px"))
+        self.descending = w.ToggleButton(value=False, description="largest first", icon="sort-amount-desc",
+                                         tooltip="sort from the largest value down", layout=w.Layout(width="130px"))
+        self.trees_table = w.HTML()
         self.counts_chart = go.FigureWidget()
         self.error_chart = go.FigureWidget()
         self.charts = w.VBox([self.counts_chart, self.error_chart], layout=w.Layout(display="none"))
-        self.widget = w.VBox([self.summary, self.charts])
+        self.table_box = w.VBox([w.HBox([self.sort_by, self.descending]), self.trees_table],
+                                layout=w.Layout(display="none"))
+        self.widget = w.VBox([self.summary, self.table_box, self.charts])
+        self._rebuild = True
+        for widget in (self.sort_by, self.descending):
+            widget.observe(lambda change: self._draw_table(), names="value")
+
+    def loaded(self) -> None:
+        self._rebuild = True  # a new run: fresh figures, never old bars moved into place
 
     def refresh(self) -> None:
         from .charts import counts_figure, error_figure, summary_table_html, update_charts
@@ -75,18 +97,28 @@ class CountsTab(Tab):
         views = self.board.controller.views
         if not views:
             return
-        self.charts.layout.display = None  # empty axes before a count say nothing
-        if not self.counts_chart.data or list(self.counts_chart.data[0].x) != list(views):
+        self.charts.layout.display = self.table_box.layout.display = None  # empty axes before a count say nothing
+        if self._rebuild or not self.counts_chart.data or list(self.counts_chart.data[0].x) != list(views):
+            self._rebuild = False
             self.counts_chart, self.error_chart = _new_figures(self.charts, counts_figure(views), error_figure(views))
             for trace in self.counts_chart.data:
                 trace.on_click(lambda trace, points, state: self.board.show_tree(points.xs[0]) if points.xs else None)
         else:
             update_charts(self.counts_chart, self.error_chart, views)
         self.summary.value = summary_table_html(views)
+        self._draw_table()
+
+    def _draw_table(self) -> None:
+        from .charts import tree_table_html
+
+        views = self.board.controller.views
+        if views:
+            self.trees_table.value = tree_table_html(views, self.sort_by.value, self.descending.value)
 
     def clear(self) -> None:
         self.summary.value = EMPTY_COUNTS
-        self.charts.layout.display = "none"
+        self.charts.layout.display = self.table_box.layout.display = "none"
+        self.trees_table.value = ""
         self.counts_chart, self.error_chart = _new_figures(self.charts, go_figure(), go_figure())
 
 
@@ -103,6 +135,10 @@ class SizeTab(Tab):
         self.empty = w.HTML(EMPTY_SIZES)
         self.chart_box = w.VBox([self.size_chart], layout=w.Layout(display="none"))
         self.widget = w.VBox([self.empty, self.chart_box])
+        self._rebuild = True
+
+    def loaded(self) -> None:
+        self._rebuild = True
 
     def refresh(self) -> None:
         from .charts import size_figure, update_size_chart
@@ -112,7 +148,8 @@ class SizeTab(Tab):
             return
         self.empty.value = ""
         self.chart_box.layout.display = None
-        if not self.size_chart.data:
+        if self._rebuild or not self.size_chart.data:
+            self._rebuild = False
             self.size_chart, = _new_figures(self.chart_box, size_figure(views, correct))
         else:
             update_size_chart(self.size_chart, views, correct)
@@ -123,52 +160,9 @@ class SizeTab(Tab):
         self.size_chart, = _new_figures(self.chart_box, go_figure())
 
 
-class TreeViewTab(Tab):
-    title = "Tree view"
-
-    def __init__(self, board: "Board"):
-        import ipywidgets as w
-
-        super().__init__(board)
-        self.tree_view = w.Image(format="jpeg", layout=w.Layout(width="640px"))
-        self.tree_frame = w.IntSlider(description="Frame", min=1, max=1, value=1, continuous_update=False,
-                                      layout=w.Layout(width="640px"))
-        self.tree_caption = w.HTML()
-        self.tree_frame.observe(lambda change: self.refresh(), names="value")
-        self.widget = w.VBox([board.tree_picker, self.tree_caption, self.tree_frame, self.tree_view])
-
-    def tree_changed(self, tree: str) -> None:
-        frames = self.board.controller.frame_count(tree)
-        if frames:
-            with self.board.quiet():
-                self.tree_frame.max = max(frames, 1)
-                self.tree_frame.value = max(1, (frames + 1) // 2)
-
-    def refresh(self) -> None:
-        if self.board.is_quiet:
-            return
-        controller, tree = self.board.controller, self.board.selected_tree
-        image = controller.tree_frame_jpeg(tree, self.tree_frame.value - 1) if tree else None
-        if image is None:
-            return
-        self.tree_view.value = image
-        view = controller.views[tree]
-        r = view.result
-        truth = "" if r.ground_truth is None else f", {r.ground_truth} counted by hand"
-        warning = f"<p class='bad' style='color:#b00'>Warning: {html.escape(r.warning)}</p>" if r.warning else ""
-        self.tree_caption.value = warning + (f"<b>{html.escape(tree)}</b>: {r.corrected} fruit after correction "
-                                   f"({r.uncorrected} before){truth}. "
-                                   f"Boxes: <span style='color:#0050ff'>blue</span> new, "
-                                   f"<span style='color:#00b0b0'>cyan</span> followed, "
-                                   f"<span style='color:#00a000'>green</span> counted (seen in {view.min_age}+ frames).")
-
-    def clear(self) -> None:
-        self.tree_view.value = b""
-        self.tree_caption.value = "<p><i>A frame of the picked tree, with its tracks, appears here once the fruit are counted.</i></p>"
-
-
 class MapTab(Tab):
     title = "3D map"
+    lazy = True
 
     def __init__(self, board: "Board", show_map: bool = True):
         import ipywidgets as w
@@ -176,32 +170,40 @@ class MapTab(Tab):
         super().__init__(board)
         self.show_map = show_map
         self._map = None
-        self.map_box = w.HTML(EMPTY_MAP)
-        self.widget = self.map_box
+        self.map_caption = w.HTML(EMPTY_MAP)
+        self.map_box = w.HTML()
+        """The iframe, written once per server: a threshold change updates the scene, not the page."""
+        self.widget = w.VBox([self.map_caption, self.map_box])
 
     def clear(self) -> None:
-        self.map_box.value = EMPTY_MAP
+        self.map_caption.value = EMPTY_MAP
 
     def refresh(self) -> None:
+        from .review import FATE_COLOURS
+
         controller, tree = self.board.controller, self.board.selected_tree
         if not self.show_map or controller.loaded is None or tree not in controller.views:
             return
         try:
-            from .map3d import FruitMap
+            from .map3d import GROUPS, FruitMap
 
             if self._map is None:
                 self._map = FruitMap.shared()
+                self._map.on_pick = self.board.show_track
             shown = self._map.show(controller.views[tree].correction, controller.loaded.outputs[tree]["sfm"].full())
         except Exception as exc:  # noqa: BLE001 - a 3D view problem must not break the counts
-            self.map_box.value = f"<p class='bad'>The 3D map could not start: {html.escape(repr(exc))}</p>"
+            self.map_caption.value = f"<p class='bad'>The 3D map could not start: {html.escape(repr(exc))}</p>"
             return
         url = self._map.url
-        self.map_box.value = (
-            f"<p><b>{html.escape(tree)}</b>: {shown['kept']} counted fruit (red), {shown['size']} too "
-            f"small or large (blue), {shown['depth']} from the row behind (grey), {shown['duplicate']} counted twice "
-            f"(orange); cameras in black. Checkboxes in the map's panel hide a group. "
-            f"<a href='{url}' target='_blank'>Open the map full-page</a></p>"
-            f"<iframe src='{url}' style='width:100%;height:520px;border:1px solid #ccc'></iframe>")
+        legend = ", ".join(f"<span style='color:{FATE_COLOURS[fate]};font-size:140%'>&#9679;</span> "
+                           f"{shown[key]} {html.escape(fate.value)}" for key, (fate, _) in GROUPS.items())
+        self.map_caption.value = (
+            f"<p class='fruitapp-map-legend'><b>{html.escape(tree)}</b> in 3D: {legend}; cameras in dark grey. "
+            f"Drag to turn, scroll to zoom; click a fruit to see it in the Tree view; the checkboxes in the map's "
+            f"panel hide a group. <a href='{url}' target='_blank'>Open the map full-page</a></p>")
+        frame = f"<iframe src='{url}' style='width:100%;height:520px;border:1px solid #ccc'></iframe>"
+        if self.map_box.value != frame:
+            self.map_box.value = frame
 
 
 class DatasetTab(Tab):
@@ -239,92 +241,73 @@ def _new_figures(box, *figures) -> tuple:
     return widgets
 
 
-class ThresholdPanel:
-    """The counting rules on the left: one widget per ``CorrectConfig`` field a user tunes."""
 
-    def __init__(self, board: "Board"):
+STAGE_WORDS = {"detections": "finding fruit", "tracks": "following fruit", "sfm": "building the 3D model",
+               "landmarks": "placing fruit in 3D"}
+
+
+class ProgressPanel:
+    """The run's progress: trees done, the current tree's step in words, the time taken and an
+    estimate of the time left (ticking every second, also through a long step's silence)."""
+
+    def __init__(self, status, running):
         import ipywidgets as w
 
-        self.board = board
-        defaults = CorrectConfig()
-        style = {"description_width": "0px"}
-        slider = w.Layout(**SLIDER_LAYOUT)
-        self.auto_age = w.Checkbox(value=defaults.track_age is None, description="auto", indent=False,
-                                   tooltip=AUTO_AGE_HELP, layout=w.Layout(width="80px"))
-        self.auto_age_in_use = w.HTML(layout=w.Layout(width="250px"))
-        self.track_age = w.IntSlider(value=defaults.track_age or 6, min=1, max=40, disabled=defaults.track_age is None,
-                                     style=style, layout=slider, continuous_update=False)
-        self.size_range = w.FloatRangeSlider(value=(defaults.size_min, defaults.size_max), min=0.0, max=8.0, step=0.1,
-                                             style=style, layout=slider, continuous_update=False, readout_format=".1f")
-        self.depth_factor = w.FloatSlider(value=defaults.depth_factor, min=1.0, max=3.0, step=0.05, style=style,
-                                          layout=slider, continuous_update=False)
-        self.depth_rule = w.ToggleButtons(options=[("nearest row", "near_cluster"), ("all fruit (paper)", "paper")],
-                                          value=defaults.depth_rule, style=style,
-                                          tooltips=["the distance of the row being counted",
-                                                    "the mean distance of every fruit, as in the paper"])
-        self.duplicate_distance = w.FloatSlider(value=defaults.duplicate_distance, min=0.0, max=4.0, step=0.1,
-                                                style=style, layout=slider, continuous_update=False)
+        self.status, self._running = status, running
+        bar = dict(min=0, max=1, value=0, layout=w.Layout(width="360px"), style={"description_width": "90px"})
+        self.tree_progress = w.IntProgress(description="Trees", **bar)
+        self.stage_progress = w.IntProgress(description="This tree", **bar)
+        self.clock_text = w.HTML()
+        self.clock = None
+        self.widget = w.HBox([self.tree_progress, self.stage_progress, self.clock_text])
 
-        def labelled(widget, text: str, tip: str):
-            return w.VBox([w.HTML(f"<span title='{html.escape(tip)}'>{html.escape(text)}</span>"), widget],
-                          layout=w.Layout(margin="0 0 6px 0"))
+    def start(self) -> None:
+        import threading
+        import time
 
-        self.rows = [
-            labelled(self.track_age, "Frames a fruit must be followed to count",
-                     "A fruit seen in fewer frames is not counted (flicker, leaves, passing glints)."),
-            w.HBox([self.auto_age, self.auto_age_in_use]),
-            labelled(self.size_range, "Fruit size kept (x the average fruit)",
-                     "Smaller or larger blobs are not fruit: specks, tags, clusters of leaves."),
-            labelled(self.depth_factor, "Fruit from the row behind: farther than (x the row distance)",
-                     "Fruit this much farther than the row you film belong to the next row."),
-            labelled(self.depth_rule, "Row distance measured from",
-                     "'nearest row' keeps working when the row behind shows as many fruit as yours."),
-            labelled(self.duplicate_distance, "One fruit seen twice: closer than (x its radius)",
-                     "A fruit lost behind a leaf and found again is counted once."),
-        ]
-        self.auto_age.observe(lambda change: self._auto_toggled(), names="value")
-        for widget in (self.track_age, self.size_range, self.depth_factor, self.depth_rule, self.duplicate_distance):
-            widget.observe(lambda change: self.changed(), names="value")
+        from .progress import RunClock
 
-    def values(self) -> dict:
-        """The widgets as ``CorrectConfig`` field changes (the fields without a widget keep the run's)."""
-        low, high = self.size_range.value
-        return {"track_age": None if self.auto_age.value else int(self.track_age.value),
-                "size_min": float(low), "size_max": float(max(high, low + 0.1)),
-                "depth_factor": float(self.depth_factor.value), "depth_rule": self.depth_rule.value,
-                "duplicate_distance": float(self.duplicate_distance.value)}
+        self.tree_progress.value = 0
+        self.clock = clock = RunClock()
 
-    def show(self, correct: CorrectConfig) -> None:
-        """Move the widgets to ``correct`` without re-counting."""
-        with self.board.quiet():
-            self.auto_age.value = correct.track_age is None
-            self.track_age.disabled = correct.track_age is None
-            if correct.track_age is not None:
-                self.track_age.value = correct.track_age
-            self.size_range.value = (correct.size_min, correct.size_max)
-            self.depth_factor.value = correct.depth_factor
-            self.depth_rule.value = correct.depth_rule
-            self.duplicate_distance.value = correct.duplicate_distance
+        def tick() -> None:
+            time.sleep(0.5)
+            while self.clock is clock and self._running():
+                self.clock_text.value = html.escape(clock.text())
+                time.sleep(1.0)
 
-    def show_ages(self, views) -> None:
-        """With auto on, the slider shows the age in use (the range when trees differ); off, nothing."""
-        if not self.auto_age.value or not views:
-            self.auto_age_in_use.value = ""
+        threading.Thread(target=tick, daemon=True).start()
+
+    def update(self, event) -> None:
+        if self.clock is not None:
+            self.clock.update(event)
+        if event.task == "trees":
+            self.tree_progress.max = max(event.total or 1, 1)
+            self.tree_progress.value = event.done
+            self.tree_progress.description = f"Trees {event.done}/{event.total or '?'}"
+            if event.message:  # a batch reports finished trees, not their steps
+                self.status.value = f"{event.done} of {event.total} trees done (last: {html.escape(event.message)})"
             return
-        ages = sorted({v.min_age for v in views.values()})
-        with self.board.quiet():
-            self.track_age.value = ages[0]
-        text = f"{ages[0]}" if len(ages) == 1 else f"{ages[0]}-{ages[-1]} by tree"
-        self.auto_age_in_use.value = f"<span title='the automatic threshold per tree'>in use: {text} frames</span>"
+        if event.total:
+            self.stage_progress.max = event.total
+            self.stage_progress.value = min(event.done, event.total)
+        words = STAGE_WORDS.get(event.task, event.task)
+        step = f", {event.message}" if event.message and event.task == "sfm" else ""
+        unit = "steps" if event.task == "sfm" else "frames"
+        self.stage_progress.description = words.split()[0].capitalize()
+        self.status.value = (f"{html.escape(event.tree or '')}: {words}{html.escape(step)} "
+                             f"({event.done} of {event.total or '?'} {unit})")
 
-    def _auto_toggled(self) -> None:
-        self.track_age.disabled = self.auto_age.value
-        views = self.board.controller.views
-        if not self.auto_age.value and views:  # start the slider from the auto value in use
-            with self.board.quiet():
-                self.track_age.value = next(iter(views.values())).min_age
-        self.changed()
+    def reset(self) -> None:
+        self.tree_progress.value = self.stage_progress.value = 0
+        self.clock_text.value = ""
 
-    def changed(self) -> None:
-        if not self.board.is_quiet:
-            self.board.recount()
+    def done(self, trees: int) -> None:
+        self.tree_progress.max = self.tree_progress.value = max(trees, 1)
+
+    def finished(self) -> None:
+        from .progress import clock_text
+
+        if self.clock is not None:
+            self.clock_text.value = f"took {html.escape(clock_text(self.clock.elapsed()))}"
+            self.clock = None

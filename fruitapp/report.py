@@ -7,21 +7,43 @@ import io
 from collections.abc import Iterable
 from pathlib import Path
 
+from .config import CorrectConfig
 from .errors import InputError
 from .types import Reason, TreeResult
 
 REJECTION_COLUMNS = tuple(r.label for r in Reason if r not in (Reason.KEPT, Reason.UNLOCALIZED))
-COUNT_COLUMNS = ("tree", "uncorrected", "corrected", "ground_truth", *REJECTION_COLUMNS, "sfm_mode", "note")
+RULE_COLUMNS = ("rule_track_age", "rule_size_min", "rule_size_max", "rule_depth_factor", "rule_depth_rule",
+                "rule_duplicate_distance")
+"""The counting rules of the run, repeated on every row so that a row pasted elsewhere keeps them."""
+COUNT_COLUMNS = ("tree", "uncorrected", "corrected", "ground_truth", "error_pct", *REJECTION_COLUMNS,
+                 "track_age_used", "sfm_mode", *RULE_COLUMNS, "note")
 
 
-def counts_csv_text(results: Iterable[TreeResult]) -> str:
+def error_pct(count: int, truth: int | None) -> float | None:
+    """The count's error in % of the ground truth (None without one, or with a truth of 0)."""
+    return None if not truth else 100.0 * (count - truth) / truth
+
+
+def rule_values(correct: CorrectConfig | None) -> list:
+    if correct is None:
+        return [""] * len(RULE_COLUMNS)
+    age = f"auto {correct.track_age_fraction:g}" if correct.track_age is None else correct.track_age
+    return [age, correct.size_min, correct.size_max, correct.depth_factor, correct.depth_rule,
+            correct.duplicate_distance]
+
+
+def counts_csv_text(results: Iterable[TreeResult], correct: CorrectConfig | None = None) -> str:
+    """counts.csv: one row per tree; ``error_pct`` of the corrected count; the rules it was counted with."""
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
     writer.writerow(COUNT_COLUMNS)
+    rules = rule_values(correct)
     for r in results:
         note = "; ".join(part for part in (f"WARNING: {r.warning}" if r.warning else "", r.note) if part)
+        error = error_pct(r.corrected, r.ground_truth)
         writer.writerow([r.tree, r.uncorrected, r.corrected, "" if r.ground_truth is None else r.ground_truth,
-                         *(r.rejected.get(c, 0) for c in REJECTION_COLUMNS), r.sfm_mode, note])
+                         "" if error is None else f"{error:.1f}", *(r.rejected.get(c, 0) for c in REJECTION_COLUMNS),
+                         "" if r.min_age is None else r.min_age, r.sfm_mode, *rules, note])
     return buffer.getvalue()
 
 
@@ -42,7 +64,8 @@ def read_counts(path: Path) -> list[TreeResult]:
             if any(row.get(c) is None for c in ("tree", "uncorrected", "corrected", "ground_truth")):
                 raise ValueError("fewer fields than the header's columns")
             gt = row["ground_truth"].strip()
-            numbers = [row["uncorrected"], row["corrected"], gt] + [row[c] for c in REJECTION_COLUMNS if row.get(c)]
+            numbers = ([row["uncorrected"], row["corrected"], gt, row.get("track_age_used") or ""]
+                       + [row[c] for c in REJECTION_COLUMNS if row.get(c)])
             if any(len(str(n).strip()) > 12 for n in numbers):
                 raise ValueError("a count has more than 12 digits")
             results.append(TreeResult(
@@ -53,6 +76,7 @@ def read_counts(path: Path) -> list[TreeResult]:
                 rejected={c: int(row[c]) for c in REJECTION_COLUMNS if row.get(c)},
                 sfm_mode=row.get("sfm_mode") or "",
                 note=row.get("note") or "",
+                min_age=int(row["track_age_used"]) if (row.get("track_age_used") or "").strip() else None,
             ))
         except (ValueError, TypeError) as exc:
             raise InputError(f"bad row ({exc})", path, line_no) from None

@@ -238,7 +238,11 @@ class RunFolder:
         summary = summarize(list(results))
         if failed:
             summary["failed_trees"] = dict(failed)
-        atomic_write_text(self.counts_path, counts_csv_text(results))
+        try:
+            rules = self.read_config().correct if self.config_path.is_file() else None
+        except FruitappError:  # a damaged config.json: the counts still go out, without their rules
+            rules = None
+        atomic_write_text(self.counts_path, counts_csv_text(results, rules))
         atomic_write_json(self.summary_path, summary)
 
     def read_counts(self) -> list[TreeResult]:

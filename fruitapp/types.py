@@ -566,6 +566,8 @@ class TreeResult:
     warning: str = ""
     """Something looks wrong with this tree's count (``counting.check_trees``): shown first in the
     note column of counts.csv, in summary.json's ``warnings``, on the console and the dashboard."""
+    min_age: int | None = None
+    """The track-age threshold this tree was counted with (the automatic one resolved)."""
 
     def __post_init__(self) -> None:
         if not self.tree:

@@ -83,7 +83,7 @@ def test_every_fruit_rejected_gives_zero_and_says_why(counted_orchard, tmp_path)
     shutil.copytree(counted_orchard, run)
     assert main(["recount", str(run), "--size-min", "7.9", "--size-max", "8", "-q"]) == 0
     for line in (run / "counts.csv").read_text().splitlines()[1:]:
-        tree, uncorrected, corrected, truth, small, *_ = line.split(",")
+        tree, uncorrected, corrected, truth, error, small, *_ = line.split(",")
         # only fruit that could not be placed in 3D survive (nothing rejects them), and the note says so
         assert int(small) > 0
         assert corrected == "0" or f"{corrected} counted fruit could not be placed in 3D" in line

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import csv
 import json
+import time
 import shutil
 
 import pytest
@@ -106,8 +108,18 @@ def test_export_writes_the_thresholds_in_use(tmp_path, rendered_orchard, counted
     controller, _ = _counted(tmp_path, rendered_orchard, counted_orchard)
     controller.recount(depth_factor=1.3)
     exported = controller.export()
-    assert exported.report.name == "report.html" and "1.3" in exported.report.read_text()
+    today = time.strftime("%Y-%m-%d")
+    assert exported.report.name == f"orchard_{today}_report.html" and exported.counts.name == f"orchard_{today}_counts.csv"
+    assert exported.report.read_bytes() == (controller.loaded.run.path / "report.html").read_bytes()
+    report = exported.report.read_text()
+    assert "1.3" in report and "all 2 trees" in report and report.count("data:image/jpeg") == 2
+    assert "<details><summary>Full configuration" in report and "is inlined once" in report
+    assert report.count("<script type=\"text/javascript\">") <= 2 and len(report) < 6e6
     assert json.loads((controller.loaded.run.path / "config.json").read_text())["correct"]["depth_factor"] == 1.3
-    rows = exported.counts.read_text().splitlines()
-    assert len(rows) == 3 and [r.split(",")[2] for r in rows[1:]] == \
-        [str(v.result.corrected) for v in controller.views.values()]
+    rows = list(csv.DictReader(exported.counts.open()))
+    assert len(rows) == 2 and [r["corrected"] for r in rows] == [str(v.result.corrected) for v in controller.views.values()]
+    for row, view in zip(rows, controller.views.values()):
+        truth = view.result.ground_truth
+        assert float(row["error_pct"]) == round(100 * (view.result.corrected - truth) / truth, 1)
+        assert row["rule_depth_factor"] == "1.3" and row["rule_track_age"] == "auto 0.1"
+        assert int(row["track_age_used"]) == view.min_age

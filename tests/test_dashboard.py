@@ -109,7 +109,65 @@ def test_a_counted_dataset_reopens_from_its_cache_and_thresholds_recount(tmp_pat
     assert not board.track_age.disabled
     board.track_age.value = 2
     assert all(v.min_age == 2 for v in board.views.values())
+    assert board.tree_view.value == b""            # the tree view is drawn when it is looked at
+    board.tabs.selected_index = board.tabs_list.index(board.tree_tab)
     assert board.tree_view.value[:2] == b"\xff\xd8" and "counted" in board.tree_caption.value
+
+
+def test_the_tree_view_shows_every_fate_with_the_table_numbers(tmp_path, rendered_orchard, counted_orchard):
+    from fruitapp.review import Fate
+
+    board = _board_on(tmp_path, rendered_orchard, counted_orchard)
+    board.size_range.value = (0.8, 1.6)            # rejects fruit on both sides
+    board.tabs.selected_index = board.tabs_list.index(board.tree_tab)
+    tab, view = board.tree_tab, board.views[board.selected_tree]
+    boxes = {fate: box.description for fate, box in tab.fate_boxes.items()}
+    assert boxes[Fate.COUNTED] == f"counted ({view.result.corrected})"
+    assert boxes[Fate.TOO_SMALL] == f"too small ({view.result.rejected['size_small']})"
+    assert boxes[Fate.TOO_LARGE] == f"too large ({view.result.rejected['size_large']})"
+    assert view.result.rejected["size_small"] and view.result.rejected["size_large"]
+    crops = tab.grid.value.count("class='fruitapp-crop'")
+    assert crops == view.result.uncorrected and "counted: " in tab.grid.value  # short tracks hidden at first
+    everything = tab.tree_view.value
+    tab.fate_boxes[Fate.COUNTED].value = False     # filter: only the rejected fruit
+    assert tab.tree_view.value != everything and "counted: " not in tab.grid.value
+    assert tab.grid.value.count("class='fruitapp-crop'") == view.result.uncorrected - view.result.corrected
+    tab.fate_boxes[Fate.TOO_SHORT].value = True
+    assert "too short to count: " in tab.grid.value
+    # a fruit picked in the 3D map: its best view, marked, named in the caption
+    fates = board.controller.fates(board.selected_tree)
+    track_id = next(f.track_id for f in fates.values() if f.fate is Fate.TOO_SMALL)
+    board.show_track(track_id)
+    assert board.tabs.selected_index == board.tabs_list.index(tab)
+    assert f"fruit #{track_id}: too small" in tab.tree_caption.value
+    best = min(f.first_frame for f in fates.values() if f.track_id == track_id)
+    assert tab.tree_frame.value - 1 >= best
+
+
+def test_the_per_tree_table_sorts_and_totals(tmp_path, rendered_orchard, counted_orchard):
+    import re
+
+    board = _board_on(tmp_path, rendered_orchard, counted_orchard)
+    table = board.counts_tab.trees_table.value
+    total = sum(v.result.corrected for v in board.views.values())
+    assert "all 2 trees" in table and f"<th><b>{total}</b></th>" in table
+    assert "too small" in table and "track age" in table and "error" in table
+    board.counts_tab.sort_by.value = "corrected"
+    board.counts_tab.descending.value = True
+    rows = re.findall(r"<tr><td>(tree_\d+)</td><td>\d+</td><td><b>(\d+)</b>", board.counts_tab.trees_table.value)
+    assert [int(n) for _, n in rows] == sorted((v.result.corrected for v in board.views.values()), reverse=True)
+
+
+def test_fit_needs_three_trees_counted_by_hand_and_says_so(tmp_path, rendered_orchard, counted_orchard):
+    board = _board_on(tmp_path, rendered_orchard, counted_orchard)
+    assert not board.fit_panel.fit_button.disabled
+    before = board.controller.correct
+    board.fit_panel.fit(wait=True)
+    assert "at least 3 trees with ground truth" in board.fit_panel.result.value
+    assert board.controller.correct == before
+    board.size_range.value = (1.0, 4.0)
+    board.fit_panel.reset()
+    assert board.size_range.value == (0.5, 4.0) and board.controller.correct.size_min == 0.5
 
 
 def test_export_writes_counts_and_a_self_contained_report(tmp_path, rendered_orchard, counted_orchard):
@@ -118,12 +176,12 @@ def test_export_writes_counts_and_a_self_contained_report(tmp_path, rendered_orc
     board.export()
     run = board.loaded.run.path
     report = (run / "report.html").read_text()
-    assert "Fruit count report" in report and "1.3" in report and "plotly" in report.lower()
+    assert "Fruit count: orchard" in report and "1.3" in report and "plotly" in report.lower()
     assert "<script src=" not in report  # nothing fetched from the network
     rows = (run / "counts.csv").read_text().splitlines()
     assert rows[0].startswith("tree,uncorrected,corrected") and len(rows) == 3
     assert json.loads((run / "config.json").read_text())["correct"]["depth_factor"] == 1.3
-    assert "download='report.html'" in board.download.value
+    assert "_report.html'" in board.download.value and "download='orchard_" in board.download.value
 
 
 def test_run_and_cancel_from_the_dashboard(tmp_path, tiny_model, monkeypatch):
@@ -139,6 +197,7 @@ def test_run_and_cancel_from_the_dashboard(tmp_path, tiny_model, monkeypatch):
     assert board.loaded is not None and "Counted." in board.status.value
     assert board.counts_tab.charts.layout.display is None and "Count / ground truth" in board.summary.value
     assert board.tree_progress.value == board.tree_progress.max == 2
+    assert board.clock_text.value.startswith("took ") and "building the 3D model" not in board.status.value
     # a cancelled run says so and keeps the finished steps
     board2 = Dashboard(roots=[(tmp_path / "data").resolve()], runs_dir=tmp_path / "runs2", show_map=False)
     original = board2.on_progress
