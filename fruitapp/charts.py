@@ -179,12 +179,12 @@ def tree_table_html(views: dict[str, TreeView], sort_by: str = "tree", descendin
                 text = html.escape(str(value))
             if key == "corrected":
                 text = f"<b>{text}</b>"
-            style = " style='text-align:left'" if key == "note" else ""
+            style = " style='text-align:left;min-width:260px;font-size:90%'" if key == "note" else ""
             out.append(f"<{tag}{style}>{text}</{tag}>")
         return "".join(out)
 
     arrow = " &#9660;" if descending else " &#9650;"
     head = "".join(f"<th>{html.escape(label)}{arrow if key == sort_by else ''}</th>" for key, label in TABLE_COLUMNS.items())
     body = "".join(f"<tr>{cells(r, 'td')}</tr>" for r in rows)
-    return (f"<table class='fruitapp-trees'><thead><tr>{head}</tr></thead><tbody>{body}</tbody>"
+    return (f"<table class='fruitapp-counts'><thead><tr>{head}</tr></thead><tbody>{body}</tbody>"
             f"<tfoot><tr class='fruitapp-total'>{cells(totals, 'th')}</tr></tfoot></table>")

@@ -38,7 +38,7 @@ HELP_HTML = (
     "<li>Move the sliders on the left: the counts, the charts and the 3D map follow at once.</li>"
     "<li>Press <b>Export report</b> for counts.csv and an HTML report you can keep or share.</li></ol></details>")
 CSS = """<style>
-.fruitapp table.fruitapp-summary, .fruitapp table.fruitapp-trees {border-collapse:collapse;margin:6px 0}
+.fruitapp table.fruitapp-summary, .fruitapp table.fruitapp-trees, .fruitapp table.fruitapp-counts {border-collapse:collapse;margin:6px 0}
 .fruitapp table td, .fruitapp table th {border:1px solid #ccc;padding:3px 10px;text-align:right}
 .fruitapp table th:first-child, .fruitapp table td:first-child {text-align:left}
 .fruitapp table thead th {background:#f3f3f3}
@@ -287,7 +287,7 @@ class Dashboard(Listener):
         self.thresholds.show(self.controller.correct)
         self.progress.done(len(loaded.trees))
         self.export_button.disabled = False
-        self.fit_panel.enable(bool(loaded.info.ground_truth))
+        self.fit_panel.enable(True, sum(n is not None for n in loaded.info.ground_truth.values()))
         for tab in self.tabs_list:
             tab.loaded()
         self.tabs.selected_index = self.tabs_list.index(self.counts_tab)

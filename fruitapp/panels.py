@@ -294,7 +294,6 @@ class ProgressPanel:
         words = STAGE_WORDS.get(event.task, event.task)
         step = f", {event.message}" if event.message and event.task == "sfm" else ""
         unit = "steps" if event.task == "sfm" else "frames"
-        self.stage_progress.description = words.split()[0].capitalize()
         self.status.value = (f"{html.escape(event.tree or '')}: {words}{html.escape(step)} "
                              f"({event.done} of {event.total or '?'} {unit})")
 

@@ -123,7 +123,7 @@ def draw_fates(image: np.ndarray, tracks: SequenceTracks, frame: int, fates: Map
         i, colour = int(where[0]), bgr(fate.fate)
         trail = track.centers[max(0, i - 12):i + 1].round().astype(np.int32)
         if len(trail) > 1:
-            cv2.polylines(out, [trail.reshape(-1, 1, 2)], False, colour, thickness, cv2.LINE_AA)
+            cv2.polylines(out, [trail.reshape(-1, 1, 2)], False, colour, 1, cv2.LINE_AA)
         x1, y1, x2, y2 = track.boxes[i].round().astype(int)
         cv2.rectangle(out, (x1, y1), (x2, y2), colour, 2 * thickness)
         if int(track.track_id) == highlight:

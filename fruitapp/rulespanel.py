@@ -122,11 +122,13 @@ class FitPanel:
         self.board, self.thresholds = board, thresholds
         self.proposal = None
         self.fit_button = w.Button(description="Fit to ground truth", icon="crosshairs", disabled=True,
+                                   layout=w.Layout(width="auto"),
                                    tooltip="search the counting rules against the trees counted by hand; "
                                            "nothing changes until you apply")
         self.apply_button = w.Button(description="Apply fitted rules", button_style="warning", icon="check",
                                      layout=w.Layout(display="none"))
         self.reset_button = w.Button(description="Reset to defaults", icon="undo", disabled=True,
+                                     layout=w.Layout(width="auto"),
                                      tooltip="the rules every run starts from")
         self.result = w.HTML()
         self.fit_button.on_click(lambda _: self.fit())
@@ -134,9 +136,16 @@ class FitPanel:
         self.reset_button.on_click(lambda _: self.reset())
         self.widget = w.VBox([w.HBox([self.fit_button, self.reset_button]), self.result, self.apply_button])
 
-    def enable(self, loaded: bool) -> None:
-        self.fit_button.disabled = self.reset_button.disabled = not loaded
-        self.proposal, self.result.value, self.apply_button.layout.display = None, "", "none"
+    def enable(self, loaded: bool, trees_with_truth: int = 0) -> None:
+        """After a run is loaded (or a dataset opened: ``loaded`` False). A fit needs trees counted by hand."""
+        from . import fit
+
+        self.reset_button.disabled = not loaded
+        self.fit_button.disabled = not loaded or trees_with_truth < fit.MIN_TREES
+        self.proposal, self.apply_button.layout.display = None, "none"
+        self.result.value = ("" if not loaded or trees_with_truth >= fit.MIN_TREES else
+                             f"<span class='muted' style='color:#666'>Fitting the rules needs {fit.MIN_TREES} trees "
+                             f"counted by hand (ground_truth.csv); this dataset has {trees_with_truth}.</span>")
 
     def fit(self, wait: bool = False) -> None:
         """Search in the background (a large dataset takes a while), then show the proposal."""

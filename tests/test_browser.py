@@ -1,8 +1,11 @@
 """The served dashboard in a real browser: Voila on 127.0.0.1, Debian's chromium driven by Playwright.
 
-The test counts a small rendered orchard from the page, moves the size slider and sees the corrected
-count change, downloads the report, and checks that the 3D map draws. Screenshots go to
-$FRUITAPP_TEST_ARTIFACTS (or the test's tmp folder).
+The test does what a user does and checks what they would see: counts a small rendered orchard from
+the page (the bars say what the table says), looks at every tab (the histogram has bars, the tree
+view's legend has the table's numbers), moves the size slider with the 3D map open (the map's iframe
+stays, its colours follow), downloads the report, switches to another dataset (the old numbers go at
+once), and reloads three times (the charts come back, one kernel stays). Screenshots of every tab go
+to $FRUITAPP_TEST_ARTIFACTS (or the test's tmp folder).
 """
 
 from __future__ import annotations
@@ -49,6 +52,8 @@ def wait_for_port(port: int, proc: subprocess.Popen, timeout: float = 90) -> Non
 def served_dashboard(tmp_path, rendered_orchard):
     data = tmp_path / "data"
     shutil.copytree(rendered_orchard, data / "small orchard")
+    # a second dataset to switch to (not counted): one tree of the first
+    shutil.copytree(rendered_orchard / "tree_01", data / "tiny orchard" / "tree_01")
     port = free_port()
     log = open(tmp_path / "voila.log", "w")
     env = dict(os.environ, FRUITAPP_RUNS_DIR=str(tmp_path / "runs"), FRUITAPP_KERNEL_IDLE_S="4")
@@ -84,6 +89,43 @@ def _kernels(pid: int) -> int:
     import psutil
 
     return sum("ipykernel" in " ".join(c.cmdline()) for c in psutil.Process(pid).children(recursive=True))
+
+
+BARS = ("() => { const p = Array.from(document.querySelectorAll('.js-plotly-plot'))"
+        ".find(p => p.layout && p.layout.title && p.layout.title.text === 'Fruit per tree');"
+        " return p ? Object.fromEntries(p.data.map(t => [t.name, Array.from(t.y || [])])) : null; }")
+"""The counts chart's bars as drawn: {trace name: [y per tree]}."""
+TABLE = ("() => { const t = document.querySelector('table.fruitapp-counts'); if (!t) return null;"
+         " return Array.from(t.querySelectorAll('tbody tr')).map(r => Array.from(r.cells).map(c => c.innerText)); }")
+"""The per-tree table's body rows as shown."""
+TABS = ("Counts", "Fruit size", "Tree view", "3D map", "Dataset")
+
+
+def _bars_match_the_table(page) -> None:
+    bars, rows = page.evaluate(BARS), page.evaluate(TABLE)
+    assert bars and rows, (bars, rows)
+    assert bars["before correction"] == [int(r[1]) for r in rows], (bars, rows)
+    assert bars["corrected count"] == [int(r[2]) for r in rows], (bars, rows)
+
+
+def _every_tab(page, shots: Path, when: str) -> None:
+    page.set_viewport_size({"width": 1366, "height": 1500})  # the whole tab in one picture
+    for name in TABS:
+        page.get_by_role("tab", name=name).click()
+        page.wait_for_timeout(1200 if name in ("Tree view", "3D map") else 500)
+        page.screenshot(path=str(shots / f"{when}_{name.lower().replace(' ', '_')}.png"))
+    page.get_by_role("tab", name="Counts").click()
+    page.set_viewport_size({"width": 1366, "height": 768})
+
+
+def _drag_size_floor(page, pixels: int) -> None:
+    """Drag the size range's lower handle right: fruit below it are now "too small"."""
+    handle = page.locator(".noUi-target:has(.noUi-handle-upper) .noUi-handle-lower").first
+    box = handle.bounding_box()
+    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.mouse.down()
+    page.mouse.move(box["x"] + pixels, box["y"] + box["height"] / 2, steps=8)
+    page.mouse.up()
 
 
 def _corrected_total(page) -> str:
@@ -123,36 +165,64 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             page.locator(".js-plotly-plot").first.wait_for(timeout=30_000)
             page.wait_for_function(f"() => ({PLOTTED_POINTS})().some(n => n > 0)", timeout=30_000)
             page.screenshot(path=str(shots / "dashboard_counted.png"))
+            _bars_match_the_table(page)                # not the bars of an earlier run
+            _every_tab(page, shots, "counted")
             before = _corrected_total(page)
-            # drag the size range's lower handle to the right: fruit below it are now "too small"
-            handle = page.locator(".noUi-target:has(.noUi-handle-upper) .noUi-handle-lower").first  # the size range
-            box = handle.bounding_box()
-            page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
-            page.mouse.down()
-            page.mouse.move(box["x"] + 70, box["y"] + box["height"] / 2, steps=8)
-            page.mouse.up()
-            page.wait_for_timeout(1500)
-            page.screenshot(path=str(shots / "dashboard_after_drag.png"))
+            # the histogram has bars; the tree view's legend has the table's numbers
+            page.get_by_role("tab", name="Fruit size").click()
+            page.wait_for_function(f"() => ({PLOTTED_POINTS})().some(n => n > 0)", timeout=30_000)
+            sizes = page.evaluate("() => Array.from(document.querySelectorAll('.js-plotly-plot'))"
+                                  ".filter(p => p.offsetParent).map(p => (p.data || []).filter(t => t.type === 'histogram')"
+                                  ".reduce((n, t) => n + (t.x || []).length, 0))")
+            assert sum(sizes) > 0, sizes
+            rows = page.evaluate(TABLE)
+            page.get_by_role("tab", name="Tree view").click()
+            legend = page.get_by_text(re.compile(r"^counted \(\d+\)$"))
+            legend.wait_for(timeout=30_000)
+            assert legend.inner_text() == f"counted ({rows[0][2]})", (legend.inner_text(), rows[0])
+            assert page.locator("img.fruitapp-crop").count() == int(rows[0][1])
+            # the 3D map open while a slider moves: the same iframe, new colours
+            page.get_by_role("tab", name="3D map").click()
+            map_link = page.get_by_role("link", name="Open the map full-page")
+            map_link.wait_for(timeout=60_000)
+            map_url = map_link.get_attribute("href")
+            frame = page.locator("iframe").first
+            frame.wait_for(timeout=30_000)
+            page.wait_for_timeout(5000)                # the map's first draw
+            page.evaluate("() => { window.__fruitMap = document.querySelector('iframe'); }")
+            legend_before = page.locator(".fruitapp-map-legend").inner_text()
+            map_before = frame.screenshot()
+            _drag_size_floor(page, 70)
+            page.wait_for_function(
+                "(before) => { const e = document.querySelector('.fruitapp-map-legend');"
+                " return e && e.innerText !== before; }", arg=legend_before, timeout=30_000)
+            page.wait_for_timeout(2500)
+            assert page.evaluate("() => document.querySelector('iframe') === window.__fruitMap"), "the map reloaded"
+            import cv2
+
+            changed = [cv2.imdecode(np.frombuffer(b, np.uint8), cv2.IMREAD_COLOR) for b in (map_before, frame.screenshot())]
+            assert float(np.abs(changed[0].astype(int) - changed[1].astype(int)).mean()) > 0.05, "the map's colours stayed"
+            page.screenshot(path=str(shots / "dashboard_map_after_slider.png"))
+            page.get_by_role("tab", name="Counts").click()
             page.wait_for_function(
                 "(before) => { const t = document.querySelector('table.fruitapp-summary');"
                 " const m = t && t.innerText.match(/Count \\/ ground truth\\s+\\S+ \\/ \\S+\\s+(\\d+) \\//);"
                 " return m && m[1] !== before; }", arg=before, timeout=30_000)
             assert int(_corrected_total(page)) < int(before)
+            page.wait_for_timeout(1000)
+            _bars_match_the_table(page)
             page.get_by_role("button", name="Export report").click()
-            link = page.get_by_role("link", name="report.html")
+            link = page.get_by_role("link", name=re.compile(r"_report\.html$"))
             link.wait_for(timeout=60_000)
             with page.expect_download() as download:
                 link.click()
+            assert re.fullmatch(r"small_orchard_\d{4}-\d\d-\d\d_report\.html", download.value.suggested_filename)
             report = tmp_path / "report.html"
             download.value.save_as(report)
             text = report.read_text()
-            assert "Fruit count report" in text and "Thresholds used" in text and "plotly" in text
+            assert "Fruit count: small orchard" in text and "Counting rules used" in text and "plotly" in text
+            assert "all 2 trees" in text and text.count("data:image/jpeg") == 2
             assert (next(runs.iterdir()) / "report.html").exists() and (next(runs.iterdir()) / "counts.csv").exists()
-            page.get_by_role("tab", name="3D map").click()
-            map_link = page.get_by_role("link", name="Open the map full-page")
-            map_link.wait_for(timeout=60_000)
-            page.screenshot(path=str(shots / "dashboard_map_tab.png"))
-            map_url = map_link.get_attribute("href")
             assert map_url.startswith("http://127.0.0.1:")
             viewer = context.new_page()
             viewer.set_viewport_size({"width": 1000, "height": 700})
@@ -160,17 +230,27 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             viewer.locator("canvas").first.wait_for(timeout=60_000)
             viewer.wait_for_timeout(4000)
             viewer.screenshot(path=str(shots / "map.png"))
-            import cv2
 
             image = cv2.imread(str(shots / "map.png"))
             assert image is not None and float(np.std(image)) > 5, "the 3D map drew a blank page"
             assert "Traceback" not in page.content()
             viewer.close()
+            # another dataset: the old numbers leave the page at once, the pickers agree
+            page.locator("select").first.select_option(label="tiny orchard")
+            page.get_by_text("Not counted yet").wait_for(timeout=10_000)
+            assert page.locator("table.fruitapp-summary").count() == 0 and page.locator("table.fruitapp-counts").count() == 0
+            assert page.evaluate(f"() => ({PLOTTED_POINTS})().every(n => n === 0)")
+            page.screenshot(path=str(shots / "dashboard_switched.png"))
+            page.locator("select").first.select_option(label="small orchard")
+            page.get_by_text("Opened the saved counts").wait_for(timeout=60_000)
             for _ in range(3):  # a user reloading: the run reopens with its charts drawn
                 page.reload(timeout=90_000)
                 page.get_by_text("Opened the saved counts").wait_for(timeout=90_000)
             page.wait_for_function(f"() => ({PLOTTED_POINTS})().some(n => n > 0)", timeout=30_000)
+            page.wait_for_timeout(1000)
+            _bars_match_the_table(page)
             page.screenshot(path=str(shots / "dashboard_reloaded.png"))
+            _every_tab(page, shots, "reloaded")
             assert "Websocket" not in page.inner_text("body")  # no viser banner above the page
             deadline = time.time() + 40  # the pages left behind lose their kernels
             while _kernels(server) > 1 and time.time() < deadline:

@@ -160,7 +160,7 @@ def test_the_per_tree_table_sorts_and_totals(tmp_path, rendered_orchard, counted
 
 def test_fit_needs_three_trees_counted_by_hand_and_says_so(tmp_path, rendered_orchard, counted_orchard):
     board = _board_on(tmp_path, rendered_orchard, counted_orchard)
-    assert not board.fit_panel.fit_button.disabled
+    assert board.fit_panel.fit_button.disabled and "needs 3 trees counted by hand" in board.fit_panel.result.value
     before = board.controller.correct
     board.fit_panel.fit(wait=True)
     assert "at least 3 trees with ground truth" in board.fit_panel.result.value

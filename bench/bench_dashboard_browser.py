@@ -1,0 +1,94 @@
+"""Dashboard latency as a user feels it: a key press on the size slider in Chromium until the counts
+chart and the summary table on the page show the new numbers (kernel, websocket and drawing included).
+
+    python bench/bench_dashboard_browser.py DATA_ROOT RUNS_DIR [--changes 20] [--tab Counts]
+
+DATA_ROOT's first dataset must already be counted into RUNS_DIR (``make bench`` does it with the
+dashboard's run folder layout); the served page reopens it. The slider's lower handle steps by 0.1
+with the arrow keys, first up then down, so every change moves fruit between "counted" and "too
+small". A change that shows no new number within 5 s is reported, not timed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+SNAPSHOT = ("() => { const p = Array.from(document.querySelectorAll('.js-plotly-plot'))"
+            ".find(p => (p.data || []).some(t => t.name === 'corrected count'));"
+            " const t = document.querySelector('table.fruitapp-summary');"
+            " return JSON.stringify(p ? p.data.map(d => Array.from(d.y || [])) : null) + (t ? t.innerText : ''); }")
+
+
+def serve(data_root: Path, runs: Path, log_path: Path) -> tuple[subprocess.Popen, str]:
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+    from test_browser import free_port, served_url, wait_for_port
+
+    port = free_port()
+    log = open(log_path, "w")
+    proc = subprocess.Popen([sys.executable, "-m", "fruitapp.cli", "app", "--port", str(port), "--data-root",
+                             str(data_root)], stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
+                            env=dict(os.environ, FRUITAPP_RUNS_DIR=str(runs)))
+    wait_for_port(port, proc)
+    return proc, served_url(log_path)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("data_root", type=Path)
+    parser.add_argument("runs_dir", type=Path)
+    parser.add_argument("--changes", type=int, default=20)
+    parser.add_argument("--tab", default="Counts", help="the tab shown while the slider moves")
+    args = parser.parse_args()
+    from playwright.sync_api import sync_playwright
+
+    with tempfile.TemporaryDirectory() as tmp:
+        proc, url = serve(args.data_root.resolve(), args.runs_dir.resolve(), Path(tmp) / "app.log")
+        try:
+            with sync_playwright() as p:
+                browser = p.chromium.launch(executable_path="/usr/bin/chromium", headless=True,
+                                            args=["--no-sandbox", "--disable-gpu"])
+                page = browser.new_page(viewport={"width": 1366, "height": 900})
+                start = time.perf_counter()
+                page.goto(url, timeout=120_000)
+                page.get_by_text("Opened the saved counts").wait_for(timeout=120_000)
+                page.wait_for_function("() => document.querySelector('table.fruitapp-counts')", timeout=60_000)
+                ready = time.perf_counter() - start
+                page.get_by_role("tab", name=args.tab).click()
+                page.wait_for_timeout(3000)
+                handle = page.locator(".noUi-target:has(.noUi-handle-upper) .noUi-handle-lower").first
+                handle.focus()
+                times, unchanged = [], 0
+                for k in range(args.changes):
+                    before = page.evaluate(SNAPSHOT)
+                    t0 = page.evaluate("() => performance.now()")
+                    page.keyboard.press("ArrowRight" if k < args.changes // 2 else "ArrowLeft")
+                    try:
+                        t1 = page.wait_for_function(f"(before) => {{ const now = ({SNAPSHOT})();"
+                                                    " return now !== before ? performance.now() : false; }",
+                                                    arg=before, polling="raf", timeout=5000).json_value()
+                        times.append(t1 - t0)
+                    except Exception:  # noqa: BLE001 - no new number within 5 s: say so
+                        unchanged += 1
+                    page.wait_for_timeout(300)
+                browser.close()
+        finally:
+            os.killpg(proc.pid, 15)
+            proc.wait(timeout=30)
+    print(f"page usable (saved counts shown) {ready:.1f} s after the first request")
+    print("| tab shown | changes timed | no new number | median ms | worst ms |")
+    print("| --- | ---: | ---: | ---: | ---: |")
+    print(f"| {args.tab} | {len(times)} | {unchanged} | {statistics.median(times):.0f} | {max(times):.0f} |"
+          if times else f"| {args.tab} | 0 | {unchanged} | - | - |")
+    if unchanged == args.changes:
+        raise SystemExit("no change was seen on the page")
+
+
+if __name__ == "__main__":
+    main()
