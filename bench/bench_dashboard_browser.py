@@ -1,7 +1,7 @@
 """Dashboard latency as a user feels it: a key press on the size slider in Chromium until the counts
 chart and the summary table on the page show the new numbers (kernel, websocket and drawing included).
 
-    python bench/bench_dashboard_browser.py DATA_ROOT RUNS_DIR [--changes 20] [--tab Counts]
+    python bench/bench_dashboard_browser.py DATA_ROOT RUNS_DIR [--changes 20] [--tabs Counts 'Tree view' '3D map']
 
 DATA_ROOT's first dataset must already be counted into RUNS_DIR (``make bench`` does it with the
 dashboard's run folder layout); the served page reopens it. The slider's lower handle steps by 0.1
@@ -20,10 +20,17 @@ import tempfile
 import time
 from pathlib import Path
 
-SNAPSHOT = ("() => { const p = Array.from(document.querySelectorAll('.js-plotly-plot'))"
-            ".find(p => (p.data || []).some(t => t.name === 'corrected count'));"
-            " const t = document.querySelector('table.fruitapp-summary');"
-            " return JSON.stringify(p ? p.data.map(d => Array.from(d.y || [])) : null) + (t ? t.innerText : ''); }")
+SNAPSHOTS = {
+    "Counts": ("() => { const p = Array.from(document.querySelectorAll('.js-plotly-plot'))"
+               ".find(p => (p.data || []).some(t => t.name === 'corrected count'));"
+               " const t = document.querySelector('table.fruitapp-summary');"
+               " return JSON.stringify(p ? p.data.map(d => Array.from(d.y || [])) : null) + (t ? t.innerText : ''); }"),
+    "Tree view": ("() => Array.from(document.querySelectorAll('img')).filter(i => i.offsetParent)"
+                  ".map(i => i.src.length + ':' + i.src.slice(-40)).join('|')"),
+    "3D map": "() => { const e = document.querySelector('.fruitapp-map-legend'); return e ? e.innerText : ''; }",
+}
+"""What a user looks at on each tab: the chart and table; the frame picture (a new blob per redraw);
+the map's legend (its counts move with the scene's groups)."""
 
 
 def serve(data_root: Path, runs: Path, log_path: Path) -> tuple[subprocess.Popen, str]:
@@ -44,7 +51,8 @@ def main() -> None:
     parser.add_argument("data_root", type=Path)
     parser.add_argument("runs_dir", type=Path)
     parser.add_argument("--changes", type=int, default=20)
-    parser.add_argument("--tab", default="Counts", help="the tab shown while the slider moves")
+    parser.add_argument("--tabs", nargs="+", default=list(SNAPSHOTS), choices=list(SNAPSHOTS),
+                        help="the tabs shown while the slider moves, one after the other")
     args = parser.parse_args()
     from playwright.sync_api import sync_playwright
 
@@ -57,36 +65,45 @@ def main() -> None:
                 page = browser.new_page(viewport={"width": 1366, "height": 900})
                 start = time.perf_counter()
                 page.goto(url, timeout=120_000)
+                loaded = time.perf_counter() - start
+                page.get_by_text("fruitapp: fruit counts per tree").wait_for(timeout=120_000)
+                header = time.perf_counter() - start
                 page.get_by_text("Opened the saved counts").wait_for(timeout=120_000)
                 page.wait_for_function("() => document.querySelector('table.fruitapp-counts')", timeout=60_000)
                 ready = time.perf_counter() - start
-                page.get_by_role("tab", name=args.tab).click()
-                page.wait_for_timeout(3000)
                 handle = page.locator(".noUi-target:has(.noUi-handle-upper) .noUi-handle-lower").first
-                handle.focus()
-                times, unchanged = [], 0
-                for k in range(args.changes):
-                    before = page.evaluate(SNAPSHOT)
-                    t0 = page.evaluate("() => performance.now()")
-                    page.keyboard.press("ArrowRight" if k < args.changes // 2 else "ArrowLeft")
-                    try:
-                        t1 = page.wait_for_function(f"(before) => {{ const now = ({SNAPSHOT})();"
-                                                    " return now !== before ? performance.now() : false; }",
-                                                    arg=before, polling="raf", timeout=5000).json_value()
-                        times.append(t1 - t0)
-                    except Exception:  # noqa: BLE001 - no new number within 5 s: say so
-                        unchanged += 1
-                    page.wait_for_timeout(300)
+                results = {}
+                for tab in args.tabs:
+                    page.get_by_role("tab", name=tab).click()
+                    page.wait_for_timeout(3000)
+                    handle.focus()
+                    times, unchanged = [], 0
+                    snapshot = SNAPSHOTS[tab]
+                    for k in range(args.changes):
+                        before = page.evaluate(snapshot)
+                        t0 = page.evaluate("() => performance.now()")
+                        page.keyboard.press("ArrowRight" if k < args.changes // 2 else "ArrowLeft")
+                        try:
+                            t1 = page.wait_for_function(f"(before) => {{ const now = ({snapshot})();"
+                                                        " return now !== before ? performance.now() : false; }",
+                                                        arg=before, polling="raf", timeout=5000).json_value()
+                            times.append(t1 - t0)
+                        except Exception:  # noqa: BLE001 - no new number within 5 s: say so
+                            unchanged += 1
+                        page.wait_for_timeout(300)
+                    results[tab] = (times, unchanged)
                 browser.close()
         finally:
             os.killpg(proc.pid, 15)
             proc.wait(timeout=30)
-    print(f"page usable (saved counts shown) {ready:.1f} s after the first request")
-    print("| tab shown | changes timed | no new number | median ms | worst ms |")
+    print(f"page loaded {loaded:.1f} s, widgets drawn {header:.1f} s, saved counts shown {ready:.1f} s "
+          "after the first request")
+    print("| tab shown | changes timed | no change seen | median ms | worst ms |")
     print("| --- | ---: | ---: | ---: | ---: |")
-    print(f"| {args.tab} | {len(times)} | {unchanged} | {statistics.median(times):.0f} | {max(times):.0f} |"
-          if times else f"| {args.tab} | 0 | {unchanged} | - | - |")
-    if unchanged == args.changes:
+    for tab, (times, unchanged) in results.items():
+        print(f"| {tab} | {len(times)} | {unchanged} | {statistics.median(times):.0f} | {max(times):.0f} |"
+              if times else f"| {tab} | 0 | {unchanged} | - | - |")
+    if not any(times for times, _ in results.values()):
         raise SystemExit("no change was seen on the page")
 
 

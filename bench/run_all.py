@@ -92,6 +92,10 @@ def sections(data: Path) -> list[tuple[str, str, list[str], bool]]:
          True),
         ("dashboard", "Dashboard: kernel-side latency of a threshold change (bundled day demo)",
          [PY, "bench/bench_dashboard.py", str(ROOT / "data_samples" / "demo" / "day"), str(data / "dashboard_runs")], True),
+        ("dashboard-browser", "Dashboard: latency in the browser, key press on a slider to the new numbers on the page",
+         [PY, "bench/bench_dashboard_browser.py", str(ROOT / "data_samples" / "demo"), str(data / "dashboard_runs")], True),
+        ("fit", "Fit to ground truth: held-out L1 of the fitted counting rules against the defaults",
+         [PY, "bench/bench_fit.py", *[str(runs / Path(d).name) for d in day + night]], True),
         ("setup", "Setup: the README's two commands on a fresh clone", [PY, "bench/bench_setup.py"], True),
         ("scale", "Inference scale: the automatic choice against a fixed scale, every rendered preset and seed",
          [PY, "bench/bench_scale.py", *day, *night, "--runs", str(data / "scale_runs")], True),
@@ -110,11 +114,11 @@ def main() -> None:
     wanted = sections(args.data)
     if args.only:
         wanted = [s for s in wanted if s[0] in args.only]
-    needs_runs = {"trackers", "correction-day", "correction-night", "recount", "synth-detection", "duplicates-day"}
+    needs_runs = {"trackers", "correction-day", "correction-night", "recount", "synth-detection", "duplicates-day", "fit"}
     if any(s[0] in needs_runs for s in wanted):
         render(args.data)
         count(args.data)
-    if any(s[0] == "dashboard" for s in wanted):
+    if any(s[0] in ("dashboard", "dashboard-browser") for s in wanted):
         from fruitapp.session import run_dir_for
 
         demo = ROOT / "data_samples" / "demo" / "day"
