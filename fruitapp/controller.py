@@ -222,11 +222,14 @@ class Controller:
             return {}
         return track_fates(self.loaded.outputs[tree]["tracks"], self.views[tree])
 
+    def _source(self, tree: str):
+        if tree not in self._sources:
+            self._sources[tree] = self.dataset.sequence(tree).open(step=self.loaded.config.input.frame_step)
+        return self._sources[tree]
+
     def _read_frame(self, tree: str, index: int):
         if self._frame is None or self._frame[:2] != (tree, index):
-            source = self._sources.get(tree)
-            if source is None:
-                source = self._sources[tree] = self.dataset.sequence(tree).open(step=self.loaded.config.input.frame_step)
+            source = self._source(tree)
             self._frame = (tree, index, source.frame(min(index, len(source) - 1)).image)
         return self._frame[2]
 
@@ -249,8 +252,9 @@ class Controller:
         if self.loaded is None or tree not in self.views:
             return {}
         if tree not in self._crops:
+            source = self._source(tree)
             self._crops[tree] = fruit_crops(self.loaded.outputs[tree]["tracks"],
-                                            lambda index: self._read_frame(tree, index))
+                                            lambda indices: ((f.index, f.image) for f in source.iter_at(indices)))
         return self._crops[tree]
 
     # -- export -------------------------------------------------------------------------------------

@@ -67,17 +67,19 @@ class FrameSource:
 
     def frames_at(self, indices: Iterable[int]) -> list[Frame]:
         """The decodable frames among these positions (0-based, after the step), in one pass."""
+        return list(self.iter_at(indices))
+
+    def iter_at(self, indices: Iterable[int]) -> Iterator[Frame]:
+        """:meth:`frames_at` one frame at a time (a long video's frames are not all held at once)."""
         wanted = set(indices)
         if not wanted:
-            return []
+            return
         last = max(wanted)
-        picked = []
         for position, frame in enumerate(self):
             if position in wanted:
-                picked.append(frame)
+                yield frame
             if position >= last:
                 break
-        return picked
 
     def frame(self, index: int) -> Frame:
         """The ``index``-th frame (0-based, after the step)."""
@@ -177,16 +179,15 @@ class ImageFolderSource(FrameSource):
             yield Frame(index=index, name=path.name, image=image)
             index += 1
 
-    def frames_at(self, indices: Iterable[int]) -> list[Frame]:
-        picked = []
+    def iter_at(self, indices: Iterable[int]) -> Iterator[Frame]:
         for index in sorted(set(indices)):
             try:
-                picked.append(Frame(index=index, name=self.files[index].name, image=read_image(self.files[index])))
+                image = read_image(self.files[index])
             except FrameTooLarge:
                 raise
             except InputError:
                 continue  # skipped (and reported) by the pass over every frame
-        return picked
+            yield Frame(index=index, name=self.files[index].name, image=image)
 
     def frame(self, index: int) -> Frame:
         if not 0 <= index < len(self.files):

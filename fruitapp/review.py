@@ -10,7 +10,7 @@ numbers (counted = the corrected count; the other fates = its rejection columns)
 from __future__ import annotations
 
 import enum
-from collections.abc import Callable, Collection, Mapping
+from collections.abc import Callable, Collection, Iterable, Mapping
 from dataclasses import dataclass
 
 import cv2
@@ -151,18 +151,18 @@ def best_views(tracks: SequenceTracks) -> dict[int, tuple[int, np.ndarray]]:
 CROP_PX = 72
 
 
-def fruit_crops(tracks: SequenceTracks, read_frame: Callable[[int], np.ndarray], size: int = CROP_PX,
-                margin: float = 0.6) -> dict[int, bytes]:
+def fruit_crops(tracks: SequenceTracks, read_frames: Callable[[list[int]], Iterable[tuple[int, np.ndarray]]],
+                size: int = CROP_PX, margin: float = 0.6) -> dict[int, bytes]:
     """A JPEG crop of every track at its best view (the box and ``margin`` of its side around it),
-    ``size`` px square. Each frame is read once, whatever the number of fruit in it."""
+    ``size`` px square. ``read_frames(indices)`` yields (index, image) for those frames in one pass,
+    so each frame is decoded once and a long video is not held in memory."""
     by_frame: dict[int, list[tuple[int, np.ndarray]]] = {}
     for track_id, (frame, box) in best_views(tracks).items():
         by_frame.setdefault(frame, []).append((track_id, box))
     crops = {}
-    for frame in sorted(by_frame):
-        image = read_frame(frame)
+    for frame, image in read_frames(sorted(by_frame)):
         h, w = image.shape[:2]
-        for track_id, box in by_frame[frame]:
+        for track_id, box in by_frame.get(frame, []):
             cx, cy = (box[:2] + box[2:]) / 2
             half = max(float(max(box[2:] - box[:2])) * (0.5 + margin), 6.0)
             x1, y1 = int(max(0, cx - half)), int(max(0, cy - half))
