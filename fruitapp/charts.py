@@ -134,8 +134,10 @@ REJECTION_WORDS = {"size_small": "too small", "size_large": "too large", "depth"
 """counts.csv's rejection columns in the words of the tree view's fates."""
 TABLE_COLUMNS = {"tree": "tree", "uncorrected": "before correction", "corrected": "corrected",
                  "ground_truth": "ground truth", "error_pct": "error", **REJECTION_WORDS, "min_age": "track age",
-                 "sfm_mode": "3D model", "note": "notes"}
-"""The per-tree table's columns (key: heading); every one sorts."""
+                 "mean_diameter_mm": "mean diameter (mm)", "kg": "yield (kg)", "sfm_mode": "3D model", "note": "notes"}
+"""The per-tree table's columns (key: heading); every one sorts. The size columns show once a
+caliper mean or the camera distance gives the 3D model a unit."""
+SIZE_COLUMNS = ("mean_diameter_mm", "kg")
 
 
 def tree_rows(views: dict[str, TreeView]) -> list[dict]:
@@ -146,6 +148,7 @@ def tree_rows(views: dict[str, TreeView]) -> list[dict]:
         rows.append({"tree": tree, "uncorrected": r.uncorrected, "corrected": r.corrected,
                      "ground_truth": r.ground_truth, "error_pct": error_pct(r.corrected, r.ground_truth),
                      **{c: r.rejected.get(c, 0) for c in REJECTION_COLUMNS}, "min_age": v.min_age,
+                     "mean_diameter_mm": r.mean_diameter_mm, "kg": r.kg,
                      "sfm_mode": r.sfm_mode, "note": "; ".join(p for p in (r.warning, r.note) if p)})
     return rows
 
@@ -163,13 +166,15 @@ def tree_table_html(views: dict[str, TreeView], sort_by: str = "tree", descendin
     totals = {"tree": f"all {len(rows)} trees", "uncorrected": sum(r["uncorrected"] for r in rows),
               "corrected": sum(r["corrected"] for r in rows),
               "ground_truth": sum(r["ground_truth"] for r in truths) if truths else None,
-              **{c: sum(r[c] for r in rows) for c in REJECTION_COLUMNS}, "min_age": "", "sfm_mode": "", "note": ""}
+              **{c: sum(r[c] for r in rows) for c in REJECTION_COLUMNS}, "min_age": "", "sfm_mode": "", "note": "",
+              "mean_diameter_mm": None, "kg": round(sum(r["kg"] for r in rows if r["kg"] is not None), 2)}
+    columns = [k for k in TABLE_COLUMNS if k not in SIZE_COLUMNS or any(r[k] is not None for r in rows)]
     totals["error_pct"] = (error_pct(sum(r["corrected"] for r in truths), totals["ground_truth"])
                            if truths else None)
 
     def cells(row: dict, tag: str) -> str:
         out = []
-        for key in TABLE_COLUMNS:
+        for key in columns:
             value = row[key]
             if value is None:
                 text = ""
@@ -184,7 +189,19 @@ def tree_table_html(views: dict[str, TreeView], sort_by: str = "tree", descendin
         return "".join(out)
 
     arrow = " &#9660;" if descending else " &#9650;"
-    head = "".join(f"<th>{html.escape(label)}{arrow if key == sort_by else ''}</th>" for key, label in TABLE_COLUMNS.items())
+    head = "".join(f"<th>{html.escape(TABLE_COLUMNS[key])}{arrow if key == sort_by else ''}</th>" for key in columns)
     body = "".join(f"<tr>{cells(r, 'td')}</tr>" for r in rows)
     return (f"<table class='fruitapp-counts'><thead><tr>{head}</tr></thead><tbody>{body}</tbody>"
             f"<tfoot><tr class='fruitapp-total'>{cells(totals, 'th')}</tr></tfoot></table>")
+
+
+def calibre_figure(views: dict[str, TreeView]) -> go.Figure:
+    """Fruit per calibre class, one bar segment per tree (the block's distribution), where sizes are known."""
+    sized = {t: v.result.calibres for t, v in views.items() if v.result.calibres}
+    classes = sorted({c for cal in sized.values() for c in cal}, key=lambda c: float(c.split("-")[0]))
+    fig = go.Figure(layout=_layout("Fruit per calibre class (mm)", barmode="stack", xaxis=dict(title="diameter (mm)"),
+                                   yaxis=dict(title="fruit"), legend=dict(orientation="h", y=-0.3)))
+    for tree, calibres in sized.items():
+        fig.add_bar(name=tree, x=classes, y=[calibres.get(c, 0) for c in classes],
+                    hovertemplate=f"{html.escape(tree)}: %{{y}} fruit of %{{x}} mm<extra></extra>")
+    return fig

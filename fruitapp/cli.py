@@ -59,13 +59,30 @@ def _add_threshold_options(p: argparse.ArgumentParser) -> None:
                    help=f"two tracks closer in 3D than X times their radius are one fruit (default {d.duplicate_distance:g})")
 
 
+    from .config import HarvestConfig
+
+    h = HarvestConfig()
+    g = p.add_argument_group("fruit size and yield (applied from cache; calipers.csv in the dataset folder "
+                             "gives a mean diameter per tree and wins over --fruit-diameter-mm)")
+    g.add_argument("--fruit-diameter-mm", type=float, metavar="MM", default=argparse.SUPPRESS,
+                   help="the mean diameter of a caliper sample of the fruit: sizes in mm and yield in kg follow")
+    g.add_argument("--camera-distance-m", type=float, metavar="M", default=argparse.SUPPRESS,
+                   help="the camera's distance to the canopy, when no caliper mean is known (less exact)")
+    g.add_argument("--density", type=float, metavar="G_CM3", default=argparse.SUPPRESS, dest="density_g_cm3",
+                   help=f"fruit density for the mass of a fruit of a given diameter (default {h.density_g_cm3:g})")
+    g.add_argument("--calibre-width", type=float, metavar="MM", default=argparse.SUPPRESS, dest="class_width_mm",
+                   help=f"width of the calibre classes (default {h.class_width_mm:g} mm)")
+
+
+_HARVEST_KEYS = ("fruit_diameter_mm", "camera_distance_m", "density_g_cm3", "class_width_mm")
 _THRESHOLD_KEYS = ("track_age", "track_age_fraction", "size_min", "size_max", "depth_factor", "depth_rule",
                    "duplicate_distance")
 
 
 def _config_from_args(args: argparse.Namespace, base: PipelineConfig) -> PipelineConfig:
     correct = dataclasses.replace(base.correct, **{k: getattr(args, k) for k in _THRESHOLD_KEYS if hasattr(args, k)})
-    config = dataclasses.replace(base, correct=correct)
+    harvest = dataclasses.replace(base.harvest, **{k: getattr(args, k) for k in _HARVEST_KEYS if hasattr(args, k)})
+    config = dataclasses.replace(base, correct=correct, harvest=harvest)
     if getattr(args, "model", None):
         from .segment.infer import NAMED_MODELS
 
@@ -119,7 +136,9 @@ def cmd_count(args: argparse.Namespace) -> int:
     if not args.quiet:
         for r in results:
             print(f"{r.tree}: {r.corrected} (uncorrected {r.uncorrected}"
-                  + (f", truth {r.ground_truth}" if r.ground_truth is not None else "") + ")")
+                  + (f", truth {r.ground_truth}" if r.ground_truth is not None else "") + ")"
+                  + (f", {r.kg:g} kg, mean diameter {r.mean_diameter_mm:g} mm" if r.kg is not None
+                     and r.mean_diameter_mm is not None else ""))
         run = RunFolder(args.out)
         print(summary_text(run.read_summary()))
         print(f"wrote {run.counts_path} and {run.summary_path.name}")
@@ -140,7 +159,7 @@ def cmd_recount(args: argparse.Namespace) -> int:
     run = RunFolder(args.run)
     run.read_info()  # not a run folder: say so before anything else
     config = _config_from_args(args, run.read_config(default=PipelineConfig()))
-    _print_warnings(recount(run.path, config.correct))
+    _print_warnings(recount(run.path, config.correct, harvest=config.harvest))
     if not args.quiet:
         print(summary_text(run.read_summary()))
     return 0

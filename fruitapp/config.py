@@ -223,6 +223,45 @@ class CorrectConfig:
 
 
 @dataclass(frozen=True)
+class HarvestConfig:
+    """Fruit size in millimetres and yield in kilograms: applied from cache like ``correct``.
+
+    The 3D model has no unit. One of two things gives it one: the mean diameter of a caliper sample
+    (``fruit_diameter_mm`` here for the whole dataset, or ``calipers.csv`` in the dataset folder
+    per tree, which wins), or the camera's distance to the canopy (``camera_distance_m``). Without
+    either, sizes stay relative and no yield is given.
+    """
+
+    fruit_diameter_mm: float | None = None
+    """Mean diameter of the fruit measured by caliper, for every tree without its own calipers.csv rows."""
+    camera_distance_m: float | None = None
+    """The camera's typical distance to the canopy it films (used when no caliper mean is known)."""
+    density_g_cm3: float = 0.85
+    """Fruit density; mass = density x the sphere of the fruit's diameter (apples 0.8-0.9, pears ~1.0)."""
+    class_width_mm: float = 5.0
+    """Width of the calibre classes of the size distribution."""
+    diameter_cv: float = 0.08
+    """The crop's coefficient of variation of fruit diameter, used when no caliper sample of 5 or more
+    fruit gives the real spread (apples and pears typically 0.06-0.10)."""
+
+    def __post_init__(self) -> None:
+        for key in ("fruit_diameter_mm", "camera_distance_m"):
+            value = getattr(self, key)
+            _check(value is None or (0 < value < 1e4 and value == value), f"harvest.{key}",
+                   f"must be a positive number or null, got {value}")
+        _check(0.1 <= self.density_g_cm3 <= 3 and self.density_g_cm3 == self.density_g_cm3, "harvest.density_g_cm3",
+               f"must be between 0.1 and 3, got {self.density_g_cm3}")
+        _check(0.5 <= self.class_width_mm <= 100 and self.class_width_mm == self.class_width_mm,
+               "harvest.class_width_mm", f"must be between 0.5 and 100, got {self.class_width_mm}")
+        _check(0 <= self.diameter_cv <= 1 and self.diameter_cv == self.diameter_cv, "harvest.diameter_cv",
+               f"must be between 0 and 1, got {self.diameter_cv}")
+
+    @property
+    def has_scale(self) -> bool:
+        return self.fruit_diameter_mm is not None or self.camera_distance_m is not None
+
+
+@dataclass(frozen=True)
 class PipelineConfig:
     """Everything a run depends on, one section per stage."""
 
@@ -231,6 +270,7 @@ class PipelineConfig:
     track: TrackConfig = field(default_factory=TrackConfig)
     sfm: SfmConfig = field(default_factory=SfmConfig)
     correct: CorrectConfig = field(default_factory=CorrectConfig)
+    harvest: HarvestConfig = field(default_factory=HarvestConfig)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -333,7 +373,10 @@ def _coerce(hint: Any, value: Any, key: str) -> Any:
             return value
     elif hint is float:
         if isinstance(value, (int, float)) and not isinstance(value, bool):
-            return float(value)
+            try:
+                return float(value)
+            except OverflowError:  # a 400-digit integer: no float holds it
+                raise ConfigError(f"{key}: {str(value)[:20]}... is too large a number") from None
     elif hint is str:
         if isinstance(value, str):
             return value

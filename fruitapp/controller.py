@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 
 from .browse import TreeRow, check_inside_roots, configured_scheduler, data_roots, describe, resolve_inside_roots
-from .config import CorrectConfig, PipelineConfig
+from .config import CorrectConfig, HarvestConfig, PipelineConfig
 from .counting import TreeView
 from .errors import FruitappError, RunCancelled
 from .io import Dataset, open_dataset
@@ -57,6 +57,7 @@ class ExportedReport:
 
     counts: Path
     report: Path
+    spreadsheet: Path
 
 
 class Controller:
@@ -75,6 +76,8 @@ class Controller:
         self.views: dict[str, TreeView] = {}
         self.correct = CorrectConfig()
         """The thresholds in use (the run's own once one is loaded)."""
+        self.harvest = HarvestConfig()
+        """The size and yield settings in use (the run's own once one is loaded)."""
         self._worker: threading.Thread | None = None
         self._cancel = False
         self._frame: tuple[str, int, object] | None = None  # (tree, frame index, image) last read
@@ -103,7 +106,7 @@ class Controller:
             return False
         self.dataset = dataset
         self.loaded, self.views, self._frame, self._sources, self._crops = None, {}, None, {}, {}
-        self.correct = CorrectConfig()
+        self.correct, self.harvest = CorrectConfig(), HarvestConfig()
         self.listener.on_opened(dataset, rows)
         self._reopen_cached()
         return True
@@ -182,8 +185,8 @@ class Controller:
 
     def _set_loaded(self, loaded: LoadedRun, note: str) -> None:
         self.loaded, self._frame, self._sources, self._crops = loaded, None, {}, {}
-        self.correct = loaded.config.correct
-        self.views = loaded.count(self.correct)
+        self.correct, self.harvest = loaded.config.correct, loaded.config.harvest
+        self.views = loaded.count(self.correct, self.harvest)
         self.listener.on_loaded(note)
 
     # -- thresholds ---------------------------------------------------------------------------------
@@ -193,7 +196,7 @@ class Controller:
         nothing is written. A bad combination (e.g. size_max <= size_min) raises ConfigError."""
         self.correct = dataclasses.replace(self.correct, **changes)
         if self.loaded is not None:
-            self.views = self.loaded.count(self.correct)
+            self.views = self.loaded.count(self.correct, self.harvest)
         return self.views
 
     def fit(self, report=None):
@@ -205,7 +208,16 @@ class Controller:
         if self.loaded is None:
             raise FruitappError("count the fruit before fitting the rules")
         truth = {t: self.loaded.ground_truth(t) for t in self.loaded.trees if self.loaded.ground_truth(t) is not None}
-        return fit_rules(self.loaded.count, self.correct, truth, report=report or no_progress)
+        return fit_rules(lambda rules: self.loaded.count(rules, self.harvest), self.correct, truth,
+                         report=report or no_progress)
+
+    def set_harvest(self, **changes) -> dict[str, TreeView]:
+        """Sizes and yield with some ``HarvestConfig`` fields changed (e.g. the caliper mean); a
+        bad value raises ConfigError naming the field."""
+        self.harvest = dataclasses.replace(self.harvest, **changes)
+        if self.loaded is not None:
+            self.views = self.loaded.count(self.correct, self.harvest)
+        return self.views
 
     # -- one tree -----------------------------------------------------------------------------------
 
@@ -267,11 +279,12 @@ class Controller:
         import time
 
         from .report_html import write_report
+        from .spreadsheet import write_xlsx
 
         if self.loaded is None:
             return None
-        self.loaded.save(self.correct)
-        views = self.loaded.count(self.correct)
+        self.loaded.save(self.correct, self.harvest)
+        views = self.loaded.count(self.correct, self.harvest)
         thumbnails = {}
         for tree in list(views)[:REPORT_THUMBNAILS]:
             middle = max(self.frame_count(tree) // 2, 0)
@@ -282,7 +295,9 @@ class Controller:
         stem = f"{stem}_{time.strftime('%Y-%m-%d')}"
         exports = self.loaded.run.path / "exports"
         exports.mkdir(exist_ok=True)
-        named = ExportedReport(counts=exports / f"{stem}_counts.csv", report=exports / f"{stem}_report.html")
+        named = ExportedReport(counts=exports / f"{stem}_counts.csv", report=exports / f"{stem}_report.html",
+                               spreadsheet=write_xlsx(exports / f"{stem}_counts.xlsx", views, self.correct, self.harvest,
+                                                      str(self.loaded.dataset)))
         for source, target in ((self.loaded.run.counts_path, named.counts), (report, named.report)):
             temporary = target.with_name(target.name + ".part")
             shutil.copyfile(source, temporary)

@@ -308,7 +308,8 @@ def build_dashboard(roots: list[Path] | None = None):
 def download_links_html(exported) -> str:
     """Where the report was saved, and links that download its two files under their own names."""
     links = []
-    for path, kind in ((exported.counts, "text/csv"), (exported.report, "text/html")):
+    for path, kind in ((exported.counts, "text/csv"), (exported.report, "text/html"),
+                       (exported.spreadsheet, "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet")):
         data = base64.b64encode(path.read_bytes()).decode()
         size = f"{path.stat().st_size / 1e6:.1f} MB" if path.stat().st_size > 1e5 else f"{path.stat().st_size / 1e3:.0f} kB"
         links.append(f"<a download='{html.escape(path.name)}' href='data:{kind};base64,{data}'>"

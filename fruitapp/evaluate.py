@@ -60,7 +60,24 @@ def summarize(results: Iterable[TreeResult]) -> dict:
         "uncorrected": count_metrics({r.tree: r.uncorrected for r in results}, truth).to_dict(),
         "corrected": count_metrics({r.tree: r.corrected for r in results}, truth).to_dict(),
         "notes": {r.tree: r.note for r in results if r.note},
+        **({"harvest": harvest_summary(results)} if any(r.kg is not None for r in results) else {}),
     }
+
+
+def harvest_summary(results: list[TreeResult]) -> dict:
+    """Sizes and yield of the trees that have them: the block's totals and each tree's."""
+    sized = [r for r in results if r.kg is not None]
+    classes: dict[str, int] = {}
+    for r in sized:
+        for name, n in r.calibres.items():
+            classes[name] = classes.get(name, 0) + n
+    measured = [(r.mean_diameter_mm, sum(r.calibres.values())) for r in sized if r.mean_diameter_mm is not None]
+    weight = sum(n for _, n in measured)
+    return {"trees": len(sized), "kg": round(sum(r.kg for r in sized), 2),
+            "mean_diameter_mm": round(sum(d * n for d, n in measured) / weight, 1) if weight else None,
+            "calibres": dict(sorted(classes.items(), key=lambda item: float(item[0].split("-")[0]))),
+            "per_tree": {r.tree: {"kg": r.kg, "mean_diameter_mm": r.mean_diameter_mm, "calibres": r.calibres,
+                                  "size_source": r.size_source} for r in sized}}
 
 
 # --------------------------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ import csv
 import json
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import InputError
@@ -146,6 +146,8 @@ class Dataset:
     sequences: tuple[Sequence, ...]
     ground_truth: dict[str, int]
     """Tree name -> true count; trees without a row are absent."""
+    calipers: dict[str, list[float]] = field(default_factory=dict)
+    """Tree name -> fruit diameters measured by caliper (mm), from ``calipers.csv``."""
 
     @property
     def trees(self) -> list[str]:
@@ -167,9 +169,7 @@ def open_dataset(path: str | Path) -> Dataset:
         path = path.resolve()  # `.` inside a sequence folder: the tree is named after the folder
         sequence = open_sequence(path)
         root = path.parent if path.is_file() else path
-        gt_path = root / GROUND_TRUTH_FILE
-        truth = read_ground_truth(gt_path, known_trees=[sequence.name]) if gt_path.is_file() else {}
-        return Dataset(root=root, sequences=(sequence,), ground_truth=truth)
+        return _with_tables(root, (sequence,))
     if not path.is_dir():
         raise InputError("not a dataset folder, a sequence folder or a video file", path)
     sequences = []
@@ -182,9 +182,66 @@ def open_dataset(path: str | Path) -> Dataset:
     if not sequences:
         raise InputError(f"no sequences found: expected one subfolder per tree, each with a {FRAMES_DIR}/ "
                          "folder or a video file", path)
-    gt_path = path / GROUND_TRUTH_FILE
-    truth = read_ground_truth(gt_path, known_trees=[s.name for s in sequences]) if gt_path.is_file() else {}
-    return Dataset(root=path, sequences=tuple(sequences), ground_truth=truth)
+    return _with_tables(path, tuple(sequences))
+
+
+def _with_tables(root: Path, sequences: tuple[Sequence, ...]) -> Dataset:
+    """The dataset with its optional ground_truth.csv and calipers.csv read (and checked) now."""
+    trees = [s.name for s in sequences]
+    truth_path, calipers_path = root / GROUND_TRUTH_FILE, root / CALIPERS_FILE
+    return Dataset(root=root, sequences=sequences,
+                   ground_truth=read_ground_truth(truth_path, trees) if truth_path.is_file() else {},
+                   calipers=read_calipers(calipers_path, trees) if calipers_path.is_file() else {})
+
+
+def _table_rows(path: str | Path, header: tuple[str, ...], what: str):
+    """(line number, row) of a small CSV whose first line is ``header``; blank lines are skipped and
+    a row with too few fields is an error naming the file and line."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except OSError as exc:
+        raise InputError(f"cannot read {what} ({exc.strerror})", path) from exc
+    except UnicodeDecodeError as exc:
+        raise InputError("not UTF-8 text", path) from exc
+    rows = list(csv.reader(text.splitlines()))
+    if not rows or [c.strip().lower() for c in rows[0]][:len(header)] != list(header):
+        raise InputError(f"the first line must be the header '{','.join(header)}'", path, 1)
+    for line_no, row in enumerate(rows[1:], start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) < len(header):
+            raise InputError(f"expected '{','.join(header)}', got {','.join(row)!r}", path, line_no)
+        yield line_no, row
+
+
+CALIPERS_FILE = "calipers.csv"
+MAX_DIAMETER_MM = 500.0
+"""No fruit grown in an orchard is half a metre across: a larger number is a unit mistake."""
+
+
+def read_calipers(path: str | Path, known_trees: list[str] | None = None) -> dict[str, list[float]]:
+    """Parse ``calipers.csv`` (header ``tree,diameter_mm``): one row per fruit measured, or one row
+    per tree with the mean of its sample. Returns tree -> the diameters given."""
+    path = Path(path)
+    found: dict[str, list[float]] = {}
+    for line_no, row in _table_rows(path, ("tree", "diameter_mm"), "calipers"):
+        tree, text = row[0].strip(), row[1].strip()
+        if not tree:
+            raise InputError("empty tree name", path, line_no)
+        try:
+            diameter = float(text)
+        except ValueError:
+            raise InputError(f"diameter of a fruit of tree {tree!r} must be a number of millimetres, got "
+                             f"{text[:30]!r}", path, line_no) from None
+        if not 0 < diameter <= MAX_DIAMETER_MM:  # also NaN and inf
+            raise InputError(f"diameter {text[:30]} mm of a fruit of tree {tree!r} is not a fruit's "
+                             f"(0 to {MAX_DIAMETER_MM:g} mm)", path, line_no)
+        if known_trees is not None and tree not in known_trees:
+            raise InputError(f"tree {tree!r} has no sequence folder in the dataset "
+                             f"(trees: {', '.join(known_trees)})", path, line_no)
+        found.setdefault(tree, []).append(diameter)
+    return found
 
 
 def read_ground_truth(path: str | Path, known_trees: list[str] | None = None) -> dict[str, int]:
@@ -194,21 +251,8 @@ def read_ground_truth(path: str | Path, known_trees: list[str] | None = None) ->
     otherwise silently drop that tree from the evaluation.
     """
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as exc:
-        raise InputError(f"cannot read ground truth ({exc.strerror})", path) from exc
-    except UnicodeDecodeError as exc:
-        raise InputError("not UTF-8 text", path) from exc
-    rows = list(csv.reader(text.splitlines()))
-    if not rows or [c.strip().lower() for c in rows[0]][:2] != ["tree", "count"]:
-        raise InputError("the first line must be the header 'tree,count'", path, 1)
     truth: dict[str, int] = {}
-    for line_no, row in enumerate(rows[1:], start=2):
-        if not row or all(not c.strip() for c in row):
-            continue
-        if len(row) < 2:
-            raise InputError(f"expected 'tree,count', got {','.join(row)!r}", path, line_no)
+    for line_no, row in _table_rows(path, ("tree", "count"), "ground truth"):
         tree, count_text = row[0].strip(), row[1].strip()
         if not tree:
             raise InputError("empty tree name", path, line_no)

@@ -15,13 +15,14 @@ from collections.abc import Callable, Mapping, Sequence as Seq
 from pathlib import Path
 from typing import Any
 
-from .config import CorrectConfig, PipelineConfig
+from .config import CorrectConfig, HarvestConfig, PipelineConfig
 from .io import Dataset, Sequence, open_dataset
 from .progress import ProgressCallback, iterate, no_progress
 from .atomic import npz_damage
 from .errors import RunFolderError
 from .runfolder import LazyOutputs, RunFolder, RunInfo, load_cached
 from .counting import with_warnings
+from .harvest import focal_px, with_harvest
 from .session import LoadedRun, detection_summaries
 from .stages import Pipeline, Stage, StageContext
 from .types import TreeResult
@@ -107,20 +108,26 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
     run = RunFolder(run_path)
     with run.lock():
         run.start(run_info(dataset, sequences), config)
-        views = {}
+        views, focal = {}, {}
         for sequence in iterate(sequences, report, "trees", unit="tree"):
             outputs = run_tree(run, sequence, config, pipeline, force=force, report=report)
             views[sequence.name] = pipeline.counter(sequence.name, outputs, config.correct,
                                                     dataset.ground_truth.get(sequence.name))
-        results = [v.result for v in with_warnings(views, detection_summaries(run, views, pipeline)).values()]
+            if "detections" in outputs:
+                focal[sequence.name] = focal_px(sequence.camera, outputs["detections"].image_size)
+        views = with_warnings(views, detection_summaries(run, views, pipeline))
+        if (config.harvest.has_scale or dataset.calipers) and len(focal) == len(views):
+            views = with_harvest(views, config.harvest, focal, dataset.calipers)
+        results = [v.result for v in views.values()]
         run.write_counts(results)
     return results
 
 
-def recount(run_path: str | Path, correct: CorrectConfig | None = None, *, pipeline: Pipeline | None = None) -> list[TreeResult]:
+def recount(run_path: str | Path, correct: CorrectConfig | None = None, *, pipeline: Pipeline | None = None,
+            harvest: HarvestConfig | None = None) -> list[TreeResult]:
     """Re-apply the counting thresholds to a finished run's cache: no segmentation, tracking or SfM.
 
-    ``correct`` replaces the run's ``correct`` section (and is saved in its config.json).
+    ``correct`` (and ``harvest``) replace the run's sections (and are saved in its config.json).
     """
     loaded = LoadedRun(run_path, pipeline or Pipeline())
-    return loaded.save(correct or loaded.config.correct)
+    return loaded.save(correct or loaded.config.correct, harvest)

@@ -16,7 +16,7 @@ RULE_COLUMNS = ("rule_track_age", "rule_size_min", "rule_size_max", "rule_depth_
                 "rule_duplicate_distance")
 """The counting rules of the run, repeated on every row so that a row pasted elsewhere keeps them."""
 COUNT_COLUMNS = ("tree", "uncorrected", "corrected", "ground_truth", "error_pct", *REJECTION_COLUMNS,
-                 "track_age_used", "sfm_mode", *RULE_COLUMNS, "note")
+                 "track_age_used", "mean_diameter_mm", "kg", "size_source", "sfm_mode", *RULE_COLUMNS, "note")
 
 
 def error_pct(count: int, truth: int | None) -> float | None:
@@ -32,6 +32,20 @@ def rule_values(correct: CorrectConfig | None) -> list:
             correct.duplicate_distance]
 
 
+def _blank(value) -> str:
+    return "" if value is None else f"{value:g}"
+
+
+def _number(row: dict, key: str) -> float | None:
+    text = (row.get(key) or "").strip()
+    if not text:
+        return None
+    value = float(text)
+    if value != value or value in (float("inf"), float("-inf")) or value < 0:
+        raise ValueError(f"{key} must be a finite number >= 0")
+    return value
+
+
 def counts_csv_text(results: Iterable[TreeResult], correct: CorrectConfig | None = None) -> str:
     """counts.csv: one row per tree; ``error_pct`` of the corrected count; the rules it was counted with."""
     buffer = io.StringIO()
@@ -43,7 +57,8 @@ def counts_csv_text(results: Iterable[TreeResult], correct: CorrectConfig | None
         error = error_pct(r.corrected, r.ground_truth)
         writer.writerow([r.tree, r.uncorrected, r.corrected, "" if r.ground_truth is None else r.ground_truth,
                          "" if error is None else f"{error:.1f}", *(r.rejected.get(c, 0) for c in REJECTION_COLUMNS),
-                         "" if r.min_age is None else r.min_age, r.sfm_mode, *rules, note])
+                         "" if r.min_age is None else r.min_age, _blank(r.mean_diameter_mm), _blank(r.kg),
+                         r.size_source, r.sfm_mode, *rules, note])
     return buffer.getvalue()
 
 
@@ -77,6 +92,8 @@ def read_counts(path: Path) -> list[TreeResult]:
                 sfm_mode=row.get("sfm_mode") or "",
                 note=row.get("note") or "",
                 min_age=int(row["track_age_used"]) if (row.get("track_age_used") or "").strip() else None,
+                mean_diameter_mm=_number(row, "mean_diameter_mm"), kg=_number(row, "kg"),
+                size_source=row.get("size_source") or "",
             ))
         except (ValueError, TypeError) as exc:
             raise InputError(f"bad row ({exc})", path, line_no) from None

@@ -14,7 +14,7 @@ from pathlib import Path
 from plotly.offline import get_plotlyjs
 
 from . import __version__
-from .charts import counts_figure, error_figure, size_figure, summary_table_html, tree_table_html
+from .charts import calibre_figure, counts_figure, error_figure, size_figure, summary_table_html, tree_table_html
 from .config import CorrectConfig, PipelineConfig
 from .atomic import atomic_write_text
 from .counting import TreeView
@@ -60,6 +60,23 @@ def _legend() -> str:
                     for f in Fate)
 
 
+def _harvest_html(sized, config: PipelineConfig) -> str:
+    """Sizes and yield in words and a table: what gave the sizes their unit, kg and mean diameter per tree."""
+    total = sum(r.kg for r in sized)
+    sources = sorted({r.size_source for r in sized})
+    rows = "".join(f"<tr><td>{html.escape(r.tree)}</td><td>{r.corrected}</td>"
+                   f"<td>{'' if r.mean_diameter_mm is None else f'{r.mean_diameter_mm:.1f}'}</td><td>{r.kg:.1f}</td>"
+                   f"<td>{html.escape(r.size_source)}</td></tr>" for r in sized)
+    return (f"<h2>Size and yield</h2><p class='short'><b>{total:.1f} kg</b> on {len(sized)} trees "
+            f"(fruit density {config.harvest.density_g_cm3:g} g/cm&sup3;; sizes from {html.escape(', '.join(sources))}).</p>"
+            "<table><thead><tr><th>tree</th><th>fruit</th><th>mean diameter (mm)</th><th>kg</th><th>size from</th>"
+            f"</tr></thead><tbody>{rows}</tbody><tfoot><tr><th>all</th><th>{sum(r.corrected for r in sized)}</th><th></th>"
+            f"<th>{total:.1f}</th><th></th></tr></tfoot></table>"
+            "<p class='muted'>A fruit's diameter comes from its size in the 3D model, given millimetres by the "
+            "caliper mean (or the camera's distance); its mass is a sphere of that diameter at the density above. "
+            "The calibre chart below counts the fruit per class.</p>")
+
+
 def _in_short(views: dict[str, TreeView]) -> str:
     results = [v.result for v in views.values()]
     total = sum(r.corrected for r in results)
@@ -81,6 +98,9 @@ def report_html(views: dict[str, TreeView], correct: CorrectConfig, config: Pipe
                 thumbnails: dict[str, bytes] | None = None) -> str:
     """The report. ``thumbnails``: tree -> a JPEG of one of its frames with the fruit in fate colours."""
     figures = [counts_figure(views), error_figure(views), size_figure(views, correct)]
+    sized = [v.result for v in views.values() if v.result.kg is not None]
+    if sized:
+        figures.append(calibre_figure(views))
     charts = "".join(f.to_html(full_html=False, include_plotlyjs="inline" if i == 0 else False,
                                config={"displaylogo": False}) for i, f in enumerate(figures))
     thresholds = "".join(f"<tr><th>{html.escape(THRESHOLD_WORDS[k])}</th><td>{_threshold_value(k, getattr(correct, k))}</td></tr>"
@@ -103,6 +123,7 @@ def report_html(views: dict[str, TreeView], correct: CorrectConfig, config: Pipe
 too small or too large to be a fruit, fruit of the row behind, and a fruit counted twice. Error: the corrected
 count against the count by hand.</p>
 <h2>Accuracy against the counts by hand</h2>{summary_table_html(views)}
+{_harvest_html(sized, config) if sized else ""}
 {f"<h2>What the count saw</h2><p>{_legend()}</p><div class='thumbs'>{pictures}</div>" if pictures else ""}
 <h2>Charts</h2>{charts}
 <h2>Counting rules used</h2><table>{thresholds}</table>

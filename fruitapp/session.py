@@ -12,9 +12,11 @@ import hashlib
 import os
 from pathlib import Path
 
-from .config import CorrectConfig, PipelineConfig
+from .config import CorrectConfig, HarvestConfig, PipelineConfig
 from .counting import DetectionSummary, TreeView, with_warnings
 from .errors import RunFolderError
+from .harvest import focal_px, with_harvest
+from .io import CALIPERS_FILE, CAMERA_FILE, read_calipers, read_camera
 from .runfolder import LazyOutputs, RunFolder
 from .stages import Pipeline, detection_summary
 from .types import TreeResult
@@ -64,6 +66,8 @@ class LoadedRun:
                                      "run `fruitapp count` on it first")
         self.summaries = detection_summaries(self.run, self.outputs, self.pipeline)
         """What each tree's segmentation found (for the warnings on unusual trees)."""
+        self._calipers: dict[str, list[float]] | None = None
+        self._focal: dict[str, float] | None = None
 
     @property
     def trees(self) -> list[str]:
@@ -76,18 +80,46 @@ class LoadedRun:
     def ground_truth(self, tree: str) -> int | None:
         return self.info.ground_truth.get(tree)
 
-    def count(self, correct: CorrectConfig | None = None) -> dict[str, TreeView]:
-        """Counts and reasons of every tree under ``correct`` (the run's own thresholds when None)."""
+    def count(self, correct: CorrectConfig | None = None, harvest: HarvestConfig | None = None) -> dict[str, TreeView]:
+        """Counts and reasons of every tree under ``correct`` (the run's own thresholds when None),
+        with sizes and yield under ``harvest`` (the run's own when None) where a unit is known."""
         correct = correct or self.config.correct
+        harvest = harvest or self.config.harvest
         views = {tree: self.pipeline.counter(tree, outputs, correct, self.ground_truth(tree))
                  for tree, outputs in self.outputs.items()}
-        return with_warnings(views, self.summaries)
+        views = with_warnings(views, self.summaries)
+        calipers = self.calipers
+        if not (harvest.has_scale or calipers):
+            return views
+        return with_harvest(views, harvest, self.focal_lengths(), calipers)
 
-    def save(self, correct: CorrectConfig) -> list[TreeResult]:
-        """Write counts.csv and summary.json for ``correct`` and keep it as the run's thresholds."""
-        results = [v.result for v in self.count(correct).values()]
+    @property
+    def calipers(self) -> dict[str, list[float]]:
+        """The dataset's calipers.csv as it is now (a file added after the count counts too)."""
+        if self._calipers is None:
+            path = self.dataset / CALIPERS_FILE
+            self._calipers = read_calipers(path, self.trees) if path.is_file() else {}
+        return self._calipers
+
+    def focal_lengths(self) -> dict[str, float]:
+        """Each tree's focal length in pixels: its camera.json's, else the guess from its frame size."""
+        if self._focal is None:
+            self._focal = {}
+            for tree, outputs in self.outputs.items():
+                camera = None
+                folder = self.dataset / tree
+                if (folder / CAMERA_FILE).is_file():
+                    camera = read_camera(folder / CAMERA_FILE)
+                size = outputs["detections"].image_size if "detections" in outputs else (0, 0)
+                self._focal[tree] = focal_px(camera, size)
+        return self._focal
+
+    def save(self, correct: CorrectConfig, harvest: HarvestConfig | None = None) -> list[TreeResult]:
+        """Write counts.csv and summary.json for ``correct`` (and ``harvest``) and keep them as the run's."""
+        harvest = harvest or self.config.harvest
+        results = [v.result for v in self.count(correct, harvest).values()]
         with self.run.lock():
-            self.config = dataclasses.replace(self.config, correct=correct)
+            self.config = dataclasses.replace(self.config, correct=correct, harvest=harvest)
             self.run.write_config(self.config)
             self.run.write_counts(results)
         return results

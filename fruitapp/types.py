@@ -568,6 +568,14 @@ class TreeResult:
     note column of counts.csv, in summary.json's ``warnings``, on the console and the dashboard."""
     min_age: int | None = None
     """The track-age threshold this tree was counted with (the automatic one resolved)."""
+    mean_diameter_mm: float | None = None
+    """Mean diameter of the counted fruit, when the run has a unit for its 3D model (``harvest``)."""
+    kg: float | None = None
+    """Mass of the counted fruit (yield), with the diameter."""
+    calibres: dict[str, int] = field(default_factory=dict)
+    """Counted fruit per calibre class (``"70-75"`` mm), with the diameter."""
+    size_source: str = ""
+    """What gave the sizes their unit: a caliper mean (the tree's or the dataset's) or the camera distance."""
 
     def __post_init__(self) -> None:
         if not self.tree:

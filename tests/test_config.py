@@ -101,3 +101,20 @@ def test_sift_first_octave_follows_the_image_size_unless_set():
     assert first_octave_for(1280, max_image_size=640) == -1  # SIFT sees the resized image
     with pytest.raises(ValueError, match="sfm.sift_first_octave"):
         SfmConfig(sift_first_octave=5)
+
+
+def test_a_number_too_large_for_a_float_is_a_named_error():
+    # found by tests/test_fuzz_readers.py: a 400-digit integer raised OverflowError
+    with pytest.raises(ConfigError, match="segment.threshold: 9+... is too large a number"):
+        PipelineConfig.from_json('{"segment": {"threshold": ' + "9" * 400 + "}}")
+
+
+def test_harvest_section_checks_its_numbers():
+    from fruitapp.config import HarvestConfig
+
+    assert not HarvestConfig().has_scale and HarvestConfig(fruit_diameter_mm=75).has_scale
+    for bad in ({"fruit_diameter_mm": -1}, {"camera_distance_m": 0}, {"density_g_cm3": 40}, {"class_width_mm": 0},
+                {"fruit_diameter_mm": float("nan")}):
+        with pytest.raises(ConfigError, match="harvest."):
+            HarvestConfig(**bad)
+    assert PipelineConfig.from_json('{"harvest": {"fruit_diameter_mm": 72.5}}').harvest.fruit_diameter_mm == 72.5

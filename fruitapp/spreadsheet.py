@@ -1,0 +1,87 @@
+"""The spreadsheet export for farm managers: one XLSX file (openpyxl) beside counts.csv.
+
+Sheets: "Trees" (the per-tree table with a totals row, numbers as numbers), "Calibres" (fruit per
+calibre class and tree, where sizes are known) and "Rules" (the counting rules and the size and
+yield settings, in words). Written whole or not at all, like every other run file.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from .charts import TABLE_COLUMNS, tree_rows
+from .config import CorrectConfig, HarvestConfig
+from .counting import TreeView
+
+RULE_WORDS = {
+    "track_age": "Frames a fruit must be followed before it counts (empty: automatic)",
+    "track_age_fraction": "Automatic track age: share of the frames a fruit stays in view",
+    "size_min": "Smallest size kept (x the average fruit)", "size_max": "Largest size kept (x the average fruit)",
+    "depth_factor": "Farther than this x the row's distance is the row behind",
+    "depth_rule": "Row distance measured as", "duplicate_distance": "Two tracks closer than this x the radius are one fruit",
+}
+HARVEST_WORDS = {
+    "fruit_diameter_mm": "Mean caliper diameter for the dataset (mm)",
+    "camera_distance_m": "Camera distance to the canopy (m)", "density_g_cm3": "Fruit density (g/cm3)",
+    "class_width_mm": "Calibre class width (mm)", "diameter_cv": "Typical spread of diameters (coefficient of variation)",
+}
+
+
+def write_xlsx(path: Path, views: dict[str, TreeView], correct: CorrectConfig, harvest: HarvestConfig,
+               dataset: str) -> Path:
+    from openpyxl import Workbook
+    from openpyxl.styles import Font
+
+    bold = Font(bold=True)
+    book = Workbook()
+    trees = book.active
+    trees.title = "Trees"
+    rows = tree_rows(views)
+    columns = [k for k in TABLE_COLUMNS if k not in ("mean_diameter_mm", "kg") or any(r[k] is not None for r in rows)]
+    trees.append([TABLE_COLUMNS[k] if k != "error_pct" else "error (%)" for k in columns])
+    for row in rows:
+        trees.append([round(row[k], 1) if k == "error_pct" and row[k] is not None else row[k] for k in columns])
+    totals = {"tree": f"all {len(rows)} trees", **{k: sum(r[k] or 0 for r in rows) for k in columns
+                                                    if k in ("uncorrected", "corrected", "ground_truth", "kg",
+                                                             "size_small", "size_large", "depth", "duplicate")}}
+    trees.append([totals.get(k) for k in columns])
+    for cell in (*trees[1], *trees[trees.max_row]):
+        cell.font = bold
+    trees.freeze_panes = "B2"
+    for letter, width in zip("ABCDEFGHIJKLMNOPQRSTUVWXYZ", [14] + [12] * (len(columns) - 2) + [60]):
+        trees.column_dimensions[letter].width = width
+
+    sized = {t: v.result.calibres for t, v in views.items() if v.result.calibres}
+    if sized:
+        classes = sorted({c for cal in sized.values() for c in cal}, key=lambda c: float(c.split("-")[0]))
+        sheet = book.create_sheet("Calibres")
+        sheet.append(["tree", *[f"{c} mm" for c in classes], "fruit sized"])
+        for tree, calibres in sized.items():
+            sheet.append([tree, *[calibres.get(c, 0) for c in classes], sum(calibres.values())])
+        sheet.append(["all trees", *[sum(cal.get(c, 0) for cal in sized.values()) for c in classes],
+                      sum(sum(cal.values()) for cal in sized.values())])
+        for cell in (*sheet[1], *sheet[sheet.max_row]):
+            cell.font = bold
+
+    rules = book.create_sheet("Rules")
+    rules.append(["Dataset", dataset])
+    for key, words in RULE_WORDS.items():
+        rules.append([words, getattr(correct, key)])
+    for key, words in HARVEST_WORDS.items():
+        rules.append([words, getattr(harvest, key)])
+    rules.column_dimensions["A"].width = 62
+    rules.column_dimensions["B"].width = 30
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".part")
+    os.close(handle)
+    try:
+        book.save(temporary)
+        os.replace(temporary, path)
+    finally:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+    return path

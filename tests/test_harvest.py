@@ -1,0 +1,109 @@
+"""Fruit size in millimetres and yield in kilograms (issue #22)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from fruitapp.cli import main
+from fruitapp.config import HarvestConfig
+from fruitapp.errors import InputError
+from fruitapp.harvest import _with_spread, calibre_classes, sphere_grams
+from fruitapp.io import open_dataset, read_calipers
+
+
+def test_a_sphere_of_80_mm_at_apple_density_weighs_228_g():
+    assert sphere_grams(np.array([80.0]), 0.85)[0] == pytest.approx(227.9, abs=0.1)
+
+
+def test_calibre_classes_cover_every_fruit_from_the_smallest_class_to_the_largest():
+    classes = calibre_classes(np.array([61.0, 64.9, 65.0, 79.9, 72.0]), 5.0)
+    assert classes == {"60-65": 2, "65-70": 1, "70-75": 1, "75-80": 1}
+    assert sum(classes.values()) == 5 and calibre_classes(np.zeros(0), 5) == {}
+
+
+def test_estimates_wider_than_the_real_spread_are_pulled_in_never_pushed_out():
+    rng = np.random.default_rng(0)
+    noisy = 80 + rng.normal(0, 12, 500)
+    pulled = _with_spread(noisy, 5.0)
+    assert pulled.std(ddof=1) == pytest.approx(5.0) and pulled.mean() == pytest.approx(noisy.mean())
+    narrow = 80 + rng.normal(0, 2, 50)
+    assert np.array_equal(_with_spread(narrow, 5.0), narrow)
+
+
+def test_calipers_csv_is_read_per_tree_and_bad_rows_are_named(tmp_path):
+    path = tmp_path / "calipers.csv"
+    path.write_text("tree,diameter_mm\nt1,72\nt1,78.5\n\nt2,80\n")
+    assert read_calipers(path, ["t1", "t2"]) == {"t1": [72.0, 78.5], "t2": [80.0]}
+    for text, message in (("tree,count\nt1,3\n", "header 'tree,diameter_mm'"), ("tree,diameter_mm\nt1,big\n", "line 2"),
+                          ("tree,diameter_mm\nt1,7500\n", "not a fruit's"), ("tree,diameter_mm\nt1,nan\n", "not a fruit's"),
+                          ("tree,diameter_mm\nt9,70\n", "no sequence folder")):
+        path.write_text(text)
+        with pytest.raises(InputError, match=message):
+            read_calipers(path, ["t1", "t2"])
+
+
+@pytest.fixture
+def sized_run(tmp_path, rendered_orchard, counted_orchard):
+    data = tmp_path / "orchard"
+    shutil.copytree(rendered_orchard, data)
+    run = tmp_path / "run"
+    shutil.copytree(counted_orchard, run)
+    info = json.loads((run / "run.json").read_text())
+    info["dataset"] = str(data.resolve())
+    (run / "run.json").write_text(json.dumps(info))
+    return data, run
+
+
+def _rows(run):
+    return {r["tree"]: r for r in csv.DictReader((run / "counts.csv").open())}
+
+
+def test_a_caliper_mean_gives_millimetres_and_kilograms_in_every_output(sized_run):
+    data, run = sized_run
+    assert main(["recount", str(run), "-q"]) == 0
+    assert all(r["kg"] == "" and r["mean_diameter_mm"] == "" for r in _rows(run).values())  # no unit: no yield
+    assert main(["recount", str(run), "--fruit-diameter-mm", "80", "-q"]) == 0
+    rows = _rows(run)
+    for r in rows.values():
+        assert float(r["mean_diameter_mm"]) == pytest.approx(80.0, abs=0.1)
+        assert r["size_source"] == "calipers (dataset)"
+        # mass: the counted fruit at about 228 g each (their spread adds a little)
+        assert 0.2 * int(r["corrected"]) < float(r["kg"]) < 0.3 * int(r["corrected"])
+    summary = json.loads((run / "summary.json").read_text())["harvest"]
+    assert summary["kg"] == pytest.approx(sum(float(r["kg"]) for r in rows.values()), abs=0.02)
+    assert sum(summary["calibres"].values()) == sum(sum(t["calibres"].values()) for t in summary["per_tree"].values())
+    assert json.loads((run / "config.json").read_text())["harvest"]["fruit_diameter_mm"] == 80.0
+    # a tree's own caliper sample wins over the dataset's mean
+    (data / "calipers.csv").write_text("tree,diameter_mm\n" + "".join(f"tree_01,{d}\n" for d in (60, 62, 64, 66, 68)))
+    assert main(["recount", str(run), "-q"]) == 0
+    rows = _rows(run)
+    assert float(rows["tree_01"]["mean_diameter_mm"]) == pytest.approx(64.0, abs=0.1)
+    assert rows["tree_01"]["size_source"] == "calipers (tree)" and rows["tree_02"]["size_source"] == "calipers (dataset)"
+
+
+def test_the_camera_distance_gives_sizes_too(sized_run):
+    data, run = sized_run
+    assert main(["recount", str(run), "--camera-distance-m", "2.5", "-q"]) == 0
+    for r in _rows(run).values():
+        assert r["size_source"] == "camera distance" and 30 < float(r["mean_diameter_mm"]) < 200
+
+
+def test_a_bad_calipers_file_stops_the_dataset_at_once_naming_it(tmp_path, rendered_orchard):
+    data = tmp_path / "orchard"
+    shutil.copytree(rendered_orchard, data)
+    (data / "calipers.csv").write_text("tree,diameter_mm\ntree_01,seventy\n")
+    with pytest.raises(InputError, match="calipers.csv.*line 2"):
+        open_dataset(data)
+
+
+def test_harvest_config_round_trips():
+    config = HarvestConfig(fruit_diameter_mm=72.0, density_g_cm3=0.95)
+    from fruitapp.config import PipelineConfig
+
+    full = PipelineConfig(harvest=config)
+    assert PipelineConfig.from_json(full.to_json()).harvest == config
