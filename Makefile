@@ -70,7 +70,7 @@ bench: bench-install
 	$(PY) bench/run_all.py
 
 # Re-renders the bundled demo orchard (data_samples/demo, about 20 MB, committed); same seed, same bytes.
-DEMO_ARGS := --trees 3 --frames 40 --size 800x600 --seed 0 --set jpeg_quality=85 -q
+DEMO_ARGS := --trees 3 --frames 40 --size 800x600 --seed 0 --calipers 20 --set jpeg_quality=85 -q
 demo-data: install
 	rm -rf data_samples/demo
 	$(VENV)/bin/fruitapp synth --preset day $(DEMO_ARGS) --out data_samples/demo/day

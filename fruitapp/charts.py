@@ -205,3 +205,13 @@ def calibre_figure(views: dict[str, TreeView]) -> go.Figure:
         fig.add_bar(name=tree, x=classes, y=[calibres.get(c, 0) for c in classes],
                     hovertemplate=f"{html.escape(tree)}: %{{y}} fruit of %{{x}} mm<extra></extra>")
     return fig
+
+
+def yield_figure(views: dict[str, TreeView]) -> go.Figure:
+    """Kilograms per tree, where sizes are known."""
+    sized = {t: v.result for t, v in views.items() if v.result.kg is not None}
+    fig = go.Figure(layout=_layout("Yield per tree (kg)", showlegend=False, yaxis=dict(title="kg")))
+    fig.add_bar(x=list(sized), y=[r.kg for r in sized.values()], marker_color="#27ae60",
+                customdata=[[r.corrected, r.mean_diameter_mm or 0] for r in sized.values()],
+                hovertemplate="%{x}: %{y:.1f} kg, %{customdata[0]} fruit, mean %{customdata[1]:.0f} mm<extra></extra>")
+    return fig

@@ -408,9 +408,12 @@ def cmd_synth(args: argparse.Namespace) -> int:
         fruit_textures(p.fruit_texture)
     except KeyError as exc:
         raise ConfigError(str(exc.args[0])) from None
+    if args.calipers < 0:
+        raise FruitappError(f"--calipers must be >= 0, got {args.calipers}")
     progress = _progress(args)
     try:
         counts = render_dataset(args.out, p, trees=args.trees, frames=args.frames, seed=args.seed, masks=args.masks,
+                                calipers=args.calipers,
                                 progress=progress)
     finally:
         progress.close()
@@ -555,6 +558,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--visible-min", type=float, metavar="F",
                    help="a fruit counts in the truth when this fraction of it shows in some frame (default 0.3)")
     p.add_argument("--masks", action="store_true", help="also write per-frame 16-bit object-id masks to gt/masks/")
+    p.add_argument("--calipers", type=int, default=0, metavar="N",
+                   help="also write calipers.csv: N random fruit of each tree measured to the mm (default 0: none)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="override any preset field, e.g. --set background_fruit_factor=2 --set canopy=(1.2,1.1,0.8)")
     p.add_argument("--out", required=True, type=Path, metavar="DIR", help="dataset folder to write (resumes if present)")

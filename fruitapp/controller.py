@@ -278,6 +278,7 @@ class Controller:
         import shutil
         import time
 
+        from .blockmap import block_figure, tree_positions
         from .report_html import write_report
         from .spreadsheet import write_xlsx
 
@@ -289,8 +290,11 @@ class Controller:
         for tree in list(views)[:REPORT_THUMBNAILS]:
             middle = max(self.frame_count(tree) // 2, 0)
             thumbnails[tree] = self.tree_frame_jpeg(tree, middle, width=REPORT_THUMBNAIL_WIDTH, quality=70)
+        positions = tree_positions(self.dataset) if self.dataset is not None else None
+        block = block_figure(views, positions, "kg" if any(v.result.kg is not None for v in views.values())
+                             else "corrected") if positions is not None and positions.metres else None
         report = write_report(self.loaded.run.report_path, views, self.correct, self.loaded.config,
-                              str(self.loaded.dataset), {t: j for t, j in thumbnails.items() if j})
+                              str(self.loaded.dataset), {t: j for t, j in thumbnails.items() if j}, block)
         stem = re.sub(r"[^A-Za-z0-9._-]+", "_", self.loaded.dataset.name).strip("._") or "dataset"
         stem = f"{stem}_{time.strftime('%Y-%m-%d')}"
         exports = self.loaded.run.path / "exports"

@@ -28,6 +28,7 @@ from .panels import ProgressPanel
 from .progress import ProgressEvent
 from .rulespanel import FitPanel, ThresholdPanel
 from .treeview import TreeViewTab
+from .yieldtab import YieldTab
 
 HELP_HTML = (
     "<details><summary><b>How to use this page</b></summary><ol>"
@@ -61,7 +62,7 @@ class Dashboard(Listener):
         self._quiet = 0  # > 0 while widgets are moved by code, so their observers do not re-count
 
         datasets = find_datasets(self.controller.roots)
-        self.dataset_picker = w.Dropdown(options=[(self._label(p), str(p)) for p in datasets],
+        self.dataset_picker = w.Dropdown(options=[(_label(self.controller.roots, p), str(p)) for p in datasets],
                                          value=str(datasets[0]) if datasets else None,
                                          description="Dataset", layout=w.Layout(width="420px"))
         self.path_box = w.Text(placeholder="or type a folder path under the data roots", layout=w.Layout(width="360px"))
@@ -89,7 +90,9 @@ class Dashboard(Listener):
 
         self.counts_tab, self.size_tab = CountsTab(self), SizeTab(self)
         self.tree_tab, self.map_tab, self.dataset_tab = TreeViewTab(self), MapTab(self, show_map), DatasetTab(self)
-        self.tabs_list: list[Tab] = [self.counts_tab, self.size_tab, self.tree_tab, self.map_tab, self.dataset_tab]
+        self.yield_tab = YieldTab(self)
+        self.tabs_list: list[Tab] = [self.counts_tab, self.size_tab, self.tree_tab, self.map_tab, self.yield_tab,
+                                     self.dataset_tab]
         self.tabs = w.Tab(children=[t.widget for t in self.tabs_list], layout=w.Layout(flex="1 1 auto", min_width="600px"))
         for i, tab in enumerate(self.tabs_list):
             self.tabs.set_title(i, tab.title)
@@ -163,12 +166,6 @@ class Dashboard(Listener):
         raise AttributeError(name)
 
     # -- actions ------------------------------------------------------------------------------------
-
-    def _label(self, path: Path) -> str:
-        for root in self.controller.roots:
-            if root in path.parents:
-                return str(path.relative_to(root))
-        return path.name
 
     def open(self, path: str | None) -> None:
         self.controller.open(path)
@@ -298,6 +295,14 @@ class Dashboard(Listener):
     def on_run_finished(self) -> None:
         self.run_button.disabled, self.cancel_button.disabled = False, True
         self.progress.finished()
+
+
+def _label(roots: list[Path], path: Path) -> str:
+    """A dataset as the picker lists it: its path under its data root."""
+    for root in roots:
+        if root in path.parents:
+            return str(path.relative_to(root))
+    return path.name
 
 
 def build_dashboard(roots: list[Path] | None = None):

@@ -71,7 +71,8 @@ def harvest_summary(results: list[TreeResult]) -> dict:
     for r in sized:
         for name, n in r.calibres.items():
             classes[name] = classes.get(name, 0) + n
-    measured = [(r.mean_diameter_mm, sum(r.calibres.values())) for r in sized if r.mean_diameter_mm is not None]
+    measured = [(r.mean_diameter_mm, sum(r.calibres.values()) or r.corrected) for r in sized
+                if r.mean_diameter_mm is not None]
     weight = sum(n for _, n in measured)
     return {"trees": len(sized), "kg": round(sum(r.kg for r in sized), 2),
             "mean_diameter_mm": round(sum(d * n for d, n in measured) / weight, 1) if weight else None,

@@ -194,7 +194,7 @@ def _with_tables(root: Path, sequences: tuple[Sequence, ...]) -> Dataset:
                    calipers=read_calipers(calipers_path, trees) if calipers_path.is_file() else {})
 
 
-def _table_rows(path: str | Path, header: tuple[str, ...], what: str):
+def table_rows(path: str | Path, header: tuple[str, ...], what: str):
     """(line number, row) of a small CSV whose first line is ``header``; blank lines are skipped and
     a row with too few fields is an error naming the file and line."""
     path = Path(path)
@@ -225,7 +225,7 @@ def read_calipers(path: str | Path, known_trees: list[str] | None = None) -> dic
     per tree with the mean of its sample. Returns tree -> the diameters given."""
     path = Path(path)
     found: dict[str, list[float]] = {}
-    for line_no, row in _table_rows(path, ("tree", "diameter_mm"), "calipers"):
+    for line_no, row in table_rows(path, ("tree", "diameter_mm"), "calipers"):
         tree, text = row[0].strip(), row[1].strip()
         if not tree:
             raise InputError("empty tree name", path, line_no)
@@ -252,7 +252,7 @@ def read_ground_truth(path: str | Path, known_trees: list[str] | None = None) ->
     """
     path = Path(path)
     truth: dict[str, int] = {}
-    for line_no, row in _table_rows(path, ("tree", "count"), "ground truth"):
+    for line_no, row in table_rows(path, ("tree", "count"), "ground truth"):
         tree, count_text = row[0].strip(), row[1].strip()
         if not tree:
             raise InputError("empty tree name", path, line_no)

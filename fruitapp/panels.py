@@ -100,7 +100,7 @@ class CountsTab(Tab):
         self.charts.layout.display = self.table_box.layout.display = None  # empty axes before a count say nothing
         if self._rebuild or not self.counts_chart.data or list(self.counts_chart.data[0].x) != list(views):
             self._rebuild = False
-            self.counts_chart, self.error_chart = _new_figures(self.charts, counts_figure(views), error_figure(views))
+            self.counts_chart, self.error_chart = new_figures(self.charts, counts_figure(views), error_figure(views))
             for trace in self.counts_chart.data:
                 trace.on_click(lambda trace, points, state: self.board.show_tree(points.xs[0]) if points.xs else None)
         else:
@@ -119,7 +119,7 @@ class CountsTab(Tab):
         self.summary.value = EMPTY_COUNTS
         self.charts.layout.display = self.table_box.layout.display = "none"
         self.trees_table.value = ""
-        self.counts_chart, self.error_chart = _new_figures(self.charts, go_figure(), go_figure())
+        self.counts_chart, self.error_chart = new_figures(self.charts, go_figure(), go_figure())
 
 
 class SizeTab(Tab):
@@ -150,14 +150,14 @@ class SizeTab(Tab):
         self.chart_box.layout.display = None
         if self._rebuild or not self.size_chart.data:
             self._rebuild = False
-            self.size_chart, = _new_figures(self.chart_box, size_figure(views, correct))
+            self.size_chart, = new_figures(self.chart_box, size_figure(views, correct))
         else:
             update_size_chart(self.size_chart, views, correct)
 
     def clear(self) -> None:
         self.empty.value = EMPTY_SIZES
         self.chart_box.layout.display = "none"
-        self.size_chart, = _new_figures(self.chart_box, go_figure())
+        self.size_chart, = new_figures(self.chart_box, go_figure())
 
 
 class MapTab(Tab):
@@ -230,7 +230,7 @@ def go_figure():
     return go.Figure()
 
 
-def _new_figures(box, *figures) -> tuple:
+def new_figures(box, *figures) -> tuple:
     """Fresh FigureWidgets built with their data, put into ``box`` in place of the old ones. Filling an
     existing FigureWidget before the page has drawn it left it blank in a reopened run (issue #17);
     a widget that carries its data from the start draws it."""

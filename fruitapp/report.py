@@ -112,6 +112,10 @@ def summary_text(summary: dict) -> str:
                          f"L1 {m['l1']}, error mean {mean}, std {std}")
         else:
             lines.append(f"{stage:>11}: total {m['total']} (no ground truth)")
+    harvest = summary.get("harvest")
+    if harvest:
+        mean = "" if harvest["mean_diameter_mm"] is None else f", mean diameter {harvest['mean_diameter_mm']:g} mm"
+        lines.append(f"{'yield':>11}: {harvest['kg']:g} kg on {harvest['trees']} trees{mean}")
     return "\n".join(lines)
 
 

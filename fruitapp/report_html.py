@@ -95,12 +95,15 @@ def _in_short(views: dict[str, TreeView]) -> str:
 
 
 def report_html(views: dict[str, TreeView], correct: CorrectConfig, config: PipelineConfig, dataset: str,
-                thumbnails: dict[str, bytes] | None = None) -> str:
-    """The report. ``thumbnails``: tree -> a JPEG of one of its frames with the fruit in fate colours."""
+                thumbnails: dict[str, bytes] | None = None, block=None) -> str:
+    """The report. ``thumbnails``: tree -> a JPEG of one of its frames with the fruit in fate colours;
+    ``block``: the plotly map of the block (``blockmap.block_figure``) when the trees' positions are known."""
     figures = [counts_figure(views), error_figure(views), size_figure(views, correct)]
     sized = [v.result for v in views.values() if v.result.kg is not None]
     if sized:
         figures.append(calibre_figure(views))
+    if block is not None:
+        figures.append(block)
     charts = "".join(f.to_html(full_html=False, include_plotlyjs="inline" if i == 0 else False,
                                config={"displaylogo": False}) for i, f in enumerate(figures))
     thresholds = "".join(f"<tr><th>{html.escape(THRESHOLD_WORDS[k])}</th><td>{_threshold_value(k, getattr(correct, k))}</td></tr>"
@@ -136,6 +139,6 @@ count against the count by hand.</p>
 
 
 def write_report(path: Path, views: dict[str, TreeView], correct: CorrectConfig, config: PipelineConfig,
-                 dataset: str, thumbnails: dict[str, bytes] | None = None) -> Path:
-    atomic_write_text(Path(path), report_html(views, correct, config, dataset, thumbnails))
+                 dataset: str, thumbnails: dict[str, bytes] | None = None, block=None) -> Path:
+    atomic_write_text(Path(path), report_html(views, correct, config, dataset, thumbnails, block))
     return Path(path)

@@ -98,7 +98,7 @@ BARS = ("() => { const p = Array.from(document.querySelectorAll('.js-plotly-plot
 TABLE = ("() => { const t = document.querySelector('table.fruitapp-counts'); if (!t) return null;"
          " return Array.from(t.querySelectorAll('tbody tr')).map(r => Array.from(r.cells).map(c => c.innerText)); }")
 """The per-tree table's body rows as shown."""
-TABS = ("Counts", "Fruit size", "Tree view", "3D map", "Dataset")
+TABS = ("Counts", "Fruit size", "Tree view", "3D map", "Yield", "Dataset")
 
 
 def _bars_match_the_table(page) -> None:

@@ -107,3 +107,63 @@ def test_harvest_config_round_trips():
 
     full = PipelineConfig(harvest=config)
     assert PipelineConfig.from_json(full.to_json()).harvest == config
+
+
+def test_the_yield_tab_takes_a_caliper_mean_and_exports_a_spreadsheet(tmp_path, rendered_orchard, counted_orchard):
+    from openpyxl import load_workbook
+
+    from test_dashboard import _board_on
+
+    board = _board_on(tmp_path, rendered_orchard, counted_orchard)
+    tab = board.yield_tab
+    board.tabs.selected_index = board.tabs_list.index(tab)
+    assert "no unit yet" in tab.yield_summary.value
+    assert list(tab.block_box.children[0].data[0].x) == [0.0, 3.5]  # synth's positions.csv: one row
+    tab.diameter.value = 78.0
+    views = board.views
+    assert all(v.result.mean_diameter_mm == pytest.approx(78.0, abs=0.1) for v in views.values())
+    total = sum(v.result.kg for v in views.values())
+    assert f"<b>{total:.1f} kg</b>" in tab.yield_summary.value
+    assert [list(f.data[0].y) for f in tab.yield_charts.children][0] == [v.result.kg for v in views.values()]
+    assert "yield (kg)" in board.counts_tab.trees_table.value    # the size columns appear in the table
+    # the block on a map, from positions.csv
+    data = board.dataset.root
+    (data / "positions.csv").write_text("tree,row,position_m\ntree_01,1,0\ntree_02,2,3.5\n")
+    tab.colour_by.value = "kg"
+    figure = tab.block_box.children[0]
+    assert list(figure.data[0].y) == [4.0, 8.0] and list(figure.data[0].marker.color) == [v.result.kg for v in views.values()]
+    board.export()
+    exported = board.controller.export()
+    book = load_workbook(exported.spreadsheet)
+    assert book.sheetnames == ["Trees", "Calibres", "Rules"]
+    trees = list(book["Trees"].values)
+    assert trees[0][0] == "tree" and "yield (kg)" in trees[0] and trees[-1][0] == "all 2 trees"
+    kg = trees[0].index("yield (kg)")
+    assert trees[-1][kg] == pytest.approx(total, abs=0.02)
+    report = exported.report.read_text()
+    assert "Size and yield" in report and "The block: kg per tree" in report
+    assert json.loads((board.loaded.run.path / "config.json").read_text())["harvest"]["fruit_diameter_mm"] == 78.0
+
+
+def test_positions_from_lat_lon_and_from_exif(tmp_path):
+    from PIL import Image
+
+    from fruitapp.blockmap import exif_latlon, read_positions
+
+    path = tmp_path / "positions.csv"
+    path.write_text("tree,lat,lon\na,45.0,7.0\nb,45.0,7.0001\n")
+    metres = read_positions(path, ["a", "b"])
+    assert metres["b"][0] - metres["a"][0] == pytest.approx(7.86, abs=0.05) and metres["a"][1] == pytest.approx(0)
+    for text, message in (("tree,x\na,1\n", "header"), ("tree,lat,lon\na,95,7\n", "out of range"),
+                          ("tree,lat,lon\nz,45,7\n", "no sequence folder"), ("tree,lat,lon\na,north,7\n", "two numbers")):
+        path.write_text(text)
+        with pytest.raises(InputError, match=message):
+            read_positions(path, ["a", "b"])
+    image = Image.new("RGB", (8, 8))
+    exif = Image.Exif()
+    exif.get_ifd(0x8825).update({1: "S", 2: (33.0, 52.0, 12.0), 3: "E", 4: (151.0, 12.0, 36.0)})
+    image.save(tmp_path / "gps.jpg", exif=exif)
+    lat, lon = exif_latlon(tmp_path / "gps.jpg")
+    assert lat == pytest.approx(-33.87, abs=0.001) and lon == pytest.approx(151.21, abs=0.001)
+    Image.new("RGB", (8, 8)).save(tmp_path / "plain.jpg")
+    assert exif_latlon(tmp_path / "plain.jpg") is None

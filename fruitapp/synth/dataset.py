@@ -3,6 +3,8 @@
 Layout written (each tree folder appears whole or not at all)::
 
     OUT/ground_truth.csv            tree,count (the counted-in-truth rule below)
+    OUT/positions.csv               tree,row,position_m (the trees along one row)
+    OUT/calipers.csv                optional (--calipers N): tree,diameter_mm of N random fruit per tree
     OUT/synth.json                  preset, seed, every setting, the rule, the renderer version
     OUT/tree_01/frames/frame_0001.jpg ...
     OUT/tree_01/camera.json
@@ -125,8 +127,12 @@ def read_poses(path: Path) -> list[Pose]:
 
 
 def render_dataset(out: str | Path, p: SynthPreset, *, trees: int, frames: int, seed: int = 0, masks: bool = False,
-                   progress: Callable[[ProgressEvent], None] = no_progress) -> dict[str, int]:
+                   calipers: int = 0, progress: Callable[[ProgressEvent], None] = no_progress) -> dict[str, int]:
     """Render ``trees`` sequences into the dataset folder ``out``; returns the true count per tree.
+
+    ``calipers`` > 0 also writes ``calipers.csv``: that many fruit of each tree's own row drawn at
+    random and "measured" to the millimetre, as a grower's caliper sample; ``positions.csv`` places
+    the trees along one row, ``TREE_SPACING_M`` apart.
 
     A tree folder that is already complete (same settings, recorded in synth.json) is kept, so an
     interrupted render resumes where it stopped.
@@ -156,5 +162,25 @@ def render_dataset(out: str | Path, p: SynthPreset, *, trees: int, frames: int, 
         progress(ProgressEvent("trees", index + 1, trees, unit="tree"))
     counts = {name: counts[name] for name in (tree_name(i) for i in range(trees))}
     atomic_write_text(out / "ground_truth.csv", "tree,count\n" + "".join(f"{t},{c}\n" for t, c in counts.items()))
+    atomic_write_text(out / "positions.csv", "tree,row,position_m\n" + "".join(
+        f"{t},1,{i * TREE_SPACING_M:g}\n" for i, t in enumerate(counts)))
+    if calipers > 0:
+        atomic_write_text(out / "calipers.csv", caliper_sample(out, list(counts), calipers, seed))
     atomic_write_json(meta_path, {"settings": settings, "counts": counts})
     return counts
+
+
+TREE_SPACING_M = 3.5
+"""Distance between rendered trees in positions.csv (a dense apple planting)."""
+
+
+def caliper_sample(out: Path, trees: list[str], per_tree: int, seed: int) -> str:
+    """calipers.csv text: ``per_tree`` random own-row fruit of each tree, diameters to the millimetre."""
+    rng = np.random.default_rng([seed, 7919])
+    lines = ["tree,diameter_mm"]
+    for tree in trees:
+        with open(out / tree / "gt" / "fruits.csv", newline="") as handle:
+            own = [2000 * float(r["radius"]) for r in csv.DictReader(handle) if r["row"] == "target" and r["kind"] == "fruit"]
+        for diameter in rng.choice(own, size=min(per_tree, len(own)), replace=False):
+            lines.append(f"{tree},{diameter:.0f}")
+    return "\n".join(lines) + "\n"
