@@ -84,8 +84,8 @@ class YieldTab(Tab):
             self.yield_summary.value = (f"<p class='fruitapp-yield'><b>{total:.1f} kg</b> on {len(sized)} trees ({fruit} fruit, "
                                   f"{1000 * total / fruit if fruit else 0:.0f} g each on average); sizes from "
                                   f"{html.escape(sources)}.</p>")
-            self.yield_charts.layout.display = None
             new_figures(self.yield_charts, yield_figure(views), calibre_figure(views))
+            self.yield_charts.layout.display = None
         self._draw_map(views)
 
     def _draw_map(self, views) -> None:
@@ -109,6 +109,9 @@ class YieldTab(Tab):
         new_figures(self.block_box, block_figure(views, positions, colour))
 
     def clear(self) -> None:
+        import plotly.graph_objects as go
+
         self.yield_summary.value = EMPTY_YIELD
         self.yield_charts.layout.display = "none"
+        new_figures(self.yield_charts, go.Figure(), go.Figure())
         self.block_box.children = ()

@@ -211,6 +211,21 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             assert int(_corrected_total(page)) < int(before)
             page.wait_for_timeout(1000)
             _bars_match_the_table(page)
+            # sizes and yield: the user types a caliper mean on the Yield tab
+            page.get_by_role("tab", name="Yield").click()
+            page.get_by_text("The 3D model has no unit yet").wait_for(timeout=30_000)
+            box = page.locator(".widget-inline-hbox:has-text('Caliper mean') input").first
+            box.fill("80")
+            box.press("Enter")
+            page.wait_for_function("() => { const e = document.querySelector('.fruitapp-yield');"
+                                   " return e && / kg on 2 trees/.test(e.innerText); }", timeout=30_000)
+            page.wait_for_function("() => Array.from(document.querySelectorAll('.js-plotly-plot')).some(p =>"
+                                   " p.offsetParent && p.layout && p.layout.title && p.layout.title.text === "
+                                   "'Yield per tree (kg)' && (p.data || []).some(t => (t.y || []).length === 2))",
+                                   timeout=30_000)
+            page.wait_for_timeout(1000)
+            page.screenshot(path=str(shots / "dashboard_yield.png"), full_page=True)
+            page.get_by_role("tab", name="Counts").click()
             page.get_by_role("button", name="Export report").click()
             link = page.get_by_role("link", name=re.compile(r"_report\.html$"))
             link.wait_for(timeout=60_000)
@@ -221,7 +236,7 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             download.value.save_as(report)
             text = report.read_text()
             assert "Fruit count: small orchard" in text and "Counting rules used" in text and "plotly" in text
-            assert "all 2 trees" in text and text.count("data:image/jpeg") == 2
+            assert "all 2 trees" in text and text.count("data:image/jpeg") == 2 and "Size and yield" in text
             assert (next(runs.iterdir()) / "report.html").exists() and (next(runs.iterdir()) / "counts.csv").exists()
             assert map_url.startswith("http://127.0.0.1:")
             viewer = context.new_page()
