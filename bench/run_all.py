@@ -96,6 +96,8 @@ def sections(data: Path) -> list[tuple[str, str, list[str], bool]]:
          [PY, "bench/bench_dashboard_browser.py", str(ROOT / "data_samples" / "demo"), str(data / "dashboard_runs")], True),
         ("fit", "Fit to ground truth: held-out L1 of the fitted counting rules against the defaults",
          [PY, "bench/bench_fit.py", *[str(runs / Path(d).name) for d in day + night]], True),
+        ("harvest", "Fruit size in mm and yield in kg against the rendered fruit radii, per scale source",
+         [PY, "bench/bench_harvest.py", *[str(runs / Path(d).name) for d in day + night]], True),
         ("setup", "Setup: the README's two commands on a fresh clone", [PY, "bench/bench_setup.py"], True),
         ("scale", "Inference scale: the automatic choice against a fixed scale, every rendered preset and seed",
          [PY, "bench/bench_scale.py", *day, *night, "--runs", str(data / "scale_runs")], True),
@@ -114,7 +116,7 @@ def main() -> None:
     wanted = sections(args.data)
     if args.only:
         wanted = [s for s in wanted if s[0] in args.only]
-    needs_runs = {"trackers", "correction-day", "correction-night", "recount", "synth-detection", "duplicates-day", "fit"}
+    needs_runs = {"trackers", "correction-day", "correction-night", "recount", "synth-detection", "duplicates-day", "fit", "harvest"}
     if any(s[0] in needs_runs for s in wanted):
         render(args.data)
         count(args.data)

@@ -31,6 +31,15 @@ from .types import CameraIntrinsics, Reason
 SOURCE_CALIPER_TREE = "calipers (tree)"
 SOURCE_CALIPER = "calipers (dataset)"
 SOURCE_DISTANCE = "camera distance"
+UNCERTAINTY = {
+    SOURCE_CALIPER_TREE: "a fruit's diameter within about 5 mm (median error), a tree's mean within 2-4% "
+                         "(mostly the sampling error of 20 measured fruit), its kg within about 6%",
+    SOURCE_DISTANCE: "a fruit's diameter within about 7 mm (median error), but a tree's mean off by up to 15% "
+                     "and its kg by up to 50%: measure a caliper sample where the yield matters",
+}
+"""What the sizes are worth, per source, as measured on held-out rendered orchards (bench/bench_harvest.py,
+docs/BENCHMARKS.md); the dashboard and the report quote it."""
+UNCERTAINTY[SOURCE_CALIPER] = UNCERTAINTY[SOURCE_CALIPER_TREE]
 
 
 @dataclass(frozen=True)

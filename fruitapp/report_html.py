@@ -18,6 +18,7 @@ from .charts import calibre_figure, counts_figure, error_figure, size_figure, su
 from .config import CorrectConfig, PipelineConfig
 from .atomic import atomic_write_text
 from .counting import TreeView
+from .harvest import UNCERTAINTY
 from .report import error_pct
 from .review import FATE_COLOURS, Fate
 
@@ -74,7 +75,8 @@ def _harvest_html(sized, config: PipelineConfig) -> str:
             f"<th>{total:.1f}</th><th></th></tr></tfoot></table>"
             "<p class='muted'>A fruit's diameter comes from its size in the 3D model, given millimetres by the "
             "caliper mean (or the camera's distance); its mass is a sphere of that diameter at the density above. "
-            "The calibre chart below counts the fruit per class.</p>")
+            "The calibre chart below counts the fruit per class. Measured on rendered orchards: "
+            + html.escape("; ".join(sorted({UNCERTAINTY[r.size_source] for r in sized}))) + ".</p>")
 
 
 def _in_short(views: dict[str, TreeView]) -> str:

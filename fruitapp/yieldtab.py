@@ -10,6 +10,7 @@ from __future__ import annotations
 import html
 
 from .errors import FruitappError
+from .harvest import UNCERTAINTY
 from .panels import Board, Tab, new_figures
 
 EMPTY_YIELD = "<p><i>Sizes and yield appear here once the fruit are counted.</i></p>"
@@ -81,9 +82,11 @@ class YieldTab(Tab):
             total = sum(r.kg for r in sized)
             fruit = sum(r.corrected for r in sized)
             sources = ", ".join(sorted({r.size_source for r in sized}))
+            worth = "; ".join(sorted({UNCERTAINTY[r.size_source] for r in sized}))
             self.yield_summary.value = (f"<p class='fruitapp-yield'><b>{total:.1f} kg</b> on {len(sized)} trees ({fruit} fruit, "
                                   f"{1000 * total / fruit if fruit else 0:.0f} g each on average); sizes from "
-                                  f"{html.escape(sources)}.</p>")
+                                  f"{html.escape(sources)}.</p><p class='muted' style='color:#666'>Measured on rendered "
+                                  f"orchards: {html.escape(worth)}.</p>")
             new_figures(self.yield_charts, yield_figure(views), calibre_figure(views))
             self.yield_charts.layout.display = None
         self._draw_map(views)
