@@ -49,6 +49,10 @@ CSS = """<style>
 
 
 
+CONTROLLER_STATE = ("dataset", "loaded", "views")
+"""The controller's state the board shows as its own (``board.views``)."""
+
+
 class Dashboard(Listener):
     """The widget tree over a :class:`Controller`. ``widget`` is what the notebook displays."""
 
@@ -113,7 +117,7 @@ class Dashboard(Listener):
         ])
         self.widget.add_class("fruitapp")
 
-        self.dataset_picker.observe(lambda change: self.open(change["new"]), names="value")
+        self.dataset_picker.observe(lambda change: None if self.is_quiet else self.open(change["new"]), names="value")
         self.open_button.on_click(lambda _: self.open(self.path_box.value))
         self.run_button.on_click(lambda _: self.start_run())
         self.cancel_button.on_click(lambda _: self.controller.cancel())
@@ -144,20 +148,10 @@ class Dashboard(Listener):
 
     # -- what the tests and the notebook reach -------------------------------------------------------
 
-    @property
-    def dataset(self) -> Dataset | None:
-        return self.controller.dataset
-
-    @property
-    def loaded(self):
-        return self.controller.loaded
-
-    @property
-    def views(self):
-        return self.controller.views
-
     def __getattr__(self, name: str):
-        # the tabs' widgets (summary, size_chart, tree_view, ...) read as the board's own
+        # the tabs' widgets (summary, size_chart, tree_view, ...) and the controller's state read as the board's own
+        if name in CONTROLLER_STATE and "controller" in self.__dict__:
+            return getattr(self.controller, name)
         if name.startswith("_") or name in ("tabs_list", "thresholds", "progress"):
             raise AttributeError(name)
         for owner in [*self.__dict__.get("tabs_list", []), self.__dict__.get("thresholds"), self.__dict__.get("progress")]:
@@ -244,6 +238,14 @@ class Dashboard(Listener):
             return
         self.download.value = download_links_html(exported)
 
+    def _show_open(self, root: Path) -> None:
+        """The picker and the path box say which dataset is open, however it was opened."""
+        with self.quiet():
+            self.dataset_picker.options = _picker_options(tuple(self.dataset_picker.options), root,
+                                                          _label(self.controller.roots, root))
+            self.dataset_picker.value = str(root)
+            self.path_box.value = ""
+
     # -- Listener: what the controller says ---------------------------------------------------------
 
     def on_error(self, text: str) -> None:
@@ -262,6 +264,7 @@ class Dashboard(Listener):
         self.progress.update(event)
 
     def on_opened(self, dataset: Dataset, rows) -> None:
+        self._show_open(dataset.root)
         self.message.value = (f"<p>{html.escape(str(dataset.root))}: {len(rows)} trees, "
                               f"{sum(r.frames for r in rows)} frames, ground truth for {len(dataset.ground_truth)}.</p>")
         self.dataset_tab.table.value = rows_html(rows)
@@ -295,6 +298,12 @@ class Dashboard(Listener):
     def on_run_finished(self) -> None:
         self.run_button.disabled, self.cancel_button.disabled = False, True
         self.progress.finished()
+
+
+def _picker_options(options: tuple, root: Path, label: str) -> tuple:
+    """The dataset picker's options with ``root`` among them (a folder typed in the path box joins the list)."""
+    values = [str(value) for _, value in options]
+    return options if str(root) in values else (*options, (label, str(root)))
 
 
 def _label(roots: list[Path], path: Path) -> str:

@@ -243,3 +243,18 @@ def test_switching_dataset_leaves_nothing_of_the_old_one_on_screen(tmp_path, ren
     assert "appear here once" in board.summary.value and board.counts_tab.charts.layout.display == "none"
     assert not board.counts_chart.data and not board.size_chart.data and board.tree_view.value == b""
     assert board.size_range.value == (0.5, 4.0) and board.auto_age.value  # the new dataset's thresholds
+
+
+def test_the_picker_and_the_path_box_say_which_dataset_is_open(tmp_path):
+    root = (tmp_path / "data").resolve()
+    write_dataset(root / "a", trees={"t1": 2})
+    write_dataset(root / "b", trees={"u1": 2})
+    board = Dashboard(roots=[root])
+    assert board.dataset_picker.value == str(root / "a")
+    write_dataset(root / "deep" / "c", trees={"v1": 2})   # under a root, but not listed
+    board.path_box.value = str(root / "deep" / "c")
+    board.open_button.click()
+    assert board.dataset.root == root / "deep" / "c" and board.dataset_picker.value == str(root / "deep" / "c")
+    assert board.path_box.value == "" and ("deep/c", str(root / "deep" / "c")) in board.dataset_picker.options
+    board.dataset_picker.value = str(root / "b")
+    assert board.dataset.trees == ["u1"] and board.dataset_picker.value == str(root / "b")
