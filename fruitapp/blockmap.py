@@ -52,11 +52,7 @@ def read_positions(path: Path, trees: list[str]) -> dict[str, tuple[float, float
     else:
         raise InputError("the first line must be the header 'tree,lat,lon' or 'tree,row,position_m'", path, 1)
     found: dict[str, tuple[float, float]] = {}
-    for line_no, row in table_rows(path, tuple(columns[:3]), "tree positions"):
-        tree = row[0].strip()
-        if tree not in trees:
-            raise InputError(f"tree {tree!r} has no sequence folder in the dataset (trees: {', '.join(trees)})",
-                             path, line_no)
+    for line_no, tree, row in table_rows(path, tuple(columns[:3]), "tree positions", trees):
         try:
             a, b = float(row[1]), float(row[2])
         except ValueError:

@@ -194,9 +194,11 @@ def _with_tables(root: Path, sequences: tuple[Sequence, ...]) -> Dataset:
                    calipers=read_calipers(calipers_path, trees) if calipers_path.is_file() else {})
 
 
-def table_rows(path: str | Path, header: tuple[str, ...], what: str):
-    """(line number, row) of a small CSV whose first line is ``header``; blank lines are skipped and
-    a row with too few fields is an error naming the file and line."""
+def table_rows(path: str | Path, header: tuple[str, ...], what: str, known_trees: list[str] | None = None):
+    """(line number, tree, row) of a small per-tree CSV whose first line is ``header`` (its first
+    column the tree). Blank lines are skipped; a row with too few fields, an empty tree name or one
+    that is not in ``known_trees`` (a typo would silently drop that tree) is an error naming the
+    file and line."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8-sig")
@@ -212,7 +214,13 @@ def table_rows(path: str | Path, header: tuple[str, ...], what: str):
             continue
         if len(row) < len(header):
             raise InputError(f"expected '{','.join(header)}', got {','.join(row)!r}", path, line_no)
-        yield line_no, row
+        tree = row[0].strip()
+        if not tree:
+            raise InputError("empty tree name", path, line_no)
+        if known_trees is not None and tree not in known_trees:
+            raise InputError(f"tree {tree!r} has no sequence folder in the dataset "
+                             f"(trees: {', '.join(known_trees)})", path, line_no)
+        yield line_no, tree, row
 
 
 CALIPERS_FILE = "calipers.csv"
@@ -225,10 +233,8 @@ def read_calipers(path: str | Path, known_trees: list[str] | None = None) -> dic
     per tree with the mean of its sample. Returns tree -> the diameters given."""
     path = Path(path)
     found: dict[str, list[float]] = {}
-    for line_no, row in table_rows(path, ("tree", "diameter_mm"), "calipers"):
-        tree, text = row[0].strip(), row[1].strip()
-        if not tree:
-            raise InputError("empty tree name", path, line_no)
+    for line_no, tree, row in table_rows(path, ("tree", "diameter_mm"), "calipers", known_trees):
+        text = row[1].strip()
         try:
             diameter = float(text)
         except ValueError:
@@ -237,9 +243,6 @@ def read_calipers(path: str | Path, known_trees: list[str] | None = None) -> dic
         if not 0 < diameter <= MAX_DIAMETER_MM:  # also NaN and inf
             raise InputError(f"diameter {text[:30]} mm of a fruit of tree {tree!r} is not a fruit's "
                              f"(0 to {MAX_DIAMETER_MM:g} mm)", path, line_no)
-        if known_trees is not None and tree not in known_trees:
-            raise InputError(f"tree {tree!r} has no sequence folder in the dataset "
-                             f"(trees: {', '.join(known_trees)})", path, line_no)
         found.setdefault(tree, []).append(diameter)
     return found
 
@@ -252,10 +255,8 @@ def read_ground_truth(path: str | Path, known_trees: list[str] | None = None) ->
     """
     path = Path(path)
     truth: dict[str, int] = {}
-    for line_no, row in table_rows(path, ("tree", "count"), "ground truth"):
-        tree, count_text = row[0].strip(), row[1].strip()
-        if not tree:
-            raise InputError("empty tree name", path, line_no)
+    for line_no, tree, row in table_rows(path, ("tree", "count"), "ground truth", known_trees):
+        count_text = row[1].strip()
         try:
             count = int(count_text)
         except ValueError:
@@ -267,8 +268,5 @@ def read_ground_truth(path: str | Path, known_trees: list[str] | None = None) ->
                              f"more than {MAX_FRUIT_PER_TREE:,} fruit on one tree is not a count", path, line_no)
         if tree in truth:
             raise InputError(f"tree {tree!r} is listed twice", path, line_no)
-        if known_trees is not None and tree not in known_trees:
-            raise InputError(f"tree {tree!r} has no sequence folder in the dataset "
-                             f"(trees: {', '.join(known_trees)})", path, line_no)
         truth[tree] = count
     return truth
