@@ -231,3 +231,46 @@ def test_the_fuzzed_values_include_the_extremes():
     """The strategies above reach what the issue names: 1e400 and integers beyond int64."""
     assert math.isinf(json.loads("1e400")) and int("9" * 400) > 2 ** 63
     assert dataclasses.is_dataclass(PipelineConfig())
+
+
+@FUZZ
+@given(st.lists(st.lists(st.one_of(number_text, st.sampled_from(["t1", "t2", "t9", ""]), st.text(max_size=5)),
+                         min_size=1, max_size=3), max_size=6),
+       st.sampled_from(["tree,diameter_mm", "tree,count", "", "tree"]))
+def test_calipers_csv_and_then_the_yield_of_it(rows, header):
+    import numpy as np
+
+    from fruitapp.harvest import calibre_classes, sphere_grams
+    from fruitapp.io import read_calipers
+
+    with tempfile.TemporaryDirectory() as tmp:
+        text = header + "\n" + "\n".join(",".join(r) for r in rows)
+        found = _ours(read_calipers, _file(tmp, "calipers.csv", text), ["t1", "t2"])
+        for diameters in (found or {}).values():  # what is accepted gives finite sizes and masses
+            d = np.array(diameters)
+            assert np.isfinite(sphere_grams(d, 0.85)).all() and sum(calibre_classes(d, 5.0).values()) == len(d)
+
+
+@FUZZ
+@given(st.lists(st.lists(st.one_of(number_text, st.sampled_from(["a", "b", "z"]), st.text(max_size=5)),
+                         min_size=1, max_size=4), max_size=6),
+       st.sampled_from(["tree,lat,lon", "tree,row,position_m", "tree,x,y", ""]))
+def test_positions_csv(rows, header):
+    import math
+
+    from fruitapp.blockmap import read_positions
+
+    with tempfile.TemporaryDirectory() as tmp:
+        text = header + "\n" + "\n".join(",".join(r) for r in rows)
+        found = _ours(read_positions, _file(tmp, "positions.csv", text), ["a", "b"])
+        assert all(math.isfinite(x) and math.isfinite(y) for x, y in (found or {}).values())
+
+
+@FUZZ
+@given(st.binary(max_size=400))
+def test_exif_of_any_bytes_is_a_position_or_none(data):
+    from fruitapp.blockmap import exif_latlon
+
+    with tempfile.TemporaryDirectory() as tmp:
+        found = exif_latlon(_file(tmp, "frame.jpg", b"\xff\xd8\xff\xe1" + data))
+        assert found is None or (-90 <= found[0] <= 90 and -180 <= found[1] <= 180)
