@@ -69,7 +69,7 @@ def test_detect_writes_coco_results_and_overlays(tmp_path, tiny_model, capsys):
     (["detect", "{tmp}", "--out", "{tmp}/o", "--fruit-radius", "-1"], "segment.fruit_radius_px: must be >= 0"),
     (["train", "--images", "{tmp}/none", "--labels", "{tmp}", "--out", "{tmp}/m.pt"], "images folder not found"),
     (["train", "--images", "{tmp}", "--labels", "{tmp}", "--out", "{tmp}/m.pt", "--model", "fast", "--encoder",
-      "efficientnet-lite0"], "--encoder is for a new model"),
+      "efficientnet-lite0"], "--encoder and --from-scratch are for a new model"),
 ])
 def test_detect_and_train_bad_inputs(argv, message, tmp_path, capsys):
     import cv2
@@ -80,6 +80,22 @@ def test_detect_and_train_bad_inputs(argv, message, tmp_path, capsys):
     assert main([a.format(tmp=tmp_path) for a in argv]) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "o" / "detections.json").exists() and not (tmp_path / "m.pt").exists()
+
+
+def test_train_fine_tunes_the_shipped_model_unless_told_to_start_from_scratch(tmp_path):
+    import json
+
+    from conftest import SAMPLE_TILES
+    from fruitapp.segment.infer import SHIPPED_MODEL, load_model
+
+    common = ["--images", str(SAMPLE_TILES / "pear" / "images"), "--labels", str(SAMPLE_TILES / "pear" / "labels"),
+              "--epochs", "1", "--steps-per-epoch", "1", "--validation-fraction", "0", "-q"]
+    assert main(["train", *common, "--out", str(tmp_path / "tuned.pt")]) == 0
+    card = load_model(tmp_path / "tuned.pt").card
+    assert card["trained_from"] == str(SHIPPED_MODEL) and card["settings"]["epochs"] == 1
+    assert main(["train", *common, "--from-scratch", "--out", str(tmp_path / "new.pt")]) == 0
+    assert load_model(tmp_path / "new.pt").card["trained_from"].startswith("scratch")
+    assert json.dumps(card["settings"]["eval_scales"]) == "[1.0, 0.45]"  # tiles: also at a frame's fruit size
 
 
 def test_train_command_fine_tunes_on_a_few_tiles(tmp_path, tiny_model, capsys):

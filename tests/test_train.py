@@ -110,3 +110,19 @@ def test_a_pretrained_encoder_model_trains_and_names_its_base_weights(pear_items
     tuned = train_to_file(pear_items[:2], tmp_path / "tuned.pt", dataclasses.replace(config, encoder="scratch"),
                           base_model=tmp_path / "lite.pt")
     assert isinstance(load_model(tmp_path / "tuned.pt").model, LiteFCN8s) and tuned["base_weights"] == card["base_weights"]
+
+
+def test_validation_scales_follow_the_labelled_images(tmp_path):
+    import cv2
+
+    from fruitapp.segment.train import validation_scales
+
+    def item(name, width, height):
+        path = tmp_path / f"{name}.png"
+        cv2.imwrite(str(path), np.zeros((height, width, 3), np.uint8))
+        return LabelledImage(path, None)  # only the image's size is read
+
+    frames = [item(f"f{k}", 1280, 960) for k in range(3)]
+    tiles = [item(f"t{k}", 640, 640) for k in range(3)]
+    assert validation_scales(frames) == (1.0,)         # frames already show the fruit at the count's size
+    assert validation_scales(tiles) == (1.0, 0.45)     # tiles are also shrunk to a frame's fruit size

@@ -123,6 +123,28 @@ class TrainConfig:
         return dataclasses.replace(cls(epochs=30, steps_per_epoch=30, learning_rate=2e-3, patience=6), **changes)
 
 
+FRAME_LONG_SIDE = 1000
+"""Labelled images this large (long side, px) are whole orchard frames, not the shared 640 px tiles."""
+TILE_FRAME_SCALE = 0.45
+"""The shared tiles shrunk to the fruit size of a 1280x960 frame."""
+
+
+def validation_scales(items) -> tuple[float, ...]:
+    """The scales to validate at follow the labelled images: frames as they are (they already show
+    the fruit at the size the count sees them); smaller photos also at ``TILE_FRAME_SCALE``."""
+    from PIL import Image
+
+    sides = []
+    for item in list(items)[:16]:
+        try:
+            with Image.open(item.image_path) as image:
+                sides.append(max(image.size))
+        except OSError:
+            continue
+    frames = bool(sides) and float(np.median(sides)) >= FRAME_LONG_SIDE
+    return (1.0,) if frames else (1.0, TILE_FRAME_SCALE)
+
+
 def augment(sample: Sample, config: TrainConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """One random crop ``(crop, crop, 3)`` RGB and its ``(crop, crop)`` mask."""
     height, width = sample.mask.shape
@@ -317,7 +339,10 @@ def model_card_markdown(card: dict[str, Any]) -> str:
                   "| image scale | precision | recall | F1 |", "| --- | ---: | ---: | ---: |"]
         for scale, m in card["validation"].items():
             lines.append(f"| {scale} | {m['precision']:.3f} | {m['recall']:.3f} | {m['f1']:.3f} |")
-        lines += ["", "Scale 0.45 is the fruit size of a 1280x960 orchard frame; auto is the automatic scale "
+        scales = ("1.0 is the labelled images as they are; "
+                  + (f"{TILE_FRAME_SCALE} is the fruit size of a 1280x960 orchard frame; "
+                     if str(TILE_FRAME_SCALE) in card["validation"] else ""))
+        lines += ["", f"Scale {scales}auto is the automatic scale "
                       "(`fruitapp detect` on a folder of these images); only fruit on the photographed tree "
                       "is labelled, so detections of fruit on the row behind count as false positives here.", ""]
     lines += ["## Settings", "", "```", *(f"{k} = {v}" for k, v in card["settings"].items()), "```", ""]
