@@ -23,7 +23,7 @@ sys.path.insert(0, str(REPO))
 
 from fruitapp.segment.infer import SHIPPED_MODEL, load_model  # noqa: E402
 from fruitapp.segment.labels import FruitLabels, LabelledImage, load_labelled_images  # noqa: E402
-from fruitapp.segment.train import train_to_file, TrainConfig  # noqa: E402
+from fruitapp.segment.train import train_to_file, TrainConfig, validation_scales  # noqa: E402
 from fruitapp.segment.samples import group_of, load_samples  # noqa: E402
 from fruitapp.segment.validate import evaluate_samples  # noqa: E402
 
@@ -56,6 +56,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--base", type=Path, default=SHIPPED_MODEL)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--frames-only", action="store_true", help="only time the fine-tune on 10 frames")
     args = parser.parse_args()
     items = load_labelled_images(PEARS / "images", PEARS / "labels")
     trees = sorted({group_of(i.image_path) for i in items})
@@ -80,6 +81,10 @@ def main() -> None:
     def auto(m) -> str:
         return f"{m.precision:.3f}, {m.recall:.3f}, **{m.f1:.3f}**"
 
+    if args.frames_only:
+        with tempfile.TemporaryDirectory() as tmp:
+            time_frames(pool, Path(tmp), args)
+        return
     m1, m2, m3 = scores(args.base)
     print(f"| apple model as shipped | 0 | 0 | {m1.precision:.3f} | {m1.recall:.3f} | {m1.f1:.3f} | {m2.f1:.3f} | "
           f"{auto(m3)} |", flush=True)
@@ -93,11 +98,18 @@ def main() -> None:
             m1, m2, m3 = scores(out)
             print(f"| fine-tuned (defaults) | {count} | {minutes:.1f} | {m1.precision:.3f} | {m1.recall:.3f} | "
                   f"{m1.f1:.3f} | {m2.f1:.3f} | {auto(m3)} |", flush=True)
-        frames = frame_items(pool, Path(tmp))
-        started = time.perf_counter()
-        train_to_file(frames, Path(tmp) / "frames.pt", TrainConfig.fine_tune(seed=args.seed), base_model=args.base)
-        print(f"\nFine-tuning with default settings on 10 labelled 1280x960 frames: "
-              f"{(time.perf_counter() - started) / 60:.1f} minutes")
+        time_frames(pool, Path(tmp), args)
+
+
+def time_frames(pool, tmp: Path, args) -> None:
+    """Fine-tune on 10 labelled 1280x960 frames as `fruitapp train` does (its validation scales)."""
+    frames = frame_items(pool, tmp)
+    config = TrainConfig.fine_tune(seed=args.seed, eval_scales=validation_scales(frames))
+    started = time.perf_counter()
+    card = train_to_file(frames, tmp / "frames.pt", config, base_model=args.base)
+    print(f"\nFine-tuning with default settings on 10 labelled 1280x960 frames: "
+          f"{(time.perf_counter() - started) / 60:.1f} minutes (validation scales {config.eval_scales}, "
+          f"{card['epochs_run']} epochs of {config.steps_per_epoch} batches)")
 
 
 if __name__ == "__main__":
