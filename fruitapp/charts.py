@@ -201,9 +201,13 @@ def calibre_figure(views: dict[str, TreeView]) -> go.Figure:
     classes = sorted({c for cal in sized.values() for c in cal}, key=lambda c: float(c.split("-")[0]))
     fig = go.Figure(layout=_layout("Fruit per calibre class (mm)", barmode="stack", xaxis=dict(title="diameter (mm)"),
                                    yaxis=dict(title="fruit"), legend=dict(orientation="h", y=-0.3)))
+    block = {c: sum(cal.get(c, 0) for cal in sized.values()) for c in classes}
+    total = sum(block.values()) or 1
     for tree, calibres in sized.items():
         fig.add_bar(name=tree, x=classes, y=[calibres.get(c, 0) for c in classes],
-                    hovertemplate=f"{html.escape(tree)}: %{{y}} fruit of %{{x}} mm<extra></extra>")
+                    customdata=[round(100 * block[c] / total, 1) for c in classes],
+                    hovertemplate=f"{html.escape(tree)}: %{{y}} fruit of %{{x}} mm "
+                                  "(the class holds %{customdata}% of the block's fruit)<extra></extra>")
     return fig
 
 

@@ -77,6 +77,8 @@ def harvest_summary(results: list[TreeResult]) -> dict:
     return {"trees": len(sized), "kg": round(sum(r.kg for r in sized), 2),
             "mean_diameter_mm": round(sum(d * n for d, n in measured) / weight, 1) if weight else None,
             "calibres": dict(sorted(classes.items(), key=lambda item: float(item[0].split("-")[0]))),
+            "calibre_share_pct": {name: round(100 * n / sum(classes.values()), 1)
+                                  for name, n in sorted(classes.items(), key=lambda item: float(item[0].split("-")[0]))},
             "per_tree": {r.tree: {"kg": r.kg, "mean_diameter_mm": r.mean_diameter_mm, "calibres": r.calibres,
                                   "size_source": r.size_source} for r in sized}}
 

@@ -60,9 +60,10 @@ def write_xlsx(path: Path, views: dict[str, TreeView], correct: CorrectConfig, h
         sheet.append(["tree", *[f"{c} mm" for c in classes], "fruit sized"])
         for tree, calibres in sized.items():
             sheet.append([tree, *[calibres.get(c, 0) for c in classes], sum(calibres.values())])
-        sheet.append(["all trees", *[sum(cal.get(c, 0) for cal in sized.values()) for c in classes],
-                      sum(sum(cal.values()) for cal in sized.values())])
-        for cell in (*sheet[1], *sheet[sheet.max_row]):
+        totals = [sum(cal.get(c, 0) for cal in sized.values()) for c in classes]
+        sheet.append(["all trees", *totals, sum(totals)])
+        sheet.append(["share of the fruit (%)", *[round(100 * n / (sum(totals) or 1), 1) for n in totals], 100.0])
+        for cell in (*sheet[1], *sheet[sheet.max_row - 1], *sheet[sheet.max_row]):
             cell.font = bold
 
     rules = book.create_sheet("Rules")

@@ -77,6 +77,7 @@ def test_a_caliper_mean_gives_millimetres_and_kilograms_in_every_output(sized_ru
     summary = json.loads((run / "summary.json").read_text())["harvest"]
     assert summary["kg"] == pytest.approx(sum(float(r["kg"]) for r in rows.values()), abs=0.02)
     assert sum(summary["calibres"].values()) == sum(sum(t["calibres"].values()) for t in summary["per_tree"].values())
+    assert abs(sum(summary["calibre_share_pct"].values()) - 100) < 0.5 and summary["calibre_share_pct"].keys() == summary["calibres"].keys()
     assert json.loads((run / "config.json").read_text())["harvest"]["fruit_diameter_mm"] == 80.0
     # a tree's own caliper sample wins over the dataset's mean
     (data / "calipers.csv").write_text("tree,diameter_mm\n" + "".join(f"tree_01,{d}\n" for d in (60, 62, 64, 66, 68)))
@@ -136,6 +137,8 @@ def test_the_yield_tab_takes_a_caliper_mean_and_exports_a_spreadsheet(tmp_path, 
     exported = board.controller.export()
     book = load_workbook(exported.spreadsheet)
     assert book.sheetnames == ["Trees", "Calibres", "Rules"]
+    calibres = list(book["Calibres"].values)
+    assert calibres[-1][0] == "share of the fruit (%)" and abs(sum(calibres[-1][1:-1]) - 100) < 0.5
     trees = list(book["Trees"].values)
     assert trees[0][0] == "tree" and "yield (kg)" in trees[0] and trees[-1][0] == "all 2 trees"
     kg = trees[0].index("yield (kg)")
