@@ -119,6 +119,21 @@ def tree_positions(dataset: Dataset) -> TreePositions | None:
     return TreePositions(_local_metres(found), f"the EXIF GPS of the first frames ({len(found)} of {len(dataset.trees)} trees)")
 
 
+class PositionsCache:
+    """:func:`tree_positions`, read again only when the dataset or its positions.csv changes: the
+    Yield tab redraws on every slider change, and reading every tree's EXIF each time would slow it."""
+
+    def __init__(self):
+        self._key, self._positions = None, None
+
+    def read(self, dataset: Dataset) -> TreePositions | None:
+        path = dataset.root / POSITIONS_FILE
+        key = (dataset, path.stat().st_mtime_ns if path.is_file() else None)
+        if key != self._key:
+            self._key, self._positions = key, tree_positions(dataset)
+        return self._positions
+
+
 def block_figure(views: dict[str, TreeView], positions: TreePositions, colour_by: str = "corrected") -> go.Figure:
     """The trees as dots in metres, coloured by ``corrected`` (fruit) or ``kg``; hover gives the details."""
     trees = [t for t in views if t in positions.metres]
@@ -139,3 +154,10 @@ def block_figure(views: dict[str, TreeView], positions: TreePositions, colour_by
                     marker=dict(size=18, color=[v if v is not None else 0 for v in values], colorscale="YlOrRd",
                                 showscale=True, colorbar=dict(title=label), line=dict(color="#555", width=1)))
     return fig
+
+
+def report_block(views: dict[str, TreeView], positions: TreePositions | None) -> go.Figure | None:
+    """The report's block map: coloured by kg where sizes are known, else by fruit; None without positions."""
+    if positions is None or not positions.metres:
+        return None
+    return block_figure(views, positions, "kg" if any(v.result.kg is not None for v in views.values()) else "corrected")

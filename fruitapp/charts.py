@@ -153,6 +153,22 @@ def tree_rows(views: dict[str, TreeView]) -> list[dict]:
     return rows
 
 
+def shown_columns(rows: list[dict]) -> list[str]:
+    """The table's columns for these rows: the size columns only once some tree has a size."""
+    return [k for k in TABLE_COLUMNS if k not in SIZE_COLUMNS or any(r[k] is not None for r in rows)]
+
+
+def totals_row(rows: list[dict]) -> dict:
+    """The totals under the per-tree rows (the error is the total's, over the trees counted by hand)."""
+    truths = [r for r in rows if r["ground_truth"] is not None]
+    truth = sum(r["ground_truth"] for r in truths) if truths else None
+    return {"tree": f"all {len(rows)} trees", "uncorrected": sum(r["uncorrected"] for r in rows),
+            "corrected": sum(r["corrected"] for r in rows), "ground_truth": truth,
+            "error_pct": error_pct(sum(r["corrected"] for r in truths), truth) if truths else None,
+            **{c: sum(r[c] for r in rows) for c in REJECTION_COLUMNS}, "min_age": "", "sfm_mode": "", "note": "",
+            "mean_diameter_mm": None, "kg": round(sum(r["kg"] for r in rows if r["kg"] is not None), 2)}
+
+
 def tree_table_html(views: dict[str, TreeView], sort_by: str = "tree", descending: bool = False) -> str:
     """Every tree's counts before and after the correction, its ground truth and error, the fruit
     each rule removed, the track age used; sorted by any column; a totals row under them."""
@@ -162,15 +178,7 @@ def tree_table_html(views: dict[str, TreeView], sort_by: str = "tree", descendin
     present = [r for r in rows if r[sort_by] is not None]
     present.sort(key=lambda r: r[sort_by], reverse=descending)
     rows = present + [r for r in rows if r[sort_by] is None]  # no ground truth: always last
-    truths = [r for r in rows if r["ground_truth"] is not None]
-    totals = {"tree": f"all {len(rows)} trees", "uncorrected": sum(r["uncorrected"] for r in rows),
-              "corrected": sum(r["corrected"] for r in rows),
-              "ground_truth": sum(r["ground_truth"] for r in truths) if truths else None,
-              **{c: sum(r[c] for r in rows) for c in REJECTION_COLUMNS}, "min_age": "", "sfm_mode": "", "note": "",
-              "mean_diameter_mm": None, "kg": round(sum(r["kg"] for r in rows if r["kg"] is not None), 2)}
-    columns = [k for k in TABLE_COLUMNS if k not in SIZE_COLUMNS or any(r[k] is not None for r in rows)]
-    totals["error_pct"] = (error_pct(sum(r["corrected"] for r in truths), totals["ground_truth"])
-                           if truths else None)
+    totals, columns = totals_row(rows), shown_columns(rows)
 
     def cells(row: dict, tag: str) -> str:
         out = []

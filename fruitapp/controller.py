@@ -14,6 +14,7 @@ from pathlib import Path
 
 import cv2
 
+from .blockmap import PositionsCache
 from .browse import TreeRow, check_inside_roots, configured_scheduler, data_roots, describe, resolve_inside_roots
 from .config import CorrectConfig, HarvestConfig, PipelineConfig
 from .counting import TreeView
@@ -83,6 +84,8 @@ class Controller:
         self._frame: tuple[str, int, object] | None = None  # (tree, frame index, image) last read
         self._sources: dict = {}  # tree -> its open FrameSource (a video is not reopened per frame)
         self._crops: dict[str, dict[int, bytes]] = {}
+        self._fates: dict[str, tuple] = {}  # tree -> (the view they were drawn from, its fates)
+        self._positions = PositionsCache()
 
     # -- datasets -----------------------------------------------------------------------------------
 
@@ -105,7 +108,7 @@ class Controller:
             self.listener.on_error(str(exc))
             return False
         self.dataset = dataset
-        self.loaded, self.views, self._frame, self._sources, self._crops = None, {}, None, {}, {}
+        self.loaded, self.views, self._frame, self._sources, self._crops, self._fates = None, {}, None, {}, {}, {}
         self.correct, self.harvest = CorrectConfig(), HarvestConfig()
         self.listener.on_opened(dataset, rows)
         self._reopen_cached()
@@ -184,7 +187,7 @@ class Controller:
             self.listener.on_run_finished()
 
     def _set_loaded(self, loaded: LoadedRun, note: str) -> None:
-        self.loaded, self._frame, self._sources, self._crops = loaded, None, {}, {}
+        self.loaded, self._frame, self._sources, self._crops, self._fates = loaded, None, {}, {}, {}
         self.correct, self.harvest = loaded.config.correct, loaded.config.harvest
         self.views = loaded.count(self.correct, self.harvest)
         self.listener.on_loaded(note)
@@ -232,7 +235,15 @@ class Controller:
 
         if self.loaded is None or tree not in self.views:
             return {}
-        return track_fates(self.loaded.outputs[tree]["tracks"], self.views[tree])
+        view = self.views[tree]
+        cached = self._fates.get(tree)
+        if cached is None or cached[0] is not view:  # a re-count makes new views: the fates follow
+            cached = self._fates[tree] = (view, track_fates(self.loaded.outputs[tree]["tracks"], view))
+        return cached[1]
+
+    def tree_positions(self):
+        """Where the open dataset's trees stand (``blockmap.TreePositions``), or None."""
+        return self._positions.read(self.dataset) if self.dataset is not None else None
 
     def _source(self, tree: str):
         if tree not in self._sources:
@@ -274,11 +285,9 @@ class Controller:
     def export(self) -> ExportedReport | None:
         """counts.csv, summary.json and report.html into the run folder at the thresholds in use, and
         copies named after the dataset and the date in ``RUN/exports`` (what the download offers)."""
-        import re
         import shutil
-        import time
 
-        from .blockmap import block_figure, tree_positions
+        from .blockmap import report_block
         from .report_html import write_report
         from .spreadsheet import write_xlsx
 
@@ -286,27 +295,30 @@ class Controller:
             return None
         self.loaded.save(self.correct, self.harvest)
         views = self.loaded.count(self.correct, self.harvest)
-        thumbnails = {}
-        for tree in list(views)[:REPORT_THUMBNAILS]:
-            middle = max(self.frame_count(tree) // 2, 0)
-            thumbnails[tree] = self.tree_frame_jpeg(tree, middle, width=REPORT_THUMBNAIL_WIDTH, quality=70)
-        positions = tree_positions(self.dataset) if self.dataset is not None else None
-        block = block_figure(views, positions, "kg" if any(v.result.kg is not None for v in views.values())
-                             else "corrected") if positions is not None and positions.metres else None
+        thumbnails = {tree: jpeg for tree in list(views)[:REPORT_THUMBNAILS] if (jpeg := self.tree_frame_jpeg(
+            tree, max(self.frame_count(tree) // 2, 0), width=REPORT_THUMBNAIL_WIDTH, quality=70))}
         report = write_report(self.loaded.run.report_path, views, self.correct, self.loaded.config,
-                              str(self.loaded.dataset), {t: j for t, j in thumbnails.items() if j}, block)
-        stem = re.sub(r"[^A-Za-z0-9._-]+", "_", self.loaded.dataset.name).strip("._") or "dataset"
-        stem = f"{stem}_{time.strftime('%Y-%m-%d')}"
+                              str(self.loaded.dataset), thumbnails, report_block(views, self.tree_positions()))
         exports = self.loaded.run.path / "exports"
-        exports.mkdir(exist_ok=True)
-        named = ExportedReport(counts=exports / f"{stem}_counts.csv", report=exports / f"{stem}_report.html",
-                               spreadsheet=write_xlsx(exports / f"{stem}_counts.xlsx", views, self.correct, self.harvest,
-                                                      str(self.loaded.dataset)))
+        named = export_names(exports, self.loaded.dataset.name)
+        write_xlsx(named.spreadsheet, views, self.correct, self.harvest, str(self.loaded.dataset))
         for source, target in ((self.loaded.run.counts_path, named.counts), (report, named.report)):
             temporary = target.with_name(target.name + ".part")
             shutil.copyfile(source, temporary)
             temporary.replace(target)  # a download never sees half a file
         return named
+
+
+def export_names(folder: Path, dataset_name: str) -> ExportedReport:
+    """The exported files in ``folder`` (created), named after the dataset and today's date."""
+    import re
+    import time
+
+    stem = re.sub(r"[^A-Za-z0-9._-]+", "_", dataset_name).strip("._") or "dataset"
+    stem = f"{stem}_{time.strftime('%Y-%m-%d')}"
+    folder.mkdir(exist_ok=True)
+    return ExportedReport(counts=folder / f"{stem}_counts.csv", report=folder / f"{stem}_report.html",
+                          spreadsheet=folder / f"{stem}_counts.xlsx")
 
 
 def _jpeg(image, width: int, quality: int = 85) -> bytes:

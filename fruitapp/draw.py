@@ -11,7 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .types import SequenceTracks, TrackState
+from .types import SequenceTracks, Track, TrackState
 
 # BGR, after the paper's figure.
 STATE_COLOURS = {TrackState.NEW: (255, 80, 0), TrackState.TRACKED: (255, 255, 0), TrackState.COUNTED: (0, 220, 0)}
@@ -19,28 +19,44 @@ TRAIL = 12
 """Frames of trajectory drawn behind each fruit."""
 
 
-def draw_frame(image: np.ndarray, tracks: SequenceTracks, frame: int, min_age: int) -> np.ndarray:
-    """A copy of ``image`` with every track seen in ``frame``: its box coloured by its state at that
-    frame (age so far vs ``min_age``), its trajectory, and the running count in the corner."""
-    out = image.copy()
-    counted_so_far = 0
+def draw_tracks(out: np.ndarray, tracks: SequenceTracks, frame: int,
+                style: Callable[[Track, int], tuple[tuple[int, int, int], int] | None]) -> None:
+    """Draw, in place, every track seen in ``frame``: its box and its recent path, in the (BGR colour,
+    box thickness) that ``style(track, its index at this frame)`` gives; None skips the track."""
     for track in tracks.tracks:
-        if track.last_frame < frame and track.age >= min_age:
-            counted_so_far += 1   # lost before this frame and old enough: already counted
         where = np.flatnonzero(track.frames == frame)
         if not len(where):
             continue
         i = int(where[0])
-        state = TrackState.of_age(i + 1, min_age)
-        colour = STATE_COLOURS[state]
+        drawn = style(track, i)
+        if drawn is None:
+            continue
+        colour, thickness = drawn
         trail = track.centers[max(0, i - TRAIL):i + 1].round().astype(np.int32)
         if len(trail) > 1:
             cv2.polylines(out, [trail.reshape(-1, 1, 2)], False, colour, 1, cv2.LINE_AA)
         x1, y1, x2, y2 = track.boxes[i].round().astype(int)
-        cv2.rectangle(out, (x1, y1), (x2, y2), colour, 2 if state is TrackState.COUNTED else 1)
-    label = f"frame {frame + 1}  counted {counted_so_far}"
-    cv2.putText(out, label, (10, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (0, 0, 0), 4, cv2.LINE_AA)
-    cv2.putText(out, label, (10, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (255, 255, 255), 2, cv2.LINE_AA)
+        cv2.rectangle(out, (x1, y1), (x2, y2), colour, thickness)
+
+
+def put_label(out: np.ndarray, text: str, scale: float = 0.8) -> None:
+    """White text with a dark outline in the top-left corner, readable on leaves and sky."""
+    cv2.putText(out, text, (10, 28), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 4, cv2.LINE_AA)
+    cv2.putText(out, text, (10, 28), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 2, cv2.LINE_AA)
+
+
+def draw_frame(image: np.ndarray, tracks: SequenceTracks, frame: int, min_age: int) -> np.ndarray:
+    """A copy of ``image`` with every track seen in ``frame``: its box coloured by its state at that
+    frame (age so far vs ``min_age``), its trajectory, and the running count in the corner."""
+    out = image.copy()
+
+    def by_state(track: Track, i: int):
+        state = TrackState.of_age(i + 1, min_age)
+        return STATE_COLOURS[state], 2 if state is TrackState.COUNTED else 1
+
+    draw_tracks(out, tracks, frame, by_state)
+    counted_so_far = sum(t.last_frame < frame and t.age >= min_age for t in tracks.tracks)  # lost and old enough
+    put_label(out, f"frame {frame + 1}  counted {counted_so_far}")
     return out
 
 

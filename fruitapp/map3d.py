@@ -20,7 +20,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from .sfm import SfmResult
-from .review import FATE_COLOURS, Fate
+from .review import Fate, rgb
 from .types import Correction, Reason
 
 GROUPS = {
@@ -134,7 +134,7 @@ class FruitMap:
                     continue
                 handle = scene.add_batched_meshes_simple(
                     f"/fruit/{key}", vertices, faces, batched_wxyzs=wxyzs, batched_positions=positions,
-                    batched_scales=scales, batched_colors=np.array(_rgb(FATE_COLOURS[fate]), dtype=np.uint8),
+                    batched_scales=scales, batched_colors=np.array(rgb(fate), dtype=np.uint8),
                     flat_shading=True, visible=bool(self.toggles[key].value))
                 handle.on_click(lambda event, k=key: self._clicked(k, event.ray_origin, event.ray_direction))
                 self._handles[key] = handle
@@ -200,11 +200,6 @@ class FruitMap:
             self.server.stop()
         except Exception:  # noqa: BLE001 - stopping at exit must never raise
             pass
-
-
-def _rgb(colour: str) -> tuple[int, int, int]:
-    value = colour.lstrip("#")
-    return tuple(int(value[i:i + 2], 16) for i in (0, 2, 4))
 
 
 def _frame_on(kept: np.ndarray, cameras: np.ndarray) -> tuple[np.ndarray, float]:

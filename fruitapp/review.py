@@ -17,6 +17,7 @@ import cv2
 import numpy as np
 
 from .counting import TreeView
+from .draw import draw_tracks, put_label
 from .types import Reason, SequenceTracks
 
 
@@ -43,10 +44,13 @@ _OF_REASON = {Reason.KEPT: Fate.COUNTED, Reason.UNLOCALIZED: Fate.COUNTED, Reaso
               Reason.SIZE_LARGE: Fate.TOO_LARGE, Reason.DEPTH: Fate.ROW_BEHIND, Reason.DUPLICATE: Fate.DUPLICATE}
 
 
-def bgr(fate: Fate) -> tuple[int, int, int]:
+def rgb(fate: Fate) -> tuple[int, int, int]:
     value = FATE_COLOURS[fate].lstrip("#")
-    r, g, b = (int(value[i:i + 2], 16) for i in (0, 2, 4))
-    return b, g, r
+    return tuple(int(value[i:i + 2], 16) for i in (0, 2, 4))
+
+
+def bgr(fate: Fate) -> tuple[int, int, int]:
+    return rgb(fate)[::-1]
 
 
 @dataclass(frozen=True)
@@ -115,24 +119,18 @@ def draw_fates(image: np.ndarray, tracks: SequenceTracks, frame: int, fates: Map
     the counts belong to the caption, where they match the table."""
     out = image.copy()
     thickness = max(1, round(image.shape[1] / 640))
-    for track in tracks.tracks:
+
+    def by_fate(track, i: int):
         fate = fates.get(int(track.track_id))
-        where = np.flatnonzero(track.frames == frame)
-        if fate is None or fate.fate not in shown or not len(where):
-            continue
-        i, colour = int(where[0]), bgr(fate.fate)
-        trail = track.centers[max(0, i - 12):i + 1].round().astype(np.int32)
-        if len(trail) > 1:
-            cv2.polylines(out, [trail.reshape(-1, 1, 2)], False, colour, 1, cv2.LINE_AA)
-        x1, y1, x2, y2 = track.boxes[i].round().astype(int)
-        cv2.rectangle(out, (x1, y1), (x2, y2), colour, 2 * thickness)
-        if int(track.track_id) == highlight:
-            pad = 4 * thickness
-            cv2.rectangle(out, (x1 - pad, y1 - pad), (x2 + pad, y2 + pad), (255, 255, 255), thickness)
-    label = f"frame {frame + 1} of {tracks.num_frames}"
-    scale = 0.8 * image.shape[1] / 1280 + 0.3
-    cv2.putText(out, label, (10, 30), cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 4, cv2.LINE_AA)
-    cv2.putText(out, label, (10, 30), cv2.FONT_HERSHEY_SIMPLEX, scale, (255, 255, 255), 2, cv2.LINE_AA)
+        return None if fate is None or fate.fate not in shown else (bgr(fate.fate), 2 * thickness)
+
+    draw_tracks(out, tracks, frame, by_fate)
+    marked = next((t for t in tracks.tracks if int(t.track_id) == highlight and frame in t.frames), None)
+    if marked is not None:
+        x1, y1, x2, y2 = marked.boxes[int(np.flatnonzero(marked.frames == frame)[0])].round().astype(int)
+        pad = 4 * thickness
+        cv2.rectangle(out, (x1 - pad, y1 - pad), (x2 + pad, y2 + pad), (255, 255, 255), thickness)
+    put_label(out, f"frame {frame + 1} of {tracks.num_frames}", 0.8 * image.shape[1] / 1280 + 0.3)
     return out
 
 

@@ -11,22 +11,26 @@ import os
 import tempfile
 from pathlib import Path
 
-from .charts import TABLE_COLUMNS, tree_rows
+from .charts import TABLE_COLUMNS, shown_columns, totals_row, tree_rows
 from .config import CorrectConfig, HarvestConfig
 from .counting import TreeView
+from .report_html import THRESHOLD_WORDS
 
-RULE_WORDS = {
-    "track_age": "Frames a fruit must be followed before it counts (empty: automatic)",
-    "track_age_fraction": "Automatic track age: share of the frames a fruit stays in view",
-    "size_min": "Smallest size kept (x the average fruit)", "size_max": "Largest size kept (x the average fruit)",
-    "depth_factor": "Farther than this x the row's distance is the row behind",
-    "depth_rule": "Row distance measured as", "duplicate_distance": "Two tracks closer than this x the radius are one fruit",
-}
+RULE_WORDS = {**THRESHOLD_WORDS, "track_age": f"{THRESHOLD_WORDS['track_age']} (empty: automatic)",
+              "track_age_fraction": "Automatic track age: share of the frames a fruit stays in view"}
+"""The report's words for the counting rules, and the one rule the report folds into "auto"."""
 HARVEST_WORDS = {
     "fruit_diameter_mm": "Mean caliper diameter for the dataset (mm)",
     "camera_distance_m": "Camera distance to the canopy (m)", "density_g_cm3": "Fruit density (g/cm3)",
     "class_width_mm": "Calibre class width (mm)", "diameter_cv": "Typical spread of diameters (coefficient of variation)",
 }
+
+
+def _cell(key: str, value):
+    """A table value as a spreadsheet cell: numbers stay numbers, the error is rounded, blanks are empty."""
+    if value == "" or value is None:
+        return None
+    return round(value, 1) if key == "error_pct" else value
 
 
 def write_xlsx(path: Path, views: dict[str, TreeView], correct: CorrectConfig, harvest: HarvestConfig,
@@ -39,14 +43,10 @@ def write_xlsx(path: Path, views: dict[str, TreeView], correct: CorrectConfig, h
     trees = book.active
     trees.title = "Trees"
     rows = tree_rows(views)
-    columns = [k for k in TABLE_COLUMNS if k not in ("mean_diameter_mm", "kg") or any(r[k] is not None for r in rows)]
+    columns = shown_columns(rows)
     trees.append([TABLE_COLUMNS[k] if k != "error_pct" else "error (%)" for k in columns])
-    for row in rows:
-        trees.append([round(row[k], 1) if k == "error_pct" and row[k] is not None else row[k] for k in columns])
-    totals = {"tree": f"all {len(rows)} trees", **{k: sum(r[k] or 0 for r in rows) for k in columns
-                                                    if k in ("uncorrected", "corrected", "ground_truth", "kg",
-                                                             "size_small", "size_large", "depth", "duplicate")}}
-    trees.append([totals.get(k) for k in columns])
+    for row in [*rows, totals_row(rows)]:
+        trees.append([_cell(k, row[k]) for k in columns])
     for cell in (*trees[1], *trees[trees.max_row]):
         cell.font = bold
     trees.freeze_panes = "B2"

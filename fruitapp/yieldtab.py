@@ -92,10 +92,10 @@ class YieldTab(Tab):
         self._draw_map(views)
 
     def _draw_map(self, views) -> None:
-        from .blockmap import block_figure, tree_positions
+        from .blockmap import block_figure
 
         try:
-            positions = tree_positions(self.board.controller.dataset)
+            positions = self.board.controller.tree_positions()
         except FruitappError as exc:
             self.board.on_error(str(exc))
             positions = None

@@ -60,6 +60,11 @@ def _ours(call, *args):
         return None
 
 
+def _table(header: str, rows: list[list[str]]) -> str:
+    """CSV text: the header line, then the rows joined by commas (no quoting: the fuzz may break the format)."""
+    return header + "\n" + "\n".join(",".join(r) for r in rows)
+
+
 def _file(tmp: str, name: str, data: str | bytes) -> Path:
     path = Path(tmp) / name
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -244,7 +249,7 @@ def test_calipers_csv_and_then_the_yield_of_it(rows, header):
     from fruitapp.io import read_calipers
 
     with tempfile.TemporaryDirectory() as tmp:
-        text = header + "\n" + "\n".join(",".join(r) for r in rows)
+        text = _table(header, rows)
         found = _ours(read_calipers, _file(tmp, "calipers.csv", text), ["t1", "t2"])
         for diameters in (found or {}).values():  # what is accepted gives finite sizes and masses
             d = np.array(diameters)
@@ -261,7 +266,7 @@ def test_positions_csv(rows, header):
     from fruitapp.blockmap import read_positions
 
     with tempfile.TemporaryDirectory() as tmp:
-        text = header + "\n" + "\n".join(",".join(r) for r in rows)
+        text = _table(header, rows)
         found = _ours(read_positions, _file(tmp, "positions.csv", text), ["a", "b"])
         assert all(math.isfinite(x) and math.isfinite(y) for x, y in (found or {}).values())
 
