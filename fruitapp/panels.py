@@ -299,6 +299,7 @@ class ProgressPanel:
 
     def reset(self) -> None:
         self.tree_progress.value = self.stage_progress.value = 0
+        self.tree_progress.description = "Trees"  # not the last dataset's "Trees 2/2"
         self.clock_text.value = ""
 
     def done(self, trees: int) -> None:

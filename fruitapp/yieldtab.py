@@ -21,7 +21,7 @@ NO_UNIT = ("<p>The 3D model has no unit yet. Type the <b>mean diameter</b> of a 
 
 class YieldTab(Tab):
     title = "Yield"
-    lazy = True
+    lazy = False  # drawn with the counts: built only when picked, its figures stayed blank after a reload
 
     def __init__(self, board: Board):
         import ipywidgets as w

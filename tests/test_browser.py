@@ -112,7 +112,7 @@ def _every_tab(page, shots: Path, when: str) -> None:
     page.set_viewport_size({"width": 1366, "height": 1500})  # the whole tab in one picture
     for name in TABS:
         page.get_by_role("tab", name=name).click()
-        page.wait_for_timeout(1200 if name in ("Tree view", "3D map") else 500)
+        page.wait_for_timeout(1500 if name in ("Tree view", "3D map", "Yield") else 500)  # lazy tabs draw when picked
         page.screenshot(path=str(shots / f"{when}_{name.lower().replace(' ', '_')}.png"))
     page.get_by_role("tab", name="Counts").click()
     page.set_viewport_size({"width": 1366, "height": 768})

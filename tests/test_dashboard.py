@@ -240,6 +240,7 @@ def test_switching_dataset_leaves_nothing_of_the_old_one_on_screen(tmp_path, ren
     write_dataset(tmp_path / "data" / "other", trees={"x1": 3})
     board.open(str(tmp_path / "data" / "other"))
     assert "Not counted yet" in board.status.value and board.views == {}
+    assert board.tree_progress.description == "Trees" and board.tree_progress.value == 0
     assert "appear here once" in board.summary.value and board.counts_tab.charts.layout.display == "none"
     assert not board.counts_chart.data and not board.size_chart.data and board.tree_view.value == b""
     assert board.size_range.value == (0.5, 4.0) and board.auto_age.value  # the new dataset's thresholds
