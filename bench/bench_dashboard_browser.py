@@ -35,7 +35,7 @@ the map's legend (its counts move with the scene's groups)."""
 
 def serve(data_root: Path, runs: Path, log_path: Path) -> tuple[subprocess.Popen, str]:
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from test_browser import free_port, served_url, wait_for_port
+    from browserkit import free_port, served_url, wait_for_port
 
     port = free_port()
     log = open(log_path, "w")

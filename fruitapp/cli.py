@@ -110,7 +110,14 @@ def cmd_count(args: argparse.Namespace) -> int:
     from .report import summary_text
     from .runfolder import RunFolder
 
+    from .io import open_dataset
+    from .labelstore import with_dataset_model
+
     config = _config_from_args(args, _base_config(args))
+    if not args.model:  # a model chosen for the dataset in the dashboard's Label tab counts it here too
+        config, note = with_dataset_model(config, open_dataset(args.dataset).root)
+        if note and not args.quiet:
+            print(note)
     progress = _progress(args)
     failed = {}
     try:

@@ -20,6 +20,7 @@ from .config import CorrectConfig, HarvestConfig, PipelineConfig
 from .counting import TreeView
 from .errors import FruitappError, RunCancelled
 from .io import Dataset, open_dataset
+from .labelstore import with_dataset_model
 from .progress import ProgressEvent
 from .runfolder import RunFolder
 from .session import LoadedRun, run_dir_for
@@ -165,6 +166,9 @@ class Controller:
                 config = RunFolder(run_path).read_config(default=PipelineConfig())
             except FruitappError:  # a damaged config.json: start again from the defaults
                 config = PipelineConfig()
+            config, note = with_dataset_model(config, self.dataset.root)
+            if note:
+                self.listener.on_status(note[0].upper() + note[1:] + ".")
             if workers > 1 or scheduler:
                 from .batch import count_dataset_distributed
 

@@ -23,6 +23,7 @@ from .browse import data_roots, rows_html
 from .controller import Controller, Listener
 from .errors import FruitappError
 from .io import Dataset
+from .labeltab import LabelTab
 from .panels import CountsTab, DatasetTab, MapTab, SizeTab, Tab
 from .panels import ProgressPanel
 from .progress import ProgressEvent
@@ -37,7 +38,9 @@ HELP_HTML = (
     "builds a 3D model of each tree; it takes a minute or two per tree. Results are kept, so the next time "
     "they open at once.</li>"
     "<li>Move the sliders on the left: the counts, the charts and the 3D map follow at once.</li>"
-    "<li>Press <b>Export report</b> for counts.csv and an HTML report you can keep or share.</li></ol></details>")
+    "<li>Press <b>Export report</b> for counts.csv and an HTML report you can keep or share.</li>"
+    "<li>Not your fruit? On the <b>Label</b> tab, correct the model's guesses on a few frames and fine-tune it: "
+    "the dataset is then counted with its own model.</li></ol></details>")
 CSS = """<style>
 .fruitapp table.fruitapp-summary, .fruitapp table.fruitapp-trees, .fruitapp table.fruitapp-counts {border-collapse:collapse;margin:6px 0}
 .fruitapp table td, .fruitapp table th {border:1px solid #ccc;padding:3px 10px;text-align:right}
@@ -94,9 +97,9 @@ class Dashboard(Listener):
 
         self.counts_tab, self.size_tab = CountsTab(self), SizeTab(self)
         self.tree_tab, self.map_tab, self.dataset_tab = TreeViewTab(self), MapTab(self, show_map), DatasetTab(self)
-        self.yield_tab = YieldTab(self)
+        self.yield_tab, self.label_tab = YieldTab(self), LabelTab(self)
         self.tabs_list: list[Tab] = [self.counts_tab, self.size_tab, self.tree_tab, self.map_tab, self.yield_tab,
-                                     self.dataset_tab]
+                                     self.dataset_tab, self.label_tab]
         self.tabs = w.Tab(children=[t.widget for t in self.tabs_list], layout=w.Layout(flex="1 1 auto", min_width="600px"))
         for i, tab in enumerate(self.tabs_list):
             self.tabs.set_title(i, tab.title)
@@ -168,6 +171,9 @@ class Dashboard(Listener):
         """Count the open dataset in the background (``wait`` for tests)."""
         if self.controller.running or self.controller.dataset is None:
             return
+        if self.label_tab.tuning:
+            self.on_error("A fine-tune is running; the count starts by itself when it ends (or cancel it).")
+            return
         self.run_button.disabled, self.cancel_button.disabled = True, False
         self.progress.start()
         self.controller.start_run(self.workers.value, wait=wait)
@@ -202,6 +208,8 @@ class Dashboard(Listener):
         if i in self._stale:
             self._stale.discard(i)
             self.tabs_list[i].refresh()
+        if i is not None:
+            self.tabs_list[i].shown()
 
     def show_tree(self, tree: str) -> None:
         """A bar clicked: that tree in the tree view."""

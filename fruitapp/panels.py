@@ -33,6 +33,8 @@ class Board(Protocol):
 
     def recount(self) -> None: ...
 
+    def start_run(self, wait: bool = False) -> None: ...
+
 EMPTY_COUNTS = ("<p><i>The counts, their charts and the paper's summary table appear here once the fruit are "
                 "counted.</i></p>")
 EMPTY_MAP = "<p>The 3D map appears once the fruit are counted.</p>"
@@ -59,6 +61,9 @@ class Tab:
 
     def loaded(self) -> None:
         """A run was loaded (counted or reopened): the next refresh draws it from scratch."""
+
+    def shown(self) -> None:
+        """The tab was picked."""
 
 
 class CountsTab(Tab):

@@ -17,7 +17,7 @@ import psutil
 import pytest
 
 from fruitapp.appserver import host_allowed, prelaunch
-from test_browser import free_port, wait_for_port
+from browserkit import free_port, wait_for_port
 
 
 @pytest.mark.parametrize("host, ok", [("127.0.0.1:8866", True), ("localhost", True), ("[::1]:8866", True),

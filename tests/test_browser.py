@@ -13,39 +13,16 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import socket
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from browserkit import ARGS, CHROMIUM, offline_route, serve_dashboard
 
 pytestmark = pytest.mark.browser
 
-CHROMIUM = "/usr/bin/chromium"
 ARTIFACTS = Path(os.environ["FRUITAPP_TEST_ARTIFACTS"]) if os.environ.get("FRUITAPP_TEST_ARTIFACTS") else None
-ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
-        "--disable-sync", "--no-first-run"]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for_port(port: int, proc: subprocess.Popen, timeout: float = 90) -> None:
-    deadline = time.time() + timeout
-    while time.time() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"the dashboard server exited with code {proc.returncode}")
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.2)
-    raise TimeoutError(f"the dashboard did not listen on 127.0.0.1:{port} within {timeout}s")
 
 
 @pytest.fixture
@@ -54,30 +31,8 @@ def served_dashboard(tmp_path, rendered_orchard):
     shutil.copytree(rendered_orchard, data / "small orchard")
     # a second dataset to switch to (not counted): one tree of the first
     shutil.copytree(rendered_orchard / "tree_01", data / "tiny orchard" / "tree_01")
-    port = free_port()
-    log = open(tmp_path / "voila.log", "w")
-    env = dict(os.environ, FRUITAPP_RUNS_DIR=str(tmp_path / "runs"), FRUITAPP_KERNEL_IDLE_S="4")
-    proc = subprocess.Popen([sys.executable, "-m", "fruitapp.cli", "app", "--port", str(port),
-                             "--data-root", str(data)], stdout=log, stderr=subprocess.STDOUT,
-                            start_new_session=True, env=env)
-    try:
-        wait_for_port(port, proc)
-        yield served_url(tmp_path / "voila.log"), tmp_path / "runs", proc.pid
-    finally:
-        os.killpg(proc.pid, 15)
-        try:
-            proc.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, 9)
-            proc.wait()
-        log.close()
-
-
-def served_url(log: Path) -> str:
-    """The URL `fruitapp app` printed, with its launch token."""
-    found = re.search(r"fruitapp dashboard: (http://\S+)", log.read_text())
-    assert found, log.read_text()
-    return found.group(1)
+    with serve_dashboard(data, tmp_path) as served:
+        yield served
 
 
 PLOTTED_POINTS = ("() => Array.from(document.querySelectorAll('.js-plotly-plot')).map(p => (p.data || [])"
@@ -142,19 +97,11 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
     shots.mkdir(parents=True, exist_ok=True)
     outside: list[str] = []
 
-    def offline(route):  # the page must work without the internet: record and refuse anything else
-        target = route.request.url
-        if target.startswith(("http://127.0.0.1", "ws://127.0.0.1", "data:", "blob:", "about:")):
-            route.continue_()
-        else:
-            outside.append(target)
-            route.abort()
-
     with sync_playwright() as p:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
         try:
             context = browser.new_context(viewport={"width": 1366, "height": 768}, accept_downloads=True)
-            context.route("**/*", offline)
+            context.route("**/*", offline_route(outside))
             page = context.new_page()
             page.goto(url, timeout=90_000)
             page.get_by_text("fruitapp: fruit counts per tree").wait_for(timeout=90_000)

@@ -14,12 +14,19 @@ from ..io import read_image
 from .labels import LabelledImage
 
 TREE_CODE = re.compile(r"^DSC_\d+_(?P<tree>.+)_\d+$")
+"""The shared tiles' names: ``DSC_<photo>_<tree>_<tile>``."""
+LABEL_NAME = re.compile(r"^(?P<tree>.+)__frame(?P<index>\d{5,})$")
+"""A frame labelled in the dashboard: ``<tree>__frame<0-based index>`` (``labelstore``)."""
 
 
 def group_of(image_path: Path) -> str:
-    """The tree an image shows, from ``DSC_<photo>_<tree>_<tile>``; otherwise the file stem."""
-    match = TREE_CODE.match(image_path.stem)
-    return match.group("tree") if match else image_path.stem
+    """The tree an image shows (labels are split by tree, never by tile or frame): from the shared
+    tiles' ``DSC_<photo>_<tree>_<tile>`` or the dashboard's ``<tree>__frame<n>``; else the file stem."""
+    for pattern in (TREE_CODE, LABEL_NAME):
+        match = pattern.match(image_path.stem)
+        if match:
+            return match.group("tree")
+    return image_path.stem
 
 
 @dataclass
@@ -66,3 +73,31 @@ def scaled_bgr(sample: Sample, scale: float) -> np.ndarray:
     if scale == 1.0:
         return bgr
     return cv2.resize(bgr, (round(bgr.shape[1] * scale), round(bgr.shape[0] * scale)), interpolation=cv2.INTER_AREA)
+
+
+def rescaled(sample: Sample, scale: float) -> Sample:
+    """The sample resized by ``scale`` (image, mask and boxes together)."""
+    if abs(scale - 1.0) < 1e-3:
+        return sample
+    height, width = sample.mask.shape
+    size = (max(1, round(width * scale)), max(1, round(height * scale)))
+    image = cv2.resize(sample.image, size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
+    mask = cv2.resize(sample.mask, size, interpolation=cv2.INTER_NEAREST)
+    return Sample(image=image, mask=mask, boxes=sample.boxes * scale, group=sample.group, name=sample.name)
+
+
+def at_fruit_radius(samples: Sequence[Sample], radius: float, limits: tuple[float, float] = (0.5, 4.0)) -> list[Sample]:
+    """Each tree's samples resized so that its labelled fruit have a median radius of ``radius`` px:
+    the size the count shows the network (its automatic scale aims at the model's fruit radius), so a
+    fine-tune on small frames learns the fruit it will see, not 4-pixel dots."""
+    out = []
+    for group in sorted({s.group for s in samples}):
+        members = [s for s in samples if s.group == group]
+        boxes = np.concatenate([s.boxes for s in members]) if members else np.zeros((0, 4))
+        if len(boxes) == 0:
+            out += members
+            continue
+        median = float(np.median(((boxes[:, 2] - boxes[:, 0]) + (boxes[:, 3] - boxes[:, 1])) / 4))
+        scale = float(np.clip(radius / max(median, 1e-3), *limits))
+        out += [rescaled(s, scale) for s in members]
+    return out

@@ -31,7 +31,7 @@ import torch
 import torch.nn.functional as F
 
 from .. import __version__
-from ..errors import InputError
+from ..errors import InputError, RunCancelled
 from .infer import load_model, save_model
 from .labels import LabelledImage
 from .samples import Sample, load_samples, split_by_group
@@ -199,20 +199,22 @@ class TrainResult:
 
 
 def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, base_model: Path | None = None,
-          progress: Callable[[int, int, dict], None] | None = None) -> TrainResult:
-    """Train (or fine-tune from ``base_model``) and return the best model by validation F1."""
+          progress: Callable[[int, int, dict], None] | None = None,
+          should_stop: Callable[[], bool] | None = None) -> TrainResult:
+    """Train (or fine-tune from ``base_model``) and return the best model by validation F1;
+    ``should_stop`` is asked before every step and True raises RunCancelled (the dashboard's Cancel)."""
     if not samples:
         raise InputError("no labelled images to train on")
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.threads)
     try:
-        return _train(samples, config, base_model, progress)
+        return _train(samples, config, base_model, progress, should_stop)
     finally:
         torch.set_num_threads(previous_threads)
 
 
 def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | None,
-           progress: Callable[[int, int, dict], None] | None) -> TrainResult:
+           progress: Callable[[int, int, dict], None] | None, should_stop: Callable[[], bool] | None) -> TrainResult:
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     train_set, val_set = split_by_group(samples, config.validation_fraction, config.seed)
@@ -237,6 +239,8 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
     for epoch in range(1, config.epochs + 1):
         losses = []
         for _ in range(config.steps_per_epoch):
+            if should_stop is not None and should_stop():
+                raise RunCancelled("training cancelled")
             batch = [augment(train_set[i], config, rng) for i in rng.choice(len(train_set), config.batch_size, p=weights)]
             x = torch.from_numpy(np.stack([b[0] for b in batch])).permute(0, 3, 1, 2).contiguous(memory_format=memory_format)
             y = torch.from_numpy(np.stack([b[1] for b in batch]).astype(np.int64))

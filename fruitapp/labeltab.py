@@ -1,0 +1,356 @@
+"""The Label tab: label a few frames of the grower's own orchard, fine-tune the detector on them in
+the background, and count the dataset again with the new model.
+
+The work is in ``tuning.LabelSession`` / ``tuning.FineTuneJob`` and ``labelstore``; this module is
+the widgets. Labels go to ``DATASET/labels/`` (SVG circles), models to ``DATASET/models/``.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .errors import FruitappError
+from .panels import Board, Tab
+
+LABEL_HELP = (
+    "<details><summary><b>How to label</b> (about a minute a frame)</summary><ul>"
+    "<li>The model's guesses are <b style='color:#b89900'>dashed yellow</b>; your labels are "
+    "<b style='color:#00a0b4'>solid blue</b>. Only labels are saved.</li>"
+    "<li><b>Click</b> a guess to accept it; <b>drag</b> a circle to move it, drag its <b>rim</b> to resize it "
+    "(or <b>[</b> and <b>]</b>); <b>click</b> empty ground to add a fruit (drag to size it); "
+    "<b>right-click</b> a circle, or select it and press <b>Delete</b>, to remove it.</li>"
+    "<li>Keys, with the pointer on the frame: <b>A</b> accept every guess, <b>N</b> / &rarr; save and go to the "
+    "next frame, <b>P</b> / &larr; the previous one, <b>S</b> save.</li>"
+    "<li>Label every fruit of the tree in front that you can see; leave the row behind unlabelled. "
+    "Frames of two or more trees let the fine-tune hold one tree back to measure itself.</li></ul></details>")
+DISPLAY_WIDTH = 880
+MORE_FRAMES = 6
+
+
+class LabelTab(Tab):
+    title = "Label"
+
+    def __init__(self, board: Board):
+        import ipywidgets as w
+
+        from .annotator import CircleAnnotator
+
+        super().__init__(board)
+        self.session = None
+        self.frames: list[tuple[str, int]] = []
+        self.position = -1
+        self._loading = False
+        self.dirty = False
+        self.job = None
+        self.frame_picker = w.Dropdown(description="Frame", options=[], layout=w.Layout(width="360px"))
+        self.previous_button = w.Button(description="Previous", icon="arrow-left", tooltip="P or ←",
+                                        layout=w.Layout(width="110px"))
+        self.next_button = w.Button(description="Save, next", icon="arrow-right", tooltip="N or →: save this frame's "
+                                    "labels and go to the next", button_style="primary", layout=w.Layout(width="130px"))
+        self.accept_button = w.Button(description="Accept all", icon="check", tooltip="A: every guess becomes a label",
+                                      layout=w.Layout(width="120px"))
+        self.save_button = w.Button(description="Save", icon="save", tooltip="S", layout=w.Layout(width="90px"))
+        self.more_button = w.Button(description="More frames", tooltip=f"suggest {MORE_FRAMES} more frames to label",
+                                    layout=w.Layout(width="120px"))
+        self.annotator = CircleAnnotator(display_width=DISPLAY_WIDTH)
+        self.frame_status = w.HTML()
+        self.label_summary = w.HTML()
+
+        number = dict(style={"description_width": "initial"})
+        self.base_picker = w.Dropdown(description="Start from", options=[], layout=w.Layout(width="330px"), **number)
+        self.epochs = w.BoundedIntText(value=_default_epochs(), min=1, max=200, description="Epochs",
+                                       tooltip="training passes; fewer are faster, the default is chosen on "
+                                       "held-out trees", layout=w.Layout(width="140px"), **number)
+        self.tune_button = w.Button(description="Fine-tune", icon="graduation-cap", button_style="success",
+                                    tooltip="train the model on the labelled frames, then count the dataset with it")
+        self.tune_cancel = w.Button(description="Cancel", icon="stop", disabled=True,
+                                    tooltip="stop the fine-tune; no model is written")
+        self.tune_progress = w.FloatProgress(min=0, max=1, value=0, layout=w.Layout(width="360px"))
+        self.tune_status = w.HTML()
+        self.tune_result = w.HTML()
+        self.model_picker = w.Dropdown(description="Count with", options=[], layout=w.Layout(width="480px"), **number)
+        self.use_button = w.Button(description="Use and count", icon="play",
+                                   tooltip="count this dataset with the model picked on the left")
+        self.model_note = w.HTML()
+        self.widget = w.VBox([
+            w.HTML(LABEL_HELP),
+            w.HBox([self.frame_picker, self.previous_button, self.next_button, self.accept_button, self.save_button,
+                    self.more_button]),
+            self.annotator, self.frame_status, self.label_summary,
+            w.HTML("<hr><b>Fine-tune the detector on these labels</b>"),
+            w.HBox([self.base_picker, self.epochs, self.tune_button, self.tune_cancel]),
+            w.HBox([self.tune_progress, self.tune_status]), self.tune_result,
+            w.HTML("<hr><b>This dataset's models</b>"),
+            w.HBox([self.model_picker, self.use_button]), self.model_note,
+        ])
+        self.frame_picker.observe(lambda change: self._picked(change["new"]), names="value")
+        self.previous_button.on_click(lambda _: self.step(-1))
+        self.next_button.on_click(lambda _: self.step(+1))
+        self.accept_button.on_click(lambda _: self.annotator.accept_all())
+        self.save_button.on_click(lambda _: self.save())
+        self.more_button.on_click(lambda _: self.more_frames())
+        self.annotator.on_command("next", lambda: self.step(+1))
+        self.annotator.on_command("previous", lambda: self.step(-1))
+        self.annotator.on_command("save", self.save)
+        self.annotator.observe(lambda change: self._edited(), names="circles")
+        self.tune_button.on_click(lambda _: self.start_fine_tune())
+        self.tune_cancel.on_click(lambda _: self.job.cancel() if self.job else None)
+        self.use_button.on_click(lambda _: self.use_model())
+
+    # -- the tab's life -----------------------------------------------------------------------------
+
+    @property
+    def tuning(self) -> bool:
+        return self.job is not None and self.job.running
+
+    def clear(self) -> None:
+        """Another dataset: its own labels and models; the first frame is read when the tab is shown."""
+        from .tuning import LabelSession
+
+        dataset = self.board.controller.dataset
+        self.session = LabelSession(dataset, None) if dataset is not None else None
+        self.frames, self.position, self.dirty = [], -1, False
+        with self.board.quiet():
+            self.frame_picker.options = []
+        self._set_circles([])
+        self.annotator.image = ""
+        self.frame_status.value = self.tune_result.value = self.tune_status.value = ""
+        self.tune_progress.value = 0
+        self._show_models()
+
+    def loaded(self) -> None:
+        if self.session is not None:
+            self.session.loaded = self.board.controller.loaded  # suggestions from the counted blobs
+
+    def shown(self) -> None:
+        """The tab was picked: the first time for this dataset, suggest frames and show the first."""
+        if self.session is not None and not self.frames:
+            self.more_frames()
+
+    # -- frames -------------------------------------------------------------------------------------
+
+    def more_frames(self) -> None:
+        from .labelstore import labelled_frames
+
+        if self.session is None:
+            return
+        try:
+            if not self.frames:
+                done = labelled_frames(self.session.dataset.root)
+                self.frames = [(tree, i) for tree, indices in done.items() for i in indices]
+            known = set(self.frames)
+            suggested = [f for f in self.session.suggestions(len(self.frames) + MORE_FRAMES) if f not in known]
+        except FruitappError as exc:
+            self.board.on_error(str(exc))
+            return
+        first_new = len(self.frames)
+        self.frames += suggested[:MORE_FRAMES]
+        self._show_frame_options()
+        if self.frames:
+            self.go(first_new if first_new < len(self.frames) else 0)
+
+    def _show_frame_options(self) -> None:
+        from .labelstore import labelled_frames
+
+        done = labelled_frames(self.session.dataset.root)
+        options = [(f"{tree} · frame {i + 1}" + (" ✓ labelled" if i in done.get(tree, []) else ""), k)
+                   for k, (tree, i) in enumerate(self.frames)]
+        with self.board.quiet():
+            self.frame_picker.options = options
+            self.frame_picker.value = self.position if 0 <= self.position < len(options) else None
+        trees = {t for t in done}
+        fruit = sum(len(self.session.saved(t, i) or []) for t, indices in done.items() for i in indices)
+        frames = sum(len(v) for v in done.values())
+        where = html.escape(str(Path(self.session.dataset.root) / "labels"))
+        self.label_summary.value = (f"<p>Labelled: <b>{frames}</b> frame{'s' * (frames != 1)} of {len(trees)} "
+                                    f"tree{'s' * (len(trees) != 1)}, {fruit} fruit, "
+                                    f"saved in <code>{where}</code>.</p>" if frames else
+                                    "<p>No frame labelled yet. Suggested frames come first: spread over the trees, "
+                                    "the ones with the most blobs the model is unsure of first.</p>")
+        self._enable_tune(frames, len(trees))
+
+    def _picked(self, value) -> None:
+        if self.board.is_quiet or value is None or value == self.position:
+            return
+        self.go(value)
+
+    def step(self, delta: int) -> None:
+        if not self.frames:
+            return
+        if self.dirty and not self.save():
+            return
+        target = self.position + delta
+        if target >= len(self.frames):
+            self.more_frames()
+            return
+        self.go(max(0, target))
+
+    def go(self, position: int) -> None:
+        """Show one frame: its saved labels, else the model's guesses."""
+        if self.dirty and position != self.position and not self.save():
+            return
+        tree, index = self.frames[position]
+        try:
+            image, _ = self.session.frame(tree, index)
+            saved = self.session.saved(tree, index)
+            circles = ([{"x": c.x, "y": c.y, "r": c.r, "state": "label"} for c in saved] if saved is not None else
+                       [{"x": c.x, "y": c.y, "r": c.r, "state": "proposed"}
+                        for c in self.session.proposals(tree, image)])
+        except FruitappError as exc:
+            self.board.on_error(str(exc))
+            return
+        self.position = position
+        height, width = image.shape[:2]
+        ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 88])
+        with self.annotator.hold_sync():
+            self.annotator.natural_width, self.annotator.natural_height = width, height
+            self.annotator.image = "data:image/jpeg;base64," + base64.b64encode(data.tobytes()).decode()
+            radii = [c["r"] for c in circles]
+            self.annotator.default_r = float(np.median(radii)) if radii else max(6.0, width / 80)
+            self._set_circles(circles)
+        with self.board.quiet():
+            self.frame_picker.value = position
+        self._show_status(saved is not None)
+
+    def _set_circles(self, circles: list[dict]) -> None:
+        self._loading = True
+        try:
+            self.annotator.selected = -1
+            self.annotator.circles = circles
+        finally:
+            self._loading = False
+        self.dirty = False
+
+    def _edited(self) -> None:
+        if not self._loading:
+            self.dirty = True
+            self._show_status(False)
+
+    def _show_status(self, saved: bool) -> None:
+        if not self.frames or self.position < 0:
+            return
+        tree, index = self.frames[self.position]
+        circles = self.annotator.circles
+        labels = sum(c.get("state") == "label" for c in circles)
+        guesses = len(circles) - labels
+        state = ("saved" if saved and not self.dirty else "changed, not saved yet" if self.dirty else "not labelled yet")
+        self.frame_status.value = (f"<p><b>{html.escape(tree)}, frame {index + 1}</b> ({state}): {labels} labels, "
+                                   f"{guesses} guesses not accepted" + (" (press A to accept them all)" if guesses else "")
+                                   + f". Model: {html.escape(Path(self.session.model).name)}.</p>")
+
+    def save(self) -> bool:
+        """Save the frame's labels (the accepted and drawn circles); False if it could not."""
+        if not self.frames or self.position < 0:
+            return False
+        tree, index = self.frames[self.position]
+        try:
+            self.session.save(tree, index, self.annotator.labels)
+        except FruitappError as exc:
+            self.board.on_error(str(exc))
+            return False
+        self.dirty = False
+        self._show_frame_options()
+        self._show_status(True)
+        return True
+
+    # -- fine-tuning --------------------------------------------------------------------------------
+
+    def _enable_tune(self, frames: int, trees: int) -> None:
+        from .tuning import MIN_LABELLED_FRAMES
+
+        busy = self.tuning
+        self.tune_button.disabled = busy or frames < MIN_LABELLED_FRAMES
+        if busy:
+            return
+        if frames < MIN_LABELLED_FRAMES:
+            self.tune_status.value = f"<i>Label at least {MIN_LABELLED_FRAMES} frames to fine-tune.</i>"
+        elif trees < 2:
+            self.tune_status.value = ("<i>All labels are of one tree: the fine-tune cannot hold a tree back to "
+                                      "measure itself. Label a frame of another tree for a before / after score.</i>")
+        else:
+            self.tune_status.value = ""
+
+    def start_fine_tune(self) -> None:
+        from .tuning import FineTuneJob
+
+        if self.session is None or self.tuning or self.board.controller.running:
+            self.board.on_error("Wait for the count to finish before fine-tuning." if self.board.controller.running
+                                else "A fine-tune is running.")
+            return
+        if self.dirty and not self.save():
+            return
+        self.tune_button.disabled, self.tune_cancel.disabled, self.use_button.disabled = True, False, True
+        self.tune_result.value = ""
+        self.tune_progress.value = 0
+        self.job = FineTuneJob(self.session.dataset, self.base_picker.value, self.epochs.value,
+                               on_progress=self._tune_progress, on_done=self._tune_done).start()
+
+    def _tune_progress(self, text: str, fraction: float) -> None:
+        self.tune_progress.value = fraction
+        self.tune_status.value = html.escape(text)
+
+    def _tune_done(self, result, error: str | None) -> None:
+        from .tuning import result_html
+
+        self.tune_cancel.disabled, self.use_button.disabled = True, False
+        self.tune_button.disabled = False
+        if error:
+            self.tune_status.value = f"<span class='bad' style='color:#b00'>{html.escape(error)}</span>"
+            return
+        self.tune_progress.value = 1
+        self.tune_status.value = f"Done in {result.seconds:.0f} s."
+        self.tune_result.value = result_html(result)
+        self._show_models()
+        if result.chosen:
+            self.board.start_run()  # the dataset's model changed: count it again
+
+    # -- models -------------------------------------------------------------------------------------
+
+    def _show_models(self) -> None:
+        from .labelstore import SHIPPED_CHOICES, chosen_model, dataset_models, model_label
+
+        if self.session is None:
+            return
+        root = self.session.dataset.root
+        own = [(html.unescape(model_label(e)), str(e.path.resolve())) for e in dataset_models(root)]
+        shipped = [("fast: the shipped apple model", "fast"),
+                   ("accurate: the shipped model with a pretrained encoder", "accurate")]
+        try:
+            chosen = chosen_model(root) or self.session.model
+        except FruitappError as exc:
+            self.board.on_error(str(exc))
+            chosen = "fast"
+        with self.board.quiet():
+            self.model_picker.options = [*own, *shipped]
+            self.model_picker.value = chosen if chosen in [v for _, v in [*own, *shipped]] else "fast"
+            self.base_picker.options = [*shipped, *own]
+            # from the shipped model each time: a model tuned before may have trained on today's held-back tree
+            self.base_picker.value = "fast"
+        self.model_note.value = (f"<p>Counting with <b>{html.escape(Path(chosen).name)}</b>"
+                                 + ("" if chosen in SHIPPED_CHOICES else f" (in <code>{html.escape(str(root))}/models/</code>, "
+                                    "with its model card beside it)") + ".</p>")
+
+    def use_model(self) -> None:
+        from .labelstore import choose_model
+
+        if self.session is None or self.board.controller.running or self.tuning:
+            self.board.on_error("Wait for the running count or fine-tune to finish.")
+            return
+        try:
+            choose_model(self.session.dataset.root, self.model_picker.value)
+        except FruitappError as exc:
+            self.board.on_error(str(exc))
+            return
+        self._show_models()
+        self.board.start_run()
+
+
+def _default_epochs() -> int:
+    from .segment.train import TrainConfig
+
+    return TrainConfig.fine_tune().epochs

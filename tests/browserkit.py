@@ -1,0 +1,76 @@
+"""What the browser tests share: Debian's chromium, a dashboard served on 127.0.0.1 for one test
+(and stopped with every process it started), and a route that refuses any request leaving the machine."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking", "--disable-component-update",
+        "--disable-sync", "--no-first-run"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def wait_for_port(port: int, proc: subprocess.Popen, timeout: float = 90) -> None:
+    deadline = time.time() + timeout
+    while time.time() < deadline:
+        if proc.poll() is not None:
+            raise RuntimeError(f"the dashboard server exited with code {proc.returncode}")
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.2)
+    raise TimeoutError(f"the dashboard did not listen on 127.0.0.1:{port} within {timeout}s")
+
+
+def served_url(log: Path) -> str:
+    """The URL `fruitapp app` printed, with its launch token."""
+    found = re.search(r"fruitapp dashboard: (http://\S+)", log.read_text())
+    assert found, log.read_text()
+    return found.group(1)
+
+
+@contextlib.contextmanager
+def serve_dashboard(data: Path, tmp_path: Path):
+    """`fruitapp app --data-root data` on a free port: yields (url with token, runs folder, server pid)."""
+    port = free_port()
+    log = open(tmp_path / "voila.log", "w")
+    env = dict(os.environ, FRUITAPP_RUNS_DIR=str(tmp_path / "runs"), FRUITAPP_KERNEL_IDLE_S="4")
+    proc = subprocess.Popen([sys.executable, "-m", "fruitapp.cli", "app", "--port", str(port),
+                             "--data-root", str(data)], stdout=log, stderr=subprocess.STDOUT,
+                            start_new_session=True, env=env)
+    try:
+        wait_for_port(port, proc)
+        yield served_url(tmp_path / "voila.log"), tmp_path / "runs", proc.pid
+    finally:
+        os.killpg(proc.pid, 15)
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, 9)
+            proc.wait()
+        log.close()
+
+
+def offline_route(outside: list[str]):
+    """A Playwright route handler: the page must work without the internet; others are recorded and refused."""
+    def route(route):
+        target = route.request.url
+        if target.startswith(("http://127.0.0.1", "ws://127.0.0.1", "data:", "blob:", "about:")):
+            route.continue_()
+        else:
+            outside.append(target)
+            route.abort()
+    return route
