@@ -46,6 +46,7 @@ class LabelTab(Tab):
         self.position = -1
         self._loading = False
         self.dirty = False
+        self.hidden = 0  # small guesses not proposed on the frame shown
         self.job = None
         self.frame_picker = w.Dropdown(description="Frame", options=[], layout=w.Layout(width="360px"))
         self.previous_button = w.Button(description="Previous", icon="arrow-left", tooltip="P or ←",
@@ -205,6 +206,7 @@ class LabelTab(Tab):
             self.board.on_error(str(exc))
             return
         self.position = position
+        self.hidden = self.session.hidden_guesses if saved is None else 0
         height, width = image.shape[:2]
         ok, data = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, 88])
         with self.annotator.hold_sync():
@@ -239,8 +241,11 @@ class LabelTab(Tab):
         labels = sum(c.get("state") == "label" for c in circles)
         guesses = len(circles) - labels
         state = ("saved" if saved and not self.dirty else "changed, not saved yet" if self.dirty else "not labelled yet")
+        hidden = self.hidden if not saved else 0
         self.frame_status.value = (f"<p><b>{html.escape(tree)}, frame {index + 1}</b> ({state}): {labels} labels, "
                                    f"{guesses} guesses not accepted" + (" (press A to accept them all)" if guesses else "")
+                                   + (f"; {hidden} small guesses not shown (most are fruit of the row behind)"
+                                      if hidden else "")
                                    + f". Model: {html.escape(Path(self.session.model).name)}.</p>")
 
     def save(self) -> bool:

@@ -28,6 +28,12 @@ of them teach it the most."""
 MIN_SPACING = 5
 """Suggested frames of one tree are at least this many frames apart (neighbours show the same fruit)."""
 MIN_LABELLED_FRAMES = 2
+SMALL_GUESS_FACTOR = 0.5
+"""Guesses smaller than this share of the frame's upper-quartile guess radius are not proposed: most
+are fruit of the row behind, which the user would delete one by one. On 15 demo frames (validation)
+it took the corrections a user makes from 306 to 195 (bench/bench_labelling_time.py)."""
+SMALL_GUESS_MIN = 8
+"""Frames with fewer guesses keep them all (too few to tell the row behind by size)."""
 
 
 def circles_from(detections: Detections) -> list[Circle]:
@@ -36,6 +42,15 @@ def circles_from(detections: Detections) -> list[Circle]:
     for (x1, y1, x2, y2), (cx, cy) in zip(detections.boxes, detections.centers):
         out.append(Circle(float(cx), float(cy), float(max(1.0, ((x2 - x1) + (y2 - y1)) / 4))))
     return out
+
+
+def without_small(circles: list[Circle]) -> tuple[list[Circle], int]:
+    """The guesses worth proposing, and how many small ones were left out."""
+    if len(circles) < SMALL_GUESS_MIN:
+        return circles, 0
+    floor = SMALL_GUESS_FACTOR * float(np.percentile([c.r for c in circles], 75))
+    kept = [c for c in circles if c.r >= floor]
+    return kept, len(circles) - len(kept)
 
 
 def frame_uncertainty(detections: Detections) -> float:
@@ -266,6 +281,8 @@ class LabelSession:
         self._sources: dict = {}
         self._segmenter = None
         self._segmenter_model: object = ()
+        self.hidden_guesses = 0
+        """Small guesses left out of the last proposals (``without_small``)."""
 
     @property
     def model(self) -> str:
@@ -307,7 +324,8 @@ class LabelSession:
             self._segmenter_model = model
         counted = detections_of(self.loaded, tree)
         scale = counted.inference_scale if counted is not None and self._counted_with(model) else None
-        return circles_from(self._segmenter.detect(image, scale=scale))
+        kept, self.hidden_guesses = without_small(circles_from(self._segmenter.detect(image, scale=scale)))
+        return kept
 
     def _counted_with(self, model: str) -> bool:
         counted = self.loaded.config.segment.model if self.loaded is not None else None

@@ -1,0 +1,130 @@
+"""What labelling a few frames is worth: rendered orchards of a fruit the shipped model was not trained
+on (pears; day and night), counted with the shipped model, then with it fine-tuned on 3, 5 and 10
+labelled frames through the Label tab's own path (``tuning.fine_tune_dataset``, default settings).
+
+The labels are what a careful user would draw: the renderer's truth boxes (``gt/mot_gt.txt``) of the
+tree in front, seen at least 25%, as circles; the frames are the ones the Label tab suggests (spread
+over the trees, the most unsure blobs first), the 3 inside the 5 inside the 10. Reported per model:
+the count error against the own truth (``ground_truth.csv``), and detection F1 on the frames nobody
+labelled (the count's cached detections against the truth boxes, centre in box, every 2nd frame).
+The minutes of each fine-tune are those of the page with nothing else running.
+
+    python bench/bench_label_value.py [--trees 3] [--frames 30] [--out /tmp/label_value]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from fruitapp.config import PipelineConfig  # noqa: E402
+from fruitapp.evaluate import DetectionMetrics, match_detections  # noqa: E402
+from fruitapp.io import open_dataset  # noqa: E402
+from fruitapp.labelstore import choose_model, save_frame_labels, with_dataset_model  # noqa: E402
+from fruitapp.pipeline import count_dataset  # noqa: E402
+from fruitapp.session import LoadedRun  # noqa: E402
+from fruitapp.synth import preset, render_dataset  # noqa: E402
+from fruitapp.tuning import LabelSession, fine_tune_dataset  # noqa: E402
+
+VISIBLE = 0.25
+LABEL_COUNTS = (3, 5, 10)
+SEEDS = {"day": 31, "night": 32}
+
+
+def truth_boxes(tree_folder: Path) -> dict[int, np.ndarray]:
+    """0-based frame -> (n, 4) boxes of own-row fruit seen at least VISIBLE."""
+    rows = np.loadtxt(tree_folder / "gt" / "mot_gt.txt", delimiter=",", ndmin=2)
+    out: dict[int, list] = {}
+    for frame, _id, left, top, width, height, _a, _b, visibility in rows:
+        if visibility >= VISIBLE:
+            out.setdefault(int(frame) - 1, []).append([left, top, left + width, top + height])
+    return {k: np.array(v, dtype=np.float64) for k, v in out.items()}
+
+
+def count(root: Path, run: Path) -> LoadedRun:
+    config, _ = with_dataset_model(PipelineConfig(), root)
+    count_dataset(open_dataset(root), run, config)
+    return LoadedRun(run)
+
+
+def scores(loaded: LoadedRun, truth: dict[str, dict[int, np.ndarray]], labelled: set[tuple[str, int]]):
+    errors, total = [], DetectionMetrics(0, 0, 0)
+    for tree, view in loaded.count().items():
+        r = view.result
+        errors.append(100.0 * (r.corrected - r.ground_truth) / r.ground_truth)
+        frames = loaded.outputs[tree]["detections"].frames
+        for i in range(0, len(frames), 2):
+            if (tree, i) in labelled:
+                continue
+            boxes = truth[tree].get(i, np.zeros((0, 4)))
+            d = frames[i]
+            total = total + match_detections(d.centers, d.boxes, d.scores, boxes)
+    e = np.array(errors)
+    return float(e.mean()), float(e.std()), float(np.abs(e).mean()), total
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--trees", type=int, default=3)
+    parser.add_argument("--frames", type=int, default=30)
+    parser.add_argument("--size", default="1280x960")
+    parser.add_argument("--presets", default="day,night")
+    parser.add_argument("--out", type=Path, default=Path("/tmp/label_value"))
+    args = parser.parse_args()
+    width, height = (int(v) for v in args.size.split("x"))
+    print(f"Value of labelling, {datetime.date.today()}, {platform.node()}: {os.cpu_count()} CPUs, "
+          f"{platform.processor() or platform.machine()}")
+    print(f"Command: python bench/bench_label_value.py {' '.join(sys.argv[1:])}\n")
+    print("| orchard (pears) | model | labelled frames | fine-tune min | count error mean % | std % | mean abs % "
+          "| F1 unlabelled frames (P, R) |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |", flush=True)
+    for name in args.presets.split(","):
+        root = args.out / f"pear_{name}"
+        if not (root / "ground_truth.csv").is_file():
+            shutil.rmtree(root, ignore_errors=True)
+            render_dataset(root, preset(name, width=width, height=height, fruit_texture="pear"), trees=args.trees,
+                           frames=args.frames, seed=SEEDS[name])
+        for folder in ("labels", "models"):
+            shutil.rmtree(root / folder, ignore_errors=True)
+        dataset = open_dataset(root)
+        truth = {t: truth_boxes(root / t) for t in dataset.trees}
+        base = count(root, args.out / f"run_{name}_shipped")
+        row = scores(base, truth, set())
+        print(f"| {name}, {args.trees} trees x {args.frames} frames | shipped apple model | 0 | - | {row[0]:+.1f} | "
+              f"{row[1]:.1f} | {row[2]:.1f} | {row[3].f1:.3f} ({row[3].precision:.2f}, {row[3].recall:.2f}) |",
+              flush=True)
+        session = LabelSession(dataset, base)
+        order = session.suggestions(max(LABEL_COUNTS))
+        for n in LABEL_COUNTS:
+            for folder in ("labels", "models"):
+                shutil.rmtree(root / folder, ignore_errors=True)
+            for tree, i in order[:n]:
+                image, path = session.frame(tree, i)
+                boxes = truth[tree].get(i, np.zeros((0, 4)))
+                circles = [[(b[0] + b[2]) / 2, (b[1] + b[3]) / 2, max(1.0, (b[2] - b[0] + b[3] - b[1]) / 4)]
+                           for b in boxes]
+                save_frame_labels(dataset, tree, i, circles, image, path)
+            started = time.perf_counter()
+            result = fine_tune_dataset(dataset, "fast")
+            minutes = (time.perf_counter() - started) / 60
+            choose_model(root, result.model)  # counted with it even where its held-back F1 fell
+            tuned = count(root, args.out / f"run_{name}_{n}")
+            row = scores(tuned, truth, set(order[:n]))
+            print(f"| {name} | fine-tuned (held-back F1 {result.before_f1 or 0:.2f} -> {result.after_f1 or 0:.2f}) | "
+                  f"{n} | {minutes:.1f} | {row[0]:+.1f} | {row[1]:.1f} | {row[2]:.1f} | "
+                  f"{row[3].f1:.3f} ({row[3].precision:.2f}, {row[3].recall:.2f}) |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
