@@ -10,6 +10,7 @@ labelled (the count's cached detections against the truth boxes, centre in box, 
 The minutes of each fine-tune are those of the page with nothing else running.
 
     python bench/bench_label_value.py [--trees 3] [--frames 30] [--out /tmp/label_value]
+    python bench/bench_label_value.py --time-only   # the page's fine-tune on 10 labelled 1280x960 frames, timed
 """
 
 from __future__ import annotations
@@ -74,6 +75,40 @@ def scores(loaded: LoadedRun, truth: dict[str, dict[int, np.ndarray]], labelled:
     return float(e.mean()), float(e.std()), float(np.abs(e).mean()), total
 
 
+def label_from_truth(dataset, session: LabelSession, frames, truth) -> None:
+    """Save the truth circles of ``frames`` as the Label tab would."""
+    for tree, i in frames:
+        image, path = session.frame(tree, i)
+        boxes = truth[tree].get(i, np.zeros((0, 4)))
+        circles = [[(b[0] + b[2]) / 2, (b[1] + b[3]) / 2, max(1.0, (b[2] - b[0] + b[3] - b[1]) / 4)] for b in boxes]
+        save_frame_labels(dataset, tree, i, circles, image, path)
+
+
+def render(root: Path, name: str, args, width: int, height: int) -> None:
+    if not (root / "ground_truth.csv").is_file():
+        shutil.rmtree(root, ignore_errors=True)
+        render_dataset(root, preset(name, width=width, height=height, fruit_texture="pear"), trees=args.trees,
+                       frames=args.frames, seed=SEEDS[name])
+    for folder in ("labels", "models"):
+        shutil.rmtree(root / folder, ignore_errors=True)
+
+
+def time_only(args, width: int, height: int) -> None:
+    """The Label tab's fine-tune, default settings, on 10 labelled frames (suggested, nothing counted)."""
+    root = args.out / "pear_day"
+    render(root, "day", args, width, height)
+    dataset = open_dataset(root)
+    session = LabelSession(dataset)
+    truth = {t: truth_boxes(root / t) for t in dataset.trees}
+    label_from_truth(dataset, session, session.suggestions(10), truth)
+    started = time.perf_counter()
+    result = fine_tune_dataset(dataset, "fast", choose=False)
+    print(f"The Label tab's fine-tune with default settings on 10 labelled {width}x{height} frames of "
+          f"{len(dataset.trees)} trees: {(time.perf_counter() - started) / 60:.1f} minutes (held-back F1 "
+          f"{result.before_f1:.3f} -> {result.after_f1:.3f}, {result.validation_frames} frames of "
+          f"{', '.join(result.validation_trees)} held back)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--trees", type=int, default=3)
@@ -81,8 +116,12 @@ def main() -> None:
     parser.add_argument("--size", default="1280x960")
     parser.add_argument("--presets", default="day,night")
     parser.add_argument("--out", type=Path, default=Path("/tmp/label_value"))
+    parser.add_argument("--time-only", action="store_true", help="only time the fine-tune on 10 labelled frames")
     args = parser.parse_args()
     width, height = (int(v) for v in args.size.split("x"))
+    if args.time_only:
+        time_only(args, width, height)
+        return
     print(f"Value of labelling, {datetime.date.today()}, {platform.node()}: {os.cpu_count()} CPUs, "
           f"{platform.processor() or platform.machine()}")
     print(f"Command: python bench/bench_label_value.py {' '.join(sys.argv[1:])}\n")
@@ -91,12 +130,7 @@ def main() -> None:
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |", flush=True)
     for name in args.presets.split(","):
         root = args.out / f"pear_{name}"
-        if not (root / "ground_truth.csv").is_file():
-            shutil.rmtree(root, ignore_errors=True)
-            render_dataset(root, preset(name, width=width, height=height, fruit_texture="pear"), trees=args.trees,
-                           frames=args.frames, seed=SEEDS[name])
-        for folder in ("labels", "models"):
-            shutil.rmtree(root / folder, ignore_errors=True)
+        render(root, name, args, width, height)
         dataset = open_dataset(root)
         truth = {t: truth_boxes(root / t) for t in dataset.trees}
         base = count(root, args.out / f"run_{name}_shipped")
@@ -109,12 +143,7 @@ def main() -> None:
         for n in LABEL_COUNTS:
             for folder in ("labels", "models"):
                 shutil.rmtree(root / folder, ignore_errors=True)
-            for tree, i in order[:n]:
-                image, path = session.frame(tree, i)
-                boxes = truth[tree].get(i, np.zeros((0, 4)))
-                circles = [[(b[0] + b[2]) / 2, (b[1] + b[3]) / 2, max(1.0, (b[2] - b[0] + b[3] - b[1]) / 4)]
-                           for b in boxes]
-                save_frame_labels(dataset, tree, i, circles, image, path)
+            label_from_truth(dataset, session, order[:n], truth)
             started = time.perf_counter()
             result = fine_tune_dataset(dataset, "fast")
             minutes = (time.perf_counter() - started) / 60

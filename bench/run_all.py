@@ -98,6 +98,12 @@ def sections(data: Path) -> list[tuple[str, str, list[str], bool]]:
          [PY, "bench/bench_fit.py", *[str(runs / Path(d).name) for d in day + night]], True),
         ("harvest", "Fruit size in mm and yield in kg against the rendered fruit radii, per scale source",
          [PY, "bench/bench_harvest.py", *[str(runs / Path(d).name) for d in day + night]], True),
+        ("label-value", "Labelling in the dashboard: count error and F1 on pears before and after 3, 5, 10 labelled frames",
+         [PY, "bench/bench_label_value.py", "--out", str(data / "label_value")], True),
+        ("label-time", "Labelling in the dashboard: the page's fine-tune on 10 labelled 1280x960 frames, timed",
+         [PY, "bench/bench_label_value.py", "--time-only", "--out", str(data / "label_value")], True),
+        ("labelling-time", "Labelling in the dashboard: the work of one frame of about 30 fruit (held-out renders)",
+         [PY, "bench/bench_labelling_time.py", "--data", day[0], night[0]], True),
         ("setup", "Setup: the README's two commands on a fresh clone", [PY, "bench/bench_setup.py"], True),
         ("scale", "Inference scale: the automatic choice against a fixed scale, every rendered preset and seed",
          [PY, "bench/bench_scale.py", *day, *night, "--runs", str(data / "scale_runs")], True),
@@ -116,7 +122,8 @@ def main() -> None:
     wanted = sections(args.data)
     if args.only:
         wanted = [s for s in wanted if s[0] in args.only]
-    needs_runs = {"trackers", "correction-day", "correction-night", "recount", "synth-detection", "duplicates-day", "fit", "harvest"}
+    needs_runs = {"trackers", "correction-day", "correction-night", "recount", "synth-detection", "duplicates-day", "fit", "harvest",
+                  "labelling-time"}
     if any(s[0] in needs_runs for s in wanted):
         render(args.data)
         count(args.data)

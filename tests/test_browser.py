@@ -53,7 +53,7 @@ BARS = ("() => { const p = Array.from(document.querySelectorAll('.js-plotly-plot
 TABLE = ("() => { const t = document.querySelector('table.fruitapp-counts'); if (!t) return null;"
          " return Array.from(t.querySelectorAll('tbody tr')).map(r => Array.from(r.cells).map(c => c.innerText)); }")
 """The per-tree table's body rows as shown."""
-TABS = ("Counts", "Fruit size", "Tree view", "3D map", "Yield", "Dataset")
+TABS = ("Counts", "Fruit size", "Tree view", "3D map", "Yield", "Dataset", "Label")
 
 
 def _bars_match_the_table(page) -> None:
@@ -67,7 +67,7 @@ def _every_tab(page, shots: Path, when: str) -> None:
     page.set_viewport_size({"width": 1366, "height": 1500})  # the whole tab in one picture
     for name in TABS:
         page.get_by_role("tab", name=name).click()
-        page.wait_for_timeout(1500 if name in ("Tree view", "3D map", "Yield") else 500)  # lazy tabs draw when picked
+        page.wait_for_timeout(1500 if name in ("Tree view", "3D map", "Yield", "Label") else 500)  # drawn when picked
         page.screenshot(path=str(shots / f"{when}_{name.lower().replace(' ', '_')}.png"))
     page.get_by_role("tab", name="Counts").click()
     page.set_viewport_size({"width": 1366, "height": 768})

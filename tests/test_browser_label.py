@@ -132,6 +132,7 @@ def test_label_fine_tune_and_recount_in_the_browser(tmp_path, rendered_orchard):
             assert not outside, f"requests left this machine: {sorted(set(outside))[:5]}"
         except Exception:
             page.screenshot(path=str(shots / "label_failed.png"), full_page=True)  # what the user would have seen
+            print((tmp_path / "voila.log").read_text()[-4000:])  # and what the kernel said
             raise
         finally:
             browser.close()

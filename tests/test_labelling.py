@@ -151,7 +151,7 @@ def test_the_label_tab_suggests_edits_and_saves_frames(tmp_path):
     board.tabs.selected_index = board.tabs_list.index(tab)  # picked: frames suggested, the first shown
     assert len(tab.frames) == 6 and {t for t, _ in tab.frames} == {"t1", "t2"}
     assert tab.annotator.natural_width == 64 and tab.annotator.image.startswith("data:image/jpeg;base64,")
-    assert "not labelled yet" in tab.frame_status.value and tab.tune_button.disabled
+    assert "not labelled yet" in tab.frame_status.value and tab.tune.tune_button.disabled
     tab.annotator.circles = [{"x": 20, "y": 24, "r": 5, "state": "label"},
                              {"x": 40, "y": 10, "r": 4, "state": "proposed"}]  # as the page sends an edit
     assert tab.dirty and "changed, not saved yet" in tab.frame_status.value
@@ -161,8 +161,8 @@ def test_the_label_tab_suggests_edits_and_saves_frames(tmp_path):
     assert "Labelled: <b>1</b> frame of 1 tree" in tab.label_summary.value
     tab.annotator.accept_all()
     tab.step(+1)
-    assert "Labelled: <b>2</b> frames of 2 trees" in tab.label_summary.value and not tab.tune_button.disabled
+    assert "Labelled: <b>2</b> frames of 2 trees" in tab.label_summary.value and not tab.tune.tune_button.disabled
     tab.go(0)  # back to the first: its saved labels, not the model's guesses
     assert [c["state"] for c in tab.annotator.circles] == ["label"] and not tab.dirty
-    assert [label for label, _ in tab.model_picker.options][-2:] == [
+    assert [label for label, _ in tab.tune.model_picker.options][-2:] == [
         "fast: the shipped apple model", "accurate: the shipped model with a pretrained encoder"]

@@ -145,16 +145,20 @@ def validation_scales(items) -> tuple[float, ...]:
     return (1.0,) if frames else (1.0, TILE_FRAME_SCALE)
 
 
-def augment(sample: Sample, config: TrainConfig, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """One random crop ``(crop, crop, 3)`` RGB and its ``(crop, crop)`` mask."""
+def augment(sample: Sample, config: TrainConfig, rng: np.random.Generator,
+            fruit_pixels: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """One random crop ``(crop, crop, 3)`` RGB and its ``(crop, crop)`` mask. ``fruit_pixels`` (the flat
+    indices of the mask's fruit pixels, computed once per sample) keeps a step's cost independent of
+    the image size."""
     height, width = sample.mask.shape
     scale = math.exp(rng.uniform(math.log(config.scale_min), math.log(config.scale_max)))
     angle = rng.uniform(-config.rotation_deg, config.rotation_deg)
     # Crop centres favour fruit half of the time, so a crop is rarely all leaves.
-    ys, xs = np.nonzero(sample.mask) if rng.random() < 0.5 else (np.array([]), np.array([]))
-    if len(xs):
-        k = rng.integers(len(xs))
-        cx, cy = xs[k] + rng.normal(0, 20), ys[k] + rng.normal(0, 20)
+    if fruit_pixels is None:
+        fruit_pixels = np.flatnonzero(sample.mask)
+    if rng.random() < 0.5 and len(fruit_pixels):
+        y, x = divmod(int(fruit_pixels[rng.integers(len(fruit_pixels))]), width)
+        cx, cy = x + rng.normal(0, 20), y + rng.normal(0, 20)
     else:
         cx, cy = rng.uniform(0, width), rng.uniform(0, height)
     half = config.crop / 2
@@ -236,12 +240,14 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
     started = time.perf_counter()
     weights = np.array([1.0 + s.mask.mean() * 5 for s in train_set])  # images with more fruit a bit more often
     weights /= weights.sum()
+    fruit_pixels = [np.flatnonzero(s.mask) for s in train_set]
     for epoch in range(1, config.epochs + 1):
         losses = []
         for _ in range(config.steps_per_epoch):
             if should_stop is not None and should_stop():
                 raise RunCancelled("training cancelled")
-            batch = [augment(train_set[i], config, rng) for i in rng.choice(len(train_set), config.batch_size, p=weights)]
+            batch = [augment(train_set[i], config, rng, fruit_pixels[i])
+                     for i in rng.choice(len(train_set), config.batch_size, p=weights)]
             x = torch.from_numpy(np.stack([b[0] for b in batch])).permute(0, 3, 1, 2).contiguous(memory_format=memory_format)
             y = torch.from_numpy(np.stack([b[1] for b in batch]).astype(np.int64))
             loss = segmentation_loss(model(model.normalize(x)), y, config)
