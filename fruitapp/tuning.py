@@ -133,6 +133,7 @@ def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epoch
     """Fine-tune ``base`` (a shipped model's name or a file; None = the default) on the dataset's labelled
     frames; write it to the dataset's models/ with its card and, with ``choose``, count the dataset
     with it from now on. ``stop`` set cancels within one training step (RunCancelled; nothing written)."""
+    from .config import SegmentConfig
     from .segment.infer import SEQUENCE_FRUIT_RADIUS_PX, load_model, model_path, save_model
     from .segment.samples import at_fruit_radius, load_samples, split_by_group
     from .segment.train import TrainConfig, model_card_markdown, train
@@ -151,7 +152,8 @@ def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epoch
     base_path = model_path(base)
     loaded = load_model(base_path)
     radius = float(loaded.card.get("fruit_radius_px") or SEQUENCE_FRUIT_RADIUS_PX)
-    samples = at_fruit_radius(load_samples(items, separate=config.separate_touching), radius)
+    samples = at_fruit_radius(load_samples(items, separate=config.separate_touching), radius,
+                              SegmentConfig().max_side)
     _, held = split_by_group(samples, config.validation_fraction, config.seed)
     before = None
     if held:

@@ -126,3 +126,15 @@ def test_validation_scales_follow_the_labelled_images(tmp_path):
     tiles = [item(f"t{k}", 640, 640) for k in range(3)]
     assert validation_scales(frames) == (1.0,)         # frames already show the fruit at the count's size
     assert validation_scales(tiles) == (1.0, 0.45)     # tiles are also shrunk to a frame's fruit size
+
+
+def test_fine_tuning_trains_in_bfloat16_where_the_cpu_has_it_and_nothing_else_is_accepted():
+    assert TrainConfig().precision == "float32" and TrainConfig.fine_tune().precision == "auto"
+    with pytest.raises(ValueError, match="precision must be float32 or auto"):
+        TrainConfig(precision="float16")
+
+
+def test_app_labelled_frames_are_grouped_by_their_tree():
+    assert group_of(Path("tree_07__frame00012.jpg")) == "tree_07"
+    assert group_of(Path("my__tree__frame00003.png")) == "my__tree"
+    assert group_of(Path("tree_07__frame12.jpg")) == "tree_07__frame12"  # not the app's 5-digit form

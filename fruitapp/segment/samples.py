@@ -86,10 +86,13 @@ def rescaled(sample: Sample, scale: float) -> Sample:
     return Sample(image=image, mask=mask, boxes=sample.boxes * scale, group=sample.group, name=sample.name)
 
 
-def at_fruit_radius(samples: Sequence[Sample], radius: float, limits: tuple[float, float] = (0.5, 4.0)) -> list[Sample]:
-    """Each tree's samples resized so that its labelled fruit have a median radius of ``radius`` px:
-    the size the count shows the network (its automatic scale aims at the model's fruit radius), so a
-    fine-tune on small frames learns the fruit it will see, not 4-pixel dots."""
+def at_fruit_radius(samples: Sequence[Sample], radius: float, max_side: int,
+                    limits: tuple[float, float] = (0.5, 4.0)) -> list[Sample]:
+    """Each tree's samples resized so that its labelled fruit have a median radius of ``radius`` px,
+    the long side kept within ``max_side``: the size the count shows the network (its automatic scale
+    aims at the model's fruit radius and enlarges a frame up to ``segment.max_side``), so a fine-tune
+    on small frames learns the fruit it will see, not 4-pixel dots, and never at a size the count
+    does not reach."""
     out = []
     for group in sorted({s.group for s in samples}):
         members = [s for s in samples if s.group == group]
@@ -99,5 +102,5 @@ def at_fruit_radius(samples: Sequence[Sample], radius: float, limits: tuple[floa
             continue
         median = float(np.median(((boxes[:, 2] - boxes[:, 0]) + (boxes[:, 3] - boxes[:, 1])) / 4))
         scale = float(np.clip(radius / max(median, 1e-3), *limits))
-        out += [rescaled(s, scale) for s in members]
+        out += [rescaled(s, min(scale, max_side / max(s.mask.shape)) if max_side else scale) for s in members]
     return out

@@ -32,7 +32,7 @@ import torch.nn.functional as F
 
 from .. import __version__
 from ..errors import InputError, RunCancelled
-from .infer import load_model, save_model
+from .infer import load_model, resolve_precision, save_model
 from .labels import LabelledImage
 from .samples import Sample, load_samples, split_by_group
 from .validate import CALIBRATION_MIN_FRUIT, calibrate_fruit_radius, calibrate_threshold, evaluate_samples
@@ -103,6 +103,9 @@ class TrainConfig:
     fruit size of a 1280x960 frame."""
     seed: int = 0
     threads: int = 2
+    precision: str = "float32"
+    """Arithmetic of the forward pass while training: "float32", or "auto" (bfloat16 autocast where the
+    CPU runs it fast, as inference decides; weights, gradients and the loss stay float32)."""
 
     def __post_init__(self) -> None:
         if not 0 < self.scale_min <= self.scale_max:
@@ -115,12 +118,15 @@ class TrainConfig:
             raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {self.encoder!r}")
         if not 0 < self.encoder_lr_factor <= 1:
             raise ValueError(f"encoder_lr_factor must be in (0, 1], got {self.encoder_lr_factor}")
+        if self.precision not in ("float32", "auto"):
+            raise ValueError(f"precision must be float32 or auto, got {self.precision!r}")
 
     @classmethod
     def fine_tune(cls, **changes: Any) -> TrainConfig:
         """Defaults for fine-tuning: fewer steps from a trained start, sized so that 10 labelled
         1280x960 frames fine-tune in under 5 minutes on 2 cores (docs/BENCHMARKS.md)."""
-        return dataclasses.replace(cls(epochs=30, steps_per_epoch=30, learning_rate=2e-3, patience=6), **changes)
+        return dataclasses.replace(cls(epochs=30, steps_per_epoch=30, learning_rate=2e-3, patience=6, precision="auto"),
+                                   **changes)
 
 
 FRAME_LONG_SIDE = 1000
@@ -241,6 +247,7 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
     weights = np.array([1.0 + s.mask.mean() * 5 for s in train_set])  # images with more fruit a bit more often
     weights /= weights.sum()
     fruit_pixels = [np.flatnonzero(s.mask) for s in train_set]
+    bfloat16 = config.precision == "auto" and resolve_precision("auto") == "bfloat16"
     for epoch in range(1, config.epochs + 1):
         losses = []
         for _ in range(config.steps_per_epoch):
@@ -250,7 +257,9 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
                      for i in rng.choice(len(train_set), config.batch_size, p=weights)]
             x = torch.from_numpy(np.stack([b[0] for b in batch])).permute(0, 3, 1, 2).contiguous(memory_format=memory_format)
             y = torch.from_numpy(np.stack([b[1] for b in batch]).astype(np.int64))
-            loss = segmentation_loss(model(model.normalize(x)), y, config)
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bfloat16):
+                logits = model(model.normalize(x))
+            loss = segmentation_loss(logits.float(), y, config)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
