@@ -209,7 +209,7 @@ class Dashboard(Listener):
             self._stale.discard(i)
             self.tabs_list[i].refresh()
         if i is not None:
-            self.tabs_list[i].shown()
+            self.tabs_list[i].picked()
 
     def show_tree(self, tree: str) -> None:
         """A bar clicked: that tree in the tree view."""

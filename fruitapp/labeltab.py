@@ -105,7 +105,7 @@ class LabelTab(Tab):
         if self.session is not None:
             self.session.loaded = self.board.controller.loaded  # suggestions from the counted blobs
 
-    def shown(self) -> None:
+    def picked(self) -> None:
         """The tab was picked: the first time for this dataset, suggest frames and show the first."""
         if self.session is not None and not self.frames:
             self.more_frames()

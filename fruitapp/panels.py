@@ -62,7 +62,7 @@ class Tab:
     def loaded(self) -> None:
         """A run was loaded (counted or reopened): the next refresh draws it from scratch."""
 
-    def shown(self) -> None:
+    def picked(self) -> None:
         """The tab was picked."""
 
 
