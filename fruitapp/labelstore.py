@@ -13,9 +13,8 @@ they are, and splits them by tree (the part of the name before ``__frame``).
 
 from __future__ import annotations
 
-import html
+import glob
 import json
-import re
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -96,7 +95,7 @@ def save_frame_labels(dataset: Dataset, tree: str, index: int, circles, frame_im
     try:
         images.mkdir(parents=True, exist_ok=True)
         svgs.mkdir(parents=True, exist_ok=True)
-        for old in images.glob(f"{glob_escape(stem)}.*"):
+        for old in images.glob(f"{glob.escape(stem)}.*"):
             if frame_file is None or old.suffix.lower() != frame_file.suffix.lower():
                 old.unlink()
         if frame_file is not None and frame_file.is_file():
@@ -116,10 +115,6 @@ def save_frame_labels(dataset: Dataset, tree: str, index: int, circles, frame_im
         raise InputError(f"cannot save labels ({exc.strerror}); is the dataset folder writable?",
                          Path(exc.filename or dataset.root)) from exc
     return path
-
-
-def glob_escape(text: str) -> str:
-    return re.sub(r"([*?\[])", r"[\1]", text)
 
 
 def read_frame_labels(root: Path, tree: str, index: int) -> list[Circle] | None:
@@ -249,4 +244,4 @@ def with_dataset_model(config, root: Path):
 
 def model_label(entry: ModelEntry) -> str:
     f1 = f"F1 {entry.f1:.2f}" if entry.f1 is not None else "F1 unknown"
-    return html.escape(f"{entry.name} ({f1}; {entry.note})")
+    return f"{entry.name} ({f1}; {entry.note})"

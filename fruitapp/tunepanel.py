@@ -114,7 +114,7 @@ class TunePanel:
         if self.tab.session is None:
             return
         root = self.tab.session.dataset.root
-        own = [(html.unescape(model_label(e)), str(e.path.resolve())) for e in dataset_models(root)]
+        own = [(model_label(e), str(e.path.resolve())) for e in dataset_models(root)]
         shipped = [("fast: the shipped apple model", "fast"),
                    ("accurate: the shipped model with a pretrained encoder", "accurate")]
         try:
