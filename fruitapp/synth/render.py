@@ -43,11 +43,16 @@ def _smooth_jitter(rng: np.random.Generator, times: np.ndarray, amplitude: float
     return out * amplitude / 1.35
 
 
-def trajectory(p: SynthPreset, frames: int, rng: np.random.Generator) -> list[Pose]:
+def trajectory(p: SynthPreset, frames: int, rng: np.random.Generator, row_length: float = 0.0) -> list[Pose]:
+    """The camera's walk past one tree at x = 0, or past a row whose trees stand from x = 0 to
+    ``row_length`` (then ``frames`` is the frames of one tree's pass, and the walk has more)."""
     length = p.pass_length()
     if p.speed_mps > 0:
         length = p.speed_mps / p.rate_hz * max(frames - 1, 1)
-    xs = np.linspace(-length / 2, length / 2, frames)
+    step = length / max(frames - 1, 1)
+    if row_length > 0:
+        frames = int(round((length + row_length) / step)) + 1
+    xs = np.linspace(-length / 2, row_length + length / 2, frames)
     times = np.arange(frames) / p.rate_hz
     height = _smooth_jitter(rng, times, p.jitter_height)
     angle = np.radians(p.jitter_angle_deg)

@@ -7,7 +7,9 @@ sees one consistent scene.
 
 One sequence films one tree of the front ("target") row from one side; the neighbouring trees of
 that row are left out (as if the row had gaps), so that the tree's count is well defined. The row
-behind is complete and carries its own fruit, seen through the gaps and the canopy.
+behind is complete and carries its own fruit, seen through the gaps and the canopy. A rendered row
+(``build_scene(..., trees=N)``) puts N target trees side by side, ``row_tree_spacing()`` apart, and
+every fruit knows its tree (the ``tree`` column of its objects).
 """
 
 from __future__ import annotations
@@ -62,6 +64,8 @@ class SynthPreset:
     """Fruit on a background tree relative to a target tree."""
     tree_spacing: float = 3.2
     """Distance between trees of the row behind."""
+    row_spacing: float = 0.0
+    """Distance between the trees of a rendered row (``--row``); 0 = 1.35 x the canopy's width."""
     non_fruit: int = 5
     """Red decoys per tree: one tag on the trunk and tiny red specks in the canopy."""
     tag_size: tuple[float, float] = (0.06, 0.10)
@@ -87,6 +91,9 @@ class SynthPreset:
     @property
     def fx(self) -> float:
         return self.focal_factor * self.width
+
+    def row_tree_spacing(self) -> float:
+        return self.row_spacing if self.row_spacing > 0 else 2 * self.canopy[0] * 1.35
 
     def pass_length(self) -> float:
         """Camera travel: the canopy plus a view width at the canopy's front, so every fruit enters and leaves."""
@@ -286,7 +293,8 @@ def _canopy_points(rng: np.random.Generator, count: int, p: SynthPreset, shell: 
 
 
 def _add_tree(b: _Builder, rng: np.random.Generator, p: SynthPreset, x: float, z: float, row: str,
-              clump_tex: list[int], fruit_tex: list[int], bark: int, decoys: tuple[int, int] | None) -> None:
+              clump_tex: list[int], fruit_tex: list[int], bark: int, decoys: tuple[int, int] | None,
+              tree: str = "") -> None:
     ground_y = p.camera_height
     centre = np.array([x, ground_y - p.canopy_centre_height, z])
     far = row == BACKGROUND
@@ -322,35 +330,43 @@ def _add_tree(b: _Builder, rng: np.random.Generator, p: SynthPreset, x: float, z
         depth_in = (offset[2] + radii[2]) / (2 * radii[2])
         gain = rng.uniform(0.85, 1.1) * (1 - 0.35 * depth_in)
         b.quad(position, u, v, fruit_tex[int(rng.integers(len(fruit_tex)))], gain,
-               (position[0], position[1], position[2], radius, row, FRUIT))
+               (position[0], position[1], position[2], radius, row, FRUIT, tree))
     if decoys is None:
         return
     tag, n_specks = decoys
     half_w, half_h = p.tag_size[0] / 2, p.tag_size[1] / 2
     position = np.array([x + 0.042 + half_w, ground_y - p.tag_height, z - 0.03])
     b.quad(position, np.array([half_w, 0, 0]), np.array([0, half_h, 0]), tag, 1.0,
-           (position[0], position[1], position[2], max(half_w, half_h), row, NON_FRUIT))
+           (position[0], position[1], position[2], max(half_w, half_h), row, NON_FRUIT, tree))
     for offset in _canopy_points(rng, n_specks, p, shell=1.0, lo=0.85):
         radius = rng.uniform(0.005, 0.009)
         u, v = _facing_quad(rng, radius, 0)
         position = centre + offset
         b.quad(position, u, v, fruit_tex[int(rng.integers(len(fruit_tex)))], 1.0,
-               (position[0], position[1], position[2], radius, row, NON_FRUIT))
+               (position[0], position[1], position[2], radius, row, NON_FRUIT, tree))
 
 
-def build_scene(p: SynthPreset, rng: np.random.Generator) -> Scene:
-    """The target tree at x = 0 with the row behind it, in world coordinates."""
+def row_tree_name(index: int) -> str:
+    return f"tree_{index + 1:02d}"
+
+
+def build_scene(p: SynthPreset, rng: np.random.Generator, trees: int = 1) -> Scene:
+    """The target tree at x = 0 (a row: ``trees`` of them from x = 0 on) with the row behind, in world
+    coordinates."""
     b = _Builder()
     clump_tex = [b.texture(t) for t in clump_textures(rng)]
     fruit_tex = [b.texture(t) for t in fruit_textures(p.fruit_texture)]
     bark = b.texture(bark_texture(rng))
     tag = b.texture(tag_texture(rng))
-    _add_tree(b, rng, p, 0.0, p.row_depth, TARGET, clump_tex, fruit_tex, bark, (tag, max(p.non_fruit - 1, 0)))
+    target_xs = np.arange(trees) * p.row_tree_spacing()
+    for i, x in enumerate(target_xs):
+        _add_tree(b, rng, p, float(x), p.row_depth, TARGET, clump_tex, fruit_tex, bark, (tag, max(p.non_fruit - 1, 0)),
+                  row_tree_name(i) if trees > 1 else "")
     # The row behind: every tree whose canopy can enter the view during the pass.
     z_back = p.row_depth * p.background_factor
     reach = p.pass_length() / 2 + z_back * p.width / (2 * p.fx) + p.canopy[0] * 1.5
     offset = rng.uniform(0, p.tree_spacing)
-    xs = np.arange(-reach - offset, reach + p.tree_spacing, p.tree_spacing)
+    xs = np.arange(-reach - offset, reach + target_xs[-1] + p.tree_spacing, p.tree_spacing)
     for x in xs:
         _add_tree(b, rng, p, float(x + rng.normal(0, 0.1)), z_back + rng.normal(0, 0.1), BACKGROUND,
                   clump_tex, fruit_tex, bark, None)
@@ -360,6 +376,7 @@ def build_scene(p: SynthPreset, rng: np.random.Generator) -> Scene:
         "x": np.array([o[0] for o in b.objects]), "y": np.array([o[1] for o in b.objects]),
         "z": np.array([o[2] for o in b.objects]), "radius": np.array([o[3] for o in b.objects]),
         "row": np.array([o[4] for o in b.objects]), "kind": np.array([o[5] for o in b.objects]),
+        "tree": np.array([o[6] if len(o) > 6 else "" for o in b.objects]),
     }
     far = None
     if not p.night:  # woods far behind the orchard under a daylight sky
