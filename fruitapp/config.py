@@ -149,6 +149,11 @@ class SfmConfig:
     1600 and 10 on a 60-frame 1280x960 tree, with the same landmark accuracy (docs/BENCHMARKS.md)."""
     sequential_overlap: int = 6
     """Sequential matching: each frame is matched with this many following frames."""
+    chunk_frames: int = 100
+    """A longer sequence (a row) is reconstructed in chunks of this many frames, overlapping by
+    ``chunk_overlap``, merged into one frame by the poses of the frames they share: incremental
+    mapping slows faster than linearly with the frames, and a chunk that fails loses only its stretch."""
+    chunk_overlap: int = 20
     sift_first_octave: int | None = None
     """SIFT's first octave; None = 0 for images of at least 720 px on their longer side (as SIFT
     sees them, after max_image_side), else COLMAP's -1. -1 doubles every image first: 0 ran 3x faster
@@ -167,6 +172,9 @@ class SfmConfig:
         _check(self.sift_first_octave is None or -1 <= self.sift_first_octave <= 3, "sfm.sift_first_octave",
                f"must be in -1..3 or null (by image size), got {self.sift_first_octave}")
         _check(self.sequential_overlap >= 1, "sfm.sequential_overlap", f"must be >= 1, got {self.sequential_overlap}")
+        _check(self.chunk_frames >= 10, "sfm.chunk_frames", f"must be >= 10, got {self.chunk_frames}")
+        _check(3 <= self.chunk_overlap <= self.chunk_frames // 2, "sfm.chunk_overlap",
+               f"must be 3 to half of chunk_frames ({self.chunk_frames // 2}), got {self.chunk_overlap}")
 
 
 PAPER_TRACK_AGE_FRACTION = 1 / 3

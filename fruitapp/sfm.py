@@ -82,6 +82,10 @@ class SfmResult:
         """Itself (a :class:`CachedSfm` reads its model here)."""
         return self
 
+    def poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """``cam_from_world`` ``(images, 3, 4)`` and ``registered`` ``(images,)``."""
+        return self.cam_from_world, self.registered
+
     @classmethod
     def failed(cls, names: list[str], message: str) -> "SfmResult":
         return cls(list(names), np.zeros(len(names), bool), np.full((len(names), 3, 4), np.nan), np.zeros((0, 3)),
@@ -98,6 +102,13 @@ class CachedSfm:
         with np.load(self._path, allow_pickle=False) as data:
             self.mode = str(data["mode"])
             self.message = str(data["message"])
+
+    def poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """The cameras alone (a row's tree sections need them), without reading the points."""
+        if self._full is not None:
+            return self._full.poses()
+        with np.load(self._path, allow_pickle=False) as data:
+            return np.asarray(data["cam_from_world"]), np.asarray(data["registered"]).astype(bool)
 
     def full(self) -> SfmResult:
         if self._full is None:

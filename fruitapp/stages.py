@@ -234,20 +234,22 @@ def _scratch_folder(ctx: StageContext, name: str) -> Iterator[Path]:
 def sfm_stage(ctx: StageContext) -> Any:
     """SfM stage: fruit-focused (or whole) images through pycolmap; a failed model is an output, not an
     error. Its message says why it fell back or failed, and what the tree's inputs lacked."""
-    from .sfm import SfmResult, reconstruct_sequence
+    from .sfm import SfmResult
+    from .sfmchunks import reconstruct_pass
 
     detections: SequenceDetections = ctx.upstream["detections"]
     camera = _camera(ctx)
     if not ctx.config.sfm.enabled:
         result = SfmResult.failed(list(detections.frame_names), "SfM switched off (sfm.enabled = false)")
     else:
-        def frames():  # streamed: a 2,000-frame row never sits in memory at once
+        def frames(positions: range | None):  # streamed: a 2,000-frame row never sits in memory at once
             source = ctx.sequence.open(step=ctx.config.input.frame_step)
-            return ((frame.name, frame.image) for frame in source)
+            chosen = source if positions is None else source.iter_at(positions)
+            return ((frame.name, frame.image) for frame in chosen)
 
         with _scratch_folder(ctx, "sfm-work") as work:
-            result = reconstruct_sequence(frames, detections, camera, ctx.config.sfm, work,
-                                          threads=ctx.config.segment.threads, progress=ctx.report, tree=ctx.tree)
+            result = reconstruct_pass(frames, detections, camera, ctx.config.sfm, work,
+                                      threads=ctx.config.segment.threads, progress=ctx.report, tree=ctx.tree)
     notes = [result.message] if result.message else []
     if detections.skipped:
         shown = ", ".join(detections.skipped[:5]) + (" ..." if len(detections.skipped) > 5 else "")
