@@ -17,7 +17,7 @@ from pathlib import Path
 from .config import PipelineConfig
 from .errors import FruitappError, RunCancelled
 from .io import Dataset, open_dataset
-from .pipeline import run_info, run_tree
+from .pipeline import run_info, run_tree, sequences_of
 from .progress import ProgressCallback, ProgressEvent, no_progress
 from .runfolder import RunFolder
 from .session import LoadedRun
@@ -56,7 +56,7 @@ def count_dataset_distributed(dataset: str | Path | Dataset, run_path: str | Pat
     dataset = dataset if isinstance(dataset, Dataset) else open_dataset(dataset)
     config = config or PipelineConfig()
     pipeline = Pipeline()
-    sequences = dataset.sequences if trees is None else tuple(dataset.sequence(t) for t in trees)
+    sequences = sequences_of(dataset, trees)
     run = RunFolder(run_path)
     info = run_info(dataset, sequences)
     root = info.dataset

@@ -206,7 +206,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _tracking_metrics(run) -> dict[str, dict]:
-    """MOTA / IDF1 / HOTA of the counted tracks per tree, where the dataset has gt/mot_gt.txt."""
+    """MOTA / IDF1 / HOTA of the counted tracks per tree (a row's over the whole row), where the
+    dataset has gt/mot_gt.txt."""
     from .mot import read_mot, tracking_metrics, tracks_to_rows
     from .session import LoadedRun
 
@@ -214,7 +215,7 @@ def _tracking_metrics(run) -> dict[str, dict]:
         return {}
     loaded = LoadedRun(run.path, skip_incomplete=True)
     out = {}
-    for tree, outputs in loaded.outputs.items():
+    for tree, outputs in loaded.units.items():
         truth = loaded.dataset / tree / "gt" / "mot_gt.txt"
         if truth.is_file():
             tracks = outputs["tracks"]
@@ -230,7 +231,7 @@ def cmd_export_tracks(args: argparse.Namespace) -> int:
     from .session import LoadedRun
 
     loaded = LoadedRun(args.run, skip_incomplete=True)
-    trees = args.tree or loaded.info.trees
+    trees = args.tree or loaded.trees
     config = loaded.config
     dataset = open_dataset(loaded.info.dataset) if args.frames or args.video else None
     out = Path(args.out)
@@ -256,8 +257,11 @@ def cmd_export_tracks(args: argparse.Namespace) -> int:
 def cmd_split(args: argparse.Namespace) -> int:
     """A whole row in one video -> a dataset with one sequence per tree."""
     from .io import VideoSource
-    from .split import blob_areas_per_frame, gaps_to_ranges, near_row_counts, read_ranges, write_dataset_from_video
+    from .split import (blob_areas_per_frame, gaps_to_ranges, near_row_counts, read_ranges, write_dataset_from_video,
+                        write_trees_csv)
 
+    if (args.out is None) == (not args.row):
+        raise ConfigError("give --out DATASET (one folder per tree) or --row (trees.csv beside the video), not both")
     video = VideoSource(args.video)
     progress = _progress(args)
     try:
@@ -278,13 +282,17 @@ def cmd_split(args: argparse.Namespace) -> int:
 
             areas = blob_areas_per_frame(args.video, blob_areas, step=args.step, progress=progress)
             ranges = gaps_to_ranges(near_row_counts(areas), step=args.step, frames=len(video), trees=args.trees)
-        write_dataset_from_video(args.video, ranges, args.out, camera=args.camera, progress=progress)
+        if args.row:
+            written = write_trees_csv(args.video, ranges, camera=args.camera)
+        else:
+            write_dataset_from_video(args.video, ranges, args.out, camera=args.camera, progress=progress)
+            written = args.out
     finally:
         progress.close()
     if not args.quiet:
         for r in ranges:
             print(f"{r.tree}: frames {r.start}-{r.end - 1}")
-        print(f"wrote {len(ranges)} trees to {args.out}")
+        print(f"wrote {len(ranges)} trees to {written}")
     return 0
 
 
@@ -421,14 +429,28 @@ def cmd_synth(args: argparse.Namespace) -> int:
         raise FruitappError(f"--calipers must be >= 0, got {args.calipers}")
     progress = _progress(args)
     try:
-        counts = render_dataset(args.out, p, trees=args.trees, frames=args.frames, seed=args.seed, masks=args.masks,
-                                calipers=args.calipers,
-                                progress=progress)
+        if args.row:
+            from .synth import render_row_dataset
+
+            row = render_row_dataset(args.out, p, trees=args.trees, frames=args.frames, seed=args.seed,
+                                     masks=args.masks, calipers=args.calipers, progress=progress)
+            counts = row.own
+        else:
+            counts = render_dataset(args.out, p, trees=args.trees, frames=args.frames, seed=args.seed,
+                                    masks=args.masks, calipers=args.calipers, progress=progress)
     finally:
         progress.close()
     if not args.quiet:
-        print(f"rendered {len(counts)} trees x {args.frames} frames ({p.width}x{p.height}, preset {p.name}) into {args.out}")
-        print("true counts: " + ", ".join(f"{t} {c}" for t, c in counts.items()))
+        if args.row:
+            frames = row.spans[-1][2] + 1
+            print(f"rendered one row past {len(counts)} trees, {frames} frames ({p.width}x{p.height}, preset {p.name}) "
+                  f"into {args.out}")
+            print("own fruit per tree: " + ", ".join(f"{t} {c}" for t, c in counts.items()))
+            print("fruit seen in each tree's frames: " + ", ".join(f"{t} {c}" for t, c in row.per_sequence.items()))
+        else:
+            print(f"rendered {len(counts)} trees x {args.frames} frames ({p.width}x{p.height}, preset {p.name}) "
+                  f"into {args.out}")
+            print("true counts: " + ", ".join(f"{t} {c}" for t, c in counts.items()))
     return 0
 
 
@@ -563,7 +585,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="day: dense round crowns, many fruit of the row behind visible; "
                         "night: flash-lit thin trellis, dark background (default day)")
     p.add_argument("--trees", type=int, default=6, help="sequences to render, one per tree (default 6)")
-    p.add_argument("--frames", type=int, default=80, help="frames per tree at 10 Hz (default 80)")
+    p.add_argument("--frames", type=int, default=80,
+                   help="frames per tree at 10 Hz (default 80); with --row, per tree's pass (the row's pass is longer)")
+    p.add_argument("--row", action="store_true",
+                   help="one continuous pass past --trees trees of one row (row_01/ with trees.csv); ground_truth.csv "
+                        "holds each tree's own fruit, ground_truth_per_sequence.csv what each tree's frames show")
     p.add_argument("--seed", type=int, default=0, help="same seed, same bytes (default 0)")
     p.add_argument("--size", metavar="WxH", help="frame size (default 1280x960)")
     p.add_argument("--fruit", help="fruit texture: apple (default) or pear")
@@ -595,7 +621,10 @@ def build_parser() -> argparse.ArgumentParser:
                                    "frame ranges of --ranges (tree,start,end; 0-based, end exclusive), or "
                                    "automatically where the number of fruit per frame drops between trees.")
     p.add_argument("video", type=Path, metavar="VIDEO")
-    p.add_argument("--out", required=True, type=Path, metavar="DATASET", help="dataset folder to create (must be empty)")
+    p.add_argument("--out", type=Path, metavar="DATASET", help="dataset folder to create (must be empty)")
+    p.add_argument("--row", action="store_true",
+                   help="keep the video whole: write the trees found (or --ranges) as trees.csv beside it, so that "
+                        "`fruitapp count` counts it as one row, each fruit once (instead of --out)")
     p.add_argument("--ranges", type=Path, metavar="CSV", help="tree,start,end rows; without it, split automatically")
     p.add_argument("--trees", type=int, metavar="N",
                    help="automatic split: the row has N trees (cut at the N-1 deepest dips of the fruit count)")

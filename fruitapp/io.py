@@ -4,6 +4,9 @@
   file, with an optional ``camera.json``. A video file path is a sequence too.
 * A **dataset** is a folder of sequences, one subfolder per tree, with an optional
   ``ground_truth.csv`` (``tree,count``). A lone sequence folder is a one-tree dataset.
+* A **row** is one sequence past several trees, with ``trees.csv`` (``tree,start_frame,end_frame``,
+  0-based frames, ends inclusive) in its folder (beside ``frames/`` or the video). A dataset may hold
+  rows and single-tree sequences; its trees are the single sequences and every row's trees.
 
 Frames are streamed one at a time: nothing here holds a whole sequence of full frames in memory.
 """
@@ -14,6 +17,7 @@ import csv
 import json
 import logging
 import math
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,6 +35,7 @@ MAX_FRUIT_PER_TREE = 10_000_000
 FRAMES_DIR = "frames"
 CAMERA_FILE = "camera.json"
 GROUND_TRUTH_FILE = "ground_truth.csv"
+TREES_FILE = "trees.csv"
 
 
 # --------------------------------------------------------------------------------------------------
@@ -80,15 +85,36 @@ def read_camera(path: str | Path) -> CameraIntrinsics:
 
 
 @dataclass(frozen=True)
+class TreeSpan:
+    """The frames of a row during which the camera passes one tree (``trees.csv``)."""
+
+    tree: str
+    start_frame: int
+    end_frame: int
+    """Inclusive."""
+
+
+@dataclass(frozen=True)
 class Sequence:
-    """One tree's images: where they are and how to read them."""
+    """One tree's images (or a row's: several trees in one pass): where they are and how to read them."""
 
     name: str
-    """The tree's name: the sequence folder's name (or the video's stem)."""
+    """The tree's name (the row's, for a row): the sequence folder's name (or the video's stem)."""
     path: Path
     frames_path: Path
     """The ``frames/`` folder or the video file."""
     camera: CameraIntrinsics | None
+    spans: tuple[TreeSpan, ...] = ()
+    """A row's trees in the order the camera passes them, from its ``trees.csv``; empty for one tree."""
+
+    @property
+    def is_row(self) -> bool:
+        return bool(self.spans)
+
+    @property
+    def trees(self) -> list[str]:
+        """The trees this sequence films: a row's from trees.csv, else the sequence itself."""
+        return [s.tree for s in self.spans] if self.spans else [self.name]
 
     @property
     def is_video(self) -> bool:
@@ -127,7 +153,7 @@ def open_sequence(path: str | Path) -> Sequence:
             raise InputError(f"not a video file (expected one of {', '.join(sorted(VIDEO_SUFFIXES))})", path)
         camera_path = path.parent / CAMERA_FILE
         camera = read_camera(camera_path) if camera_path.is_file() else None
-        return Sequence(name=path.stem, path=path, frames_path=path, camera=camera)
+        return _with_spans(Sequence(name=path.stem, path=path, frames_path=path, camera=camera), path.parent)
     if not path.is_dir():
         raise InputError("sequence not found", path)
     frames = _find_frames(path)
@@ -135,15 +161,58 @@ def open_sequence(path: str | Path) -> Sequence:
         raise InputError(f"not a sequence: no {FRAMES_DIR}/ folder and no video file", path)
     camera_path = path / CAMERA_FILE
     camera = read_camera(camera_path) if camera_path.is_file() else None
-    return Sequence(name=path.name, path=path, frames_path=frames, camera=camera)
+    return _with_spans(Sequence(name=path.name, path=path, frames_path=frames, camera=camera), path)
+
+
+def _with_spans(sequence: Sequence, folder: Path) -> Sequence:
+    """The sequence as a row when its folder holds ``trees.csv`` (checked against its frame count)."""
+    path = folder / TREES_FILE
+    if not path.is_file():
+        return sequence
+    spans = read_tree_spans(path, frames=len(sequence.open()))
+    if sequence.name in {s.tree for s in spans}:
+        raise InputError(f"tree {sequence.name!r} has the row's own name; name the row's trees apart from it", path)
+    return dataclasses.replace(sequence, spans=spans)
+
+
+def read_tree_spans(path: str | Path, frames: int | None = None) -> tuple[TreeSpan, ...]:
+    """``trees.csv`` (header ``tree,start_frame,end_frame``): a row's trees in the order the camera
+    passes them. Ends are inclusive; a tree starts after the one before it starts, and neighbours may
+    overlap. Errors name the file and line."""
+    path = Path(path)
+    spans: list[TreeSpan] = []
+    for line_no, tree, row in table_rows(path, ("tree", "start_frame", "end_frame"), "the row's trees"):
+        try:
+            start, end = int(row[1]), int(row[2])
+        except ValueError:
+            raise InputError(f"start_frame and end_frame of tree {tree!r} must be whole frame numbers, got "
+                             f"{row[1][:20]!r}, {row[2][:20]!r}", path, line_no) from None
+        if "/" in tree or "\\" in tree or tree.startswith("."):
+            raise InputError(f"not a usable tree name: {tree[:40]!r}", path, line_no)
+        if not 0 <= start <= end:
+            raise InputError(f"tree {tree!r}: need 0 <= start_frame <= end_frame, got {start}, {end}", path, line_no)
+        if frames is not None and end >= frames:
+            raise InputError(f"tree {tree!r} ends at frame {end}, past the row's last frame {frames - 1} "
+                             "(frames are 0-based)", path, line_no)
+        if any(s.tree == tree for s in spans):
+            raise InputError(f"tree {tree!r} is listed twice", path, line_no)
+        if spans and start <= spans[-1].start_frame:
+            raise InputError(f"tree {tree!r} starts at frame {start}, not after {spans[-1].tree!r} "
+                             f"(frame {spans[-1].start_frame}): list the trees in the order the camera passes them",
+                             path, line_no)
+        spans.append(TreeSpan(tree, start, end))
+    if not spans:
+        raise InputError("no trees listed", path)
+    return tuple(spans)
 
 
 @dataclass(frozen=True)
 class Dataset:
-    """Trees to count: one sequence each, with ground truth where known."""
+    """Trees to count: one sequence each, or several trees of a row in one, with ground truth where known."""
 
     root: Path
     sequences: tuple[Sequence, ...]
+    """What the stages run on: single-tree sequences and rows."""
     ground_truth: dict[str, int]
     """Tree name -> true count; trees without a row are absent."""
     calipers: dict[str, list[float]] = field(default_factory=dict)
@@ -151,13 +220,19 @@ class Dataset:
 
     @property
     def trees(self) -> list[str]:
-        return [s.name for s in self.sequences]
+        """Every tree counted: the single sequences and each row's trees, in folder order."""
+        return [tree for s in self.sequences for tree in s.trees]
 
     def sequence(self, tree: str) -> Sequence:
+        """The sequence that films ``tree``: its own, or its row (also found by the row's name)."""
         for s in self.sequences:
-            if s.name == tree:
+            if s.name == tree or tree in s.trees:
                 return s
         raise InputError(f"no tree named {tree!r}; trees: {', '.join(self.trees)}", self.root)
+
+    def span(self, tree: str) -> TreeSpan | None:
+        """The frames of its row that show ``tree`` (None for a tree with a sequence of its own)."""
+        return next((span for s in self.sequences for span in s.spans if span.tree == tree), None)
 
 
 def open_dataset(path: str | Path) -> Dataset:
@@ -187,7 +262,14 @@ def open_dataset(path: str | Path) -> Dataset:
 
 def _with_tables(root: Path, sequences: tuple[Sequence, ...]) -> Dataset:
     """The dataset with its optional ground_truth.csv and calipers.csv read (and checked) now."""
-    trees = [s.name for s in sequences]
+    trees = [tree for s in sequences for tree in s.trees]
+    seen: dict[str, str] = {}
+    for s in sequences:
+        for name in {s.name, *s.trees}:
+            if name in seen and seen[name] != s.name:
+                raise InputError(f"tree {name!r} is named by both {seen[name]!r} and {s.name!r}; tree names "
+                                 "must be unique in a dataset", s.path)
+            seen[name] = s.name
     truth_path, calipers_path = root / GROUND_TRUTH_FILE, root / CALIPERS_FILE
     return Dataset(root=root, sequences=sequences,
                    ground_truth=read_ground_truth(truth_path, trees) if truth_path.is_file() else {},
@@ -218,8 +300,8 @@ def table_rows(path: str | Path, header: tuple[str, ...], what: str, known_trees
         if not tree:
             raise InputError("empty tree name", path, line_no)
         if known_trees is not None and tree not in known_trees:
-            raise InputError(f"tree {tree!r} has no sequence folder in the dataset "
-                             f"(trees: {', '.join(known_trees)})", path, line_no)
+            raise InputError(f"tree {tree!r} has no sequence folder in the dataset and is in no row's "
+                             f"trees.csv (trees: {', '.join(known_trees)})", path, line_no)
         yield line_no, tree, row
 
 

@@ -23,7 +23,7 @@ from .errors import RunFolderError
 from .runfolder import LazyOutputs, RunFolder, RunInfo, load_cached
 from .counting import with_warnings
 from .harvest import focal_px, with_harvest
-from .session import LoadedRun, detection_summaries
+from .session import LoadedRun, detection_summaries, expand_rows
 from .stages import Pipeline, Stage, StageContext
 from .types import TreeResult
 
@@ -33,7 +33,16 @@ log = logging.getLogger(__name__)
 def run_info(dataset: Dataset, sequences: Seq[Sequence]) -> RunInfo:
     """The run.json of counting ``sequences`` of ``dataset``."""
     return RunInfo(dataset=str(Path(dataset.root).resolve()), trees=tuple(s.name for s in sequences),
-                   ground_truth={s.name: dataset.ground_truth[s.name] for s in sequences if s.name in dataset.ground_truth})
+                   ground_truth={t: dataset.ground_truth[t] for s in sequences for t in s.trees if t in dataset.ground_truth},
+                   rows={s.name: tuple((span.tree, span.start_frame, span.end_frame) for span in s.spans)
+                         for s in sequences if s.is_row})
+
+
+def sequences_of(dataset: Dataset, trees: Seq[str] | None) -> tuple[Sequence, ...]:
+    """The sequences that film ``trees`` (all for None), each once: a row counts all its trees."""
+    if trees is None:
+        return dataset.sequences
+    return tuple({id(s): s for s in (dataset.sequence(t) for t in trees)}.values())
 
 
 def _fingerprint(key: dict[str, Any]) -> str:
@@ -104,18 +113,20 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
     dataset = dataset if isinstance(dataset, Dataset) else open_dataset(dataset)
     config = config or PipelineConfig()
     pipeline = pipeline or Pipeline()
-    sequences = dataset.sequences if trees is None else tuple(dataset.sequence(t) for t in trees)
+    sequences = sequences_of(dataset, trees)
     run = RunFolder(run_path)
     with run.lock():
-        run.start(run_info(dataset, sequences), config)
+        info = run_info(dataset, sequences)
+        run.start(info, config)
+        units = {sequence.name: run_tree(run, sequence, config, pipeline, force=force, report=report)
+                 for sequence in iterate(sequences, report, "trees", unit="tree")}
+        outputs, unit_of, _ = expand_rows(units, info.rows, config.input.frame_step)
         views, focal = {}, {}
-        for sequence in iterate(sequences, report, "trees", unit="tree"):
-            outputs = run_tree(run, sequence, config, pipeline, force=force, report=report)
-            views[sequence.name] = pipeline.counter(sequence.name, outputs, config.correct,
-                                                    dataset.ground_truth.get(sequence.name))
-            if "detections" in outputs:
-                focal[sequence.name] = focal_px(sequence.camera, outputs["detections"].image_size)
-        views = with_warnings(views, detection_summaries(run, views, pipeline))
+        for tree, tree_outputs in outputs.items():
+            views[tree] = pipeline.counter(tree, tree_outputs, config.correct, dataset.ground_truth.get(tree))
+            if "detections" in tree_outputs:
+                focal[tree] = focal_px(dataset.sequence(tree).camera, tree_outputs["detections"].image_size)
+        views = with_warnings(views, detection_summaries(run, unit_of, pipeline))
         if (config.harvest.has_scale or dataset.calipers) and len(focal) == len(views):
             views = with_harvest(views, config.harvest, focal, dataset.calipers)
         results = [v.result for v in views.values()]

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import csv
 import io
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
 from .config import CorrectConfig
@@ -46,19 +46,56 @@ def _number(row: dict, key: str) -> float | None:
     return value
 
 
-def counts_csv_text(results: Iterable[TreeResult], correct: CorrectConfig | None = None) -> str:
-    """counts.csv: one row per tree; ``error_pct`` of the corrected count; the rules it was counted with."""
+def row_totals(results: Iterable[TreeResult], rows: Mapping[str, Sequence[str]]) -> dict[str, TreeResult]:
+    """Each row's total over its trees counted (ground truth summed where every tree has one)."""
+    by_tree = {r.tree: r for r in results}
+    totals = {}
+    for row, trees in rows.items():
+        mine = [by_tree[t] for t in trees if t in by_tree]
+        if not mine:
+            continue
+        truths = [r.ground_truth for r in mine]
+        rejected = {c: sum(r.rejected.get(c, 0) for r in mine) for c in REJECTION_COLUMNS}
+        kgs = [r.kg for r in mine]
+        totals[row] = TreeResult(
+            row, sum(r.uncorrected for r in mine), sum(r.corrected for r in mine),
+            None if None in truths else sum(truths), rejected=rejected,
+            kg=None if None in kgs else sum(kgs), sfm_mode=mine[0].sfm_mode,
+            note=f"row total: the sum of its {len(mine)} trees ({', '.join(r.tree for r in mine)})")
+    return totals
+
+
+def counts_csv_text(results: Iterable[TreeResult], correct: CorrectConfig | None = None,
+                    rows: Mapping[str, Sequence[str]] | None = None) -> str:
+    """counts.csv: one row per tree; ``error_pct`` of the corrected count; the rules it was counted with.
+    With ``rows`` (row -> its trees), a ``row`` column after ``tree`` names each tree's row, and each
+    row's total follows its last tree, on a line whose ``tree`` and ``row`` are both the row's name."""
+    results = list(results)
+    rows = dict(rows or {})
+    row_of = {tree: row for row, trees in rows.items() for tree in trees}
+    totals = row_totals(results, rows)
+    last_of = {}  # the last counted tree of each row -> the row (its total goes right after it)
+    for r in results:
+        if r.tree in row_of:
+            last_of = {t: row for t, row in last_of.items() if row != row_of[r.tree]} | {r.tree: row_of[r.tree]}
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(COUNT_COLUMNS)
+    writer.writerow(COUNT_COLUMNS[:1] + (("row",) if rows else ()) + COUNT_COLUMNS[1:])
     rules = rule_values(correct)
-    for r in results:
+
+    def write(r: TreeResult, row: str | None) -> None:
         note = "; ".join(part for part in (f"WARNING: {r.warning}" if r.warning else "", r.note) if part)
         error = error_pct(r.corrected, r.ground_truth)
-        writer.writerow([r.tree, r.uncorrected, r.corrected, "" if r.ground_truth is None else r.ground_truth,
+        writer.writerow([r.tree, *([row or ""] if rows else []), r.uncorrected, r.corrected,
+                         "" if r.ground_truth is None else r.ground_truth,
                          "" if error is None else f"{error:.1f}", *(r.rejected.get(c, 0) for c in REJECTION_COLUMNS),
                          "" if r.min_age is None else r.min_age, _blank(r.mean_diameter_mm), _blank(r.kg),
                          r.size_source, r.sfm_mode, *rules, note])
+
+    for r in results:
+        write(r, row_of.get(r.tree))
+        if r.tree in last_of and last_of[r.tree] in totals:
+            write(totals[last_of[r.tree]], last_of[r.tree])
     return buffer.getvalue()
 
 
@@ -75,6 +112,8 @@ def read_counts(path: Path) -> list[TreeResult]:
         raise InputError(f"missing columns: {', '.join(sorted(missing))}", path, 1)
     results = []
     for line_no, row in enumerate(reader, start=2):
+        if row.get("row") and row.get("tree") == row.get("row"):
+            continue  # a row's total: the sum of the trees above it
         try:
             if any(row.get(c) is None for c in ("tree", "uncorrected", "corrected", "ground_truth")):
                 raise ValueError("fewer fields than the header's columns")

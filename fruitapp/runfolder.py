@@ -38,7 +38,7 @@ from .atomic import atomic_write_json, atomic_write_text, remove_stale_temporari
 from .config import PipelineConfig
 from .errors import FruitappError, RunFolderError
 from .evaluate import summarize
-from .report import counts_csv_text, read_counts
+from .report import counts_csv_text, read_counts, row_totals
 from .types import TreeResult
 
 TREES_DIR = "trees"
@@ -57,12 +57,20 @@ class RunInfo:
     dataset: str
     """The dataset folder's absolute path."""
     trees: tuple[str, ...]
+    """The sequences counted: a tree each, or a row (whose trees are in ``rows``)."""
     ground_truth: dict[str, int] = field(default_factory=dict)
     fruitapp_version: str = __version__
+    rows: dict[str, tuple[tuple[str, int, int], ...]] = field(default_factory=dict)
+    """Row -> its trees as (tree, first frame, last frame), from its trees.csv when counted."""
 
     def to_dict(self) -> dict[str, Any]:
         return {"dataset": self.dataset, "trees": list(self.trees), "ground_truth": dict(self.ground_truth),
-                "fruitapp_version": self.fruitapp_version}
+                "fruitapp_version": self.fruitapp_version,
+                **({"rows": {row: [list(s) for s in spans] for row, spans in self.rows.items()}} if self.rows else {})}
+
+    def counted_trees(self) -> list[str]:
+        """Every tree counted, a row's in its place."""
+        return [tree for unit in self.trees for tree in ([s[0] for s in self.rows[unit]] if unit in self.rows else [unit])]
 
     @classmethod
     def from_dict(cls, data: Any, where: Path) -> RunInfo:
@@ -80,8 +88,16 @@ class RunInfo:
         if not isinstance(truth, dict) or not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2 ** 53
                                                   for v in truth.values()):
             raise bad("ground_truth must map trees to counts")
+        rows = data.get("rows", {})
+        if not isinstance(rows, dict) or not all(
+                r in trees and isinstance(spans, list) and spans and all(
+                    isinstance(s, list) and len(s) == 3 and isinstance(s[0], str) and s[0]
+                    and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in s[1:]) for s in spans)
+                for r, spans in rows.items()):
+            raise bad("rows must map counted rows to lists of [tree, first frame, last frame]")
         return cls(dataset=dataset, trees=tuple(trees), ground_truth=dict(truth),
-                   fruitapp_version=str(data.get("fruitapp_version", "")))
+                   fruitapp_version=str(data.get("fruitapp_version", "")),
+                   rows={r: tuple((s[0], s[1], s[2]) for s in spans) for r, spans in rows.items()})
 
 
 class StageFile(Protocol):
@@ -242,7 +258,18 @@ class RunFolder:
             rules = self.read_config().correct if self.config_path.is_file() else None
         except FruitappError:  # a damaged config.json: the counts still go out, without their rules
             rules = None
-        atomic_write_text(self.counts_path, counts_csv_text(results, rules))
+        try:
+            rows = {row: [s[0] for s in spans] for row, spans in self.read_info().rows.items()}
+        except FruitappError:
+            rows = {}
+        if rows:
+            summary["rows"] = {row: {"trees": trees, "uncorrected": total.uncorrected, "corrected": total.corrected,
+                                     "ground_truth": total.ground_truth,
+                                     "error_pct": None if total.ground_truth is None else round(
+                                         100 * (total.corrected - total.ground_truth) / max(total.ground_truth, 1), 2)}
+                               for row, trees in rows.items()
+                               if (total := row_totals(results, {row: trees}).get(row)) is not None}
+        atomic_write_text(self.counts_path, counts_csv_text(results, rules, rows))
         atomic_write_json(self.summary_path, summary)
 
     def read_counts(self) -> list[TreeResult]:

@@ -10,6 +10,8 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import os
+from collections.abc import Mapping
+from collections.abc import Sequence as Sequence_
 from pathlib import Path
 
 from .config import CorrectConfig, HarvestConfig, PipelineConfig
@@ -17,6 +19,7 @@ from .counting import DetectionSummary, TreeView, with_warnings
 from .errors import RunFolderError
 from .harvest import focal_px, with_harvest
 from .io import CALIPERS_FILE, CAMERA_FILE, read_calipers, read_camera
+from .rows import RowSections, split_row
 from .runfolder import LazyOutputs, RunFolder
 from .stages import Pipeline, detection_summary
 from .types import TreeResult
@@ -37,13 +40,31 @@ def run_dir_for(dataset_root: Path, runs_dir: Path | None = None) -> Path:
     return (runs_dir or default_runs_dir()) / f"{root.name}-{digest}"
 
 
-def detection_summaries(run: RunFolder, trees, pipeline: Pipeline) -> dict[str, DetectionSummary]:
-    """Each tree's cached detections in brief (none for a pipeline without a detections stage)."""
+def detection_summaries(run: RunFolder, unit_of: Mapping[str, str], pipeline: Pipeline) -> dict[str, DetectionSummary]:
+    """Each tree's cached detections in brief (a row's trees share the row's; none for a pipeline
+    without a detections stage). ``unit_of``: tree -> the sequence it was counted in."""
     stage = next((s for s in pipeline.stages if s.name == "detections"), None)
     if stage is None:
         return {}
-    found = {tree: detection_summary(run.tree(tree).path(stage.name, stage.suffix)) for tree in trees}
+    found = {tree: detection_summary(run.tree(unit).path(stage.name, stage.suffix)) for tree, unit in unit_of.items()}
     return {tree: summary for tree, summary in found.items() if summary is not None}
+
+
+def expand_rows(units: Mapping[str, Mapping], rows: Mapping[str, Sequence_[tuple[str, int, int]]], step: int = 1
+                ) -> tuple[dict[str, Mapping], dict[str, str], dict[str, RowSections]]:
+    """Per tree: its outputs (a row's split into its trees, ``rows.split_row``) and the sequence it
+    was counted in; per row: its sections."""
+    outputs: dict[str, Mapping] = {}
+    unit_of: dict[str, str] = {}
+    sections: dict[str, RowSections] = {}
+    for unit, unit_outputs in units.items():
+        if unit not in rows:
+            outputs[unit], unit_of[unit] = unit_outputs, unit
+            continue
+        trees, sections[unit] = split_row(unit_outputs, rows[unit], step)
+        for tree, tree_outputs in trees.items():
+            outputs[tree], unit_of[tree] = tree_outputs, unit
+    return outputs, unit_of, sections
 
 
 class LoadedRun:
@@ -56,15 +77,24 @@ class LoadedRun:
         self.info = self.run.read_info()
         self.config: PipelineConfig = self.run.read_config()
         self.pipeline = pipeline or Pipeline()
-        self.outputs: dict[str, LazyOutputs] = {}
-        for tree in self.info.trees:
-            outputs = self.run.cached_outputs(tree, self.pipeline.stages)
+        units: dict[str, LazyOutputs] = {}
+        for unit in self.info.trees:
+            outputs = self.run.cached_outputs(unit, self.pipeline.stages)
             if isinstance(outputs, LazyOutputs):
-                self.outputs[tree] = outputs
+                units[unit] = outputs
             elif not skip_incomplete:
-                raise RunFolderError(f"{self.run.path}: tree {tree!r} has no cached {outputs}; "
+                raise RunFolderError(f"{self.run.path}: tree {unit!r} has no cached {outputs}; "
                                      "run `fruitapp count` on it first")
-        self.summaries = detection_summaries(self.run, self.outputs, self.pipeline)
+        self.units = units
+        """Each counted sequence's cached outputs (a row's whole)."""
+        self.outputs: dict[str, Mapping] = {}
+        """Each tree's stage outputs (a row's trees: their share of the row's)."""
+        self.unit_of: dict[str, str] = {}
+        """Tree -> the sequence it was counted in (itself, or its row)."""
+        self.sections: dict[str, RowSections] = {}
+        """Row -> where its trees are (``rows.RowSections``)."""
+        self.outputs, self.unit_of, self.sections = expand_rows(units, self.info.rows, self.config.input.frame_step)
+        self.summaries = detection_summaries(self.run, self.unit_of, self.pipeline)
         """What each tree's segmentation found (for the warnings on unusual trees)."""
         self._calipers: dict[str, list[float]] | None = None
         self._focal: dict[str, float] | None = None
@@ -79,6 +109,21 @@ class LoadedRun:
 
     def ground_truth(self, tree: str) -> int | None:
         return self.info.ground_truth.get(tree)
+
+    def row_of(self, tree: str) -> str | None:
+        """The row ``tree`` was counted in, or None for a tree filmed alone."""
+        unit = self.unit_of.get(tree)
+        return unit if unit in self.info.rows else None
+
+    def span(self, tree: str) -> tuple[int, int] | None:
+        """The frames (0-based, inclusive, in the pass's frames after ``input.frame_step``) of its row
+        that show ``tree``; None for a tree filmed alone."""
+        row = self.row_of(tree)
+        if row is None:
+            return None
+        step = self.config.input.frame_step
+        _, start, end = next(s for s in self.info.rows[row] if s[0] == tree)
+        return start // step, end // step
 
     def count(self, correct: CorrectConfig | None = None, harvest: HarvestConfig | None = None) -> dict[str, TreeView]:
         """Counts and reasons of every tree under ``correct`` (the run's own thresholds when None),
@@ -107,7 +152,7 @@ class LoadedRun:
             self._focal = {}
             for tree, outputs in self.outputs.items():
                 camera = None
-                folder = self.dataset / tree
+                folder = self.dataset / self.unit_of[tree]
                 if (folder / CAMERA_FILE).is_file():
                     camera = read_camera(folder / CAMERA_FILE)
                 size = outputs["detections"].image_size if "detections" in outputs else (0, 0)

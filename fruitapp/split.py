@@ -18,9 +18,9 @@ import cv2
 import numpy as np
 
 from .errors import InputError
-from .io import VideoSource
+from .io import VIDEO_SUFFIXES, VideoSource
 from .progress import ProgressEvent, no_progress
-from .atomic import atomic_directory
+from .atomic import atomic_directory, atomic_write_text
 
 
 @dataclass(frozen=True)
@@ -143,6 +143,24 @@ def write_dataset_from_video(video: str | Path, ranges: list[TreeRange], out: st
                             [cv2.IMWRITE_JPEG_QUALITY, quality])
             progress(ProgressEvent("split", frame.index + 1, len(source), unit="frame"))
     return out
+
+
+def write_trees_csv(video: str | Path, ranges: list[TreeRange], camera: Path | None = None) -> Path:
+    """``trees.csv`` beside ``video`` (ends inclusive, as the row's data contract has them), and the
+    camera.json if given: the video becomes a row, counted in one pass. An existing trees.csv is not
+    overwritten."""
+    folder = Path(video).resolve().parent
+    path = folder / "trees.csv"
+    if path.exists():
+        raise InputError("a trees.csv is already beside the video; move it away to write a new one", path)
+    others = [p.name for p in folder.iterdir() if p.is_file() and p.suffix.lower() in VIDEO_SUFFIXES and p != Path(video).resolve()]
+    if others:
+        raise InputError(f"the video's folder holds other videos too ({', '.join(others[:3])}); a row's folder "
+                         "holds one video", folder)
+    if camera is not None and not (folder / "camera.json").exists():
+        atomic_write_text(folder / "camera.json", Path(camera).read_text())
+    atomic_write_text(path, "tree,start_frame,end_frame\n" + "".join(f"{r.tree},{r.start},{r.end - 1}\n" for r in ranges))
+    return path
 
 
 def blob_areas_per_frame(video: str | Path, detect: Callable[[np.ndarray], np.ndarray], step: int = 2,

@@ -62,3 +62,22 @@ def test_split_cli_writes_one_sequence_per_tree(tmp_path, capsys):
     # a second split into the same folder is refused, the first one left alone
     assert main(["split", str(video), "--ranges", str(ranges), "--out", str(out), "-q"]) == 2
     assert "not empty" in capsys.readouterr().err
+
+
+def test_split_row_keeps_the_video_whole_and_writes_trees_csv_beside_it(tmp_path, capsys):
+    video = tmp_path / "row" / "row.avi"
+    video.parent.mkdir()
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 48))
+    for k in range(20):
+        writer.write(np.full((48, 64, 3), k * 10, np.uint8))
+    writer.release()
+    ranges = tmp_path / "ranges.csv"
+    ranges.write_text("tree,start,end\nwest,0,8\neast,8,20\n")
+    assert main(["split", str(video), "--ranges", str(ranges), "--row", "-q"]) == 0
+    assert (video.parent / "trees.csv").read_text() == "tree,start_frame,end_frame\nwest,0,7\neast,8,19\n"
+    dataset = open_dataset(video.parent)
+    assert dataset.trees == ["west", "east"] and [s.name for s in dataset.sequences] == ["row"]
+    # written once: a second --row is refused, and --row with --out too
+    assert main(["split", str(video), "--ranges", str(ranges), "--row", "-q"]) == 2
+    assert "already beside the video" in capsys.readouterr().err
+    assert main(["split", str(video), "--ranges", str(ranges), "--row", "--out", str(tmp_path / "d"), "-q"]) == 2
