@@ -67,7 +67,7 @@ def check_inside_roots(dataset: Dataset, roots: list[Path]) -> None:
     to elsewhere is refused, naming it."""
     paths = [dataset.root / "ground_truth.csv"]
     for sequence in dataset.sequences:
-        paths += [sequence.path, sequence.frames_path, sequence.path / "camera.json"]
+        paths += [sequence.path, sequence.frames_path, sequence.path / "camera.json", sequence.path / "trees.csv"]
         if sequence.frames_path.is_dir():
             paths += image_files(sequence.frames_path)
     for path in paths:
@@ -111,13 +111,20 @@ class TreeRow:
 
 
 def describe(dataset: Dataset) -> list[TreeRow]:
+    """One line per tree; a row's trees each with their frames of the row."""
     rows = []
     for s in dataset.sequences:
         frames = len(s.open())
         camera = (f"{s.camera.width}x{s.camera.height}, f={s.camera.fx:.0f}px" if s.camera
                   else "none (a guess from the image size will be used)")
-        rows.append(TreeRow(tree=s.name, frames=frames, source="video" if s.is_video else "frames/",
-                            camera=camera, ground_truth=dataset.ground_truth.get(s.name)))
+        source = "video" if s.is_video else "frames/"
+        if not s.is_row:
+            rows.append(TreeRow(tree=s.name, frames=frames, source=source, camera=camera,
+                                ground_truth=dataset.ground_truth.get(s.name)))
+        for span in s.spans:
+            rows.append(TreeRow(tree=span.tree, frames=span.end_frame - span.start_frame + 1,
+                                source=f"row {s.name} ({source}), frames {span.start_frame}-{span.end_frame} of {frames}",
+                                camera=camera, ground_truth=dataset.ground_truth.get(span.tree)))
     return rows
 
 
@@ -133,8 +140,10 @@ def rows_html(rows: list[TreeRow]) -> str:
 
 
 def preview_jpeg(dataset: Dataset, tree: str, width: int = PREVIEW_WIDTH) -> bytes:
-    """The first frame of a tree, resized to ``width``, as JPEG bytes."""
-    frame = dataset.sequence(tree).open().first_frame().image
+    """The first frame of a tree (a row's tree: the middle of its frames), resized to ``width``, as JPEG bytes."""
+    span = dataset.span(tree)
+    source = dataset.sequence(tree).open()
+    frame = (source.frame((span.start_frame + span.end_frame) // 2) if span else source.first_frame()).image
     scale = width / frame.shape[1]
     small = cv2.resize(frame, (width, max(1, int(round(frame.shape[0] * scale)))), interpolation=cv2.INTER_AREA)
     ok, data = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, 85])

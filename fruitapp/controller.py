@@ -22,6 +22,7 @@ from .errors import FruitappError, RunCancelled
 from .io import Dataset, open_dataset
 from .labelstore import with_dataset_model
 from .progress import ProgressEvent
+from .rowview import neighbours
 from .runfolder import RunFolder
 from .session import LoadedRun, run_dir_for
 
@@ -269,7 +270,8 @@ class Controller:
         if self.loaded is None or tree not in self.views:
             return None
         drawn = draw_fates(self._read_frame(tree, index), self.loaded.outputs[tree]["tracks"], index,
-                           self.fates(tree), tuple(Fate) if shown is None else shown, highlight)
+                           self.fates(tree), tuple(Fate) if shown is None else shown, highlight,
+                           neighbours(self.loaded, self.views, tree, self.fates))
         return _jpeg(drawn, width, quality)
 
     def fruit_crops(self, tree: str) -> dict[int, bytes]:

@@ -19,8 +19,9 @@ import threading
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from .review import Fate, rgb, tree_rgb
+from .rowview import RowMap
 from .sfm import SfmResult
-from .review import Fate, rgb
 from .types import Correction, Reason
 
 GROUPS = {
@@ -79,6 +80,8 @@ class FruitMap:
             box.on_update(lambda event, k=key: self._set_visible(k))
             self.toggles[key] = box
         self.toggles["cameras"] = self.server.gui.add_checkbox("camera path", initial_value=True)
+        self.toggles["sections"] = self.server.gui.add_checkbox("tree sections", initial_value=True)
+        self.toggles["sections"].on_update(lambda event: self._set_visible("sections"))
         self.toggles["cameras"].on_update(lambda event: self._set_visible("cameras"))
         self.picked = self.server.gui.add_markdown("Click a fruit to name it.")
         self.on_pick = None
@@ -104,24 +107,45 @@ class FruitMap:
         return f"http://{self.host}:{self.port}/"
 
     def _set_visible(self, key: str) -> None:
-        handles = self._handles.get(key)
-        for handle in handles if isinstance(handles, list) else [handles] if handles is not None else []:
-            handle.visible = bool(self.toggles[key].value)
+        for name, handles in self._handles.items():
+            if name != key and not name.startswith(key + "/"):
+                continue
+            for handle in handles if isinstance(handles, list) else [handles]:
+                handle.visible = bool(self.toggles[key].value)
 
-    def show(self, correction: Correction, sfm: SfmResult | None) -> dict[str, int]:
-        """Draw one tree: fruit by fate, and the registered cameras as frustums. Returns fruit per group.
+    def _groups(self, correction: Correction, row: RowMap | None) -> dict[str, tuple[np.ndarray, tuple[int, int, int]]]:
+        """Landmark rows and colour of each drawn group; a row's counted fruit one group per tree."""
+        localized = correction.landmarks.localized
+        groups = {}
+        for key, (fate, reasons) in GROUPS.items():
+            rows = np.flatnonzero(localized & np.isin(correction.reasons, [int(r) for r in reasons]))
+            if key == "kept" and row is not None:
+                for i, tree in enumerate(row.trees):
+                    groups[f"kept/{tree}"] = (rows[row.tree_of[rows] == i], tree_rgb(i))
+            else:
+                groups[key] = (rows, rgb(fate))
+        return groups
+
+    def show(self, correction: Correction, sfm: SfmResult | None, row: RowMap | None = None) -> dict[str, int]:
+        """Draw one tree (or its whole ``row``: each tree's counted fruit in its colour, and the cuts
+        between them): fruit by fate, and the registered cameras as frustums. Returns fruit per group.
         The same tree again (a threshold change) only moves fruit between groups; the view stays."""
         vertices, faces = _icosahedron()
+        if row is not None:
+            correction = row.correction
         landmarks = correction.landmarks
         localized = landmarks.localized
         scene = self.server.scene
         counts = {}
+        groups = self._groups(correction, row)
         with self.server.atomic():
-            for key, (fate, reasons) in GROUPS.items():
-                rows = np.flatnonzero(localized & np.isin(correction.reasons, [int(r) for r in reasons]))
+            for stale in [k for k in self._handles if k not in groups and k not in ("cameras", "sections")]:
+                self._handles.pop(stale).remove()  # a row's per-tree groups after a single tree, or back
+            for key, (rows, colour) in groups.items():
                 counts[key] = len(rows)
                 self._rows[key] = rows
                 handle = self._handles.get(key)
+                toggle = self.toggles[key.split("/")[0]]
                 if not len(rows):
                     if handle is not None:
                         self._handles.pop(key).remove()
@@ -134,8 +158,8 @@ class FruitMap:
                     continue
                 handle = scene.add_batched_meshes_simple(
                     f"/fruit/{key}", vertices, faces, batched_wxyzs=wxyzs, batched_positions=positions,
-                    batched_scales=scales, batched_colors=np.array(rgb(fate), dtype=np.uint8),
-                    flat_shading=True, visible=bool(self.toggles[key].value))
+                    batched_scales=scales, batched_colors=np.array(colour, dtype=np.uint8),
+                    flat_shading=True, visible=bool(toggle.value))
                 handle.on_click(lambda event, k=key: self._clicked(k, event.ray_origin, event.ray_direction))
                 self._handles[key] = handle
             self._correction = correction
@@ -144,7 +168,40 @@ class FruitMap:
             if sfm is not self._cameras_of:
                 self._cameras_of = sfm
                 self._draw_cameras(sfm, landmarks.positions_world[localized & correction.kept])
+                self._draw_sections(row, sfm, landmarks.positions_world[localized & correction.kept])
         return counts
+
+    def _draw_sections(self, row: RowMap | None, sfm: SfmResult | None, kept: np.ndarray) -> None:
+        """A row's cuts as upright frames across it, and each tree's name over its section."""
+        for handle in self._handles.pop("sections", []):
+            handle.remove()
+        sections = row.sections if row is not None else None
+        if sections is None or not sections.placed or sfm is None or len(kept) < 3:
+            return
+        registered = sfm.cam_from_world[sfm.registered]
+        up = -registered[:, 1, :3].mean(axis=0)  # the cameras' -y: up in the world (COLMAP's y points down)
+        up = up - (up @ sections.axis) * sections.axis
+        up /= np.linalg.norm(up) or 1.0
+        across = np.cross(sections.axis, up)
+        middle = np.median(kept, axis=0)
+        height = float(np.percentile(np.abs((kept - middle) @ up), 95)) * 1.3 or 1.0
+        depth = float(np.percentile(np.abs((kept - middle) @ across), 95)) * 1.3 or 1.0
+        base = middle - ((middle - sections.origin) @ sections.axis) * sections.axis
+        handles = []
+        for k, cut in enumerate(sections.cuts):
+            centre = base + cut * sections.axis
+            corners = [centre + a * height * up + b * depth * across for a, b in ((-1, -1), (-1, 1), (1, 1), (1, -1))]
+            segments = np.array([[corners[i], corners[(i + 1) % 4]] for i in range(4)], dtype=np.float32)
+            handles.append(self.server.scene.add_line_segments(f"/sections/cut_{k}", segments, colors=(90, 90, 90),
+                                                               line_width=2.0))
+        edges = [-np.inf, *sections.cuts, np.inf]
+        along = sections.along(kept)
+        for i, tree in enumerate(row.trees):
+            mine = kept[(along >= edges[i]) & (along < edges[i + 1])]
+            if len(mine):
+                handles.append(self.server.scene.add_label(f"/sections/{tree}", tree,
+                                                           position=tuple(np.median(mine, axis=0) + 1.2 * height * up)))
+        self._handles["sections"] = handles
 
     def _draw_cameras(self, sfm: SfmResult | None, kept: np.ndarray) -> None:
         for handle in self._handles.pop("cameras", []):
@@ -154,7 +211,11 @@ class FruitMap:
             centres = np.array([-p[:, :3].T @ p[:, 3] for p in sfm.cam_from_world[sfm.registered]])
             target, extent = _frame_on(kept, centres)
             self._aim(centres.mean(axis=0), target, extent)
-            for i in np.flatnonzero(sfm.registered)[::3]:
+            drawn = np.flatnonzero(sfm.registered)[::3]
+            if len(drawn) > 1:  # a long row: frustums no larger than the steps between them
+                steps = np.linalg.norm(np.diff(centres[::3], axis=0), axis=1)
+                extent = min(extent, 6 * float(np.median(steps)) / 0.4 if np.median(steps) > 0 else extent)
+            for i in drawn:
                 pose = sfm.cam_from_world[i]
                 rotation = pose[:, :3].T
                 x, y, z, w = Rotation.from_matrix(rotation).as_quat()
@@ -176,7 +237,8 @@ class FruitMap:
         miss = np.linalg.norm(offset - along[:, None] * d, axis=1)
         row = int(rows[int(np.argmin(miss))])
         track_id = int(correction.track_ids[row])
-        self.picked.content = (f"**Fruit #{track_id}**: {GROUPS[key][0].value}, frames "
+        tree = f" of {key.split('/', 1)[1]}" if "/" in key else ""
+        self.picked.content = (f"**Fruit #{track_id}**{tree}: {GROUPS[key.split('/')[0]][0].value}, frames "
                                f"{int(correction.landmarks.first_frames[row]) + 1}-"
                                f"{int(correction.landmarks.last_frames[row]) + 1}; shown in the tree view.")
         if self.on_pick is not None:

@@ -10,6 +10,7 @@ from typing import Any, Protocol
 
 from .browse import PREVIEW_WIDTH, preview_jpeg
 from .controller import Controller
+from .rowview import row_trees
 from .errors import FruitappError
 
 
@@ -184,7 +185,7 @@ class MapTab(Tab):
         self.map_caption.value = EMPTY_MAP
 
     def refresh(self) -> None:
-        from .review import FATE_COLOURS
+        from .review import FATE_COLOURS, tree_colour
 
         controller, tree = self.board.controller, self.board.selected_tree
         if not self.show_map or controller.loaded is None or tree not in controller.views:
@@ -192,23 +193,42 @@ class MapTab(Tab):
         try:
             from .map3d import GROUPS, FruitMap
 
+            from .rowview import row_map
+
             if self._map is None:
                 self._map = FruitMap.shared()
-                self._map.on_pick = self.board.show_track
-            shown = self._map.show(controller.views[tree].correction, controller.loaded.outputs[tree]["sfm"].full())
+                self._map.on_pick = self._picked
+            row = row_map(controller.loaded, controller.views, tree)
+            shown = self._map.show(controller.views[tree].correction, controller.loaded.outputs[tree]["sfm"].full(), row)
         except Exception as exc:  # noqa: BLE001 - a 3D view problem must not break the counts
             self.map_caption.value = f"<p class='bad'>The 3D map could not start: {html.escape(repr(exc))}</p>"
             return
         url = self._map.url
         legend = ", ".join(f"<span style='color:{FATE_COLOURS[fate]};font-size:140%'>&#9679;</span> "
-                           f"{shown[key]} {html.escape(fate.value)}" for key, (fate, _) in GROUPS.items())
+                           f"{shown[key]} {html.escape(fate.value)}" for key, (fate, _) in GROUPS.items() if key in shown)
+        what = f"<b>{html.escape(tree)}</b> in 3D: {legend}"
+        if row is not None:
+            trees = ", ".join(f"<span style='color:{tree_colour(i)};font-size:140%'>&#9679;</span> "
+                              f"{shown.get('kept/' + t, 0)} counted on {html.escape(t)}" for i, t in enumerate(row.trees))
+            what = (f"The whole row <b>{html.escape(row.row)}</b> in 3D, cut into its trees' sections (grey frames): "
+                    f"{trees}; rejected fruit in their fates' colours: {legend}")
         self.map_caption.value = (
-            f"<p class='fruitapp-map-legend'><b>{html.escape(tree)}</b> in 3D: {legend}; cameras in dark grey. "
+            f"<p class='fruitapp-map-legend'>{what}; cameras in dark grey. "
             f"Drag to turn, scroll to zoom; click a fruit to see it in the Tree view; the checkboxes in the map's "
             f"panel hide a group. <a href='{url}' target='_blank'>Open the map full-page</a></p>")
         frame = f"<iframe src='{url}' style='width:100%;height:520px;border:1px solid #ccc'></iframe>"
         if self.map_box.value != frame:
             self.map_box.value = frame
+
+
+    def _picked(self, track_id: int) -> None:
+        """A fruit clicked in the map: in a row it may be a neighbour's, whose tree is picked first."""
+        controller = self.board.controller
+        for tree in row_trees(controller.loaded, self.board.selected_tree) if controller.loaded else []:
+            if tree != self.board.selected_tree and int(track_id) in controller.fates(tree):
+                self.board.tree_picker.value = tree
+                break
+        self.board.show_track(track_id)
 
 
 class DatasetTab(Tab):

@@ -44,9 +44,26 @@ _OF_REASON = {Reason.KEPT: Fate.COUNTED, Reason.UNLOCALIZED: Fate.COUNTED, Reaso
               Reason.SIZE_LARGE: Fate.TOO_LARGE, Reason.DEPTH: Fate.ROW_BEHIND, Reason.DUPLICATE: Fate.DUPLICATE}
 
 
-def rgb(fate: Fate) -> tuple[int, int, int]:
-    value = FATE_COLOURS[fate].lstrip("#")
+TREE_COLOURS = ("#e6194b", "#4363d8", "#f58231", "#911eb4", "#42d4f4", "#f032e6", "#bfef45", "#469990")
+"""A row's trees in turn (the 3D map's counted fruit, the neighbours' boxes in the tree view): apart
+from each other and, but for the counted green, from the fates' colours."""
+
+
+def _hex_rgb(value: str) -> tuple[int, int, int]:
+    value = value.lstrip("#")
     return tuple(int(value[i:i + 2], 16) for i in (0, 2, 4))
+
+
+def rgb(fate: Fate) -> tuple[int, int, int]:
+    return _hex_rgb(FATE_COLOURS[fate])
+
+
+def tree_colour(index: int) -> str:
+    return TREE_COLOURS[index % len(TREE_COLOURS)]
+
+
+def tree_rgb(index: int) -> tuple[int, int, int]:
+    return _hex_rgb(tree_colour(index))
 
 
 def bgr(fate: Fate) -> tuple[int, int, int]:
@@ -112,13 +129,33 @@ def fate_counts(fates: Mapping[int, TrackFate]) -> dict[Fate, int]:
     return counts
 
 
+@dataclass(frozen=True)
+class Neighbour:
+    """Another tree of the same row, drawn thinly in its colour with its name beside each fruit."""
+
+    tree: str
+    tracks: SequenceTracks
+    """Its counted fruit."""
+    bgr: tuple[int, int, int]
+
+
 def draw_fates(image: np.ndarray, tracks: SequenceTracks, frame: int, fates: Mapping[int, TrackFate],
-               shown: Collection[Fate] = tuple(Fate), highlight: int | None = None) -> np.ndarray:
+               shown: Collection[Fate] = tuple(Fate), highlight: int | None = None,
+               neighbours: Iterable[Neighbour] = ()) -> np.ndarray:
     """A copy of ``image`` with the tracks seen in ``frame`` boxed in their fate's colour (the shown
-    fates only), their recent path, and ``highlight``'s box doubled. The corner says the frame only:
-    the counts belong to the caption, where they match the table."""
+    fates only), their recent path, and ``highlight``'s box doubled; in a row, the counted fruit of
+    the ``neighbours`` thinly in their tree's colour, named. The corner says the frame only: the
+    counts belong to the caption, where they match the table."""
     out = image.copy()
     thickness = max(1, round(image.shape[1] / 640))
+    for other in neighbours:
+        draw_tracks(out, other.tracks, frame, lambda track, i, c=other.bgr: (c, thickness))
+        for track in other.tracks.tracks:
+            where = np.flatnonzero(track.frames == frame)
+            if len(where):
+                x1, y1 = track.boxes[int(where[0])][:2].round().astype(int)
+                cv2.putText(out, other.tree, (int(x1), int(y1) - 3), cv2.FONT_HERSHEY_SIMPLEX,
+                            0.35 * thickness, other.bgr, 1, cv2.LINE_AA)
 
     def by_fate(track, i: int):
         fate = fates.get(int(track.track_id))

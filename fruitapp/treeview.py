@@ -56,12 +56,15 @@ class TreeViewTab(Tab):
         return tuple(fate for fate, box in self.fate_boxes.items() if box.value)
 
     def tree_changed(self, tree: str) -> None:
-        frames = self.board.controller.frame_count(tree)
+        controller = self.board.controller
+        frames = controller.frame_count(tree)
         self.highlight = None
         if frames:
+            span = controller.loaded.span(tree) if controller.loaded is not None else None
             with self.board.quiet():
                 self.tree_frame.max = self.play.max = max(frames, 1)
-                self.tree_frame.value = max(1, (frames + 1) // 2)
+                # a row's tree opens at the middle of its own frames; the slider still runs the whole row
+                self.tree_frame.value = (span[0] + span[1]) // 2 + 1 if span else max(1, (frames + 1) // 2)
 
     def show_track(self, track_id: int) -> None:
         """Jump to one fruit's best view and mark it (a fruit clicked in the 3D map)."""
@@ -96,8 +99,12 @@ class TreeViewTab(Tab):
         picked = ""
         if self.highlight is not None and self.highlight in fates:
             picked = f"<br>Marked in white: {html.escape(fates[self.highlight].describe())}."
+        span, row = self.board.controller.loaded.span(tree), self.board.controller.loaded.row_of(tree)
+        in_row = (f" It is a tree of the row {html.escape(row)}, passed in frames {span[0] + 1}-{span[1] + 1}; the "
+                  "counted fruit of the trees beside it are outlined thinly in their tree's colour, with its name."
+                  if span else "")
         self.tree_caption.value = warning + (
-            f"<b>{html.escape(tree)}</b>: {r.corrected} fruit after correction ({r.uncorrected} before){truth}. "
+            f"<b>{html.escape(tree)}</b>: {r.corrected} fruit after correction ({r.uncorrected} before){truth}.{in_row} "
             f"A fruit is boxed in the colour of its fate at these thresholds; {view.min_age} frames make a track "
             f"count. Tick a fate to show it.{picked}")
         key = (tree, self.shown, tuple((f.track_id, f.label) for f in fates.values()))

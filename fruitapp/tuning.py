@@ -59,12 +59,15 @@ def frame_uncertainty(detections: Detections) -> float:
 
 
 def suggest_frames(frame_counts: dict[str, int], count: int, labelled: dict[str, list[int]] | None = None,
-                   detections: dict[str, SequenceDetections] | None = None) -> list[tuple[str, int]]:
+                   detections: dict[str, SequenceDetections] | None = None,
+                   windows: dict[str, tuple[int, int]] | None = None) -> list[tuple[str, int]]:
     """``count`` (tree, frame index) pairs to label next: spread over the trees in turn, and within a
     tree the frames with the most uncertain blobs first (evenly spaced frames when nothing is counted
-    yet), never within ``MIN_SPACING`` frames of one already labelled or suggested."""
+    yet), never within ``MIN_SPACING`` frames of one already labelled or suggested. A tree of a row
+    takes its frames from its ``windows`` entry (first, last) only: the row's frames are shared."""
     labelled = labelled or {}
     detections = detections or {}
+    windows = windows or {}
     ranked: dict[str, list[int]] = {}
     for tree, n in frame_counts.items():
         if n <= 0:
@@ -73,7 +76,10 @@ def suggest_frames(frame_counts: dict[str, int], count: int, labelled: dict[str,
         if found is not None and len(found) == n:
             order = sorted(range(n), key=lambda i: (-frame_uncertainty(found.frames[i]), i))
         else:  # the middle of evenly spaced stretches first
-            order = sorted(range(n), key=lambda i: (_spread_rank(i, n), i))
+            lo, hi = windows.get(tree, (0, n - 1))
+            order = sorted(range(lo, hi + 1), key=lambda i: (_spread_rank(i - lo, hi - lo + 1), i))
+        if tree in windows:
+            order = [i for i in order if windows[tree][0] <= i <= windows[tree][1]]
         ranked[tree] = order
     taken = {tree: list(labelled.get(tree, [])) for tree in ranked}
     out: list[tuple[str, int]] = []
@@ -337,7 +343,8 @@ class LabelSession:
         from .labelstore import labelled_frames
 
         detections = {t: d for t in self.dataset.trees if (d := detections_of(self.loaded, t)) is not None}
-        return suggest_frames(self.frame_counts(), count, labelled_frames(self.dataset.root), detections)
+        windows = {t: (span.start_frame, span.end_frame) for t in self.dataset.trees if (span := self.dataset.span(t))}
+        return suggest_frames(self.frame_counts(), count, labelled_frames(self.dataset.root), detections, windows)
 
     def saved(self, tree: str, index: int) -> list[Circle] | None:
         from .labelstore import read_frame_labels

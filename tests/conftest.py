@@ -91,3 +91,28 @@ def counted_orchard(rendered_orchard, tmp_path_factory) -> Path:
     run = tmp_path_factory.mktemp("counted") / "run"
     count_dataset(rendered_orchard, run)
     return run
+
+
+@pytest.fixture(scope="session")
+def rendered_row(tmp_path_factory) -> Path:
+    """One rendered day row past 3 trees (480x360, 12 frames per tree's width: 30 frames), with trees.csv."""
+    from fruitapp.synth import preset, render_row_dataset
+
+    root = tmp_path_factory.mktemp("row") / "one row"
+    render_row_dataset(root, preset("day", width=480, height=360), trees=3, frames=12, seed=5)
+    return root
+
+
+@pytest.fixture(scope="session")
+def counted_row(rendered_row, tmp_path_factory) -> Path:
+    """``rendered_row`` counted once, its SfM in chunks of 16 frames (so that they are merged); read-only."""
+    import dataclasses
+
+    from fruitapp.config import PipelineConfig
+    from fruitapp.pipeline import count_dataset
+
+    config = PipelineConfig()
+    config = dataclasses.replace(config, sfm=dataclasses.replace(config.sfm, chunk_frames=16, chunk_overlap=6))
+    run = tmp_path_factory.mktemp("row-run") / "run"
+    count_dataset(rendered_row, run, config)
+    return run
