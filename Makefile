@@ -75,6 +75,8 @@ demo-data: install
 	rm -rf data_samples/demo
 	$(VENV)/bin/fruitapp synth --preset day $(DEMO_ARGS) --out data_samples/demo/day
 	$(VENV)/bin/fruitapp synth --preset night $(DEMO_ARGS) --out data_samples/demo/night
+	$(VENV)/bin/fruitapp synth --preset day --row --trees 3 --frames 24 --size 800x600 --seed 0 --calipers 20 \
+	  --set jpeg_quality=85 -q --out data_samples/demo/row
 	du -sh data_samples/demo
 
 # Retrains the shipped model from scratch (about 20 minutes on 2 cores); review its card before committing.
