@@ -109,6 +109,10 @@ def sections(data: Path) -> list[tuple[str, str, list[str], bool]]:
          [PY, "bench/bench_scale.py", *day, *night, "--runs", str(data / "scale_runs")], True),
         ("robustness", "Robustness: the bad-input and intrusion tests by class of fault",
          [PY, "bench/bench_robustness.py"], True),
+        ("rows", "Whole rows: split-and-count against the row count, each tree's own fruit (5 trees, 60 frames a tree)",
+         [PY, "bench/bench_rows.py", "--frames", "60", "--seeds", "43", "44", "--work", str(data / "rows")], True),
+        ("rows-sfm", "Whole rows: SfM time against the pass's length, up to 1,000 frames",
+         [PY, "bench/bench_rows.py", "--long", "1000", "--work", str(data / "rows")], True),
     ]
 
 

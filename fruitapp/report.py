@@ -151,6 +151,11 @@ def summary_text(summary: dict) -> str:
                          f"L1 {m['l1']}, error mean {mean}, std {std}")
         else:
             lines.append(f"{stage:>11}: total {m['total']} (no ground truth)")
+    for row, total in summary.get("rows", {}).items():
+        truth = "" if total["ground_truth"] is None else (f" / truth {total['ground_truth']} "
+                                                          f"({total['error_pct']:+.1f}%)")
+        lines.append(f"{'row':>11}: {row}, {len(total['trees'])} trees: total {total['corrected']}{truth} "
+                     f"(uncorrected {total['uncorrected']})")
     harvest = summary.get("harvest")
     if harvest:
         mean = "" if harvest["mean_diameter_mm"] is None else f", mean diameter {harvest['mean_diameter_mm']:g} mm"
