@@ -154,6 +154,9 @@ class SfmConfig:
     ``chunk_overlap``, merged into one frame by the poses of the frames they share: incremental
     mapping slows faster than linearly with the frames, and a chunk that fails loses only its stretch."""
     chunk_overlap: int = 20
+    keyframe_parallax: float = 0.0
+    """SfM on keyframes only: a new keyframe each time the tracked fruit have moved this share of the
+    image width; the frames between get interpolated poses (``keyframes.py``). 0 = every frame."""
     sift_first_octave: int | None = None
     """SIFT's first octave; None = 0 for images of at least 720 px on their longer side (as SIFT
     sees them, after max_image_side), else COLMAP's -1. -1 doubles every image first: 0 ran 3x faster
@@ -173,6 +176,8 @@ class SfmConfig:
                f"must be in -1..3 or null (by image size), got {self.sift_first_octave}")
         _check(self.sequential_overlap >= 1, "sfm.sequential_overlap", f"must be >= 1, got {self.sequential_overlap}")
         _check(self.chunk_frames >= 10, "sfm.chunk_frames", f"must be >= 10, got {self.chunk_frames}")
+        _check(0 <= self.keyframe_parallax <= 0.5, "sfm.keyframe_parallax",
+               f"must be in [0, 0.5] (a share of the image width), got {self.keyframe_parallax}")
         _check(3 <= self.chunk_overlap <= self.chunk_frames // 2, "sfm.chunk_overlap",
                f"must be 3 to half of chunk_frames ({self.chunk_frames // 2}), got {self.chunk_overlap}")
 

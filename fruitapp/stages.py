@@ -234,22 +234,22 @@ def _scratch_folder(ctx: StageContext, name: str) -> Iterator[Path]:
 def sfm_stage(ctx: StageContext) -> Any:
     """SfM stage: fruit-focused (or whole) images through pycolmap; a failed model is an output, not an
     error. Its message says why it fell back or failed, and what the tree's inputs lacked."""
+    from .keyframes import reconstruct_keyframes
     from .sfm import SfmResult
-    from .sfmchunks import reconstruct_pass
 
     detections: SequenceDetections = ctx.upstream["detections"]
     camera = _camera(ctx)
     if not ctx.config.sfm.enabled:
         result = SfmResult.failed(list(detections.frame_names), "SfM switched off (sfm.enabled = false)")
     else:
-        def frames(positions: range | None):  # streamed: a 2,000-frame row never sits in memory at once
+        def frames(positions):  # streamed: a 2,000-frame row never sits in memory at once
             source = ctx.sequence.open(step=ctx.config.input.frame_step)
             chosen = source if positions is None else source.iter_at(positions)
             return ((frame.name, frame.image) for frame in chosen)
 
         with _scratch_folder(ctx, "sfm-work") as work:
-            result = reconstruct_pass(frames, detections, camera, ctx.config.sfm, work,
-                                      threads=ctx.config.segment.threads, progress=ctx.report, tree=ctx.tree)
+            result = reconstruct_keyframes(frames, detections, ctx.upstream["tracks"], camera, ctx.config.sfm, work,
+                                           threads=ctx.config.segment.threads, progress=ctx.report, tree=ctx.tree)
     notes = [result.message] if result.message else []
     if detections.skipped:
         shown = ", ".join(detections.skipped[:5]) + (" ..." if len(detections.skipped) > 5 else "")
@@ -279,7 +279,8 @@ DEFAULT_STAGES: tuple[Stage, ...] = (
     Stage("detections", ("input", "segment"), (), True, 3, detect_sequence,
           *npz_codec(SequenceDetections), extra_key=model_signature),
     Stage("tracks", ("input", "track"), ("detections",), True, 1, track_sequence_stage, *npz_codec(SequenceTracks)),
-    Stage("sfm", ("input", "sfm"), ("detections",), True, 1, sfm_stage, *_sfm_codec(),
+    # version 2: the tracks choose the keyframes (sfm.keyframe_parallax)
+    Stage("sfm", ("input", "sfm"), ("detections", "tracks"), True, 2, sfm_stage, *_sfm_codec(),
           extra_key=lambda config: config.segment.threads),
     # version 3: raw sizes from the 90th percentile of the frames, not their mean
     Stage("landmarks", (), ("tracks", "sfm"), True, 3, landmarks_stage, *npz_codec(Landmarks)),

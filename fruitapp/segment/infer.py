@@ -6,6 +6,8 @@ A model file is a ``torch.save`` of a plain dict (tensors, numbers, strings) loa
 
 from __future__ import annotations
 
+import functools
+
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -215,6 +217,13 @@ def upper_quartile_radius(detections: Sequence[Detections], min_blobs: int = AUT
     return float(np.percentile(np.sqrt(areas / np.pi), 75))
 
 
+@functools.lru_cache(maxsize=4)
+def _model_for_inference(path: str, mtime_ns: int, size: int) -> LoadedModel:
+    """A model file loaded once per process and version (a run of many trees pays it once):
+    :class:`Segmenter` folds a copy of it, so the cached one is never changed."""
+    return load_model(path)
+
+
 class Segmenter:
     """Frames in (BGR uint8, any size), fruit probability maps and Detections out.
 
@@ -245,7 +254,9 @@ class Segmenter:
 
     @classmethod
     def from_config(cls, config: SegmentConfig) -> Segmenter:
-        loaded = load_model(config.model)
+        path = model_path(config.model)
+        stat = path.stat() if path.is_file() else None
+        loaded = _model_for_inference(str(path), stat.st_mtime_ns if stat else 0, stat.st_size if stat else 0)
         return cls(loaded.model, config, model_threshold=float(loaded.card.get("threshold", 0.5)),
                    model_fruit_radius=loaded.card.get("fruit_radius_px"))
 

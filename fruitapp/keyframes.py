@@ -1,0 +1,115 @@
+"""SfM on keyframes: reconstruct a subset of the frames, far enough apart to see parallax, and give
+the frames between them poses interpolated along the camera's path.
+
+Why: SfM is most of a tree's cost (SIFT on every frame, matching, bundle adjustment) while neighbouring
+frames at 10 Hz add little to the model: the camera moved a few centimetres. The fruit's own motion
+in the image says how far it moved: a keyframe is taken each time the fruit have moved
+``parallax`` of the image width since the last one (the median displacement of the tracked fruit
+from frame to frame, summed). The frames between two registered keyframes get the poses between
+theirs: the rotation spherically interpolated, the centre along the straight line, by frame
+index (a hand-held camera sways smoothly at 10 Hz). They have no 3D points of their own: the
+landmarks stage gathers a fruit's points from the keyframes it is seen in, and triangulates its
+blob centres with every frame's pose.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from .config import SfmConfig
+from .progress import ProgressEvent, no_progress
+from .sfm import SfmResult
+from .sfmchunks import centres, reconstruct_pass
+from .types import CameraIntrinsics, SequenceDetections, SequenceTracks
+
+
+def frame_motion(tracks: SequenceTracks, frames: int) -> np.ndarray:
+    """``(frames,)`` the median displacement (px) of the tracked fruit into each frame from the one
+    before (0 for the first; a frame without a fruit seen in both keeps the previous value)."""
+    steps: list[list[float]] = [[] for _ in range(frames)]
+    for track in tracks.tracks:
+        consecutive = np.flatnonzero(np.diff(track.frames) == 1)
+        moves = np.linalg.norm(np.diff(track.centers, axis=0)[consecutive], axis=1)
+        for k, move in zip(track.frames[consecutive + 1], moves):
+            if k < frames:
+                steps[int(k)].append(float(move))
+    motion = np.zeros(frames)
+    for k in range(1, frames):
+        motion[k] = float(np.median(steps[k])) if steps[k] else motion[k - 1]
+    return motion
+
+
+def choose_keyframes(tracks: SequenceTracks, frames: int, image_width: int, parallax: float) -> np.ndarray:
+    """Sorted frame indices: the first, then one each time the fruit moved ``parallax`` x the image
+    width, and the last. Every frame when ``parallax`` is 0 or nothing is tracked."""
+    if parallax <= 0 or frames < 3 or not tracks.tracks:
+        return np.arange(frames)
+    motion = frame_motion(tracks, frames)
+    keys, moved = [0], 0.0
+    for k in range(1, frames):
+        moved += motion[k]
+        if moved >= parallax * image_width:
+            keys.append(k)
+            moved = 0.0
+    if keys[-1] != frames - 1:
+        keys.append(frames - 1)
+    return np.array(keys, np.int64)
+
+
+def interpolate_poses(cam_from_world: np.ndarray, registered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Poses for the frames between two registered ones (``(frames, 3, 4)``, and which frames have
+    a pose now); frames before the first or after the last registered one stay without."""
+    known = np.flatnonzero(registered)
+    poses, filled = cam_from_world.copy(), registered.copy()
+    if len(known) < 2:
+        return poses, filled
+    rotations = Rotation.from_matrix(cam_from_world[known, :, :3])
+    slerp = Slerp(known.astype(np.float64), rotations)
+    wanted = np.setdiff1d(np.arange(known[0], known[-1] + 1), known)
+    if not len(wanted):
+        return poses, filled
+    where = centres(cam_from_world[known])
+    centre = np.stack([np.interp(wanted, known, where[:, axis]) for axis in range(3)], axis=1)
+    rotation = slerp(wanted.astype(np.float64)).as_matrix()
+    poses[wanted, :, :3] = rotation
+    poses[wanted, :, 3] = -np.einsum("kij,kj->ki", rotation, centre)
+    filled[wanted] = True
+    return poses, filled
+
+
+def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[tuple[str, np.ndarray]]],
+                          detections: SequenceDetections, tracks: SequenceTracks, camera: CameraIntrinsics,
+                          config: SfmConfig, work_dir: Path, *, threads: int = 2,
+                          progress: Callable[[ProgressEvent], None] = no_progress, tree: str | None = None) -> SfmResult:
+    """:func:`sfmchunks.reconstruct_pass` on the keyframes (every frame when
+    ``config.keyframe_parallax`` is 0), the other frames' poses interpolated."""
+    frames = len(detections)
+    keys = choose_keyframes(tracks, frames, detections.image_size[0], config.keyframe_parallax)
+    if len(keys) == frames:
+        return reconstruct_pass(frames_at, detections, camera, config, work_dir, threads=threads, progress=progress,
+                                tree=tree)
+    part = SequenceDetections(frame_names=tuple(detections.frame_names[k] for k in keys),
+                              image_size=detections.image_size, frames=tuple(detections.frames[k] for k in keys),
+                              inference_scale=detections.inference_scale)
+
+    def keyframes_at(positions):
+        chosen = keys if positions is None else keys[[p for p in positions if p < len(keys)]]
+        return frames_at(chosen.tolist())
+
+    model = reconstruct_pass(keyframes_at, part, camera, config, work_dir, threads=threads, progress=progress,
+                             tree=tree)
+    names = [Path(n).with_suffix(".png").name for n in detections.frame_names]
+    registered = np.zeros(frames, bool)
+    poses = np.full((frames, 3, 4), np.nan)
+    registered[keys] = model.registered
+    poses[keys] = model.cam_from_world
+    poses, filled = interpolate_poses(poses, registered)
+    note = (f"SfM on {len(keys)} keyframes of {frames} (fruit moved {config.keyframe_parallax:.0%} of the width "
+            f"between them), {int(filled.sum() - registered.sum())} frames' poses interpolated")
+    return SfmResult(names, filled, poses, model.points, model.point_error, model.observations, model.models,
+                     model.mean_reprojection_error, model.mode, model.features_per_image,
+                     "; ".join(p for p in (note, model.message) if p), model.stage_seconds)
