@@ -129,8 +129,10 @@ def test_an_interrupted_render_leaves_no_partial_tree_and_resumes(tmp_path, monk
     names = sorted(x.name for x in (tmp_path / "d").iterdir())
     assert names == ["synth.json", "tree_01"]  # tree_02 never appeared half-written
     monkeypatch.setattr(synth_dataset, "render_tree", real)
+    first = (tmp_path / "d" / "tree_01" / "frames" / "frame_0001.jpg").stat().st_mtime_ns
     counts = render_dataset(tmp_path / "d", p, trees=2, frames=3, seed=0)
     assert list(counts) == [tree_name(0), tree_name(1)]
+    assert len(calls) == 2 and (tmp_path / "d" / "tree_01" / "frames" / "frame_0001.jpg").stat().st_mtime_ns == first
     fresh = render_dataset(tmp_path / "fresh", p, trees=2, frames=3, seed=0)
     assert counts == fresh and _digest(tmp_path / "d" / "tree_02") == _digest(tmp_path / "fresh" / "tree_02")
 

@@ -191,6 +191,7 @@ def render_dataset(out: str | Path, p: SynthPreset, *, trees: int, frames: int, 
     settings = {"renderer_version": RENDERER_VERSION, "fruitapp": __version__, "seed": seed, "frames": frames,
                 "masks": masks, "preset": asdict(p),
                 "counted_rule": f"target-row fruit with at least {p.visible_min:.0%} visible in at least one frame"}
+    settings = json.loads(json.dumps(settings))  # as synth.json keeps them (tuples become lists)
     out.mkdir(parents=True, exist_ok=True)
     meta_path = out / "synth.json"
     previous = json.loads(meta_path.read_text()) if meta_path.exists() else {}
@@ -236,6 +237,7 @@ def render_row_dataset(out: str | Path, p: SynthPreset, *, trees: int, frames: i
     settings = {"renderer_version": RENDERER_VERSION, "fruitapp": __version__, "seed": seed, "frames_per_tree": frames,
                 "row_trees": trees, "masks": masks, "preset": asdict(p),
                 "counted_rule": f"a tree's own fruit with at least {p.visible_min:.0%} visible in at least one frame"}
+    settings = json.loads(json.dumps(settings))  # as synth.json keeps them (tuples become lists)
     out.mkdir(parents=True, exist_ok=True)
     meta_path = out / "synth.json"
     previous = json.loads(meta_path.read_text()) if meta_path.exists() else {}
