@@ -6,7 +6,8 @@ one 3D map, every fruit to the tree whose section holds it); and the row's SfM t
     python bench/bench_rows.py --long 1000      # SfM time against frames on one long day row, up to 1,000 frames
 
 The rendered rows (``fruitapp synth --row``) and their runs are kept under ``--work`` (default
-/tmp/fruitapp-bench-rows): a second call re-counts from the cached stages in seconds.
+/tmp/fruitapp-bench-rows): a second call with ``--recount`` re-counts them from their cached stages in
+seconds (the time columns are then the first count's stage seconds).
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from fruitapp.config import PipelineConfig
 from fruitapp.io import open_dataset, read_ground_truth
 from fruitapp.pipeline import count_dataset
 from fruitapp.runfolder import RunFolder
+from fruitapp.session import LoadedRun
 from fruitapp.synth import preset, render_row_dataset
 from fruitapp.synth.dataset import PER_SEQUENCE_TRUTH_FILE, ROW_NAME
 
@@ -55,15 +57,25 @@ def stage_seconds(run: Path) -> dict[str, float]:
     return seconds
 
 
-def one_row(work: Path, name: str, seed: int, trees: int, frames: int, size: tuple[int, int]) -> dict:
+def corrected(run: Path) -> dict[str, int]:
+    """A finished run re-counted from its cache with this code's counting and row split (no stage re-runs)."""
+    return {tree: view.result.corrected for tree, view in LoadedRun(run).count().items()}
+
+
+def one_row(work: Path, name: str, seed: int, trees: int, frames: int, size: tuple[int, int], recount: bool) -> dict:
     data = work / f"{name}_{seed}"
     truth = render_row_dataset(data, preset(name, width=size[0], height=size[1]), trees=trees, frames=frames, seed=seed)
     config = PipelineConfig()
     started = time.perf_counter()
-    row = {r.tree: r.corrected for r in count_dataset(data, work / f"run_{name}_{seed}", config)}
-    row_seconds = time.perf_counter() - started
-    split = split_dataset(data, work / f"split_{name}_{seed}")
-    cut = {r.tree: r.corrected for r in count_dataset(split, work / f"run_split_{name}_{seed}", config)}
+    run, split_run = work / f"run_{name}_{seed}", work / f"run_split_{name}_{seed}"
+    if recount and (run / "counts.csv").exists() and (split_run / "counts.csv").exists():
+        row, cut = corrected(run), corrected(split_run)
+        row_seconds = sum(stage_seconds(run).values())
+    else:
+        row = {r.tree: r.corrected for r in count_dataset(data, run, config)}
+        row_seconds = time.perf_counter() - started
+        split = split_dataset(data, work / f"split_{name}_{seed}")
+        cut = {r.tree: r.corrected for r in count_dataset(split, split_run, config)}
     per_sequence = read_ground_truth(data / PER_SEQUENCE_TRUTH_FILE)
     frames_total = truth.spans[-1][2] + 1
     return {"preset": name, "seed": seed, "frames": frames_total, "own": truth.own, "per_sequence": per_sequence,
@@ -148,13 +160,15 @@ def main() -> None:
     parser.add_argument("--size", default="1280x960")
     parser.add_argument("--long", type=int, default=0, metavar="FRAMES", help="time SfM on one row this long instead")
     parser.add_argument("--work", type=Path, default=Path("/tmp/fruitapp-bench-rows"))
+    parser.add_argument("--recount", action="store_true",
+                        help="re-count finished runs from their cache (after a change of the counting or the split)")
     args = parser.parse_args()
     size = tuple(int(x) for x in args.size.lower().split("x"))
     args.work.mkdir(parents=True, exist_ok=True)
     if args.long:
-        long_row(args.work, args.long, size, [100, 250, 500, 1000, 2000])
+        long_row(args.work, args.long, size, [100, 300, 1000, 2000])
         return
-    results = [one_row(args.work, name, seed, args.trees, args.frames, size)
+    results = [one_row(args.work, name, seed, args.trees, args.frames, size, args.recount)
                for name in args.presets for seed in args.seeds]
     with open(args.work / "last_rows.json", "w") as f:
         json.dump(results, f, indent=1)

@@ -22,7 +22,7 @@ from .errors import FruitappError, RunCancelled
 from .io import Dataset, open_dataset
 from .labelstore import with_dataset_model
 from .progress import ProgressEvent
-from .rowview import neighbours
+from .rowview import middle_frame, neighbours
 from .runfolder import RunFolder
 from .session import LoadedRun, run_dir_for
 
@@ -302,7 +302,7 @@ class Controller:
         self.loaded.save(self.correct, self.harvest)
         views = self.loaded.count(self.correct, self.harvest)
         thumbnails = {tree: jpeg for tree in list(views)[:REPORT_THUMBNAILS] if (jpeg := self.tree_frame_jpeg(
-            tree, max(self.frame_count(tree) // 2, 0), width=REPORT_THUMBNAIL_WIDTH, quality=70))}
+            tree, middle_frame(self.loaded, tree), width=REPORT_THUMBNAIL_WIDTH, quality=70))}
         report = write_report(self.loaded.run.report_path, views, self.correct, self.loaded.config,
                               str(self.loaded.dataset), thumbnails, report_block(views, self.tree_positions()))
         exports = self.loaded.run.path / "exports"

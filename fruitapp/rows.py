@@ -4,11 +4,12 @@ The stages run once over the whole pass (one tracker, one SfM model), so a fruit
 stretches of frames is one track and one landmark. Each track then goes to one tree:
 
 * **In 3D** (a landmark placed by SfM): the row's axis is the main direction of the registered camera
-  centres, pointing the way the camera walks. A tree boundary is the camera's position along that
-  axis at the boundary frame between two trees of ``trees.csv`` (half-way between one tree's last
-  frame and the next one's first), interpolated between registered frames. The camera films the row
-  side on, so the fruit it faces at that frame lie on the cut. A landmark goes to the section that
-  holds its position along the axis.
+  centres, pointing the way the camera walks. A tree boundary is where the camera looks at the
+  boundary frame between two trees of ``trees.csv`` (half-way between one tree's last frame and the
+  next one's first): the point on its optical axis at the fruit's median depth, along the row's axis,
+  interpolated between registered frames. So a camera that looks ahead or behind (mounted at an
+  angle) still cuts at the fruit it faces. A landmark goes to the section that holds its position
+  along the axis.
 * **In time** (no landmark, or a cut SfM could not place): the tree whose frames hold the middle of
   the track's frames: the camera is in front of a fruit half-way through seeing it.
 
@@ -60,8 +61,9 @@ def frame_cuts(spans: Sequence[tuple[str, int, int]], step: int = 1) -> np.ndarr
 
 
 def row_sections(spans: Sequence[tuple[str, int, int]], cam_from_world: np.ndarray | None, registered: np.ndarray | None,
-                 step: int = 1) -> RowSections:
-    """The row's axis and tree cuts from the registered cameras (time cuts only without them)."""
+                 step: int = 1, depth: float = 0.0) -> RowSections:
+    """The row's axis and tree cuts from the registered cameras looking ``depth`` ahead (model units:
+    the fruit's median depth; 0 = the camera centres), time cuts only without cameras."""
     trees = tuple(s[0] for s in spans)
     in_time = frame_cuts(spans, step)
     if cam_from_world is None or registered is None or registered.sum() < 2:
@@ -74,7 +76,10 @@ def row_sections(spans: Sequence[tuple[str, int, int]], cam_from_world: np.ndarr
     if (centres[-1] - centres[0]) @ axis < 0:
         axis = -axis
     origin = centres[0]
-    along = (centres - origin) @ axis
+    looked_at = centres + (depth if np.isfinite(depth) else 0.0) * poses[:, 2, :3]  # the optical axis: R's third row
+    along = (looked_at - origin) @ axis
+    if np.ptp((centres - origin) @ axis) < 1e-9:  # a camera that never moved along the row: no axis to cut
+        return RowSections(trees, in_time)
     cuts = np.array([np.interp(c, frames, along) if frames[0] <= c <= frames[-1] else np.nan for c in in_time])
     if np.isfinite(cuts).all():
         cuts = np.maximum.accumulate(cuts)  # a jitter of the camera never orders two cuts backwards
@@ -121,7 +126,8 @@ def split_row(outputs: Mapping[str, Any], spans: Sequence[tuple[str, int, int]],
     tracks: SequenceTracks = outputs["tracks"]
     landmarks: Landmarks | None = outputs["landmarks"] if "landmarks" in outputs else None
     poses = outputs["sfm"].poses() if "sfm" in outputs else (None, None)
-    sections = row_sections(spans, *poses, step=step)
+    depths = landmarks.depths[landmarks.localized] if landmarks is not None else np.zeros(0)
+    sections = row_sections(spans, *poses, step=step, depth=float(np.median(depths)) if len(depths) else 0.0)
     tree_of = (assign_tracks(tracks, landmarks, sections) if landmarks is not None
                else np.searchsorted(sections.frame_cuts, [(t.first_frame + t.last_frame) / 2 for t in tracks.tracks],
                                     side="right"))

@@ -26,6 +26,15 @@ def row_trees(loaded: LoadedRun, tree: str) -> list[str]:
     return [s[0] for s in loaded.info.rows[row]] if row is not None else [tree]
 
 
+def middle_frame(loaded: LoadedRun, tree: str) -> int:
+    """The frame that shows ``tree`` best: the middle of its own frames (of its row's, for a row's tree)."""
+    span = loaded.span(tree)
+    if span is not None:
+        return (span[0] + span[1]) // 2
+    frames = loaded.outputs[tree]["tracks"].num_frames if tree in loaded.outputs else 0
+    return max((frames + 1) // 2 - 1, 0)
+
+
 def neighbours(loaded: LoadedRun, views: Mapping[str, TreeView], tree: str,
                fates_of: Callable[[str], Mapping[int, TrackFate]]) -> list[Neighbour]:
     """The counted fruit of the trees on either side of ``tree`` in its row."""

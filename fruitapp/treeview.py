@@ -12,6 +12,7 @@ import base64
 import html
 
 from .panels import Board, Tab
+from .rowview import middle_frame
 from .review import FATE_COLOURS, FATE_HELP, Fate, best_views, fate_counts
 
 EMPTY_TREE = "<p><i>A frame of the picked tree, with its tracks, appears here once the fruit are counted.</i></p>"
@@ -60,11 +61,10 @@ class TreeViewTab(Tab):
         frames = controller.frame_count(tree)
         self.highlight = None
         if frames:
-            span = controller.loaded.span(tree) if controller.loaded is not None else None
             with self.board.quiet():
                 self.tree_frame.max = self.play.max = max(frames, 1)
                 # a row's tree opens at the middle of its own frames; the slider still runs the whole row
-                self.tree_frame.value = (span[0] + span[1]) // 2 + 1 if span else max(1, (frames + 1) // 2)
+                self.tree_frame.value = middle_frame(controller.loaded, tree) + 1
 
     def show_track(self, track_id: int) -> None:
         """Jump to one fruit's best view and mark it (a fruit clicked in the 3D map)."""

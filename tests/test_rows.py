@@ -168,6 +168,12 @@ def test_fruit_go_to_the_section_that_holds_them_and_unplaced_ones_by_their_fram
     landmarks = Landmarks([1, 2, 3, 4], positions, [3, 3, np.nan, 3], [0.1] * 4, [1.0] * 4, [0, 2, 12, 21],
                           [8, 12, 18, 29], np.zeros((0, 2)), np.zeros(0))
     assert assign_tracks(tracks, landmarks, sections).tolist() == [0, 1, 1, 2]
+    # a camera looking 30 degrees ahead cuts at the fruit it faces 3 units deep: sin(30) x 3 further on
+    ahead = Rotation.from_euler("y", -np.radians(30)).as_matrix()
+    turned = np.concatenate([ahead @ poses[:, :, :3], (ahead @ poses[:, :, 3:])], axis=2)
+    cuts = row_sections(spans, turned, np.ones(30, bool), depth=3.0).cuts
+    shift = cuts - sections.cuts
+    assert np.allclose(np.abs(shift), np.sin(np.radians(30)) * 3, atol=0.1), shift
     no_model = row_sections(spans, None, None)
     assert not no_model.placed
     assert assign_tracks(tracks, landmarks, no_model).tolist() == [0, 0, 1, 2]
