@@ -131,7 +131,7 @@ def long_row(work: Path, frames_wanted: int, size: tuple[int, int], lengths: lis
           f"chunks ({PipelineConfig().sfm.chunk_frames} frames, overlap {PipelineConfig().sfm.chunk_overlap}):\n")
     print("| frames | chunks | SfM s | s per 100 frames | registered | detections s | tracks s |")
     print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
-    for n in [k for k in lengths if k <= len(files)]:
+    for n in sorted({k for k in lengths if k < len(files)} | {len(files)}):  # and the whole pass
         prefix = work / f"long_{frames_wanted}_first{n}" / "row"
         if not prefix.exists():
             (prefix / "frames").mkdir(parents=True)

@@ -74,3 +74,32 @@ def offline_route(outside: list[str]):
             outside.append(target)
             route.abort()
     return route
+
+
+def open_dashboard(playwright, url: str, outside: list[str]):
+    """Chromium on the served page, 1366x1200, refusing every request off the machine: (browser, context, page)."""
+    browser = playwright.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+    context = browser.new_context(viewport={"width": 1366, "height": 1200})
+    context.route("**/*", offline_route(outside))
+    page = context.new_page()
+    page.goto(url, timeout=90_000)
+    return browser, context, page
+
+
+def shoot_map(context, map_url: str, path: Path) -> float:
+    """The 3D map full-page in a new tab, saved to ``path`` once drawn; the picture's grey-level spread
+    (a blank page has none). The tab is closed."""
+    import cv2
+    import numpy as np
+
+    viewer = context.new_page()
+    try:
+        viewer.set_viewport_size({"width": 1000, "height": 700})
+        viewer.goto(map_url, timeout=60_000)
+        viewer.locator("canvas").first.wait_for(timeout=60_000)
+        viewer.wait_for_timeout(4000)
+        viewer.screenshot(path=str(path))
+    finally:
+        viewer.close()
+    image = cv2.imread(str(path))
+    return 0.0 if image is None else float(np.std(image))

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from browserkit import ARGS, CHROMIUM, offline_route, serve_dashboard
+from browserkit import ARGS, CHROMIUM, offline_route, serve_dashboard, shoot_map
 
 pytestmark = pytest.mark.browser
 
@@ -186,17 +186,8 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             assert "all 2 trees" in text and text.count("data:image/jpeg") == 2 and "Size and yield" in text
             assert (next(runs.iterdir()) / "report.html").exists() and (next(runs.iterdir()) / "counts.csv").exists()
             assert map_url.startswith("http://127.0.0.1:")
-            viewer = context.new_page()
-            viewer.set_viewport_size({"width": 1000, "height": 700})
-            viewer.goto(map_url, timeout=60_000)
-            viewer.locator("canvas").first.wait_for(timeout=60_000)
-            viewer.wait_for_timeout(4000)
-            viewer.screenshot(path=str(shots / "map.png"))
-
-            image = cv2.imread(str(shots / "map.png"))
-            assert image is not None and float(np.std(image)) > 5, "the 3D map drew a blank page"
+            assert shoot_map(context, map_url, shots / "map.png") > 5, "the 3D map drew a blank page"
             assert "Traceback" not in page.content()
-            viewer.close()
             # another dataset: the old numbers leave the page at once, the pickers agree
             page.locator("select").first.select_option(label="tiny orchard")
             page.get_by_text("Not counted yet").wait_for(timeout=10_000)

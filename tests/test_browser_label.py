@@ -11,7 +11,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from browserkit import ARGS, CHROMIUM, offline_route, serve_dashboard
+from browserkit import CHROMIUM, open_dashboard, serve_dashboard
 
 pytestmark = pytest.mark.browser
 
@@ -58,12 +58,8 @@ def test_label_fine_tune_and_recount_in_the_browser(tmp_path, rendered_orchard):
     shots.mkdir(parents=True, exist_ok=True)
     outside: list[str] = []
     with serve_dashboard(data, tmp_path) as (url, _runs, _pid), sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        browser, context, page = open_dashboard(p, url, outside)
         try:
-            context = browser.new_context(viewport={"width": 1366, "height": 1200})
-            context.route("**/*", offline_route(outside))
-            page = context.new_page()
-            page.goto(url, timeout=90_000)
             page.get_by_text("Not counted yet").wait_for(timeout=90_000)
             page.get_by_role("button", name="Count fruit").click()
             page.get_by_text("Counted.", exact=True).wait_for(timeout=240_000)

@@ -10,9 +10,8 @@ import re
 import shutil
 from pathlib import Path
 
-import numpy as np
 import pytest
-from browserkit import ARGS, CHROMIUM, offline_route, serve_dashboard
+from browserkit import CHROMIUM, open_dashboard, serve_dashboard, shoot_map
 
 pytestmark = pytest.mark.browser
 
@@ -34,12 +33,8 @@ def test_a_row_opened_and_shown_in_the_browser(tmp_path, rendered_row, counted_r
     shots.mkdir(parents=True, exist_ok=True)
     outside: list[str] = []
     with serve_dashboard(rendered_row.parent, tmp_path) as (url, _runs, _pid), sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        browser, context, page = open_dashboard(p, url, outside)
         try:
-            context = browser.new_context(viewport={"width": 1366, "height": 1200})
-            context.route("**/*", offline_route(outside))
-            page = context.new_page()
-            page.goto(url, timeout=90_000)
             page.get_by_text("Opened the saved counts of this dataset.").wait_for(timeout=90_000)
             page.get_by_role("tab", name="Dataset").click()
             listed = page.locator("table.fruitapp-trees")
@@ -64,16 +59,7 @@ def test_a_row_opened_and_shown_in_the_browser(tmp_path, rendered_row, counted_r
             legend = page.locator(".fruitapp-map-legend").inner_text()
             assert all(f"counted on {t}" in legend for t in ("tree_01", "tree_02", "tree_03")), legend
             map_url = page.get_by_role("link", name="Open the map full-page").get_attribute("href")
-            viewer = context.new_page()
-            viewer.set_viewport_size({"width": 1000, "height": 700})
-            viewer.goto(map_url, timeout=60_000)
-            viewer.locator("canvas").first.wait_for(timeout=60_000)
-            viewer.wait_for_timeout(4000)
-            viewer.screenshot(path=str(shots / "row_map.png"))
-            import cv2
-
-            image = cv2.imread(str(shots / "row_map.png"))
-            assert image is not None and float(np.std(image)) > 5, "the 3D map drew a blank page"
+            assert shoot_map(context, map_url, shots / "row_map.png") > 5, "the 3D map drew a blank page"
             assert "Traceback" not in page.content()
             assert not outside, outside
         finally:

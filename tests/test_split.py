@@ -43,12 +43,17 @@ def test_far_blobs_do_not_count_as_the_filmed_row():
     assert near_row_counts(areas).tolist() == [2, 0, 1]
 
 
-def test_split_cli_writes_one_sequence_per_tree(tmp_path, capsys):
-    video = tmp_path / "row.avi"
+def _row_video(video):
+    """20 frames of a grey ramp: a video to cut."""
     writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 48))
     for k in range(20):
         writer.write(np.full((48, 64, 3), k * 10, np.uint8))
     writer.release()
+    return video
+
+
+def test_split_cli_writes_one_sequence_per_tree(tmp_path, capsys):
+    video = _row_video(tmp_path / "row.avi")
     ranges = tmp_path / "ranges.csv"
     ranges.write_text("tree,start,end\nwest,0,8\neast,8,20\n")
     camera = tmp_path / "camera.json"
@@ -65,12 +70,8 @@ def test_split_cli_writes_one_sequence_per_tree(tmp_path, capsys):
 
 
 def test_split_row_keeps_the_video_whole_and_writes_trees_csv_beside_it(tmp_path, capsys):
-    video = tmp_path / "row" / "row.avi"
-    video.parent.mkdir()
-    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 10, (64, 48))
-    for k in range(20):
-        writer.write(np.full((48, 64, 3), k * 10, np.uint8))
-    writer.release()
+    (tmp_path / "row").mkdir()
+    video = _row_video(tmp_path / "row" / "row.avi")
     ranges = tmp_path / "ranges.csv"
     ranges.write_text("tree,start,end\nwest,0,8\neast,8,20\n")
     assert main(["split", str(video), "--ranges", str(ranges), "--row", "-q"]) == 0

@@ -186,17 +186,11 @@ def render_dataset(out: str | Path, p: SynthPreset, *, trees: int, frames: int, 
     out = Path(out)
     if trees < 1 or frames < 2:
         raise InputError(f"need at least 1 tree and 2 frames, got trees={trees}, frames={frames}", out)
-    if out.exists() and not out.is_dir():
-        raise InputError("output exists and is not a folder", out)
     settings = {"renderer_version": RENDERER_VERSION, "fruitapp": __version__, "seed": seed, "frames": frames,
                 "masks": masks, "preset": asdict(p),
                 "counted_rule": f"target-row fruit with at least {p.visible_min:.0%} visible in at least one frame"}
-    settings = json.loads(json.dumps(settings))  # as synth.json keeps them (tuples become lists)
-    out.mkdir(parents=True, exist_ok=True)
+    settings, previous = _previous_render(out, settings)
     meta_path = out / "synth.json"
-    previous = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-    if previous.get("settings") != settings:
-        previous = {}
     counts: dict[str, int] = dict(previous.get("counts", {}))
     for index in range(trees):
         name = tree_name(index)
@@ -217,6 +211,18 @@ def render_dataset(out: str | Path, p: SynthPreset, *, trees: int, frames: int, 
     return counts
 
 
+def _previous_render(out: Path, settings: dict) -> tuple[dict, dict]:
+    """The settings as synth.json keeps them (tuples become lists), and the folder's synth.json when
+    it was rendered with these settings (else {}); the folder is created."""
+    if out.exists() and not out.is_dir():
+        raise InputError("output exists and is not a folder", out)
+    settings = json.loads(json.dumps(settings))
+    out.mkdir(parents=True, exist_ok=True)
+    meta_path = out / "synth.json"
+    previous = json.loads(meta_path.read_text()) if meta_path.exists() else {}
+    return settings, previous if previous.get("settings") == settings else {}
+
+
 TREE_SPACING_M = 3.5
 """Distance between rendered trees in positions.csv (a dense apple planting)."""
 ROW_NAME = "row_01"
@@ -232,16 +238,12 @@ def render_row_dataset(out: str | Path, p: SynthPreset, *, trees: int, frames: i
     out = Path(out)
     if trees < 2 or frames < 2:
         raise InputError(f"a row needs at least 2 trees and 2 frames per tree, got trees={trees}, frames={frames}", out)
-    if out.exists() and not out.is_dir():
-        raise InputError("output exists and is not a folder", out)
     settings = {"renderer_version": RENDERER_VERSION, "fruitapp": __version__, "seed": seed, "frames_per_tree": frames,
                 "row_trees": trees, "masks": masks, "preset": asdict(p),
                 "counted_rule": f"a tree's own fruit with at least {p.visible_min:.0%} visible in at least one frame"}
-    settings = json.loads(json.dumps(settings))  # as synth.json keeps them (tuples become lists)
-    out.mkdir(parents=True, exist_ok=True)
+    settings, previous = _previous_render(out, settings)
     meta_path = out / "synth.json"
-    previous = json.loads(meta_path.read_text()) if meta_path.exists() else {}
-    if previous.get("settings") == settings and (out / ROW_NAME / "trees.csv").exists():
+    if previous and (out / ROW_NAME / "trees.csv").exists():
         truth = RowTruth(previous["counts"], previous["per_sequence"], [tuple(s) for s in previous["spans"]])
     else:
         with atomic_directory(out / ROW_NAME) as tmp:
