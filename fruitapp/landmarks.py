@@ -169,14 +169,30 @@ def rejoin_candidates(tracks: SequenceTracks, sfm: SfmResult, camera: CameraIntr
     items = [tracks.tracks[i] for i in ok]
     first = np.array([t.first_frame for t in items])
     last = np.array([t.last_frame for t in items])
-    distance = np.linalg.norm(positions[ok][:, None] - positions[ok][None, :], axis=2)
-    near = distance < REJOIN_SEARCH_RADII * (radii[ok][:, None] + radii[ok][None, :]) / 2
-    before = last[:, None] < first[None, :]  # i ends before j starts: never in one frame together
     pairs, scores = [], []
-    for i, j in zip(*np.nonzero(near & before)):
+    for i, j in _near_pairs(positions[ok], radii[ok], first, last):
         score, point = joint_fit(items[i], items[j], sfm, camera)
         reach = REJOIN_SEARCH_RADII / 2 * (radii[ok[i]] + radii[ok[j]]) / 2
         if score < REJOIN_MAX_SCORE and all(np.linalg.norm(point - positions[ok[k]]) < reach for k in (i, j)):
             pairs.append((items[i].track_id, items[j].track_id))
             scores.append(score)
     return np.array(pairs, np.int64).reshape(-1, 2), np.array(scores, np.float64)
+
+
+def _near_pairs(positions: np.ndarray, radii: np.ndarray, first: np.ndarray, last: np.ndarray) -> list[tuple[int, int]]:
+    """Index pairs (i, j), in row-major order, of landmarks within ``REJOIN_SEARCH_RADII`` mean radii
+    of each other where i ends before j starts. A k-d tree finds the near ones: a row has thousands
+    of tracks, and all their distances would be hundreds of MB and most of a minute."""
+    from scipy.spatial import cKDTree
+
+    reach = REJOIN_SEARCH_RADII * float(radii.max())
+    candidates = cKDTree(positions).query_pairs(reach, output_type="ndarray")
+    found = []
+    for a, b in candidates.tolist():
+        if np.linalg.norm(positions[a] - positions[b]) >= REJOIN_SEARCH_RADII * (radii[a] + radii[b]) / 2:
+            continue
+        if last[a] < first[b]:
+            found.append((a, b))
+        elif last[b] < first[a]:
+            found.append((b, a))
+    return sorted(found)
