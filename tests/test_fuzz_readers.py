@@ -257,6 +257,30 @@ def test_calipers_csv_and_then_the_yield_of_it(rows, header):
 
 
 @FUZZ
+@given(st.lists(st.lists(st.one_of(number_text, st.sampled_from(["a", "b", "row", ".x", "a/b"]), st.text(max_size=5)),
+                         min_size=1, max_size=4), max_size=6),
+       st.sampled_from(["tree,start_frame,end_frame", "tree,start,end", ""]))
+def test_a_rows_trees_csv_and_then_its_dataset(rows, header):
+    """trees.csv read alone and as part of a dataset: only fruitapp's errors, and what is accepted
+    is a row whose trees lie in its frames, in order."""
+    from conftest import write_sequence
+
+    from fruitapp.io import open_dataset, read_tree_spans
+
+    with tempfile.TemporaryDirectory() as tmp:
+        text = _table(header, rows)
+        spans = _ours(read_tree_spans, _file(tmp, "trees.csv", text), 6)
+        if spans:
+            assert all(0 <= s.start_frame <= s.end_frame <= 5 for s in spans)
+            assert all(a.start_frame < b.start_frame for a, b in zip(spans, spans[1:]))
+        write_sequence(Path(tmp) / "orchard" / "row", 6)
+        _file(tmp, "orchard/row/trees.csv", text)
+        dataset = _ours(open_dataset, Path(tmp) / "orchard")
+        if dataset is not None:
+            assert dataset.trees == [s.tree for s in spans]
+
+
+@FUZZ
 @given(st.lists(st.lists(st.one_of(number_text, st.sampled_from(["a", "b", "z"]), st.text(max_size=5)),
                          min_size=1, max_size=4), max_size=6),
        st.sampled_from(["tree,lat,lon", "tree,row,position_m", "tree,x,y", ""]))
