@@ -49,8 +49,16 @@ def _get(url: str, path: str, host: str | None = None) -> int:
     return status
 
 
+def _cmdline(process: psutil.Process) -> str:
+    try:
+        return " ".join(process.cmdline())
+    except psutil.Error:  # gone, or a zombie, between the listing and the look
+        return ""
+
+
 def _kernels(server: psutil.Process) -> list[psutil.Process]:
-    return [p for p in server.children(recursive=True) if "ipykernel" in " ".join(p.cmdline())]
+    """The server's live kernel processes (one that exits while it is looked at is not one)."""
+    return [child for child in server.children(recursive=True) if "ipykernel" in _cmdline(child)]
 
 
 def test_the_served_dashboard_keeps_strangers_out_and_leaves_nothing_behind(tmp_path, rendered_orchard):
@@ -67,7 +75,7 @@ def test_the_served_dashboard_keeps_strangers_out_and_leaves_nothing_behind(tmp_
         url = re.search(r"fruitapp dashboard: (http://\S+)", log.read_text()).group(1)
         token = url.split("token=", 1)[1]
         assert len(token) >= 20
-        assert not any(token in " ".join(p.cmdline()) for p in [server, *server.children(recursive=True)])
+        assert not any(token in _cmdline(p) for p in [server, *server.children(recursive=True)])
         assert _get(url, "/") in (302, 403)  # no token: the login page, no kernel
         assert _get(url, "/?token=wrong") in (302, 403)
         assert not _kernels(server)
