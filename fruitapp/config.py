@@ -141,6 +141,10 @@ class SfmConfig:
     """Side of the average-blur window applied along the edge of the kept regions."""
     min_fruit_features: int = 200
     """Below this many SIFT features per image near fruit, fall back to whole images."""
+    whole_image_features: int = 1024
+    """SIFT features kept per whole image (the fallback): as many as a fruit-focused image has, so the
+    retry costs about what the first try did; 4096 (COLMAP's usual 8192 halved) made it cost 2.4x,
+    matching and mapping four times the points (docs/BENCHMARKS.md)."""
     min_registered_fraction: float = 0.8
     """When fruit-focused SfM registers fewer frames than this share, whole images are tried too and
     the model registering more frames is kept (frames at the ends of a pass show few fruit)."""
@@ -169,6 +173,8 @@ class SfmConfig:
         _check(self.blur_px >= 1 and self.blur_px % 2 == 1, "sfm.blur_px",
                f"must be an odd number >= 1, got {self.blur_px}")
         _check(self.min_fruit_features >= 0, "sfm.min_fruit_features", f"must be >= 0, got {self.min_fruit_features}")
+        _check(self.whole_image_features >= 64, "sfm.whole_image_features",
+               f"must be >= 64, got {self.whole_image_features}")
         _check(self.max_image_side >= 64, "sfm.max_image_side", f"must be >= 64, got {self.max_image_side}")
         _check(0 <= self.min_registered_fraction <= 1, "sfm.min_registered_fraction",
                f"must be in [0, 1], got {self.min_registered_fraction}")
@@ -339,6 +345,10 @@ PRESETS: dict[str, PipelineConfig] = {
         input=InputConfig(frame_step=2),
         segment=SegmentConfig(max_side=960),
     ),
+    # Counting as fast as the camera films: SfM on keyframes (a new one each time the fruit moved 3%
+    # of the width), the poses between interpolated. Counts within COLMAP's own run-to-run spread of
+    # every-frame SfM on the rendered orchards (docs/BENCHMARKS.md, "Real time").
+    "realtime": PipelineConfig(sfm=SfmConfig(keyframe_parallax=0.03)),
 }
 
 

@@ -190,11 +190,13 @@ def colmap_options(camera: CameraIntrinsics, *, first_octave: int, max_features:
 def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, image_names: Sequence[str] | None = None,
                 max_features: int = 4096, overlap: int = SfmConfig.sequential_overlap, threads: int = 2, mask_dir: Path | None = None,
                 max_image_size: int = SfmConfig.max_image_side, first_octave: int | None = SfmConfig.sift_first_octave,
-                options: ColmapOptions | None = None,
+                options: ColmapOptions | None = None, min_features: float = 0,
                 progress: Callable[[ProgressEvent], None] = no_progress, tree: str | None = None) -> SfmResult:
     """Run SIFT + sequential matching + incremental mapping on ``image_dir``; ``work_dir`` is scratch.
 
     ``options`` replaces the ones the other keyword arguments would build (:func:`colmap_options`).
+    With fewer than ``min_features`` SIFT features per image it stops before matching and returns a
+    model-less result that says how many there were (the caller's fallback needs no more).
     """
     import pycolmap
 
@@ -223,6 +225,11 @@ def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, im
     finally:
         db.close()
     times.append(time.perf_counter())
+    if features < min_features:
+        result = _to_result({}, names)
+        result.features_per_image = float(features)
+        result.stage_seconds = {"features": times[1] - times[0]}
+        return result
     progress(ProgressEvent("sfm", 1, 3, tree=tree, unit="step", message="matching"))
     pycolmap.match_sequential(database, matching_options=options.matching, pairing_options=options.pairing,
                               device=pycolmap.Device.cpu)
@@ -282,17 +289,51 @@ def fruit_mask(shape: tuple[int, int], boxes: np.ndarray, margin: int) -> np.nda
 
 def background_colour(images: Iterable[np.ndarray]) -> np.ndarray:
     """The mean colour of the lower third of the images (mostly leaves and ground, the paper's choice)."""
-    means = [img[2 * img.shape[0] // 3:].reshape(-1, img.shape[2]).mean(axis=0) for img in images]
+    means = [cv2.mean(img[2 * img.shape[0] // 3:])[:img.shape[2]] for img in images]
     return np.mean(means, axis=0) if means else np.zeros(3)
 
 
 def fruit_focused(image: np.ndarray, boxes: np.ndarray, background: np.ndarray, config: SfmConfig) -> np.ndarray:
     """The boxes plus their margin kept, everything else the background colour, blended over a
     ``blur_px`` average window along the edge so the cut-out's border makes no strong features."""
-    mask = fruit_mask(image.shape[:2], boxes, config.margin_px).astype(np.float32) / 255
-    alpha = cv2.blur(mask, (config.blur_px, config.blur_px))[..., None]
-    out = image.astype(np.float32) * alpha + background.astype(np.float32) * (1 - alpha)
-    return np.clip(out, 0, 255).astype(np.uint8)
+    alpha = cv2.blur(fruit_mask(image.shape[:2], boxes, config.margin_px).astype(np.float32) * (1 / 255),
+                     (config.blur_px, config.blur_px))
+    back = np.empty_like(image)
+    back[:] = np.clip(np.asarray(background), 0, 255).astype(image.dtype)
+    return cv2.blendLinear(image, back, alpha, 1 - alpha)  # 5x faster than the same blend in numpy
+
+
+KEEP_DECODED_BYTES = 400 * 2**20
+"""A pass whose frames take at most this much memory decoded is decoded once, not once per use
+(a 100-frame chunk of 1280x960 frames fits); a longer one is streamed again for each try."""
+
+SIFT_IMAGE_SUFFIX = ".bmp"
+"""The images SfM writes for COLMAP: written and read 3x faster than PNG; scratch, removed after."""
+
+
+def sift_scale(image_size: tuple[int, int], max_image_side: int) -> float:
+    """How much the frames are shrunk before SIFT: so their longer side is at most ``max_image_side``."""
+    return min(1.0, max_image_side / max(image_size))
+
+
+def scaled_camera(camera: CameraIntrinsics, scale: float) -> CameraIntrinsics:
+    """The intrinsics of the frames resized by ``scale`` (COLMAP's pixel-corner convention)."""
+    width, height = max(round(camera.width * scale), 1), max(round(camera.height * scale), 1)
+    sx, sy = width / camera.width, height / camera.height
+    return CameraIntrinsics(width=width, height=height, fx=camera.fx * sx, fy=camera.fy * sy,
+                            cx=min(camera.cx * sx, width), cy=min(camera.cy * sy, height))
+
+
+def with_full_size(result: SfmResult, names: list[str], sx: float, sy: float) -> SfmResult:
+    """A model made on resized images (named ``result.image_names``) in the frames' own pixels and
+    names: the observations and the reprojection errors scaled back; poses and points do not change."""
+    rename = dict(zip(result.image_names, names))
+    back = np.array([1 / sx, 1 / sy])
+    result.image_names = list(names)
+    result.observations = {rename[n]: (xy * back, rows) for n, (xy, rows) in result.observations.items()}
+    result.point_error = result.point_error / np.sqrt(sx * sy)
+    result.mean_reprojection_error = result.mean_reprojection_error / float(np.sqrt(sx * sy))
+    return result
 
 
 def reconstruct_sequence(frames: Callable[[], Iterable[tuple[str, np.ndarray]]], detections: SequenceDetections,
@@ -302,15 +343,26 @@ def reconstruct_sequence(frames: Callable[[], Iterable[tuple[str, np.ndarray]]],
     """The paper's SfM: fruit-focused images first, whole images when too few features lie near fruit
     (or the fruit-focused model registers under ``min_registered_fraction`` of the frames, keeping the
     model that registers more). ``frames()`` yields (name, image) pairs of the frames that have
-    detections, and is called once per pass, so the images are streamed. Never raises on a failed model."""
+    detections, and is called once per pass, so the images are streamed. Never raises on a failed model.
+
+    The images are shrunk to ``max_image_side`` here, once, and written uncompressed: COLMAP reading
+    and shrinking full-size PNGs itself took a third of its feature time. A fruit-focused try with
+    too few features stops before matching, so the whole-image retry costs only its own run."""
     work_dir = Path(work_dir)
     names = [Path(n).with_suffix(".png").name for n in detections.frame_names]
     if len(names) < 3:
         return SfmResult.failed(names, f"only {len(names)} frames: SfM needs at least 3")
     wanted = set(detections.frame_names)
     modes = ["fruit", "full"] if config.fruit_focused else ["full"]
+    width, height = detections.image_size
+    if len(names) * width * height * 3 <= KEEP_DECODED_BYTES:  # decoded once for the background and every try
+        kept = [(name, image) for name, image in frames() if name in wanted]
+        frames = lambda: kept  # noqa: E731
     background = background_colour(image for name, image in frames() if name in wanted)
     by_name = dict(zip(detections.frame_names, zip(names, detections.frames)))
+    small = scaled_camera(camera, sift_scale(detections.image_size, config.max_image_side))
+    sx, sy = small.width / camera.width, small.height / camera.height
+    sift_names = [Path(n).with_suffix(SIFT_IMAGE_SUFFIX).name for n in names]
     notes: list[str] = []
     best: SfmResult | None = None
     for mode in modes:
@@ -321,16 +373,23 @@ def reconstruct_sequence(frames: Callable[[], Iterable[tuple[str, np.ndarray]]],
                 continue
             name, det = by_name[source_name]
             out = fruit_focused(image, det.boxes, background, config) if mode == "fruit" else image
-            cv2.imwrite(str(folder / name), out)
+            if (small.width, small.height) != (out.shape[1], out.shape[0]):
+                out = cv2.resize(out, (small.width, small.height), interpolation=cv2.INTER_AREA)
+            cv2.imwrite(str((folder / name).with_suffix(SIFT_IMAGE_SUFFIX)), out)
         try:
-            result = reconstruct(folder, camera, work_dir / f"colmap_{mode}", image_names=names,
+            result = reconstruct(folder, small, work_dir / f"colmap_{mode}", image_names=sift_names,
                                  overlap=config.sequential_overlap, threads=threads,
                                  max_image_size=config.max_image_side, first_octave=config.sift_first_octave,
+                                 min_features=config.min_fruit_features if mode == "fruit" else 0,
+                                 max_features=4096 if mode == "fruit" else config.whole_image_features,
                                  progress=progress, tree=tree)
         except Exception as exc:  # COLMAP raises RuntimeError on degenerate input; a tree must never crash a run
             log.warning("%s: SfM on %s images failed: %s", tree, mode, exc)
             notes.append(f"SfM on {mode} images failed ({exc})")
             continue
+        finally:
+            shutil.rmtree(folder, ignore_errors=True)
+        result = with_full_size(result, names, sx, sy)
         result.mode = mode
         if best is None or result.registered.sum() > best.registered.sum():
             best = result
