@@ -114,10 +114,16 @@ def cmd_count(args: argparse.Namespace) -> int:
     from .labelstore import with_dataset_model
 
     config = _config_from_args(args, _base_config(args))
+    dataset = open_dataset(args.dataset)
     if not args.model:  # a model chosen for the dataset in the dashboard's Label tab counts it here too
-        config, note = with_dataset_model(config, open_dataset(args.dataset).root)
+        config, note = with_dataset_model(config, dataset.root)
         if note and not args.quiet:
             print(note)
+    overlap = args.overlap == "on" or (args.overlap == "auto" and len(dataset.sequences) > 1)
+    if overlap and "torch" not in sys.modules:
+        # Torch's OpenMP threads otherwise spin between layers, taking the core SfM needs:
+        # measured, overlapping then ran slower than not (docs/BENCHMARKS.md, "Real time").
+        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     progress = _progress(args)
     failed = {}
     try:
@@ -133,8 +139,8 @@ def cmd_count(args: argparse.Namespace) -> int:
                                               trees=args.tree or None, report=progress)
             results, failed = batch.results, batch.failed
         else:
-            results = count_dataset(args.dataset, args.out, config, force=args.force, trees=args.tree or None,
-                                    report=progress)
+            results = count_dataset(dataset, args.out, config, force=args.force, trees=args.tree or None,
+                                    report=progress, overlap=overlap)
     finally:
         progress.close()
     for tree, error in failed.items():
@@ -513,6 +519,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame-step", type=int, metavar="N", help="use every N-th frame")
     p.add_argument("--tree", action="append", metavar="NAME", help="count only this tree (repeatable)")
     p.add_argument("--force", action="store_true", help="recompute every stage, ignoring the cache")
+    p.add_argument("--overlap", choices=("auto", "on", "off"), default="auto",
+                   help="run a tree's SfM while the next tree is segmented (auto, the default: when the dataset "
+                        "has more than one sequence; about 10%% faster on two cores, the same counts)")
     g = p.add_argument_group("many trees at once (Dask)")
     g.add_argument("--workers", type=int, metavar="N",
                    help="count N trees in parallel on a local Dask cluster (default: one process, no Dask)")

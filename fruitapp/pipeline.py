@@ -11,13 +11,14 @@ import hashlib
 import json
 import logging
 import time
+from concurrent.futures import Future, ThreadPoolExecutor, wait
 from collections.abc import Callable, Mapping, Sequence as Seq
 from pathlib import Path
 from typing import Any
 
 from .config import CorrectConfig, HarvestConfig, PipelineConfig
 from .io import Dataset, Sequence, open_dataset
-from .progress import ProgressCallback, iterate, no_progress
+from .progress import ProgressCallback, ProgressEvent, iterate, no_progress
 from .atomic import npz_damage
 from .errors import RunFolderError
 from .runfolder import LazyOutputs, RunFolder, RunInfo, load_cached
@@ -50,14 +51,21 @@ def _fingerprint(key: dict[str, Any]) -> str:
 
 
 def run_tree(run: RunFolder, sequence: Sequence, config: PipelineConfig, pipeline: Pipeline, *,
-             force: bool = False, report: ProgressCallback = no_progress) -> Mapping[str, Any]:
-    """Bring every stage of one tree up to date; returns the outputs (lazily loaded)."""
+             force: bool = False, report: ProgressCallback = no_progress, stop_before: str | None = None,
+             outputs: LazyOutputs | None = None) -> LazyOutputs:
+    """Bring every stage of one tree up to date; returns the outputs (lazily loaded).
+
+    ``stop_before`` a stage's name leaves it and the stages after it for a second call, which passes
+    the first call's ``outputs``: the stages already in them are not looked at again."""
     cache = run.tree(sequence.name)
     cache.folder.mkdir(parents=True, exist_ok=True)
-    outputs = LazyOutputs()
+    outputs = LazyOutputs() if outputs is None else outputs
+    done_before = set(outputs)
     fingerprints: dict[str, str] = {}
     frames_key: list | None = None
     for stage in pipeline.stages:
+        if stage.name == stop_before:
+            break
         key: dict[str, Any] = {
             "stage": stage.name, "version": stage.version,
             "config": config.fingerprint(*stage.sections) if stage.sections else "",
@@ -71,6 +79,8 @@ def run_tree(run: RunFolder, sequence: Sequence, config: PipelineConfig, pipelin
         if stage.extra_key is not None:
             key["extra"] = stage.extra_key(config)
         fingerprint = fingerprints[stage.name] = _fingerprint(key)
+        if stage.name in done_before:
+            continue
         path = cache.path(stage.name, stage.suffix)
 
         def compute(stage: Stage = stage, path: Path = path, fingerprint: str = fingerprint) -> Any:
@@ -108,8 +118,13 @@ def run_tree(run: RunFolder, sequence: Sequence, config: PipelineConfig, pipelin
 
 def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: PipelineConfig | None = None, *,
                   pipeline: Pipeline | None = None, force: bool = False, trees: Seq[str] | None = None,
-                  report: ProgressCallback = no_progress) -> list[TreeResult]:
-    """Count every tree of a dataset into a run folder; finished stages are reused from the cache."""
+                  report: ProgressCallback = no_progress, overlap: bool = False) -> list[TreeResult]:
+    """Count every tree of a dataset into a run folder; finished stages are reused from the cache.
+
+    With ``overlap`` a tree's SfM and landmarks run in a second thread while the next tree is
+    segmented and tracked (the outputs are the same either way). It pays only when torch's OpenMP
+    threads wait passively (``OMP_WAIT_POLICY=PASSIVE`` before torch loads, as ``fruitapp count``
+    sets it); with spinning ones it ran slower than without."""
     dataset = dataset if isinstance(dataset, Dataset) else open_dataset(dataset)
     config = config or PipelineConfig()
     pipeline = pipeline or Pipeline()
@@ -118,8 +133,11 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
     with run.lock():
         info = run_info(dataset, sequences)
         run.start(info, config)
-        units = {sequence.name: run_tree(run, sequence, config, pipeline, force=force, report=report)
-                 for sequence in iterate(sequences, report, "trees", unit="tree")}
+        if overlap and len(sequences) > 1 and pipeline.first_overlapping:
+            units = _run_overlapped(run, sequences, config, pipeline, force, report)
+        else:
+            units = {sequence.name: run_tree(run, sequence, config, pipeline, force=force, report=report)
+                     for sequence in iterate(sequences, report, "trees", unit="tree")}
         outputs, unit_of, _ = expand_rows(units, info.rows, config.input.frame_step)
         views, focal = {}, {}
         for tree, tree_outputs in outputs.items():
@@ -132,6 +150,53 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
         results = [v.result for v in views.values()]
         run.write_counts(results)
     return results
+
+
+def _lower_priority() -> None:
+    """The background thread (and COLMAP's threads, which inherit it) yields the cores to the
+    segmentation in front: Linux gives each thread its own nice value."""
+    import os
+    import threading
+
+    try:
+        os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), BACKGROUND_NICE)
+    except (AttributeError, OSError):  # not Linux, or not allowed: run at the same priority
+        pass
+
+
+BACKGROUND_NICE = 10
+
+
+def _run_overlapped(run: RunFolder, sequences: Seq[Sequence], config: PipelineConfig, pipeline: Pipeline,
+                    force: bool, report: ProgressCallback) -> dict[str, Mapping[str, Any]]:
+    """``run_tree`` of every sequence, the overlapping stages of one in a second thread while the
+    next one's first stages run here. At most one tree waits for its SfM, so a failure or a cancel
+    stops the run after the step under way, as without overlap."""
+    split = pipeline.first_overlapping
+    units: dict[str, Mapping[str, Any]] = {}
+    report(ProgressEvent("trees", 0, len(sequences), unit="tree"))
+
+    def finish(name: str, future: Future) -> None:
+        units[name] = future.result()
+        report(ProgressEvent("trees", len(units), len(sequences), unit="tree"))
+
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="fruitapp-sfm", initializer=_lower_priority) as background:
+        waiting: tuple[str, Future] | None = None
+        try:
+            for sequence in sequences:
+                first = run_tree(run, sequence, config, pipeline, force=force, report=report, stop_before=split)
+                if waiting is not None:
+                    finish(*waiting)
+                waiting = (sequence.name, background.submit(run_tree, run, sequence, config, pipeline, force=force,
+                                                            report=report, outputs=first))
+            if waiting is not None:
+                finish(*waiting)
+        except BaseException:
+            if waiting is not None:
+                waiting[1].cancel()
+                wait([waiting[1]])  # a tree's SfM under way finishes (its cache stays whole) before the error goes up
+            raise
+    return {sequence.name: units[sequence.name] for sequence in sequences}
 
 
 def recount(run_path: str | Path, correct: CorrectConfig | None = None, *, pipeline: Pipeline | None = None,

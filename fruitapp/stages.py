@@ -89,6 +89,9 @@ class Stage:
     """File suffix of the cached output; "" for a folder."""
     extra_key: Callable[[PipelineConfig], Any] | None = None
     """More inputs to fingerprint (e.g. the segmentation model file's hash)."""
+    overlaps: bool = False
+    """Runs in the background while the next tree's earlier stages run (``pipeline.count_dataset``):
+    SfM is mostly one COLMAP thread, so it and the next tree's segmentation share the two cores."""
 
 
 def npz_codec(cls: Any) -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
@@ -279,11 +282,11 @@ DEFAULT_STAGES: tuple[Stage, ...] = (
     Stage("detections", ("input", "segment"), (), True, 3, detect_sequence,
           *npz_codec(SequenceDetections), extra_key=model_signature),
     Stage("tracks", ("input", "track"), ("detections",), True, 1, track_sequence_stage, *npz_codec(SequenceTracks)),
-    # version 2: the tracks choose the keyframes (sfm.keyframe_parallax)
-    Stage("sfm", ("input", "sfm"), ("detections", "tracks"), True, 2, sfm_stage, *_sfm_codec(),
-          extra_key=lambda config: config.segment.threads),
+    # version 2: the tracks choose the keyframes (sfm.keyframe_parallax); 3: images shrunk before SIFT
+    Stage("sfm", ("input", "sfm"), ("detections", "tracks"), True, 3, sfm_stage, *_sfm_codec(),
+          extra_key=lambda config: config.segment.threads, overlaps=True),
     # version 3: raw sizes from the 90th percentile of the frames, not their mean
-    Stage("landmarks", (), ("tracks", "sfm"), True, 3, landmarks_stage, *npz_codec(Landmarks)),
+    Stage("landmarks", (), ("tracks", "sfm"), True, 3, landmarks_stage, *npz_codec(Landmarks), overlaps=True),
 )
 
 
@@ -303,3 +306,11 @@ class Pipeline:
             if missing:
                 raise ValueError(f"stage {stage.name!r} depends on {missing} which do not come before it")
             seen.add(stage.name)
+        flags = [stage.overlaps for stage in self.stages]
+        if flags != sorted(flags):
+            raise ValueError("the stages that overlap the next tree must come last")
+
+    @property
+    def first_overlapping(self) -> str | None:
+        """The first stage run in the background, None when none is."""
+        return next((stage.name for stage in self.stages if stage.overlaps), None)
