@@ -90,9 +90,9 @@ def iterate(items: Iterable[T], report: ProgressCallback, task: str, total: int 
 
 
 
-STAGE_SHARE = {"detections": 0.13, "tracks": 0.02, "sfm": 0.84, "landmarks": 0.01}
-"""Each stage's share of a tree's time, measured on rendered day trees (issue #24's breakdown: SfM is
-most of it). The estimate only needs the proportions."""
+STAGE_SHARE = {"detections": 0.41, "tracks": 0.04, "sfm": 0.54, "landmarks": 0.01}
+"""Each stage's share of a tree's time, measured on rendered 1280x960 day trees counted one after
+the other (docs/BENCHMARKS.md, "Real time"). The estimate only needs the proportions."""
 
 
 def clock_text(seconds: float) -> str:
