@@ -1,80 +1,138 @@
-"""Frames per second of a whole count on this machine, per preset and frame size, with the stage
-breakdown: every-frame SfM against SfM on keyframes (``sfm.keyframe_parallax``), and how far the
-counts move.
+"""Frames per second of a whole count on this machine, per preset and frames per tree, with the
+stage breakdown, for SfM settings from every frame to keyframes on smaller images; how far the
+counts and the fruit positions move against every-frame SfM, and how far the fruit lie from the
+renderer's truth.
 
-    python bench/bench_realtime.py [--presets day night] [--sizes 1280x960 640x480] [--trees 3] [--frames 30]
-                                   [--parallax 0.03 0.05 0.08] [--seed 51]
+    python bench/bench_realtime.py [--presets day night] [--size 1280x960] [--trees 3] [--frames 30 60]
+                                   [--settings every again serial keys keys800 fallback] [--seed 52]
 
-Each orchard is rendered once and counted once with every-frame SfM (a cold start: the process's
-first count, model load included); each keyframe setting then re-uses the cached detections and
-tracks and re-runs SfM and the landmarks only, and its frames/s adds its own SfM and landmark
-seconds to the first count's detection and tracking seconds.
+Every setting counts the rendered orchard from scratch (a fresh run folder, in this process: the
+first count also pays the imports and the model load), so frames/s is the count's wall time, with
+the overlap of one tree's SfM and the next tree's segmentation. ``again`` repeats ``every``: how far
+two identical counts differ is the floor any comparison stands on (COLMAP's threads do not give the
+same model twice). ``fallback`` forces the whole-image retry on every tree, to show what it costs.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import shutil
+import sys
 import time
 from pathlib import Path
 
-from bench_rows import stage_seconds
+import numpy as np
 
-from fruitapp.config import PipelineConfig
-from fruitapp.pipeline import count_dataset
-from fruitapp.synth import preset, render_dataset
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as `fruitapp count` sets it for an overlapped count
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_correction import label_tracks  # noqa: E402
+from bench_rows import stage_seconds  # noqa: E402
+from bench_sfm import umeyama  # noqa: E402
+
+from fruitapp.atomic import load_npz  # noqa: E402
+from fruitapp.config import PipelineConfig  # noqa: E402
+from fruitapp.mot import read_mot  # noqa: E402
+from fruitapp.pipeline import count_dataset  # noqa: E402
+from fruitapp.synth import preset, render_dataset  # noqa: E402
+from fruitapp.types import Landmarks, SequenceTracks  # noqa: E402
 
 
-def with_parallax(config: PipelineConfig, parallax: float) -> PipelineConfig:
-    return dataclasses.replace(config, sfm=dataclasses.replace(config.sfm, keyframe_parallax=parallax))
+def sfm_setting(config: PipelineConfig, **changes) -> PipelineConfig:
+    return dataclasses.replace(config, sfm=dataclasses.replace(config.sfm, **changes))
+
+
+SETTINGS = {
+    "every": ("every frame", {}, True),
+    "again": ("every frame, again", {}, True),
+    "serial": ("every frame, no overlap", {}, False),
+    "keys": ("keyframes 0.03", {"keyframe_parallax": 0.03}, True),
+    "keys800": ("keyframes 0.03, SIFT at 800 px", {"keyframe_parallax": 0.03, "max_image_side": 800}, True),
+    "fallback": ("every frame, whole-image retry forced", {"min_fruit_features": 10**9}, True),
+    "fallback4096": ("every frame, whole-image retry forced, 4096 features",
+                     {"min_fruit_features": 10**9, "whole_image_features": 4096}, True),
+}
+"""name -> (label, sfm changes, overlap)."""
+
+
+def fruit_positions(run: Path, data: Path, tree: str) -> dict[int, np.ndarray]:
+    """truth fruit id -> the 3D position of the track on it (the longest one), in the model's frame."""
+    tracks = SequenceTracks.from_arrays(load_npz(run / "trees" / tree / "tracks.npz")).tracks
+    marks = Landmarks.from_arrays(load_npz(run / "trees" / tree / "landmarks.npz"))
+    labels = label_tracks(tracks, read_mot(data / tree / "gt" / "mot_gt.txt"))
+    where = {int(t): i for i, t in enumerate(marks.track_ids)}
+    best: dict[int, tuple[int, np.ndarray]] = {}
+    for track in tracks:
+        fruit, i = labels[track.track_id], where.get(track.track_id)
+        if not fruit or i is None or not np.isfinite(marks.positions_world[i]).all():
+            continue
+        if fruit not in best or len(track.frames) > best[fruit][0]:
+            best[fruit] = (len(track.frames), marks.positions_world[i])
+    return {fruit: xyz for fruit, (_, xyz) in best.items()}
+
+
+def aligned_error(found: dict[int, np.ndarray], target: dict[int, np.ndarray]) -> np.ndarray:
+    """Distances of the fruit in both, after the similarity that best lays ``found`` on ``target``."""
+    common = sorted(set(found) & set(target))
+    if len(common) < 4:
+        return np.zeros(0)
+    a, b = np.array([found[k] for k in common]), np.array([target[k] for k in common])
+    s, r, t = umeyama(a, b)
+    return np.linalg.norm(b - (s * a @ r.T + t), axis=1)
+
+
+def truth_positions(data: Path, tree: str) -> dict[int, np.ndarray]:
+    fruits = np.genfromtxt(data / tree / "gt" / "fruits.csv", delimiter=",", names=True, dtype=None, encoding=None)
+    return {int(r["id"]): np.array([r["x"], r["y"], r["z"]], float) for r in np.atleast_1d(fruits)}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--presets", nargs="+", default=["day", "night"])
-    parser.add_argument("--sizes", nargs="+", default=["1280x960", "640x480"])
+    parser.add_argument("--size", default="1280x960")
     parser.add_argument("--trees", type=int, default=3)
-    parser.add_argument("--frames", type=int, nargs="+", default=[30], help="frames per tree (each value in turn)")
-    parser.add_argument("--parallax", nargs="+", type=float, default=[0.03, 0.05, 0.08])
-    parser.add_argument("--seed", type=int, default=51)
+    parser.add_argument("--frames", type=int, nargs="+", default=[30, 60], help="frames per tree (each value in turn)")
+    parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
+    parser.add_argument("--seed", type=int, default=52)
     parser.add_argument("--work", type=Path, default=Path("/tmp/fruitapp-bench-realtime"))
     args = parser.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)
-    print(f"{args.trees} rendered trees per preset, size and frames per tree, seed {args.seed}; frames/s = "
-          "all frames / the count's seconds (stages summed, plus start-up)\n")
-    print("| orchard | SfM on | frames/s | detections s | tracks s | sfm s | landmarks s | start-up s | "
-          "SfM share | corrected counts | largest change against every frame |")
-    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: |")
-    for name, size, per_tree in ((n, z, f) for n in args.presets for f in args.frames for z in args.sizes):
-        width, height = (int(x) for x in size.split("x"))
-        data = args.work / f"{name}_{size}_{per_tree}_{args.seed}"
+    width, height = (int(x) for x in args.size.split("x"))
+    print(f"{args.trees} rendered trees per preset and frames per tree at {args.size}, seed {args.seed}; each "
+          "setting counted from scratch; frames/s = all frames / the count's wall time. Fruit error: median "
+          "distance of each fruit's landmark from the renderer's after a similarity alignment, % of the canopy "
+          "width; moved: the same against the first every-frame count.\n")
+    print("| orchard | SfM | frames/s | wall s | detections s | tracks s | sfm s | landmarks s | corrected counts | "
+          "largest count change | total change | fruit error % | fruit moved % |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: |")
+    for name, per_tree in ((n, f) for n in args.presets for f in args.frames):
+        data = args.work / f"{name}_{args.size}_{per_tree}_{args.seed}"
         render_dataset(data, preset(name, width=width, height=height), trees=args.trees, frames=per_tree,
                        seed=args.seed)
-        frames = args.trees * per_tree
-        base_run = args.work / f"run_{data.name}_every"
-        shutil.rmtree(base_run, ignore_errors=True)
-        started = time.perf_counter()
-        base = {r.tree: r.corrected for r in count_dataset(data, base_run, PipelineConfig())}
-        wall = time.perf_counter() - started
-        s = stage_seconds(base_run)
-        startup = max(wall - sum(s.values()), 0.0)
-        rows = [("every frame", s, base)]
-        for parallax in args.parallax:
-            run = args.work / f"run_{data.name}_{parallax:g}"
+        canopy = 2 * preset(name).canopy[0]
+        base: dict[str, int] | None = None
+        base_xyz: dict[str, dict[int, np.ndarray]] = {}
+        for key in args.settings:
+            label, changes, overlap = SETTINGS[key]
+            run = args.work / f"run_{data.name}_{key}"
             shutil.rmtree(run, ignore_errors=True)
-            shutil.copytree(base_run, run)
-            counts = {r.tree: r.corrected for r in count_dataset(data, run, with_parallax(PipelineConfig(), parallax))}
-            keyed = stage_seconds(run)
-            rows.append((f"keyframes, parallax {parallax:g}", {**s, "sfm": keyed["sfm"],
-                                                               "landmarks": keyed["landmarks"]}, counts))
-        for label, sec, counts in rows:
-            total = sum(sec.values()) + startup
-            change = max(abs(counts[t] - base[t]) / max(base[t], 1) * 100 for t in base)
-            print(f"| {name} {size}, {per_tree} frames a tree | {label} | {frames / total:.2f} | "
-                  f"{sec['detections']:.1f} | {sec['tracks']:.1f} | "
-                  f"{sec['sfm']:.1f} | {sec['landmarks']:.1f} | {startup:.1f} | {sec['sfm'] / total:.0%} | "
-                  f"{', '.join(str(counts[t]) for t in base)} | {change:.1f}% |", flush=True)
+            started = time.perf_counter()
+            results = count_dataset(data, run, sfm_setting(PipelineConfig(), **changes), overlap=overlap)
+            wall = time.perf_counter() - started
+            counts = {r.tree: r.corrected for r in results}
+            xyz = {tree: fruit_positions(run, data, tree) for tree in counts}
+            if base is None:
+                base, base_xyz = counts, xyz
+            errors = np.concatenate([aligned_error(xyz[t], truth_positions(data, t)) for t in counts])
+            moved = np.concatenate([aligned_error(xyz[t], base_xyz[t]) for t in counts])
+            change = max(abs(counts[t] - base[t]) / max(base[t], 1) * 100 for t in counts)
+            total = (sum(counts.values()) - sum(base.values())) / max(sum(base.values()), 1) * 100
+            sec = stage_seconds(run)
+            print(f"| {name}, {per_tree} frames a tree | {label} | {args.trees * per_tree / wall:.2f} | {wall:.1f} | "
+                  f"{sec['detections']:.1f} | {sec['tracks']:.1f} | {sec['sfm']:.1f} | {sec['landmarks']:.1f} | "
+                  f"{', '.join(str(counts[t]) for t in counts)} | {change:.1f}% | {total:+.1f}% | "
+                  f"{100 * np.median(errors) / canopy:.2f} | {100 * np.median(moved) / canopy:.2f} |", flush=True)
 
 
 if __name__ == "__main__":
