@@ -119,7 +119,7 @@ def cmd_count(args: argparse.Namespace) -> int:
         config, note = with_dataset_model(config, dataset.root)
         if note and not args.quiet:
             print(note)
-    overlap = args.overlap == "on" or (args.overlap == "auto" and len(dataset.sequences) > 1)
+    overlap = args.overlap == "on"
     if overlap and "torch" not in sys.modules:
         # Torch's OpenMP threads otherwise spin between layers, taking the core SfM needs:
         # measured, overlapping then ran slower than not (docs/BENCHMARKS.md, "Real time").
@@ -519,9 +519,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame-step", type=int, metavar="N", help="use every N-th frame")
     p.add_argument("--tree", action="append", metavar="NAME", help="count only this tree (repeatable)")
     p.add_argument("--force", action="store_true", help="recompute every stage, ignoring the cache")
-    p.add_argument("--overlap", choices=("auto", "on", "off"), default="auto",
-                   help="run a tree's SfM while the next tree is segmented (auto, the default: when the dataset "
-                        "has more than one sequence; about 10%% faster on two cores, the same counts)")
+    p.add_argument("--overlap", choices=("on", "off"), default="off",
+                   help="on: run a tree's SfM while the next tree is segmented (the same counts; no faster on "
+                        "two cores, which the stages already keep busy: docs/BENCHMARKS.md)")
     g = p.add_argument_group("many trees at once (Dask)")
     g.add_argument("--workers", type=int, metavar="N",
                    help="count N trees in parallel on a local Dask cluster (default: one process, no Dask)")

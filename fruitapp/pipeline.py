@@ -123,8 +123,8 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
 
     With ``overlap`` a tree's SfM and landmarks run in a second thread while the next tree is
     segmented and tracked (the outputs are the same either way). It pays only when torch's OpenMP
-    threads wait passively (``OMP_WAIT_POLICY=PASSIVE`` before torch loads, as ``fruitapp count``
-    sets it); with spinning ones it ran slower than without."""
+    threads wait passively (``OMP_WAIT_POLICY=PASSIVE`` before torch loads, as ``fruitapp count
+    --overlap on`` sets it), and on two cores not measurably even then (docs/BENCHMARKS.md)."""
     dataset = dataset if isinstance(dataset, Dataset) else open_dataset(dataset)
     config = config or PipelineConfig()
     pipeline = pipeline or Pipeline()
