@@ -86,11 +86,12 @@ def row_sections(spans: Sequence[tuple[str, int, int]], cam_from_world: np.ndarr
     return RowSections(trees, in_time, origin, axis, cuts)
 
 
-def assign_tracks(tracks: SequenceTracks, landmarks: Landmarks, sections: RowSections) -> np.ndarray:
-    """``(tracks,)`` the index of each track's tree (see the module docstring)."""
+def assign_tracks(tracks: SequenceTracks, landmarks: Landmarks | None, sections: RowSections) -> np.ndarray:
+    """``(tracks,)`` the index of each track's tree (see the module docstring); by time alone
+    without landmarks."""
     middle = np.array([(t.first_frame + t.last_frame) / 2 for t in tracks.tracks], np.float64)
     by_time = np.searchsorted(sections.frame_cuts, middle, side="right")
-    if not sections.placed or not len(tracks.tracks):
+    if landmarks is None or not sections.placed or not len(tracks.tracks):
         return by_time
     row_of = {int(t): i for i, t in enumerate(landmarks.track_ids)}
     rows = np.array([row_of.get(int(t.track_id), -1) for t in tracks.tracks])
@@ -128,9 +129,7 @@ def split_row(outputs: Mapping[str, Any], spans: Sequence[tuple[str, int, int]],
     poses = outputs["sfm"].poses() if "sfm" in outputs else (None, None)
     depths = landmarks.depths[landmarks.localized] if landmarks is not None else np.zeros(0)
     sections = row_sections(spans, *poses, step=step, depth=float(np.median(depths)) if len(depths) else 0.0)
-    tree_of = (assign_tracks(tracks, landmarks, sections) if landmarks is not None
-               else np.searchsorted(sections.frame_cuts, [(t.first_frame + t.last_frame) / 2 for t in tracks.tracks],
-                                    side="right"))
+    tree_of = assign_tracks(tracks, landmarks, sections)
     row_of = {} if landmarks is None else {int(t): i for i, t in enumerate(landmarks.track_ids)}
     trees: dict[str, TreeOutputs] = {}
     for index, (tree, _, _) in enumerate(spans):
