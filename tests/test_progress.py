@@ -1,6 +1,6 @@
 """The run's clock: elapsed time and the estimate of the time left."""
 
-from fruitapp.progress import ProgressEvent, RunClock, clock_text
+from fruitapp.progress import STAGE_SHARE, ProgressEvent, RunClock, clock_text
 
 
 def test_the_estimate_weights_each_stage_by_its_share_of_a_tree():
@@ -10,8 +10,10 @@ def test_the_estimate_weights_each_stage_by_its_share_of_a_tree():
     assert clock.remaining() is None and "estimating" in clock.text()
     clock.update(ProgressEvent("detections", 30, 30, tree="t1"))
     clock.update(ProgressEvent("tracks", 30, 30, tree="t1"))
-    now[0] = 15.0                                    # detections and tracks: 15% of a tree, of 4 trees
-    assert abs(clock.fraction() - 0.15 / 4) < 1e-9 and clock.remaining() is None
+    now[0] = 15.0                                    # detections and tracks: their share of a tree, of 4 trees
+    front = (STAGE_SHARE["detections"] + STAGE_SHARE["tracks"]) / 4
+    assert 0.05 < front < 0.25 and abs(clock.fraction() - front) < 1e-9
+    assert abs(clock.remaining() - 15.0 * (1 - front) / front) < 1e-6
     clock.update(ProgressEvent("sfm", 3, 3, tree="t1"))
     clock.update(ProgressEvent("landmarks", 1, 1, tree="t1"))
     clock.update(ProgressEvent("trees", 1, 4))
