@@ -134,7 +134,7 @@ def cmd_count(args: argparse.Namespace) -> int:
                 raise FruitappError("--force is not supported with --workers/--scheduler; delete the run folder instead")
             if args.workers is not None and args.workers < 1:
                 raise FruitappError(f"--workers must be >= 1, got {args.workers}")
-            batch = count_dataset_distributed(args.dataset, args.out, config, workers=args.workers,
+            batch = count_dataset_distributed(dataset, args.out, config, workers=args.workers,
                                               scheduler=args.scheduler, retries=args.retries,
                                               trees=args.tree or None, report=progress)
             results, failed = batch.results, batch.failed

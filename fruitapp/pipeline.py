@@ -10,6 +10,8 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
+import os
+import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor, wait
 from collections.abc import Callable, Mapping, Sequence as Seq
@@ -152,19 +154,16 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
     return results
 
 
+BACKGROUND_NICE = 10
+
+
 def _lower_priority() -> None:
     """The background thread (and COLMAP's threads, which inherit it) yields the cores to the
     segmentation in front: Linux gives each thread its own nice value."""
-    import os
-    import threading
-
     try:
         os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), BACKGROUND_NICE)
     except (AttributeError, OSError):  # not Linux, or not allowed: run at the same priority
         pass
-
-
-BACKGROUND_NICE = 10
 
 
 def _run_overlapped(run: RunFolder, sequences: Seq[Sequence], config: PipelineConfig, pipeline: Pipeline,

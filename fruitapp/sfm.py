@@ -155,7 +155,11 @@ class ColmapOptions:
     mapping: object
 
 
-def colmap_options(camera: CameraIntrinsics, *, first_octave: int, max_features: int = 4096,
+MAX_FEATURES = 4096
+"""SIFT features kept per image by default (a fruit-focused image has about a quarter of that)."""
+
+
+def colmap_options(camera: CameraIntrinsics, *, first_octave: int, max_features: int = MAX_FEATURES,
                    overlap: int = SfmConfig.sequential_overlap, threads: int = 2,
                    max_image_size: int = SfmConfig.max_image_side, mask_dir: Path | None = None) -> ColmapOptions:
     """SIFT on the CPU, sequential matching, incremental mapping with the intrinsics held fixed."""
@@ -188,7 +192,7 @@ def colmap_options(camera: CameraIntrinsics, *, first_octave: int, max_features:
 
 
 def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, image_names: Sequence[str] | None = None,
-                max_features: int = 4096, overlap: int = SfmConfig.sequential_overlap, threads: int = 2, mask_dir: Path | None = None,
+                max_features: int = MAX_FEATURES, overlap: int = SfmConfig.sequential_overlap, threads: int = 2, mask_dir: Path | None = None,
                 max_image_size: int = SfmConfig.max_image_side, first_octave: int | None = SfmConfig.sift_first_octave,
                 options: ColmapOptions | None = None, min_features: float = 0,
                 progress: Callable[[ProgressEvent], None] = no_progress, tree: str | None = None) -> SfmResult:
@@ -381,7 +385,7 @@ def reconstruct_sequence(frames: Callable[[], Iterable[tuple[str, np.ndarray]]],
                                  overlap=config.sequential_overlap, threads=threads,
                                  max_image_size=config.max_image_side, first_octave=config.sift_first_octave,
                                  min_features=config.min_fruit_features if mode == "fruit" else 0,
-                                 max_features=4096 if mode == "fruit" else config.whole_image_features,
+                                 max_features=MAX_FEATURES if mode == "fruit" else config.whole_image_features,
                                  progress=progress, tree=tree)
         except Exception as exc:  # COLMAP raises RuntimeError on degenerate input; a tree must never crash a run
             log.warning("%s: SfM on %s images failed: %s", tree, mode, exc)

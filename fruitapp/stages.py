@@ -90,8 +90,8 @@ class Stage:
     extra_key: Callable[[PipelineConfig], Any] | None = None
     """More inputs to fingerprint (e.g. the segmentation model file's hash)."""
     overlaps: bool = False
-    """Runs in the background while the next tree's earlier stages run (``pipeline.count_dataset``):
-    SfM is mostly one COLMAP thread, so it and the next tree's segmentation share the two cores."""
+    """May run in the background while the next tree's earlier stages run (``count_dataset(overlap=True)``);
+    such stages come last."""
 
 
 def npz_codec(cls: Any) -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
