@@ -183,6 +183,36 @@ def test_the_automatic_scale_brings_fruit_to_the_models_size(radius, longest, ex
     assert segmenter.ran == [start, start, scale, scale]
 
 
+class PerImageFruit(FixedFruit):
+    """Fruit of a radius per image (frame px), the image told by its first pixel; records each run."""
+
+    def __init__(self, radii):
+        super().__init__(None)
+        self.radii, self.runs = radii, []
+
+    def _detect_at(self, image, scale):
+        self.radius = self.radii[int(image[0, 0, 0])]
+        self.runs.append((int(image[0, 0, 0]), scale))
+        return super()._detect_at(image, scale)
+
+
+def test_a_few_images_search_for_the_scale_and_all_of_them_confirm_it():
+    # the four spread images (0, 4, 7, 11) ask for 14/28 = 0.5; pooled with the others, 14/40
+    radii = [28.0 if i in (0, 4, 7, 11) else 40.0 for i in range(12)]
+    images = [np.full((480, 640, 3), i, np.uint8) for i in range(12)]
+    segmenter = PerImageFruit(radii)
+    scale, detections = segmenter.choose_scale(images)
+    assert scale == pytest.approx(14 / 40) and len(detections) == 12
+    runs = segmenter.runs
+    assert len(runs) == len(set(runs))  # no image ran twice at one scale
+    start = 256 / 640
+    assert sorted(i for i, at in runs if at == start) == [0, 4, 7, 11]  # the search's looks: 4 images
+    assert sum(at == 0.5 for _, at in runs) == 12 and sum(at == scale for _, at in runs) == 12
+    agreeing = PerImageFruit([28.0] * 12)  # the few agree with all: 4 images at the start, 12 at the scale kept
+    assert agreeing.choose_scale(images)[0] == pytest.approx(0.5)
+    assert len(agreeing.runs) == 4 + 12 and agreeing.runs.count((1, 0.5)) == 1
+
+
 def test_without_fruit_or_without_the_rule_the_size_limits_decide():
     image = np.zeros((300, 400, 3), np.uint8)
     empty = FixedFruit(None)

@@ -187,6 +187,9 @@ NETWORK_STRIDE = 8
 AUTO_SCALE_MIN_SIDE = 64
 
 
+SCALE_SEARCH_IMAGES = 4
+"""Images, spread among those choosing a scale, that search for it before all of them confirm it:
+the looks on the way (a third of a sequence's detection time at 30 frames) then cost a third."""
 SCALE_SAMPLE_IMAGES = 16
 """Images of one size (one camera) that choose their shared inference scale in a folder of photos."""
 
@@ -289,7 +292,9 @@ class Segmenter:
         starts small (longer side ``AUTO_SCALE_START_SIDE``) and doubles until enough blobs show
         (``AUTO_SCALE_MIN_BLOBS_PER_IMAGE``: one large decoy is not a fruit size), then moves to the
         scale the measure asks for, at most ``AUTO_SCALE_ROUNDS`` times, refusing a scale at which
-        the blobs collapse (``AUTO_SCALE_COLLAPSE``). Starting small matters: a network shown fruit
+        the blobs collapse (``AUTO_SCALE_COLLAPSE``). With more than ``SCALE_SEARCH_IMAGES`` images the
+        search runs on that many first, then goes on from their scale with all of them, so the scale
+        still stops where all agree; no image runs twice at one scale. Starting small matters: a network shown fruit
         far above its size breaks them into fruit-sized pieces, whose measure then barely changes with
         the scale, so a search from above stops short; fruit shown small stay whole, and their measure
         follows the scale. The scale stays within ``AUTO_SCALE_MIN_SIDE`` .. ``max_side`` (speed) and,
@@ -307,30 +312,45 @@ class Segmenter:
         if focal_px:
             low, high = plausible_scales(focal_px, target)
             lower, upper = max(lower, min(low, upper)), max(min(upper, high), lower)
-        need = max(AUTO_SCALE_MIN_BLOBS, AUTO_SCALE_MIN_BLOBS_PER_IMAGE * len(images))
+        found: dict[tuple[int, float], Detections] = {}
 
-        def look(at: float) -> tuple[list[Detections], float | None, int]:
-            found = [self._detect_at(image, at) for image in images]
-            return found, upper_quartile_radius(found, need), sum(len(d) for d in found)
+        def look(picks: Sequence[int], at: float) -> tuple[list[Detections], float | None, int]:
+            for i in picks:
+                if (i, at) not in found:
+                    found[i, at] = self._detect_at(images[i], at)
+            detections = [found[i, at] for i in picks]
+            need = max(AUTO_SCALE_MIN_BLOBS, AUTO_SCALE_MIN_BLOBS_PER_IMAGE * len(picks))
+            return detections, upper_quartile_radius(detections, need), sum(len(d) for d in detections)
 
-        scale = float(np.clip(AUTO_SCALE_START_SIDE / max(height, width), lower, upper))
-        detections, radius, blobs = look(scale)
-        while radius is None and scale < upper:
-            scale = min(2 * scale, upper)
-            detections, radius, blobs = look(scale)
-        if radius is None:
-            return fixed, detections if fixed == scale else [self._detect_at(image, fixed) for image in images]
-        for _ in range(AUTO_SCALE_ROUNDS):
-            wanted = float(np.clip(target / radius, lower, upper))
-            if max(wanted / scale, scale / wanted) < AUTO_SCALE_STEP:
-                break
-            found, found_radius, found_blobs = look(wanted)
-            if found_blobs < AUTO_SCALE_COLLAPSE * blobs and found_radius is None:
-                break  # the fruit vanished at the smaller scale: keep the one they showed at
-            scale, detections, radius, blobs = wanted, found, found_radius, found_blobs
+        def search(picks: Sequence[int], scale: float) -> tuple[float, list[Detections]] | None:
+            detections, radius, blobs = look(picks, scale)
+            while radius is None and scale < upper:
+                scale = min(2 * scale, upper)
+                detections, radius, blobs = look(picks, scale)
             if radius is None:
-                break
-        return scale, detections
+                return None
+            for _ in range(AUTO_SCALE_ROUNDS):
+                wanted = float(np.clip(target / radius, lower, upper))
+                if max(wanted / scale, scale / wanted) < AUTO_SCALE_STEP:
+                    break
+                more, more_radius, more_blobs = look(picks, wanted)
+                if more_blobs < AUTO_SCALE_COLLAPSE * blobs and more_radius is None:
+                    break  # the fruit vanished at the smaller scale: keep the one they showed at
+                scale, detections, radius, blobs = wanted, more, more_radius, more_blobs
+                if radius is None:
+                    break
+            return scale, detections
+
+        every = range(len(images))
+        scale = float(np.clip(AUTO_SCALE_START_SIDE / max(height, width), lower, upper))
+        few = spread_sample(every, SCALE_SEARCH_IMAGES)
+        if len(few) < len(images):
+            first = search(few, scale)
+            scale = first[0] if first is not None else scale
+        chosen = search(every, scale)
+        if chosen is None:
+            return fixed, look(every, fixed)[0]
+        return chosen
 
     def set_sequence_scale(self, images: Sequence[np.ndarray], focal_px: float | None = None) -> tuple[float, list[Detections]]:
         """Choose one scale for a whole sequence from some of its frames (:meth:`choose_scale`);
