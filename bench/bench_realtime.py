@@ -49,6 +49,8 @@ SETTINGS = {
     "serial": ("every frame, no overlap", {}, False),
     "keys": ("keyframes 0.03", {"keyframe_parallax": 0.03}, True),
     "keys02": ("keyframes 0.02", {"keyframe_parallax": 0.02}, True),
+    "keys04": ("keyframes 0.04", {"keyframe_parallax": 0.04}, True),
+    "keys05": ("keyframes 0.05", {"keyframe_parallax": 0.05}, True),
     "keys800": ("keyframes 0.03, SIFT at 800 px", {"keyframe_parallax": 0.03, "max_image_side": 800}, True),
     "fallback": ("every frame, whole-image retry forced", {"min_fruit_features": 10**9}, True),
     "fallback4096": ("every frame, whole-image retry forced, 4096 features",

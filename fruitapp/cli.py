@@ -121,8 +121,8 @@ def cmd_count(args: argparse.Namespace) -> int:
             print(note)
     overlap = args.overlap == "on"
     if overlap and "torch" not in sys.modules:
-        # Torch's OpenMP threads otherwise spin between layers, taking the core SfM needs:
-        # measured, overlapping then ran slower than not (docs/BENCHMARKS.md, "Real time").
+        # Torch's OpenMP threads otherwise spin between layers, taking the core SfM needs: measured,
+        # overlapped counts then ran 1.1-1.5x slower (docs/BENCHMARKS.md, "Real time").
         os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     progress = _progress(args)
     failed = {}
@@ -519,9 +519,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frame-step", type=int, metavar="N", help="use every N-th frame")
     p.add_argument("--tree", action="append", metavar="NAME", help="count only this tree (repeatable)")
     p.add_argument("--force", action="store_true", help="recompute every stage, ignoring the cache")
-    p.add_argument("--overlap", choices=("on", "off"), default="off",
-                   help="on: run a tree's SfM while the next tree is segmented (the same counts; no faster on "
-                        "two cores, which the stages already keep busy: docs/BENCHMARKS.md)")
+    p.add_argument("--overlap", choices=("on", "off"), default="on",
+                   help="on (default): run a tree's SfM while the next tree is segmented, the same counts "
+                        "about 10%% sooner on two cores; off: one tree after the other (docs/BENCHMARKS.md)")
     g = p.add_argument_group("many trees at once (Dask)")
     g.add_argument("--workers", type=int, metavar="N",
                    help="count N trees in parallel on a local Dask cluster (default: one process, no Dask)")

@@ -345,10 +345,11 @@ PRESETS: dict[str, PipelineConfig] = {
         input=InputConfig(frame_step=2),
         segment=SegmentConfig(max_side=960),
     ),
-    # Counting as fast as the camera films: SfM on keyframes (a new one each time the fruit moved 3%
-    # of the width), the poses between interpolated. Counts within COLMAP's own run-to-run spread of
-    # every-frame SfM on the rendered orchards (docs/BENCHMARKS.md, "Real time").
-    "realtime": PipelineConfig(sfm=SfmConfig(keyframe_parallax=0.03)),
+    # Counting as fast as the camera films: SfM on keyframes (a new one each time the fruit moved 5%
+    # of the width), the poses between interpolated. Chosen among 0.03-0.05 on rendered orchards
+    # (seed 52): 0.05 was the fastest and moved the counts no further than 0.03 (docs/BENCHMARKS.md,
+    # "Real time").
+    "realtime": PipelineConfig(sfm=SfmConfig(keyframe_parallax=0.05)),
 }
 
 

@@ -124,9 +124,11 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
     """Count every tree of a dataset into a run folder; finished stages are reused from the cache.
 
     With ``overlap`` a tree's SfM and landmarks run in a second thread while the next tree is
-    segmented and tracked (the outputs are the same either way). It pays only when torch's OpenMP
-    threads wait passively (``OMP_WAIT_POLICY=PASSIVE`` before torch loads, as ``fruitapp count
-    --overlap on`` sets it), and on two cores not measurably even then (docs/BENCHMARKS.md)."""
+    segmented and tracked (the outputs are the same either way): on two cores it fills the second
+    core while the other stage runs single-threaded work (blob extraction, decoding, bundle
+    adjustment). It pays only when torch's OpenMP threads wait passively (``OMP_WAIT_POLICY=PASSIVE``
+    before torch loads, as ``fruitapp count`` sets it); measured, 5-25% sooner on one 2-core machine,
+    no different on another (docs/BENCHMARKS.md)."""
     dataset = dataset if isinstance(dataset, Dataset) else open_dataset(dataset)
     config = config or PipelineConfig()
     pipeline = pipeline or Pipeline()
