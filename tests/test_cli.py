@@ -165,3 +165,22 @@ def test_count_and_recount_through_the_cli_with_a_working_pipeline(dataset, tmp_
     assert (run / "counts.csv").read_text().splitlines()[1:] == [
             "tree1,1,1,3,-66.7,0,0,0,0,,,,,,4,0.5,4.0,1.5,near_cluster,1.0,",
             "tree2,0,0,2,-100.0,0,0,0,0,,,,,,4,0.5,4.0,1.5,near_cluster,1.0,"]
+
+
+def test_count_overlaps_trees_unless_told_not_to(dataset, tmp_path, monkeypatch, capsys):
+    import toy_pipeline
+
+    import fruitapp.pipeline as pipeline
+
+    real, asked = pipeline.count_dataset, []
+
+    def recording(*args, **kwargs):
+        asked.append(kwargs["overlap"])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(pipeline, "Pipeline", lambda: toy_pipeline.PIPELINE)
+    monkeypatch.setattr(pipeline, "count_dataset", recording)
+    assert main(["count", str(dataset), "--out", str(tmp_path / "a"), "-q"]) == 0
+    assert main(["count", str(dataset), "--out", str(tmp_path / "b"), "-q", "--overlap", "off"]) == 0
+    assert asked == [True, False]
+    assert (tmp_path / "a" / "counts.csv").read_text() == (tmp_path / "b" / "counts.csv").read_text()
