@@ -189,7 +189,8 @@ AUTO_SCALE_MIN_SIDE = 64
 
 SCALE_SEARCH_IMAGES = 4
 """Images, spread among those choosing a scale, that search for it before all of them confirm it:
-the looks on the way (a third of a sequence's detection time at 30 frames) then cost a third."""
+the looks on the way (0.6-2.6 s of a 30-frame tree's segmentation with all 12 probes) then cost
+0.15-0.9 s (bench/bench_frame_costs.py)."""
 SCALE_SAMPLE_IMAGES = 16
 """Images of one size (one camera) that choose their shared inference scale in a folder of photos."""
 

@@ -1,0 +1,164 @@
+"""Three per-frame costs behind the real-time numbers (issue #24), each against what it replaced:
+
+1. the automatic scale's search: all 12 probe frames at every look (``SCALE_SEARCH_IMAGES = 12``,
+   the search before) against 4 that search and 12 that confirm (the default), per rendered tree;
+2. a fruit-focused image: the background filled by numpy's broadcast (before) against a tiled row;
+3. torch's OpenMP waits, spinning (torch's default) or passive (what ``fruitapp count`` sets), for
+   segmentation alone and for a training step, each in a fresh process (the policy is read once).
+
+    python bench/bench_frame_costs.py [--preset day] [--frames 30] [--trees 3] [--seed 52]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+CHILD = """
+import json, sys, time
+import cv2, numpy as np, torch
+from fruitapp.config import PipelineConfig
+from fruitapp.segment.infer import Segmenter
+from fruitapp.segment.model import FCN8s
+segmenter = Segmenter.from_config(PipelineConfig().segment)
+frame = cv2.imread(sys.argv[1])
+segmenter.detect(frame, 1.0)
+started = time.perf_counter()
+for _ in range(15):
+    segmenter.detect(frame, 1.0)
+detect_ms = (time.perf_counter() - started) / 15 * 1000
+torch.manual_seed(0)
+torch.set_num_threads(2)
+model = FCN8s(width=0.125, stem="strided")
+optimiser = torch.optim.Adam(model.parameters())
+x, y = torch.rand(8, 3, 256, 256), torch.randint(0, 2, (8, 256, 256))
+def step():
+    optimiser.zero_grad()
+    torch.nn.functional.cross_entropy(model(x), y).backward()
+    optimiser.step()
+step()
+started = time.perf_counter()
+for _ in range(10):
+    step()
+print(json.dumps({"detect_ms": detect_ms, "train_ms": (time.perf_counter() - started) / 10 * 1000}))
+"""
+
+
+def scale_search(data: Path) -> None:
+    from fruitapp.config import PipelineConfig
+    from fruitapp.frames import image_files, read_image
+    from fruitapp.segment import infer
+    from fruitapp.stages import SCALE_PROBE_FRAMES
+
+    segmenter = infer.Segmenter.from_config(PipelineConfig().segment)
+    detect = segmenter._detect_at
+    looks: list[tuple[float, float]] = []
+
+    def timed(image, scale):
+        started = time.perf_counter()
+        found = detect(image, scale)
+        looks.append((scale, time.perf_counter() - started))
+        return found
+
+    segmenter._detect_at = timed
+    print("| tree | search | chosen scale | probe detections | seconds | of them at the chosen scale (kept) |")
+    print("| --- | --- | ---: | ---: | ---: | ---: |")
+    for tree in sorted(p for p in data.iterdir() if p.is_dir()):
+        probes = [read_image(f) for f in infer.spread_sample(image_files(tree / "frames"), SCALE_PROBE_FRAMES)]
+        camera = json.loads((tree / "camera.json").read_text())
+        focal = (camera["fx"] + camera["fy"]) / 2  # the camera bounds the scale, as in the stage
+        for label, searching in (("12 probes at every look (before)", SCALE_PROBE_FRAMES),
+                                 (f"{infer.SCALE_SEARCH_IMAGES} search, 12 confirm", infer.SCALE_SEARCH_IMAGES)):
+            default, infer.SCALE_SEARCH_IMAGES = infer.SCALE_SEARCH_IMAGES, searching
+            looks.clear()
+            try:
+                scale, _ = segmenter.set_sequence_scale(probes, focal_px=focal)
+            finally:
+                infer.SCALE_SEARCH_IMAGES = default
+            kept = sum(t for s, t in looks if s == scale)
+            print(f"| {tree.name} | {label} | {scale:.3f} | {len(looks)} | {sum(t for _, t in looks):.2f} | "
+                  f"{kept:.2f} |", flush=True)
+
+
+def fruit_focused_cost(data: Path) -> None:
+    from fruitapp.config import SfmConfig
+    from fruitapp.frames import image_files, read_image
+    from fruitapp.sfm import fruit_focused
+
+    frame = read_image(image_files(next(p for p in sorted(data.iterdir()) if p.is_dir()) / "frames")[0])
+    rng = np.random.default_rng(0)
+    corners = rng.uniform(0, min(frame.shape[:2]) - 40, (60, 2))
+    boxes = np.column_stack([corners, corners + 40])
+    colour = np.array([40.0, 90.0, 60.0])
+
+    def per_call(make, repeats=20) -> float:
+        make()
+        started = time.perf_counter()
+        for _ in range(repeats):
+            make()
+        return (time.perf_counter() - started) / repeats * 1000
+
+    def broadcast_fill():
+        back = np.empty_like(frame)
+        back[:] = colour.astype(frame.dtype)
+        return back
+
+    def tiled_fill():
+        return np.tile(np.tile(colour.astype(frame.dtype), frame.shape[1]), (frame.shape[0], 1)).reshape(frame.shape)
+
+    size = f"{frame.shape[1]}x{frame.shape[0]}"
+    print(f"\n| {size} frame, 60 fruit boxes | ms |\n| --- | ---: |")
+    print(f"| background filled by numpy's broadcast (before) | {per_call(broadcast_fill):.1f} |")
+    print(f"| background filled by a tiled row (now) | {per_call(tiled_fill):.1f} |")
+    print(f"| the whole fruit-focused image (now) | {per_call(lambda: fruit_focused(frame, boxes, colour, SfmConfig())):.1f} |")
+
+
+def omp_waits(data: Path, repeats: int) -> None:
+    from fruitapp.frames import image_files
+
+    tree = next(p for p in sorted(data.iterdir()) if p.is_dir())
+    frame = image_files(tree / "frames")[len(image_files(tree / "frames")) // 2]
+    print("\n| OpenMP waits | segmentation of one frame, ms | training step (8 x 256 px), ms |\n| --- | --- | --- |")
+    for label, policy in (("spinning (torch's default)", None), ("passive", "PASSIVE")):
+        env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+        if policy:
+            env["OMP_WAIT_POLICY"] = policy
+        runs = [json.loads(subprocess.run([sys.executable, "-c", CHILD, str(frame)], env=env, check=True,
+                                          capture_output=True, text=True).stdout.splitlines()[-1])
+                for _ in range(repeats)]
+        detect = ", ".join(f"{r['detect_ms']:.0f}" for r in runs)
+        train = ", ".join(f"{r['train_ms']:.0f}" for r in runs)
+        print(f"| {label} | {detect} | {train} |", flush=True)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--preset", default="day")
+    parser.add_argument("--size", default="1280x960")
+    parser.add_argument("--trees", type=int, default=3)
+    parser.add_argument("--frames", type=int, default=30)
+    parser.add_argument("--seed", type=int, default=52)
+    parser.add_argument("--repeats", type=int, default=2, help="fresh processes per OpenMP policy")
+    parser.add_argument("--work", type=Path, default=Path("/tmp/fruitapp-bench-frame-costs"))
+    args = parser.parse_args()
+    from fruitapp.synth import preset, render_dataset
+
+    width, height = (int(x) for x in args.size.split("x"))
+    data = args.work / f"{args.preset}_{args.size}_{args.frames}_{args.seed}"
+    render_dataset(data, preset(args.preset, width=width, height=height), trees=args.trees, frames=args.frames,
+                   seed=args.seed)
+    print(f"{args.trees} rendered {args.preset} trees at {args.size}, seed {args.seed}\n")
+    scale_search(data)
+    fruit_focused_cost(data)
+    omp_waits(data, args.repeats)
+
+
+if __name__ == "__main__":
+    main()
