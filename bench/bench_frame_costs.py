@@ -13,13 +13,15 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_overlap import rendered_orchard, with_omp_policy  # noqa: E402
 
 CHILD = """
 import json, sys, time
@@ -127,10 +129,7 @@ def omp_waits(data: Path, repeats: int) -> None:
     frame = image_files(tree / "frames")[len(image_files(tree / "frames")) // 2]
     print("\n| OpenMP waits | segmentation of one frame, ms | training step (8 x 256 px), ms |\n| --- | --- | --- |")
     for label, policy in (("spinning (torch's default)", None), ("passive", "PASSIVE")):
-        env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
-        if policy:
-            env["OMP_WAIT_POLICY"] = policy
-        runs = [json.loads(subprocess.run([sys.executable, "-c", CHILD, str(frame)], env=env, check=True,
+        runs = [json.loads(subprocess.run([sys.executable, "-c", CHILD, str(frame)], env=with_omp_policy(policy), check=True,
                                           capture_output=True, text=True).stdout.splitlines()[-1])
                 for _ in range(repeats)]
         detect = ", ".join(f"{r['detect_ms']:.0f}" for r in runs)
@@ -148,12 +147,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=2, help="fresh processes per OpenMP policy")
     parser.add_argument("--work", type=Path, default=Path("/tmp/fruitapp-bench-frame-costs"))
     args = parser.parse_args()
-    from fruitapp.synth import preset, render_dataset
-
-    width, height = (int(x) for x in args.size.split("x"))
-    data = args.work / f"{args.preset}_{args.size}_{args.frames}_{args.seed}"
-    render_dataset(data, preset(args.preset, width=width, height=height), trees=args.trees, frames=args.frames,
-                   seed=args.seed)
+    data = rendered_orchard(args)
     print(f"{args.trees} rendered {args.preset} trees at {args.size}, seed {args.seed}\n")
     scale_search(data)
     fruit_focused_cost(data)

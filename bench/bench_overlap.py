@@ -33,6 +33,25 @@ MODES = (("one tree after the other", False, None), ("the same, passive OpenMP w
          ("overlapped, passive waits", True, "PASSIVE"), ("overlapped, torch's default waits", True, None))
 
 
+def with_omp_policy(policy: str | None) -> dict[str, str]:
+    """This process's environment with ``OMP_WAIT_POLICY`` set to ``policy`` (None: torch's default)."""
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    if policy:
+        env["OMP_WAIT_POLICY"] = policy
+    return env
+
+
+def rendered_orchard(args: argparse.Namespace) -> Path:
+    """The benchmark's rendered trees (``--preset --size --trees --frames --seed``) under ``--work``."""
+    from fruitapp.synth import preset, render_dataset
+
+    width, height = (int(x) for x in args.size.split("x"))
+    data = args.work / f"{args.preset}_{args.size}_{args.frames}_{args.seed}"
+    render_dataset(data, preset(args.preset, width=width, height=height), trees=args.trees, frames=args.frames,
+                   seed=args.seed)
+    return data
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default="day")
@@ -44,20 +63,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=52)
     parser.add_argument("--work", type=Path, default=Path("/tmp/fruitapp-bench-overlap"))
     args = parser.parse_args()
-    from fruitapp.synth import preset, render_dataset
-
-    width, height = (int(x) for x in args.size.split("x"))
-    data = args.work / f"{args.preset}_{args.size}_{args.frames}_{args.seed}"
-    render_dataset(data, preset(args.preset, width=width, height=height), trees=args.trees, frames=args.frames,
-                   seed=args.seed)
+    data = rendered_orchard(args)
     print(f"{args.trees} {args.preset} trees of {args.frames} frames at {args.size}, SfM keyframe parallax "
           f"{args.parallax:g}; each count a fresh process\n")
     print("| counting | wall s | CPU s | frames/s | corrected counts |")
     print("| --- | --- | --- | --- | --- |")
     for label, overlap, policy in MODES:
-        env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
-        if policy:
-            env["OMP_WAIT_POLICY"] = policy
+        env = with_omp_policy(policy)
         runs = []
         for _ in range(args.repeats):
             out = subprocess.run([sys.executable, "-c", CHILD, str(data), str(args.work / "run"), str(args.parallax),
