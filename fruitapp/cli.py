@@ -521,7 +521,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="recompute every stage, ignoring the cache")
     p.add_argument("--overlap", choices=("on", "off"), default="on",
                    help="on (default): run a tree's SfM while the next tree is segmented, the same counts "
-                        "about 10%% sooner on two cores; off: one tree after the other (docs/BENCHMARKS.md)")
+                        "sooner (3 trees: 35-40 s against 39-59 s on two cores); off: one tree after the other "
+                        "(docs/BENCHMARKS.md)")
     g = p.add_argument_group("many trees at once (Dask)")
     g.add_argument("--workers", type=int, metavar="N",
                    help="count N trees in parallel on a local Dask cluster (default: one process, no Dask)")
