@@ -1,7 +1,7 @@
 """Three per-frame costs behind the real-time numbers (issue #24), each against what it replaced:
 
-1. the automatic scale's search: all 12 probe frames at every look (``SCALE_SEARCH_IMAGES = 12``,
-   the search before) against 4 that search and 12 that confirm (the default), per rendered tree;
+1. the automatic scale's search: all 12 probe frames at every look (the default) against 4 that
+   search and 12 that confirm (``segment.scale_search_frames = 4``, the realtime preset), per tree;
 2. a fruit-focused image: the background filled by numpy's broadcast (before) against a tiled row;
 3. torch's OpenMP waits, spinning (torch's default) or passive (what ``fruitapp count`` sets), for
    segmentation alone and for a training step, each in a fresh process (the policy is read once).
@@ -54,12 +54,15 @@ print(json.dumps({"detect_ms": detect_ms, "train_ms": (time.perf_counter() - sta
 
 
 def scale_search(data: Path) -> None:
+    import dataclasses
+
     from fruitapp.config import PipelineConfig
     from fruitapp.frames import image_files, read_image
     from fruitapp.segment import infer
     from fruitapp.stages import SCALE_PROBE_FRAMES
 
     segmenter = infer.Segmenter.from_config(PipelineConfig().segment)
+    every_look = segmenter.config
     detect = segmenter._detect_at
     looks: list[tuple[float, float]] = []
 
@@ -76,14 +79,11 @@ def scale_search(data: Path) -> None:
         probes = [read_image(f) for f in infer.spread_sample(image_files(tree / "frames"), SCALE_PROBE_FRAMES)]
         camera = json.loads((tree / "camera.json").read_text())
         focal = (camera["fx"] + camera["fy"]) / 2  # the camera bounds the scale, as in the stage
-        for label, searching in (("12 probes at every look (before)", SCALE_PROBE_FRAMES),
-                                 (f"{infer.SCALE_SEARCH_IMAGES} search, 12 confirm", infer.SCALE_SEARCH_IMAGES)):
-            default, infer.SCALE_SEARCH_IMAGES = infer.SCALE_SEARCH_IMAGES, searching
+        for label, searching in ((f"{SCALE_PROBE_FRAMES} probes at every look (the default)", 0),
+                                 ("4 search, 12 confirm (realtime)", 4)):
+            segmenter.config = dataclasses.replace(every_look, scale_search_frames=searching)
             looks.clear()
-            try:
-                scale, _ = segmenter.set_sequence_scale(probes, focal_px=focal)
-            finally:
-                infer.SCALE_SEARCH_IMAGES = default
+            scale, _ = segmenter.set_sequence_scale(probes, focal_px=focal)
             kept = sum(t for s, t in looks if s == scale)
             print(f"| {tree.name} | {label} | {scale:.3f} | {len(looks)} | {sum(t for _, t in looks):.2f} | "
                   f"{kept:.2f} |", flush=True)

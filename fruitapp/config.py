@@ -80,6 +80,11 @@ class SegmentConfig:
     """Network arithmetic: "float32", "bfloat16", or "auto" (bfloat16 where the CPU has native
     bfloat16 instructions, e.g. AVX-512 BF16: about 2x faster at the same blob F1, see
     docs/BENCHMARKS.md; float32 elsewhere)."""
+    scale_search_frames: int = 0
+    """The automatic scale's search on this many of the images choosing it (spread among them), then
+    all of them go on from its scale (``Segmenter.choose_scale``): 0.6-2.6 s a tree of looks become
+    0.15-0.9 s, the scale stopping where all agree but perhaps elsewhere within the search's 5%.
+    0 = every image at every look (the default, whose counts are recorded; ``realtime`` uses 4)."""
 
     def __post_init__(self) -> None:
         _check(self.precision in ("auto", "float32", "bfloat16"), "segment.precision",
@@ -93,6 +98,8 @@ class SegmentConfig:
         _check(self.fruit_radius_px is None or self.fruit_radius_px >= 0, "segment.fruit_radius_px",
                f"must be >= 0 (0: fixed sizes) or null (the model's own), got {self.fruit_radius_px}")
         _check(self.threads >= 1, "segment.threads", f"must be >= 1, got {self.threads}")
+        _check(self.scale_search_frames >= 0, "segment.scale_search_frames",
+               f"must be >= 0 (0 = every image at every look), got {self.scale_search_frames}")
 
 
 @dataclass(frozen=True)
@@ -346,10 +353,10 @@ PRESETS: dict[str, PipelineConfig] = {
         segment=SegmentConfig(max_side=960),
     ),
     # Counting as fast as the camera films: SfM on keyframes (a new one each time the fruit moved 5%
-    # of the width), the poses between interpolated. Chosen among 0.03-0.05 on rendered orchards
-    # (seed 52): 0.05 was the fastest and moved the counts no further than 0.03 (docs/BENCHMARKS.md,
-    # "Real time").
-    "realtime": PipelineConfig(sfm=SfmConfig(keyframe_parallax=0.05)),
+    # of the width), the poses between interpolated, and the inference scale searched on 4 probe
+    # frames. The parallax chosen among 0.03-0.05 on rendered orchards (seed 52): 0.05 was the
+    # fastest and moved the counts no further than 0.03 (docs/BENCHMARKS.md, "Real time").
+    "realtime": PipelineConfig(segment=SegmentConfig(scale_search_frames=4), sfm=SfmConfig(keyframe_parallax=0.05)),
 }
 
 

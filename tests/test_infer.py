@@ -186,8 +186,8 @@ def test_the_automatic_scale_brings_fruit_to_the_models_size(radius, longest, ex
 class PerImageFruit(FixedFruit):
     """Fruit of a radius per image (frame px), the image told by its first pixel; records each run."""
 
-    def __init__(self, radii):
-        super().__init__(None)
+    def __init__(self, radii, config=SegmentConfig(scale_search_frames=4)):
+        super().__init__(None, config)
         self.radii, self.runs = radii, []
 
     def _detect_at(self, image, scale):
@@ -211,6 +211,9 @@ def test_a_few_images_search_for_the_scale_and_all_of_them_confirm_it():
     agreeing = PerImageFruit([28.0] * 12)  # the few agree with all: 4 images at the start, 12 at the scale kept
     assert agreeing.choose_scale(images)[0] == pytest.approx(0.5)
     assert len(agreeing.runs) == 4 + 12 and agreeing.runs.count((1, 0.5)) == 1
+    every = PerImageFruit(radii, SegmentConfig())  # the default: every image at every look
+    assert every.choose_scale(images)[0] == pytest.approx(14 / 40)
+    assert sorted(i for i, at in every.runs if at == start) == list(range(12))
 
 
 def test_without_fruit_or_without_the_rule_the_size_limits_decide():

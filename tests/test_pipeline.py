@@ -209,12 +209,12 @@ def test_retrained_model_in_the_same_path_changes_the_detection_fingerprint(tmp_
 
 
 def test_a_sequence_runs_at_one_scale_chosen_from_frames_spread_over_it(tmp_path, monkeypatch):
-    """SCALE_PROBE_FRAMES frames from first to last choose the scale (a few of them search) and are
-    kept at it (not run again); the others run once at it; frame order and the chosen scale reach the cache."""
+    """SCALE_PROBE_FRAMES frames from first to last choose the scale and are kept at it (not run
+    again); the others run once at it; frame order and the chosen scale reach the cache."""
     from test_infer import FixedFruit
 
     from fruitapp.stages import SCALE_PROBE_FRAMES
-    from fruitapp.segment.infer import SCALE_SEARCH_IMAGES, SEQUENCE_FRUIT_RADIUS_PX, Segmenter
+    from fruitapp.segment.infer import SEQUENCE_FRUIT_RADIUS_PX, Segmenter
 
     frames = 2 * SCALE_PROBE_FRAMES + 5
     root = write_dataset(tmp_path / "orchard", trees={"tree1": frames})
@@ -229,8 +229,8 @@ def test_a_sequence_runs_at_one_scale_chosen_from_frames_spread_over_it(tmp_path
     assert detections.frame_names == tuple(f"{i:04d}.png" for i in range(frames))
     chosen = SEQUENCE_FRUIT_RADIUS_PX / 3
     assert detections.inference_scale == pytest.approx(chosen)
-    start = 256 / 64  # the scale search's first look, on a few of the probes
-    assert segmenter.ran == [start] * SCALE_SEARCH_IMAGES + [pytest.approx(chosen)] * frames
+    start = 256 / 64  # the scale search's first look
+    assert segmenter.ran == [start] * SCALE_PROBE_FRAMES + [pytest.approx(chosen)] * frames
 
 
 @pytest.mark.parametrize("stage", ["detections", "tracks"])

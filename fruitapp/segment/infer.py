@@ -187,10 +187,6 @@ NETWORK_STRIDE = 8
 AUTO_SCALE_MIN_SIDE = 64
 
 
-SCALE_SEARCH_IMAGES = 4
-"""Images, spread among those choosing a scale, that search for it before all of them confirm it:
-the looks on the way (0.6-2.6 s of a 30-frame tree's segmentation with all 12 probes) then cost
-0.15-0.9 s (bench/bench_frame_costs.py)."""
 SCALE_SAMPLE_IMAGES = 16
 """Images of one size (one camera) that choose their shared inference scale in a folder of photos."""
 
@@ -293,8 +289,8 @@ class Segmenter:
         starts small (longer side ``AUTO_SCALE_START_SIDE``) and doubles until enough blobs show
         (``AUTO_SCALE_MIN_BLOBS_PER_IMAGE``: one large decoy is not a fruit size), then moves to the
         scale the measure asks for, at most ``AUTO_SCALE_ROUNDS`` times, refusing a scale at which
-        the blobs collapse (``AUTO_SCALE_COLLAPSE``). With more than ``SCALE_SEARCH_IMAGES`` images the
-        search runs on that many first, then goes on from their scale with all of them, so the scale
+        the blobs collapse (``AUTO_SCALE_COLLAPSE``). With ``scale_search_frames`` set and more images
+        than that, the search runs on that many first, then goes on from their scale with all of them, so the scale
         still stops where all agree; no image runs twice at one scale. Starting small matters: a
         network shown fruit far above its size breaks them into fruit-sized pieces, whose measure then
         barely changes with the scale, so a search from above stops short; fruit shown small stay
@@ -344,7 +340,7 @@ class Segmenter:
 
         every = range(len(images))
         scale = float(np.clip(AUTO_SCALE_START_SIDE / max(height, width), lower, upper))
-        few = spread_sample(every, SCALE_SEARCH_IMAGES)
+        few = spread_sample(every, self.config.scale_search_frames or len(images))
         if len(few) < len(images):
             first = search(few, scale)
             scale = first[0] if first is not None else scale
