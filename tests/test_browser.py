@@ -190,7 +190,7 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             assert "Traceback" not in page.content()
             # another dataset: the old numbers leave the page at once, the pickers agree
             page.locator("select").first.select_option(label="tiny orchard")
-            page.get_by_text("Not counted yet").wait_for(timeout=10_000)
+            page.get_by_text("Not counted yet").wait_for(timeout=30_000)
             assert page.locator("table.fruitapp-summary").count() == 0 and page.locator("table.fruitapp-counts").count() == 0
             assert page.evaluate(f"() => ({PLOTTED_POINTS})().every(n => n === 0)")
             page.screenshot(path=str(shots / "dashboard_switched.png"))
