@@ -290,13 +290,13 @@ class Segmenter:
         (``AUTO_SCALE_MIN_BLOBS_PER_IMAGE``: one large decoy is not a fruit size), then moves to the
         scale the measure asks for, at most ``AUTO_SCALE_ROUNDS`` times, refusing a scale at which
         the blobs collapse (``AUTO_SCALE_COLLAPSE``). With ``scale_search_frames`` set and more images
-        than that, the search runs on that many first, then goes on from their scale with all of them, so the scale
-        still stops where all agree; no image runs twice at one scale. Starting small matters: a
-        network shown fruit far above its size breaks them into fruit-sized pieces, whose measure then
-        barely changes with the scale, so a search from above stops short; fruit shown small stay
-        whole, and their measure follows the scale. The scale stays within ``AUTO_SCALE_MIN_SIDE`` .. ``max_side`` (speed) and,
-        given the camera's ``focal_px``, within :func:`plausible_scales`. Without enough fruit at any
-        scale, the ``max_side`` / ``min_side`` size.
+        than that, the search runs on that many first, then goes on from their scale with all of
+        them, so the scale still stops where all agree; no image runs twice at one scale. Starting
+        small matters: a network shown fruit far above its size breaks them into fruit-sized pieces,
+        whose measure then barely changes with the scale, so a search from above stops short; fruit
+        shown small stay whole, and their measure follows the scale. The scale stays within
+        ``AUTO_SCALE_MIN_SIDE`` .. ``max_side`` (speed) and, given the camera's ``focal_px``, within
+        :func:`plausible_scales`. Without enough fruit at any scale, the ``max_side`` / ``min_side`` size.
         """
         if not images:
             raise ValueError("choose_scale needs at least one image")
