@@ -11,52 +11,16 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import shutil
 from pathlib import Path
 
-import cv2
-import numpy as np
 import pytest
 
 from fruitapp.config import PipelineConfig
 from fruitapp.pipeline import count_dataset
 from fruitapp.stages import detection_summary
+from fruitapp.synth.starts import STARTS, copy_with_start
 
-START = 6
-"""Frames at the start of the sequence that are disturbed."""
 NO_SFM = dataclasses.replace(PipelineConfig(), sfm=dataclasses.replace(PipelineConfig().sfm, enabled=False))
-
-
-def _tag(index: int, image: np.ndarray) -> np.ndarray:
-    """A red plastic tag a quarter of the frame across (a label held up to the camera), drifting with it."""
-    from fruitapp.synth.scene import tag_texture
-
-    height, width = image.shape[:2]
-    tag = cv2.resize(tag_texture(np.random.default_rng(0))[..., :3], (width // 4, height // 3))
-    x, y = width // 2 - index * width // 40, height // 3
-    image[y:y + tag.shape[0], x:x + tag.shape[1]] = tag
-    return image
-
-
-def _sky(index: int, image: np.ndarray) -> np.ndarray:
-    """The camera tilted up: pale blue sky and sensor noise, nothing else."""
-    sky = np.array([215, 175, 130], np.float32)
-    return np.clip(sky + np.random.default_rng(index).normal(0, 3, image.shape), 0, 255).astype(np.uint8)
-
-
-def _sparse(index: int, image: np.ndarray) -> np.ndarray:
-    """Only the frame's right edge shows the canopy (the camera still in the gap before the tree)."""
-    cut = int(image.shape[1] * 0.85)
-    grass = np.array([60, 110, 80], np.float32)
-    noise = np.random.default_rng(index).normal(0, 6, (image.shape[0], cut, 3))
-    image[:, :cut] = np.clip(grass + noise, 0, 255).astype(np.uint8)
-    return image
-
-
-def _with_start(source: Path, out: Path, edit) -> None:
-    shutil.copytree(source, out, ignore=shutil.ignore_patterns("gt"))
-    for index, path in enumerate(sorted((out / "frames").iterdir())[:START]):
-        cv2.imwrite(str(path), edit(index, cv2.imread(str(path))))
 
 
 def _counts(run: Path) -> dict[str, int]:
@@ -73,10 +37,9 @@ def disturbed(tmp_path_factory) -> tuple[Path, Path]:
     render_dataset(tmp / "rendered", preset("day", width=480, height=360), trees=1, frames=30, seed=7)
     dataset = tmp / "dataset"
     dataset.mkdir()
-    _with_start(tmp / "rendered" / "tree_01", dataset / "clean", lambda index, image: image)
-    _with_start(tmp / "rendered" / "tree_01", dataset / "tag", _tag)
-    _with_start(tmp / "rendered" / "tree_01", dataset / "sky", _sky)
-    _with_start(tmp / "rendered" / "tree_01", dataset / "sparse", _sparse)
+    copy_with_start(tmp / "rendered" / "tree_01", dataset / "clean", None)
+    for start, edit in STARTS.items():
+        copy_with_start(tmp / "rendered" / "tree_01", dataset / start, edit)
     count_dataset(dataset, tmp / "auto", NO_SFM)
     return dataset, tmp / "auto"
 
