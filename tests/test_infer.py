@@ -216,6 +216,16 @@ def test_a_few_images_search_for_the_scale_and_all_of_them_confirm_it():
     assert sorted(i for i, at in every.runs if at == start) == list(range(12))
 
 
+def test_a_few_images_of_far_larger_blobs_do_not_set_the_scale():
+    images = [np.full((480, 640, 3), i, np.uint8) for i in range(12)]
+    tagged = PerImageFruit([60.0 if i < 3 else 28.0 for i in range(12)], SegmentConfig())  # a tag in 3 frames
+    assert tagged.choose_scale(images)[0] == pytest.approx(14 / 28)
+    half = PerImageFruit([60.0 if i < 6 else 28.0 for i in range(12)], SegmentConfig())  # half: no odd ones out
+    assert half.choose_scale(images)[0] == pytest.approx(14 / 60)
+    near = PerImageFruit([40.0 if i < 3 else 28.0 for i in range(12)], SegmentConfig())  # nearer fruit, kept
+    assert near.choose_scale(images)[0] == pytest.approx(14 / np.percentile([40.0] * 15 + [28.0] * 45, 75))
+
+
 def test_without_fruit_or_without_the_rule_the_size_limits_decide():
     image = np.zeros((300, 400, 3), np.uint8)
     empty = FixedFruit(None)

@@ -161,10 +161,12 @@ spread over it), where a model's card has none. Frames from the middle of a pass
 nearest fruit, whose upper-quartile radius runs above a photo's; at 14 px the corrected counts of
 four validation trees per preset (seed 5) were 4% low in day (L1 26) and right at night (L1 13); at
 16, L1 9 and 24 (at 15: 22 and 19; the first-8-frames rule before: 16 and 26). docs/BENCHMARKS.md."""
-AUTO_SCALE_STEP = 1.05
+AUTO_SCALE_STEP = 1.03
 """The search stops when the scale the fruit ask for is within this factor of the current one. With
 1.15, one rendered tree stopped at 1.17x where its neighbours went on to 1.33x, and counted 11% low
-(docs/BENCHMARKS.md): the count follows the scale, so the search goes close to its fixed point."""
+(docs/BENCHMARKS.md): the count follows the scale, so the search goes close to its fixed point. With
+1.05 a rendered tree whose first frames were sky stopped 4.5% below its fixed point, where it counted
+147 fruit tracks against 169 at it (``tests/test_scale_decoys.py``)."""
 AUTO_SCALE_MIN_BLOBS = 3
 AUTO_SCALE_MIN_BLOBS_PER_IMAGE = 2
 """A fruit-size estimate needs at least max(AUTO_SCALE_MIN_BLOBS, this x the images) blobs: a rendered
@@ -205,13 +207,41 @@ def plausible_scales(focal_px: float, target_radius: float) -> tuple[float, floa
     return target_radius / largest, target_radius / smallest
 
 
+OUTLIER_IMAGE_RATIO = 1.6
+"""An image whose own blobs' upper-quartile radius runs this far above the median image's is left out
+of the fruit-size measure (a tag, a sign, a branch close to the lens). Measured at the chosen scale,
+the images of the bundled demo trees ran at most 1.2x the median one, the real apple photos of
+applebbch81 at most 1.35x; the three probe frames a red tag covered in a rendered tree ran 1.9-2.7x
+and pulled the pooled measure, so the scale, 8% down (``tests/test_scale_decoys.py``)."""
+OUTLIER_MIN_BLOBS = 3
+"""Blobs an image needs to have a size of its own in the outlier test."""
+
+
+def _sized_images(detections: Sequence[Detections]) -> list[Detections]:
+    """``detections`` without the images whose blobs are outliers in size (``OUTLIER_IMAGE_RATIO``);
+    all of them where fewer than three images have a size of their own, or where the outliers would
+    be half of those that do (then the odd one out is the median, not they)."""
+    sizes = [float(np.percentile(np.sqrt(d.areas / np.pi), 75)) if len(d) >= OUTLIER_MIN_BLOBS else None
+             for d in detections]
+    known = [size for size in sizes if size is not None]
+    if len(known) < 3:
+        return list(detections)
+    limit = OUTLIER_IMAGE_RATIO * float(np.median(known))
+    odd = [size is not None and size > limit for size in sizes]
+    if 2 * sum(odd) >= len(known):
+        return list(detections)
+    return [d for d, out in zip(detections, odd) if not out]
+
+
 def upper_quartile_radius(detections: Sequence[Detections], min_blobs: int = AUTO_SCALE_MIN_BLOBS) -> float | None:
-    """The 75th percentile of the blobs' equivalent radii, sqrt(area / pi), pooled over images.
+    """The 75th percentile of the blobs' equivalent radii, sqrt(area / pi), pooled over images, the
+    images whose own blobs are far larger than the others' left out (``OUTLIER_IMAGE_RATIO``).
 
     The upper quartile follows the image scale nearly linearly (within 12% over a 3x range of scales
     on validation tiles, docs/BENCHMARKS.md): the median is pulled down by the small blobs of the row
     behind, which appear only at large scales, and by leaf-cut fragments."""
-    areas = np.concatenate([d.areas for d in detections]) if detections else np.zeros(0)
+    kept = _sized_images(detections)
+    areas = np.concatenate([d.areas for d in kept]) if kept else np.zeros(0)
     if len(areas) < max(1, min_blobs):
         return None
     return float(np.percentile(np.sqrt(areas / np.pi), 75))
