@@ -1,11 +1,12 @@
 """The automatic inference scale on rendered orchards: the scale each tree chose and its corrected
 count, against the same trees counted at one fixed scale chosen by hand (issue #23).
 
-    python bench/bench_scale.py DATASET [DATASET ...] [--fixed-scale 1.0] [--runs DIR]
+    python bench/bench_scale.py DATASET [DATASET ...] [--fixed-scale 1.0] [--rule now|before] [--runs DIR]
 
 Each dataset is counted twice with the default config (shipped model): once as it is (automatic
 scale) and once with ``segment.fruit_radius_px = 0`` and the frames resized to ``--fixed-scale``
-(1.0: the frames as filmed). Prints a markdown table per tree and the totals per dataset.
+(1.0: the frames as filmed). Prints a markdown table per tree and the totals per dataset. ``--rule
+before`` searches for the automatic scale as before the third round of issue #23 (see ``RULES``).
 """
 
 from __future__ import annotations
@@ -19,7 +20,17 @@ from pathlib import Path
 from fruitapp.config import PipelineConfig
 from fruitapp.io import open_dataset
 from fruitapp.pipeline import count_dataset
+from fruitapp.segment import infer
 from fruitapp.stages import detection_summary
+
+RULES = {"before": (1.05, float("inf")), "now": (infer.AUTO_SCALE_STEP, infer.OUTLIER_IMAGE_RATIO)}
+"""The automatic scale's search rules: ``before``, it stopped within 5% of the scale the fruit ask for
+and measured every probe frame; ``now``, within 3%, and a probe frame whose blobs run far larger than
+the others' is left out of the measure (``AUTO_SCALE_STEP``, ``OUTLIER_IMAGE_RATIO``)."""
+
+
+def use_rule(name: str) -> None:
+    infer.AUTO_SCALE_STEP, infer.OUTLIER_IMAGE_RATIO = RULES[name]
 
 
 def corrected(run: Path) -> dict[str, int]:
@@ -40,14 +51,16 @@ def main() -> None:
     parser.add_argument("datasets", nargs="+", type=Path)
     parser.add_argument("--fixed-scale", type=float, default=1.0)
     parser.add_argument("--runs", type=Path, default=None, help="run folders (default: a temporary folder)")
+    parser.add_argument("--rule", choices=sorted(RULES), default="now", help="the automatic scale's search rule")
     args = parser.parse_args()
+    use_rule(args.rule)
     runs = args.runs or Path(tempfile.mkdtemp(prefix="bench-scale-"))
     print(f"| dataset | tree | truth | auto scale | auto count | count at {args.fixed_scale:g} |")
     print("| --- | --- | ---: | ---: | ---: | ---: |")
     totals = []
     for dataset in args.datasets:
         truth = open_dataset(dataset).ground_truth
-        auto_run, fixed_run = runs / f"{dataset.name}-auto", runs / f"{dataset.name}-fixed"
+        auto_run, fixed_run = runs / f"{dataset.name}-auto-{args.rule}", runs / f"{dataset.name}-fixed"
         count_dataset(dataset, auto_run)
         count_dataset(dataset, fixed_run, fixed_config(dataset, args.fixed_scale))
         auto, fixed = corrected(auto_run), corrected(fixed_run)
