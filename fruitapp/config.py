@@ -83,7 +83,8 @@ class SegmentConfig:
     scale_search_frames: int = 0
     """The automatic scale's search on this many of the images choosing it (spread among them), then
     all of them go on from its scale (``Segmenter.choose_scale``): 0.6-2.6 s a tree of looks become
-    0.15-0.9 s, the scale stopping where all agree but perhaps elsewhere within the search's 5%.
+    0.15-0.9 s, the scale stopping where all agree but perhaps elsewhere within the search's 3%
+    (``AUTO_SCALE_STEP``).
     0 = every image at every look (the default, whose counts are recorded; ``realtime`` uses 4)."""
 
     def __post_init__(self) -> None:
