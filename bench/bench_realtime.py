@@ -33,6 +33,7 @@ from bench_sfm import umeyama  # noqa: E402
 
 from fruitapp.atomic import load_npz  # noqa: E402
 from fruitapp.config import PipelineConfig  # noqa: E402
+from fruitapp.config import preset as config_preset  # noqa: E402
 from fruitapp.mot import read_mot  # noqa: E402
 from fruitapp.pipeline import count_dataset  # noqa: E402
 from fruitapp.synth import preset, render_dataset  # noqa: E402
@@ -43,6 +44,15 @@ def sfm_setting(config: PipelineConfig, **changes) -> PipelineConfig:
     return dataclasses.replace(config, sfm=dataclasses.replace(config.sfm, **changes))
 
 
+def setting_config(changes: dict) -> PipelineConfig:
+    """A setting's config: ``changes`` to the default SfM section, or a preset (``"preset"``) with
+    optional segment section changes (``"segment"``)."""
+    if "preset" not in changes:
+        return sfm_setting(PipelineConfig(), **changes)
+    config = config_preset(changes["preset"])
+    return dataclasses.replace(config, segment=dataclasses.replace(config.segment, **changes.get("segment", {})))
+
+
 SETTINGS = {
     "every": ("every frame", {}, True),
     "again": ("every frame, again", {}, True),
@@ -51,12 +61,14 @@ SETTINGS = {
     "keys02": ("keyframes 0.02", {"keyframe_parallax": 0.02}, True),
     "keys04": ("keyframes 0.04", {"keyframe_parallax": 0.04}, True),
     "keys05": ("keyframes 0.05", {"keyframe_parallax": 0.05}, True),
+    "realtime": ("--preset realtime", {"preset": "realtime"}, True),
+    "realtime1": ("--preset realtime, segmentation on 1 thread", {"preset": "realtime", "segment": {"threads": 1}}, True),
     "keys800": ("keyframes 0.03, SIFT at 800 px", {"keyframe_parallax": 0.03, "max_image_side": 800}, True),
     "fallback": ("every frame, whole-image retry forced", {"min_fruit_features": 10**9}, True),
     "fallback4096": ("every frame, whole-image retry forced, 4096 features",
                      {"min_fruit_features": 10**9, "whole_image_features": 4096}, True),
 }
-"""name -> (label, sfm changes, overlap)."""
+"""name -> (label, sfm changes or a preset (``setting_config``), overlap)."""
 
 
 def fruit_positions(run: Path, data: Path, tree: str) -> dict[int, np.ndarray]:
@@ -121,7 +133,7 @@ def main() -> None:
             run = args.work / f"run_{data.name}_{key}"
             shutil.rmtree(run, ignore_errors=True)
             started = time.perf_counter()
-            results = count_dataset(data, run, sfm_setting(PipelineConfig(), **changes), overlap=overlap)
+            results = count_dataset(data, run, setting_config(changes), overlap=overlap)
             wall = time.perf_counter() - started
             counts = {r.tree: r.corrected for r in results}
             xyz = {tree: fruit_positions(run, data, tree) for tree in counts}
