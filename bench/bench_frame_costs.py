@@ -1,10 +1,13 @@
-"""Three per-frame costs behind the real-time numbers (issue #24), each against what it replaced:
+"""Four per-frame costs behind the real-time numbers (issue #24), each against what it replaced:
 
 1. the automatic scale's search: all 12 probe frames at every look (the default) against 4 that
    search and 12 that confirm (``segment.scale_search_frames = 4``, the realtime preset), per tree;
 2. a fruit-focused image: the background filled by numpy's broadcast (before) against a tiled row;
 3. torch's OpenMP waits, spinning (torch's default) or passive (what ``fruitapp count`` sets), for
-   segmentation alone and for a training step, each in a fresh process (the policy is read once).
+   segmentation alone and for a training step, each in a fresh process (the policy is read once;
+   ``--repeats 0`` skips it);
+4. the network input's shrink by less than 2x: by pixel areas (the default) or bilinearly
+   (``segment.linear_shrink``, the realtime preset), and how far their pixels differ.
 
     python bench/bench_frame_costs.py [--preset day] [--frames 30] [--trees 3] [--seed 52]
 """
@@ -18,6 +21,7 @@ import sys
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -122,6 +126,28 @@ def fruit_focused_cost(data: Path) -> None:
     print(f"| the whole fruit-focused image (now) | {per_call(lambda: fruit_focused(frame, boxes, colour, SfmConfig())):.1f} |")
 
 
+def shrink_cost(data: Path) -> None:
+    from fruitapp.frames import image_files, read_image
+
+    frame = read_image(image_files(next(p for p in sorted(data.iterdir()) if p.is_dir()) / "frames")[0])
+    height, width = frame.shape[:2]
+    print(f"\n| {width}x{height} frame shrunk to | by pixel areas, ms | bilinearly, ms | "
+          "largest difference (grey levels) | pixels differing by more than 8 |\n| --- | ---: | ---: | ---: | ---: |")
+    for scale in (0.975, 0.8, 0.6):
+        size = (int(round(width * scale / 8)) * 8, int(round(height * scale / 8)) * 8)
+        timings, shrunk = [], []
+        for interpolation in (cv2.INTER_AREA, cv2.INTER_LINEAR):
+            cv2.resize(frame, size, interpolation=interpolation)
+            started = time.perf_counter()
+            for _ in range(30):
+                out = cv2.resize(frame, size, interpolation=interpolation)
+            timings.append((time.perf_counter() - started) / 30 * 1000)
+            shrunk.append(out.astype(np.int16))
+        difference = np.abs(shrunk[0] - shrunk[1])
+        print(f"| {size[0]}x{size[1]} ({scale}x) | {timings[0]:.1f} | {timings[1]:.1f} | {difference.max()} | "
+              f"{(difference.max(axis=2) > 8).mean():.2%} |")
+
+
 def omp_waits(data: Path, repeats: int) -> None:
     from fruitapp.frames import image_files
 
@@ -144,14 +170,16 @@ def main() -> None:
     parser.add_argument("--trees", type=int, default=3)
     parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--seed", type=int, default=52)
-    parser.add_argument("--repeats", type=int, default=2, help="fresh processes per OpenMP policy")
+    parser.add_argument("--repeats", type=int, default=2, help="fresh processes per OpenMP policy (0: skip)")
     parser.add_argument("--work", type=Path, default=Path("/tmp/fruitapp-bench-frame-costs"))
     args = parser.parse_args()
     data = rendered_orchard(args)
     print(f"{args.trees} rendered {args.preset} trees at {args.size}, seed {args.seed}\n")
     scale_search(data)
     fruit_focused_cost(data)
-    omp_waits(data, args.repeats)
+    shrink_cost(data)
+    if args.repeats:
+        omp_waits(data, args.repeats)
 
 
 if __name__ == "__main__":

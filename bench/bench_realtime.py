@@ -62,6 +62,8 @@ SETTINGS = {
     "keys04": ("keyframes 0.04", {"keyframe_parallax": 0.04}, True),
     "keys05": ("keyframes 0.05", {"keyframe_parallax": 0.05}, True),
     "realtime": ("--preset realtime", {"preset": "realtime"}, True),
+    "realtime_area": ("--preset realtime, shrunk by pixel areas", {"preset": "realtime", "segment": {"linear_shrink": False}},
+                      True),
     "realtime1": ("--preset realtime, segmentation on 1 thread", {"preset": "realtime", "segment": {"threads": 1}}, True),
     "keys800": ("keyframes 0.03, SIFT at 800 px", {"keyframe_parallax": 0.03, "max_image_side": 800}, True),
     "fallback": ("every frame, whole-image retry forced", {"min_fruit_features": 10**9}, True),

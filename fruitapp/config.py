@@ -86,6 +86,11 @@ class SegmentConfig:
     0.15-0.9 s, the scale stopping where all agree but perhaps elsewhere within the search's 3%
     (``AUTO_SCALE_STEP``).
     0 = every image at every look (the default, whose counts are recorded; ``realtime`` uses 4)."""
+    linear_shrink: bool = False
+    """Shrink a frame by less than 2x for the network bilinearly instead of by pixel areas: a
+    1280x960 frame at 0.975x took 2.8 ms instead of 15.5, its pixels within 2 grey levels of the
+    areas' (at 0.6x, 0.7% of them differ by more than 8; bench/bench_frame_costs.py). Off by
+    default, whose counts are recorded; ``realtime`` sets it."""
 
     def __post_init__(self) -> None:
         _check(self.precision in ("auto", "float32", "bfloat16"), "segment.precision",
@@ -354,10 +359,11 @@ PRESETS: dict[str, PipelineConfig] = {
         segment=SegmentConfig(max_side=960),
     ),
     # Counting as fast as the camera films: SfM on keyframes (a new one each time the fruit moved 5%
-    # of the width), the poses between interpolated, and the inference scale searched on 4 probe
-    # frames. The parallax chosen among 0.03-0.05 on rendered orchards (seed 52): 0.05 was the
+    # of the width), the poses between interpolated, the inference scale searched on 4 probe
+    # frames, and frames shrunk by less than 2x bilinearly. The parallax chosen among 0.03-0.05 on rendered orchards (seed 52): 0.05 was the
     # fastest and moved the counts no further than 0.03 (docs/BENCHMARKS.md, "Real time").
-    "realtime": PipelineConfig(segment=SegmentConfig(scale_search_frames=4), sfm=SfmConfig(keyframe_parallax=0.05)),
+    "realtime": PipelineConfig(segment=SegmentConfig(scale_search_frames=4, linear_shrink=True),
+                               sfm=SfmConfig(keyframe_parallax=0.05)),
 }
 
 

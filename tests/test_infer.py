@@ -245,6 +245,20 @@ def test_a_sequence_scale_is_kept_for_every_later_frame():
     assert segmenter.ran == [scale, 0.25]
 
 
+@pytest.mark.parametrize("scale, linear", [(0.975, True), (0.6, True), (0.4, False), (1.5, True)])
+def test_linear_shrink_takes_bilinear_pixels_only_where_a_shrink_does_not_alias(scale, linear):
+    import cv2
+
+    image = np.random.default_rng(0).integers(0, 256, (480, 640, 3), np.uint8)
+    fast = Segmenter(FCN8s(width=0.125), SegmentConfig(linear_shrink=True))._resized(image, scale)
+    exact = Segmenter(FCN8s(width=0.125))._resized(image, scale)
+    size = fast.shape[1::-1]
+    assert fast.shape == exact.shape
+    bilinear = cv2.resize(image, size, interpolation=cv2.INTER_LINEAR)
+    assert np.array_equal(fast, bilinear) == linear
+    assert np.array_equal(exact, bilinear) == (scale > 1)  # the default shrinks by pixel areas
+
+
 def test_detections_rescale_to_the_frame():
     d = Detections(boxes=[[10, 20, 30, 40]], centers=[[20, 30]], areas=[300.0], scores=[0.8],
                    contours=(np.array([[10, 20], [29, 39]]),))

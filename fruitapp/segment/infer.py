@@ -399,7 +399,9 @@ class Segmenter:
         size = tuple(max(NETWORK_STRIDE, round(side * scale / NETWORK_STRIDE) * NETWORK_STRIDE) for side in (width, height))
         if size == (width, height):
             return np.ascontiguousarray(image_bgr)
-        return np.ascontiguousarray(cv2.resize(image_bgr, size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR))
+        # Pixel areas where a shrink would alias; bilinear, 5x faster, where it would not (see the config).
+        by_area = scale < 0.5 or (scale < 1 and not self.config.linear_shrink)
+        return np.ascontiguousarray(cv2.resize(image_bgr, size, interpolation=cv2.INTER_AREA if by_area else cv2.INTER_LINEAR))
 
     def _network_probability(self, bgr: np.ndarray, size: tuple[int, int]) -> np.ndarray:
         """``size`` = (height, width) of the returned map."""
