@@ -210,9 +210,9 @@ def plausible_scales(focal_px: float, target_radius: float) -> tuple[float, floa
 OUTLIER_IMAGE_RATIO = 1.6
 """An image whose own blobs' upper-quartile radius runs this far above the median image's is left out
 of the fruit-size measure (a tag, a sign, a branch close to the lens). Measured at the chosen scale,
-the images of the bundled demo trees ran at most 1.2x the median one, the real apple photos of
-applebbch81 at most 1.35x; the three probe frames a red tag covered in a rendered tree ran 1.9-2.7x
-and pulled the pooled measure, so the scale, 8% down (``tests/test_scale_decoys.py``)."""
+the images of the bundled demo trees and 16 real apple photos of applebbch81 ran at most 1.22x the
+median one; the three probe frames a red tag covered in rendered trees ran 1.63-2.59x and pulled the
+pooled measure, so the scale, 8% down (bench/bench_scale_outliers.py, tests/test_scale_decoys.py)."""
 OUTLIER_MIN_BLOBS = 3
 """Blobs an image needs to have a size of its own in the outlier test."""
 
