@@ -19,13 +19,13 @@ import numpy as np
 
 from fruitapp.config import SegmentConfig
 from fruitapp.frames import image_files, read_image
-from fruitapp.segment.infer import OUTLIER_MIN_BLOBS, Segmenter, spread_sample
+from fruitapp.segment.infer import Segmenter, image_fruit_radius, spread_sample
 from fruitapp.stages import SCALE_PROBE_FRAMES
 
 
 def ratios(segmenter: Segmenter, images: list[np.ndarray], target: float | None) -> tuple[float, list[float]]:
     scale, detections = segmenter.choose_scale(images, target=target)
-    sizes = np.array([np.percentile(np.sqrt(d.areas / np.pi), 75) for d in detections if len(d) >= OUTLIER_MIN_BLOBS])
+    sizes = np.array([size for size in map(image_fruit_radius, detections) if size is not None])
     return scale, sorted((sizes / np.median(sizes)).round(2).tolist()) if len(sizes) else []
 
 

@@ -217,12 +217,20 @@ OUTLIER_MIN_BLOBS = 3
 """Blobs an image needs to have a size of its own in the outlier test."""
 
 
+def _upper_quartile(areas: np.ndarray) -> float:
+    return float(np.percentile(np.sqrt(areas / np.pi), 75))
+
+
+def image_fruit_radius(detections: Detections) -> float | None:
+    """One image's own upper-quartile blob radius; None under ``OUTLIER_MIN_BLOBS`` blobs."""
+    return _upper_quartile(detections.areas) if len(detections) >= OUTLIER_MIN_BLOBS else None
+
+
 def _sized_images(detections: Sequence[Detections]) -> list[Detections]:
     """``detections`` without the images whose blobs are outliers in size (``OUTLIER_IMAGE_RATIO``);
     all of them where fewer than three images have a size of their own, or where the outliers would
     be half of those that do (then the odd one out is the median, not they)."""
-    sizes = [float(np.percentile(np.sqrt(d.areas / np.pi), 75)) if len(d) >= OUTLIER_MIN_BLOBS else None
-             for d in detections]
+    sizes = [image_fruit_radius(d) for d in detections]
     known = [size for size in sizes if size is not None]
     if len(known) < 3:
         return list(detections)
@@ -244,7 +252,7 @@ def upper_quartile_radius(detections: Sequence[Detections], min_blobs: int = AUT
     areas = np.concatenate([d.areas for d in kept]) if kept else np.zeros(0)
     if len(areas) < max(1, min_blobs):
         return None
-    return float(np.percentile(np.sqrt(areas / np.pi), 75))
+    return _upper_quartile(areas)
 
 
 @functools.lru_cache(maxsize=4)
