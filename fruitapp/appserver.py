@@ -74,6 +74,9 @@ def serve(notebook: Path, host: str, port: int, token: str | None, env: dict[str
     # Our Voila template (jupyter/voila/templates/fruitapp: lab's, without its CDN links) is found on JUPYTER_PATH.
     jupyter_path = os.pathsep.join(p for p in (str(TEMPLATES_ROOT), env.get("JUPYTER_PATH", "")) if p)
     env = dict(env, **{ALLOWED_HOSTS_ENV: ",".join(sorted(allowed)), "JUPYTER_PATH": jupyter_path})
+    # The kernels' torch waits passively, so a count overlaps one tree's SfM with the next tree's
+    # segmentation (pipeline.overlap_pays); set before any kernel starts, as OpenMP reads it once.
+    env.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     config_dir = Path(tempfile.mkdtemp(prefix="fruitapp-voila-"))
     # The token goes in the launch's config file (a folder only this user can read), not in Voila's
     # arguments, which any local user can list.

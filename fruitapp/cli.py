@@ -106,7 +106,7 @@ def _progress(args: argparse.Namespace):
 
 
 def cmd_count(args: argparse.Namespace) -> int:
-    from .pipeline import count_dataset
+    from .pipeline import count_dataset, wait_passively
     from .report import summary_text
     from .runfolder import RunFolder
 
@@ -120,10 +120,8 @@ def cmd_count(args: argparse.Namespace) -> int:
         if note and not args.quiet:
             print(note)
     overlap = args.overlap == "on"
-    if overlap and "torch" not in sys.modules:
-        # Torch's OpenMP threads otherwise spin between layers, taking the core SfM needs: measured,
-        # overlapped counts then ran 1.1-1.5x slower (docs/BENCHMARKS.md, "Real time").
-        os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    if overlap:
+        wait_passively()
     progress = _progress(args)
     failed = {}
     try:

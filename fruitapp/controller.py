@@ -137,13 +137,16 @@ class Controller:
 
     # -- running ------------------------------------------------------------------------------------
 
-    def start_run(self, workers: int = 1, wait: bool = False) -> bool:
-        """Count the open dataset in a background thread (``wait`` for tests); False if it cannot start."""
+    def start_run(self, workers: int = 1, wait: bool = False, speed: str | None = None) -> bool:
+        """Count the open dataset in a background thread (``wait`` for tests); False if it cannot start.
+
+        ``speed`` (a ``speeds.SPEEDS`` name) sets the segmentation and SfM settings; None keeps the
+        run folder's own."""
         if self.dataset is None or self.running:
             return False
         self._cancel = False
         self.listener.on_status("Starting...")
-        self._worker = threading.Thread(target=self._run, args=(workers, self.scheduler), daemon=True)
+        self._worker = threading.Thread(target=self._run, args=(workers, self.scheduler, speed), daemon=True)
         self._worker.start()
         if wait:
             self._worker.join()
@@ -158,8 +161,9 @@ class Controller:
             raise RunCancelled("cancelled from the dashboard")
         self.listener.on_progress(event)
 
-    def _run(self, workers: int, scheduler: str) -> None:
-        from .pipeline import count_dataset
+    def _run(self, workers: int, scheduler: str, speed: str | None) -> None:
+        from .pipeline import count_dataset, overlap_pays
+        from .speeds import with_speed
 
         try:
             run_path = self.run_path
@@ -167,6 +171,7 @@ class Controller:
                 config = RunFolder(run_path).read_config(default=PipelineConfig())
             except FruitappError:  # a damaged config.json: start again from the defaults
                 config = PipelineConfig()
+            config = with_speed(config, speed) if speed else config
             config, note = with_dataset_model(config, self.dataset.root)
             if note:
                 self.listener.on_status(note[0].upper() + note[1:] + ".")
@@ -178,7 +183,7 @@ class Controller:
                 if batch.failed:
                     self.listener.on_error("Not counted: " + "; ".join(f"{t} ({e})" for t, e in batch.failed.items()))
             else:
-                count_dataset(self.dataset, run_path, config, report=self._progress)
+                count_dataset(self.dataset, run_path, config, report=self._progress, overlap=overlap_pays())
             self._set_loaded(LoadedRun(run_path, skip_incomplete=True), "Counted.")
         except RunCancelled:
             self.listener.on_status("Cancelled. Finished steps are kept; Count fruit resumes from there.")

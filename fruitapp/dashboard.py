@@ -28,6 +28,7 @@ from .panels import CountsTab, DatasetTab, MapTab, SizeTab, Tab
 from .panels import ProgressPanel
 from .progress import ProgressEvent
 from .rulespanel import FitPanel, ThresholdPanel
+from .speeds import DEFAULT_SPEED, SPEEDS, speed_of
 from .treeview import TreeViewTab
 from .yieldtab import YieldTab
 
@@ -37,6 +38,8 @@ HELP_HTML = (
     "<li>Press <b>Count fruit</b>. The first run finds fruit in every frame, follows them from frame to frame and "
     "builds a 3D model of each tree; it takes a minute or two per tree. Results are kept, so the next time "
     "they open at once.</li>"
+    "<li><b>Speed</b>: <i>Real time</i> builds each tree's 3D model from keyframes and counts about 1.5-1.9x "
+    "sooner; <i>Accurate</i> uses every frame. Switching back to a speed used before reuses its results.</li>"
     "<li>Move the sliders on the left: the counts, the charts and the 3D map follow at once.</li>"
     "<li>Press <b>Export report</b> for counts.csv and an HTML report you can keep or share.</li>"
     "<li>Not your fruit? On the <b>Label</b> tab, correct the model's guesses on a few frames and fine-tune it: "
@@ -52,6 +55,8 @@ CSS = """<style>
 
 
 
+OWN_SETTINGS = "own"
+"""The speed picker's value for a run counted with settings of its own (a config file's): kept as they are."""
 CONTROLLER_STATE = ("dataset", "loaded", "views")
 """The controller's state the board shows as its own (``board.views``)."""
 
@@ -78,6 +83,9 @@ class Dashboard(Listener):
                                    tooltip="find, follow and count the fruit of every tree (kept for next time)")
         self.cancel_button = w.Button(description="Cancel", icon="stop", disabled=True,
                                       tooltip="stop after the current step; finished steps are kept")
+        self.speed = w.Dropdown(options=_speed_options(), value=DEFAULT_SPEED, description="Speed",
+                                tooltip="how the next count builds the 3D model", layout=w.Layout(width="330px"))
+        self.speed_help = w.HTML()
         self.workers = w.BoundedIntText(value=1, min=1, max=64, description="Trees at once",
                                         tooltip="more than 1 runs trees in parallel on a local Dask cluster",
                                         style={"description_width": "initial"}, layout=w.Layout(width="180px"))
@@ -112,7 +120,8 @@ class Dashboard(Listener):
         self.widget = w.VBox([
             header,
             w.HBox([self.dataset_picker, self.path_box, self.open_button]),
-            w.HBox([self.run_button, self.cancel_button, self.status]),
+            w.HBox([self.run_button, self.speed, self.cancel_button, self.status]),
+            self.speed_help,
             w.Accordion(children=[w.HBox([self.workers, self.scheduler])], titles=("Many trees: parallel runs",)),
             self.progress.widget,
             self.message,
@@ -124,6 +133,8 @@ class Dashboard(Listener):
         self.open_button.on_click(lambda _: self.open(self.path_box.value))
         self.run_button.on_click(lambda _: self.start_run())
         self.cancel_button.on_click(lambda _: self.controller.cancel())
+        self.speed.observe(lambda change: self._show_speed_help(), names="value")
+        self._show_speed_help()
         self.export_button.on_click(lambda _: self.export())
         self.tree_picker.observe(lambda change: self.select_tree(change["new"]), names="value")
         self.tabs.observe(lambda change: self._tab_picked(), names="selected_index")
@@ -176,7 +187,8 @@ class Dashboard(Listener):
             return
         self.run_button.disabled, self.cancel_button.disabled = True, False
         self.progress.start()
-        self.controller.start_run(self.workers.value, wait=wait)
+        speed = None if self.speed.value == OWN_SETTINGS else self.speed.value
+        self.controller.start_run(self.workers.value, wait=wait, speed=speed)
 
     def cancel(self) -> None:
         self.controller.cancel()
@@ -246,6 +258,17 @@ class Dashboard(Listener):
             return
         self.download.value = download_links_html(exported)
 
+    def _show_speed(self, speed: str | None) -> None:
+        """The speed picker shows ``speed``; None adds and picks the run's own settings."""
+        options = _speed_options() + ([("As in this run's config file", OWN_SETTINGS)] if speed is None else [])
+        self.speed.options, self.speed.value = options, speed or OWN_SETTINGS
+
+    def _show_speed_help(self) -> None:
+        speed = SPEEDS.get(self.speed.value)
+        text = (f"{speed.label}: {speed.help}." if speed else
+                "The run folder's config.json has settings of its own: the next count keeps them.")
+        self.speed_help.value = f"<small style='color:#555'>{html.escape(text)}</small>"
+
     def _show_open(self, root: Path) -> None:
         """The picker and the path box say which dataset is open, however it was opened."""
         with self.quiet():
@@ -280,6 +303,7 @@ class Dashboard(Listener):
             tab.clear()
         self.thresholds.show(self.controller.correct)
         self.thresholds.show_ages({})
+        self._show_speed(DEFAULT_SPEED)
         self.progress.reset()
         with self.quiet():
             self.tree_picker.options = dataset.trees
@@ -293,6 +317,7 @@ class Dashboard(Listener):
     def on_loaded(self, note: str) -> None:
         loaded = self.controller.loaded
         self.thresholds.show(self.controller.correct)
+        self._show_speed(speed_of(loaded.config))
         self.progress.done(len(loaded.trees))
         self.export_button.disabled = False
         self.fit_panel.enable(True, sum(n is not None for n in loaded.info.ground_truth.values()))
@@ -306,6 +331,10 @@ class Dashboard(Listener):
     def on_run_finished(self) -> None:
         self.run_button.disabled, self.cancel_button.disabled = False, True
         self.progress.finished()
+
+
+def _speed_options() -> list[tuple[str, str]]:
+    return [(speed.label, name) for name, speed in SPEEDS.items()]
 
 
 def _picker_options(options: tuple, root: Path, label: str) -> tuple:

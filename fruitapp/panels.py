@@ -267,6 +267,8 @@ def new_figures(box, *figures) -> tuple:
 
 
 
+BACKGROUND_TASKS = ("sfm", "sfm chunks", "landmarks")
+"""The stages an overlapped count runs behind the next tree's segmentation (pipeline.count_dataset)."""
 STAGE_WORDS = {"detections": "finding fruit", "tracks": "following fruit", "sfm": "building the 3D model",
                "landmarks": "placing fruit in 3D"}
 
@@ -284,6 +286,7 @@ class ProgressPanel:
         self.stage_progress = w.IntProgress(description="This tree", **bar)
         self.clock_text = w.HTML()
         self.clock = None
+        self._doing: dict[str | None, str] = {}  # tree -> its step in words, the tree in front first
         self.widget = w.HBox([self.tree_progress, self.stage_progress, self.clock_text])
 
     def start(self) -> None:
@@ -293,6 +296,7 @@ class ProgressPanel:
         from .progress import RunClock
 
         self.tree_progress.value = 0
+        self._doing = {}
         self.clock = clock = RunClock()
 
         def tick() -> None:
@@ -313,14 +317,23 @@ class ProgressPanel:
             if event.message:  # a batch reports finished trees, not their steps
                 self.status.value = f"{event.done} of {event.total} trees done (last: {html.escape(event.message)})"
             return
-        if event.total:
-            self.stage_progress.max = event.total
-            self.stage_progress.value = min(event.done, event.total)
         words = STAGE_WORDS.get(event.task, event.task)
         step = f", {event.message}" if event.message and event.task == "sfm" else ""
-        unit = "steps" if event.task == "sfm" else "frames"
-        self.status.value = (f"{html.escape(event.tree or '')}: {words}{html.escape(step)} "
-                             f"({event.done} of {event.total or '?'} {unit})")
+        unit = {"sfm": "steps", "sfm chunks": "chunks"}.get(event.task, "frames")
+        text = f"{event.tree or ''}: {words}{step} ({event.done} of {event.total or '?'} {unit})"
+        # An overlapped count builds one tree's 3D model behind the next tree's segmentation: the
+        # bar follows the tree in front, the line says what both are doing.
+        front = next(iter(self._doing), None)
+        if event.task in BACKGROUND_TASKS and front not in (None, event.tree):
+            self._doing = {front: self._doing[front], event.tree: text}
+        else:
+            # a new tree in front: the ones before are done, or say so at their next step
+            behind = {t: v for t, v in self._doing.items() if t != front} if event.tree == front else {}
+            self._doing = {event.tree: text, **behind}
+            if event.total:
+                self.stage_progress.max = event.total
+                self.stage_progress.value = min(event.done, event.total)
+        self.status.value = " &middot; ".join(html.escape(line) for line in self._doing.values())
 
     def reset(self) -> None:
         self.tree_progress.value = self.stage_progress.value = 0

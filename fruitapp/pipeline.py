@@ -11,6 +11,7 @@ import hashlib
 import json
 import logging
 import os
+import sys
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor, wait
@@ -157,6 +158,21 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
 
 
 BACKGROUND_NICE = 10
+WAIT_POLICY = ("OMP_WAIT_POLICY", "PASSIVE")
+"""Torch's OpenMP threads sleep between layers instead of spinning on the core SfM needs: with
+spinning waits overlapped counts ran 1.1-1.5x slower (docs/BENCHMARKS.md, "Real time")."""
+
+
+def wait_passively() -> None:
+    """Ask for :data:`WAIT_POLICY` in this process; OpenMP reads it once, so only before torch loads."""
+    if "torch" not in sys.modules:
+        os.environ.setdefault(*WAIT_POLICY)
+
+
+def overlap_pays() -> bool:
+    """Whether this process's torch waits passively, so an overlapped count is the faster one
+    (``fruitapp app`` starts the dashboard's kernels so)."""
+    return os.environ.get(WAIT_POLICY[0], "").upper() == WAIT_POLICY[1]
 
 
 def _lower_priority() -> None:

@@ -103,7 +103,9 @@ def clock_text(seconds: float) -> str:
 
 class RunClock:
     """Elapsed time and an estimate of the time left, from a run's progress events: the trees done,
-    and within the current tree the stages done weighted by :data:`STAGE_SHARE`."""
+    and within each tree under way the stages done weighted by :data:`STAGE_SHARE`. Two trees can
+    be under way at once (an overlapped count: one tree's SfM beside the next one's segmentation);
+    trees finish in the order they started."""
 
     def __init__(self, now=None):
         import time
@@ -112,19 +114,21 @@ class RunClock:
         self.start = self._now()
         self.trees_total = 1
         self.trees_done = 0
-        self._stage_done: dict[str, float] = {}
+        self._stage_done: dict[str | None, dict[str, float]] = {}  # tree under way -> stage -> fraction
 
     def update(self, event: ProgressEvent) -> None:
         if event.task == "trees":
             self.trees_total = max(event.total or 1, 1)
-            if event.done != self.trees_done:
-                self.trees_done, self._stage_done = event.done, {}
+            for tree in list(self._stage_done)[:max(event.done - self.trees_done, 0)]:
+                del self._stage_done[tree]  # the oldest trees under way are the ones that finished
+            self.trees_done = event.done
         elif event.task in STAGE_SHARE and event.fraction is not None:
-            self._stage_done[event.task] = event.fraction
+            self._stage_done.setdefault(event.tree, {})[event.task] = event.fraction
 
     def fraction(self) -> float:
-        within = sum(STAGE_SHARE[s] * f for s, f in self._stage_done.items())
-        return min(1.0, (self.trees_done + min(within, 1.0)) / self.trees_total)
+        within = sum(min(sum(STAGE_SHARE[s] * f for s, f in stages.items()), 1.0)
+                     for stages in self._stage_done.values())
+        return min(1.0, (self.trees_done + within) / self.trees_total)
 
     def elapsed(self) -> float:
         return self._now() - self.start

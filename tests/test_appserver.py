@@ -61,6 +61,31 @@ def _kernels(server: psutil.Process) -> list[psutil.Process]:
     return [child for child in server.children(recursive=True) if "ipykernel" in _cmdline(child)]
 
 
+def test_the_dashboards_kernels_wait_passively_so_counts_overlap(tmp_path, monkeypatch):
+    import fruitapp.appserver as appserver
+
+    started = {}
+
+    class Child:
+        def __init__(self, command, env, cwd):
+            started.update(command=command, env=env)
+
+        def poll(self):
+            return 0
+
+        def wait(self):
+            return 0
+
+    monkeypatch.setattr(appserver.subprocess, "Popen", Child)
+    notebook = tmp_path / "app.ipynb"
+    notebook.write_text("{}")
+    assert appserver.serve(notebook, "127.0.0.1", free_port(), "t0ken", {"PATH": os.environ["PATH"]}) == 0
+    assert started["env"]["OMP_WAIT_POLICY"] == "PASSIVE"
+    # a policy the user set is theirs
+    appserver.serve(notebook, "127.0.0.1", free_port(), "t0ken", {"PATH": os.environ["PATH"], "OMP_WAIT_POLICY": "ACTIVE"})
+    assert started["env"]["OMP_WAIT_POLICY"] == "ACTIVE"
+
+
 def test_the_served_dashboard_keeps_strangers_out_and_leaves_nothing_behind(tmp_path, rendered_orchard):
     port = free_port()
     log = tmp_path / "app.log"

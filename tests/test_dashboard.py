@@ -1,4 +1,5 @@
 
+import dataclasses
 import json
 
 import pytest
@@ -259,3 +260,53 @@ def test_the_picker_and_the_path_box_say_which_dataset_is_open(tmp_path):
     assert board.path_box.value == "" and ("deep/c", str(root / "deep" / "c")) in board.dataset_picker.options
     board.dataset_picker.value = str(root / "b")
     assert board.dataset.trees == ["u1"] and board.dataset_picker.value == str(root / "b")
+
+
+def test_the_counting_speed_is_used_kept_and_shown_again(tmp_path, tiny_model, monkeypatch):
+    from fruitapp.config import PRESETS, PipelineConfig, SegmentConfig
+    from fruitapp.dashboard import OWN_SETTINGS
+    from fruitapp.runfolder import RunFolder
+
+    write_dataset(tmp_path / "data" / "orchard", trees={"t1": 4, "t2": 4, "t3": 4})
+    monkeypatch.setattr(PipelineConfig, "__init__", _with_model(PipelineConfig.__init__, SegmentConfig, tiny_model))
+    monkeypatch.setenv("OMP_WAIT_POLICY", "PASSIVE")  # as `fruitapp app` starts the kernels: the count overlaps
+    roots, runs = [(tmp_path / "data").resolve()], tmp_path / "runs"
+    board = Dashboard(roots=roots, runs_dir=runs, show_map=False)
+    assert board.speed.value == "accurate" and "every frame" in board.speed_help.value
+    board.speed.value = "realtime"
+    assert "keyframes" in board.speed_help.value
+    board.start_run(wait=True)
+    assert "Counted." in board.status.value, board.message.value
+    assert set(board.views) == {"t1", "t2", "t3"} and board.tree_progress.value == 3
+    config = RunFolder(board.controller.run_path).read_config()
+    assert config.sfm == PRESETS["realtime"].sfm and config.segment.scale_search_frames == 4
+    # reopened, the page shows the speed the counts were made at
+    again = Dashboard(roots=roots, runs_dir=runs, show_map=False)
+    assert again.loaded is not None and again.speed.value == "realtime"
+    # a run folder with settings of its own keeps them, and says so
+    RunFolder(board.controller.run_path).write_config(dataclasses.replace(
+        config, sfm=dataclasses.replace(config.sfm, keyframe_parallax=0.02)))
+    own = Dashboard(roots=roots, runs_dir=runs, show_map=False)
+    assert own.speed.value == OWN_SETTINGS and "settings of its own" in own.speed_help.value
+    own.start_run(wait=True)
+    assert RunFolder(board.controller.run_path).read_config().sfm.keyframe_parallax == 0.02
+
+
+def test_the_progress_line_shows_a_tree_behind_the_one_in_front():
+    import ipywidgets as w
+
+    from fruitapp.panels import ProgressPanel
+    from fruitapp.progress import ProgressEvent
+
+    status = w.HTML()
+    panel = ProgressPanel(status, lambda: False)
+    panel.update(ProgressEvent("detections", 60, 60, tree="t1"))
+    panel.update(ProgressEvent("sfm", 0, 3, tree="t1", message="features"))
+    assert status.value.startswith("t1: building the 3D model, features") and panel.stage_progress.max == 3
+    panel.update(ProgressEvent("detections", 10, 60, tree="t2"))  # t2 in front, t1's SfM behind it
+    panel.update(ProgressEvent("sfm", 1, 3, tree="t1", message="matching"))
+    assert status.value == ("t2: finding fruit (10 of 60 frames) &middot; "
+                            "t1: building the 3D model, matching (1 of 3 steps)")
+    assert (panel.stage_progress.value, panel.stage_progress.max) == (10, 60)  # the bar stays with t2
+    panel.update(ProgressEvent("detections", 0, 60, tree="t3"))   # t1 done, t2's SfM not begun
+    assert status.value == "t3: finding fruit (0 of 60 frames)"

@@ -26,3 +26,18 @@ def test_the_estimate_weights_each_stage_by_its_share_of_a_tree():
 
 def test_clock_text():
     assert clock_text(5) == "0:05" and clock_text(125.4) == "2:05" and clock_text(3725) == "1:02:05"
+
+
+def test_two_trees_under_way_both_count_and_the_oldest_finishes_first():
+    now = [0.0]
+    clock = RunClock(now=lambda: now[0])
+    clock.update(ProgressEvent("trees", 0, 3))
+    for task in ("detections", "tracks"):
+        clock.update(ProgressEvent(task, 30, 30, tree="t1"))
+    clock.update(ProgressEvent("sfm", 1, 3, tree="t1"))          # t1's SfM behind t2's segmentation
+    clock.update(ProgressEvent("detections", 15, 30, tree="t2"))
+    t1 = STAGE_SHARE["detections"] + STAGE_SHARE["tracks"] + STAGE_SHARE["sfm"] / 3
+    t2 = STAGE_SHARE["detections"] / 2
+    assert abs(clock.fraction() - (t1 + t2) / 3) < 1e-9
+    clock.update(ProgressEvent("trees", 1, 3))                   # t1 done: t2's half of its detections stays
+    assert abs(clock.fraction() - (1 + t2) / 3) < 1e-9
