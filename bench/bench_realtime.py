@@ -45,12 +45,12 @@ def sfm_setting(config: PipelineConfig, **changes) -> PipelineConfig:
 
 
 def setting_config(changes: dict) -> PipelineConfig:
-    """A setting's config: ``changes`` to the default SfM section, or a preset (``"preset"``) with
-    optional segment section changes (``"segment"``)."""
-    if "preset" not in changes:
-        return sfm_setting(PipelineConfig(), **changes)
-    config = config_preset(changes["preset"])
-    return dataclasses.replace(config, segment=dataclasses.replace(config.segment, **changes.get("segment", {})))
+    """A setting's config: ``changes`` to the default SfM section, or to a preset's (``"preset"``),
+    with optional segment section changes (``"segment"``)."""
+    changes = dict(changes)
+    config = config_preset(changes.pop("preset", "default"))
+    config = dataclasses.replace(config, segment=dataclasses.replace(config.segment, **changes.pop("segment", {})))
+    return sfm_setting(config, **changes)
 
 
 SETTINGS = {
@@ -64,6 +64,8 @@ SETTINGS = {
     "realtime": ("--preset realtime", {"preset": "realtime"}, True),
     "realtime_area": ("--preset realtime, shrunk by pixel areas", {"preset": "realtime", "segment": {"linear_shrink": False}},
                       True),
+    "realtime_klt": ("--preset realtime, keyframes matched on KLT points", {"preset": "realtime", "features": "klt"}, True),
+    "klt_every": ("every frame, matched on KLT points", {"features": "klt"}, True),
     "realtime1": ("--preset realtime, segmentation on 1 thread", {"preset": "realtime", "segment": {"threads": 1}}, True),
     "keys800": ("keyframes 0.03, SIFT at 800 px", {"keyframe_parallax": 0.03, "max_image_side": 800}, True),
     "fallback": ("every frame, whole-image retry forced", {"min_fruit_features": 10**9}, True),

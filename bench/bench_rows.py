@@ -4,6 +4,7 @@ one 3D map, every fruit to the tree whose section holds it); and the row's SfM t
 
     python bench/bench_rows.py [--presets day night] [--seeds 41 42] [--trees 5] [--frames 30] [--size 1280x960]
     python bench/bench_rows.py --long 1000      # SfM time against frames on one long day row, up to 1,000 frames
+    python bench/bench_rows.py --preset realtime  # either, counted with a preset's settings
 
 The rendered rows (``fruitapp synth --row``) and their runs are kept under ``--work`` (default
 /tmp/fruitapp-bench-rows): a second call with ``--recount`` re-counts them from their cached stages in
@@ -20,6 +21,7 @@ import time
 from pathlib import Path
 
 from fruitapp.config import PipelineConfig
+from fruitapp.config import preset as config_preset
 from fruitapp.io import open_dataset, read_ground_truth
 from fruitapp.pipeline import count_dataset
 from fruitapp.runfolder import RunFolder
@@ -62,12 +64,12 @@ def corrected(run: Path) -> dict[str, int]:
     return {tree: view.result.corrected for tree, view in LoadedRun(run).count().items()}
 
 
-def one_row(work: Path, name: str, seed: int, trees: int, frames: int, size: tuple[int, int], recount: bool) -> dict:
+def one_row(work: Path, name: str, seed: int, trees: int, frames: int, size: tuple[int, int], recount: bool,
+            config: PipelineConfig = PipelineConfig(), tag: str = "") -> dict:
     data = work / f"{name}_{seed}"
     truth = render_row_dataset(data, preset(name, width=size[0], height=size[1]), trees=trees, frames=frames, seed=seed)
-    config = PipelineConfig()
     started = time.perf_counter()
-    run, split_run = work / f"run_{name}_{seed}", work / f"run_split_{name}_{seed}"
+    run, split_run = work / f"run{tag}_{name}_{seed}", work / f"run{tag}_split_{name}_{seed}"
     if recount and (run / "counts.csv").exists() and (split_run / "counts.csv").exists():
         row, cut = corrected(run), corrected(split_run)
         row_seconds = sum(stage_seconds(run).values())
@@ -118,7 +120,8 @@ def report(results: list[dict]) -> None:
               f"{100 * s.get('sfm', 0) / r['frames']:.0f} |")
 
 
-def long_row(work: Path, frames_wanted: int, size: tuple[int, int], lengths: list[int]) -> None:
+def long_row(work: Path, frames_wanted: int, size: tuple[int, int], lengths: list[int],
+             config: PipelineConfig = PipelineConfig(), tag: str = "") -> None:
     """SfM seconds against the pass's length: prefixes of one long rendered day row."""
     p = preset("day", width=size[0], height=size[1])
     frames_per_tree = 30
@@ -127,8 +130,9 @@ def long_row(work: Path, frames_wanted: int, size: tuple[int, int], lengths: lis
     data = work / f"long_{frames_wanted}"
     render_row_dataset(data, p, trees=trees, frames=frames_per_tree, seed=77)
     files = sorted((data / ROW_NAME / "frames").iterdir())
-    print(f"One day row past {trees} trees, {len(files)} frames at {size[0]}x{size[1]}; SfM with the default "
-          f"chunks ({PipelineConfig().sfm.chunk_frames} frames, overlap {PipelineConfig().sfm.chunk_overlap}):\n")
+    print(f"One day row past {trees} trees, {len(files)} frames at {size[0]}x{size[1]}{tag.replace('_', ', preset ')}; "
+          f"SfM in chunks of {config.sfm.chunk_frames} frames (keyframes with the realtime preset), overlap "
+          f"{config.sfm.chunk_overlap}:\n")
     print("| frames | chunks | SfM s | s per 100 frames | registered | detections s | tracks s |")
     print("| ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for n in sorted({k for k in lengths if k < len(files)} | {len(files)}):  # and the whole pass
@@ -138,8 +142,8 @@ def long_row(work: Path, frames_wanted: int, size: tuple[int, int], lengths: lis
             for f in files[:n]:
                 (prefix / "frames" / f.name).symlink_to(f.resolve())
             shutil.copy(data / ROW_NAME / "camera.json", prefix / "camera.json")
-        run = work / f"run_long_{frames_wanted}_first{n}"
-        count_dataset(prefix, run, PipelineConfig())
+        run = work / f"run{tag}_long_{frames_wanted}_first{n}"
+        count_dataset(prefix, run, config)
         seconds = stage_seconds(run)
         sfm = RunFolder(run).tree("row")
         from fruitapp.sfm import CachedSfm
@@ -160,15 +164,18 @@ def main() -> None:
     parser.add_argument("--size", default="1280x960")
     parser.add_argument("--long", type=int, default=0, metavar="FRAMES", help="time SfM on one row this long instead")
     parser.add_argument("--work", type=Path, default=Path("/tmp/fruitapp-bench-rows"))
+    parser.add_argument("--preset", default="default", help="the counts' config preset (default: the defaults)")
     parser.add_argument("--recount", action="store_true",
                         help="re-count finished runs from their cache (after a change of the counting or the split)")
     args = parser.parse_args()
     size = tuple(int(x) for x in args.size.lower().split("x"))
     args.work.mkdir(parents=True, exist_ok=True)
+    config = config_preset(args.preset)
+    tag = "" if args.preset == "default" else f"_{args.preset}"
     if args.long:
-        long_row(args.work, args.long, size, [100, 300, 1000, 2000])
+        long_row(args.work, args.long, size, [100, 300, 1000, 2000], config, tag)
         return
-    results = [one_row(args.work, name, seed, args.trees, args.frames, size, args.recount)
+    results = [one_row(args.work, name, seed, args.trees, args.frames, size, args.recount, config, tag)
                for name in args.presets for seed in args.seeds]
     with open(args.work / "last_rows.json", "w") as f:
         json.dump(results, f, indent=1)

@@ -174,6 +174,15 @@ class SfmConfig:
     keyframe_parallax: float = 0.0
     """SfM on keyframes only: a new keyframe each time the tracked fruit have moved this share of the
     image width; the frames between get interpolated poses (``keyframes.py``). 0 = every frame."""
+    features: Literal["sift", "klt"] = "sift"
+    """How the keyframes are matched. ``sift``: the paper's SIFT features on the fruit-focused images,
+    matched sequentially. ``klt``: corners near the fruit followed frame to frame by KLT, a keyframe
+    matching another on the points followed between them (``kltsfm.py``), SIFT where too few frames
+    register. SfM then takes about half the time, which pays where SfM, not segmentation, holds a
+    count up (night trees: 7.9 frames/s against 5.9 with keyframes), but the fruit landed 1.1-2.8x
+    further from the truth, so no preset uses it (docs/BENCHMARKS.md, "Real time ... fourth")."""
+    klt_points: int = 800
+    """``klt``: corners kept alive per frame (refilled when 40% are lost)."""
     sift_first_octave: int | None = None
     """SIFT's first octave; None = 0 for images of at least 720 px on their longer side (as SIFT
     sees them, after max_image_side), else COLMAP's -1. -1 doubles every image first: 0 ran 3x faster
@@ -188,6 +197,7 @@ class SfmConfig:
         _check(self.min_fruit_features >= 0, "sfm.min_fruit_features", f"must be >= 0, got {self.min_fruit_features}")
         _check(self.whole_image_features >= 64, "sfm.whole_image_features",
                f"must be >= 64, got {self.whole_image_features}")
+        _check(self.klt_points >= 50, "sfm.klt_points", f"must be >= 50, got {self.klt_points}")
         _check(self.max_image_side >= 64, "sfm.max_image_side", f"must be >= 64, got {self.max_image_side}")
         _check(0 <= self.min_registered_fraction <= 1, "sfm.min_registered_fraction",
                f"must be in [0, 1], got {self.min_registered_fraction}")
@@ -360,8 +370,11 @@ PRESETS: dict[str, PipelineConfig] = {
     ),
     # Counting as fast as the camera films: SfM on keyframes (a new one each time the fruit moved 5%
     # of the width), the poses between interpolated, the inference scale searched on 4 probe
-    # frames, and frames shrunk by less than 2x bilinearly. The parallax chosen among 0.03-0.05 on rendered orchards (seed 52): 0.05 was the
-    # fastest and moved the counts no further than 0.03 (docs/BENCHMARKS.md, "Real time").
+    # frames, and frames shrunk by less than 2x bilinearly. The parallax chosen among 0.03-0.05 on
+    # rendered orchards (seed 52): 0.05 was the fastest and moved the counts no further than 0.03
+    # (docs/BENCHMARKS.md, "Real time"). Keyframes matched on KLT points (sfm.features = "klt") are
+    # not part of it: no faster on day trees, whose segmentation is the bottleneck, and the fruit
+    # placed less accurately.
     "realtime": PipelineConfig(segment=SegmentConfig(scale_search_frames=4, linear_shrink=True),
                                sfm=SfmConfig(keyframe_parallax=0.05)),
 }

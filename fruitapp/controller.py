@@ -163,16 +163,10 @@ class Controller:
 
     def _run(self, workers: int, scheduler: str, speed: str | None) -> None:
         from .pipeline import count_dataset, overlap_pays
-        from .speeds import with_speed
 
         try:
             run_path = self.run_path
-            try:
-                config = RunFolder(run_path).read_config(default=PipelineConfig())
-            except FruitappError:  # a damaged config.json: start again from the defaults
-                config = PipelineConfig()
-            config = with_speed(config, speed) if speed else config
-            config, note = with_dataset_model(config, self.dataset.root)
+            config, note = run_config(run_path, self.dataset.root, speed)
             if note:
                 self.listener.on_status(note[0].upper() + note[1:] + ".")
             if workers > 1 or scheduler:
@@ -318,6 +312,18 @@ class Controller:
             shutil.copyfile(source, temporary)
             temporary.replace(target)  # a download never sees half a file
         return named
+
+
+def run_config(run_path: Path, dataset_root: Path, speed: str | None) -> tuple[PipelineConfig, str]:
+    """What the next count of a dataset runs with: its run folder's config (the defaults where none is,
+    or it is damaged) at ``speed`` (None: as it is), with the model chosen for the dataset; and a note."""
+    from .speeds import with_speed
+
+    try:
+        config = RunFolder(run_path).read_config(default=PipelineConfig())
+    except FruitappError:
+        config = PipelineConfig()
+    return with_dataset_model(with_speed(config, speed) if speed else config, dataset_root)
 
 
 def export_names(folder: Path, dataset_name: str) -> ExportedReport:

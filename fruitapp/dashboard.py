@@ -14,9 +14,7 @@ to ``Dashboard.tabs_list``.
 from __future__ import annotations
 
 import base64
-import contextlib
 import html
-from collections.abc import Iterator
 from pathlib import Path
 
 from .browse import data_roots, rows_html
@@ -25,10 +23,10 @@ from .errors import FruitappError
 from .io import Dataset
 from .labeltab import LabelTab
 from .panels import CountsTab, DatasetTab, MapTab, SizeTab, Tab
-from .panels import ProgressPanel
+from .panels import ProgressPanel, Quiet, SpeedPicker
 from .progress import ProgressEvent
 from .rulespanel import FitPanel, ThresholdPanel
-from .speeds import DEFAULT_SPEED, SPEEDS, speed_of
+from .speeds import DEFAULT_SPEED, speed_of
 from .treeview import TreeViewTab
 from .yieldtab import YieldTab
 
@@ -55,13 +53,11 @@ CSS = """<style>
 
 
 
-OWN_SETTINGS = "own"
-"""The speed picker's value for a run counted with settings of its own (a config file's): kept as they are."""
 CONTROLLER_STATE = ("dataset", "loaded", "views")
 """The controller's state the board shows as its own (``board.views``)."""
 
 
-class Dashboard(Listener):
+class Dashboard(Listener, Quiet):
     """The widget tree over a :class:`Controller`. ``widget`` is what the notebook displays."""
 
     def __init__(self, roots: list[Path] | None = None, runs_dir: Path | None = None, show_map: bool = True):
@@ -71,7 +67,6 @@ class Dashboard(Listener):
 
         self.controller = Controller(roots if roots is not None else data_roots(), runs_dir, listener=self)
         self.selected_tree: str | None = None
-        self._quiet = 0  # > 0 while widgets are moved by code, so their observers do not re-count
 
         datasets = find_datasets(self.controller.roots)
         self.dataset_picker = w.Dropdown(options=[(_label(self.controller.roots, p), str(p)) for p in datasets],
@@ -83,9 +78,8 @@ class Dashboard(Listener):
                                    tooltip="find, follow and count the fruit of every tree (kept for next time)")
         self.cancel_button = w.Button(description="Cancel", icon="stop", disabled=True,
                                       tooltip="stop after the current step; finished steps are kept")
-        self.speed = w.Dropdown(options=_speed_options(), value=DEFAULT_SPEED, description="Speed",
-                                tooltip="how the next count builds the 3D model", layout=w.Layout(width="330px"))
-        self.speed_help = w.HTML()
+        self.speed_picker = SpeedPicker()
+        self.speed, self.speed_help = self.speed_picker.dropdown, self.speed_picker.help
         self.workers = w.BoundedIntText(value=1, min=1, max=64, description="Trees at once",
                                         tooltip="more than 1 runs trees in parallel on a local Dask cluster",
                                         style={"description_width": "initial"}, layout=w.Layout(width="180px"))
@@ -133,8 +127,6 @@ class Dashboard(Listener):
         self.open_button.on_click(lambda _: self.open(self.path_box.value))
         self.run_button.on_click(lambda _: self.start_run())
         self.cancel_button.on_click(lambda _: self.controller.cancel())
-        self.speed.observe(lambda change: self._show_speed_help(), names="value")
-        self._show_speed_help()
         self.export_button.on_click(lambda _: self.export())
         self.tree_picker.observe(lambda change: self.select_tree(change["new"]), names="value")
         self.tabs.observe(lambda change: self._tab_picked(), names="selected_index")
@@ -144,21 +136,6 @@ class Dashboard(Listener):
         else:
             self.message.value = (f"<p>No dataset found under {html.escape(', '.join(map(str, self.controller.roots)))}. "
                                   "Type a folder path above, or start with <code>fruitapp app --data-root DIR</code>.</p>")
-
-    # -- quiet updates ------------------------------------------------------------------------------
-
-    @contextlib.contextmanager
-    def quiet(self) -> Iterator[None]:
-        """Widgets moved inside this block do not re-count."""
-        self._quiet += 1
-        try:
-            yield
-        finally:
-            self._quiet -= 1
-
-    @property
-    def is_quiet(self) -> bool:
-        return self._quiet > 0
 
     # -- what the tests and the notebook reach -------------------------------------------------------
 
@@ -187,8 +164,7 @@ class Dashboard(Listener):
             return
         self.run_button.disabled, self.cancel_button.disabled = True, False
         self.progress.start()
-        speed = None if self.speed.value == OWN_SETTINGS else self.speed.value
-        self.controller.start_run(self.workers.value, wait=wait, speed=speed)
+        self.controller.start_run(self.workers.value, wait=wait, speed=self.speed_picker.speed)
 
     def cancel(self) -> None:
         self.controller.cancel()
@@ -258,17 +234,6 @@ class Dashboard(Listener):
             return
         self.download.value = download_links_html(exported)
 
-    def _show_speed(self, speed: str | None) -> None:
-        """The speed picker shows ``speed``; None adds and picks the run's own settings."""
-        options = _speed_options() + ([("As in this run's config file", OWN_SETTINGS)] if speed is None else [])
-        self.speed.options, self.speed.value = options, speed or OWN_SETTINGS
-
-    def _show_speed_help(self) -> None:
-        speed = SPEEDS.get(self.speed.value)
-        text = (f"{speed.label}: {speed.help}." if speed else
-                "The run folder's config.json has settings of its own: the next count keeps them.")
-        self.speed_help.value = f"<small style='color:#555'>{html.escape(text)}</small>"
-
     def _show_open(self, root: Path) -> None:
         """The picker and the path box say which dataset is open, however it was opened."""
         with self.quiet():
@@ -303,7 +268,7 @@ class Dashboard(Listener):
             tab.clear()
         self.thresholds.show(self.controller.correct)
         self.thresholds.show_ages({})
-        self._show_speed(DEFAULT_SPEED)
+        self.speed_picker.show(DEFAULT_SPEED)
         self.progress.reset()
         with self.quiet():
             self.tree_picker.options = dataset.trees
@@ -317,7 +282,7 @@ class Dashboard(Listener):
     def on_loaded(self, note: str) -> None:
         loaded = self.controller.loaded
         self.thresholds.show(self.controller.correct)
-        self._show_speed(speed_of(loaded.config))
+        self.speed_picker.show(speed_of(loaded.config))
         self.progress.done(len(loaded.trees))
         self.export_button.disabled = False
         self.fit_panel.enable(True, sum(n is not None for n in loaded.info.ground_truth.values()))
@@ -331,10 +296,6 @@ class Dashboard(Listener):
     def on_run_finished(self) -> None:
         self.run_button.disabled, self.cancel_button.disabled = False, True
         self.progress.finished()
-
-
-def _speed_options() -> list[tuple[str, str]]:
-    return [(speed.label, name) for name, speed in SPEEDS.items()]
 
 
 def _picker_options(options: tuple, root: Path, label: str) -> tuple:

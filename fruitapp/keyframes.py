@@ -89,19 +89,33 @@ def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[t
     ``config.keyframe_parallax`` is 0), the other frames' poses interpolated."""
     frames = len(detections)
     keys = choose_keyframes(tracks, frames, detections.image_size[0], config.keyframe_parallax)
-    if len(keys) == frames:
-        return reconstruct_pass(frames_at, detections, camera, config, work_dir, threads=threads, progress=progress,
-                                tree=tree)
-    part = SequenceDetections(frame_names=tuple(detections.frame_names[k] for k in keys),
-                              image_size=detections.image_size, frames=tuple(detections.frames[k] for k in keys),
-                              inference_scale=detections.inference_scale)
+    every = len(keys) == frames
 
-    def keyframes_at(positions):
-        chosen = keys if positions is None else keys[[p for p in positions if p < len(keys)]]
-        return frames_at(chosen.tolist())
+    def with_sift() -> SfmResult:
+        if every:
+            return reconstruct_pass(frames_at, detections, camera, config, work_dir, threads=threads, progress=progress,
+                                    tree=tree)
+        return reconstruct_pass(_keyframes_only(frames_at, keys), _part(detections, keys), camera, config, work_dir,
+                                threads=threads, progress=progress, tree=tree)
 
-    model = reconstruct_pass(keyframes_at, part, camera, config, work_dir, threads=threads, progress=progress,
-                             tree=tree)
+    if config.features == "klt":
+        from .kltsfm import reconstruct_klt
+
+        model = reconstruct_klt(lambda: frames_at(None), detections, keys, camera, config, work_dir, threads=threads,
+                                progress=progress, tree=tree)
+        matched = ", matched on points followed by KLT"
+        if model.registered_fraction < config.min_registered_fraction:
+            # the paper's SIFT (with its own whole-image retry) where the followed points fell short
+            note = (f"SfM on points followed by KLT registered {int(model.registered.sum())} of {len(keys)} frames"
+                    f"{' (' + model.message + ')' if model.message else ''}: tried SIFT")
+            sift = with_sift()
+            if sift.registered.sum() >= model.registered.sum():
+                model, matched = sift, ""
+            model.message = "; ".join(p for p in (note, model.message) if p)
+    else:
+        model, matched = with_sift(), ""
+    if every:
+        return model
     names = [Path(n).with_suffix(".png").name for n in detections.frame_names]
     registered = np.zeros(frames, bool)
     poses = np.full((frames, 3, 4), np.nan)
@@ -109,7 +123,22 @@ def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[t
     poses[keys] = model.cam_from_world
     poses, filled = interpolate_poses(poses, registered)
     note = (f"SfM on {len(keys)} keyframes of {frames} (fruit moved {config.keyframe_parallax:.0%} of the width "
-            f"between them), {int(filled.sum() - registered.sum())} frames' poses interpolated")
+            f"between them{matched}), {int(filled.sum() - registered.sum())} frames' poses interpolated")
     return SfmResult(names, filled, poses, model.points, model.point_error, model.observations, model.models,
                      model.mean_reprojection_error, model.mode, model.features_per_image,
                      "; ".join(p for p in (note, model.message) if p), model.stage_seconds)
+
+
+def _part(detections: SequenceDetections, keys: np.ndarray) -> SequenceDetections:
+    return SequenceDetections(frame_names=tuple(detections.frame_names[k] for k in keys),
+                              image_size=detections.image_size, frames=tuple(detections.frames[k] for k in keys),
+                              inference_scale=detections.inference_scale)
+
+
+def _keyframes_only(frames_at: Callable[[Iterable[int] | None], Iterable[tuple[str, np.ndarray]]],
+                    keys: np.ndarray) -> Callable[[Iterable[int] | None], Iterable[tuple[str, np.ndarray]]]:
+    """``frames_at`` of the keyframes' pass: position p is keyframe p."""
+    def keyframes_at(positions):
+        chosen = keys if positions is None else keys[[p for p in positions if p < len(keys)]]
+        return frames_at(chosen.tolist())
+    return keyframes_at

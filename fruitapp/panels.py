@@ -4,7 +4,9 @@ controller) and ``dashboard.Dashboard`` lays them out; a new tab is one more
 
 from __future__ import annotations
 
+import contextlib
 import html
+from collections.abc import Iterator
 from contextlib import AbstractContextManager
 from typing import Any, Protocol
 
@@ -349,3 +351,66 @@ class ProgressPanel:
         if self.clock is not None:
             self.clock_text.value = f"took {html.escape(clock_text(self.clock.elapsed()))}"
             self.clock = None
+
+
+OWN_SETTINGS = "own"
+"""The speed picker's value for a run counted with settings of its own (a config file's): kept as they are."""
+
+
+class SpeedPicker:
+    """The next count's speed (``speeds.SPEEDS``) and a line on what it does; a run counted with
+    settings of its own shows them as such, and the next count keeps them."""
+
+    def __init__(self):
+        import ipywidgets as w
+
+        from .speeds import DEFAULT_SPEED
+
+        self.dropdown = w.Dropdown(options=self._options(False), value=DEFAULT_SPEED, description="Speed",
+                                   tooltip="how the next count builds the 3D model", layout=w.Layout(width="330px"))
+        self.help = w.HTML()
+        self.dropdown.observe(lambda change: self._show_help(), names="value")
+        self._show_help()
+
+    @property
+    def speed(self) -> str | None:
+        """The chosen speed's name, None for the run's own settings."""
+        return None if self.dropdown.value == OWN_SETTINGS else self.dropdown.value
+
+    def show(self, speed: str | None) -> None:
+        """Show ``speed``; None adds and picks the run's own settings."""
+        self.dropdown.options = self._options(speed is None)
+        self.dropdown.value = speed or OWN_SETTINGS
+
+    @staticmethod
+    def _options(own: bool) -> list[tuple[str, str]]:
+        from .speeds import SPEEDS
+
+        return [(s.label, name) for name, s in SPEEDS.items()] + ([("As in this run's config file", OWN_SETTINGS)]
+                                                                   if own else [])
+
+    def _show_help(self) -> None:
+        from .speeds import SPEEDS
+
+        speed = SPEEDS.get(self.dropdown.value)
+        text = (f"{speed.label}: {speed.help}." if speed else
+                "The run folder's config.json has settings of its own: the next count keeps them.")
+        self.help.value = f"<small style='color:#555'>{html.escape(text)}</small>"
+
+
+class Quiet:
+    """``with board.quiet():`` widgets moved by code inside do not re-count (observers check ``is_quiet``)."""
+
+    _quiet = 0
+
+    @contextlib.contextmanager
+    def quiet(self) -> Iterator[None]:
+        self._quiet += 1
+        try:
+            yield
+        finally:
+            self._quiet -= 1
+
+    @property
+    def is_quiet(self) -> bool:
+        return self._quiet > 0

@@ -122,7 +122,7 @@ SfmOutput = Union[SfmResult, CachedSfm]
 """What the pipeline holds for a tree's SfM: just computed, or read from the cache."""
 
 
-def _quiet_colmap() -> None:
+def quiet_colmap() -> None:
     if os.environ.get("FRUITAPP_COLMAP_VERBOSE"):
         return
     import pycolmap
@@ -204,7 +204,7 @@ def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, im
     """
     import pycolmap
 
-    _quiet_colmap()
+    quiet_colmap()
     work_dir = Path(work_dir)
     if work_dir.exists():
         shutil.rmtree(work_dir)
@@ -230,7 +230,7 @@ def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, im
         db.close()
     times.append(time.perf_counter())
     if features < min_features:
-        result = _to_result({}, names)
+        result = result_from_models({}, names)
         result.features_per_image = float(features)
         result.stage_seconds = {"features": times[1] - times[0]}
         return result
@@ -242,13 +242,13 @@ def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, im
     models = pycolmap.incremental_mapping(database, image_dir, work_dir / "sparse", options=options.mapping)
     times.append(time.perf_counter())
     progress(ProgressEvent("sfm", 3, 3, tree=tree, unit="step", message="done"))
-    result = _to_result(models, names)
+    result = result_from_models(models, names)
     result.features_per_image = float(features)
     result.stage_seconds = dict(zip(("features", "matching", "mapping"), np.diff(times).tolist()))
     return result
 
 
-def _to_result(models: dict, names: list[str]) -> SfmResult:
+def result_from_models(models: dict, names: list[str]) -> SfmResult:
     index = {name: i for i, name in enumerate(names)}
     registered = np.zeros(len(names), bool)
     poses = np.full((len(names), 3, 4), np.nan)

@@ -264,7 +264,7 @@ def test_the_picker_and_the_path_box_say_which_dataset_is_open(tmp_path):
 
 def test_the_counting_speed_is_used_kept_and_shown_again(tmp_path, tiny_model, monkeypatch):
     from fruitapp.config import PRESETS, PipelineConfig, SegmentConfig
-    from fruitapp.dashboard import OWN_SETTINGS
+    from fruitapp.panels import OWN_SETTINGS
     from fruitapp.runfolder import RunFolder
 
     write_dataset(tmp_path / "data" / "orchard", trees={"t1": 4, "t2": 4, "t3": 4})
