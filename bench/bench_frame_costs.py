@@ -3,13 +3,15 @@
 1. the automatic scale's search: all 12 probe frames at every look (the default) against 4 that
    search and 12 that confirm (``segment.scale_search_frames = 4``, the realtime preset), per tree;
 2. a fruit-focused image: the background filled by numpy's broadcast (before) against a tiled row;
-3. torch's OpenMP waits, spinning (torch's default) or passive (what ``fruitapp count`` sets), for
+3. torch's OpenMP waits, spinning (torch's default) or passive (what ``fruitapp count`` and the
+   dashboard's kernels set), for
    segmentation alone and for a training step, each in a fresh process (the policy is read once;
    ``--repeats 0`` skips it);
 4. the network input's shrink by less than 2x: by pixel areas (the default) or bilinearly
    (``segment.linear_shrink``, the realtime preset), and how far their pixels differ.
 
     python bench/bench_frame_costs.py [--preset day] [--frames 30] [--trees 3] [--seed 52]
+                                      [--parts scale focused shrink omp] [--repeats 2]
 """
 
 from __future__ import annotations
@@ -171,14 +173,19 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=30)
     parser.add_argument("--seed", type=int, default=52)
     parser.add_argument("--repeats", type=int, default=2, help="fresh processes per OpenMP policy (0: skip)")
+    parser.add_argument("--parts", nargs="+", default=["scale", "focused", "shrink", "omp"],
+                        choices=["scale", "focused", "shrink", "omp"], help="which measurements to make")
     parser.add_argument("--work", type=Path, default=Path("/tmp/fruitapp-bench-frame-costs"))
     args = parser.parse_args()
     data = rendered_orchard(args)
     print(f"{args.trees} rendered {args.preset} trees at {args.size}, seed {args.seed}\n")
-    scale_search(data)
-    fruit_focused_cost(data)
-    shrink_cost(data)
-    if args.repeats:
+    if "scale" in args.parts:
+        scale_search(data)
+    if "focused" in args.parts:
+        fruit_focused_cost(data)
+    if "shrink" in args.parts:
+        shrink_cost(data)
+    if args.repeats and "omp" in args.parts:
         omp_waits(data, args.repeats)
 
 

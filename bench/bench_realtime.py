@@ -64,6 +64,8 @@ SETTINGS = {
     "realtime": ("--preset realtime", {"preset": "realtime"}, True),
     "realtime_area": ("--preset realtime, shrunk by pixel areas", {"preset": "realtime", "segment": {"linear_shrink": False}},
                       True),
+    "realtime_every": ("--preset realtime's segmentation, every-frame SfM", {"preset": "realtime", "keyframe_parallax": 0.0},
+                       True),
     "realtime_klt": ("--preset realtime, keyframes matched on KLT points", {"preset": "realtime", "features": "klt"}, True),
     "klt_every": ("every frame, matched on KLT points", {"features": "klt"}, True),
     "realtime1": ("--preset realtime, segmentation on 1 thread", {"preset": "realtime", "segment": {"threads": 1}}, True),

@@ -128,7 +128,8 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
     segmented and tracked (the outputs are the same either way): on two cores it fills the second
     core while the other stage runs single-threaded work (blob extraction, decoding, bundle
     adjustment). It pays only when torch's OpenMP threads wait passively (``OMP_WAIT_POLICY=PASSIVE``
-    before torch loads, as ``fruitapp count`` sets it); measured on one 2-core machine, 35-40 s against
+    before torch loads, as ``fruitapp count`` and the dashboard's kernels set it: :func:`overlap_pays`);
+    measured on one 2-core machine, 35-40 s against
     39-59 s one tree after the other, and no different on another (docs/BENCHMARKS.md)."""
     dataset = dataset if isinstance(dataset, Dataset) else open_dataset(dataset)
     config = config or PipelineConfig()
