@@ -179,7 +179,7 @@ class SfmConfig:
     matched sequentially. ``klt``: corners near the fruit followed frame to frame by KLT, a keyframe
     matching another on the points followed between them (``kltsfm.py``), SIFT where too few frames
     register. SfM then takes about half the time, which pays where SfM, not segmentation, holds a
-    count up (night trees: 7.9 frames/s against 5.9 with keyframes), but the fruit landed 1.1-2.8x
+    count up (night trees: 7.9 frames/s against 5.9 with keyframes), but the fruit landed 1.05-2.8x
     further from the truth, so no preset uses it (docs/BENCHMARKS.md, "Real time ... fourth")."""
     klt_points: int = 800
     """``klt``: corners kept alive per frame (refilled when 40% are lost)."""

@@ -36,7 +36,7 @@ HELP_HTML = (
     "<li>Press <b>Count fruit</b>. The first run finds fruit in every frame, follows them from frame to frame and "
     "builds a 3D model of each tree; it takes a minute or two per tree. Results are kept, so the next time "
     "they open at once.</li>"
-    "<li><b>Speed</b>: <i>Real time</i> builds each tree's 3D model from keyframes and counts about 1.5-1.9x "
+    "<li><b>Speed</b>: <i>Real time</i> builds each tree's 3D model from keyframes and counts up to about 2x "
     "sooner; <i>Accurate</i> uses every frame. Switching back to a speed used before reuses its results.</li>"
     "<li>Move the sliders on the left: the counts, the charts and the 3D map follow at once.</li>"
     "<li>Press <b>Export report</b> for counts.csv and an HTML report you can keep or share.</li>"

@@ -29,8 +29,8 @@ SPEEDS: dict[str, Speed] = {s.name: s for s in (
           "every frame goes into the 3D model: the counts recorded in docs/BENCHMARKS.md"),
     Speed("realtime", "Real time (SfM on keyframes)", "realtime",
           "the 3D model from keyframes and a quicker scale search (fruitapp count --preset realtime): on two "
-          "cores 4.6-6.2 frames/s against 2.4-3.6 for trees filmed at 10 Hz; totals within 1%, a single "
-          "tree within 3 fruit"),
+          "cores 4.2-6.2 frames/s against 2.1-3.6 for trees filmed at 10 Hz, little gain on faster passes; "
+          "the keyframes moved a block's total by up to 2%, a tree by up to 4 fruit"),
 )}
 DEFAULT_SPEED = "accurate"
 
