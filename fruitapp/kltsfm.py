@@ -77,8 +77,6 @@ def track_points(frames: Iterable[tuple[str, np.ndarray]], detections: SequenceD
             continue
         gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
         height, width = gray.shape
-        keep = (fruit_mask(gray.shape, detections.frames[k].boxes, config.margin_px) if near_fruit
-                else np.full(gray.shape, 255, np.uint8))
         if previous is not None and len(xy):
             moved, status, _ = cv2.calcOpticalFlowPyrLK(previous, gray, xy.reshape(-1, 1, 2), None,
                                                         winSize=(KLT_WINDOW, KLT_WINDOW), maxLevel=KLT_LEVELS,
@@ -93,7 +91,8 @@ def track_points(frames: Iterable[tuple[str, np.ndarray]], detections: SequenceD
             ok &= (moved[:, 0] >= 0) & (moved[:, 1] >= 0) & (moved[:, 0] <= width - 1) & (moved[:, 1] <= height - 1)
             ids, xy = ids[ok], moved[ok]
         if len(xy) < REFILL_BELOW * config.klt_points:
-            free = keep.copy()
+            free = (fruit_mask(gray.shape, detections.frames[k].boxes, config.margin_px) if near_fruit
+                    else np.full(gray.shape, 255, np.uint8))
             for x, y in xy.astype(int):
                 cv2.circle(free, (int(x), int(y)), MIN_DISTANCE_PX, 0, -1)
             found = cv2.goodFeaturesToTrack(gray, config.klt_points - len(xy), CORNER_QUALITY, MIN_DISTANCE_PX,
