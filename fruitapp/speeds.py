@@ -1,10 +1,10 @@
-"""The counting speeds a user picks from (the dashboard's "Counting speed"): which preset's
-segmentation and SfM settings a count takes.
+"""The counting speeds a user picks from (the dashboard's Speed): which preset's segmentation and
+SfM settings a count takes.
 
 A speed sets only the fields its preset changes from the defaults, and every speed sets the same
 fields (the union of them), so switching back and forth is exact: a run's thresholds, its frame step
-and the model chosen for the dataset are kept, and a tree counted at one speed is served from the
-cache when counted at that speed again.
+and the model chosen for the dataset are kept. Counting again at the same speed reuses the cached
+stages; a run folder caches one version of each, so a count at the other speed recomputes them.
 """
 
 from __future__ import annotations
