@@ -18,6 +18,7 @@ import tempfile
 from pathlib import Path
 
 from .errors import FruitappError
+from .pipeline import WAIT_POLICY
 
 TEMPLATES_ROOT = Path(__file__).with_name("jupyter")
 LOOPBACK_NAMES = ("127.0.0.1", "localhost", "::1", "[::1]")
@@ -76,7 +77,7 @@ def serve(notebook: Path, host: str, port: int, token: str | None, env: dict[str
     env = dict(env, **{ALLOWED_HOSTS_ENV: ",".join(sorted(allowed)), "JUPYTER_PATH": jupyter_path})
     # The kernels' torch waits passively, so a count overlaps one tree's SfM with the next tree's
     # segmentation (pipeline.overlap_pays); set before any kernel starts, as OpenMP reads it once.
-    env.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+    env.setdefault(*WAIT_POLICY)
     config_dir = Path(tempfile.mkdtemp(prefix="fruitapp-voila-"))
     # The token goes in the launch's config file (a folder only this user can read), not in Voila's
     # arguments, which any local user can list.

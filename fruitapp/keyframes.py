@@ -22,7 +22,7 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from .config import SfmConfig
 from .progress import ProgressEvent, no_progress
-from .sfm import SfmResult
+from .sfm import SfmResult, model_image_name
 from .sfmchunks import centres, reconstruct_pass
 from .types import CameraIntrinsics, SequenceDetections, SequenceTracks
 
@@ -116,7 +116,7 @@ def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[t
         model, matched = with_sift(), ""
     if every:
         return model
-    names = [Path(n).with_suffix(".png").name for n in detections.frame_names]
+    names = [model_image_name(n) for n in detections.frame_names]
     registered = np.zeros(frames, bool)
     poses = np.full((frames, 3, 4), np.nan)
     registered[keys] = model.registered

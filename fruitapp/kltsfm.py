@@ -27,7 +27,7 @@ import numpy as np
 
 from .config import SfmConfig
 from .progress import ProgressEvent, no_progress
-from .sfm import SfmResult, colmap_options, fruit_mask, quiet_colmap, result_from_models
+from .sfm import SfmResult, colmap_options, fruit_mask, model_image_name, quiet_colmap, result_from_models
 from .sfmchunks import chunk_ranges, merge_chunks
 from .types import CameraIntrinsics, SequenceDetections
 
@@ -176,7 +176,7 @@ def reconstruct_klt(frames: Callable[[], Iterable[tuple[str, np.ndarray]]], dete
     frame of ``frames()``, near the fruit (``sfm.fruit_focused``) or anywhere; chunked as
     ``sfmchunks.reconstruct_pass`` chunks a long pass. The result names the keyframes' images
     (``.png``) in order. Never raises on a failed model: the caller falls back to SIFT."""
-    names = [Path(detections.frame_names[k]).with_suffix(".png").name for k in positions]
+    names = [model_image_name(detections.frame_names[k]) for k in positions]
     if len(names) < 3:
         return SfmResult.failed(names, f"only {len(names)} frames: SfM needs at least 3")
     mode = "fruit" if config.fruit_focused else "full"

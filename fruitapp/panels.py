@@ -4,15 +4,15 @@ controller) and ``dashboard.Dashboard`` lays them out; a new tab is one more
 
 from __future__ import annotations
 
-import contextlib
 import html
 from collections.abc import Iterator
-from contextlib import AbstractContextManager
+from contextlib import AbstractContextManager, contextmanager
 from typing import Any, Protocol
 
 from .browse import PREVIEW_WIDTH, preview_jpeg
 from .controller import Controller
 from .rowview import row_trees
+from .speeds import DEFAULT_SPEED, SPEEDS
 from .errors import FruitappError
 
 
@@ -364,8 +364,6 @@ class SpeedPicker:
     def __init__(self):
         import ipywidgets as w
 
-        from .speeds import DEFAULT_SPEED
-
         self.dropdown = w.Dropdown(options=self._options(False), value=DEFAULT_SPEED, description="Speed",
                                    tooltip="how the next count builds the 3D model", layout=w.Layout(width="330px"))
         self.help = w.HTML()
@@ -384,14 +382,10 @@ class SpeedPicker:
 
     @staticmethod
     def _options(own: bool) -> list[tuple[str, str]]:
-        from .speeds import SPEEDS
-
         return [(s.label, name) for name, s in SPEEDS.items()] + ([("As in this run's config file", OWN_SETTINGS)]
                                                                    if own else [])
 
     def _show_help(self) -> None:
-        from .speeds import SPEEDS
-
         speed = SPEEDS.get(self.dropdown.value)
         text = (f"{speed.label}: {speed.help}." if speed else
                 "The run folder's config.json has settings of its own: the next count keeps them.")
@@ -403,7 +397,7 @@ class Quiet:
 
     _quiet = 0
 
-    @contextlib.contextmanager
+    @contextmanager
     def quiet(self) -> Iterator[None]:
         self._quiet += 1
         try:

@@ -129,8 +129,8 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
     core while the other stage runs single-threaded work (blob extraction, decoding, bundle
     adjustment). It pays only when torch's OpenMP threads wait passively (``OMP_WAIT_POLICY=PASSIVE``
     before torch loads, as ``fruitapp count`` and the dashboard's kernels set it: :func:`overlap_pays`);
-    measured on one 2-core machine, 35-40 s against
-    39-59 s one tree after the other, and no different on another (docs/BENCHMARKS.md)."""
+    measured on one 2-core machine, 35-40 s against 39-59 s one tree after the other, and no
+    different on another (docs/BENCHMARKS.md)."""
     dataset = dataset if isinstance(dataset, Dataset) else open_dataset(dataset)
     config = config or PipelineConfig()
     pipeline = pipeline or Pipeline()

@@ -342,6 +342,11 @@ def with_full_size(result: SfmResult, names: list[str], sx: float, sy: float) ->
     return result
 
 
+def model_image_name(frame_name: str) -> str:
+    """The name a frame has in an SfmResult (and in COLMAP's database): its file name as ``.png``."""
+    return Path(frame_name).with_suffix(".png").name
+
+
 def reconstruct_sequence(frames: Callable[[], Iterable[tuple[str, np.ndarray]]], detections: SequenceDetections,
                          camera: CameraIntrinsics, config: SfmConfig, work_dir: Path, *, threads: int = 2,
                          progress: Callable[[ProgressEvent], None] = no_progress,
@@ -355,7 +360,7 @@ def reconstruct_sequence(frames: Callable[[], Iterable[tuple[str, np.ndarray]]],
     and shrinking full-size PNGs itself took a third of its feature time. A fruit-focused try with
     too few features stops before matching, so the whole-image retry costs only its own run."""
     work_dir = Path(work_dir)
-    names = [Path(n).with_suffix(".png").name for n in detections.frame_names]
+    names = [model_image_name(n) for n in detections.frame_names]
     if len(names) < 3:
         return SfmResult.failed(names, f"only {len(names)} frames: SfM needs at least 3")
     wanted = set(detections.frame_names)

@@ -23,7 +23,7 @@ import numpy as np
 
 from .config import SfmConfig
 from .progress import ProgressEvent, no_progress
-from .sfm import SfmResult, reconstruct_sequence
+from .sfm import SfmResult, model_image_name, reconstruct_sequence
 from .types import CameraIntrinsics, SequenceDetections
 
 MIN_SHARED = 3
@@ -199,4 +199,4 @@ def reconstruct_pass(frames_at: Callable[[range | None], Iterable[tuple[str, np.
 
 
 def _all_names(detections: SequenceDetections) -> list[str]:
-    return [Path(n).with_suffix(".png").name for n in detections.frame_names]
+    return [model_image_name(n) for n in detections.frame_names]
