@@ -26,7 +26,8 @@ sys.path.insert(0, str(REPO / "bench"))
 from train_apple_model import DATA, split_apple  # noqa: E402
 
 from fruitapp.config import SegmentConfig  # noqa: E402
-from fruitapp.segment.infer import Segmenter, load_model, resolve_precision  # noqa: E402
+from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
+from fruitapp.segment.network import resolve_precision  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
 from fruitapp.segment.samples import load_samples  # noqa: E402
 from fruitapp.segment.validate import evaluate_samples  # noqa: E402

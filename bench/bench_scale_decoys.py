@@ -21,7 +21,7 @@ from pathlib import Path
 
 from fruitapp.config import PipelineConfig
 from fruitapp.pipeline import count_dataset
-from fruitapp.segment import infer
+from fruitapp.segment import network
 from fruitapp.stages import detection_summary
 from fruitapp.synth import preset, render_dataset
 from fruitapp.synth.starts import STARTS, copy_with_start
@@ -49,7 +49,7 @@ def main() -> None:
     config = dataclasses.replace(base, sfm=dataclasses.replace(base.sfm, enabled=False),
                                  segment=dataclasses.replace(base.segment, precision=args.precision))
     root = Path(tempfile.mkdtemp(prefix="bench-decoys-"))
-    print(f"precision {infer.resolve_precision(args.precision)}\n")
+    print(f"precision {network.resolve_precision(args.precision)}\n")
     print("| preset | seed | rule | start | scale | off the undisturbed scale | fruit tracks | "
           "at the undisturbed scale | count off |")
     print("| --- | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: |")

@@ -77,15 +77,18 @@ class SegmentConfig:
     threads: int = 2
     """Torch intra-op threads for inference."""
     precision: str = "auto"
-    """Network arithmetic: "float32", "bfloat16", or "auto" (bfloat16 where the CPU has native
-    bfloat16 instructions, e.g. AVX-512 BF16: about 2x faster at the same blob F1, see
-    docs/BENCHMARKS.md; float32 elsewhere)."""
+    """Network arithmetic: "float32", "bfloat16", "int8", or "auto" (bfloat16 where the CPU has
+    native bfloat16 instructions, e.g. AVX-512 BF16: about 2x faster at the same blob F1, see
+    docs/BENCHMARKS.md; float32 elsewhere). "int8" (``realtime`` sets it): a sequence's frames run
+    through an 8-bit network calibrated on 4 of its scale probes, about 2x faster than float32 on an
+    AVX2 CPU; photos and the scale search stay float32 (``segment.network``)."""
     scale_search_frames: int = 0
     """The automatic scale's search on this many of the images choosing it (spread among them), then
     all of them go on from its scale (``Segmenter.choose_scale``): 0.6-2.6 s a tree of looks become
     0.15-0.9 s, the scale stopping where all agree but perhaps elsewhere within the search's 3%
     (``AUTO_SCALE_STEP``).
-    0 = every image at every look (the default, whose counts are recorded; ``realtime`` uses 4)."""
+    0 = every image at every look (the default, whose counts are recorded; ``realtime`` uses 4: a
+    seed-52 day tree's scale then landed at 1.0 instead of 0.985, and its count at 59 instead of 76)."""
     linear_shrink: bool = False
     """Shrink a frame by less than 2x for the network bilinearly instead of by pixel areas: a
     1280x960 frame at 0.975x took 2.8 ms instead of 15.5, its pixels within 2 grey levels of the
@@ -93,8 +96,8 @@ class SegmentConfig:
     default, whose counts are recorded; ``realtime`` sets it."""
 
     def __post_init__(self) -> None:
-        _check(self.precision in ("auto", "float32", "bfloat16"), "segment.precision",
-               f'must be "auto", "float32" or "bfloat16", got {self.precision!r}')
+        _check(self.precision in ("auto", "float32", "bfloat16", "int8"), "segment.precision",
+               f'must be "auto", "float32", "bfloat16" or "int8", got {self.precision!r}')
         _check(self.threshold is None or 0.0 < self.threshold < 1.0, "segment.threshold",
                f"must be in (0, 1) or null (the model's own), got {self.threshold}")
         _check(self.min_area_px >= 0, "segment.min_area_px", f"must be >= 0, got {self.min_area_px}")
@@ -369,13 +372,17 @@ PRESETS: dict[str, PipelineConfig] = {
         segment=SegmentConfig(max_side=960),
     ),
     # Counting as fast as the camera films: SfM on keyframes (a new one each time the fruit moved 5%
-    # of the width), the poses between interpolated, the inference scale searched on 4 probe
-    # frames, and frames shrunk by less than 2x bilinearly. The parallax chosen among 0.03-0.05 on
+    # of the width), the poses between interpolated, the network in int8 (calibrated on each
+    # sequence's own probes), the inference scale searched on 4 probe frames first, and frames shrunk
+    # by less than 2x bilinearly. The 4-probe search can stop elsewhere within its 3% (a seed-52 day
+    # tree at 1.0 instead of 0.985: 59 fruit instead of 76), but searching every probe was 10-25%
+    # slower and moved the 8 test orchards' totals as far (2.9% against 3.2% on average,
+    # docs/BENCHMARKS.md, fifth session). The parallax chosen among 0.03-0.05 on
     # rendered orchards (seed 52): 0.05 was the fastest and moved the counts no further than 0.03
     # (docs/BENCHMARKS.md, "Real time"). Keyframes matched on KLT points (sfm.features = "klt") are
     # not part of it: no faster on day trees, whose segmentation is the bottleneck, and the fruit
     # placed less accurately.
-    "realtime": PipelineConfig(segment=SegmentConfig(scale_search_frames=4, linear_shrink=True),
+    "realtime": PipelineConfig(segment=SegmentConfig(scale_search_frames=4, linear_shrink=True, precision="int8"),
                                sfm=SfmConfig(keyframe_parallax=0.05)),
 }
 

@@ -104,7 +104,8 @@ def model_signature(config: PipelineConfig) -> Any:
     """Identifies the segmentation model file by content, so retraining into the same path (or a new
     shipped model) invalidates the cached detections; and the arithmetic ``precision: auto`` chose on
     this machine, so a run folder moved to another CPU is not mixed."""
-    from .segment.infer import model_path, resolve_precision
+    from .segment.infer import model_path
+    from .segment.network import resolve_precision
 
     path = model_path(config.segment.model)
     precision = resolve_precision(config.segment.precision)

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from fruitapp.pipeline import count_dataset
-from fruitapp.segment.infer import resolve_precision
+from fruitapp.segment.network import resolve_precision
 
 REPO = Path(__file__).resolve().parents[1]
 EXPECTED = Path(__file__).parent / "expected"

@@ -124,12 +124,13 @@ def test_bfloat16_inference_stays_close_to_float32(tiny_model):
 
 
 def test_auto_precision_resolves_to_a_real_one():
-    from fruitapp.segment.infer import resolve_precision
+    from fruitapp.segment.network import resolve_precision
 
     assert resolve_precision("auto") in ("float32", "bfloat16")
     assert resolve_precision("float32") == "float32"
+    assert resolve_precision("int8") in ("int8", "float32")
     with pytest.raises(ValueError, match="segment.precision"):
-        SegmentConfig(precision="int8")
+        SegmentConfig(precision="int4")
 
 
 @pytest.mark.parametrize("stem", ["vgg", "strided"])
@@ -157,7 +158,7 @@ class FixedFruit(Segmenter):
         super().__init__(FCN8s(width=0.125), config)
         self.radius, self.ran = radius, []
 
-    def _detect_at(self, image, scale):
+    def _detect_at(self, image, scale, int8=False):
         self.ran.append(scale)
         if self.radius is None:
             return Detections.empty()
@@ -190,7 +191,7 @@ class PerImageFruit(FixedFruit):
         super().__init__(None, config)
         self.radii, self.runs = radii, []
 
-    def _detect_at(self, image, scale):
+    def _detect_at(self, image, scale, int8=False):
         self.radius = self.radii[int(image[0, 0, 0])]
         self.runs.append((int(image[0, 0, 0]), scale))
         return super()._detect_at(image, scale)
@@ -363,7 +364,7 @@ class TagThenFruit(FixedFruit):
     """A big fruit-coloured tag (radius 120 frame px) shows at every scale; the fruit (radius 20 px,
     ten of them) only once they are at least 6 network pixels in radius."""
 
-    def _detect_at(self, image, scale):
+    def _detect_at(self, image, scale, int8=False):
         self.ran.append(scale)
         radii = [120.0] + ([20.0] * 10 if 20.0 * scale >= 6 else [])
         r = np.array(radii)

@@ -23,7 +23,8 @@ from ..errors import InputError
 from ..types import Detections
 from .blobs import blobs_from_probability
 from .lite import LiteFCN8s
-from .model import FCN8s, SegmentationNet, fold_batch_norm
+from .model import FCN8s, SegmentationNet
+from .network import Network
 
 MODEL_FORMAT = "fruitapp.fcn8s"
 MODEL_FORMAT_VERSION = 3
@@ -136,20 +137,10 @@ def load_model(path: str | Path | None = None) -> LoadedModel:
     return LoadedModel(model=model, card=card, path=path)
 
 
-def resolve_precision(precision: str) -> str:
-    """``"auto"`` -> ``"bfloat16"`` where oneDNN runs bfloat16 natively on this CPU, else ``"float32"``.
-
-    Emulated bfloat16 (CPUs without AVX-512 BF16 or AMX) is slower than float32, so auto never picks it.
-    """
-    if precision != "auto":
-        return precision
-    try:
-        native = bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
-    except (AttributeError, RuntimeError):
-        native = False
-    return "bfloat16" if native else "float32"
-
-
+INT8_CALIBRATION_FRAMES = 4
+"""Scale probes (spread among them) whose activations calibrate the int8 network: ranges from 4 frames
+of a rendered day tree flipped 2% of its fruit pixels against float32, as did those of a night tree
+(docs/BENCHMARKS.md); each costs one float32 pass with observers (about 145 ms at 1248x936)."""
 DEFAULT_FRUIT_RADIUS_PX = 14.0
 """The automatic scale's target for a model whose card has none, the shipped one included. Its
 validation tile F1 peaks higher (0.804 at 18 px against 0.785 at 14), but counting rendered night
@@ -273,19 +264,9 @@ class Segmenter:
 
     def __init__(self, model: SegmentationNet, config: SegmentConfig = SegmentConfig(), model_threshold: float = 0.5,
                  model_fruit_radius: float | None = None):
-        # A folded copy: the caller's model (perhaps in the middle of training) is left as it is.
-        self.model = fold_batch_norm(model).to(memory_format=torch.channels_last)
-        # The network was trained on RGB; reversing its first convolution's input channels lets it
-        # read OpenCV's BGR frames as they are, without a flipped copy of every frame.
-        first = self.model.first_conv
-        first.weight.data = first.weight.data.flip(1).contiguous(memory_format=torch.channels_last)
+        self.network = Network(model, config.precision, config.threads)
         self.config = config
         self.threshold = config.threshold if config.threshold is not None else model_threshold
-        self.bfloat16 = resolve_precision(config.precision) == "bfloat16"
-        if self.bfloat16:
-            # bfloat16 weights, not autocast: autocast converts every layer's weights again on every
-            # call, and runs the ReLUs apart; measured, a 1280x960 frame took 89 ms against 57 ms.
-            self.model = self.model.to(torch.bfloat16)
         radius = config.fruit_radius_px if config.fruit_radius_px is not None else model_fruit_radius
         self.target_radius: float | None = (DEFAULT_FRUIT_RADIUS_PX if radius is None else radius) or None
         """The automatic scale's target (network pixels) for photos; None: fixed sizes."""
@@ -389,13 +370,18 @@ class Segmenter:
 
     def set_sequence_scale(self, images: Sequence[np.ndarray], focal_px: float | None = None) -> tuple[float, list[Detections]]:
         """Choose one scale for a whole sequence from some of its frames (:meth:`choose_scale`);
-        later :meth:`detect` calls use it, so a fruit keeps one blob scale along its track."""
+        later :meth:`detect` calls use it, so a fruit keeps one blob scale along its track. With int8
+        precision, ``INT8_CALIBRATION_FRAMES`` of them, at that scale, calibrate the int8 network
+        those calls run (:class:`~.network.Network`); the search itself runs in float32."""
         self.sequence_scale = None
         if self.sequence_target_radius is None:
             scale, detections = self.choose_scale(images, focal_px)
         else:
             scale, detections = self.choose_scale(images, focal_px, target=self.sequence_target_radius)
         self.sequence_scale = scale
+        if self.network.precision == "int8":
+            few = spread_sample(range(len(images)), INT8_CALIBRATION_FRAMES)
+            self.network.calibrate([self._resized(images[i], scale) for i in few])
         return scale, detections
 
     def _resized(self, image_bgr: np.ndarray, scale: float) -> np.ndarray:
@@ -411,29 +397,14 @@ class Segmenter:
         by_area = scale < 0.5 or (scale < 1 and not self.config.linear_shrink)
         return np.ascontiguousarray(cv2.resize(image_bgr, size, interpolation=cv2.INTER_AREA if by_area else cv2.INTER_LINEAR))
 
-    def _network_probability(self, bgr: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-        """``size`` = (height, width) of the returned map."""
-        previous = torch.get_num_threads()
-        torch.set_num_threads(self.config.threads)
-        try:
-            with torch.inference_mode():
-                x = torch.from_numpy(bgr).permute(2, 0, 1).unsqueeze(0).contiguous(memory_format=torch.channels_last)
-                x = self.model.normalize(x)
-                # straight to the wanted size, from the network's 1/8 scores (upsampled in float32)
-                x = x.to(torch.bfloat16) if self.bfloat16 else x
-                prob = self.model.fruit_probability_map(x, size=size)[0].float().numpy()
-        finally:
-            torch.set_num_threads(previous)
-        return prob.astype(np.float32, copy=False)
-
     def probability(self, image_bgr: np.ndarray) -> np.ndarray:
         """``(H, W)`` float32 fruit probability, at the frame's own size (``max_side``/``min_side`` scale)."""
         height, width = image_bgr.shape[:2]
-        return self._network_probability(self._resized(image_bgr, self.size_scale(height, width)), (height, width))
+        return self.network.probability(self._resized(image_bgr, self.size_scale(height, width)), (height, width))
 
-    def _detect_at(self, image_bgr: np.ndarray, scale: float) -> Detections:
+    def _detect_at(self, image_bgr: np.ndarray, scale: float, int8: bool = False) -> Detections:
         small = self._resized(image_bgr, scale)
-        prob = self._network_probability(small, small.shape[:2])
+        prob = self.network.probability(small, small.shape[:2], int8=int8)
         blobs = blobs_from_probability(prob, threshold=self.threshold, min_area_px=self.config.min_area_px,
                                        split_touching=self.config.split_touching,
                                        min_radius_px=self.config.min_radius_px)
@@ -443,8 +414,8 @@ class Segmenter:
     def detect(self, image_bgr: np.ndarray, scale: float | None = None) -> Detections:
         """Fruit blobs in the frame's pixels, at ``scale`` (network input / frame size) when given,
         else at the sequence's scale when one is set, else at a scale chosen for this image alone."""
-        if scale is None:
-            scale = self.sequence_scale
+        if scale is None and self.sequence_scale is not None:
+            return self._detect_at(image_bgr, self.sequence_scale, int8=True)
         if scale is not None:
             return self._detect_at(image_bgr, scale)
         return self.choose_scale([image_bgr])[1][0]

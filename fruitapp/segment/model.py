@@ -68,6 +68,10 @@ class SegmentationNet(nn.Module):
     """The model file's ``architecture`` field."""
     train_channels_last = False
     """Train in channels-last memory layout (depthwise convolutions: 0.64 s against 1.1 s a step)."""
+    runs_in_int8 = True
+    """Whether ``segment.precision = "int8"`` quantizes it (``network.Network``): measured on real
+    photos no model saw (bench/bench_int8.py), FCN8s kept its blob F1 (apples 0.807 -> 0.805, pears
+    0.197 -> 0.206)."""
     normalize = staticmethod(normalize)
 
     def scores_at_eighth(self, x: torch.Tensor) -> torch.Tensor:
@@ -98,10 +102,15 @@ class SegmentationNet(nn.Module):
         the sigmoid of the score difference, and bilinear upsampling is linear, so only that one
         channel is upsampled, straight to the output size.
         """
-        score = self.scores_at_eighth(x)
-        margin = (score[:, 1:2] - score[:, 0:1]).float()  # float32 even under bfloat16 autocast
-        margin = F.interpolate(margin, size=size or tuple(x.shape[-2:]), mode="bilinear", align_corners=False)
-        return torch.sigmoid(margin)[:, 0]
+        return probability_from_scores(self.scores_at_eighth(x), size or tuple(x.shape[-2:]))
+
+
+def probability_from_scores(score: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+    """``(B, H, W)`` fruit probability at ``size`` from ``(B, 2, h, w)`` class scores (see
+    :meth:`SegmentationNet.fruit_probability_map`)."""
+    margin = (score[:, 1:2] - score[:, 0:1]).float()  # float32 even under bfloat16
+    margin = F.interpolate(margin, size=size, mode="bilinear", align_corners=False)
+    return torch.sigmoid(margin)[:, 0]
 
 
 class FCN8s(SegmentationNet):

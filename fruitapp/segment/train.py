@@ -32,7 +32,8 @@ import torch.nn.functional as F
 
 from .. import __version__
 from ..errors import InputError, RunCancelled
-from .infer import load_model, resolve_precision, save_model
+from .infer import load_model, save_model
+from .network import resolve_precision
 from .labels import LabelledImage
 from .samples import Sample, load_samples, split_by_group
 from .validate import CALIBRATION_MIN_FRUIT, calibrate_fruit_radius, calibrate_threshold, evaluate_samples

@@ -1,0 +1,144 @@
+"""The segmentation network made ready for inference on this CPU, in the arithmetic
+``segment.precision`` asks for: float32, bfloat16, or int8.
+
+int8 (``--preset realtime``): the convolutions run on 8-bit integers through oneDNN, about twice
+as fast as float32 on an AVX2 CPU (42 against 88 ms for a 1248x936 frame, docs/BENCHMARKS.md). The
+weights are quantized per output channel; the activations need ranges, which a sequence's own
+frames give: :meth:`Network.calibrate` runs a few of its frames through the float network with
+min/max observers (``torch.ao.quantization``'s FX graph mode), so a night orchard gets a night
+orchard's ranges. Until it is calibrated, or for a photo on its own, the network runs in float32;
+so does a network that loses accuracy in int8 (``SegmentationNet.runs_in_int8``: the
+EfficientNet-Lite0 encoder).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import copy
+import warnings
+from collections.abc import Iterator, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from .model import SegmentationNet, fold_batch_norm, probability_from_scores
+
+INT8_ENGINES = ("onednn", "x86", "fbgemm")
+"""torch's quantized engines, the fastest first: on a 2-core AVX2 EPYC a 1248x936 frame took 42 ms
+with oneDNN, 75 with x86/fbgemm (whose 7-bit activations avoid an overflow older CPUs risk)."""
+
+
+def int8_engine() -> str | None:
+    """The quantized engine int8 runs on here, or None when torch has none."""
+    supported = set(torch.backends.quantized.supported_engines)
+    return next((engine for engine in INT8_ENGINES if engine in supported), None)
+
+
+def resolve_precision(precision: str) -> str:
+    """``"auto"`` -> ``"bfloat16"`` where oneDNN runs bfloat16 natively on this CPU, else ``"float32"``;
+    ``"int8"`` -> ``"float32"`` where torch has no quantized engine.
+
+    Emulated bfloat16 (CPUs without AVX-512 BF16 or AMX) is slower than float32, so auto never picks it.
+    """
+    if precision == "int8":
+        return "int8" if int8_engine() else "float32"
+    if precision != "auto":
+        return precision
+    try:
+        native = bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        native = False
+    return "bfloat16" if native else "float32"
+
+
+class _Scores(nn.Module):
+    """The network's class scores at 1/8 as a module of its own: the graph FX quantizes."""
+
+    def __init__(self, model: SegmentationNet):
+        super().__init__()
+        self.model = model
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.model.scores_at_eighth(x)
+
+
+def _without_dropout(model: nn.Module) -> nn.Module:
+    """Dropout is the identity at inference, but FX would leave it in float between int8 layers."""
+    for module in model.modules():
+        for name, child in list(module.named_children()):
+            if isinstance(child, nn.Dropout | nn.Dropout2d):
+                setattr(module, name, nn.Identity())
+    return model
+
+
+class Network:
+    """Fruit probability maps from BGR uint8 images, in the precision asked for."""
+
+    def __init__(self, model: SegmentationNet, precision: str = "auto", threads: int = 2):
+        # A folded copy: the caller's model (perhaps in the middle of training) is left as it is.
+        self.model = fold_batch_norm(model).to(memory_format=torch.channels_last)
+        # The network was trained on RGB; reversing its first convolution's input channels lets it
+        # read OpenCV's BGR frames as they are, without a flipped copy of every frame.
+        first = self.model.first_conv
+        first.weight.data = first.weight.data.flip(1).contiguous(memory_format=torch.channels_last)
+        self.precision = resolve_precision(precision)
+        if self.precision == "int8" and not model.runs_in_int8:
+            self.precision = "float32"
+        self.threads = threads
+        if self.precision == "bfloat16":
+            # bfloat16 weights, not autocast: autocast converts every layer's weights again on every
+            # call, and runs the ReLUs apart; measured, a 1280x960 frame took 89 ms against 57 ms.
+            self.model = self.model.to(torch.bfloat16)
+        self.int8: nn.Module | None = None
+        """The int8 scores, once :meth:`calibrate` has run."""
+
+    def _input(self, bgr: np.ndarray) -> torch.Tensor:
+        x = torch.from_numpy(bgr).permute(2, 0, 1).unsqueeze(0).contiguous(memory_format=torch.channels_last)
+        x = self.model.normalize(x)
+        return x.to(torch.bfloat16) if self.precision == "bfloat16" else x
+
+    def calibrate(self, images_bgr: Sequence[np.ndarray]) -> None:
+        """With int8 precision: the activation ranges from ``images_bgr`` (network-input sized), then
+        :meth:`probability` runs in int8. Nothing for other precisions."""
+        if self.precision != "int8" or not images_bgr:
+            return
+        from torch.ao.quantization import QConfig, get_default_qconfig_mapping
+        from torch.ao.quantization.observer import MinMaxObserver, PerChannelMinMaxObserver
+        from torch.ao.quantization.quantize_fx import convert_fx, prepare_fx
+
+        torch.backends.quantized.engine = engine = int8_engine()
+        qconfig = QConfig(activation=MinMaxObserver.with_args(dtype=torch.quint8, reduce_range=engine != "onednn"),
+                          weight=PerChannelMinMaxObserver.with_args(dtype=torch.qint8, qscheme=torch.per_channel_symmetric))
+        with self._threads(), warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # FX graph mode's notices of its own deprecation
+            inputs = [self._input(image) for image in images_bgr]
+            observed = prepare_fx(_Scores(_without_dropout(copy.deepcopy(self.model))).eval(),
+                                  get_default_qconfig_mapping(engine).set_global(qconfig), example_inputs=(inputs[0],))
+            with torch.inference_mode():
+                for x in inputs:
+                    observed(x)
+            self.int8 = convert_fx(observed)
+
+    def probability(self, bgr: np.ndarray, size: tuple[int, int], int8: bool = False) -> np.ndarray:
+        """``(height, width)`` = ``size`` float32 fruit probability of the network-input image ``bgr``;
+        ``int8``: by the calibrated int8 network where there is one."""
+        with self._threads(), torch.inference_mode():
+            x = self._input(bgr)
+            if int8 and self.int8 is not None:
+                torch.backends.quantized.engine = int8_engine()
+                prob = probability_from_scores(self.int8(x), size)
+            else:
+                # straight to the wanted size, from the network's 1/8 scores (upsampled in float32)
+                prob = self.model.fruit_probability_map(x, size=size)
+            return prob[0].float().numpy().astype(np.float32, copy=False)
+
+    @contextlib.contextmanager
+    def _threads(self) -> Iterator[None]:
+        previous = torch.get_num_threads()
+        torch.set_num_threads(self.threads)
+        try:
+            yield
+        finally:
+            torch.set_num_threads(previous)
+

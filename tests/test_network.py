@@ -1,0 +1,78 @@
+"""The network in int8: calibrated on a sequence's own frames, close to float32, float32 where it cannot be."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import numpy as np
+import pytest
+
+from fruitapp.config import SegmentConfig, preset
+from fruitapp.segment import network
+from fruitapp.segment.infer import Segmenter, load_model
+
+pytestmark = pytest.mark.skipif(network.int8_engine() is None, reason="this torch has no quantized engine")
+
+
+def _frames(rendered_orchard, tree="tree_01", scale=1.0):
+    frames = [cv2.imread(str(p)) for p in sorted((rendered_orchard / tree / "frames").iterdir())]
+    return [cv2.resize(f, None, fx=scale, fy=scale, interpolation=cv2.INTER_LINEAR) for f in frames] if scale != 1 else frames
+
+
+def test_int8_runs_float32_until_calibrated_then_stays_close_to_it(rendered_orchard):
+    frames = _frames(rendered_orchard, scale=2.6)  # the scale a sequence of these frames runs at
+    net = network.Network(load_model(None).model, "int8", threads=1)
+    frame = frames[7]
+    size = frame.shape[:2]
+    float32 = network.Network(load_model(None).model, "float32", threads=1).probability(frame, size)
+    np.testing.assert_array_equal(net.probability(frame, size, int8=True), float32)  # not calibrated yet
+    net.calibrate([frames[0], frames[15]])
+    int8 = net.probability(frame, size, int8=True)
+    assert int8.dtype == np.float32 and int8.shape == size
+    fruit, fruit8 = float32 > 0.8, int8 > 0.8
+    assert fruit.sum() > 500  # the frame shows fruit: the comparison means something
+    assert (fruit != fruit8).sum() < 0.1 * fruit.sum()  # measured: 1.4%, at the fruit's edges
+    assert not np.array_equal(int8, float32)  # and the int8 network did run
+    np.testing.assert_array_equal(net.probability(frame, size), float32)  # float32 stays asked for by name
+
+
+def test_a_sequence_in_int8_calibrates_on_its_probes_and_runs_its_frames_in_int8(rendered_orchard, monkeypatch):
+    frames = _frames(rendered_orchard)
+    segmenter = Segmenter.from_config(dataclasses.replace(preset("realtime").segment, threads=1))
+    assert segmenter.network.precision == "int8"
+    calibrated = []
+    calibrate = segmenter.network.calibrate
+    monkeypatch.setattr(segmenter.network, "calibrate", lambda images: (calibrated.append(len(images)), calibrate(images)))
+    scale, probes = segmenter.set_sequence_scale(frames[::4])
+    assert calibrated == [4] and segmenter.network.int8 is not None
+    ran = []
+    probability = segmenter.network.probability
+    monkeypatch.setattr(segmenter.network, "probability", lambda *a, int8=False: (ran.append(int8), probability(*a, int8=int8))[1])
+    int8 = segmenter.detect(frames[5])
+    segmenter.detect(frames[5], scale=scale)
+    assert ran == [True, False]  # an explicit scale (a photo, a look of the search) stays float32
+    float32 = Segmenter.from_config(dataclasses.replace(preset("realtime").segment, threads=1, precision="float32"))
+    float32.set_sequence_scale(frames[::4])
+    assert abs(len(int8) - len(float32.detect(frames[5]))) <= max(1, len(int8) // 10)
+
+
+def test_without_a_quantized_engine_int8_means_float32(monkeypatch):
+    monkeypatch.setattr(network, "int8_engine", lambda: None)
+    assert network.resolve_precision("int8") == "float32"
+    net = network.Network(load_model(None).model, "int8", threads=1)
+    net.calibrate([np.zeros((64, 64, 3), np.uint8)])
+    assert net.precision == "float32" and net.int8 is None
+
+
+def test_the_pretrained_encoder_stays_float32_in_int8_precision():
+    """Measured (bench/bench_int8.py): in int8 it lost pear recall, 0.236 -> 0.195."""
+    image = np.random.default_rng(3).integers(0, 256, (96, 128, 3), dtype=np.uint8)
+    net = network.Network(load_model("accurate").model, "int8", threads=1)
+    net.calibrate([image])
+    assert net.precision == "float32" and net.int8 is None
+
+
+def test_the_realtime_preset_runs_int8_and_the_default_does_not():
+    assert preset("realtime").segment.precision == "int8"
+    assert SegmentConfig().precision == "auto"
