@@ -64,6 +64,10 @@ SETTINGS = {
     "realtime": ("--preset realtime", {"preset": "realtime"}, True),
     "realtime_area": ("--preset realtime, shrunk by pixel areas", {"preset": "realtime", "segment": {"linear_shrink": False}},
                       True),
+    "realtime_float32": ("--preset realtime, network in float32", {"preset": "realtime", "segment": {"precision": "float32"}},
+                         True),
+    "realtime_full_search": ("--preset realtime, the scale searched on every probe", {"preset": "realtime", "segment": {
+        "scale_search_frames": 0}}, True),
     "realtime_every": ("--preset realtime's segmentation, every-frame SfM", {"preset": "realtime", "keyframe_parallax": 0.0},
                        True),
     "realtime_klt": ("--preset realtime, keyframes matched on KLT points", {"preset": "realtime", "features": "klt"}, True),

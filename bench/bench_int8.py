@@ -1,0 +1,99 @@
+"""The network in int8 against float32, for both shipped models: blob precision / recall / F1 on real
+photos no model was trained on (the held-out apple trees of bench/train_apple_model.py, seed 0, and
+the pears), at the fruit size of a 1280x960 frame (0.45x the tiles), the int8 network calibrated on 4
+tiles of each tree as a sequence is on 4 of its frames; and the network's time on one 1248x936 frame.
+
+    python bench/bench_int8.py [--models fast accurate] [--repeats 10]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "bench"))
+
+from train_apple_model import DATA, split_apple  # noqa: E402
+
+from fruitapp.config import SegmentConfig  # noqa: E402
+from fruitapp.evaluate import DetectionMetrics, match_detections  # noqa: E402
+from fruitapp.segment.blobs import blobs_from_probability  # noqa: E402
+from fruitapp.segment.infer import load_model, spread_sample  # noqa: E402
+from fruitapp.segment.labels import load_labelled_images  # noqa: E402
+from fruitapp.segment.network import Network, int8_engine  # noqa: E402
+from fruitapp.segment.samples import load_samples, scaled_bgr  # noqa: E402
+
+FRAME_SCALE = 0.45
+SEGMENT = SegmentConfig()
+PEARS = REPO.parent / "shared" / "data" / "pear640"
+
+
+def blob_metrics(net: Network, samples, threshold: float, int8: bool) -> DetectionMetrics:
+    """Blob metrics over ``samples``, each tree's int8 network calibrated on 4 of its own tiles."""
+    total = DetectionMetrics(0, 0, 0)
+    by_tree: dict[str, list] = {}
+    for s in samples:
+        by_tree.setdefault(s.group, []).append(s)
+    for group in by_tree.values():
+        images = [scaled_bgr(s, FRAME_SCALE) for s in group]
+        if int8:
+            net.int8 = None
+            net.calibrate([images[i] for i in spread_sample(range(len(images)), 4)])
+        for image, s in zip(images, group):
+            prob = net.probability(image, image.shape[:2], int8=int8)
+            found = blobs_from_probability(prob, threshold=threshold, min_area_px=SEGMENT.min_area_px,
+                                           split_touching=SEGMENT.split_touching, min_radius_px=SEGMENT.min_radius_px)
+            total = total + match_detections(found.centers, found.boxes, found.scores, s.boxes * FRAME_SCALE)
+    return total
+
+
+def network_ms(net: Network, frame: np.ndarray, int8: bool, repeats: int) -> float:
+    net.probability(frame, frame.shape[:2], int8=int8)
+    times = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        net.probability(frame, frame.shape[:2], int8=int8)
+        times.append(time.perf_counter() - started)
+    return 1000 * float(np.median(times))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--models", nargs="+", default=["fast", "accurate"])
+    parser.add_argument("--repeats", type=int, default=10)
+    args = parser.parse_args()
+    _, test_items, test_trees = split_apple(load_labelled_images(DATA / "images", DATA / "labels"), 0)
+    sets = {f"apples, {len(test_trees)} held-out trees": load_samples(test_items),
+            "pears, 12 photos": load_samples(load_labelled_images(PEARS / "images", PEARS / "labels"))}
+    rng = np.random.default_rng(0)
+    frame = rng.integers(0, 256, (936, 1248, 3), dtype=np.uint8)
+    print(f"int8 against float32, {datetime.date.today()}, {platform.node()}: {os.cpu_count()} CPUs, 2 threads, "
+          f"int8 engine {int8_engine()}")
+    print(f"Command: python bench/bench_int8.py {' '.join(sys.argv[1:])}\n")
+    print("| model | network | data | fruit | precision | recall | F1 | ms a 1248x936 frame |")
+    print("| --- | --- | --- | ---: | ---: | ---: | ---: | ---: |")
+    for name in args.models:
+        loaded = load_model(name)
+        threshold = float(loaded.card.get("threshold", 0.5))
+        net = Network(loaded.model, "int8", threads=2)
+        net.calibrate([frame])
+        ms = {int8: network_ms(net, frame, int8, args.repeats) for int8 in (False, True)}
+        for data, samples in sets.items():
+            fruit = sum(len(s.boxes) for s in samples)
+            for int8 in (False, True):
+                m = blob_metrics(net, samples, threshold, int8)
+                print(f"| {name} | {'int8' if int8 else 'float32'} | {data} | {fruit} | {m.precision:.3f} | "
+                      f"{m.recall:.3f} | {m.f1:.3f} | {ms[int8]:.0f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
