@@ -80,8 +80,8 @@ class SegmentConfig:
     """Network arithmetic: "float32", "bfloat16", "int8", or "auto" (bfloat16 where the CPU has
     native bfloat16 instructions, e.g. AVX-512 BF16: about 2x faster at the same blob F1, see
     docs/BENCHMARKS.md; float32 elsewhere). "int8" (``realtime`` sets it): a sequence's frames run
-    through an 8-bit network calibrated on 4 of its scale probes, about 2x faster than float32 on an
-    AVX2 CPU; photos and the scale search stay float32 (``segment.network``)."""
+    through an 8-bit network calibrated on its scale probes (the search's own looks), about 2x faster
+    than float32 on an AVX2 CPU; photos and the scale search stay float32 (``segment.network``)."""
     scale_search_frames: int = 0
     """The automatic scale's search on this many of the images choosing it (spread among them), then
     all of them go on from its scale (``Segmenter.choose_scale``): 0.6-2.6 s a tree of looks become

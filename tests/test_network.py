@@ -42,18 +42,22 @@ def test_a_sequence_in_int8_calibrates_on_its_probes_and_runs_its_frames_in_int8
     segmenter = Segmenter.from_config(dataclasses.replace(preset("realtime").segment, threads=1))
     assert segmenter.network.precision == "int8"
     calibrated = []
-    calibrate = segmenter.network.calibrate
-    monkeypatch.setattr(segmenter.network, "calibrate", lambda images: (calibrated.append(len(images)), calibrate(images)))
+    finish = segmenter.network.finish_calibration
+    monkeypatch.setattr(segmenter.network, "finish_calibration", lambda shape: (calibrated.append(tuple(shape)), finish(shape)))
     scale, probes = segmenter.set_sequence_scale(frames[::4])
-    assert calibrated == [4] and segmenter.network.int8 is not None
+    # the ranges come from the search's own looks at the scale chosen: no pass of their own
+    assert calibrated == [segmenter._resized(frames[0], scale).shape[:2]] and segmenter.network.int8 is not None
+    assert not segmenter.network._observed
     ran = []
     probability = segmenter.network.probability
-    monkeypatch.setattr(segmenter.network, "probability", lambda *a, int8=False: (ran.append(int8), probability(*a, int8=int8))[1])
+    monkeypatch.setattr(segmenter.network, "probability",
+                        lambda *a, int8=False, observe=False: (ran.append((int8, observe)), probability(*a, int8=int8))[1])
     int8 = segmenter.detect(frames[5])
     segmenter.detect(frames[5], scale=scale)
-    assert ran == [True, False]  # an explicit scale (a photo, a look of the search) stays float32
+    assert ran == [(True, False), (False, False)]  # an explicit scale (a photo, a look of the search) stays float32
     float32 = Segmenter.from_config(dataclasses.replace(preset("realtime").segment, threads=1, precision="float32"))
-    float32.set_sequence_scale(frames[::4])
+    _, float_probes = float32.set_sequence_scale(frames[::4])
+    assert [len(d) for d in probes] == [len(d) for d in float_probes]  # observing changes no look
     assert abs(len(int8) - len(float32.detect(frames[5]))) <= max(1, len(int8) // 10)
 
 

@@ -137,10 +137,6 @@ def load_model(path: str | Path | None = None) -> LoadedModel:
     return LoadedModel(model=model, card=card, path=path)
 
 
-INT8_CALIBRATION_FRAMES = 4
-"""Scale probes (spread among them) whose activations calibrate the int8 network: ranges from 4 frames
-of a rendered day tree flipped 2% of its fruit pixels against float32, as did those of a night tree
-(docs/BENCHMARKS.md); each costs one float32 pass with observers (about 145 ms at 1248x936)."""
 DEFAULT_FRUIT_RADIUS_PX = 14.0
 """The automatic scale's target for a model whose card has none, the shipped one included. Its
 validation tile F1 peaks higher (0.804 at 18 px against 0.785 at 14), but counting rendered night
@@ -274,6 +270,7 @@ class Segmenter:
         """The same for a sequence (:meth:`set_sequence_scale`)."""
         self.sequence_scale: float | None = None
         """Set by :meth:`set_sequence_scale`: every frame then runs at this scale."""
+        self._observing = False  # within set_sequence_scale, int8: the looks calibrate the network
 
     @classmethod
     def from_config(cls, config: SegmentConfig) -> Segmenter:
@@ -371,17 +368,20 @@ class Segmenter:
     def set_sequence_scale(self, images: Sequence[np.ndarray], focal_px: float | None = None) -> tuple[float, list[Detections]]:
         """Choose one scale for a whole sequence from some of its frames (:meth:`choose_scale`);
         later :meth:`detect` calls use it, so a fruit keeps one blob scale along its track. With int8
-        precision, ``INT8_CALIBRATION_FRAMES`` of them, at that scale, calibrate the int8 network
-        those calls run (:class:`~.network.Network`); the search itself runs in float32."""
+        precision, the search runs in float32 with observers, and ``images`` at the chosen scale
+        calibrate the int8 network those calls run (:class:`~.network.Network`)."""
         self.sequence_scale = None
-        if self.sequence_target_radius is None:
-            scale, detections = self.choose_scale(images, focal_px)
-        else:
-            scale, detections = self.choose_scale(images, focal_px, target=self.sequence_target_radius)
+        self._observing = self.network.precision == "int8"
+        try:
+            if self.sequence_target_radius is None:
+                scale, detections = self.choose_scale(images, focal_px)
+            else:
+                scale, detections = self.choose_scale(images, focal_px, target=self.sequence_target_radius)
+        finally:
+            self._observing = False
         self.sequence_scale = scale
         if self.network.precision == "int8":
-            few = spread_sample(range(len(images)), INT8_CALIBRATION_FRAMES)
-            self.network.calibrate([self._resized(images[i], scale) for i in few])
+            self.network.finish_calibration(self._resized(images[0], scale).shape[:2])
         return scale, detections
 
     def _resized(self, image_bgr: np.ndarray, scale: float) -> np.ndarray:
@@ -404,7 +404,7 @@ class Segmenter:
 
     def _detect_at(self, image_bgr: np.ndarray, scale: float, int8: bool = False) -> Detections:
         small = self._resized(image_bgr, scale)
-        prob = self.network.probability(small, small.shape[:2], int8=int8)
+        prob = self.network.probability(small, small.shape[:2], int8=int8, observe=self._observing)
         blobs = blobs_from_probability(prob, threshold=self.threshold, min_area_px=self.config.min_area_px,
                                        split_touching=self.config.split_touching,
                                        min_radius_px=self.config.min_radius_px)

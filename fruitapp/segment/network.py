@@ -4,9 +4,10 @@
 int8 (``--preset realtime``): the convolutions run on 8-bit integers through oneDNN, about twice
 as fast as float32 on an AVX2 CPU (42 against 88 ms for a 1248x936 frame, docs/BENCHMARKS.md). The
 weights are quantized per output channel; the activations need ranges, which a sequence's own
-frames give: :meth:`Network.calibrate` runs a few of its frames through the float network with
-min/max observers (``torch.ao.quantization``'s FX graph mode), so a night orchard gets a night
-orchard's ranges. Until it is calibrated, or for a photo on its own, the network runs in float32;
+frames give: the float passes of its scale search run with min/max observers
+(``torch.ao.quantization``'s FX graph mode, about 4% slower), and the ranges of the 12 probes at the
+scale chosen make its int8 network, at no pass of its own. A night orchard gets a night orchard's
+ranges. Until it is calibrated, or for a photo on its own, the network runs in float32;
 so does a network that loses accuracy in int8 (``SegmentationNet.runs_in_int8``: the
 EfficientNet-Lite0 encoder).
 """
@@ -91,7 +92,9 @@ class Network:
             # call, and runs the ReLUs apart; measured, a 1280x960 frame took 89 ms against 57 ms.
             self.model = self.model.to(torch.bfloat16)
         self.int8: nn.Module | None = None
-        """The int8 scores, once :meth:`calibrate` has run."""
+        """The int8 scores, once calibrated (:meth:`calibrate`, :meth:`finish_calibration`)."""
+        self._template: nn.Module | None = None
+        self._observed: dict[tuple[int, ...], nn.Module] = {}
 
     def _input(self, bgr: np.ndarray) -> torch.Tensor:
         x = torch.from_numpy(bgr).permute(2, 0, 1).unsqueeze(0).contiguous(memory_format=torch.channels_last)
@@ -99,35 +102,63 @@ class Network:
         return x.to(torch.bfloat16) if self.precision == "bfloat16" else x
 
     def calibrate(self, images_bgr: Sequence[np.ndarray]) -> None:
-        """With int8 precision: the activation ranges from ``images_bgr`` (network-input sized), then
-        :meth:`probability` runs in int8. Nothing for other precisions."""
-        if self.precision != "int8" or not images_bgr:
-            return
-        from torch.ao.quantization import QConfig, get_default_qconfig_mapping
-        from torch.ao.quantization.observer import MinMaxObserver, PerChannelMinMaxObserver
-        from torch.ao.quantization.quantize_fx import convert_fx, prepare_fx
+        """With int8 precision: the activation ranges from ``images_bgr`` (network-input sized, all
+        of one size), then :meth:`probability` runs in int8. Nothing for other precisions."""
+        for image in images_bgr:
+            self.probability(image, image.shape[:2], observe=True)
+        if images_bgr:
+            self.finish_calibration(images_bgr[0].shape[:2])
 
-        torch.backends.quantized.engine = engine = int8_engine()
-        qconfig = QConfig(activation=MinMaxObserver.with_args(dtype=torch.quint8, reduce_range=engine != "onednn"),
-                          weight=PerChannelMinMaxObserver.with_args(dtype=torch.qint8, qscheme=torch.per_channel_symmetric))
-        with self._threads(), warnings.catch_warnings():
+    def finish_calibration(self, input_shape: tuple[int, int]) -> None:
+        """The int8 network from the ranges observed on inputs of ``input_shape`` (height, width);
+        float32 stays where none were."""
+        observed = self._observed.pop(tuple(input_shape), None)
+        self._observed.clear()
+        if observed is None:
+            return
+        from torch.ao.quantization.quantize_fx import convert_fx
+
+        with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # FX graph mode's notices of its own deprecation
-            inputs = [self._input(image) for image in images_bgr]
-            observed = prepare_fx(_Scores(_without_dropout(copy.deepcopy(self.model))).eval(),
-                                  get_default_qconfig_mapping(engine).set_global(qconfig), example_inputs=(inputs[0],))
-            with torch.inference_mode():
-                for x in inputs:
-                    observed(x)
             self.int8 = convert_fx(observed)
 
-    def probability(self, bgr: np.ndarray, size: tuple[int, int], int8: bool = False) -> np.ndarray:
-        """``(height, width)`` = ``size`` float32 fruit probability of the network-input image ``bgr``;
-        ``int8``: by the calibrated int8 network where there is one."""
+    def _observer(self, x: torch.Tensor) -> nn.Module:
+        """The float network with min/max observers for inputs of ``x``'s size: one per size, since
+        the ranges that matter are those at the scale a sequence settles on."""
+        key = tuple(x.shape[-2:])
+        if key in self._observed:
+            return self._observed[key]
+        with torch.inference_mode(False):  # convert_fx makes parameters of these weights
+            if self._template is None:
+                from torch.ao.quantization import QConfig, get_default_qconfig_mapping
+                from torch.ao.quantization.observer import MinMaxObserver, PerChannelMinMaxObserver
+                from torch.ao.quantization.quantize_fx import prepare_fx
+
+                torch.backends.quantized.engine = engine = int8_engine()
+                qconfig = QConfig(
+                    activation=MinMaxObserver.with_args(dtype=torch.quint8, reduce_range=engine != "onednn"),
+                    weight=PerChannelMinMaxObserver.with_args(dtype=torch.qint8, qscheme=torch.per_channel_symmetric))
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore")
+                    example = torch.zeros(1, 3, *key).contiguous(memory_format=torch.channels_last)
+                    self._template = prepare_fx(_Scores(_without_dropout(copy.deepcopy(self.model))).eval(),
+                                                get_default_qconfig_mapping(engine).set_global(qconfig),
+                                                example_inputs=(example,))
+            self._observed[key] = copy.deepcopy(self._template)
+        return self._observed[key]
+
+    def probability(self, bgr: np.ndarray, size: tuple[int, int], int8: bool = False,
+                    observe: bool = False) -> np.ndarray:
+        """``(height, width)`` = ``size`` float32 fruit probability of the network-input image ``bgr``.
+        ``int8``: by the calibrated int8 network where there is one. ``observe`` (int8 precision):
+        in float32, its activation ranges recorded for :meth:`finish_calibration`, at no extra pass."""
         with self._threads(), torch.inference_mode():
             x = self._input(bgr)
             if int8 and self.int8 is not None:
                 torch.backends.quantized.engine = int8_engine()
                 prob = probability_from_scores(self.int8(x), size)
+            elif observe and self.precision == "int8":
+                prob = probability_from_scores(self._observer(x)(x), size)
             else:
                 # straight to the wanted size, from the network's 1/8 scores (upsampled in float32)
                 prob = self.model.fruit_probability_map(x, size=size)
