@@ -5,6 +5,7 @@ one 3D map, every fruit to the tree whose section holds it); and the row's SfM t
     python bench/bench_rows.py [--presets day night] [--seeds 41 42] [--trees 5] [--frames 30] [--size 1280x960]
     python bench/bench_rows.py --long 1000      # SfM time against frames on one long day row, up to 1,000 frames
     python bench/bench_rows.py --preset realtime  # either, counted with a preset's settings
+    python bench/bench_rows.py --preset realtime --precision float32  # ... and the network's arithmetic
 
 The rendered rows (``fruitapp synth --row``) and their runs are kept under ``--work`` (default
 /tmp/fruitapp-bench-rows): a second call with ``--recount`` re-counts them from their cached stages in
@@ -14,6 +15,7 @@ seconds (the time columns are then the first count's stage seconds).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import shutil
 import statistics
@@ -82,7 +84,7 @@ def one_row(work: Path, name: str, seed: int, trees: int, frames: int, size: tup
     frames_total = truth.spans[-1][2] + 1
     return {"preset": name, "seed": seed, "frames": frames_total, "own": truth.own, "per_sequence": per_sequence,
             "row": row, "split": cut, "row_seconds": row_seconds,
-            "row_stages": stage_seconds(work / f"run_{name}_{seed}")}
+            "row_stages": stage_seconds(run)}
 
 
 def report(results: list[dict]) -> None:
@@ -130,7 +132,7 @@ def long_row(work: Path, frames_wanted: int, size: tuple[int, int], lengths: lis
     data = work / f"long_{frames_wanted}"
     render_row_dataset(data, p, trees=trees, frames=frames_per_tree, seed=77)
     files = sorted((data / ROW_NAME / "frames").iterdir())
-    print(f"One day row past {trees} trees, {len(files)} frames at {size[0]}x{size[1]}{tag.replace('_', ', preset ')}; "
+    print(f"One day row past {trees} trees, {len(files)} frames at {size[0]}x{size[1]}{tag.replace('_', ', ')}; "
           f"SfM in chunks of {config.sfm.chunk_frames} frames (keyframes with the realtime preset), overlap "
           f"{config.sfm.chunk_overlap}:\n")
     print("| frames | chunks | SfM s | s per 100 frames | registered | detections s | tracks s |")
@@ -165,6 +167,7 @@ def main() -> None:
     parser.add_argument("--long", type=int, default=0, metavar="FRAMES", help="time SfM on one row this long instead")
     parser.add_argument("--work", type=Path, default=Path("/tmp/fruitapp-bench-rows"))
     parser.add_argument("--preset", default="default", help="the counts' config preset (default: the defaults)")
+    parser.add_argument("--precision", choices=["float32", "int8"], help="the network's arithmetic, over the preset's")
     parser.add_argument("--recount", action="store_true",
                         help="re-count finished runs from their cache (after a change of the counting or the split)")
     args = parser.parse_args()
@@ -172,6 +175,9 @@ def main() -> None:
     args.work.mkdir(parents=True, exist_ok=True)
     config = config_preset(args.preset)
     tag = "" if args.preset == "default" else f"_{args.preset}"
+    if args.precision:
+        config = dataclasses.replace(config, segment=dataclasses.replace(config.segment, precision=args.precision))
+        tag += f"_{args.precision}"
     if args.long:
         long_row(args.work, args.long, size, [100, 300, 1000, 2000], config, tag)
         return
