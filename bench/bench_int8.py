@@ -46,7 +46,6 @@ def blob_metrics(net: Network, samples, threshold: float, int8: bool) -> Detecti
     for group in by_tree.values():
         images = [scaled_bgr(s, FRAME_SCALE) for s in group]
         if int8:
-            net.int8 = None
             net.calibrate([images[i] for i in spread_sample(range(len(images)), 4)])
         for image, s in zip(images, group):
             prob = net.probability(image, image.shape[:2], int8=int8)

@@ -380,8 +380,8 @@ PRESETS: dict[str, PipelineConfig] = {
     # docs/BENCHMARKS.md, fifth session). The parallax chosen among 0.03-0.05 on
     # rendered orchards (seed 52): 0.05 was the fastest and moved the counts no further than 0.03
     # (docs/BENCHMARKS.md, "Real time"). Keyframes matched on KLT points (sfm.features = "klt") are
-    # not part of it: no faster on day trees, whose segmentation is the bottleneck, and the fruit
-    # placed less accurately.
+    # not part of it: with int8 they made day trees 27-33% faster, but moved the counts further and
+    # placed the fruit less accurately (docs/BENCHMARKS.md, fifth session).
     "realtime": PipelineConfig(segment=SegmentConfig(scale_search_frames=4, linear_shrink=True, precision="int8"),
                                sfm=SfmConfig(keyframe_parallax=0.05)),
 }

@@ -249,6 +249,12 @@ def _model_for_inference(path: str, mtime_ns: int, size: int) -> LoadedModel:
     return load_model(path)
 
 
+def _network_size(height: int, width: int, scale: float) -> tuple[int, int]:
+    """(height, width) of the network's input for ``scale`` x a frame: each side rounded to a multiple
+    of ``NETWORK_STRIDE``, so the 1/8 score grid lies on the input's pixels."""
+    return tuple(max(NETWORK_STRIDE, round(side * scale / NETWORK_STRIDE) * NETWORK_STRIDE) for side in (height, width))
+
+
 class Segmenter:
     """Frames in (BGR uint8, any size), fruit probability maps and Detections out.
 
@@ -381,16 +387,16 @@ class Segmenter:
             self._observing = False
         self.sequence_scale = scale
         if self.network.precision == "int8":
-            self.network.finish_calibration(self._resized(images[0], scale).shape[:2])
+            height, width = _network_size(*images[0].shape[:2], scale)
+            self.network.finish_calibration((height, width))
         return scale, detections
 
     def _resized(self, image_bgr: np.ndarray, scale: float) -> np.ndarray:
-        """The network's input: ``scale`` x the image, each side rounded to a multiple of
-        ``NETWORK_STRIDE``, so the 1/8 score grid lies on the input's pixels."""
+        """The network's input: ``scale`` x the image (:func:`_network_size`)."""
         if image_bgr.ndim != 3 or image_bgr.shape[2] != 3:
             raise ValueError(f"expected an (H, W, 3) BGR image, got shape {image_bgr.shape}")
         height, width = image_bgr.shape[:2]
-        size = tuple(max(NETWORK_STRIDE, round(side * scale / NETWORK_STRIDE) * NETWORK_STRIDE) for side in (width, height))
+        size = _network_size(height, width, scale)[::-1]
         if size == (width, height):
             return np.ascontiguousarray(image_bgr)
         # Pixel areas where a shrink would alias; bilinear, 5x faster, where it would not (see the config).

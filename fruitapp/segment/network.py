@@ -91,6 +91,8 @@ class Network:
             # bfloat16 weights, not autocast: autocast converts every layer's weights again on every
             # call, and runs the ReLUs apart; measured, a 1280x960 frame took 89 ms against 57 ms.
             self.model = self.model.to(torch.bfloat16)
+        self.engine = int8_engine() if self.precision == "int8" else None
+        """The quantized engine int8 runs on (torch's setting is global: set again before each call)."""
         self.int8: nn.Module | None = None
         """The int8 scores, once calibrated (:meth:`calibrate`, :meth:`finish_calibration`)."""
         self._template: nn.Module | None = None
@@ -134,15 +136,15 @@ class Network:
                 from torch.ao.quantization.observer import MinMaxObserver, PerChannelMinMaxObserver
                 from torch.ao.quantization.quantize_fx import prepare_fx
 
-                torch.backends.quantized.engine = engine = int8_engine()
+                torch.backends.quantized.engine = self.engine
                 qconfig = QConfig(
-                    activation=MinMaxObserver.with_args(dtype=torch.quint8, reduce_range=engine != "onednn"),
+                    activation=MinMaxObserver.with_args(dtype=torch.quint8, reduce_range=self.engine != "onednn"),
                     weight=PerChannelMinMaxObserver.with_args(dtype=torch.qint8, qscheme=torch.per_channel_symmetric))
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     example = torch.zeros(1, 3, *key).contiguous(memory_format=torch.channels_last)
                     self._template = prepare_fx(_Scores(_without_dropout(copy.deepcopy(self.model))).eval(),
-                                                get_default_qconfig_mapping(engine).set_global(qconfig),
+                                                get_default_qconfig_mapping(self.engine).set_global(qconfig),
                                                 example_inputs=(example,))
             self._observed[key] = copy.deepcopy(self._template)
         return self._observed[key]
@@ -155,7 +157,7 @@ class Network:
         with self._threads(), torch.inference_mode():
             x = self._input(bgr)
             if int8 and self.int8 is not None:
-                torch.backends.quantized.engine = int8_engine()
+                torch.backends.quantized.engine = self.engine
                 prob = probability_from_scores(self.int8(x), size)
             elif observe and self.precision == "int8":
                 prob = probability_from_scores(self._observer(x)(x), size)
