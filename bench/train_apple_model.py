@@ -25,7 +25,8 @@ sys.path.insert(0, str(REPO))
 
 from fruitapp.segment.infer import load_model  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.segment.train import ENCODERS, train_to_file, TrainConfig  # noqa: E402
+from fruitapp.segment.train import train_to_file, TrainConfig  # noqa: E402
+from fruitapp.segment.trainconfig import ENCODERS  # noqa: E402
 from fruitapp.segment.samples import group_of, load_samples  # noqa: E402
 from fruitapp.segment.validate import evaluate_samples  # noqa: E402
 

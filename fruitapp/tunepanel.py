@@ -150,6 +150,6 @@ class TunePanel:
 
 
 def _default_epochs() -> int:
-    from .segment.train import TrainConfig
+    from .segment.trainconfig import TrainConfig
 
     return TrainConfig.fine_tune().epochs

@@ -1,6 +1,9 @@
 
 import dataclasses
 import json
+import os
+import subprocess
+import sys
 
 import pytest
 
@@ -113,6 +116,21 @@ def test_a_counted_dataset_reopens_from_its_cache_and_thresholds_recount(tmp_pat
     assert board.tree_view.value == b""            # the tree view is drawn when it is looked at
     board.tabs.selected_index = board.tabs_list.index(board.tree_tab)
     assert board.tree_view.value[:2] == b"\xff\xd8" and "counted" in board.tree_caption.value
+
+
+def test_a_page_opens_saved_counts_without_loading_torch_or_colmap(tmp_path, rendered_orchard, counted_orchard):
+    """Every page load starts a kernel: what it imports before a count is the wait a user sees on
+    each visit and reload. torch and pycolmap load with the first count; jsonschema's slow IRI
+    parser (rfc3987-syntax, pulled in through plotly's widgets) never loads."""
+    _board_on(tmp_path, rendered_orchard, counted_orchard)   # the saved run, where a page finds it
+    script = ("import sys; from pathlib import Path; from fruitapp.dashboard import Dashboard\n"
+              f"board = Dashboard([Path({str(tmp_path / 'data')!r})])\n"
+              "assert 'Opened the saved counts' in board.status.value, board.status.value\n"
+              "print(sorted(m for m in ('torch', 'pycolmap', 'rfc3987_syntax') if m in sys.modules))")
+    env = {**os.environ, "FRUITAPP_RUNS_DIR": str(tmp_path / "runs")}
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip().splitlines()[-1] == "[]", done.stdout
 
 
 def test_the_tree_view_shows_every_fate_with_the_table_numbers(tmp_path, rendered_orchard, counted_orchard):

@@ -36,13 +36,12 @@ from .infer import load_model, save_model
 from .network import resolve_precision
 from .labels import LabelledImage
 from .samples import Sample, load_samples, split_by_group
+from .trainconfig import ENCODER, TrainConfig
 from .validate import CALIBRATION_MIN_FRUIT, calibrate_fruit_radius, calibrate_threshold, evaluate_samples
-from .lite import ENCODER, IMAGENET_ATTRIBUTION, LiteFCN8s
+from .lite import IMAGENET_ATTRIBUTION, LiteFCN8s
 from .model import FCN8s, SegmentationNet
 
 log = logging.getLogger(__name__)
-
-ENCODERS = ("scratch", ENCODER)
 
 
 def new_model(config: TrainConfig) -> SegmentationNet:
@@ -61,73 +60,6 @@ def parameter_groups(model: SegmentationNet, config: TrainConfig) -> list[dict[s
     encoder = {id(p) for p in model.encoder_parameters()}
     return [{"params": model.encoder_parameters(), "lr": config.learning_rate * config.encoder_lr_factor},
             {"params": [p for p in model.parameters() if id(p) not in encoder], "lr": config.learning_rate}]
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Training settings. ``fine_tune()`` gives the defaults for starting from a trained model."""
-
-    encoder: str = "scratch"
-    """A new model's encoder: "scratch" (``FCN8s`` of ``width`` and ``stem``, no pretrained weights) or
-    "efficientnet-lite0" (``LiteFCN8s`` from ImageNet weights). Fine-tuning keeps the base model's."""
-    encoder_lr_factor: float = 0.3
-    """A pretrained encoder learns at this share of ``learning_rate`` (the decoder at all of it), so
-    a few hundred tiles adapt its ImageNet features without washing them out."""
-    decoder_channels: int = 64
-    width: float = 0.125
-    stem: str = "strided"
-    """Block 1 layout (``FCN8s`` stem): "strided" (the shipped model's: half the network's time at the
-    same held-out F1, docs/BENCHMARKS.md) or "vgg" (block 1 as in VGG-16)."""
-    crop: int = 256
-    batch_size: int = 8
-    epochs: int = 40
-    steps_per_epoch: int = 60
-    learning_rate: float = 3e-3
-    weight_decay: float = 1e-4
-    scale_min: float = 0.3
-    scale_max: float = 1.2
-    rotation_deg: float = 25.0
-    hue_shift: float = 6.0
-    """Max hue shift in OpenCV units (0-180)."""
-    saturation: float = 0.3
-    brightness: float = 0.35
-    blur_probability: float = 0.25
-    separate_touching: bool = True
-    """Train on masks where touching fruit are kept apart by a background gap (one blob per fruit)."""
-    fruit_weight: float = 3.0
-    dice_weight: float = 1.0
-    validation_fraction: float = 0.2
-    patience: int = 8
-    """Stop after this many epochs without a better validation F1 (counted in the last quarter)."""
-    eval_scales: tuple[float, ...] = (1.0, 0.45)
-    """Validation image scales: the labelled images as given, and (for the shared 640 px tiles) the
-    fruit size of a 1280x960 frame."""
-    seed: int = 0
-    threads: int = 2
-    precision: str = "float32"
-    """Arithmetic of the forward pass while training: "float32", or "auto" (bfloat16 autocast where the
-    CPU runs it fast, as inference decides; weights, gradients and the loss stay float32)."""
-
-    def __post_init__(self) -> None:
-        if not 0 < self.scale_min <= self.scale_max:
-            raise ValueError(f"need 0 < scale_min <= scale_max, got {self.scale_min}, {self.scale_max}")
-        if self.crop % 32:
-            raise ValueError(f"crop must be a multiple of 32, got {self.crop}")
-        if not 0 <= self.validation_fraction < 1:
-            raise ValueError(f"validation_fraction must be in [0, 1), got {self.validation_fraction}")
-        if self.encoder not in ENCODERS:
-            raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {self.encoder!r}")
-        if not 0 < self.encoder_lr_factor <= 1:
-            raise ValueError(f"encoder_lr_factor must be in (0, 1], got {self.encoder_lr_factor}")
-        if self.precision not in ("float32", "auto"):
-            raise ValueError(f"precision must be float32 or auto, got {self.precision!r}")
-
-    @classmethod
-    def fine_tune(cls, **changes: Any) -> TrainConfig:
-        """Defaults for fine-tuning: fewer steps from a trained start, sized so that 10 labelled
-        1280x960 frames fine-tune in under 5 minutes on 2 cores (docs/BENCHMARKS.md)."""
-        return dataclasses.replace(cls(epochs=30, steps_per_epoch=30, learning_rate=2e-3, patience=6, precision="auto"),
-                                   **changes)
 
 
 FRAME_LONG_SIDE = 1000
