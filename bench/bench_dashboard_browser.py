@@ -2,11 +2,14 @@
 chart and the summary table on the page show the new numbers (kernel, websocket and drawing included).
 
     python bench/bench_dashboard_browser.py DATA_ROOT RUNS_DIR [--changes 20] [--tabs Counts 'Tree view' '3D map']
+                                            [--reloads 0]
 
 DATA_ROOT's first dataset must already be counted into RUNS_DIR (``make bench`` does it with the
 dashboard's run folder layout); the served page reopens it. The slider's lower handle steps by 0.1
 with the arrow keys, first up then down, so every change moves fruit between "counted" and "too
-small". A change that shows no new number within 5 s is reported, not timed.
+small". A change that shows no new number within 5 s is reported, not timed. ``--reloads N`` then
+reloads the page N times (each reload starts a new kernel, as a user's visit does), timing each to
+the saved counts' table.
 """
 
 from __future__ import annotations
@@ -46,11 +49,28 @@ def serve(data_root: Path, runs: Path, log_path: Path) -> tuple[subprocess.Popen
     return proc, served_url(log_path)
 
 
+def open_page(page, url: str | None) -> tuple[float, float, float]:
+    """Seconds from the request (``url``, or a reload for None) to the page's load event, to the
+    dashboard's title, and to the saved counts' table."""
+    start = time.perf_counter()
+    if url is None:
+        page.reload(timeout=120_000)
+    else:
+        page.goto(url, timeout=120_000)
+    loaded = time.perf_counter() - start
+    page.get_by_text("fruitapp: fruit counts per tree").wait_for(timeout=120_000)
+    header = time.perf_counter() - start
+    page.get_by_text("Opened the saved counts").wait_for(timeout=120_000)
+    page.wait_for_function("() => document.querySelector('table.fruitapp-counts')", timeout=60_000)
+    return loaded, header, time.perf_counter() - start
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("data_root", type=Path)
     parser.add_argument("runs_dir", type=Path)
     parser.add_argument("--changes", type=int, default=20)
+    parser.add_argument("--reloads", type=int, default=0, help="reloads timed after the slider's changes")
     parser.add_argument("--tabs", nargs="+", default=list(SNAPSHOTS), choices=list(SNAPSHOTS),
                         help="the tabs shown while the slider moves, one after the other")
     args = parser.parse_args()
@@ -63,14 +83,7 @@ def main() -> None:
                 browser = p.chromium.launch(executable_path="/usr/bin/chromium", headless=True,
                                             args=["--no-sandbox", "--disable-gpu"])
                 page = browser.new_page(viewport={"width": 1366, "height": 900})
-                start = time.perf_counter()
-                page.goto(url, timeout=120_000)
-                loaded = time.perf_counter() - start
-                page.get_by_text("fruitapp: fruit counts per tree").wait_for(timeout=120_000)
-                header = time.perf_counter() - start
-                page.get_by_text("Opened the saved counts").wait_for(timeout=120_000)
-                page.wait_for_function("() => document.querySelector('table.fruitapp-counts')", timeout=60_000)
-                ready = time.perf_counter() - start
+                loaded, header, ready = open_page(page, url)
                 handle = page.locator(".noUi-target:has(.noUi-handle-upper) .noUi-handle-lower").first
                 results = {}
                 for tab in args.tabs:
@@ -92,18 +105,21 @@ def main() -> None:
                             unchanged += 1
                         page.wait_for_timeout(300)
                     results[tab] = (times, unchanged)
+                reloads = [open_page(page, None) for _ in range(args.reloads)]
                 browser.close()
         finally:
             os.killpg(proc.pid, 15)
             proc.wait(timeout=30)
     print(f"page loaded {loaded:.1f} s, widgets drawn {header:.1f} s, saved counts shown {ready:.1f} s "
           "after the first request")
+    for k, (loaded, header, ready) in enumerate(reloads, 1):
+        print(f"reload {k}: page loaded {loaded:.1f} s, widgets drawn {header:.1f} s, saved counts shown {ready:.1f} s")
     print("| tab shown | changes timed | no change seen | median ms | worst ms |")
     print("| --- | ---: | ---: | ---: | ---: |")
     for tab, (times, unchanged) in results.items():
         print(f"| {tab} | {len(times)} | {unchanged} | {statistics.median(times):.0f} | {max(times):.0f} |"
               if times else f"| {tab} | 0 | {unchanged} | - | - |")
-    if not any(times for times, _ in results.values()):
+    if args.changes and not any(times for times, _ in results.values()):
         raise SystemExit("no change was seen on the page")
 
 

@@ -19,6 +19,7 @@ from pathlib import Path
 
 from .errors import FruitappError
 from .pipeline import WAIT_POLICY
+from .plotlywidget import serve_bundle
 
 TEMPLATES_ROOT = Path(__file__).with_name("jupyter")
 LOOPBACK_NAMES = ("127.0.0.1", "localhost", "::1", "[::1]")
@@ -79,6 +80,9 @@ def serve(notebook: Path, host: str, port: int, token: str | None, env: dict[str
     # segmentation (pipeline.overlap_pays); set before any kernel starts, as OpenMP reads it once.
     env.setdefault(*WAIT_POLICY)
     config_dir = Path(tempfile.mkdtemp(prefix="fruitapp-voila-"))
+    # plotly's chart script served once, for every chart of every page (plotlywidget.py)
+    env = dict(env, JUPYTER_PATH=os.pathsep.join([jupyter_path, str(config_dir / "jupyter")]),
+               **serve_bundle(config_dir / "jupyter"))
     # The token goes in the launch's config file (a folder only this user can read), not in Voila's
     # arguments, which any local user can list.
     (config_dir / "voila.py").write_text("from fruitapp.appserver import configure\n\n"

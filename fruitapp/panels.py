@@ -14,6 +14,7 @@ from .controller import Controller
 from .rowview import row_trees
 from .speeds import DEFAULT_SPEED, SPEEDS
 from .errors import FruitappError
+from .plotlywidget import figure_widget
 
 
 class Board(Protocol):
@@ -74,7 +75,6 @@ class CountsTab(Tab):
 
     def __init__(self, board: "Board"):
         import ipywidgets as w
-        import plotly.graph_objects as go
 
         from .charts import TABLE_COLUMNS
 
@@ -86,8 +86,7 @@ class CountsTab(Tab):
         self.descending = w.ToggleButton(value=False, description="largest first", icon="sort-amount-desc",
                                          tooltip="sort from the largest value down", layout=w.Layout(width="130px"))
         self.trees_table = w.HTML()
-        self.counts_chart = go.FigureWidget()
-        self.error_chart = go.FigureWidget()
+        self.counts_chart, self.error_chart = figure_widget(), figure_widget()
         self.charts = w.VBox([self.counts_chart, self.error_chart], layout=w.Layout(display="none"))
         self.table_box = w.VBox([w.HBox([self.sort_by, self.descending]), self.trees_table],
                                 layout=w.Layout(display="none"))
@@ -134,12 +133,11 @@ class SizeTab(Tab):
     title = "Fruit size"
 
     def __init__(self, board: "Board"):
-        import plotly.graph_objects as go
 
         import ipywidgets as w
 
         super().__init__(board)
-        self.size_chart = go.FigureWidget()
+        self.size_chart = figure_widget()
         self.empty = w.HTML(EMPTY_SIZES)
         self.chart_box = w.VBox([self.size_chart], layout=w.Layout(display="none"))
         self.widget = w.VBox([self.empty, self.chart_box])
@@ -261,9 +259,7 @@ def new_figures(box, *figures) -> tuple:
     """Fresh FigureWidgets built with their data, put into ``box`` in place of the old ones. Filling an
     existing FigureWidget before the page has drawn it left it blank in a reopened run (issue #17);
     a widget that carries its data from the start draws it."""
-    import plotly.graph_objects as go
-
-    widgets = tuple(go.FigureWidget(figure) for figure in figures)
+    widgets = tuple(figure_widget(figure) for figure in figures)
     box.children = widgets
     return widgets
 

@@ -12,6 +12,7 @@ import html
 from .errors import FruitappError
 from .harvest import UNCERTAINTY
 from .panels import Board, Tab, new_figures
+from .plotlywidget import figure_widget
 
 EMPTY_YIELD = "<p><i>Sizes and yield appear here once the fruit are counted.</i></p>"
 NO_UNIT = ("<p>The 3D model has no unit yet. Type the <b>mean diameter</b> of a caliper sample of the fruit "
@@ -25,7 +26,6 @@ class YieldTab(Tab):
 
     def __init__(self, board: Board):
         import ipywidgets as w
-        import plotly.graph_objects as go
 
         super().__init__(board)
         number = dict(style={"description_width": "initial"}, layout=w.Layout(width="260px"))
@@ -40,7 +40,7 @@ class YieldTab(Tab):
         self.colour_by = w.ToggleButtons(options=[("fruit", "corrected"), ("kg", "kg")], value="corrected",
                                          description="Map colour", style={"description_width": "initial"})
         self.yield_summary = w.HTML(EMPTY_YIELD)
-        self.yield_charts = w.VBox([go.FigureWidget(), go.FigureWidget()])
+        self.yield_charts = w.VBox([figure_widget(), figure_widget()])
         self.block_box = w.VBox([])
         self.widget = w.VBox([w.HBox([self.diameter, self.distance, self.density]), self.yield_summary, self.yield_charts,
                               self.colour_by, self.block_box])

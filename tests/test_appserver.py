@@ -10,6 +10,7 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 from types import SimpleNamespace
 from urllib.parse import urlsplit
 
@@ -84,6 +85,37 @@ def test_the_dashboards_kernels_wait_passively_so_counts_overlap(tmp_path, monke
     # a policy the user set is theirs
     appserver.serve(notebook, "127.0.0.1", free_port(), "t0ken", {"PATH": os.environ["PATH"], "OMP_WAIT_POLICY": "ACTIVE"})
     assert started["env"]["OMP_WAIT_POLICY"] == "ACTIVE"
+
+
+def test_plotlys_chart_script_is_served_once_for_all_the_charts(tmp_path, monkeypatch):
+    """`fruitapp app` serves plotly's 5 MB widget bundle as a file, and the kernels' charts carry a
+    loader of it instead of a copy each (a page with a dozen charts took 30 s to draw)."""
+    import fruitapp.appserver as appserver
+    from fruitapp.plotlywidget import BUNDLE_ENV, figure_widget
+
+    started = {}
+
+    class Child:
+        def __init__(self, command, env, cwd):
+            path = env[BUNDLE_ENV]
+            found = [Path(root) / "voila" / "templates" / "fruitapp" / "static" / Path(path).name
+                     for root in env["JUPYTER_PATH"].split(os.pathsep)]
+            started.update(path=path, sizes=[f.stat().st_size for f in found if f.is_file()])
+
+        def wait(self):
+            return 0
+
+    monkeypatch.setattr(appserver.subprocess, "Popen", Child)
+    notebook = tmp_path / "app.ipynb"
+    notebook.write_text("{}")
+    appserver.serve(notebook, "127.0.0.1", free_port(), "t0ken", {"PATH": os.environ["PATH"]})
+    assert started["path"].startswith("voila/static/plotly-widget-") and started["path"].endswith(".js")
+    assert len(started["sizes"]) == 1 and started["sizes"][0] > 1_000_000  # where Voila's /voila/static/ looks
+    monkeypatch.setenv(BUNDLE_ENV, started["path"])
+    loading = figure_widget()
+    assert started["path"] in loading._esm and len(loading._esm) < 1000
+    monkeypatch.delenv(BUNDLE_ENV)
+    assert len(figure_widget()._esm) > 1_000_000  # outside `fruitapp app`: plotly's own widget
 
 
 def test_the_served_dashboard_keeps_strangers_out_and_leaves_nothing_behind(tmp_path, rendered_orchard):

@@ -53,6 +53,9 @@ BARS = ("() => { const p = Array.from(document.querySelectorAll('.js-plotly-plot
 TABLE = ("() => { const t = document.querySelector('table.fruitapp-counts'); if (!t) return null;"
          " return Array.from(t.querySelectorAll('tbody tr')).map(r => Array.from(r.cells).map(c => c.innerText)); }")
 """The per-tree table's body rows as shown."""
+BUNDLES = ("() => performance.getEntriesByType('resource')"
+           ".filter(e => e.name.includes('/voila/static/plotly-widget-')).length")
+"""How many times the page fetched plotly's chart script (plotlywidget.py): once, whatever the charts."""
 TABS = ("Counts", "Fruit size", "Tree view", "3D map", "Yield", "Dataset", "Label")
 
 
@@ -114,6 +117,7 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             page.screenshot(path=str(shots / "dashboard_counted.png"))
             _bars_match_the_table(page)                # not the bars of an earlier run
             _every_tab(page, shots, "counted")
+            assert page.evaluate(BUNDLES) == 1, "plotly's chart script was not loaded once for all the charts"
             before = _corrected_total(page)
             # the histogram has bars; the tree view's legend has the table's numbers
             page.get_by_role("tab", name="Fruit size").click()
