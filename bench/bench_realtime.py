@@ -127,10 +127,11 @@ def main() -> None:
     print(f"{args.trees} rendered trees per preset and frames per tree at {args.size}, seed {args.seed}; each "
           "setting counted from scratch; frames/s = all frames / the count's wall time. Fruit error: median "
           "distance of each fruit's landmark from the renderer's after a similarity alignment, % of the canopy "
-          "width; moved: the same against the first every-frame count.\n")
+          "width; moved: the same against the first every-frame count. Count vs truth: the corrected total "
+          "against the rendered ground truth, and the per-tree error's mean and std.\n")
     print("| orchard | SfM | frames/s | wall s | detections s | tracks s | sfm s | landmarks s | corrected counts | "
-          "largest count change | total change | fruit error % | fruit moved % |")
-    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: |")
+          "largest count change | total change | fruit error % | fruit moved % | count vs truth |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | --- |")
     for name, per_tree in ((n, f) for n in args.presets for f in args.frames):
         data = args.work / f"{name}_{args.size}_{per_tree}_{args.seed}"
         render_dataset(data, preset(name, width=width, height=height), trees=args.trees, frames=per_tree,
@@ -154,10 +155,14 @@ def main() -> None:
             change = max(abs(counts[t] - base[t]) / max(base[t], 1) * 100 for t in counts)
             total = (sum(counts.values()) - sum(base.values())) / max(sum(base.values()), 1) * 100
             sec = stage_seconds(run)
+            truth = [(r.corrected, r.ground_truth) for r in results if r.ground_truth]
+            errors_pct = [100 * (c - g) / g for c, g in truth]
+            versus = (f"{sum(c for c, _ in truth)} / {sum(g for _, g in truth)}, mean {np.mean(errors_pct):+.1f}% "
+                      f"std {np.std(errors_pct, ddof=1) if len(truth) > 1 else 0:.1f}%" if truth else "-")
             print(f"| {name}, {per_tree} frames a tree | {label} | {args.trees * per_tree / wall:.2f} | {wall:.1f} | "
                   f"{sec['detections']:.1f} | {sec['tracks']:.1f} | {sec['sfm']:.1f} | {sec['landmarks']:.1f} | "
                   f"{', '.join(str(counts[t]) for t in counts)} | {change:.1f}% | {total:+.1f}% | "
-                  f"{100 * np.median(errors) / canopy:.2f} | {100 * np.median(moved) / canopy:.2f} |", flush=True)
+                  f"{100 * np.median(errors) / canopy:.2f} | {100 * np.median(moved) / canopy:.2f} | {versus} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -73,16 +73,16 @@ def serve(notebook: Path, host: str, port: int, token: str | None, env: dict[str
         raise FruitappError("voila is not installed: install the app extra (pip install 'fruitapp[app]') or run `make app`")
     token = token or secrets.token_urlsafe(18)
     allowed = {*LOOPBACK_NAMES, host.lower(), *(h.lower() for h in extra_hosts)}
-    # Our Voila template (jupyter/voila/templates/fruitapp: lab's, without its CDN links) is found on JUPYTER_PATH.
-    jupyter_path = os.pathsep.join(p for p in (str(TEMPLATES_ROOT), env.get("JUPYTER_PATH", "")) if p)
-    env = dict(env, **{ALLOWED_HOSTS_ENV: ",".join(sorted(allowed)), "JUPYTER_PATH": jupyter_path})
+    config_dir = Path(tempfile.mkdtemp(prefix="fruitapp-voila-"))
+    # Our Voila template (jupyter/voila/templates/fruitapp: lab's, without its CDN links) is found on
+    # JUPYTER_PATH; so is plotly's chart script, served once for all the charts of a page (plotlywidget.py).
+    jupyter_path = os.pathsep.join(p for p in (str(TEMPLATES_ROOT), env.get("JUPYTER_PATH", ""),
+                                               str(config_dir / "jupyter")) if p)
+    env = dict(env, **{ALLOWED_HOSTS_ENV: ",".join(sorted(allowed)), "JUPYTER_PATH": jupyter_path},
+               **serve_bundle(config_dir / "jupyter"))
     # The kernels' torch waits passively, so a count overlaps one tree's SfM with the next tree's
     # segmentation (pipeline.overlap_pays); set before any kernel starts, as OpenMP reads it once.
     env.setdefault(*WAIT_POLICY)
-    config_dir = Path(tempfile.mkdtemp(prefix="fruitapp-voila-"))
-    # plotly's chart script served once, for every chart of every page (plotlywidget.py)
-    env = dict(env, JUPYTER_PATH=os.pathsep.join([jupyter_path, str(config_dir / "jupyter")]),
-               **serve_bundle(config_dir / "jupyter"))
     # The token goes in the launch's config file (a folder only this user can read), not in Voila's
     # arguments, which any local user can list.
     (config_dir / "voila.py").write_text("from fruitapp.appserver import configure\n\n"

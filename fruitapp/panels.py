@@ -133,7 +133,6 @@ class SizeTab(Tab):
     title = "Fruit size"
 
     def __init__(self, board: "Board"):
-
         import ipywidgets as w
 
         super().__init__(board)
