@@ -30,19 +30,13 @@ blob: URL, against which a relative one would not resolve); the browser's module
 URL once."""
 
 
-def _bundle_file() -> Path:
-    import plotly
-
-    return Path(plotly.__file__).parent / "package_data" / "widgetbundle.js"
-
-
 def serve_bundle(jupyter_root: Path) -> dict[str, str]:
     """Put plotly's widget bundle where Voila's ``/voila/static/`` finds it (the ``fruitapp``
     template's static folder under ``jupyter_root``, a folder to add to JUPYTER_PATH); returns the
     environment that tells the kernels to load it from there. Nothing when plotly has no bundle."""
     import plotly
 
-    source = _bundle_file()
+    source = Path(plotly.__file__).parent / "package_data" / "widgetbundle.js"
     if not source.is_file():
         return {}
     name = f"plotly-widget-{plotly.__version__}.js"  # a new plotly never meets a cached old bundle
