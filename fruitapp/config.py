@@ -162,8 +162,10 @@ class SfmConfig:
     retry costs about what the first try did; 4096 (COLMAP's usual 8192 halved) made it cost 2.4x,
     matching and mapping four times the points (docs/BENCHMARKS.md)."""
     min_registered_fraction: float = 0.8
-    """When fruit-focused SfM registers fewer frames than this share, whole images are tried too and
-    the model registering more frames is kept (frames at the ends of a pass show few fruit)."""
+    """When fruit-focused SfM registers fewer frames than this share (frames at the ends of a pass
+    show few fruit), whole images of its unregistered ends are reconstructed and merged into it;
+    only if that still falls short is the whole pass tried on whole images (the model registering
+    more frames kept). Night blocks: 7.9 frames/s against 6.6 (docs/BENCHMARKS.md)."""
     max_image_side: int = 1024
     """SIFT runs on images resized to at most this side. 1024 with an overlap of 6 ran 17% faster than
     1600 and 10 on a 60-frame 1280x960 tree, with the same landmark accuracy (docs/BENCHMARKS.md)."""

@@ -23,7 +23,8 @@ from scipy.spatial.transform import Rotation, Slerp
 from .config import SfmConfig
 from .progress import ProgressEvent, no_progress
 from .sfm import SfmResult, model_image_name
-from .sfmchunks import centres, reconstruct_pass
+from .sfmchunks import reconstruct_pass
+from .sfmmerge import centres
 from .types import CameraIntrinsics, SequenceDetections, SequenceTracks
 
 

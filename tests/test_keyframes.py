@@ -6,7 +6,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from fruitapp.keyframes import choose_keyframes, frame_motion, interpolate_poses
-from fruitapp.sfmchunks import centres
+from fruitapp.sfmmerge import centres
 from fruitapp.types import SequenceTracks, Track
 
 

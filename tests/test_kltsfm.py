@@ -14,7 +14,7 @@ from fruitapp.config import PipelineConfig, SfmConfig
 from fruitapp.kltsfm import PointTracks, outlier_points, track_points
 from fruitapp.pipeline import count_dataset
 from fruitapp.sfm import SfmResult
-from fruitapp.sfmchunks import centres, similarity_between
+from fruitapp.sfmmerge import centres, similarity_between
 from fruitapp.types import CameraIntrinsics, Detections, SequenceDetections
 
 

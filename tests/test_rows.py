@@ -17,7 +17,8 @@ from fruitapp.io import open_dataset
 from fruitapp.report import counts_csv_text, read_counts
 from fruitapp.rows import assign_tracks, row_sections
 from fruitapp.sfm import SfmResult
-from fruitapp.sfmchunks import Similarity, centres, chunk_ranges, merge_chunks, similarity_between
+from fruitapp.sfmchunks import chunk_ranges, merge_chunks
+from fruitapp.sfmmerge import Similarity, centres, similarity_between
 from fruitapp.types import Landmarks, SequenceTracks, Track, TreeResult
 
 
