@@ -6,8 +6,8 @@ frames at 10 Hz add little to the model: the camera moved a few centimetres. The
 in the image says how far it moved: a keyframe is taken each time the fruit have moved
 ``parallax`` of the image width since the last one (the median displacement of the tracked fruit
 from frame to frame, summed). The frames between two registered keyframes get the poses between
-theirs: the rotation spherically interpolated, the centre along the straight line, by frame
-index (a hand-held camera sways smoothly at 10 Hz). They have no 3D points of their own: the
+theirs: rotations and centres along cubic splines through the keyframes' poses, by frame index
+(a hand-held camera sways smoothly at 10 Hz). They have no 3D points of their own: the
 landmarks stage gathers a fruit's points from the keyframes it is seen in, and triangulates its
 blob centres with every frame's pose.
 """
@@ -18,7 +18,8 @@ from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation, RotationSpline
 
 from .config import SfmConfig
 from .progress import ProgressEvent, no_progress
@@ -63,19 +64,24 @@ def choose_keyframes(tracks: SequenceTracks, frames: int, image_width: int, para
 
 def interpolate_poses(cam_from_world: np.ndarray, registered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Poses for the frames between two registered ones (``(frames, 3, 4)``, and which frames have
-    a pose now); frames before the first or after the last registered one stay without."""
+    a pose now); frames before the first or after the last registered one stay without.
+
+    Cubic splines through the registered poses (rotations by scipy's ``RotationSpline``, centres by
+    ``CubicSpline``), not straight lines: a hand-held camera sways at 0.2-1.5 Hz, and on day blocks
+    lines between keyframes 2-3 frames apart missed every-frame SfM's rotations by a median 0.22
+    degrees, splines by 0.13. The duplicate rule's joint fits need those blob centres to meet
+    within a blob radius (docs/BENCHMARKS.md)."""
     known = np.flatnonzero(registered)
     poses, filled = cam_from_world.copy(), registered.copy()
     if len(known) < 2:
         return poses, filled
-    rotations = Rotation.from_matrix(cam_from_world[known, :, :3])
-    slerp = Slerp(known.astype(np.float64), rotations)
     wanted = np.setdiff1d(np.arange(known[0], known[-1] + 1), known)
     if not len(wanted):
         return poses, filled
-    where = centres(cam_from_world[known])
-    centre = np.stack([np.interp(wanted, known, where[:, axis]) for axis in range(3)], axis=1)
-    rotation = slerp(wanted.astype(np.float64)).as_matrix()
+    times = known.astype(np.float64)
+    rotations = Rotation.from_matrix(cam_from_world[known, :, :3])
+    rotation = RotationSpline(times, rotations)(wanted.astype(np.float64)).as_matrix()
+    centre = CubicSpline(times, centres(cam_from_world[known]), axis=0)(wanted.astype(np.float64))
     poses[wanted, :, :3] = rotation
     poses[wanted, :, 3] = -np.einsum("kij,kj->ki", rotation, centre)
     filled[wanted] = True

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
+from scipy.spatial.transform import Rotation, Slerp
 
 from fruitapp.keyframes import choose_keyframes, frame_motion, interpolate_poses
 from fruitapp.sfmmerge import centres
@@ -47,3 +47,29 @@ def test_the_frames_between_keyframes_get_poses_on_the_path():
     angles = Rotation.from_matrix(filled_poses[2:, :, :3] @ truth[2:, :, :3].transpose(0, 2, 1)).magnitude()
     assert np.degrees(angles).max() < 0.1
     assert np.allclose(filled_poses[registered], truth[registered])
+
+
+def test_a_hand_held_sway_between_keyframes_is_followed_closer_than_by_straight_lines():
+    frames, rate = 40, 10.0  # a 0.7 Hz sway of 1 degree, filmed at 10 Hz, keyframes 3 frames apart
+    t = np.arange(frames) / rate
+    sway = np.radians(1.0) * np.sin(2 * np.pi * 0.7 * t)
+    truth = []
+    for k in range(frames):
+        rotation = Rotation.from_euler("yx", [sway[k], 0.5 * sway[k]]).as_matrix().T
+        centre = np.array([0.05 * k, 0.02 * np.sin(2 * np.pi * 0.7 * t[k]), 0.0])
+        truth.append(np.hstack([rotation, (-rotation @ centre)[:, None]]))
+    truth = np.array(truth)
+    registered = np.zeros(frames, bool)
+    registered[0:frames:3] = True
+    filled_poses, filled = interpolate_poses(np.where(registered[:, None, None], truth, np.nan), registered)
+    between = filled & ~registered
+    angles = np.degrees(Rotation.from_matrix(filled_poses[between, :, :3] @ truth[between, :, :3].transpose(0, 2, 1))
+                        .magnitude())
+    # straight lines between the keyframes: slerp of the rotations
+    keys = np.flatnonzero(registered)
+    lines = Slerp(keys.astype(float), Rotation.from_matrix(truth[keys, :, :3]))(np.flatnonzero(between).astype(float))
+    line_angles = np.degrees((lines * Rotation.from_matrix(truth[between, :, :3]).inv()).magnitude())
+    # far closer inside; in the first and last gaps a spline has only one side to lean on
+    assert np.median(angles) < 0.25 * np.median(line_angles) and angles.max() <= line_angles.max()
+    error = np.linalg.norm(centres(filled_poses[between]) - centres(truth[between]), axis=1)
+    assert error.max() < 0.002
