@@ -1,0 +1,158 @@
+"""The poses of the frames between keyframes, three ways, against every-frame SfM of the same
+trees: straight lines between the keyframes (slerp, the preset's first version), cubic splines
+(what ``keyframes.interpolate_poses`` does now), and straight lines refined by a PnP on the fruit
+the keyframes' points place (tried in the seventh session, not kept). For each: the rotation error
+of those frames, in degrees, after the similarity that lays the keyframes on every-frame SfM's, and
+each tree's corrected count from the same tracks (the duplicate rule's rejections shown: its joint
+fits need the blob centres to meet within a blob radius).
+
+    python bench/bench_keyframe_poses.py DATA KEYFRAME_RUN EVERY_FRAME_RUN
+
+``KEYFRAME_RUN``: a finished ``--preset realtime`` run of ``DATA`` (its keyframes are the frames
+with SfM observations), ``EVERY_FRAME_RUN`` one with every-frame SfM (``bench_realtime.py --settings
+every realtime`` leaves both).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+import cv2
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from fruitapp.atomic import load_npz
+from fruitapp.config import CorrectConfig
+from fruitapp.counting import count_tree
+from fruitapp.io import read_camera
+from fruitapp.keyframes import interpolate_poses
+from fruitapp.landmarks import MIN_POINTS, _points_on_fruit, localize, robust_mean  # the anchors, as localize finds them
+from fruitapp.sfm import SfmResult
+from fruitapp.sfmmerge import centres, similarity_between
+from fruitapp.types import CameraIntrinsics, SequenceTracks
+
+
+def straight_lines(cam_from_world: np.ndarray, registered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The first version: rotations slerped, centres on straight lines between the keyframes."""
+    known = np.flatnonzero(registered)
+    poses, filled = cam_from_world.copy(), registered.copy()
+    wanted = np.setdiff1d(np.arange(known[0], known[-1] + 1), known)
+    rotation = Slerp(known.astype(float), Rotation.from_matrix(cam_from_world[known, :, :3]))(wanted.astype(float)).as_matrix()
+    where = centres(cam_from_world[known])
+    centre = np.stack([np.interp(wanted, known, where[:, axis]) for axis in range(3)], axis=1)
+    poses[wanted, :, :3] = rotation
+    poses[wanted, :, 3] = -np.einsum("kij,kj->ki", rotation, centre)
+    filled[wanted] = True
+    return poses, filled
+
+
+def refined_on_fruit(model: SfmResult, between: np.ndarray, tracks: SequenceTracks, camera: CameraIntrinsics,
+                     min_fruit: int = 8) -> np.ndarray:
+    """Straight-line poses of the frames ``between`` keyframes refined by ``cv2.solvePnP`` (from the
+    interpolated pose) on the fruit placed by the keyframes' points against their blob centres."""
+    seen: dict[int, tuple[list, list]] = {}
+    for track in tracks.tracks:
+        points = _points_on_fruit(track, model)
+        if len(points) < MIN_POINTS:
+            continue
+        centre = robust_mean(points)
+        for frame, pixel in zip(track.frames, track.centers):
+            if between[frame]:
+                seen.setdefault(int(frame), ([], []))[0].append(centre)
+                seen[int(frame)][1].append(pixel)
+    poses = model.cam_from_world.copy()
+    for frame, (fruit, pixels) in seen.items():
+        if len(fruit) < min_fruit:
+            continue
+        xyz, uv = np.array(fruit), np.array(pixels)
+        pose = poses[frame]
+        before, use = misses(pose, xyz, uv, camera), np.ones(len(xyz), bool)
+        for _ in range(2):  # the second time without the fruit that missed by over 3x the median
+            ok, rvec, tvec = cv2.solvePnP(xyz[use], uv[use], camera.matrix, None, cv2.Rodrigues(pose[:, :3])[0],
+                                          pose[:, 3].reshape(3, 1).copy(), useExtrinsicGuess=True,
+                                          flags=cv2.SOLVEPNP_ITERATIVE)
+            candidate = np.hstack([cv2.Rodrigues(rvec)[0], tvec.reshape(3, 1)]) if ok else pose
+            after = misses(candidate, xyz, uv, camera)
+            if not ok or not np.median(after) < np.median(before):
+                break
+            pose, before = candidate, after
+            use = after <= 3 * np.median(after)
+            if use.sum() < min_fruit:
+                break
+        poses[frame] = pose
+    return poses
+
+
+def misses(cam_from_world: np.ndarray, xyz: np.ndarray, uv: np.ndarray, camera: CameraIntrinsics) -> np.ndarray:
+    """Pixel distances of ``xyz`` projected by the pose from ``uv`` (inf behind the camera)."""
+    seen = xyz @ cam_from_world[:, :3].T + cam_from_world[:, 3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        projected = seen[:, :2] / seen[:, 2:] * [camera.fx, camera.fy] + [camera.cx, camera.cy]
+    return np.where(seen[:, 2] > 0, np.linalg.norm(projected - uv, axis=1), np.inf)
+
+
+def rotation_errors(poses: np.ndarray, every: SfmResult, keyframes: np.ndarray, between: np.ndarray) -> np.ndarray:
+    """Degrees between the poses of the frames ``between`` and every-frame SfM's, after the
+    similarity that lays the keyframes on every-frame SfM's."""
+    both = keyframes & every.registered
+    transform = similarity_between(every.cam_from_world[both], poses[both])
+    moved = transform.poses(poses[between])
+    relative = np.einsum("kji,kjl->kil", moved[:, :, :3], every.cam_from_world[between][:, :, :3])
+    return np.degrees(np.arccos(np.clip((np.trace(relative, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+
+
+def load(run: Path, tree: str) -> tuple[SequenceTracks, SfmResult]:
+    return (SequenceTracks.from_arrays(load_npz(run / "trees" / tree / "tracks.npz")),
+            SfmResult.from_arrays(load_npz(run / "trees" / tree / "sfm.npz")))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("data", type=Path)
+    parser.add_argument("keyframe_run", type=Path)
+    parser.add_argument("every_run", type=Path)
+    args = parser.parse_args()
+    ways = ("straight lines", "splines", "lines + PnP on fruit")
+    print("| tree | every-frame count (duplicates) | " + " | ".join(f"{w}: rotation error median / max, count (duplicates)"
+                                                          for w in ways) + " |")
+    print("| --- | --- |" + " --- |" * len(ways))
+    totals, errors = {"every": 0, **{w: 0 for w in ways}}, {w: [] for w in ways}
+    for tree in sorted(p.name for p in (args.keyframe_run / "trees").iterdir()):
+        camera = read_camera(args.data / tree / "camera.json")
+        tracks, keyed = load(args.keyframe_run, tree)
+        every_tracks, every = load(args.every_run, tree)
+        keyframes = np.array([n in keyed.observations for n in keyed.image_names]) & keyed.registered
+        only_keys = np.where(keyframes[:, None, None], keyed.cam_from_world, np.nan)
+        lines, filled = straight_lines(only_keys, keyframes)
+        between = filled & ~keyframes
+        line_model = dataclasses.replace(keyed, registered=filled, cam_from_world=lines)
+        models = {"straight lines": line_model,
+                  "splines": dataclasses.replace(keyed, cam_from_world=interpolate_poses(only_keys, keyframes)[0],
+                                                 registered=filled),
+                  "lines + PnP on fruit": dataclasses.replace(line_model, cam_from_world=refined_on_fruit(
+                      line_model, between, tracks, camera))}
+
+        def counted(tr: SequenceTracks, model: SfmResult) -> tuple[int, int]:
+            view = count_tree(tree, {"tracks": tr, "landmarks": localize(tr, model, camera), "sfm": model},
+                              CorrectConfig(), None)
+            return view.result.corrected, view.result.rejected.get("duplicate", 0)
+
+        every_count = counted(every_tracks, every)
+        totals["every"] += every_count[0]
+        cells = [f"{every_count[0]} ({every_count[1]})"]
+        for way, model in models.items():
+            angles = rotation_errors(model.cam_from_world, every, keyframes, between & every.registered)
+            errors[way].extend(angles.tolist())
+            count = counted(tracks, model)
+            totals[way] += count[0]
+            cells.append(f"{np.median(angles):.3f} / {angles.max():.3f}, {count[0]} ({count[1]})")
+        print(f"| {tree} | " + " | ".join(cells) + " |", flush=True)
+    print(f"| all | {totals['every']} | " + " | ".join(
+        f"{np.median(errors[w]):.3f} / {np.max(errors[w]):.3f}, {totals[w]} ({100 * (totals[w] / totals['every'] - 1):+.1f}%)"
+        for w in ways) + " |")
+
+
+if __name__ == "__main__":
+    main()
