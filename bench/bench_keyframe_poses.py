@@ -28,7 +28,7 @@ from fruitapp.config import CorrectConfig
 from fruitapp.counting import count_tree
 from fruitapp.io import read_camera
 from fruitapp.keyframes import interpolate_poses
-from fruitapp.landmarks import MIN_POINTS, _points_on_fruit, localize, robust_mean  # the anchors, as localize finds them
+from fruitapp.landmarks import MIN_POINTS, localize, points_on_fruit, robust_mean
 from fruitapp.sfm import SfmResult
 from fruitapp.sfmmerge import centres, similarity_between
 from fruitapp.types import CameraIntrinsics, SequenceTracks
@@ -54,7 +54,7 @@ def refined_on_fruit(model: SfmResult, between: np.ndarray, tracks: SequenceTrac
     interpolated pose) on the fruit placed by the keyframes' points against their blob centres."""
     seen: dict[int, tuple[list, list]] = {}
     for track in tracks.tracks:
-        points = _points_on_fruit(track, model)
+        points = points_on_fruit(track, model)
         if len(points) < MIN_POINTS:
             continue
         centre = robust_mean(points)

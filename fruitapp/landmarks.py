@@ -32,7 +32,9 @@ trees (docs/BENCHMARKS.md): the mean rejected 134 of the trees' own fruit as sma
 percentile 110; day L1 41 -> 27, night 39 -> 33."""
 
 
-def _points_on_fruit(track: Track, sfm: SfmResult) -> np.ndarray:
+def points_on_fruit(track: Track, sfm: SfmResult) -> np.ndarray:
+    """``(P, 3)`` the model's points whose keypoints lie inside the ellipse of the track's box in
+    a registered frame (each point once)."""
     rows: list[np.ndarray] = []
     for frame, box in zip(track.frames, track.boxes):
         if frame >= len(sfm.image_names) or not sfm.registered[frame]:
@@ -99,7 +101,7 @@ def localize(tracks: SequenceTracks, sfm: SfmResult, camera: CameraIntrinsics, m
         registered = _registered(track.frames, sfm)
         if registered.sum() == 0:
             continue
-        points = _points_on_fruit(track, sfm)
+        points = points_on_fruit(track, sfm)
         centre = robust_mean(points) if len(points) >= min_points else \
             triangulate(track.centers[registered], sfm.cam_from_world[track.frames[registered]], camera)
         if centre is None:
