@@ -15,7 +15,7 @@ from fruitapp.config import SfmConfig
 from fruitapp.io import open_dataset
 from fruitapp.sfm import SfmResult, reconstruct_sequence
 from fruitapp.sfmmerge import Similarity, centres, extended, unregistered_ends
-from fruitapp.types import Detections, SequenceDetections
+from fruitapp.types import CameraIntrinsics, Detections, SequenceDetections
 
 
 def test_the_unregistered_ends_come_with_registered_frames_beside_them():
@@ -99,3 +99,51 @@ def test_a_tree_whose_ends_show_no_fruit_gets_them_from_whole_images(rendered_or
         seen = result.points[rows] @ result.cam_from_world[i][:, :3].T + result.cam_from_world[i][:, 3]
         projected = seen[:, :2] / seen[:, 2:] * [camera.fx, camera.fy] + [camera.cx, camera.cy]
         assert np.median(np.linalg.norm(projected - xy, axis=1)) < 2.0
+
+
+class _FakeColmap:
+    """``sfm.reconstruct`` stood in for: which frames each try registers, by the try's image folder
+    (``images_fruit``, ``images_full_end0``, ``images_full``), with the true cameras."""
+
+    def __init__(self, truth: np.ndarray, fruit: np.ndarray, ends_register: bool, full_registers: int):
+        self.truth, self.fruit, self.ends_register, self.full_registers = truth, fruit, ends_register, full_registers
+        self.tries: list[str] = []
+
+    def __call__(self, folder, camera, work_dir, *, image_names, **options) -> SfmResult:
+        kind = folder.name.removeprefix("images_")
+        self.tries.append(kind)
+        frames = np.array([int(name[1:4]) for name in image_names])
+        if kind == "fruit":
+            registered = self.fruit[frames]
+        elif kind.startswith("full_end"):
+            registered = np.full(len(frames), self.ends_register)
+        else:
+            registered = np.arange(len(frames)) < self.full_registers
+        poses = np.where(registered[:, None, None], self.truth[frames], np.nan)
+        observations = {n: (np.zeros((0, 2)), np.zeros(0, np.int64)) for n, r in zip(image_names, registered) if r}
+        return SfmResult(list(image_names), registered, poses, np.zeros((1, 3)), np.zeros(1), observations, 1, 0.5,
+                         features_per_image=500.0)
+
+
+@pytest.mark.parametrize("ends_register, full_registers, kept, tries", [
+    (True, 16, "whole images tried at its unregistered ends, now 100%", ["fruit", "full_end0", "full_end1"]),
+    (False, 16, "kept the full model (16/16 frames)", ["fruit", "full_end0", "full_end1", "full"]),
+    (False, 9, "kept the fruit-focused model with its ends (10/16 frames)", ["fruit", "full_end0", "full_end1", "full"]),
+])
+def test_the_whole_pass_is_tried_again_only_when_the_ends_fall_short(monkeypatch, tmp_path, ends_register,
+                                                                     full_registers, kept, tries):
+    import fruitapp.sfm as sfm
+
+    names = [f"f{k:03d}.png" for k in range(16)]
+    fruit = np.zeros(16, bool)
+    fruit[3:13] = True  # 62%: the first and last 3 frames missing
+    fake = _FakeColmap(_walk(16), fruit, ends_register, full_registers)
+    monkeypatch.setattr(sfm, "reconstruct", fake)
+    box = Detections(boxes=[[4, 4, 12, 12]], centers=[[8, 8]], areas=[64.0], scores=[0.9])
+    detections = SequenceDetections(frame_names=tuple(names), image_size=(40, 30), frames=(box,) * 16)
+    images = [(n, np.full((30, 40, 3), 10 * k, np.uint8)) for k, n in enumerate(names)]
+    camera = CameraIntrinsics.guess(40, 30)
+    result = sfm.reconstruct_sequence(lambda: iter(images), detections, camera, SfmConfig(), tmp_path)
+    assert fake.tries == tries
+    assert "fruit-focused SfM registered 62% of the frames" in result.message and kept in result.message, result.message
+    assert not any(tmp_path.glob("images_*"))
