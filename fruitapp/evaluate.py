@@ -57,6 +57,8 @@ def summarize(results: Iterable[TreeResult]) -> dict:
     return {**({"warnings": warnings} if warnings else {}),
         "trees": len(results),
         "trees_with_ground_truth": len(truth),
+        # every tree's count, with or without truth (the metrics below total the scored trees only)
+        "counted": {"uncorrected": sum(r.uncorrected for r in results), "corrected": sum(r.corrected for r in results)},
         "uncorrected": count_metrics({r.tree: r.uncorrected for r in results}, truth).to_dict(),
         "corrected": count_metrics({r.tree: r.corrected for r in results}, truth).to_dict(),
         "notes": {r.tree: r.note for r in results if r.note},

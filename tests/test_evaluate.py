@@ -37,6 +37,19 @@ def test_summarize_before_and_after():
     assert s["trees"] == 2 and s["trees_with_ground_truth"] == 1
     assert s["uncorrected"]["l1"] == 2 and s["corrected"]["l1"] == 0
     assert s["notes"] == {"b": "SfM failed"}
+    assert s["counted"] == {"uncorrected": 21, "corrected": 19}  # every tree, with truth or without
+    assert s["corrected"]["total"] == 10  # the metrics score the trees with truth
+
+
+def test_the_terminal_summary_gives_an_orchard_without_truth_its_count():
+    from fruitapp.report import summary_text
+
+    alone = summary_text(summarize([TreeResult("a", uncorrected=91, corrected=71),
+                                    TreeResult("b", uncorrected=64, corrected=43)]))
+    assert "counted: 114 fruit (uncorrected 155)" in alone and "total 0" not in alone
+    mixed = summary_text(summarize([TreeResult("a", uncorrected=12, corrected=10, ground_truth=11),
+                                    TreeResult("b", uncorrected=9, corrected=9)]))
+    assert "counted: 19 fruit" in mixed and "total 10 / truth 11 on 1 tree with ground truth" in mixed
 
 
 from fruitapp.evaluate import DetectionMetrics, box_iou, detection_matches, match_detections  # noqa: E402
