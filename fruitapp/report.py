@@ -143,9 +143,9 @@ def summary_text(summary: dict) -> str:
     """A few human lines for the terminal."""
     lines = [f"trees: {summary['trees']} ({summary['trees_with_ground_truth']} with ground truth)"]
     counted = summary.get("counted")  # absent from the summaries of older runs
-    if counted:
-        lines.append(f"{'counted':>11}: {counted['corrected']} fruit (uncorrected {counted['uncorrected']})")
     with_truth = summary["trees_with_ground_truth"]
+    if counted and with_truth < summary["trees"]:  # with truth for all, the totals below say it
+        lines.append(f"{'counted':>11}: {counted['corrected']} fruit (uncorrected {counted['uncorrected']})")
     scored = "" if with_truth == summary["trees"] else \
         f" on {with_truth} tree{'s' if with_truth != 1 else ''} with ground truth"
     for stage in ("uncorrected", "corrected"):
@@ -155,7 +155,7 @@ def summary_text(summary: dict) -> str:
             std = "n/a" if m["error_std_pct"] is None else f"{m['error_std_pct']:.1f}%"
             lines.append(f"{stage:>11}: total {m['total']} / truth {m['ground_truth_total']}{scored}, "
                          f"L1 {m['l1']}, error mean {mean}, std {std}")
-        elif not counted:
+        elif not counted:  # an older run's summary: nothing else to show
             lines.append(f"{stage:>11}: total {m['total']} (no ground truth)")
     for row, total in summary.get("rows", {}).items():
         truth = "" if total["ground_truth"] is None else (f" / truth {total['ground_truth']} "

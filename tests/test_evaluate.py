@@ -50,6 +50,8 @@ def test_the_terminal_summary_gives_an_orchard_without_truth_its_count():
     mixed = summary_text(summarize([TreeResult("a", uncorrected=12, corrected=10, ground_truth=11),
                                     TreeResult("b", uncorrected=9, corrected=9)]))
     assert "counted: 19 fruit" in mixed and "total 10 / truth 11 on 1 tree with ground truth" in mixed
+    scored = summary_text(summarize([TreeResult("a", uncorrected=12, corrected=10, ground_truth=11)]))
+    assert "counted" not in scored and "corrected: total 10 / truth 11, L1 1" in scored
 
 
 from fruitapp.evaluate import DetectionMetrics, box_iou, detection_matches, match_detections  # noqa: E402
