@@ -78,10 +78,9 @@ def interpolate_poses(cam_from_world: np.ndarray, registered: np.ndarray) -> tup
     wanted = np.setdiff1d(np.arange(known[0], known[-1] + 1), known)
     if not len(wanted):
         return poses, filled
-    times = known.astype(np.float64)
-    rotations = Rotation.from_matrix(cam_from_world[known, :, :3])
-    rotation = RotationSpline(times, rotations)(wanted.astype(np.float64)).as_matrix()
-    centre = CubicSpline(times, centres(cam_from_world[known]), axis=0)(wanted.astype(np.float64))
+    times, between = known.astype(np.float64), wanted.astype(np.float64)
+    rotation = RotationSpline(times, Rotation.from_matrix(cam_from_world[known, :, :3]))(between).as_matrix()
+    centre = CubicSpline(times, centres(cam_from_world[known]), axis=0)(between)
     poses[wanted, :, :3] = rotation
     poses[wanted, :, 3] = -np.einsum("kij,kj->ki", rotation, centre)
     filled[wanted] = True

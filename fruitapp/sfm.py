@@ -357,8 +357,8 @@ def reconstruct_sequence(frames: Callable[[], Iterable[tuple[str, np.ndarray]]],
                          progress: Callable[[ProgressEvent], None] = no_progress,
                          tree: str | None = None) -> SfmResult:
     """The paper's SfM: fruit-focused images first, whole images when too few features lie near fruit.
-    A fruit-focused model registering under ``min_registered_fraction`` of the frames has lost them
-    at the pass's ends, where the tree's fruit come into view: whole images of those ends (with
+    A fruit-focused model registering under ``min_registered_fraction`` of the frames has mostly lost
+    them at the pass's ends, where the tree's fruit come into view: whole images of those ends (with
     ``END_SHARED`` registered frames beside each) are reconstructed and merged into it first, and the
     whole pass on whole images is tried only when that falls short too (the model registering more is
     kept). ``frames()`` yields (name, image) pairs of the frames that have detections, and is called

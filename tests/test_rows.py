@@ -17,6 +17,7 @@ from fruitapp.io import open_dataset
 from fruitapp.report import counts_csv_text, read_counts
 from fruitapp.rows import assign_tracks, row_sections
 from fruitapp.sfm import SfmResult
+from cameras import camera_walk
 from fruitapp.sfmchunks import chunk_ranges, merge_chunks
 from fruitapp.sfmmerge import Similarity, centres, similarity_between
 from fruitapp.types import Landmarks, SequenceTracks, Track, TreeResult
@@ -86,16 +87,6 @@ def test_chunks_cover_the_pass_with_their_overlap():
         assert all(a[1] - b[0] >= 20 for a, b in zip(ranges, ranges[1:]))
 
 
-def _walk(frames: int, rng) -> np.ndarray:
-    """Cameras walking along x, looking along z with a little sway: ``(frames, 3, 4)`` cam_from_world."""
-    poses = []
-    for k in range(frames):
-        rotation = Rotation.from_euler("yxz", rng.normal(0, 0.02, 3)).as_matrix().T
-        centre = np.array([0.2 * k, rng.normal(0, 0.01), 0.0])
-        poses.append(np.hstack([rotation, (-rotation @ centre)[:, None]]))
-    return np.array(poses)
-
-
 def _piece(names, poses, points, transform: Similarity | None) -> SfmResult:
     """A chunk's model in its own frame: the truth seen through the inverse of ``transform``."""
     if transform is not None:
@@ -110,7 +101,7 @@ def _piece(names, poses, points, transform: Similarity | None) -> SfmResult:
 
 def test_chunks_in_their_own_frames_merge_into_the_first_ones():
     rng = np.random.default_rng(0)
-    truth = _walk(30, rng)
+    truth = camera_walk(30, rng)
     names = [f"f{k:03d}.png" for k in range(30)]
     points = rng.uniform(-1, 1, (40, 3)) + [3, 0, 3]
     turn = Similarity(2.5, Rotation.from_euler("xyz", [0.3, -1.1, 0.7]).as_matrix(), np.array([1.0, -4.0, 2.0]))
@@ -127,7 +118,7 @@ def test_chunks_in_their_own_frames_merge_into_the_first_ones():
 
 def test_a_chunk_that_failed_splits_the_pass_and_the_larger_part_is_kept():
     rng = np.random.default_rng(1)
-    truth = _walk(40, rng)
+    truth = camera_walk(40, rng)
     names = [f"f{k:03d}.png" for k in range(40)]
     points = rng.uniform(-1, 1, (10, 3))
     pieces = [_piece(names[:12], truth[:12], points, None),
@@ -140,7 +131,7 @@ def test_a_chunk_that_failed_splits_the_pass_and_the_larger_part_is_kept():
 
 def test_shared_cameras_that_disagree_are_no_similarity():
     rng = np.random.default_rng(2)
-    a = _walk(5, rng)
+    a = camera_walk(5, rng)
     b = a.copy()
     b[2, :, :3] = Rotation.from_euler("x", 0.5).as_matrix() @ b[2, :, :3]
     assert similarity_between(a, a) is not None
@@ -159,7 +150,7 @@ def _track(track_id: int, first: int, last: int) -> Track:
 
 def test_fruit_go_to_the_section_that_holds_them_and_unplaced_ones_by_their_frames():
     rng = np.random.default_rng(3)
-    poses = _walk(30, rng)  # the camera walks 0.2 per frame along x: frame k is at x = 0.2 k
+    poses = camera_walk(30, rng)  # the camera walks 0.2 per frame along x: frame k is at x = 0.2 k
     spans = [("a", 0, 9), ("b", 10, 19), ("c", 20, 29)]
     sections = row_sections(spans, poses, np.ones(30, bool))
     assert np.allclose(sections.cuts, [0.2 * 9.5, 0.2 * 19.5], atol=0.02)

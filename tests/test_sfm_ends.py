@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from cameras import camera_walk
 from fruitapp.atomic import load_npz
 from fruitapp.config import SfmConfig
 from fruitapp.io import open_dataset
@@ -29,13 +30,7 @@ def test_the_unregistered_ends_come_with_registered_frames_beside_them():
 
 
 def _walk(frames: int) -> np.ndarray:
-    rng = np.random.default_rng(3)
-    poses = []
-    for k in range(frames):
-        rotation = Rotation.from_euler("yxz", rng.normal(0, 0.02, 3)).as_matrix().T
-        centre = np.array([0.1 * k, rng.normal(0, 0.01), 0.0])
-        poses.append(np.hstack([rotation, (-rotation @ centre)[:, None]]))
-    return np.array(poses)
+    return camera_walk(frames, np.random.default_rng(3), step=0.1)
 
 
 def _model(names, poses, registered, points, transform: Similarity | None = None) -> SfmResult:
