@@ -1,7 +1,9 @@
-"""The poses of the frames between keyframes, three ways, against every-frame SfM of the same
+"""The poses of the frames between keyframes, four ways, against every-frame SfM of the same
 trees: straight lines between the keyframes (slerp, the preset's first version), cubic splines
-(what ``keyframes.interpolate_poses`` does now), and straight lines refined by a PnP on the fruit
-the keyframes' points place (tried in the seventh session, not kept). For each: the rotation error
+(``keyframes.interpolate_poses``, the seventh session's), straight lines refined by a PnP on the fruit
+the keyframes' points place (tried in the seventh session, not kept), and registered to the
+keyframes' model by their keypoints followed into each frame (``register.register_between``, what the
+preset does since the eighth session; the seconds it took are printed). For each: the rotation error
 of those frames, in degrees, after the similarity that lays the keyframes on every-frame SfM's, and
 each tree's corrected count from the same tracks (the duplicate rule's rejections shown: its joint
 fits need the blob centres to meet within a blob radius).
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import time
 from pathlib import Path
 
 import cv2
@@ -26,10 +29,12 @@ from scipy.spatial.transform import Rotation, Slerp
 from fruitapp.atomic import load_npz
 from fruitapp.config import CorrectConfig
 from fruitapp.counting import count_tree
+from fruitapp.frames import read_image
 from fruitapp.io import read_camera
 from fruitapp.keyframes import interpolate_poses
 from fruitapp.landmarks import MIN_POINTS, localize, points_on_fruit, robust_mean
-from fruitapp.sfm import SfmResult
+from fruitapp.register import register_between
+from fruitapp.sfm import SfmResult, model_image_name
 from fruitapp.sfmmerge import centres, similarity_between
 from fruitapp.types import CameraIntrinsics, SequenceTracks
 
@@ -103,6 +108,13 @@ def rotation_errors(poses: np.ndarray, every: SfmResult, keyframes: np.ndarray, 
     return np.degrees(np.arccos(np.clip((np.trace(relative, axis1=1, axis2=2) - 1) / 2, -1, 1)))
 
 
+def keyframe_model(keyed: SfmResult, keyframes: np.ndarray) -> SfmResult:
+    """The keyframes' own model out of a keyframe run (its images in order: the keyframes alone)."""
+    keys = np.flatnonzero(keyframes)
+    return dataclasses.replace(keyed, image_names=[keyed.image_names[k] for k in keys], registered=keyed.registered[keys],
+                               cam_from_world=keyed.cam_from_world[keys])
+
+
 def load(run: Path, tree: str) -> tuple[SequenceTracks, SfmResult]:
     return (SequenceTracks.from_arrays(load_npz(run / "trees" / tree / "tracks.npz")),
             SfmResult.from_arrays(load_npz(run / "trees" / tree / "sfm.npz")))
@@ -114,11 +126,12 @@ def main() -> None:
     parser.add_argument("keyframe_run", type=Path)
     parser.add_argument("every_run", type=Path)
     args = parser.parse_args()
-    ways = ("straight lines", "splines", "lines + PnP on fruit")
+    ways = ("straight lines", "splines", "lines + PnP on fruit", "registered")
     print("| tree | every-frame count (duplicates) | " + " | ".join(f"{w}: rotation error median / max, count (duplicates)"
                                                           for w in ways) + " |")
     print("| --- | --- |" + " --- |" * len(ways))
     totals, errors = {"every": 0, **{w: 0 for w in ways}}, {w: [] for w in ways}
+    registering = 0.0
     for tree in sorted(p.name for p in (args.keyframe_run / "trees").iterdir()):
         camera = read_camera(args.data / tree / "camera.json")
         tracks, keyed = load(args.keyframe_run, tree)
@@ -128,11 +141,17 @@ def main() -> None:
         lines, filled = straight_lines(only_keys, keyframes)
         between = filled & ~keyframes
         line_model = dataclasses.replace(keyed, registered=filled, cam_from_world=lines)
+        splines = interpolate_poses(only_keys, keyframes)[0]
+        started = time.perf_counter()
+        registered = interpolate_poses(*register_between(
+            ((model_image_name(f.name), read_image(f)) for f in sorted((args.data / tree / "frames").iterdir())),
+            keyed.image_names, np.flatnonzero(keyframes), keyframe_model(keyed, keyframes), splines, camera))[0]
+        registering += time.perf_counter() - started
         models = {"straight lines": line_model,
-                  "splines": dataclasses.replace(keyed, cam_from_world=interpolate_poses(only_keys, keyframes)[0],
-                                                 registered=filled),
+                  "splines": dataclasses.replace(keyed, cam_from_world=splines, registered=filled),
                   "lines + PnP on fruit": dataclasses.replace(line_model, cam_from_world=refined_on_fruit(
-                      line_model, between, tracks, camera))}
+                      line_model, between, tracks, camera)),
+                  "registered": dataclasses.replace(keyed, cam_from_world=registered, registered=filled)}
 
         def counted(tr: SequenceTracks, model: SfmResult) -> tuple[int, int]:
             view = count_tree(tree, {"tracks": tr, "landmarks": localize(tr, model, camera), "sfm": model},
@@ -152,6 +171,7 @@ def main() -> None:
     print(f"| all | {totals['every']} | " + " | ".join(
         f"{np.median(errors[w]):.3f} / {np.max(errors[w]):.3f}, {totals[w]} ({100 * (totals[w] / totals['every'] - 1):+.1f}%)"
         for w in ways) + " |")
+    print(f"\nregistering the frames between keyframes took {registering:.1f} s (frames decoded from disk included)")
 
 
 if __name__ == "__main__":

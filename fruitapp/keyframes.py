@@ -1,15 +1,16 @@
-"""SfM on keyframes: reconstruct a subset of the frames, far enough apart to see parallax, and give
-the frames between them poses interpolated along the camera's path.
+"""SfM on keyframes: reconstruct a subset of the frames, far enough apart to see parallax, then
+register the frames between them to that model (``register.py``), or interpolate their poses along
+the camera's path where they do not register.
 
 Why: SfM is most of a tree's cost (SIFT on every frame, matching, bundle adjustment) while neighbouring
 frames at 10 Hz add little to the model: the camera moved a few centimetres. The fruit's own motion
 in the image says how far it moved: a keyframe is taken each time the fruit have moved
 ``parallax`` of the image width since the last one (the median displacement of the tracked fruit
-from frame to frame, summed). The frames between two registered keyframes get the poses between
-theirs: rotations and centres along cubic splines through the keyframes' poses, by frame index
-(a hand-held camera sways smoothly at 10 Hz). They have no 3D points of their own: the
-landmarks stage gathers a fruit's points from the keyframes it is seen in, and triangulates its
-blob centres with every frame's pose.
+from frame to frame, summed). The frames between two registered keyframes are posed from the
+keyframes' keypoints followed into them; a frame where too few follow gets the pose between its
+neighbours': rotations and centres along cubic splines, by frame index (a hand-held camera sways
+smoothly at 10 Hz). They have no 3D points of their own: the landmarks stage gathers a fruit's
+points from the keyframes it is seen in, and triangulates its blob centres with every frame's pose.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from scipy.spatial.transform import Rotation, RotationSpline
 
 from .config import SfmConfig
 from .progress import ProgressEvent, no_progress
+from .register import register_between
 from .sfm import SfmResult, model_image_name
 from .sfmchunks import reconstruct_pass
 from .sfmmerge import centres
@@ -92,7 +94,8 @@ def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[t
                           config: SfmConfig, work_dir: Path, *, threads: int = 2,
                           progress: Callable[[ProgressEvent], None] = no_progress, tree: str | None = None) -> SfmResult:
     """:func:`sfmchunks.reconstruct_pass` on the keyframes (every frame when
-    ``config.keyframe_parallax`` is 0), the other frames' poses interpolated."""
+    ``config.keyframe_parallax`` is 0), the other frames registered to it (``register.register_between``)
+    or, where they do not register, their poses interpolated."""
     frames = len(detections)
     keys = choose_keyframes(tracks, frames, detections.image_size[0], config.keyframe_parallax)
     every = len(keys) == frames
@@ -127,9 +130,18 @@ def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[t
     poses = np.full((frames, 3, 4), np.nan)
     registered[keys] = model.registered
     poses[keys] = model.cam_from_world
+    splines = interpolate_poses(poses, registered)[0]
+    known = keys[model.registered]
+    if len(known) >= 2:
+        progress(ProgressEvent("sfm", 0, 1, tree=tree, unit="step", message="registering the frames between keyframes"))
+        poses, registered = register_between(frames_at(range(int(known[0]), int(known[-1]) + 1)),
+                                             list(detections.frame_names), keys, model, splines, camera)
+        progress(ProgressEvent("sfm", 1, 1, tree=tree, unit="step", message="done"))
     poses, filled = interpolate_poses(poses, registered)
+    between, interpolated = int(registered.sum() - model.registered.sum()), int(filled.sum() - registered.sum())
     note = (f"SfM on {len(keys)} keyframes of {frames} (fruit moved {config.keyframe_parallax:.0%} of the width "
-            f"between them{matched}), {int(filled.sum() - registered.sum())} frames' poses interpolated")
+            f"between them{matched}), {between} frames between registered to them by followed keypoints, "
+            f"{interpolated} pose{'' if interpolated == 1 else 's'} interpolated")
     return SfmResult(names, filled, poses, model.points, model.point_error, model.observations, model.models,
                      model.mean_reprojection_error, model.mode, model.features_per_image,
                      "; ".join(p for p in (note, model.message) if p), model.stage_seconds)

@@ -1,0 +1,153 @@
+"""The frames between keyframes registered to the keyframes' model: the keyframes' triangulated
+keypoints followed into each frame by KLT, then its pose from those 2D-3D matches (pycolmap's
+absolute pose: RANSAC, then refinement with the focal held fixed).
+
+Why: poses interpolated between keyframes missed every-frame SfM's rotations by a median 0.13
+degrees on rendered day blocks, about a quarter of a blob's radius at the fruit's distance, and
+the duplicate rule's joint fits need the blob centres of two tracks of one fruit to meet within a
+quarter radius: the keyframes lost duplicates that every-frame SfM found. Registered, the frames
+missed by 0.07 degrees (docs/BENCHMARKS.md, "Real time ... eighth").
+
+A frame keeps its interpolated pose when too few keypoints follow into it or when the registered
+pose lies far from the interpolated one (a wrong RANSAC fit on a frame of few fruit).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+
+import cv2
+import numpy as np
+import pycolmap
+
+from .sfm import SfmResult
+from .sfmmerge import centres
+from .types import CameraIntrinsics
+
+FOLLOW_SIDE = 640
+"""The keypoints are followed in the frames shrunk to this longer side (at most halved): at full size
+on 1280x960 frames KLT was 80% of the time, and the poses came out no closer (docs/BENCHMARKS.md)."""
+KLT_WINDOW = 21
+KLT_LEVELS = 3
+"""Pyramid levels: a keyframe's fruit moved ``sfm.keyframe_parallax`` of the width (32 px of a 640
+px frame at 5%) by the next keyframe; 3 levels follow about 80 px."""
+GUESSED_LEVELS = 1
+"""Levels when KLT starts from where the interpolated pose projects a keypoint (a median 0.13 degrees,
+2 px at 1024 px focal, off): the search needs no coarse levels, and is about 3x faster."""
+FORWARD_BACKWARD_PX = 1.0
+"""A keypoint is dropped when KLT back from the frame lands further than this (in the shrunk frame's
+pixels) from where it was."""
+MAX_ERROR_PX = 4.0
+"""RANSAC's inlier threshold (COLMAP's own two-view default)."""
+MIN_INLIERS = 30
+"""Fewer inliers and the frame keeps its interpolated pose."""
+MAX_TURN_DEGREES = 1.0
+"""A registered pose turned further than this from the interpolated one (whose median error is 0.13
+degrees) is a wrong fit; so is one whose centre moved further than the median step between keyframes."""
+MAX_WAITING = 60
+"""Frames held (grey and shrunk: 0.3 MB a 1280x960 frame) until the next registered keyframe; past
+this, as in a long stretch whose keyframes did not register, the oldest is registered from the last
+keyframe alone."""
+
+
+def register_between(frames: Iterable[tuple[str, np.ndarray]], frame_names: list[str], keys: np.ndarray,
+                     model: SfmResult, prior: np.ndarray, camera: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
+    """Poses ``(len(frame_names), 3, 4)`` and which frames have one: the registered keyframes' own
+    poses, and the frames between the first and last of them registered to the model.
+
+    ``frames`` yields (name, image) of the frames (at least those from the first registered keyframe to
+    the last), in order; ``keys`` are the keyframes' positions in ``frame_names`` (the model's images
+    in order); ``prior`` the interpolated poses, against which each registered pose is checked."""
+    poses = np.full((len(frame_names), 3, 4), np.nan)
+    registered = np.zeros(len(frame_names), bool)
+    poses[keys] = model.cam_from_world
+    registered[keys] = model.registered
+    known = keys[model.registered]
+    if len(known) < 2:
+        return poses, registered
+    position = {name: k for k, name in enumerate(frame_names)}
+    step = float(np.median(np.linalg.norm(np.diff(centres(poses[known]), axis=0), axis=1)))
+    colmap_camera = pycolmap.Camera(model="PINHOLE", width=camera.width, height=camera.height,
+                                    params=[camera.fx, camera.fy, camera.cx, camera.cy])
+    scale = max(min(1.0, FOLLOW_SIDE / max(camera.width, camera.height)), 0.5)
+    keypoints = {k: model.observations.get(model.image_names[i], (np.zeros((0, 2)), np.zeros(0, np.int64)))
+                 for i, k in enumerate(keys) if model.registered[i]}
+    last_key: tuple[np.ndarray, int] | None = None  # the last registered keyframe's grey image, position
+    waiting: list[tuple[int, np.ndarray]] = []
+
+    def register(frame: int, target: np.ndarray, sources: list[tuple[np.ndarray, int]]) -> None:
+        pose = _registered_pose(target, [(g, keypoints[s]) for g, s in sources], scale, model.points,
+                                colmap_camera, prior[frame], step)
+        if pose is not None:
+            poses[frame], registered[frame] = pose, True
+
+    for name, image in frames:
+        k = position.get(name)
+        if k is None or k < known[0] or k > known[-1]:
+            continue
+        gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+        if scale < 1:
+            gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        if k not in keypoints:
+            waiting.append((k, gray))
+            if len(waiting) > MAX_WAITING:
+                register(*waiting.pop(0), [last_key] if last_key is not None else [])
+            continue
+        for frame, target in waiting:
+            register(frame, target, ([last_key] if last_key is not None else []) + [(gray, k)])
+        waiting, last_key = [], (gray, k)
+    return poses, registered
+
+
+def _projected(points: np.ndarray, cam_from_world: np.ndarray, camera: pycolmap.Camera) -> np.ndarray:
+    """``(P, 2)`` the points' pixels (COLMAP's convention) seen from ``cam_from_world``."""
+    fx, fy, cx, cy = camera.params
+    seen = points @ cam_from_world[:, :3].T + cam_from_world[:, 3]
+    depth = np.where(np.abs(seen[:, 2]) > 1e-9, seen[:, 2], 1e-9)
+    return np.column_stack([fx * seen[:, 0] / depth + cx, fy * seen[:, 1] / depth + cy])
+
+
+def _registered_pose(target: np.ndarray, sources: list[tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]],
+                     scale: float, points: np.ndarray, camera: pycolmap.Camera, prior: np.ndarray,
+                     step: float) -> np.ndarray | None:
+    """A frame's ``(3, 4)`` pose from the keypoints of ``sources`` (keyframe grey image, (pixels, point
+    rows)) followed into its grey image ``target``, the images shrunk by ``scale``; None when too few
+    follow or the fit is implausible."""
+    found_xy, found_rows = [], []
+    guessed = bool(np.all(np.isfinite(prior)))
+    for source, (xy, rows) in sources:
+        if not len(xy):
+            continue
+        # COLMAP's pixels start at the first pixel's corner, OpenCV's at its centre
+        start = (xy * scale - 0.5).astype(np.float32).reshape(-1, 1, 2)
+        if guessed:  # from where the interpolated pose puts them: a few pixels off, one level
+            moved, levels, flags = (_projected(points[rows], prior, camera) * scale - 0.5).astype(
+                np.float32).reshape(-1, 1, 2), GUESSED_LEVELS, cv2.OPTFLOW_USE_INITIAL_FLOW
+        else:  # from where they were, through the whole pyramid
+            moved, levels, flags = start.copy(), KLT_LEVELS, 0
+        moved, status, _ = cv2.calcOpticalFlowPyrLK(source, target, start, moved, winSize=(KLT_WINDOW, KLT_WINDOW),
+                                                    maxLevel=levels, flags=flags)
+        back, back_status, _ = cv2.calcOpticalFlowPyrLK(target, source, moved, start.copy(),
+                                                        winSize=(KLT_WINDOW, KLT_WINDOW), maxLevel=levels,
+                                                        flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        ok = (status.ravel() == 1) & (back_status.ravel() == 1)
+        ok &= np.linalg.norm((back - start).reshape(-1, 2), axis=1) < FORWARD_BACKWARD_PX
+        found_xy.append((moved.reshape(-1, 2)[ok] + 0.5) / scale)
+        found_rows.append(rows[ok])
+    if not found_xy or sum(len(r) for r in found_rows) < MIN_INLIERS:
+        return None
+    estimation = pycolmap.AbsolutePoseEstimationOptions()
+    estimation.ransac.max_error = MAX_ERROR_PX
+    refinement = pycolmap.AbsolutePoseRefinementOptions()
+    refinement.refine_focal_length = False
+    refinement.refine_extra_params = False
+    fit = pycolmap.estimate_and_refine_absolute_pose(np.concatenate(found_xy).astype(np.float64),
+                                                     points[np.concatenate(found_rows)], camera, estimation, refinement)
+    if fit is None or int(np.sum(fit["inlier_mask"])) < MIN_INLIERS:
+        return None
+    pose = np.asarray(fit["cam_from_world"].matrix(), np.float64)
+    if not np.all(np.isfinite(prior)):
+        return pose
+    turn = np.degrees(np.arccos(np.clip((np.trace(pose[:, :3] @ prior[:, :3].T) - 1) / 2, -1.0, 1.0)))
+    moved = np.linalg.norm(centres(pose[None])[0] - centres(prior[None])[0])
+    return pose if turn <= MAX_TURN_DEGREES and moved <= step else None
