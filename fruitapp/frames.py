@@ -33,7 +33,7 @@ def natural_key(name: str) -> tuple[tuple, str]:
 
 @dataclass(frozen=True)
 class Frame:
-    """One decoded frame: ``image`` is ``(H, W, 3)`` uint8 BGR (OpenCV's order)."""
+    """One decoded frame: ``image`` is ``(H, W, 3)`` uint8 BGR (OpenCV's order), ``(H, W)`` grey where asked."""
 
     index: int
     """Position in the (stepped) sequence, 0-based."""
@@ -69,15 +69,16 @@ class FrameSource:
         """The decodable frames among these positions (0-based, after the step), in one pass."""
         return list(self.iter_at(indices))
 
-    def iter_at(self, indices: Iterable[int]) -> Iterator[Frame]:
-        """:meth:`frames_at` one frame at a time (a long video's frames are not all held at once)."""
+    def iter_at(self, indices: Iterable[int], grey: bool = False) -> Iterator[Frame]:
+        """:meth:`frames_at` one frame at a time (a long video's frames are not all held at once);
+        ``grey``: ``(H, W)`` images (an image folder decodes them so, in half the time)."""
         wanted = set(indices)
         if not wanted:
             return
         last = max(wanted)
         for position, frame in enumerate(self):
             if position in wanted:
-                yield frame
+                yield Frame(frame.index, frame.name, cv2.cvtColor(frame.image, cv2.COLOR_BGR2GRAY)) if grey else frame
             if position >= last:
                 break
 
@@ -179,10 +180,10 @@ class ImageFolderSource(FrameSource):
             yield Frame(index=index, name=path.name, image=image)
             index += 1
 
-    def iter_at(self, indices: Iterable[int]) -> Iterator[Frame]:
+    def iter_at(self, indices: Iterable[int], grey: bool = False) -> Iterator[Frame]:
         for index in sorted(set(indices)):
             try:
-                image = read_image(self.files[index])
+                image = read_image(self.files[index], cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
             except FrameTooLarge:
                 raise
             except InputError:

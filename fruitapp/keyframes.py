@@ -92,10 +92,12 @@ def interpolate_poses(cam_from_world: np.ndarray, registered: np.ndarray) -> tup
 def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[tuple[str, np.ndarray]]],
                           detections: SequenceDetections, tracks: SequenceTracks, camera: CameraIntrinsics,
                           config: SfmConfig, work_dir: Path, *, threads: int = 2,
-                          progress: Callable[[ProgressEvent], None] = no_progress, tree: str | None = None) -> SfmResult:
+                          progress: Callable[[ProgressEvent], None] = no_progress, tree: str | None = None,
+                          greys_at: Callable[[Iterable[int]], Iterable[tuple[str, np.ndarray]]] | None = None) -> SfmResult:
     """:func:`sfmchunks.reconstruct_pass` on the keyframes (every frame when
     ``config.keyframe_parallax`` is 0), the other frames registered to it (``register.register_between``)
-    or, where they do not register, their poses interpolated."""
+    or, where they do not register, their poses interpolated. ``greys_at``, like ``frames_at`` with
+    grey images, feeds the registration (``frames_at`` when None)."""
     frames = len(detections)
     keys = choose_keyframes(tracks, frames, detections.image_size[0], config.keyframe_parallax)
     every = len(keys) == frames
@@ -134,7 +136,7 @@ def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[t
     known = keys[model.registered]
     if len(known) >= 2:
         progress(ProgressEvent("sfm", 0, 1, tree=tree, unit="step", message="registering the frames between keyframes"))
-        poses, registered = register_between(frames_at(range(int(known[0]), int(known[-1]) + 1)),
+        poses, registered = register_between((greys_at or frames_at)(range(int(known[0]), int(known[-1]) + 1)),
                                              list(detections.frame_names), keys, model, splines, camera)
         progress(ProgressEvent("sfm", 1, 1, tree=tree, unit="step", message="done"))
     poses, filled = interpolate_poses(poses, registered)

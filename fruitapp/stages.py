@@ -246,14 +246,15 @@ def sfm_stage(ctx: StageContext) -> Any:
     if not ctx.config.sfm.enabled:
         result = SfmResult.failed(list(detections.frame_names), "SfM switched off (sfm.enabled = false)")
     else:
-        def frames(positions):  # streamed: a 2,000-frame row never sits in memory at once
+        def frames(positions, grey=False):  # streamed: a 2,000-frame row never sits in memory at once
             source = ctx.sequence.open(step=ctx.config.input.frame_step)
-            chosen = source if positions is None else source.iter_at(positions)
+            chosen = source if positions is None else source.iter_at(positions, grey=grey)
             return ((frame.name, frame.image) for frame in chosen)
 
         with _scratch_folder(ctx, "sfm-work") as work:
             result = reconstruct_keyframes(frames, detections, ctx.upstream["tracks"], camera, ctx.config.sfm, work,
-                                           threads=ctx.config.segment.threads, progress=ctx.report, tree=ctx.tree)
+                                           threads=ctx.config.segment.threads, progress=ctx.report, tree=ctx.tree,
+                                           greys_at=lambda positions: frames(positions, grey=True))
     notes = [result.message] if result.message else []
     if detections.skipped:
         shown = ", ".join(detections.skipped[:5]) + (" ..." if len(detections.skipped) > 5 else "")

@@ -48,6 +48,24 @@ def test_frames_are_streamed_not_preloaded(tmp_path):
     assert source.skipped == ["0002.png"]
 
 
+@pytest.mark.parametrize("kind", ["folder", "video"])
+def test_frames_at_positions_come_grey_where_asked(tmp_path, kind):
+    import cv2
+
+    if kind == "folder":
+        write_sequence(tmp_path / "s", frames=5)
+        source = ImageFolderSource(tmp_path / "s" / "frames")
+    else:
+        source = VideoSource(write_video(tmp_path / "tree" / "row.avi", frames=5))
+    colour = {f.name: f.image for f in source.iter_at([1, 3])}
+    grey = list(source.iter_at([3, 1], grey=True))
+    assert [f.index for f in grey] == [1, 3] and [f.name for f in grey] == list(colour)
+    for frame in grey:
+        assert frame.image.shape == colour[frame.name].shape[:2] and frame.image.dtype == np.uint8
+        expected = cv2.cvtColor(colour[frame.name], cv2.COLOR_BGR2GRAY).astype(int)
+        assert np.abs(frame.image.astype(int) - expected).max() <= 1  # a JPEG's own grey may round apart
+
+
 def test_empty_frames_folder_is_named(tmp_path):
     (tmp_path / "frames").mkdir()
     with pytest.raises(InputError, match="no images"):
