@@ -374,7 +374,7 @@ PRESETS: dict[str, PipelineConfig] = {
         segment=SegmentConfig(max_side=960),
     ),
     # Counting as fast as the camera films: SfM on keyframes (a new one each time the fruit moved 5%
-    # of the width), the poses between interpolated, the network in int8 (calibrated on each
+    # of the width), the frames between registered to them (register.py), the network in int8 (calibrated on each
     # sequence's own probes), the inference scale searched on 4 probe frames first, and frames shrunk
     # by less than 2x bilinearly. The 4-probe search can stop elsewhere within its 3% (a seed-52 day
     # tree at 1.0 instead of 0.985: 59 fruit instead of 76), but searching every probe was 10-25%

@@ -28,10 +28,10 @@ SPEEDS: dict[str, Speed] = {s.name: s for s in (
     Speed("accurate", "Accurate (SfM on every frame)", "default",
           "every frame goes into the 3D model: the counts recorded in docs/BENCHMARKS.md"),
     Speed("realtime", "Real time (SfM on keyframes)", "realtime",
-          "the 3D model from keyframes, a quicker scale search and the network in 8-bit integers (fruitapp "
-          "count --preset realtime): about twice as fast for trees filmed at 10 Hz (on two cores 3.4-8.0 "
-          "frames/s against 1.7-4.2, by the hour); a block's total moved by 1.2-1.8%, a tree by up to 6 "
-          "fruit; faster "
+          "the 3D model from keyframes, the frames between registered to it, a quicker scale search and the "
+          "network in 8-bit integers (fruitapp count --preset realtime): about twice as fast for trees "
+          "filmed at 10 Hz (on two cores 4.0-5.3 frames/s against 2.0-2.8 in a slow hour); a day block's "
+          "total as every frame's, a night block's 2% higher, a tree moved by up to 6 fruit; faster "
           "passes gain less and may move more (one tree by 17 fruit)"),
 )}
 DEFAULT_SPEED = "accurate"
