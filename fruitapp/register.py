@@ -3,7 +3,7 @@ keypoints followed into each frame by KLT, then its pose from those 2D-3D matche
 absolute pose: RANSAC, then refinement with the focal held fixed).
 
 Why: poses interpolated between keyframes missed every-frame SfM's rotations by a median 0.13
-degrees on rendered day blocks, about a quarter of a blob's radius at the fruit's distance, and
+degrees on rendered day blocks, a fifth of the median blob's radius (11 px), and
 the duplicate rule's joint fits need the blob centres of two tracks of one fruit to meet within a
 quarter radius: the keyframes lost duplicates that every-frame SfM found. Registered, the frames
 missed by 0.07 degrees (docs/BENCHMARKS.md, "Real time ... eighth").
