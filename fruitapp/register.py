@@ -18,7 +18,6 @@ from collections.abc import Iterable
 
 import cv2
 import numpy as np
-import pycolmap
 
 from .sfm import SfmResult
 from .sfmmerge import centres
@@ -67,17 +66,14 @@ def register_between(frames: Iterable[tuple[str, np.ndarray]], frame_names: list
         return poses, registered
     position = {name: k for k, name in enumerate(frame_names)}
     step = float(np.median(np.linalg.norm(np.diff(centres(poses[known]), axis=0), axis=1)))
-    colmap_camera = pycolmap.Camera(model="PINHOLE", width=camera.width, height=camera.height,
-                                    params=[camera.fx, camera.fy, camera.cx, camera.cy])
-    scale = max(min(1.0, FOLLOW_SIDE / max(camera.width, camera.height)), 0.5)
+    fit = _PoseFit(model.points, camera, step)
     keypoints = {k: model.observations.get(model.image_names[i], (np.zeros((0, 2)), np.zeros(0, np.int64)))
                  for i, k in enumerate(keys) if model.registered[i]}
     last_key: tuple[np.ndarray, int] | None = None  # the last registered keyframe's grey image, position
     waiting: list[tuple[int, np.ndarray]] = []
 
     def register(frame: int, target: np.ndarray, sources: list[tuple[np.ndarray, int]]) -> None:
-        pose = _registered_pose(target, [(g, keypoints[s]) for g, s in sources], scale, model.points,
-                                colmap_camera, prior[frame], step)
+        pose = fit.pose(target, [(g, keypoints[s]) for g, s in sources], prior[frame])
         if pose is not None:
             poses[frame], registered[frame] = pose, True
 
@@ -86,8 +82,8 @@ def register_between(frames: Iterable[tuple[str, np.ndarray]], frame_names: list
         if k is None or k < known[0] or k > known[-1]:
             continue
         gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
-        if scale < 1:
-            gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        if fit.scale < 1:
+            gray = cv2.resize(gray, None, fx=fit.scale, fy=fit.scale, interpolation=cv2.INTER_AREA)
         if k not in keypoints:
             waiting.append((k, gray))
             if len(waiting) > MAX_WAITING:
@@ -99,55 +95,66 @@ def register_between(frames: Iterable[tuple[str, np.ndarray]], frame_names: list
     return poses, registered
 
 
-def _projected(points: np.ndarray, cam_from_world: np.ndarray, camera: pycolmap.Camera) -> np.ndarray:
-    """``(P, 2)`` the points' pixels (COLMAP's convention) seen from ``cam_from_world``."""
-    fx, fy, cx, cy = camera.params
-    seen = points @ cam_from_world[:, :3].T + cam_from_world[:, 3]
-    depth = np.where(np.abs(seen[:, 2]) > 1e-9, seen[:, 2], 1e-9)
-    return np.column_stack([fx * seen[:, 0] / depth + cx, fy * seen[:, 1] / depth + cy])
+class _PoseFit:
+    """A frame's pose from a model's keypoints followed into it: what every frame of one pass shares
+    (the model's points, the camera, COLMAP's options, the scale the frames are followed at)."""
 
+    def __init__(self, points: np.ndarray, camera: CameraIntrinsics, step: float):
+        import pycolmap
 
-def _registered_pose(target: np.ndarray, sources: list[tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]],
-                     scale: float, points: np.ndarray, camera: pycolmap.Camera, prior: np.ndarray,
-                     step: float) -> np.ndarray | None:
-    """A frame's ``(3, 4)`` pose from the keypoints of ``sources`` (keyframe grey image, (pixels, point
-    rows)) followed into its grey image ``target``, the images shrunk by ``scale``; None when too few
-    follow or the fit is implausible."""
-    found_xy, found_rows = [], []
-    guessed = bool(np.all(np.isfinite(prior)))
-    for source, (xy, rows) in sources:
-        if not len(xy):
-            continue
-        # COLMAP's pixels start at the first pixel's corner, OpenCV's at its centre
-        start = (xy * scale - 0.5).astype(np.float32).reshape(-1, 1, 2)
-        if guessed:  # from where the interpolated pose puts them: a few pixels off, one level
-            moved, levels, flags = (_projected(points[rows], prior, camera) * scale - 0.5).astype(
-                np.float32).reshape(-1, 1, 2), GUESSED_LEVELS, cv2.OPTFLOW_USE_INITIAL_FLOW
-        else:  # from where they were, through the whole pyramid
-            moved, levels, flags = start.copy(), KLT_LEVELS, 0
-        moved, status, _ = cv2.calcOpticalFlowPyrLK(source, target, start, moved, winSize=(KLT_WINDOW, KLT_WINDOW),
-                                                    maxLevel=levels, flags=flags)
-        back, back_status, _ = cv2.calcOpticalFlowPyrLK(target, source, moved, start.copy(),
-                                                        winSize=(KLT_WINDOW, KLT_WINDOW), maxLevel=levels,
-                                                        flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
-        ok = (status.ravel() == 1) & (back_status.ravel() == 1)
-        ok &= np.linalg.norm((back - start).reshape(-1, 2), axis=1) < FORWARD_BACKWARD_PX
-        found_xy.append((moved.reshape(-1, 2)[ok] + 0.5) / scale)
-        found_rows.append(rows[ok])
-    if not found_xy or sum(len(r) for r in found_rows) < MIN_INLIERS:
-        return None
-    estimation = pycolmap.AbsolutePoseEstimationOptions()
-    estimation.ransac.max_error = MAX_ERROR_PX
-    refinement = pycolmap.AbsolutePoseRefinementOptions()
-    refinement.refine_focal_length = False
-    refinement.refine_extra_params = False
-    fit = pycolmap.estimate_and_refine_absolute_pose(np.concatenate(found_xy).astype(np.float64),
-                                                     points[np.concatenate(found_rows)], camera, estimation, refinement)
-    if fit is None or int(np.sum(fit["inlier_mask"])) < MIN_INLIERS:
-        return None
-    pose = np.asarray(fit["cam_from_world"].matrix(), np.float64)
-    if not np.all(np.isfinite(prior)):
-        return pose
-    turn = np.degrees(np.arccos(np.clip((np.trace(pose[:, :3] @ prior[:, :3].T) - 1) / 2, -1.0, 1.0)))
-    moved = np.linalg.norm(centres(pose[None])[0] - centres(prior[None])[0])
-    return pose if turn <= MAX_TURN_DEGREES and moved <= step else None
+        self.points, self.camera, self.step = points, camera, step
+        self.scale = max(min(1.0, FOLLOW_SIDE / max(camera.width, camera.height)), 0.5)
+        self.colmap_camera = pycolmap.Camera(model="PINHOLE", width=camera.width, height=camera.height,
+                                             params=[camera.fx, camera.fy, camera.cx, camera.cy])
+        self.estimation = pycolmap.AbsolutePoseEstimationOptions()
+        self.estimation.ransac.max_error = MAX_ERROR_PX
+        self.refinement = pycolmap.AbsolutePoseRefinementOptions()
+        self.refinement.refine_focal_length = False
+        self.refinement.refine_extra_params = False
+        self.solve = pycolmap.estimate_and_refine_absolute_pose
+
+    def projected(self, rows: np.ndarray, cam_from_world: np.ndarray) -> np.ndarray:
+        """``(P, 2)`` the pixels (COLMAP's convention) of the points ``rows`` seen from ``cam_from_world``."""
+        seen = self.points[rows] @ cam_from_world[:, :3].T + cam_from_world[:, 3]
+        depth = np.where(np.abs(seen[:, 2]) > 1e-9, seen[:, 2], 1e-9)
+        return np.column_stack([self.camera.fx * seen[:, 0] / depth + self.camera.cx,
+                                self.camera.fy * seen[:, 1] / depth + self.camera.cy])
+
+    def pose(self, target: np.ndarray, sources: list[tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]],
+             prior: np.ndarray) -> np.ndarray | None:
+        """The ``(3, 4)`` pose of the frame ``target`` (grey, shrunk by ``scale``) from the keypoints
+        of ``sources`` (keyframe grey image, (pixels, point rows)) followed into it; None when too few
+        follow or the fit lies far from ``prior`` (NaN: no prior, KLT from where the keypoints were)."""
+        found_xy, found_rows = [], []
+        guessed = bool(np.all(np.isfinite(prior)))
+        for source, (xy, rows) in sources:
+            if not len(xy):
+                continue
+            # COLMAP's pixels start at the first pixel's corner, OpenCV's at its centre
+            start = (xy * self.scale - 0.5).astype(np.float32).reshape(-1, 1, 2)
+            if guessed:  # from where the interpolated pose puts them: a few pixels off, one level
+                moved, levels, flags = (self.projected(rows, prior) * self.scale - 0.5).astype(
+                    np.float32).reshape(-1, 1, 2), GUESSED_LEVELS, cv2.OPTFLOW_USE_INITIAL_FLOW
+            else:  # from where they were, through the whole pyramid
+                moved, levels, flags = start.copy(), KLT_LEVELS, 0
+            moved, status, _ = cv2.calcOpticalFlowPyrLK(source, target, start, moved,
+                                                        winSize=(KLT_WINDOW, KLT_WINDOW), maxLevel=levels, flags=flags)
+            back, back_status, _ = cv2.calcOpticalFlowPyrLK(target, source, moved, start.copy(),
+                                                            winSize=(KLT_WINDOW, KLT_WINDOW), maxLevel=levels,
+                                                            flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+            ok = (status.ravel() == 1) & (back_status.ravel() == 1)
+            ok &= np.linalg.norm((back - start).reshape(-1, 2), axis=1) < FORWARD_BACKWARD_PX
+            found_xy.append((moved.reshape(-1, 2)[ok] + 0.5) / self.scale)
+            found_rows.append(rows[ok])
+        if not found_xy or sum(len(r) for r in found_rows) < MIN_INLIERS:
+            return None
+        fit = self.solve(np.concatenate(found_xy).astype(np.float64), self.points[np.concatenate(found_rows)],
+                         self.colmap_camera, self.estimation, self.refinement)
+        if fit is None or int(np.sum(fit["inlier_mask"])) < MIN_INLIERS:
+            return None
+        pose = np.asarray(fit["cam_from_world"].matrix(), np.float64)
+        if not guessed:
+            return pose
+        turn = np.degrees(np.arccos(np.clip((np.trace(pose[:, :3] @ prior[:, :3].T) - 1) / 2, -1.0, 1.0)))
+        moved_by = np.linalg.norm(centres(pose[None])[0] - centres(prior[None])[0])
+        return pose if turn <= MAX_TURN_DEGREES and moved_by <= self.step else None
