@@ -377,7 +377,8 @@ PRESETS: dict[str, PipelineConfig] = {
     # of the width), the frames between registered to them (register.py), the network in int8 (calibrated on each
     # sequence's own probes), the inference scale searched on 4 probe frames first, and frames shrunk
     # by less than 2x bilinearly. The 4-probe search can stop elsewhere within its 3% (a seed-52 day
-    # tree at 1.0 instead of 0.985: 59 fruit instead of 76), but searching every probe was 10-25%
+    # tree at 1.0 instead of 0.985: 59 fruit instead of 76; not at a limit the fruit ask past, which it
+    # now goes to, docs/BENCHMARKS.md, ninth session), but searching every probe was 10-25%
     # slower and moved the 8 test orchards' totals as far (2.9% against 3.2% on average,
     # docs/BENCHMARKS.md, fifth session). The parallax chosen among 0.03-0.05 on
     # rendered orchards (seed 52): 0.05 was the fastest and moved the counts no further than 0.03

@@ -217,6 +217,31 @@ def test_a_few_images_search_for_the_scale_and_all_of_them_confirm_it():
     assert sorted(i for i, at in every.runs if at == start) == list(range(12))
 
 
+class ScaleDependentFruit(FixedFruit):
+    """Fruit whose measured frame-pixel radius depends on the scale looked at (``radius_at(scale)``),
+    as a network's blobs do."""
+
+    def __init__(self, radius_at, config=SegmentConfig()):
+        super().__init__(None, config)
+        self.radius_at = radius_at
+
+    def _detect_at(self, image, scale, int8=False):
+        self.radius = self.radius_at(scale)
+        return super()._detect_at(image, scale)
+
+
+@pytest.mark.parametrize("config", [SegmentConfig(), SegmentConfig(scale_search_frames=4)])
+def test_fruit_asking_past_the_size_limit_go_to_it_even_from_close_by(config):
+    # small looks ask for 0.975; at 0.975 the fruit ask for 1.01, past max_side's 1.0 and within 3%
+    segmenter = ScaleDependentFruit(lambda scale: 14 / 0.975 if scale < 0.9 else 14 / 1.01, config)
+    images = [np.zeros((960, 1280, 3), np.uint8)] * 6
+    scale, _ = segmenter.choose_scale(images)
+    assert scale == 1.0
+    assert segmenter.ran[-1] == 1.0 and pytest.approx(0.975) in segmenter.ran
+    near = ScaleDependentFruit(lambda scale: 14 / 0.975 if scale < 0.9 else 14 / 0.99, config)
+    assert near.choose_scale(images)[0] == pytest.approx(0.975)  # within 3% and inside the limits: stays
+
+
 def test_a_few_images_of_far_larger_blobs_do_not_set_the_scale():
     images = [np.full((480, 640, 3), i, np.uint8) for i in range(12)]
     tagged = PerImageFruit([60.0 if i < 3 else 28.0 for i in range(12)], SegmentConfig())  # a tag in 3 frames

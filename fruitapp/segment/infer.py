@@ -153,7 +153,10 @@ AUTO_SCALE_STEP = 1.03
 1.15, one rendered tree stopped at 1.17x where its neighbours went on to 1.33x, and counted 11% low
 (docs/BENCHMARKS.md): the count follows the scale, so the search goes close to its fixed point. With
 1.05 a rendered tree whose first frames were sky stopped 4.5% below its fixed point, where it counted
-147 fruit tracks against 169 at it (``tests/test_scale_decoys.py``)."""
+147 fruit tracks against 169 at it (``tests/test_scale_decoys.py``). Fruit that ask for a scale past
+a limit (``max_side``, the plausible range) go to the limit even from within this factor: a 4-probe
+search otherwise stopped a seed-7 day tree at 0.975 where every probe asked for more than 1.0, and
+counted 90 fruit against the default's 99 at 1.0 (docs/BENCHMARKS.md)."""
 AUTO_SCALE_MIN_BLOBS = 3
 AUTO_SCALE_MIN_BLOBS_PER_IMAGE = 2
 """A fruit-size estimate needs at least max(AUTO_SCALE_MIN_BLOBS, this x the images) blobs: a rendered
@@ -350,7 +353,8 @@ class Segmenter:
                 return None
             for _ in range(AUTO_SCALE_ROUNDS):
                 wanted = float(np.clip(target / radius, lower, upper))
-                if max(wanted / scale, scale / wanted) < AUTO_SCALE_STEP:
+                past_limit = wanted != scale and wanted in (lower, upper)
+                if max(wanted / scale, scale / wanted) < AUTO_SCALE_STEP and not past_limit:
                     break
                 more, more_radius, more_blobs = look(picks, wanted)
                 if more_blobs < AUTO_SCALE_COLLAPSE * blobs and more_radius is None:
