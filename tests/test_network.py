@@ -7,10 +7,12 @@ import dataclasses
 import cv2
 import numpy as np
 import pytest
+import torch
 
 from fruitapp.config import SegmentConfig, preset
 from fruitapp.segment import network
 from fruitapp.segment.infer import Segmenter, load_model
+from fruitapp.segment.model import FCN8s
 
 pytestmark = pytest.mark.skipif(network.int8_engine() is None, reason="this torch has no quantized engine")
 
@@ -59,6 +61,25 @@ def test_a_sequence_in_int8_calibrates_on_its_probes_and_runs_its_frames_in_int8
     _, float_probes = float32.set_sequence_scale(frames[::4])
     assert [len(d) for d in probes] == [len(d) for d in float_probes]  # observing changes no look
     assert abs(len(int8) - len(float32.detect(frames[5]))) <= max(1, len(int8) // 10)
+
+
+def test_the_shipped_models_stem_stays_float32_and_the_rest_runs_in_int8():
+    """The strided stem reads the image: float32 there cost nothing and halved int8's extra blobs
+    (bench/bench_int8_layers.py)."""
+    import torch.ao.nn.quantized as quantized
+
+    model = load_model(None).model
+    assert model.stem == "strided" and model.float_in_int8 == ("block1",)
+    net = network.Network(model, "int8", threads=1)
+    net.calibrate([np.random.default_rng(4).integers(0, 256, (96, 128, 3), dtype=np.uint8)])
+
+    def quantized_convs(module):
+        return [m for m in module.modules() if isinstance(m, quantized.Conv2d)]
+
+    stem, rest = net.int8.get_submodule("model.block1"), net.int8.get_submodule("model.block2")
+    assert not quantized_convs(stem) and any(isinstance(m, torch.nn.Conv2d) for m in stem.modules())
+    assert quantized_convs(rest)
+    assert FCN8s(width=0.125, stem="vgg").float_in_int8 == ()  # its two full-size convolutions would cost
 
 
 def test_without_a_quantized_engine_int8_means_float32(monkeypatch):

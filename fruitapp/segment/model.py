@@ -71,7 +71,9 @@ class SegmentationNet(nn.Module):
     runs_in_int8 = True
     """Whether ``segment.precision = "int8"`` quantizes it (``network.Network``): measured on real
     photos no model saw (bench/bench_int8.py), FCN8s kept its blob F1 (apples 0.807 -> 0.805, pears
-    0.197 -> 0.206)."""
+    0.197 -> 0.206; with the stem in float32, 0.804 and 0.202)."""
+    float_in_int8: tuple[str, ...] = ()
+    """Submodules (attribute names) that stay float32 inside the int8 network."""
     normalize = staticmethod(normalize)
 
     def scores_at_eighth(self, x: torch.Tensor) -> torch.Tensor:
@@ -138,6 +140,10 @@ class FCN8s(SegmentationNet):
         self.block1, self.block2, self.block3, self.block4, self.block5 = blocks
         if stem == "strided":
             self.block1 = _strided_stem(chans[0])
+            # In float32 inside the int8 network it cost nothing measurable (30 ms a 1280x960 frame
+            # either way) and halved int8's extra blobs against float32 (+1.1% -> +0.5% on rendered
+            # frames, bench/bench_int8_layers.py); the VGG stem's full-size convolutions would cost.
+            self.float_in_int8 = ("block1",)
         fc = _channels(FC_CHANNELS, width)
         self.fc = nn.Sequential(
             nn.Conv2d(chans[4], fc, 3, padding=1, bias=False), nn.BatchNorm2d(fc), nn.ReLU(inplace=True),

@@ -5,11 +5,12 @@ int8 (``--preset realtime``): the convolutions run on 8-bit integers through one
 as fast as float32 on an AVX2 CPU (42 against 88 ms for a 1248x936 frame, docs/BENCHMARKS.md). The
 weights are quantized per output channel; the activations need ranges, which a sequence's own
 frames give: the float passes of its scale search run with min/max observers
-(``torch.ao.quantization``'s FX graph mode, about 4% slower), and the ranges of the 12 probes at the
-scale chosen make its int8 network, at no pass of its own. A night orchard gets a night orchard's
-ranges. Until it is calibrated, or for a photo on its own, the network runs in float32;
-so does a network that loses accuracy in int8 (``SegmentationNet.runs_in_int8``: the
-EfficientNet-Lite0 encoder).
+(``torch.ao.quantization``'s FX graph mode; a 1280x960 look took 159 ms against 112 without them,
+bench/bench_int8_layers.py), and the ranges of the 12 probes at the scale chosen make its int8
+network, at no pass of its own. A night orchard gets a night orchard's ranges. The layers a model names in ``float_in_int8`` (FCN8s's
+strided stem, which reads the image) stay float32. Until it is calibrated, or for a photo on its
+own, the network runs in float32; so does a network that loses accuracy in int8
+(``SegmentationNet.runs_in_int8``: the EfficientNet-Lite0 encoder).
 """
 
 from __future__ import annotations
@@ -140,12 +141,14 @@ class Network:
                 qconfig = QConfig(
                     activation=MinMaxObserver.with_args(dtype=torch.quint8, reduce_range=self.engine != "onednn"),
                     weight=PerChannelMinMaxObserver.with_args(dtype=torch.qint8, qscheme=torch.per_channel_symmetric))
+                mapping = get_default_qconfig_mapping(self.engine).set_global(qconfig)
+                for name in self.model.float_in_int8:
+                    mapping = mapping.set_module_name(f"model.{name}", None)
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
                     example = torch.zeros(1, 3, *key).contiguous(memory_format=torch.channels_last)
                     self._template = prepare_fx(_Scores(_without_dropout(copy.deepcopy(self.model))).eval(),
-                                                get_default_qconfig_mapping(self.engine).set_global(qconfig),
-                                                example_inputs=(example,))
+                                                mapping, example_inputs=(example,))
             self._observed[key] = copy.deepcopy(self._template)
         return self._observed[key]
 
