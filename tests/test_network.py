@@ -64,8 +64,8 @@ def test_a_sequence_in_int8_calibrates_on_its_probes_and_runs_its_frames_in_int8
 
 
 def test_the_shipped_models_stem_stays_float32_and_the_rest_runs_in_int8():
-    """The strided stem reads the image: float32 there cost nothing and halved int8's extra blobs
-    (bench/bench_int8_layers.py)."""
+    """The strided stem reads the image: float32 there cost nothing and flipped a fifth fewer fruit
+    pixels (bench/bench_int8_layers.py)."""
     import torch.ao.nn.quantized as quantized
 
     model = load_model(None).model

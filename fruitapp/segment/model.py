@@ -140,9 +140,9 @@ class FCN8s(SegmentationNet):
         self.block1, self.block2, self.block3, self.block4, self.block5 = blocks
         if stem == "strided":
             self.block1 = _strided_stem(chans[0])
-            # In float32 inside the int8 network it cost nothing measurable (30 ms a 1280x960 frame
-            # either way) and halved int8's extra blobs against float32 (+1.1% -> +0.5% on rendered
-            # frames, bench/bench_int8_layers.py); the VGG stem's full-size convolutions would cost.
+            # In float32 inside the int8 network it cost nothing measurable (about 40 ms a 1280x960
+            # frame either way) and flipped a fifth fewer fruit pixels against float32 (1.30% -> 1.03%
+            # on rendered frames, bench/bench_int8_layers.py); the VGG stem's full-size convolutions would cost.
             self.float_in_int8 = ("block1",)
         fc = _channels(FC_CHANNELS, width)
         self.fc = nn.Sequential(
