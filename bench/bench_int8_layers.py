@@ -30,6 +30,7 @@ sys.path.insert(0, str(REPO))
 from fruitapp.config import preset  # noqa: E402
 from fruitapp.segment.blobs import blobs_from_probability  # noqa: E402
 from fruitapp.segment.infer import Segmenter, load_model, spread_sample  # noqa: E402
+from fruitapp.segment.network import Network  # noqa: E402
 from fruitapp.stages import SCALE_PROBE_FRAMES  # noqa: E402
 
 SEGMENT = preset("realtime").segment
@@ -64,14 +65,18 @@ def main() -> None:
     print(f"int8 layers, {datetime.date.today()}, {platform.node()}: {os.cpu_count()} CPUs, {SEGMENT.threads} "
           f"threads, torch {__import__('torch').__version__}")
     print(f"Command: python bench/bench_int8_layers.py {' '.join(sys.argv[1:])}\n")
-    trees = [(tree, *frames(tree)) for tree in args.trees]
-    rows, timed = {}, {v: [] for v in args.variants}
+    trees = [frames(tree) for tree in args.trees]
+    rows: dict[str, tuple[float, int, int]] = {}
+    timed: dict[str, Network] = {}  # each variant's network for the first tree, which the timing runs
+    inputs: list[np.ndarray] = []
     for variant in args.variants:
         flipped = fruit = float_blobs = int8_blobs = 0
-        nets = []
-        for _, probes, others in trees:
+        for probes, others in trees:
             seg = segmenter(variant)
             scale, _ = seg.set_sequence_scale(probes, focal_px=None)
+            timed.setdefault(variant, seg.network)
+            if not inputs:
+                inputs = [seg._resized(image, scale) for image in probes]
             for image in others:
                 small = seg._resized(image, scale)
                 p_float = seg.network.probability(small, small.shape[:2])
@@ -80,14 +85,11 @@ def main() -> None:
                 fruit += int((p_float > seg.threshold).sum())
                 float_blobs += blobs(p_float, seg.threshold)
                 int8_blobs += blobs(p_int8, seg.threshold)
-            nets.append((seg, scale))
         rows[variant] = (100 * flipped / max(fruit, 1), float_blobs, int8_blobs)
-        timed[variant] = nets[0]
-    inputs = [timed[args.variants[0]][0]._resized(image, timed[args.variants[0]][1]) for image in trees[0][1]]
     times: dict[str, list[float]] = {v: [] for v in args.variants}
     for _ in range(3):
         for variant in args.variants:
-            net = timed[variant][0].network
+            net = timed[variant]
             started = time.perf_counter()
             for x in inputs:
                 net.probability(x, x.shape[:2], int8=True)
@@ -99,7 +101,7 @@ def main() -> None:
     for variant, (flip, fb, ib) in rows.items():
         print(f"| {variant} | {flip:.2f} | {fb} | {ib} | {100 * (ib - fb) / max(fb, 1):+.2f}% | "
               f"{np.median(times[variant]):.1f} |")
-    net = timed[args.variants[0]][0].network  # what the scale search's looks cost: plain and observed float32
+    net = timed[args.variants[0]]  # what the scale search's looks cost: plain and observed float32
     passes = {"float32": [], "float32 with observers": []}
     for _ in range(3):
         for name in passes:

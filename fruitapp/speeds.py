@@ -31,8 +31,8 @@ SPEEDS: dict[str, Speed] = {s.name: s for s in (
           "the 3D model from keyframes, the frames between registered to it, a quicker scale search and the "
           "network in 8-bit integers (fruitapp count --preset realtime): about twice as fast for trees "
           "filmed at 10 Hz (on two cores 5.7-7.2 frames/s against 2.8-3.1, 4.0-5.3 in a slow hour); of "
-          "four blocks' totals three within 1% of every frame's, one 2% higher, a tree moved by up to 6 fruit; faster "
-          "passes gain less and may move more (one tree by 17 fruit)"),
+          "four blocks' totals three within 1% of every frame's, one 2% higher, a tree moved by up to 6 "
+          "fruit; faster passes gain less and may move more (one tree by 17 fruit)"),
 )}
 DEFAULT_SPEED = "accurate"
 

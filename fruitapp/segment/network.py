@@ -7,10 +7,10 @@ weights are quantized per output channel; the activations need ranges, which a s
 frames give: the float passes of its scale search run with min/max observers
 (``torch.ao.quantization``'s FX graph mode; a 1280x960 look took 159 ms against 112 without them,
 bench/bench_int8_layers.py), and the ranges of the 12 probes at the scale chosen make its int8
-network, at no pass of its own. A night orchard gets a night orchard's ranges. The layers a model names in ``float_in_int8`` (FCN8s's
-strided stem, which reads the image) stay float32. Until it is calibrated, or for a photo on its
-own, the network runs in float32; so does a network that loses accuracy in int8
-(``SegmentationNet.runs_in_int8``: the EfficientNet-Lite0 encoder).
+network, at no pass of its own. A night orchard gets a night orchard's ranges. The layers a model
+names in ``float_in_int8`` (FCN8s's strided stem, which reads the image) stay float32. Until it is
+calibrated, or for a photo on its own, the network runs in float32; so does a network that loses
+accuracy in int8 (``SegmentationNet.runs_in_int8``: the EfficientNet-Lite0 encoder).
 """
 
 from __future__ import annotations
