@@ -68,6 +68,10 @@ SETTINGS = {
                          True),
     "realtime_full_search": ("--preset realtime, the scale searched on every probe", {"preset": "realtime", "segment": {
         "scale_search_frames": 0}}, True),
+    "realtime_bfloat16": ("--preset realtime, network in bfloat16", {"preset": "realtime", "segment": {
+        "precision": "bfloat16"}}, True),
+    "realtime_bfloat16_area": ("--preset realtime, network in bfloat16, shrunk by pixel areas", {
+        "preset": "realtime", "segment": {"precision": "bfloat16", "linear_shrink": False}}, True),
     "realtime_every": ("--preset realtime's segmentation, every-frame SfM", {"preset": "realtime", "keyframe_parallax": 0.0},
                        True),
     "realtime_keys07": ("--preset realtime, keyframes at 7%", {"preset": "realtime", "keyframe_parallax": 0.07}, True),

@@ -167,7 +167,7 @@ def main() -> None:
     parser.add_argument("--long", type=int, default=0, metavar="FRAMES", help="time SfM on one row this long instead")
     parser.add_argument("--work", type=Path, default=Path("/tmp/fruitapp-bench-rows"))
     parser.add_argument("--preset", default="default", help="the counts' config preset (default: the defaults)")
-    parser.add_argument("--precision", choices=["float32", "int8"], help="the network's arithmetic, over the preset's")
+    parser.add_argument("--precision", choices=["float32", "bfloat16", "int8"], help="the network's arithmetic, over the preset's")
     parser.add_argument("--recount", action="store_true",
                         help="re-count finished runs from their cache (after a change of the counting or the split)")
     args = parser.parse_args()

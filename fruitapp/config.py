@@ -77,11 +77,12 @@ class SegmentConfig:
     threads: int = 2
     """Torch intra-op threads for inference."""
     precision: str = "auto"
-    """Network arithmetic: "float32", "bfloat16", "int8", or "auto" (bfloat16 where the CPU has
+    """Network arithmetic: "float32", "bfloat16", "int8", "auto" (bfloat16 where the CPU has
     native bfloat16 instructions, e.g. AVX-512 BF16: about 2x faster at the same blob F1, see
-    docs/BENCHMARKS.md; float32 elsewhere). "int8" (``realtime`` sets it): a sequence's frames run
-    through an 8-bit network calibrated on its scale probes (the search's own looks), about 2x faster
-    than float32 on an AVX2 CPU; photos and the scale search stay float32 (``segment.network``)."""
+    docs/BENCHMARKS.md; float32 elsewhere) or "fastest" (``realtime`` sets it: bfloat16 where it is
+    native, int8 elsewhere). "int8": a sequence's frames run through an 8-bit network calibrated on
+    its scale probes (the search's own looks), about 2x faster than float32 on an AVX2 CPU; photos
+    and the scale search stay float32 (``segment.network``)."""
     scale_search_frames: int = 0
     """The automatic scale's search on this many of the images choosing it (spread among them), then
     all of them go on from its scale (``Segmenter.choose_scale``): 0.6-2.6 s a tree of looks become
@@ -96,8 +97,8 @@ class SegmentConfig:
     default, whose counts are recorded; ``realtime`` sets it."""
 
     def __post_init__(self) -> None:
-        _check(self.precision in ("auto", "float32", "bfloat16", "int8"), "segment.precision",
-               f'must be "auto", "float32", "bfloat16" or "int8", got {self.precision!r}')
+        _check(self.precision in ("auto", "float32", "bfloat16", "int8", "fastest"), "segment.precision",
+               f'must be "auto", "float32", "bfloat16", "int8" or "fastest", got {self.precision!r}')
         _check(self.threshold is None or 0.0 < self.threshold < 1.0, "segment.threshold",
                f"must be in (0, 1) or null (the model's own), got {self.threshold}")
         _check(self.min_area_px >= 0, "segment.min_area_px", f"must be >= 0, got {self.min_area_px}")
@@ -374,18 +375,18 @@ PRESETS: dict[str, PipelineConfig] = {
         segment=SegmentConfig(max_side=960),
     ),
     # Counting as fast as the camera films: SfM on keyframes (a new one each time the fruit moved 5%
-    # of the width), the frames between registered to them (register.py), the network in int8 (calibrated on each
-    # sequence's own probes), the inference scale searched on 4 probe frames first, and frames shrunk
-    # by less than 2x bilinearly. The 4-probe search can stop elsewhere within its 3% (a seed-52 day
-    # tree at 1.0 instead of 0.985: 59 fruit instead of 76; not at a limit the fruit ask past, which it
-    # now goes to, docs/BENCHMARKS.md, ninth session), but searching every probe was 10-25%
-    # slower and moved the 8 test orchards' totals as far (2.9% against 3.2% on average,
-    # docs/BENCHMARKS.md, fifth session). The parallax chosen among 0.03-0.05 on
-    # rendered orchards (seed 52): 0.05 was the fastest and moved the counts no further than 0.03
-    # (docs/BENCHMARKS.md, "Real time"). Keyframes matched on KLT points (sfm.features = "klt") are
-    # not part of it: with int8 they made day trees 27-33% faster, but moved the counts further and
-    # placed the fruit less accurately (docs/BENCHMARKS.md, fifth session).
-    "realtime": PipelineConfig(segment=SegmentConfig(scale_search_frames=4, linear_shrink=True, precision="int8"),
+    # of the width), the frames between registered to them (register.py), the network in native
+    # bfloat16 or else int8 ("fastest", segment.network), the inference scale searched on 4 probe
+    # frames first, frames shrunk by less than 2x bilinearly. The 4-probe search can stop elsewhere
+    # within its 3% (a seed-52 day tree at 1.0 instead of 0.985: 59 fruit instead of 76; not at a
+    # limit the fruit ask past, which it now goes to, docs/BENCHMARKS.md, ninth session), but
+    # searching every probe was 10-25% slower and moved the 8 test orchards' totals as far (2.9%
+    # against 3.2% on average, fifth session). The parallax chosen among 0.03-0.05 on rendered
+    # orchards (seed 52): 0.05 was the fastest and moved the counts no further than 0.03 ("Real
+    # time"). Keyframes matched on KLT points (sfm.features = "klt") are not part of it: with int8
+    # they made day trees 27-33% faster, but moved the counts further and placed the fruit less
+    # accurately (docs/BENCHMARKS.md, fifth session).
+    "realtime": PipelineConfig(segment=SegmentConfig(scale_search_frames=4, linear_shrink=True, precision="fastest"),
                                sfm=SfmConfig(keyframe_parallax=0.05)),
 }
 

@@ -281,8 +281,9 @@ def _sfm_codec() -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
 DEFAULT_STAGES: tuple[Stage, ...] = (
     # version 2: the automatic inference scale, blobs cut at the network's input size; 3: the scale
     # search needs enough blobs, refuses a collapse and is bounded by the camera; 4: fruit asking past
-    # a scale limit go to it, the int8 network keeps the strided stem in float32
-    Stage("detections", ("input", "segment"), (), True, 4, detect_sequence,
+    # a scale limit go to it, the int8 network keeps the strided stem in float32; 5: its calibration
+    # reads every 4th row of an activation
+    Stage("detections", ("input", "segment"), (), True, 5, detect_sequence,
           *npz_codec(SequenceDetections), extra_key=model_signature),
     Stage("tracks", ("input", "track"), ("detections",), True, 1, track_sequence_stage, *npz_codec(SequenceTracks)),
     # version 2: the tracks choose the keyframes (sfm.keyframe_parallax); 3: images shrunk before SIFT;

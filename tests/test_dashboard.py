@@ -297,7 +297,7 @@ def test_the_counting_speed_is_used_kept_and_shown_again(tmp_path, tiny_model, m
     assert "Counted." in board.status.value, board.message.value
     assert set(board.views) == {"t1", "t2", "t3"} and board.tree_progress.value == 3
     config = RunFolder(board.controller.run_path).read_config()
-    assert config.sfm == PRESETS["realtime"].sfm and config.segment.precision == "int8"
+    assert config.sfm == PRESETS["realtime"].sfm and config.segment.precision == "fastest"
     # reopened, the page shows the speed the counts were made at
     again = Dashboard(roots=roots, runs_dir=runs, show_map=False)
     assert again.loaded is not None and again.speed.value == "realtime"

@@ -41,7 +41,7 @@ def test_int8_runs_float32_until_calibrated_then_stays_close_to_it(rendered_orch
 
 def test_a_sequence_in_int8_calibrates_on_its_probes_and_runs_its_frames_in_int8(rendered_orchard, monkeypatch):
     frames = _frames(rendered_orchard)
-    segmenter = Segmenter.from_config(dataclasses.replace(preset("realtime").segment, threads=1))
+    segmenter = Segmenter.from_config(dataclasses.replace(preset("realtime").segment, threads=1, precision="int8"))
     assert segmenter.network.precision == "int8"
     calibrated = []
     finish = segmenter.network.finish_calibration
@@ -98,6 +98,28 @@ def test_the_pretrained_encoder_stays_float32_in_int8_precision():
     assert net.precision == "float32" and net.int8 is None
 
 
-def test_the_realtime_preset_runs_int8_and_the_default_does_not():
-    assert preset("realtime").segment.precision == "int8"
-    assert SegmentConfig().precision == "auto"
+def test_the_realtime_preset_runs_native_bfloat16_or_else_int8_and_the_default_neither_int8(monkeypatch):
+    """On a CPU with native bfloat16 an int8 tree of 60 frames was no faster, and moved the counts
+    by its ranges (docs/BENCHMARKS.md, tenth session)."""
+    assert preset("realtime").segment.precision == "fastest" and SegmentConfig().precision == "auto"
+    monkeypatch.setattr(network, "native_bfloat16", lambda: True)
+    assert network.resolve_precision("fastest") == network.resolve_precision("auto") == "bfloat16"
+    assert network.Network(load_model(None).model, "fastest", threads=1).precision == "bfloat16"
+    monkeypatch.setattr(network, "native_bfloat16", lambda: False)
+    assert (network.resolve_precision("fastest"), network.resolve_precision("auto")) == ("int8", "float32")
+    monkeypatch.setattr(network, "int8_engine", lambda: None)
+    assert network.resolve_precision("fastest") == "float32"
+
+
+def test_the_calibration_reads_every_4th_row_of_an_activation():
+    """A range is a min and a max over millions of values; every 4th row cut a look's observer cost
+    to a third and flipped as many fruit pixels (bench/bench_int8_layers.py)."""
+    observer = network._RowSampledMinMax()
+    x = torch.zeros(1, 2, 16, 5)
+    x[0, 0, 4, 1], x[0, 1, 8, 3] = 3.0, -2.0  # on read rows
+    x[0, 0, 5, 0], x[0, 1, 7, 2] = 9.0, -7.0  # between them
+    assert observer(x) is x
+    assert (observer.min_val.item(), observer.max_val.item()) == (-2.0, 3.0)
+    small = network._RowSampledMinMax()
+    small(x[:, :, 4:10])  # too few rows to thin: all of them read
+    assert (small.min_val.item(), small.max_val.item()) == (-7.0, 9.0)

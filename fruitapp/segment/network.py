@@ -1,16 +1,22 @@
 """The segmentation network made ready for inference on this CPU, in the arithmetic
 ``segment.precision`` asks for: float32, bfloat16, or int8.
 
-int8 (``--preset realtime``): the convolutions run on 8-bit integers through oneDNN, about twice
-as fast as float32 on an AVX2 CPU (42 against 88 ms for a 1248x936 frame, docs/BENCHMARKS.md). The
-weights are quantized per output channel; the activations need ranges, which a sequence's own
-frames give: the float passes of its scale search run with min/max observers
-(``torch.ao.quantization``'s FX graph mode; a 1280x960 look took 159 ms against 112 without them,
-bench/bench_int8_layers.py), and the ranges of the 12 probes at the scale chosen make its int8
-network, at no pass of its own. A night orchard gets a night orchard's ranges. The layers a model
-names in ``float_in_int8`` (FCN8s's strided stem, which reads the image) stay float32. Until it is
-calibrated, or for a photo on its own, the network runs in float32; so does a network that loses
-accuracy in int8 (``SegmentationNet.runs_in_int8``: the EfficientNet-Lite0 encoder).
+int8: the convolutions run on 8-bit integers through oneDNN, about twice as fast as float32 on an
+AVX2 CPU (42 against 88 ms for a 1248x936 frame, docs/BENCHMARKS.md). The weights are quantized
+per output channel; the activations need ranges, which a sequence's own frames give: the float
+passes of its scale search run with min/max observers (``torch.ao.quantization``'s FX graph mode,
+reading every ``OBSERVED_ROW_STEP``-th row of each activation), and the ranges of the 12 probes at
+the scale chosen make its int8 network, at no pass of its own. A night orchard gets a night
+orchard's ranges. The layers a model names in ``float_in_int8`` (FCN8s's strided stem, which reads
+the image) stay float32. Until it is calibrated, or for a photo on its own, the network runs in
+float32; so does a network that loses accuracy in int8 (``SegmentationNet.runs_in_int8``: the
+EfficientNet-Lite0 encoder).
+
+"fastest" (``--preset realtime``) is native bfloat16 where the CPU has it, int8 elsewhere. There
+an int8 frame is faster (34-42 against 52 ms a 1280x960 input on an AMD EPYC with AVX-512 BF16,
+bench/bench_int8_layers.py), but the scale search's looks then run in float32 to calibrate it: a
+tree of 60 frames took 0.7 s longer. And bfloat16 is the default's own arithmetic, with no ranges
+to move a count (int8's moved a block's count by up to 2%; docs/BENCHMARKS.md, tenth session).
 """
 
 from __future__ import annotations
@@ -23,6 +29,7 @@ from collections.abc import Iterator, Sequence
 import numpy as np
 import torch
 from torch import nn
+from torch.ao.quantization.observer import MinMaxObserver
 
 from .model import SegmentationNet, fold_batch_norm, probability_from_scores
 
@@ -31,27 +38,52 @@ INT8_ENGINES = ("onednn", "x86", "fbgemm")
 with oneDNN, 75 with x86/fbgemm (whose 7-bit activations avoid an overflow older CPUs risk)."""
 
 
+OBSERVED_ROW_STEP = 4
+"""The calibration's observers read every 4th row of an activation, not all of them: a 1280x960
+look of the scale search took 125 ms against 190 reading every row (125 without observers), and
+the int8 network flipped as many fruit pixels (bench/bench_int8_layers.py, docs/BENCHMARKS.md,
+tenth session). A range is a min and a max over millions of values; neighbouring rows hold nearly
+the same ones."""
+
+
+class _RowSampledMinMax(MinMaxObserver):
+    """torch's MinMaxObserver over every ``OBSERVED_ROW_STEP``-th row of an (N, C, H, W) activation."""
+
+    def forward(self, x_orig: torch.Tensor) -> torch.Tensor:
+        if x_orig.dim() == 4 and x_orig.shape[2] >= 2 * OBSERVED_ROW_STEP:
+            super().forward(x_orig[:, :, ::OBSERVED_ROW_STEP])
+            return x_orig
+        return super().forward(x_orig)
+
+
 def int8_engine() -> str | None:
     """The quantized engine int8 runs on here, or None when torch has none."""
     supported = set(torch.backends.quantized.supported_engines)
     return next((engine for engine in INT8_ENGINES if engine in supported), None)
 
 
+def native_bfloat16() -> bool:
+    """Whether oneDNN runs bfloat16 natively on this CPU (AVX-512 BF16 or AMX)."""
+    try:
+        return bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
 def resolve_precision(precision: str) -> str:
     """``"auto"`` -> ``"bfloat16"`` where oneDNN runs bfloat16 natively on this CPU, else ``"float32"``;
-    ``"int8"`` -> ``"float32"`` where torch has no quantized engine.
+    ``"fastest"`` -> ``"bfloat16"`` there, else ``"int8"``; ``"int8"`` -> ``"float32"`` where torch
+    has no quantized engine.
 
-    Emulated bfloat16 (CPUs without AVX-512 BF16 or AMX) is slower than float32, so auto never picks it.
+    Emulated bfloat16 (CPUs without AVX-512 BF16 or AMX) is slower than float32, so neither picks it.
     """
+    if precision == "fastest":
+        precision = "bfloat16" if native_bfloat16() else "int8"
     if precision == "int8":
         return "int8" if int8_engine() else "float32"
     if precision != "auto":
         return precision
-    try:
-        native = bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
-    except (AttributeError, RuntimeError):
-        native = False
-    return "bfloat16" if native else "float32"
+    return "bfloat16" if native_bfloat16() else "float32"
 
 
 class _Scores(nn.Module):
@@ -134,12 +166,12 @@ class Network:
         with torch.inference_mode(False):  # convert_fx makes parameters of these weights
             if self._template is None:
                 from torch.ao.quantization import QConfig, get_default_qconfig_mapping
-                from torch.ao.quantization.observer import MinMaxObserver, PerChannelMinMaxObserver
+                from torch.ao.quantization.observer import PerChannelMinMaxObserver
                 from torch.ao.quantization.quantize_fx import prepare_fx
 
                 torch.backends.quantized.engine = self.engine
                 qconfig = QConfig(
-                    activation=MinMaxObserver.with_args(dtype=torch.quint8, reduce_range=self.engine != "onednn"),
+                    activation=_RowSampledMinMax.with_args(dtype=torch.quint8, reduce_range=self.engine != "onednn"),
                     weight=PerChannelMinMaxObserver.with_args(dtype=torch.qint8, qscheme=torch.per_channel_symmetric))
                 mapping = get_default_qconfig_mapping(self.engine).set_global(qconfig)
                 for name in self.model.float_in_int8:
