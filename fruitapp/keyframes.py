@@ -96,7 +96,8 @@ def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[t
                           greys_at: Callable[[Iterable[int]], Iterable[tuple[str, np.ndarray]]] | None = None) -> SfmResult:
     """:func:`sfmchunks.reconstruct_pass` on the keyframes (every frame when
     ``config.keyframe_parallax`` is 0), the other frames registered to it (``register.register_between``)
-    or, where they do not register, their poses interpolated. ``greys_at``, like ``frames_at`` with
+    (those past its first and last registered keyframe too) or, where they do not register between
+    keyframes, their poses interpolated. ``greys_at``, like ``frames_at`` with
     grey images, feeds the registration (``frames_at`` when None)."""
     frames = len(detections)
     keys = choose_keyframes(tracks, frames, detections.image_size[0], config.keyframe_parallax)
@@ -136,13 +137,13 @@ def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[t
     known = keys[model.registered]
     if len(known) >= 2:
         progress(ProgressEvent("sfm", 0, 1, tree=tree, unit="step", message="registering the frames between keyframes"))
-        poses, registered = register_between((greys_at or frames_at)(range(int(known[0]), int(known[-1]) + 1)),
-                                             list(detections.frame_names), keys, model, splines, camera)
+        poses, registered = register_between((greys_at or frames_at)(range(frames)), list(detections.frame_names),
+                                             keys, model, splines, camera)
         progress(ProgressEvent("sfm", 1, 1, tree=tree, unit="step", message="done"))
     poses, filled = interpolate_poses(poses, registered)
     between, interpolated = int(registered.sum() - model.registered.sum()), int(filled.sum() - registered.sum())
     note = (f"SfM on {len(keys)} keyframes of {frames} (fruit moved {config.keyframe_parallax:.0%} of the width "
-            f"between them{matched}), {between} frames between registered to them by followed keypoints, "
+            f"between them{matched}), {between} other frames registered to them by followed keypoints, "
             f"{interpolated} pose{'' if interpolated == 1 else 's'} interpolated")
     return SfmResult(names, filled, poses, model.points, model.point_error, model.observations, model.models,
                      model.mean_reprojection_error, model.mode, model.features_per_image,

@@ -10,6 +10,11 @@ missed by 0.07 degrees (docs/BENCHMARKS.md, "Real time ... eighth").
 
 A frame keeps its interpolated pose when too few keypoints follow into it or when the registered
 pose lies far from the interpolated one (a wrong RANSAC fit on a frame of few fruit).
+
+The frames before the first registered keyframe and after the last, where no spline reaches, are
+registered from that keyframe alone: left without a pose, their fruit could not be placed in 3D,
+so no size or depth rule could reject them (a seed-3 day tree counted 14 such fruit, 126 against
+every-frame SfM's 113; docs/BENCHMARKS.md, tenth session).
 """
 
 from __future__ import annotations
@@ -47,16 +52,22 @@ MAX_WAITING = 60
 """Frames held (grey and shrunk: 0.3 MB a 1280x960 frame) until the next registered keyframe; past
 this, as in a long stretch whose keyframes did not register, the oldest is registered from the last
 keyframe alone."""
+END_SLACK = 2.0
+"""A frame past the first or last registered keyframe has no interpolated pose to be checked against:
+its pose may lie at most this many times the pass's median motion per frame (turn and distance,
+between registered keyframes) times the frames from that keyframe, beyond the between-frames' own
+bounds. Every-frame SfM's rendered walks turned 0.8-0.9 degrees over 5 frames (at most 2.3)."""
 
 
 def register_between(frames: Iterable[tuple[str, np.ndarray]], frame_names: list[str], keys: np.ndarray,
                      model: SfmResult, prior: np.ndarray, camera: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
     """Poses ``(len(frame_names), 3, 4)`` and which frames have one: the registered keyframes' own
-    poses, and the frames between the first and last of them registered to the model.
+    poses, the frames between the first and last of them registered to the model, and those before
+    the first and after the last registered from it alone.
 
-    ``frames`` yields (name, image) of the frames (at least those from the first registered keyframe to
-    the last), in order; ``keys`` are the keyframes' positions in ``frame_names`` (the model's images
-    in order); ``prior`` the interpolated poses, against which each registered pose is checked."""
+    ``frames`` yields (name, image) of the frames in order (those it leaves out get no pose); ``keys``
+    are the keyframes' positions in ``frame_names`` (the model's images in order); ``prior`` the
+    interpolated poses, against which each registered pose between keyframes is checked."""
     poses = np.full((len(frame_names), 3, 4), np.nan)
     registered = np.zeros(len(frame_names), bool)
     poses[keys] = model.cam_from_world
@@ -65,21 +76,29 @@ def register_between(frames: Iterable[tuple[str, np.ndarray]], frame_names: list
     if len(known) < 2:
         return poses, registered
     position = {name: k for k, name in enumerate(frame_names)}
-    step = float(np.median(np.linalg.norm(np.diff(centres(poses[known]), axis=0), axis=1)))
+    moves = np.linalg.norm(np.diff(centres(poses[known]), axis=0), axis=1)
+    step = float(np.median(moves))
     fit = _PoseFit(model.points, camera, step)
+    gaps = np.diff(known)
+    per_frame = (float(np.median(moves / gaps)), float(np.median(_turns(poses[known[:-1]], poses[known[1:]]) / gaps)))
     keypoints = {k: model.observations.get(model.image_names[i], (np.zeros((0, 2)), np.zeros(0, np.int64)))
                  for i, k in enumerate(keys) if model.registered[i]}
     last_key: tuple[np.ndarray, int] | None = None  # the last registered keyframe's grey image, position
     waiting: list[tuple[int, np.ndarray]] = []
 
     def register(frame: int, target: np.ndarray, sources: list[tuple[np.ndarray, int]]) -> None:
-        pose = fit.pose(target, [(g, keypoints[s]) for g, s in sources], prior[frame])
+        near = None
+        if len(sources) == 1 and not known[0] <= frame <= known[-1]:  # past an end: near its keyframe
+            anchor = sources[0][1]
+            apart = END_SLACK * abs(frame - anchor)
+            near = (poses[anchor], MAX_TURN_DEGREES + apart * per_frame[1], step + apart * per_frame[0])
+        pose = fit.pose(target, [(g, keypoints[s]) for g, s in sources], prior[frame], near)
         if pose is not None:
             poses[frame], registered[frame] = pose, True
 
     for name, image in frames:
         k = position.get(name)
-        if k is None or k < known[0] or k > known[-1]:
+        if k is None:
             continue
         gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
         if fit.scale < 1:
@@ -92,7 +111,15 @@ def register_between(frames: Iterable[tuple[str, np.ndarray]], frame_names: list
         for frame, target in waiting:
             register(frame, target, ([last_key] if last_key is not None else []) + [(gray, k)])
         waiting, last_key = [], (gray, k)
+    for frame, target in waiting:  # after the last registered keyframe
+        register(frame, target, [last_key] if last_key is not None else [])
     return poses, registered
+
+
+def _turns(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Degrees between the rotations of the poses ``a`` and ``b`` (``(..., 3, 4)``)."""
+    traces = np.einsum("...ij,...ij->...", a[..., :3], b[..., :3])  # trace(A B^T)
+    return np.degrees(np.arccos(np.clip((traces - 1) / 2, -1.0, 1.0)))
 
 
 class _PoseFit:
@@ -121,10 +148,11 @@ class _PoseFit:
                                 self.camera.fy * seen[:, 1] / depth + self.camera.cy])
 
     def pose(self, target: np.ndarray, sources: list[tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]],
-             prior: np.ndarray) -> np.ndarray | None:
+             prior: np.ndarray, near: tuple[np.ndarray, float, float] | None = None) -> np.ndarray | None:
         """The ``(3, 4)`` pose of the frame ``target`` (grey, shrunk by ``scale``) from the keypoints
         of ``sources`` (keyframe grey image, (pixels, point rows)) followed into it; None when too few
-        follow or the fit lies far from ``prior`` (NaN: no prior, KLT from where the keypoints were)."""
+        follow or the fit lies far from ``prior`` (NaN: no prior, KLT from where the keypoints were).
+        ``near`` (pose, degrees, distance): without a prior, how far from that pose the fit may lie."""
         found_xy, found_rows = [], []
         guessed = bool(np.all(np.isfinite(prior)))
         for source, (xy, rows) in sources:
@@ -153,8 +181,10 @@ class _PoseFit:
         if fit is None or int(np.sum(fit["inlier_mask"])) < MIN_INLIERS:
             return None
         pose = np.asarray(fit["cam_from_world"].matrix(), np.float64)
-        if not guessed:
+        if guessed:
+            near = (prior, MAX_TURN_DEGREES, self.step)
+        if near is None:
             return pose
-        turn = np.degrees(np.arccos(np.clip((np.trace(pose[:, :3] @ prior[:, :3].T) - 1) / 2, -1.0, 1.0)))
-        moved_by = np.linalg.norm(centres(pose[None])[0] - centres(prior[None])[0])
-        return pose if turn <= MAX_TURN_DEGREES and moved_by <= self.step else None
+        reference, max_turn, max_move = near
+        moved_by = np.linalg.norm(centres(pose[None])[0] - centres(reference[None])[0])
+        return pose if _turns(pose, reference) <= max_turn and moved_by <= max_move else None

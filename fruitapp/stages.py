@@ -287,8 +287,9 @@ DEFAULT_STAGES: tuple[Stage, ...] = (
           *npz_codec(SequenceDetections), extra_key=model_signature),
     Stage("tracks", ("input", "track"), ("detections",), True, 1, track_sequence_stage, *npz_codec(SequenceTracks)),
     # version 2: the tracks choose the keyframes (sfm.keyframe_parallax); 3: images shrunk before SIFT;
-    # 4: whole images retried at a pass's unregistered ends first, the frames between keyframes registered
-    Stage("sfm", ("input", "sfm"), ("detections", "tracks"), True, 4, sfm_stage, *_sfm_codec(),
+    # 4: whole images retried at a pass's unregistered ends first, the frames between keyframes registered;
+    # 5: the frames past the first and last registered keyframe registered too
+    Stage("sfm", ("input", "sfm"), ("detections", "tracks"), True, 5, sfm_stage, *_sfm_codec(),
           extra_key=lambda config: config.segment.threads, overlaps=True),
     # version 3: raw sizes from the 90th percentile of the frames, not their mean
     Stage("landmarks", (), ("tracks", "sfm"), True, 3, landmarks_stage, *npz_codec(Landmarks), overlaps=True),

@@ -122,6 +122,32 @@ def test_a_keyframe_that_did_not_register_is_registered_too_even_past_the_waitin
     assert _degrees(poses, truth).max() < 0.1  # followed from a keyframe up to 4 frames away
 
 
+def test_the_frames_past_the_first_and_last_registered_keyframe_are_registered_from_it():
+    """Without a pose their fruit cannot be placed, and no size or depth rule rejects them."""
+    points, truth = _scene()
+    model = _keyframe_model(points, truth, registered=np.array([False, True, True, False]))
+    splines = _splines(model)
+    ends = [0, 1, 2, 3, 9, 10, 11, 12]
+    assert np.isnan(splines[ends]).all()  # no spline reaches them
+    poses, registered = register_between(_frames(points, truth), NAMES, KEYS, model, splines, CAMERA)
+    assert registered.all()
+    # followed from one keyframe up to 4 frames away: measured 0.04-0.08 degrees and 4-8 mm off
+    assert _degrees(poses[ends], truth[ends]).max() < 0.1
+    assert np.linalg.norm(centres(poses[ends]) - centres(truth[ends]), axis=1).max() < 0.01
+
+
+def test_a_frame_past_the_last_keyframe_turned_far_from_the_walk_gets_no_pose():
+    """Past the last keyframe there is no spline to check a fit against: the walk's own motion per
+    frame, from its keyframes, bounds it instead."""
+    points, truth = _scene()
+    model = _keyframe_model(points, truth, registered=np.array([True, True, True, False]))
+    filmed = truth.copy()
+    filmed[11, :, :3] = Rotation.from_euler("y", 3.0, degrees=True).as_matrix() @ truth[11, :, :3]
+    poses, registered = register_between(_frames(points, filmed), NAMES, KEYS, model, _splines(model), CAMERA)
+    assert registered[[9, 10, 12]].all() and not registered[11]
+    assert _degrees(poses[[9, 10, 12]], truth[[9, 10, 12]]).max() < 0.1
+
+
 @pytest.mark.parametrize("registered_keys", [[True, False, False, False], [False, False, False, False]])
 def test_a_model_of_fewer_than_two_keyframes_registers_nothing_between(registered_keys):
     points, truth = _scene()
@@ -146,6 +172,6 @@ def test_sfm_on_keyframes_registers_the_frames_between_and_says_so(monkeypatch, 
         lambda positions: [frames[k] for k in (range(FRAMES) if positions is None else positions)], detections,
         SequenceTracks((), FRAMES, 1.0), CAMERA, SfmConfig(keyframe_parallax=0.05), tmp_path)
     assert result.registered.all()
-    assert "8 frames between registered to them by followed keypoints, 1 pose interpolated" in result.message
+    assert "8 other frames registered to them by followed keypoints, 1 pose interpolated" in result.message
     assert _degrees(np.delete(result.cam_from_world, 6, axis=0), np.delete(truth, 6, axis=0)).max() < 0.03
     assert _degrees(result.cam_from_world[6:7], truth[6:7])[0] < 0.5  # the blank frame: on the splines
