@@ -72,6 +72,8 @@ SETTINGS = {
         "precision": "bfloat16"}}, True),
     "realtime_bfloat16_area": ("--preset realtime, network in bfloat16, shrunk by pixel areas", {
         "preset": "realtime", "segment": {"precision": "bfloat16", "linear_shrink": False}}, True),
+    "realtime_no_end_retry": ("--preset realtime, no whole-image retry (the ends registered by KLT alone)", {
+        "preset": "realtime", "min_registered_fraction": 0.0}, True),
     "realtime_every": ("--preset realtime's segmentation, every-frame SfM", {"preset": "realtime", "keyframe_parallax": 0.0},
                        True),
     "realtime_keys07": ("--preset realtime, keyframes at 7%", {"preset": "realtime", "keyframe_parallax": 0.07}, True),
