@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from .sfm import SfmResult
-from .sfmmerge import centres
+from .sfmmerge import centres, turn_degrees
 from .types import CameraIntrinsics
 
 FOLLOW_SIDE = 640
@@ -80,7 +80,7 @@ def register_between(frames: Iterable[tuple[str, np.ndarray]], frame_names: list
     step = float(np.median(moves))
     fit = _PoseFit(model.points, camera, step)
     gaps = np.diff(known)
-    per_frame = (float(np.median(moves / gaps)), float(np.median(_turns(poses[known[:-1]], poses[known[1:]]) / gaps)))
+    per_frame = (float(np.median(moves / gaps)), float(np.median(turn_degrees(poses[known[:-1]], poses[known[1:]]) / gaps)))
     keypoints = {k: model.observations.get(model.image_names[i], (np.zeros((0, 2)), np.zeros(0, np.int64)))
                  for i, k in enumerate(keys) if model.registered[i]}
     last_key: tuple[np.ndarray, int] | None = None  # the last registered keyframe's grey image, position
@@ -114,12 +114,6 @@ def register_between(frames: Iterable[tuple[str, np.ndarray]], frame_names: list
     for frame, target in waiting:  # after the last registered keyframe
         register(frame, target, [last_key] if last_key is not None else [])
     return poses, registered
-
-
-def _turns(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Degrees between the rotations of the poses ``a`` and ``b`` (``(..., 3, 4)``)."""
-    traces = np.einsum("...ij,...ij->...", a[..., :3], b[..., :3])  # trace(A B^T)
-    return np.degrees(np.arccos(np.clip((traces - 1) / 2, -1.0, 1.0)))
 
 
 class _PoseFit:
@@ -187,4 +181,4 @@ class _PoseFit:
             return pose
         reference, max_turn, max_move = near
         moved_by = np.linalg.norm(centres(pose[None])[0] - centres(reference[None])[0])
-        return pose if _turns(pose, reference) <= max_turn and moved_by <= max_move else None
+        return pose if turn_degrees(pose, reference) <= max_turn and moved_by <= max_move else None

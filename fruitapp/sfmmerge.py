@@ -62,6 +62,12 @@ def centres(cam_from_world: np.ndarray) -> np.ndarray:
     return -np.einsum("kji,kj->ki", cam_from_world[:, :, :3], cam_from_world[:, :, 3])
 
 
+def turn_degrees(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Degrees between the rotations of ``a`` and ``b`` (``(..., 3, 3)``, or poses ``(..., 3, 4)``)."""
+    traces = np.einsum("...ij,...ij->...", a[..., :3, :3], b[..., :3, :3])  # trace(A B^T)
+    return np.degrees(np.arccos(np.clip((traces - 1) / 2, -1.0, 1.0)))
+
+
 def similarity_between(poses_a: np.ndarray, poses_b: np.ndarray) -> Similarity | None:
     """The similarity taking frame b into frame a from the poses of the same frames in both, or None
     when they do not fix one (too few, no baseline, rotations that disagree)."""
@@ -70,8 +76,7 @@ def similarity_between(poses_a: np.ndarray, poses_b: np.ndarray) -> Similarity |
     relative = np.einsum("kji,kjl->kil", poses_a[:, :, :3], poses_b[:, :, :3])  # R_a^T R_b for each frame
     u, _, vt = np.linalg.svd(relative.sum(axis=0))
     rotation = u @ np.diag([1.0, 1.0, np.sign(np.linalg.det(u @ vt))]) @ vt
-    cosines = (np.einsum("kij,ij->k", relative, rotation) - 1) / 2
-    if np.degrees(np.arccos(np.clip(cosines, -1, 1))).max() > MAX_ROTATION_DEG:
+    if turn_degrees(relative, rotation).max() > MAX_ROTATION_DEG:
         return None
     a, b = centres(poses_a), centres(poses_b) @ rotation.T
     a0, b0 = a - a.mean(axis=0), b - b.mean(axis=0)

@@ -29,7 +29,7 @@ from collections.abc import Iterator, Sequence
 import numpy as np
 import torch
 from torch import nn
-from torch.ao.quantization.observer import MinMaxObserver
+from torch.ao.quantization.observer import MinMaxObserver, PerChannelMinMaxObserver
 
 from .model import SegmentationNet, fold_batch_norm, probability_from_scores
 
@@ -166,7 +166,6 @@ class Network:
         with torch.inference_mode(False):  # convert_fx makes parameters of these weights
             if self._template is None:
                 from torch.ao.quantization import QConfig, get_default_qconfig_mapping
-                from torch.ao.quantization.observer import PerChannelMinMaxObserver
                 from torch.ao.quantization.quantize_fx import prepare_fx
 
                 torch.backends.quantized.engine = self.engine
