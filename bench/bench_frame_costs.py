@@ -98,7 +98,7 @@ def scale_search(data: Path) -> None:
 def fruit_focused_cost(data: Path) -> None:
     from fruitapp.config import SfmConfig
     from fruitapp.frames import image_files, read_image
-    from fruitapp.sfm import fruit_focused
+    from fruitapp.fruitfocus import fruit_focused
 
     frame = read_image(image_files(next(p for p in sorted(data.iterdir()) if p.is_dir()) / "frames")[0])
     rng = np.random.default_rng(0)

@@ -28,7 +28,8 @@ from fruitapp.counting import TreeView  # noqa: E402
 from fruitapp.pipeline import count_dataset  # noqa: E402
 from fruitapp.stages import DEFAULT_STAGES, Pipeline  # noqa: E402
 from fruitapp.atomic import load_npz  # noqa: E402
-from fruitapp.sfm import background_colour, fruit_focused, fruit_mask, reconstruct  # noqa: E402
+from fruitapp.fruitfocus import background_colour, fruit_focused, fruit_mask  # noqa: E402
+from fruitapp.sfm import reconstruct  # noqa: E402
 from fruitapp.synth import preset, render_dataset  # noqa: E402
 from fruitapp.types import SequenceDetections, SequenceTracks, TreeResult  # noqa: E402
 

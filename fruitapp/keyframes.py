@@ -98,17 +98,48 @@ def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[t
     ``config.keyframe_parallax`` is 0), the other frames registered to it (``register.register_between``)
     (those past its first and last registered keyframe too) or, where they do not register between
     keyframes, their poses interpolated. ``greys_at``, like ``frames_at`` with
-    grey images, feeds the registration (``frames_at`` when None)."""
+    grey images, feeds the registration (``frames_at`` when None).
+
+    A keyframe model registering under ``min_registered_fraction`` of the keyframes gets the
+    whole-image retry at its ends only when, with the other frames registered to it, under that
+    share of all frames has a pose: the frames past its last keyframe often register from it, and
+    the retry cost 3-11% of a night block's time (docs/BENCHMARKS.md)."""
     frames = len(detections)
     keys = choose_keyframes(tracks, frames, detections.image_size[0], config.keyframe_parallax)
     every = len(keys) == frames
+    registrations: dict[int, tuple[SfmResult, np.ndarray, np.ndarray]] = {}  # id(model) -> (model, poses, posed)
+
+    def register_others(model: SfmResult) -> tuple[np.ndarray, np.ndarray]:
+        """Every frame's pose ``(frames, 3, 4)`` and which have one: the keyframes' own, the others
+        registered to ``model`` (``register_between``); NaN where neither. Once per model."""
+        done = registrations.get(id(model))
+        if done is not None and done[0] is model:
+            return done[1], done[2]
+        posed = np.zeros(frames, bool)
+        poses = np.full((frames, 3, 4), np.nan)
+        posed[keys], poses[keys] = model.registered, model.cam_from_world
+        if model.registered.sum() >= 2:
+            progress(ProgressEvent("sfm", 0, 1, tree=tree, unit="step", message="registering the frames between keyframes"))
+            poses, posed = register_between((greys_at or frames_at)(range(frames)), list(detections.frame_names), keys,
+                                            model, interpolate_poses(poses, posed)[0], camera)
+            progress(ProgressEvent("sfm", 1, 1, tree=tree, unit="step", message="done"))
+        registrations[id(model)] = (model, poses, posed)
+        return poses, posed
+
+    def ends_covered(model: SfmResult) -> str | None:
+        """A note when, with the other frames registered to a keyframe model short of
+        ``min_registered_fraction``, the pass's frames reach it (no whole-image retry then), else None."""
+        share = float(register_others(model)[1].mean())
+        if share < config.min_registered_fraction:
+            return None
+        return f"with the other frames registered to it by followed keypoints, {share:.0%} of all frames: no retry"
 
     def with_sift() -> SfmResult:
         if every:
             return reconstruct_pass(frames_at, detections, camera, config, work_dir, threads=threads, progress=progress,
                                     tree=tree)
         return reconstruct_pass(_keyframes_only(frames_at, keys), _part(detections, keys), camera, config, work_dir,
-                                threads=threads, progress=progress, tree=tree)
+                                threads=threads, progress=progress, tree=tree, ends_covered=ends_covered)
 
     if config.features == "klt":
         from .kltsfm import reconstruct_klt
@@ -129,17 +160,7 @@ def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[t
     if every:
         return model
     names = [model_image_name(n) for n in detections.frame_names]
-    registered = np.zeros(frames, bool)
-    poses = np.full((frames, 3, 4), np.nan)
-    registered[keys] = model.registered
-    poses[keys] = model.cam_from_world
-    splines = interpolate_poses(poses, registered)[0]
-    known = keys[model.registered]
-    if len(known) >= 2:
-        progress(ProgressEvent("sfm", 0, 1, tree=tree, unit="step", message="registering the frames between keyframes"))
-        poses, registered = register_between((greys_at or frames_at)(range(frames)), list(detections.frame_names),
-                                             keys, model, splines, camera)
-        progress(ProgressEvent("sfm", 1, 1, tree=tree, unit="step", message="done"))
+    poses, registered = register_others(model)
     poses, filled = interpolate_poses(poses, registered)
     between, interpolated = int(registered.sum() - model.registered.sum()), int(filled.sum() - registered.sum())
     note = (f"SfM on {len(keys)} keyframes of {frames} (fruit moved {config.keyframe_parallax:.0%} of the width "

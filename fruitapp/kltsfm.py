@@ -27,7 +27,8 @@ import numpy as np
 
 from .config import SfmConfig
 from .progress import ProgressEvent, no_progress
-from .sfm import SfmResult, colmap_options, fruit_mask, model_image_name, quiet_colmap, result_from_models
+from .fruitfocus import fruit_mask
+from .sfm import SfmResult, colmap_options, model_image_name, quiet_colmap, result_from_models
 from .sfmchunks import chunk_ranges, merge_chunks
 from .types import CameraIntrinsics, SequenceDetections
 

@@ -20,6 +20,7 @@ import cv2
 import numpy as np
 
 from fruitapp.config import SfmConfig
+from fruitapp.fruitfocus import background_colour, fruit_focused
 from fruitapp.progress import ProgressEvent, no_progress
 from fruitapp.sfmmerge import extended, unregistered_ends
 from fruitapp.types import CameraIntrinsics, SequenceDetections
@@ -277,39 +278,6 @@ def result_from_models(models: dict, names: list[str]) -> SfmResult:
                      float(best.compute_mean_reprojection_error()))
 
 
-# ---------------------------------------------------------------------------------------------------
-# Fruit-focused images (paper, "3D Fruit Localization and Relative Size Estimation")
-
-
-def fruit_mask(shape: tuple[int, int], boxes: np.ndarray, margin: int) -> np.ndarray:
-    """uint8 mask (255 = keep) of every box grown by ``margin`` pixels on each side."""
-    height, width = shape
-    mask = np.zeros((height, width), np.uint8)
-    for x1, y1, x2, y2 in np.asarray(boxes).reshape(-1, 4):
-        a, b = max(int(np.floor(x1)) - margin, 0), max(int(np.floor(y1)) - margin, 0)
-        c, d = min(int(np.ceil(x2)) + margin, width), min(int(np.ceil(y2)) + margin, height)
-        mask[b:d, a:c] = 255
-    return mask
-
-
-def background_colour(images: Iterable[np.ndarray]) -> np.ndarray:
-    """The mean colour of the lower third of the images (mostly leaves and ground, the paper's choice)."""
-    means = [cv2.mean(img[2 * img.shape[0] // 3:])[:img.shape[2]] for img in images]
-    return np.mean(means, axis=0) if means else np.zeros(3)
-
-
-def fruit_focused(image: np.ndarray, boxes: np.ndarray, background: np.ndarray, config: SfmConfig) -> np.ndarray:
-    """The boxes plus their margin kept, everything else the background colour, blended over a
-    ``blur_px`` average window along the edge so the cut-out's border makes no strong features."""
-    # The mask's box average in 0..255 weighs the frame, 255 minus it the background: blendLinear
-    # divides by the weights' sum, so no pass scales them to 0..1 (5x faster than numpy's blend).
-    keep = cv2.boxFilter(fruit_mask(image.shape[:2], boxes, config.margin_px), cv2.CV_32F,
-                         (config.blur_px, config.blur_px))
-    colour = np.clip(np.asarray(background), 0, 255).astype(image.dtype)
-    back = np.tile(np.tile(colour, image.shape[1]), (image.shape[0], 1)).reshape(image.shape)  # 20x numpy's fill
-    return cv2.blendLinear(image, back, keep, cv2.subtract(255.0, keep))
-
-
 KEEP_DECODED_BYTES = 400 * 2**20
 """A pass whose frames take at most this much memory decoded is decoded once, not once per use
 (a 100-frame chunk of 1280x960 frames fits); a longer one is streamed again for each try."""
@@ -354,14 +322,16 @@ def model_image_name(frame_name: str) -> str:
 
 def reconstruct_sequence(frames: Callable[[], Iterable[tuple[str, np.ndarray]]], detections: SequenceDetections,
                          camera: CameraIntrinsics, config: SfmConfig, work_dir: Path, *, threads: int = 2,
-                         progress: Callable[[ProgressEvent], None] = no_progress,
-                         tree: str | None = None) -> SfmResult:
+                         progress: Callable[[ProgressEvent], None] = no_progress, tree: str | None = None,
+                         ends_covered: Callable[[SfmResult], str | None] | None = None) -> SfmResult:
     """The paper's SfM: fruit-focused images first, whole images when too few features lie near fruit.
     A fruit-focused model registering under ``min_registered_fraction`` of the frames has mostly lost
     them at the pass's ends, where the tree's fruit come into view: whole images of those ends (with
     ``END_SHARED`` registered frames beside each) are reconstructed and merged into it first, and the
     whole pass on whole images is tried only when that falls short too (the model registering more is
-    kept). ``frames()`` yields (name, image) pairs of the frames that have detections, and is called
+    kept). ``ends_covered(model)``, when given, says (a note) that the caller covers such a model's
+    lost frames itself, so no whole-image retry runs (keyframes: the frames past its ends registered
+    by followed keypoints), or None to retry. ``frames()`` yields (name, image) pairs of the frames that have detections, and is called
     once per pass, so the images are streamed. Never raises on a failed model.
 
     The images are shrunk to ``max_image_side`` here, once, and written uncompressed: COLMAP reading
@@ -423,20 +393,26 @@ def reconstruct_sequence(frames: Callable[[], Iterable[tuple[str, np.ndarray]]],
         best = None  # too few features near fruit: the paper's fallback, whatever registered
     elif best is not None and best.registered_fraction < config.min_registered_fraction:
         short = f"fruit-focused SfM registered {best.registered_fraction:.0%} of the frames"
-        ends = unregistered_ends(best.registered, END_SHARED)
-        pieces = [attempt("full", end, f"_end{i}") for i, end in enumerate(ends)]
-        merged = extended(best, [p for p in pieces if p is not None])
-        if merged.registered_fraction >= config.min_registered_fraction:
-            notes.append(f"{short}: whole images tried at its unregistered ends, now {merged.registered_fraction:.0%}")
-            best = merged
+        covered = ends_covered(best) if ends_covered is not None else None
+        if covered:  # kept as it is: the caller's work on this very model stands
+            notes.append(f"{short}: {covered}")
+            merged = best
         else:
-            notes.append(f"{short} ({merged.registered_fraction:.0%} with whole images at its ends): "
-                         "tried whole images too")
-            full = attempt("full")
-            best = full if full is not None and full.registered.sum() > merged.registered.sum() else merged
-            if best is merged:
-                notes.append(f"kept the fruit-focused model with its ends ({int(merged.registered.sum())}/{len(names)} "
-                             "frames)")
+            ends = unregistered_ends(best.registered, END_SHARED)
+            merged = extended(best, [p for p in (attempt("full", end, f"_end{i}") for i, end in enumerate(ends))
+                                     if p is not None])
+            if merged.registered_fraction >= config.min_registered_fraction:
+                notes.append(f"{short}: whole images tried at its unregistered ends, now "
+                             f"{merged.registered_fraction:.0%}")
+                best = merged
+            else:
+                notes.append(f"{short} ({merged.registered_fraction:.0%} with whole images at its ends): "
+                             "tried whole images too")
+                full = attempt("full")
+                best = full if full is not None and full.registered.sum() > merged.registered.sum() else merged
+                if best is merged:
+                    notes.append(f"kept the fruit-focused model with its ends ({int(merged.registered.sum())}/"
+                                 f"{len(names)} frames)")
     if best is None:
         best = attempt("full")
     if best is None or best.registered.sum() < 3:

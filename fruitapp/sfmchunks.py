@@ -77,14 +77,15 @@ def merge_chunks(names: list[str], pieces: list[SfmResult]) -> tuple[SfmResult, 
 def reconstruct_pass(frames_at: Callable[[range | None], Iterable[tuple[str, np.ndarray]]],
                      detections: SequenceDetections, camera: CameraIntrinsics, config: SfmConfig, work_dir: Path, *,
                      threads: int = 2, progress: Callable[[ProgressEvent], None] = no_progress,
-                     tree: str | None = None) -> SfmResult:
+                     tree: str | None = None, ends_covered: Callable[[SfmResult], str | None] | None = None) -> SfmResult:
     """:func:`sfm.reconstruct_sequence` on the whole pass, or chunk by chunk when it is longer than
     ``config.chunk_frames``. ``frames_at(positions)`` yields (name, image) of the frames at those
-    positions of the pass (all for None); a few more are fine, they are skipped by name."""
+    positions of the pass (all for None); a few more are fine, they are skipped by name.
+    ``ends_covered`` (see ``reconstruct_sequence``) speaks for the whole pass, so chunks never use it."""
     ranges = chunk_ranges(len(detections), config.chunk_frames, config.chunk_overlap)
     if len(ranges) == 1:
         return reconstruct_sequence(lambda: frames_at(None), detections, camera, config, work_dir, threads=threads,
-                                    progress=progress, tree=tree)
+                                    progress=progress, tree=tree, ends_covered=ends_covered)
     slack = len(detections.skipped)  # unreadable frames shift a position past the detections' index
     pieces = []
     for index, (start, end) in enumerate(ranges):

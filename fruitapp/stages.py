@@ -288,8 +288,9 @@ DEFAULT_STAGES: tuple[Stage, ...] = (
     Stage("tracks", ("input", "track"), ("detections",), True, 1, track_sequence_stage, *npz_codec(SequenceTracks)),
     # version 2: the tracks choose the keyframes (sfm.keyframe_parallax); 3: images shrunk before SIFT;
     # 4: whole images retried at a pass's unregistered ends first, the frames between keyframes registered;
-    # 5: the frames past the first and last registered keyframe registered too
-    Stage("sfm", ("input", "sfm"), ("detections", "tracks"), True, 5, sfm_stage, *_sfm_codec(),
+    # 5: the frames past the first and last registered keyframe registered too; 6: a keyframe model short
+    # of its fraction retried on whole images only when the frames registered to it stay short
+    Stage("sfm", ("input", "sfm"), ("detections", "tracks"), True, 6, sfm_stage, *_sfm_codec(),
           extra_key=lambda config: config.segment.threads, overlaps=True),
     # version 3: raw sizes from the 90th percentile of the frames, not their mean
     Stage("landmarks", (), ("tracks", "sfm"), True, 3, landmarks_stage, *npz_codec(Landmarks), overlaps=True),

@@ -10,7 +10,8 @@ import pytest
 from fruitapp.config import CorrectConfig, SfmConfig
 from fruitapp.correct import correct, reference_depth
 from fruitapp.landmarks import localize, robust_mean, triangulate
-from fruitapp.sfm import SfmResult, fruit_focused
+from fruitapp.fruitfocus import fruit_focused
+from fruitapp.sfm import SfmResult
 from fruitapp.types import CameraIntrinsics, Landmarks, SequenceTracks, Track
 
 

@@ -175,3 +175,43 @@ def test_sfm_on_keyframes_registers_the_frames_between_and_says_so(monkeypatch, 
     assert "8 other frames registered to them by followed keypoints, 1 pose interpolated" in result.message
     assert _degrees(np.delete(result.cam_from_world, 6, axis=0), np.delete(truth, 6, axis=0)).max() < 0.03
     assert _degrees(result.cam_from_world[6:7], truth[6:7])[0] < 0.5  # the blank frame: on the splines
+
+
+@pytest.mark.parametrize("blank, tries, note", [
+    (set(), ["fruit"], "with the other frames registered to it by followed keypoints, 100% of all frames: no retry"),
+    ({9, 10, 11, 12}, ["fruit", "full_end0", "full"], "tried whole images too"),
+])
+def test_a_keyframe_model_short_at_its_end_is_retried_on_whole_images_only_when_its_frames_stay_short(
+        monkeypatch, tmp_path, blank, tries, note):
+    """The last keyframe did not register (3 of 4: under ``min_registered_fraction``). When the
+    frames past keyframe 8 register from it, 13 of 13 frames have a pose and no whole-image try runs;
+    when they show nothing to follow, 9 of 13 do, and the ends and then the whole pass are tried."""
+    from fruitapp import keyframes, sfm
+    from fruitapp.config import SfmConfig
+    from fruitapp.types import Detections, SequenceDetections, SequenceTracks
+
+    points, truth = _scene()
+    frames = _frames(points, truth, blank=blank)
+    seen: list[str] = []
+
+    def colmap(folder, camera, work_dir, *, image_names, **options):  # COLMAP stood in for
+        seen.append(folder.name.removeprefix("images_"))
+        if folder.name != "images_fruit":
+            return SfmResult.failed(list(image_names), "stood in for")
+        model = _keyframe_model(points, truth, registered=np.array([True, True, True, False]))
+        rename = dict(zip(model.image_names, image_names))
+        model.image_names = list(image_names)
+        model.observations = {rename[n]: o for n, o in model.observations.items()}
+        model.features_per_image = 500.0
+        return model
+
+    monkeypatch.setattr(sfm, "reconstruct", colmap)
+    monkeypatch.setattr(keyframes, "choose_keyframes", lambda *args: KEYS)
+    empty = Detections(np.zeros((0, 4)), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+    detections = SequenceDetections(tuple(NAMES), (CAMERA.width, CAMERA.height), (empty,) * FRAMES)
+    result = keyframes.reconstruct_keyframes(
+        lambda positions: [frames[k] for k in (range(FRAMES) if positions is None else positions)], detections,
+        SequenceTracks((), FRAMES, 1.0), CAMERA, SfmConfig(keyframe_parallax=0.05), tmp_path)
+    assert seen == tries
+    assert "fruit-focused SfM registered 75% of the frames" in result.message and note in result.message, result.message
+    assert result.registered[:9].all() and result.registered[9:].all() == (not blank)

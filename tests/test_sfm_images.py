@@ -13,8 +13,8 @@ import pytest
 from fruitapp.atomic import load_npz
 from fruitapp.config import SfmConfig
 from fruitapp.io import open_dataset
-from fruitapp.sfm import (SfmResult, fruit_focused, fruit_mask, reconstruct, reconstruct_sequence, scaled_camera,
-                          sift_scale, with_full_size)
+from fruitapp.fruitfocus import fruit_focused, fruit_mask
+from fruitapp.sfm import SfmResult, reconstruct, reconstruct_sequence, scaled_camera, sift_scale, with_full_size
 from fruitapp.types import CameraIntrinsics, SequenceDetections
 
 
