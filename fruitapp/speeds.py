@@ -30,9 +30,9 @@ SPEEDS: dict[str, Speed] = {s.name: s for s in (
     Speed("realtime", "Real time (SfM on keyframes)", "realtime",
           "the 3D model from keyframes, the frames between and beyond them registered to it, a quicker scale "
           "search and the network in native bfloat16 where the CPU has it, else 8-bit integers (fruitapp count "
-          "--preset realtime): about twice as fast for trees filmed at 10 Hz (on two cores 5.0-7.5 frames/s "
-          "against 2.8-3.1); of six blocks' totals five within 1% of every frame's, one 1.1% lower, a tree "
-          "moved by up to 5 fruit; faster passes gain less and may move more (one tree by 17 fruit)"),
+          "--preset realtime): about twice as fast for trees filmed at 10 Hz (on two cores 5.3-8.0 frames/s "
+          "against 2.8-3.1); 60 trees' total 0.6% lower than every frame's, a block of 10 within about 1%, "
+          "a tree moved by up to 5 fruit; faster passes gain less and may move more (one tree by 17 fruit)"),
 )}
 DEFAULT_SPEED = "accurate"
 
