@@ -102,8 +102,8 @@ def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[t
 
     A keyframe model registering under ``min_registered_fraction`` of the keyframes gets the
     whole-image retry at its ends only when, with the other frames registered to it, under that
-    share of all frames has a pose: the frames past its last keyframe often register from it, and
-    the retry cost 3-11% of a night block's time (docs/BENCHMARKS.md)."""
+    share of all frames has a pose: the frames between and past its keyframes often do, and a retry
+    skipped so saved 3.5-6 s of a night tree's SfM, with the same count (docs/BENCHMARKS.md)."""
     frames = len(detections)
     keys = choose_keyframes(tracks, frames, detections.image_size[0], config.keyframe_parallax)
     every = len(keys) == frames

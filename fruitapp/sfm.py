@@ -331,8 +331,9 @@ def reconstruct_sequence(frames: Callable[[], Iterable[tuple[str, np.ndarray]]],
     whole pass on whole images is tried only when that falls short too (the model registering more is
     kept). ``ends_covered(model)``, when given, says (a note) that the caller covers such a model's
     lost frames itself, so no whole-image retry runs (keyframes: the frames past its ends registered
-    by followed keypoints), or None to retry. ``frames()`` yields (name, image) pairs of the frames that have detections, and is called
-    once per pass, so the images are streamed. Never raises on a failed model.
+    by followed keypoints), or None to retry. ``frames()`` yields (name, image) pairs of the frames
+    that have detections, and is called once per pass, so the images are streamed. Never raises on a
+    failed model.
 
     The images are shrunk to ``max_image_side`` here, once, and written uncompressed: COLMAP reading
     and shrinking full-size PNGs itself took a third of its feature time. A fruit-focused try with
