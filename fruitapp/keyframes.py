@@ -107,14 +107,13 @@ def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[t
     frames = len(detections)
     keys = choose_keyframes(tracks, frames, detections.image_size[0], config.keyframe_parallax)
     every = len(keys) == frames
-    registrations: dict[int, tuple[SfmResult, np.ndarray, np.ndarray]] = {}  # id(model) -> (model, poses, posed)
+    registered_last: list[tuple[SfmResult, np.ndarray, np.ndarray]] = []  # (model, poses, posed) of the last model
 
     def register_others(model: SfmResult) -> tuple[np.ndarray, np.ndarray]:
         """Every frame's pose ``(frames, 3, 4)`` and which have one: the keyframes' own, the others
         registered to ``model`` (``register_between``); NaN where neither. Once per model."""
-        done = registrations.get(id(model))
-        if done is not None and done[0] is model:
-            return done[1], done[2]
+        if registered_last and registered_last[0][0] is model:
+            return registered_last[0][1], registered_last[0][2]
         posed = np.zeros(frames, bool)
         poses = np.full((frames, 3, 4), np.nan)
         posed[keys], poses[keys] = model.registered, model.cam_from_world
@@ -123,7 +122,7 @@ def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[t
             poses, posed = register_between((greys_at or frames_at)(range(frames)), list(detections.frame_names), keys,
                                             model, interpolate_poses(poses, posed)[0], camera)
             progress(ProgressEvent("sfm", 1, 1, tree=tree, unit="step", message="done"))
-        registrations[id(model)] = (model, poses, posed)
+        registered_last[:] = [(model, poses, posed)]
         return poses, posed
 
     def ends_covered(model: SfmResult) -> str | None:
