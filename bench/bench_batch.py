@@ -12,8 +12,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from fruitapp.batch import count_dataset_distributed
-from fruitapp.config import PipelineConfig, SegmentConfig
+from fruitapp.run.batch import count_dataset_distributed
+from fruitapp.core.config import PipelineConfig, SegmentConfig
 from fruitapp.synth import preset, render_dataset
 
 

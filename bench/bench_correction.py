@@ -18,12 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
-from fruitapp.config import CorrectConfig, PipelineConfig
-from fruitapp.correct import correct
-from fruitapp.evaluate import count_metrics
-from fruitapp.mot import read_mot
-from fruitapp.atomic import load_npz
-from fruitapp.types import Landmarks, Reason, SequenceTracks
+from fruitapp.core.config import CorrectConfig, PipelineConfig
+from fruitapp.count.correct import correct
+from fruitapp.metrics.counts import count_metrics
+from fruitapp.metrics.mot import read_mot
+from fruitapp.core.atomic import load_npz
+from fruitapp.core.types import Landmarks, Reason, SequenceTracks
 
 
 def label_tracks(tracks, mot: np.ndarray) -> dict[int, int]:

@@ -11,7 +11,7 @@ import statistics
 import time
 from pathlib import Path
 
-from fruitapp.dashboard import Dashboard
+from fruitapp.app.dashboard import Dashboard
 
 
 def main() -> None:

@@ -29,8 +29,8 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))
 
 from bench_segment import DATA, test_trees  # noqa: E402
-from fruitapp.config import SegmentConfig  # noqa: E402
-from fruitapp.evaluate import DetectionMetrics, match_detections  # noqa: E402
+from fruitapp.core.config import SegmentConfig  # noqa: E402
+from fruitapp.metrics.counts import DetectionMetrics, match_detections  # noqa: E402
 from fruitapp.segment.detect import detect_images  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
 from fruitapp.segment.samples import group_of  # noqa: E402

@@ -17,8 +17,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_correction import load  # noqa: E402
 
-from fruitapp.correct import correct  # noqa: E402
-from fruitapp.types import Reason  # noqa: E402
+from fruitapp.count.correct import correct  # noqa: E402
+from fruitapp.core.types import Reason  # noqa: E402
 
 
 def main() -> None:

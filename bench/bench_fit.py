@@ -13,9 +13,9 @@ import argparse
 import time
 from pathlib import Path
 
-from fruitapp.config import CorrectConfig
-from fruitapp.fit import fit_rules
-from fruitapp.session import LoadedRun
+from fruitapp.core.config import CorrectConfig
+from fruitapp.count.fit import fit_rules
+from fruitapp.run.session import LoadedRun
 
 
 def main() -> None:

@@ -32,7 +32,7 @@ from bench_overlap import rendered_orchard, with_omp_policy  # noqa: E402
 CHILD = """
 import json, sys, time
 import cv2, numpy as np, torch
-from fruitapp.config import PipelineConfig
+from fruitapp.core.config import PipelineConfig
 from fruitapp.segment.infer import Segmenter
 from fruitapp.segment.model import FCN8s
 segmenter = Segmenter.from_config(PipelineConfig().segment)
@@ -62,10 +62,10 @@ print(json.dumps({"detect_ms": detect_ms, "train_ms": (time.perf_counter() - sta
 def scale_search(data: Path) -> None:
     import dataclasses
 
-    from fruitapp.config import PipelineConfig
-    from fruitapp.frames import image_files, read_image
+    from fruitapp.core.config import PipelineConfig
+    from fruitapp.inputs.frames import image_files, read_image
     from fruitapp.segment import infer
-    from fruitapp.stages import SCALE_PROBE_FRAMES
+    from fruitapp.run.stages import SCALE_PROBE_FRAMES
 
     segmenter = infer.Segmenter.from_config(PipelineConfig().segment)
     every_look = segmenter.config
@@ -96,9 +96,9 @@ def scale_search(data: Path) -> None:
 
 
 def fruit_focused_cost(data: Path) -> None:
-    from fruitapp.config import SfmConfig
-    from fruitapp.frames import image_files, read_image
-    from fruitapp.fruitfocus import fruit_focused
+    from fruitapp.core.config import SfmConfig
+    from fruitapp.inputs.frames import image_files, read_image
+    from fruitapp.sfm.fruitfocus import fruit_focused
 
     frame = read_image(image_files(next(p for p in sorted(data.iterdir()) if p.is_dir()) / "frames")[0])
     rng = np.random.default_rng(0)
@@ -129,7 +129,7 @@ def fruit_focused_cost(data: Path) -> None:
 
 
 def shrink_cost(data: Path) -> None:
-    from fruitapp.frames import image_files, read_image
+    from fruitapp.inputs.frames import image_files, read_image
 
     frame = read_image(image_files(next(p for p in sorted(data.iterdir()) if p.is_dir()) / "frames")[0])
     height, width = frame.shape[:2]
@@ -151,7 +151,7 @@ def shrink_cost(data: Path) -> None:
 
 
 def omp_waits(data: Path, repeats: int) -> None:
-    from fruitapp.frames import image_files
+    from fruitapp.inputs.frames import image_files
 
     tree = next(p for p in sorted(data.iterdir()) if p.is_dir())
     frame = image_files(tree / "frames")[len(image_files(tree / "frames")) // 2]

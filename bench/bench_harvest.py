@@ -24,10 +24,10 @@ from pathlib import Path
 
 import numpy as np
 
-from fruitapp.config import HarvestConfig
-from fruitapp.harvest import SOURCE_CALIPER_TREE, harvest, sphere_grams
-from fruitapp.session import LoadedRun
-from fruitapp.types import Reason
+from fruitapp.core.config import HarvestConfig
+from fruitapp.count.harvest import SOURCE_CALIPER_TREE, harvest, sphere_grams
+from fruitapp.run.session import LoadedRun
+from fruitapp.core.types import Reason
 
 
 def truth_of(tree_dir: Path) -> tuple[dict[int, dict], dict[int, np.ndarray]]:

@@ -24,8 +24,8 @@ sys.path.insert(0, str(REPO / "bench"))
 
 from train_apple_model import DATA, split_apple  # noqa: E402
 
-from fruitapp.config import SegmentConfig  # noqa: E402
-from fruitapp.evaluate import DetectionMetrics, match_detections  # noqa: E402
+from fruitapp.core.config import SegmentConfig  # noqa: E402
+from fruitapp.metrics.counts import DetectionMetrics, match_detections  # noqa: E402
 from fruitapp.segment.blobs import blobs_from_probability  # noqa: E402
 from fruitapp.segment.infer import load_model, spread_sample  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402

@@ -33,12 +33,12 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from fruitapp.config import preset  # noqa: E402
+from fruitapp.core.config import preset  # noqa: E402
 from fruitapp.segment import network  # noqa: E402
 from fruitapp.segment.blobs import blobs_from_probability  # noqa: E402
 from fruitapp.segment.infer import Segmenter, load_model, spread_sample  # noqa: E402
 from fruitapp.segment.network import Network  # noqa: E402
-from fruitapp.stages import SCALE_PROBE_FRAMES  # noqa: E402
+from fruitapp.run.stages import SCALE_PROBE_FRAMES  # noqa: E402
 
 SEGMENT = dataclasses.replace(preset("realtime").segment, precision="int8")  # the preset's, in int8 wherever it runs
 KEPT_ROW_STEP = network.OBSERVED_ROW_STEP

@@ -26,17 +26,17 @@ import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
-from fruitapp.atomic import load_npz
-from fruitapp.config import CorrectConfig
-from fruitapp.counting import count_tree
-from fruitapp.frames import read_image
-from fruitapp.io import read_camera
-from fruitapp.keyframes import interpolate_poses
-from fruitapp.landmarks import MIN_POINTS, localize, points_on_fruit, robust_mean
-from fruitapp.register import register_between
-from fruitapp.sfm import SfmResult, model_image_name
-from fruitapp.sfmmerge import centres, similarity_between
-from fruitapp.types import CameraIntrinsics, SequenceTracks
+from fruitapp.core.atomic import load_npz
+from fruitapp.core.config import CorrectConfig
+from fruitapp.count.counting import count_tree
+from fruitapp.inputs.frames import read_image
+from fruitapp.inputs.datasets import read_camera
+from fruitapp.sfm.keyframes import interpolate_poses
+from fruitapp.sfm.landmarks import MIN_POINTS, localize, points_on_fruit, robust_mean
+from fruitapp.sfm.register import register_between
+from fruitapp.sfm.colmap import SfmResult, model_image_name
+from fruitapp.sfm.merge import centres, similarity_between
+from fruitapp.core.types import CameraIntrinsics, SequenceTracks
 
 
 def straight_lines(cam_from_world: np.ndarray, registered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

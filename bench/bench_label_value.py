@@ -29,14 +29,14 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from fruitapp.config import PipelineConfig  # noqa: E402
-from fruitapp.evaluate import DetectionMetrics, match_detections  # noqa: E402
-from fruitapp.io import open_dataset  # noqa: E402
-from fruitapp.labelstore import choose_model, save_frame_labels, with_dataset_model  # noqa: E402
-from fruitapp.pipeline import count_dataset  # noqa: E402
-from fruitapp.session import LoadedRun  # noqa: E402
+from fruitapp.core.config import PipelineConfig  # noqa: E402
+from fruitapp.metrics.counts import DetectionMetrics, match_detections  # noqa: E402
+from fruitapp.inputs.datasets import open_dataset  # noqa: E402
+from fruitapp.adapt.labelstore import choose_model, save_frame_labels, with_dataset_model  # noqa: E402
+from fruitapp.run.pipeline import count_dataset  # noqa: E402
+from fruitapp.run.session import LoadedRun  # noqa: E402
 from fruitapp.synth import preset, render_dataset  # noqa: E402
-from fruitapp.tuning import LabelSession, fine_tune_dataset  # noqa: E402
+from fruitapp.adapt.tuning import LabelSession, fine_tune_dataset  # noqa: E402
 
 VISIBLE = 0.25
 LABEL_COUNTS = (3, 5, 10)

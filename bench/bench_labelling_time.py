@@ -35,8 +35,8 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests"))
 
-from fruitapp.io import open_dataset  # noqa: E402
-from fruitapp.labelstore import read_frame_labels  # noqa: E402
+from fruitapp.inputs.datasets import open_dataset  # noqa: E402
+from fruitapp.adapt.labelstore import read_frame_labels  # noqa: E402
 
 DEMO = REPO / "data_samples" / "demo"
 MENTAL, POINT, CLICK, KEY, LOOK = 1.35, 1.1, 0.2, 0.28, 0.3

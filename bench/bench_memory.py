@@ -24,8 +24,8 @@ from fruitapp.synth import preset, render_dataset
 
 CHILD = """
 import json, resource, sys
-from fruitapp.config import PipelineConfig
-from fruitapp.pipeline import count_dataset
+from fruitapp.core.config import PipelineConfig
+from fruitapp.run.pipeline import count_dataset
 config = PipelineConfig.from_json(sys.argv[3])
 count_dataset(sys.argv[1], sys.argv[2], config)
 print(json.dumps({"peak_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))
@@ -43,7 +43,7 @@ def main() -> None:
         tmp = Path(tmp)
         render_dataset(tmp / "pass", preset("day", width=width, height=height), trees=1, frames=40, seed=5)
         source = sorted((tmp / "pass" / "tree_01" / "frames").glob("*.jpg"))
-        from fruitapp.config import PipelineConfig, SegmentConfig, SfmConfig
+        from fruitapp.core.config import PipelineConfig, SegmentConfig, SfmConfig
 
         config = PipelineConfig(segment=SegmentConfig(min_side=0), sfm=SfmConfig(enabled=args.with_sfm))
         config_path = tmp / "config.json"

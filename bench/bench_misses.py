@@ -36,12 +36,12 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))
 
 from bench_segment import DATA, test_trees  # noqa: E402
-from fruitapp.config import SegmentConfig  # noqa: E402
-from fruitapp.evaluate import DetectionMetrics, detection_matches, match_detections  # noqa: E402
+from fruitapp.core.config import SegmentConfig  # noqa: E402
+from fruitapp.metrics.counts import DetectionMetrics, detection_matches, match_detections  # noqa: E402
 from fruitapp.segment.blobs import blobs_from_probability  # noqa: E402
 from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.types import Detections  # noqa: E402
+from fruitapp.core.types import Detections  # noqa: E402
 from fruitapp.segment.samples import group_of, load_samples, scaled_bgr  # noqa: E402
 
 UNSEEN_BELOW = 0.3

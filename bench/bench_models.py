@@ -25,7 +25,7 @@ sys.path.insert(0, str(REPO / "bench"))
 
 from train_apple_model import DATA, split_apple  # noqa: E402
 
-from fruitapp.config import SegmentConfig  # noqa: E402
+from fruitapp.core.config import SegmentConfig  # noqa: E402
 from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
 from fruitapp.segment.network import resolve_precision  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402

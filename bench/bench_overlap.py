@@ -17,8 +17,8 @@ from pathlib import Path
 CHILD = """
 import dataclasses, json, shutil, sys, time
 from pathlib import Path
-from fruitapp.config import PipelineConfig
-from fruitapp.pipeline import count_dataset
+from fruitapp.core.config import PipelineConfig
+from fruitapp.run.pipeline import count_dataset
 data, run, parallax, overlap = Path(sys.argv[1]), Path(sys.argv[2]), float(sys.argv[3]), sys.argv[4] == "1"
 shutil.rmtree(run, ignore_errors=True)
 config = PipelineConfig()

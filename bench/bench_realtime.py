@@ -31,13 +31,13 @@ from bench_correction import label_tracks  # noqa: E402
 from bench_rows import stage_seconds  # noqa: E402
 from bench_sfm import umeyama  # noqa: E402
 
-from fruitapp.atomic import load_npz  # noqa: E402
-from fruitapp.config import PipelineConfig  # noqa: E402
-from fruitapp.config import preset as config_preset  # noqa: E402
-from fruitapp.mot import read_mot  # noqa: E402
-from fruitapp.pipeline import count_dataset  # noqa: E402
+from fruitapp.core.atomic import load_npz  # noqa: E402
+from fruitapp.core.config import PipelineConfig  # noqa: E402
+from fruitapp.core.config import preset as config_preset  # noqa: E402
+from fruitapp.metrics.mot import read_mot  # noqa: E402
+from fruitapp.run.pipeline import count_dataset  # noqa: E402
 from fruitapp.synth import preset, render_dataset  # noqa: E402
-from fruitapp.types import Landmarks, SequenceTracks  # noqa: E402
+from fruitapp.core.types import Landmarks, SequenceTracks  # noqa: E402
 
 
 def sfm_setting(config: PipelineConfig, **changes) -> PipelineConfig:

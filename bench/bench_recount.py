@@ -10,9 +10,9 @@ import argparse
 import time
 from pathlib import Path
 
-from fruitapp.config import CorrectConfig
-from fruitapp.pipeline import recount
-from fruitapp.session import LoadedRun
+from fruitapp.core.config import CorrectConfig
+from fruitapp.run.pipeline import recount
+from fruitapp.run.session import LoadedRun
 
 
 def main() -> None:

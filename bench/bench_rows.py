@@ -22,12 +22,12 @@ import statistics
 import time
 from pathlib import Path
 
-from fruitapp.config import PipelineConfig
-from fruitapp.config import preset as config_preset
-from fruitapp.io import open_dataset, read_ground_truth
-from fruitapp.pipeline import count_dataset
-from fruitapp.runfolder import RunFolder
-from fruitapp.session import LoadedRun
+from fruitapp.core.config import PipelineConfig
+from fruitapp.core.config import preset as config_preset
+from fruitapp.inputs.datasets import open_dataset, read_ground_truth
+from fruitapp.run.pipeline import count_dataset
+from fruitapp.run.runfolder import RunFolder
+from fruitapp.run.session import LoadedRun
 from fruitapp.synth import preset, render_row_dataset
 from fruitapp.synth.dataset import PER_SEQUENCE_TRUTH_FILE, ROW_NAME
 
@@ -148,7 +148,7 @@ def long_row(work: Path, frames_wanted: int, size: tuple[int, int], lengths: lis
         count_dataset(prefix, run, config)
         seconds = stage_seconds(run)
         sfm = RunFolder(run).tree("row")
-        from fruitapp.sfm import CachedSfm
+        from fruitapp.sfm.colmap import CachedSfm
 
         model = CachedSfm(sfm.path("sfm", ".npz"))
         full = model.full()

@@ -17,11 +17,11 @@ import dataclasses
 import tempfile
 from pathlib import Path
 
-from fruitapp.config import PipelineConfig
-from fruitapp.io import open_dataset
-from fruitapp.pipeline import count_dataset
+from fruitapp.core.config import PipelineConfig
+from fruitapp.inputs.datasets import open_dataset
+from fruitapp.run.pipeline import count_dataset
 from fruitapp.segment import infer
-from fruitapp.stages import detection_summary
+from fruitapp.run.stages import detection_summary
 
 RULES = {"before": (1.05, float("inf")), "now": (infer.AUTO_SCALE_STEP, infer.OUTLIER_IMAGE_RATIO)}
 """The automatic scale's search rules: ``before``, it stopped within 5% of the scale the fruit ask for

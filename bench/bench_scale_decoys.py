@@ -19,10 +19,10 @@ import sys
 import tempfile
 from pathlib import Path
 
-from fruitapp.config import PipelineConfig
-from fruitapp.pipeline import count_dataset
+from fruitapp.core.config import PipelineConfig
+from fruitapp.run.pipeline import count_dataset
 from fruitapp.segment import network
-from fruitapp.stages import detection_summary
+from fruitapp.run.stages import detection_summary
 from fruitapp.synth import preset, render_dataset
 from fruitapp.synth.starts import STARTS, copy_with_start
 

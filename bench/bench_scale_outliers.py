@@ -17,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from fruitapp.config import SegmentConfig
-from fruitapp.frames import image_files, read_image
+from fruitapp.core.config import SegmentConfig
+from fruitapp.inputs.frames import image_files, read_image
 from fruitapp.segment.infer import Segmenter, image_fruit_radius, spread_sample
-from fruitapp.stages import SCALE_PROBE_FRAMES
+from fruitapp.run.stages import SCALE_PROBE_FRAMES
 
 
 def ratios(segmenter: Segmenter, images: list[np.ndarray], target: float | None) -> tuple[float, list[float]]:

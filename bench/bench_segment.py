@@ -25,8 +25,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from fruitapp.config import SegmentConfig  # noqa: E402
-from fruitapp.evaluate import DetectionMetrics, match_detections, matched_detections  # noqa: E402
+from fruitapp.core.config import SegmentConfig  # noqa: E402
+from fruitapp.metrics.counts import DetectionMetrics, match_detections, matched_detections  # noqa: E402
 from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
 from fruitapp.segment.samples import group_of, load_samples  # noqa: E402

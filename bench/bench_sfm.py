@@ -20,18 +20,18 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_correction import label_tracks  # noqa: E402
 
-from fruitapp.config import PipelineConfig, SfmConfig  # noqa: E402
-from fruitapp.io import open_dataset, read_camera  # noqa: E402
-from fruitapp.landmarks import localize  # noqa: E402
-from fruitapp.mot import read_mot  # noqa: E402
-from fruitapp.counting import TreeView  # noqa: E402
-from fruitapp.pipeline import count_dataset  # noqa: E402
-from fruitapp.stages import DEFAULT_STAGES, Pipeline  # noqa: E402
-from fruitapp.atomic import load_npz  # noqa: E402
-from fruitapp.fruitfocus import background_colour, fruit_focused, fruit_mask  # noqa: E402
-from fruitapp.sfm import reconstruct  # noqa: E402
+from fruitapp.core.config import PipelineConfig, SfmConfig  # noqa: E402
+from fruitapp.inputs.datasets import open_dataset, read_camera  # noqa: E402
+from fruitapp.sfm.landmarks import localize  # noqa: E402
+from fruitapp.metrics.mot import read_mot  # noqa: E402
+from fruitapp.count.counting import TreeView  # noqa: E402
+from fruitapp.run.pipeline import count_dataset  # noqa: E402
+from fruitapp.run.stages import DEFAULT_STAGES, Pipeline  # noqa: E402
+from fruitapp.core.atomic import load_npz  # noqa: E402
+from fruitapp.sfm.fruitfocus import background_colour, fruit_focused, fruit_mask  # noqa: E402
+from fruitapp.sfm.colmap import reconstruct  # noqa: E402
 from fruitapp.synth import preset, render_dataset  # noqa: E402
-from fruitapp.types import SequenceDetections, SequenceTracks, TreeResult  # noqa: E402
+from fruitapp.core.types import SequenceDetections, SequenceTracks, TreeResult  # noqa: E402
 
 
 def umeyama(source: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:

@@ -17,9 +17,9 @@ import cv2
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_sfm import landmark_error, render_tree  # noqa: E402
 
-from fruitapp.config import SfmConfig  # noqa: E402
-from fruitapp.fruitfocus import background_colour, fruit_focused  # noqa: E402
-from fruitapp.sfm import ColmapOptions, colmap_options, reconstruct  # noqa: E402
+from fruitapp.core.config import SfmConfig  # noqa: E402
+from fruitapp.sfm.fruitfocus import background_colour, fruit_focused  # noqa: E402
+from fruitapp.sfm.colmap import ColmapOptions, colmap_options, reconstruct  # noqa: E402
 
 
 def _global_ba(ratio: float, iterations: int):

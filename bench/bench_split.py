@@ -13,9 +13,9 @@ from pathlib import Path
 
 import cv2
 
-from fruitapp.config import SegmentConfig
+from fruitapp.core.config import SegmentConfig
 from fruitapp.segment.infer import Segmenter
-from fruitapp.split import blob_areas_per_frame, gaps_to_ranges, near_row_counts
+from fruitapp.run.split import blob_areas_per_frame, gaps_to_ranges, near_row_counts
 
 
 def main() -> None:

@@ -14,8 +14,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from fruitapp.config import SegmentConfig
-from fruitapp.evaluate import DetectionMetrics, matched_detections
+from fruitapp.core.config import SegmentConfig
+from fruitapp.metrics.counts import DetectionMetrics, matched_detections
 from fruitapp.segment.infer import Segmenter
 
 

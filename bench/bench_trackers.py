@@ -21,16 +21,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from fruitapp.config import PipelineConfig, TrackConfig
-from fruitapp.evaluate import count_metrics
-from fruitapp.io import open_dataset
-from fruitapp.mot import read_mot, tracking_metrics, tracks_to_rows
-from fruitapp.counting import TreeView  # noqa: E402
-from fruitapp.pipeline import count_dataset
-from fruitapp.stages import DEFAULT_STAGES, Pipeline
-from fruitapp.atomic import load_npz
-from fruitapp.track import track_sequence
-from fruitapp.types import SequenceDetections, TreeResult
+from fruitapp.core.config import PipelineConfig, TrackConfig
+from fruitapp.metrics.counts import count_metrics
+from fruitapp.inputs.datasets import open_dataset
+from fruitapp.metrics.mot import read_mot, tracking_metrics, tracks_to_rows
+from fruitapp.count.counting import TreeView  # noqa: E402
+from fruitapp.run.pipeline import count_dataset
+from fruitapp.run.stages import DEFAULT_STAGES, Pipeline
+from fruitapp.core.atomic import load_npz
+from fruitapp.track.tracker import track_sequence
+from fruitapp.core.types import SequenceDetections, TreeResult
 
 
 def _detections(dataset: Path, run: Path) -> dict[str, SequenceDetections]:

@@ -12,9 +12,9 @@ import time
 import cv2
 import numpy as np
 
-from fruitapp.config import TrackConfig
-from fruitapp.track import track_sequence
-from fruitapp.types import Detections, SequenceDetections
+from fruitapp.core.config import TrackConfig
+from fruitapp.track.tracker import track_sequence
+from fruitapp.core.types import Detections, SequenceDetections
 
 
 def scene(fruit: int, frames: int, width: int = 1280, height: int = 960, shift: float = 20.0, seed: int = 0):

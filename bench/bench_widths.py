@@ -21,7 +21,7 @@ import torch
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from fruitapp.config import SegmentConfig  # noqa: E402
+from fruitapp.core.config import SegmentConfig  # noqa: E402
 from fruitapp.segment.infer import Segmenter  # noqa: E402
 from fruitapp.segment.model import FCN8s, parameter_count  # noqa: E402
 

@@ -15,8 +15,8 @@ import pstats
 import tempfile
 from pathlib import Path
 
-from fruitapp.config import PRESETS, preset
-from fruitapp.pipeline import count_dataset
+from fruitapp.core.config import PRESETS, preset
+from fruitapp.run.pipeline import count_dataset
 
 
 def main() -> None:

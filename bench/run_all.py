@@ -132,7 +132,7 @@ def main() -> None:
         render(args.data)
         count(args.data)
     if any(s[0] in ("dashboard", "dashboard-browser") for s in wanted):
-        from fruitapp.session import run_dir_for
+        from fruitapp.run.session import run_dir_for
 
         demo = ROOT / "data_samples" / "demo" / "day"
         subprocess.run([PY, "-m", "fruitapp.cli", "count", str(demo), "-q", "--out",

@@ -16,7 +16,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from fruitapp.config import SegmentConfig  # noqa: E402
+from fruitapp.core.config import SegmentConfig  # noqa: E402
 from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
 from fruitapp.segment.labels import load_labelled_images  # noqa: E402
 from fruitapp.segment.samples import group_of  # noqa: E402

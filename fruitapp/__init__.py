@@ -12,9 +12,9 @@ __version__ = "0.1.0"
 logger = logging.getLogger("fruitapp")
 logger.addHandler(logging.NullHandler())
 
-from .config import PRESETS, CorrectConfig, InputConfig, PipelineConfig, SegmentConfig, SfmConfig, TrackConfig, preset  # noqa: E402
-from .errors import ConfigError, FruitappError, InputError, RunCancelled, RunFolderError  # noqa: E402
-from .types import (  # noqa: E402
+from .core.config import PRESETS, CorrectConfig, InputConfig, PipelineConfig, SegmentConfig, SfmConfig, TrackConfig, preset  # noqa: E402
+from .core.errors import ConfigError, FruitappError, InputError, RunCancelled, RunFolderError  # noqa: E402
+from .core.types import (  # noqa: E402
     CameraIntrinsics,
     Correction,
     Detections,

@@ -86,7 +86,7 @@ def rendered_orchard(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def counted_orchard(rendered_orchard, tmp_path_factory) -> Path:
     """``rendered_orchard`` counted once with the shipped model (a finished run folder, read-only for tests)."""
-    from fruitapp.pipeline import count_dataset
+    from fruitapp.run.pipeline import count_dataset
 
     run = tmp_path_factory.mktemp("counted") / "run"
     count_dataset(rendered_orchard, run)
@@ -108,8 +108,8 @@ def counted_row(rendered_row, tmp_path_factory) -> Path:
     """``rendered_row`` counted once, its SfM in chunks of 16 frames (so that they are merged); read-only."""
     import dataclasses
 
-    from fruitapp.config import PipelineConfig
-    from fruitapp.pipeline import count_dataset
+    from fruitapp.core.config import PipelineConfig
+    from fruitapp.run.pipeline import count_dataset
 
     config = PipelineConfig()
     config = dataclasses.replace(config, sfm=dataclasses.replace(config.sfm, chunk_frames=16, chunk_overlap=6))

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 
-from fruitapp.batch import run_one_tree
+from fruitapp.run.batch import run_one_tree
 
 
 def die_once_on(kill_tree: str, marker: str, dataset_root: str, tree: str, run_path: str, config_json: str) -> str:

@@ -17,7 +17,7 @@ from urllib.parse import urlsplit
 import psutil
 import pytest
 
-from fruitapp.appserver import host_allowed, prelaunch
+from fruitapp.app.server import host_allowed, prelaunch
 from browserkit import free_port, wait_for_port
 
 
@@ -63,7 +63,7 @@ def _kernels(server: psutil.Process) -> list[psutil.Process]:
 
 
 def test_the_dashboards_kernels_wait_passively_so_counts_overlap(tmp_path, monkeypatch):
-    import fruitapp.appserver as appserver
+    import fruitapp.app.server as appserver
 
     started = {}
 
@@ -90,8 +90,8 @@ def test_the_dashboards_kernels_wait_passively_so_counts_overlap(tmp_path, monke
 def test_plotlys_chart_script_is_served_once_for_all_the_charts(tmp_path, monkeypatch):
     """`fruitapp app` serves plotly's 5 MB widget bundle as a file, and the kernels' charts carry a
     loader of it instead of a copy each (a page with a dozen charts took 30 s to draw)."""
-    import fruitapp.appserver as appserver
-    from fruitapp.plotlywidget import BUNDLE_ENV, figure_widget
+    import fruitapp.app.server as appserver
+    from fruitapp.app.plotlywidget import BUNDLE_ENV, figure_widget
 
     started = {}
 

@@ -1,5 +1,6 @@
 """The package's shape, checked: imports run one way (no cycle, counting delayed imports inside
-functions too), no private name is imported from another module, and modules stay small."""
+functions too), every import goes down the layer order of the packages, no private name is imported
+from another module, and modules stay small."""
 
 from __future__ import annotations
 
@@ -9,9 +10,10 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "fruitapp"
 MAX_MODULE_LINES = 450
 MAX_CLASS_LINES = 250
+# Each package imports only from itself and the packages before it (docs/ARCHITECTURE.md draws the same).
+LAYERS = ("core", "inputs", "metrics", "synth", "segment", "track", "sfm", "count", "run", "adapt", "views", "app", "cli")
 LONG_MODULES = {
-    "fruitapp.cli": "one subcommand per function plus the argument parser; splitting it would scatter the help",
-    "fruitapp.types": "the whole data model that flows between the stages, meant to be read in one file",
+    "fruitapp.core.types": "the whole data model that flows between the stages, meant to be read in one file",
 }
 
 
@@ -53,26 +55,58 @@ def _graph() -> dict[str, set[str]]:
     return graph
 
 
-def test_the_import_graph_has_no_cycle():
-    graph = _graph()
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import cycle of the graph, or None."""
     state: dict[str, int] = {}
     stack: list[str] = []
 
-    def visit(node: str) -> None:
+    def visit(node: str) -> list[str] | None:
         state[node] = 1
         stack.append(node)
         for nxt in sorted(graph[node]):
             if state.get(nxt) == 1:
-                cycle = stack[stack.index(nxt):] + [nxt]
-                raise AssertionError("import cycle: " + " -> ".join(cycle))
-            if nxt not in state:
-                visit(nxt)
+                return stack[stack.index(nxt):] + [nxt]
+            if nxt not in state and (found := visit(nxt)):
+                return found
         stack.pop()
         state[node] = 2
+        return None
 
     for node in sorted(graph):
-        if node not in state:
-            visit(node)
+        if node not in state and (found := visit(node)):
+            return found
+    return None
+
+
+def _layer(module: str) -> int:
+    """The rank of a module's package in LAYERS; the root package (its version, logger) counts as core."""
+    parts = module.split(".")
+    return LAYERS.index(parts[1]) if len(parts) > 1 else 0
+
+
+def _upward_imports(graph: dict[str, set[str]]) -> list[str]:
+    return sorted(f"{m} imports {t}" for m, targets in graph.items() for t in targets
+                  if m != "fruitapp" and _layer(t) > _layer(m))
+
+
+def test_the_import_graph_has_no_cycle():
+    cycle = _cycle(_graph())
+    assert cycle is None, "import cycle: " + " -> ".join(cycle or [])
+
+
+def test_every_module_lives_in_a_layer_package():
+    assert [m for m in _graph() if m != "fruitapp" and m.split(".")[1] not in LAYERS] == []
+
+
+def test_imports_go_down_the_layer_order():
+    assert _upward_imports(_graph()) == []
+
+
+def test_the_checks_catch_a_cycle_and_an_import_upwards():
+    graph = _graph()
+    graph["fruitapp.core.config"].add("fruitapp.app.controller")
+    assert _upward_imports(graph) == ["fruitapp.core.config imports fruitapp.app.controller"]
+    assert _cycle(graph) is not None
 
 
 def test_no_private_name_is_imported_from_another_module():
@@ -93,8 +127,8 @@ def test_modules_stay_small_or_say_why():
 def test_the_graph_sees_delayed_imports():
     # pipeline imports session at the top and stages.model_signature imports segment.infer inside a function
     graph = _graph()
-    assert "fruitapp.session" in graph["fruitapp.pipeline"]
-    assert "fruitapp.segment.infer" in graph["fruitapp.stages"]
+    assert "fruitapp.run.session" in graph["fruitapp.run.pipeline"]
+    assert "fruitapp.segment.infer" in graph["fruitapp.run.stages"]
 
 
 def test_classes_stay_small():

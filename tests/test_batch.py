@@ -8,10 +8,10 @@ import json
 import pytest
 
 from conftest import write_dataset
-from fruitapp.batch import count_dataset_distributed
+from fruitapp.run.batch import count_dataset_distributed
 from fruitapp.cli import main
-from fruitapp.config import PipelineConfig, SegmentConfig
-from fruitapp.pipeline import count_dataset
+from fruitapp.core.config import PipelineConfig, SegmentConfig
+from fruitapp.run.pipeline import count_dataset
 
 pytestmark = pytest.mark.slow
 

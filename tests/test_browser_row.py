@@ -24,7 +24,7 @@ TABLE = ("() => { const t = document.querySelector('table.fruitapp-counts'); if 
 def test_a_row_opened_and_shown_in_the_browser(tmp_path, rendered_row, counted_row):
     from playwright.sync_api import sync_playwright
 
-    from fruitapp.session import run_dir_for
+    from fruitapp.run.session import run_dir_for
 
     # the row was counted once for the session (tests/test_rows.py checks that count): the page
     # opens its saved counts, as it does for a dataset counted the day before

@@ -132,7 +132,7 @@ def test_bad_track_age_is_refused_by_the_parser(capsys):
 
 def test_config_prints_a_preset_that_loads_back(tmp_path, capsys):
     assert main(["config", "--preset", "fast", "--out", str(tmp_path / "c.json")]) == 0
-    from fruitapp.config import PipelineConfig, preset
+    from fruitapp.core.config import PipelineConfig, preset
 
     assert PipelineConfig.from_json(tmp_path / "c.json") == preset("fast")
     assert main(["config"]) == 0
@@ -154,7 +154,7 @@ def test_evaluate_scores_counts_against_given_truth(tmp_path, capsys):
 def test_count_and_recount_through_the_cli_with_a_working_pipeline(dataset, tmp_path, monkeypatch, capsys):
     import toy_pipeline
 
-    import fruitapp.pipeline as pipeline
+    import fruitapp.run.pipeline as pipeline
 
     monkeypatch.setattr(pipeline, "Pipeline", lambda: toy_pipeline.PIPELINE)
     run = tmp_path / "run"
@@ -170,7 +170,7 @@ def test_count_and_recount_through_the_cli_with_a_working_pipeline(dataset, tmp_
 def test_count_overlaps_trees_unless_told_not_to(dataset, tmp_path, monkeypatch, capsys):
     import toy_pipeline
 
-    import fruitapp.pipeline as pipeline
+    import fruitapp.run.pipeline as pipeline
 
     real, asked = pipeline.count_dataset, []
 

@@ -3,8 +3,8 @@ import json
 
 import pytest
 
-from fruitapp.config import PRESETS, CorrectConfig, PipelineConfig, TrackConfig, preset
-from fruitapp.errors import ConfigError
+from fruitapp.core.config import PRESETS, CorrectConfig, PipelineConfig, TrackConfig, preset
+from fruitapp.core.errors import ConfigError
 
 
 @pytest.mark.parametrize("name", sorted(PRESETS))
@@ -92,8 +92,8 @@ def test_json_is_stable_and_sorted():
 
 
 def test_sift_first_octave_follows_the_image_size_unless_set():
-    from fruitapp.config import SfmConfig
-    from fruitapp.sfm import first_octave_for
+    from fruitapp.core.config import SfmConfig
+    from fruitapp.sfm.colmap import first_octave_for
 
     assert SfmConfig().sift_first_octave is None
     assert first_octave_for(1280) == 0 and first_octave_for(960) == 0
@@ -110,7 +110,7 @@ def test_a_number_too_large_for_a_float_is_a_named_error():
 
 
 def test_harvest_section_checks_its_numbers():
-    from fruitapp.config import HarvestConfig
+    from fruitapp.core.config import HarvestConfig
 
     assert not HarvestConfig().has_scale and HarvestConfig(fruit_diameter_mm=75).has_scale
     for bad in ({"fruit_diameter_mm": -1}, {"camera_distance_m": 0}, {"density_g_cm3": 40}, {"class_width_mm": 0},

@@ -10,9 +10,9 @@ import shutil
 import pytest
 
 from conftest import write_dataset
-from fruitapp.controller import Controller, Listener
-from fruitapp.errors import ConfigError
-from fruitapp.session import run_dir_for
+from fruitapp.app.controller import Controller, Listener
+from fruitapp.core.errors import ConfigError
+from fruitapp.run.session import run_dir_for
 
 
 class Recorder(Listener):

@@ -7,12 +7,12 @@ import dataclasses
 import numpy as np
 import pytest
 
-from fruitapp.config import CorrectConfig, SfmConfig
-from fruitapp.correct import correct, reference_depth
-from fruitapp.landmarks import localize, robust_mean, triangulate
-from fruitapp.fruitfocus import fruit_focused
-from fruitapp.sfm import SfmResult
-from fruitapp.types import CameraIntrinsics, Landmarks, SequenceTracks, Track
+from fruitapp.core.config import CorrectConfig, SfmConfig
+from fruitapp.count.correct import correct, reference_depth
+from fruitapp.sfm.landmarks import localize, robust_mean, triangulate
+from fruitapp.sfm.fruitfocus import fruit_focused
+from fruitapp.sfm.colmap import SfmResult
+from fruitapp.core.types import CameraIntrinsics, Landmarks, SequenceTracks, Track
 
 
 def _landmarks(depths, sizes, positions=None, radii=None, spans=None) -> Landmarks:
@@ -151,7 +151,7 @@ def _track_of(track_id: int, point: np.ndarray, frames, camera, poses, radius_px
 
 
 def test_two_tracks_of_one_fruit_are_rejoin_candidates_and_two_neighbours_are_not():
-    from fruitapp.landmarks import joint_fit, rejoin_candidates
+    from fruitapp.sfm.landmarks import joint_fit, rejoin_candidates
 
     camera = CameraIntrinsics(width=640, height=480, fx=500, fy=500, cx=320, cy=240)
     poses = np.array([np.hstack([np.eye(3), [[-0.05 * k], [0], [0]]]) for k in range(12)])

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from conftest import write_dataset
-from fruitapp.counting import DetectionSummary, check_trees
+from fruitapp.count.counting import DetectionSummary, check_trees
 
 
 def _s(blobs, scale=0.6):
@@ -34,8 +34,8 @@ def test_a_flagged_tree_says_so_in_counts_summary_and_console(tmp_path, capsys, 
     import toy_pipeline
 
     from fruitapp.cli import main
-    from fruitapp.config import PipelineConfig
-    from fruitapp.pipeline import count_dataset, recount
+    from fruitapp.core.config import PipelineConfig
+    from fruitapp.run.pipeline import count_dataset, recount
 
     root = write_dataset(tmp_path / "orchard", trees={"good1": 3, "good2": 3, "bare": 3})
     import cv2
@@ -45,7 +45,7 @@ def test_a_flagged_tree_says_so_in_counts_summary_and_console(tmp_path, capsys, 
         cv2.imwrite(str(frame), np.full((48, 64, 3), 90, np.uint8))
     run = tmp_path / "run"
     if cli:
-        import fruitapp.pipeline as pipeline
+        import fruitapp.run.pipeline as pipeline
 
         monkeypatch.setattr(pipeline, "Pipeline", lambda: toy_pipeline.PIPELINE)
         assert main(["count", str(root), "--out", str(run), "-q"]) == 0

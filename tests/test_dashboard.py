@@ -8,9 +8,9 @@ import sys
 import pytest
 
 from conftest import write_dataset, write_sequence, write_video
-from fruitapp.browse import data_roots, find_datasets, resolve_inside_roots
-from fruitapp.dashboard import Dashboard
-from fruitapp.errors import InputError
+from fruitapp.app.browse import data_roots, find_datasets, resolve_inside_roots
+from fruitapp.app.dashboard import Dashboard
+from fruitapp.core.errors import InputError
 
 
 def test_paths_outside_the_data_roots_are_refused(tmp_path):
@@ -82,7 +82,7 @@ def test_bad_folder_message_names_it(tmp_path):
 def _board_on(tmp_path, rendered_orchard, counted_orchard, show_map=False):
     import shutil
 
-    from fruitapp.session import run_dir_for
+    from fruitapp.run.session import run_dir_for
 
     data = tmp_path / "data"
     shutil.copytree(rendered_orchard, data / "orchard")
@@ -123,7 +123,7 @@ def test_a_page_opens_saved_counts_without_loading_torch_or_colmap(tmp_path, ren
     each visit and reload. torch and pycolmap load with the first count; jsonschema's slow IRI
     parser (rfc3987-syntax, pulled in through plotly's widgets) never loads."""
     _board_on(tmp_path, rendered_orchard, counted_orchard)   # the saved run, where a page finds it
-    script = ("import sys; from pathlib import Path; from fruitapp.dashboard import Dashboard\n"
+    script = ("import sys; from pathlib import Path; from fruitapp.app.dashboard import Dashboard\n"
               f"board = Dashboard([Path({str(tmp_path / 'data')!r})])\n"
               "assert 'Opened the saved counts' in board.status.value, board.status.value\n"
               "print(sorted(m for m in ('torch', 'pycolmap', 'rfc3987_syntax') if m in sys.modules))")
@@ -134,7 +134,7 @@ def test_a_page_opens_saved_counts_without_loading_torch_or_colmap(tmp_path, ren
 
 
 def test_the_tree_view_shows_every_fate_with_the_table_numbers(tmp_path, rendered_orchard, counted_orchard):
-    from fruitapp.review import Fate
+    from fruitapp.views.review import Fate
 
     board = _board_on(tmp_path, rendered_orchard, counted_orchard)
     board.size_range.value = (0.8, 1.6)            # rejects fruit on both sides
@@ -204,7 +204,7 @@ def test_export_writes_counts_and_a_self_contained_report(tmp_path, rendered_orc
 
 
 def test_run_and_cancel_from_the_dashboard(tmp_path, tiny_model, monkeypatch):
-    from fruitapp.config import PipelineConfig, SegmentConfig
+    from fruitapp.core.config import PipelineConfig, SegmentConfig
 
     write_dataset(tmp_path / "data" / "orchard", trees={"t1": 3, "t2": 3}, truth={"t1": 1})
     monkeypatch.setattr(PipelineConfig, "__init__", _with_model(PipelineConfig.__init__, SegmentConfig, tiny_model))
@@ -241,7 +241,7 @@ def _with_model(init, segment_cls, model):
 
 @pytest.mark.slow
 def test_a_parallel_run_from_the_dashboard(tmp_path, tiny_model, monkeypatch):
-    from fruitapp.config import PipelineConfig, SegmentConfig
+    from fruitapp.core.config import PipelineConfig, SegmentConfig
 
     write_dataset(tmp_path / "data" / "orchard", trees={"t1": 3, "t2": 3, "t3": 3})
     monkeypatch.setattr(PipelineConfig, "__init__", _with_model(PipelineConfig.__init__, SegmentConfig, tiny_model))
@@ -281,9 +281,9 @@ def test_the_picker_and_the_path_box_say_which_dataset_is_open(tmp_path):
 
 
 def test_the_counting_speed_is_used_kept_and_shown_again(tmp_path, tiny_model, monkeypatch):
-    from fruitapp.config import PRESETS, PipelineConfig, SegmentConfig
-    from fruitapp.panels import OWN_SETTINGS
-    from fruitapp.runfolder import RunFolder
+    from fruitapp.core.config import PRESETS, PipelineConfig, SegmentConfig
+    from fruitapp.app.panels import OWN_SETTINGS
+    from fruitapp.run.runfolder import RunFolder
 
     write_dataset(tmp_path / "data" / "orchard", trees={"t1": 4, "t2": 4, "t3": 4})
     monkeypatch.setattr(PipelineConfig, "__init__", _with_model(PipelineConfig.__init__, SegmentConfig, tiny_model))
@@ -313,8 +313,8 @@ def test_the_counting_speed_is_used_kept_and_shown_again(tmp_path, tiny_model, m
 def test_the_progress_line_shows_a_tree_behind_the_one_in_front():
     import ipywidgets as w
 
-    from fruitapp.panels import ProgressPanel
-    from fruitapp.progress import ProgressEvent
+    from fruitapp.app.panels import ProgressPanel
+    from fruitapp.core.progress import ProgressEvent
 
     status = w.HTML()
     panel = ProgressPanel(status, lambda: False)

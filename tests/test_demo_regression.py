@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from fruitapp.pipeline import count_dataset
+from fruitapp.run.pipeline import count_dataset
 from fruitapp.segment.network import resolve_precision
 
 REPO = Path(__file__).resolve().parents[1]

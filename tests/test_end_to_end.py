@@ -12,10 +12,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from bench_correction import label_tracks  # noqa: E402
 from bench_sfm import umeyama  # noqa: E402
 
-from fruitapp.config import CorrectConfig  # noqa: E402
-from fruitapp.mot import read_mot  # noqa: E402
-from fruitapp.session import LoadedRun  # noqa: E402
-from fruitapp.types import Reason  # noqa: E402
+from fruitapp.core.config import CorrectConfig  # noqa: E402
+from fruitapp.metrics.mot import read_mot  # noqa: E402
+from fruitapp.run.session import LoadedRun  # noqa: E402
+from fruitapp.core.types import Reason  # noqa: E402
 
 
 def _truth_positions(tree: Path) -> dict[int, np.ndarray]:
@@ -99,8 +99,8 @@ def test_a_planted_red_tag_is_rejected_by_size(tmp_path):
     measures 3.96 x the mean fruit, just under the paper's 4 (4.28 at 3.2x): the rule is held at a
     size_max of 3.5 here, and the note of 2026-12-13 says so.
     """
-    from fruitapp.io import read_camera
-    from fruitapp.pipeline import count_dataset
+    from fruitapp.inputs.datasets import read_camera
+    from fruitapp.run.pipeline import count_dataset
     from fruitapp.synth import preset, render_dataset
     from fruitapp.synth.dataset import read_poses
 

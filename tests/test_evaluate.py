@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from fruitapp.evaluate import count_metrics, summarize
-from fruitapp.types import TreeResult
+from fruitapp.metrics.counts import count_metrics, summarize
+from fruitapp.core.types import TreeResult
 
 
 @pytest.mark.parametrize("estimates, truth, l1, mean, std", [
@@ -42,7 +42,7 @@ def test_summarize_before_and_after():
 
 
 def test_the_terminal_summary_gives_an_orchard_without_truth_its_count():
-    from fruitapp.report import summary_text
+    from fruitapp.metrics.tables import summary_text
 
     alone = summary_text(summarize([TreeResult("a", uncorrected=91, corrected=71),
                                     TreeResult("b", uncorrected=64, corrected=43)]))
@@ -54,7 +54,7 @@ def test_the_terminal_summary_gives_an_orchard_without_truth_its_count():
     assert "counted" not in scored and "corrected: total 10 / truth 11, L1 1" in scored
 
 
-from fruitapp.evaluate import DetectionMetrics, box_iou, detection_matches, match_detections  # noqa: E402
+from fruitapp.metrics.counts import DetectionMetrics, box_iou, detection_matches, match_detections  # noqa: E402
 
 
 def test_center_rule_uses_each_box_once():
@@ -92,7 +92,7 @@ def test_box_iou_table():
 
 
 def test_pixel_iou():
-    from fruitapp.evaluate import pixel_iou
+    from fruitapp.metrics.counts import pixel_iou
 
     a = np.zeros((4, 4)); a[:2] = 1
     b = np.zeros((4, 4)); b[1:3] = 1

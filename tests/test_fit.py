@@ -7,11 +7,11 @@ import json
 
 import pytest
 
-from fruitapp.config import CorrectConfig
-from fruitapp.counting import TreeView
-from fruitapp.errors import FruitappError
-from fruitapp.fit import fit_rules
-from fruitapp.types import TreeResult
+from fruitapp.core.config import CorrectConfig
+from fruitapp.count.counting import TreeView
+from fruitapp.core.errors import FruitappError
+from fruitapp.count.fit import fit_rules
+from fruitapp.core.types import TreeResult
 
 TRUTH = {"a": 100, "b": 80, "c": 120, "d": 60}
 
@@ -51,11 +51,11 @@ def test_fewer_than_three_trees_counted_by_hand_is_a_named_error():
 
 
 def test_fit_from_the_dashboard_applies_only_on_confirm(tmp_path, rendered_orchard, counted_orchard, monkeypatch):
-    import fruitapp.fit
+    import fruitapp.count.fit
 
     from test_dashboard import _board_on
 
-    monkeypatch.setattr(fruitapp.fit, "MIN_TREES", 2)  # the small rendered orchard has two trees
+    monkeypatch.setattr(fruitapp.count.fit, "MIN_TREES", 2)  # the small rendered orchard has two trees
     board = _board_on(tmp_path, rendered_orchard, counted_orchard)
     board.size_range.value = (1.2, 4.0)              # rules that miss most fruit
     before = board.controller.correct

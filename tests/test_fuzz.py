@@ -9,8 +9,8 @@ from pathlib import Path
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fruitapp.errors import FruitappError
-from fruitapp.io import read_camera, read_ground_truth
+from fruitapp.core.errors import FruitappError
+from fruitapp.inputs.datasets import read_camera, read_ground_truth
 from fruitapp.segment.labels import read_coco, read_svg_circles, read_yolo
 
 FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])

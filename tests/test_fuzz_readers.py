@@ -20,9 +20,9 @@ from hypothesis import strategies as st
 
 import toy_pipeline
 from conftest import write_dataset
-from fruitapp.browse import check_inside_roots, resolve_inside_roots
-from fruitapp.config import PipelineConfig
-from fruitapp.errors import FruitappError
+from fruitapp.app.browse import check_inside_roots, resolve_inside_roots
+from fruitapp.core.config import PipelineConfig
+from fruitapp.core.errors import FruitappError
 
 FUZZ = settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                        HealthCheck.function_scoped_fixture])
@@ -88,7 +88,7 @@ def toy_dataset(tmp_path_factory) -> Path:
 @FUZZ
 @given(_config_like(None).map(dumps))
 def test_config_json_and_then_a_count_with_it(toy_dataset, text):
-    from fruitapp.pipeline import count_dataset
+    from fruitapp.run.pipeline import count_dataset
 
     config = _ours(PipelineConfig.from_json, text)
     if config is None:
@@ -102,7 +102,7 @@ def test_config_json_and_then_a_count_with_it(toy_dataset, text):
 @given(st.lists(st.lists(st.one_of(number_text, st.text(max_size=5)), max_size=4), max_size=5),
        st.one_of(st.none(), st.integers(0, 10 ** 6)))
 def test_ranges_csv(rows, frames):
-    from fruitapp.split import read_ranges
+    from fruitapp.run.split import read_ranges
 
     with tempfile.TemporaryDirectory() as tmp:
         text = "tree,start_frame,end_frame\n" + "\n".join(",".join(r) for r in rows)
@@ -112,7 +112,7 @@ def test_ranges_csv(rows, frames):
 @FUZZ
 @given(st.lists(st.lists(st.one_of(number_text, st.text(max_size=5)), min_size=4, max_size=6), max_size=4))
 def test_counts_csv_and_then_the_evaluation_of_it(rows):
-    from fruitapp.report import read_counts
+    from fruitapp.metrics.tables import read_counts
 
     with tempfile.TemporaryDirectory() as tmp:
         text = "tree,uncorrected,corrected,ground_truth,note\n" + "\n".join(",".join(r) for r in rows)
@@ -124,7 +124,7 @@ def test_counts_csv_and_then_the_evaluation_of_it(rows):
 @FUZZ
 @given(st.lists(st.lists(number_text, min_size=0, max_size=10), max_size=5))
 def test_mot_files(rows):
-    from fruitapp.mot import read_mot
+    from fruitapp.metrics.mot import read_mot
 
     with tempfile.TemporaryDirectory() as tmp:
         found = _ours(read_mot, _file(tmp, "mot.txt", "\n".join(",".join(r) for r in rows)))
@@ -135,7 +135,7 @@ def test_mot_files(rows):
 @given(st.one_of(json_values, st.fixed_dictionaries({}, optional={
     "dataset": json_values, "trees": json_values, "ground_truth": json_values, "fruitapp_version": json_values})))
 def test_run_json(value):
-    from fruitapp.runfolder import RunFolder
+    from fruitapp.run.runfolder import RunFolder
 
     with tempfile.TemporaryDirectory() as tmp:
         run = RunFolder(Path(tmp))
@@ -146,7 +146,7 @@ def test_run_json(value):
 @FUZZ
 @given(st.one_of(json_values.map(dumps), st.binary(max_size=60)))
 def test_done_markers(data):
-    from fruitapp.runfolder import TreeCache
+    from fruitapp.run.runfolder import TreeCache
 
     with tempfile.TemporaryDirectory() as tmp:
         cache = TreeCache(Path(tmp))
@@ -166,8 +166,8 @@ array_values = st.one_of(
 @FUZZ
 @given(st.sampled_from(["detections", "tracks", "sfm", "landmarks"]), st.data())
 def test_npz_caches_and_then_their_summaries(stage_name, data):
-    from fruitapp.runfolder import load_cached
-    from fruitapp.stages import DEFAULT_STAGES, detection_summary
+    from fruitapp.run.runfolder import load_cached
+    from fruitapp.run.stages import DEFAULT_STAGES, detection_summary
 
     stage = next(s for s in DEFAULT_STAGES if s.name == stage_name)
     with tempfile.TemporaryDirectory() as tmp:
@@ -208,7 +208,7 @@ def test_crafted_model_files(payload):
 @given(st.lists(st.tuples(st.sampled_from(["fruit_count", "width", "blur_px", "night", "canopy", "tag_size", "bogus"]),
                           st.one_of(number_text, st.text(max_size=8))), max_size=3))
 def test_synth_set_values(items):
-    from fruitapp.cli import _synth_overrides
+    from fruitapp.cli.synth import synth_overrides as _synth_overrides
     from fruitapp.synth.scene import preset
 
     args = argparse.Namespace(size=None, fruit=None, visible_min=None, set=[f"{k}={v}" for k, v in items])
@@ -225,7 +225,7 @@ def test_the_dashboards_path_box(tmp_path_factory, text):
     root.mkdir(exist_ok=True)
     found = _ours(resolve_inside_roots, text, [root.resolve()])
     if found is not None and found.is_dir():
-        from fruitapp.io import open_dataset
+        from fruitapp.inputs.datasets import open_dataset
 
         dataset = _ours(open_dataset, found)
         if dataset is not None:
@@ -245,8 +245,8 @@ def test_the_fuzzed_values_include_the_extremes():
 def test_calipers_csv_and_then_the_yield_of_it(rows, header):
     import numpy as np
 
-    from fruitapp.harvest import calibre_classes, sphere_grams
-    from fruitapp.io import read_calipers
+    from fruitapp.count.harvest import calibre_classes, sphere_grams
+    from fruitapp.inputs.datasets import read_calipers
 
     with tempfile.TemporaryDirectory() as tmp:
         text = _table(header, rows)
@@ -265,7 +265,7 @@ def test_a_rows_trees_csv_and_then_its_dataset(rows, header):
     is a row whose trees lie in its frames, in order."""
     from conftest import write_sequence
 
-    from fruitapp.io import open_dataset, read_tree_spans
+    from fruitapp.inputs.datasets import open_dataset, read_tree_spans
 
     with tempfile.TemporaryDirectory() as tmp:
         text = _table(header, rows)
@@ -287,7 +287,7 @@ def test_a_rows_trees_csv_and_then_its_dataset(rows, header):
 def test_positions_csv(rows, header):
     import math
 
-    from fruitapp.blockmap import read_positions
+    from fruitapp.views.blockmap import read_positions
 
     with tempfile.TemporaryDirectory() as tmp:
         text = _table(header, rows)
@@ -298,7 +298,7 @@ def test_positions_csv(rows, header):
 @FUZZ
 @given(st.binary(max_size=400))
 def test_exif_of_any_bytes_is_a_position_or_none(data):
-    from fruitapp.blockmap import exif_latlon
+    from fruitapp.views.blockmap import exif_latlon
 
     with tempfile.TemporaryDirectory() as tmp:
         found = exif_latlon(_file(tmp, "frame.jpg", b"\xff\xd8\xff\xe1" + data))

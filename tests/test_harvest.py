@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from fruitapp.cli import main
-from fruitapp.config import HarvestConfig
-from fruitapp.errors import InputError
-from fruitapp.harvest import _with_spread, calibre_classes, sphere_grams
-from fruitapp.io import open_dataset, read_calipers
+from fruitapp.core.config import HarvestConfig
+from fruitapp.core.errors import InputError
+from fruitapp.count.harvest import _with_spread, calibre_classes, sphere_grams
+from fruitapp.inputs.datasets import open_dataset, read_calipers
 
 
 def test_a_sphere_of_80_mm_at_apple_density_weighs_228_g():
@@ -104,7 +104,7 @@ def test_a_bad_calipers_file_stops_the_dataset_at_once_naming_it(tmp_path, rende
 
 def test_harvest_config_round_trips():
     config = HarvestConfig(fruit_diameter_mm=72.0, density_g_cm3=0.95)
-    from fruitapp.config import PipelineConfig
+    from fruitapp.core.config import PipelineConfig
 
     full = PipelineConfig(harvest=config)
     assert PipelineConfig.from_json(full.to_json()).harvest == config
@@ -151,7 +151,7 @@ def test_the_yield_tab_takes_a_caliper_mean_and_exports_a_spreadsheet(tmp_path, 
 def test_positions_from_lat_lon_and_from_exif(tmp_path):
     from PIL import Image
 
-    from fruitapp.blockmap import exif_latlon, read_positions
+    from fruitapp.views.blockmap import exif_latlon, read_positions
 
     path = tmp_path / "positions.csv"
     path.write_text("tree,lat,lon\na,45.0,7.0\nb,45.0,7.0001\n")

@@ -5,11 +5,11 @@ import pytest
 import torch
 
 from conftest import SAMPLE_TILES
-from fruitapp.config import SegmentConfig
-from fruitapp.errors import InputError
+from fruitapp.core.config import SegmentConfig
+from fruitapp.core.errors import InputError
 from fruitapp.segment.infer import SHIPPED_MODEL, Segmenter, load_model, save_model
 from fruitapp.segment.model import FCN8s
-from fruitapp.types import Detections
+from fruitapp.core.types import Detections
 
 
 def test_model_file_round_trip_gives_the_same_output(tiny_model, tmp_path):
@@ -302,7 +302,7 @@ def test_the_automatic_scale_follows_the_photos_resolution():
     sees the fruit at one size, and the blob F1 beats the fixed enlargement to 1280 px."""
     import cv2
 
-    from fruitapp.evaluate import DetectionMetrics, match_detections
+    from fruitapp.metrics.counts import DetectionMetrics, match_detections
     from fruitapp.segment.labels import load_labelled_images
     from fruitapp.segment.samples import load_samples
 

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from conftest import CAMERA, write_dataset, write_sequence, write_video
-from fruitapp.errors import InputError
-from fruitapp.io import (
+from fruitapp.core.errors import InputError
+from fruitapp.inputs.datasets import (
     ImageFolderSource,
     VideoSource,
     natural_key,
@@ -182,8 +182,8 @@ def test_ground_truth_tolerates_bom_blank_lines_and_spaces(tmp_path):
 def test_an_unreadable_frames_folder_is_a_named_error(tmp_path, monkeypatch):
     from pathlib import Path
 
-    from fruitapp.errors import InputError
-    from fruitapp.io import ImageFolderSource
+    from fruitapp.core.errors import InputError
+    from fruitapp.inputs.datasets import ImageFolderSource
 
     frames = tmp_path / "frames"
     frames.mkdir()

@@ -11,15 +11,15 @@ import numpy as np
 import pytest
 
 from conftest import frame_image, write_dataset, write_video
-from fruitapp.config import PipelineConfig
-from fruitapp.dashboard import Dashboard
-from fruitapp.errors import InputError
-from fruitapp.io import open_dataset
-from fruitapp.labelstore import (chosen_model, choose_model, circles_dir, dataset_models, images_dir, labelled_frames,
+from fruitapp.core.config import PipelineConfig
+from fruitapp.app.dashboard import Dashboard
+from fruitapp.core.errors import InputError
+from fruitapp.inputs.datasets import open_dataset
+from fruitapp.adapt.labelstore import (chosen_model, choose_model, circles_dir, dataset_models, images_dir, labelled_frames,
                                  labelled_items, read_frame_labels, save_frame_labels, with_dataset_model)
 from fruitapp.segment.samples import group_of, load_samples, split_by_group
-from fruitapp.tuning import FineTuneJob, LabelSession, suggest_frames
-from fruitapp.types import Detections
+from fruitapp.adapt.tuning import FineTuneJob, LabelSession, suggest_frames
+from fruitapp.core.types import Detections
 
 
 def test_labels_are_saved_beside_the_trees_and_train_reads_them_by_tree(tmp_path):
@@ -77,7 +77,7 @@ def _detections(scores) -> Detections:
 
 
 def test_suggestions_spread_over_the_trees_and_start_with_the_unsure_frames():
-    from fruitapp.types import SequenceDetections
+    from fruitapp.core.types import SequenceDetections
 
     frames = [_detections([0.95] * 3)] * 20
     frames = frames[:12] + [_detections([0.55, 0.6, 0.65, 0.9])] + frames[13:]  # frame 12: three unsure blobs
@@ -113,7 +113,7 @@ def test_the_dataset_model_choice_and_what_it_refuses(tmp_path, tiny_model):
 
 def test_count_on_the_command_line_uses_the_dataset_model(tmp_path, tiny_model, capsys):
     from fruitapp.cli import main
-    from fruitapp.runfolder import RunFolder
+    from fruitapp.run.runfolder import RunFolder
 
     root = write_dataset(tmp_path / "orchard", trees={"t1": 3})
     (root / "models").mkdir()
@@ -137,7 +137,7 @@ def test_a_cancelled_fine_tune_writes_no_model(tmp_path):
 
 
 def test_fine_tune_needs_two_labelled_frames(tmp_path):
-    from fruitapp.tuning import fine_tune_dataset
+    from fruitapp.adapt.tuning import fine_tune_dataset
 
     root = write_dataset(tmp_path / "orchard", trees={"t1": 3})
     with pytest.raises(InputError, match="label at least 2 frames first"):

@@ -5,7 +5,7 @@ import cv2
 import numpy as np
 import pytest
 
-from fruitapp.errors import InputError
+from fruitapp.core.errors import InputError
 from fruitapp.segment.labels import load_labelled_images, read_coco, read_mask, read_svg_circles, read_yolo
 
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"

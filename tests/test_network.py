@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from fruitapp.config import SegmentConfig, preset
+from fruitapp.core.config import SegmentConfig, preset
 from fruitapp.segment import network
 from fruitapp.segment.infer import Segmenter, load_model
 from fruitapp.segment.model import FCN8s

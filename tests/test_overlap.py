@@ -11,13 +11,13 @@ import threading
 import pytest
 
 import toy_pipeline
-from fruitapp.config import PipelineConfig
-from fruitapp.errors import RunCancelled
-from fruitapp.pipeline import count_dataset, run_tree
-from fruitapp.progress import ProgressEvent
-from fruitapp.io import open_dataset
-from fruitapp.runfolder import RunFolder
-from fruitapp.stages import Pipeline
+from fruitapp.core.config import PipelineConfig
+from fruitapp.core.errors import RunCancelled
+from fruitapp.run.pipeline import count_dataset, run_tree
+from fruitapp.core.progress import ProgressEvent
+from fruitapp.inputs.datasets import open_dataset
+from fruitapp.run.runfolder import RunFolder
+from fruitapp.run.stages import Pipeline
 
 threads_of: dict[tuple[str, str], str] = {}
 

@@ -11,11 +11,11 @@ import pytest
 
 import toy_pipeline
 from conftest import frame_image, write_dataset
-from fruitapp.config import CorrectConfig, PipelineConfig, SegmentConfig, TrackConfig
-from fruitapp.errors import RunFolderError
-from fruitapp.pipeline import count_dataset, recount
-from fruitapp.progress import ProgressEvent
-from fruitapp.report import read_counts
+from fruitapp.core.config import CorrectConfig, PipelineConfig, SegmentConfig, TrackConfig
+from fruitapp.core.errors import RunFolderError
+from fruitapp.run.pipeline import count_dataset, recount
+from fruitapp.core.progress import ProgressEvent
+from fruitapp.metrics.tables import read_counts
 
 TESTS = Path(__file__).parent
 
@@ -146,8 +146,8 @@ def test_default_pipeline_runs_every_stage_and_survives_a_failed_sfm(dataset, tm
     config = dataclasses.replace(PipelineConfig(), segment=SegmentConfig(model=str(tiny_model), threads=1))
     results = count_dataset(dataset, tmp_path / "run", config)
     assert (tmp_path / "run" / "counts.csv").exists()
-    from fruitapp.atomic import load_npz
-    from fruitapp.types import SequenceDetections, SequenceTracks
+    from fruitapp.core.atomic import load_npz
+    from fruitapp.core.types import SequenceDetections, SequenceTracks
 
     detections = SequenceDetections.from_arrays(load_npz(tmp_path / "run" / "trees" / "tree1" / "detections.npz"))
     assert detections.frame_names == ("0000.png", "0001.png", "0002.png", "0003.png")
@@ -162,8 +162,8 @@ KILLED_RUN = """
 import sys
 sys.path.insert(0, {tests!r})
 import toy_pipeline
-from fruitapp.config import PipelineConfig
-from fruitapp.pipeline import count_dataset
+from fruitapp.core.config import PipelineConfig
+from fruitapp.run.pipeline import count_dataset
 count_dataset({dataset!r}, {run!r}, PipelineConfig(), pipeline=toy_pipeline.PIPELINE)
 """
 
@@ -197,7 +197,7 @@ def test_killed_run_resumes_without_redoing_work_or_leaving_partial_files(datase
 
 
 def test_retrained_model_in_the_same_path_changes_the_detection_fingerprint(tmp_path):
-    from fruitapp.stages import model_signature
+    from fruitapp.run.stages import model_signature
 
     model = tmp_path / "model.pt"
     model.write_bytes(b"v1")
@@ -213,7 +213,7 @@ def test_a_sequence_runs_at_one_scale_chosen_from_frames_spread_over_it(tmp_path
     again); the others run once at it; frame order and the chosen scale reach the cache."""
     from test_infer import FixedFruit
 
-    from fruitapp.stages import SCALE_PROBE_FRAMES
+    from fruitapp.run.stages import SCALE_PROBE_FRAMES
     from fruitapp.segment.infer import SEQUENCE_FRUIT_RADIUS_PX, Segmenter
 
     frames = 2 * SCALE_PROBE_FRAMES + 5
@@ -222,8 +222,8 @@ def test_a_sequence_runs_at_one_scale_chosen_from_frames_spread_over_it(tmp_path
     monkeypatch.setattr(Segmenter, "from_config", classmethod(lambda cls, config: segmenter))
     config = dataclasses.replace(PipelineConfig(), sfm=dataclasses.replace(PipelineConfig().sfm, enabled=False))
     count_dataset(root, tmp_path / "run", config)
-    from fruitapp.atomic import load_npz
-    from fruitapp.types import SequenceDetections
+    from fruitapp.core.atomic import load_npz
+    from fruitapp.core.types import SequenceDetections
 
     detections = SequenceDetections.from_arrays(load_npz(tmp_path / "run" / "trees" / "tree1" / "detections.npz"))
     assert detections.frame_names == tuple(f"{i:04d}.png" for i in range(frames))
@@ -240,7 +240,7 @@ def test_a_damaged_cache_file_is_computed_again_with_a_warning(dataset, tmp_path
     damaged = tmp_path / "run" / "trees" / "tree1" / f"{stage}.npz"
     damaged.write_bytes(damaged.read_bytes()[:40])  # a copy cut short
     toy_pipeline.calls.clear()
-    with caplog.at_level("WARNING", logger="fruitapp.pipeline"):
+    with caplog.at_level("WARNING", logger="fruitapp.run.pipeline"):
         count(dataset, tmp_path / "run")
     assert toy_pipeline.calls == {stage: 1}
     assert f"{stage}.npz: damaged cached {stage}" in caplog.text and "computing the" in caplog.text

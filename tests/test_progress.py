@@ -1,6 +1,6 @@
 """The run's clock: elapsed time and the estimate of the time left."""
 
-from fruitapp.progress import STAGE_SHARE, ProgressEvent, RunClock, clock_text
+from fruitapp.core.progress import STAGE_SHARE, ProgressEvent, RunClock, clock_text
 
 
 def test_the_estimate_weights_each_stage_by_its_share_of_a_tree():

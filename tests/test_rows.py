@@ -12,15 +12,15 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from conftest import write_sequence
-from fruitapp.errors import InputError
-from fruitapp.io import open_dataset
-from fruitapp.report import counts_csv_text, read_counts
-from fruitapp.rows import assign_tracks, row_sections
-from fruitapp.sfm import SfmResult
+from fruitapp.core.errors import InputError
+from fruitapp.inputs.datasets import open_dataset
+from fruitapp.metrics.tables import counts_csv_text, read_counts
+from fruitapp.count.rows import assign_tracks, row_sections
+from fruitapp.sfm.colmap import SfmResult
 from cameras import camera_walk
-from fruitapp.sfmchunks import chunk_ranges, merge_chunks
-from fruitapp.sfmmerge import Similarity, centres, similarity_between
-from fruitapp.types import Landmarks, SequenceTracks, Track, TreeResult
+from fruitapp.sfm.chunks import chunk_ranges, merge_chunks
+from fruitapp.sfm.merge import Similarity, centres, similarity_between
+from fruitapp.core.types import Landmarks, SequenceTracks, Track, TreeResult
 
 
 def _row(root: Path, frames: int = 12, spans: str = "tree,start_frame,end_frame\na,0,4\nb,5,11\n") -> Path:
@@ -205,7 +205,7 @@ def test_synth_renders_one_pass_past_the_trees_with_their_own_truth(rendered_row
 
 
 def test_a_row_is_counted_once_with_one_line_per_tree_and_its_total(counted_row, rendered_row):
-    from fruitapp.session import LoadedRun
+    from fruitapp.run.session import LoadedRun
 
     lines = list(csv.DictReader((counted_row / "counts.csv").read_text().splitlines()))
     assert [r["tree"] for r in lines] == ["tree_01", "tree_02", "tree_03", "row_01"]
@@ -232,10 +232,10 @@ def test_a_row_is_counted_once_with_one_line_per_tree_and_its_total(counted_row,
 def test_the_dashboard_opens_a_row_like_a_dataset(counted_row, rendered_row, tmp_path):
     import shutil
 
-    from fruitapp.browse import describe
-    from fruitapp.controller import Controller
-    from fruitapp.rowview import neighbours, row_map
-    from fruitapp.session import run_dir_for
+    from fruitapp.app.browse import describe
+    from fruitapp.app.controller import Controller
+    from fruitapp.views.rowview import neighbours, row_map
+    from fruitapp.run.session import run_dir_for
 
     dataset = open_dataset(rendered_row)
     rows = describe(dataset)

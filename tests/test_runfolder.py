@@ -5,9 +5,9 @@ import sys
 import numpy as np
 import pytest
 
-from fruitapp.errors import RunFolderError
-from fruitapp.atomic import atomic_directory, atomic_save_npz, atomic_write_text, load_npz, remove_stale_temporaries
-from fruitapp.runfolder import RunFolder, RunInfo
+from fruitapp.core.errors import RunFolderError
+from fruitapp.core.atomic import atomic_directory, atomic_save_npz, atomic_write_text, load_npz, remove_stale_temporaries
+from fruitapp.run.runfolder import RunFolder, RunInfo
 
 
 def leftovers(folder):
@@ -72,7 +72,7 @@ def test_second_writer_is_refused_by_the_lock(tmp_path):
 
 def test_lock_held_by_another_process_is_refused(tmp_path):
     holder = subprocess.Popen([sys.executable, "-c", (
-        "import sys, time; from fruitapp.runfolder import RunFolder\n"
+        "import sys, time; from fruitapp.run.runfolder import RunFolder\n"
         f"with RunFolder({str(tmp_path / 'run')!r}).lock():\n"
         "    print('locked', flush=True); time.sleep(30)")], stdout=subprocess.PIPE, text=True)
     try:
@@ -119,8 +119,8 @@ def test_written_files_are_readable_by_others(tmp_path):
 
 
 def test_run_files_through_the_run_folder(tmp_path):
-    from fruitapp.config import CorrectConfig, PipelineConfig
-    from fruitapp.types import TreeResult
+    from fruitapp.core.config import CorrectConfig, PipelineConfig
+    from fruitapp.core.types import TreeResult
 
     run = RunFolder(tmp_path / "run")
     with pytest.raises(RunFolderError, match="not a run folder"):
@@ -146,8 +146,8 @@ def test_a_damaged_run_file_is_named(tmp_path, text, why):
 
 
 def test_a_truncated_cache_file_is_a_run_folder_error(tmp_path):
-    from fruitapp.runfolder import load_cached
-    from fruitapp.stages import DEFAULT_STAGES
+    from fruitapp.run.runfolder import load_cached
+    from fruitapp.run.stages import DEFAULT_STAGES
 
     tracks = next(s for s in DEFAULT_STAGES if s.name == "tracks")
     path = tmp_path / "tracks.npz"

@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from fruitapp.config import PipelineConfig
-from fruitapp.pipeline import count_dataset
-from fruitapp.stages import detection_summary
+from fruitapp.core.config import PipelineConfig
+from fruitapp.run.pipeline import count_dataset
+from fruitapp.run.stages import detection_summary
 from fruitapp.synth.starts import STARTS, copy_with_start
 
 NO_SFM = dataclasses.replace(PipelineConfig(), sfm=dataclasses.replace(PipelineConfig().sfm, enabled=False))

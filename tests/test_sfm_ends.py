@@ -11,12 +11,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from cameras import camera_walk
-from fruitapp.atomic import load_npz
-from fruitapp.config import SfmConfig
-from fruitapp.io import open_dataset
-from fruitapp.sfm import SfmResult, reconstruct_sequence
-from fruitapp.sfmmerge import Similarity, centres, extended, unregistered_ends
-from fruitapp.types import CameraIntrinsics, Detections, SequenceDetections
+from fruitapp.core.atomic import load_npz
+from fruitapp.core.config import SfmConfig
+from fruitapp.inputs.datasets import open_dataset
+from fruitapp.sfm.colmap import SfmResult, reconstruct_sequence
+from fruitapp.sfm.merge import Similarity, centres, extended, unregistered_ends
+from fruitapp.core.types import CameraIntrinsics, Detections, SequenceDetections
 
 
 def test_the_unregistered_ends_come_with_registered_frames_beside_them():
@@ -127,7 +127,7 @@ class _FakeColmap:
 ])
 def test_the_whole_pass_is_tried_again_only_when_the_ends_fall_short(monkeypatch, tmp_path, ends_register,
                                                                      full_registers, kept, tries):
-    import fruitapp.sfm as sfm
+    import fruitapp.sfm.colmap as sfm
 
     names = [f"f{k:03d}.png" for k in range(16)]
     fruit = np.zeros(16, bool)

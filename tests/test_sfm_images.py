@@ -10,12 +10,12 @@ import cv2
 import numpy as np
 import pytest
 
-from fruitapp.atomic import load_npz
-from fruitapp.config import SfmConfig
-from fruitapp.io import open_dataset
-from fruitapp.fruitfocus import fruit_focused, fruit_mask
-from fruitapp.sfm import SfmResult, reconstruct, reconstruct_sequence, scaled_camera, sift_scale, with_full_size
-from fruitapp.types import CameraIntrinsics, SequenceDetections
+from fruitapp.core.atomic import load_npz
+from fruitapp.core.config import SfmConfig
+from fruitapp.inputs.datasets import open_dataset
+from fruitapp.sfm.fruitfocus import fruit_focused, fruit_mask
+from fruitapp.sfm.colmap import SfmResult, reconstruct, reconstruct_sequence, scaled_camera, sift_scale, with_full_size
+from fruitapp.core.types import CameraIntrinsics, SequenceDetections
 
 
 def test_fruit_focused_blends_the_boxes_into_the_background_as_the_float_formula_does():

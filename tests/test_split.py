@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 from fruitapp.cli import main
-from fruitapp.errors import InputError
-from fruitapp.io import open_dataset
-from fruitapp.split import TreeRange, gaps_to_ranges, near_row_counts, read_ranges
+from fruitapp.core.errors import InputError
+from fruitapp.inputs.datasets import open_dataset
+from fruitapp.run.split import TreeRange, gaps_to_ranges, near_row_counts, read_ranges
 
 
 def test_ranges_file_and_its_errors(tmp_path):

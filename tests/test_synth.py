@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from fruitapp.cli import main
-from fruitapp.io import open_dataset, read_camera, read_ground_truth
+from fruitapp.inputs.datasets import open_dataset, read_camera, read_ground_truth
 from fruitapp.synth import preset, read_poses, render_dataset
 from fruitapp.synth.dataset import tree_name
 
@@ -138,7 +138,7 @@ def test_an_interrupted_render_leaves_no_partial_tree_and_resumes(tmp_path, monk
 
 
 def test_sfm_registers_a_rendered_tree_with_known_intrinsics(tmp_path):
-    from fruitapp.sfm import reconstruct
+    from fruitapp.sfm.colmap import reconstruct
 
     render_dataset(tmp_path / "d", preset("day", width=480, height=360), trees=1, frames=14, seed=3)
     tree = tmp_path / "d" / "tree_01"

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
 
-from fruitapp.config import TrackConfig
-from fruitapp.mot import read_mot, tracking_metrics, tracks_to_rows, write_mot
-from fruitapp.track import (A, H, assign, frames_in_view, kalman_correct, noise_matrices, paper_cost,
+from fruitapp.core.config import TrackConfig
+from fruitapp.metrics.mot import read_mot, tracking_metrics, tracks_to_rows, write_mot
+from fruitapp.track.tracker import (A, H, assign, frames_in_view, kalman_correct, noise_matrices, paper_cost,
                             track_sequence)
-from fruitapp.types import Detections, SequenceDetections
+from fruitapp.core.types import Detections, SequenceDetections
 
 
 def test_matrices_are_the_papers():
@@ -185,7 +185,7 @@ def test_mot_export_round_trip_and_metrics(tmp_path):
 def test_the_batched_kalman_gain_is_filterpys():
     from filterpy.kalman import update
 
-    from fruitapp.track import H, kalman_gain
+    from fruitapp.track.tracker import H, kalman_gain
 
     rng = np.random.default_rng(3)
     a = rng.normal(size=(4, 4))
@@ -195,8 +195,8 @@ def test_the_batched_kalman_gain_is_filterpys():
 
 
 def test_annotated_video_is_webm_that_reads_back(tmp_path):
-    from fruitapp.draw import export_annotated
-    from fruitapp.types import SequenceTracks
+    from fruitapp.views.draw import export_annotated
+    from fruitapp.core.types import SequenceTracks
 
     tracks = SequenceTracks(tracks=(), num_frames=6, frames_in_view=3)
     images = (np.full((48, 64, 3), 30 * k, np.uint8) for k in range(6))

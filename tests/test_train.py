@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from conftest import SAMPLE_TILES
-from fruitapp.config import SegmentConfig
+from fruitapp.core.config import SegmentConfig
 from fruitapp.segment.infer import Segmenter, load_model
 from fruitapp.segment.labels import FruitLabels, LabelledImage, load_labelled_images
 from fruitapp.segment.train import augment, train_to_file, TrainConfig

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from fruitapp.types import (
+from fruitapp.core.types import (
     CameraIntrinsics,
     Detections,
     Correction,

@@ -15,10 +15,10 @@ from typing import Any
 
 import numpy as np
 
-from fruitapp.config import CorrectConfig
-from fruitapp.counting import TreeView
-from fruitapp.stages import Pipeline, Stage, StageContext, npz_codec
-from fruitapp.types import Detections, SequenceDetections, SequenceTracks, Track, TreeResult
+from fruitapp.core.config import CorrectConfig
+from fruitapp.count.counting import TreeView
+from fruitapp.run.stages import Pipeline, Stage, StageContext, npz_codec
+from fruitapp.core.types import Detections, SequenceDetections, SequenceTracks, Track, TreeResult
 
 calls: Counter[str] = Counter()
 

@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from ..types import Detections
+from ..core.types import Detections
 
 
 def _fruit_seeds(dist: np.ndarray, min_radius: float, overlap: float) -> np.ndarray:

@@ -9,12 +9,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..config import SegmentConfig
-from ..errors import InputError
-from ..io import IMAGE_SUFFIXES, image_files, read_image
-from ..progress import ProgressCallback, iterate, no_progress
-from ..atomic import atomic_write_bytes, atomic_write_text
-from ..types import Detections
+from ..core.config import SegmentConfig
+from ..core.errors import InputError
+from ..inputs.datasets import IMAGE_SUFFIXES, image_files, read_image
+from ..core.progress import ProgressCallback, iterate, no_progress
+from ..core.atomic import atomic_write_bytes, atomic_write_text
+from ..core.types import Detections
 from .infer import Segmenter, spread_sample
 
 

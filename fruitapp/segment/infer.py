@@ -18,9 +18,9 @@ import cv2
 import numpy as np
 import torch
 
-from ..config import SegmentConfig
-from ..errors import InputError
-from ..types import Detections
+from ..core.config import SegmentConfig
+from ..core.errors import InputError
+from ..core.types import Detections
 from .blobs import blobs_from_probability
 from .lite import LiteFCN8s
 from .model import FCN8s, SegmentationNet
@@ -53,7 +53,7 @@ def model_path(model: str | Path | None) -> Path:
 def save_model(path: str | Path, model: SegmentationNet, card: dict[str, Any], *, half: bool = False) -> None:
     """Write a model file (atomically) with its model card embedded. ``half`` stores the float
     tensors as float16 (half the file; they load back as float32): for shipped weights."""
-    from ..atomic import atomic_write_bytes
+    from ..core.atomic import atomic_write_bytes
     import io
 
     buffer = io.BytesIO()

@@ -9,7 +9,7 @@ Formats, paired with images by file stem (``labels/NAME.*`` for ``images/NAME.jp
 * mask PNG: ``labels/NAME.png``, non-zero pixels are fruit.
 
 A box becomes the ellipse inscribed in it (the fruit is round; the box corners are leaves). Every
-parse error is an :class:`~fruitapp.errors.InputError` naming the file and, where there is one, the line.
+parse error is an :class:`~fruitapp.core.errors.InputError` naming the file and, where there is one, the line.
 """
 
 from __future__ import annotations
@@ -24,8 +24,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import InputError
-from ..io import image_files, read_image
+from ..core.errors import InputError
+from ..inputs.datasets import image_files, read_image
 
 LABEL_SUFFIXES = (".txt", ".svg", ".png")
 

@@ -31,7 +31,7 @@ import torch
 import torch.nn.functional as F
 
 from .. import __version__
-from ..errors import InputError, RunCancelled
+from ..core.errors import InputError, RunCancelled
 from .infer import load_model, save_model
 from .network import resolve_precision
 from .labels import LabelledImage
@@ -261,7 +261,7 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
 def train_to_file(items: Sequence[LabelledImage], out: Path, config: TrainConfig, *, base_model: Path | None = None,
                   data_note: str = "", progress: Callable[[int, int, dict], None] | None = None) -> dict[str, Any]:
     """Train, then write ``out`` (weights with the card embedded) and ``out`` + ``.card.md``."""
-    from ..atomic import atomic_write_text
+    from ..core.atomic import atomic_write_text
 
     result = train(load_samples(items, separate=config.separate_touching), config, base_model=base_model,
                    progress=progress)

@@ -8,8 +8,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..config import SegmentConfig
-from ..evaluate import DetectionMetrics, match_detections
+from ..core.config import SegmentConfig
+from ..metrics.counts import DetectionMetrics, match_detections
 from .infer import Segmenter, spread_sample
 from .model import SegmentationNet
 from .samples import Sample, scaled_bgr

@@ -1,0 +1,151 @@
+"""Finding and describing datasets for the dashboard: its data roots, the datasets under them, a
+table of a dataset's trees and a preview of a tree's first frame. No widgets here."""
+
+from __future__ import annotations
+
+import html
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..core.errors import InputError
+from ..inputs.datasets import Dataset, image_files, is_sequence
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+DATA_ROOTS_ENV = "FRUITAPP_DATA_ROOTS"
+SCHEDULER_ENV = "FRUITAPP_SCHEDULER"
+PREVIEW_WIDTH = 480
+
+
+def data_roots() -> list[Path]:
+    """Folders the dashboard may open: ``$FRUITAPP_DATA_ROOTS`` (os.pathsep-separated) or data_samples/."""
+    value = os.environ.get(DATA_ROOTS_ENV, "")
+    roots = [Path(p) for p in value.split(os.pathsep) if p] or [REPO_ROOT / "data_samples"]
+    return [r.resolve() for r in roots]
+
+
+MAX_PATH_CHARS = 4096
+"""Linux's PATH_MAX: a longer path typed into the page is refused before the file system sees it."""
+
+
+def configured_scheduler() -> str:
+    """The Dask scheduler the dashboard was started with (``fruitapp app --scheduler``), or ""."""
+    return os.environ.get(SCHEDULER_ENV, "").strip()
+
+
+def resolve_inside_roots(path: str | Path, roots: list[Path]) -> Path:
+    """The resolved path (links followed), if it lies under one of ``roots``; otherwise an InputError."""
+    text = str(path)
+    shown = _shortened(text)
+    if "\0" in text:
+        raise InputError("refused: a path with a NUL character", shown)
+    if len(text) > MAX_PATH_CHARS:
+        raise InputError(f"refused: a path of {len(text)} characters (at most {MAX_PATH_CHARS})", shown)
+    try:
+        resolved = Path(path).expanduser().resolve()
+    except (OSError, RuntimeError, ValueError) as exc:  # a link loop, a name too long for the file system
+        raise InputError(f"refused: the path cannot be resolved ({exc})", shown) from None
+    for root in roots:
+        if resolved == root or root in resolved.parents:
+            return resolved
+    raise InputError("refused: the dashboard only opens folders under its data roots "
+                     f"({', '.join(map(str, roots))}); start it with --data-root to add one", _shortened(str(resolved)))
+
+
+def _shortened(text: str) -> str:
+    """A path fit for a one-line message: control characters escaped, a long one cut."""
+    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+    return text if len(text) <= 160 else text[:80] + f"... ({len(text)} characters)"
+
+
+def check_inside_roots(dataset: Dataset, roots: list[Path]) -> None:
+    """Every file the dashboard would read for ``dataset`` (tree folders, frames, videos, camera.json,
+    ground truth) lies under the roots once links are followed: a tree folder or frame that is a link
+    to elsewhere is refused, naming it."""
+    paths = [dataset.root / "ground_truth.csv"]
+    for sequence in dataset.sequences:
+        paths += [sequence.path, sequence.frames_path, sequence.path / "camera.json", sequence.path / "trees.csv"]
+        if sequence.frames_path.is_dir():
+            paths += image_files(sequence.frames_path)
+    for path in paths:
+        if path.exists() or path.is_symlink():
+            try:
+                resolve_inside_roots(path, roots)
+            except InputError as exc:
+                raise InputError(f"refused: {path.name} of this dataset is a link to "
+                                 f"{Path(path).resolve()}, outside the data roots", path) from exc
+
+
+def find_datasets(roots: list[Path], max_depth: int = 2) -> list[Path]:
+    """Dataset folders under the roots: folders with sequence subfolders, or lone sequences."""
+    found: list[Path] = []
+
+    def visit(folder: Path, depth: int) -> None:
+        try:
+            children = sorted(p for p in folder.iterdir() if p.is_dir() and not p.name.startswith("."))
+        except OSError:
+            return
+        if is_sequence(folder) or any(is_sequence(c) for c in children):
+            found.append(folder)
+            return
+        if depth < max_depth:
+            for child in children:
+                visit(child, depth + 1)
+
+    for root in roots:
+        if root.is_dir():
+            visit(root, 0)
+    return found
+
+
+@dataclass(frozen=True)
+class TreeRow:
+    tree: str
+    frames: int
+    source: str
+    camera: str
+    ground_truth: int | None
+
+
+def describe(dataset: Dataset) -> list[TreeRow]:
+    """One line per tree; a row's trees each with their frames of the row."""
+    rows = []
+    for s in dataset.sequences:
+        frames = len(s.open())
+        camera = (f"{s.camera.width}x{s.camera.height}, f={s.camera.fx:.0f}px" if s.camera
+                  else "none (a guess from the image size will be used)")
+        source = "video" if s.is_video else "frames/"
+        if not s.is_row:
+            rows.append(TreeRow(tree=s.name, frames=frames, source=source, camera=camera,
+                                ground_truth=dataset.ground_truth.get(s.name)))
+        for span in s.spans:
+            rows.append(TreeRow(tree=span.tree, frames=span.end_frame - span.start_frame + 1,
+                                source=f"row {s.name} ({source}), frames {span.start_frame}-{span.end_frame} of {frames}",
+                                camera=camera, ground_truth=dataset.ground_truth.get(span.tree)))
+    return rows
+
+
+def rows_html(rows: list[TreeRow]) -> str:
+    head = "<tr><th>tree</th><th>frames</th><th>source</th><th>camera</th><th>ground truth</th></tr>"
+    body = "".join(
+        f"<tr><td>{html.escape(r.tree)}</td><td>{r.frames}</td><td>{r.source}</td><td>{html.escape(r.camera)}</td>"
+        f"<td>{'' if r.ground_truth is None else r.ground_truth}</td></tr>" for r in rows)
+    style = ("<style>table.fruitapp-trees{border-collapse:collapse;margin:6px 0}"
+             "table.fruitapp-trees td,table.fruitapp-trees th{border:1px solid #ccc;padding:3px 10px;text-align:left}"
+             "table.fruitapp-trees th{background:#f3f3f3}</style>")
+    return f"{style}<table class='fruitapp-trees'>{head}{body}</table>"
+
+
+def preview_jpeg(dataset: Dataset, tree: str, width: int = PREVIEW_WIDTH) -> bytes:
+    """The first frame of a tree (a row's tree: the middle of its frames), resized to ``width``, as JPEG bytes."""
+    span = dataset.span(tree)
+    source = dataset.sequence(tree).open()
+    frame = (source.frame((span.start_frame + span.end_frame) // 2) if span else source.first_frame()).image
+    scale = width / frame.shape[1]
+    small = cv2.resize(frame, (width, max(1, int(round(frame.shape[0] * scale)))), interpolation=cv2.INTER_AREA)
+    ok, data = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, 85])
+    assert ok
+    return np.asarray(data).tobytes()

@@ -1,0 +1,344 @@
+"""The dashboard's state and actions, without widgets: open a dataset, count it in the background,
+re-count at new thresholds, draw a tree's frame, export the report.
+
+``dashboard.py`` is a thin view over this: it turns widget events into calls here and redraws when
+the controller tells its :class:`Listener` that something changed. Tests drive the controller directly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+
+from ..views.blockmap import PositionsCache
+from .browse import TreeRow, check_inside_roots, configured_scheduler, data_roots, describe, resolve_inside_roots
+from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig
+from ..count.counting import TreeView
+from ..core.errors import FruitappError, RunCancelled
+from ..inputs.datasets import Dataset, open_dataset
+from ..adapt.labelstore import with_dataset_model
+from ..core.progress import ProgressEvent
+from ..views.rowview import middle_frame, neighbours
+from ..run.runfolder import RunFolder
+from ..run.session import LoadedRun, run_dir_for
+
+TREE_VIEW_WIDTH = 640
+REPORT_THUMBNAILS = 6
+"""Trees with a picture in the report (the first ones; a block's report stays a few MB)."""
+REPORT_THUMBNAIL_WIDTH = 420
+
+
+class Listener:
+    """What the controller tells its view; every method may be called from the worker thread."""
+
+    def on_progress(self, event: ProgressEvent) -> None:
+        """A step of a running count."""
+
+    def on_status(self, text: str) -> None:
+        """One line on what the controller is doing or has done."""
+
+    def on_error(self, text: str) -> None:
+        """Something failed; ``text`` says what, naming the input."""
+
+    def on_opened(self, dataset: Dataset, rows: list[TreeRow]) -> None:
+        """A dataset was opened (nothing counted shown yet)."""
+
+    def on_loaded(self, note: str) -> None:
+        """Counts are in memory (a finished run, or one reopened from its cache)."""
+
+    def on_run_finished(self) -> None:
+        """The background run ended, whatever its outcome."""
+
+
+@dataclass(frozen=True)
+class ExportedReport:
+    """The exported files, named after the dataset and the date."""
+
+    counts: Path
+    report: Path
+    spreadsheet: Path
+
+
+class Controller:
+    """One dashboard session: the open dataset, its run in memory, the thresholds in use."""
+
+    def __init__(self, roots: list[Path] | None = None, runs_dir: Path | None = None, listener: Listener | None = None,
+                 scheduler: str | None = None):
+        self.roots = roots if roots is not None else data_roots()
+        self.runs_dir = runs_dir
+        self.scheduler = scheduler if scheduler is not None else configured_scheduler()
+        """The Dask scheduler runs go to: set where the dashboard is started (``fruitapp app
+        --scheduler``), never from the page, so a visitor cannot point it at another local process."""
+        self.listener = listener or Listener()
+        self.dataset: Dataset | None = None
+        self.loaded: LoadedRun | None = None
+        self.views: dict[str, TreeView] = {}
+        self.correct = CorrectConfig()
+        """The thresholds in use (the run's own once one is loaded)."""
+        self.harvest = HarvestConfig()
+        """The size and yield settings in use (the run's own once one is loaded)."""
+        self._worker: threading.Thread | None = None
+        self._cancel = False
+        self._frame: tuple[str, int, object] | None = None  # (tree, frame index, image) last read
+        self._sources: dict = {}  # tree -> its open FrameSource (a video is not reopened per frame)
+        self._crops: dict[str, dict[int, bytes]] = {}
+        self._fates: dict[str, tuple] = {}  # tree -> (the view they were drawn from, its fates)
+        self._positions = PositionsCache()
+
+    # -- datasets -----------------------------------------------------------------------------------
+
+    @property
+    def running(self) -> bool:
+        return self._worker is not None and self._worker.is_alive()
+
+    def open(self, path: str | Path | None) -> bool:
+        """Open a dataset folder; a bad or refused path is reported and the open dataset kept."""
+        if not path:
+            return False
+        if self.running:
+            self.listener.on_error("A count is running; cancel it or wait before opening another dataset.")
+            return False
+        try:
+            dataset = open_dataset(resolve_inside_roots(path, self.roots))
+            check_inside_roots(dataset, self.roots)
+            rows = describe(dataset)
+        except FruitappError as exc:
+            self.listener.on_error(str(exc))
+            return False
+        self.dataset = dataset
+        self.loaded, self.views, self._frame, self._sources, self._crops, self._fates = None, {}, None, {}, {}, {}
+        self.correct, self.harvest = CorrectConfig(), HarvestConfig()
+        self.listener.on_opened(dataset, rows)
+        self._reopen_cached()
+        return True
+
+    @property
+    def run_path(self) -> Path:
+        if self.dataset is None:
+            raise FruitappError("no dataset is open")
+        return run_dir_for(self.dataset.root, self.runs_dir)
+
+    def _reopen_cached(self) -> None:
+        """A finished run of this dataset opens straight from its cache."""
+        self.listener.on_status("Not counted yet: press Count fruit.")
+        run = RunFolder(self.run_path)
+        if not run.counts_path.is_file():
+            return
+        try:
+            loaded = LoadedRun(run.path)
+        except FruitappError:
+            return
+        if sorted(loaded.trees) == sorted(self.dataset.trees):
+            self._set_loaded(loaded, "Opened the saved counts of this dataset.")
+
+    # -- running ------------------------------------------------------------------------------------
+
+    def start_run(self, workers: int = 1, wait: bool = False, speed: str | None = None) -> bool:
+        """Count the open dataset in a background thread (``wait`` for tests); False if it cannot start.
+
+        ``speed`` (a ``speeds.SPEEDS`` name) sets the segmentation and SfM settings; None keeps the
+        run folder's own."""
+        if self.dataset is None or self.running:
+            return False
+        self._cancel = False
+        self.listener.on_status("Starting...")
+        self._worker = threading.Thread(target=self._run, args=(workers, self.scheduler, speed), daemon=True)
+        self._worker.start()
+        if wait:
+            self._worker.join()
+        return True
+
+    def cancel(self) -> None:
+        self._cancel = True
+        self.listener.on_status("Cancelling after the current step...")
+
+    def _progress(self, event: ProgressEvent) -> None:
+        if self._cancel:
+            raise RunCancelled("cancelled from the dashboard")
+        self.listener.on_progress(event)
+
+    def _run(self, workers: int, scheduler: str, speed: str | None) -> None:
+        from ..run.pipeline import count_dataset, overlap_pays
+
+        try:
+            run_path = self.run_path
+            config, note = run_config(run_path, self.dataset.root, speed)
+            if note:
+                self.listener.on_status(note[0].upper() + note[1:] + ".")
+            if workers > 1 or scheduler:
+                from ..run.batch import count_dataset_distributed
+
+                batch = count_dataset_distributed(self.dataset, run_path, config, workers=workers,
+                                                  scheduler=scheduler or None, report=self._progress)
+                if batch.failed:
+                    self.listener.on_error("Not counted: " + "; ".join(f"{t} ({e})" for t, e in batch.failed.items()))
+            else:
+                count_dataset(self.dataset, run_path, config, report=self._progress, overlap=overlap_pays())
+            self._set_loaded(LoadedRun(run_path, skip_incomplete=True), "Counted.")
+        except RunCancelled:
+            self.listener.on_status("Cancelled. Finished steps are kept; Count fruit resumes from there.")
+        except FruitappError as exc:
+            self.listener.on_error(str(exc))
+            self.listener.on_status("Stopped by an error (see above).")
+        except Exception as exc:  # noqa: BLE001 - the page must say what went wrong, not die silently
+            self.listener.on_error(f"Unexpected error: {exc!r}")
+            self.listener.on_status("Stopped by an error (see above).")
+        finally:
+            self.listener.on_run_finished()
+
+    def _set_loaded(self, loaded: LoadedRun, note: str) -> None:
+        self.loaded, self._frame, self._sources, self._crops, self._fates = loaded, None, {}, {}, {}
+        self.correct, self.harvest = loaded.config.correct, loaded.config.harvest
+        self.views = loaded.count(self.correct, self.harvest)
+        self.listener.on_loaded(note)
+
+    # -- thresholds ---------------------------------------------------------------------------------
+
+    def recount(self, **changes) -> dict[str, TreeView]:
+        """Re-count every tree from memory with some thresholds changed (``CorrectConfig`` fields);
+        nothing is written. A bad combination (e.g. size_max <= size_min) raises ConfigError."""
+        self.correct = dataclasses.replace(self.correct, **changes)
+        if self.loaded is not None:
+            self.views = self.loaded.count(self.correct, self.harvest)
+        return self.views
+
+    def fit(self, report=None):
+        """The counting rules fitted to the trees counted by hand, leave-one-tree-out (``fit.FitResult``);
+        nothing changes until the rules are applied."""
+        from ..count.fit import fit_rules
+        from ..core.progress import no_progress
+
+        if self.loaded is None:
+            raise FruitappError("count the fruit before fitting the rules")
+        truth = {t: self.loaded.ground_truth(t) for t in self.loaded.trees if self.loaded.ground_truth(t) is not None}
+        return fit_rules(lambda rules: self.loaded.count(rules, self.harvest), self.correct, truth,
+                         report=report or no_progress)
+
+    def set_harvest(self, **changes) -> dict[str, TreeView]:
+        """Sizes and yield with some ``HarvestConfig`` fields changed (e.g. the caliper mean); a
+        bad value raises ConfigError naming the field."""
+        self.harvest = dataclasses.replace(self.harvest, **changes)
+        if self.loaded is not None:
+            self.views = self.loaded.count(self.correct, self.harvest)
+        return self.views
+
+    # -- one tree -----------------------------------------------------------------------------------
+
+    def frame_count(self, tree: str) -> int:
+        if self.loaded is None or tree not in self.loaded.outputs:
+            return 0
+        return self.loaded.outputs[tree]["tracks"].num_frames
+
+    def fates(self, tree: str) -> dict:
+        """Every track of a counted tree with its fate at the thresholds in use (``review.TrackFate``)."""
+        from ..views.review import track_fates
+
+        if self.loaded is None or tree not in self.views:
+            return {}
+        view = self.views[tree]
+        cached = self._fates.get(tree)
+        if cached is None or cached[0] is not view:  # a re-count makes new views: the fates follow
+            cached = self._fates[tree] = (view, track_fates(self.loaded.outputs[tree]["tracks"], view))
+        return cached[1]
+
+    def tree_positions(self):
+        """Where the open dataset's trees stand (``blockmap.TreePositions``), or None."""
+        return self._positions.read(self.dataset) if self.dataset is not None else None
+
+    def _source(self, tree: str):
+        if tree not in self._sources:
+            self._sources[tree] = self.dataset.sequence(tree).open(step=self.loaded.config.input.frame_step)
+        return self._sources[tree]
+
+    def _read_frame(self, tree: str, index: int):
+        if self._frame is None or self._frame[:2] != (tree, index):
+            source = self._source(tree)
+            self._frame = (tree, index, source.frame(min(index, len(source) - 1)).image)
+        return self._frame[2]
+
+    def tree_frame_jpeg(self, tree: str, index: int, width: int = TREE_VIEW_WIDTH, shown=None,
+                        highlight: int | None = None, quality: int = 85) -> bytes | None:
+        """Frame ``index`` (0-based) of a counted tree with its tracks boxed in their fates' colours
+        (``shown``: the fates drawn, all by default), as JPEG; None before a count."""
+        from ..views.review import Fate, draw_fates
+
+        if self.loaded is None or tree not in self.views:
+            return None
+        drawn = draw_fates(self._read_frame(tree, index), self.loaded.outputs[tree]["tracks"], index,
+                           self.fates(tree), tuple(Fate) if shown is None else shown, highlight,
+                           neighbours(self.loaded, self.views, tree, self.fates))
+        return _jpeg(drawn, width, quality)
+
+    def fruit_crops(self, tree: str) -> dict[int, bytes]:
+        """A JPEG crop of every track of ``tree`` at its best view (read once per tree and kept)."""
+        from ..views.review import fruit_crops
+
+        if self.loaded is None or tree not in self.views:
+            return {}
+        if tree not in self._crops:
+            source = self._source(tree)
+            self._crops[tree] = fruit_crops(self.loaded.outputs[tree]["tracks"],
+                                            lambda indices: ((f.index, f.image) for f in source.iter_at(indices)))
+        return self._crops[tree]
+
+    # -- export -------------------------------------------------------------------------------------
+
+    def export(self) -> ExportedReport | None:
+        """counts.csv, summary.json and report.html into the run folder at the thresholds in use, and
+        copies named after the dataset and the date in ``RUN/exports`` (what the download offers)."""
+        import shutil
+
+        from ..views.blockmap import report_block
+        from ..views.report_html import write_report
+        from ..views.spreadsheet import write_xlsx
+
+        if self.loaded is None:
+            return None
+        self.loaded.save(self.correct, self.harvest)
+        views = self.loaded.count(self.correct, self.harvest)
+        thumbnails = {tree: jpeg for tree in list(views)[:REPORT_THUMBNAILS] if (jpeg := self.tree_frame_jpeg(
+            tree, middle_frame(self.loaded, tree), width=REPORT_THUMBNAIL_WIDTH, quality=70))}
+        report = write_report(self.loaded.run.report_path, views, self.correct, self.loaded.config,
+                              str(self.loaded.dataset), thumbnails, report_block(views, self.tree_positions()))
+        exports = self.loaded.run.path / "exports"
+        named = export_names(exports, self.loaded.dataset.name)
+        write_xlsx(named.spreadsheet, views, self.correct, self.harvest, str(self.loaded.dataset))
+        for source, target in ((self.loaded.run.counts_path, named.counts), (report, named.report)):
+            temporary = target.with_name(target.name + ".part")
+            shutil.copyfile(source, temporary)
+            temporary.replace(target)  # a download never sees half a file
+        return named
+
+
+def run_config(run_path: Path, dataset_root: Path, speed: str | None) -> tuple[PipelineConfig, str]:
+    """What the next count of a dataset runs with: its run folder's config (the defaults where none is,
+    or it is damaged) at ``speed`` (None: as it is), with the model chosen for the dataset; and a note."""
+    from .speeds import with_speed
+
+    try:
+        config = RunFolder(run_path).read_config(default=PipelineConfig())
+    except FruitappError:
+        config = PipelineConfig()
+    return with_dataset_model(with_speed(config, speed) if speed else config, dataset_root)
+
+
+def export_names(folder: Path, dataset_name: str) -> ExportedReport:
+    """The exported files in ``folder`` (created), named after the dataset and today's date."""
+    import re
+    import time
+
+    stem = re.sub(r"[^A-Za-z0-9._-]+", "_", dataset_name).strip("._") or "dataset"
+    stem = f"{stem}_{time.strftime('%Y-%m-%d')}"
+    folder.mkdir(exist_ok=True)
+    return ExportedReport(counts=folder / f"{stem}_counts.csv", report=folder / f"{stem}_report.html",
+                          spreadsheet=folder / f"{stem}_counts.xlsx")
+
+
+def _jpeg(image, width: int, quality: int = 85) -> bytes:
+    scale = width / image.shape[1]
+    image = cv2.resize(image, (width, max(1, round(image.shape[0] * scale))), interpolation=cv2.INTER_AREA)
+    return cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])[1].tobytes()

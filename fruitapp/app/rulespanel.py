@@ -1,0 +1,212 @@
+"""The counting rules on the left of the dashboard: one widget per ``CorrectConfig`` field a user
+tunes (:class:`ThresholdPanel`), and the fit of those rules to the trees counted by hand, with a
+reset to the defaults (:class:`FitPanel`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import html
+
+from ..core.config import PAPER_TRACK_AGE_FRACTION, CorrectConfig
+from ..core.errors import FruitappError
+from .panels import Board
+
+SLIDER_LAYOUT = {"width": "330px"}
+AUTO_AGE_HELP = (f"auto: a share ({CorrectConfig.track_age_fraction:g} by default) of the frames a fruit stays in view; "
+                 f"the paper used {PAPER_TRACK_AGE_FRACTION:.2f}, which misses fruit seen only between leaves")
+
+
+class ThresholdPanel:
+    """The counting rules on the left: one widget per ``CorrectConfig`` field a user tunes."""
+
+    def __init__(self, board: "Board"):
+        import ipywidgets as w
+
+        self.board = board
+        defaults = CorrectConfig()
+        style = {"description_width": "0px"}
+        slider = w.Layout(**SLIDER_LAYOUT)
+        self.auto_age = w.Checkbox(value=defaults.track_age is None, description="auto", indent=False,
+                                   tooltip=AUTO_AGE_HELP, layout=w.Layout(width="80px"))
+        self.auto_age_in_use = w.HTML(layout=w.Layout(width="250px"))
+        self.track_age = w.IntSlider(value=defaults.track_age or 6, min=1, max=40, disabled=defaults.track_age is None,
+                                     style=style, layout=slider, continuous_update=False)
+        self.size_range = w.FloatRangeSlider(value=(defaults.size_min, defaults.size_max), min=0.0, max=8.0, step=0.1,
+                                             style=style, layout=slider, continuous_update=False, readout_format=".1f")
+        self.depth_factor = w.FloatSlider(value=defaults.depth_factor, min=1.0, max=3.0, step=0.05, style=style,
+                                          layout=slider, continuous_update=False)
+        self.depth_rule = w.ToggleButtons(options=[("nearest row", "near_cluster"), ("all fruit (paper)", "paper")],
+                                          value=defaults.depth_rule, style=style,
+                                          tooltips=["the distance of the row being counted",
+                                                    "the mean distance of every fruit, as in the paper"])
+        self.duplicate_distance = w.FloatSlider(value=defaults.duplicate_distance, min=0.0, max=4.0, step=0.1,
+                                                style=style, layout=slider, continuous_update=False)
+
+        def labelled(widget, text: str, tip: str):
+            return w.VBox([w.HTML(f"<span title='{html.escape(tip)}'>{html.escape(text)}</span>"), widget],
+                          layout=w.Layout(margin="0 0 6px 0"))
+
+        self.rows = [
+            labelled(self.track_age, "Frames a fruit must be followed to count",
+                     "A fruit seen in fewer frames is not counted (flicker, leaves, passing glints)."),
+            w.HBox([self.auto_age, self.auto_age_in_use]),
+            labelled(self.size_range, "Fruit size kept (x the average fruit)",
+                     "Smaller or larger blobs are not fruit: specks, tags, clusters of leaves."),
+            labelled(self.depth_factor, "Fruit from the row behind: farther than (x the row distance)",
+                     "Fruit this much farther than the row you film belong to the next row."),
+            labelled(self.depth_rule, "Row distance measured from",
+                     "'nearest row' keeps working when the row behind shows as many fruit as yours."),
+            labelled(self.duplicate_distance, "One fruit seen twice: closer than (x its radius)",
+                     "A fruit lost behind a leaf and found again is counted once."),
+        ]
+        self.auto_age.observe(lambda change: self._auto_toggled(), names="value")
+        for widget in (self.track_age, self.size_range, self.depth_factor, self.depth_rule, self.duplicate_distance):
+            widget.observe(lambda change: self.changed(), names="value")
+
+    def values(self) -> dict:
+        """The widgets as ``CorrectConfig`` field changes (the fields without a widget keep the run's)."""
+        low, high = self.size_range.value
+        return {"track_age": None if self.auto_age.value else int(self.track_age.value),
+                "size_min": float(low), "size_max": float(max(high, low + 0.1)),
+                "depth_factor": float(self.depth_factor.value), "depth_rule": self.depth_rule.value,
+                "duplicate_distance": float(self.duplicate_distance.value)}
+
+    def show(self, correct: CorrectConfig) -> None:
+        """Move the widgets to ``correct`` without re-counting."""
+        with self.board.quiet():
+            self.auto_age.value = correct.track_age is None
+            self.track_age.disabled = correct.track_age is None
+            if correct.track_age is not None:
+                self.track_age.value = correct.track_age
+            self.size_range.value = (correct.size_min, correct.size_max)
+            self.depth_factor.value = correct.depth_factor
+            self.depth_rule.value = correct.depth_rule
+            self.duplicate_distance.value = correct.duplicate_distance
+
+    def show_ages(self, views) -> None:
+        """With auto on, the slider shows the age in use (the range when trees differ); off, nothing."""
+        if not self.auto_age.value or not views:
+            self.auto_age_in_use.value = ""
+            return
+        ages = sorted({v.min_age for v in views.values()})
+        with self.board.quiet():
+            self.track_age.value = ages[0]
+        text = f"{ages[0]}" if len(ages) == 1 else f"{ages[0]}-{ages[-1]} by tree"
+        self.auto_age_in_use.value = f"<span title='the automatic threshold per tree'>in use: {text} frames</span>"
+
+    def _auto_toggled(self) -> None:
+        self.track_age.disabled = self.auto_age.value
+        views = self.board.controller.views
+        if not self.auto_age.value and views:  # start the slider from the auto value in use
+            with self.board.quiet():
+                self.track_age.value = next(iter(views.values())).min_age
+        self.changed()
+
+    def changed(self) -> None:
+        if not self.board.is_quiet:
+            self.board.recount()
+
+
+RULE_WORDS = {"track_age_fraction": "auto track age (share of the frames in view)", "track_age": "track age",
+              "size_min": "smallest size kept", "size_max": "largest size kept", "depth_factor": "row-behind depth",
+              "duplicate_distance": "seen-twice distance"}
+
+
+class FitPanel:
+    """"Fit to ground truth" (leave-one-tree-out, shown before anything changes), "Apply" on confirm,
+    and "Reset to defaults"."""
+
+    def __init__(self, board: Board, thresholds: ThresholdPanel):
+        import ipywidgets as w
+
+        self.board, self.thresholds = board, thresholds
+        self.proposal = None
+        self.fit_button = w.Button(description="Fit to ground truth", icon="crosshairs", disabled=True,
+                                   layout=w.Layout(width="auto"),
+                                   tooltip="search the counting rules against the trees counted by hand; "
+                                           "nothing changes until you apply")
+        self.apply_button = w.Button(description="Apply fitted rules", button_style="warning", icon="check",
+                                     layout=w.Layout(display="none"))
+        self.reset_button = w.Button(description="Reset to defaults", icon="undo", disabled=True,
+                                     layout=w.Layout(width="auto"),
+                                     tooltip="the rules every run starts from")
+        self.result = w.HTML()
+        self.fit_button.on_click(lambda _: self.fit())
+        self.apply_button.on_click(lambda _: self.apply())
+        self.reset_button.on_click(lambda _: self.reset())
+        self.widget = w.VBox([w.HBox([self.fit_button, self.reset_button]), self.result, self.apply_button])
+
+    def enable(self, loaded: bool, trees_with_truth: int = 0) -> None:
+        """After a run is loaded (or a dataset opened: ``loaded`` False). A fit needs trees counted by hand."""
+        from ..count import fit
+
+        self.reset_button.disabled = not loaded
+        self.fit_button.disabled = not loaded or trees_with_truth < fit.MIN_TREES
+        self.proposal, self.apply_button.layout.display = None, "none"
+        self.result.value = ("" if not loaded or trees_with_truth >= fit.MIN_TREES else
+                             f"<span class='muted' style='color:#666'>Fitting the rules needs {fit.MIN_TREES} trees "
+                             f"counted by hand (ground_truth.csv); this dataset has {trees_with_truth}.</span>")
+
+    def fit(self, wait: bool = False) -> None:
+        """Search in the background (a large dataset takes a while), then show the proposal."""
+        import threading
+
+        from ..core.progress import ProgressEvent
+
+        def progress(event: ProgressEvent) -> None:
+            self.result.value = f"<i>Fitting: {event.done} of {event.total} rule sets tried...</i>"
+
+        def work() -> None:
+            try:
+                self.show_proposal(self.board.controller.fit(report=progress))
+            except FruitappError as exc:
+                self.result.value = f"<p class='bad'>{html.escape(str(exc))}</p>"
+            finally:
+                self.fit_button.disabled = False
+
+        self.fit_button.disabled = True
+        self.result.value = "<i>Fitting...</i>"
+        worker = threading.Thread(target=work, daemon=True)
+        worker.start()
+        if wait:
+            worker.join()
+
+    def show_proposal(self, fit) -> None:
+        current = self.board.controller.correct
+        changes = fit.changes(current)
+        trees = len(fit.held_out)
+        lines = "".join(f"<li>{html.escape(RULE_WORDS[f])}: {_word(now)} &rarr; <b>{_word(new)}</b></li>"
+                        for f, (now, new) in changes.items())
+        verdict = ("The fitted rules count trees they have not seen better than the rules in use."
+                   if fit.held_out_l1 < fit.current_l1 else
+                   "The fitted rules do not count unseen trees better: keep the rules in use.")
+        self.result.value = (
+            f"<div class='fruitapp-fit'><b>Held-out L1: {fit.held_out_l1} fruit</b> with fitted rules against "
+            f"<b>{fit.current_l1}</b> with the rules in use, over {trees} trees counted by hand (each tree counted "
+            f"with the rules fitted to the other {trees - 1}; {fit.combinations} rule sets tried). {verdict}"
+            + (f"<br>Fitted to all {trees} trees:<ul>{lines}</ul>" if changes else " The rules in use are already the best fit.")
+            + "</div>")
+        self.proposal = fit if changes else None
+        self.apply_button.layout.display = None if changes else "none"
+
+    def apply(self) -> None:
+        if self.proposal is None:
+            return
+        self._set(self.proposal.best)
+        self.result.value += "<p><i>Applied. Reset to defaults brings back the usual rules.</i></p>"
+        self.proposal, self.apply_button.layout.display = None, "none"
+
+    def reset(self) -> None:
+        self._set(CorrectConfig())
+        self.result.value, self.apply_button.layout.display = "<p><i>Back to the default rules.</i></p>", "none"
+
+    def _set(self, rules: CorrectConfig) -> None:
+        controller = self.board.controller
+        # the fields without a widget (the auto share) go straight into the rules; the sliders follow
+        controller.correct = dataclasses.replace(controller.correct, track_age_fraction=rules.track_age_fraction)
+        self.thresholds.show(rules)
+        self.board.recount()
+
+
+def _word(value) -> str:
+    return "auto" if value is None else html.escape(f"{value:g}" if isinstance(value, float) else str(value))

@@ -1,0 +1,120 @@
+"""The Yield tab: fruit size in millimetres, kilograms per tree and for the block, the calibre
+classes, and the block on a map (when the dataset says where its trees stand).
+
+The unit of the 3D model is typed here (a caliper mean, or the camera's distance to the canopy), or
+comes from ``calipers.csv`` in the dataset folder; everything follows at once, from memory.
+"""
+
+from __future__ import annotations
+
+import html
+
+from ..core.errors import FruitappError
+from ..count.harvest import UNCERTAINTY
+from .panels import Board, Tab, new_figures
+from .plotlywidget import figure_widget
+
+EMPTY_YIELD = "<p><i>Sizes and yield appear here once the fruit are counted.</i></p>"
+NO_UNIT = ("<p>The 3D model has no unit yet. Type the <b>mean diameter</b> of a caliper sample of the fruit "
+           "(or add <code>calipers.csv</code>, <code>tree,diameter_mm</code>, to the dataset folder for one sample "
+           "per tree), or, less exact, the camera's distance to the canopy.</p>")
+
+
+class YieldTab(Tab):
+    title = "Yield"
+    lazy = False  # drawn with the counts: built only when picked, its figures stayed blank after a reload
+
+    def __init__(self, board: Board):
+        import ipywidgets as w
+
+        super().__init__(board)
+        number = dict(style={"description_width": "initial"}, layout=w.Layout(width="260px"))
+        self.diameter = w.BoundedFloatText(value=0.0, min=0.0, max=500.0, step=1.0, description="Caliper mean (mm)",
+                                           tooltip="the mean diameter of fruit measured by caliper; 0 = not known",
+                                           **number)
+        self.distance = w.BoundedFloatText(value=0.0, min=0.0, max=100.0, step=0.1, description="Camera distance (m)",
+                                           tooltip="the camera's distance to the canopy; used without a caliper mean",
+                                           **number)
+        self.density = w.BoundedFloatText(value=0.85, min=0.1, max=3.0, step=0.01, description="Density (g/cm³)",
+                                          **number)
+        self.colour_by = w.ToggleButtons(options=[("fruit", "corrected"), ("kg", "kg")], value="corrected",
+                                         description="Map colour", style={"description_width": "initial"})
+        self.yield_summary = w.HTML(EMPTY_YIELD)
+        self.yield_charts = w.VBox([figure_widget(), figure_widget()])
+        self.block_box = w.VBox([])
+        self.widget = w.VBox([w.HBox([self.diameter, self.distance, self.density]), self.yield_summary, self.yield_charts,
+                              self.colour_by, self.block_box])
+        for widget in (self.diameter, self.distance, self.density):
+            widget.observe(lambda change: self._settings_changed(), names="value")
+        self.colour_by.observe(lambda change: self.refresh(), names="value")
+
+    def loaded(self) -> None:
+        harvest = self.board.controller.harvest
+        with self.board.quiet():
+            self.diameter.value = harvest.fruit_diameter_mm or 0.0
+            self.distance.value = harvest.camera_distance_m or 0.0
+            self.density.value = harvest.density_g_cm3
+
+    def _settings_changed(self) -> None:
+        if self.board.is_quiet or self.board.controller.loaded is None:
+            return
+        try:
+            self.board.controller.set_harvest(fruit_diameter_mm=self.diameter.value or None,
+                                              camera_distance_m=self.distance.value or None,
+                                              density_g_cm3=self.density.value)
+        except FruitappError as exc:
+            self.board.on_error(str(exc))
+            return
+        self.board.refresh()
+
+    def refresh(self) -> None:
+        from ..views.charts import calibre_figure, yield_figure
+
+        controller = self.board.controller
+        views = controller.views
+        if not views:
+            return
+        sized = [v.result for v in views.values() if v.result.kg is not None]
+        if not sized:
+            self.yield_summary.value = NO_UNIT
+            self.yield_charts.layout.display = "none"
+        else:
+            total = sum(r.kg for r in sized)
+            fruit = sum(r.corrected for r in sized)
+            sources = ", ".join(sorted({r.size_source for r in sized}))
+            worth = "; ".join(sorted({UNCERTAINTY[r.size_source] for r in sized}))
+            self.yield_summary.value = (f"<p class='fruitapp-yield'><b>{total:.1f} kg</b> on {len(sized)} trees ({fruit} fruit, "
+                                  f"{1000 * total / fruit if fruit else 0:.0f} g each on average); sizes from "
+                                  f"{html.escape(sources)}.</p><p class='muted' style='color:#666'>Measured on rendered "
+                                  f"orchards: {html.escape(worth)}.</p>")
+            new_figures(self.yield_charts, yield_figure(views), calibre_figure(views))
+            self.yield_charts.layout.display = None
+        self._draw_map(views)
+
+    def _draw_map(self, views) -> None:
+        from ..views.blockmap import block_figure
+
+        try:
+            positions = self.board.controller.tree_positions()
+        except FruitappError as exc:
+            self.board.on_error(str(exc))
+            positions = None
+        if positions is None or not positions.metres:
+            self.colour_by.layout.display = "none"
+            import ipywidgets as w
+
+            self.block_box.children = (w.HTML("<p class='muted'>Add <code>positions.csv</code> (<code>tree,lat,lon</code> or "
+                                            "<code>tree,row,position_m</code>) to the dataset folder, or film with GPS in "
+                                            "the frames' EXIF, to see the block on a map.</p>"),)
+            return
+        self.colour_by.layout.display = None
+        colour = self.colour_by.value if any(v.result.kg is not None for v in views.values()) else "corrected"
+        new_figures(self.block_box, block_figure(views, positions, colour))
+
+    def clear(self) -> None:
+        import plotly.graph_objects as go
+
+        self.yield_summary.value = EMPTY_YIELD
+        self.yield_charts.layout.display = "none"
+        new_figures(self.yield_charts, go.Figure(), go.Figure())
+        self.block_box.children = ()

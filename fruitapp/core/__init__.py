@@ -1,0 +1,6 @@
+"""The data model and its plumbing, imported by every other layer: errors, progress events, the
+configuration (one frozen dataclass per stage, the presets), the typed data that flows between the
+stages, and files written whole or not at all.
+
+Modules: errors, progress, config, types, atomic.
+"""

@@ -1,0 +1,108 @@
+"""Counting: a tree's cached tracks and landmarks plus the thresholds -> its count and what it shows.
+
+The cheap step after the stages, run on every count and every threshold change (never cached):
+tracks that reach the age threshold are counted (paper: "counting by track age"), then the count
+correction (correct.py) gives each counted landmark a reason; the kept ones are the corrected count.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from statistics import median
+from typing import Any
+
+import numpy as np
+
+from ..core.config import CorrectConfig
+from .correct import correct as apply_correction
+from ..core.types import Correction, Landmarks, SequenceTracks, TreeResult
+
+
+@dataclass(frozen=True)
+class TreeView:
+    """One tree at the current thresholds: its count, what the correction decided, the age used."""
+
+    result: TreeResult
+    correction: Correction | None
+    """The counted tracks' landmarks with their reasons; None for a pipeline without landmarks."""
+    min_age: int
+    """The track-age threshold in use (auto resolved)."""
+
+
+Counter = Callable[[str, Mapping[str, Any], CorrectConfig, "int | None"], TreeView]
+"""(tree, its stage outputs, thresholds, ground truth) -> its TreeView."""
+
+
+def correct_counted(tracks: SequenceTracks, landmarks: Landmarks, correct: CorrectConfig) -> tuple[int, Correction]:
+    """The age threshold in use, and the correction of the tracks that reach it."""
+    min_age = correct.min_age(tracks)
+    counted = tracks.counted(min_age)
+    row_of = {int(t): i for i, t in enumerate(landmarks.track_ids)}
+    subset = landmarks[np.array([row_of[t.track_id] for t in counted], dtype=np.int64)]
+    return min_age, apply_correction(subset, correct)
+
+
+def count_tree(tree: str, outputs: Mapping[str, Any], correct: CorrectConfig, ground_truth: int | None) -> TreeView:
+    """Count by track age, then correct with the landmarks (uncorrected when SfM failed)."""
+    min_age, correction = correct_counted(outputs["tracks"], outputs["landmarks"], correct)
+    counted = len(correction)
+    sfm = outputs["sfm"]
+    notes = [sfm.message] if sfm.message else []
+    if sfm.mode == "failed":
+        result = TreeResult(tree, counted, counted, ground_truth, sfm_mode="failed",
+                            note="; ".join(notes + ["not corrected: no 3D model"]), min_age=min_age)
+        return TreeView(result, correction, min_age)
+    unlocalized = int((~correction.landmarks.localized).sum())
+    if unlocalized:
+        notes.append(f"{unlocalized} counted fruit could not be placed in 3D (kept)")
+    result = TreeResult(tree, counted, int(correction.kept.sum()), ground_truth,
+                        rejected=correction.rejected_counts(), sfm_mode=sfm.mode, note="; ".join(notes),
+                        min_age=min_age)
+    return TreeView(result, correction, min_age)
+
+
+@dataclass(frozen=True)
+class DetectionSummary:
+    """What the segmentation found in one tree, in brief (``stages.detection_summary`` reads it)."""
+
+    frames: int
+    blobs_per_frame: float
+    inference_scale: float
+
+
+FEW_BLOBS_PER_FRAME = 1.0
+"""Fewer fruit blobs per frame than this, on average, and the segmentation has most likely failed on
+this tree (an orchard frame shows dozens of fruit, a bare tree a few)."""
+UNUSUAL_FACTOR = 3.0
+"""A tree whose inference scale or blobs per frame is this many times off the median of the other
+trees of its run (at least two of them) is flagged: one camera and one orchard give similar numbers."""
+
+
+def check_trees(summaries: Mapping[str, DetectionSummary]) -> dict[str, str]:
+    """A warning for every tree whose detections look wrong, alone or next to its neighbours."""
+    warnings: dict[str, str] = {}
+    for tree, s in summaries.items():
+        found = []
+        if s.blobs_per_frame < FEW_BLOBS_PER_FRAME:
+            found.append(f"only {s.blobs_per_frame:.1f} fruit blobs per frame (inference scale {s.inference_scale:.2f}): "
+                         "the segmentation may have failed here; check the frames, or fine-tune a model on them")
+        others = [o for t, o in summaries.items() if t != tree]
+        if len(others) >= 2:
+            scale = median(o.inference_scale for o in others)
+            blobs = median(o.blobs_per_frame for o in others)
+            if not scale / UNUSUAL_FACTOR <= s.inference_scale <= scale * UNUSUAL_FACTOR:
+                found.append(f"inference scale {s.inference_scale:.2f} against {scale:.2f} for the other trees")
+            if blobs > 0 and s.blobs_per_frame < blobs / UNUSUAL_FACTOR and s.blobs_per_frame >= FEW_BLOBS_PER_FRAME:
+                found.append(f"{s.blobs_per_frame:.1f} fruit blobs per frame against {blobs:.1f} for the other trees")
+        if found:
+            warnings[tree] = "; ".join(found)
+    return warnings
+
+
+def with_warnings(views: Mapping[str, TreeView], summaries: Mapping[str, DetectionSummary]) -> dict[str, TreeView]:
+    """``views`` with each tree's :func:`check_trees` warning in its result."""
+    warnings = check_trees({t: s for t, s in summaries.items() if t in views})
+    return {tree: dataclasses.replace(view, result=dataclasses.replace(view.result, warning=warnings[tree]))
+            if tree in warnings else view for tree, view in views.items()}

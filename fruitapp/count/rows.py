@@ -1,0 +1,143 @@
+"""A row's fruit to its trees: one pass past several trees, mapped in 3D once, cut into tree sections.
+
+The stages run once over the whole pass (one tracker, one SfM model), so a fruit seen from two trees'
+stretches of frames is one track and one landmark. Each track then goes to one tree:
+
+* **In 3D** (a landmark placed by SfM): the row's axis is the main direction of the registered camera
+  centres, pointing the way the camera walks. A tree boundary is where the camera looks at the
+  boundary frame between two trees of ``trees.csv`` (half-way between one tree's last frame and the
+  next one's first): the point on its optical axis at the fruit's median depth, along the row's axis,
+  interpolated between registered frames. So a camera that looks ahead or behind (mounted at an
+  angle) still cuts at the fruit it faces. A landmark goes to the section that holds its position
+  along the axis.
+* **In time** (no landmark, or a cut SfM could not place): the tree whose frames hold the middle of
+  the track's frames: the camera is in front of a fruit half-way through seeing it.
+
+Each tree is then counted on its own tracks and landmarks (``counting.count_tree``), so the depth and
+size rules compare a fruit with its own tree's, as for a tree filmed alone, and a scale drift along
+a long SfM model does not matter. Nothing here depends on a threshold: the assignment is made once
+per loaded run.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..core.types import Landmarks, SequenceTracks
+
+
+@dataclass(frozen=True)
+class RowSections:
+    """Where a row's trees are: its axis in the SfM model and the cuts along it."""
+
+    trees: tuple[str, ...]
+    frame_cuts: np.ndarray
+    """``(trees - 1,)`` boundary positions in the pass's frames (float: half-way between two frames)."""
+    origin: np.ndarray | None = None
+    """A point of the axis (the first registered camera centre); None without an SfM model."""
+    axis: np.ndarray | None = None
+    """Unit direction the camera walks along the row."""
+    cuts: np.ndarray | None = None
+    """``(trees - 1,)`` boundary positions along the axis (model units); NaN where unknown."""
+
+    def along(self, points: np.ndarray) -> np.ndarray:
+        """Positions of ``points`` ``(n, 3)`` along the row's axis (NaN without an axis)."""
+        if self.axis is None:
+            return np.full(len(points), np.nan)
+        return (np.asarray(points, np.float64) - self.origin) @ self.axis
+
+    @property
+    def placed(self) -> bool:
+        return self.cuts is not None and bool(np.isfinite(self.cuts).all())
+
+
+def frame_cuts(spans: Sequence[tuple[str, int, int]], step: int = 1) -> np.ndarray:
+    """Boundary positions between consecutive trees, in the pass's (stepped) frames."""
+    return np.array([(a[2] + b[1]) / 2 / step for a, b in zip(spans, spans[1:])], np.float64)
+
+
+def row_sections(spans: Sequence[tuple[str, int, int]], cam_from_world: np.ndarray | None, registered: np.ndarray | None,
+                 step: int = 1, depth: float = 0.0) -> RowSections:
+    """The row's axis and tree cuts from the registered cameras looking ``depth`` ahead (model units:
+    the fruit's median depth; 0 = the camera centres), time cuts only without cameras."""
+    trees = tuple(s[0] for s in spans)
+    in_time = frame_cuts(spans, step)
+    if cam_from_world is None or registered is None or registered.sum() < 2:
+        return RowSections(trees, in_time)
+    frames = np.flatnonzero(registered)
+    poses = cam_from_world[frames]
+    centres = -np.einsum("kji,kj->ki", poses[:, :, :3], poses[:, :, 3])
+    mean = centres.mean(axis=0)
+    axis = np.linalg.svd(centres - mean)[2][0]
+    if (centres[-1] - centres[0]) @ axis < 0:
+        axis = -axis
+    origin = centres[0]
+    looked_at = centres + (depth if np.isfinite(depth) else 0.0) * poses[:, 2, :3]  # the optical axis: R's third row
+    along = (looked_at - origin) @ axis
+    if np.ptp((centres - origin) @ axis) < 1e-9:  # a camera that never moved along the row: no axis to cut
+        return RowSections(trees, in_time)
+    cuts = np.array([np.interp(c, frames, along) if frames[0] <= c <= frames[-1] else np.nan for c in in_time])
+    if np.isfinite(cuts).all():
+        cuts = np.maximum.accumulate(cuts)  # a jitter of the camera never orders two cuts backwards
+    return RowSections(trees, in_time, origin, axis, cuts)
+
+
+def assign_tracks(tracks: SequenceTracks, landmarks: Landmarks | None, sections: RowSections) -> np.ndarray:
+    """``(tracks,)`` the index of each track's tree (see the module docstring); by time alone
+    without landmarks."""
+    middle = np.array([(t.first_frame + t.last_frame) / 2 for t in tracks.tracks], np.float64)
+    by_time = np.searchsorted(sections.frame_cuts, middle, side="right")
+    if landmarks is None or not sections.placed or not len(tracks.tracks):
+        return by_time
+    row_of = {int(t): i for i, t in enumerate(landmarks.track_ids)}
+    rows = np.array([row_of.get(int(t.track_id), -1) for t in tracks.tracks])
+    placed = rows >= 0
+    positions = np.full((len(rows), 3), np.nan)
+    positions[placed] = landmarks.positions_world[rows[placed]]
+    along = sections.along(positions)
+    by_place = np.searchsorted(sections.cuts, np.nan_to_num(along), side="right")
+    return np.where(np.isfinite(along), by_place, by_time)
+
+
+class TreeOutputs(Mapping[str, Any]):
+    """One tree's share of its row's stage outputs: its own tracks and landmarks; the detections and
+    the SfM model are the row's (read on first use, as the row's are)."""
+
+    def __init__(self, row: Mapping[str, Any], tracks: SequenceTracks, landmarks: Landmarks | None):
+        self._row = row
+        self._own = {"tracks": tracks, **({"landmarks": landmarks} if landmarks is not None else {})}
+
+    def __getitem__(self, name: str) -> Any:
+        return self._own[name] if name in self._own else self._row[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(dict.fromkeys([*self._row, *self._own]))
+
+    def __len__(self) -> int:
+        return len(set(self._row) | set(self._own))
+
+
+def split_row(outputs: Mapping[str, Any], spans: Sequence[tuple[str, int, int]], step: int = 1
+              ) -> tuple[dict[str, TreeOutputs], RowSections]:
+    """Each tree's outputs (:class:`TreeOutputs`) and the row's sections, from the row's outputs."""
+    tracks: SequenceTracks = outputs["tracks"]
+    landmarks: Landmarks | None = outputs["landmarks"] if "landmarks" in outputs else None
+    poses = outputs["sfm"].poses() if "sfm" in outputs else (None, None)
+    depths = landmarks.depths[landmarks.localized] if landmarks is not None else np.zeros(0)
+    sections = row_sections(spans, *poses, step=step, depth=float(np.median(depths)) if len(depths) else 0.0)
+    tree_of = assign_tracks(tracks, landmarks, sections)
+    row_of = {} if landmarks is None else {int(t): i for i, t in enumerate(landmarks.track_ids)}
+    trees: dict[str, TreeOutputs] = {}
+    for index, (tree, _, _) in enumerate(spans):
+        own = [t for t, k in zip(tracks.tracks, tree_of) if k == index]
+        own_tracks = SequenceTracks(tuple(own), tracks.num_frames, tracks.frames_in_view)
+        own_landmarks = None
+        if landmarks is not None:
+            own_landmarks = landmarks[np.array([row_of[int(t.track_id)] for t in own if int(t.track_id) in row_of],
+                                               dtype=np.int64)]
+        trees[tree] = TreeOutputs(outputs, own_tracks, own_landmarks)
+    return trees, sections

@@ -1,0 +1,354 @@
+"""Reading inputs, following the data contract (README, "Data contract").
+
+* A **sequence** is a folder holding ``frames/`` (images, sorted naturally by name) or one video
+  file, with an optional ``camera.json``. A video file path is a sequence too.
+* A **dataset** is a folder of sequences, one subfolder per tree, with an optional
+  ``ground_truth.csv`` (``tree,count``). A lone sequence folder is a one-tree dataset.
+* A **row** is one sequence past several trees, with ``trees.csv`` (``tree,start_frame,end_frame``,
+  0-based frames, ends inclusive) in its folder (beside ``frames/`` or the video). A dataset may hold
+  rows and single-tree sequences; its trees are the single sequences and every row's trees.
+
+Frames are streamed one at a time: nothing here holds a whole sequence of full frames in memory.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..core.errors import InputError
+from .frames import (  # noqa: F401 - the readers' home is frames.py; io keeps their old names
+    IMAGE_SUFFIXES, MAX_FRAME_PIXELS, VIDEO_SUFFIXES, Frame, FrameSource, FrameTooLarge, ImageFolderSource,
+    VideoSource, image_files, natural_key, read_image,
+)
+from ..core.types import CameraIntrinsics
+
+log = logging.getLogger(__name__)
+
+MAX_FRUIT_PER_TREE = 10_000_000
+"""A ground-truth count above this is refused as a typo (and would overflow the metrics' integers)."""
+FRAMES_DIR = "frames"
+CAMERA_FILE = "camera.json"
+GROUND_TRUTH_FILE = "ground_truth.csv"
+TREES_FILE = "trees.csv"
+
+
+# --------------------------------------------------------------------------------------------------
+# camera.json
+
+_CAMERA_FIELDS = ("width", "height", "fx", "fy", "cx", "cy")
+
+
+def read_camera(path: str | Path) -> CameraIntrinsics:
+    """Read and validate a ``camera.json``; errors name the file and the field."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise InputError(f"cannot read camera file ({exc.strerror})", path) from exc
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        line = getattr(exc, "lineno", None)
+        raise InputError(f"not valid JSON ({getattr(exc, 'msg', exc)})", path, line) from exc
+    if not isinstance(data, dict):
+        raise InputError("expected a JSON object with model, width, height, fx, fy, cx, cy", path)
+    model = data.get("model", "PINHOLE")
+    if model != "PINHOLE":
+        raise InputError(f"field 'model': only 'PINHOLE' is supported, got {model!r}", path)
+    unknown = sorted(set(data) - {"model", *_CAMERA_FIELDS})
+    if unknown:
+        raise InputError(f"unknown field {unknown[0]!r}; expected model, {', '.join(_CAMERA_FIELDS)}", path)
+    values: dict[str, float] = {}
+    for name in _CAMERA_FIELDS:
+        if name not in data:
+            raise InputError(f"field {name!r} is missing", path)
+        value = data[name]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise InputError(f"field {name!r} must be a number, got {value!r}", path)
+        values[name] = value
+    for name in ("width", "height"):
+        if values[name] != int(values[name]) or values[name] <= 0:
+            raise InputError(f"field {name!r} must be a positive integer, got {values[name]!r}", path)
+    try:
+        return CameraIntrinsics(width=int(values["width"]), height=int(values["height"]), fx=float(values["fx"]),
+                                fy=float(values["fy"]), cx=float(values["cx"]), cy=float(values["cy"]))
+    except ValueError as exc:
+        raise InputError(f"field {exc}", path) from exc
+
+
+# --------------------------------------------------------------------------------------------------
+# Sequences and datasets
+
+
+@dataclass(frozen=True)
+class TreeSpan:
+    """The frames of a row during which the camera passes one tree (``trees.csv``)."""
+
+    tree: str
+    start_frame: int
+    end_frame: int
+    """Inclusive."""
+
+
+@dataclass(frozen=True)
+class Sequence:
+    """One tree's images (or a row's: several trees in one pass): where they are and how to read them."""
+
+    name: str
+    """The tree's name (the row's, for a row): the sequence folder's name (or the video's stem)."""
+    path: Path
+    frames_path: Path
+    """The ``frames/`` folder or the video file."""
+    camera: CameraIntrinsics | None
+    spans: tuple[TreeSpan, ...] = ()
+    """A row's trees in the order the camera passes them, from its ``trees.csv``; empty for one tree."""
+
+    @property
+    def is_row(self) -> bool:
+        return bool(self.spans)
+
+    @property
+    def trees(self) -> list[str]:
+        """The trees this sequence films: a row's from trees.csv, else the sequence itself."""
+        return [s.tree for s in self.spans] if self.spans else [self.name]
+
+    @property
+    def is_video(self) -> bool:
+        return self.frames_path.is_file()
+
+    def open(self, step: int = 1) -> FrameSource:
+        if self.is_video:
+            return VideoSource(self.frames_path, step=step)
+        return ImageFolderSource(self.frames_path, step=step)
+
+
+def _find_frames(folder: Path) -> Path | None:
+    frames = folder / FRAMES_DIR
+    if frames.is_dir():
+        return frames
+    videos = sorted((p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in VIDEO_SUFFIXES),
+                    key=lambda p: natural_key(p.name))
+    if len(videos) > 1:
+        raise InputError(f"more than one video in a sequence folder ({', '.join(p.name for p in videos)}); "
+                         "put one video per tree folder", folder)
+    return videos[0] if videos else None
+
+
+def is_sequence(path: str | Path) -> bool:
+    path = Path(path)
+    if path.is_file():
+        return path.suffix.lower() in VIDEO_SUFFIXES
+    return path.is_dir() and _find_frames(path) is not None
+
+
+def open_sequence(path: str | Path) -> Sequence:
+    """A sequence folder (``frames/`` or one video, optional ``camera.json``) or a video file."""
+    path = Path(path)
+    if path.is_file():
+        if path.suffix.lower() not in VIDEO_SUFFIXES:
+            raise InputError(f"not a video file (expected one of {', '.join(sorted(VIDEO_SUFFIXES))})", path)
+        camera_path = path.parent / CAMERA_FILE
+        camera = read_camera(camera_path) if camera_path.is_file() else None
+        return _with_spans(Sequence(name=path.stem, path=path, frames_path=path, camera=camera), path.parent)
+    if not path.is_dir():
+        raise InputError("sequence not found", path)
+    frames = _find_frames(path)
+    if frames is None:
+        raise InputError(f"not a sequence: no {FRAMES_DIR}/ folder and no video file", path)
+    camera_path = path / CAMERA_FILE
+    camera = read_camera(camera_path) if camera_path.is_file() else None
+    return _with_spans(Sequence(name=path.name, path=path, frames_path=frames, camera=camera), path)
+
+
+def _with_spans(sequence: Sequence, folder: Path) -> Sequence:
+    """The sequence as a row when its folder holds ``trees.csv`` (checked against its frame count)."""
+    path = folder / TREES_FILE
+    if not path.is_file():
+        return sequence
+    spans = read_tree_spans(path, frames=len(sequence.open()))
+    if sequence.name in {s.tree for s in spans}:
+        raise InputError(f"tree {sequence.name!r} has the row's own name; name the row's trees apart from it", path)
+    return dataclasses.replace(sequence, spans=spans)
+
+
+def read_tree_spans(path: str | Path, frames: int | None = None) -> tuple[TreeSpan, ...]:
+    """``trees.csv`` (header ``tree,start_frame,end_frame``): a row's trees in the order the camera
+    passes them. Ends are inclusive; a tree starts after the one before it starts, and neighbours may
+    overlap. Errors name the file and line."""
+    path = Path(path)
+    spans: list[TreeSpan] = []
+    for line_no, tree, row in table_rows(path, ("tree", "start_frame", "end_frame"), "the row's trees"):
+        try:
+            start, end = int(row[1]), int(row[2])
+        except ValueError:
+            raise InputError(f"start_frame and end_frame of tree {tree!r} must be whole frame numbers, got "
+                             f"{row[1][:20]!r}, {row[2][:20]!r}", path, line_no) from None
+        if "/" in tree or "\\" in tree or tree.startswith("."):
+            raise InputError(f"not a usable tree name: {tree[:40]!r}", path, line_no)
+        if not 0 <= start <= end:
+            raise InputError(f"tree {tree!r}: need 0 <= start_frame <= end_frame, got {start}, {end}", path, line_no)
+        if frames is not None and end >= frames:
+            raise InputError(f"tree {tree!r} ends at frame {end}, past the row's last frame {frames - 1} "
+                             "(frames are 0-based)", path, line_no)
+        if any(s.tree == tree for s in spans):
+            raise InputError(f"tree {tree!r} is listed twice", path, line_no)
+        if spans and start <= spans[-1].start_frame:
+            raise InputError(f"tree {tree!r} starts at frame {start}, not after {spans[-1].tree!r} "
+                             f"(frame {spans[-1].start_frame}): list the trees in the order the camera passes them",
+                             path, line_no)
+        spans.append(TreeSpan(tree, start, end))
+    if not spans:
+        raise InputError("no trees listed", path)
+    return tuple(spans)
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """Trees to count: one sequence each, or several trees of a row in one, with ground truth where known."""
+
+    root: Path
+    sequences: tuple[Sequence, ...]
+    """What the stages run on: single-tree sequences and rows."""
+    ground_truth: dict[str, int]
+    """Tree name -> true count; trees without a row are absent."""
+    calipers: dict[str, list[float]] = field(default_factory=dict)
+    """Tree name -> fruit diameters measured by caliper (mm), from ``calipers.csv``."""
+
+    @property
+    def trees(self) -> list[str]:
+        """Every tree counted: the single sequences and each row's trees, in folder order."""
+        return [tree for s in self.sequences for tree in s.trees]
+
+    def sequence(self, tree: str) -> Sequence:
+        """The sequence that films ``tree``: its own, or its row (also found by the row's name)."""
+        for s in self.sequences:
+            if s.name == tree or tree in s.trees:
+                return s
+        raise InputError(f"no tree named {tree!r}; trees: {', '.join(self.trees)}", self.root)
+
+    def span(self, tree: str) -> TreeSpan | None:
+        """The frames of its row that show ``tree`` (None for a tree with a sequence of its own)."""
+        return next((span for s in self.sequences for span in s.spans if span.tree == tree), None)
+
+
+def open_dataset(path: str | Path) -> Dataset:
+    """Discover the sequences of a dataset folder (or a lone sequence) and its ground truth."""
+    path = Path(path)
+    if not path.exists():
+        raise InputError("dataset not found", path)
+    if is_sequence(path):
+        path = path.resolve()  # `.` inside a sequence folder: the tree is named after the folder
+        sequence = open_sequence(path)
+        root = path.parent if path.is_file() else path
+        return _with_tables(root, (sequence,))
+    if not path.is_dir():
+        raise InputError("not a dataset folder, a sequence folder or a video file", path)
+    sequences = []
+    for child in sorted((p for p in path.iterdir() if p.is_dir() and not p.name.startswith(".")),
+                        key=lambda p: natural_key(p.name)):
+        if is_sequence(child):
+            sequences.append(open_sequence(child))
+        else:
+            log.debug("skipping %s: not a sequence", child)
+    if not sequences:
+        raise InputError(f"no sequences found: expected one subfolder per tree, each with a {FRAMES_DIR}/ "
+                         "folder or a video file", path)
+    return _with_tables(path, tuple(sequences))
+
+
+def _with_tables(root: Path, sequences: tuple[Sequence, ...]) -> Dataset:
+    """The dataset with its optional ground_truth.csv and calipers.csv read (and checked) now."""
+    trees = [tree for s in sequences for tree in s.trees]
+    seen: dict[str, str] = {}
+    for s in sequences:
+        for name in {s.name, *s.trees}:
+            if name in seen and seen[name] != s.name:
+                raise InputError(f"tree {name!r} is named by both {seen[name]!r} and {s.name!r}; tree names "
+                                 "must be unique in a dataset", s.path)
+            seen[name] = s.name
+    truth_path, calipers_path = root / GROUND_TRUTH_FILE, root / CALIPERS_FILE
+    return Dataset(root=root, sequences=sequences,
+                   ground_truth=read_ground_truth(truth_path, trees) if truth_path.is_file() else {},
+                   calipers=read_calipers(calipers_path, trees) if calipers_path.is_file() else {})
+
+
+def table_rows(path: str | Path, header: tuple[str, ...], what: str, known_trees: list[str] | None = None):
+    """(line number, tree, row) of a small per-tree CSV whose first line is ``header`` (its first
+    column the tree). Blank lines are skipped; a row with too few fields, an empty tree name or one
+    that is not in ``known_trees`` (a typo would silently drop that tree) is an error naming the
+    file and line."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except OSError as exc:
+        raise InputError(f"cannot read {what} ({exc.strerror})", path) from exc
+    except UnicodeDecodeError as exc:
+        raise InputError("not UTF-8 text", path) from exc
+    rows = list(csv.reader(text.splitlines()))
+    if not rows or [c.strip().lower() for c in rows[0]][:len(header)] != list(header):
+        raise InputError(f"the first line must be the header '{','.join(header)}'", path, 1)
+    for line_no, row in enumerate(rows[1:], start=2):
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) < len(header):
+            raise InputError(f"expected '{','.join(header)}', got {','.join(row)!r}", path, line_no)
+        tree = row[0].strip()
+        if not tree:
+            raise InputError("empty tree name", path, line_no)
+        if known_trees is not None and tree not in known_trees:
+            raise InputError(f"tree {tree!r} has no sequence folder in the dataset and is in no row's "
+                             f"trees.csv (trees: {', '.join(known_trees)})", path, line_no)
+        yield line_no, tree, row
+
+
+CALIPERS_FILE = "calipers.csv"
+MAX_DIAMETER_MM = 500.0
+"""No fruit grown in an orchard is half a metre across: a larger number is a unit mistake."""
+
+
+def read_calipers(path: str | Path, known_trees: list[str] | None = None) -> dict[str, list[float]]:
+    """Parse ``calipers.csv`` (header ``tree,diameter_mm``): one row per fruit measured, or one row
+    per tree with the mean of its sample. Returns tree -> the diameters given."""
+    path = Path(path)
+    found: dict[str, list[float]] = {}
+    for line_no, tree, row in table_rows(path, ("tree", "diameter_mm"), "calipers", known_trees):
+        text = row[1].strip()
+        try:
+            diameter = float(text)
+        except ValueError:
+            raise InputError(f"diameter of a fruit of tree {tree!r} must be a number of millimetres, got "
+                             f"{text[:30]!r}", path, line_no) from None
+        if not 0 < diameter <= MAX_DIAMETER_MM:  # also NaN and inf
+            raise InputError(f"diameter {text[:30]} mm of a fruit of tree {tree!r} is not a fruit's "
+                             f"(0 to {MAX_DIAMETER_MM:g} mm)", path, line_no)
+        found.setdefault(tree, []).append(diameter)
+    return found
+
+
+def read_ground_truth(path: str | Path, known_trees: list[str] | None = None) -> dict[str, int]:
+    """Parse ``ground_truth.csv`` (header ``tree,count``); errors name the file and the line.
+
+    Rows naming a tree that is not in ``known_trees`` are an error too: a typo in a tree name would
+    otherwise silently drop that tree from the evaluation.
+    """
+    path = Path(path)
+    truth: dict[str, int] = {}
+    for line_no, tree, row in table_rows(path, ("tree", "count"), "ground truth", known_trees):
+        count_text = row[1].strip()
+        try:
+            count = int(count_text)
+        except ValueError:
+            raise InputError(f"count of tree {tree!r} must be a whole number, got {count_text!r}", path, line_no) from None
+        if count < 0:
+            raise InputError(f"count of tree {tree!r} must be >= 0, got {count}", path, line_no)
+        if count > MAX_FRUIT_PER_TREE:
+            raise InputError(f"count of tree {tree!r} is {count_text[:30]}{'...' if len(count_text) > 30 else ''}: "
+                             f"more than {MAX_FRUIT_PER_TREE:,} fruit on one tree is not a count", path, line_no)
+        if tree in truth:
+            raise InputError(f"tree {tree!r} is listed twice", path, line_no)
+        truth[tree] = count
+    return truth

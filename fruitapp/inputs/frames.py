@@ -1,0 +1,270 @@
+"""Frames of a sequence: image folders and videos streamed one frame at a time, with the checks that
+keep a bad frame from becoming a traceback or a memory blow-up (unreadable files skipped and listed,
+a video cut short noted, frames over ``MAX_FRAME_PIXELS`` refused before they are decoded)."""
+
+from __future__ import annotations
+
+import logging
+import re
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..core.errors import InputError
+
+log = logging.getLogger(__name__)
+
+IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp"})
+VIDEO_SUFFIXES = frozenset({".mp4", ".avi", ".mov", ".mkv", ".m4v", ".mpg", ".mpeg", ".webm"})
+MAX_FRAME_PIXELS = 40_000_000
+"""Larger frames (8K video is 33 MP) are refused before they are decoded: a 12000x9000 frame took
+4.8 GB resident through the pipeline, and segmentation shrinks frames to 1280 px anyway."""
+
+
+def natural_key(name: str) -> tuple[tuple, str]:
+    """Sort key under which ``frame2`` < ``frame10`` (digit runs compare as numbers)."""
+    parts = [p for p in re.split(r"(\d+)", name) if p]
+    # Case and leading zeros only break ties, so "F3" sorts between "f2" and "f10".
+    return tuple((0, int(p)) if p.isdigit() else (1, p.casefold()) for p in parts), name
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One decoded frame: ``image`` is ``(H, W, 3)`` uint8 BGR (OpenCV's order), ``(H, W)`` grey where asked."""
+
+    index: int
+    """Position in the (stepped) sequence, 0-based."""
+    name: str
+    """File name for image folders, ``frame_000123`` (source frame number) for videos."""
+    image: np.ndarray
+
+
+class FrameSource:
+    """Streams the frames of a sequence; ``len()`` and ``names`` are known without decoding."""
+
+    path: Path
+    names: tuple[str, ...]
+    skipped: tuple[str, ...] | list[str] = ()
+    """Frames that could not be decoded (image folders skip them; a video stops at the first)."""
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def __iter__(self) -> Iterator[Frame]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def signature(self) -> list:
+        """What identifies the input for caching: names, sizes and modification times."""
+        raise NotImplementedError  # pragma: no cover - abstract
+
+    def first_frame(self) -> Frame:
+        for frame in self:
+            return frame
+        raise InputError("the sequence has no frames", self.path)
+
+    def frames_at(self, indices: Iterable[int]) -> list[Frame]:
+        """The decodable frames among these positions (0-based, after the step), in one pass."""
+        return list(self.iter_at(indices))
+
+    def iter_at(self, indices: Iterable[int], grey: bool = False) -> Iterator[Frame]:
+        """:meth:`frames_at` one frame at a time (a long video's frames are not all held at once);
+        ``grey``: ``(H, W)`` images (an image folder decodes them so, in half the time)."""
+        wanted = set(indices)
+        if not wanted:
+            return
+        last = max(wanted)
+        for position, frame in enumerate(self):
+            if position in wanted:
+                yield Frame(frame.index, frame.name, cv2.cvtColor(frame.image, cv2.COLOR_BGR2GRAY)) if grey else frame
+            if position >= last:
+                break
+
+    def frame(self, index: int) -> Frame:
+        """The ``index``-th frame (0-based, after the step)."""
+        if not 0 <= index < len(self):
+            raise InputError(f"frame {index} out of range (0..{len(self) - 1})", self.path)
+        for frame in self:
+            if frame.index == index:
+                return frame
+        raise InputError(f"frame {index} could not be decoded", self.path)
+
+
+def read_image(path: Path, flags: int = cv2.IMREAD_COLOR, what: str = "image") -> np.ndarray:
+    """Decode an image file (``(H, W, 3)`` uint8 BGR by default); an InputError names a missing or
+    unreadable file. ``flags`` are OpenCV's (e.g. ``cv2.IMREAD_GRAYSCALE`` for masks)."""
+    # imdecode over imread: works with any characters in the path and reports unreadable files.
+    try:
+        data = np.fromfile(str(path), dtype=np.uint8)
+    except OSError as exc:
+        raise InputError(f"cannot read {what} ({exc.strerror})", path) from exc
+    _check_pixels(_header_size(data), path, what)
+    image = cv2.imdecode(data, flags) if data.size else None
+    if image is None:
+        raise InputError(f"not a readable {what}", path)
+    return image
+
+
+def _header_size(data: np.ndarray) -> tuple[int, int] | None:
+    """(width, height) from an encoded image's header, without decoding it; None if unknown."""
+    import io
+    import warnings
+
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(io.BytesIO(data.tobytes())) as image:
+                return image.size
+    except Image.DecompressionBombError:  # Pillow's own limit, far above ours
+        return (MAX_FRAME_PIXELS + 1, 1)
+    except (UnidentifiedImageError, OSError, ValueError):
+        return None  # OpenCV may still read it, or says it cannot
+
+
+class FrameTooLarge(InputError):
+    """An image above ``MAX_FRAME_PIXELS``: the sequence is refused, not the frame skipped."""
+
+
+def _check_pixels(size: tuple[int, int] | None, path: Path, what: str) -> None:
+    if size is not None and size[0] * size[1] > MAX_FRAME_PIXELS:
+        shown = f"{size[0]}x{size[1]} ({size[0] * size[1] / 1e6:.0f} MP)" if size[1] > 1 else "far too large"
+        raise FrameTooLarge(f"{what} is {shown}, above the "
+                         f"{MAX_FRAME_PIXELS // 1_000_000} MP this tool reads; downscale the frames first "
+                         "(and camera.json with them)", path)
+
+
+def image_files(folder: Path) -> list[Path]:
+    """The image files of a folder, in natural order (may be empty)."""
+    try:
+        return sorted((p for p in Path(folder).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()),
+                      key=lambda p: natural_key(p.name))
+    except OSError as exc:  # an unreadable folder (permissions), a folder gone meanwhile
+        raise InputError(f"cannot list the folder ({exc.strerror or exc})", folder) from None
+
+
+class ImageFolderSource(FrameSource):
+    """The images of a folder in natural order, every ``step``-th one."""
+
+    def __init__(self, folder: str | Path, step: int = 1):
+        self.path = Path(folder)
+        if step < 1:
+            raise InputError(f"frame step must be >= 1, got {step}", self.path)
+        if not self.path.is_dir():
+            raise InputError("frames folder not found", self.path)
+        files = image_files(self.path)
+        if not files:
+            raise InputError(f"no images ({', '.join(sorted(IMAGE_SUFFIXES))}) in the frames folder", self.path)
+        self.files = tuple(files[::step])
+        self.names = tuple(p.name for p in self.files)
+        self.skipped: list[str] = []
+        """Unreadable frames met by the last pass over the folder."""
+
+    def __iter__(self) -> Iterator[Frame]:
+        """Decodable frames in order; an unreadable file (a corrupt JPEG mid-sequence) is skipped with a
+        warning and listed in ``skipped``, so one bad frame does not stop a whole row."""
+        self.skipped = []
+        index = 0
+        for path in self.files:
+            try:
+                image = read_image(path)
+            except FrameTooLarge:
+                raise
+            except InputError as exc:
+                log.warning("skipping %s", exc)
+                self.skipped.append(path.name)
+                continue
+            yield Frame(index=index, name=path.name, image=image)
+            index += 1
+
+    def iter_at(self, indices: Iterable[int], grey: bool = False) -> Iterator[Frame]:
+        for index in sorted(set(indices)):
+            try:
+                image = read_image(self.files[index], cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
+            except FrameTooLarge:
+                raise
+            except InputError:
+                continue  # skipped (and reported) by the pass over every frame
+            yield Frame(index=index, name=self.files[index].name, image=image)
+
+    def frame(self, index: int) -> Frame:
+        if not 0 <= index < len(self.files):
+            raise InputError(f"frame {index} out of range (0..{len(self.files) - 1})", self.path)
+        if not self.skipped:
+            return Frame(index=index, name=self.files[index].name, image=read_image(self.files[index]))
+        return FrameSource.frame(self, index)
+
+    def signature(self) -> list:
+        out = []
+        for p in self.files:
+            st = p.stat()
+            out.append([p.name, st.st_size, st.st_mtime_ns])
+        return out
+
+
+class VideoSource(FrameSource):
+    """The frames of a video file (cv2.VideoCapture), every ``step``-th one."""
+
+    def __init__(self, path: str | Path, step: int = 1):
+        self.path = Path(path)
+        if step < 1:
+            raise InputError(f"frame step must be >= 1, got {step}", self.path)
+        if not self.path.is_file():
+            raise InputError("video file not found", self.path)
+        self.step = step
+        capture = cv2.VideoCapture(str(self.path))
+        try:
+            if not capture.isOpened():
+                raise InputError("cannot open as a video", self.path)
+            reported = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
+            self.fps = float(capture.get(cv2.CAP_PROP_FPS)) or 0.0
+            _check_pixels((int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)), int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))),
+                          self.path, "the video's frame")
+        finally:
+            capture.release()
+        if reported <= 0:
+            # Some containers do not store a frame count: count by decoding once (grab, no decode).
+            reported = self._count_frames()
+        if reported <= 0:
+            raise InputError("the video has no frames", self.path)
+        self.names = tuple(f"frame_{i:06d}" for i in range(0, reported, step))
+
+    def _count_frames(self) -> int:
+        capture = cv2.VideoCapture(str(self.path))
+        count = 0
+        while capture.grab():
+            count += 1
+        capture.release()
+        return count
+
+    def __iter__(self) -> Iterator[Frame]:
+        capture = cv2.VideoCapture(str(self.path))
+        if not capture.isOpened():
+            raise InputError("cannot open as a video", self.path)
+        self.skipped = []
+        try:
+            source_index, index = 0, 0
+            while index < len(self.names):
+                if source_index % self.step == 0:
+                    ok, image = capture.read()
+                    if not ok:
+                        # Damaged mid-stream (or a header that over-reports): the frames not read
+                        # are listed, so the count's note says the video was cut short.
+                        self.skipped = list(self.names[index:])
+                        log.warning("%s: the video stops decoding at %s, %d of its %d frames unread", self.path,
+                                    self.names[index], len(self.names) - index, len(self.names))
+                        break
+                    yield Frame(index=index, name=f"frame_{source_index:06d}", image=image)
+                    index += 1
+                elif not capture.grab():
+                    break
+                source_index += 1
+        finally:
+            capture.release()
+
+    def signature(self) -> list:
+        st = self.path.stat()
+        return [[self.path.name, st.st_size, st.st_mtime_ns, self.step]]

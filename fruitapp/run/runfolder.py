@@ -1,0 +1,328 @@
+"""The run folder: every output of ``fruitapp count`` and the cache that makes re-runs cheap.
+
+Layout::
+
+    RUN/
+      run.json                 the dataset and trees counted (RunInfo)
+      config.json              the PipelineConfig of the last run
+      counts.csv               one row per tree
+      summary.json             L1, error mean and std (%), before and after correction
+      report.html              written by the dashboard's export
+      .lock                    held while a run writes here
+      trees/<tree>/
+        <stage>.npz | <stage>/ the cached output of a stage (detections, tracks, sfm, landmarks)
+        <stage>.done.json      written last: the fingerprint the output was made with
+
+:class:`RunFolder` is the one place that knows these names: the pipeline, the session, batch runs,
+the CLI and the dashboard read and write them through it. Every file is written atomically
+(``atomic.py``). A stage's ``.done.json`` marker is renamed in only after its output, so an output
+without a matching marker is never trusted.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import errno
+import fcntl
+import json
+import os
+import time
+import zipfile
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from .. import __version__
+from ..core.atomic import atomic_write_json, atomic_write_text, remove_stale_temporaries
+from ..core.config import PipelineConfig
+from ..core.errors import FruitappError, RunFolderError
+from ..metrics.counts import summarize
+from ..metrics.tables import counts_csv_text, read_counts, row_totals
+from ..core.types import TreeResult
+
+TREES_DIR = "trees"
+RUN_INFO = "run.json"
+CONFIG = "config.json"
+COUNTS = "counts.csv"
+SUMMARY = "summary.json"
+REPORT = "report.html"
+LOCK = ".lock"
+
+
+@dataclass(frozen=True)
+class RunInfo:
+    """``run.json``: which dataset and trees a run counted, with the ground truth it had then."""
+
+    dataset: str
+    """The dataset folder's absolute path."""
+    trees: tuple[str, ...]
+    """The sequences counted: a tree each, or a row (whose trees are in ``rows``)."""
+    ground_truth: dict[str, int] = field(default_factory=dict)
+    fruitapp_version: str = __version__
+    rows: dict[str, tuple[tuple[str, int, int], ...]] = field(default_factory=dict)
+    """Row -> its trees as (tree, first frame, last frame), from its trees.csv when counted."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"dataset": self.dataset, "trees": list(self.trees), "ground_truth": dict(self.ground_truth),
+                "fruitapp_version": self.fruitapp_version,
+                **({"rows": {row: [list(s) for s in spans] for row, spans in self.rows.items()}} if self.rows else {})}
+
+    def counted_trees(self) -> list[str]:
+        """Every tree counted, a row's in its place."""
+        return [tree for unit in self.trees for tree in ([s[0] for s in self.rows[unit]] if unit in self.rows else [unit])]
+
+    @classmethod
+    def from_dict(cls, data: Any, where: Path) -> RunInfo:
+        """Checked: a damaged run.json is a RunFolderError naming it, never a KeyError later."""
+        def bad(why: str) -> RunFolderError:
+            return RunFolderError(f"{where}: damaged run file ({why}); count the dataset again into a new --out")
+
+        if not isinstance(data, dict):
+            raise bad("not a JSON object")
+        dataset, trees, truth = data.get("dataset"), data.get("trees"), data.get("ground_truth", {})
+        if not isinstance(dataset, str) or not dataset:
+            raise bad("no dataset path")
+        if not isinstance(trees, list) or not all(isinstance(t, str) and t for t in trees):
+            raise bad("trees must be a list of names")
+        if not isinstance(truth, dict) or not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2 ** 53
+                                                  for v in truth.values()):
+            raise bad("ground_truth must map trees to counts")
+        rows = data.get("rows", {})
+        if not isinstance(rows, dict) or not all(
+                r in trees and isinstance(spans, list) and spans and all(
+                    isinstance(s, list) and len(s) == 3 and isinstance(s[0], str) and s[0]
+                    and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in s[1:]) for s in spans)
+                for r, spans in rows.items()):
+            raise bad("rows must map counted rows to lists of [tree, first frame, last frame]")
+        return cls(dataset=dataset, trees=tuple(trees), ground_truth=dict(truth),
+                   fruitapp_version=str(data.get("fruitapp_version", "")),
+                   rows={r: tuple((s[0], s[1], s[2]) for s in spans) for r, spans in rows.items()})
+
+
+class StageFile(Protocol):
+    """What the run folder needs to know of a pipeline stage to find and read its cached output."""
+
+    name: str
+    suffix: str
+    load: Callable[[Path], Any]
+
+
+class LazyOutputs(Mapping[str, Any]):
+    """One tree's stage outputs, each read from the cache the first time something reads it; a
+    damaged cache file is a RunFolderError that names it."""
+
+    def __init__(self) -> None:
+        self._values: dict[str, Any] = {}
+        self._loaders: dict[str, Callable[[], Any]] = {}
+
+    def set_loader(self, name: str, loader: Callable[[], Any]) -> None:
+        self._values.pop(name, None)
+        self._loaders[name] = loader
+
+    def set(self, name: str, value: Any) -> None:
+        self._values[name] = value
+
+    def __getitem__(self, name: str) -> Any:
+        if name not in self._values:
+            self._values[name] = self._loaders[name]()
+        return self._values[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter({**self._loaders, **self._values})
+
+    def __len__(self) -> int:
+        return len({**self._loaders, **self._values})
+
+
+def load_cached(stage: StageFile, path: Path) -> Any:
+    """``stage.load(path)``, with a damaged file (truncated, foreign, wrong arrays) as a RunFolderError."""
+    try:
+        return stage.load(path)
+    except FruitappError:
+        raise
+    except (OSError, EOFError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as exc:
+        raise RunFolderError(f"{path}: damaged cached {stage.name} ({type(exc).__name__}: {exc}); "
+                             "run `fruitapp count --force` on this tree to rebuild it") from None
+
+
+class TreeCache:
+    """The cached stage outputs of one tree, each valid only for the fingerprint it was made with."""
+
+    def __init__(self, folder: Path):
+        self.folder = Path(folder)
+
+    def path(self, stage: str, suffix: str = ".npz") -> Path:
+        """Where ``stage``'s output lives (``suffix=""`` for a folder)."""
+        return self.folder / f"{stage}{suffix}"
+
+    def _marker(self, stage: str) -> Path:
+        return self.folder / f"{stage}.done.json"
+
+    def record(self, stage: str) -> dict[str, Any] | None:
+        """The marker of a finished stage (fingerprint, time, seconds, info), or None."""
+        try:
+            record = json.loads(self._marker(stage).read_text(encoding="utf-8"))
+        except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
+            return None
+        return record if isinstance(record, dict) else None
+
+    def is_fresh(self, stage: str, fingerprint: str, output: Path) -> bool:
+        record = self.record(stage)
+        return record is not None and record.get("fingerprint") == fingerprint and output.exists()
+
+    def mark_done(self, stage: str, fingerprint: str, seconds: float) -> None:
+        atomic_write_json(self._marker(stage), {
+            "stage": stage, "fingerprint": fingerprint, "seconds": round(seconds, 3),
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        })
+
+    def invalidate(self, stage: str) -> None:
+        with contextlib.suppress(FileNotFoundError):
+            self._marker(stage).unlink()
+
+
+class RunFolder:
+    """A run's folder. Use :meth:`lock` around anything that writes to it."""
+
+    def __init__(self, path: str | Path):
+        self.path = Path(path)
+        if self.path.exists() and not self.path.is_dir():
+            raise RunFolderError(f"{self.path}: exists and is not a folder")
+        self._lock_file: Any = None
+
+    @property
+    def info_path(self) -> Path:
+        return self.path / RUN_INFO
+
+    @property
+    def config_path(self) -> Path:
+        return self.path / CONFIG
+
+    @property
+    def counts_path(self) -> Path:
+        return self.path / COUNTS
+
+    @property
+    def summary_path(self) -> Path:
+        return self.path / SUMMARY
+
+    @property
+    def report_path(self) -> Path:
+        return self.path / REPORT
+
+    def tree(self, name: str) -> TreeCache:
+        if not name or name in (".", "..") or "/" in name or "\\" in name:
+            raise RunFolderError(f"{name!r} cannot be used as a tree folder name")
+        return TreeCache(self.path / TREES_DIR / name)
+
+    # -- the run's own files ------------------------------------------------------------------------
+
+    def start(self, info: RunInfo, config: PipelineConfig) -> None:
+        """A run begins (under :meth:`lock`): its config and which trees it counts."""
+        self.write_config(config)
+        atomic_write_json(self.info_path, info.to_dict())
+
+    def read_info(self) -> RunInfo:
+        try:
+            text = self.info_path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise RunFolderError(f"{self.path}: not a run folder (no {RUN_INFO}); run `fruitapp count` first") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise RunFolderError(f"{self.info_path}: cannot read the run file ({exc})") from None
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise RunFolderError(f"{self.info_path}: damaged run file (not JSON: {exc.msg}); "
+                                 "count the dataset again into a new --out") from None
+        return RunInfo.from_dict(data, self.info_path)
+
+    def is_run(self) -> bool:
+        return self.info_path.is_file()
+
+    def read_config(self, default: PipelineConfig | None = None) -> PipelineConfig:
+        """The run's config.json; ``default`` when there is none yet (an error when there is none and no default)."""
+        if default is not None and not self.config_path.is_file():
+            return default
+        return PipelineConfig.from_json(self.config_path)
+
+    def write_config(self, config: PipelineConfig) -> None:
+        atomic_write_text(self.config_path, config.to_json())
+
+    def write_counts(self, results: Sequence[TreeResult], failed: Mapping[str, str] | None = None) -> None:
+        """counts.csv and summary.json (with the trees that failed, if any), each atomically."""
+        summary = summarize(list(results))
+        if failed:
+            summary["failed_trees"] = dict(failed)
+        try:
+            rules = self.read_config().correct if self.config_path.is_file() else None
+        except FruitappError:  # a damaged config.json: the counts still go out, without their rules
+            rules = None
+        try:
+            rows = {row: [s[0] for s in spans] for row, spans in self.read_info().rows.items()}
+        except FruitappError:
+            rows = {}
+        if rows:
+            summary["rows"] = {row: {"trees": trees, "uncorrected": total.uncorrected, "corrected": total.corrected,
+                                     "ground_truth": total.ground_truth,
+                                     "error_pct": None if total.ground_truth is None else round(
+                                         100 * (total.corrected - total.ground_truth) / max(total.ground_truth, 1), 2)}
+                               for row, trees in rows.items()
+                               if (total := row_totals(results, {row: trees}).get(row)) is not None}
+        atomic_write_text(self.counts_path, counts_csv_text(results, rules, rows))
+        atomic_write_json(self.summary_path, summary)
+
+    def read_counts(self) -> list[TreeResult]:
+        return read_counts(self.counts_path)
+
+    def read_summary(self) -> dict[str, Any]:
+        try:
+            summary = json.loads(self.summary_path.read_text(encoding="utf-8"))
+        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise RunFolderError(f"{self.summary_path}: cannot read the summary ({exc})") from None
+        if not isinstance(summary, dict):
+            raise RunFolderError(f"{self.summary_path}: damaged summary (not a JSON object)")
+        return summary
+
+    def cached_outputs(self, tree: str, stages: Sequence[StageFile]) -> LazyOutputs | str:
+        """The tree's cached outputs (read lazily), or the name of the first stage it lacks."""
+        cache = self.tree(tree)
+        outputs = LazyOutputs()
+        for stage in stages:
+            path = cache.path(stage.name, stage.suffix)
+            if cache.record(stage.name) is None or not path.exists():
+                return stage.name
+            outputs.set_loader(stage.name, lambda s=stage, p=path: load_cached(s, p))
+        return outputs
+
+    @contextlib.contextmanager
+    def lock(self) -> Iterator[RunFolder]:
+        """Hold the run's lock; a second writer gets a RunFolderError instead of interleaving."""
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            handle = open(self.path / LOCK, "a+")
+        except OSError as exc:
+            raise RunFolderError(f"{self.path}: cannot write the run folder here ({exc.strerror or exc}); "
+                                 "choose another --out") from None
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            handle.seek(0)
+            holder = handle.read().strip() or "another process"
+            handle.close()
+            if exc.errno in (errno.EAGAIN, errno.EACCES):
+                raise RunFolderError(f"{self.path}: another fruitapp run is writing this run folder "
+                                     f"({holder}); wait for it or choose another --out") from None
+            raise
+        try:
+            handle.seek(0)
+            handle.truncate()
+            handle.write(f"pid {os.getpid()}")
+            handle.flush()
+            remove_stale_temporaries(self.path)
+            yield self
+        finally:
+            handle.seek(0)
+            handle.truncate()
+            fcntl.flock(handle, fcntl.LOCK_UN)
+            handle.close()

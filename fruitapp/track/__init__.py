@@ -1,0 +1,5 @@
+"""Tracking fruit blobs across frames: KLT optical flow, a Kalman filter (filterpy) per fruit and
+Hungarian assignment (scipy) with the paper's cost.
+
+Modules: tracker.
+"""

@@ -1,0 +1,163 @@
+"""The block on a map: where each tree stands, in local metres, coloured by its count or its yield.
+
+Positions come from the dataset folder, first found wins:
+1. ``positions.csv``: ``tree,lat,lon`` (degrees, WGS84) or ``tree,row,position_m`` (the row's number
+   and the distance along it);
+2. the EXIF GPS position of each tree's first frame (phones and many cameras write it).
+
+Latitude and longitude become metres east and north of the block's centre (an equirectangular
+projection: exact to a few centimetres over an orchard block). No map tiles are drawn: they would
+need the internet, and the page and the report work offline.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import plotly.graph_objects as go
+
+from ..count.counting import TreeView
+from ..core.errors import InputError
+from ..inputs.datasets import Dataset, table_rows
+
+POSITIONS_FILE = "positions.csv"
+ROW_SPACING_M = 4.0
+"""Distance drawn between rows given by number only (``tree,row,position_m``): a typical orchard's."""
+EARTH_RADIUS_M = 6_371_000.0
+
+
+@dataclass(frozen=True)
+class TreePositions:
+    """Each tree's position in metres (x east or along the row, y north or across the rows)."""
+
+    metres: dict[str, tuple[float, float]]
+    source: str
+    """Where they came from, in words (for the caption)."""
+
+
+def read_positions(path: Path, trees: list[str]) -> dict[str, tuple[float, float]]:
+    """``positions.csv`` in metres; errors name the file and line."""
+    path = Path(path)
+    try:
+        header = path.read_text(encoding="utf-8-sig", errors="replace").splitlines()[:1]
+    except OSError as exc:
+        raise InputError(f"cannot read tree positions ({exc.strerror})", path) from exc
+    columns = [c.strip().lower() for c in header[0].split(",")] if header else []
+    if columns[:3] == ["tree", "lat", "lon"]:
+        kind = "latlon"
+    elif columns[:3] == ["tree", "row", "position_m"]:
+        kind = "row"
+    else:
+        raise InputError("the first line must be the header 'tree,lat,lon' or 'tree,row,position_m'", path, 1)
+    found: dict[str, tuple[float, float]] = {}
+    for line_no, tree, row in table_rows(path, tuple(columns[:3]), "tree positions", trees):
+        try:
+            a, b = float(row[1]), float(row[2])
+        except ValueError:
+            raise InputError(f"position of tree {tree!r} must be two numbers, got {row[1]!r}, {row[2]!r}",
+                             path, line_no) from None
+        limits = ((-90, 90), (-180, 180)) if kind == "latlon" else ((-1e4, 1e4), (-1e6, 1e6))
+        if not all(lo <= v <= hi for v, (lo, hi) in zip((a, b), limits)):  # also NaN
+            raise InputError(f"position of tree {tree!r} is out of range: {row[1]}, {row[2]}", path, line_no)
+        found[tree] = (a, b)
+    if kind == "latlon":
+        return _local_metres(found)
+    return {tree: (position, row * ROW_SPACING_M) for tree, (row, position) in found.items()}
+
+
+def _local_metres(latlon: dict[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
+    if not latlon:
+        return {}
+    lat0 = sum(a for a, _ in latlon.values()) / len(latlon)
+    lon0 = sum(b for _, b in latlon.values()) / len(latlon)
+    k = math.pi / 180 * EARTH_RADIUS_M
+    return {t: ((lon - lon0) * k * math.cos(math.radians(lat0)), (lat - lat0) * k) for t, (lat, lon) in latlon.items()}
+
+
+def exif_latlon(image: Path) -> tuple[float, float] | None:
+    """An image's EXIF GPS position in degrees, or None when it has none (or cannot be read)."""
+    from PIL import Image
+
+    try:
+        with Image.open(image) as opened:
+            gps = opened.getexif().get_ifd(0x8825)
+    except (OSError, ValueError, SyntaxError):
+        return None
+    try:
+        lat = _degrees(gps[2]) * (-1 if str(gps.get(1, "N")).upper().startswith("S") else 1)
+        lon = _degrees(gps[4]) * (-1 if str(gps.get(3, "E")).upper().startswith("W") else 1)
+    except (KeyError, TypeError, ValueError, ZeroDivisionError, IndexError):
+        return None
+    return (lat, lon) if -90 <= lat <= 90 and -180 <= lon <= 180 else None
+
+
+def _degrees(value) -> float:
+    d, m, s = (float(x) for x in value)
+    return d + m / 60 + s / 3600
+
+
+def tree_positions(dataset: Dataset) -> TreePositions | None:
+    """The trees' positions (positions.csv, else EXIF GPS), or None when neither gives any."""
+    path = dataset.root / POSITIONS_FILE
+    if path.is_file():
+        return TreePositions(read_positions(path, dataset.trees), f"{POSITIONS_FILE}")
+    found = {}
+    for sequence in dataset.sequences:
+        if sequence.is_video:
+            continue
+        try:
+            first = next(iter(sequence.open().files))
+        except (StopIteration, AttributeError, InputError):
+            continue
+        position = exif_latlon(first)
+        if position is not None:
+            found[sequence.name] = position
+    if len(found) < 1:
+        return None
+    return TreePositions(_local_metres(found), f"the EXIF GPS of the first frames ({len(found)} of {len(dataset.trees)} trees)")
+
+
+class PositionsCache:
+    """:func:`tree_positions`, read again only when the dataset or its positions.csv changes: the
+    Yield tab redraws on every slider change, and reading every tree's EXIF each time would slow it."""
+
+    def __init__(self):
+        self._key, self._positions = None, None
+
+    def read(self, dataset: Dataset) -> TreePositions | None:
+        path = dataset.root / POSITIONS_FILE
+        key = (dataset, path.stat().st_mtime_ns if path.is_file() else None)
+        if key != self._key:
+            self._key, self._positions = key, tree_positions(dataset)
+        return self._positions
+
+
+def block_figure(views: dict[str, TreeView], positions: TreePositions, colour_by: str = "corrected") -> go.Figure:
+    """The trees as dots in metres, coloured by ``corrected`` (fruit) or ``kg``; hover gives the details."""
+    trees = [t for t in views if t in positions.metres]
+    label = {"corrected": "fruit", "kg": "kg"}[colour_by]
+    values = [getattr(views[t].result, colour_by) for t in trees]
+    text = []
+    for t in trees:
+        r = views[t].result
+        parts = [f"<b>{t}</b>", f"{r.corrected} fruit" + (f" ({r.ground_truth} counted by hand)" if r.ground_truth is not None else "")]
+        if r.kg is not None:
+            parts.append(f"{r.kg:.1f} kg, mean diameter {r.mean_diameter_mm or float('nan'):.0f} mm")
+        text.append("<br>".join(parts))
+    fig = go.Figure(layout=dict(title=dict(text=f"The block: {label} per tree", x=0.01), template="plotly_white",
+                                height=420, margin=dict(l=50, r=10, t=40, b=40),
+                                xaxis=dict(title="metres", scaleanchor="y", scaleratio=1), yaxis=dict(title="metres")))
+    fig.add_scatter(x=[positions.metres[t][0] for t in trees], y=[positions.metres[t][1] for t in trees],
+                    mode="markers+text", text=trees, textposition="top center", hovertext=text, hoverinfo="text",
+                    marker=dict(size=18, color=[v if v is not None else 0 for v in values], colorscale="YlOrRd",
+                                showscale=True, colorbar=dict(title=label), line=dict(color="#555", width=1)))
+    return fig
+
+
+def report_block(views: dict[str, TreeView], positions: TreePositions | None) -> go.Figure | None:
+    """The report's block map: coloured by kg where sizes are known, else by fruit; None without positions."""
+    if positions is None or not positions.metres:
+        return None
+    return block_figure(views, positions, "kg" if any(v.result.kg is not None for v in views.values()) else "corrected")

@@ -1,0 +1,88 @@
+"""The spreadsheet export for farm managers: one XLSX file (openpyxl) beside counts.csv.
+
+Sheets: "Trees" (the per-tree table with a totals row, numbers as numbers), "Calibres" (fruit per
+calibre class and tree, where sizes are known) and "Rules" (the counting rules and the size and
+yield settings, in words). Written whole or not at all, like every other run file.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from .charts import TABLE_COLUMNS, shown_columns, totals_row, tree_rows
+from ..core.config import CorrectConfig, HarvestConfig
+from ..count.counting import TreeView
+from .report_html import THRESHOLD_WORDS
+
+RULE_WORDS = {**THRESHOLD_WORDS, "track_age": f"{THRESHOLD_WORDS['track_age']} (empty: automatic)",
+              "track_age_fraction": "Automatic track age: share of the frames a fruit stays in view"}
+"""The report's words for the counting rules, and the one rule the report folds into "auto"."""
+HARVEST_WORDS = {
+    "fruit_diameter_mm": "Mean caliper diameter for the dataset (mm)",
+    "camera_distance_m": "Camera distance to the canopy (m)", "density_g_cm3": "Fruit density (g/cm3)",
+    "class_width_mm": "Calibre class width (mm)", "diameter_cv": "Typical spread of diameters (coefficient of variation)",
+}
+
+
+def _cell(key: str, value):
+    """A table value as a spreadsheet cell: numbers stay numbers, the error is rounded, blanks are empty."""
+    if value == "" or value is None:
+        return None
+    return round(value, 1) if key == "error_pct" else value
+
+
+def write_xlsx(path: Path, views: dict[str, TreeView], correct: CorrectConfig, harvest: HarvestConfig,
+               dataset: str) -> Path:
+    from openpyxl import Workbook
+    from openpyxl.styles import Font
+
+    bold = Font(bold=True)
+    book = Workbook()
+    trees = book.active
+    trees.title = "Trees"
+    rows = tree_rows(views)
+    columns = shown_columns(rows)
+    trees.append([TABLE_COLUMNS[k] if k != "error_pct" else "error (%)" for k in columns])
+    for row in [*rows, totals_row(rows)]:
+        trees.append([_cell(k, row[k]) for k in columns])
+    for cell in (*trees[1], *trees[trees.max_row]):
+        cell.font = bold
+    trees.freeze_panes = "B2"
+    for letter, width in zip("ABCDEFGHIJKLMNOPQRSTUVWXYZ", [14] + [12] * (len(columns) - 2) + [60]):
+        trees.column_dimensions[letter].width = width
+
+    sized = {t: v.result.calibres for t, v in views.items() if v.result.calibres}
+    if sized:
+        classes = sorted({c for cal in sized.values() for c in cal}, key=lambda c: float(c.split("-")[0]))
+        sheet = book.create_sheet("Calibres")
+        sheet.append(["tree", *[f"{c} mm" for c in classes], "fruit sized"])
+        for tree, calibres in sized.items():
+            sheet.append([tree, *[calibres.get(c, 0) for c in classes], sum(calibres.values())])
+        totals = [sum(cal.get(c, 0) for cal in sized.values()) for c in classes]
+        sheet.append(["all trees", *totals, sum(totals)])
+        sheet.append(["share of the fruit (%)", *[round(100 * n / (sum(totals) or 1), 1) for n in totals], 100.0])
+        for cell in (*sheet[1], *sheet[sheet.max_row - 1], *sheet[sheet.max_row]):
+            cell.font = bold
+
+    rules = book.create_sheet("Rules")
+    rules.append(["Dataset", dataset])
+    for key, words in RULE_WORDS.items():
+        rules.append([words, getattr(correct, key)])
+    for key, words in HARVEST_WORDS.items():
+        rules.append([words, getattr(harvest, key)])
+    rules.column_dimensions["A"].width = 62
+    rules.column_dimensions["B"].width = 30
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".part")
+    os.close(handle)
+    try:
+        book.save(temporary)
+        os.replace(temporary, path)
+    finally:
+        if os.path.exists(temporary):
+            os.unlink(temporary)
+    return path
