@@ -29,9 +29,9 @@ def test_configs_are_frozen():
 
 
 @pytest.mark.parametrize("data, names", [
-    ({"corect": {}}, "'corect'"),
-    ({"correct": {"size_mni": 1}}, "'correct.size_mni'"),
-    ({"segment": {"threshold": 0.5, "colour": 1}}, "'segment.colour'"),
+    ({"corect": {}}, "corect is not a known key"),
+    ({"correct": {"size_mni": 1}}, "correct.size_mni is not a known key; known keys in correct: "),
+    ({"segment": {"threshold": 0.5, "colour": 1}}, "segment.colour is not a known key"),
 ])
 def test_unknown_keys_are_rejected_by_name(data, names):
     with pytest.raises(ConfigError, match=names):
@@ -39,15 +39,15 @@ def test_unknown_keys_are_rejected_by_name(data, names):
 
 
 @pytest.mark.parametrize("data, message", [
-    ({"correct": {"size_min": "big"}}, "correct.size_min: expected float"),
-    ({"correct": {"track_age": 2.5}}, "correct.track_age: expected int"),
-    ({"correct": {"track_age": True}}, "correct.track_age: expected int"),
-    ({"sfm": {"fruit_focused": 1}}, "sfm.fruit_focused: expected bool"),
-    ({"correct": {"depth_rule": "median"}}, "correct.depth_rule: must be one of"),
+    ({"correct": {"size_min": "big"}}, "correct.size_min must be a finite number"),
+    ({"correct": {"track_age": 2.5}}, "correct.track_age must be a whole number"),
+    ({"correct": {"track_age": True}}, "correct.track_age must be a whole number"),
+    ({"sfm": {"fruit_focused": 1}}, "sfm.fruit_focused must be true or false"),
+    ({"correct": {"depth_rule": "median"}}, "correct.depth_rule must be one of"),
     ({"correct": {"size_min": 5, "size_max": 4}}, "correct.size_max: must be greater than size_min"),
     ({"track": {"klt_window": 20}}, "track.klt_window: must be an odd number"),
     ({"input": {"frame_step": 0}}, "input.frame_step: must be >= 1"),
-    ({"segment": []}, "segment: expected an object"),
+    ({"segment": []}, "segment must be an object"),
 ])
 def test_bad_values_name_the_key(data, message):
     with pytest.raises(ConfigError, match=message):

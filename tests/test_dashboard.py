@@ -49,12 +49,12 @@ def test_find_datasets_finds_datasets_and_lone_sequences(tmp_path):
 def test_dashboard_opens_a_dataset_and_previews_its_first_tree(tmp_path):
     write_dataset(tmp_path / "orchard", trees={"t1": 3, "t2": 2}, truth={"t1": 5})
     board = Dashboard(roots=[tmp_path.resolve()])
-    assert board.dataset is not None and board.dataset.trees == ["t1", "t2"]
+    assert board.controller.dataset is not None and board.controller.dataset.trees == ["t1", "t2"]
     assert "2 trees, 5 frames, ground truth for 1" in board.message.value
-    assert "<td>t1</td><td>3</td><td>frames/</td>" in board.table.value
-    assert board.preview.value[:2] == b"\xff\xd8"  # a JPEG
+    assert "<td>t1</td><td>3</td><td>frames/</td>" in board.dataset_tab.table.value
+    assert board.dataset_tab.preview.value[:2] == b"\xff\xd8"  # a JPEG
     board.tree_picker.value = "t2"
-    assert board.preview.value[:2] == b"\xff\xd8"
+    assert board.dataset_tab.preview.value[:2] == b"\xff\xd8"
 
 
 def test_dashboard_refuses_outside_paths_and_keeps_the_open_dataset(tmp_path):
@@ -64,12 +64,12 @@ def test_dashboard_refuses_outside_paths_and_keeps_the_open_dataset(tmp_path):
     board.path_box.value = str(tmp_path / "secret")
     board.open_button.click()
     assert "refused" in board.message.value
-    assert board.dataset.trees == ["t1"]
+    assert board.controller.dataset.trees == ["t1"]
 
 
 def test_dashboard_without_datasets_says_what_to_do(tmp_path):
     board = Dashboard(roots=[tmp_path.resolve()])
-    assert board.dataset is None and "No dataset found" in board.message.value
+    assert board.controller.dataset is None and "No dataset found" in board.message.value
 
 
 def test_bad_folder_message_names_it(tmp_path):
@@ -99,23 +99,23 @@ def _board_on(tmp_path, rendered_orchard, counted_orchard, show_map=False):
 def test_a_counted_dataset_reopens_from_its_cache_and_thresholds_recount(tmp_path, rendered_orchard, counted_orchard):
     board = _board_on(tmp_path, rendered_orchard, counted_orchard)
     assert "Opened the saved counts" in board.status.value
-    assert board.loaded is not None and set(board.views) == {"tree_01", "tree_02"}
-    assert "Count / ground truth" in board.summary.value
-    assert [list(t.y) for t in board.counts_chart.data][0] == [v.result.uncorrected for v in board.views.values()]
-    before = sum(v.result.corrected for v in board.views.values())
-    board.size_range.value = (2.5, 4.0)            # most fruit are now "too small"
-    after = sum(v.result.corrected for v in board.views.values())
+    assert board.controller.loaded is not None and set(board.controller.views) == {"tree_01", "tree_02"}
+    assert "Count / ground truth" in board.counts_tab.summary.value
+    assert [list(t.y) for t in board.counts_tab.counts_chart.data][0] == [v.result.uncorrected for v in board.controller.views.values()]
+    before = sum(v.result.corrected for v in board.controller.views.values())
+    board.thresholds.size_range.value = (2.5, 4.0)            # most fruit are now "too small"
+    after = sum(v.result.corrected for v in board.controller.views.values())
     assert after < before
-    assert list(board.size_chart.layout.shapes)[0].x0 == 2.5
-    ages = sorted({v.min_age for v in board.views.values()})
-    assert board.track_age.value == ages[0] and f"in use: {ages[0]}" in board.auto_age_in_use.value
-    board.auto_age.value = False                   # the slider starts from the auto value in use
-    assert not board.track_age.disabled
-    board.track_age.value = 2
-    assert all(v.min_age == 2 for v in board.views.values())
-    assert board.tree_view.value == b""            # the tree view is drawn when it is looked at
+    assert list(board.size_tab.size_chart.layout.shapes)[0].x0 == 2.5
+    ages = sorted({v.min_age for v in board.controller.views.values()})
+    assert board.thresholds.track_age.value == ages[0] and f"in use: {ages[0]}" in board.thresholds.auto_age_in_use.value
+    board.thresholds.auto_age.value = False                   # the slider starts from the auto value in use
+    assert not board.thresholds.track_age.disabled
+    board.thresholds.track_age.value = 2
+    assert all(v.min_age == 2 for v in board.controller.views.values())
+    assert board.tree_tab.tree_view.value == b""            # the tree view is drawn when it is looked at
     board.tabs.selected_index = board.tabs_list.index(board.tree_tab)
-    assert board.tree_view.value[:2] == b"\xff\xd8" and "counted" in board.tree_caption.value
+    assert board.tree_tab.tree_view.value[:2] == b"\xff\xd8" and "counted" in board.tree_tab.tree_caption.value
 
 
 def test_a_page_opens_saved_counts_without_loading_torch_or_colmap(tmp_path, rendered_orchard, counted_orchard):
@@ -137,9 +137,9 @@ def test_the_tree_view_shows_every_fate_with_the_table_numbers(tmp_path, rendere
     from fruitapp.views.review import Fate
 
     board = _board_on(tmp_path, rendered_orchard, counted_orchard)
-    board.size_range.value = (0.8, 1.6)            # rejects fruit on both sides
+    board.thresholds.size_range.value = (0.8, 1.6)            # rejects fruit on both sides
     board.tabs.selected_index = board.tabs_list.index(board.tree_tab)
-    tab, view = board.tree_tab, board.views[board.selected_tree]
+    tab, view = board.tree_tab, board.controller.views[board.selected_tree]
     boxes = {fate: box.description for fate, box in tab.fate_boxes.items()}
     assert boxes[Fate.COUNTED] == f"counted ({view.result.corrected})"
     assert boxes[Fate.TOO_SMALL] == f"too small ({view.result.rejected['size_small']})"
@@ -168,13 +168,13 @@ def test_the_per_tree_table_sorts_and_totals(tmp_path, rendered_orchard, counted
 
     board = _board_on(tmp_path, rendered_orchard, counted_orchard)
     table = board.counts_tab.trees_table.value
-    total = sum(v.result.corrected for v in board.views.values())
+    total = sum(v.result.corrected for v in board.controller.views.values())
     assert "all 2 trees" in table and f"<th><b>{total}</b></th>" in table
     assert "too small" in table and "track age" in table and "error" in table
     board.counts_tab.sort_by.value = "corrected"
     board.counts_tab.descending.value = True
     rows = re.findall(r"<tr><td>(tree_\d+)</td><td>\d+</td><td><b>(\d+)</b>", board.counts_tab.trees_table.value)
-    assert [int(n) for _, n in rows] == sorted((v.result.corrected for v in board.views.values()), reverse=True)
+    assert [int(n) for _, n in rows] == sorted((v.result.corrected for v in board.controller.views.values()), reverse=True)
 
 
 def test_fit_needs_three_trees_counted_by_hand_and_says_so(tmp_path, rendered_orchard, counted_orchard):
@@ -184,16 +184,16 @@ def test_fit_needs_three_trees_counted_by_hand_and_says_so(tmp_path, rendered_or
     board.fit_panel.fit(wait=True)
     assert "at least 3 trees with ground truth" in board.fit_panel.result.value
     assert board.controller.correct == before
-    board.size_range.value = (1.0, 4.0)
+    board.thresholds.size_range.value = (1.0, 4.0)
     board.fit_panel.reset()
-    assert board.size_range.value == (0.5, 4.0) and board.controller.correct.size_min == 0.5
+    assert board.thresholds.size_range.value == (0.5, 4.0) and board.controller.correct.size_min == 0.5
 
 
 def test_export_writes_counts_and_a_self_contained_report(tmp_path, rendered_orchard, counted_orchard):
     board = _board_on(tmp_path, rendered_orchard, counted_orchard)
-    board.depth_factor.value = 1.3
+    board.thresholds.depth_factor.value = 1.3
     board.export()
-    run = board.loaded.run.path
+    run = board.controller.loaded.run.path
     report = (run / "report.html").read_text()
     assert "Fruit count: orchard" in report and "1.3" in report and "plotly" in report.lower()
     assert "<script src=" not in report  # nothing fetched from the network
@@ -210,13 +210,13 @@ def test_run_and_cancel_from_the_dashboard(tmp_path, tiny_model, monkeypatch):
     monkeypatch.setattr(PipelineConfig, "__init__", _with_model(PipelineConfig.__init__, SegmentConfig, tiny_model))
     board = Dashboard(roots=[(tmp_path / "data").resolve()], runs_dir=tmp_path / "runs", show_map=False)
     assert "Not counted yet" in board.status.value
-    assert board.counts_tab.charts.layout.display == "none" and "appear here once" in board.summary.value
+    assert board.counts_tab.charts.layout.display == "none" and "appear here once" in board.counts_tab.summary.value
     board.cancel()                                  # a cancel before the run starts is forgotten by start_run
     board.start_run(wait=True)
-    assert board.loaded is not None and "Counted." in board.status.value
-    assert board.counts_tab.charts.layout.display is None and "Count / ground truth" in board.summary.value
-    assert board.tree_progress.value == board.tree_progress.max == 2
-    assert board.clock_text.value.startswith("took ") and "building the 3D model" not in board.status.value
+    assert board.controller.loaded is not None and "Counted." in board.status.value
+    assert board.counts_tab.charts.layout.display is None and "Count / ground truth" in board.counts_tab.summary.value
+    assert board.progress.tree_progress.value == board.progress.tree_progress.max == 2
+    assert board.progress.clock_text.value.startswith("took ") and "building the 3D model" not in board.status.value
     # a cancelled run says so and keeps the finished steps
     board2 = Dashboard(roots=[(tmp_path / "data").resolve()], runs_dir=tmp_path / "runs2", show_map=False)
     original = board2.on_progress
@@ -249,20 +249,20 @@ def test_a_parallel_run_from_the_dashboard(tmp_path, tiny_model, monkeypatch):
     board.workers.value = 2
     board.start_run(wait=True)
     assert "Counted." in board.status.value, board.message.value
-    assert set(board.views) == {"t1", "t2", "t3"} and board.tree_progress.value == 3
+    assert set(board.controller.views) == {"t1", "t2", "t3"} and board.progress.tree_progress.value == 3
 
 
 def test_switching_dataset_leaves_nothing_of_the_old_one_on_screen(tmp_path, rendered_orchard, counted_orchard):
     board = _board_on(tmp_path, rendered_orchard, counted_orchard)
-    board.size_range.value = (1.0, 4.0)
-    assert "Count / ground truth" in board.summary.value and board.size_chart.data
+    board.thresholds.size_range.value = (1.0, 4.0)
+    assert "Count / ground truth" in board.counts_tab.summary.value and board.size_tab.size_chart.data
     write_dataset(tmp_path / "data" / "other", trees={"x1": 3})
     board.open(str(tmp_path / "data" / "other"))
-    assert "Not counted yet" in board.status.value and board.views == {}
-    assert board.tree_progress.description == "Trees" and board.tree_progress.value == 0
-    assert "appear here once" in board.summary.value and board.counts_tab.charts.layout.display == "none"
-    assert not board.counts_chart.data and not board.size_chart.data and board.tree_view.value == b""
-    assert board.size_range.value == (0.5, 4.0) and board.auto_age.value  # the new dataset's thresholds
+    assert "Not counted yet" in board.status.value and board.controller.views == {}
+    assert board.progress.tree_progress.description == "Trees" and board.progress.tree_progress.value == 0
+    assert "appear here once" in board.counts_tab.summary.value and board.counts_tab.charts.layout.display == "none"
+    assert not board.counts_tab.counts_chart.data and not board.size_tab.size_chart.data and board.tree_tab.tree_view.value == b""
+    assert board.thresholds.size_range.value == (0.5, 4.0) and board.thresholds.auto_age.value  # the new dataset's thresholds
 
 
 def test_the_picker_and_the_path_box_say_which_dataset_is_open(tmp_path):
@@ -274,10 +274,10 @@ def test_the_picker_and_the_path_box_say_which_dataset_is_open(tmp_path):
     write_dataset(root / "deep" / "c", trees={"v1": 2})   # under a root, but not listed
     board.path_box.value = str(root / "deep" / "c")
     board.open_button.click()
-    assert board.dataset.root == root / "deep" / "c" and board.dataset_picker.value == str(root / "deep" / "c")
+    assert board.controller.dataset.root == root / "deep" / "c" and board.dataset_picker.value == str(root / "deep" / "c")
     assert board.path_box.value == "" and ("deep/c", str(root / "deep" / "c")) in board.dataset_picker.options
     board.dataset_picker.value = str(root / "b")
-    assert board.dataset.trees == ["u1"] and board.dataset_picker.value == str(root / "b")
+    assert board.controller.dataset.trees == ["u1"] and board.dataset_picker.value == str(root / "b")
 
 
 def test_the_counting_speed_is_used_kept_and_shown_again(tmp_path, tiny_model, monkeypatch):
@@ -295,12 +295,12 @@ def test_the_counting_speed_is_used_kept_and_shown_again(tmp_path, tiny_model, m
     assert "keyframes" in board.speed_help.value
     board.start_run(wait=True)
     assert "Counted." in board.status.value, board.message.value
-    assert set(board.views) == {"t1", "t2", "t3"} and board.tree_progress.value == 3
+    assert set(board.controller.views) == {"t1", "t2", "t3"} and board.progress.tree_progress.value == 3
     config = RunFolder(board.controller.run_path).read_config()
     assert config.sfm == PRESETS["realtime"].sfm and config.segment.precision == "fastest"
     # reopened, the page shows the speed the counts were made at
     again = Dashboard(roots=roots, runs_dir=runs, show_map=False)
-    assert again.loaded is not None and again.speed.value == "realtime"
+    assert again.controller.loaded is not None and again.speed.value == "realtime"
     # a run folder with settings of its own keeps them, and says so
     RunFolder(board.controller.run_path).write_config(dataclasses.replace(
         config, sfm=dataclasses.replace(config.sfm, keyframe_parallax=0.02)))

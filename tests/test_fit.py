@@ -57,7 +57,7 @@ def test_fit_from_the_dashboard_applies_only_on_confirm(tmp_path, rendered_orcha
 
     monkeypatch.setattr(fruitapp.count.fit, "MIN_TREES", 2)  # the small rendered orchard has two trees
     board = _board_on(tmp_path, rendered_orchard, counted_orchard)
-    board.size_range.value = (1.2, 4.0)              # rules that miss most fruit
+    board.thresholds.size_range.value = (1.2, 4.0)              # rules that miss most fruit
     before = board.controller.correct
     board.fit_panel.fit(wait=True)
     text = board.fit_panel.result.value
@@ -68,9 +68,9 @@ def test_fit_from_the_dashboard_applies_only_on_confirm(tmp_path, rendered_orcha
     board.fit_panel.apply_button.click()
     applied = board.controller.correct
     assert dataclasses.replace(applied, track_age=None) == dataclasses.replace(proposal.best, track_age=None)
-    assert board.size_range.value == (proposal.best.size_min, proposal.best.size_max)
-    l1 = sum(abs(v.result.corrected - v.result.ground_truth) for v in board.views.values())
+    assert board.thresholds.size_range.value == (proposal.best.size_min, proposal.best.size_max)
+    l1 = sum(abs(v.result.corrected - v.result.ground_truth) for v in board.controller.views.values())
     assert l1 == proposal.fitted_l1
     board.export()                                   # the applied rules are the run's from now on
-    saved = json.loads((board.loaded.run.path / "config.json").read_text())["correct"]
+    saved = json.loads((board.controller.loaded.run.path / "config.json").read_text())["correct"]
     assert saved["size_min"] == proposal.best.size_min

@@ -1,4 +1,4 @@
-"""Fruit size in millimetres and yield in kilograms (issue #22)."""
+"""Fruit size in millimetres and yield in kilograms."""
 
 from __future__ import annotations
 
@@ -121,14 +121,14 @@ def test_the_yield_tab_takes_a_caliper_mean_and_exports_a_spreadsheet(tmp_path, 
     assert "no unit yet" in tab.yield_summary.value
     assert list(tab.block_box.children[0].data[0].x) == [0.0, 3.5]  # synth's positions.csv: one row
     tab.diameter.value = 78.0
-    views = board.views
+    views = board.controller.views
     assert all(v.result.mean_diameter_mm == pytest.approx(78.0, abs=0.1) for v in views.values())
     total = sum(v.result.kg for v in views.values())
     assert f"<b>{total:.1f} kg</b>" in tab.yield_summary.value
     assert [list(f.data[0].y) for f in tab.yield_charts.children][0] == [v.result.kg for v in views.values()]
     assert "yield (kg)" in board.counts_tab.trees_table.value    # the size columns appear in the table
     # the block on a map, from positions.csv
-    data = board.dataset.root
+    data = board.controller.dataset.root
     (data / "positions.csv").write_text("tree,row,position_m\ntree_01,1,0\ntree_02,2,3.5\n")
     tab.colour_by.value = "kg"
     figure = tab.block_box.children[0]
@@ -145,7 +145,7 @@ def test_the_yield_tab_takes_a_caliper_mean_and_exports_a_spreadsheet(tmp_path, 
     assert trees[-1][kg] == pytest.approx(total, abs=0.02)
     report = exported.report.read_text()
     assert "Size and yield" in report and "The block: kg per tree" in report
-    assert json.loads((board.loaded.run.path / "config.json").read_text())["harvest"]["fruit_diameter_mm"] == 78.0
+    assert json.loads((board.controller.loaded.run.path / "config.json").read_text())["harvest"]["fruit_diameter_mm"] == 78.0
 
 
 def test_positions_from_lat_lon_and_from_exif(tmp_path):

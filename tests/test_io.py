@@ -6,15 +6,8 @@ import pytest
 
 from conftest import CAMERA, write_dataset, write_sequence, write_video
 from fruitapp.core.errors import InputError
-from fruitapp.inputs.datasets import (
-    ImageFolderSource,
-    VideoSource,
-    natural_key,
-    open_dataset,
-    open_sequence,
-    read_camera,
-    read_ground_truth,
-)
+from fruitapp.inputs.datasets import open_dataset, open_sequence, read_camera, read_ground_truth
+from fruitapp.inputs.frames import ImageFolderSource, VideoSource, natural_key
 
 
 def test_natural_sort_puts_2_before_10():
@@ -98,12 +91,12 @@ def test_camera_json_round_trip(tmp_path):
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"fx": "70"}, "field 'fx' must be a number"),
-    ({"width": 64.5}, "field 'width' must be a positive integer"),
-    ({"model": "OPENCV"}, "field 'model': only 'PINHOLE'"),
-    ({"focal": 3}, "unknown field 'focal'"),
-    ({"cx": 1000}, r"field cx must lie in \[0, 64\]"),
-    ({"fy": -1}, "field fy must be a positive number"),
+    ({"fx": "70"}, "field 'fx' must be a finite number"),
+    ({"width": 64.5}, "field 'width' must be a whole number"),
+    ({"model": "OPENCV"}, "model must be 'PINHOLE'"),
+    ({"focal": 3}, "field 'focal' is not a known key"),
+    ({"cx": 1000}, r"cx must lie in \[0, 64\]"),
+    ({"fy": -1}, "fy must be a positive number"),
 ])
 def test_camera_json_errors_name_the_field(tmp_path, change, message):
     path = tmp_path / "camera.json"
@@ -183,7 +176,7 @@ def test_an_unreadable_frames_folder_is_a_named_error(tmp_path, monkeypatch):
     from pathlib import Path
 
     from fruitapp.core.errors import InputError
-    from fruitapp.inputs.datasets import ImageFolderSource
+    from fruitapp.inputs.frames import ImageFolderSource
 
     frames = tmp_path / "frames"
     frames.mkdir()

@@ -100,7 +100,7 @@ def test_the_pretrained_encoder_stays_float32_in_int8_precision():
 
 def test_the_realtime_preset_runs_native_bfloat16_or_else_int8_and_the_default_neither_int8(monkeypatch):
     """On a CPU with native bfloat16 an int8 tree of 60 frames was no faster, and moved the counts
-    by its ranges (docs/BENCHMARKS.md, tenth session)."""
+    by its ranges (docs/BENCHMARKS.md)."""
     assert preset("realtime").segment.precision == "fastest" and SegmentConfig().precision == "auto"
     monkeypatch.setattr(network, "native_bfloat16", lambda: True)
     assert network.resolve_precision("fastest") == network.resolve_precision("auto") == "bfloat16"

@@ -41,3 +41,10 @@ def test_two_trees_under_way_both_count_and_the_oldest_finishes_first():
     assert abs(clock.fraction() - (t1 + t2) / 3) < 1e-9
     clock.update(ProgressEvent("trees", 1, 3))                   # t1 done: t2's half of its detections stays
     assert abs(clock.fraction() - (1 + t2) / 3) < 1e-9
+
+
+def test_the_pipeline_stages_are_the_progress_display_s_stages():
+    from fruitapp.core.progress import STAGE_NAMES
+    from fruitapp.run.stages import DEFAULT_STAGES
+
+    assert tuple(s.name for s in DEFAULT_STAGES) == STAGE_NAMES

@@ -1,4 +1,4 @@
-"""The automatic inference scale on rendered sequences whose start would mislead it (issue #23).
+"""The automatic inference scale on rendered sequences whose start would mislead it.
 
 One rendered day tree, four ways: as rendered, with a large fruit-coloured tag over its first frames,
 with its first frames all sky, and with its first frames showing a thin strip of canopy only. Each

@@ -12,7 +12,8 @@ import cv2
 import numpy as np
 
 from ..core.errors import InputError
-from ..inputs.datasets import Dataset, image_files, is_sequence
+from ..inputs.datasets import Dataset, is_sequence
+from ..inputs.frames import image_files
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DATA_ROOTS_ENV = "FRUITAPP_DATA_ROOTS"

@@ -1,7 +1,7 @@
 """The dashboard's state and actions, without widgets: open a dataset, count it in the background,
 re-count at new thresholds, draw a tree's frame, export the report.
 
-``dashboard.py`` is a thin view over this: it turns widget events into calls here and redraws when
+``app/dashboard.py`` is a thin view over this: it turns widget events into calls here and redraws when
 the controller tells its :class:`Listener` that something changed. Tests drive the controller directly.
 """
 
@@ -162,22 +162,18 @@ class Controller:
         self.listener.on_progress(event)
 
     def _run(self, workers: int, scheduler: str, speed: str | None) -> None:
-        from ..run.pipeline import count_dataset, overlap_pays
+        from ..run.batch import count_trees
+        from ..run.pipeline import overlap_pays
 
         try:
             run_path = self.run_path
             config, note = run_config(run_path, self.dataset.root, speed)
             if note:
                 self.listener.on_status(note[0].upper() + note[1:] + ".")
-            if workers > 1 or scheduler:
-                from ..run.batch import count_dataset_distributed
-
-                batch = count_dataset_distributed(self.dataset, run_path, config, workers=workers,
-                                                  scheduler=scheduler or None, report=self._progress)
-                if batch.failed:
-                    self.listener.on_error("Not counted: " + "; ".join(f"{t} ({e})" for t, e in batch.failed.items()))
-            else:
-                count_dataset(self.dataset, run_path, config, report=self._progress, overlap=overlap_pays())
+            batch = count_trees(self.dataset, run_path, config, workers=workers if workers > 1 else None,
+                                scheduler=scheduler or None, overlap=overlap_pays(), report=self._progress)
+            if batch.failed:
+                self.listener.on_error("Not counted: " + "; ".join(f"{t} ({e})" for t, e in batch.failed.items()))
             self._set_loaded(LoadedRun(run_path, skip_incomplete=True), "Counted.")
         except RunCancelled:
             self.listener.on_status("Cancelled. Finished steps are kept; Count fruit resumes from there.")

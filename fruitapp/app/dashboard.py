@@ -54,10 +54,6 @@ CSS = """<style>
 
 
 
-CONTROLLER_STATE = ("dataset", "loaded", "views")
-"""The controller's state the board shows as its own (``board.views``)."""
-
-
 class Dashboard(Listener, Quiet):
     """The widget tree over a :class:`Controller`. ``widget`` is what the notebook displays."""
 
@@ -137,19 +133,6 @@ class Dashboard(Listener, Quiet):
         else:
             self.message.value = (f"<p>No dataset found under {html.escape(', '.join(map(str, self.controller.roots)))}. "
                                   "Type a folder path above, or start with <code>fruitapp app --data-root DIR</code>.</p>")
-
-    # -- what the tests and the notebook reach -------------------------------------------------------
-
-    def __getattr__(self, name: str):
-        # the tabs' widgets (summary, size_chart, tree_view, ...) and the controller's state read as the board's own
-        if name in CONTROLLER_STATE and "controller" in self.__dict__:
-            return getattr(self.controller, name)
-        if name.startswith("_") or name in ("tabs_list", "thresholds", "progress"):
-            raise AttributeError(name)
-        for owner in [*self.__dict__.get("tabs_list", []), self.__dict__.get("thresholds"), self.__dict__.get("progress")]:
-            if owner is not None and name in vars(owner):
-                return vars(owner)[name]
-        raise AttributeError(name)
 
     # -- actions ------------------------------------------------------------------------------------
 

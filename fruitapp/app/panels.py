@@ -14,6 +14,7 @@ from .controller import Controller
 from ..views.rowview import row_trees
 from .speeds import DEFAULT_SPEED, SPEEDS
 from ..core.errors import FruitappError
+from ..core.progress import SFM_CHUNKS_TASK, STAGES
 from .plotlywidget import figure_widget
 
 
@@ -256,7 +257,7 @@ def go_figure():
 
 def new_figures(box, *figures) -> tuple:
     """Fresh FigureWidgets built with their data, put into ``box`` in place of the old ones. Filling an
-    existing FigureWidget before the page has drawn it left it blank in a reopened run (issue #17);
+    existing FigureWidget before the page has drawn it leaves it blank in a reopened run;
     a widget that carries its data from the start draws it."""
     widgets = tuple(figure_widget(figure) for figure in figures)
     box.children = widgets
@@ -264,10 +265,9 @@ def new_figures(box, *figures) -> tuple:
 
 
 
-BACKGROUND_TASKS = ("sfm", "sfm chunks", "landmarks")
+BACKGROUND_TASKS = (*(s.name for s in STAGES if s.behind), SFM_CHUNKS_TASK)
 """The stages an overlapped count runs behind the next tree's segmentation (pipeline.count_dataset)."""
-STAGE_WORDS = {"detections": "finding fruit", "tracks": "following fruit", "sfm": "building the 3D model",
-               "landmarks": "placing fruit in 3D"}
+STAGE_WORDS = {s.name: s.words for s in STAGES}
 
 
 class ProgressPanel:
@@ -316,7 +316,7 @@ class ProgressPanel:
             return
         words = STAGE_WORDS.get(event.task, event.task)
         step = f", {event.message}" if event.message and event.task == "sfm" else ""
-        unit = {"sfm": "steps", "sfm chunks": "chunks"}.get(event.task, "frames")
+        unit = {"sfm": "steps", SFM_CHUNKS_TASK: "chunks"}.get(event.task, "frames")
         text = f"{event.tree or ''}: {words}{step} ({event.done} of {event.total or '?'} {unit})"
         # An overlapped count builds one tree's 3D model behind the next tree's segmentation: the
         # bar follows the tree in front, the line says what both are doing.

@@ -11,6 +11,7 @@ import html
 
 from ..core.errors import FruitappError
 from ..count.harvest import UNCERTAINTY
+from ..metrics.counts import block_yield
 from .panels import Board, Tab, new_figures
 from .plotlywidget import figure_widget
 
@@ -79,8 +80,8 @@ class YieldTab(Tab):
             self.yield_summary.value = NO_UNIT
             self.yield_charts.layout.display = "none"
         else:
-            total = sum(r.kg for r in sized)
-            fruit = sum(r.corrected for r in sized)
+            block = block_yield(sized)
+            total, fruit = block["kg"], block["fruit"]
             sources = ", ".join(sorted({r.size_source for r in sized}))
             worth = "; ".join(sorted({UNCERTAINTY[r.size_source] for r in sized}))
             self.yield_summary.value = (f"<p class='fruitapp-yield'><b>{total:.1f} kg</b> on {len(sized)} trees ({fruit} fruit, "

@@ -9,11 +9,12 @@ import sys
 from pathlib import Path
 
 from ..core.config import PRESETS, PipelineConfig
-from ..core.errors import ConfigError, FruitappError
+from ..core.errors import ConfigError
 from .options import EXIT_ERROR, add_threshold_options, base_config, config_from_args, print_warnings, progress_bar
 
 def cmd_count(args: argparse.Namespace) -> int:
-    from ..run.pipeline import count_dataset, wait_passively
+    from ..run.batch import count_trees
+    from ..run.pipeline import wait_passively
     from ..metrics.tables import summary_text
     from ..run.runfolder import RunFolder
 
@@ -30,22 +31,11 @@ def cmd_count(args: argparse.Namespace) -> int:
     if overlap:
         wait_passively()
     progress = progress_bar(args)
-    failed = {}
     try:
-        if args.workers is not None or args.scheduler:
-            from ..run.batch import count_dataset_distributed
-
-            if args.force:
-                raise FruitappError("--force is not supported with --workers/--scheduler; delete the run folder instead")
-            if args.workers is not None and args.workers < 1:
-                raise FruitappError(f"--workers must be >= 1, got {args.workers}")
-            batch = count_dataset_distributed(dataset, args.out, config, workers=args.workers,
-                                              scheduler=args.scheduler, retries=args.retries,
-                                              trees=args.tree or None, report=progress)
-            results, failed = batch.results, batch.failed
-        else:
-            results = count_dataset(dataset, args.out, config, force=args.force, trees=args.tree or None,
-                                    report=progress, overlap=overlap)
+        batch = count_trees(dataset, args.out, config, workers=args.workers, scheduler=args.scheduler,
+                            retries=args.retries, trees=args.tree or None, force=args.force, overlap=overlap,
+                            report=progress)
+        results, failed = batch.results, batch.failed
     finally:
         progress.close()
     for tree, error in failed.items():
@@ -79,7 +69,7 @@ def cmd_recount(args: argparse.Namespace) -> int:
 
 def cmd_split(args: argparse.Namespace) -> int:
     """A whole row in one video -> a dataset with one sequence per tree."""
-    from ..inputs.datasets import VideoSource
+    from ..inputs.frames import VideoSource
     from ..run.split import (blob_areas_per_frame, gaps_to_ranges, near_row_counts, read_ranges, write_dataset_from_video,
                         write_trees_csv)
 

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import math
 from pathlib import Path
 
 from ..core.errors import ConfigError, FruitappError
+from ..core.schema import load_fields
 from .options import progress_bar
 
 def synth_overrides(args: argparse.Namespace) -> dict:
@@ -32,30 +32,21 @@ def synth_overrides(args: argparse.Namespace) -> dict:
         if not 0 < args.visible_min <= 1:
             raise ConfigError(f"--visible-min must lie in (0, 1], got {args.visible_min}")
         changes["visible_min"] = args.visible_min
+    given: dict = {}
     for item in args.set or []:
         key, sep, text = item.partition("=")
         if not sep or key not in fields:
             raise ConfigError(f"--set {item!r}: expected NAME=VALUE with NAME one of {', '.join(fields)}")
         try:
-            value = ast.literal_eval(text)
-        except (ValueError, SyntaxError):
-            value = text
-        default = getattr(SynthPreset(name="x"), key)
-        if isinstance(default, bool) and not isinstance(value, bool):
-            raise ConfigError(f"--set {key}: expected True or False, got {text!r}")
-        if isinstance(default, (int, float)) and not isinstance(default, bool):
-            if not isinstance(value, (int, float)) or isinstance(value, bool):
-                raise ConfigError(f"--set {key}: expected a number, got {text!r}")
-            if abs(value) > 10 ** 6 or not math.isfinite(value):  # abs first: a 400-digit int overflows isfinite
-                raise ConfigError(f"--set {key}: {text[:20]!r} is not a finite number of at most a million")
-            value = type(default)(value) if isinstance(default, float) or float(value).is_integer() else value
-            if isinstance(default, int) and value < 0:
-                raise ConfigError(f"--set {key}: must not be negative, got {value}")
-        if isinstance(default, tuple):
-            if not (isinstance(value, tuple) and len(value) == len(default)
-                    and all(isinstance(v, (int, float)) and not isinstance(v, bool) and abs(v) <= 1e6
-                            for v in value)):  # NaN and inf fail the comparison
-                raise ConfigError(f"--set {key}: expected {len(default)} numbers like {default}, got {text[:40]!r}")
+            given[key] = ast.literal_eval(text)
+        except (ValueError, SyntaxError, MemoryError, RecursionError):
+            given[key] = text
+    for key, value in load_fields(SynthPreset, given, name=lambda key: f"--set {key}").items():
+        for number in value if isinstance(value, tuple) else (value,):
+            if isinstance(number, (int, float)) and not isinstance(number, bool) and abs(number) > 10 ** 6:
+                raise ConfigError(f"--set {key}: {str(number)[:20]!r} is not a number of at most a million")
+            if isinstance(number, int) and not isinstance(number, bool) and number < 0:
+                raise ConfigError(f"--set {key}: must not be negative, got {number}")
         changes[key] = value
     width, height = changes.get("width", 64), changes.get("height", 48)
     if not (64 <= width <= 8192 and 48 <= height <= 8192):

@@ -14,13 +14,13 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import types
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 from .errors import ConfigError
+from .schema import load
 
 if typing.TYPE_CHECKING:
     from .types import SequenceTracks
@@ -179,14 +179,14 @@ class SfmConfig:
     chunk_overlap: int = 20
     keyframe_parallax: float = 0.0
     """SfM on keyframes only: a new keyframe each time the tracked fruit have moved this share of the
-    image width; the frames between get interpolated poses (``keyframes.py``). 0 = every frame."""
+    image width; the frames between get interpolated poses (``sfm/keyframes.py``). 0 = every frame."""
     features: Literal["sift", "klt"] = "sift"
     """How the keyframes are matched. ``sift``: the paper's SIFT features on the fruit-focused images,
     matched sequentially. ``klt``: corners near the fruit followed frame to frame by KLT, a keyframe
-    matching another on the points followed between them (``kltsfm.py``), SIFT where too few frames
+    matching another on the points followed between them (``sfm/klt.py``), SIFT where too few frames
     register. SfM then takes about half the time, which pays where SfM, not segmentation, holds a
     count up (night trees: 7.9 frames/s against 5.9 with keyframes), but the fruit landed 1.05-2.8x
-    further from the truth, so no preset uses it (docs/BENCHMARKS.md, "Real time ... fourth")."""
+    further from the truth, so no preset uses it (docs/BENCHMARKS.md, "Real time")."""
     klt_points: int = 800
     """``klt``: corners kept alive per frame (refilled when 40% are lost)."""
     sift_first_octave: int | None = None
@@ -334,7 +334,7 @@ class PipelineConfig:
 
     @classmethod
     def from_dict(cls, data: Any) -> PipelineConfig:
-        return _from_dict(cls, data, prefix="")
+        return load(cls, data)
 
     @classmethod
     def from_json(cls, source: str | Path) -> PipelineConfig:
@@ -375,17 +375,17 @@ PRESETS: dict[str, PipelineConfig] = {
         segment=SegmentConfig(max_side=960),
     ),
     # Counting as fast as the camera films: SfM on keyframes (a new one each time the fruit moved 5%
-    # of the width), the frames between registered to them (register.py), the network in native
+    # of the width), the frames between registered to them (sfm/register.py), the network in native
     # bfloat16 or else int8 ("fastest", segment.network), the inference scale searched on 4 probe
     # frames first, frames shrunk by less than 2x bilinearly. The 4-probe search can stop elsewhere
     # within its 3% (a seed-52 day tree at 1.0 instead of 0.985: 59 fruit instead of 76; not at a
-    # limit the fruit ask past, which it now goes to, docs/BENCHMARKS.md, ninth session), but
+    # limit the fruit ask past, which it goes to, docs/BENCHMARKS.md), but
     # searching every probe was 10-25% slower and moved the 8 test orchards' totals as far (2.9%
-    # against 3.2% on average, fifth session). The parallax chosen among 0.03-0.05 on rendered
+    # against 3.2% on average). The parallax chosen among 0.03-0.05 on rendered
     # orchards (seed 52): 0.05 was the fastest and moved the counts no further than 0.03 ("Real
     # time"). Keyframes matched on KLT points (sfm.features = "klt") are not part of it: with int8
     # they made day trees 27-33% faster, but moved the counts further and placed the fruit less
-    # accurately (docs/BENCHMARKS.md, fifth session).
+    # accurately (docs/BENCHMARKS.md).
     "realtime": PipelineConfig(segment=SegmentConfig(scale_search_frames=4, linear_shrink=True, precision="fastest"),
                                sfm=SfmConfig(keyframe_parallax=0.05)),
 }
@@ -397,51 +397,3 @@ def preset(name: str) -> PipelineConfig:
         return PRESETS[name]
     except KeyError:
         raise ConfigError(f"unknown preset {name!r}; known presets: {', '.join(sorted(PRESETS))}") from None
-
-
-def _from_dict(cls: type, data: Any, prefix: str) -> Any:
-    where = prefix.rstrip(".") or "config"
-    if not isinstance(data, dict):
-        raise ConfigError(f"{where}: expected an object, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
-    for key in data:
-        if key not in names:
-            raise ConfigError(f"unknown config key '{prefix}{key}'; known keys in {where}: {', '.join(sorted(names))}")
-    kwargs = {key: _coerce(hints[key], value, f"{prefix}{key}") for key, value in data.items()}
-    return cls(**kwargs)
-
-
-def _coerce(hint: Any, value: Any, key: str) -> Any:
-    if dataclasses.is_dataclass(hint):
-        return _from_dict(hint, value, prefix=f"{key}.")
-    origin = typing.get_origin(hint)
-    args = typing.get_args(hint)
-    if origin is Literal:
-        if value not in args:
-            raise ConfigError(f"{key}: must be one of {', '.join(map(repr, args))}, got {value!r}")
-        return value
-    if origin in (typing.Union, types.UnionType):
-        if value is None and type(None) in args:
-            return None
-        inner = [a for a in args if a is not type(None)]
-        return _coerce(inner[0], value, key)
-    # bool is an int in Python: refuse it where a number is expected, and numbers where a bool is.
-    if hint is bool:
-        if isinstance(value, bool):
-            return value
-    elif hint is int:
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
-    elif hint is float:
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            try:
-                return float(value)
-            except OverflowError:  # a 400-digit integer: no float holds it
-                raise ConfigError(f"{key}: {str(value)[:20]}... is too large a number") from None
-    elif hint is str:
-        if isinstance(value, str):
-            return value
-    else:  # pragma: no cover - a field type this loader does not know is a programming error
-        raise TypeError(f"config field {key} has unsupported type {hint!r}")
-    raise ConfigError(f"{key}: expected {hint.__name__}, got {type(value).__name__} {value!r}")

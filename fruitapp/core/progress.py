@@ -90,9 +90,28 @@ def iterate(items: Iterable[T], report: ProgressCallback, task: str, total: int 
 
 
 
-STAGE_SHARE = {"detections": 0.41, "tracks": 0.04, "sfm": 0.54, "landmarks": 0.01}
-"""Each stage's share of a tree's time, measured on rendered 1280x960 day trees counted one after
-the other (docs/BENCHMARKS.md, "Real time"). The estimate only needs the proportions."""
+@dataclass(frozen=True)
+class StageInfo:
+    """What the progress display knows of a pipeline stage (run.stages defines the stages by these names)."""
+
+    name: str
+    share: float
+    """Its share of a tree's time, measured on rendered 1280x960 day trees counted one after the other
+    (docs/BENCHMARKS.md, real time); the estimate of the time left only needs the proportions."""
+    words: str
+    """What the page says while it runs."""
+    behind: bool = False
+    """Runs behind the next tree's segmentation in an overlapped count."""
+
+
+STAGES = (StageInfo("detections", 0.41, "finding fruit"), StageInfo("tracks", 0.04, "following fruit"),
+          StageInfo("sfm", 0.54, "building the 3D model", behind=True),
+          StageInfo("landmarks", 0.01, "placing fruit in 3D", behind=True))
+"""The pipeline's stages in order: the one list of their names."""
+STAGE_NAMES = tuple(s.name for s in STAGES)
+STAGE_SHARE = {s.name: s.share for s in STAGES}
+SFM_CHUNKS_TASK = "sfm chunks"
+"""The progress task of a long pass's SfM in chunks, part of the sfm stage."""
 
 
 def clock_text(seconds: float) -> str:

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..core.config import CorrectConfig
 from .correct import correct as apply_correction
-from ..core.types import Correction, Landmarks, SequenceTracks, TreeResult
+from ..core.types import Correction, Landmarks, SequenceDetections, SequenceTracks, TreeResult
 
 
 @dataclass(frozen=True)
@@ -70,6 +70,12 @@ class DetectionSummary:
     frames: int
     blobs_per_frame: float
     inference_scale: float
+
+    @classmethod
+    def of(cls, detections: SequenceDetections) -> DetectionSummary:
+        frames = len(detections)
+        return cls(frames=frames, blobs_per_frame=sum(len(d) for d in detections.frames) / max(frames, 1),
+                   inference_scale=float(detections.inference_scale))
 
 
 FEW_BLOBS_PER_FRAME = 1.0

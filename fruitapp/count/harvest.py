@@ -149,15 +149,6 @@ def harvest(views: Mapping[str, TreeView], config: HarvestConfig, focal_px: Mapp
     return {tree: h for tree, h in found.items() if h is not None}
 
 
-def block_summary(harvests: Mapping[str, TreeHarvest], width_mm: float) -> dict:
-    """The block's totals: fruit, kg, mean diameter and classes over every tree with a size."""
-    diameters = np.concatenate([h.diameters_mm for h in harvests.values()] or [np.zeros(0)])
-    return {"trees": len(harvests), "fruit": sum(h.fruit for h in harvests.values()),
-            "kg": round(sum(h.kg for h in harvests.values()), 2),
-            "mean_diameter_mm": round(float(diameters.mean()), 1) if len(diameters) else None,
-            "classes": calibre_classes(diameters, width_mm)}
-
-
 def focal_px(camera: CameraIntrinsics | None, image_size: tuple[int, int]) -> float:
     """The focal length the landmarks were measured with: camera.json's, or the documented guess."""
     if camera is not None:

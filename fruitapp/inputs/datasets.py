@@ -1,4 +1,4 @@
-"""Reading inputs, following the data contract (README, "Data contract").
+"""Reading inputs, following the data contract (README, "Data layout").
 
 * A **sequence** is a folder holding ``frames/`` (images, sorted naturally by name) or one video
   file, with an optional ``camera.json``. A video file path is a sequence too.
@@ -16,16 +16,13 @@ from __future__ import annotations
 import csv
 import json
 import logging
-import math
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..core.errors import InputError
-from .frames import (  # noqa: F401 - the readers' home is frames.py; io keeps their old names
-    IMAGE_SUFFIXES, MAX_FRAME_PIXELS, VIDEO_SUFFIXES, Frame, FrameSource, FrameTooLarge, ImageFolderSource,
-    VideoSource, image_files, natural_key, read_image,
-)
+from ..core.schema import load
+from .frames import VIDEO_SUFFIXES, FrameSource, ImageFolderSource, VideoSource, natural_key
 from ..core.types import CameraIntrinsics
 
 log = logging.getLogger(__name__)
@@ -41,9 +38,6 @@ TREES_FILE = "trees.csv"
 # --------------------------------------------------------------------------------------------------
 # camera.json
 
-_CAMERA_FIELDS = ("width", "height", "fx", "fy", "cx", "cy")
-
-
 def read_camera(path: str | Path) -> CameraIntrinsics:
     """Read and validate a ``camera.json``; errors name the file and the field."""
     path = Path(path)
@@ -51,33 +45,10 @@ def read_camera(path: str | Path) -> CameraIntrinsics:
         data = json.loads(path.read_text(encoding="utf-8"))
     except OSError as exc:
         raise InputError(f"cannot read camera file ({exc.strerror})", path) from exc
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
         line = getattr(exc, "lineno", None)
-        raise InputError(f"not valid JSON ({getattr(exc, 'msg', exc)})", path, line) from exc
-    if not isinstance(data, dict):
-        raise InputError("expected a JSON object with model, width, height, fx, fy, cx, cy", path)
-    model = data.get("model", "PINHOLE")
-    if model != "PINHOLE":
-        raise InputError(f"field 'model': only 'PINHOLE' is supported, got {model!r}", path)
-    unknown = sorted(set(data) - {"model", *_CAMERA_FIELDS})
-    if unknown:
-        raise InputError(f"unknown field {unknown[0]!r}; expected model, {', '.join(_CAMERA_FIELDS)}", path)
-    values: dict[str, float] = {}
-    for name in _CAMERA_FIELDS:
-        if name not in data:
-            raise InputError(f"field {name!r} is missing", path)
-        value = data[name]
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-            raise InputError(f"field {name!r} must be a number, got {value!r}", path)
-        values[name] = value
-    for name in ("width", "height"):
-        if values[name] != int(values[name]) or values[name] <= 0:
-            raise InputError(f"field {name!r} must be a positive integer, got {values[name]!r}", path)
-    try:
-        return CameraIntrinsics(width=int(values["width"]), height=int(values["height"]), fx=float(values["fx"]),
-                                fy=float(values["fy"]), cx=float(values["cx"]), cy=float(values["cy"]))
-    except ValueError as exc:
-        raise InputError(f"field {exc}", path) from exc
+        raise InputError(f"not valid JSON ({getattr(exc, 'msg', 'nested too deeply')})", path, line) from exc
+    return load(CameraIntrinsics, data, name=lambda key: f"field {key!r}", error=lambda why: InputError(why, path))
 
 
 # --------------------------------------------------------------------------------------------------

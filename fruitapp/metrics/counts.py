@@ -32,13 +32,19 @@ class CountMetrics:
         return {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in asdict(self).items()}
 
 
+def error_pct(count: int, truth: int | None) -> float | None:
+    """A count's error in % of its ground truth, positive = over-count. The one rule every table, chart,
+    CSV and spreadsheet uses: no error without a truth, and none for a truth of 0 (a count of 3 against 0
+    is no percentage; L1 still counts it)."""
+    return None if not truth else 100.0 * (count - truth) / truth
+
+
 def count_metrics(estimates: Mapping[str, int], truth: Mapping[str, int]) -> CountMetrics:
     """Score ``estimates`` on the trees present in both mappings."""
     trees = [t for t in estimates if t in truth]
     est = np.array([estimates[t] for t in trees], dtype=np.int64)
     gt = np.array([truth[t] for t in trees], dtype=np.int64)
-    positive = gt > 0
-    errors = 100.0 * (est[positive] - gt[positive]) / gt[positive]
+    errors = np.array([e for e in (error_pct(int(c), int(g)) for c, g in zip(est, gt)) if e is not None])
     return CountMetrics(
         trees=len(trees),
         total=int(est.sum()),
@@ -66,21 +72,37 @@ def summarize(results: Iterable[TreeResult]) -> dict:
     }
 
 
-def harvest_summary(results: list[TreeResult]) -> dict:
-    """Sizes and yield of the trees that have them: the block's totals and each tree's."""
+def block_yield(results: Iterable[TreeResult]) -> dict | None:
+    """The block's yield over the trees that have sizes (None where none has): trees, fruit, kg, the
+    mean diameter weighted by the fruit sized, and the fruit per calibre class with each class's share.
+    The one computation the summary, the Yield tab, the report and the spreadsheet show."""
     sized = [r for r in results if r.kg is not None]
+    if not sized:
+        return None
     classes: dict[str, int] = {}
     for r in sized:
         for name, n in r.calibres.items():
             classes[name] = classes.get(name, 0) + n
+    classes = dict(sorted(classes.items(), key=lambda item: calibre_lower_mm(item[0])))
     measured = [(r.mean_diameter_mm, sum(r.calibres.values()) or r.corrected) for r in sized
                 if r.mean_diameter_mm is not None]
     weight = sum(n for _, n in measured)
-    return {"trees": len(sized), "kg": round(sum(r.kg for r in sized), 2),
+    total = sum(classes.values())
+    return {"trees": len(sized), "fruit": sum(r.corrected for r in sized), "kg": round(sum(r.kg for r in sized), 2),
             "mean_diameter_mm": round(sum(d * n for d, n in measured) / weight, 1) if weight else None,
-            "calibres": dict(sorted(classes.items(), key=lambda item: float(item[0].split("-")[0]))),
-            "calibre_share_pct": {name: round(100 * n / sum(classes.values()), 1)
-                                  for name, n in sorted(classes.items(), key=lambda item: float(item[0].split("-")[0]))},
+            "calibres": classes,
+            "calibre_share_pct": {name: round(100 * n / total, 1) for name, n in classes.items()} if total else {}}
+
+
+def calibre_lower_mm(name: str) -> float:
+    """A calibre class's lower bound: "70-75" -> 70 (the classes' order)."""
+    return float(name.split("-")[0])
+
+
+def harvest_summary(results: list[TreeResult]) -> dict:
+    """Sizes and yield of the trees that have them: the block's totals and each tree's."""
+    sized = [r for r in results if r.kg is not None]
+    return {**(block_yield(sized) or {}),
             "per_tree": {r.tree: {"kg": r.kg, "mean_diameter_mm": r.mean_diameter_mm, "calibres": r.calibres,
                                   "size_source": r.size_source} for r in sized}}
 

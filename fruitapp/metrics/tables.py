@@ -10,6 +10,7 @@ from pathlib import Path
 from ..core.config import CorrectConfig
 from ..core.errors import InputError
 from ..core.types import Reason, TreeResult
+from .counts import error_pct
 
 REJECTION_COLUMNS = tuple(r.label for r in Reason if r not in (Reason.KEPT, Reason.UNLOCALIZED))
 RULE_COLUMNS = ("rule_track_age", "rule_size_min", "rule_size_max", "rule_depth_factor", "rule_depth_rule",
@@ -17,11 +18,6 @@ RULE_COLUMNS = ("rule_track_age", "rule_size_min", "rule_size_max", "rule_depth_
 """The counting rules of the run, repeated on every row so that a row pasted elsewhere keeps them."""
 COUNT_COLUMNS = ("tree", "uncorrected", "corrected", "ground_truth", "error_pct", *REJECTION_COLUMNS,
                  "track_age_used", "mean_diameter_mm", "kg", "size_source", "sfm_mode", *RULE_COLUMNS, "note")
-
-
-def error_pct(count: int, truth: int | None) -> float | None:
-    """The count's error in % of the ground truth (None without one, or with a truth of 0)."""
-    return None if not truth else 100.0 * (count - truth) / truth
 
 
 def rule_values(correct: CorrectConfig | None) -> list:
@@ -185,8 +181,7 @@ def paper_table_markdown(summary: dict, results: list[TreeResult], tracking: dic
              "| --- | ---: | ---: | ---: | ---: | ---: | --- | --- |"]
     for r in results:
         truth = r.ground_truth
-        before = "" if not truth else f"{100 * (r.uncorrected - truth) / truth:+.1f}%"
-        after = "" if not truth else f"{100 * (r.corrected - truth) / truth:+.1f}%"
+        before, after = ("" if (e := error_pct(n, truth)) is None else f"{e:+.1f}%" for n in (r.uncorrected, r.corrected))
         lines.append(f"| {r.tree} | {r.uncorrected} | {r.corrected} | {'' if truth is None else truth} | {before} | "
                      f"{after} | {r.sfm_mode} | {r.note.replace('|', '/')} |")
     if tracking:

@@ -96,6 +96,26 @@ def count_dataset_distributed(dataset: str | Path | Dataset, run_path: str | Pat
         results = [view.result for tree, view in loaded.count(config.correct).items() if tree not in failed]
         if not results:
             raise FruitappError("every tree failed: " + "; ".join(f"{t}: {e}" for t, e in failed.items()))
-        run.write_counts(results, failed)
+        run.write_counts(results, failed, config=config, info=info)
     return BatchResult(results, failed)
 
+
+
+def count_trees(dataset: str | Path | Dataset, run_path: str | Path, config: PipelineConfig | None = None, *,
+                workers: int | None = None, scheduler: str | None = None, retries: int = 1,
+                trees: Seq[str] | None = None, force: bool = False, overlap: bool = False,
+                report: ProgressCallback = no_progress) -> BatchResult:
+    """Count a dataset in this process, or on Dask when ``workers`` or ``scheduler`` asks for it: the
+    one place that chooses (the command line and the dashboard both call it). ``overlap`` and ``force``
+    are for this process; a Dask run refuses ``force`` (delete the run folder instead)."""
+    from .pipeline import count_dataset
+
+    if workers is None and not scheduler:
+        return BatchResult(count_dataset(dataset, run_path, config, force=force, trees=trees, report=report,
+                                         overlap=overlap))
+    if force:
+        raise FruitappError("--force is not supported with --workers/--scheduler; delete the run folder instead")
+    if workers is not None and workers < 1:
+        raise FruitappError(f"--workers must be >= 1, got {workers}")
+    return count_dataset_distributed(dataset, run_path, config, workers=workers, scheduler=scheduler,
+                                     retries=retries, trees=trees, report=report)

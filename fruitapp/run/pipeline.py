@@ -150,11 +150,11 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
             views[tree] = pipeline.counter(tree, tree_outputs, config.correct, dataset.ground_truth.get(tree))
             if "detections" in tree_outputs:
                 focal[tree] = focal_px(dataset.sequence(tree).camera, tree_outputs["detections"].image_size)
-        views = with_warnings(views, detection_summaries(run, unit_of, pipeline))
+        views = with_warnings(views, detection_summaries(run, unit_of, pipeline, units))
         if (config.harvest.has_scale or dataset.calipers) and len(focal) == len(views):
             views = with_harvest(views, config.harvest, focal, dataset.calipers)
         results = [v.result for v in views.values()]
-        run.write_counts(results)
+        run.write_counts(results, config=config, info=info)
     return results
 
 

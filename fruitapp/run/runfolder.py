@@ -37,7 +37,8 @@ from .. import __version__
 from ..core.atomic import atomic_write_json, atomic_write_text, remove_stale_temporaries
 from ..core.config import PipelineConfig
 from ..core.errors import FruitappError, RunFolderError
-from ..metrics.counts import summarize
+from ..core.schema import load
+from ..metrics.counts import error_pct, summarize
 from ..metrics.tables import counts_csv_text, read_counts, row_totals
 from ..core.types import TreeResult
 
@@ -80,24 +81,17 @@ class RunInfo:
 
         if not isinstance(data, dict):
             raise bad("not a JSON object")
-        dataset, trees, truth = data.get("dataset"), data.get("trees"), data.get("ground_truth", {})
-        if not isinstance(dataset, str) or not dataset:
+        info = load(cls, data, error=bad)
+        if not info.dataset:
             raise bad("no dataset path")
-        if not isinstance(trees, list) or not all(isinstance(t, str) and t for t in trees):
+        if not all(info.trees):
             raise bad("trees must be a list of names")
-        if not isinstance(truth, dict) or not all(isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2 ** 53
-                                                  for v in truth.values()):
+        if not all(0 <= v < 2 ** 53 for v in info.ground_truth.values()):
             raise bad("ground_truth must map trees to counts")
-        rows = data.get("rows", {})
-        if not isinstance(rows, dict) or not all(
-                r in trees and isinstance(spans, list) and spans and all(
-                    isinstance(s, list) and len(s) == 3 and isinstance(s[0], str) and s[0]
-                    and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in s[1:]) for s in spans)
-                for r, spans in rows.items()):
+        if not all(r in info.trees and spans and all(s[0] and s[1] >= 0 and s[2] >= 0 for s in spans)
+                   for r, spans in info.rows.items()):
             raise bad("rows must map counted rows to lists of [tree, first frame, last frame]")
-        return cls(dataset=dataset, trees=tuple(trees), ground_truth=dict(truth),
-                   fruitapp_version=str(data.get("fruitapp_version", "")),
-                   rows={r: tuple((s[0], s[1], s[2]) for s in spans) for r, spans in rows.items()})
+        return info
 
 
 class StageFile(Protocol):
@@ -122,6 +116,10 @@ class LazyOutputs(Mapping[str, Any]):
 
     def set(self, name: str, value: Any) -> None:
         self._values[name] = value
+
+    def in_memory(self, name: str) -> Any | None:
+        """The output if it is already in memory (computed or read), else None: nothing is read."""
+        return self._values.get(name)
 
     def __getitem__(self, name: str) -> Any:
         if name not in self._values:
@@ -249,24 +247,26 @@ class RunFolder:
     def write_config(self, config: PipelineConfig) -> None:
         atomic_write_text(self.config_path, config.to_json())
 
-    def write_counts(self, results: Sequence[TreeResult], failed: Mapping[str, str] | None = None) -> None:
-        """counts.csv and summary.json (with the trees that failed, if any), each atomically."""
+    def write_counts(self, results: Sequence[TreeResult], failed: Mapping[str, str] | None = None, *,
+                     config: PipelineConfig | None = None, info: RunInfo | None = None) -> None:
+        """counts.csv and summary.json (with the trees that failed, if any), each atomically. ``config``
+        and ``info``: the run's, where the caller holds them (else read from config.json and run.json)."""
         summary = summarize(list(results))
         if failed:
             summary["failed_trees"] = dict(failed)
         try:
-            rules = self.read_config().correct if self.config_path.is_file() else None
+            rules = (config or self.read_config()).correct if config or self.config_path.is_file() else None
         except FruitappError:  # a damaged config.json: the counts still go out, without their rules
             rules = None
         try:
-            rows = {row: [s[0] for s in spans] for row, spans in self.read_info().rows.items()}
+            rows = {row: [s[0] for s in spans] for row, spans in (info or self.read_info()).rows.items()}
         except FruitappError:
             rows = {}
         if rows:
             summary["rows"] = {row: {"trees": trees, "uncorrected": total.uncorrected, "corrected": total.corrected,
                                      "ground_truth": total.ground_truth,
-                                     "error_pct": None if total.ground_truth is None else round(
-                                         100 * (total.corrected - total.ground_truth) / max(total.ground_truth, 1), 2)}
+                                     "error_pct": None if (e := error_pct(total.corrected, total.ground_truth)) is None
+                                     else round(e, 2)}
                                for row, trees in rows.items()
                                if (total := row_totals(results, {row: trees}).get(row)) is not None}
         atomic_write_text(self.counts_path, counts_csv_text(results, rules, rows))

@@ -22,7 +22,7 @@ from ..inputs.datasets import CALIPERS_FILE, CAMERA_FILE, read_calipers, read_ca
 from ..count.rows import RowSections, split_row
 from .runfolder import LazyOutputs, RunFolder
 from .stages import Pipeline, detection_summary
-from ..core.types import TreeResult
+from ..core.types import SequenceDetections, TreeResult
 
 
 def default_runs_dir() -> Path:
@@ -40,13 +40,23 @@ def run_dir_for(dataset_root: Path, runs_dir: Path | None = None) -> Path:
     return (runs_dir or default_runs_dir()) / f"{root.name}-{digest}"
 
 
-def detection_summaries(run: RunFolder, unit_of: Mapping[str, str], pipeline: Pipeline) -> dict[str, DetectionSummary]:
-    """Each tree's cached detections in brief (a row's trees share the row's; none for a pipeline
-    without a detections stage). ``unit_of``: tree -> the sequence it was counted in."""
+def detection_summaries(run: RunFolder, unit_of: Mapping[str, str], pipeline: Pipeline,
+                        units: Mapping[str, Mapping] | None = None) -> dict[str, DetectionSummary]:
+    """Each tree's detections in brief (a row's trees share the row's; none for a pipeline without a
+    detections stage). ``unit_of``: tree -> the sequence it was counted in; ``units``: the outputs at
+    hand, whose detections already in memory are summarised there instead of read again."""
     stage = next((s for s in pipeline.stages if s.name == "detections"), None)
     if stage is None:
         return {}
-    found = {tree: detection_summary(run.tree(unit).path(stage.name, stage.suffix)) for tree, unit in unit_of.items()}
+
+    def summary(unit: str) -> DetectionSummary | None:
+        outputs = (units or {}).get(unit)
+        held = outputs.in_memory(stage.name) if isinstance(outputs, LazyOutputs) else None
+        if isinstance(held, SequenceDetections):
+            return DetectionSummary.of(held)
+        return detection_summary(run.tree(unit).path(stage.name, stage.suffix))
+
+    found = {tree: summary(unit) for tree, unit in unit_of.items()}
     return {tree: summary for tree, summary in found.items() if summary is not None}
 
 
@@ -166,5 +176,5 @@ class LoadedRun:
         with self.run.lock():
             self.config = dataclasses.replace(self.config, correct=correct, harvest=harvest)
             self.run.write_config(self.config)
-            self.run.write_counts(results)
+            self.run.write_counts(results, config=self.config, info=self.info)
         return results

@@ -18,7 +18,7 @@ import cv2
 import numpy as np
 
 from ..core.errors import InputError
-from ..inputs.datasets import VIDEO_SUFFIXES, VideoSource
+from ..inputs.frames import VIDEO_SUFFIXES, VideoSource
 from ..core.progress import ProgressEvent, no_progress
 from ..core.atomic import atomic_directory, atomic_write_text
 

@@ -4,8 +4,8 @@ A stage is a function of (config sections, upstream outputs, frames) returning a
 a codec that caches it in the run folder. Its fingerprint (``pipeline.run_tree``) hashes exactly what
 it depends on: its code version, the config sections it reads, the fingerprints of its upstream
 stages and, for stages that read frames, the frames' names, sizes and modification times plus the
-camera. The four stages: ``detections`` (segment/), ``tracks`` (track.py), ``sfm`` (sfm.py) and
-``landmarks`` (landmarks.py). Counting and correction (counting.py) are cheap and never cached.
+camera. The four stages: ``detections`` (segment/), ``tracks`` (track/), ``sfm`` (sfm/) and
+``landmarks`` (sfm/landmarks.py). Counting and correction (count/counting.py) are cheap and never cached.
 """
 
 from __future__ import annotations
@@ -29,8 +29,10 @@ from ..core.config import PipelineConfig
 from ..count.counting import Counter, DetectionSummary, count_tree
 from ..core.errors import InputError
 from ..inputs.datasets import Sequence
-from ..core.progress import ProgressCallback, ProgressEvent
+from ..core.progress import STAGE_NAMES, ProgressCallback, ProgressEvent
 from ..core.types import CameraIntrinsics, Landmarks, SequenceDetections, SequenceTracks
+
+DETECTIONS, TRACKS, SFM, LANDMARKS = STAGE_NAMES
 
 
 def _load_malloc_trim():
@@ -146,7 +148,7 @@ def detect_sequence(ctx: StageContext) -> SequenceDetections:
     del probes
     frames: list = []
     names: list[str] = []
-    ctx.progress("detections", 0, len(source))
+    ctx.progress(DETECTIONS, 0, len(source))
     for frame in source:
         frame_size = (frame.image.shape[1], frame.image.shape[0])
         if frame_size != size:
@@ -156,7 +158,7 @@ def detect_sequence(ctx: StageContext) -> SequenceDetections:
         found = known.pop(frame.name, None)
         frames.append(found if found is not None else segmenter.detect(frame.image))
         names.append(frame.name)
-        ctx.progress("detections", len(frames), len(source))
+        ctx.progress(DETECTIONS, len(frames), len(source))
         if len(frames) % 25 == 0:
             release_freed_memory()
     if not frames:
@@ -200,11 +202,11 @@ def track_sequence_stage(ctx: StageContext) -> SequenceTracks:
 
     from ..track.tracker import track_sequence
 
-    detections: SequenceDetections = ctx.upstream["detections"]
+    detections: SequenceDetections = ctx.upstream[DETECTIONS]
     source = ctx.sequence.open(step=ctx.config.input.frame_step)
     grays = (cv2.cvtColor(frame.image, cv2.COLOR_BGR2GRAY) for frame in source)
     def progress(done: int, total: int) -> None:
-        ctx.progress("tracks", done, total)
+        ctx.progress(TRACKS, done, total)
         if done % 25 == 0:
             release_freed_memory()
 
@@ -214,7 +216,7 @@ def track_sequence_stage(ctx: StageContext) -> SequenceTracks:
 def _camera(ctx: StageContext, size: tuple[int, int] | None = None) -> CameraIntrinsics:
     """The sequence's camera.json, or the documented guess from the frame size (``size``, else the
     detections' image size)."""
-    width, height = size or ctx.upstream["detections"].image_size
+    width, height = size or ctx.upstream[DETECTIONS].image_size
     return ctx.sequence.camera or CameraIntrinsics.guess(max(width, 1), max(height, 1))
 
 
@@ -241,7 +243,7 @@ def sfm_stage(ctx: StageContext) -> Any:
     from ..sfm.keyframes import reconstruct_keyframes
     from ..sfm.colmap import SfmResult
 
-    detections: SequenceDetections = ctx.upstream["detections"]
+    detections: SequenceDetections = ctx.upstream[DETECTIONS]
     camera = _camera(ctx)
     if not ctx.config.sfm.enabled:
         result = SfmResult.failed(list(detections.frame_names), "SfM switched off (sfm.enabled = false)")
@@ -252,7 +254,7 @@ def sfm_stage(ctx: StageContext) -> Any:
             return ((frame.name, frame.image) for frame in chosen)
 
         with _scratch_folder(ctx, "sfm-work") as work:
-            result = reconstruct_keyframes(frames, detections, ctx.upstream["tracks"], camera, ctx.config.sfm, work,
+            result = reconstruct_keyframes(frames, detections, ctx.upstream[TRACKS], camera, ctx.config.sfm, work,
                                            threads=ctx.config.segment.threads, progress=ctx.report, tree=ctx.tree,
                                            greys_at=lambda positions: frames(positions, grey=True))
     notes = [result.message] if result.message else []
@@ -269,7 +271,7 @@ def landmarks_stage(ctx: StageContext) -> Landmarks:
     """Landmarks stage: every track placed in 3D with its depth and raw size."""
     from ..sfm.landmarks import localize
 
-    return localize(ctx.upstream["tracks"], ctx.upstream["sfm"].full(), _camera(ctx))
+    return localize(ctx.upstream[TRACKS], ctx.upstream[SFM].full(), _camera(ctx))
 
 
 def _sfm_codec() -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
@@ -283,17 +285,17 @@ DEFAULT_STAGES: tuple[Stage, ...] = (
     # search needs enough blobs, refuses a collapse and is bounded by the camera; 4: fruit asking past
     # a scale limit go to it, the int8 network keeps the strided stem in float32; 5: its calibration
     # reads every 4th row of an activation
-    Stage("detections", ("input", "segment"), (), True, 5, detect_sequence,
+    Stage(DETECTIONS, ("input", "segment"), (), True, 5, detect_sequence,
           *npz_codec(SequenceDetections), extra_key=model_signature),
-    Stage("tracks", ("input", "track"), ("detections",), True, 1, track_sequence_stage, *npz_codec(SequenceTracks)),
+    Stage(TRACKS, ("input", "track"), (DETECTIONS,), True, 1, track_sequence_stage, *npz_codec(SequenceTracks)),
     # version 2: the tracks choose the keyframes (sfm.keyframe_parallax); 3: images shrunk before SIFT;
     # 4: whole images retried at a pass's unregistered ends first, the frames between keyframes registered;
     # 5: the frames past the first and last registered keyframe registered too; 6: a keyframe model short
     # of its fraction retried on whole images only when the frames registered to it stay short
-    Stage("sfm", ("input", "sfm"), ("detections", "tracks"), True, 6, sfm_stage, *_sfm_codec(),
+    Stage(SFM, ("input", "sfm"), (DETECTIONS, TRACKS), True, 6, sfm_stage, *_sfm_codec(),
           extra_key=lambda config: config.segment.threads, overlaps=True),
     # version 3: raw sizes from the 90th percentile of the frames, not their mean
-    Stage("landmarks", (), ("tracks", "sfm"), True, 3, landmarks_stage, *npz_codec(Landmarks), overlaps=True),
+    Stage(LANDMARKS, (), (TRACKS, SFM), True, 3, landmarks_stage, *npz_codec(Landmarks), overlaps=True),
 )
 
 

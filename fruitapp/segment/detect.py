@@ -11,7 +11,7 @@ import numpy as np
 
 from ..core.config import SegmentConfig
 from ..core.errors import InputError
-from ..inputs.datasets import IMAGE_SUFFIXES, image_files, read_image
+from ..inputs.frames import IMAGE_SUFFIXES, image_files, read_image
 from ..core.progress import ProgressCallback, iterate, no_progress
 from ..core.atomic import atomic_write_bytes, atomic_write_text
 from ..core.types import Detections

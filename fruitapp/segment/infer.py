@@ -140,14 +140,14 @@ def load_model(path: str | Path | None = None) -> LoadedModel:
 DEFAULT_FRUIT_RADIUS_PX = 14.0
 """The automatic scale's target for a model whose card has none, the shipped one included. Its
 validation tile F1 peaks higher (0.804 at 18 px against 0.785 at 14), but counting rendered night
-sequences at 14 (0.8x of a 960 px frame, instead of the 1.33x enlargement of before) kept 53 second
+sequences at 14 (0.8x of a 960 px frame, instead of enlarging it 1.33x) kept 53 second
 tracks of a fruit instead of 110 (docs/BENCHMARKS.md): near fruit shown large break into pieces."""
 SEQUENCE_FRUIT_RADIUS_PX = 16.0
 """The automatic scale's target for a sequence (the scale chosen once from ``SCALE_PROBE_FRAMES``
 spread over it), where a model's card has none. Frames from the middle of a pass show the crown's
 nearest fruit, whose upper-quartile radius runs above a photo's; at 14 px the corrected counts of
 four validation trees per preset (seed 5) were 4% low in day (L1 26) and right at night (L1 13); at
-16, L1 9 and 24 (at 15: 22 and 19; the first-8-frames rule before: 16 and 26). docs/BENCHMARKS.md."""
+16, L1 9 and 24 (at 15: 22 and 19; probing the first 8 frames instead: 16 and 26). docs/BENCHMARKS.md."""
 AUTO_SCALE_STEP = 1.03
 """The search stops when the scale the fruit ask for is within this factor of the current one. With
 1.15, one rendered tree stopped at 1.17x where its neighbours went on to 1.33x, and counted 11% low

@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from ..core.errors import InputError
-from ..inputs.datasets import image_files, read_image
+from ..inputs.frames import image_files, read_image
 
 LABEL_SUFFIXES = (".txt", ".svg", ".png")
 

@@ -16,7 +16,7 @@ EfficientNet-Lite0 encoder).
 an int8 frame is faster (34-42 against 52 ms a 1280x960 input on an AMD EPYC with AVX-512 BF16,
 bench/bench_int8_layers.py), but the scale search's looks then run in float32 to calibrate it: a
 tree of 60 frames took 0.7 s longer. And bfloat16 is the default's own arithmetic, with no ranges
-to move a count (int8's moved a block's count by up to 2%; docs/BENCHMARKS.md, tenth session).
+to move a count (int8's moved a block's count by up to 2%; docs/BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -41,8 +41,8 @@ with oneDNN, 75 with x86/fbgemm (whose 7-bit activations avoid an overflow older
 OBSERVED_ROW_STEP = 4
 """The calibration's observers read every 4th row of an activation, not all of them: a 1280x960
 look of the scale search took 125 ms against 190 reading every row (125 without observers), and
-the int8 network flipped as many fruit pixels (bench/bench_int8_layers.py, docs/BENCHMARKS.md,
-tenth session). A range is a min and a max over millions of values; neighbouring rows hold nearly
+the int8 network flipped as many fruit pixels (bench/bench_int8_layers.py, docs/BENCHMARKS.md).
+A range is a min and a max over millions of values; neighbouring rows hold nearly
 the same ones."""
 
 

@@ -10,7 +10,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..inputs.datasets import read_image
+from ..inputs.frames import read_image
 from .labels import LabelledImage
 
 TREE_CODE = re.compile(r"^DSC_\d+_(?P<tree>.+)_\d+$")

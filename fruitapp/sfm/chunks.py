@@ -3,7 +3,7 @@ brought into the first one's frame by the similarity that maps the poses of the 
 
 Why chunks: incremental mapping's bundle adjustments slow faster than linearly with the frames, and a
 chunk that fails (a stretch of sky, a gap between trees) loses only its own frames. A chunk is
-aligned by the similarity of the frames it shares with the merged model (``sfmmerge``); a chunk
+aligned by the similarity of the frames it shares with the merged model (``merge``); a chunk
 that shares too few registered frames, or whose shared cameras disagree, starts a new group; the
 group registering most frames is kept, as the largest model of one reconstruction is.
 """
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core.config import SfmConfig
-from ..core.progress import ProgressEvent, no_progress
+from ..core.progress import SFM_CHUNKS_TASK, ProgressEvent, no_progress
 from .colmap import SfmResult, model_image_name, reconstruct_sequence
 from .merge import ModelGroup, similarity_between
 from ..core.types import CameraIntrinsics, SequenceDetections
@@ -78,7 +78,7 @@ def reconstruct_pass(frames_at: Callable[[range | None], Iterable[tuple[str, np.
                      detections: SequenceDetections, camera: CameraIntrinsics, config: SfmConfig, work_dir: Path, *,
                      threads: int = 2, progress: Callable[[ProgressEvent], None] = no_progress,
                      tree: str | None = None, ends_covered: Callable[[SfmResult], str | None] | None = None) -> SfmResult:
-    """:func:`sfm.reconstruct_sequence` on the whole pass, or chunk by chunk when it is longer than
+    """:func:`colmap.reconstruct_sequence` on the whole pass, or chunk by chunk when it is longer than
     ``config.chunk_frames``. ``frames_at(positions)`` yields (name, image) of the frames at those
     positions of the pass (all for None); a few more are fine, they are skipped by name.
     ``ends_covered`` (see ``reconstruct_sequence``) speaks for the whole pass, so chunks never use it."""
@@ -89,14 +89,14 @@ def reconstruct_pass(frames_at: Callable[[range | None], Iterable[tuple[str, np.
     slack = len(detections.skipped)  # unreadable frames shift a position past the detections' index
     pieces = []
     for index, (start, end) in enumerate(ranges):
-        progress(ProgressEvent("sfm chunks", index, len(ranges), tree=tree, unit="chunk"))
+        progress(ProgressEvent(SFM_CHUNKS_TASK, index, len(ranges), tree=tree, unit="chunk"))
         part = SequenceDetections(frame_names=detections.frame_names[start:end], image_size=detections.image_size,
                                   frames=detections.frames[start:end], inference_scale=detections.inference_scale)
         folder = Path(work_dir) / f"chunk_{index:03d}"
         pieces.append(reconstruct_sequence(lambda s=start, e=end: frames_at(range(s, e + slack)), part, camera, config,
                                            folder, threads=threads, tree=tree))
         shutil.rmtree(folder, ignore_errors=True)  # a 1,000-frame row would otherwise keep every chunk's images
-    progress(ProgressEvent("sfm chunks", len(ranges), len(ranges), tree=tree, unit="chunk"))
+    progress(ProgressEvent(SFM_CHUNKS_TASK, len(ranges), len(ranges), tree=tree, unit="chunk"))
     names = _all_names(detections)
     result, how = merge_chunks(names, pieces)
     notes = [p.message for p in pieces if p.message]

@@ -14,7 +14,6 @@ import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Union
 
 import cv2
 import numpy as np
@@ -118,10 +117,6 @@ class CachedSfm:
 
             self._full = SfmResult.from_arrays(load_npz(self._path))
         return self._full
-
-
-SfmOutput = Union[SfmResult, CachedSfm]
-"""What the pipeline holds for a tree's SfM: just computed, or read from the cache."""
 
 
 def quiet_colmap() -> None:

@@ -94,7 +94,7 @@ def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[t
                           config: SfmConfig, work_dir: Path, *, threads: int = 2,
                           progress: Callable[[ProgressEvent], None] = no_progress, tree: str | None = None,
                           greys_at: Callable[[Iterable[int]], Iterable[tuple[str, np.ndarray]]] | None = None) -> SfmResult:
-    """:func:`sfmchunks.reconstruct_pass` on the keyframes (every frame when
+    """:func:`chunks.reconstruct_pass` on the keyframes (every frame when
     ``config.keyframe_parallax`` is 0), the other frames registered to it (``register.register_between``)
     (those past its first and last registered keyframe too) or, where they do not register between
     keyframes, their poses interpolated. ``greys_at``, like ``frames_at`` with

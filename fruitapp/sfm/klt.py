@@ -1,4 +1,4 @@
-"""SfM from points followed by KLT (``sfm.features = "klt"``, part of ``--preset realtime``).
+"""SfM from points followed by KLT (``sfm.features = "klt"``, an option in no preset).
 
 Why: on a 60-frame 1280x960 tree, SIFT on the keyframes and the descriptor matching took most of
 SfM's CPU (two cores for 3.1 of its 4.9 s), while consecutive frames at 10 Hz differ so little that
@@ -175,7 +175,7 @@ def reconstruct_klt(frames: Callable[[], Iterable[tuple[str, np.ndarray]]], dete
                     tree: str | None = None) -> SfmResult:
     """A model of the frames at ``positions`` (keyframes, sorted) from points followed through every
     frame of ``frames()``, near the fruit (``sfm.fruit_focused``) or anywhere; chunked as
-    ``sfmchunks.reconstruct_pass`` chunks a long pass. The result names the keyframes' images
+    ``chunks.reconstruct_pass`` chunks a long pass. The result names the keyframes' images
     (``.png``) in order. Never raises on a failed model: the caller falls back to SIFT."""
     names = [model_image_name(detections.frame_names[k]) for k in positions]
     if len(names) < 3:

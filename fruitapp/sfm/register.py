@@ -6,7 +6,7 @@ Why: poses interpolated between keyframes missed every-frame SfM's rotations by 
 degrees on rendered day blocks, a fifth of the median blob's radius (11 px), and
 the duplicate rule's joint fits need the blob centres of two tracks of one fruit to meet within a
 quarter radius: the keyframes lost duplicates that every-frame SfM found. Registered, the frames
-missed by 0.07 degrees (docs/BENCHMARKS.md, "Real time ... eighth").
+missed by 0.07 degrees (docs/BENCHMARKS.md, "Real time").
 
 A frame keeps its interpolated pose when too few keypoints follow into it or when the registered
 pose lies far from the interpolated one (a wrong RANSAC fit on a frame of few fruit).
@@ -14,7 +14,7 @@ pose lies far from the interpolated one (a wrong RANSAC fit on a frame of few fr
 The frames before the first registered keyframe and after the last, where no spline reaches, are
 registered from that keyframe alone: left without a pose, their fruit could not be placed in 3D,
 so no size or depth rule could reject them (a seed-3 day tree counted 14 such fruit, 126 against
-every-frame SfM's 113; docs/BENCHMARKS.md, tenth session).
+every-frame SfM's 113; docs/BENCHMARKS.md).
 """
 
 from __future__ import annotations

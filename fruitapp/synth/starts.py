@@ -1,4 +1,4 @@
-"""Rendered sequences whose first frames would mislead the automatic inference scale (issue #23).
+"""Rendered sequences whose first frames would mislead the automatic inference scale.
 
 A red tag held up to the camera, the camera tilted up at the sky, or the camera still in the gap
 before the tree (grass over most of the frame): each disturbs the first frames of a sequence that is

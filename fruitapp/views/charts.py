@@ -12,7 +12,8 @@ import plotly.graph_objects as go
 from ..core.config import CorrectConfig
 from ..metrics.counts import summarize
 from ..count.counting import TreeView
-from ..metrics.tables import REJECTION_COLUMNS, error_pct
+from ..metrics.counts import block_yield, error_pct
+from ..metrics.tables import REJECTION_COLUMNS
 from ..core.types import Reason
 
 COLOURS = {"uncorrected": "#9aa5b1", "corrected": "#c0392b", "truth": "#2c3e50"}
@@ -206,14 +207,13 @@ def tree_table_html(views: dict[str, TreeView], sort_by: str = "tree", descendin
 def calibre_figure(views: dict[str, TreeView]) -> go.Figure:
     """Fruit per calibre class, one bar segment per tree (the block's distribution), where sizes are known."""
     sized = {t: v.result.calibres for t, v in views.items() if v.result.calibres}
-    classes = sorted({c for cal in sized.values() for c in cal}, key=lambda c: float(c.split("-")[0]))
+    share = (block_yield(v.result for v in views.values()) or {}).get("calibre_share_pct", {})
+    classes = list(share)
     fig = go.Figure(layout=_layout("Fruit per calibre class (mm)", barmode="stack", xaxis=dict(title="diameter (mm)"),
                                    yaxis=dict(title="fruit"), legend=dict(orientation="h", y=-0.3)))
-    block = {c: sum(cal.get(c, 0) for cal in sized.values()) for c in classes}
-    total = sum(block.values()) or 1
     for tree, calibres in sized.items():
         fig.add_bar(name=tree, x=classes, y=[calibres.get(c, 0) for c in classes],
-                    customdata=[round(100 * block[c] / total, 1) for c in classes],
+                    customdata=[share[c] for c in classes],
                     hovertemplate=f"{html.escape(tree)}: %{{y}} fruit of %{{x}} mm "
                                   "(the class holds %{customdata}% of the block's fruit)<extra></extra>")
     return fig

@@ -19,7 +19,7 @@ from ..core.config import CorrectConfig, PipelineConfig
 from ..core.atomic import atomic_write_text
 from ..count.counting import TreeView
 from ..count.harvest import UNCERTAINTY
-from ..metrics.tables import error_pct
+from ..metrics.counts import block_yield, error_pct
 from .review import FATE_COLOURS, Fate
 
 THRESHOLD_WORDS = {
@@ -63,7 +63,8 @@ def _legend() -> str:
 
 def _harvest_html(sized, config: PipelineConfig) -> str:
     """Sizes and yield in words and a table: what gave the sizes their unit, kg and mean diameter per tree."""
-    total = sum(r.kg for r in sized)
+    block = block_yield(sized)
+    total = block["kg"]
     sources = sorted({r.size_source for r in sized})
     rows = "".join(f"<tr><td>{html.escape(r.tree)}</td><td>{r.corrected}</td>"
                    f"<td>{'' if r.mean_diameter_mm is None else f'{r.mean_diameter_mm:.1f}'}</td><td>{r.kg:.1f}</td>"
@@ -71,7 +72,7 @@ def _harvest_html(sized, config: PipelineConfig) -> str:
     return (f"<h2>Size and yield</h2><p class='short'><b>{total:.1f} kg</b> on {len(sized)} trees "
             f"(fruit density {config.harvest.density_g_cm3:g} g/cm&sup3;; sizes from {html.escape(', '.join(sources))}).</p>"
             "<table><thead><tr><th>tree</th><th>fruit</th><th>mean diameter (mm)</th><th>kg</th><th>size from</th>"
-            f"</tr></thead><tbody>{rows}</tbody><tfoot><tr><th>all</th><th>{sum(r.corrected for r in sized)}</th><th></th>"
+            f"</tr></thead><tbody>{rows}</tbody><tfoot><tr><th>all</th><th>{block['fruit']}</th><th></th>"
             f"<th>{total:.1f}</th><th></th></tr></tfoot></table>"
             "<p class='muted'>A fruit's diameter comes from its size in the 3D model, given millimetres by the "
             "caliper mean (or the camera's distance); its mass is a sphere of that diameter at the density above. "

@@ -1,6 +1,6 @@
 """A row in the dashboard: a tree's neighbours in its frames, and the whole row in the 3D map.
 
-A row's trees are counted apart (``rows.py``), but a user looks at them together: in the tree view,
+A row's trees are counted apart (``count/rows.py``), but a user looks at them together: in the tree view,
 the counted fruit of the trees beside the picked one are drawn thinly in their tree's colour, so a
 fruit at the boundary shows whose it is; the 3D map shows every tree of the row, their counted
 fruit in the tree's colour and the cuts between the sections.

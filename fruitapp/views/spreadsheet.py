@@ -14,6 +14,7 @@ from pathlib import Path
 from .charts import TABLE_COLUMNS, shown_columns, totals_row, tree_rows
 from ..core.config import CorrectConfig, HarvestConfig
 from ..count.counting import TreeView
+from ..metrics.counts import block_yield
 from .report_html import THRESHOLD_WORDS
 
 RULE_WORDS = {**THRESHOLD_WORDS, "track_age": f"{THRESHOLD_WORDS['track_age']} (empty: automatic)",
@@ -54,15 +55,15 @@ def write_xlsx(path: Path, views: dict[str, TreeView], correct: CorrectConfig, h
         trees.column_dimensions[letter].width = width
 
     sized = {t: v.result.calibres for t, v in views.items() if v.result.calibres}
-    if sized:
-        classes = sorted({c for cal in sized.values() for c in cal}, key=lambda c: float(c.split("-")[0]))
+    block = block_yield(v.result for v in views.values())
+    if sized and block:
+        classes = list(block["calibres"])
         sheet = book.create_sheet("Calibres")
         sheet.append(["tree", *[f"{c} mm" for c in classes], "fruit sized"])
         for tree, calibres in sized.items():
             sheet.append([tree, *[calibres.get(c, 0) for c in classes], sum(calibres.values())])
-        totals = [sum(cal.get(c, 0) for cal in sized.values()) for c in classes]
-        sheet.append(["all trees", *totals, sum(totals)])
-        sheet.append(["share of the fruit (%)", *[round(100 * n / (sum(totals) or 1), 1) for n in totals], 100.0])
+        sheet.append(["all trees", *block["calibres"].values(), sum(block["calibres"].values())])
+        sheet.append(["share of the fruit (%)", *block["calibre_share_pct"].values(), 100.0])
         for cell in (*sheet[1], *sheet[sheet.max_row - 1], *sheet[sheet.max_row]):
             cell.font = bold
 
