@@ -65,9 +65,10 @@ walkthrough: install
 test-fast: install
 	$(PY) -m pytest -p no:cacheprovider -m "not browser and not slow" tests
 
-# Benchmarks print Markdown tables for docs/BENCHMARKS.md. They read ../shared/data (the real tiles).
+# Every benchmark (python -m bench list), each writing docs/benchmarks/KEY.md, then docs/BENCHMARKS.md
+# from them. The segmentation and fine-tuning ones read ../shared/data (the real tiles).
 bench: bench-install
-	$(PY) bench/run_all.py
+	$(PY) -m bench all
 
 # Re-renders the bundled demo orchard (data_samples/demo, about 20 MB, committed); same seed, same bytes.
 DEMO_ARGS := --trees 3 --frames 40 --size 800x600 --seed 0 --calipers 20 --set jpeg_quality=85 -q
@@ -81,7 +82,7 @@ demo-data: install
 
 # Retrains the shipped model from scratch (about 20 minutes on 2 cores); review its card before committing.
 train-model: install
-	$(PY) bench/train_apple_model.py --out fruitapp/segment/weights/apple_fcn8s.pt
+	$(PY) -m bench train_apple_model --out fruitapp/segment/weights/apple_fcn8s.pt
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

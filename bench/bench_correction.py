@@ -5,7 +5,7 @@ A counted track is labelled with the truth fruit its centres fall on most often 
 holds), or ``other`` (the row behind, a decoy, a false blob). For each rule, how many it removed of each
 label; then counts and L1 for the paper's depth rule and the near-cluster rule, over a grid of factors.
 
-    python bench/bench_correction.py RUN [RUN ...]
+    python -m bench correction RUN [RUN ...]
 """
 
 from __future__ import annotations
@@ -18,28 +18,13 @@ from pathlib import Path
 
 import numpy as np
 
+from bench.common import label_tracks
 from fruitapp.core.config import CorrectConfig, PipelineConfig
 from fruitapp.count.correct import correct
 from fruitapp.metrics.counts import count_metrics
 from fruitapp.metrics.mot import read_mot
 from fruitapp.core.atomic import load_npz
 from fruitapp.core.types import Landmarks, Reason, SequenceTracks
-
-
-def label_tracks(tracks, mot: np.ndarray) -> dict[int, int]:
-    """track id -> truth fruit id it lies on most often (0 = none)."""
-    by_frame = {int(f): mot[mot[:, 0] == f] for f in np.unique(mot[:, 0])}
-    out = {}
-    for t in tracks:
-        votes = Counter()
-        for frame, (cx, cy) in zip(t.frames, t.centers):
-            rows = by_frame.get(int(frame) + 1)
-            if rows is None:
-                continue
-            inside = (rows[:, 2] <= cx) & (cx <= rows[:, 2] + rows[:, 4]) & (rows[:, 3] <= cy) & (cy <= rows[:, 3] + rows[:, 5])
-            votes.update(rows[inside, 1].astype(int).tolist() or [0])
-        out[t.track_id] = votes.most_common(1)[0][0] if votes else 0
-    return out
 
 
 def load(run: Path):

@@ -1,8 +1,8 @@
 """Dashboard latency as a user feels it: a key press on the size slider in Chromium until the counts
 chart and the summary table on the page show the new numbers (kernel, websocket and drawing included).
 
-    python bench/bench_dashboard_browser.py DATA_ROOT RUNS_DIR [--changes 20] [--tabs Counts 'Tree view' '3D map']
-                                            [--reloads 0]
+    python -m bench dashboard_browser DATA_ROOT RUNS_DIR [--changes 20] [--tabs Counts 'Tree view' '3D map']
+                                        [--reloads 0]
 
 DATA_ROOT's first dataset must already be counted into RUNS_DIR (``make bench`` does it with the
 dashboard's run folder layout); the served page reopens it. The slider's lower handle steps by 0.1
@@ -23,6 +23,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench.common import tests_module
+
 SNAPSHOTS = {
     "Counts": ("() => { const p = Array.from(document.querySelectorAll('.js-plotly-plot'))"
                ".find(p => (p.data || []).some(t => t.name === 'corrected count'));"
@@ -37,16 +39,14 @@ the map's legend (its counts move with the scene's groups)."""
 
 
 def serve(data_root: Path, runs: Path, log_path: Path) -> tuple[subprocess.Popen, str]:
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from browserkit import free_port, served_url, wait_for_port
-
-    port = free_port()
+    browserkit = tests_module("browserkit")
+    port = browserkit.free_port()
     log = open(log_path, "w")
     proc = subprocess.Popen([sys.executable, "-m", "fruitapp.cli", "app", "--port", str(port), "--data-root",
                              str(data_root)], stdout=log, stderr=subprocess.STDOUT, start_new_session=True,
                             env=dict(os.environ, FRUITAPP_RUNS_DIR=str(runs)))
-    wait_for_port(port, proc)
-    return proc, served_url(log_path)
+    browserkit.wait_for_port(port, proc)
+    return proc, browserkit.served_url(log_path)
 
 
 def open_page(page, url: str | None) -> tuple[float, float, float]:

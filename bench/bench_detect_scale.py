@@ -1,43 +1,32 @@
 """``fruitapp detect`` on photos of an unknown resolution: the automatic inference scale against fixed sizes.
 
 Runs the command's own code (``detect_images``) on the held-out apple test tiles (640x640, trees never
-seen in training; the same split as bench/train_apple_model.py), once per setting, and scores the COCO
+seen in training; the shipped model's split, ``bench.common.apple_split``), once per setting, and scores the COCO
 results against the labelled boxes (a detection is right when its centre lies in a box, each box used
 once). Pass --enlarge to also run on the tiles enlarged 2x (1280x1280), as if the same photos came from
 a camera of twice the resolution.
 
-    python bench/bench_detect_scale.py [--model PATH] [--enlarge]
+    python -m bench detect_scale [--model PATH] [--enlarge]
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime
-import os
-import platform
-import sys
 import tempfile
-import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "bench"))
-
-from bench_segment import DATA, test_trees  # noqa: E402
-from fruitapp.core.config import SegmentConfig  # noqa: E402
-from fruitapp.metrics.counts import DetectionMetrics, match_detections  # noqa: E402
-from fruitapp.segment.detect import detect_images  # noqa: E402
-from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.segment.samples import group_of  # noqa: E402
+from bench.common import apple_split, stopwatch
+from fruitapp.core.config import SegmentConfig
+from fruitapp.metrics.counts import DetectionMetrics, match_detections
+from fruitapp.segment.detect import detect_images
 
 SETTINGS = {
     "automatic scale (default: the model's fruit_radius_px)": {},
-    "fixed: longer side enlarged to 1280 (the rule before)": {"fruit_radius_px": 0},
+    "fixed: longer side enlarged to 1280": {"fruit_radius_px": 0},
     "fixed: as they are": {"fruit_radius_px": 0, "min_side": 0, "max_side": 0},
     "fixed: longer side 288 px (0.45 of a 640 tile: a 1280x960 frame's fruit size)": {
         "fruit_radius_px": 0, "min_side": 0, "max_side": 288},
@@ -62,11 +51,8 @@ def main() -> None:
     parser.add_argument("--model", type=Path, default=None, help="model file (default: the shipped one)")
     parser.add_argument("--enlarge", action="store_true", help="also run on the tiles enlarged 2x")
     args = parser.parse_args()
-    held = test_trees()
-    items = [i for i in load_labelled_images(DATA / "images", DATA / "labels") if group_of(i.image_path) in held]
-    print(f"fruitapp detect by inference scale, {datetime.date.today()}, {platform.node()}: {os.cpu_count()} CPUs; "
-          f"{len(items)} test tiles of {len(held)} held-out trees; model {args.model or 'shipped'}")
-    print(f"Command: python bench/bench_detect_scale.py {' '.join(sys.argv[1:])}\n")
+    _, items, held = apple_split()
+    print(f"{len(items)} test tiles of {len(held)} held-out trees; model {args.model or 'shipped'}\n")
     print("| images | setting | precision | recall | F1 | seconds |\n| --- | --- | ---: | ---: | ---: | ---: |")
     with tempfile.TemporaryDirectory() as tmp:
         folders = {"640x640 tiles": (Path(tmp) / "tiles", 1)}
@@ -83,11 +69,11 @@ def main() -> None:
             truth = {f"{i.image_path.stem}.png": i.labels.boxes * factor for i in items}
             for name, changes in SETTINGS.items():
                 config = dataclasses.replace(SegmentConfig(model=str(args.model) if args.model else None), **changes)
-                started = time.perf_counter()
-                results = detect_images(folder, Path(tmp) / "out", config)
-                seconds = time.perf_counter() - started
+                with stopwatch() as watch:
+                    results = detect_images(folder, Path(tmp) / "out", config)
                 m = score(results, truth)
-                print(f"| {label} | {name} | {m.precision:.3f} | {m.recall:.3f} | {m.f1:.3f} | {seconds:.0f} |", flush=True)
+                print(f"| {label} | {name} | {m.precision:.3f} | {m.recall:.3f} | {m.f1:.3f} | {watch.seconds:.0f} |",
+                      flush=True)
 
 
 if __name__ == "__main__":

@@ -3,22 +3,19 @@ the 3D distance between their landmarks in units of their mean radius: pairs on 
 (doubles the rule should merge) against pairs on different fruit (which it must not merge); and the
 same for the joint-triangulation scores of the landmarks' rejoin pairs.
 
-    python bench/bench_duplicates.py RUN [RUN ...]
+    python -m bench duplicates RUN [RUN ...]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_correction import load  # noqa: E402
-
-from fruitapp.count.correct import correct  # noqa: E402
-from fruitapp.core.types import Reason  # noqa: E402
+from bench.bench_correction import load
+from fruitapp.count.correct import correct
+from fruitapp.core.types import Reason
 
 
 def main() -> None:

@@ -1,33 +1,25 @@
 """Fine-tuning benchmark: the shipped apple model adapted to pears with 10 and 30 labelled tiles,
 scored on pear trees held out of fine-tuning; and the time to fine-tune on 10 frames of 1280x960.
 
-    python bench/bench_finetune.py [--base fruitapp/segment/weights/apple_fcn8s.pt]
+    python -m bench finetune [--base fruitapp/segment/weights/apple_fcn8s.pt] [--frames-only]
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime
-import os
-import platform
-import sys
 import tempfile
-import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from bench.common import pear_items, stopwatch
+from fruitapp.segment.infer import SHIPPED_MODEL, load_model
+from fruitapp.segment.labels import FruitLabels, LabelledImage
+from fruitapp.segment.train import train_to_file, TrainConfig, validation_scales
+from fruitapp.segment.samples import group_of, load_samples
+from fruitapp.segment.validate import evaluate_samples
 
-from fruitapp.segment.infer import SHIPPED_MODEL, load_model  # noqa: E402
-from fruitapp.segment.labels import FruitLabels, LabelledImage, load_labelled_images  # noqa: E402
-from fruitapp.segment.train import train_to_file, TrainConfig, validation_scales  # noqa: E402
-from fruitapp.segment.samples import group_of, load_samples  # noqa: E402
-from fruitapp.segment.validate import evaluate_samples  # noqa: E402
-
-PEARS = REPO.parent / "shared" / "data" / "pear640"
 TEST_TREES = 3
 
 
@@ -58,15 +50,13 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--frames-only", action="store_true", help="only time the fine-tune on 10 frames")
     args = parser.parse_args()
-    items = load_labelled_images(PEARS / "images", PEARS / "labels")
+    items = pear_items()
     trees = sorted({group_of(i.image_path) for i in items})
     rng = np.random.default_rng(args.seed)
     held = set(rng.choice(trees, TEST_TREES, replace=False).tolist())
     pool = [i for i in items if group_of(i.image_path) not in held]
     test = load_samples([i for i in items if group_of(i.image_path) in held])
-    print(f"Fine-tuning benchmark, {datetime.date.today()}, {platform.node()}: {os.cpu_count()} CPUs; base "
-          f"{args.base.name}; pear test: {len(test)} tiles of held-out trees {', '.join(sorted(held))}")
-    print(f"Command: python bench/bench_finetune.py {' '.join(sys.argv[1:])}\n")
+    print(f"Base {args.base.name}; pear test: {len(test)} tiles of held-out trees {', '.join(sorted(held))}\n")
     print("| training | tiles | minutes | test P | test R | test F1 (tile scale) | test F1 (frame scale 0.45) "
           "| test P, R, F1 (automatic scale, as fruitapp detect) |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |")
@@ -91,12 +81,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for count in (10, 30):
             chosen = [pool[i] for i in sorted(rng.choice(len(pool), count, replace=False))]
-            started = time.perf_counter()
             out = Path(tmp) / f"pear{count}.pt"
-            train_to_file(chosen, out, TrainConfig.fine_tune(seed=args.seed), base_model=args.base)
-            minutes = (time.perf_counter() - started) / 60
+            with stopwatch() as watch:
+                train_to_file(chosen, out, TrainConfig.fine_tune(seed=args.seed), base_model=args.base)
             m1, m2, m3 = scores(out)
-            print(f"| fine-tuned (defaults) | {count} | {minutes:.1f} | {m1.precision:.3f} | {m1.recall:.3f} | "
+            print(f"| fine-tuned (defaults) | {count} | {watch.seconds / 60:.1f} | {m1.precision:.3f} | {m1.recall:.3f} | "
                   f"{m1.f1:.3f} | {m2.f1:.3f} | {auto(m3)} |", flush=True)
         time_frames(pool, Path(tmp), args)
 
@@ -105,10 +94,10 @@ def time_frames(pool, tmp: Path, args) -> None:
     """Fine-tune on 10 labelled 1280x960 frames as `fruitapp train` does (its validation scales)."""
     frames = frame_items(pool, tmp)
     config = TrainConfig.fine_tune(seed=args.seed, eval_scales=validation_scales(frames))
-    started = time.perf_counter()
-    card = train_to_file(frames, tmp / "frames.pt", config, base_model=args.base)
+    with stopwatch() as watch:
+        card = train_to_file(frames, tmp / "frames.pt", config, base_model=args.base)
     print(f"\nFine-tuning with default settings on 10 labelled 1280x960 frames: "
-          f"{(time.perf_counter() - started) / 60:.1f} minutes (validation scales {config.eval_scales}, "
+          f"{watch.seconds / 60:.1f} minutes (validation scales {config.eval_scales}, "
           f"{card['epochs_run']} epochs of {config.steps_per_epoch} batches)")
 
 

@@ -1,8 +1,8 @@
-"""Four per-frame costs behind the real-time numbers (issue #24), each against what it replaced:
+"""Four per-frame costs behind the real-time preset, each against its alternative:
 
 1. the automatic scale's search: all 12 probe frames at every look (the default) against 4 that
    search and 12 that confirm (``segment.scale_search_frames = 4``, the realtime preset), per tree;
-2. a fruit-focused image: the background filled by numpy's broadcast (before) against a tiled row;
+2. a fruit-focused image: the background filled by numpy's broadcast against a tiled row (fruitapp's);
 3. torch's OpenMP waits, spinning (torch's default) or passive (what ``fruitapp count`` and the
    dashboard's kernels set), for
    segmentation alone and for a training step, each in a fresh process (the policy is read once;
@@ -10,24 +10,21 @@
 4. the network input's shrink by less than 2x: by pixel areas (the default) or bilinearly
    (``segment.linear_shrink``, the realtime preset), and how far their pixels differ.
 
-    python bench/bench_frame_costs.py [--preset day] [--frames 30] [--trees 3] [--seed 52]
-                                      [--parts scale focused shrink omp] [--repeats 2]
+    python -m bench frame_costs [--preset day] [--frames 30] [--trees 3] [--seed 52]
+                                [--parts scale focused shrink omp] [--repeats 2]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_overlap import rendered_orchard, with_omp_policy  # noqa: E402
+from bench.common import child_json, per_call_ms, rendered_orchard, with_omp_policy
 
 CHILD = """
 import json, sys, time
@@ -106,12 +103,8 @@ def fruit_focused_cost(data: Path) -> None:
     boxes = np.column_stack([corners, corners + 40])
     colour = np.array([40.0, 90.0, 60.0])
 
-    def per_call(make, repeats=20) -> float:
-        make()
-        started = time.perf_counter()
-        for _ in range(repeats):
-            make()
-        return (time.perf_counter() - started) / repeats * 1000
+    def per_call(make) -> float:
+        return per_call_ms(make, 20, reduce=np.mean)
 
     def broadcast_fill():
         back = np.empty_like(frame)
@@ -123,9 +116,9 @@ def fruit_focused_cost(data: Path) -> None:
 
     size = f"{frame.shape[1]}x{frame.shape[0]}"
     print(f"\n| {size} frame, 60 fruit boxes | ms |\n| --- | ---: |")
-    print(f"| background filled by numpy's broadcast (before) | {per_call(broadcast_fill):.1f} |")
-    print(f"| background filled by a tiled row (now) | {per_call(tiled_fill):.1f} |")
-    print(f"| the whole fruit-focused image (now) | {per_call(lambda: fruit_focused(frame, boxes, colour, SfmConfig())):.1f} |")
+    print(f"| background filled by numpy's broadcast | {per_call(broadcast_fill):.1f} |")
+    print(f"| background filled by a tiled row (fruitapp's) | {per_call(tiled_fill):.1f} |")
+    print(f"| the whole fruit-focused image | {per_call(lambda: fruit_focused(frame, boxes, colour, SfmConfig())):.1f} |")
 
 
 def shrink_cost(data: Path) -> None:
@@ -157,9 +150,7 @@ def omp_waits(data: Path, repeats: int) -> None:
     frame = image_files(tree / "frames")[len(image_files(tree / "frames")) // 2]
     print("\n| OpenMP waits | segmentation of one frame, ms | training step (8 x 256 px), ms |\n| --- | --- | --- |")
     for label, policy in (("spinning (torch's default)", None), ("passive", "PASSIVE")):
-        runs = [json.loads(subprocess.run([sys.executable, "-c", CHILD, str(frame)], env=with_omp_policy(policy), check=True,
-                                          capture_output=True, text=True).stdout.splitlines()[-1])
-                for _ in range(repeats)]
+        runs = [child_json(CHILD, frame, env=with_omp_policy(policy)) for _ in range(repeats)]
         detect = ", ".join(f"{r['detect_ms']:.0f}" for r in runs)
         train = ", ".join(f"{r['train_ms']:.0f}" for r in runs)
         print(f"| {label} | {detect} | {train} |", flush=True)
@@ -177,7 +168,7 @@ def main() -> None:
                         choices=["scale", "focused", "shrink", "omp"], help="which measurements to make")
     parser.add_argument("--work", type=Path, default=Path("/tmp/fruitapp-bench-frame-costs"))
     args = parser.parse_args()
-    data = rendered_orchard(args)
+    data = rendered_orchard(args.work, args.preset, args.size, args.trees, args.frames, args.seed)
     print(f"{args.trees} rendered {args.preset} trees at {args.size}, seed {args.seed}\n")
     if "scale" in args.parts:
         scale_search(data)

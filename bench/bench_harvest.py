@@ -1,6 +1,6 @@
 """Fruit size in millimetres and yield in kg against rendered orchards with known fruit radii.
 
-    python bench/bench_harvest.py RUN [RUN ...] [--sample 20] [--seed 0]
+    python -m bench harvest RUN [RUN ...] [--sample 20] [--seed 0]
 
 Each RUN is a finished run of a rendered dataset (its trees have gt/fruits.csv with every fruit's
 radius and gt/mot_gt.txt with its box in every frame). Per scale source:

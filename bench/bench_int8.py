@@ -1,40 +1,27 @@
 """The network in int8 against float32, for both shipped models: blob precision / recall / F1 on real
-photos no model was trained on (the held-out apple trees of bench/train_apple_model.py, seed 0, and
-the pears), at the fruit size of a 1280x960 frame (0.45x the tiles), the int8 network calibrated on 4
+photos no model was trained on (the held-out apple trees of the shipped model's split, and the
+pears), at the fruit size of a 1280x960 frame (0.45x the tiles), the int8 network calibrated on 4
 tiles of each tree as a sequence is on 4 of its frames; and the network's time on one 1248x936 frame.
 
-    python bench/bench_int8.py [--models fast accurate] [--repeats 10]
+    python -m bench int8 [--models fast accurate] [--repeats 10]
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime
-import os
-import platform
-import sys
-import time
-from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "bench"))
-
-from train_apple_model import DATA, split_apple  # noqa: E402
-
-from fruitapp.core.config import SegmentConfig  # noqa: E402
-from fruitapp.metrics.counts import DetectionMetrics, match_detections  # noqa: E402
-from fruitapp.segment.blobs import blobs_from_probability  # noqa: E402
-from fruitapp.segment.infer import load_model, spread_sample  # noqa: E402
-from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.segment.network import Network, int8_engine  # noqa: E402
-from fruitapp.segment.samples import load_samples, scaled_bgr  # noqa: E402
+from bench.common import apple_split, pear_items, per_call_ms
+from fruitapp.core.config import SegmentConfig
+from fruitapp.metrics.counts import DetectionMetrics, match_detections
+from fruitapp.segment.blobs import blobs_from_probability
+from fruitapp.segment.infer import load_model, spread_sample
+from fruitapp.segment.network import Network, int8_engine
+from fruitapp.segment.samples import load_samples, scaled_bgr
 
 FRAME_SCALE = 0.45
 SEGMENT = SegmentConfig()
-PEARS = REPO.parent / "shared" / "data" / "pear640"
 
 
 def blob_metrics(net: Network, samples, threshold: float, int8: bool) -> DetectionMetrics:
@@ -56,13 +43,7 @@ def blob_metrics(net: Network, samples, threshold: float, int8: bool) -> Detecti
 
 
 def network_ms(net: Network, frame: np.ndarray, int8: bool, repeats: int) -> float:
-    net.probability(frame, frame.shape[:2], int8=int8)
-    times = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        net.probability(frame, frame.shape[:2], int8=int8)
-        times.append(time.perf_counter() - started)
-    return 1000 * float(np.median(times))
+    return per_call_ms(lambda: net.probability(frame, frame.shape[:2], int8=int8), repeats)
 
 
 def main() -> None:
@@ -70,14 +51,12 @@ def main() -> None:
     parser.add_argument("--models", nargs="+", default=["fast", "accurate"])
     parser.add_argument("--repeats", type=int, default=10)
     args = parser.parse_args()
-    _, test_items, test_trees = split_apple(load_labelled_images(DATA / "images", DATA / "labels"), 0)
+    _, test_items, test_trees = apple_split()
     sets = {f"apples, {len(test_trees)} held-out trees": load_samples(test_items),
-            "pears, 12 photos": load_samples(load_labelled_images(PEARS / "images", PEARS / "labels"))}
+            "pears, 12 photos": load_samples(pear_items())}
     rng = np.random.default_rng(0)
     frame = rng.integers(0, 256, (936, 1248, 3), dtype=np.uint8)
-    print(f"int8 against float32, {datetime.date.today()}, {platform.node()}: {os.cpu_count()} CPUs, 2 threads, "
-          f"int8 engine {int8_engine()}")
-    print(f"Command: python bench/bench_int8.py {' '.join(sys.argv[1:])}\n")
+    print(f"2 threads, int8 engine {int8_engine()}\n")
     print("| model | network | data | fruit | precision | recall | F1 | ms a 1248x936 frame |")
     print("| --- | --- | --- | ---: | ---: | ---: | ---: | ---: |")
     for name in args.models:

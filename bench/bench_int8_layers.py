@@ -5,8 +5,8 @@ the probes, against float32 at the same scale: the share of float32's fruit pixe
 flipped, and the blobs found. The time is the median of 3 passes over 12 frames, the variants
 alternating (the machine drifts).
 
-    python bench/bench_int8_layers.py TREE_FOLDER [TREE_FOLDER ...] [--variants none block1 ...]
-                                      [--row-steps 4 1]
+    python -m bench int8_layers TREE_FOLDER [TREE_FOLDER ...] [--variants none block1 ...]
+                                [--row-steps 4 1]
 
 A variant names the model's submodules kept float32, joined by "+" ("none": all int8; "model": the
 model's own ``float_in_int8``). Each runs with every ``--row-steps``: the calibration's observers
@@ -20,25 +20,18 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime
-import os
-import platform
-import sys
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-from fruitapp.core.config import preset  # noqa: E402
-from fruitapp.segment import network  # noqa: E402
-from fruitapp.segment.blobs import blobs_from_probability  # noqa: E402
-from fruitapp.segment.infer import Segmenter, load_model, spread_sample  # noqa: E402
-from fruitapp.segment.network import Network  # noqa: E402
-from fruitapp.run.stages import SCALE_PROBE_FRAMES  # noqa: E402
+from fruitapp.core.config import preset
+from fruitapp.segment import network
+from fruitapp.segment.blobs import blobs_from_probability
+from fruitapp.segment.infer import Segmenter, load_model, spread_sample
+from fruitapp.segment.network import Network
+from fruitapp.run.stages import SCALE_PROBE_FRAMES
 
 SEGMENT = dataclasses.replace(preset("realtime").segment, precision="int8")  # the preset's, in int8 wherever it runs
 KEPT_ROW_STEP = network.OBSERVED_ROW_STEP
@@ -96,9 +89,7 @@ def main() -> None:
                                                          "score_fr+score_pool4+score_pool3"])
     parser.add_argument("--row-steps", nargs="+", type=int, default=[KEPT_ROW_STEP])
     args = parser.parse_args()
-    print(f"int8 layers, {datetime.date.today()}, {platform.node()}: {os.cpu_count()} CPUs, {SEGMENT.threads} "
-          f"threads, torch {__import__('torch').__version__}")
-    print(f"Command: python bench/bench_int8_layers.py {' '.join(sys.argv[1:])}\n")
+    print(f"{len(args.trees)} trees, {SEGMENT.threads} threads, torch {__import__('torch').__version__}\n")
     trees = [frames(tree) for tree in args.trees]
     rows: dict[str, tuple[float, int, int]] = {}
     timed: dict[str, Network] = {}  # each variant's network for the first tree, which the timing runs

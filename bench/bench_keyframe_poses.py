@@ -1,18 +1,17 @@
 """The poses of the frames between keyframes, four ways, against every-frame SfM of the same
-trees: straight lines between the keyframes (slerp, the preset's first version), cubic splines
-(``keyframes.interpolate_poses``, the seventh session's), straight lines refined by a PnP on the fruit
-the keyframes' points place (tried in the seventh session, not kept), and registered to the
+trees: straight lines between the keyframes (slerp), cubic splines (``keyframes.interpolate_poses``),
+straight lines refined by a PnP on the fruit the keyframes' points place, and registered to the
 keyframes' model by their keypoints followed into each frame (``register.register_between``, what the
-preset does since the eighth session; the seconds it took are printed). For each: the rotation error
+preset does; the seconds it took are printed). For each: the rotation error
 of those frames, in degrees, after the similarity that lays the keyframes on every-frame SfM's, and
 each tree's corrected count from the same tracks (the duplicate rule's rejections shown: its joint
 fits need the blob centres to meet within a blob radius).
 
-    python bench/bench_keyframe_poses.py DATA KEYFRAME_RUN EVERY_FRAME_RUN
+    python -m bench keyframe_poses DATA KEYFRAME_RUN EVERY_FRAME_RUN
 
 ``KEYFRAME_RUN``: a finished ``--preset realtime`` run of ``DATA`` (its keyframes are the frames
-with SfM observations), ``EVERY_FRAME_RUN`` one with every-frame SfM (``bench_realtime.py --settings
-every realtime`` leaves both).
+with SfM observations), ``EVERY_FRAME_RUN`` one with every-frame SfM (``python -m bench realtime
+--settings every realtime`` leaves both in its ``--work`` folder).
 """
 
 from __future__ import annotations
@@ -40,7 +39,7 @@ from fruitapp.core.types import CameraIntrinsics, SequenceTracks
 
 
 def straight_lines(cam_from_world: np.ndarray, registered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The first version: rotations slerped, centres on straight lines between the keyframes."""
+    """Rotations slerped, centres on straight lines between the keyframes."""
     known = np.flatnonzero(registered)
     poses, filled = cam_from_world.copy(), registered.copy()
     wanted = np.setdiff1d(np.arange(known[0], known[-1] + 1), known)

@@ -9,48 +9,31 @@ the count error against the own truth (``ground_truth.csv``), and detection F1 o
 labelled (the count's cached detections against the truth boxes, centre in box, every 2nd frame).
 The minutes of each fine-tune are those of the page with nothing else running.
 
-    python bench/bench_label_value.py [--trees 3] [--frames 30] [--out /tmp/label_value]
-    python bench/bench_label_value.py --time-only   # the page's fine-tune on 10 labelled 1280x960 frames, timed
+    python -m bench label_value [--trees 3] [--frames 30] [--out /tmp/label_value]
+    python -m bench label_value --time-only   # the page's fine-tune on 10 labelled 1280x960 frames, timed
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime
-import os
-import platform
 import shutil
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-from fruitapp.core.config import PipelineConfig  # noqa: E402
-from fruitapp.metrics.counts import DetectionMetrics, match_detections  # noqa: E402
-from fruitapp.inputs.datasets import open_dataset  # noqa: E402
-from fruitapp.adapt.labelstore import choose_model, save_frame_labels, with_dataset_model  # noqa: E402
-from fruitapp.run.pipeline import count_dataset  # noqa: E402
-from fruitapp.run.session import LoadedRun  # noqa: E402
-from fruitapp.synth import preset, render_dataset  # noqa: E402
-from fruitapp.adapt.tuning import LabelSession, fine_tune_dataset  # noqa: E402
+from bench.common import size, stopwatch, truth_boxes
+from fruitapp.core.config import PipelineConfig
+from fruitapp.metrics.counts import DetectionMetrics, match_detections
+from fruitapp.inputs.datasets import open_dataset
+from fruitapp.adapt.labelstore import choose_model, save_frame_labels, with_dataset_model
+from fruitapp.run.pipeline import count_dataset
+from fruitapp.run.session import LoadedRun
+from fruitapp.synth import preset, render_dataset
+from fruitapp.adapt.tuning import LabelSession, fine_tune_dataset
 
 VISIBLE = 0.25
 LABEL_COUNTS = (3, 5, 10)
 SEEDS = {"day": 31, "night": 32}
-
-
-def truth_boxes(tree_folder: Path) -> dict[int, np.ndarray]:
-    """0-based frame -> (n, 4) boxes of own-row fruit seen at least VISIBLE."""
-    rows = np.loadtxt(tree_folder / "gt" / "mot_gt.txt", delimiter=",", ndmin=2)
-    out: dict[int, list] = {}
-    for frame, _id, left, top, width, height, _a, _b, visibility in rows:
-        if visibility >= VISIBLE:
-            out.setdefault(int(frame) - 1, []).append([left, top, left + width, top + height])
-    return {k: np.array(v, dtype=np.float64) for k, v in out.items()}
 
 
 def count(root: Path, run: Path) -> LoadedRun:
@@ -99,12 +82,12 @@ def time_only(args, width: int, height: int) -> None:
     render(root, "day", args, width, height)
     dataset = open_dataset(root)
     session = LabelSession(dataset)
-    truth = {t: truth_boxes(root / t) for t in dataset.trees}
+    truth = {t: truth_boxes(root / t, VISIBLE) for t in dataset.trees}
     label_from_truth(dataset, session, session.suggestions(10), truth)
-    started = time.perf_counter()
-    result = fine_tune_dataset(dataset, "fast", choose=False)
+    with stopwatch() as watch:
+        result = fine_tune_dataset(dataset, "fast", choose=False)
     print(f"The Label tab's fine-tune with default settings on 10 labelled {width}x{height} frames of "
-          f"{len(dataset.trees)} trees: {(time.perf_counter() - started) / 60:.1f} minutes (held-back F1 "
+          f"{len(dataset.trees)} trees: {watch.seconds / 60:.1f} minutes (held-back F1 "
           f"{result.before_f1:.3f} -> {result.after_f1:.3f}, {result.validation_frames} frames of "
           f"{', '.join(result.validation_trees)} held back)")
 
@@ -118,13 +101,10 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("/tmp/label_value"))
     parser.add_argument("--time-only", action="store_true", help="only time the fine-tune on 10 labelled frames")
     args = parser.parse_args()
-    width, height = (int(v) for v in args.size.split("x"))
+    width, height = size(args.size)
     if args.time_only:
         time_only(args, width, height)
         return
-    print(f"Value of labelling, {datetime.date.today()}, {platform.node()}: {os.cpu_count()} CPUs, "
-          f"{platform.processor() or platform.machine()}")
-    print(f"Command: python bench/bench_label_value.py {' '.join(sys.argv[1:])}\n")
     print("| orchard (pears) | model | labelled frames | fine-tune min | count error mean % | std % | mean abs % "
           "| F1 unlabelled frames (P, R) |")
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |", flush=True)
@@ -132,7 +112,7 @@ def main() -> None:
         root = args.out / f"pear_{name}"
         render(root, name, args, width, height)
         dataset = open_dataset(root)
-        truth = {t: truth_boxes(root / t) for t in dataset.trees}
+        truth = {t: truth_boxes(root / t, VISIBLE) for t in dataset.trees}
         base = count(root, args.out / f"run_{name}_shipped")
         row = scores(base, truth, set())
         print(f"| {name}, {args.trees} trees x {args.frames} frames | shipped apple model | 0 | - | {row[0]:+.1f} | "
@@ -144,9 +124,9 @@ def main() -> None:
             for folder in ("labels", "models"):
                 shutil.rmtree(root / folder, ignore_errors=True)
             label_from_truth(dataset, session, order[:n], truth)
-            started = time.perf_counter()
-            result = fine_tune_dataset(dataset, "fast")
-            minutes = (time.perf_counter() - started) / 60
+            with stopwatch() as watch:
+                result = fine_tune_dataset(dataset, "fast")
+            minutes = watch.seconds / 60
             choose_model(root, result.model)  # counted with it even where its held-back F1 fell
             tuned = count(root, args.out / f"run_{name}_{n}")
             row = scores(tuned, truth, set(order[:n]))

@@ -14,31 +14,23 @@ automatic scale, small ones left out: ``tuning.SMALL_GUESS_FACTOR``, chosen on t
 2. The same actions done by a script in Chromium on the served page (right-clicks, clicks, A, N), to
    show they work as counted, with the time the page took to follow them and the circles saved.
 
-    python bench/bench_labelling_time.py [--frames 6] [--data DATASET ...]
+    python -m bench labelling_time [--frames 6] [--data DATASET ...]
 """
 
 from __future__ import annotations
 
 import argparse
-import datetime
-import os
-import platform
 import shutil
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "tests"))
+from bench.common import DEMO, tests_module, truth_boxes
+from fruitapp.inputs.datasets import open_dataset
+from fruitapp.adapt.labelstore import read_frame_labels
 
-from fruitapp.inputs.datasets import open_dataset  # noqa: E402
-from fruitapp.adapt.labelstore import read_frame_labels  # noqa: E402
-
-DEMO = REPO / "data_samples" / "demo"
 MENTAL, POINT, CLICK, KEY, LOOK = 1.35, 1.1, 0.2, 0.28, 0.3
 VISIBLE = 0.25
 CIRCLES = ("() => Array.from(document.querySelectorAll('.fruitapp-annotator circle'))"
@@ -46,9 +38,7 @@ CIRCLES = ("() => Array.from(document.querySelectorAll('.fruitapp-annotator circ
 
 
 def truth(tree_folder: Path, frame: int) -> np.ndarray:
-    rows = np.loadtxt(tree_folder / "gt" / "mot_gt.txt", delimiter=",", ndmin=2)
-    rows = rows[(rows[:, 0] == frame + 1) & (rows[:, 8] >= VISIBLE)]
-    return np.stack([rows[:, 2], rows[:, 3], rows[:, 2] + rows[:, 4], rows[:, 3] + rows[:, 5]], 1)
+    return truth_boxes(tree_folder, VISIBLE).get(frame, np.zeros((0, 4)))
 
 
 def plan(guesses: list[tuple[float, float, float]], boxes: np.ndarray) -> tuple[list[int], list[tuple], int]:
@@ -85,15 +75,12 @@ def pick_frames(folders: list[Path], count: int) -> list[tuple[Path, str, int]]:
 def main() -> None:
     from playwright.sync_api import sync_playwright
 
-    from browserkit import ARGS, CHROMIUM, serve_dashboard
-
+    browserkit = tests_module("browserkit")
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=6)
     parser.add_argument("--data", type=Path, nargs="+", default=[DEMO / "day", DEMO / "night"],
                         help="rendered datasets with gt/ (default: the demo, on which the settings were chosen)")
     args = parser.parse_args()
-    print(f"Labelling time, {datetime.date.today()}, {platform.node()}: {os.cpu_count()} CPUs")
-    print(f"Command: python bench/bench_labelling_time.py {' '.join(sys.argv[1:])}\n")
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         root = tmp / "data" / "frames to label"
@@ -107,8 +94,8 @@ def main() -> None:
         print("| frame | fruit (truth) | guesses | kept | deletes | adds (inside a guess) | KLM estimate s | "
               "page: actions | page s | saved circles |")
         print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
-        with serve_dashboard(tmp / "data", tmp) as (url, _runs, _pid), sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=ARGS)
+        with browserkit.serve_dashboard(tmp / "data", tmp) as (url, _runs, _pid), sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=browserkit.CHROMIUM, headless=True, args=browserkit.ARGS)
             page = browser.new_page(viewport={"width": 1366, "height": 1200})
             page.goto(url, timeout=120_000)
             page.get_by_text("Not counted yet").wait_for(timeout=120_000)

@@ -3,7 +3,7 @@ frames (hard links, no extra disk), each counted by `fruitapp count` in its own 
 resident memory of that process is reported. Frames are streamed, so the peak must not grow with the
 length beyond the per-frame detections and tracks.
 
-    python bench/bench_memory.py [--lengths 200 1000 2000] [--size 480x360] [--with-sfm]
+    python -m bench memory [--lengths 200 1000 2000] [--size 480x360] [--with-sfm]
 
 Without --with-sfm the SfM stage is switched off (sfm.enabled = false): COLMAP's incremental mapping
 of 2,000 frames takes hours on 2 cores, and its memory is COLMAP's own.
@@ -12,14 +12,11 @@ of 2,000 frames takes hours on 2 cores, and its memory is COLMAP's own.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import subprocess
-import sys
 import tempfile
-import time
 from pathlib import Path
 
+from bench.common import child_json, size, stopwatch
 from fruitapp.synth import preset, render_dataset
 
 CHILD = """
@@ -38,7 +35,7 @@ def main() -> None:
     parser.add_argument("--size", default="480x360")
     parser.add_argument("--with-sfm", action="store_true")
     args = parser.parse_args()
-    width, height = (int(x) for x in args.size.split("x"))
+    width, height = size(args.size)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         render_dataset(tmp / "pass", preset("day", width=width, height=height), trees=1, frames=40, seed=5)
@@ -57,11 +54,9 @@ def main() -> None:
             for k in range(n):
                 os.link(source[k % len(source)], seq / f"frame_{k:05d}.jpg")
             (seq.parent / "camera.json").write_bytes((tmp / "pass" / "tree_01" / "camera.json").read_bytes())
-            start = time.perf_counter()
-            out = subprocess.run([sys.executable, "-c", CHILD, str(tmp / f"row{n}"), str(tmp / f"run{n}"), str(config_path)],
-                                 capture_output=True, text=True, check=True)
-            peak = json.loads(out.stdout.strip().splitlines()[-1])["peak_kib"] / 1024
-            print(f"| {n} | {time.perf_counter() - start:.0f} | {peak:.0f} |", flush=True)
+            with stopwatch() as watch:
+                peak = child_json(CHILD, tmp / f"row{n}", tmp / f"run{n}", config_path)["peak_kib"] / 1024
+            print(f"| {n} | {watch.seconds:.0f} | {peak:.0f} |", flush=True)
 
 
 if __name__ == "__main__":

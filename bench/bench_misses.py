@@ -12,9 +12,9 @@ For each missed labelled fruit (no blob centre matched its box), the probability
 * unseen: below 0.3, the network does not see the fruit at all.
 
 And a table of thresholds with and without splitting touching fruit. Same test trees and frame
-scale as bench/bench_segment.py.
+scale as ``python -m bench segment``.
 
-    python bench/bench_misses.py [MODEL.pt] [--scale 0.45] [--sheet misses.png]
+    python -m bench misses [MODEL.pt] [--scale 0.45] [--sheet misses.png]
 
 ``--sheet`` draws the first 48 misses with threshold pixels in their box (covered and glimpsed) at
 3x: the missed box red, other boxes green, blob outlines cyan, blob centres magenta.
@@ -24,25 +24,18 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-sys.path.insert(0, str(REPO / "bench"))
-
-from bench_segment import DATA, test_trees  # noqa: E402
-from fruitapp.core.config import SegmentConfig  # noqa: E402
-from fruitapp.metrics.counts import DetectionMetrics, detection_matches, match_detections  # noqa: E402
-from fruitapp.segment.blobs import blobs_from_probability  # noqa: E402
-from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
-from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.core.types import Detections  # noqa: E402
-from fruitapp.segment.samples import group_of, load_samples, scaled_bgr  # noqa: E402
+from bench.common import apple_split
+from fruitapp.core.config import SegmentConfig
+from fruitapp.metrics.counts import DetectionMetrics, detection_matches, match_detections
+from fruitapp.segment.blobs import blobs_from_probability
+from fruitapp.segment.infer import Segmenter, load_model
+from fruitapp.core.types import Detections
+from fruitapp.segment.samples import load_samples, scaled_bgr
 
 UNSEEN_BELOW = 0.3
 COVERED_FRACTION = 0.25
@@ -98,17 +91,15 @@ def main() -> None:
     args = parser.parse_args()
     loaded = load_model(args.model)
     threshold = float(loaded.card.get("threshold", 0.5))
-    held = test_trees()
-    samples = load_samples([i for i in load_labelled_images(DATA / "images", DATA / "labels")
-                            if group_of(i.image_path) in held])
+    _, test_items, held = apple_split()
+    samples = load_samples(test_items)
     config = dataclasses.replace(SegmentConfig(), max_side=0, min_side=0, fruit_radius_px=0)
     segmenter = Segmenter(loaded.model, config)
     images = [scaled_bgr(s, args.scale) for s in samples]
     maps = [(segmenter.probability(image), s.boxes * args.scale) for image, s in zip(images, samples)]
     fruit = sum(len(b) for _, b in maps)
-    print(f"Miss analysis, {datetime.date.today()}: {loaded.path.name} (threshold {threshold}), {len(samples)} test "
-          f"tiles of {len(held)} held-out trees at scale {args.scale}, {fruit} labelled fruit")
-    print(f"Command: python bench/bench_misses.py {' '.join(sys.argv[1:])}\n")
+    print(f"{loaded.path.name} (threshold {threshold}), {len(samples)} test tiles of {len(held)} held-out trees at "
+          f"scale {args.scale}, {fruit} labelled fruit\n")
     thresholds = sorted({0.5, 0.6, 0.7, 0.8, 0.9, threshold})
     blobs = {(t, split): [blobs_from_probability(prob, t, config.min_area_px, split, config.min_radius_px)
                           for prob, _ in maps]

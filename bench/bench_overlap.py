@@ -2,17 +2,15 @@
 passively or spinning: the wall and CPU seconds of whole counts, each in a fresh process (the
 OpenMP wait policy is read once, when torch loads).
 
-    python bench/bench_overlap.py [--preset day] [--trees 3] [--frames 30] [--parallax 0.03] [--repeats 2]
+    python -m bench overlap [--preset day] [--trees 3] [--frames 30] [--parallax 0.03] [--repeats 2]
 """
 
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import subprocess
-import sys
 from pathlib import Path
+
+from bench.common import child_json, rendered_orchard, with_omp_policy
 
 CHILD = """
 import dataclasses, json, shutil, sys, time
@@ -33,25 +31,6 @@ MODES = (("one tree after the other", False, None), ("the same, passive OpenMP w
          ("overlapped, passive waits", True, "PASSIVE"), ("overlapped, torch's default waits", True, None))
 
 
-def with_omp_policy(policy: str | None) -> dict[str, str]:
-    """This process's environment with ``OMP_WAIT_POLICY`` set to ``policy`` (None: torch's default)."""
-    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
-    if policy:
-        env["OMP_WAIT_POLICY"] = policy
-    return env
-
-
-def rendered_orchard(args: argparse.Namespace) -> Path:
-    """The benchmark's rendered trees (``--preset --size --trees --frames --seed``) under ``--work``."""
-    from fruitapp.synth import preset, render_dataset
-
-    width, height = (int(x) for x in args.size.split("x"))
-    data = args.work / f"{args.preset}_{args.size}_{args.frames}_{args.seed}"
-    render_dataset(data, preset(args.preset, width=width, height=height), trees=args.trees, frames=args.frames,
-                   seed=args.seed)
-    return data
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--preset", default="day")
@@ -63,7 +42,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=52)
     parser.add_argument("--work", type=Path, default=Path("/tmp/fruitapp-bench-overlap"))
     args = parser.parse_args()
-    data = rendered_orchard(args)
+    data = rendered_orchard(args.work, args.preset, args.size, args.trees, args.frames, args.seed)
     print(f"{args.trees} {args.preset} trees of {args.frames} frames at {args.size}, SfM keyframe parallax "
           f"{args.parallax:g}; each count a fresh process\n")
     print("| counting | wall s | CPU s | frames/s | corrected counts |")
@@ -72,9 +51,7 @@ def main() -> None:
         env = with_omp_policy(policy)
         runs = []
         for _ in range(args.repeats):
-            out = subprocess.run([sys.executable, "-c", CHILD, str(data), str(args.work / "run"), str(args.parallax),
-                                  "1" if overlap else "0"], env=env, capture_output=True, text=True, check=True)
-            runs.append(json.loads(out.stdout.strip().splitlines()[-1]))
+            runs.append(child_json(CHILD, data, args.work / "run", args.parallax, "1" if overlap else "0", env=env))
         frames = args.trees * args.frames
         walls = ", ".join(f"{r['wall']:.1f}" for r in runs)
         cpus = ", ".join(f"{r['cpu']:.1f}" for r in runs)

@@ -3,8 +3,8 @@ stage breakdown, for SfM settings from every frame to keyframes on smaller image
 counts and the fruit positions move against every-frame SfM, and how far the fruit lie from the
 renderer's truth.
 
-    python bench/bench_realtime.py [--presets day night] [--size 1280x960] [--trees 3] [--frames 30 60]
-                                   [--settings every again serial keys keys800 fallback] [--seed 52]
+    python -m bench realtime [--presets day night] [--size 1280x960] [--trees 3] [--frames 30 60]
+                             [--settings every again serial keys keys800 fallback] [--seeds 52]
 
 Every setting counts the rendered orchard from scratch (a fresh run folder, in this process: the
 first count also pays the imports and the model load), so frames/s is the count's wall time, with
@@ -19,24 +19,18 @@ import argparse
 import dataclasses
 import os
 import shutil
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as `fruitapp count` sets it for an overlapped count
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_correction import label_tracks  # noqa: E402
-from bench_rows import stage_seconds  # noqa: E402
-from bench_sfm import umeyama  # noqa: E402
-
+from bench.common import label_tracks, rendered_orchard, stage_seconds, stopwatch, umeyama  # noqa: E402
 from fruitapp.core.atomic import load_npz  # noqa: E402
 from fruitapp.core.config import PipelineConfig  # noqa: E402
 from fruitapp.core.config import preset as config_preset  # noqa: E402
 from fruitapp.metrics.mot import read_mot  # noqa: E402
 from fruitapp.run.pipeline import count_dataset  # noqa: E402
-from fruitapp.synth import preset, render_dataset  # noqa: E402
+from fruitapp.synth import preset  # noqa: E402
 from fruitapp.core.types import Landmarks, SequenceTracks  # noqa: E402
 
 
@@ -128,12 +122,12 @@ def main() -> None:
     parser.add_argument("--trees", type=int, default=3)
     parser.add_argument("--frames", type=int, nargs="+", default=[30, 60], help="frames per tree (each value in turn)")
     parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
-    parser.add_argument("--seed", type=int, default=52)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[52], help="one orchard per preset, frames and seed")
     parser.add_argument("--work", type=Path, default=Path("/tmp/fruitapp-bench-realtime"))
     args = parser.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)
-    width, height = (int(x) for x in args.size.split("x"))
-    print(f"{args.trees} rendered trees per preset and frames per tree at {args.size}, seed {args.seed}; each "
+    print(f"{args.trees} rendered trees per preset, frames per tree and seed at {args.size}, seeds "
+          f"{', '.join(map(str, args.seeds))}; each "
           "setting counted from scratch; frames/s = all frames / the count's wall time. Fruit error: median "
           "distance of each fruit's landmark from the renderer's after a similarity alignment, % of the canopy "
           "width; moved: the same against the first every-frame count. Count vs truth: the corrected total "
@@ -141,10 +135,8 @@ def main() -> None:
     print("| orchard | SfM | frames/s | wall s | detections s | tracks s | sfm s | landmarks s | corrected counts | "
           "largest count change | total change | fruit error % | fruit moved % | count vs truth |")
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | --- |")
-    for name, per_tree in ((n, f) for n in args.presets for f in args.frames):
-        data = args.work / f"{name}_{args.size}_{per_tree}_{args.seed}"
-        render_dataset(data, preset(name, width=width, height=height), trees=args.trees, frames=per_tree,
-                       seed=args.seed)
+    for seed, name, per_tree in ((s, n, f) for s in args.seeds for n in args.presets for f in args.frames):
+        data = rendered_orchard(args.work, name, args.size, args.trees, per_tree, seed)
         canopy = 2 * preset(name).canopy[0]
         base: dict[str, int] | None = None
         base_xyz: dict[str, dict[int, np.ndarray]] = {}
@@ -152,9 +144,9 @@ def main() -> None:
             label, changes, overlap = SETTINGS[key]
             run = args.work / f"run_{data.name}_{key}"
             shutil.rmtree(run, ignore_errors=True)
-            started = time.perf_counter()
-            results = count_dataset(data, run, setting_config(changes), overlap=overlap)
-            wall = time.perf_counter() - started
+            with stopwatch() as watch:
+                results = count_dataset(data, run, setting_config(changes), overlap=overlap)
+            wall = watch.seconds
             counts = {r.tree: r.corrected for r in results}
             xyz = {tree: fruit_positions(run, data, tree) for tree in counts}
             if base is None:
@@ -168,7 +160,7 @@ def main() -> None:
             errors_pct = [100 * (c - g) / g for c, g in truth]
             versus = (f"{sum(c for c, _ in truth)} / {sum(g for _, g in truth)}, mean {np.mean(errors_pct):+.1f}% "
                       f"std {np.std(errors_pct, ddof=1) if len(truth) > 1 else 0:.1f}%" if truth else "-")
-            print(f"| {name}, {per_tree} frames a tree | {label} | {args.trees * per_tree / wall:.2f} | {wall:.1f} | "
+            print(f"| {name}, seed {seed}, {per_tree} frames a tree | {label} | {args.trees * per_tree / wall:.2f} | {wall:.1f} | "
                   f"{sec['detections']:.1f} | {sec['tracks']:.1f} | {sec['sfm']:.1f} | {sec['landmarks']:.1f} | "
                   f"{', '.join(str(counts[t]) for t in counts)} | {change:.1f}% | {total:+.1f}% | "
                   f"{100 * np.median(errors) / canopy:.2f} | {100 * np.median(moved) / canopy:.2f} | {versus} |", flush=True)

@@ -2,11 +2,13 @@
 a block of trees: the per-tree differences' mean (a bias) and spread, and the share of blocks of
 that many trees an unbiased count with that spread would keep within 1% by chance alone.
 
-    python bench/bench_realtime_spread.py EVERY_RUN PRESET_RUN [EVERY_RUN PRESET_RUN ...]
+    python -m bench realtime_spread EVERY_RUN PRESET_RUN [EVERY_RUN PRESET_RUN ...]
+    python -m bench realtime_spread --work /tmp/fruitapp-bench-realtime [--cheaper realtime]
 
-Each pair is two finished run folders of one dataset (``bench/bench_realtime.py`` leaves them in
-its ``--work`` folder as ``run_<block>_every`` and ``run_<block>_realtime``); the corrected counts
-of their counts.csv are compared tree by tree. Nothing is counted here.
+Each pair is two finished run folders of one dataset (``python -m bench realtime`` leaves them in
+its ``--work`` folder as ``run_<block>_every`` and ``run_<block>_realtime``; ``--work`` pairs every
+such folder with its ``--cheaper`` setting's); the corrected counts of their counts.csv are compared
+tree by tree. Nothing is counted here.
 """
 
 from __future__ import annotations
@@ -34,10 +36,17 @@ def within(limit: float, mean: float, spread: float) -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("runs", type=Path, nargs="+", help="pairs: every-frame run, then the cheaper count's run")
+    parser.add_argument("runs", type=Path, nargs="*", help="pairs: every-frame run, then the cheaper count's run")
+    parser.add_argument("--work", type=Path, help="pair the run_*_every folders here with their --cheaper runs")
+    parser.add_argument("--cheaper", default="realtime", help="with --work: the cheaper setting's name")
     parser.add_argument("--limit", type=float, default=1.0, help="the block's allowed change in %% (default 1)")
     args = parser.parse_args()
-    if len(args.runs) % 2:
+    if args.work:
+        for every_run in sorted(args.work.glob("run_*_every")):
+            cheap_run = every_run.with_name(every_run.name.removesuffix("_every") + f"_{args.cheaper}")
+            if (every_run / "counts.csv").is_file() and (cheap_run / "counts.csv").is_file():
+                args.runs += [every_run, cheap_run]
+    if not args.runs or len(args.runs) % 2:
         parser.error("give the runs in pairs: every-frame run, then the cheaper count's run")
     print("| block | trees | every frame | cheaper | change | trees the same | largest tree move |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")

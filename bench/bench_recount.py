@@ -1,15 +1,16 @@
 """Re-count latency: every tree of finished runs re-counted from the in-memory cache (what the dashboard
 does on a slider move) and through `fruitapp recount` (reads the cache, writes counts.csv).
 
-    python bench/bench_recount.py RUN [RUN ...]
+    python -m bench recount RUN [RUN ...]
 """
 
 from __future__ import annotations
 
 import argparse
-import time
+import statistics
 from pathlib import Path
 
+from bench.common import per_call_ms
 from fruitapp.core.config import CorrectConfig
 from fruitapp.run.pipeline import recount
 from fruitapp.run.session import LoadedRun
@@ -24,21 +25,12 @@ def main() -> None:
     print("| --- | ---: | ---: | ---: | ---: |")
     for run in args.runs:
         loaded = LoadedRun(run)
-        configs = [CorrectConfig(size_min=0.3 + 0.02 * i) for i in range(args.repeat)]
-        times = []
-        for c in configs:
-            start = time.perf_counter()
-            views = loaded.count(c)
-            times.append(1000 * (time.perf_counter() - start))
-        disk = []
-        for c in configs[:5]:
-            start = time.perf_counter()
-            recount(run, c)
-            disk.append(1000 * (time.perf_counter() - start))
-        times.sort()
-        disk.sort()
+        configs = iter([CorrectConfig(size_min=0.3 + 0.02 * i) for i in range(args.repeat + 5)])
+        in_memory = per_call_ms(lambda: loaded.count(next(configs)), args.repeat, warmup=0, reduce=statistics.median_high)
+        disk = per_call_ms(lambda: recount(run, next(configs)), 5, warmup=0, reduce=statistics.median_high)
+        views = loaded.count()
         tracks = sum(v.result.uncorrected for v in views.values())
-        print(f"| {run.name} | {len(views)} | {tracks} | {times[len(times) // 2]:.1f} | {disk[len(disk) // 2]:.1f} |")
+        print(f"| {run.name} | {len(views)} | {tracks} | {in_memory:.1f} | {disk:.1f} |")
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
-"""The robustness table of docs/BENCHMARKS.md: every bad-input and intrusion test, run and tallied by
-class of fault (issue #20). Hypothesis tests count their examples as tried inputs.
+"""Every bad-input and intrusion test, run and tallied by class of fault; a hypothesis test counts its
+examples as tried inputs, and a test passes when the fault is handled (a one-line named error, a note
+in the result, or the refusal it expects).
 
-    python bench/bench_robustness.py
+    python -m bench robustness
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ import xml.etree.ElementTree as ET
 from collections import defaultdict
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from bench.common import REPO
+
 FILES = ["tests/test_bad_inputs.py", "tests/test_fuzz.py", "tests/test_fuzz_readers.py", "tests/test_appserver.py",
          "tests/test_controller.py", "tests/test_io.py", "tests/test_labels.py", "tests/test_infer.py",
          "tests/test_runfolder.py", "tests/test_config.py", "tests/test_cli.py", "tests/test_pipeline.py"]
@@ -43,7 +45,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         report = Path(tmp) / "junit.xml"
         subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", f"--junitxml={report}",
-                        "-m", "not browser", *FILES], cwd=ROOT, check=False, stdout=subprocess.DEVNULL)
+                        "-m", "not browser", *FILES], cwd=REPO, check=False, stdout=subprocess.DEVNULL)
         cases = ET.parse(report).getroot().iter("testcase")
         tally: dict[str, list[int]] = defaultdict(lambda: [0, 0, 0])
         for case in cases:

@@ -1,11 +1,11 @@
-"""Whole rows counted once per tree, against each tree's own fruit: (a) today's split-and-count (the
-row's frames cut into trees by trees.csv, each piece counted alone) and (b) the row count (one pass,
-one 3D map, every fruit to the tree whose section holds it); and the row's SfM time.
+"""Whole rows counted once per tree, against each tree's own fruit: (a) split-and-count (the row's
+frames cut into trees by trees.csv, each piece counted alone) and (b) the row count (one pass, one 3D
+map, every fruit to the tree whose section holds it); and the row's SfM time.
 
-    python bench/bench_rows.py [--presets day night] [--seeds 41 42] [--trees 5] [--frames 30] [--size 1280x960]
-    python bench/bench_rows.py --long 1000      # SfM time against frames on one long day row, up to 1,000 frames
-    python bench/bench_rows.py --preset realtime  # either, counted with a preset's settings
-    python bench/bench_rows.py --preset realtime --precision float32  # ... and the network's arithmetic
+    python -m bench rows [--presets day night] [--seeds 41 42] [--trees 5] [--frames 30] [--size 1280x960]
+    python -m bench rows --long 1000      # SfM time against frames on one long day row, up to 1,000 frames
+    python -m bench rows --preset realtime  # either, counted with a preset's settings
+    python -m bench rows --preset realtime --precision float32  # ... and the network's arithmetic
 
 The rendered rows (``fruitapp synth --row``) and their runs are kept under ``--work`` (default
 /tmp/fruitapp-bench-rows): a second call with ``--recount`` re-counts them from their cached stages in
@@ -22,6 +22,7 @@ import statistics
 import time
 from pathlib import Path
 
+from bench.common import size as parse_size, stage_seconds
 from fruitapp.core.config import PipelineConfig
 from fruitapp.core.config import preset as config_preset
 from fruitapp.inputs.datasets import open_dataset, read_ground_truth
@@ -51,14 +52,6 @@ def split_dataset(row_data: Path, out: Path) -> Path:
 
 def errors(counts: dict[str, int], truth: dict[str, int]) -> list[float]:
     return [100 * (counts[t] - truth[t]) / truth[t] for t in truth if t in counts and truth[t]]
-
-
-def stage_seconds(run: Path) -> dict[str, float]:
-    seconds: dict[str, float] = {}
-    for marker in (run / "trees").glob("*/*.done.json"):
-        stage = marker.name.split(".")[0]
-        seconds[stage] = seconds.get(stage, 0.0) + json.loads(marker.read_text())["seconds"]
-    return seconds
 
 
 def corrected(run: Path) -> dict[str, int]:
@@ -171,7 +164,7 @@ def main() -> None:
     parser.add_argument("--recount", action="store_true",
                         help="re-count finished runs from their cache (after a change of the counting or the split)")
     args = parser.parse_args()
-    size = tuple(int(x) for x in args.size.lower().split("x"))
+    size = parse_size(args.size)
     args.work.mkdir(parents=True, exist_ok=True)
     config = config_preset(args.preset)
     tag = "" if args.preset == "default" else f"_{args.preset}"

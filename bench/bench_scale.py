@@ -1,12 +1,12 @@
 """The automatic inference scale on rendered orchards: the scale each tree chose and its corrected
-count, against the same trees counted at one fixed scale chosen by hand (issue #23).
+count, against the same trees counted at one fixed scale chosen by hand.
 
-    python bench/bench_scale.py DATASET [DATASET ...] [--fixed-scale 1.0] [--rule now|before] [--runs DIR]
+    python -m bench scale DATASET [DATASET ...] [--fixed-scale 1.0] [--rule now|before] [--runs DIR]
 
 Each dataset is counted twice with the default config (shipped model): once as it is (automatic
 scale) and once with ``segment.fruit_radius_px = 0`` and the frames resized to ``--fixed-scale``
 (1.0: the frames as filmed). Prints a markdown table per tree and the totals per dataset. ``--rule
-before`` searches for the automatic scale as before the third round of issue #23 (see ``RULES``).
+before`` searches for the automatic scale with the looser rule of ``RULES``.
 """
 
 from __future__ import annotations
@@ -24,9 +24,9 @@ from fruitapp.segment import infer
 from fruitapp.run.stages import detection_summary
 
 RULES = {"before": (1.05, float("inf")), "now": (infer.AUTO_SCALE_STEP, infer.OUTLIER_IMAGE_RATIO)}
-"""The automatic scale's search rules: ``before``, it stopped within 5% of the scale the fruit ask for
-and measured every probe frame; ``now``, within 3%, and a probe frame whose blobs run far larger than
-the others' is left out of the measure (``AUTO_SCALE_STEP``, ``OUTLIER_IMAGE_RATIO``)."""
+"""The automatic scale's search rules: ``now`` (fruitapp's) stops within 3% of the scale the fruit ask
+for, and a probe frame whose blobs run far larger than the others' is left out of the measure
+(``AUTO_SCALE_STEP``, ``OUTLIER_IMAGE_RATIO``); ``before`` stops within 5% and measures every probe."""
 
 
 def use_rule(name: str) -> None:

@@ -3,11 +3,10 @@
 For each preset and seed, one rendered tree (480x360, 30 frames, as in ``tests/test_scale_decoys.py``)
 is counted as rendered and with each misleading start (``fruitapp.synth.starts``), without SfM (the
 tracker's count follows the scale). Each disturbed tree is also counted at the undisturbed tree's
-scale, fixed: what its frames give when the start does not sway the scale. The rules compared:
+scale, fixed: what its frames give when the start does not sway the scale. ``--rules`` picks the
+search rules of ``bench.bench_scale.RULES`` (default: fruitapp's, ``now``).
 
-``bench_scale.RULES``: ``before`` and ``now`` (a tighter stop, outlier probe frames left out).
-
-    python bench/bench_scale_decoys.py [--presets day night] [--seeds 7 11 13] [--precision auto]
+    python -m bench scale_decoys [--presets day night] [--seeds 7 11 13] [--precision auto] [--rules now before]
 """
 
 from __future__ import annotations
@@ -15,19 +14,16 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
-import sys
 import tempfile
 from pathlib import Path
 
+from bench.bench_scale import RULES, use_rule
 from fruitapp.core.config import PipelineConfig
 from fruitapp.run.pipeline import count_dataset
 from fruitapp.segment import network
 from fruitapp.run.stages import detection_summary
 from fruitapp.synth import preset, render_dataset
 from fruitapp.synth.starts import STARTS, copy_with_start
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_scale import RULES, use_rule  # noqa: E402
 
 
 def tracks(run: Path) -> dict[str, int]:
@@ -44,6 +40,7 @@ def main() -> None:
     parser.add_argument("--presets", nargs="+", default=["day", "night"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[7, 11, 13])
     parser.add_argument("--precision", default="auto", choices=["auto", "float32", "bfloat16"])
+    parser.add_argument("--rules", nargs="+", default=["now"], choices=sorted(RULES))
     args = parser.parse_args()
     base = PipelineConfig()
     config = dataclasses.replace(base, sfm=dataclasses.replace(base.sfm, enabled=False),
@@ -53,7 +50,7 @@ def main() -> None:
     print("| preset | seed | rule | start | scale | off the undisturbed scale | fruit tracks | "
           "at the undisturbed scale | count off |")
     print("| --- | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: |")
-    worst: dict[str, list[float]] = {rule: [0.0, 0.0] for rule in RULES}
+    worst: dict[str, list[float]] = {rule: [0.0, 0.0] for rule in args.rules}
     for name in args.presets:
         for seed in args.seeds:
             dataset = root / f"{name}{seed}"
@@ -62,7 +59,7 @@ def main() -> None:
             copy_with_start(source, dataset / "trees" / "clean", None)
             for start, edit in STARTS.items():
                 copy_with_start(source, dataset / "trees" / start, edit)
-            for rule in RULES:
+            for rule in args.rules:
                 use_rule(rule)
                 auto = dataset / f"auto-{rule}"
                 count_dataset(dataset / "trees", auto, config)

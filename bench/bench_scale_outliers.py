@@ -1,12 +1,12 @@
 """How far a probe frame's own fruit size runs from the median frame's, on data without a decoy:
-the evidence for ``OUTLIER_IMAGE_RATIO`` (issue #23, third round).
+the evidence for ``OUTLIER_IMAGE_RATIO``.
 
 For each sequence (its 12 spread probe frames) and each folder of photos (16 spread images of one
 size, as ``fruitapp detect`` picks them), the automatic scale is chosen as in a count, and at that
 scale each image's upper-quartile blob radius is divided by the median image's. Prints the ratios,
 sorted; images with under 3 blobs have none.
 
-    python bench/bench_scale_outliers.py data_samples/demo/day data_samples/demo/night \\
+    python -m bench scale_outliers data_samples/demo/day data_samples/demo/night \\
         ../shared/data/applebbch81/images [--precision auto]
 """
 
@@ -49,8 +49,8 @@ def main() -> None:
             for path in image_files(folder):
                 by_size.setdefault(read_image(path).shape, []).append(path)
             for shape, paths in by_size.items():
-                groups.append((f"{folder.name} ({shape[1]}x{shape[0]})", [read_image(p) for p in spread_sample(paths)],
-                               segmenter.target_radius))
+                groups.append((f"{folder.parent.name}/{folder.name} ({shape[1]}x{shape[0]})",
+                               [read_image(p) for p in spread_sample(paths)], segmenter.target_radius))
         for name, images, target in groups:
             scale, found = ratios(segmenter, images, target)
             print(f"| {name} | {scale:.3f} | {len(found)} of {len(images)} | {max(found, default=float('nan')):.2f} | "

@@ -1,46 +1,32 @@
 """Segmentation benchmark: accuracy on held-out apple trees and speed on 1280x960 frames.
 
-Frames: the held-out test tiles (trees never used in training, see bench/train_apple_model.py),
+Frames: the held-out test tiles (trees never used in training, ``bench.common.apple_split``),
 shrunk by 0.45 (the fruit size of a 1280x960 orchard frame, since the tiles are 640 px crops of
 3008x2000 photos) and laid out 4 x 3 into 1280x960 mosaics with their boxes moved along. Speed is end
 to end from a decoded frame to Detections (resize, network, blobs), on this machine's threads.
 
-    python bench/bench_segment.py MODEL.pt [MODEL.pt ...] [--max-side 1280 960 640]
+    python -m bench segment MODEL.pt [MODEL.pt ...] [--max-side 1280 960 640]
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime
 import os
-import platform
-import sys
 import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
+from bench.common import apple_split
+from fruitapp.core.config import SegmentConfig
+from fruitapp.metrics.counts import DetectionMetrics, match_detections, matched_detections
+from fruitapp.segment.infer import Segmenter, load_model
+from fruitapp.segment.samples import load_samples
+from fruitapp.segment.validate import evaluate_samples
 
-from fruitapp.core.config import SegmentConfig  # noqa: E402
-from fruitapp.metrics.counts import DetectionMetrics, match_detections, matched_detections  # noqa: E402
-from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
-from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.segment.samples import group_of, load_samples  # noqa: E402
-from fruitapp.segment.validate import evaluate_samples  # noqa: E402
-
-DATA = REPO.parent / "shared" / "data" / "applebbch81"
 FRAME_W, FRAME_H, FRUIT_SCALE = 1280, 960, 0.45
-
-
-def test_trees(seed: int = 0, count: int = 10) -> set[str]:
-    """The same held-out trees as bench/train_apple_model.py."""
-    items = load_labelled_images(DATA / "images", DATA / "labels")
-    trees = sorted({group_of(i.image_path) for i in items})
-    return set(np.random.default_rng(seed).choice(trees, count, replace=False).tolist())
 
 
 def mosaics(samples, cols: int = 4, rows: int = 3):
@@ -73,14 +59,11 @@ def main() -> None:
                         help="network arithmetic to measure (segment.precision values)")
     parser.add_argument("--split-touching-off", action="store_true", help="measure without splitting touching fruit")
     args = parser.parse_args()
-    held = test_trees()
-    items = [i for i in load_labelled_images(DATA / "images", DATA / "labels") if group_of(i.image_path) in held]
+    _, items, held = apple_split()
     samples = load_samples(items)
     frames = mosaics(samples)
-    print(f"Segmentation benchmark, {datetime.date.today()}, {platform.node()}: {os.cpu_count()} CPUs, "
-          f"{args.threads} torch threads; {len(samples)} test tiles of {len(held)} held-out trees, "
-          f"{len(frames)} mosaic frames of {FRAME_W}x{FRAME_H}, split touching {'off' if args.split_touching_off else 'on'}")
-    print(f"Command: python bench/bench_segment.py {' '.join(sys.argv[1:])}\n")
+    print(f"{args.threads} torch threads; {len(samples)} test tiles of {len(held)} held-out trees, {len(frames)} mosaic "
+          f"frames of {FRAME_W}x{FRAME_H}, split touching {'off' if args.split_touching_off else 'on'}\n")
     print("| model | width | params | tile F1 | precision | inference size | frame P | frame R "
           "| frame F1 | frame F1 (IoU>=0.5) | small FP | frames/s |")
     print("| --- | ---: | ---: | ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")

@@ -2,9 +2,9 @@
 
 Clones this repository into a temporary folder, then times `make test` (first: creates .venv and
 installs), `make test` again (must be fast: nothing to install), and `make app` until the dashboard
-answers HTTP 200 on 127.0.0.1. Prints a Markdown table for docs/BENCHMARKS.md.
+answers HTTP 200 on 127.0.0.1.
 
-    python bench/bench_setup.py [--keep]
+    python -m bench setup [--keep]
 
 The pip cache of the machine is used as it is (a machine that never installed these packages
 downloads them once more).
@@ -13,12 +13,10 @@ downloads them once more).
 from __future__ import annotations
 
 import argparse
-import datetime
 import os
 import platform
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -26,7 +24,7 @@ import time
 import urllib.request
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from bench.common import REPO, tests_module
 
 
 def timed(command: list[str], cwd: Path, log: Path) -> float:
@@ -39,14 +37,8 @@ def timed(command: list[str], cwd: Path, log: Path) -> float:
     return seconds
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def time_app(clone: Path, log: Path, timeout: float = 300) -> float:
-    port = free_port()
+    port = tests_module("browserkit").free_port()
     started = time.perf_counter()
     with open(log, "w") as out:
         proc = subprocess.Popen(["make", "app", f"PORT={port}"], cwd=clone, stdout=out, stderr=subprocess.STDOUT,
@@ -81,9 +73,7 @@ def main() -> None:
         ("make app (until the page answers 200)", time_app(clone, work / "app.log")),
     ]
     tail = (work / "test2.log").read_text().strip().splitlines()[-1]
-    print(f"Setup benchmark, {datetime.date.today()}, commit {commit}, {platform.node() or 'this machine'}: "
-          f"{os.cpu_count()} CPUs, Python {platform.python_version()}")
-    print(f"Command: python bench/bench_setup.py; last line of the test run: `{tail}`\n")
+    print(f"Commit {commit}, Python {platform.python_version()}; last line of the test run: `{tail}`\n")
     print("| step | seconds |\n| --- | ---: |")
     for name, seconds in rows:
         print(f"| {name} | {seconds:.0f} |")

@@ -2,49 +2,32 @@
 with COLMAP's own masks (mask_path: the same fruit boxes + margin). Time, registered frames, mean
 reprojection error, and landmark error against the rendered truth after a similarity alignment.
 
-    python bench/bench_sfm.py [--frames 60] [--size 1280x960] [--preset day]
+    python -m bench sfm [--frames 60] [--size 1280x960] [--preset day]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_correction import label_tracks  # noqa: E402
-
-from fruitapp.core.config import PipelineConfig, SfmConfig  # noqa: E402
-from fruitapp.inputs.datasets import open_dataset, read_camera  # noqa: E402
-from fruitapp.sfm.landmarks import localize  # noqa: E402
-from fruitapp.metrics.mot import read_mot  # noqa: E402
-from fruitapp.count.counting import TreeView  # noqa: E402
-from fruitapp.run.pipeline import count_dataset  # noqa: E402
-from fruitapp.run.stages import DEFAULT_STAGES, Pipeline  # noqa: E402
-from fruitapp.core.atomic import load_npz  # noqa: E402
-from fruitapp.sfm.fruitfocus import background_colour, fruit_focused, fruit_mask  # noqa: E402
-from fruitapp.sfm.colmap import reconstruct  # noqa: E402
-from fruitapp.synth import preset, render_dataset  # noqa: E402
-from fruitapp.core.types import SequenceDetections, SequenceTracks, TreeResult  # noqa: E402
-
-
-def umeyama(source: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """Similarity (scale, R, t) minimising |target - (s R source + t)|."""
-    mu_s, mu_t = source.mean(0), target.mean(0)
-    a, b = source - mu_s, target - mu_t
-    u, d, vt = np.linalg.svd(b.T @ a / len(source))
-    sign = np.eye(3)
-    if np.linalg.det(u) * np.linalg.det(vt) < 0:
-        sign[2, 2] = -1
-    rotation = u @ sign @ vt
-    scale = np.trace(np.diag(d) @ sign) / a.var(0).sum()
-    return scale, rotation, mu_t - scale * rotation @ mu_s
+from bench.common import label_tracks, size, stopwatch, umeyama
+from fruitapp.core.config import PipelineConfig, SfmConfig
+from fruitapp.inputs.datasets import open_dataset, read_camera
+from fruitapp.sfm.landmarks import localize
+from fruitapp.metrics.mot import read_mot
+from fruitapp.count.counting import TreeView
+from fruitapp.run.pipeline import count_dataset
+from fruitapp.run.stages import DEFAULT_STAGES, Pipeline
+from fruitapp.core.atomic import load_npz
+from fruitapp.sfm.fruitfocus import background_colour, fruit_focused, fruit_mask
+from fruitapp.sfm.colmap import reconstruct
+from fruitapp.synth import preset, render_dataset
+from fruitapp.core.types import SequenceDetections, SequenceTracks, TreeResult
 
 
 @dataclass
@@ -105,7 +88,7 @@ def main() -> None:
     parser.add_argument("--first-octave", type=int, default=SfmConfig().sift_first_octave)
     parser.add_argument("--modes", nargs="+", default=["fruit", "full", "masks"])
     args = parser.parse_args()
-    width, height = (int(x) for x in args.size.split("x"))
+    width, height = size(args.size)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         tree = render_tree(tmp, args.preset, width, height, args.frames)
@@ -127,12 +110,12 @@ def main() -> None:
               "landmark error (median, % of canopy width) |")
         print("| --- | ---: | ---: | ---: | ---: | ---: |")
         for mode, folder in folders.items():
-            start = time.perf_counter()
-            result = reconstruct(folder, tree.camera, tmp / f"colmap_{mode}", image_names=tree.names,
-                                 overlap=config.sequential_overlap, max_image_size=config.max_image_side,
-                                 first_octave=config.sift_first_octave,
-                                 mask_dir=tmp / "mask_files" if mode == "masks" else None)
-            seconds = time.perf_counter() - start
+            with stopwatch() as watch:
+                result = reconstruct(folder, tree.camera, tmp / f"colmap_{mode}", image_names=tree.names,
+                                     overlap=config.sequential_overlap, max_image_size=config.max_image_side,
+                                     first_octave=config.sift_first_octave,
+                                     mask_dir=tmp / "mask_files" if mode == "masks" else None)
+            seconds = watch.seconds
             label = {"fruit": "fruit-focused (paper)", "full": "whole images", "masks": "whole images + COLMAP masks"}[mode]
             print(f"| {label} | {seconds:.1f} | {int(result.registered.sum())}/{len(tree.names)} | "
                   f"{result.mean_reprojection_error:.2f} | {result.features_per_image:.0f} | "

@@ -1,25 +1,23 @@
 """SfM time by stage (features, matching, mapping) with COLMAP options changed one at a time, on one
 rendered day tree (fruit-focused images): which option buys the time, at what cost in registration
-and landmark error. ``bench/bench_sfm.py`` measures the adopted defaults across image modes.
+and landmark error. ``python -m bench sfm`` measures the defaults across image modes.
 
-    python bench/bench_sfm_stages.py [--frames 60] [--size 1280x960] [--only "first octave 0"]
+    python -m bench sfm_stages [--frames 60] [--size 1280x960] [--only "first octave 0"]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 from pathlib import Path
 
 import cv2
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_sfm import landmark_error, render_tree  # noqa: E402
-
-from fruitapp.core.config import SfmConfig  # noqa: E402
-from fruitapp.sfm.fruitfocus import background_colour, fruit_focused  # noqa: E402
-from fruitapp.sfm.colmap import ColmapOptions, colmap_options, reconstruct  # noqa: E402
+from bench.bench_sfm import landmark_error, render_tree
+from bench.common import size
+from fruitapp.core.config import SfmConfig
+from fruitapp.sfm.fruitfocus import background_colour, fruit_focused
+from fruitapp.sfm.colmap import ColmapOptions, colmap_options, reconstruct
 
 
 def _global_ba(ratio: float, iterations: int):
@@ -45,7 +43,7 @@ def main() -> None:
     parser.add_argument("--size", default="1280x960")
     parser.add_argument("--only", nargs="+", help="variants whose name contains one of these")
     args = parser.parse_args()
-    width, height = (int(x) for x in args.size.split("x"))
+    width, height = size(args.size)
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         tree = render_tree(tmp, "day", width, height, args.frames)

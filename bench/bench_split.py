@@ -2,7 +2,7 @@
 sequences are joined into one video (each tree's pass starts and ends where the camera sees only the
 gap), and the cuts found are compared with the true boundaries.
 
-    python bench/bench_split.py DATASET [DATASET ...] [--step 2]
+    python -m bench split DATASET [DATASET ...] [--step 2]
 """
 
 from __future__ import annotations

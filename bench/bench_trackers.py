@@ -6,7 +6,7 @@ paper tracker's auto age threshold (a third of the frames a fruit stays in view)
 rendered truth: count L1 / error mean / error std (uncorrected counts), IDF1, HOTA, MOTA, and tracking
 frames per second (detection excluded; KLT and camera-motion compensation included).
 
-    python bench/bench_trackers.py DATASET [DATASET ...] --run-root /tmp/bench_runs
+    python -m bench trackers DATASET [DATASET ...] --run-root /tmp/bench_runs
 
 Needs the bench extras: `make bench-install` (trackers, supervision, installed without their
 opencv-python dependency, which would clash with opencv-python-headless).
@@ -15,6 +15,7 @@ opencv-python dependency, which would clash with opencv-python-headless).
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -25,7 +26,7 @@ from fruitapp.core.config import PipelineConfig, TrackConfig
 from fruitapp.metrics.counts import count_metrics
 from fruitapp.inputs.datasets import open_dataset
 from fruitapp.metrics.mot import read_mot, tracking_metrics, tracks_to_rows
-from fruitapp.count.counting import TreeView  # noqa: E402
+from fruitapp.count.counting import TreeView
 from fruitapp.run.pipeline import count_dataset
 from fruitapp.run.stages import DEFAULT_STAGES, Pipeline
 from fruitapp.core.atomic import load_npz
@@ -114,8 +115,8 @@ def main() -> None:
                 entry["metrics"].append(tracking_metrics(mot_truth, rows))
                 entry["seconds"] += seconds
                 entry["frames"] += len(grays)
-                print(f"{key} {name}: count {estimate} / truth {truth[tree]}", flush=True)
-    print("\n| tracker | count / truth | count L1 | error mean % | error std % | IDF1 | HOTA | MOTA | frames/s |")
+                print(f"{key} {name}: count {estimate} / truth {truth[tree]}", file=sys.stderr, flush=True)
+    print("| tracker | count / truth | count L1 | error mean % | error std % | IDF1 | HOTA | MOTA | frames/s |")
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for name, entry in table.items():
         m = count_metrics(entry["est"], entry["truth"])

@@ -1,7 +1,7 @@
 """Tracking alone (detections given): frames per second of the paper's tracker with 50 fruit per frame,
 KLT included, on a textured scene sliding sideways at 1280x960.
 
-    python bench/bench_tracking_speed.py [--fruit 50] [--frames 200]
+    python -m bench tracking_speed [--fruit 50] [--frames 200]
 """
 
 from __future__ import annotations

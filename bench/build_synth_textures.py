@@ -7,31 +7,23 @@ the training split are used, so renders never show the held-out test trees. Outp
 fruitapp/synth/assets/: ``fruit_<kind>.png`` (RGBA atlas, 64 px cells), ``foliage.jpg`` (128 px cells)
 and ATTRIBUTION.md.
 
-    python bench/build_synth_textures.py [--shared ../shared/data]
+    python -m bench build_synth_textures [--shared ../shared/data]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from train_apple_model import TEST_TREES  # noqa: E402  (same split as the shipped model)
+from bench.common import REPO, SHARED, held_out_trees
+from fruitapp.segment.labels import load_labelled_images
+from fruitapp.segment.samples import group_of
 
-from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.segment.samples import group_of  # noqa: E402
-
-ASSETS = Path(__file__).resolve().parents[1] / "fruitapp" / "synth" / "assets"
+ASSETS = REPO / "fruitapp" / "synth" / "assets"
 FRUIT_CELL, FOLIAGE_CELL = 64, 128
-
-
-def _test_trees(trees: list[str], seed: int = 0) -> set[str]:
-    rng = np.random.default_rng(seed)
-    return set(rng.choice(trees, TEST_TREES, replace=False).tolist())
 
 
 def fruit_mask_fraction(bgr: np.ndarray, pear: bool) -> float:
@@ -120,13 +112,13 @@ def atlas(cells: list[np.ndarray], columns: int) -> np.ndarray:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--shared", type=Path, default=Path(__file__).resolve().parents[2] / "shared" / "data")
+    parser.add_argument("--shared", type=Path, default=SHARED)
     args = parser.parse_args()
     rng = np.random.default_rng(0)
     ASSETS.mkdir(parents=True, exist_ok=True)
     apples = load_labelled_images(args.shared / "applebbch81" / "images", args.shared / "applebbch81" / "labels")
     trees = sorted({group_of(i.image_path) for i in apples})
-    held_out = _test_trees(trees)
+    held_out = held_out_trees(trees)  # the shipped model's test trees: renders never show them
     apples = [i for i in apples if group_of(i.image_path) not in held_out]
     pears = load_labelled_images(args.shared / "pear640" / "images", args.shared / "pear640" / "labels")
     fruit = {"apple": cut_fruit(apples, 96, rng, "apple"), "pear": cut_fruit(pears, 48, rng, "pear")}

@@ -1,7 +1,7 @@
 """Where one tree's count spends its time, without SfM: cProfile of ``count_dataset`` on one tree,
 the functions with the most time of their own first.
 
-    python bench/profile_tree.py DATASET [--tree tree_01] [--preset realtime] [--top 18]
+    python -m bench profile_tree DATASET [--tree tree_01] [--preset realtime] [--top 18]
 
 Run with ``OMP_WAIT_POLICY=PASSIVE`` to profile as ``fruitapp count`` runs (its overlapped counts set it).
 """

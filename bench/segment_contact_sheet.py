@@ -1,27 +1,22 @@
 """Look at the segmentation: a contact sheet of tiles with the fruit probability (red tint), the
 blobs found (cyan outlines, yellow centres) and the labelled boxes (green).
 
-    python bench/segment_contact_sheet.py MODEL.pt OUT.png [--trees validation|test] [--scale 1.0] [--count 8]
+    python -m bench segment_contact_sheet MODEL.pt OUT.png [--trees validation|test] [--scale 1.0] [--count 8]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-from fruitapp.core.config import SegmentConfig  # noqa: E402
-from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
-from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.segment.samples import group_of  # noqa: E402
-
-DATA = REPO.parent / "shared" / "data" / "applebbch81"
+from bench.common import APPLES, apple_split
+from fruitapp.core.config import SegmentConfig
+from fruitapp.segment.infer import Segmenter, load_model
+from fruitapp.segment.labels import load_labelled_images
+from fruitapp.segment.samples import group_of
 
 
 def main() -> None:
@@ -31,17 +26,12 @@ def main() -> None:
     parser.add_argument("--trees", choices=["validation", "test"], default="validation")
     parser.add_argument("--scale", type=float, default=1.0)
     parser.add_argument("--count", type=int, default=8)
-    parser.add_argument("--data", type=Path, default=DATA)
+    parser.add_argument("--data", type=Path, default=APPLES)
     args = parser.parse_args()
     loaded = load_model(args.model)
-    if args.trees == "validation":
-        groups = set(loaded.card.get("validation_groups", []))
-    else:
-        sys.path.insert(0, str(REPO / "bench"))
-        from bench_segment import test_trees
-
-        groups = test_trees()
-    items = [i for i in load_labelled_images(args.data / "images", args.data / "labels") if group_of(i.image_path) in groups]
+    items = load_labelled_images(args.data / "images", args.data / "labels")
+    groups = set(loaded.card.get("validation_groups", [])) if args.trees == "validation" else apple_split(items=items)[2]
+    items = [i for i in items if group_of(i.image_path) in groups]
     items = items[:: max(1, len(items) // args.count)][: args.count]
     segmenter = Segmenter(loaded.model, SegmentConfig(max_side=0, min_side=0, fruit_radius_px=0), model_threshold=float(loaded.card.get("threshold", 0.5)))
     cells = []

@@ -1,7 +1,7 @@
 """Contact sheet of rendered frames with the truth boxes drawn (green: counted target fruit, yellow:
 target fruit under the visibility rule in this frame).
 
-    python bench/synth_contact_sheet.py DATASET --out sheet.png [--tree tree_01] [--frames 6]
+    python -m bench synth_contact_sheet DATASET --out sheet.png [--tree tree_01] [--frames 6]
 """
 
 from __future__ import annotations

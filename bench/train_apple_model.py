@@ -4,7 +4,7 @@ Trees (tree codes in the file names) are split three ways with a fixed seed: TES
 seen in training; the rest are split again by ``train()`` into training and validation (early
 stopping). The held-out F1 printed here is the number to quote.
 
-    python bench/train_apple_model.py [--width 0.125] [--out fruitapp/segment/weights/apple_fcn8s.pt]
+    python -m bench train_apple_model [--width 0.125] [--out fruitapp/segment/weights/apple_fcn8s.pt]
 """
 
 from __future__ import annotations
@@ -14,35 +14,18 @@ import dataclasses
 import datetime
 import json
 import logging
-import sys
-import time
 from pathlib import Path
 
-import numpy as np
+from bench.common import APPLES, FAST_MODEL, TEST_TREES, apple_split, stopwatch
+from fruitapp.segment.infer import load_model
+from fruitapp.segment.labels import load_labelled_images
+from fruitapp.segment.train import train_to_file, TrainConfig
+from fruitapp.segment.trainconfig import ENCODERS
+from fruitapp.segment.samples import group_of, load_samples
+from fruitapp.segment.validate import evaluate_samples
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-from fruitapp.segment.infer import load_model  # noqa: E402
-from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.segment.train import train_to_file, TrainConfig  # noqa: E402
-from fruitapp.segment.trainconfig import ENCODERS  # noqa: E402
-from fruitapp.segment.samples import group_of, load_samples  # noqa: E402
-from fruitapp.segment.validate import evaluate_samples  # noqa: E402
-
-DATA = REPO.parent / "shared" / "data" / "applebbch81"
 ATTRIBUTION = ("AppleBBCH81 (LatHort orchard, Dobele, Latvia; CC BY 4.0), Kaggle set projectlzp201910094/applebbch81, "
                "commit 982445d15077531a3bff0da27aa1764c64863fca")
-TEST_TREES = 10
-
-
-def split_apple(items, seed: int = 0):
-    """(training items, test items, test trees): TEST_TREES whole trees held out with ``seed``."""
-    trees = sorted({group_of(i.image_path) for i in items})
-    rng = np.random.default_rng(seed)
-    test_trees = set(rng.choice(trees, TEST_TREES, replace=False).tolist())
-    return ([i for i in items if group_of(i.image_path) not in test_trees],
-            [i for i in items if group_of(i.image_path) in test_trees], test_trees)
 
 
 def main() -> None:
@@ -53,7 +36,7 @@ def main() -> None:
     parser.add_argument("--stem", choices=["vgg", "strided"], default=TrainConfig.stem)
     parser.add_argument("--steps-per-epoch", type=int, default=TrainConfig.steps_per_epoch)
     parser.add_argument("--epochs", type=int, default=TrainConfig.epochs)
-    parser.add_argument("--out", type=Path, default=REPO / "fruitapp" / "segment" / "weights" / "apple_fcn8s.pt")
+    parser.add_argument("--out", type=Path, default=FAST_MODEL)
     parser.add_argument("--scale-min", type=float, default=TrainConfig.scale_min)
     parser.add_argument("--scale-max", type=float, default=TrainConfig.scale_max)
     parser.add_argument("--eval-scales", type=float, nargs="+", default=list(TrainConfig.eval_scales),
@@ -62,19 +45,19 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
-    items = load_labelled_images(DATA / "images", DATA / "labels")
+    items = load_labelled_images(APPLES / "images", APPLES / "labels")
     trees = sorted({group_of(i.image_path) for i in items})
-    train_items, test_items, test_trees = split_apple(items, args.seed)
+    train_items, test_items, test_trees = apple_split(args.seed, items)
     config = dataclasses.replace(TrainConfig(), encoder=args.encoder, learning_rate=args.learning_rate, width=args.width, stem=args.stem, epochs=args.epochs,
                                  steps_per_epoch=args.steps_per_epoch, seed=args.seed, threads=args.threads,
                                  scale_min=args.scale_min, scale_max=args.scale_max,
                                  eval_scales=tuple(args.eval_scales))
-    started = time.perf_counter()
-    card = train_to_file(train_items, args.out, config,
-                         data_note=f"{ATTRIBUTION}; {len(train_items)} tiles of {len(trees) - TEST_TREES} trees "
-                                   f"(test trees held out: {', '.join(sorted(test_trees))})",
-                         progress=lambda e, n, row: print(f"epoch {e}/{n}: {row}", flush=True))
-    seconds = time.perf_counter() - started
+    with stopwatch() as watch:
+        card = train_to_file(train_items, args.out, config,
+                             data_note=f"{ATTRIBUTION}; {len(train_items)} tiles of {len(trees) - TEST_TREES} trees "
+                                       f"(test trees held out: {', '.join(sorted(test_trees))})",
+                             progress=lambda e, n, row: print(f"epoch {e}/{n}: {row}", flush=True))
+    seconds = watch.seconds
     loaded = load_model(args.out)
     model, threshold = loaded.model, float(loaded.card.get("threshold", 0.5))
     test = load_samples(test_items)

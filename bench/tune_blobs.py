@@ -1,9 +1,9 @@
 """Blob settings on validation trees: F1 over probability threshold x minimum blob area.
 
 Uses the validation trees recorded in the model card (never the held-out test trees), so picking
-settings here does not leak into the test numbers of bench/train_apple_model.py.
+settings here does not leak into the test numbers of ``python -m bench train_apple_model``.
 
-    python bench/tune_blobs.py MODEL.pt [--data ../shared/data/applebbch81]
+    python -m bench tune_blobs MODEL.pt [--data ../shared/data/applebbch81]
 """
 
 from __future__ import annotations
@@ -15,21 +15,19 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-REPO = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(REPO))
-
-from fruitapp.core.config import SegmentConfig  # noqa: E402
-from fruitapp.metrics.counts import DetectionMetrics, match_detections  # noqa: E402
-from fruitapp.segment.blobs import blobs_from_probability  # noqa: E402
-from fruitapp.segment.infer import Segmenter, load_model  # noqa: E402
-from fruitapp.segment.labels import load_labelled_images  # noqa: E402
-from fruitapp.segment.samples import group_of, load_samples  # noqa: E402
+from bench.common import APPLES
+from fruitapp.core.config import SegmentConfig
+from fruitapp.metrics.counts import DetectionMetrics, match_detections
+from fruitapp.segment.blobs import blobs_from_probability
+from fruitapp.segment.infer import Segmenter, load_model
+from fruitapp.segment.labels import load_labelled_images
+from fruitapp.segment.samples import group_of, load_samples
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("model", type=Path)
-    parser.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data" / "applebbch81")
+    parser.add_argument("--data", type=Path, default=APPLES)
     parser.add_argument("--thresholds", type=float, nargs="+", default=[0.3, 0.4, 0.5, 0.6, 0.7, 0.8])
     parser.add_argument("--min-areas", type=int, nargs="+", default=[20, 60, 150],
                         help="minimum blob areas in pixels at frame scale (0.45 of the tiles)")

@@ -3,19 +3,15 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
-from bench_correction import label_tracks  # noqa: E402
-from bench_sfm import umeyama  # noqa: E402
-
-from fruitapp.core.config import CorrectConfig  # noqa: E402
-from fruitapp.metrics.mot import read_mot  # noqa: E402
-from fruitapp.run.session import LoadedRun  # noqa: E402
-from fruitapp.core.types import Reason  # noqa: E402
+from bench.common import label_tracks, umeyama
+from fruitapp.core.config import CorrectConfig
+from fruitapp.metrics.mot import read_mot
+from fruitapp.run.session import LoadedRun
+from fruitapp.core.types import Reason
 
 
 def _truth_positions(tree: Path) -> dict[int, np.ndarray]:
