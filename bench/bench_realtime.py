@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as `fruitapp count` sets it for an overlapped count
-from bench.common import label_tracks, rendered_orchard, stage_seconds, stopwatch, umeyama  # noqa: E402
+from bench.common import label_tracks, rendered_orchard, stage_seconds, stopwatch, fit_similarity  # noqa: E402
 from fruitapp.core.atomic import load_npz  # noqa: E402
 from fruitapp.core.config import PipelineConfig  # noqa: E402
 from fruitapp.core.config import preset as config_preset  # noqa: E402
@@ -106,7 +106,7 @@ def aligned_error(found: dict[int, np.ndarray], target: dict[int, np.ndarray]) -
     if len(common) < 4:
         return np.zeros(0)
     a, b = np.array([found[k] for k in common]), np.array([target[k] for k in common])
-    s, r, t = umeyama(a, b)
+    s, r, t = fit_similarity(a, b)
     return np.linalg.norm(b - (s * a @ r.T + t), axis=1)
 
 

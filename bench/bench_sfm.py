@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from bench.common import label_tracks, size, stopwatch, umeyama
+from bench.common import label_tracks, size, stopwatch, fit_similarity
 from fruitapp.core.config import PipelineConfig, SfmConfig
 from fruitapp.inputs.datasets import open_dataset, read_camera
 from fruitapp.sfm.landmarks import localize
@@ -73,7 +73,7 @@ def landmark_error(tree: RenderedTree, result) -> float:
         return float("nan")
     found = landmarks.positions_world[ids]
     truth = np.array([tree.truth_xyz[tree.labels[tree.tracks.tracks[i].track_id]] for i in ids])
-    s, r, t = umeyama(found, truth)
+    s, r, t = fit_similarity(found, truth)
     residual = np.linalg.norm(truth - (s * found @ r.T + t), axis=1)
     return 100 * float(np.median(residual)) / (2 * preset(tree.preset).canopy[0])
 

@@ -125,17 +125,15 @@ def truth_boxes(tree_folder: Path, visible: float) -> dict[int, np.ndarray]:
     return {int(f) - 1: boxes[rows[:, 0] == f] for f in np.unique(rows[:, 0])}
 
 
-def umeyama(source: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
-    """Similarity (scale, R, t) minimising |target - (s R source + t)|."""
-    mu_s, mu_t = source.mean(0), target.mean(0)
-    a, b = source - mu_s, target - mu_t
-    u, d, vt = np.linalg.svd(b.T @ a / len(source))
-    sign = np.eye(3)
-    if np.linalg.det(u) * np.linalg.det(vt) < 0:
-        sign[2, 2] = -1
-    rotation = u @ sign @ vt
-    scale = np.trace(np.diag(d) @ sign) / a.var(0).sum()
-    return scale, rotation, mu_t - scale * rotation @ mu_s
+def fit_similarity(source: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
+    """Similarity (scale, R, t) minimising |target - (s R source + t)|: pycolmap's estimate_sim3d (the same
+    least-squares fit as Umeyama's, to 1e-15)."""
+    import pycolmap
+
+    found = pycolmap.estimate_sim3d(np.asarray(source, np.float64), np.asarray(target, np.float64))
+    if found is None:
+        raise ValueError("no similarity fits these points (fewer than 3, or all on a line)")
+    return float(found.scale), found.rotation.matrix(), np.asarray(found.translation)
 
 
 def stage_seconds(run: Path, reduce: Callable[[list[float]], float] = sum) -> dict[str, float]:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.common import label_tracks, umeyama
+from bench.common import label_tracks, fit_similarity
 from fruitapp.core.config import CorrectConfig
 from fruitapp.metrics.mot import read_mot
 from fruitapp.run.session import LoadedRun
@@ -42,7 +42,7 @@ def test_landmarks_lie_where_the_fruit_are(counted_orchard, rendered_orchard):
         assert len(rows) >= 10
         found = landmarks.positions_world[rows]
         expected = np.array([truth[labels[tracks.tracks[i].track_id]] for i in rows])
-        scale, rotation, shift = umeyama(found, expected)
+        scale, rotation, shift = fit_similarity(found, expected)
         residual = np.linalg.norm(expected - (scale * found @ rotation.T + shift), axis=1)
         # the canopy is 2.6 m wide: fruit land within a few centimetres of where they hang
         assert np.median(residual) < 0.15, np.median(residual)
