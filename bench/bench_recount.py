@@ -21,7 +21,7 @@ def main() -> None:
     parser.add_argument("runs", type=Path, nargs="+")
     parser.add_argument("--repeat", type=int, default=20)
     args = parser.parse_args()
-    print("| run | trees | counted tracks | in memory (ms, median) | `recount` from disk (ms, median) |")
+    print("| run | trees | counted before correction | in memory (ms, median) | `recount` from disk (ms, median) |")
     print("| --- | ---: | ---: | ---: | ---: |")
     for run in args.runs:
         loaded = LoadedRun(run)
@@ -29,8 +29,8 @@ def main() -> None:
         in_memory = per_call_ms(lambda: loaded.count(next(configs)), args.repeat, warmup=0, reduce=statistics.median_high)
         disk = per_call_ms(lambda: recount(run, next(configs)), 5, warmup=0, reduce=statistics.median_high)
         views = loaded.count()
-        tracks = sum(v.result.uncorrected for v in views.values())
-        print(f"| {run.name} | {len(views)} | {tracks} | {in_memory:.1f} | {disk:.1f} |")
+        counted = sum(v.result.uncorrected for v in views.values())
+        print(f"| {run.name} | {len(views)} | {counted} | {in_memory:.1f} | {disk:.1f} |")
 
 
 if __name__ == "__main__":

@@ -31,7 +31,7 @@ def test_size_rule_rejects_outside_half_to_four_times_the_mean():
     mean = sizes.mean()
     assert out.relative_sizes == pytest.approx(sizes / mean)
     assert out.reason_labels()[-2:] == ["size_small", "size_large"]
-    assert out.rejected_counts() == {"size_small": 1, "size_large": 1, "depth": 0, "duplicate": 0}
+    assert out.rejected_counts() == {"size_small": 1, "size_large": 1, "depth": 0, "duplicate": 0, "merged": 0}
     assert out.kept.sum() == 8
 
 

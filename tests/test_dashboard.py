@@ -153,6 +153,10 @@ def test_the_tree_view_shows_every_fate_with_the_table_numbers(tmp_path, rendere
     assert tab.grid.value.count("class='fruitapp-crop'") == view.result.uncorrected - view.result.corrected
     tab.fate_boxes[Fate.TOO_SHORT].value = True
     assert "too short to count: " in tab.grid.value
+    # the tracks merged into a fruit: hidden at first, one tick away, as many as the table's column
+    assert view.result.rejected["merged"] > 0 and "merged: " not in tab.grid.value
+    tab.fate_boxes[Fate.MERGED].value = True
+    assert "merged: " in tab.grid.value and boxes[Fate.MERGED] == f"merged ({view.result.rejected['merged']})"
     # a fruit picked in the 3D map: its best view, marked, named in the caption
     fates = board.controller.fates(board.selected_tree)
     track_id = next(f.track_id for f in fates.values() if f.fate is Fate.TOO_SMALL)

@@ -222,9 +222,10 @@ def test_a_row_is_counted_once_with_one_line_per_tree_and_its_total(counted_row,
     loaded = LoadedRun(counted_row)
     sfm = loaded.outputs["tree_01"]["sfm"].full()
     assert "chunks merged into one frame" in sfm.message and sfm.registered.mean() > 0.7
-    # every track of the row belongs to exactly one tree
+    # every track of the row belongs to one tree at most; the others lie beyond the first and last trees
     ids = [int(t.track_id) for tree in loaded.trees for t in loaded.outputs[tree]["tracks"].tracks]
-    assert len(ids) == len(set(ids)) == len(loaded.units["row_01"]["tracks"].tracks)
+    row_tracks = loaded.units["row_01"]["tracks"].tracks
+    assert len(ids) == len(set(ids)) and 0.9 * len(row_tracks) <= len(ids) <= len(row_tracks)
     views = loaded.count()
     assert [v.result.corrected for v in views.values()] == [int(r["corrected"]) for r in trees]
 
@@ -257,3 +258,20 @@ def test_the_dashboard_opens_a_row_like_a_dataset(counted_row, rendered_row, tmp
     assert mapped.trees == ("tree_01", "tree_02", "tree_03") and mapped.sections.placed
     assert len(mapped.correction) == sum(len(v.correction) for v in controller.views.values())
     assert sorted(set(mapped.tree_of.tolist())) == [0, 1, 2]
+
+
+def test_fruit_beyond_the_first_and_last_trees_are_no_trees():
+    from fruitapp.count.rows import assign_tracks, row_sections
+
+    # a camera walking along x, one frame per 0.1 m, looking along +z; three trees of 10 frames each
+    poses = np.array([np.hstack([np.eye(3), [[-0.1 * f], [0.0], [0.0]]]) for f in range(30)])
+    spans = [("a", 0, 9), ("b", 10, 19), ("c", 20, 29)]
+    sections = row_sections(spans, poses, np.ones(30, bool), depth=2.0)
+    xs = np.array([-0.5, 0.2, 1.5, 2.5, 2.85, 3.5])
+    tracks = SequenceTracks(tuple(Track(i, [int(np.clip(10 * x, 0, 29))], [0], [[0.0, 0.0]], [[0, 0, 1, 1]], [1.0])
+                                  for i, x in enumerate(xs)), 30, 10.0)
+    landmarks = Landmarks(track_ids=np.arange(len(xs)), positions_world=np.c_[xs, np.zeros(len(xs)), np.full(len(xs), 2.0)],
+                          depths=np.full(len(xs), 2.0), radii=np.full(len(xs), 0.04), sizes=np.ones(len(xs)),
+                          first_frames=np.zeros(len(xs), int), last_frames=np.zeros(len(xs), int),
+                          rejoin_pairs=np.zeros((0, 2), int), rejoin_scores=np.zeros(0))
+    assert assign_tracks(tracks, landmarks, sections).tolist() == [-1, 0, 1, 2, 2, -1]

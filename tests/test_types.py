@@ -131,7 +131,7 @@ def test_correction_reasons_and_labels():
                      duplicate_of=[-1, 4, -1], relative_depths=[0.8, 0.8, 2.4], relative_sizes=[1, 1, 1])
     assert fix.kept.tolist() == [True, False, False]
     assert fix.reason_labels() == ["kept", "duplicate_of 4", "depth"]
-    assert fix.rejected_counts() == {"size_small": 0, "size_large": 0, "depth": 1, "duplicate": 1}
+    assert fix.rejected_counts() == {"size_small": 0, "size_large": 0, "depth": 1, "duplicate": 1, "merged": 0}
 
 
 def test_correction_duplicate_must_name_its_original():

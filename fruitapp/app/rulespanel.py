@@ -41,6 +41,11 @@ class ThresholdPanel:
                                                     "the mean distance of every fruit, as in the paper"])
         self.duplicate_distance = w.FloatSlider(value=defaults.duplicate_distance, min=0.0, max=4.0, step=0.1,
                                                 style=style, layout=slider, continuous_update=False)
+        self.merge_tracks = w.Checkbox(value=defaults.merge_tracks, description="count fruit, not tracks", indent=False,
+                                       tooltip="join the tracks of one fruit (pieces cut by a leaf, the fruit lost and "
+                                               "found again) and count the fruit once; off: every track counts (paper)")
+        self.together_extent = w.FloatSlider(value=defaults.together_extent, min=0.0, max=2.0, step=0.05, style=style,
+                                             layout=slider, continuous_update=False, disabled=not defaults.merge_tracks)
 
         def labelled(widget, text: str, tip: str):
             return w.VBox([w.HTML(f"<span title='{html.escape(tip)}'>{html.escape(text)}</span>"), widget],
@@ -58,9 +63,14 @@ class ThresholdPanel:
                      "'nearest row' keeps working when the row behind shows as many fruit as yours."),
             labelled(self.duplicate_distance, "One fruit seen twice: closer than (x its radius)",
                      "A fruit lost behind a leaf and found again is counted once."),
+            self.merge_tracks,
+            labelled(self.together_extent, "Pieces of one fruit: both fit in (x its size)",
+                     "Two tracks seen at once are one fruit cut by a leaf when a box this many times the fruit's "
+                     "size holds both in every frame; 0 = never."),
         ]
         self.auto_age.observe(lambda change: self._auto_toggled(), names="value")
-        for widget in (self.track_age, self.size_range, self.depth_factor, self.depth_rule, self.duplicate_distance):
+        for widget in (self.track_age, self.size_range, self.depth_factor, self.depth_rule, self.duplicate_distance,
+                       self.merge_tracks, self.together_extent):
             widget.observe(lambda change: self.changed(), names="value")
 
     def values(self) -> dict:
@@ -69,7 +79,8 @@ class ThresholdPanel:
         return {"track_age": None if self.auto_age.value else int(self.track_age.value),
                 "size_min": float(low), "size_max": float(max(high, low + 0.1)),
                 "depth_factor": float(self.depth_factor.value), "depth_rule": self.depth_rule.value,
-                "duplicate_distance": float(self.duplicate_distance.value)}
+                "duplicate_distance": float(self.duplicate_distance.value), "merge_tracks": bool(self.merge_tracks.value),
+                "together_extent": float(self.together_extent.value)}
 
     def show(self, correct: CorrectConfig) -> None:
         """Move the widgets to ``correct`` without re-counting."""
@@ -82,6 +93,9 @@ class ThresholdPanel:
             self.depth_factor.value = correct.depth_factor
             self.depth_rule.value = correct.depth_rule
             self.duplicate_distance.value = correct.duplicate_distance
+            self.merge_tracks.value = correct.merge_tracks
+            self.together_extent.value = correct.together_extent
+            self.together_extent.disabled = not correct.merge_tracks
 
     def show_ages(self, views) -> None:
         """With auto on, the slider shows the age in use (the range when trees differ); off, nothing."""
@@ -103,13 +117,15 @@ class ThresholdPanel:
         self.changed()
 
     def changed(self) -> None:
+        self.together_extent.disabled = not self.merge_tracks.value
         if not self.board.is_quiet:
             self.board.recount()
 
 
 RULE_WORDS = {"track_age_fraction": "auto track age (share of the frames in view)", "track_age": "track age",
               "size_min": "smallest size kept", "size_max": "largest size kept", "depth_factor": "row-behind depth",
-              "duplicate_distance": "seen-twice distance"}
+              "duplicate_distance": "seen-twice distance", "merge_tracks": "count fruit, not tracks",
+              "together_extent": "pieces of one fruit"}
 
 
 class FitPanel:

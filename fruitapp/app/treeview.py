@@ -18,8 +18,9 @@ from ..views.review import FATE_COLOURS, FATE_HELP, Fate, best_views, fate_count
 EMPTY_TREE = "<p><i>A frame of the picked tree, with its tracks, appears here once the fruit are counted.</i></p>"
 GRID_LIMIT = 400
 """Crops drawn per fate at most (a page of thousands of images would stall the browser)."""
-DEFAULT_SHOWN = tuple(f for f in Fate if f is not Fate.TOO_SHORT)
-"""Short tracks are mostly flicker; they are one tick away but do not crowd the first look."""
+DEFAULT_SHOWN = tuple(f for f in Fate if f not in (Fate.TOO_SHORT, Fate.MERGED))
+"""The fates shown at first: one box and one crop per fruit (its other tracks, merged into it, and the
+tracks too short to count, mostly flicker, are a tick away)."""
 
 
 class TreeViewTab(Tab):

@@ -250,6 +250,20 @@ class CorrectConfig:
     duplicate_reprojection: float = 0.25
     """Two tracks never seen in one frame are also one fruit when their blob centres, triangulated
     together as one point, reproject within this many blob radii (median over their frames); 0 = off."""
+    merge_tracks: bool = True
+    """Count fruit, not tracks (count.fruits): every track, however short, joined with the other tracks
+    of its fruit (pieces seen together, the fruit lost and found again, by the two duplicate rules
+    above), and a fruit counted when its tracks together were seen long enough. False: the paper's
+    count of tracks, with the duplicate rules among the counted ones."""
+    refind_gap: int = 6
+    """A track that starts at most this many frames after another ended, where that one's fruit would be
+    by then, is the fruit found again (with ``merge_tracks``); 0 = off."""
+    refind_reach: float = 1.5
+    """How near (x the fruit's radius in the image) the new track must start to where the lost one's fruit
+    would be."""
+    together_extent: float = 1.25
+    """Two tracks seen in the same frames are pieces of one fruit when, in every frame they share, the
+    box around both is at most this many times the fruit's size (its tracks' typical box side); 0 = off."""
 
     def __post_init__(self) -> None:
         _check(self.track_age is None or self.track_age >= 1, "correct.track_age",
@@ -366,8 +380,10 @@ PRESETS: dict[str, PipelineConfig] = {
     # the size rule (0.5-4 x the mean size) and the depth factor (1.5); our own: the near-cluster
     # reference depth, the track-age share of 0.1 (the paper's is 1/3) and the duplicate rules.
     "default": PipelineConfig(),
-    # The paper's counting rules as written: a third of the frames in view, the mean depth of all fruit.
-    "paper": PipelineConfig(correct=CorrectConfig(track_age_fraction=PAPER_TRACK_AGE_FRACTION, depth_rule="paper")),
+    # The paper's counting rules as written: a third of the frames in view, the mean depth of all fruit,
+    # tracks counted (not fruit).
+    "paper": PipelineConfig(correct=CorrectConfig(track_age_fraction=PAPER_TRACK_AGE_FRACTION, depth_rule="paper",
+                                                  merge_tracks=False)),
     # A quick look at a block: every second frame, the network's input at most 960 px (the SfM
     # settings are the defaults: they are already the fast ones, docs/BENCHMARKS.md).
     "fast": PipelineConfig(

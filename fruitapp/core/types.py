@@ -483,6 +483,9 @@ class Reason(enum.IntEnum):
     UNLOCALIZED = 5
     """Could not be placed in 3D (too few points, not seen from registered frames): kept in the
     count, since no evidence rejects it."""
+    MERGED = 6
+    """One more track of a fruit counted once (a piece cut off by a leaf, or the fruit found again
+    after it was lost): ``duplicate_of`` names the track that stands for the fruit (count.fruits)."""
 
     @property
     def label(self) -> str:
@@ -496,7 +499,8 @@ class Correction:
     Attributes:
         landmarks: the ``n`` counted tracks' :class:`Landmarks`.
         reasons: ``(n,)`` int8 :class:`Reason` codes.
-        duplicate_of: ``(n,)`` int64, the track id this one duplicates, -1 where not a duplicate.
+        duplicate_of: ``(n,)`` int64, the track id this one duplicates or was merged into, -1 where
+            neither.
         relative_depths: ``(n,)`` float64, depth over the tree's reference depth (NaN: not placed in 3D).
         relative_sizes: ``(n,)`` float64, raw size over the mean raw size of the near row's fruit
             (NaN: not placed in 3D, or no fruit left in the near row).
@@ -517,8 +521,8 @@ class Correction:
         valid = {int(r) for r in Reason}
         if not set(np.unique(self.reasons).tolist()) <= valid:
             raise ValueError(f"reasons must be Reason codes {sorted(valid)}")
-        if ((self.duplicate_of >= 0) != (self.reasons == Reason.DUPLICATE)).any():
-            raise ValueError("duplicate_of must be set exactly where the reason is DUPLICATE")
+        if ((self.duplicate_of >= 0) != np.isin(self.reasons, (Reason.DUPLICATE, Reason.MERGED))).any():
+            raise ValueError("duplicate_of must be set exactly where the reason is DUPLICATE or MERGED")
 
     def __len__(self) -> int:
         return len(self.landmarks)
@@ -532,15 +536,21 @@ class Correction:
         """``(n,)`` bool: the landmarks that stay in the corrected count."""
         return (self.reasons == Reason.KEPT) | (self.reasons == Reason.UNLOCALIZED)
 
+    @property
+    def fruit(self) -> np.ndarray:
+        """``(n,)`` bool: the landmarks that stand for a fruit (every one but the tracks merged into another)."""
+        return self.reasons != Reason.MERGED
+
     def reason_labels(self) -> list[str]:
-        """One label per landmark: ``kept``, ``size_small``, ... , ``duplicate_of 12``."""
-        return [f"duplicate_of {d}" if r == Reason.DUPLICATE else Reason(r).label
-                for r, d in zip(self.reasons.tolist(), self.duplicate_of.tolist())]
+        """One label per landmark: ``kept``, ``size_small``, ... , ``duplicate_of 12``, ``merged_into 7``."""
+        return [f"duplicate_of {d}" if r == Reason.DUPLICATE else f"merged_into {d}" if r == Reason.MERGED
+                else Reason(r).label for r, d in zip(self.reasons.tolist(), self.duplicate_of.tolist())]
 
     def rejected_counts(self) -> dict[str, int]:
-        """How many landmarks each rejection reason removed (the counts.csv columns)."""
+        """How many landmarks each rule removed, and how many tracks were merged into another (the
+        counts.csv columns)."""
         return {reason.label: int(np.sum(self.reasons == reason))
-                for reason in (Reason.SIZE_SMALL, Reason.SIZE_LARGE, Reason.DEPTH, Reason.DUPLICATE)}
+                for reason in (Reason.SIZE_SMALL, Reason.SIZE_LARGE, Reason.DEPTH, Reason.DUPLICATE, Reason.MERGED)}
 
 
 # --------------------------------------------------------------------------------------------------

@@ -65,13 +65,19 @@ def reference_depth(depths: np.ndarray, rule: str) -> float:
     return float(np.exp(np.median(logs)))
 
 
-def correct(landmarks: Landmarks, config: CorrectConfig) -> Correction:
-    """Give every landmark its reason, with the relative sizes and depths the rules compared."""
+def correct(landmarks: Landmarks, config: CorrectConfig, merged_into: np.ndarray | None = None) -> Correction:
+    """Give every landmark its reason, with the relative sizes and depths the rules compared.
+    ``merged_into``: per landmark, the track id of the fruit it was merged into (count.fruits), -1 for
+    the ones that stand for a fruit; the merged ones take no part in the rules."""
     n = len(landmarks)
     reasons = np.full(n, Reason.KEPT, dtype=np.int8)
     duplicate_of = np.full(n, -1, dtype=np.int64)
-    localized = landmarks.localized & np.isfinite(landmarks.sizes)
+    merged = np.zeros(n, bool) if merged_into is None else np.asarray(merged_into) >= 0
+    localized = landmarks.localized & np.isfinite(landmarks.sizes) & ~merged
     reasons[~localized] = Reason.UNLOCALIZED
+    reasons[merged] = Reason.MERGED
+    if merged.any():
+        duplicate_of[merged] = np.asarray(merged_into)[merged]
     relative_sizes = np.full(n, np.nan)
     relative_depths = np.full(n, np.nan)
     if localized.any():

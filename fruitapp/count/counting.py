@@ -17,7 +17,9 @@ import numpy as np
 
 from ..core.config import CorrectConfig
 from .correct import correct as apply_correction
-from ..core.types import Correction, Landmarks, SequenceDetections, SequenceTracks, TreeResult
+from .fruits import associate, fruit_landmarks
+from ..core.types import Correction, Landmarks, Reason, SequenceDetections, SequenceTracks, TreeResult
+from ..metrics.fruits import COUNTED, MERGED, TOO_SHORT, TrackFate
 
 
 @dataclass(frozen=True)
@@ -36,25 +38,33 @@ Counter = Callable[[str, Mapping[str, Any], CorrectConfig, "int | None"], TreeVi
 
 
 def correct_counted(tracks: SequenceTracks, landmarks: Landmarks, correct: CorrectConfig) -> tuple[int, Correction]:
-    """The age threshold in use, and the correction of the tracks that reach it."""
+    """The age threshold in use, and the correction of what reaches it: the fruit whose tracks together
+    were seen that long, each track of such a fruit in the correction (the ones merged into the
+    fruit's track as MERGED); with ``merge_tracks`` off, the tracks that reach it (the paper's)."""
     min_age = correct.min_age(tracks)
-    counted = tracks.counted(min_age)
     row_of = {int(t): i for i, t in enumerate(landmarks.track_ids)}
-    subset = landmarks[np.array([row_of[t.track_id] for t in counted], dtype=np.int64)]
-    return min_age, apply_correction(subset, correct)
+    if not correct.merge_tracks:
+        subset = landmarks[np.array([row_of[t.track_id] for t in tracks.counted(min_age)], dtype=np.int64)]
+        return min_age, apply_correction(subset, correct)
+    per_track = landmarks[np.array([row_of[t.track_id] for t in tracks.tracks], dtype=np.int64)]
+    groups = associate(tracks, per_track, correct, source=landmarks)
+    rows = np.flatnonzero(groups.ages >= min_age)
+    ids = per_track.track_ids[rows]
+    merged_into = np.where(groups.fruit_of[rows] == ids, -1, groups.fruit_of[rows])
+    return min_age, apply_correction(fruit_landmarks(per_track, groups, rows), correct, merged_into)
 
 
 def count_tree(tree: str, outputs: Mapping[str, Any], correct: CorrectConfig, ground_truth: int | None) -> TreeView:
     """Count by track age, then correct with the landmarks (uncorrected when SfM failed)."""
     min_age, correction = correct_counted(outputs["tracks"], outputs["landmarks"], correct)
-    counted = len(correction)
+    counted = int(correction.fruit.sum())
     sfm = outputs["sfm"]
     notes = [sfm.message] if sfm.message else []
     if sfm.mode == "failed":
         result = TreeResult(tree, counted, counted, ground_truth, sfm_mode="failed",
                             note="; ".join(notes + ["not corrected: no 3D model"]), min_age=min_age)
         return TreeView(result, correction, min_age)
-    unlocalized = int((~correction.landmarks.localized).sum())
+    unlocalized = int((~correction.landmarks.localized & correction.fruit).sum())
     if unlocalized:
         notes.append(f"{unlocalized} counted fruit could not be placed in 3D (kept)")
     result = TreeResult(tree, counted, int(correction.kept.sum()), ground_truth,
@@ -112,3 +122,20 @@ def with_warnings(views: Mapping[str, TreeView], summaries: Mapping[str, Detecti
     warnings = check_trees({t: s for t, s in summaries.items() if t in views})
     return {tree: dataclasses.replace(view, result=dataclasses.replace(view.result, warning=warnings[tree]))
             if tree in warnings else view for tree, view in views.items()}
+
+
+def track_fates(tracks: SequenceTracks, correction: Correction | None) -> dict[int, TrackFate]:
+    """Every track's fate as the per-fruit error breakdown reads it (metrics.fruits): counted as its
+    own fruit, merged into another's, rejected by a rule (its label), or too short to count."""
+    decided = {}
+    if correction is not None:
+        for track_id, reason, into in zip(correction.track_ids.tolist(), correction.reasons.tolist(),
+                                          correction.duplicate_of.tolist()):
+            reason = Reason(reason)
+            decided[int(track_id)] = (TrackFate(COUNTED, int(track_id)) if reason in (Reason.KEPT, Reason.UNLOCALIZED)
+                                      else TrackFate(MERGED, int(into)) if reason == Reason.MERGED
+                                      else TrackFate(reason.label))
+    for track_id, fate in decided.items():  # a track merged into a rejected fruit shares its fate
+        if fate.status == MERGED and decided.get(fate.fruit, fate).status != COUNTED:
+            decided[track_id] = TrackFate(decided[fate.fruit].status)
+    return {int(t.track_id): decided.get(int(t.track_id), TrackFate(TOO_SHORT)) for t in tracks.tracks}

@@ -13,6 +13,10 @@ stretches of frames is one track and one landmark. Each track then goes to one t
 * **In time** (no landmark, or a cut SfM could not place): the tree whose frames hold the middle of
   the track's frames: the camera is in front of a fruit half-way through seeing it.
 
+The first tree starts and the last one ends where ``trees.csv`` says: where the camera looks at the
+first tree's first frame and the last tree's last frame (half a frame beyond), in 3D as the cuts, or
+in time. A fruit beyond them grows on a tree the pass did not film whole, and is no tree's.
+
 Each tree is then counted on its own tracks and landmarks (``counting.count_tree``), so the depth and
 size rules compare a fruit with its own tree's, as for a tree filmed alone, and a scale drift along
 a long SfM model does not matter. Nothing here depends on a threshold: the assignment is made once
@@ -43,6 +47,10 @@ class RowSections:
     """Unit direction the camera walks along the row."""
     cuts: np.ndarray | None = None
     """``(trees - 1,)`` boundary positions along the axis (model units); NaN where unknown."""
+    frame_ends: np.ndarray | None = None
+    """``(2,)`` where the first tree starts and the last one ends, in the pass's frames (None: unbounded)."""
+    ends: np.ndarray | None = None
+    """``(2,)`` the same along the axis (model units); NaN where the SfM model does not reach."""
 
     def along(self, points: np.ndarray) -> np.ndarray:
         """Positions of ``points`` ``(n, 3)`` along the row's axis (NaN without an axis)."""
@@ -60,14 +68,19 @@ def frame_cuts(spans: Sequence[tuple[str, int, int]], step: int = 1) -> np.ndarr
     return np.array([(a[2] + b[1]) / 2 / step for a, b in zip(spans, spans[1:])], np.float64)
 
 
+def frame_ends(spans: Sequence[tuple[str, int, int]], step: int = 1) -> np.ndarray:
+    """The first tree's start and the last tree's end, half a frame beyond, in the pass's frames."""
+    return np.array([(spans[0][1] - 0.5) / step, (spans[-1][2] + 0.5) / step], np.float64)
+
+
 def row_sections(spans: Sequence[tuple[str, int, int]], cam_from_world: np.ndarray | None, registered: np.ndarray | None,
                  step: int = 1, depth: float = 0.0) -> RowSections:
     """The row's axis and tree cuts from the registered cameras looking ``depth`` ahead (model units:
     the fruit's median depth; 0 = the camera centres), time cuts only without cameras."""
     trees = tuple(s[0] for s in spans)
-    in_time = frame_cuts(spans, step)
+    in_time, time_ends = frame_cuts(spans, step), frame_ends(spans, step)
     if cam_from_world is None or registered is None or registered.sum() < 2:
-        return RowSections(trees, in_time)
+        return RowSections(trees, in_time, frame_ends=time_ends)
     frames = np.flatnonzero(registered)
     poses = cam_from_world[frames]
     centres = -np.einsum("kji,kj->ki", poses[:, :, :3], poses[:, :, 3])
@@ -79,18 +92,24 @@ def row_sections(spans: Sequence[tuple[str, int, int]], cam_from_world: np.ndarr
     looked_at = centres + (depth if np.isfinite(depth) else 0.0) * poses[:, 2, :3]  # the optical axis: R's third row
     along = (looked_at - origin) @ axis
     if np.ptp((centres - origin) @ axis) < 1e-9:  # a camera that never moved along the row: no axis to cut
-        return RowSections(trees, in_time)
-    cuts = np.array([np.interp(c, frames, along) if frames[0] <= c <= frames[-1] else np.nan for c in in_time])
+        return RowSections(trees, in_time, frame_ends=time_ends)
+
+    def at(c: float) -> float:
+        return float(np.interp(c, frames, along)) if frames[0] - 0.5 <= c <= frames[-1] + 0.5 else np.nan
+
+    cuts = np.array([at(c) for c in in_time])
     if np.isfinite(cuts).all():
         cuts = np.maximum.accumulate(cuts)  # a jitter of the camera never orders two cuts backwards
-    return RowSections(trees, in_time, origin, axis, cuts)
+    return RowSections(trees, in_time, origin, axis, cuts, time_ends, np.array([at(c) for c in time_ends]))
 
 
 def assign_tracks(tracks: SequenceTracks, landmarks: Landmarks | None, sections: RowSections) -> np.ndarray:
-    """``(tracks,)`` the index of each track's tree (see the module docstring); by time alone
-    without landmarks."""
+    """``(tracks,)`` the index of each track's tree (see the module docstring), -1 beyond the first and
+    last trees; by time alone without landmarks."""
     middle = np.array([(t.first_frame + t.last_frame) / 2 for t in tracks.tracks], np.float64)
     by_time = np.searchsorted(sections.frame_cuts, middle, side="right")
+    if sections.frame_ends is not None:
+        by_time = np.where((middle < sections.frame_ends[0]) | (middle > sections.frame_ends[1]), -1, by_time)
     if landmarks is None or not sections.placed or not len(tracks.tracks):
         return by_time
     row_of = {int(t): i for i, t in enumerate(landmarks.track_ids)}
@@ -100,6 +119,10 @@ def assign_tracks(tracks: SequenceTracks, landmarks: Landmarks | None, sections:
     positions[placed] = landmarks.positions_world[rows[placed]]
     along = sections.along(positions)
     by_place = np.searchsorted(sections.cuts, np.nan_to_num(along), side="right")
+    if sections.ends is not None:
+        start, end = sections.ends
+        beyond = (np.isfinite(start) & (along < start)) | (np.isfinite(end) & (along > end))
+        by_place = np.where(beyond, -1, by_place)
     return np.where(np.isfinite(along), by_place, by_time)
 
 

@@ -294,8 +294,9 @@ DEFAULT_STAGES: tuple[Stage, ...] = (
     # of its fraction retried on whole images only when the frames registered to it stay short
     Stage(SFM, ("input", "sfm"), (DETECTIONS, TRACKS), True, 6, sfm_stage, *_sfm_codec(),
           extra_key=lambda config: config.segment.threads, overlaps=True),
-    # version 3: raw sizes from the 90th percentile of the frames, not their mean
-    Stage(LANDMARKS, (), (TRACKS, SFM), True, 3, landmarks_stage, *npz_codec(Landmarks), overlaps=True),
+    # version 3: raw sizes from the 90th percentile of the frames, not their mean; 4: blob centres
+    # triangulated by pycolmap
+    Stage(LANDMARKS, (), (TRACKS, SFM), True, 4, landmarks_stage, *npz_codec(Landmarks), overlaps=True),
 )
 
 

@@ -9,7 +9,7 @@ Here a feature belongs to a fruit when its keypoint lies inside the ellipse insc
 box in a registered frame; the average is robust (points farther than 3 median absolute deviations
 from the median are dropped first, since a box also shows leaves behind the fruit). With fewer than
 ``min_points`` such points, the centre is triangulated from the blob centres seen from the
-registered cameras (linear least squares); a track seen from fewer than two registered frames, or
+registered cameras (pycolmap's multi-view triangulation); a track seen from fewer than two registered frames, or
 landing behind a camera, stays unlocalized (and is kept in the count: nothing rejects it).
 
 A track's raw size is an upper percentile (``SIZE_PERCENTILE``) of its frames' pixel area x depth^2,
@@ -62,23 +62,24 @@ def robust_mean(points: np.ndarray) -> np.ndarray:
 
 def triangulate(centres: np.ndarray, cam_from_world: np.ndarray, camera: CameraIntrinsics) -> np.ndarray | None:
     """3D point (world frame) from its pixel positions (k, 2) seen by cameras ``cam_from_world`` (k, 3, 4)
-    [R | t], by linear least squares (the DLT)."""
+    [R | t]: pycolmap's multi-view triangulation of the bearing rays (as accurate and as fast as a
+    hand-written DLT on noisy blob centres: ``python -m bench triangulation``). None for fewer than two
+    views or no baseline (every camera at one place gives no depth)."""
+    import pycolmap
+
     if len(centres) < 2:
         return None
-    k_inv = np.linalg.inv(camera.matrix)
-    rows = []
-    for (u, v), projection in zip(centres, cam_from_world):
-        x, y, _ = k_inv @ np.array([u, v, 1.0])  # the ray in normalised camera coordinates
-        rows.append(x * projection[2] - projection[0])
-        rows.append(y * projection[2] - projection[1])
-    _, s, vt = np.linalg.svd(np.array(rows))
-    point = vt[-1]
-    if abs(point[3]) < 1e-12:
+    cam_from_world = np.asarray(cam_from_world, dtype=np.float64)
+    rotations, translations = cam_from_world[:, :, :3], cam_from_world[:, :, 3]
+    positions = -np.einsum("kji,kj->ki", rotations, translations)  # camera centres in the world
+    if np.linalg.norm(positions - positions[0], axis=1).max() < 1e-9:
         return None
-    # two nearly parallel rays (no baseline) give no depth
-    if s[-2] < 1e-9:
+    rays = np.c_[np.asarray(centres, dtype=np.float64), np.ones(len(centres))] @ np.linalg.inv(camera.matrix).T
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    point = pycolmap.triangulate_multi_view_point(list(cam_from_world), rays)
+    if point is None or not np.isfinite(point).all():
         return None
-    return point[:3] / point[3]
+    return np.asarray(point, dtype=np.float64).reshape(3)
 
 
 def _registered(frames: np.ndarray, sfm: SfmResult) -> np.ndarray:

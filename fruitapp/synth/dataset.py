@@ -34,6 +34,7 @@ import numpy as np
 from fruitapp import __version__
 from fruitapp.core.errors import InputError
 from fruitapp.core.progress import ProgressEvent, no_progress
+from fruitapp.metrics.fruits import TruthFruit
 from fruitapp.core.atomic import atomic_directory, atomic_write_json, atomic_write_text
 from fruitapp.synth.render import FrameTruth, Pose, render_frame, trajectory
 from fruitapp.synth.scene import FRUIT, TARGET, SynthPreset, build_scene, row_tree_name
@@ -170,6 +171,21 @@ def read_poses(path: Path) -> list[Pose]:
             rotation = Rotation.from_quat([x, y, z, w]).as_matrix()
             poses.append(Pose(rotation, np.array([float(row[k]) for k in ("tx", "ty", "tz")])))
     return poses
+
+
+def read_truth(sequence: str | Path, visible_min: float | None = None) -> dict[int, TruthFruit]:
+    """The objects of a rendered sequence (``gt/fruits.csv``) by id, each marked whether it is in the
+    ground truth: a target-row fruit seen at least ``visible_min`` (default: the dataset's synth.json,
+    else the preset's 0.3)."""
+    sequence = Path(sequence)
+    if visible_min is None:
+        settings = next((d / "synth.json" for d in (sequence, sequence.parent) if (d / "synth.json").is_file()), None)
+        preset = json.loads(settings.read_text(encoding="utf-8"))["settings"]["preset"] if settings else {}
+        visible_min = float(preset.get("visible_min", SynthPreset(name="x").visible_min))
+    with open(sequence / "gt" / "fruits.csv", newline="", encoding="utf-8") as f:
+        return {int(r["id"]): TruthFruit(int(r["id"]), r["row"], r["kind"], r["row"] == TARGET and r["kind"] == FRUIT
+                                         and float(r["max_visible"]) >= visible_min, r.get("tree") or "")
+                for r in csv.DictReader(f)}
 
 
 def render_dataset(out: str | Path, p: SynthPreset, *, trees: int, frames: int, seed: int = 0, masks: bool = False,

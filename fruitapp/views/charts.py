@@ -131,7 +131,7 @@ def size_histogram_data(views: dict[str, TreeView]) -> np.ndarray:
 
 
 REJECTION_WORDS = {"size_small": "too small", "size_large": "too large", "depth": "row behind",
-                   "duplicate": "duplicate"}
+                   "duplicate": "duplicate", "merged": "tracks merged"}
 """counts.csv's rejection columns in the words of the tree view's fates."""
 TABLE_COLUMNS = {"tree": "tree", "uncorrected": "before correction", "corrected": "corrected",
                  "ground_truth": "ground truth", "error_pct": "error", **REJECTION_WORDS, "min_age": "track age",

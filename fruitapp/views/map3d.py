@@ -30,6 +30,7 @@ GROUPS = {
     "size_large": (Fate.TOO_LARGE, (Reason.SIZE_LARGE,)),
     "depth": (Fate.ROW_BEHIND, (Reason.DEPTH,)),
     "duplicate": (Fate.DUPLICATE, (Reason.DUPLICATE,)),
+    "merged": (Fate.MERGED, (Reason.MERGED,)),
 }
 """The map's groups: the fates a counted track can have, in the tree view's colours."""
 

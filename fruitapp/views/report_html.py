@@ -29,6 +29,8 @@ THRESHOLD_WORDS = {
     "depth_factor": "Farther than this x the row's distance is the row behind",
     "depth_rule": "Row distance measured as",
     "duplicate_distance": "Two tracks closer than this x the fruit radius are one fruit",
+    "merge_tracks": "Count fruit, not tracks (the tracks of one fruit joined)",
+    "together_extent": "Two tracks seen together are one fruit when both fit in this x its size",
 }
 STYLE = """
 body { font-family: "Segoe UI", Helvetica, Arial, sans-serif; margin: 24px; color: #222; max-width: 1100px; }
@@ -53,6 +55,8 @@ def _threshold_value(key: str, value) -> str:
         return "auto (a share of the frames a fruit stays in view)"
     if key == "depth_rule":
         return {"paper": "the mean distance of all fruit (paper)", "near_cluster": "the nearest row's distance"}[value]
+    if key == "merge_tracks":
+        return "yes" if value else "no: tracks counted, as in the paper"
     return html.escape(str(value))
 
 

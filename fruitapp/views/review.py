@@ -27,21 +27,25 @@ class Fate(enum.Enum):
     TOO_LARGE = "too large"
     ROW_BEHIND = "row behind"
     DUPLICATE = "duplicate"
+    MERGED = "merged"
     TOO_SHORT = "too short to count"
 
 
 FATE_COLOURS = {Fate.COUNTED: "#00d000", Fate.TOO_SMALL: "#1f6fff", Fate.TOO_LARGE: "#b04cff",
-                Fate.ROW_BEHIND: "#9a9a9a", Fate.DUPLICATE: "#ff9900", Fate.TOO_SHORT: "#ffe600"}
+                Fate.ROW_BEHIND: "#9a9a9a", Fate.DUPLICATE: "#ff9900", Fate.MERGED: "#00a5a5",
+                Fate.TOO_SHORT: "#ffe600"}
 FATE_HELP = {
     Fate.COUNTED: "in the corrected count",
     Fate.TOO_SMALL: "smaller than the size limit: specks, glints, fruit fragments",
     Fate.TOO_LARGE: "larger than the size limit: clusters, tags, leaves",
     Fate.ROW_BEHIND: "farther than the depth limit: the next row",
     Fate.DUPLICATE: "a second track of a fruit already counted",
+    Fate.MERGED: "one more track of a fruit counted once: a piece cut off by a leaf, or the fruit found again",
     Fate.TOO_SHORT: "followed in fewer frames than the track-age threshold",
 }
 _OF_REASON = {Reason.KEPT: Fate.COUNTED, Reason.UNLOCALIZED: Fate.COUNTED, Reason.SIZE_SMALL: Fate.TOO_SMALL,
-              Reason.SIZE_LARGE: Fate.TOO_LARGE, Reason.DEPTH: Fate.ROW_BEHIND, Reason.DUPLICATE: Fate.DUPLICATE}
+              Reason.SIZE_LARGE: Fate.TOO_LARGE, Reason.DEPTH: Fate.ROW_BEHIND, Reason.DUPLICATE: Fate.DUPLICATE,
+              Reason.MERGED: Fate.MERGED}
 
 
 TREE_COLOURS = ("#e6194b", "#4363d8", "#f58231", "#911eb4", "#42d4f4", "#f032e6", "#bfef45", "#469990")
@@ -80,12 +84,21 @@ class TrackFate:
     last_frame: int
     age: int
     duplicate_of: int = -1
+    """The fruit's track this one duplicates (DUPLICATE) or was merged into (MERGED)."""
     relative_size: float = float("nan")
     relative_depth: float = float("nan")
+    tracks: int = 1
+    """The tracks of this fruit (for the track that stands for it; 1 for the others)."""
 
     @property
     def label(self) -> str:
-        return f"duplicate of #{self.duplicate_of}" if self.fate is Fate.DUPLICATE else self.fate.value
+        if self.fate is Fate.DUPLICATE:
+            return f"duplicate of #{self.duplicate_of}"
+        if self.fate is Fate.MERGED:
+            return f"merged into #{self.duplicate_of}"
+        if self.tracks > 1:
+            return f"{self.fate.value} ({self.tracks} tracks, one fruit)"
+        return self.fate.value
 
     def describe(self) -> str:
         """One line for a tooltip or the map's panel."""
@@ -105,9 +118,14 @@ def track_fates(tracks: SequenceTracks, view: TreeView) -> dict[int, TrackFate]:
     if correction is not None:
         failed = view.result.sfm_mode == "failed"  # no 3D model: every counted track stays counted
         for i, track_id in enumerate(correction.track_ids.tolist()):
-            fate = Fate.COUNTED if failed else _OF_REASON[Reason(int(correction.reasons[i]))]
+            reason = Reason(int(correction.reasons[i]))
+            fate = Fate.COUNTED if failed and reason != Reason.MERGED else _OF_REASON[reason]
             decided[int(track_id)] = (fate, int(correction.duplicate_of[i]), float(correction.relative_sizes[i]),
                                       float(correction.relative_depths[i]))
+    merged_into: dict[int, int] = {}
+    for fate, into, _, _ in decided.values():
+        if fate is Fate.MERGED:
+            merged_into[into] = merged_into.get(into, 0) + 1
     fates = {}
     for track in tracks.tracks:
         tid = int(track.track_id)
@@ -118,7 +136,8 @@ def track_fates(tracks: SequenceTracks, view: TreeView) -> dict[int, TrackFate]:
         else:
             fate, duplicate_of, size, depth = Fate.TOO_SHORT, -1, float("nan"), float("nan")
         fates[tid] = TrackFate(tid, fate, track.first_frame, track.last_frame, track.age,
-                               duplicate_of if fate is Fate.DUPLICATE else -1, size, depth)
+                               duplicate_of if fate in (Fate.DUPLICATE, Fate.MERGED) else -1, size, depth,
+                               tracks=1 + merged_into.get(tid, 0))
     return fates
 
 

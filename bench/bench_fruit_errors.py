@@ -1,0 +1,125 @@
+"""Each fruit counted once? The count of rendered orchards judged fruit by fruit against the
+renderer's truth: true fruit counted, extra counts of a fruit already counted (seen beside it: cut in
+two by a leaf; or later: lost and found again), counted things that are no fruit of the truth, and
+the true fruit missed, by cause (only in tracks too short to count, rejected by a rule, merged into
+another fruit's count, never tracked).
+
+    python -m bench fruit_errors [--work DIR] [--presets day night] [--seeds 21 22] [--trees 4]
+        [--frames 40] [--size 800x600] [--kind trees|hard|row] [--rules default|paper] [--set NAME=VALUE ...]
+
+``--kind hard`` renders denser foliage of smaller leaves (more fruit cut in two and hidden for
+longer) passed at a faster walk (fewer frames for the same pass); ``--kind row`` one pass past
+``--trees`` trees with trees.csv, each tree judged against its own fruit. The renders and their
+stages are kept under ``--work``: a second call only re-counts. The settings were chosen on seeds 11-12
+(validation); the results below are of seed 21.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import dataclasses
+import statistics
+from pathlib import Path
+
+from fruitapp.core.config import PRESETS, CorrectConfig
+from fruitapp.count.counting import track_fates
+from fruitapp.metrics.fruits import FruitErrors, fruit_errors, match_observations
+from fruitapp.metrics.mot import read_mot
+from fruitapp.run.pipeline import count_dataset
+from fruitapp.run.session import LoadedRun
+from fruitapp.synth import preset as synth_preset
+from fruitapp.synth import render_dataset, render_row_dataset
+from fruitapp.synth.dataset import read_truth
+
+from bench.common import size
+
+WORK = Path("/tmp/fruitapp-bench/fruit_errors")
+
+
+def hard(p):
+    """Denser foliage of smaller leaves: more fruit cut in two by a leaf, and hidden for longer."""
+    return p.replace(clumps=int(p.clumps * 1.8), clump_size=tuple(0.75 * s for s in p.clump_size))
+
+
+def render(work: Path, preset: str, kind: str, seed: int, trees: int, frames: int, frame_size: str) -> Path:
+    width, height = size(frame_size)
+    p = synth_preset(preset, width=width, height=height)
+    if kind == "hard":
+        p, frames = hard(p), max(12, int(frames * 0.7))
+    data = work / f"{preset}_{kind}_{frame_size}_{frames}_{trees}_s{seed}"
+    if kind == "row":
+        render_row_dataset(data, p, trees=trees, frames=frames, seed=seed)
+    else:
+        render_dataset(data, p, trees=trees, frames=frames, seed=seed)
+    return data
+
+
+def judge(data: Path, run: Path, correct: CorrectConfig) -> tuple[FruitErrors, list[float]]:
+    loaded = LoadedRun(run)
+    views = loaded.count(correct)
+    total, errors_pct = FruitErrors(), []
+    for tree, view in views.items():
+        unit = loaded.unit_of[tree]
+        sequence = data / unit
+        tracks = loaded.outputs[tree]["tracks"]
+        observations = match_observations(tracks, read_mot(sequence / "gt" / "mot_gt.txt"), loaded.config.input.frame_step)
+        fates = track_fates(tracks, view.correction)
+        found = fruit_errors(tracks, fates, observations, read_truth(sequence),
+                             tree=tree if unit != tree else None)
+        total = total + found
+        truth = view.result.ground_truth
+        if truth:
+            errors_pct.append(100.0 * (view.result.corrected - truth) / truth)
+    return total, errors_pct
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--work", type=Path, default=WORK)
+    parser.add_argument("--presets", nargs="+", default=["day", "night"])
+    parser.add_argument("--seeds", type=int, nargs="+", default=[21, 22])
+    parser.add_argument("--trees", type=int, default=4)
+    parser.add_argument("--frames", type=int, default=40)
+    parser.add_argument("--size", default="800x600")
+    parser.add_argument("--kind", choices=["trees", "hard", "row"], default="trees")
+    parser.add_argument("--rules", choices=sorted(PRESETS), default="default",
+                        help="the preset whose counting rules judge (the stages are the default's)")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a counting rule changed")
+    args = parser.parse_args()
+    correct = PRESETS[args.rules].correct
+    for item in args.set:
+        key, _, text = item.partition("=")
+        correct = dataclasses.replace(correct, **{key: ast.literal_eval(text)})
+    changed = ", ".join(args.set) or "none"
+    print(f"Rendered {args.kind} ({args.trees} {'trees per row' if args.kind == 'row' else 'trees'}, "
+          f"{args.frames} frames at {args.size}), seeds {' '.join(map(str, args.seeds))}; rules: {args.rules}, "
+          f"changed: {changed}. Shares are of the true count.\n")
+    print("| preset | truth | counted | error | per-tree error mean / std | distinct | extra (cut in two / lost and found) "
+          "| not in truth / no fruit / other tree | missed (too short / rules / merged / never tracked) |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for preset in args.presets:
+        total, per_tree = FruitErrors(), []
+        for seed in args.seeds:
+            data = render(args.work, preset, args.kind, seed, args.trees, args.frames, args.size)
+            run = args.work / "runs" / data.name
+            count_dataset(data, run)
+            found, errors_pct = judge(data, run, correct)
+            total, per_tree = total + found, per_tree + errors_pct
+        t = max(total.truth, 1)
+
+        def pct(n: int) -> str:
+            return f"{100 * n / t:.1f}%"
+
+        rules = sum(v for k, v in total.missed.items() if k not in ("too_short", "merged", "never_tracked"))
+        std = statistics.stdev(per_tree) if len(per_tree) > 1 else float("nan")
+        print(f"| {preset} | {total.truth} | {total.counted} | {100 * (total.counted - total.truth) / t:+.1f}% | "
+              f"{statistics.mean(per_tree):+.1f}% / {std:.1f}% | {pct(total.distinct)} | "
+              f"{pct(total.extra)} ({total.extra_together} / {total.extra_apart}) | "
+              f"{total.not_in_truth} / {total.not_a_fruit} / {total.other_tree} | {pct(total.missed_total)} "
+              f"({total.missed.get('too_short', 0)} / {rules} / {total.missed.get('merged', 0)} / "
+              f"{total.missed.get('never_tracked', 0)}) |")
+
+
+if __name__ == "__main__":
+    main()

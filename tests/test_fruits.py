@@ -1,0 +1,104 @@
+"""Fruit, not tracks: the tracks of one fruit joined (count.fruits), counted once by their joint age,
+and the per-fruit error breakdown (metrics.fruits) that judges a count against a renderer's truth."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fruitapp.core.config import CorrectConfig
+from fruitapp.core.types import Landmarks, Reason, SequenceTracks, Track
+from fruitapp.count.counting import correct_counted, track_fates
+from fruitapp.count.fruits import associate
+from fruitapp.metrics.fruits import TrackFate, TruthFruit, fruit_errors, match_observations
+
+
+def _track(track_id: int, frames, boxes) -> Track:
+    boxes = np.array(boxes, np.float64).reshape(-1, 4)
+    frames = list(frames)
+    if len(boxes) == 1:
+        boxes = np.repeat(boxes, len(frames), axis=0)
+    centres = np.c_[(boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2]
+    areas = (boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])
+    return Track(track_id, frames, [0] * len(frames), centres, boxes, areas)
+
+
+def _landmarks(tracks: list[Track], positions) -> Landmarks:
+    n = len(tracks)
+    positions = np.array(positions, np.float64)
+    return Landmarks(track_ids=[t.track_id for t in tracks], positions_world=positions, depths=positions[:, 2],
+                     radii=np.full(n, 0.04), sizes=np.ones(n), first_frames=[t.first_frame for t in tracks],
+                     last_frames=[t.last_frame for t in tracks], rejoin_pairs=np.zeros((0, 2), int),
+                     rejoin_scores=np.zeros(0))
+
+
+def test_two_pieces_of_one_fruit_are_one_fruit_and_two_fruit_side_by_side_are_two():
+    whole = _track(0, range(0, 10), [100, 100, 120, 120])  # the fruit's full view: 20 px
+    left = _track(1, range(10, 16), [100, 100, 109, 120])  # a leaf cuts it in two from frame 10
+    right = _track(2, range(10, 16), [112, 100, 120, 120])
+    beside = _track(3, range(10, 16), [121, 100, 141, 120])  # another fruit touching it
+    tracks = SequenceTracks((whole, left, right, beside), 16, 10.0)
+    nowhere = [[np.nan] * 3] * 4
+    groups = associate(tracks, _landmarks(list(tracks.tracks), nowhere), CorrectConfig(together_extent=1.25))
+    assert groups.fruit_of[1] == groups.fruit_of[2] != groups.fruit_of[3]
+    assert groups.ages[1] == 6
+    apart = associate(tracks, _landmarks(list(tracks.tracks), nowhere), CorrectConfig(together_extent=0.0))
+    assert len(set(apart.fruit_of.tolist())) == 4
+
+
+def test_a_fruit_lost_and_found_is_counted_once_by_its_joint_age():
+    first = _track(0, range(0, 4), [100, 100, 120, 120])
+    again = _track(1, range(6, 10), [150, 100, 170, 120])
+    other = _track(2, range(6, 10), [300, 100, 320, 120])
+    tracks = SequenceTracks((first, again, other), 10, 10.0)
+    landmarks = _landmarks(list(tracks.tracks), [[0, 0, 2], [0.01, 0, 2], [0.5, 0, 2]])
+    correct = CorrectConfig(track_age=6, duplicate_reprojection=0.0)
+    _, correction = correct_counted(tracks, landmarks, correct)
+    # each track alone is too short (4 frames); the fruit of the first two was seen in 8
+    assert sorted(correction.track_ids.tolist()) == [0, 1]
+    assert int(correction.fruit.sum()) == 1
+    merged = correction.reasons == Reason.MERGED
+    assert merged.sum() == 1 and correction.duplicate_of[merged][0] in (0, 1)
+    fates = track_fates(tracks, correction)
+    assert sorted(f.status for f in fates.values()) == ["counted", "merged", "too_short"]
+    # the paper's rules count tracks: none of them is old enough
+    _, paper = correct_counted(tracks, landmarks, CorrectConfig(track_age=6, merge_tracks=False))
+    assert len(paper) == 0
+
+
+def test_a_chain_of_near_tracks_never_joins_two_fruit_seen_at_once():
+    a = _track(0, range(0, 5), [100, 100, 120, 120])
+    b = _track(1, range(0, 5), [200, 100, 220, 120])  # seen with a: two fruit
+    c = _track(2, range(7, 12), [150, 100, 170, 120])  # found later, near both in 3D
+    tracks = SequenceTracks((a, b, c), 12, 10.0)
+    landmarks = _landmarks(list(tracks.tracks), [[0, 0, 2], [0.06, 0, 2], [0.03, 0, 2]])
+    groups = associate(tracks, landmarks, CorrectConfig(duplicate_distance=2.0, duplicate_reprojection=0.0))
+    assert groups.fruit_of[0] != groups.fruit_of[1]
+    assert groups.fruit_of[2] in (groups.fruit_of[0], groups.fruit_of[1])
+
+
+def test_the_breakdown_tells_counted_twice_from_missed():
+    # truth: fruit 1 and 2 in the truth, 3 a target fruit never visible enough, 9 of the row behind
+    truth = {1: TruthFruit(1, "target", "fruit", True), 2: TruthFruit(2, "target", "fruit", True),
+             3: TruthFruit(3, "target", "fruit", False), 4: TruthFruit(4, "target", "fruit", True),
+             9: TruthFruit(9, "background", "fruit", False)}
+    mot = np.array([[f + 1, 1, 100, 100, 20, 20] for f in range(10)] + [[f + 1, 2, 300, 100, 20, 20] for f in range(10)]
+                   + [[f + 1, 3, 500, 100, 20, 20] for f in range(10)] + [[f + 1, 4, 700, 100, 20, 20] for f in range(3)],
+                   np.float64)
+    tracks = SequenceTracks((
+        _track(0, range(0, 4), [100, 100, 120, 120]),   # fruit 1, counted
+        _track(1, range(6, 10), [101, 100, 121, 120]),  # fruit 1 again, later: counted twice
+        _track(2, range(0, 10), [300, 100, 310, 120]),  # half of fruit 2, counted
+        _track(3, range(0, 10), [310, 100, 320, 120]),  # its other half, counted too: cut in two
+        _track(4, range(0, 10), [500, 100, 520, 120]),  # fruit 3: not in the truth
+        _track(5, range(0, 10), [900, 100, 920, 120]),  # nothing there
+        _track(6, range(0, 2), [700, 100, 720, 120]),   # fruit 4, too short
+    ), 10, 10.0)
+    fates = {0: TrackFate("counted", 0), 1: TrackFate("counted", 1), 2: TrackFate("counted", 2),
+             3: TrackFate("counted", 3), 4: TrackFate("counted", 4), 5: TrackFate("counted", 5), 6: TrackFate("too_short")}
+    found = fruit_errors(tracks, fates, match_observations(tracks, mot), truth)
+    assert (found.truth, found.counted, found.distinct) == (3, 6, 2)
+    assert (found.extra_together, found.extra_apart, found.not_in_truth, found.not_a_fruit) == (1, 1, 1, 1)
+    assert found.missed == {"too_short": 1}
+    # the two halves merged into one fruit: counted once
+    fates[3] = TrackFate("merged", 2)
+    assert fruit_errors(tracks, fates, match_observations(tracks, mot), truth).extra_together == 0
