@@ -20,6 +20,21 @@ COUNT_COLUMNS = ("tree", "uncorrected", "corrected", "ground_truth", "error_pct"
                  "track_age_used", "mean_diameter_mm", "kg", "size_source", "sfm_mode", *RULE_COLUMNS, "note")
 
 
+FORMULA_STARTS = ("=", "+", "-", "@", "\t", "\r")
+"""What a spreadsheet may read as the start of a formula (OWASP, CSV injection)."""
+
+
+def text_cell(text: str) -> str:
+    """A free-text cell (a tree's name, a note) as a spreadsheet must read it: text, never a formula. One
+    that starts with ``= + - @``, a tab or a carriage return, or with the quote itself, gets a leading
+    quote, which :func:`read_text_cell` takes off again."""
+    return "'" + text if text.startswith((*FORMULA_STARTS, "'")) else text
+
+
+def read_text_cell(text: str) -> str:
+    return text[1:] if text.startswith("'") else text
+
+
 def rule_values(correct: CorrectConfig | None) -> list:
     if correct is None:
         return [""] * len(RULE_COLUMNS)
@@ -82,11 +97,11 @@ def counts_csv_text(results: Iterable[TreeResult], correct: CorrectConfig | None
     def write(r: TreeResult, row: str | None) -> None:
         note = "; ".join(part for part in (f"WARNING: {r.warning}" if r.warning else "", r.note) if part)
         error = error_pct(r.corrected, r.ground_truth)
-        writer.writerow([r.tree, *([row or ""] if rows else []), r.uncorrected, r.corrected,
+        writer.writerow([text_cell(r.tree), *([text_cell(row or "")] if rows else []), r.uncorrected, r.corrected,
                          "" if r.ground_truth is None else r.ground_truth,
                          "" if error is None else f"{error:.1f}", *(r.rejected.get(c, 0) for c in REJECTION_COLUMNS),
                          "" if r.min_age is None else r.min_age, _blank(r.mean_diameter_mm), _blank(r.kg),
-                         r.size_source, r.sfm_mode, *rules, note])
+                         text_cell(r.size_source), text_cell(r.sfm_mode), *rules, text_cell(note)])
 
     for r in results:
         write(r, row_of.get(r.tree))
@@ -119,16 +134,16 @@ def read_counts(path: Path) -> list[TreeResult]:
             if any(len(str(n).strip()) > 12 for n in numbers):
                 raise ValueError("a count has more than 12 digits")
             results.append(TreeResult(
-                tree=row["tree"],
+                tree=read_text_cell(row["tree"]),
                 uncorrected=int(row["uncorrected"]),
                 corrected=int(row["corrected"]),
                 ground_truth=int(gt) if gt else None,
                 rejected={c: int(row[c]) for c in REJECTION_COLUMNS if row.get(c)},
-                sfm_mode=row.get("sfm_mode") or "",
-                note=row.get("note") or "",
+                sfm_mode=read_text_cell(row.get("sfm_mode") or ""),
+                note=read_text_cell(row.get("note") or ""),
                 min_age=int(row["track_age_used"]) if (row.get("track_age_used") or "").strip() else None,
                 mean_diameter_mm=_number(row, "mean_diameter_mm"), kg=_number(row, "kg"),
-                size_source=row.get("size_source") or "",
+                size_source=read_text_cell(row.get("size_source") or ""),
             ))
         except (ValueError, TypeError) as exc:
             raise InputError(f"bad row ({exc})", path, line_no) from None

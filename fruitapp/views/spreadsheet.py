@@ -81,6 +81,11 @@ def write_xlsx(path: Path, views: dict[str, TreeView], correct: CorrectConfig, h
     handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".part")
     os.close(handle)
     try:
+        for sheet in book.worksheets:  # names and notes stay text: openpyxl would make "=..." a live formula
+            for row in sheet.iter_rows():
+                for cell in row:
+                    if isinstance(cell.value, str):
+                        cell.data_type = "s"
         book.save(temporary)
         os.replace(temporary, path)
     finally:
