@@ -14,6 +14,7 @@ Frames are streamed one at a time: nothing here holds a whole sequence of full f
 from __future__ import annotations
 
 import csv
+import io
 import json
 import logging
 import dataclasses
@@ -247,6 +248,29 @@ def _with_tables(root: Path, sequences: tuple[Sequence, ...]) -> Dataset:
                    calipers=read_calipers(calipers_path, trees) if calipers_path.is_file() else {})
 
 
+MAX_CSV_FIELD = 4096
+"""The longest field a CSV of ours may hold (a tree name, a count); a longer one is an error naming
+its line, not a csv.Error from deep inside the reader."""
+
+
+def csv_rows(text: str, path: Path) -> list[list[str]]:
+    """Every row of a CSV text; a field over ``MAX_CSV_FIELD`` characters, or text the csv module cannot
+    read, is an InputError naming the file and line. The one CSV reader of every table fruitapp reads."""
+    reader = csv.reader(io.StringIO(text, newline=""))
+    rows: list[list[str]] = []
+    try:
+        for row in reader:
+            longest = max((len(c) for c in row), default=0)
+            if longest > MAX_CSV_FIELD:
+                raise InputError(f"a field of {longest:,} characters (at most {MAX_CSV_FIELD:,})", path, reader.line_num)
+            rows.append(row)
+    except csv.Error as exc:
+        why = (f"a field over {csv.field_size_limit():,} characters (at most {MAX_CSV_FIELD:,})"
+               if "field limit" in str(exc) else f"not a readable CSV table ({exc})")
+        raise InputError(why, path, reader.line_num) from None
+    return rows
+
+
 def table_rows(path: str | Path, header: tuple[str, ...], what: str, known_trees: list[str] | None = None):
     """(line number, tree, row) of a small per-tree CSV whose first line is ``header`` (its first
     column the tree). Blank lines are skipped; a row with too few fields, an empty tree name or one
@@ -259,7 +283,7 @@ def table_rows(path: str | Path, header: tuple[str, ...], what: str, known_trees
         raise InputError(f"cannot read {what} ({exc.strerror})", path) from exc
     except UnicodeDecodeError as exc:
         raise InputError("not UTF-8 text", path) from exc
-    rows = list(csv.reader(text.splitlines()))
+    rows = csv_rows(text, path)
     if not rows or [c.strip().lower() for c in rows[0]][:len(header)] != list(header):
         raise InputError(f"the first line must be the header '{','.join(header)}'", path, 1)
     for line_no, row in enumerate(rows[1:], start=2):

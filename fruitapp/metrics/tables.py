@@ -10,6 +10,7 @@ from pathlib import Path
 from ..core.config import CorrectConfig
 from ..core.errors import InputError
 from ..core.types import Reason, TreeResult
+from ..inputs.datasets import csv_rows
 from .counts import error_pct
 
 REJECTION_COLUMNS = tuple(r.label for r in Reason if r not in (Reason.KEPT, Reason.UNLOCALIZED))
@@ -117,12 +118,16 @@ def read_counts(path: Path) -> list[TreeResult]:
         text = path.read_text(encoding="utf-8")
     except OSError as exc:
         raise InputError(f"cannot read counts ({exc.strerror})", path) from exc
-    reader = csv.DictReader(io.StringIO(text))
-    missing = {"tree", "uncorrected", "corrected", "ground_truth"} - set(reader.fieldnames or ())
+    lines = csv_rows(text, path)
+    header = lines[0] if lines else []
+    missing = {"tree", "uncorrected", "corrected", "ground_truth"} - set(header)
     if missing:
         raise InputError(f"missing columns: {', '.join(sorted(missing))}", path, 1)
     results = []
-    for line_no, row in enumerate(reader, start=2):
+    for line_no, cells in enumerate(lines[1:], start=2):
+        if not cells:
+            continue
+        row = dict(zip(header, cells + [None] * (len(header) - len(cells))))
         if row.get("row") and row.get("tree") == row.get("row"):
             continue  # a row's total: the sum of the trees above it
         try:

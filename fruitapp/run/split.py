@@ -9,7 +9,6 @@ typical (median of the non-gap) count for at least ``min_gap`` frames.
 
 from __future__ import annotations
 
-import csv
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +17,7 @@ import cv2
 import numpy as np
 
 from ..core.errors import InputError
+from ..inputs.datasets import csv_rows
 from ..inputs.frames import VIDEO_SUFFIXES, VideoSource
 from ..core.progress import ProgressEvent, no_progress
 from ..core.atomic import atomic_directory, atomic_write_text
@@ -39,7 +39,7 @@ def read_ranges(path: str | Path, frames: int | None = None) -> list[TreeRange]:
     except (OSError, UnicodeDecodeError) as exc:
         raise InputError(f"cannot read the ranges file ({exc})", path) from None
     ranges: list[TreeRange] = []
-    for line_no, row in enumerate(csv.reader(text.splitlines()), start=1):
+    for line_no, row in enumerate(csv_rows(text, path), start=1):
         if not row or not "".join(row).strip() or (line_no == 1 and row[0].strip().lower() == "tree"):
             continue
         if len(row) != 3:
