@@ -22,7 +22,7 @@ import statistics
 import time
 from pathlib import Path
 
-from bench.common import size as parse_size, stage_seconds
+from bench.common import place_frame, size as parse_size, stage_seconds
 from fruitapp.core.config import PipelineConfig
 from fruitapp.core.config import preset as config_preset
 from fruitapp.inputs.datasets import open_dataset, read_ground_truth
@@ -44,7 +44,7 @@ def split_dataset(row_data: Path, out: Path) -> Path:
         frames = out / span.tree / "frames"
         frames.mkdir(parents=True)
         for f in files[span.start_frame:span.end_frame + 1]:
-            (frames / f.name).symlink_to(f.resolve())
+            place_frame(f, frames / f.name)
         shutil.copy(row.path / "camera.json", out / span.tree / "camera.json")
     shutil.copy(row_data / "ground_truth.csv", out / "ground_truth.csv")
     return out
@@ -135,7 +135,7 @@ def long_row(work: Path, frames_wanted: int, size: tuple[int, int], lengths: lis
         if not prefix.exists():
             (prefix / "frames").mkdir(parents=True)
             for f in files[:n]:
-                (prefix / "frames" / f.name).symlink_to(f.resolve())
+                place_frame(f, prefix / "frames" / f.name)
             shutil.copy(data / ROW_NAME / "camera.json", prefix / "camera.json")
         run = work / f"run{tag}_long_{frames_wanted}_first{n}"
         count_dataset(prefix, run, config)

@@ -241,3 +241,14 @@ def write_result(key: str, text: str, folder: Path = RESULTS) -> Path:
     path = folder / f"{key}.md"
     path.write_text(text, encoding="utf-8")
     return path
+
+
+def place_frame(source: Path, target: Path) -> None:
+    """A frame of one rendered sequence reused in another: a hard link where the file system allows
+    one, a copy otherwise (a symbolic link would lead out of the dataset, which fruitapp refuses)."""
+    import shutil
+
+    try:
+        os.link(source, target)
+    except OSError:
+        shutil.copy2(source, target)

@@ -49,7 +49,7 @@ def test_a_link_inside_a_data_root_to_frames_outside_it_is_refused(tmp_path, lin
     controller = Controller([(tmp_path / "data").resolve()], tmp_path / "runs", listener=recorder)
     assert not controller.open(root)
     kind, text = recorder.events[-1]
-    assert kind == "error" and "outside the data roots" in text and str(tmp_path / "private") in text
+    assert kind == "error" and "links out of" in text and str(tmp_path / "private") in text
     assert controller.dataset is None
 
 

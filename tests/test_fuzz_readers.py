@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 
 import toy_pipeline
 from conftest import write_dataset
-from fruitapp.app.browse import check_inside_roots, resolve_inside_roots
+from fruitapp.app.browse import resolve_inside_roots
 from fruitapp.core.config import PipelineConfig
 from fruitapp.core.errors import FruitappError
 
@@ -227,9 +227,7 @@ def test_the_dashboards_path_box(tmp_path_factory, text):
     if found is not None and found.is_dir():
         from fruitapp.inputs.datasets import open_dataset
 
-        dataset = _ours(open_dataset, found)
-        if dataset is not None:
-            _ours(check_inside_roots, dataset, [root.resolve()])
+        _ours(open_dataset, found)
 
 
 def test_the_fuzzed_values_include_the_extremes():

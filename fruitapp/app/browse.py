@@ -13,7 +13,6 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..inputs.datasets import Dataset, is_sequence
-from ..inputs.frames import image_files
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DATA_ROOTS_ENV = "FRUITAPP_DATA_ROOTS"
@@ -60,24 +59,6 @@ def _shortened(text: str) -> str:
     """A path fit for a one-line message: control characters escaped, a long one cut."""
     text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
     return text if len(text) <= 160 else text[:80] + f"... ({len(text)} characters)"
-
-
-def check_inside_roots(dataset: Dataset, roots: list[Path]) -> None:
-    """Every file the dashboard would read for ``dataset`` (tree folders, frames, videos, camera.json,
-    ground truth) lies under the roots once links are followed: a tree folder or frame that is a link
-    to elsewhere is refused, naming it."""
-    paths = [dataset.root / "ground_truth.csv"]
-    for sequence in dataset.sequences:
-        paths += [sequence.path, sequence.frames_path, sequence.path / "camera.json", sequence.path / "trees.csv"]
-        if sequence.frames_path.is_dir():
-            paths += image_files(sequence.frames_path)
-    for path in paths:
-        if path.exists() or path.is_symlink():
-            try:
-                resolve_inside_roots(path, roots)
-            except InputError as exc:
-                raise InputError(f"refused: {path.name} of this dataset is a link to "
-                                 f"{Path(path).resolve()}, outside the data roots", path) from exc
 
 
 def find_datasets(roots: list[Path], max_depth: int = 2) -> list[Path]:

@@ -15,7 +15,7 @@ from pathlib import Path
 import cv2
 
 from ..views.blockmap import PositionsCache
-from .browse import TreeRow, check_inside_roots, configured_scheduler, data_roots, describe, resolve_inside_roots
+from .browse import TreeRow, configured_scheduler, data_roots, describe, resolve_inside_roots
 from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig
 from ..count.counting import TreeView
 from ..core.errors import FruitappError, RunCancelled
@@ -103,8 +103,8 @@ class Controller:
             self.listener.on_error("A count is running; cancel it or wait before opening another dataset.")
             return False
         try:
+            # The dataset's own rule (core.files) keeps every file it reads inside the dataset.
             dataset = open_dataset(resolve_inside_roots(path, self.roots))
-            check_inside_roots(dataset, self.roots)
             rows = describe(dataset)
         except FruitappError as exc:
             self.listener.on_error(str(exc))

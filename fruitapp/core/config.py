@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from .errors import ConfigError
+from .files import read_text
 from .schema import load
 
 if typing.TYPE_CHECKING:
@@ -357,14 +358,13 @@ class PipelineConfig:
         if not text.lstrip().startswith("{"):
             path = Path(source)
             where = str(path)
-            try:
-                text = path.read_text(encoding="utf-8")
-            except OSError as exc:
-                raise ConfigError(f"{path}: cannot read config ({exc.strerror})") from exc
+            text = read_text(path, lambda why: ConfigError(f"{path}: cannot read config ({why})"), limit=1 << 20)
         try:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise ConfigError(f"{where}: not valid JSON (line {exc.lineno}: {exc.msg})") from exc
+        except RecursionError:
+            raise ConfigError(f"{where}: not valid JSON (nested too deeply)") from None
         return cls.from_dict(data)
 
     def fingerprint(self, *sections: str) -> str:

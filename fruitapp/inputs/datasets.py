@@ -22,8 +22,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..core.errors import InputError
+from ..core.files import inside, is_regular, present, read_text
 from ..core.schema import load
-from .frames import VIDEO_SUFFIXES, FrameSource, ImageFolderSource, VideoSource, natural_key
+from .frames import VIDEO_SUFFIXES, FrameSource, ImageFolderSource, VideoSource, image_files, natural_key
 from ..core.types import CameraIntrinsics
 
 log = logging.getLogger(__name__)
@@ -42,11 +43,10 @@ TREES_FILE = "trees.csv"
 def read_camera(path: str | Path) -> CameraIntrinsics:
     """Read and validate a ``camera.json``; errors name the file and the field."""
     path = Path(path)
+    text = read_text(path, lambda why: InputError(f"cannot read camera file ({why})", path), limit=1 << 20)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InputError(f"cannot read camera file ({exc.strerror})", path) from exc
-    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        data = json.loads(text)
+    except (json.JSONDecodeError, RecursionError) as exc:
         line = getattr(exc, "lineno", None)
         raise InputError(f"not valid JSON ({getattr(exc, 'msg', 'nested too deeply')})", path, line) from exc
     return load(CameraIntrinsics, data, name=lambda key: f"field {key!r}", error=lambda why: InputError(why, path))
@@ -99,11 +99,20 @@ class Sequence:
 
 
 def _find_frames(folder: Path) -> Path | None:
+    """The sequence's ``frames/`` or its one video; None if the folder holds neither. Both, two videos,
+    or a "video" that is a pipe or a device are errors: which frames are counted is never a guess."""
     frames = folder / FRAMES_DIR
-    if frames.is_dir():
-        return frames
-    videos = sorted((p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in VIDEO_SUFFIXES),
+    videos = sorted((p for p in folder.iterdir() if p.suffix.lower() in VIDEO_SUFFIXES and not p.is_dir()),
                     key=lambda p: natural_key(p.name))
+    for video in videos:
+        if not is_regular(video):
+            raise InputError("not a regular file (a pipe, a device or a broken link): not a video fruitapp "
+                             "can read", video)
+    if frames.is_dir():
+        if videos:
+            raise InputError(f"holds both {FRAMES_DIR}/ and a video ({', '.join(p.name for p in videos)}); "
+                             "keep one, so it is clear which frames are counted", folder)
+        return frames
     if len(videos) > 1:
         raise InputError(f"more than one video in a sequence folder ({', '.join(p.name for p in videos)}); "
                          "put one video per tree folder", folder)
@@ -112,19 +121,19 @@ def _find_frames(folder: Path) -> Path | None:
 
 def is_sequence(path: str | Path) -> bool:
     path = Path(path)
-    if path.is_file():
-        return path.suffix.lower() in VIDEO_SUFFIXES
-    return path.is_dir() and _find_frames(path) is not None
+    if path.is_dir():
+        return _find_frames(path) is not None
+    return present(path) and path.suffix.lower() in VIDEO_SUFFIXES
 
 
 def open_sequence(path: str | Path) -> Sequence:
     """A sequence folder (``frames/`` or one video, optional ``camera.json``) or a video file."""
     path = Path(path)
-    if path.is_file():
+    if present(path) and not path.is_dir():
         if path.suffix.lower() not in VIDEO_SUFFIXES:
             raise InputError(f"not a video file (expected one of {', '.join(sorted(VIDEO_SUFFIXES))})", path)
         camera_path = path.parent / CAMERA_FILE
-        camera = read_camera(camera_path) if camera_path.is_file() else None
+        camera = read_camera(camera_path) if present(camera_path) else None
         return _with_spans(Sequence(name=path.stem, path=path, frames_path=path, camera=camera), path.parent)
     if not path.is_dir():
         raise InputError("sequence not found", path)
@@ -132,14 +141,14 @@ def open_sequence(path: str | Path) -> Sequence:
     if frames is None:
         raise InputError(f"not a sequence: no {FRAMES_DIR}/ folder and no video file", path)
     camera_path = path / CAMERA_FILE
-    camera = read_camera(camera_path) if camera_path.is_file() else None
+    camera = read_camera(camera_path) if present(camera_path) else None
     return _with_spans(Sequence(name=path.name, path=path, frames_path=frames, camera=camera), path)
 
 
 def _with_spans(sequence: Sequence, folder: Path) -> Sequence:
     """The sequence as a row when its folder holds ``trees.csv`` (checked against its frame count)."""
     path = folder / TREES_FILE
-    if not path.is_file():
+    if not present(path):
         return sequence
     spans = read_tree_spans(path, frames=len(sequence.open()))
     if sequence.name in {s.tree for s in spans}:
@@ -215,7 +224,7 @@ def open_dataset(path: str | Path) -> Dataset:
     if is_sequence(path):
         path = path.resolve()  # `.` inside a sequence folder: the tree is named after the folder
         sequence = open_sequence(path)
-        root = path.parent if path.is_file() else path
+        root = path if path.is_dir() else path.parent
         return _with_tables(root, (sequence,))
     if not path.is_dir():
         raise InputError("not a dataset folder, a sequence folder or a video file", path)
@@ -235,6 +244,8 @@ def open_dataset(path: str | Path) -> Dataset:
 def _with_tables(root: Path, sequences: tuple[Sequence, ...]) -> Dataset:
     """The dataset with its optional ground_truth.csv and calipers.csv read (and checked) now."""
     trees = [tree for s in sequences for tree in s.trees]
+    for s in sequences:
+        _check_inside(root, s)
     seen: dict[str, str] = {}
     for s in sequences:
         for name in {s.name, *s.trees}:
@@ -244,8 +255,27 @@ def _with_tables(root: Path, sequences: tuple[Sequence, ...]) -> Dataset:
             seen[name] = s.name
     truth_path, calipers_path = root / GROUND_TRUTH_FILE, root / CALIPERS_FILE
     return Dataset(root=root, sequences=sequences,
-                   ground_truth=read_ground_truth(truth_path, trees) if truth_path.is_file() else {},
-                   calipers=read_calipers(calipers_path, trees) if calipers_path.is_file() else {})
+                   ground_truth=read_ground_truth(inside(root, truth_path, _outside(truth_path)), trees)
+                   if present(truth_path) else {},
+                   calipers=read_calipers(inside(root, calipers_path, _outside(calipers_path)), trees)
+                   if present(calipers_path) else {})
+
+
+def _outside(path: Path):
+    return lambda why: InputError(why, path)
+
+
+def _check_inside(root: Path, sequence: Sequence) -> None:
+    """Every file of the sequence (its folder, frames, video, camera.json, trees.csv) is in the dataset's
+    folder: a link out of it is refused (core.files), so a dataset handed over cannot make fruitapp read
+    files elsewhere on the machine."""
+    folder = sequence.path if sequence.path.is_dir() else sequence.path.parent
+    paths = [sequence.path, sequence.frames_path, folder / CAMERA_FILE, folder / TREES_FILE]
+    if not sequence.is_video:
+        paths += image_files(sequence.frames_path)
+    for path in paths:
+        if present(path):
+            inside(root, path, _outside(path))
 
 
 MAX_CSV_FIELD = 4096
@@ -277,12 +307,7 @@ def table_rows(path: str | Path, header: tuple[str, ...], what: str, known_trees
     that is not in ``known_trees`` (a typo would silently drop that tree) is an error naming the
     file and line."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except OSError as exc:
-        raise InputError(f"cannot read {what} ({exc.strerror})", path) from exc
-    except UnicodeDecodeError as exc:
-        raise InputError("not UTF-8 text", path) from exc
+    text = read_text(path, lambda why: InputError(f"cannot read {what} ({why})", path), encoding="utf-8-sig")
     rows = csv_rows(text, path)
     if not rows or [c.strip().lower() for c in rows[0]][:len(header)] != list(header):
         raise InputError(f"the first line must be the header '{','.join(header)}'", path, 1)

@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 from ..core.errors import InputError
+from ..core.files import is_regular, present
 
 log = logging.getLogger(__name__)
 
@@ -140,10 +141,14 @@ def _check_pixels(size: tuple[int, int] | None, path: Path, what: str) -> None:
 def image_files(folder: Path) -> list[Path]:
     """The image files of a folder, in natural order (may be empty)."""
     try:
-        return sorted((p for p in Path(folder).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()),
-                      key=lambda p: natural_key(p.name))
+        files = sorted((p for p in Path(folder).iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and not p.is_dir()),
+                       key=lambda p: natural_key(p.name))
     except OSError as exc:  # an unreadable folder (permissions), a folder gone meanwhile
         raise InputError(f"cannot list the folder ({exc.strerror or exc})", folder) from None
+    for path in files:
+        if not is_regular(path):  # a pipe would block the read, a device never end it
+            raise InputError("not a regular file (a pipe, a device or a broken link): not a frame fruitapp can read", path)
+    return files
 
 
 class ImageFolderSource(FrameSource):
@@ -212,8 +217,11 @@ class VideoSource(FrameSource):
         self.path = Path(path)
         if step < 1:
             raise InputError(f"frame step must be >= 1, got {step}", self.path)
-        if not self.path.is_file():
+        if not present(self.path):
             raise InputError("video file not found", self.path)
+        if not is_regular(self.path):
+            raise InputError("not a regular file (a pipe, a device or a broken link): not a video fruitapp can read",
+                             self.path)
         self.step = step
         capture = cv2.VideoCapture(str(self.path))
         try:

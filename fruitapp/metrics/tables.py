@@ -9,6 +9,7 @@ from pathlib import Path
 
 from ..core.config import CorrectConfig
 from ..core.errors import InputError
+from ..core.files import read_text
 from ..core.types import Reason, TreeResult
 from ..inputs.datasets import csv_rows
 from .counts import error_pct
@@ -114,10 +115,7 @@ def counts_csv_text(results: Iterable[TreeResult], correct: CorrectConfig | None
 def read_counts(path: Path) -> list[TreeResult]:
     """Read a ``counts.csv``; errors name the file and line."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise InputError(f"cannot read counts ({exc.strerror})", path) from exc
+    text = read_text(path, lambda why: InputError(f"cannot read counts ({why})", path))
     lines = csv_rows(text, path)
     header = lines[0] if lines else []
     missing = {"tree", "uncorrected", "corrected", "ground_truth"} - set(header)

@@ -37,6 +37,7 @@ from .. import __version__
 from ..core.atomic import atomic_write_json, atomic_write_text, remove_stale_temporaries
 from ..core.config import PipelineConfig
 from ..core.errors import FruitappError, RunFolderError
+from ..core.files import inside, open_lock, read_text
 from ..core.schema import load
 from ..metrics.counts import error_pct, summarize
 from ..metrics.tables import counts_csv_text, read_counts, row_totals
@@ -144,25 +145,36 @@ def load_cached(stage: StageFile, path: Path) -> Any:
                              "run `fruitapp count --force` on this tree to rebuild it") from None
 
 
+def _run_file(root: Path, path: Path) -> Path:
+    """``path``, checked to stay in the run folder ``root`` (core.files: no link followed out of it)."""
+    return inside(root, path, lambda why: RunFolderError(f"{path}: {why}"))
+
+
 class TreeCache:
     """The cached stage outputs of one tree, each valid only for the fingerprint it was made with."""
 
-    def __init__(self, folder: Path):
+    def __init__(self, folder: Path, root: Path | None = None):
         self.folder = Path(folder)
+        self.root = Path(root) if root is not None else self.folder
+        """The run folder: no path of this cache may lead out of it."""
+        _run_file(self.root, self.folder)
 
     def path(self, stage: str, suffix: str = ".npz") -> Path:
         """Where ``stage``'s output lives (``suffix=""`` for a folder)."""
-        return self.folder / f"{stage}{suffix}"
+        return _run_file(self.root, self.folder / f"{stage}{suffix}")
 
     def _marker(self, stage: str) -> Path:
-        return self.folder / f"{stage}.done.json"
+        return _run_file(self.root, self.folder / f"{stage}.done.json")
 
     def record(self, stage: str) -> dict[str, Any] | None:
         """The marker of a finished stage (fingerprint, time, seconds, info), or None."""
-        try:
-            record = json.loads(self._marker(stage).read_text(encoding="utf-8"))
-        except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
+        marker = self._marker(stage)
+        if not marker.exists():
             return None
+        try:
+            record = json.loads(read_text(marker, lambda why: RunFolderError(f"{marker}: {why}"), limit=1 << 20))
+        except (json.JSONDecodeError, RecursionError, RunFolderError):
+            return None  # damaged: the stage runs again
         return record if isinstance(record, dict) else None
 
     def is_fresh(self, stage: str, fingerprint: str, output: Path) -> bool:
@@ -212,7 +224,11 @@ class RunFolder:
     def tree(self, name: str) -> TreeCache:
         if not name or name in (".", "..") or "/" in name or "\\" in name:
             raise RunFolderError(f"{name!r} cannot be used as a tree folder name")
-        return TreeCache(self.path / TREES_DIR / name)
+        return TreeCache(self.path / TREES_DIR / name, self.path)
+
+    def _read(self, path: Path, what: str) -> str:
+        """A run file's text: a regular file inside the run folder, of a sane size."""
+        return read_text(_run_file(self.path, path), lambda why: RunFolderError(f"{path}: cannot read the {what} ({why})"))
 
     # -- the run's own files ------------------------------------------------------------------------
 
@@ -222,16 +238,13 @@ class RunFolder:
         atomic_write_json(self.info_path, info.to_dict())
 
     def read_info(self) -> RunInfo:
-        try:
-            text = self.info_path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise RunFolderError(f"{self.path}: not a run folder (no {RUN_INFO}); run `fruitapp count` first") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise RunFolderError(f"{self.info_path}: cannot read the run file ({exc})") from None
+        if not (self.info_path.exists() or self.info_path.is_symlink()):
+            raise RunFolderError(f"{self.path}: not a run folder (no {RUN_INFO}); run `fruitapp count` first")
+        text = self._read(self.info_path, "run file")
         try:
             data = json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise RunFolderError(f"{self.info_path}: damaged run file (not JSON: {exc.msg}); "
+        except (json.JSONDecodeError, RecursionError) as exc:
+            raise RunFolderError(f"{self.info_path}: damaged run file (not JSON: {getattr(exc, 'msg', 'nested too deeply')}); "
                                  "count the dataset again into a new --out") from None
         return RunInfo.from_dict(data, self.info_path)
 
@@ -242,7 +255,7 @@ class RunFolder:
         """The run's config.json; ``default`` when there is none yet (an error when there is none and no default)."""
         if default is not None and not self.config_path.is_file():
             return default
-        return PipelineConfig.from_json(self.config_path)
+        return PipelineConfig.from_json(_run_file(self.path, self.config_path))
 
     def write_config(self, config: PipelineConfig) -> None:
         atomic_write_text(self.config_path, config.to_json())
@@ -273,12 +286,12 @@ class RunFolder:
         atomic_write_json(self.summary_path, summary)
 
     def read_counts(self) -> list[TreeResult]:
-        return read_counts(self.counts_path)
+        return read_counts(_run_file(self.path, self.counts_path))
 
     def read_summary(self) -> dict[str, Any]:
         try:
-            summary = json.loads(self.summary_path.read_text(encoding="utf-8"))
-        except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
+            summary = json.loads(self._read(self.summary_path, "summary"))
+        except (json.JSONDecodeError, RecursionError) as exc:
             raise RunFolderError(f"{self.summary_path}: cannot read the summary ({exc})") from None
         if not isinstance(summary, dict):
             raise RunFolderError(f"{self.summary_path}: damaged summary (not a JSON object)")
@@ -300,7 +313,8 @@ class RunFolder:
         """Hold the run's lock; a second writer gets a RunFolderError instead of interleaving."""
         try:
             self.path.mkdir(parents=True, exist_ok=True)
-            handle = open(self.path / LOCK, "a+")
+            _run_file(self.path, self.path / LOCK)
+            handle = os.fdopen(open_lock(self.path / LOCK, lambda why: RunFolderError(f"{self.path}: {why}")), "r+")
         except OSError as exc:
             raise RunFolderError(f"{self.path}: cannot write the run folder here ({exc.strerror or exc}); "
                                  "choose another --out") from None
