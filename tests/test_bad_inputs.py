@@ -95,7 +95,7 @@ def test_a_model_file_that_is_not_ours_is_named(tmp_path, capsys):
     fake.write_bytes(b"not a model at all")
     assert main(["count", str(root), "--out", str(tmp_path / "run"), "-q", "--model", str(fake)]) == 2
     assert "weights.pt" in capsys.readouterr().err
-    assert not (tmp_path / "run" / "counts.csv").exists()
+    assert not (tmp_path / "run").exists()  # nothing written: no config.json, run.json or trees/
 
 
 @pytest.mark.parametrize("name", ["tree with spaces", "äpfel-baum ñ"])

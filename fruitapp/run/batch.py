@@ -57,6 +57,7 @@ def count_dataset_distributed(dataset: str | Path | Dataset, run_path: str | Pat
     config = config or PipelineConfig()
     pipeline = Pipeline()
     sequences = sequences_of(dataset, trees)
+    pipeline.check(config)
     run = RunFolder(run_path)
     info = run_info(dataset, sequences)
     root = info.dataset

@@ -135,6 +135,7 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
     config = config or PipelineConfig()
     pipeline = pipeline or Pipeline()
     sequences = sequences_of(dataset, trees)
+    pipeline.check(config)
     run = RunFolder(run_path)
     with run.lock():
         info = run_info(dataset, sequences)

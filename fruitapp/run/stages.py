@@ -94,12 +94,22 @@ class Stage:
     overlaps: bool = False
     """May run in the background while the next tree's earlier stages run (``count_dataset(overlap=True)``);
     such stages come last."""
+    check: Callable[[PipelineConfig], None] | None = None
+    """What the stage needs from outside the dataset (the model file), checked before a run writes
+    anything: a bad one is an error with the run folder untouched, not half a run."""
 
 
 def npz_codec(cls: Any) -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
     """save/load for a type with ``to_arrays``/``from_arrays``."""
     return (lambda path, value: atomic_save_npz(path, value.to_arrays()),
             lambda path: cls.from_arrays(load_npz(path)))
+
+
+def check_model(config: PipelineConfig) -> None:
+    """The segmentation model loads (kept loaded for the stage, so the check costs nothing later)."""
+    from ..segment.infer import Segmenter
+
+    Segmenter.from_config(config.segment)
 
 
 def model_signature(config: PipelineConfig) -> Any:
@@ -286,7 +296,7 @@ DEFAULT_STAGES: tuple[Stage, ...] = (
     # a scale limit go to it, the int8 network keeps the strided stem in float32; 5: its calibration
     # reads every 4th row of an activation
     Stage(DETECTIONS, ("input", "segment"), (), True, 5, detect_sequence,
-          *npz_codec(SequenceDetections), extra_key=model_signature),
+          *npz_codec(SequenceDetections), extra_key=model_signature, check=check_model),
     Stage(TRACKS, ("input", "track"), (DETECTIONS,), True, 1, track_sequence_stage, *npz_codec(SequenceTracks)),
     # version 2: the tracks choose the keyframes (sfm.keyframe_parallax); 3: images shrunk before SIFT;
     # 4: whole images retried at a pass's unregistered ends first, the frames between keyframes registered;
@@ -319,6 +329,12 @@ class Pipeline:
         flags = [stage.overlaps for stage in self.stages]
         if flags != sorted(flags):
             raise ValueError("the stages that overlap the next tree must come last")
+
+    def check(self, config: PipelineConfig) -> None:
+        """Every stage's :attr:`Stage.check`: what a run needs, before it writes anything."""
+        for stage in self.stages:
+            if stage.check is not None:
+                stage.check(config)
 
     @property
     def first_overlapping(self) -> str | None:
