@@ -255,7 +255,8 @@ def test_calipers_csv_and_then_the_yield_of_it(rows, header):
 
 
 @FUZZ
-@given(st.lists(st.lists(st.one_of(number_text, st.sampled_from(["a", "b", "row", ".x", "a/b"]), st.text(max_size=5)),
+@given(st.lists(st.lists(st.one_of(number_text, st.sampled_from(["a", "b", "row", ".x", "a/b", "a\0b", '"a\nb"', " a",
+                                                                  "x" * 300, "=1+1"]), st.text(max_size=5)),
                          min_size=1, max_size=4), max_size=6),
        st.sampled_from(["tree,start_frame,end_frame", "tree,start,end", ""]))
 def test_a_rows_trees_csv_and_then_its_dataset(rows, header):
@@ -263,14 +264,15 @@ def test_a_rows_trees_csv_and_then_its_dataset(rows, header):
     is a row whose trees lie in its frames, in order."""
     from conftest import write_sequence
 
-    from fruitapp.inputs.datasets import open_dataset, read_tree_spans
+    from fruitapp.inputs.datasets import check_tree_name, open_dataset, read_tree_spans
 
     with tempfile.TemporaryDirectory() as tmp:
         text = _table(header, rows)
         spans = _ours(read_tree_spans, _file(tmp, "trees.csv", text), 6)
         if spans:
             assert all(0 <= s.start_frame <= s.end_frame <= 5 for s in spans)
-            assert all(a.start_frame < b.start_frame for a, b in zip(spans, spans[1:]))
+            assert all(a.start_frame < b.start_frame and a.end_frame < b.end_frame for a, b in zip(spans, spans[1:]))
+            assert all(check_tree_name(s.tree, Path("trees.csv")) for s in spans)
         write_sequence(Path(tmp) / "orchard" / "row", 6)
         _file(tmp, "orchard/row/trees.csv", text)
         dataset = _ours(open_dataset, Path(tmp) / "orchard")

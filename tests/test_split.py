@@ -18,7 +18,7 @@ def test_ranges_file_and_its_errors(tmp_path):
     assert read_ranges(path, frames=30) == [TreeRange("A", 0, 10), TreeRange("B", 10, 25)]
     for text, message in (("A,0\n", "expected tree,start,end"), ("A,x,3\n", "whole frame numbers"),
                           ("A,5,5\n", "start < end"), ("A,0,99\n", "past the video"), ("A,0,3\nA,3,6\n", "twice"),
-                          ("../x,0,3\n", "not a usable tree name")):
+                          ("../x,0,3\n", "holds / or")):
         path.write_text(text)
         with pytest.raises(InputError, match=message) as info:
             read_ranges(path, frames=30)

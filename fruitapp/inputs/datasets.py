@@ -37,6 +37,31 @@ GROUND_TRUTH_FILE = "ground_truth.csv"
 TREES_FILE = "trees.csv"
 
 
+MAX_TREE_NAME = 100
+"""A tree's name becomes file names (``trees/<tree>/``, exported tracks, labels): 100 characters
+leave room for what is added to it within a file system's 255 bytes."""
+
+
+def check_tree_name(name: str, where: Path, line: int | None = None) -> str:
+    """The one rule for a tree's name, wherever it comes from (a sequence folder, a video, trees.csv):
+    1 to 100 characters, none of them a control character (NUL, newline, tab), no ``/`` or ``\\``,
+    not starting with ``.`` and without spaces at its ends. Returns ``name``; else an InputError naming
+    the file (and line) it came from."""
+    shown = "".join(c if c.isprintable() else repr(c)[1:-1] for c in name[:40]) + ("..." if len(name) > 40 else "")
+    if not name or name != name.strip():
+        why = "an empty tree name" if not name.strip() else f"tree name {shown!r} begins or ends with a space"
+    elif len(name) > MAX_TREE_NAME:
+        why = f"tree name {shown!r} has {len(name):,} characters (at most {MAX_TREE_NAME})"
+    elif not name.isprintable():
+        why = f"tree name {shown!r} holds a control character (a NUL, a newline or a tab)"
+    elif "/" in name or "\\" in name or name.startswith("."):
+        why = f"tree name {shown!r} holds / or \\ or begins with '.'"
+    else:
+        return name
+    raise InputError(f"{why}: a tree name is 1-{MAX_TREE_NAME} printable characters, no / or \\, not "
+                     "beginning with '.' (README, \"Data layout\")", where, line)
+
+
 # --------------------------------------------------------------------------------------------------
 # camera.json
 
@@ -134,7 +159,8 @@ def open_sequence(path: str | Path) -> Sequence:
             raise InputError(f"not a video file (expected one of {', '.join(sorted(VIDEO_SUFFIXES))})", path)
         camera_path = path.parent / CAMERA_FILE
         camera = read_camera(camera_path) if present(camera_path) else None
-        return _with_spans(Sequence(name=path.stem, path=path, frames_path=path, camera=camera), path.parent)
+        return _with_spans(Sequence(name=check_tree_name(path.stem, path), path=path, frames_path=path, camera=camera),
+                           path.parent)
     if not path.is_dir():
         raise InputError("sequence not found", path)
     frames = _find_frames(path)
@@ -142,7 +168,8 @@ def open_sequence(path: str | Path) -> Sequence:
         raise InputError(f"not a sequence: no {FRAMES_DIR}/ folder and no video file", path)
     camera_path = path / CAMERA_FILE
     camera = read_camera(camera_path) if present(camera_path) else None
-    return _with_spans(Sequence(name=path.name, path=path, frames_path=frames, camera=camera), path)
+    return _with_spans(Sequence(name=check_tree_name(path.name, path), path=path, frames_path=frames, camera=camera),
+                       path)
 
 
 def _with_spans(sequence: Sequence, folder: Path) -> Sequence:
@@ -158,8 +185,8 @@ def _with_spans(sequence: Sequence, folder: Path) -> Sequence:
 
 def read_tree_spans(path: str | Path, frames: int | None = None) -> tuple[TreeSpan, ...]:
     """``trees.csv`` (header ``tree,start_frame,end_frame``): a row's trees in the order the camera
-    passes them. Ends are inclusive; a tree starts after the one before it starts, and neighbours may
-    overlap. Errors name the file and line."""
+    passes them. Ends are inclusive; a tree starts and ends after the one before it, so neighbours may
+    overlap but one never lies inside another. Errors name the file and line."""
     path = Path(path)
     spans: list[TreeSpan] = []
     for line_no, tree, row in table_rows(path, ("tree", "start_frame", "end_frame"), "the row's trees"):
@@ -168,8 +195,7 @@ def read_tree_spans(path: str | Path, frames: int | None = None) -> tuple[TreeSp
         except ValueError:
             raise InputError(f"start_frame and end_frame of tree {tree!r} must be whole frame numbers, got "
                              f"{row[1][:20]!r}, {row[2][:20]!r}", path, line_no) from None
-        if "/" in tree or "\\" in tree or tree.startswith("."):
-            raise InputError(f"not a usable tree name: {tree[:40]!r}", path, line_no)
+        check_tree_name(tree, path, line_no)
         if not 0 <= start <= end:
             raise InputError(f"tree {tree!r}: need 0 <= start_frame <= end_frame, got {start}, {end}", path, line_no)
         if frames is not None and end >= frames:
@@ -181,6 +207,10 @@ def read_tree_spans(path: str | Path, frames: int | None = None) -> tuple[TreeSp
             raise InputError(f"tree {tree!r} starts at frame {start}, not after {spans[-1].tree!r} "
                              f"(frame {spans[-1].start_frame}): list the trees in the order the camera passes them",
                              path, line_no)
+        if spans and end <= spans[-1].end_frame:
+            raise InputError(f"tree {tree!r} (frames {start}-{end}) lies inside {spans[-1].tree!r}'s frames "
+                             f"{spans[-1].start_frame}-{spans[-1].end_frame}: a tree ends after the one before it "
+                             "(neighbours may overlap, one may not hold another)", path, line_no)
         spans.append(TreeSpan(tree, start, end))
     if not spans:
         raise InputError("no trees listed", path)

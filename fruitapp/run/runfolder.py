@@ -36,9 +36,10 @@ from typing import Any, Protocol
 from .. import __version__
 from ..core.atomic import atomic_write_json, atomic_write_text, remove_stale_temporaries
 from ..core.config import PipelineConfig
-from ..core.errors import FruitappError, RunFolderError
+from ..core.errors import FruitappError, InputError, RunFolderError
 from ..core.files import inside, open_lock, read_text
 from ..core.schema import load
+from ..inputs.datasets import check_tree_name
 from ..metrics.counts import error_pct, summarize
 from ..metrics.tables import counts_csv_text, read_counts, row_totals
 from ..core.types import TreeResult
@@ -222,8 +223,10 @@ class RunFolder:
         return self.path / REPORT
 
     def tree(self, name: str) -> TreeCache:
-        if not name or name in (".", "..") or "/" in name or "\\" in name:
-            raise RunFolderError(f"{name!r} cannot be used as a tree folder name")
+        try:
+            check_tree_name(name, self.info_path)
+        except InputError as exc:
+            raise RunFolderError(str(exc)) from None
         return TreeCache(self.path / TREES_DIR / name, self.path)
 
     def _read(self, path: Path, what: str) -> str:

@@ -17,7 +17,8 @@ import cv2
 import numpy as np
 
 from ..core.errors import InputError
-from ..inputs.datasets import csv_rows
+from ..core.files import read_text
+from ..inputs.datasets import check_tree_name, csv_rows
 from ..inputs.frames import VIDEO_SUFFIXES, VideoSource
 from ..core.progress import ProgressEvent, no_progress
 from ..core.atomic import atomic_directory, atomic_write_text
@@ -34,10 +35,7 @@ class TreeRange:
 def read_ranges(path: str | Path, frames: int | None = None) -> list[TreeRange]:
     """``tree,start,end`` rows (a header line is allowed); errors name the file and line."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read the ranges file ({exc})", path) from None
+    text = read_text(path, lambda why: InputError(f"cannot read the ranges file ({why})", path), encoding="utf-8-sig")
     ranges: list[TreeRange] = []
     for line_no, row in enumerate(csv_rows(text, path), start=1):
         if not row or not "".join(row).strip() or (line_no == 1 and row[0].strip().lower() == "tree"):
@@ -49,8 +47,7 @@ def read_ranges(path: str | Path, frames: int | None = None) -> list[TreeRange]:
             start, end = int(row[1]), int(row[2])
         except ValueError:
             raise InputError(f"start and end must be whole frame numbers, got {row[1]!r}, {row[2]!r}", path, line_no) from None
-        if not tree or "/" in tree or tree.startswith("."):
-            raise InputError(f"not a usable tree name: {tree!r}", path, line_no)
+        check_tree_name(tree, path, line_no)
         if start < 0 or end <= start:
             raise InputError(f"need 0 <= start < end, got {start}, {end}", path, line_no)
         if frames is not None and end > frames:
