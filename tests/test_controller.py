@@ -123,3 +123,13 @@ def test_export_writes_the_thresholds_in_use(tmp_path, rendered_orchard, counted
         assert float(row["error_pct"]) == round(100 * (view.result.corrected - truth) / truth, 1)
         assert row["rule_depth_factor"] == "1.3" and row["rule_track_age"] == "auto 0.1"
         assert int(row["track_age_used"]) == view.min_age
+
+
+def test_a_bad_positions_csv_costs_the_report_its_block_map_not_the_export(tmp_path, rendered_orchard, counted_orchard):
+    controller, recorder = _counted(tmp_path, rendered_orchard, counted_orchard)
+    trees = list(controller.views)
+    (controller.dataset.root / "positions.csv").write_text(f"tree,lat,lon\n{trees[0]},48.1,11.5\n{trees[1]},oops,11.5\n")
+    exported = controller.export()
+    assert exported is not None and exported.report.is_file() and exported.spreadsheet.is_file()
+    kind, text = recorder.events[-1]
+    assert kind == "error" and "positions.csv, line 3" in text and "without its block map" in text

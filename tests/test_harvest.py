@@ -40,7 +40,9 @@ def test_calipers_csv_is_read_per_tree_and_bad_rows_are_named(tmp_path):
     path.write_text("tree,diameter_mm\nt1,72\nt1,78.5\n\nt2,80\n")
     assert read_calipers(path, ["t1", "t2"]) == {"t1": [72.0, 78.5], "t2": [80.0]}
     for text, message in (("tree,count\nt1,3\n", "header 'tree,diameter_mm'"), ("tree,diameter_mm\nt1,big\n", "line 2"),
-                          ("tree,diameter_mm\nt1,7500\n", "not a fruit's"), ("tree,diameter_mm\nt1,nan\n", "not a fruit's"),
+                          ("tree,diameter_mm\nt1,7500\n", "not a fruit's"), ("tree,diameter_mm\nt1,nan\n", "must be a number"),
+                          ("tree,diameter_mm\nt1,1e-300\n", r"not a fruit's \(5 to 500 mm\)"),
+                          ("tree,diameter_mm\nt1,7_0\n", "must be a number of millimetres, got '7_0'"),
                           ("tree,diameter_mm\nt9,70\n", "no sequence folder")):
         path.write_text(text)
         with pytest.raises(InputError, match=message):

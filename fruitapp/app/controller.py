@@ -298,8 +298,13 @@ class Controller:
         views = self.loaded.count(self.correct, self.harvest)
         thumbnails = {tree: jpeg for tree in list(views)[:REPORT_THUMBNAILS] if (jpeg := self.tree_frame_jpeg(
             tree, middle_frame(self.loaded, tree), width=REPORT_THUMBNAIL_WIDTH, quality=70))}
+        try:
+            positions = self.tree_positions()
+        except FruitappError as exc:  # a bad positions.csv costs the report its block map, not the export
+            positions = None
+            self.listener.on_error(f"{exc} (the report goes out without its block map)")
         report = write_report(self.loaded.run.report_path, views, self.correct, self.loaded.config,
-                              str(self.loaded.dataset), thumbnails, report_block(views, self.tree_positions()))
+                              str(self.loaded.dataset), thumbnails, report_block(views, positions))
         exports = self.loaded.run.path / "exports"
         named = export_names(exports, self.loaded.dataset.name)
         write_xlsx(named.spreadsheet, views, self.correct, self.harvest, str(self.loaded.dataset))

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import csv
 import io
+import math
+import re
 import json
 import logging
 import dataclasses
@@ -190,11 +192,10 @@ def read_tree_spans(path: str | Path, frames: int | None = None) -> tuple[TreeSp
     path = Path(path)
     spans: list[TreeSpan] = []
     for line_no, tree, row in table_rows(path, ("tree", "start_frame", "end_frame"), "the row's trees"):
-        try:
-            start, end = int(row[1]), int(row[2])
-        except ValueError:
+        start, end = table_number(row[1], whole=True), table_number(row[2], whole=True)
+        if start is None or end is None:
             raise InputError(f"start_frame and end_frame of tree {tree!r} must be whole frame numbers, got "
-                             f"{row[1][:20]!r}, {row[2][:20]!r}", path, line_no) from None
+                             f"{row[1][:20]!r}, {row[2][:20]!r}", path, line_no)
         check_tree_name(tree, path, line_no)
         if not 0 <= start <= end:
             raise InputError(f"tree {tree!r}: need 0 <= start_frame <= end_frame, got {start}, {end}", path, line_no)
@@ -308,6 +309,21 @@ def _check_inside(root: Path, sequence: Sequence) -> None:
             inside(root, path, _outside(path))
 
 
+_DECIMAL = re.compile(r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d{1,3})?")
+_WHOLE = re.compile(r"[+-]?\d{1,18}")
+
+
+def table_number(text: str, whole: bool = False) -> float | int | None:
+    """A number as a person writes it in a table (``70``, ``70.5``, ``7.05e1``), or None. Stricter than
+    Python's ``float``/``int``: ``7_0`` (which Python reads as 70), ``nan``, ``inf``, ``0x1F`` and
+    full-width digits are not numbers here; ``whole`` wants an integer of at most 18 digits."""
+    text = text.strip()
+    if whole:
+        return int(text) if _WHOLE.fullmatch(text) and text.isascii() else None
+    value = float(text) if _DECIMAL.fullmatch(text) and text.isascii() else None
+    return value if value is not None and math.isfinite(value) else None
+
+
 MAX_CSV_FIELD = 4096
 """The longest field a CSV of ours may hold (a tree name, a count); a longer one is an error naming
 its line, not a csv.Error from deep inside the reader."""
@@ -358,6 +374,8 @@ def table_rows(path: str | Path, header: tuple[str, ...], what: str, known_trees
 CALIPERS_FILE = "calipers.csv"
 MAX_DIAMETER_MM = 500.0
 """No fruit grown in an orchard is half a metre across: a larger number is a unit mistake."""
+MIN_DIAMETER_MM = 5.0
+"""Nor is one smaller than 5 mm (a currant is about 8): a smaller number is a unit mistake too."""
 
 
 def read_calipers(path: str | Path, known_trees: list[str] | None = None) -> dict[str, list[float]]:
@@ -367,14 +385,13 @@ def read_calipers(path: str | Path, known_trees: list[str] | None = None) -> dic
     found: dict[str, list[float]] = {}
     for line_no, tree, row in table_rows(path, ("tree", "diameter_mm"), "calipers", known_trees):
         text = row[1].strip()
-        try:
-            diameter = float(text)
-        except ValueError:
+        diameter = table_number(text)
+        if diameter is None:
             raise InputError(f"diameter of a fruit of tree {tree!r} must be a number of millimetres, got "
-                             f"{text[:30]!r}", path, line_no) from None
-        if not 0 < diameter <= MAX_DIAMETER_MM:  # also NaN and inf
+                             f"{text[:30]!r}", path, line_no)
+        if not MIN_DIAMETER_MM <= diameter <= MAX_DIAMETER_MM:
             raise InputError(f"diameter {text[:30]} mm of a fruit of tree {tree!r} is not a fruit's "
-                             f"(0 to {MAX_DIAMETER_MM:g} mm)", path, line_no)
+                             f"({MIN_DIAMETER_MM:g} to {MAX_DIAMETER_MM:g} mm)", path, line_no)
         found.setdefault(tree, []).append(diameter)
     return found
 
@@ -389,10 +406,12 @@ def read_ground_truth(path: str | Path, known_trees: list[str] | None = None) ->
     truth: dict[str, int] = {}
     for line_no, tree, row in table_rows(path, ("tree", "count"), "ground truth", known_trees):
         count_text = row[1].strip()
-        try:
-            count = int(count_text)
-        except ValueError:
-            raise InputError(f"count of tree {tree!r} must be a whole number, got {count_text!r}", path, line_no) from None
+        count = table_number(count_text, whole=True)
+        if count is None:
+            if count_text.isdigit() and count_text.isascii():  # digits, just too many
+                raise InputError(f"count of tree {tree!r} is {count_text[:30]}{'...' if len(count_text) > 30 else ''}: "
+                                 f"more than {MAX_FRUIT_PER_TREE:,} fruit on one tree is not a count", path, line_no)
+            raise InputError(f"count of tree {tree!r} must be a whole number, got {count_text[:30]!r}", path, line_no)
         if count < 0:
             raise InputError(f"count of tree {tree!r} must be >= 0, got {count}", path, line_no)
         if count > MAX_FRUIT_PER_TREE:

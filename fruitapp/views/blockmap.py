@@ -20,12 +20,16 @@ import plotly.graph_objects as go
 
 from ..count.counting import TreeView
 from ..core.errors import InputError
-from ..inputs.datasets import Dataset, table_rows
+from ..core.files import inside, present, read_text
+from ..inputs.datasets import Dataset, table_number, table_rows
 
 POSITIONS_FILE = "positions.csv"
 ROW_SPACING_M = 4.0
 """Distance drawn between rows given by number only (``tree,row,position_m``): a typical orchard's."""
 EARTH_RADIUS_M = 6_371_000.0
+MAX_BLOCK_M = 20_000.0
+"""A block's trees stand within 20 km of each other: a tree farther from the others is a wrong line
+(a ``row,position_m`` pair in a ``lat,lon`` file, a swapped sign), not a tree of the block."""
 
 
 @dataclass(frozen=True)
@@ -40,10 +44,8 @@ class TreePositions:
 def read_positions(path: Path, trees: list[str]) -> dict[str, tuple[float, float]]:
     """``positions.csv`` in metres; errors name the file and line."""
     path = Path(path)
-    try:
-        header = path.read_text(encoding="utf-8-sig", errors="replace").splitlines()[:1]
-    except OSError as exc:
-        raise InputError(f"cannot read tree positions ({exc.strerror})", path) from exc
+    text = read_text(path, lambda why: InputError(f"cannot read tree positions ({why})", path), encoding="utf-8-sig")
+    header = text.splitlines()[:1]
     columns = [c.strip().lower() for c in header[0].split(",")] if header else []
     if columns[:3] == ["tree", "lat", "lon"]:
         kind = "latlon"
@@ -52,19 +54,36 @@ def read_positions(path: Path, trees: list[str]) -> dict[str, tuple[float, float
     else:
         raise InputError("the first line must be the header 'tree,lat,lon' or 'tree,row,position_m'", path, 1)
     found: dict[str, tuple[float, float]] = {}
+    lines: dict[str, int] = {}
     for line_no, tree, row in table_rows(path, tuple(columns[:3]), "tree positions", trees):
-        try:
-            a, b = float(row[1]), float(row[2])
-        except ValueError:
-            raise InputError(f"position of tree {tree!r} must be two numbers, got {row[1]!r}, {row[2]!r}",
-                             path, line_no) from None
+        a, b = table_number(row[1]), table_number(row[2])
+        if a is None or b is None:
+            raise InputError(f"position of tree {tree!r} must be two numbers, got {row[1][:30]!r}, {row[2][:30]!r}",
+                             path, line_no)
         limits = ((-90, 90), (-180, 180)) if kind == "latlon" else ((-1e4, 1e4), (-1e6, 1e6))
-        if not all(lo <= v <= hi for v, (lo, hi) in zip((a, b), limits)):  # also NaN
+        if not all(lo <= v <= hi for v, (lo, hi) in zip((a, b), limits)):
             raise InputError(f"position of tree {tree!r} is out of range: {row[1]}, {row[2]}", path, line_no)
-        found[tree] = (a, b)
-    if kind == "latlon":
-        return _local_metres(found)
-    return {tree: (position, row * ROW_SPACING_M) for tree, (row, position) in found.items()}
+        if tree in found:
+            raise InputError(f"tree {tree!r} is listed twice (first on line {lines[tree]})", path, line_no)
+        found[tree], lines[tree] = (a, b), line_no
+    metres = (_local_metres(found) if kind == "latlon"
+              else {tree: (position, row * ROW_SPACING_M) for tree, (row, position) in found.items()})
+    _check_one_block(metres, lines, path, kind)
+    return metres
+
+
+def _check_one_block(metres: dict[str, tuple[float, float]], lines: dict[str, int], path: Path, kind: str) -> None:
+    """Every tree within :data:`MAX_BLOCK_M` of the block's median position; else an error naming the
+    farthest tree's line."""
+    if len(metres) < 2:
+        return
+    xs, ys = sorted(x for x, _ in metres.values()), sorted(y for _, y in metres.values())
+    centre = (xs[len(xs) // 2], ys[len(ys) // 2])
+    tree, distance = max(((t, math.dist(p, centre)) for t, p in metres.items()), key=lambda item: item[1])
+    if distance > MAX_BLOCK_M:
+        hint = " (a row,position_m line in a lat,lon file?)" if kind == "latlon" else ""
+        raise InputError(f"tree {tree!r} lies {distance / 1000:,.0f} km from the block's other trees{hint}; "
+                         f"a block's trees stand within {MAX_BLOCK_M / 1000:.0f} km", path, lines[tree])
 
 
 def _local_metres(latlon: dict[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
@@ -101,7 +120,8 @@ def _degrees(value) -> float:
 def tree_positions(dataset: Dataset) -> TreePositions | None:
     """The trees' positions (positions.csv, else EXIF GPS), or None when neither gives any."""
     path = dataset.root / POSITIONS_FILE
-    if path.is_file():
+    if present(path):
+        inside(dataset.root, path, lambda why: InputError(why, path))
         return TreePositions(read_positions(path, dataset.trees), f"{POSITIONS_FILE}")
     found = {}
     for sequence in dataset.sequences:
@@ -128,7 +148,7 @@ class PositionsCache:
 
     def read(self, dataset: Dataset) -> TreePositions | None:
         path = dataset.root / POSITIONS_FILE
-        key = (dataset, path.stat().st_mtime_ns if path.is_file() else None)
+        key = (dataset, path.stat().st_mtime_ns if path.exists() else None)
         if key != self._key:
             self._key, self._positions = key, tree_positions(dataset)
         return self._positions
