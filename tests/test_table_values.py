@@ -51,3 +51,62 @@ def test_positions_of_one_block_are_read_in_metres(tmp_path):
     path.write_text("tree,lat,lon\na,48.10000,11.50000\nb,48.10004,11.50000\n")
     metres = read_positions(path, ["a", "b"])
     assert metres["b"][1] - metres["a"][1] == pytest.approx(4.45, abs=0.05)
+
+
+def test_a_recount_whose_dataset_vanished_refuses_to_drop_the_yield(tmp_path, rendered_orchard, counted_orchard, capsys):
+    import json
+    import shutil
+
+    from fruitapp.cli import main
+    from fruitapp.metrics.tables import read_counts
+
+    data, run = tmp_path / "orchard", tmp_path / "run"
+    shutil.copytree(rendered_orchard, data)
+    shutil.copytree(counted_orchard, run)
+    info = json.loads((run / "run.json").read_text())
+    info["dataset"] = str(data.resolve())
+    (run / "run.json").write_text(json.dumps(info))
+    assert main(["recount", str(run), "--fruit-diameter-mm", "75", "-q"]) == 0
+    with_yield = (run / "counts.csv").read_text()
+    assert all(r.kg is not None and r.mean_diameter_mm == 75 for r in read_counts(run / "counts.csv"))
+    shutil.rmtree(data)
+    assert main(["recount", str(run), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert "the dataset this run counted is gone" in err and str(data.resolve()) in err
+    assert (run / "counts.csv").read_text() == with_yield  # nothing rewritten without its kg
+
+
+@pytest.mark.parametrize("circle, message", [('cx="10" cy="10" r="1e300"', "radius 1e\\+300 is not on the 64x48 image"),
+                                             ('cx="1e300" cy="10" r="5"', "is not on the 64x48 image"),
+                                             ('cx="10" cy="-400" r="5"', "is not on the 64x48 image")])
+def test_a_label_circle_off_its_image_is_named_by_line(tmp_path, circle, message):
+    from fruitapp.segment.labels import read_svg_circles
+
+    path = tmp_path / "a.svg"
+    path.write_text(f'<svg width="64" height="48">\n<circle cx="20" cy="20" r="4"/>\n<circle {circle}/>\n</svg>\n')
+    with pytest.raises(InputError, match=f"a.svg, line 3: circle at .*{message}"):
+        read_svg_circles(path)
+
+
+@pytest.mark.parametrize("size, message", [('width="128" height="96"', "the SVG is 128x96 but its image is 64x48"),
+                                           ('width="1e300" height="48"', "whole pixels of 1 to 20,000")])
+def test_a_label_svg_of_another_size_than_its_image_is_refused(tmp_path, size, message):
+    from fruitapp.segment.labels import read_svg_circles
+
+    path = tmp_path / "a.svg"
+    path.write_text(f'<svg {size}><circle cx="20" cy="20" r="4"/></svg>')
+    with pytest.raises(InputError, match=message):
+        read_svg_circles(path, 64, 48)
+
+
+@pytest.mark.parametrize("text, message", [("[" * 30_000 + "]" * 30_000, "not a JSON object with a 'model' name"),
+                                           ('{"model": ' * 3_000 + "1" + "}" * 3_000, "not a JSON object with a 'model'"),
+                                           ("[1]", "not a JSON object with a 'model' name"),
+                                           ("[" * 100_000 + "]" * 100_000, "200,000 bytes, more than the 65,536")])
+def test_a_damaged_model_choice_is_named(tmp_path, text, message):
+    from fruitapp.adapt.labelstore import CHOICE_FILE, chosen_model, models_dir
+
+    models_dir(tmp_path).mkdir()
+    (models_dir(tmp_path) / CHOICE_FILE).write_text(text)
+    with pytest.raises(InputError, match=f"chosen.json: .*{message}"):
+        chosen_model(tmp_path)

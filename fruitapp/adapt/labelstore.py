@@ -24,6 +24,7 @@ import numpy as np
 
 from ..core.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 from ..core.errors import InputError
+from ..core.files import inside, present, read_text
 from ..inputs.datasets import Dataset
 from ..segment.samples import LABEL_NAME
 
@@ -95,6 +96,8 @@ def save_frame_labels(dataset: Dataset, tree: str, index: int, circles, frame_im
     try:
         images.mkdir(parents=True, exist_ok=True)
         svgs.mkdir(parents=True, exist_ok=True)
+        for folder in (images, svgs):  # no label written through a link out of the dataset
+            inside(dataset.root, folder, lambda why, f=folder: InputError(f"cannot save labels here: {why}", f))
         for old in images.glob(f"{glob.escape(stem)}.*"):
             if frame_file is None or old.suffix.lower() != frame_file.suffix.lower():
                 old.unlink()
@@ -178,9 +181,10 @@ def dataset_models(root: Path) -> list[ModelEntry]:
         card = {}
         if card_path.is_file():
             try:
-                card = json.loads(card_path.read_text(encoding="utf-8"))
-            except (OSError, ValueError):
+                card = json.loads(read_text(card_path, lambda why: InputError(why, card_path), limit=1 << 20))
+            except (InputError, ValueError, RecursionError):
                 card = {}
+            card = card if isinstance(card, dict) else {}
         f1 = card.get("after_f1")
         note = (f"trained on {card.get('train_frames', '?')} labelled frames, {card.get('created', '')}"
                 if card else "no card")
@@ -200,17 +204,21 @@ def chosen_model(root: Path) -> str | None:
     """The model chosen for this dataset in the dashboard: a shipped model's name or the absolute path
     of one of its models/; None when none was chosen (the config's model is used)."""
     path = models_dir(root) / CHOICE_FILE
-    if not path.is_file():
+    if not present(path):
         return None
+    inside(root, path, lambda why: InputError(why, path))
+    text = read_text(path, lambda why: InputError(f"cannot read the model choice ({why})", path), limit=1 << 16)
     try:
-        name = json.loads(path.read_text(encoding="utf-8")).get("model")
-    except (OSError, ValueError, AttributeError):
+        name = json.loads(text).get("model")
+    except (ValueError, AttributeError, RecursionError):
         raise InputError("not a JSON object with a 'model' name; delete it to use the configured model", path) from None
     if name in SHIPPED_CHOICES:
         return name
     if not isinstance(name, str) or "/" in name or "\\" in name or name.startswith("."):
         raise InputError(f"'model' must be fast, accurate or a file name in {MODELS_DIR}/, got {name!r}", path)
     model = models_dir(root) / name
+    if present(model):
+        inside(root, model, lambda why: InputError(why, model))
     if not model.is_file():
         raise InputError(f"the chosen model {name} is not in {models_dir(root)}; choose another or delete this file",
                          path)
@@ -224,6 +232,7 @@ def choose_model(root: Path, model: str | Path) -> None:
     name = str(model) if str(model) in SHIPPED_CHOICES else Path(model).name
     try:
         models_dir(root).mkdir(parents=True, exist_ok=True)
+        inside(root, models_dir(root), lambda why: InputError(f"cannot save the model choice: {why}", models_dir(root)))
         atomic_write_json(models_dir(root) / CHOICE_FILE, {"model": name})
     except OSError as exc:
         raise InputError(f"cannot save the model choice ({exc.strerror})", models_dir(root)) from exc

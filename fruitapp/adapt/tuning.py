@@ -19,6 +19,7 @@ import numpy as np
 
 from ..core.errors import InputError, RunCancelled
 from ..inputs.datasets import Dataset
+from ..core.files import inside
 from .labelstore import (Circle, choose_model, labelled_items, models_dir, write_model_summary)
 from ..core.types import Detections, SequenceDetections
 
@@ -172,6 +173,7 @@ def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epoch
     card = dict(result.card, data=f"{len(items)} frames labelled in the dashboard ({dataset.root.name})")
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
+        inside(dataset.root, out.parent, lambda why: InputError(f"cannot save the model here: {why}", out.parent))
         save_model(out, result.model, card)
         atomic_write_text(Path(str(out) + ".card.md"), model_card_markdown(card))
     except OSError as exc:

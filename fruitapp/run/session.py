@@ -16,7 +16,7 @@ from pathlib import Path
 
 from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig
 from ..count.counting import DetectionSummary, TreeView, with_warnings
-from ..core.errors import RunFolderError
+from ..core.errors import FruitappError, RunFolderError
 from ..count.harvest import focal_px, with_harvest
 from ..inputs.datasets import CALIPERS_FILE, CAMERA_FILE, read_calipers, read_camera
 from ..count.rows import RowSections, split_row
@@ -143,10 +143,25 @@ class LoadedRun:
         views = {tree: self.pipeline.counter(tree, outputs, correct, self.ground_truth(tree))
                  for tree, outputs in self.outputs.items()}
         views = with_warnings(views, self.summaries)
+        if not self.dataset.is_dir():
+            self._check_yield_without_dataset(harvest)
+            return views
         calipers = self.calipers
         if not (harvest.has_scale or calipers):
             return views
         return with_harvest(views, harvest, self.focal_lengths(), calipers)
+
+    def _check_yield_without_dataset(self, harvest: HarvestConfig) -> None:
+        """Sizes and kg need the dataset (calipers.csv, camera.json): where it moved or vanished since
+        the count, a count with yield is refused, never written without its kg and mm."""
+        try:
+            had_yield = any(r.kg is not None or r.mean_diameter_mm is not None for r in self.run.read_counts())
+        except FruitappError:
+            had_yield = False
+        if harvest.has_scale or had_yield:
+            raise RunFolderError(f"{self.run.path}: the dataset this run counted is gone from {self.dataset}; its "
+                                 "sizes and kg need its calipers.csv and camera.json: move it back, or count it "
+                                 "again where it is now")
 
     @property
     def calipers(self) -> dict[str, list[float]]:

@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from ..core.errors import InputError
+from ..core.files import read_bytes, read_text
 from ..inputs.frames import image_files, read_image
 
 LABEL_SUFFIXES = (".txt", ".svg", ".png")
@@ -118,10 +119,7 @@ def _number(text: str, path: Path, line: int, what: str) -> float:
 def read_yolo(path: str | Path, width: int, height: int, classes: set[int] | None = None) -> FruitLabels:
     """A YOLO txt file for an image of ``width`` x ``height``; ``classes`` None keeps every class."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read label file ({exc})", path) from exc
+    text = read_text(path, lambda why: InputError(f"cannot read label file ({why})", path))
     boxes = []
     for line_no, line in enumerate(text.splitlines(), start=1):
         fields = line.split()
@@ -147,14 +145,16 @@ def read_yolo(path: str | Path, width: int, height: int, classes: set[int] | Non
     return FruitLabels(width=width, height=height, boxes=array, ellipses=_ellipses_from_boxes(array))
 
 
+MAX_LABEL_SIDE = 20_000
+"""The longest side of an image a label may describe (frames are at most 40 MP)."""
+
+
 def read_svg_circles(path: str | Path, width: int | None = None, height: int | None = None) -> FruitLabels:
     """label.ag-style SVG: ``<circle cx cy r>`` per fruit; the image size from the ``<svg>`` when not given."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise InputError(f"cannot read label file ({exc.strerror})", path) from exc
+    data = read_bytes(path, lambda why: InputError(f"cannot read label file ({why})", path))
     circles: list[tuple[float, float, float]] = []
+    lines: list[int] = []
     size: dict[str, float] = {}
     parser = xml.parsers.expat.ParserCreate()
 
@@ -174,16 +174,29 @@ def read_svg_circles(path: str | Path, width: int | None = None, height: int | N
             if r <= 0:
                 raise InputError(f"circle radius must be > 0, got {r}", path, line)
             circles.append((cx, cy, r))
+            lines.append(line)
 
     parser.StartElementHandler = start
     try:
         parser.Parse(data, True)
     except xml.parsers.expat.ExpatError as exc:
         raise InputError(f"not valid SVG/XML ({xml.parsers.expat.ErrorString(exc.code)})", path, exc.lineno) from None
-    width = width or (int(size["width"]) if "width" in size else None)
-    height = height or (int(size["height"]) if "height" in size else None)
+    declared = (size.get("width"), size.get("height"))
+    if None not in declared:
+        if not all(1 <= v <= MAX_LABEL_SIDE and v == int(v) for v in declared):
+            raise InputError(f"the <svg>'s width and height must be whole pixels of 1 to {MAX_LABEL_SIDE:,}, got "
+                             f"{declared[0]:g}x{declared[1]:g}", path)
+        if width and height and (int(declared[0]), int(declared[1])) != (width, height):
+            # The circles are in the SVG's pixels: on an image of another size they would be misplaced.
+            raise InputError(f"the SVG is {int(declared[0])}x{int(declared[1])} but its image is {width}x{height}; "
+                             "label the image at its own size", path)
+    width = width or (int(declared[0]) if declared[0] is not None else None)
+    height = height or (int(declared[1]) if declared[1] is not None else None)
     if not width or not height:
         raise InputError("image size unknown: the <svg> has no width/height and no image was paired", path)
+    for (cx, cy, r), line in zip(circles, lines):
+        if r > max(width, height) or not (-r < cx < width + r and -r < cy < height + r):
+            raise InputError(f"circle at ({cx:g}, {cy:g}) of radius {r:g} is not on the {width}x{height} image", path, line)
     c = np.array(circles, dtype=np.float64).reshape(-1, 3)
     boxes = np.stack([c[:, 0] - c[:, 2], c[:, 1] - c[:, 2], c[:, 0] + c[:, 2], c[:, 1] + c[:, 2]], axis=1)
     boxes = np.clip(boxes.reshape(-1, 4), 0, [width, height, width, height])
@@ -233,14 +246,13 @@ def read_coco(path: str | Path) -> dict[str, FruitLabels]:
     """A COCO JSON file: labels keyed by image file stem. Polygons and RLE masks are used where given,
     else boxes."""
     path = Path(path)
+    text = read_text(path, lambda why: InputError(f"cannot read COCO file ({why})", path), limit=1 << 30)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise InputError(f"cannot read COCO file ({exc.strerror})", path) from exc
-    except UnicodeDecodeError as exc:
-        raise InputError(f"not a UTF-8 text file ({exc.reason} at byte {exc.start})", path) from None
+        data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError(f"not valid JSON ({exc.msg})", path, exc.lineno) from None
+    except RecursionError:
+        raise InputError("not valid JSON (nested too deeply)", path) from None
     if not isinstance(data, dict) or not isinstance(data.get("images"), list) or not isinstance(data.get("annotations"), list):
         raise InputError("a COCO file needs 'images' and 'annotations' lists", path)
     images: dict[object, dict] = {}
