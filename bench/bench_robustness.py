@@ -20,7 +20,7 @@ FILES = ["tests/test_bad_inputs.py", "tests/test_fuzz.py", "tests/test_fuzz_read
          "tests/test_controller.py", "tests/test_io.py", "tests/test_labels.py", "tests/test_infer.py",
          "tests/test_runfolder.py", "tests/test_config.py", "tests/test_cli.py", "tests/test_pipeline.py",
          "tests/test_links_and_types.py", "tests/test_csv_limits.py", "tests/test_formula_cells.py",
-         "tests/test_tree_names.py", "tests/test_table_values.py"]
+         "tests/test_tree_names.py", "tests/test_table_values.py", "tests/test_local_servers.py"]
 CLASSES = [  # (class, words in a test's name); the first match wins
     ("intrusion: token, Host, kernels, links out of the roots", ("stranger", "kernel_cap", "own_names", "link",
                                                                 "outside", "refus")),

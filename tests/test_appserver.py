@@ -17,6 +17,8 @@ from urllib.parse import urlsplit
 import psutil
 import pytest
 
+REPO = Path(__file__).resolve().parents[1]
+
 from fruitapp.app.server import host_allowed, prelaunch
 from browserkit import free_port, wait_for_port
 
@@ -138,6 +140,10 @@ def test_the_served_dashboard_keeps_strangers_out_and_leaves_nothing_behind(tmp_
         assert not _kernels(server)
         assert _get(url, f"/?token={token}", host=f"evil.example:{port}") == 403  # DNS rebinding
         assert not _kernels(server)
+        frame = next(p for p in sorted((REPO / "data_samples").rglob("*.jpg")))
+        for path in (f"/voila/files/{frame.relative_to(REPO)}", f"/voila/files/{frame.relative_to(REPO)}?token={token}"):
+            assert _get(url, path) == 403  # Voila's file handler serves nothing, token or not
+        assert _get(url, f"/api/kernels?token={token}", host=f"evil.example:{port}") == 403
         assert _get(url, f"/?token={token}") == 200
         assert len(_kernels(server)) == 1
         deadline = time.time() + 40  # no page holds it: culled once idle

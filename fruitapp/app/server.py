@@ -7,22 +7,24 @@ temporary folder for the launch (:func:`configure` is what that file calls).
 
 from __future__ import annotations
 
+import ipaddress
 import os
-import re
 import secrets
 import shutil
 import signal
 import subprocess
 import sys
 import tempfile
+import threading
+import time
 from pathlib import Path
 
 from ..core.errors import FruitappError
+from ..core.hosts import LOOPBACK_NAMES, host_allowed
 from ..run.pipeline import WAIT_POLICY
 from .plotlywidget import serve_bundle
 
 TEMPLATES_ROOT = Path(__file__).with_name("jupyter")
-LOOPBACK_NAMES = ("127.0.0.1", "localhost", "::1", "[::1]")
 ALLOWED_HOSTS_ENV = "FRUITAPP_ALLOWED_HOSTS"
 MAX_KERNELS_ENV = "FRUITAPP_MAX_KERNELS"
 KERNEL_IDLE_ENV = "FRUITAPP_KERNEL_IDLE_S"
@@ -33,11 +35,36 @@ KERNEL_IDLE_S = 30
 A kernel with its page open is never culled; a count running in it keeps it active."""
 
 
-def host_allowed(host_header: str, allowed: tuple[str, ...]) -> bool:
-    """Whether a request's Host header (``name`` or ``name:port``) names this server: a page served
-    under another name is a DNS-rebinding attempt, even when it reached 127.0.0.1."""
-    found = re.fullmatch(r"(\[[0-9a-f:.]+\]|[^:\[\]]+)(:\d{1,5})?", host_header.strip().lower())
-    return found is not None and found.group(1) in allowed
+LAUNCH_S = 60.0
+"""A page load's kernel slot stays reserved this long at most: a kernel that failed to start frees it."""
+
+
+class KernelSlots:
+    """The kernel cap, counted under a lock with the launches still starting: page loads that arrive at
+    once all pass the hook before any of their kernels is listed, so counting listed kernels alone let
+    eight loads start eight kernels."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._seen: set[str] = set()
+        self._starting: list[float] = []  # when each reserved launch passed the hook, oldest first
+
+    def reserve(self, live_ids, cap: int, now: float | None = None) -> int | None:
+        """Take a slot for a new kernel: None if taken, else how many kernels are live or starting."""
+        now = time.monotonic() if now is None else now
+        with self._lock:
+            live = set(live_ids)
+            started = len(live - self._seen)  # each new kernel is the oldest launch fulfilled
+            self._seen = live
+            self._starting = [t for t in self._starting[started:] if now - t < LAUNCH_S]
+            busy = len(live) + len(self._starting)
+            if busy >= cap:
+                return busy
+            self._starting.append(now)
+            return None
+
+
+SLOTS = KernelSlots()
 
 
 def prelaunch(req_handler, notebook, cwd):
@@ -47,21 +74,38 @@ def prelaunch(req_handler, notebook, cwd):
     allowed = tuple(os.environ.get(ALLOWED_HOSTS_ENV, ",".join(LOOPBACK_NAMES)).split(","))
     if not host_allowed(req_handler.request.host or "", allowed):
         raise tornado.web.HTTPError(403, "Host %s is not this dashboard's address", req_handler.request.host)
-    live = len(req_handler.kernel_manager.list_kernel_ids())
     cap = int(os.environ.get(MAX_KERNELS_ENV, MAX_KERNELS))
-    if live >= cap:
-        raise tornado.web.HTTPError(503, "%d dashboards are open (at most %d): close one, or wait %d s after "
-                                    "closing a page", live, cap, int(os.environ.get(KERNEL_IDLE_ENV, KERNEL_IDLE_S)))
+    busy = SLOTS.reserve(req_handler.kernel_manager.list_kernel_ids(), cap)
+    if busy is not None:
+        raise tornado.web.HTTPError(503, "%d dashboards are open or opening (at most %d): close one, or wait %d s "
+                                    "after closing a page", busy, cap, int(os.environ.get(KERNEL_IDLE_ENV, KERNEL_IDLE_S)))
     return None
 
 
 def configure(c) -> None:
     """Fill Voila's traitlets config ``c`` (called from the launch's voila.py)."""
     idle = int(os.environ.get(KERNEL_IDLE_ENV, KERNEL_IDLE_S))
+    allowed = tuple(os.environ.get(ALLOWED_HOSTS_ENV, ",".join(LOOPBACK_NAMES)).split(","))
     c.VoilaConfiguration.prelaunch_hook = prelaunch
+    # Voila's /voila/files/ serves images under its root with no token and no Host check; the page
+    # needs none of them (its frames come through the kernel), so none are served.
+    c.VoilaConfiguration.file_allowlist = []
+    # Every Jupyter handler (page, kernel API, websockets) checks the Host, not only the page's hook.
+    # Jupyter takes any IP for a remote one unless it is a loopback address, so a server bound to a
+    # LAN address keeps the hook's check alone.
+    if not any(_is_remote_ip(name) for name in allowed):
+        c.Voila.tornado_settings = {"allow_remote_access": False,
+                                    "local_hostnames": [n.strip("[]") for n in allowed]}
     c.MappingKernelManager.cull_idle_timeout = idle
     c.MappingKernelManager.cull_interval = max(1, min(10, idle // 3))
     c.MappingKernelManager.cull_connected = False
+
+
+def _is_remote_ip(name: str) -> bool:
+    try:
+        return not ipaddress.ip_address(name.strip("[]")).is_loopback
+    except ValueError:
+        return False  # a host name
 
 
 def serve(notebook: Path, host: str, port: int, token: str | None, env: dict[str, str],

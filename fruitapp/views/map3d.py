@@ -19,6 +19,7 @@ import threading
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..core.hosts import LOOPBACK_NAMES, host_allowed, origin_allowed
 from .review import Fate, rgb, tree_rgb
 from .rowview import RowMap
 from ..sfm.colmap import SfmResult
@@ -43,6 +44,48 @@ def _icosahedron() -> tuple[np.ndarray, np.ndarray]:
                   [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8], [3, 8, 9], [4, 9, 5],
                   [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]], dtype=np.uint32)
     return v / np.linalg.norm(v, axis=1, keepdims=True), f
+
+
+_SERVE_LOCK = threading.Lock()
+
+
+def refusal(headers, port: int) -> str | None:
+    """Why a request to the map's server on ``port`` is refused (None: it is the map's own page or
+    its websocket): a Host other than this machine's names (DNS rebinding), or a websocket opened
+    from another origin than the map's page (a foreign web site reading the scene)."""
+    if not host_allowed(headers.get("Host", ""), LOOPBACK_NAMES, port):
+        return "Host is not this map's address"
+    if headers.get("Upgrade", "").lower() == "websocket" and not origin_allowed(headers.get("Origin"), LOOPBACK_NAMES, port):
+        return "websocket from another origin than the map's page"
+    return None
+
+
+@contextlib.contextmanager
+def _guarded_websockets(port: int):
+    """viser serves its page and websocket with ``websockets.asyncio.server.serve`` and has no hook
+    for either; while the server starts, that ``serve`` gets a ``process_request`` that answers 403
+    to what :func:`refusal` refuses, before viser's own (which serves the page's files)."""
+    import http
+
+    import websockets.asyncio.server as ws_server
+
+    original = ws_server.serve
+
+    def serve(handler, host, port_attempt, *args, process_request=None, **kwargs):
+        def check(connection, request):
+            why = refusal(request.headers, port_attempt)
+            if why is not None:
+                return connection.respond(http.HTTPStatus.FORBIDDEN, f"{why}\n")
+            return process_request(connection, request) if process_request is not None else None
+
+        return original(handler, host, port_attempt, *args, process_request=check, **kwargs)
+
+    with _SERVE_LOCK:
+        ws_server.serve = serve
+        try:
+            yield
+        finally:
+            ws_server.serve = original
 
 
 def free_port(host: str = "127.0.0.1") -> int:
@@ -70,7 +113,7 @@ class FruitMap:
         quiet = console.quiet
         console.quiet = True
         try:
-            with contextlib.redirect_stdout(io.StringIO()):
+            with contextlib.redirect_stdout(io.StringIO()), _guarded_websockets(self.port):
                 self.server = viser.ViserServer(host=host, port=self.port, label="fruitapp 3D fruit map", verbose=False)
         finally:
             console.quiet = quiet
