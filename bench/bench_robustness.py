@@ -22,17 +22,26 @@ FILES = ["tests/test_bad_inputs.py", "tests/test_fuzz.py", "tests/test_fuzz_read
          "tests/test_links_and_types.py", "tests/test_csv_limits.py", "tests/test_formula_cells.py",
          "tests/test_tree_names.py", "tests/test_table_values.py", "tests/test_local_servers.py"]
 CLASSES = [  # (class, words in a test's name); the first match wins
-    ("intrusion: token, Host, kernels, links out of the roots", ("stranger", "kernel_cap", "own_names", "link",
-                                                                "outside", "refus")),
+    ("intrusion: token, Host, Origin, kernel cap, served files", ("stranger", "kernel", "own_names", "host", "origin",
+                                                                  "serves_no_files", "map", "outside_the_data")),
+    ("links out, pipes, devices and file sizes", ("link", "pipe", "any_kind", "gigabytes", "wrong_type", "no_file",
+                                                  "lock")),
+    ("formula cells in CSV and XLSX", ("formula",)),
+    ("CSV limits, table values and tree names", ("huge_field", "csv", "tree_name", "names", "number", "twice",
+                                                 "position", "inside_another", "underscored", "vanished")),
     ("damaged run folder or cache", ("damaged", "truncated", "cache", "run_json", "done_markers", "npz")),
-    ("crafted model files", ("model_file", "pickle", "crafted", "card", "not_our_models")),
+    ("crafted model files", ("model_file", "pickle", "crafted", "card", "not_our_models", "model_choice")),
     ("numbers too large or not finite", ("large", "huge", "digits", "int64", "1e", "overflow", "ground_truth")),
     ("frames and videos (size, decoding, limits)", ("frame", "video", "jpeg", "pixel", "tiny", "camera")),
     ("labels and annotation files", ("yolo", "coco", "svg", "mask", "label")),
-    ("paths, permissions and odd names", ("path", "unreadable", "permission", "writable", "odd", "unicode")),
+    ("paths, permissions and odd names", ("path", "unreadable", "permission", "writable", "odd", "unicode", "refus")),
     ("config and command-line values", ("config", "set", "step", "workers", "argument", "option", "ranges", "mot")),
 ]
+HARDENING_FILES = {"tests/test_links_and_types.py", "tests/test_csv_limits.py", "tests/test_formula_cells.py",
+                   "tests/test_tree_names.py", "tests/test_table_values.py", "tests/test_local_servers.py"}
+"""Files of hostile and boundary inputs only: every test in them counts."""
 FUZZ_EXAMPLES = {"tests/test_fuzz.py": 150, "tests/test_fuzz_readers.py": 80}
+RUN_FOLDER_FUZZ_EXAMPLES = 30  # tests/test_links_and_types.py, the run folder's files fuzzed
 
 
 def classify(name: str) -> str:
@@ -55,9 +64,10 @@ def main() -> None:
             if not any(k in name.lower() for k in ("bad", "refus", "damaged", "fuzz", "crafted", "odd", "link",
                                                    "stranger", "cap", "limit", "cut_short", "truncat", "unreadable",
                                                    "named", "message", "pickle", "too", "error", "invalid", "wrong")) \
-                    and file not in FUZZ_EXAMPLES:
+                    and file not in FUZZ_EXAMPLES and file not in HARDENING_FILES:
                 continue
             examples = FUZZ_EXAMPLES.get(file, 1) if file in FUZZ_EXAMPLES and "extremes" not in name else 1
+            examples = RUN_FOLDER_FUZZ_EXAMPLES if "any_kind" in name else examples
             failed = case.find("failure") is not None or case.find("error") is not None
             skipped = case.find("skipped") is not None
             row = tally[classify(name)]

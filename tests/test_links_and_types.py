@@ -173,3 +173,64 @@ def test_a_camera_json_of_gigabytes_is_refused_unread(tmp_path):
         f.truncate(2 * 1024 ** 3)
     with pytest.raises(InputError, match="camera.json: cannot read camera file .*bytes, more than"):
         open_dataset(root)
+
+
+RUN_FILES = ["run.json", "config.json", "counts.csv", "summary.json", ".lock", "trees/{tree}",
+             "trees/{tree}/tracks.npz", "trees/{tree}/tracks.done.json", "trees/{tree}/landmarks.npz"]
+KINDS = ["link out", "link to /dev/zero", "broken link", "pipe", "folder", "sparse 100 MB", "random bytes", "empty"]
+
+
+def _replace(path: Path, kind: str, outside: Path, data: bytes) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    elif path.exists() or path.is_symlink():
+        path.unlink()
+    if kind == "link out":
+        path.symlink_to(outside)
+    elif kind == "link to /dev/zero":
+        path.symlink_to("/dev/zero")
+    elif kind == "broken link":
+        path.symlink_to(path.parent / "gone")
+    elif kind == "pipe":
+        os.mkfifo(path)
+    elif kind == "folder":
+        path.mkdir()
+    elif kind == "sparse 100 MB":
+        with open(path, "wb") as f:
+            f.truncate(100 * 1024 * 1024)
+    else:
+        path.write_bytes(data if kind == "random bytes" else b"")
+
+
+def test_run_folder_files_of_any_kind_give_a_named_error_or_a_recount(counted_orchard, tmp_path_factory):
+    """Fuzzing the run folder's files (links, sizes, types): `recount` ends with a count or a one-line
+    error (exit 2), never a traceback or a hang, and the file a link names outside is never changed."""
+    import contextlib
+    import io
+
+    from hypothesis import HealthCheck, given, settings
+    from hypothesis import strategies as st
+
+    @settings(max_examples=30, deadline=None, suppress_health_check=list(HealthCheck))
+    @given(st.lists(st.tuples(st.sampled_from(RUN_FILES), st.sampled_from(KINDS)), min_size=1, max_size=3,
+                    unique_by=lambda item: item[0]),
+           st.binary(max_size=64))
+    def check(changes, data):
+        base = tmp_path_factory.mktemp("fuzzrun")
+        run = base / "run"
+        shutil.copytree(counted_orchard, run)
+        outside = _precious(base)
+        tree = sorted(p.name for p in (run / "trees").iterdir())[0]
+        for name, kind in sorted(changes, key=lambda c: c[0].count("/")):  # a folder before its files
+            path = run / name.format(tree=tree)
+            if path.parent.is_dir() and not path.parent.is_symlink():
+                _replace(path, kind, outside, data)
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+            code = main(["recount", str(run), "-q"])
+        assert code in (0, 2), err.getvalue()
+        assert "Traceback" not in err.getvalue() and err.getvalue().count("\n") <= 1 + (code == 0) * 20
+        assert outside.read_text() == "the owner's data\n"
+        shutil.rmtree(base)
+
+    check()

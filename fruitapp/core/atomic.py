@@ -7,6 +7,7 @@ A killed process leaves either the old file or the new one, never half of one; i
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import shutil
@@ -17,6 +18,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from .errors import WriteError
 
 TMP_MARK = ".tmp-"
 # mkstemp makes files readable by their owner only; results are meant to be shared like any file.
@@ -31,18 +34,25 @@ def _tmp_name(path: Path) -> str:
 def _atomic_file(path: Path) -> Iterator[Any]:
     """A binary file that replaces ``path`` (fsync'd, renamed into place) only if the block succeeds."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=_tmp_name(path), dir=path.parent)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=_tmp_name(path), dir=path.parent)
+    except OSError as exc:
+        raise WriteError(path, exc) from None
     try:
         os.fchmod(fd, FILE_MODE)
         with os.fdopen(fd, "wb") as f:
             yield f
             f.flush()
             os.fsync(f.fileno())
+        if path.is_dir() and not path.is_symlink():
+            raise IsADirectoryError(errno.EISDIR, "a folder is in its place")
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and not isinstance(exc, WriteError):
+            raise WriteError(path, exc) from None
         raise
 
 
@@ -73,6 +83,13 @@ def load_npz(path: Path) -> dict[str, np.ndarray]:
 
 def npz_damage(path: Path) -> str | None:
     """Why the npz file at ``path`` cannot be read back whole (every member's CRC is checked), or None."""
+    import stat
+
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            return "not a regular file"
+    except OSError as exc:
+        return f"{type(exc).__name__}: {exc}"
     try:
         with zipfile.ZipFile(path) as archive:
             bad = archive.testzip()

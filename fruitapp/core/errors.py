@@ -41,3 +41,15 @@ class RunFolderError(FruitappError):
 
 class RunCancelled(FruitappError):
     """A run was cancelled through its progress callback; finished stages stay cached."""
+
+
+class WriteError(FruitappError, OSError):
+    """A file could not be written (a folder in its place, a full disk, no permission): names the
+    file. An OSError too, so code that catches those to say more still does."""
+
+    def __init__(self, path: str | Path, cause: OSError):
+        super().__init__(cause.errno, cause.strerror or str(cause))
+        self.filename = str(path)
+
+    def __str__(self) -> str:
+        return f"{self.filename}: cannot write the file ({self.strerror})"

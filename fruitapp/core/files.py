@@ -44,12 +44,14 @@ def read_bytes(path: Path, error: Error, *, limit: int = MAX_TABLE_BYTES) -> byt
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
     except OSError as exc:
         raise error(f"cannot read the file ({exc.strerror or exc})") from None
+    info = os.fstat(fd)
+    if not stat.S_ISREG(info.st_mode):
+        os.close(fd)
+        raise error("not a regular file (a pipe, a device, a socket or a folder)")
+    if info.st_size > limit:
+        os.close(fd)
+        raise error(f"{info.st_size:,} bytes, more than the {limit:,} such a file may hold")
     with os.fdopen(fd, "rb") as handle:
-        info = os.fstat(fd)
-        if not stat.S_ISREG(info.st_mode):
-            raise error("not a regular file (a pipe, a device, a socket or a folder)")
-        if info.st_size > limit:
-            raise error(f"{info.st_size:,} bytes, more than the {limit:,} such a file may hold")
         data = handle.read(limit + 1)
     if len(data) > limit:  # grew while read
         raise error(f"more than the {limit:,} bytes such a file may hold")

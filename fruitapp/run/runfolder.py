@@ -26,6 +26,7 @@ import errno
 import fcntl
 import json
 import os
+import shutil
 import time
 import zipfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
@@ -37,7 +38,7 @@ from .. import __version__
 from ..core.atomic import atomic_write_json, atomic_write_text, remove_stale_temporaries
 from ..core.config import PipelineConfig
 from ..core.errors import FruitappError, InputError, RunFolderError
-from ..core.files import inside, open_lock, read_text
+from ..core.files import inside, is_regular, open_lock, read_text
 from ..core.schema import load
 from ..inputs.datasets import check_tree_name
 from ..metrics.counts import error_pct, summarize
@@ -136,7 +137,11 @@ class LazyOutputs(Mapping[str, Any]):
 
 
 def load_cached(stage: StageFile, path: Path) -> Any:
-    """``stage.load(path)``, with a damaged file (truncated, foreign, wrong arrays) as a RunFolderError."""
+    """``stage.load(path)``, with a damaged file (truncated, foreign, wrong arrays) as a RunFolderError;
+    a pipe or a device in a file's place is one too, refused before it is read (it would block or never end)."""
+    if not (path.is_dir() if stage.suffix == "" else is_regular(path)):
+        raise RunFolderError(f"{path}: the cached {stage.name} is not a regular {'folder' if stage.suffix == '' else 'file'}; "
+                             "run `fruitapp count --force` on this tree to rebuild it")
     try:
         return stage.load(path)
     except FruitappError:
@@ -149,6 +154,18 @@ def load_cached(stage: StageFile, path: Path) -> Any:
 def _run_file(root: Path, path: Path) -> Path:
     """``path``, checked to stay in the run folder ``root`` (core.files: no link followed out of it)."""
     return inside(root, path, lambda why: RunFolderError(f"{path}: {why}"))
+
+
+KEPT_DIR = "kept"
+KEPT_PER_STAGE = 3
+"""Outputs of other settings kept per stage and tree: a few models or speeds to switch between."""
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    else:
+        path.unlink(missing_ok=True)
 
 
 class TreeCache:
@@ -191,6 +208,45 @@ class TreeCache:
     def invalidate(self, stage: str) -> None:
         with contextlib.suppress(FileNotFoundError):
             self._marker(stage).unlink()
+
+    # -- outputs of other settings, kept so that switching back is instant ---------------------------
+
+    def _kept(self, stage: str, fingerprint: str, suffix: str) -> tuple[Path, Path]:
+        folder = _run_file(self.root, self.folder / KEPT_DIR)
+        return folder / f"{stage}-{fingerprint}{suffix}", folder / f"{stage}-{fingerprint}.done.json"
+
+    def keep(self, stage: str, suffix: str, replacing: str | None = None) -> None:
+        """Move the stage's finished output aside (under ``kept/``, named by its fingerprint) before
+        another fingerprint's replaces it: counting with another model and back reuses it. At most
+        :data:`KEPT_PER_STAGE` are kept per stage, the oldest dropped."""
+        record, output = self.record(stage), self.path(stage, suffix)
+        if (record is None or not isinstance(record.get("fingerprint"), str) or record["fingerprint"] == replacing
+                or not output.exists()):
+            return  # nothing finished, or the same setting computed again (--force, a damaged file)
+        kept_output, kept_marker = self._kept(stage, record["fingerprint"], suffix)
+        kept_output.parent.mkdir(exist_ok=True)
+        if kept_output.exists():
+            _remove(kept_output)
+        os.replace(output, kept_output)
+        os.replace(self._marker(stage), kept_marker)
+        older = sorted(kept_output.parent.glob(f"{stage}-*.done.json"), key=lambda p: p.stat().st_mtime_ns)
+        for marker in older[:-KEPT_PER_STAGE]:
+            _remove(marker.with_name(marker.name.removesuffix(".done.json") + suffix))
+            marker.unlink()
+
+    def restore(self, stage: str, fingerprint: str, suffix: str) -> bool:
+        """Bring back the output kept for ``fingerprint`` (the current one kept in its stead); False
+        when none was kept."""
+        kept_output, kept_marker = self._kept(stage, fingerprint, suffix)
+        if not (kept_output.exists() and kept_marker.is_file()):
+            return False
+        self.keep(stage, suffix)
+        output = self.path(stage, suffix)
+        if output.exists():
+            _remove(output)
+        os.replace(kept_output, output)
+        os.replace(kept_marker, self._marker(stage))
+        return True
 
 
 class RunFolder:
