@@ -248,3 +248,23 @@ def test_a_damaged_cache_file_is_computed_again_with_a_warning(dataset, tmp_path
     toy_pipeline.calls.clear()
     count(dataset, tmp_path / "run")  # healed: nothing left to do
     assert toy_pipeline.calls == {}
+
+
+def test_switching_back_to_an_earlier_setting_reuses_its_outputs(dataset, tmp_path):
+    """Each stage keeps the outputs of the settings it ran with before (``kept/``), so counting with
+    another model or segmentation setting and back computes nothing the second time."""
+    other = dataclasses.replace(PipelineConfig(), segment=SegmentConfig(min_area_px=5))
+    first = count(dataset, tmp_path / "run")
+    count(dataset, tmp_path / "run", other)
+    toy_pipeline.calls.clear()
+    assert count(dataset, tmp_path / "run") == first
+    assert toy_pipeline.calls == {}
+    count(dataset, tmp_path / "run", other)
+    assert toy_pipeline.calls == {}
+    for area in (6, 7, 8, 9):  # more settings than are kept: the oldest go
+        count(dataset, tmp_path / "run", dataclasses.replace(PipelineConfig(), segment=SegmentConfig(min_area_px=area)))
+    kept = tmp_path / "run" / "trees" / "tree1" / "kept"
+    assert len(list(kept.glob("detections-*.done.json"))) == 3 and len(list(kept.glob("detections-*.npz"))) == 3
+    toy_pipeline.calls.clear()
+    count(dataset, tmp_path / "run")  # the first setting was dropped: computed again
+    assert toy_pipeline.calls == {"detections": 2, "tracks": 2}

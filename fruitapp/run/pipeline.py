@@ -87,6 +87,7 @@ def run_tree(run: RunFolder, sequence: Sequence, config: PipelineConfig, pipelin
         path = cache.path(stage.name, stage.suffix)
 
         def compute(stage: Stage = stage, path: Path = path, fingerprint: str = fingerprint) -> Any:
+            cache.keep(stage.name, stage.suffix, replacing=fingerprint)  # another setting's, for switching back
             cache.invalidate(stage.name)
             ctx = StageContext(tree=sequence.name, sequence=sequence, config=config, upstream=outputs, report=report,
                                scratch=cache.folder)
@@ -106,7 +107,8 @@ def run_tree(run: RunFolder, sequence: Sequence, config: PipelineConfig, pipelin
                 log.warning("%s; computing the %s stage again", exc.args[0].split(";")[0], stage.name)
                 return compute()
 
-        fresh = not force and cache.is_fresh(stage.name, fingerprint, path)
+        fresh = not force and (cache.is_fresh(stage.name, fingerprint, path)
+                               or cache.restore(stage.name, fingerprint, stage.suffix))
         damage = npz_damage(path) if fresh and stage.suffix == ".npz" else None  # only a file to be reused is read
         if fresh and not damage:
             log.debug("%s/%s: cached", sequence.name, stage.name)

@@ -76,7 +76,13 @@ def _guarded_websockets(port: int):
             why = refusal(request.headers, port_attempt)
             if why is not None:
                 return connection.respond(http.HTTPStatus.FORBIDDEN, f"{why}\n")
-            return process_request(connection, request) if process_request is not None else None
+            if process_request is None:
+                return None
+            page = request.path.partition("?")[0] in ("/", "/index.html")
+            if page and "Accept-Encoding" in request.headers:
+                del request.headers["Accept-Encoding"]  # the page as plain HTML, to add our script to
+            response = process_request(connection, request)
+            return _without_webgl_banner(response) if page and response is not None else response
 
         return original(handler, host, port_attempt, *args, process_request=check, **kwargs)
 
@@ -86,6 +92,28 @@ def _guarded_websockets(port: int):
             yield
         finally:
             ws_server.serve = original
+
+
+HIDE_WEBGL_BANNER = b"""<script>
+// viser warns "Software WebGL rendering detected" on every machine without a GPU, over the map's
+// corner; the map draws a few hundred spheres, which software rendering does well. That one notice
+// is closed as soon as it appears; any other stays.
+new MutationObserver(() => {
+  for (const note of document.querySelectorAll(".mantine-Notification-root, [role=alert]")) {
+    if (note.textContent.includes("Software WebGL")) note.style.display = "none";
+  }
+}).observe(document.documentElement, {childList: true, subtree: true});
+</script>"""
+
+
+def _without_webgl_banner(response):
+    """viser's page with :data:`HIDE_WEBGL_BANNER` in its head."""
+    body = bytes(response.body)
+    if b"</head>" not in body:
+        return response
+    response.body = body.replace(b"</head>", HIDE_WEBGL_BANNER + b"</head>", 1)
+    response.headers["Content-Length"] = str(len(response.body))
+    return response
 
 
 def free_port(host: str = "127.0.0.1") -> int:
