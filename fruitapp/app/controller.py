@@ -241,6 +241,20 @@ class Controller:
             cached = self._fates[tree] = (view, track_fates(self.loaded.outputs[tree]["tracks"], view))
         return cached[1]
 
+    def provenance_html(self) -> str:
+        """The line over the Counts tab: the model, speed, rules and time behind the numbers shown, and
+        the change since the count before (views.provenance)."""
+        from ..views.provenance import provenance_html
+        from .speeds import SPEEDS, speed_of
+
+        if self.loaded is None:
+            return ""
+        config = self.loaded.config
+        speed = speed_of(config)
+        return provenance_html(self.loaded.run.read_history(), config.segment.model,
+                               SPEEDS[speed].label if speed else None, self.correct,
+                               sum(v.result.corrected for v in self.views.values()))
+
     def tree_positions(self):
         """Where the open dataset's trees stand (``blockmap.TreePositions``), or None."""
         return self._positions.read(self.dataset) if self.dataset is not None else None

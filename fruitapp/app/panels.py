@@ -80,6 +80,7 @@ class CountsTab(Tab):
         from ..views.charts import TABLE_COLUMNS
 
         super().__init__(board)
+        self.provenance = w.HTML()
         self.summary = w.HTML(EMPTY_COUNTS)
         self.sort_by = w.Dropdown(options=[(label, key) for key, label in TABLE_COLUMNS.items()], value="tree",
                                   description="Sort trees by", style={"description_width": "initial"},
@@ -91,7 +92,7 @@ class CountsTab(Tab):
         self.charts = w.VBox([self.counts_chart, self.error_chart], layout=w.Layout(display="none"))
         self.table_box = w.VBox([w.HBox([self.sort_by, self.descending]), self.trees_table],
                                 layout=w.Layout(display="none"))
-        self.widget = w.VBox([self.summary, self.table_box, self.charts])
+        self.widget = w.VBox([self.provenance, self.summary, self.table_box, self.charts])
         self._rebuild = True
         for widget in (self.sort_by, self.descending):
             widget.observe(lambda change: self._draw_table(), names="value")
@@ -113,6 +114,7 @@ class CountsTab(Tab):
                 trace.on_click(lambda trace, points, state: self.board.show_tree(points.xs[0]) if points.xs else None)
         else:
             update_charts(self.counts_chart, self.error_chart, views)
+        self.provenance.value = self.board.controller.provenance_html()
         self.summary.value = summary_table_html(views)
         self._draw_table()
 
@@ -124,6 +126,7 @@ class CountsTab(Tab):
             self.trees_table.value = tree_table_html(views, self.sort_by.value, self.descending.value)
 
     def clear(self) -> None:
+        self.provenance.value = ""
         self.summary.value = EMPTY_COUNTS
         self.charts.layout.display = self.table_box.layout.display = "none"
         self.trees_table.value = ""

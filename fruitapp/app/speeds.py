@@ -4,7 +4,8 @@ SfM settings a count takes.
 A speed sets only the fields its preset changes from the defaults, and every speed sets the same
 fields (the union of them), so switching back and forth is exact: a run's thresholds, its frame step
 and the model chosen for the dataset are kept. Counting again at the same speed reuses the cached
-stages; a run folder caches one version of each, so a count at the other speed recomputes them.
+stages, and each stage keeps the outputs of a few earlier settings (``kept/``), so switching back to
+a speed counted before is quick too.
 """
 
 from __future__ import annotations

@@ -98,6 +98,7 @@ def count_dataset_distributed(dataset: str | Path | Dataset, run_path: str | Pat
         if not results:
             raise FruitappError("every tree failed: " + "; ".join(f"{t}: {e}" for t, e in failed.items()))
         run.write_counts(results, failed, config=config, info=info)
+        run.record_count(results, config)
     return BatchResult(results, failed)
 
 

@@ -158,6 +158,7 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
             views = with_harvest(views, config.harvest, focal, dataset.calipers)
         results = [v.result for v in views.values()]
         run.write_counts(results, config=config, info=info)
+        run.record_count(results, config)
     return results
 
 

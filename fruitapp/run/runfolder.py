@@ -8,6 +8,7 @@ Layout::
       counts.csv               one row per tree
       summary.json             L1, error mean and std (%), before and after correction
       report.html              written by the dashboard's export
+      history.json             the last counts: totals, when, the config each ran with
       .lock                    held while a run writes here
       trees/<tree>/
         <stage>.npz | <stage>/ the cached output of a stage (detections, tracks, sfm, landmarks)
@@ -52,6 +53,9 @@ COUNTS = "counts.csv"
 SUMMARY = "summary.json"
 REPORT = "report.html"
 LOCK = ".lock"
+HISTORY = "history.json"
+HISTORY_LENGTH = 20
+"""The counts kept in history.json: what each of the last counts gave, and with what settings."""
 
 
 @dataclass(frozen=True)
@@ -343,6 +347,25 @@ class RunFolder:
                                if (total := row_totals(results, {row: trees}).get(row)) is not None}
         atomic_write_text(self.counts_path, counts_csv_text(results, rules, rows))
         atomic_write_json(self.summary_path, summary)
+
+    def record_count(self, results: Sequence[TreeResult], config: PipelineConfig) -> None:
+        """Add a finished count to ``history.json`` (its totals, when, the whole config): the page says
+        what made its numbers and how they changed since the count before."""
+        entry = {"finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "trees": len(results),
+                 "corrected": sum(r.corrected for r in results), "uncorrected": sum(r.uncorrected for r in results),
+                 "config": config.to_dict()}
+        atomic_write_json(self.path / HISTORY, [*self.read_history()[-(HISTORY_LENGTH - 1):], entry])
+
+    def read_history(self) -> list[dict[str, Any]]:
+        """The counts recorded by :meth:`record_count`, oldest first; a damaged history is an empty one."""
+        path = self.path / HISTORY
+        if not path.exists():
+            return []
+        try:
+            history = json.loads(self._read(path, "count history"))
+        except (RunFolderError, json.JSONDecodeError, RecursionError):
+            return []
+        return [e for e in history if isinstance(e, dict)] if isinstance(history, list) else []
 
     def read_counts(self) -> list[TreeResult]:
         return read_counts(_run_file(self.path, self.counts_path))

@@ -1,0 +1,58 @@
+"""What made the numbers on the page: the model, the speed, the rules and when, in one line over the
+Counts tab, with the change since the count before ("237 -> 205")."""
+
+from __future__ import annotations
+
+import html
+from pathlib import Path
+from typing import Any
+
+from ..core.config import CorrectConfig
+
+
+def model_words(model: str | None) -> str:
+    """A ``segment.model`` as a person names it."""
+    if model in (None, "fast", "shipped"):
+        return "the shipped fast model"
+    if model == "accurate":
+        return "the shipped accurate model"
+    return f"the model {Path(str(model)).name}"
+
+
+def rules_words(rules: CorrectConfig) -> str:
+    """The counting rules in one short phrase (the report and the rules panel give them whole)."""
+    age = "auto" if rules.track_age is None else str(rules.track_age)
+    merged = "tracks of one fruit joined" if rules.merge_tracks else "tracks counted as in the paper"
+    return (f"seen in at least {age} frames, size {rules.size_min:g}-{rules.size_max:g} x the average, "
+            f"row behind past {rules.depth_factor:g} x the row's distance, duplicates within "
+            f"{rules.duplicate_distance:g} x a fruit's radius, {merged}")
+
+
+def _when(entry: dict[str, Any]) -> str:
+    text = str(entry.get("finished", ""))
+    return text[:16].replace("T", " ") if len(text) >= 16 else "at an unknown time"
+
+
+def _model_of(entry: dict[str, Any]) -> str:
+    segment = (entry.get("config") or {}).get("segment") or {}
+    return model_words(segment.get("model") if isinstance(segment, dict) else None)
+
+
+def provenance_html(history: list[dict[str, Any]], model: str | None, speed: str | None, rules: CorrectConfig,
+                    total_now: int) -> str:
+    """The line over the Counts tab. ``history``: the run's counts, oldest first (the last is the one
+    shown); ``model``, ``speed`` (its label, None for a config of its own) and ``rules``: what the
+    numbers on the page come from now; ``total_now``: their total at these rules."""
+    latest = history[-1] if history else None
+    made = f"Counted {_when(latest)}" if latest else "Counted"
+    speed_text = f", speed {speed}" if speed else ", a speed set in its config"
+    parts = [f"{made} with {model_words(model)}{speed_text}; rules: {rules_words(rules)}."]
+    if len(history) >= 2:
+        before, after = history[-2], history[-1]
+        then, now = int(before.get("corrected", 0)), int(after.get("corrected", 0))
+        change = f"{now - then:+d}" if now != then else "no change"
+        parts.append(f"The count before ({_when(before)}, {_model_of(before)}): {then} fruit -> this count {now} "
+                     f"({change}).")
+    if latest is not None and int(latest.get("corrected", total_now)) != total_now:
+        parts.append(f"At the rules set now: {total_now} fruit.")
+    return f"<p class='provenance muted'>{html.escape(' '.join(parts))}</p>"

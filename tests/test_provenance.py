@@ -1,0 +1,50 @@
+"""Every figure says what made it: the Counts tab's line names the model, speed, rules and time of the
+count shown, and the change since the count before; history.json keeps the last counts."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from fruitapp.core.config import CorrectConfig, PipelineConfig
+from fruitapp.run.runfolder import HISTORY_LENGTH, RunFolder
+from fruitapp.views.provenance import provenance_html
+
+from tests.test_controller import _counted
+
+
+def _entry(corrected: int, model: str | None, when: str) -> dict:
+    config = PipelineConfig().to_dict()
+    config["segment"]["model"] = model
+    return {"finished": when, "corrected": corrected, "uncorrected": corrected + 30, "trees": 3, "config": config}
+
+
+def test_the_line_names_model_speed_rules_and_the_change_since_the_count_before():
+    history = [_entry(237, None, "2026-12-22T05:10:00+0000"), _entry(205, "/data/models/finetuned-1.pt", "2026-12-22T05:40:00+0000")]
+    text = provenance_html(history, "/data/models/finetuned-1.pt", "Accurate (SfM on every frame)", CorrectConfig(), 205)
+    assert "Counted 2026-12-22 05:40 with the model finetuned-1.pt, speed Accurate (SfM on every frame)" in text
+    assert "seen in at least auto frames, size 0.5-4 x the average" in text
+    assert "The count before (2026-12-22 05:10, the shipped fast model): 237 fruit -&gt; this count 205 (-32)." in text
+    assert "At the rules set now" not in text
+    moved = provenance_html(history, None, None, dataclasses.replace(CorrectConfig(), size_min=1.0), 180)
+    assert "At the rules set now: 180 fruit." in moved and "a speed set in its config" in moved
+
+
+def test_each_count_is_recorded_and_the_history_stays_short(tmp_path):
+    run = RunFolder(tmp_path / "run")
+    for i in range(HISTORY_LENGTH + 5):
+        run.record_count([], PipelineConfig())
+    history = run.read_history()
+    assert len(history) == HISTORY_LENGTH and history[-1]["corrected"] == 0
+    (tmp_path / "run" / "history.json").write_text("[" * 50_000)
+    assert run.read_history() == []  # damaged: no line of history, never an error
+
+
+def test_the_counts_tab_says_what_made_its_numbers(tmp_path, rendered_orchard, counted_orchard):
+    controller, _ = _counted(tmp_path, rendered_orchard, counted_orchard)
+    text = controller.provenance_html()
+    total = sum(v.result.corrected for v in controller.views.values())
+    assert text.startswith("<p class='provenance") and "with the shipped fast model, speed Accurate" in text
+    assert "At the rules set now" not in text
+    controller.recount(size_min=2.5)
+    assert f"At the rules set now: {sum(v.result.corrected for v in controller.views.values())} fruit" in \
+        controller.provenance_html() and total
