@@ -133,3 +133,25 @@ def test_a_bad_positions_csv_costs_the_report_its_block_map_not_the_export(tmp_p
     assert exported is not None and exported.report.is_file() and exported.spreadsheet.is_file()
     kind, text = recorder.events[-1]
     assert kind == "error" and "positions.csv, line 3" in text and "without its block map" in text
+
+
+def test_the_export_gives_the_farm_map_a_geojson_of_the_trees(tmp_path, rendered_orchard, counted_orchard):
+    import pyogrio.raw
+
+    controller, _ = _counted(tmp_path, rendered_orchard, counted_orchard)
+    trees = list(controller.views)
+    (controller.dataset.root / "positions.csv").write_text(
+        "tree,lat,lon\n" + "".join(f"{t},{48.1 + i * 4e-5:.6f},11.5\n" for i, t in enumerate(trees)))
+    exported = controller.export()
+    assert exported.trees_map.name.endswith("_trees.geojson") and not exported.map_note
+    meta, _, geometry, fields = pyogrio.raw.read(exported.trees_map)  # GDAL's reader, as QGIS uses
+    assert meta["crs"] == "EPSG:4326" and meta["geometry_type"] == "Point" and len(geometry) == len(trees)
+    columns = dict(zip(meta["fields"], fields))
+    assert list(columns["tree"]) == trees
+    assert [int(n) for n in columns["fruit"]] == [controller.views[t].result.corrected for t in trees]
+    assert {"kg", "mean_diameter_mm", "warnings", "hand_count", "fruit_before_correction"} <= set(meta["fields"])
+    (controller.dataset.root / "positions.csv").write_text(
+        "tree,row,position_m\n" + "".join(f"{t},1,{4 * i}\n" for i, t in enumerate(trees)))
+    again = controller.export()
+    assert again.trees_map is None and "row numbers and metres" in again.map_note
+    assert not exported.trees_map.exists()  # no stale map beside the new counts

@@ -61,6 +61,10 @@ class ExportedReport:
     counts: Path
     report: Path
     spreadsheet: Path
+    trees_map: Path | None = None
+    """The trees as GeoJSON (WGS84) for the farm's map; None where their latitude and longitude are unknown."""
+    map_note: str = ""
+    """Why there is no map file, in words (empty when there is one)."""
 
 
 class Controller:
@@ -316,16 +320,36 @@ class Controller:
             positions = self.tree_positions()
         except FruitappError as exc:  # a bad positions.csv costs the report its block map, not the export
             positions = None
-            self.listener.on_error(f"{exc} (the report goes out without its block map)")
+            self.listener.on_error(f"{exc} (the report goes out without its block map and the map file)")
         report = write_report(self.loaded.run.report_path, views, self.correct, self.loaded.config,
                               str(self.loaded.dataset), thumbnails, report_block(views, positions))
         exports = self.loaded.run.path / "exports"
         named = export_names(exports, self.loaded.dataset.name)
         write_xlsx(named.spreadsheet, views, self.correct, self.harvest, str(self.loaded.dataset))
+        named = self._export_map(named, views, positions)
         for source, target in ((self.loaded.run.counts_path, named.counts), (report, named.report)):
             temporary = target.with_name(target.name + ".part")
             shutil.copyfile(source, temporary)
             temporary.replace(target)  # a download never sees half a file
+        return named
+
+
+    def _export_map(self, named: ExportedReport, views, positions) -> ExportedReport:
+        """The GeoJSON of the trees beside the CSV and XLSX, where their degrees are known."""
+        import dataclasses
+        import json
+
+        from ..core.atomic import atomic_write_text
+        from ..views.blockmap import trees_geojson
+
+        if positions is None or positions.latlon is None:
+            note = ("no map file: the trees' positions are row numbers and metres; give positions.csv as "
+                    "tree,lat,lon for one" if positions is not None else
+                    "no map file: add positions.csv (tree,lat,lon) or film with GPS in the frames' EXIF for one")
+            if named.trees_map is not None:
+                named.trees_map.unlink(missing_ok=True)  # never an earlier export's map beside new counts
+            return dataclasses.replace(named, trees_map=None, map_note=note)
+        atomic_write_text(named.trees_map, json.dumps(trees_geojson(views, positions), indent=1) + "\n")
         return named
 
 
@@ -350,7 +374,7 @@ def export_names(folder: Path, dataset_name: str) -> ExportedReport:
     stem = f"{stem}_{time.strftime('%Y-%m-%d')}"
     folder.mkdir(exist_ok=True)
     return ExportedReport(counts=folder / f"{stem}_counts.csv", report=folder / f"{stem}_report.html",
-                          spreadsheet=folder / f"{stem}_counts.xlsx")
+                          spreadsheet=folder / f"{stem}_counts.xlsx", trees_map=folder / f"{stem}_trees.geojson")
 
 
 def _jpeg(image, width: int, quality: int = 85) -> bytes:

@@ -302,13 +302,18 @@ def build_dashboard(roots: list[Path] | None = None):
 
 
 def download_links_html(exported) -> str:
-    """Where the report was saved, and links that download its two files under their own names."""
+    """Where the report was saved, and links that download its files under their own names (the
+    trees' GeoJSON among them where their positions are known in degrees)."""
     links = []
-    for path, kind in ((exported.counts, "text/csv"), (exported.report, "text/html"),
-                       (exported.spreadsheet, "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet")):
+    files = [(exported.counts, "text/csv"), (exported.report, "text/html"),
+             (exported.spreadsheet, "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet")]
+    if exported.trees_map is not None:
+        files.append((exported.trees_map, "application/geo+json"))
+    for path, kind in files:
         data = base64.b64encode(path.read_bytes()).decode()
         size = f"{path.stat().st_size / 1e6:.1f} MB" if path.stat().st_size > 1e5 else f"{path.stat().st_size / 1e3:.0f} kB"
         links.append(f"<a download='{html.escape(path.name)}' href='data:{kind};base64,{data}'>"
                      f"{html.escape(path.name)}</a> ({size})")
+    note = f"<br><span class='muted'>{html.escape(exported.map_note)}</span>" if exported.map_note else ""
     return (f"<p>Saved to <code>{html.escape(str(exported.report.parent))}</code>:<br>"
-            + " &middot; ".join(links) + "</p>")
+            + " &middot; ".join(links) + note + "</p>")

@@ -39,10 +39,18 @@ class TreePositions:
     metres: dict[str, tuple[float, float]]
     source: str
     """Where they came from, in words (for the caption)."""
+    latlon: dict[str, tuple[float, float]] | None = None
+    """The same trees in WGS84 degrees (latitude, longitude), where the source gives them (a
+    ``tree,lat,lon`` positions.csv or EXIF GPS; not row numbers and metres)."""
 
 
 def read_positions(path: Path, trees: list[str]) -> dict[str, tuple[float, float]]:
     """``positions.csv`` in metres; errors name the file and line."""
+    return read_positions_table(path, trees).metres
+
+
+def read_positions_table(path: Path, trees: list[str]) -> TreePositions:
+    """``positions.csv``: the trees in metres, and in degrees where it gives latitude and longitude."""
     path = Path(path)
     text = read_text(path, lambda why: InputError(f"cannot read tree positions ({why})", path), encoding="utf-8-sig")
     header = text.splitlines()[:1]
@@ -69,7 +77,7 @@ def read_positions(path: Path, trees: list[str]) -> dict[str, tuple[float, float
     metres = (_local_metres(found) if kind == "latlon"
               else {tree: (position, row * ROW_SPACING_M) for tree, (row, position) in found.items()})
     _check_one_block(metres, lines, path, kind)
-    return metres
+    return TreePositions(metres, POSITIONS_FILE, found if kind == "latlon" else None)
 
 
 def _check_one_block(metres: dict[str, tuple[float, float]], lines: dict[str, int], path: Path, kind: str) -> None:
@@ -122,7 +130,7 @@ def tree_positions(dataset: Dataset) -> TreePositions | None:
     path = dataset.root / POSITIONS_FILE
     if present(path):
         inside(dataset.root, path, lambda why: InputError(why, path))
-        return TreePositions(read_positions(path, dataset.trees), f"{POSITIONS_FILE}")
+        return read_positions_table(path, dataset.trees)
     found = {}
     for sequence in dataset.sequences:
         if sequence.is_video:
@@ -136,7 +144,8 @@ def tree_positions(dataset: Dataset) -> TreePositions | None:
             found[sequence.name] = position
     if len(found) < 1:
         return None
-    return TreePositions(_local_metres(found), f"the EXIF GPS of the first frames ({len(found)} of {len(dataset.trees)} trees)")
+    return TreePositions(_local_metres(found), f"the EXIF GPS of the first frames ({len(found)} of {len(dataset.trees)} trees)",
+                         found)
 
 
 class PositionsCache:
@@ -181,3 +190,23 @@ def report_block(views: dict[str, TreeView], positions: TreePositions | None) ->
     if positions is None or not positions.metres:
         return None
     return block_figure(views, positions, "kg" if any(v.result.kg is not None for v in views.values()) else "corrected")
+
+
+def trees_geojson(views: dict[str, TreeView], positions: TreePositions) -> dict:
+    """The trees as a GeoJSON FeatureCollection (RFC 7946: WGS84 longitude, latitude), one Point per
+    tree with its count, yield, size and warnings as properties, for the farm's map (QGIS, farm
+    software). Only trees with a position in degrees; ``positions.latlon`` must be known."""
+    if positions.latlon is None:
+        raise InputError("the trees' positions are row numbers and metres, not latitude and longitude: a map "
+                         "export needs positions.csv as tree,lat,lon (or GPS in the frames' EXIF)")
+    features = []
+    for tree, view in views.items():
+        if tree not in positions.latlon:
+            continue
+        lat, lon = positions.latlon[tree]
+        r = view.result
+        features.append({"type": "Feature", "geometry": {"type": "Point", "coordinates": [round(lon, 8), round(lat, 8)]},
+                         "properties": {"tree": tree, "fruit": r.corrected, "fruit_before_correction": r.uncorrected,
+                                        "hand_count": r.ground_truth, "kg": r.kg,
+                                        "mean_diameter_mm": r.mean_diameter_mm, "warnings": r.note or ""}})
+    return {"type": "FeatureCollection", "features": features}
