@@ -260,6 +260,10 @@ def test_switching_dataset_leaves_nothing_of_the_old_one_on_screen(tmp_path, ren
     board = _board_on(tmp_path, rendered_orchard, counted_orchard)
     board.thresholds.size_range.value = (1.0, 4.0)
     assert "Count / ground truth" in board.counts_tab.summary.value and board.size_tab.size_chart.data
+    board.tree_tab.refresh()
+    assert any("(" in box.description for box in board.tree_tab.fate_boxes.values())
+    assert board.tree_tab.tree_frame.max > 1 and board.thresholds.track_age.value != 6
+    assert "Counted" in board.counts_tab.provenance.value
     write_dataset(tmp_path / "data" / "other", trees={"x1": 3})
     board.open(str(tmp_path / "data" / "other"))
     assert "Not counted yet" in board.status.value and board.controller.views == {}
@@ -267,6 +271,12 @@ def test_switching_dataset_leaves_nothing_of_the_old_one_on_screen(tmp_path, ren
     assert "appear here once" in board.counts_tab.summary.value and board.counts_tab.charts.layout.display == "none"
     assert not board.counts_tab.counts_chart.data and not board.size_tab.size_chart.data and board.tree_tab.tree_view.value == b""
     assert board.thresholds.size_range.value == (0.5, 4.0) and board.thresholds.auto_age.value  # the new dataset's thresholds
+    # the Tree view: no old legend numbers, frame or broken image, the player at one frame; no old age
+    assert all("(" not in box.description for box in board.tree_tab.fate_boxes.values())
+    assert board.tree_tab.tree_view.layout.display == "none" and board.tree_tab.legend.layout.display == "none"
+    assert board.tree_tab.tree_frame.max == 1 and "appears here once" in board.tree_tab.tree_caption.value
+    assert board.thresholds.track_age.value == 6 and board.thresholds.auto_age_in_use.value == ""
+    assert board.counts_tab.provenance.value == ""
 
 
 def test_the_picker_and_the_path_box_say_which_dataset_is_open(tmp_path):

@@ -29,7 +29,8 @@ class ThresholdPanel:
         self.auto_age = w.Checkbox(value=defaults.track_age is None, description="auto", indent=False,
                                    tooltip=AUTO_AGE_HELP, layout=w.Layout(width="80px"))
         self.auto_age_in_use = w.HTML(layout=w.Layout(width="250px"))
-        self.track_age = w.IntSlider(value=defaults.track_age or 6, min=1, max=40, disabled=defaults.track_age is None,
+        self._idle_age = defaults.track_age or 6  # shown, disabled, while auto has no age in use
+        self.track_age = w.IntSlider(value=self._idle_age, min=1, max=40, disabled=defaults.track_age is None,
                                      style=style, layout=slider, continuous_update=False)
         self.size_range = w.FloatRangeSlider(value=(defaults.size_min, defaults.size_max), min=0.0, max=8.0, step=0.1,
                                              style=style, layout=slider, continuous_update=False, readout_format=".1f")
@@ -101,6 +102,9 @@ class ThresholdPanel:
         """With auto on, the slider shows the age in use (the range when trees differ); off, nothing."""
         if not self.auto_age.value or not views:
             self.auto_age_in_use.value = ""
+            if not views and self.auto_age.value:  # nothing counted: no age of another dataset's stays shown
+                with self.board.quiet():
+                    self.track_age.value = self._idle_age
             return
         ages = sorted({v.min_age for v in views.values()})
         with self.board.quiet():

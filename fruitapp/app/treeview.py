@@ -49,8 +49,8 @@ class TreeViewTab(Tab):
         self.tree_frame.observe(lambda change: self.refresh_frame(), names="value")
         for box in self.fate_boxes.values():
             box.observe(lambda change: self.refresh(), names="value")
-        self.widget = w.VBox([board.tree_picker, self.tree_caption, self.legend,
-                              w.HBox([self.play, self.tree_frame]), self.tree_view,
+        self.player = w.HBox([self.play, self.tree_frame])
+        self.widget = w.VBox([board.tree_picker, self.tree_caption, self.legend, self.player, self.tree_view,
                               w.HTML("<h4>Every fruit at its best view</h4>"), self.grid])
 
     @property
@@ -122,6 +122,7 @@ class TreeViewTab(Tab):
         if image is None:
             return False
         self.tree_view.value = image
+        self._show_frame(True)
         return True
 
     def _grid_html(self, tree: str, fates: dict) -> str:
@@ -145,10 +146,22 @@ class TreeViewTab(Tab):
         return "".join(parts) or "<p><i>No fruit of the ticked fates.</i></p>"
 
     def clear(self) -> None:
+        """Nothing of a dataset shown before: no frame (nor a broken image), no legend numbers, the
+        player back to one frame; the legend, player and frame come back with the next count."""
         self.tree_view.value = b""
         self.grid.value = ""
         self._grid_key = self.highlight = None
         self.tree_caption.value = EMPTY_TREE
+        for fate, box in self.fate_boxes.items():
+            box.description = fate.value
+        with self.board.quiet():
+            self.tree_frame.value = self.play.value = 1
+            self.tree_frame.max = self.play.max = 1
+        self._show_frame(False)
+
+    def _show_frame(self, shown: bool) -> None:
+        for widget in (self.legend, self.player, self.tree_view):
+            widget.layout.display = None if shown else "none"
 
 
 def _swatch(fate: Fate) -> str:
