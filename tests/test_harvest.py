@@ -172,3 +172,22 @@ def test_positions_from_lat_lon_and_from_exif(tmp_path):
     assert lat == pytest.approx(-33.87, abs=0.001) and lon == pytest.approx(151.21, abs=0.001)
     Image.new("RGB", (8, 8)).save(tmp_path / "plain.jpg")
     assert exif_latlon(tmp_path / "plain.jpg") is None
+
+
+def test_a_caliper_mean_typed_over_a_calipers_csv_says_which_trees_it_sizes(tmp_path, rendered_orchard, counted_orchard):
+    from test_dashboard import _board_on
+
+    board = _board_on(tmp_path, rendered_orchard, counted_orchard)
+    root = board.controller.dataset.root
+    (root / "calipers.csv").write_text("tree,diameter_mm\ntree_01,70\ntree_01,74\n")
+    board.open(str(root))  # reopened: the dataset's calipers.csv is read
+    tab = board.yield_tab
+    assert not tab.diameter.disabled and "1 of 2 trees have their own caliper sample" in tab.caliper_note.value
+    assert "sizes only the other 1 (tree_02)" in tab.caliper_note.value
+    tab.diameter.value = 80.0
+    views = board.controller.views
+    assert views["tree_01"].result.mean_diameter_mm == pytest.approx(72.0, abs=0.1)  # its own sample wins
+    assert views["tree_02"].result.mean_diameter_mm == pytest.approx(80.0, abs=0.1)
+    (root / "calipers.csv").write_text("tree,diameter_mm\ntree_01,70\ntree_02,76\n")
+    board.open(str(root))
+    assert tab.diameter.disabled and "would change nothing" in tab.caliper_note.value

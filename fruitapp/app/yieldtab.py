@@ -40,10 +40,12 @@ class YieldTab(Tab):
                                           **number)
         self.colour_by = w.ToggleButtons(options=[("fruit", "corrected"), ("kg", "kg")], value="corrected",
                                          description="Map colour", style={"description_width": "initial"})
+        self.caliper_note = w.HTML()
         self.yield_summary = w.HTML(EMPTY_YIELD)
         self.yield_charts = w.VBox([figure_widget(), figure_widget()])
         self.block_box = w.VBox([])
-        self.widget = w.VBox([w.HBox([self.diameter, self.distance, self.density]), self.yield_summary, self.yield_charts,
+        self.widget = w.VBox([w.HBox([self.diameter, self.distance, self.density]), self.caliper_note,
+                              self.yield_summary, self.yield_charts,
                               self.colour_by, self.block_box])
         for widget in (self.diameter, self.distance, self.density):
             widget.observe(lambda change: self._settings_changed(), names="value")
@@ -55,6 +57,27 @@ class YieldTab(Tab):
             self.diameter.value = harvest.fruit_diameter_mm or 0.0
             self.distance.value = harvest.camera_distance_m or 0.0
             self.density.value = harvest.density_g_cm3
+        self._say_what_the_calipers_cover()
+
+    def _say_what_the_calipers_cover(self) -> None:
+        """A tree's own sample in calipers.csv wins over the mean typed here: the box says which trees
+        the typed mean sizes, and is off when calipers.csv covers them all."""
+        loaded = self.board.controller.loaded
+        trees = list(self.board.controller.views) or (loaded.trees if loaded else [])
+        covered = [t for t in trees if loaded is not None and loaded.calipers.get(t)]
+        self.diameter.disabled = bool(trees) and len(covered) == len(trees)
+        if not covered:
+            self.caliper_note.value = ""
+        elif self.diameter.disabled:
+            self.caliper_note.value = ("<p class='muted'>Every tree has its own caliper sample in <code>calipers.csv</code>, "
+                                       "which gives its sizes: a mean typed here would change nothing (remove the "
+                                       "file to use one mean).</p>")
+        else:
+            others = [t for t in trees if t not in covered]
+            self.caliper_note.value = (f"<p class='muted'>{len(covered)} of {len(trees)} trees have their own caliper "
+                                       "sample in <code>calipers.csv</code>, which gives their sizes; a mean typed here "
+                                       f"sizes only the other {len(others)} ({html.escape(', '.join(others[:6]))}"
+                                       f"{', ...' if len(others) > 6 else ''}).</p>")
 
     def _settings_changed(self) -> None:
         if self.board.is_quiet or self.board.controller.loaded is None:
@@ -115,6 +138,8 @@ class YieldTab(Tab):
     def clear(self) -> None:
         import plotly.graph_objects as go
 
+        self.caliper_note.value = ""
+        self.diameter.disabled = False
         self.yield_summary.value = EMPTY_YIELD
         self.yield_charts.layout.display = "none"
         new_figures(self.yield_charts, go.Figure(), go.Figure())
