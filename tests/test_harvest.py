@@ -122,7 +122,7 @@ def test_the_yield_tab_takes_a_caliper_mean_and_exports_a_spreadsheet(tmp_path, 
     board.tabs.selected_index = board.tabs_list.index(tab)
     assert "no unit yet" in tab.yield_summary.value
     assert list(tab.block_box.children[0].data[0].x) == [0.0, 3.5]  # synth's positions.csv: one row
-    tab.diameter.value = 78.0
+    tab.diameter.value = "78"
     views = board.controller.views
     assert all(v.result.mean_diameter_mm == pytest.approx(78.0, abs=0.1) for v in views.values())
     total = sum(v.result.kg for v in views.values())
@@ -184,10 +184,25 @@ def test_a_caliper_mean_typed_over_a_calipers_csv_says_which_trees_it_sizes(tmp_
     tab = board.yield_tab
     assert not tab.diameter.disabled and "1 of 2 trees have their own caliper sample" in tab.caliper_note.value
     assert "sizes only the other 1 (tree_02)" in tab.caliper_note.value
-    tab.diameter.value = 80.0
+    tab.diameter.value = "80"
     views = board.controller.views
     assert views["tree_01"].result.mean_diameter_mm == pytest.approx(72.0, abs=0.1)  # its own sample wins
     assert views["tree_02"].result.mean_diameter_mm == pytest.approx(80.0, abs=0.1)
     (root / "calipers.csv").write_text("tree,diameter_mm\ntree_01,70\ntree_02,76\n")
     board.open(str(root))
     assert tab.diameter.disabled and "would change nothing" in tab.caliper_note.value
+
+
+def test_the_yield_boxes_are_empty_when_not_known_and_name_a_bad_number(tmp_path, rendered_orchard, counted_orchard):
+    from test_dashboard import _board_on
+
+    board = _board_on(tmp_path, rendered_orchard, counted_orchard)
+    tab = board.yield_tab
+    assert tab.diameter.value == "" and tab.distance.value == "" and tab.diameter.placeholder == "not known"
+    tab.diameter.value = "78,5"  # a decimal comma
+    assert all(v.result.mean_diameter_mm == pytest.approx(78.5, abs=0.1) for v in board.controller.views.values())
+    tab.diameter.value = "big"
+    assert "Caliper mean (mm): &#x27;big&#x27; is not a number from 5 to 500" in board.message.value
+    assert all(v.result.mean_diameter_mm == pytest.approx(78.5, abs=0.1) for v in board.controller.views.values())
+    tab.diameter.value = ""
+    assert all(v.result.kg is None for v in board.controller.views.values())

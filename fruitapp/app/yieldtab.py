@@ -30,12 +30,13 @@ class YieldTab(Tab):
 
         super().__init__(board)
         number = dict(style={"description_width": "initial"}, layout=w.Layout(width="260px"))
-        self.diameter = w.BoundedFloatText(value=0.0, min=0.0, max=500.0, step=1.0, description="Caliper mean (mm)",
-                                           tooltip="the mean diameter of fruit measured by caliper; 0 = not known",
-                                           **number)
-        self.distance = w.BoundedFloatText(value=0.0, min=0.0, max=100.0, step=0.1, description="Camera distance (m)",
-                                           tooltip="the camera's distance to the canopy; used without a caliper mean",
-                                           **number)
+        # Text boxes, not number boxes: "not known" is an empty box, never a 0 that reads as a measurement.
+        self.diameter = w.Text(value="", placeholder="not known", description="Caliper mean (mm)",
+                               tooltip="the mean diameter of fruit measured by caliper (5-500 mm); empty = not known",
+                               continuous_update=False, **number)
+        self.distance = w.Text(value="", placeholder="not known", description="Camera distance (m)",
+                               tooltip="the camera's distance to the canopy (0.1-100 m); used without a caliper mean",
+                               continuous_update=False, **number)
         self.density = w.BoundedFloatText(value=0.85, min=0.1, max=3.0, step=0.01, description="Density (g/cm³)",
                                           **number)
         self.colour_by = w.ToggleButtons(options=[("fruit", "corrected"), ("kg", "kg")], value="corrected",
@@ -54,8 +55,8 @@ class YieldTab(Tab):
     def loaded(self) -> None:
         harvest = self.board.controller.harvest
         with self.board.quiet():
-            self.diameter.value = harvest.fruit_diameter_mm or 0.0
-            self.distance.value = harvest.camera_distance_m or 0.0
+            self.diameter.value = _shown(harvest.fruit_diameter_mm)
+            self.distance.value = _shown(harvest.camera_distance_m)
             self.density.value = harvest.density_g_cm3
         self._say_what_the_calipers_cover()
 
@@ -83,8 +84,8 @@ class YieldTab(Tab):
         if self.board.is_quiet or self.board.controller.loaded is None:
             return
         try:
-            self.board.controller.set_harvest(fruit_diameter_mm=self.diameter.value or None,
-                                              camera_distance_m=self.distance.value or None,
+            self.board.controller.set_harvest(fruit_diameter_mm=_typed(self.diameter, 5.0, 500.0),
+                                              camera_distance_m=_typed(self.distance, 0.1, 100.0),
                                               density_g_cm3=self.density.value)
         except FruitappError as exc:
             self.board.on_error(str(exc))
@@ -144,3 +145,21 @@ class YieldTab(Tab):
         self.yield_charts.layout.display = "none"
         new_figures(self.yield_charts, go.Figure(), go.Figure())
         self.block_box.children = ()
+
+
+def _shown(value: float | None) -> str:
+    return "" if value is None else f"{value:g}"
+
+
+def _typed(box, low: float, high: float) -> float | None:
+    """A number typed in a text box (empty: not known); anything else is an error naming the box."""
+    from ..inputs.datasets import table_number
+
+    text = box.value.strip().replace(",", ".")  # a decimal comma, as many growers type it
+    if not text:
+        return None
+    value = table_number(text)
+    if value is None or not low <= value <= high:
+        raise FruitappError(f"{box.description}: {text[:20]!r} is not a number from {low:g} to {high:g}; "
+                            "leave the box empty when it is not known")
+    return value
