@@ -342,3 +342,24 @@ def test_the_progress_line_shows_a_tree_behind_the_one_in_front():
     assert (panel.stage_progress.value, panel.stage_progress.max) == (10, 60)  # the bar stays with t2
     panel.update(ProgressEvent("detections", 0, 60, tree="t3"))   # t1 done, t2's SfM not begun
     assert status.value == "t3: finding fruit (0 of 60 frames)"
+
+
+def test_the_table_order_button_and_the_frame_steps_say_and_do_what_they_show(tmp_path, rendered_orchard, counted_orchard):
+    board = _board_on(tmp_path, rendered_orchard, counted_orchard)
+    counts = board.counts_tab
+    assert counts.descending.description == "smallest first"
+    counts.sort_by.value = "corrected"
+    counts.descending.value = True
+    assert counts.descending.description == "largest first"
+    assert "sorted by this column, largest first" in counts.trees_table.value
+    tab = board.tree_tab
+    tab.refresh()
+    start = tab.tree_frame.value
+    tab.forward.click()
+    assert tab.tree_frame.value == start + 1
+    tab.back.click()
+    tab.back.click()
+    assert tab.tree_frame.value == start - 1
+    tab.tree_frame.value = 1
+    tab.back.click()
+    assert tab.tree_frame.value == 1  # never before the first frame

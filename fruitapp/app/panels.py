@@ -85,8 +85,8 @@ class CountsTab(Tab):
         self.sort_by = w.Dropdown(options=[(label, key) for key, label in TABLE_COLUMNS.items()], value="tree",
                                   description="Sort trees by", style={"description_width": "initial"},
                                   layout=w.Layout(width="260px"))
-        self.descending = w.ToggleButton(value=False, description="largest first", icon="sort-amount-desc",
-                                         tooltip="sort from the largest value down", layout=w.Layout(width="130px"))
+        self.descending = w.ToggleButton(value=False, description="smallest first", icon="sort-amount-asc",
+                                         tooltip="press to sort the other way", layout=w.Layout(width="140px"))
         self.trees_table = w.HTML()
         self.counts_chart, self.error_chart = figure_widget(), figure_widget()
         self.charts = w.VBox([self.counts_chart, self.error_chart], layout=w.Layout(display="none"))
@@ -96,6 +96,12 @@ class CountsTab(Tab):
         self._rebuild = True
         for widget in (self.sort_by, self.descending):
             widget.observe(lambda change: self._draw_table(), names="value")
+        self.descending.observe(lambda change: self._say_the_order(), names="value")
+
+    def _say_the_order(self) -> None:
+        """The button says the order the table is in, and changes with it."""
+        self.descending.description = "largest first" if self.descending.value else "smallest first"
+        self.descending.icon = "sort-amount-desc" if self.descending.value else "sort-amount-asc"
 
     def loaded(self) -> None:
         self._rebuild = True  # a new run: fresh figures, never old bars moved into place

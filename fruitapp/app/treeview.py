@@ -49,7 +49,11 @@ class TreeViewTab(Tab):
         self.tree_frame.observe(lambda change: self.refresh_frame(), names="value")
         for box in self.fate_boxes.values():
             box.observe(lambda change: self.refresh(), names="value")
-        self.player = w.HBox([self.play, self.tree_frame])
+        self.back = w.Button(icon="step-backward", tooltip="the frame before", layout=w.Layout(width="36px"))
+        self.forward = w.Button(icon="step-forward", tooltip="the next frame", layout=w.Layout(width="36px"))
+        self.back.on_click(lambda _: self.step(-1))
+        self.forward.on_click(lambda _: self.step(1))
+        self.player = w.HBox([self.play, self.back, self.forward, self.tree_frame])
         self.widget = w.VBox([board.tree_picker, self.tree_caption, self.legend, self.player, self.tree_view,
                               w.HTML("<h4>Every fruit at its best view</h4>"), self.grid])
 
@@ -66,6 +70,10 @@ class TreeViewTab(Tab):
                 self.tree_frame.max = self.play.max = max(frames, 1)
                 # a row's tree opens at the middle of its own frames; the slider still runs the whole row
                 self.tree_frame.value = middle_frame(controller.loaded, tree) + 1
+
+    def step(self, by: int) -> None:
+        """One frame back or on (the play button's stop goes back to the first)."""
+        self.tree_frame.value = min(self.tree_frame.max, max(self.tree_frame.min, self.tree_frame.value + by))
 
     def show_track(self, track_id: int) -> None:
         """Jump to one fruit's best view and mark it (a fruit clicked in the 3D map)."""

@@ -198,7 +198,10 @@ def tree_table_html(views: dict[str, TreeView], sort_by: str = "tree", descendin
         return "".join(out)
 
     arrow = " &#9660;" if descending else " &#9650;"
-    head = "".join(f"<th>{html.escape(TABLE_COLUMNS[key])}{arrow if key == sort_by else ''}</th>" for key in columns)
+    sorted_note = ("title='the trees are sorted by this column, "
+                   f"{'largest' if descending else 'smallest'} first: pick another above the table'")
+    head = "".join(f"<th {sorted_note if key == sort_by else ''}>{html.escape(TABLE_COLUMNS[key])}"
+                   f"{arrow if key == sort_by else ''}</th>" for key in columns)
     body = "".join(f"<tr>{cells(r, 'td')}</tr>" for r in rows)
     return (f"<table class='fruitapp-counts'><thead><tr>{head}</tr></thead><tbody>{body}</tbody>"
             f"<tfoot><tr class='fruitapp-total'>{cells(totals, 'th')}</tr></tfoot></table>")
