@@ -220,7 +220,8 @@ def test_run_and_cancel_from_the_dashboard(tmp_path, tiny_model, monkeypatch):
     assert board.controller.loaded is not None and "Counted." in board.status.value
     assert board.counts_tab.charts.layout.display is None and "Count / ground truth" in board.counts_tab.summary.value
     assert board.progress.tree_progress.value == board.progress.tree_progress.max == 2
-    assert board.progress.clock_text.value.startswith("took ") and "building the 3D model" not in board.status.value
+    assert board.progress.clock_text.value.startswith("the whole count took ") and "building the 3D model" not in board.status.value
+    assert board.progress.tree_progress.description == "Trees 2/2"
     # a cancelled run says so and keeps the finished steps
     board2 = Dashboard(roots=[(tmp_path / "data").resolve()], runs_dir=tmp_path / "runs2", show_map=False)
     original = board2.on_progress

@@ -48,3 +48,24 @@ def test_the_pipeline_stages_are_the_progress_display_s_stages():
     from fruitapp.run.stages import DEFAULT_STAGES
 
     assert tuple(s.name for s in DEFAULT_STAGES) == STAGE_NAMES
+
+
+def test_the_outer_bar_counts_sequences_where_a_row_holds_several_trees(tmp_path):
+    import ipywidgets as w
+
+    from conftest import write_sequence
+    from fruitapp.app.panels import ProgressPanel
+    from fruitapp.core.progress import ProgressEvent
+    from fruitapp.inputs.datasets import open_dataset
+    from fruitapp.run.pipeline import progress_unit
+
+    row = write_sequence(tmp_path / "orchard" / "row", frames=6)
+    (row / "trees.csv").write_text("tree,start_frame,end_frame\nt1,0,2\nt2,2,4\nt3,4,5\n")
+    write_sequence(tmp_path / "orchard" / "alone", frames=3)
+    sequences = open_dataset(tmp_path / "orchard").sequences
+    assert progress_unit(sequences) == "sequence" and progress_unit([s for s in sequences if not s.is_row]) == "tree"
+    panel = ProgressPanel(w.HTML(), lambda: False)
+    panel.update(ProgressEvent("trees", 0, 2, unit="sequence"))
+    assert panel.tree_progress.description == "Sequences 0/2"
+    panel.done(4)  # a reopened run: every tree counted, and the number says so
+    assert panel.tree_progress.description == "Trees 4/4" and panel.tree_progress.value == panel.tree_progress.max

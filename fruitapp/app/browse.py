@@ -105,7 +105,8 @@ def describe(dataset: Dataset) -> list[TreeRow]:
                                 ground_truth=dataset.ground_truth.get(s.name)))
         for span in s.spans:
             rows.append(TreeRow(tree=span.tree, frames=span.end_frame - span.start_frame + 1,
-                                source=f"row {s.name} ({source}), frames {span.start_frame}-{span.end_frame} of {frames}",
+                                source=f"row {s.name} ({source}), frames {span.start_frame + 1}-{span.end_frame + 1} of "
+                                       f"{frames} (trees.csv, counting from 0: {span.start_frame}-{span.end_frame})",
                                 camera=camera, ground_truth=dataset.ground_truth.get(span.tree)))
     return rows
 

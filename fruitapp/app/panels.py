@@ -308,7 +308,7 @@ class ProgressPanel:
         def tick() -> None:
             time.sleep(0.5)
             while self.clock is clock and self._running():
-                self.clock_text.value = html.escape(clock.text())
+                self.clock_text.value = html.escape(f"the whole count: {clock.text()}")
                 time.sleep(1.0)
 
         threading.Thread(target=tick, daemon=True).start()
@@ -319,7 +319,8 @@ class ProgressPanel:
         if event.task == "trees":
             self.tree_progress.max = max(event.total or 1, 1)
             self.tree_progress.value = event.done
-            self.tree_progress.description = f"Trees {event.done}/{event.total or '?'}"
+            noun = "Trees" if event.unit == "tree" else "Sequences"  # a row's pass is one sequence of trees
+            self.tree_progress.description = f"{noun} {event.done}/{event.total or '?'}"
             if event.message:  # a batch reports finished trees, not their steps
                 self.status.value = f"{event.done} of {event.total} trees done (last: {html.escape(event.message)})"
             return
@@ -348,12 +349,13 @@ class ProgressPanel:
 
     def done(self, trees: int) -> None:
         self.tree_progress.max = self.tree_progress.value = max(trees, 1)
+        self.tree_progress.description = f"Trees {trees}/{trees}"
 
     def finished(self) -> None:
         from ..core.progress import clock_text
 
         if self.clock is not None:
-            self.clock_text.value = f"took {html.escape(clock_text(self.clock.elapsed()))}"
+            self.clock_text.value = f"the whole count took {html.escape(clock_text(self.clock.elapsed()))}"
             self.clock = None
 
 

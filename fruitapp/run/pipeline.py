@@ -146,7 +146,7 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
             units = _run_overlapped(run, sequences, config, pipeline, force, report)
         else:
             units = {sequence.name: run_tree(run, sequence, config, pipeline, force=force, report=report)
-                     for sequence in iterate(sequences, report, "trees", unit="tree")}
+                     for sequence in iterate(sequences, report, "trees", unit=progress_unit(sequences))}
         outputs, unit_of, _ = expand_rows(units, info.rows, config.input.frame_step)
         views, focal = {}, {}
         for tree, tree_outputs in outputs.items():
@@ -189,6 +189,12 @@ def _lower_priority() -> None:
         pass
 
 
+def progress_unit(sequences: Seq[Sequence]) -> str:
+    """What the outer progress counts: trees, or sequences where a row's pass holds several trees
+    (a 3-tree row is one sequence: "Sequences 0/1", not "Trees 0/1")."""
+    return "sequence" if any(s.is_row for s in sequences) else "tree"
+
+
 def _run_overlapped(run: RunFolder, sequences: Seq[Sequence], config: PipelineConfig, pipeline: Pipeline,
                     force: bool, report: ProgressCallback) -> dict[str, Mapping[str, Any]]:
     """``run_tree`` of every sequence, the overlapping stages of one in a second thread while the
@@ -196,11 +202,12 @@ def _run_overlapped(run: RunFolder, sequences: Seq[Sequence], config: PipelineCo
     stops the run after the step under way, as without overlap."""
     split = pipeline.first_overlapping
     units: dict[str, Mapping[str, Any]] = {}
-    report(ProgressEvent("trees", 0, len(sequences), unit="tree"))
+    unit = progress_unit(sequences)
+    report(ProgressEvent("trees", 0, len(sequences), unit=unit))
 
     def finish(name: str, future: Future) -> None:
         units[name] = future.result()
-        report(ProgressEvent("trees", len(units), len(sequences), unit="tree"))
+        report(ProgressEvent("trees", len(units), len(sequences), unit=unit))
 
     with ThreadPoolExecutor(max_workers=1, thread_name_prefix="fruitapp-sfm", initializer=_lower_priority) as background:
         waiting: tuple[str, Future] | None = None
