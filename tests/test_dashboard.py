@@ -364,3 +364,16 @@ def test_the_table_order_button_and_the_frame_steps_say_and_do_what_they_show(tm
     tab.tree_frame.value = 1
     tab.back.click()
     assert tab.tree_frame.value == 1  # never before the first frame
+
+
+def test_every_duplicate_rule_is_in_the_rules_panel(tmp_path, rendered_orchard, counted_orchard):
+    board = _board_on(tmp_path, rendered_orchard, counted_orchard)
+    rules = board.thresholds
+    rules.merge_tracks.value = False  # the paper's count of tracks: the duplicate rules alone decide
+    before = sum(v.result.rejected.get("duplicate", 0) for v in board.controller.views.values())
+    rules.duplicate_distance.value = 0.0
+    rules.duplicate_reprojection.value = 0.0
+    assert board.controller.correct.duplicate_reprojection == 0.0
+    assert sum(v.result.rejected.get("duplicate", 0) for v in board.controller.views.values()) == 0 < before
+    rows = board.controller.loaded.run.counts_path.read_text().splitlines()
+    assert "rule_duplicate_reprojection" in rows[0]

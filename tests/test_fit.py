@@ -61,7 +61,7 @@ def test_fit_from_the_dashboard_applies_only_on_confirm(tmp_path, rendered_orcha
     before = board.controller.correct
     board.fit_panel.fit(wait=True)
     text = board.fit_panel.result.value
-    assert "Held-out L1:" in text and "with the rules in use" in text
+    assert "Held-out error:" in text and "with the rules in use" in text
     assert board.controller.correct == before        # nothing applied yet
     proposal = board.fit_panel.proposal
     assert proposal is not None and proposal.held_out_l1 <= proposal.current_l1

@@ -20,8 +20,8 @@ def _entry(corrected: int, model: str | None, when: str) -> dict:
 
 def test_the_line_names_model_speed_rules_and_the_change_since_the_count_before():
     history = [_entry(237, None, "2026-12-22T05:10:00+0000"), _entry(205, "/data/models/finetuned-1.pt", "2026-12-22T05:40:00+0000")]
-    text = provenance_html(history, "/data/models/finetuned-1.pt", "Accurate (SfM on every frame)", CorrectConfig(), 205)
-    assert "Counted 2026-12-22 05:40 with the model finetuned-1.pt, speed Accurate (SfM on every frame)" in text
+    text = provenance_html(history, "/data/models/finetuned-1.pt", "Accurate (3D model from every frame)", CorrectConfig(), 205)
+    assert "Counted 2026-12-22 05:40 with the model finetuned-1.pt, speed Accurate (3D model from every frame)" in text
     assert "seen in at least auto frames, size 0.5-4 x the average" in text
     assert "The count before (2026-12-22 05:10, the shipped fast model): 237 fruit -&gt; this count 205 (-32)." in text
     assert "At the rules set now" not in text

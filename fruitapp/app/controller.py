@@ -246,18 +246,8 @@ class Controller:
         return cached[1]
 
     def provenance_html(self) -> str:
-        """The line over the Counts tab: the model, speed, rules and time behind the numbers shown, and
-        the change since the count before (views.provenance)."""
-        from ..views.provenance import provenance_html
-        from .speeds import SPEEDS, speed_of
-
-        if self.loaded is None:
-            return ""
-        config = self.loaded.config
-        speed = speed_of(config)
-        return provenance_html(self.loaded.run.read_history(), config.segment.model,
-                               SPEEDS[speed].label if speed else None, self.correct,
-                               sum(v.result.corrected for v in self.views.values()))
+        """The line over the Counts tab (:func:`provenance_line`); empty before a count."""
+        return provenance_line(self.loaded, self.correct, self.views) if self.loaded is not None else ""
 
     def tree_positions(self):
         """Where the open dataset's trees stand (``blockmap.TreePositions``), or None."""
@@ -304,8 +294,6 @@ class Controller:
     def export(self) -> ExportedReport | None:
         """counts.csv, summary.json and report.html into the run folder at the thresholds in use, and
         copies named after the dataset and the date in ``RUN/exports`` (what the download offers)."""
-        import shutil
-
         from ..views.blockmap import report_block
         from ..views.report_html import write_report
         from ..views.spreadsheet import write_xlsx
@@ -316,41 +304,66 @@ class Controller:
         views = self.loaded.count(self.correct, self.harvest)
         thumbnails = {tree: jpeg for tree in list(views)[:REPORT_THUMBNAILS] if (jpeg := self.tree_frame_jpeg(
             tree, middle_frame(self.loaded, tree), width=REPORT_THUMBNAIL_WIDTH, quality=70))}
-        try:
-            positions = self.tree_positions()
-        except FruitappError as exc:  # a bad positions.csv costs the report its block map, not the export
-            positions = None
-            self.listener.on_error(f"{exc} (the report goes out without its block map and the map file)")
+        positions = _positions_for_export(self)
         report = write_report(self.loaded.run.report_path, views, self.correct, self.loaded.config,
                               str(self.loaded.dataset), thumbnails, report_block(views, positions))
         exports = self.loaded.run.path / "exports"
         named = export_names(exports, self.loaded.dataset.name)
         write_xlsx(named.spreadsheet, views, self.correct, self.harvest, str(self.loaded.dataset))
-        named = self._export_map(named, views, positions)
+        named = export_map(named, views, positions)
         for source, target in ((self.loaded.run.counts_path, named.counts), (report, named.report)):
-            temporary = target.with_name(target.name + ".part")
-            shutil.copyfile(source, temporary)
-            temporary.replace(target)  # a download never sees half a file
+            _copy_whole(source, target)
         return named
 
 
-    def _export_map(self, named: ExportedReport, views, positions) -> ExportedReport:
-        """The GeoJSON of the trees beside the CSV and XLSX, where their degrees are known."""
-        import dataclasses
-        import json
+def _copy_whole(source: Path, target: Path) -> None:
+    """A copy under a temporary name, renamed into place: a download never sees half a file."""
+    import shutil
 
-        from ..core.atomic import atomic_write_text
-        from ..views.blockmap import trees_geojson
+    temporary = target.with_name(target.name + ".part")
+    shutil.copyfile(source, temporary)
+    temporary.replace(target)
 
-        if positions is None or positions.latlon is None:
-            note = ("no map file: the trees' positions are row numbers and metres; give positions.csv as "
-                    "tree,lat,lon for one" if positions is not None else
-                    "no map file: add positions.csv (tree,lat,lon) or film with GPS in the frames' EXIF for one")
-            if named.trees_map is not None:
-                named.trees_map.unlink(missing_ok=True)  # never an earlier export's map beside new counts
-            return dataclasses.replace(named, trees_map=None, map_note=note)
-        atomic_write_text(named.trees_map, json.dumps(trees_geojson(views, positions), indent=1) + "\n")
-        return named
+
+def _positions_for_export(controller: Controller):
+    """The trees' positions for the report and the map file; a bad positions.csv costs the export
+    those two, said on the page, not the export itself."""
+    try:
+        return controller.tree_positions()
+    except FruitappError as exc:
+        controller.listener.on_error(f"{exc} (the report goes out without its block map and the map file)")
+        return None
+
+
+def provenance_line(loaded: LoadedRun, correct: CorrectConfig, views) -> str:
+    """The model, speed, rules and time behind the numbers shown, and the change since the count
+    before (views.provenance)."""
+    from ..views.provenance import provenance_html
+    from .speeds import SPEEDS, speed_of
+
+    speed = speed_of(loaded.config)
+    return provenance_html(loaded.run.read_history(), loaded.config.segment.model,
+                           SPEEDS[speed].label if speed else None, correct,
+                           sum(v.result.corrected for v in views.values()))
+
+
+def export_map(named: ExportedReport, views, positions) -> ExportedReport:
+    """The GeoJSON of the trees beside the CSV and XLSX, where their degrees are known."""
+    import dataclasses
+    import json
+
+    from ..core.atomic import atomic_write_text
+    from ..views.blockmap import trees_geojson
+
+    if positions is None or positions.latlon is None:
+        note = ("no map file: the trees' positions are row numbers and metres; give positions.csv as "
+                "tree,lat,lon for one" if positions is not None else
+                "no map file: add positions.csv (tree,lat,lon) or film with GPS in the frames' EXIF for one")
+        if named.trees_map is not None:
+            named.trees_map.unlink(missing_ok=True)  # never an earlier export's map beside new counts
+        return dataclasses.replace(named, trees_map=None, map_note=note)
+    atomic_write_text(named.trees_map, json.dumps(trees_geojson(views, positions), indent=1) + "\n")
+    return named
 
 
 def run_config(run_path: Path, dataset_root: Path, speed: str | None) -> tuple[PipelineConfig, str]:

@@ -78,12 +78,14 @@ class Dashboard(Listener, Quiet):
         self.speed_picker = SpeedPicker()
         self.speed, self.speed_help = self.speed_picker.dropdown, self.speed_picker.help
         self.workers = w.BoundedIntText(value=1, min=1, max=64, description="Trees at once",
-                                        tooltip="more than 1 runs trees in parallel on a local Dask cluster",
+                                        tooltip="more than 1 counts that many trees at once on this computer (a local Dask cluster)",
                                         style={"description_width": "initial"}, layout=w.Layout(width="180px"))
         scheduler = self.controller.scheduler
-        self.scheduler = w.HTML(f"Dask scheduler: <code>{html.escape(scheduler)}</code> (the run folder must be shared)"
-                                if scheduler else "Parallel trees run on this machine; a Dask cluster is chosen "
-                                "where the dashboard is started (<code>fruitapp app --scheduler tcp://HOST:PORT</code>).")
+        self.scheduler = w.HTML(f"Trees are counted on the computers of <code>{html.escape(scheduler)}</code> (a Dask "
+                                "cluster; the run folder must be shared)" if scheduler else
+                                "<span title='other computers can count trees too: start the dashboard with "
+                                "fruitapp app --scheduler tcp://HOST:PORT (a Dask cluster)'>Trees counted at once run "
+                                "on this computer.</span>")
         self.status = w.HTML()
         self.progress = ProgressPanel(self.status, lambda: self.controller.running)
         self.message = w.HTML()

@@ -42,6 +42,8 @@ class ThresholdPanel:
                                                     "the mean distance of every fruit, as in the paper"])
         self.duplicate_distance = w.FloatSlider(value=defaults.duplicate_distance, min=0.0, max=4.0, step=0.1,
                                                 style=style, layout=slider, continuous_update=False)
+        self.duplicate_reprojection = w.FloatSlider(value=defaults.duplicate_reprojection, min=0.0, max=1.0, step=0.05,
+                                                    style=style, layout=slider, continuous_update=False)
         self.merge_tracks = w.Checkbox(value=defaults.merge_tracks, description="count fruit, not tracks", indent=False,
                                        tooltip="join the tracks of one fruit (pieces cut by a leaf, the fruit lost and "
                                                "found again) and count the fruit once; off: every track counts (paper)")
@@ -63,7 +65,11 @@ class ThresholdPanel:
             labelled(self.depth_rule, "Row distance measured from",
                      "'nearest row' keeps working when the row behind shows as many fruit as yours."),
             labelled(self.duplicate_distance, "One fruit seen twice: closer than (x its radius)",
-                     "A fruit lost behind a leaf and found again is counted once."),
+                     "A fruit lost behind a leaf and found again is counted once: its two tracks' 3D centres "
+                     "lie this close."),
+            labelled(self.duplicate_reprojection, "One fruit found again: tracks meet within (x a blob radius)",
+                     "The same, judged in the images: the two tracks' blobs, placed in 3D as one point, fall within "
+                     "this many blob radii of where they were seen; 0 = off. Either rule makes a duplicate."),
             self.merge_tracks,
             labelled(self.together_extent, "Pieces of one fruit: both fit in (x its size)",
                      "Two tracks seen at once are one fruit cut by a leaf when a box this many times the fruit's "
@@ -71,7 +77,7 @@ class ThresholdPanel:
         ]
         self.auto_age.observe(lambda change: self._auto_toggled(), names="value")
         for widget in (self.track_age, self.size_range, self.depth_factor, self.depth_rule, self.duplicate_distance,
-                       self.merge_tracks, self.together_extent):
+                       self.duplicate_reprojection, self.merge_tracks, self.together_extent):
             widget.observe(lambda change: self.changed(), names="value")
 
     def values(self) -> dict:
@@ -80,7 +86,8 @@ class ThresholdPanel:
         return {"track_age": None if self.auto_age.value else int(self.track_age.value),
                 "size_min": float(low), "size_max": float(max(high, low + 0.1)),
                 "depth_factor": float(self.depth_factor.value), "depth_rule": self.depth_rule.value,
-                "duplicate_distance": float(self.duplicate_distance.value), "merge_tracks": bool(self.merge_tracks.value),
+                "duplicate_distance": float(self.duplicate_distance.value),
+                "duplicate_reprojection": float(self.duplicate_reprojection.value), "merge_tracks": bool(self.merge_tracks.value),
                 "together_extent": float(self.together_extent.value)}
 
     def show(self, correct: CorrectConfig) -> None:
@@ -94,6 +101,7 @@ class ThresholdPanel:
             self.depth_factor.value = correct.depth_factor
             self.depth_rule.value = correct.depth_rule
             self.duplicate_distance.value = correct.duplicate_distance
+            self.duplicate_reprojection.value = correct.duplicate_reprojection
             self.merge_tracks.value = correct.merge_tracks
             self.together_extent.value = correct.together_extent
             self.together_extent.disabled = not correct.merge_tracks
@@ -128,7 +136,8 @@ class ThresholdPanel:
 
 RULE_WORDS = {"track_age_fraction": "auto track age (share of the frames in view)", "track_age": "track age",
               "size_min": "smallest size kept", "size_max": "largest size kept", "depth_factor": "row-behind depth",
-              "duplicate_distance": "seen-twice distance", "merge_tracks": "count fruit, not tracks",
+              "duplicate_distance": "seen-twice distance", "duplicate_reprojection": "found-again distance in the images",
+              "merge_tracks": "count fruit, not tracks",
               "together_extent": "pieces of one fruit"}
 
 
@@ -201,7 +210,8 @@ class FitPanel:
                    if fit.held_out_l1 < fit.current_l1 else
                    "The fitted rules do not count unseen trees better: keep the rules in use.")
         self.result.value = (
-            f"<div class='fruitapp-fit'><b>Held-out L1: {fit.held_out_l1} fruit</b> with fitted rules against "
+            f"<div class='fruitapp-fit' title='L1: each tree&#39;s |count - hand count| summed'><b>Held-out error: "
+            f"{fit.held_out_l1} fruit off, summed over the trees</b> with fitted rules against "
             f"<b>{fit.current_l1}</b> with the rules in use, over {trees} trees counted by hand (each tree counted "
             f"with the rules fitted to the other {trees - 1}; {fit.combinations} rule sets tried). {verdict}"
             + (f"<br>Fitted to all {trees} trees:<ul>{lines}</ul>" if changes else " The rules in use are already the best fit.")

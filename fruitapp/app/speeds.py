@@ -26,9 +26,9 @@ class Speed:
 
 
 SPEEDS: dict[str, Speed] = {s.name: s for s in (
-    Speed("accurate", "Accurate (SfM on every frame)", "default",
-          "every frame goes into the 3D model: the counts recorded in docs/BENCHMARKS.md"),
-    Speed("realtime", "Real time (SfM on keyframes)", "realtime",
+    Speed("accurate", "Accurate (3D model from every frame)", "default",
+          "every frame goes into the 3D model (structure from motion): the counts measured in the project's benchmarks"),
+    Speed("realtime", "Real time (3D model from keyframes)", "realtime",
           "the 3D model from keyframes, the frames between and beyond them registered to it, a quicker scale "
           "search and the network in native bfloat16 where the CPU has it, else 8-bit integers (fruitapp count "
           "--preset realtime): about twice as fast for trees filmed at 10 Hz (on two cores 5.3-8.0 frames/s "

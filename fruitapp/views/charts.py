@@ -74,8 +74,12 @@ def summary_table_html(views: dict[str, TreeView]) -> str:
         value = part.get(key)
         return "n/a" if value is None else fmt.format(value)
 
-    rows = [("Count / ground truth", "count_over_truth"), ("L1 (fruit)", "l1"), ("Error mean", "error_mean_pct"),
-            ("Error std dev", "error_std_pct")]
+    rows = [("Count / ground truth", "count_over_truth"), ("Fruit off, summed over trees", "l1"),
+            ("Mean error per tree", "error_mean_pct"), ("Spread of the errors (std dev)", "error_std_pct")]
+    tips = {"l1": "each tree's |count - hand count| summed (the paper's L1): misses and extras do not cancel",
+            "error_mean_pct": "the mean of the trees' own errors (%), each tree weighing the same; the table's "
+                              "total row gives the error of the summed counts, where big trees weigh more",
+            "error_std_pct": "the standard deviation of the trees' errors (%)"}
     body = []
     for label, key in rows:
         values = []
@@ -87,11 +91,15 @@ def summary_table_html(views: dict[str, TreeView]) -> str:
                 values.append(cell(p, "l1", "{}"))
             else:
                 values.append(cell(p, key, "{:.1f}%"))
-        body.append(f"<tr><th>{html.escape(label)}</th><td>{values[0]}</td><td><b>{values[1]}</b></td></tr>")
+        tip = f" title='{html.escape(tips[key], quote=True)}'" if key in tips else ""
+        body.append(f"<tr><th{tip}>{html.escape(label)}</th><td>{values[0]}</td><td><b>{values[1]}</b></td></tr>")
     warnings = "".join(f"<li><b>{html.escape(tree)}</b>: {html.escape(text)}</li>"
                        for tree, text in summary.get("warnings", {}).items())
     return ("<table class='fruitapp-summary'><thead><tr><th></th><th>before correction</th>"
             "<th>after correction</th></tr></thead><tbody>" + "".join(body) + "</tbody></table>"
+            "<p class='muted' style='color:#666;font-size:90%'>The mean error per tree weighs every tree the same; "
+            "the total row under the table is the error of the summed counts, where big trees weigh more, so "
+            "the two differ.</p>"
             + (f"<div class='bad fruitapp-warnings' style='color:#b00'>Check these trees:<ul>{warnings}</ul></div>"
                if warnings else ""))
 
@@ -139,6 +147,8 @@ TABLE_COLUMNS = {"tree": "tree", "uncorrected": "before correction", "corrected"
 """The per-tree table's columns (key: heading); every one sorts. The size columns show once a
 caliper mean or the camera distance gives the 3D model a unit."""
 SIZE_COLUMNS = ("mean_diameter_mm", "kg")
+SFM_MODE_WORDS = {"fruit": "from the fruit", "full": "from whole frames", "failed": "none (failed)"}
+"""The 3D model column in words (counts.csv keeps ``sfm_mode``: fruit, full, failed)."""
 
 
 def tree_rows(views: dict[str, TreeView]) -> list[dict]:
@@ -150,7 +160,8 @@ def tree_rows(views: dict[str, TreeView]) -> list[dict]:
                      "ground_truth": r.ground_truth, "error_pct": error_pct(r.corrected, r.ground_truth),
                      **{c: r.rejected.get(c, 0) for c in REJECTION_COLUMNS}, "min_age": v.min_age,
                      "mean_diameter_mm": r.mean_diameter_mm, "kg": r.kg,
-                     "sfm_mode": r.sfm_mode, "note": "; ".join(p for p in (r.warning, r.note) if p)})
+                     "sfm_mode": SFM_MODE_WORDS.get(r.sfm_mode, r.sfm_mode),
+                     "note": "; ".join(p for p in (r.warning, r.note) if p)})
     return rows
 
 

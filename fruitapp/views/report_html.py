@@ -29,9 +29,11 @@ THRESHOLD_WORDS = {
     "depth_factor": "Farther than this x the row's distance is the row behind",
     "depth_rule": "Row distance measured as",
     "duplicate_distance": "Two tracks closer than this x the fruit radius are one fruit",
+    "duplicate_reprojection": "A fruit lost and found again: its two tracks meet within this x a blob radius in the images",
     "merge_tracks": "Count fruit, not tracks (the tracks of one fruit joined)",
     "together_extent": "Two tracks seen together are one fruit when both fit in this x its size",
 }
+DEPTH_RULE_WORDS = {"paper": "the mean distance of all fruit (paper)", "near_cluster": "the nearest row's distance"}
 STYLE = """
 body { font-family: "Segoe UI", Helvetica, Arial, sans-serif; margin: 24px; color: #222; max-width: 1100px; }
 table { border-collapse: collapse; margin: 8px 0 16px; }
@@ -54,7 +56,7 @@ def _threshold_value(key: str, value) -> str:
     if key == "track_age" and value is None:
         return "auto (a share of the frames a fruit stays in view)"
     if key == "depth_rule":
-        return {"paper": "the mean distance of all fruit (paper)", "near_cluster": "the nearest row's distance"}[value]
+        return DEPTH_RULE_WORDS[value]
     if key == "merge_tracks":
         return "yes" if value else "no: tracks counted, as in the paper"
     return html.escape(str(value))

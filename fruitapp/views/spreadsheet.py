@@ -15,11 +15,12 @@ from .charts import TABLE_COLUMNS, shown_columns, totals_row, tree_rows
 from ..core.config import CorrectConfig, HarvestConfig
 from ..count.counting import TreeView
 from ..metrics.counts import block_yield
-from .report_html import THRESHOLD_WORDS
+from .report_html import DEPTH_RULE_WORDS, THRESHOLD_WORDS
 
 RULE_WORDS = {**THRESHOLD_WORDS, "track_age": f"{THRESHOLD_WORDS['track_age']} (empty: automatic)",
               "track_age_fraction": "Automatic track age: share of the frames a fruit stays in view"}
 """The report's words for the counting rules, and the one rule the report folds into "auto"."""
+RULE_VALUE_WORDS = {"depth_rule": lambda v: DEPTH_RULE_WORDS[v], "merge_tracks": lambda v: "yes" if v else "no"}
 HARVEST_WORDS = {
     "fruit_diameter_mm": "Mean caliper diameter for the dataset (mm)",
     "camera_distance_m": "Camera distance to the canopy (m)", "density_g_cm3": "Fruit density (g/cm3)",
@@ -70,7 +71,9 @@ def write_xlsx(path: Path, views: dict[str, TreeView], correct: CorrectConfig, h
     rules = book.create_sheet("Rules")
     rules.append(["Dataset", dataset])
     for key, words in RULE_WORDS.items():
-        rules.append([words, getattr(correct, key)])
+        value = getattr(correct, key)
+        # words where the value is a name (the depth rule) or a switch, as the report says them
+        rules.append([words, RULE_VALUE_WORDS[key](value) if key in RULE_VALUE_WORDS else value])
     for key, words in HARVEST_WORDS.items():
         rules.append([words, getattr(harvest, key)])
     rules.column_dimensions["A"].width = 62
