@@ -76,6 +76,31 @@ def _every_tab(page, shots: Path, when: str) -> None:
     page.set_viewport_size({"width": 1366, "height": 768})
 
 
+CUT_WORDS = """() => Array.from(document.querySelectorAll('.fruitapp button, .lm-TabBar-tabLabel'))
+  .filter(e => e.offsetParent && (e.innerText || '').trim() && e.scrollWidth > e.clientWidth + 1)
+  .map(e => e.innerText.trim())"""
+TABLE_SCROLLS = """() => { const t = document.querySelector('table.fruitapp-counts');
+  if (!t || !t.offsetParent) return null; const box = t.closest('.widget-html-content') || t.parentElement;
+  return t.getBoundingClientRect().right > box.getBoundingClientRect().right + 1; }"""
+
+
+def _nothing_cut(page, shots: Path) -> None:
+    """At 1024 and 1366 px no button or tab shows cut words ("Count fr...", "Apply fitted rul...");
+    at 1366 the per-tree table fits without scrolling sideways."""
+    for width in (1024, 1366):
+        page.set_viewport_size({"width": width, "height": 900})
+        for name in ("Counts", "Label"):
+            page.get_by_role("tab", name=name).click()
+            page.wait_for_timeout(1200)
+            assert page.evaluate(CUT_WORDS) == [], (width, name, page.evaluate(CUT_WORDS))
+            page.screenshot(path=str(shots / f"width_{width}_{name.lower()}.png"))
+        page.get_by_role("tab", name="Counts").click()
+        page.wait_for_timeout(500)
+        if width == 1366:
+            assert page.evaluate(TABLE_SCROLLS) is False, "the per-tree table runs past its tab at 1366 px"
+    page.set_viewport_size({"width": 1366, "height": 768})
+
+
 def _drag_size_floor(page, pixels: int) -> None:
     """Drag the size range's lower handle right: fruit below it are now "too small"."""
     handle = page.locator(".noUi-target:has(.noUi-handle-upper) .noUi-handle-lower").first
@@ -117,6 +142,7 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             page.screenshot(path=str(shots / "dashboard_counted.png"))
             _bars_match_the_table(page)                # not the bars of an earlier run
             _every_tab(page, shots, "counted")
+            _nothing_cut(page, shots)
             assert page.evaluate(BUNDLES) == 1, "plotly's chart script was not loaded once for all the charts"
             before = _corrected_total(page)
             # the histogram has bars; the tree view's legend has the table's numbers

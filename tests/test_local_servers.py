@@ -104,3 +104,13 @@ def test_a_slot_frees_when_its_kernel_is_gone_or_its_launch_failed():
     assert slots.reserve(["k1", "k2"], 2, now=3.0) == 2   # both started: two live
     assert slots.reserve(["k2"], 2, now=4.0) is None      # one culled: its slot is free again
     assert slots.reserve(["k2"], 2, now=100.0) is None    # the launch at 4 s never came: freed after a minute
+
+
+def test_the_maps_page_is_whole_and_hides_only_the_webgl_notice(fruit_map):
+    connection = http.client.HTTPConnection("127.0.0.1", fruit_map.port, timeout=30)
+    connection.request("GET", "/", headers={"Host": f"127.0.0.1:{fruit_map.port}", "Accept-Encoding": "gzip"})
+    response = connection.getresponse()
+    body = response.read()
+    connection.close()
+    assert response.status == 200 and len(response.msg.get_all("Content-Length")) == 1
+    assert int(response.getheader("Content-Length")) == len(body) and b"Software WebGL" in body and b"</head>" in body

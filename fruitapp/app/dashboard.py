@@ -49,9 +49,11 @@ CSS = """<style>
 .fruitapp table th:first-child, .fruitapp table td:first-child {text-align:left}
 .fruitapp table thead th {background:#f3f3f3}
 .fruitapp .bad {color:#b00}
+.fruitapp table.fruitapp-counts td, .fruitapp table.fruitapp-counts th {padding:3px 6px;font-size:92%}
+/* A button never shrinks below its words ("Count fr...", "Apply fitted rul..."); a row of them wraps. */
+.fruitapp .widget-button, .fruitapp .widget-toggle-button {flex-shrink:0; min-width:max-content}
+.fruitapp .fruitapp-buttons {flex-wrap:wrap; row-gap:4px}
 </style>"""
-
-
 
 
 class Dashboard(Listener, Quiet):
@@ -113,7 +115,7 @@ class Dashboard(Listener, Quiet):
         self.widget = w.VBox([
             header,
             w.HBox([self.dataset_picker, self.path_box, self.open_button]),
-            w.HBox([self.run_button, self.speed, self.cancel_button, self.status]),
+            w.HBox([self.run_button, self.speed, self.cancel_button, self.status]).add_class("fruitapp-buttons"),
             self.speed_help,
             w.Accordion(children=[w.HBox([self.workers, self.scheduler])], titles=("Many trees: parallel runs",)),
             self.progress.widget,

@@ -66,7 +66,7 @@ class LabelTab(Tab):
         self.widget = w.VBox([
             w.HTML(LABEL_HELP),
             w.HBox([self.frame_picker, self.previous_button, self.next_button, self.accept_button, self.save_button,
-                    self.more_button]),
+                    self.more_button]).add_class("fruitapp-buttons"),
             self.annotator, self.frame_status, self.label_summary,
             self.tune.widget,
         ])

@@ -371,7 +371,7 @@ class SpeedPicker:
         import ipywidgets as w
 
         self.dropdown = w.Dropdown(options=self._options(False), value=DEFAULT_SPEED, description="Speed",
-                                   tooltip="how the next count builds the 3D model", layout=w.Layout(width="330px"))
+                                   tooltip="how the next count builds the 3D model", layout=w.Layout(width="380px"))
         self.help = w.HTML()
         self.dropdown.observe(lambda change: self._show_help(), names="value")
         self._show_help()

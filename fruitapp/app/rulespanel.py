@@ -155,7 +155,7 @@ class FitPanel:
                                    tooltip="search the counting rules against the trees counted by hand; "
                                            "nothing changes until you apply")
         self.apply_button = w.Button(description="Apply fitted rules", button_style="warning", icon="check",
-                                     layout=w.Layout(display="none"))
+                                     layout=w.Layout(display="none", width="auto"))
         self.reset_button = w.Button(description="Reset to defaults", icon="undo", disabled=True,
                                      layout=w.Layout(width="auto"),
                                      tooltip="the rules every run starts from")
@@ -163,7 +163,8 @@ class FitPanel:
         self.fit_button.on_click(lambda _: self.fit())
         self.apply_button.on_click(lambda _: self.apply())
         self.reset_button.on_click(lambda _: self.reset())
-        self.widget = w.VBox([w.HBox([self.fit_button, self.reset_button]), self.result, self.apply_button])
+        self.widget = w.VBox([w.HBox([self.fit_button, self.reset_button]).add_class("fruitapp-buttons"), self.result,
+                              self.apply_button])
 
     def enable(self, loaded: bool, trees_with_truth: int = 0) -> None:
         """After a run is loaded (or a dataset opened: ``loaded`` False). A fit needs trees counted by hand."""

@@ -204,7 +204,7 @@ def tree_table_html(views: dict[str, TreeView], sort_by: str = "tree", descendin
                 text = html.escape(str(value))
             if key == "corrected":
                 text = f"<b>{text}</b>"
-            style = " style='text-align:left;min-width:260px;font-size:90%'" if key == "note" else ""
+            style = " style='text-align:left;min-width:180px;font-size:90%'" if key == "note" else ""
             out.append(f"<{tag}{style}>{text}</{tag}>")
         return "".join(out)
 

@@ -112,6 +112,7 @@ def _without_webgl_banner(response):
     if b"</head>" not in body:
         return response
     response.body = body.replace(b"</head>", HIDE_WEBGL_BANNER + b"</head>", 1)
+    del response.headers["Content-Length"]  # websockets' Headers adds a second one on assignment
     response.headers["Content-Length"] = str(len(response.body))
     return response
 

@@ -49,6 +49,10 @@ tfoot th { background: #f3f3f3; }
 .thumbs img { width: 420px; border: 1px solid #ccc; }
 .swatch { display: inline-block; width: 12px; height: 12px; margin: 0 4px 0 10px; border: 1px solid #555; }
 details { margin: 12px 0; }
+.wide { overflow-x: auto; }
+table.fruitapp-counts th, table.fruitapp-counts td { padding: 3px 6px; font-size: 88%; }
+@media print { body { margin: 8mm; max-width: none; } table.fruitapp-counts { font-size: 70%; }
+  .wide { overflow: visible; } }
 """
 
 
@@ -130,7 +134,7 @@ def report_html(views: dict[str, TreeView], correct: CorrectConfig, config: Pipe
 <h1>Fruit count: {name}</h1>
 <p class="muted">Dataset <code>{html.escape(dataset)}</code> &middot; {stamp} &middot; fruitapp {__version__}</p>
 {_in_short(views)}
-<h2>Per tree</h2>{tree_table_html(views)}
+<h2>Per tree</h2><div class='wide'>{tree_table_html(views)}</div>
 <p class="muted">Before correction: every fruit followed long enough to count. The correction then removes what is
 too small or too large to be a fruit, fruit of the row behind, and a fruit counted twice. Error: the corrected
 count against the count by hand.</p>
