@@ -275,3 +275,28 @@ def test_fruit_beyond_the_first_and_last_trees_are_no_trees():
                           first_frames=np.zeros(len(xs), int), last_frames=np.zeros(len(xs), int),
                           rejoin_pairs=np.zeros((0, 2), int), rejoin_scores=np.zeros(0))
     assert assign_tracks(tracks, landmarks, sections).tolist() == [-1, 0, 1, 2, 2, -1]
+
+
+def test_one_caliper_mean_for_a_row_keeps_its_trees_sizes_apart(counted_row, tmp_path):
+    """A row is one 3D model: a typed caliper mean is the row's, so its trees' mean diameters differ
+    as the model sees them (each was given exactly the typed mean before), around that mean."""
+    import dataclasses
+    import shutil
+
+    import numpy as np
+
+    from fruitapp.core.config import HarvestConfig
+    from fruitapp.count.harvest import placed_radius_units
+    from fruitapp.run.session import LoadedRun
+
+    run = tmp_path / "run"
+    shutil.copytree(counted_row, run)
+    loaded = LoadedRun(run)
+    harvest = dataclasses.replace(HarvestConfig(), fruit_diameter_mm=75.0)
+    views = loaded.count(harvest=harvest)
+    means = {t: v.result.mean_diameter_mm for t, v in views.items() if v.result.mean_diameter_mm}
+    assert len(means) >= 2 and len(set(means.values())) == len(means), means
+    radii = {t: placed_radius_units(views[t], loaded.focal_lengths()[t]) for t in means}
+    pooled = np.concatenate(list(radii.values()))
+    for tree, mean in means.items():  # each tree's mean is the row's 75 mm scaled by its own fruit's size
+        assert mean == pytest.approx(75.0 * radii[tree].mean() / pooled.mean(), abs=0.6)

@@ -82,16 +82,30 @@ def sphere_grams(diameters_mm: np.ndarray, density_g_cm3: float) -> np.ndarray:
     return density_g_cm3 * math.pi / 6 * (np.asarray(diameters_mm, float) / 10.0) ** 3
 
 
-def tree_harvest(view: TreeView, config: HarvestConfig, focal_px: float,
-                 calipers_mm: list[float] | None = None) -> TreeHarvest | None:
-    """The tree's sizes and yield, or None when nothing gives the model a unit (or no 3D model)."""
+def _placed(view: TreeView) -> np.ndarray | None:
+    """Which of the tree's landmarks are counted fruit placed in 3D with a size (None without a model)."""
     correction = view.correction
     if correction is None or view.result.sfm_mode == "failed":
         return None
     landmarks = correction.landmarks
-    placed = (correction.kept & landmarks.localized & np.isfinite(landmarks.sizes) & (landmarks.sizes > 0)
-              & (correction.reasons != Reason.UNLOCALIZED))
-    radius_units = np.sqrt(landmarks.sizes[placed] / math.pi) / focal_px
+    return (correction.kept & landmarks.localized & np.isfinite(landmarks.sizes) & (landmarks.sizes > 0)
+            & (correction.reasons != Reason.UNLOCALIZED))
+
+
+def placed_radius_units(view: TreeView, focal_px: float) -> np.ndarray | None:
+    """The radii of the tree's counted, placed fruit in the 3D model's units (None without a model)."""
+    placed = _placed(view)
+    return None if placed is None else np.sqrt(view.correction.landmarks.sizes[placed] / math.pi) / focal_px
+
+
+def tree_harvest(view: TreeView, config: HarvestConfig, focal_px: float,
+                 calipers_mm: list[float] | None = None, reference_radius: float | None = None) -> TreeHarvest | None:
+    """The tree's sizes and yield, or None when nothing gives the model a unit (or no 3D model).
+    ``reference_radius``: the mean radius (model units) a typed caliper mean stands for; the tree's
+    own by default, its row's for a tree of a row (one 3D model, so its trees' sizes stay apart)."""
+    radius_units = placed_radius_units(view, focal_px)
+    if radius_units is None:
+        return None
     if calipers_mm:
         source, mean = SOURCE_CALIPER_TREE, float(np.mean(calipers_mm))
     elif config.fruit_diameter_mm is not None:
@@ -103,9 +117,9 @@ def tree_harvest(view: TreeView, config: HarvestConfig, focal_px: float,
     if not len(radius_units):
         diameters = np.zeros(0)
     elif mean is not None:
-        diameters = mean * radius_units / radius_units.mean()
+        diameters = mean * radius_units / (reference_radius or radius_units.mean())
     else:
-        depth = float(np.median(landmarks.depths[placed]))
+        depth = float(np.median(view.correction.landmarks.depths[_placed(view)]))
         diameters = 2 * radius_units * (1000.0 * config.camera_distance_m / depth)
     diameters = _with_spread(diameters, _spread(diameters, calipers_mm, config))
     grams = sphere_grams(diameters, config.density_g_cm3)
@@ -142,11 +156,27 @@ def _with_spread(diameters: np.ndarray, spread: float) -> np.ndarray:
 
 
 def harvest(views: Mapping[str, TreeView], config: HarvestConfig, focal_px: Mapping[str, float],
-            calipers: Mapping[str, list[float]] | None = None) -> dict[str, TreeHarvest]:
-    """Every tree's sizes and yield (the trees without a unit for their model are left out)."""
+            calipers: Mapping[str, list[float]] | None = None, rows: Mapping[str, str] | None = None
+            ) -> dict[str, TreeHarvest]:
+    """Every tree's sizes and yield (the trees without a unit for their model are left out).
+    ``rows``: tree -> its row, for the trees filmed in one: a typed caliper mean is the row's mean,
+    so its trees keep the differences its one 3D model sees (it is not given to each tree)."""
     calipers = calipers or {}
-    found = {tree: tree_harvest(view, config, focal_px[tree], calipers.get(tree)) for tree, view in views.items()}
+    reference = _row_radii(views, focal_px, rows or {})
+    found = {tree: tree_harvest(view, config, focal_px[tree], calipers.get(tree), reference.get(tree))
+             for tree, view in views.items()}
     return {tree: h for tree, h in found.items() if h is not None}
+
+
+def _row_radii(views: Mapping[str, TreeView], focal_px: Mapping[str, float], rows: Mapping[str, str]) -> dict[str, float]:
+    """Tree -> the mean radius of its row's placed fruit (model units), for the trees of a row."""
+    pooled: dict[str, list[np.ndarray]] = {}
+    for tree, view in views.items():
+        radii = placed_radius_units(view, focal_px[tree]) if tree in rows else None
+        if radii is not None and len(radii):
+            pooled.setdefault(rows[tree], []).append(radii)
+    means = {row: float(np.concatenate(parts).mean()) for row, parts in pooled.items()}
+    return {tree: means[row] for tree, row in rows.items() if row in means and tree in views}
 
 
 def focal_px(camera: CameraIntrinsics | None, image_size: tuple[int, int]) -> float:
@@ -158,10 +188,11 @@ def focal_px(camera: CameraIntrinsics | None, image_size: tuple[int, int]) -> fl
 
 
 def with_harvest(views: Mapping[str, TreeView], config: HarvestConfig, focal: Mapping[str, float],
-                 calipers: Mapping[str, list[float]] | None = None) -> dict[str, TreeView]:
+                 calipers: Mapping[str, list[float]] | None = None, rows: Mapping[str, str] | None = None
+                 ) -> dict[str, TreeView]:
     """``views`` with each tree's diameter, kilograms and calibre classes in its result (where a
-    caliper mean or the camera distance gives the 3D model a unit)."""
-    found = harvest(views, config, focal, calipers)
+    caliper mean or the camera distance gives the 3D model a unit; ``rows`` as for :func:`harvest`)."""
+    found = harvest(views, config, focal, calipers, rows)
     out = {}
     for tree, view in views.items():
         h = found.get(tree)

@@ -155,7 +155,8 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
                 focal[tree] = focal_px(dataset.sequence(tree).camera, tree_outputs["detections"].image_size)
         views = with_warnings(views, detection_summaries(run, unit_of, pipeline, units))
         if (config.harvest.has_scale or dataset.calipers) and len(focal) == len(views):
-            views = with_harvest(views, config.harvest, focal, dataset.calipers)
+            views = with_harvest(views, config.harvest, focal, dataset.calipers,
+                                 rows={s[0]: row for row, spans in info.rows.items() for s in spans})
         results = [v.result for v in views.values()]
         run.write_counts(results, config=config, info=info)
         run.record_count(results, config)

@@ -149,7 +149,12 @@ class LoadedRun:
         calipers = self.calipers
         if not (harvest.has_scale or calipers):
             return views
-        return with_harvest(views, harvest, self.focal_lengths(), calipers)
+        return with_harvest(views, harvest, self.focal_lengths(), calipers, rows=self.tree_rows)
+
+    @property
+    def tree_rows(self) -> dict[str, str]:
+        """Tree -> the row it was counted in, for the trees of a row."""
+        return {tree: row for tree in self.outputs if (row := self.row_of(tree)) is not None}
 
     def _check_yield_without_dataset(self, harvest: HarvestConfig) -> None:
         """Sizes and kg need the dataset (calipers.csv, camera.json): where it moved or vanished since
