@@ -16,6 +16,10 @@ AUTO_AGE_HELP = (f"auto: a share ({CorrectConfig.track_age_fraction:g} by defaul
                  f"the paper used {PAPER_TRACK_AGE_FRACTION:.2f}, which misses fruit seen only between leaves")
 
 
+SIZE_SLIDER_MAX = 5.0
+"""The size slider's end (x the average fruit): 0-5 over the slider, so a short drag moves a rule a little."""
+
+
 class ThresholdPanel:
     """The counting rules on the left: one widget per ``CorrectConfig`` field a user tunes."""
 
@@ -32,8 +36,8 @@ class ThresholdPanel:
         self._idle_age = defaults.track_age or 6  # shown, disabled, while auto has no age in use
         self.track_age = w.IntSlider(value=self._idle_age, min=1, max=40, disabled=defaults.track_age is None,
                                      style=style, layout=slider, continuous_update=False)
-        self.size_range = w.FloatRangeSlider(value=(defaults.size_min, defaults.size_max), min=0.0, max=8.0, step=0.1,
-                                             style=style, layout=slider, continuous_update=False, readout_format=".1f")
+        self.size_range = w.FloatRangeSlider(value=(defaults.size_min, defaults.size_max), min=0.0, max=SIZE_SLIDER_MAX, step=0.05,
+                                             style=style, layout=slider, continuous_update=False, readout_format=".2f")
         self.depth_factor = w.FloatSlider(value=defaults.depth_factor, min=1.0, max=3.0, step=0.05, style=style,
                                           layout=slider, continuous_update=False)
         self.depth_rule = w.ToggleButtons(options=[("nearest row", "near_cluster"), ("all fruit (paper)", "paper")],
@@ -97,6 +101,7 @@ class ThresholdPanel:
             self.track_age.disabled = correct.track_age is None
             if correct.track_age is not None:
                 self.track_age.value = correct.track_age
+            self.size_range.max = max(SIZE_SLIDER_MAX, correct.size_max)  # a config's wider rule is shown, not clipped
             self.size_range.value = (correct.size_min, correct.size_max)
             self.depth_factor.value = correct.depth_factor
             self.depth_rule.value = correct.depth_rule
