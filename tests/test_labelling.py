@@ -28,8 +28,8 @@ def test_labels_are_saved_beside_the_trees_and_train_reads_them_by_tree(tmp_path
     session = LabelSession(dataset)
     session.save("t1", 2, [[10, 20, 5], {"x": 30.5, "y": 24, "r": 4}])
     session.save("t2", 0, [])  # a frame without fruit is a label too
-    assert sorted(p.name for p in images_dir(root).iterdir()) == ["t1__frame00002.png", "t2__frame00000.png"]
-    assert (images_dir(root) / "t1__frame00002.png").read_bytes() == (root / "t1" / "frames" / "0002.png").read_bytes()
+    assert sorted(p.name for p in images_dir(root).iterdir()) == ["t1__frame-00003.png", "t2__frame-00001.png"]
+    assert (images_dir(root) / "t1__frame-00003.png").read_bytes() == (root / "t1" / "frames" / "0002.png").read_bytes()
     assert read_frame_labels(root, "t1", 2)[1].x == 30.5 and read_frame_labels(root, "t2", 1) is None
     assert labelled_frames(root) == {"t1": [2], "t2": [0]}
     assert open_dataset(root).trees == ["t1", "t2"]  # labels/ and models/ are not trees
@@ -66,8 +66,26 @@ def test_an_unwritable_labels_folder_is_named(tmp_path):
 def test_an_image_left_without_its_svg_is_not_a_frame_without_fruit(tmp_path):
     root = write_dataset(tmp_path / "orchard", trees={"t1": 3})
     LabelSession(open_dataset(root)).save("t1", 0, [[5, 5, 2]])
-    shutil.copy(root / "t1" / "frames" / "0001.png", images_dir(root) / "t1__frame00001.png")  # a crash before its SVG
-    assert [i.image_path.name for i in labelled_items(root)] == ["t1__frame00000.png"]
+    shutil.copy(root / "t1" / "frames" / "0001.png", images_dir(root) / "t1__frame-00002.png")  # a crash before its SVG
+    assert [i.image_path.name for i in labelled_items(root)] == ["t1__frame-00001.png"]
+
+
+def test_label_files_carry_the_pages_frame_number_and_older_names_are_still_read(tmp_path):
+    """The page's frame 3 is saved as ``__frame-00003``; a label saved by an earlier version under the
+    0-based ``__frame00002`` is the same frame: read as such, and renamed (not kept twice) when saved."""
+    root = write_dataset(tmp_path / "orchard", trees={"t1": 4})
+    images_dir(root).mkdir(parents=True)
+    circles_dir(root).mkdir(parents=True)
+    shutil.copy(root / "t1" / "frames" / "0002.png", images_dir(root) / "t1__frame00002.png")
+    (circles_dir(root) / "t1__frame00002.svg").write_text(
+        '<svg xmlns="http://www.w3.org/2000/svg" width="64" height="48"><circle cx="9" cy="9" r="3"/></svg>')
+    assert labelled_frames(root) == {"t1": [2]} and read_frame_labels(root, "t1", 2)[0].x == 9
+    assert group_of(images_dir(root) / "t1__frame00002.png") == "t1"
+    LabelSession(open_dataset(root)).save("t1", 2, [[10, 20, 5]])
+    assert sorted(p.name for p in circles_dir(root).iterdir()) == ["t1__frame-00003.svg"]
+    assert sorted(p.name for p in images_dir(root).iterdir()) == ["t1__frame-00003.png"]
+    assert labelled_frames(root) == {"t1": [2]} and read_frame_labels(root, "t1", 2)[0].x == 10
+    assert group_of(images_dir(root) / "t1__frame-00003.png") == "t1"
 
 
 def _detections(scores) -> Detections:

@@ -135,6 +135,7 @@ def test_fine_tuning_trains_in_bfloat16_where_the_cpu_has_it_and_nothing_else_is
 
 
 def test_app_labelled_frames_are_grouped_by_their_tree():
-    assert group_of(Path("tree_07__frame00012.jpg")) == "tree_07"
+    assert group_of(Path("tree_07__frame-00012.jpg")) == "tree_07"
+    assert group_of(Path("tree_07__frame00012.jpg")) == "tree_07"  # as earlier versions named it
     assert group_of(Path("my__tree__frame00003.png")) == "my__tree"
     assert group_of(Path("tree_07__frame12.jpg")) == "tree_07__frame12"  # not the app's 5-digit form

@@ -2,8 +2,8 @@
 
 Layout (beside the tree folders; neither is a sequence, so the dataset still lists only its trees)::
 
-    DATASET/labels/images/<tree>__frame00012.jpg   the labelled frame (a copy of the file, or a video frame)
-    DATASET/labels/circles/<tree>__frame00012.svg  one <circle cx cy r> per fruit (the paper's label.ag format)
+    DATASET/labels/images/<tree>__frame-00012.jpg  the labelled frame (12: the page's frame 12) (a copy of the file, or a video frame)
+    DATASET/labels/circles/<tree>__frame-00012.svg one <circle cx cy r> per fruit (the paper's label.ag format)
     DATASET/models/<name>.pt (+ .pt.card.md)       models fine-tuned on those labels
     DATASET/models/chosen.json                     {"model": "<name>.pt"}: the model the dataset is counted with
 
@@ -48,7 +48,18 @@ class Circle:
 
 
 def label_stem(tree: str, index: int) -> str:
+    """The file name of frame ``index`` (from 0) of a tree: numbered from 1, as the page shows it."""
+    return f"{tree}__frame-{index + 1:05d}"
+
+
+def _older_stem(tree: str, index: int) -> str:
+    """The name earlier versions gave the same frame (its index from 0), still read."""
     return f"{tree}__frame{index:05d}"
+
+
+def label_index(match) -> int:
+    """The frame index (from 0) of a :data:`LABEL_NAME` match, whichever way it was numbered."""
+    return int(match.group("index")) - (1 if match.group("numbered") else 0)
 
 
 def images_dir(root: Path) -> Path:
@@ -101,6 +112,9 @@ def save_frame_labels(dataset: Dataset, tree: str, index: int, circles, frame_im
         for old in images.glob(f"{glob.escape(stem)}.*"):
             if frame_file is None or old.suffix.lower() != frame_file.suffix.lower():
                 old.unlink()
+        for old in (*images.glob(f"{glob.escape(_older_stem(tree, index))}.*"),
+                    svgs / f"{_older_stem(tree, index)}.svg"):  # renamed, not kept twice
+            old.unlink(missing_ok=True)
         if frame_file is not None and frame_file.is_file():
             target = images / f"{stem}{frame_file.suffix.lower()}"
             if not target.is_file():
@@ -126,6 +140,8 @@ def read_frame_labels(root: Path, tree: str, index: int) -> list[Circle] | None:
 
     path = circles_dir(root) / f"{label_stem(tree, index)}.svg"
     if not path.is_file():
+        path = circles_dir(root) / f"{_older_stem(tree, index)}.svg"
+    if not path.is_file():
         return None
     labels = read_svg_circles(path)
     return [Circle(float(x), float(y), float((rx + ry) / 2)) for x, y, rx, ry in labels.ellipses]
@@ -139,8 +155,8 @@ def labelled_frames(root: Path) -> dict[str, list[int]]:
         for path in folder.glob("*.svg"):
             match = LABEL_NAME.match(path.stem)
             if match:
-                found.setdefault(match.group("tree"), []).append(int(match.group("index")))
-    return {tree: sorted(indices) for tree, indices in sorted(found.items())}
+                found.setdefault(match.group("tree"), []).append(label_index(match))
+    return {tree: sorted(set(indices)) for tree, indices in sorted(found.items())}
 
 
 def labelled_items(root: Path):

@@ -15,13 +15,14 @@ from .labels import LabelledImage
 
 TREE_CODE = re.compile(r"^DSC_\d+_(?P<tree>.+)_\d+$")
 """The shared tiles' names: ``DSC_<photo>_<tree>_<tile>``."""
-LABEL_NAME = re.compile(r"^(?P<tree>.+)__frame(?P<index>\d{5,})$")
-"""A frame labelled in the dashboard: ``<tree>__frame<0-based index>`` (``labelstore``)."""
+LABEL_NAME = re.compile(r"^(?P<tree>.+)__frame(?P<numbered>-)?(?P<index>\d{5,})$")
+"""A frame labelled in the dashboard: ``<tree>__frame-<n>`` with the page's frame number n (from 1),
+or ``<tree>__frame<index>`` (from 0), as labels were named before (``labelstore``)."""
 
 
 def group_of(image_path: Path) -> str:
     """The tree an image shows (labels are split by tree, never by tile or frame): from the shared
-    tiles' ``DSC_<photo>_<tree>_<tile>`` or the dashboard's ``<tree>__frame<n>``; else the file stem."""
+    tiles' ``DSC_<photo>_<tree>_<tile>`` or the dashboard's ``<tree>__frame-<n>``; else the file stem."""
     for pattern in (TREE_CODE, LABEL_NAME):
         match = pattern.match(image_path.stem)
         if match:
