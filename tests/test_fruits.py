@@ -8,7 +8,7 @@ import numpy as np
 from fruitapp.core.config import CorrectConfig
 from fruitapp.core.types import Landmarks, Reason, SequenceTracks, Track
 from fruitapp.count.counting import correct_counted, track_fates
-from fruitapp.count.fruits import associate
+from fruitapp.count.fruits import FruitGroups, associate, fruit_landmarks
 from fruitapp.metrics.fruits import TrackFate, TruthFruit, fruit_errors, match_observations
 
 
@@ -102,3 +102,50 @@ def test_the_breakdown_tells_counted_twice_from_missed():
     # the two halves merged into one fruit: counted once
     fates[3] = TrackFate("merged", 2)
     assert fruit_errors(tracks, fates, match_observations(tracks, mot), truth).extra_together == 0
+
+
+def _fruit_landmarks_one_by_one(landmarks: Landmarks, groups: FruitGroups, rows: np.ndarray) -> Landmarks:
+    """What ``fruit_landmarks`` computes, fruit by fruit as its docstring says it (the oracle)."""
+    picked = landmarks[rows]
+    positions, depths = picked.positions_world.copy(), picked.depths.copy()
+    sizes, radii = picked.sizes.copy(), picked.radii.copy()
+    first, last = picked.first_frames.copy(), picked.last_frames.copy()
+    for representative, group in groups.members().items():
+        at = np.flatnonzero(picked.track_ids == representative)
+        if len(group) < 2 or not len(at):
+            continue
+        first[at], last[at] = landmarks.first_frames[group].min(), landmarks.last_frames[group].max()
+        placed = group[landmarks.localized[group] & np.isfinite(landmarks.sizes[group])]
+        if not len(placed):
+            continue
+        weights = (landmarks.last_frames[placed] - landmarks.first_frames[placed] + 1).astype(np.float64)
+        positions[at] = np.average(landmarks.positions_world[placed], axis=0, weights=weights)
+        depths[at] = np.average(landmarks.depths[placed], weights=weights)
+        sizes[at] = landmarks.sizes[placed].max()
+        radii[at] = np.nanmax(landmarks.radii[placed]) if np.isfinite(landmarks.radii[placed]).any() else np.nan
+    return Landmarks(track_ids=picked.track_ids, positions_world=positions, depths=depths, radii=radii, sizes=sizes,
+                     first_frames=first, last_frames=last, rejoin_pairs=picked.rejoin_pairs,
+                     rejoin_scores=picked.rejoin_scores)
+
+
+def test_a_fruits_landmark_is_the_mean_of_its_placed_tracks_whatever_the_grouping():
+    rng = np.random.default_rng(3)
+    for trial in range(40):
+        n = int(rng.integers(1, 60))
+        ids = rng.permutation(1000)[:n] + 1
+        first = rng.integers(0, 50, n)
+        positions = rng.normal(size=(n, 3))
+        unplaced = rng.random(n) < 0.2
+        positions[unplaced] = np.nan
+        sizes = np.where(unplaced | (rng.random(n) < 0.1), np.nan, rng.random(n))
+        radii = np.where(unplaced | (rng.random(n) < 0.1), np.nan, rng.random(n))
+        landmarks = Landmarks(track_ids=ids, positions_world=positions, depths=positions[:, 2] + 3, radii=radii,
+                              sizes=sizes, first_frames=first, last_frames=first + rng.integers(0, 20, n),
+                              rejoin_pairs=np.zeros((0, 2), int), rejoin_scores=np.zeros(0))
+        fruit_of = ids[rng.integers(0, max(1, n // 3), n)]  # a few fruit, each of a few tracks
+        fruit_of[np.isin(ids, fruit_of)] = ids[np.isin(ids, fruit_of)]  # a representative stands for itself
+        groups = FruitGroups(fruit_of=fruit_of, ages=np.zeros(n, int))
+        rows = np.flatnonzero(rng.random(n) < 0.7)
+        got, expected = fruit_landmarks(landmarks, groups, rows), _fruit_landmarks_one_by_one(landmarks, groups, rows)
+        for name in ("track_ids", "positions_world", "depths", "radii", "sizes", "first_frames", "last_frames"):
+            np.testing.assert_allclose(getattr(got, name), getattr(expected, name), rtol=1e-12, err_msg=f"{trial} {name}")

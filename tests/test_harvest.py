@@ -206,3 +206,25 @@ def test_the_yield_boxes_are_empty_when_not_known_and_name_a_bad_number(tmp_path
     assert all(v.result.mean_diameter_mm == pytest.approx(78.5, abs=0.1) for v in board.controller.views.values())
     tab.diameter.value = ""
     assert all(v.result.kg is None for v in board.controller.views.values())
+
+
+def test_the_yield_tab_redraws_while_shown_and_catches_up_when_picked(tmp_path, rendered_orchard, counted_orchard):
+    """Its charts cost most of a threshold change: hidden, it waits; picked, it shows the counts set now."""
+    from test_dashboard import _board_on
+
+    board = _board_on(tmp_path, rendered_orchard, counted_orchard)
+    tab = board.yield_tab
+    board.tabs.selected_index = board.tabs_list.index(tab)
+    tab.diameter.value = "78"
+    board.tabs.selected_index = board.tabs_list.index(board.counts_tab)
+    charts = tab.yield_charts.children
+    board.thresholds.size_range.value = (1.5, 4.0)  # fruit become "too small": fewer kg
+    assert tab.yield_charts.children is charts  # not redrawn while hidden
+    board.tabs.selected_index = board.tabs_list.index(tab)
+    views = board.controller.views
+    total = sum(v.result.kg for v in views.values())
+    assert f"<b>{total:.1f} kg</b>" in tab.yield_summary.value
+    assert list(tab.yield_charts.children[0].data[0].y) == [v.result.kg for v in views.values()]
+    board.thresholds.size_range.value = (0.5, 4.0)  # shown: redrawn at once
+    assert list(tab.yield_charts.children[0].data[0].y) == [v.result.kg for v in board.controller.views.values()]
+    assert sum(v.result.kg for v in board.controller.views.values()) > total

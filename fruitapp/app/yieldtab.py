@@ -23,7 +23,7 @@ NO_UNIT = ("<p>The 3D model has no unit yet. Type the <b>mean diameter</b> of a 
 
 class YieldTab(Tab):
     title = "Yield"
-    lazy = False  # drawn with the counts: built only when picked, its figures stayed blank after a reload
+    lazy = True  # its charts cost most of a threshold change: drawn only while shown
 
     def __init__(self, board: Board):
         import ipywidgets as w

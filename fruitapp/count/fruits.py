@@ -286,26 +286,40 @@ def _associate(tracks: SequenceTracks, landmarks: Landmarks, config: CorrectConf
 def fruit_landmarks(landmarks: Landmarks, groups: FruitGroups, rows: np.ndarray) -> Landmarks:
     """``landmarks[rows]`` with each fruit's representative row standing for its whole fruit (centre and
     depth the frames-weighted mean of its placed tracks, size and radius the largest, its span the
-    fruit's); the other rows as they are."""
+    fruit's); the other rows as they are. Per fruit at once (it runs on every threshold change)."""
     picked = landmarks[rows]
     positions, depths = picked.positions_world.copy(), picked.depths.copy()
     sizes, radii = picked.sizes.copy(), picked.radii.copy()
     first, last = picked.first_frames.copy(), picked.last_frames.copy()
-    for representative, group in groups.members().items():
-        if len(group) < 2:
-            continue
-        at = np.flatnonzero(picked.track_ids == representative)
-        if not len(at):
-            continue
-        placed = group[landmarks.localized[group] & np.isfinite(landmarks.sizes[group])]
-        first[at], last[at] = landmarks.first_frames[group].min(), landmarks.last_frames[group].max()
-        if not len(placed):
-            continue
-        weights = (landmarks.last_frames[placed] - landmarks.first_frames[placed] + 1).astype(np.float64)
-        positions[at] = np.average(landmarks.positions_world[placed], axis=0, weights=weights)
-        depths[at] = np.average(landmarks.depths[placed], weights=weights)
-        sizes[at] = landmarks.sizes[placed].max()
-        radii[at] = np.nanmax(landmarks.radii[placed])
+    fruit_ids, fruit = np.unique(groups.fruit_of, return_inverse=True)
+    n_fruit = len(fruit_ids)
+    members = np.bincount(fruit, minlength=n_fruit)
+    span_first = np.full(n_fruit, np.iinfo(np.int64).max)
+    span_last = np.full(n_fruit, np.iinfo(np.int64).min)
+    np.minimum.at(span_first, fruit, landmarks.first_frames)
+    np.maximum.at(span_last, fruit, landmarks.last_frames)
+    placed = landmarks.localized & np.isfinite(landmarks.sizes)
+    weights = np.where(placed, landmarks.last_frames - landmarks.first_frames + 1, 0).astype(np.float64)
+    total = np.bincount(fruit, weights=weights, minlength=n_fruit)
+    centre = np.stack([np.bincount(fruit[placed], weights=weights[placed] * landmarks.positions_world[placed, k],
+                                   minlength=n_fruit) for k in range(3)], axis=1)
+    depth = np.bincount(fruit[placed], weights=weights[placed] * landmarks.depths[placed], minlength=n_fruit)
+    largest = np.full(n_fruit, -np.inf)
+    np.maximum.at(largest, fruit[placed], landmarks.sizes[placed])
+    widest = np.full(n_fruit, np.nan)
+    np.fmax.at(widest, fruit[placed], landmarks.radii[placed])
+    # the picked rows that stand for a fruit of two or more tracks
+    at = np.flatnonzero(np.isin(picked.track_ids, fruit_ids))
+    own = np.searchsorted(fruit_ids, picked.track_ids[at])
+    keep = members[own] >= 2
+    at, own = at[keep], own[keep]
+    first[at], last[at] = span_first[own], span_last[own]
+    with_place = total[own] > 0
+    at, own = at[with_place], own[with_place]
+    positions[at] = centre[own] / total[own, None]
+    depths[at] = depth[own] / total[own]
+    sizes[at] = largest[own]
+    radii[at] = widest[own]
     return Landmarks(track_ids=picked.track_ids, positions_world=positions, depths=depths, radii=radii, sizes=sizes,
                      first_frames=first, last_frames=last, rejoin_pairs=picked.rejoin_pairs,
                      rejoin_scores=picked.rejoin_scores)
