@@ -15,6 +15,7 @@ from ..count.counting import TreeView
 from ..metrics.counts import block_yield, error_pct
 from ..metrics.tables import REJECTION_COLUMNS
 from ..core.types import Reason
+from .review import FATE_OF_REASON
 
 COLOURS = {"uncorrected": "#9aa5b1", "corrected": "#c0392b", "truth": "#2c3e50"}
 FONT = dict(family="Segoe UI, Helvetica, Arial, sans-serif", size=13)
@@ -138,13 +139,13 @@ def size_histogram_data(views: dict[str, TreeView]) -> np.ndarray:
     return sizes[np.isfinite(sizes)]
 
 
-REJECTION_WORDS = {"size_small": "too small", "size_large": "too large", "depth": "row behind",
-                   "duplicate": "duplicate", "merged": "tracks merged"}
-"""counts.csv's rejection columns in the words of the tree view's fates."""
+REJECTION_WORDS = {r.label: FATE_OF_REASON[r].value for r in Reason if r.label in REJECTION_COLUMNS}
+"""counts.csv's rejection columns in the words of the tree view's fates (too small, row behind, ...)."""
 TABLE_COLUMNS = {"tree": "tree", "uncorrected": "before correction", "corrected": "corrected",
-                 "ground_truth": "ground truth", "error_pct": "error", **REJECTION_WORDS, "min_age": "track age",
+                 "ground_truth": "ground truth", "error_pct": "error (%)", **REJECTION_WORDS, "track_age_used": "track age",
                  "mean_diameter_mm": "mean diameter (mm)", "kg": "yield (kg)", "sfm_mode": "3D model", "note": "notes"}
-"""The per-tree table's columns (key: heading); every one sorts. The size columns show once a
+"""The per-tree table's columns (key: counts.csv's column, value: its heading on the page, in the
+report and in the XLSX); every one sorts. The size columns show once a
 caliper mean or the camera distance gives the 3D model a unit."""
 SIZE_COLUMNS = ("mean_diameter_mm", "kg")
 SFM_MODE_WORDS = {"fruit": "from the fruit", "full": "from whole frames", "failed": "none (failed)"}
@@ -158,7 +159,7 @@ def tree_rows(views: dict[str, TreeView]) -> list[dict]:
         r = v.result
         rows.append({"tree": tree, "uncorrected": r.uncorrected, "corrected": r.corrected,
                      "ground_truth": r.ground_truth, "error_pct": error_pct(r.corrected, r.ground_truth),
-                     **{c: r.rejected.get(c, 0) for c in REJECTION_COLUMNS}, "min_age": v.min_age,
+                     **{c: r.rejected.get(c, 0) for c in REJECTION_COLUMNS}, "track_age_used": v.min_age,
                      "mean_diameter_mm": r.mean_diameter_mm, "kg": r.kg,
                      "sfm_mode": SFM_MODE_WORDS.get(r.sfm_mode, r.sfm_mode),
                      "note": "; ".join(p for p in (r.warning, r.note) if p)})
@@ -177,7 +178,7 @@ def totals_row(rows: list[dict]) -> dict:
     return {"tree": f"all {len(rows)} trees", "uncorrected": sum(r["uncorrected"] for r in rows),
             "corrected": sum(r["corrected"] for r in rows), "ground_truth": truth,
             "error_pct": error_pct(sum(r["corrected"] for r in truths), truth) if truths else None,
-            **{c: sum(r[c] for r in rows) for c in REJECTION_COLUMNS}, "min_age": "", "sfm_mode": "", "note": "",
+            **{c: sum(r[c] for r in rows) for c in REJECTION_COLUMNS}, "track_age_used": "", "sfm_mode": "", "note": "",
             "mean_diameter_mm": None, "kg": round(sum(r["kg"] for r in rows if r["kg"] is not None), 2)}
 
 

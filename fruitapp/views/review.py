@@ -43,9 +43,10 @@ FATE_HELP = {
     Fate.MERGED: "one more track of a fruit counted once: a piece cut off by a leaf, or the fruit found again",
     Fate.TOO_SHORT: "followed in fewer frames than the track-age threshold",
 }
-_OF_REASON = {Reason.KEPT: Fate.COUNTED, Reason.UNLOCALIZED: Fate.COUNTED, Reason.SIZE_SMALL: Fate.TOO_SMALL,
+FATE_OF_REASON = {Reason.KEPT: Fate.COUNTED, Reason.UNLOCALIZED: Fate.COUNTED, Reason.SIZE_SMALL: Fate.TOO_SMALL,
               Reason.SIZE_LARGE: Fate.TOO_LARGE, Reason.DEPTH: Fate.ROW_BEHIND, Reason.DUPLICATE: Fate.DUPLICATE,
               Reason.MERGED: Fate.MERGED}
+"""What the correction decided for a track, as the tree view, the 3D map and the per-tree table name it."""
 
 
 TREE_COLOURS = ("#e6194b", "#4363d8", "#f58231", "#911eb4", "#42d4f4", "#f032e6", "#bfef45", "#469990")
@@ -119,7 +120,7 @@ def track_fates(tracks: SequenceTracks, view: TreeView) -> dict[int, TrackFate]:
         failed = view.result.sfm_mode == "failed"  # no 3D model: every counted track stays counted
         for i, track_id in enumerate(correction.track_ids.tolist()):
             reason = Reason(int(correction.reasons[i]))
-            fate = Fate.COUNTED if failed and reason != Reason.MERGED else _OF_REASON[reason]
+            fate = Fate.COUNTED if failed and reason != Reason.MERGED else FATE_OF_REASON[reason]
             decided[int(track_id)] = (fate, int(correction.duplicate_of[i]), float(correction.relative_sizes[i]),
                                       float(correction.relative_depths[i]))
     merged_into: dict[int, int] = {}

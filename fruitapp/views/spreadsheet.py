@@ -46,7 +46,7 @@ def write_xlsx(path: Path, views: dict[str, TreeView], correct: CorrectConfig, h
     trees.title = "Trees"
     rows = tree_rows(views)
     columns = shown_columns(rows)
-    trees.append([TABLE_COLUMNS[k] if k != "error_pct" else "error (%)" for k in columns])
+    trees.append([TABLE_COLUMNS[k] for k in columns])
     for row in [*rows, totals_row(rows)]:
         trees.append([_cell(k, row[k]) for k in columns])
     for cell in (*trees[1], *trees[trees.max_row]):
