@@ -4,7 +4,9 @@ Clones this repository into a temporary folder, then times `make test` (first: c
 installs), `make test` again (must be fast: nothing to install), and `make app` until the dashboard
 answers HTTP 200 on 127.0.0.1.
 
-    python -m bench setup [--keep]
+    python -m bench setup [--keep] [--once]
+
+``--once`` skips the second `make test` (the full suite takes about 15 minutes on two cores).
 
 The pip cache of the machine is used as it is (a machine that never installed these packages
 downloads them once more).
@@ -62,17 +64,19 @@ def time_app(clone: Path, log: Path, timeout: float = 300) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--keep", action="store_true", help="keep the temporary clone")
+    parser.add_argument("--once", action="store_true", help="run make test once (the fresh clone's), not twice")
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="fruitapp-setup-"))
     clone = work / "fruitapp"
     subprocess.check_call(["git", "clone", "-q", str(REPO), str(clone)])
     commit = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], cwd=clone, text=True).strip()
-    rows = [
-        ("make test (fresh clone: venv + install + all tests)", timed(["make", "test"], clone, work / "test1.log")),
-        ("make test (second time)", timed(["make", "test"], clone, work / "test2.log")),
-        ("make app (until the page answers 200)", time_app(clone, work / "app.log")),
-    ]
-    tail = (work / "test2.log").read_text().strip().splitlines()[-1]
+    rows = [("make test (fresh clone: venv + install + all tests)", timed(["make", "test"], clone, work / "test1.log"))]
+    if not args.once:
+        rows.append(("make test (second time)", timed(["make", "test"], clone, work / "test2.log")))
+    rows.append(("make app (until the page answers 200)", time_app(clone, work / "app.log")))
+    log = (work / ("test1.log" if args.once else "test2.log")).read_text()
+    tests = [line for line in log.splitlines() if " passed" in line and line.startswith("=")]
+    tail = " + ".join(line.strip("= ") for line in tests) or log.strip().splitlines()[-1]
     print(f"Commit {commit}, Python {platform.python_version()}; last line of the test run: `{tail}`\n")
     print("| step | seconds |\n| --- | ---: |")
     for name, seconds in rows:

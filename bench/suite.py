@@ -313,7 +313,7 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
         ("dashboard", "dashboard", [f"{demo}/day", str(data / "dashboard_runs")], "dashboard"),
         ("dashboard_browser", "dashboard_browser", [demo, str(data / "dashboard_runs"), "--reloads", "2"], "dashboard"),
         ("robustness", "robustness", [], ""),
-        ("setup", "setup", [], ""),
+        ("setup", "setup", ["--once"], ""),
         ("harvest", "harvest", day_runs + night_runs, "orchards"),
         ("labelling_time", "labelling_time", ["--data", day[0], night[0]], "orchards"),
         ("label_value", "label_value", ["--out", labels], ""),

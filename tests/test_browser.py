@@ -4,7 +4,7 @@ The test does what a user does and checks what they would see: counts a small re
 the page (the bars say what the table says), looks at every tab (the histogram has bars, the tree
 view's legend has the table's numbers), moves the size slider with the 3D map open (the map's iframe
 stays, its colours follow), downloads the report, switches to another dataset (the old numbers go at
-once), and reloads three times (the charts come back, one kernel stays). Screenshots of every tab go
+once), and reloads (the charts come back, one kernel stays). Screenshots of every tab go
 to $FRUITAPP_TEST_ARTIFACTS (or the test's tmp folder).
 """
 
@@ -51,7 +51,7 @@ BARS = ("() => { const p = Array.from(document.querySelectorAll('.js-plotly-plot
         " return p ? Object.fromEntries(p.data.map(t => [t.name, Array.from(t.y || [])])) : null; }")
 """The counts chart's bars as drawn: {trace name: [y per tree]}."""
 TABLE = ("() => { const t = document.querySelector('table.fruitapp-counts'); if (!t) return null;"
-         " return Array.from(t.querySelectorAll('tbody tr')).map(r => Array.from(r.cells).map(c => c.innerText)); }")
+         " return Array.from(t.querySelectorAll('tbody tr:not(.fruitapp-note)')).map(r => Array.from(r.cells).map(c => c.innerText)); }")
 """The per-tree table's body rows as shown."""
 BUNDLES = ("() => performance.getEntriesByType('resource')"
            ".filter(e => e.name.includes('/voila/static/plotly-widget-')).length")
@@ -203,6 +203,10 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             page.wait_for_timeout(1000)
             page.screenshot(path=str(shots / "dashboard_yield.png"), full_page=True)
             page.get_by_role("tab", name="Counts").click()
+            page.wait_for_function("() => document.querySelector('table.fruitapp-counts').innerText.includes('yield (kg)')",
+                                   timeout=30_000)
+            page.screenshot(path=str(shots / "dashboard_sized_table.png"), full_page=True)
+            assert page.evaluate(TABLE_SCROLLS) is False, "with the size columns the table runs past its tab at 1366 px"
             page.get_by_role("button", name="Export report").click()
             link = page.get_by_role("link", name=re.compile(r"_report\.html$"))
             link.wait_for(timeout=60_000)
@@ -218,7 +222,8 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             assert map_url.startswith("http://127.0.0.1:")
             assert shoot_map(context, map_url, shots / "map.png") > 5, "the 3D map drew a blank page"
             assert "Traceback" not in page.content()
-            # another dataset: the old numbers leave the page at once, the pickers agree
+            # another dataset: the old numbers leave the page at once (test_browser_walk switches and
+            # reloads at random and checks every tab after each step)
             page.locator("select").first.select_option(label="tiny orchard")
             page.get_by_text("Not counted yet").wait_for(timeout=30_000)
             assert page.locator("table.fruitapp-summary").count() == 0 and page.locator("table.fruitapp-counts").count() == 0
@@ -226,16 +231,14 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             page.screenshot(path=str(shots / "dashboard_switched.png"))
             page.locator("select").first.select_option(label="small orchard")
             page.get_by_text("Opened the saved counts").wait_for(timeout=60_000)
-            for _ in range(3):  # a user reloading: the run reopens with its charts drawn
-                page.reload(timeout=90_000)
-                page.get_by_text("Opened the saved counts").wait_for(timeout=90_000)
+            page.reload(timeout=90_000)  # a user reloading: the run reopens with its charts drawn
+            page.get_by_text("Opened the saved counts").wait_for(timeout=90_000)
             page.wait_for_function(f"() => ({PLOTTED_POINTS})().some(n => n > 0)", timeout=30_000)
             page.wait_for_timeout(1000)
             _bars_match_the_table(page)
             page.screenshot(path=str(shots / "dashboard_reloaded.png"))
-            _every_tab(page, shots, "reloaded")
             assert "Websocket" not in page.inner_text("body")  # no viser banner above the page
-            deadline = time.time() + 40  # the pages left behind lose their kernels
+            deadline = time.time() + 40  # the page left behind loses its kernel
             while _kernels(server) > 1 and time.time() < deadline:
                 time.sleep(1)
             assert _kernels(server) <= 1

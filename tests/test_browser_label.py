@@ -17,7 +17,7 @@ pytestmark = pytest.mark.browser
 
 ARTIFACTS = Path(os.environ["FRUITAPP_TEST_ARTIFACTS"]) if os.environ.get("FRUITAPP_TEST_ARTIFACTS") else None
 TABLE = ("() => { const t = document.querySelector('table.fruitapp-counts'); if (!t) return null;"
-         " return Array.from(t.querySelectorAll('tbody tr')).map(r => Array.from(r.cells).map(c => c.innerText)); }")
+         " return Array.from(t.querySelectorAll('tbody tr:not(.fruitapp-note)')).map(r => Array.from(r.cells).map(c => c.innerText)); }")
 CIRCLES = ("() => Array.from(document.querySelectorAll('.fruitapp-annotator circle')).map(c => ({x: +c.getAttribute('cx'),"
            " y: +c.getAttribute('cy'), r: +c.getAttribute('r'), label: c.classList.contains('label')}))")
 FRAME_SIZE = ("() => { const s = document.querySelector('.fruitapp-annotator svg'); const b = s.getBoundingClientRect();"

@@ -31,9 +31,12 @@ def test_the_page_the_report_and_the_xlsx_name_every_column_alike(tmp_path, rend
     views = board.controller.views
     expected = [TABLE_COLUMNS[k] for k in shown_columns(tree_rows(views))]
     assert "yield (kg)" in expected and "merged" in expected
-    assert _headings(board.counts_tab.trees_table.value) == expected
+    on_screen = [h for h in expected if h != TABLE_COLUMNS["note"]]  # the notes: a line under their tree's row
+    assert _headings(board.counts_tab.trees_table.value) == on_screen
     exported = board.controller.export()
-    assert _headings(exported.report.read_text()) == expected
+    assert _headings(exported.report.read_text()) == on_screen
+    notes = [r["note"] for r in tree_rows(views) if r["note"]]
+    assert notes and board.counts_tab.trees_table.value.count(f"<td colspan='{len(on_screen)}'>notes: ") == len(notes)
     assert [c.value for c in load_workbook(exported.spreadsheet)["Trees"][1]] == expected
     with open(exported.counts) as f:
         header = next(csv.reader(f))

@@ -50,6 +50,7 @@ CSS = """<style>
 .fruitapp table thead th {background:#f3f3f3}
 .fruitapp .bad {color:#b00}
 .fruitapp table.fruitapp-counts td, .fruitapp table.fruitapp-counts th {padding:3px 6px;font-size:92%}
+.fruitapp table.fruitapp-counts tr.fruitapp-note td {text-align:left;color:#555;font-size:85%;border-top:none;padding-left:18px}
 /* A button never shrinks below its words ("Count fr...", "Apply fitted rul..."); a row of them wraps. */
 .fruitapp .widget-button, .fruitapp .widget-toggle-button {flex-shrink:0; min-width:max-content}
 .fruitapp .fruitapp-buttons {flex-wrap:wrap; row-gap:4px}

@@ -184,14 +184,18 @@ def totals_row(rows: list[dict]) -> dict:
 
 def tree_table_html(views: dict[str, TreeView], sort_by: str = "tree", descending: bool = False) -> str:
     """Every tree's counts before and after the correction, its ground truth and error, the fruit
-    each rule removed, the track age used; sorted by any column; a totals row under them."""
+    each rule removed, the track age used, its notes in a line under it; sorted by any column; a
+    totals row under them."""
     rows = tree_rows(views)
     if sort_by not in TABLE_COLUMNS:
         raise ValueError(f"no column {sort_by!r} to sort by")
     present = [r for r in rows if r[sort_by] is not None]
     present.sort(key=lambda r: r[sort_by], reverse=descending)
     rows = present + [r for r in rows if r[sort_by] is None]  # no ground truth: always last
-    totals, columns = totals_row(rows), shown_columns(rows)
+    totals = totals_row(rows)
+    # the notes go under their tree's row, across the table: as a column they pushed the numbers
+    # past a 1366-px screen once the size columns show
+    columns = [k for k in shown_columns(rows) if k != "note"]
 
     def cells(row: dict, tag: str) -> str:
         out = []
@@ -205,16 +209,21 @@ def tree_table_html(views: dict[str, TreeView], sort_by: str = "tree", descendin
                 text = html.escape(str(value))
             if key == "corrected":
                 text = f"<b>{text}</b>"
-            style = " style='text-align:left;min-width:180px;font-size:90%'" if key == "note" else ""
-            out.append(f"<{tag}{style}>{text}</{tag}>")
+            out.append(f"<{tag}>{text}</{tag}>")
         return "".join(out)
+
+    def note(row: dict) -> str:
+        if not row["note"]:
+            return ""
+        return (f"<tr class='fruitapp-note'><td colspan='{len(columns)}'>{html.escape(TABLE_COLUMNS['note'])}: "
+                f"{html.escape(row['note'])}</td></tr>")
 
     arrow = " &#9660;" if descending else " &#9650;"
     sorted_note = ("title='the trees are sorted by this column, "
                    f"{'largest' if descending else 'smallest'} first: pick another above the table'")
     head = "".join(f"<th {sorted_note if key == sort_by else ''}>{html.escape(TABLE_COLUMNS[key])}"
                    f"{arrow if key == sort_by else ''}</th>" for key in columns)
-    body = "".join(f"<tr>{cells(r, 'td')}</tr>" for r in rows)
+    body = "".join(f"<tr>{cells(r, 'td')}</tr>{note(r)}" for r in rows)
     return (f"<table class='fruitapp-counts'><thead><tr>{head}</tr></thead><tbody>{body}</tbody>"
             f"<tfoot><tr class='fruitapp-total'>{cells(totals, 'th')}</tr></tfoot></table>")
 

@@ -51,6 +51,7 @@ tfoot th { background: #f3f3f3; }
 details { margin: 12px 0; }
 .wide { overflow-x: auto; }
 table.fruitapp-counts th, table.fruitapp-counts td { padding: 3px 6px; font-size: 88%; }
+table.fruitapp-counts tr.fruitapp-note td { text-align: left; color: #555; font-size: 80%; padding-left: 18px; }
 @media print { body { margin: 8mm; max-width: none; } table.fruitapp-counts { font-size: 70%; }
   .wide { overflow: visible; } }
 """
