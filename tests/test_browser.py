@@ -222,6 +222,25 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             assert map_url.startswith("http://127.0.0.1:")
             assert shoot_map(context, map_url, shots / "map.png") > 5, "the 3D map drew a blank page"
             assert "Traceback" not in page.content()
+            # a click on a heading sorts by it, a second click turns the order
+            sort_picker = page.locator(".widget-dropdown").filter(has=page.locator("label", has_text="Sort trees by"))
+            picked = "(label) => { const d = Array.from(document.querySelectorAll('.widget-dropdown')).find(d =>" \
+                     " d.innerText.includes('Sort trees by')); const s = d.querySelector('select');" \
+                     " return s.options[s.selectedIndex].text.replace(/\\u00a0/g, ' ') === label; }"
+            page.locator("table.fruitapp-counts th", has_text=re.compile("^corrected")).click()
+            page.wait_for_function(picked, arg="corrected", timeout=30_000)
+            page.get_by_role("button", name="smallest first").wait_for(timeout=30_000)
+            page.wait_for_function("() => document.querySelector('table.fruitapp-counts th[title^=\"sorted\"]')"
+                                   ".innerText.startsWith('corrected')", timeout=30_000)
+            ascending = [int(r[2]) for r in page.evaluate(TABLE)]
+            assert ascending == sorted(ascending), ascending
+            page.locator("table.fruitapp-counts th", has_text=re.compile("^corrected")).click()
+            page.get_by_role("button", name="largest first").wait_for(timeout=30_000)
+            page.wait_for_function("() => document.querySelector('table.fruitapp-counts th[title^=\"sorted\"]')"
+                                   ".innerText.includes('\u25bc')", timeout=30_000)
+            descending = [int(r[2]) for r in page.evaluate(TABLE)]
+            assert descending == sorted(descending, reverse=True), descending
+            assert sort_picker.count() == 1
             # another dataset: the old numbers leave the page at once (test_browser_walk switches and
             # reloads at random and checks every tab after each step)
             page.locator("select").first.select_option(label="tiny orchard")

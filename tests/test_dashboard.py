@@ -2,6 +2,7 @@
 import dataclasses
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -168,8 +169,6 @@ def test_the_tree_view_shows_every_fate_with_the_table_numbers(tmp_path, rendere
 
 
 def test_the_per_tree_table_sorts_and_totals(tmp_path, rendered_orchard, counted_orchard):
-    import re
-
     board = _board_on(tmp_path, rendered_orchard, counted_orchard)
     table = board.counts_tab.trees_table.value
     total = sum(v.result.corrected for v in board.controller.views.values())
@@ -377,3 +376,29 @@ def test_every_duplicate_rule_is_in_the_rules_panel(tmp_path, rendered_orchard, 
     assert sum(v.result.rejected.get("duplicate", 0) for v in board.controller.views.values()) == 0 < before
     rows = board.controller.loaded.run.counts_path.read_text().splitlines()
     assert "rule_duplicate_reprojection" in rows[0]
+
+
+def test_the_3d_maps_legend_agrees_with_the_table_and_says_what_it_cannot_place(tmp_path, rendered_orchard,
+                                                                                counted_orchard):
+    """The map draws only the fruit SfM placed; its legend adds the others, so each fate's number is
+    the table's and the tree view's ("75 counted (and 4 not placed in 3D)" beside a table's 79)."""
+    from fruitapp.views.map3d import FruitMap
+
+    board = _board_on(tmp_path, rendered_orchard, counted_orchard, show_map=True)
+    try:
+        board.tabs.selected_index = board.tabs_list.index(board.map_tab)
+        caption = re.sub(r"<[^>]+>", "", board.map_tab.map_caption.value)
+        tree = board.tree_picker.value
+        result = board.controller.views[tree].result
+        expected = {"counted": result.corrected, **{w: result.rejected.get(k, 0) for k, w in
+                                                    (("size_small", "too small"), ("depth", "row behind"),
+                                                     ("merged", "merged"))}}
+        assert "not placed in 3D" in caption, caption  # the rendered trees have fruit SfM cannot place
+        for words, number in expected.items():
+            found = re.search(rf"(\d+) {words}(?: \(and (\d+) not placed in 3D\))?", caption)
+            assert found, (words, caption)
+            assert int(found.group(1)) + int(found.group(2) or 0) == number, (words, caption, number)
+    finally:
+        if FruitMap._shared is not None:
+            FruitMap._shared.stop()
+            FruitMap._shared = None

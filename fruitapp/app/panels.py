@@ -129,7 +129,7 @@ class CountsTab(Tab):
 
         views = self.board.controller.views
         if views:
-            self.trees_table.value = tree_table_html(views, self.sort_by.value, self.descending.value)
+            self.trees_table.value = tree_table_html(views, self.sort_by.value, self.descending.value, clickable=True)
 
     def clear(self) -> None:
         self.provenance.value = ""
@@ -213,8 +213,11 @@ class MapTab(Tab):
             self.map_caption.value = f"<p class='bad'>The 3D map could not start: {html.escape(repr(exc))}</p>"
             return
         url = self._map.url
+        unplaced = _not_placed(controller.views[tree].correction)
         legend = ", ".join(f"<span style='color:{FATE_COLOURS[fate]};font-size:140%'>&#9679;</span> "
-                           f"{shown[key]} {html.escape(fate.value)}" for key, (fate, _) in GROUPS.items() if key in shown)
+                           f"{shown[key]} {html.escape(fate.value)}"
+                           + (f" (and {unplaced[key]} not placed in 3D)" if unplaced.get(key) else "")
+                           for key, (fate, _) in GROUPS.items() if key in shown)
         what = f"<b>{html.escape(tree)}</b> in 3D: {legend}"
         if row is not None:
             trees = ", ".join(f"<span style='color:{tree_colour(i)};font-size:140%'>&#9679;</span> "
@@ -272,6 +275,18 @@ def new_figures(box, *figures) -> tuple:
     box.children = widgets
     return widgets
 
+
+
+def _not_placed(correction) -> dict[str, int]:
+    """Per 3D-map group, the tracks of that fate that SfM could not place (in the table and the
+    tree view, absent from the map): the map's legend says so, so its numbers agree with theirs."""
+    import numpy as np
+
+    from ..views.map3d import GROUPS
+
+    unplaced = ~correction.landmarks.localized
+    return {key: int((unplaced & np.isin(correction.reasons, [int(r) for r in reasons])).sum())
+            for key, (_, reasons) in GROUPS.items()}
 
 
 BACKGROUND_TASKS = (*(s.name for s in STAGES if s.behind), SFM_CHUNKS_TASK)

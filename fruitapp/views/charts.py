@@ -182,10 +182,23 @@ def totals_row(rows: list[dict]) -> dict:
             "mean_diameter_mm": None, "kg": round(sum(r["kg"] for r in rows if r["kg"] is not None), 2)}
 
 
-def tree_table_html(views: dict[str, TreeView], sort_by: str = "tree", descending: bool = False) -> str:
+SORT_ON_CLICK = ("const pick = Array.from((this.closest('.fruitapp') || document).querySelectorAll('.widget-dropdown'))"
+                 ".find(d => d.querySelector('label') && d.querySelector('label').innerText.trim() === 'Sort trees by');"
+                 " if (!pick) return; const s = pick.querySelector('select');"
+                 " const i = Array.from(s.options).findIndex(o => o.text.replace(/\\u00a0/g, ' ') === this.dataset.label);"
+                 " if (i < 0) return;"
+                 " if (s.selectedIndex === i) { const b = pick.parentElement.querySelector('button'); if (b) b.click(); }"
+                 " else { s.selectedIndex = i; s.dispatchEvent(new Event('change', {bubbles: true})); }")
+"""A heading's click on the page: sort by its column through the "Sort trees by" picker (the kernel
+sorts), or, on the sorted column, press the order button; the page's HTML widget cannot call the
+kernel itself."""
+
+
+def tree_table_html(views: dict[str, TreeView], sort_by: str = "tree", descending: bool = False,
+                    clickable: bool = False) -> str:
     """Every tree's counts before and after the correction, its ground truth and error, the fruit
     each rule removed, the track age used, its notes in a line under it; sorted by any column; a
-    totals row under them."""
+    totals row under them. ``clickable``: on the page, a click on a heading sorts by it."""
     rows = tree_rows(views)
     if sort_by not in TABLE_COLUMNS:
         raise ValueError(f"no column {sort_by!r} to sort by")
@@ -219,10 +232,19 @@ def tree_table_html(views: dict[str, TreeView], sort_by: str = "tree", descendin
                 f"{html.escape(row['note'])}</td></tr>")
 
     arrow = " &#9660;" if descending else " &#9650;"
-    sorted_note = ("title='the trees are sorted by this column, "
-                   f"{'largest' if descending else 'smallest'} first: pick another above the table'")
-    head = "".join(f"<th {sorted_note if key == sort_by else ''}>{html.escape(TABLE_COLUMNS[key])}"
-                   f"{arrow if key == sort_by else ''}</th>" for key in columns)
+    order = "largest" if descending else "smallest"
+
+    def heading(key: str) -> str:
+        label = html.escape(TABLE_COLUMNS[key])
+        if not clickable:
+            title = f" title='the trees are sorted by this column, {order} first'" if key == sort_by else ""
+            return f"<th{title}>{label}{arrow if key == sort_by else ''}</th>"
+        title = (f"sorted by this column, {order} first: click for {'smallest' if descending else 'largest'} first"
+                 if key == sort_by else "click to sort the trees by this column")
+        return (f"<th title='{title}' data-label=\"{label}\" style='cursor:pointer' "
+                f"onclick=\"{html.escape(SORT_ON_CLICK)}\">{label}{arrow if key == sort_by else ''}</th>")
+
+    head = "".join(heading(key) for key in columns)
     body = "".join(f"<tr>{cells(r, 'td')}</tr>{note(r)}" for r in rows)
     return (f"<table class='fruitapp-counts'><thead><tr>{head}</tr></thead><tbody>{body}</tbody>"
             f"<tfoot><tr class='fruitapp-total'>{cells(totals, 'th')}</tr></tfoot></table>")
