@@ -41,9 +41,16 @@ PLOTTED_POINTS = ("() => Array.from(document.querySelectorAll('.js-plotly-plot')
 
 
 def _kernels(pid: int) -> int:
+    """Live kernels under the server (one that exits while counted, a zombie, is not live)."""
     import psutil
 
-    return sum("ipykernel" in " ".join(c.cmdline()) for c in psutil.Process(pid).children(recursive=True))
+    def is_kernel(process) -> bool:
+        try:
+            return "ipykernel" in " ".join(process.cmdline())
+        except psutil.Error:
+            return False
+
+    return sum(is_kernel(c) for c in psutil.Process(pid).children(recursive=True))
 
 
 BARS = ("() => { const p = Array.from(document.querySelectorAll('.js-plotly-plot'))"
@@ -230,13 +237,13 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             page.locator("table.fruitapp-counts th", has_text=re.compile("^corrected")).click()
             page.wait_for_function(picked, arg="corrected", timeout=30_000)
             page.get_by_role("button", name="smallest first").wait_for(timeout=30_000)
-            page.wait_for_function("() => document.querySelector('table.fruitapp-counts th[title^=\"sorted\"]')"
+            page.wait_for_function("() => document.querySelector('table.fruitapp-counts th[title*=\"orted by this column\"]')"
                                    ".innerText.startsWith('corrected')", timeout=30_000)
             ascending = [int(r[2]) for r in page.evaluate(TABLE)]
             assert ascending == sorted(ascending), ascending
             page.locator("table.fruitapp-counts th", has_text=re.compile("^corrected")).click()
             page.get_by_role("button", name="largest first").wait_for(timeout=30_000)
-            page.wait_for_function("() => document.querySelector('table.fruitapp-counts th[title^=\"sorted\"]')"
+            page.wait_for_function("() => document.querySelector('table.fruitapp-counts th[title*=\"orted by this column\"]')"
                                    ".innerText.includes('\u25bc')", timeout=30_000)
             descending = [int(r[2]) for r in page.evaluate(TABLE)]
             assert descending == sorted(descending, reverse=True), descending

@@ -351,7 +351,7 @@ def test_the_table_order_button_and_the_frame_steps_say_and_do_what_they_show(tm
     counts.sort_by.value = "corrected"
     counts.descending.value = True
     assert counts.descending.description == "largest first"
-    assert "sorted by this column, largest first" in counts.trees_table.value
+    assert "Sorted by this column, largest first" in counts.trees_table.value
     tab = board.tree_tab
     tab.refresh()
     start = tab.tree_frame.value

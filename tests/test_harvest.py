@@ -228,3 +228,28 @@ def test_the_yield_tab_redraws_while_shown_and_catches_up_when_picked(tmp_path, 
     board.thresholds.size_range.value = (0.5, 4.0)  # shown: redrawn at once
     assert list(tab.yield_charts.children[0].data[0].y) == [v.result.kg for v in board.controller.views.values()]
     assert sum(v.result.kg for v in board.controller.views.values()) > total
+
+
+def test_a_bad_yield_number_is_said_beside_its_box_and_changes_nothing_until_fixed(tmp_path, rendered_orchard,
+                                                                                   counted_orchard):
+    from test_dashboard import _board_on
+
+    board = _board_on(tmp_path, rendered_orchard, counted_orchard)
+    tab = board.yield_tab
+    board.tabs.selected_index = board.tabs_list.index(tab)
+    tab.diameter.value = "78"
+    kg = [v.result.kg for v in board.controller.views.values()]
+    tab.density.value = "-1"  # never quietly made 0.1
+    assert "Density (g/cm³): &#x27;-1&#x27; is not a number from 0.1 to 3" in tab.box_error.value
+    assert [v.result.kg for v in board.controller.views.values()] == kg
+    tab.distance.value = "abc"
+    tab.density.value = "0.95"  # still refused: the distance box is bad
+    assert "Camera distance (m)" in tab.box_error.value and [v.result.kg for v in board.controller.views.values()] == kg
+    tab.distance.value = ""
+    assert tab.box_error.value == "" and board.message.value == ""
+    assert sum(v.result.kg for v in board.controller.views.values()) == pytest.approx(sum(kg) * 0.95 / 0.85, rel=0.01)
+    # the calibre classes hold only the fruit placed in 3D, and the page says so
+    views = board.controller.views
+    placed = sum(sum(v.result.calibres.values()) for v in views.values())
+    fruit = sum(v.result.corrected for v in views.values())
+    assert placed < fruit and f"hold the {placed} fruit placed in 3D; the other {fruit - placed}" in tab.yield_summary.value

@@ -344,7 +344,7 @@ def provenance_line(loaded: LoadedRun, correct: CorrectConfig, views) -> str:
     speed = speed_of(loaded.config)
     return provenance_html(loaded.run.read_history(), loaded.config.segment.model,
                            SPEEDS[speed].label if speed else None, correct,
-                           sum(v.result.corrected for v in views.values()))
+                           sum(v.result.corrected for v in views.values()), tuple(v.min_age for v in views.values()))
 
 
 def export_map(named: ExportedReport, views, positions) -> ExportedReport:

@@ -46,6 +46,7 @@ class TreeViewTab(Tab):
         self.legend = w.HBox([w.HBox([w.HTML(_swatch(fate)), box], layout=w.Layout(margin="0 10px 0 0"))
                               for fate, box in self.fate_boxes.items()], layout=w.Layout(flex_flow="row wrap"))
         self.grid = w.HTML()
+        self.grid_title = w.HTML("<h4>Every fruit at its best view</h4>")
         self.tree_frame.observe(lambda change: self.refresh_frame(), names="value")
         for box in self.fate_boxes.values():
             box.observe(lambda change: self.refresh(), names="value")
@@ -55,7 +56,7 @@ class TreeViewTab(Tab):
         self.forward.on_click(lambda _: self.step(1))
         self.player = w.HBox([self.play, self.back, self.forward, self.tree_frame])
         self.widget = w.VBox([board.tree_picker, self.tree_caption, self.legend, self.player, self.tree_view,
-                              w.HTML("<h4>Every fruit at its best view</h4>"), self.grid])
+                              self.grid_title, self.grid])
 
     @property
     def shown(self) -> tuple[Fate, ...]:
@@ -168,7 +169,7 @@ class TreeViewTab(Tab):
         self._show_frame(False)
 
     def _show_frame(self, shown: bool) -> None:
-        for widget in (self.legend, self.player, self.tree_view):
+        for widget in (self.legend, self.player, self.tree_view, self.grid_title):
             widget.layout.display = None if shown else "none"
 
 

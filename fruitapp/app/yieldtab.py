@@ -37,15 +37,17 @@ class YieldTab(Tab):
         self.distance = w.Text(value="", placeholder="not known", description="Camera distance (m)",
                                tooltip="the camera's distance to the canopy (0.1-100 m); used without a caliper mean",
                                continuous_update=False, **number)
-        self.density = w.BoundedFloatText(value=0.85, min=0.1, max=3.0, step=0.01, description="Density (g/cm³)",
-                                          **number)
+        self.density = w.Text(value="0.85", description="Density (g/cm³)", continuous_update=False,
+                              tooltip="the fruit's density (0.1-3 g/cm³); apples about 0.85", **number)
         self.colour_by = w.ToggleButtons(options=[("fruit", "corrected"), ("kg", "kg")], value="corrected",
                                          description="Map colour", style={"description_width": "initial"})
         self.caliper_note = w.HTML()
+        self.box_error = w.HTML()  # a bad number, beside its box (the page's message is far above)
         self.yield_summary = w.HTML(EMPTY_YIELD)
         self.yield_charts = w.VBox([figure_widget(), figure_widget()])
         self.block_box = w.VBox([])
-        self.widget = w.VBox([w.HBox([self.diameter, self.distance, self.density]), self.caliper_note,
+        self.widget = w.VBox([w.HBox([self.diameter, self.distance, self.density]).add_class("fruitapp-buttons"),
+                              self.box_error, self.caliper_note,
                               self.yield_summary, self.yield_charts,
                               self.colour_by, self.block_box])
         for widget in (self.diameter, self.distance, self.density):
@@ -57,7 +59,8 @@ class YieldTab(Tab):
         with self.board.quiet():
             self.diameter.value = _shown(harvest.fruit_diameter_mm)
             self.distance.value = _shown(harvest.camera_distance_m)
-            self.density.value = harvest.density_g_cm3
+            self.density.value = f"{harvest.density_g_cm3:g}"
+        self.box_error.value = ""
         self._say_what_the_calipers_cover()
 
     def _say_what_the_calipers_cover(self) -> None:
@@ -66,13 +69,15 @@ class YieldTab(Tab):
         loaded = self.board.controller.loaded
         trees = list(self.board.controller.views) or (loaded.trees if loaded else [])
         covered = [t for t in trees if loaded is not None and loaded.calipers.get(t)]
-        self.diameter.disabled = bool(trees) and len(covered) == len(trees)
+        self.diameter.disabled = self.distance.disabled = bool(trees) and len(covered) == len(trees)
+        for box in (self.diameter, self.distance):  # "not known" would read as if no calipers were measured
+            box.placeholder = "from calipers.csv" if box.disabled else "not known"
         if not covered:
             self.caliper_note.value = ""
         elif self.diameter.disabled:
             self.caliper_note.value = ("<p class='muted'>Every tree has its own caliper sample in <code>calipers.csv</code>, "
-                                       "which gives its sizes: a mean typed here would change nothing (remove the "
-                                       "file to use one mean).</p>")
+                                       "which gives its sizes: a mean or a camera distance typed here would change "
+                                       "nothing (remove the file to use one mean).</p>")
         else:
             others = [t for t in trees if t not in covered]
             self.caliper_note.value = (f"<p class='muted'>{len(covered)} of {len(trees)} trees have their own caliper "
@@ -84,12 +89,20 @@ class YieldTab(Tab):
         if self.board.is_quiet or self.board.controller.loaded is None:
             return
         try:
+            density = _typed(self.density, 0.1, 3.0)
+            if density is None:
+                raise FruitappError(f"{self.density.description}: give the fruit's density (apples about 0.85)")
             self.board.controller.set_harvest(fruit_diameter_mm=_typed(self.diameter, 5.0, 500.0),
                                               camera_distance_m=_typed(self.distance, 0.1, 100.0),
-                                              density_g_cm3=self.density.value)
+                                              density_g_cm3=density)
         except FruitappError as exc:
+            # nothing changes until every box holds a good number; the sizes shown are the last good ones
+            self.box_error.value = (f"<p class='bad'>{html.escape(str(exc))}. The sizes below are from the "
+                                    "numbers before.</p>")
             self.board.on_error(str(exc))
             return
+        self.box_error.value = ""
+        self.board.message.value = ""
         self.board.refresh()
 
     def refresh(self) -> None:
@@ -108,10 +121,14 @@ class YieldTab(Tab):
             total, fruit = block["kg"], block["fruit"]
             sources = ", ".join(sorted({r.size_source for r in sized}))
             worth = "; ".join(sorted({UNCERTAINTY[r.size_source] for r in sized}))
+            in_classes = sum(sum(r.calibres.values()) for r in sized)
+            unsized = (f" The calibre classes hold the {in_classes} fruit placed in 3D; the other {fruit - in_classes} "
+                       "counted fruit have no size of their own and weigh in at their tree's mean."
+                       if in_classes < fruit else "")
             self.yield_summary.value = (f"<p class='fruitapp-yield'><b>{total:.1f} kg</b> on {len(sized)} trees ({fruit} fruit, "
                                   f"{1000 * total / fruit if fruit else 0:.0f} g each on average); sizes from "
-                                  f"{html.escape(sources)}.</p><p class='muted' style='color:#666'>Measured on rendered "
-                                  f"orchards: {html.escape(worth)}.</p>")
+                                  f"{html.escape(sources)}.{unsized}</p><p class='muted' style='color:#666'>Measured on "
+                                  f"rendered orchards: {html.escape(worth)}.</p>")
             new_figures(self.yield_charts, yield_figure(views), calibre_figure(views))
             self.yield_charts.layout.display = None
         self._draw_map(views)
@@ -139,8 +156,10 @@ class YieldTab(Tab):
     def clear(self) -> None:
         import plotly.graph_objects as go
 
-        self.caliper_note.value = ""
-        self.diameter.disabled = False
+        self.caliper_note.value = self.box_error.value = ""
+        self.diameter.disabled = self.distance.disabled = False
+        self.diameter.placeholder = self.distance.placeholder = "not known"
+        self.colour_by.layout.display = "none"  # nothing to colour before a count
         self.yield_summary.value = EMPTY_YIELD
         self.yield_charts.layout.display = "none"
         new_figures(self.yield_charts, go.Figure(), go.Figure())

@@ -147,6 +147,16 @@ TABLE_COLUMNS = {"tree": "tree", "uncorrected": "before correction", "corrected"
 """The per-tree table's columns (key: counts.csv's column, value: its heading on the page, in the
 report and in the XLSX); every one sorts. The size columns show once a
 caliper mean or the camera distance gives the 3D model a unit."""
+COLUMN_HELP = {
+    "uncorrected": "the fruit followed long enough to count, each once, before the rules below",
+    "corrected": "before correction, less the fruit that too small, too large, row behind and duplicate removed",
+    "size_small": "fruit this rule removed", "size_large": "fruit this rule removed",
+    "depth": "fruit this rule removed: farther than the row", "duplicate": "fruit this rule removed: seen twice",
+    "merged": ("tracks joined into a fruit counted once (a piece cut off by a leaf, the fruit found again): not "
+               "subtracted, as before correction already counts each fruit once"),
+    "track_age_used": "frames a fruit must be followed to count, as used for this tree",
+}
+"""A heading's tooltip, where its numbers need a word: how the columns add up."""
 SIZE_COLUMNS = ("mean_diameter_mm", "kg")
 SFM_MODE_WORDS = {"fruit": "from the fruit", "full": "from whole frames", "failed": "none (failed)"}
 """The 3D model column in words (counts.csv keeps ``sfm_mode``: fruit, full, failed)."""
@@ -236,12 +246,13 @@ def tree_table_html(views: dict[str, TreeView], sort_by: str = "tree", descendin
 
     def heading(key: str) -> str:
         label = html.escape(TABLE_COLUMNS[key])
+        help_text = f"{COLUMN_HELP[key]}. " if key in COLUMN_HELP else ""
         if not clickable:
-            title = f" title='the trees are sorted by this column, {order} first'" if key == sort_by else ""
-            return f"<th{title}>{label}{arrow if key == sort_by else ''}</th>"
-        title = (f"sorted by this column, {order} first: click for {'smallest' if descending else 'largest'} first"
-                 if key == sort_by else "click to sort the trees by this column")
-        return (f"<th title='{title}' data-label=\"{label}\" style='cursor:pointer' "
+            title = help_text + (f"The trees are sorted by this column, {order} first." if key == sort_by else "")
+            return f"<th{f' title={html.escape(title)!r}' if title else ''}>{label}{arrow if key == sort_by else ''}</th>"
+        title = help_text + (f"Sorted by this column, {order} first: click for {'smallest' if descending else 'largest'} "
+                             "first." if key == sort_by else "Click to sort the trees by this column.")
+        return (f"<th title=\"{html.escape(title)}\" data-label=\"{label}\" style='cursor:pointer' "
                 f"onclick=\"{html.escape(SORT_ON_CLICK)}\">{label}{arrow if key == sort_by else ''}</th>")
 
     head = "".join(heading(key) for key in columns)

@@ -238,8 +238,9 @@ class FruitMap:
             self._correction = correction
             self.updates += 1
             self.shown = counts
-            if sfm is not self._cameras_of:
+            if sfm is not self._cameras_of:  # another tree (or dataset): the last fruit clicked is not in it
                 self._cameras_of = sfm
+                self.picked.content = "Click a fruit to name it."
                 self._draw_cameras(sfm, landmarks.positions_world[localized & correction.kept])
                 self._draw_sections(row, sfm, landmarks.positions_world[localized & correction.kept])
         return counts

@@ -19,11 +19,18 @@ def model_words(model: str | None) -> str:
     return f"the model {Path(str(model)).name}"
 
 
-def rules_words(rules: CorrectConfig) -> str:
-    """The counting rules in one short phrase (the report and the rules panel give them whole)."""
-    age = "auto" if rules.track_age is None else str(rules.track_age)
+def rules_words(rules: CorrectConfig, ages_used: tuple[int, ...] = ()) -> str:
+    """The counting rules in one short phrase (the report and the rules panel give them whole);
+    ``ages_used``: the track ages the automatic rule chose for the trees."""
+    if rules.track_age is not None:
+        frames = f"{rules.track_age} frames"
+    elif ages_used:
+        low, high = min(ages_used), max(ages_used)
+        frames = f"{low} frames (chosen automatically)" if low == high else f"{low}-{high} frames (chosen for each tree)"
+    else:
+        frames = "an automatic number of frames"
     merged = "tracks of one fruit joined" if rules.merge_tracks else "tracks counted as in the paper"
-    return (f"seen in at least {age} frames, size {rules.size_min:g}-{rules.size_max:g} x the average, "
+    return (f"seen in at least {frames}, size {rules.size_min:g}-{rules.size_max:g} x the average, "
             f"row behind past {rules.depth_factor:g} x the row's distance, duplicates within "
             f"{rules.duplicate_distance:g} x a fruit's radius, {merged}")
 
@@ -39,14 +46,15 @@ def _model_of(entry: dict[str, Any]) -> str:
 
 
 def provenance_html(history: list[dict[str, Any]], model: str | None, speed: str | None, rules: CorrectConfig,
-                    total_now: int) -> str:
+                    total_now: int, ages_used: tuple[int, ...] = ()) -> str:
     """The line over the Counts tab. ``history``: the run's counts, oldest first (the last is the one
     shown); ``model``, ``speed`` (its label, None for a config of its own) and ``rules``: what the
-    numbers on the page come from now; ``total_now``: their total at these rules."""
+    numbers on the page come from now; ``total_now``: their total at these rules; ``ages_used``: the
+    track ages in use, one per tree."""
     latest = history[-1] if history else None
     made = f"Counted {_when(latest)}" if latest else "Counted"
     speed_text = f", speed {speed}" if speed else ", a speed set in its config"
-    parts = [f"{made} with {model_words(model)}{speed_text}; rules: {rules_words(rules)}."]
+    parts = [f"{made} with {model_words(model)}{speed_text}; rules: {rules_words(rules, ages_used)}."]
     if len(history) >= 2:
         before, after = history[-2], history[-1]
         then, now = int(before.get("corrected", 0)), int(after.get("corrected", 0))
