@@ -71,9 +71,9 @@ class ThresholdPanel:
             labelled(self.duplicate_distance, "One fruit seen twice: closer than (x its radius)",
                      "A fruit lost behind a leaf and found again is counted once: its two tracks' 3D centres "
                      "lie this close."),
-            labelled(self.duplicate_reprojection, "One fruit found again: tracks meet within (x a blob radius)",
+            labelled(self.duplicate_reprojection, "One fruit found again: tracks meet within (x the fruit's radius in the image)",
                      "The same, judged in the images: the two tracks' blobs, placed in 3D as one point, fall within "
-                     "this many blob radii of where they were seen; 0 = off. Either rule makes a duplicate."),
+                     "this many times the fruit's radius of where they were seen; 0 = off. Either rule makes a duplicate."),
             self.merge_tracks,
             labelled(self.together_extent, "Pieces of one fruit: both fit in (x its size)",
                      "Two tracks seen at once are one fruit cut by a leaf when a box this many times the fruit's "

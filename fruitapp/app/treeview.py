@@ -37,7 +37,7 @@ class TreeViewTab(Tab):
         self.tree_frame = w.IntSlider(description="Frame", min=1, max=1, value=1, continuous_update=False,
                                       layout=w.Layout(width="520px"))
         self.play = w.Play(min=1, max=1, value=1, interval=400, description="play the frames", show_repeat=False,
-                           tooltip="play the frames", layout=w.Layout(width="120px"))
+                           tooltip="play or pause the frames (the square goes back to the first)", layout=w.Layout(width="120px"))
         w.jslink((self.play, "value"), (self.tree_frame, "value"))
         self.tree_caption = w.HTML()
         self.fate_boxes = {fate: w.Checkbox(value=fate in DEFAULT_SHOWN, description=fate.value, indent=False,

@@ -29,7 +29,7 @@ THRESHOLD_WORDS = {
     "depth_factor": "Farther than this x the row's distance is the row behind",
     "depth_rule": "Row distance measured as",
     "duplicate_distance": "Two tracks closer than this x the fruit radius are one fruit",
-    "duplicate_reprojection": "A fruit lost and found again: its two tracks meet within this x a blob radius in the images",
+    "duplicate_reprojection": "A fruit lost and found again: its two tracks meet within this x the fruit's radius in the images",
     "merge_tracks": "Count fruit, not tracks (the tracks of one fruit joined)",
     "together_extent": "Two tracks seen together are one fruit when both fit in this x its size",
 }
