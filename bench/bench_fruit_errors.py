@@ -6,12 +6,17 @@ another fruit's count, never tracked).
 
     python -m bench fruit_errors [--work DIR] [--presets day night] [--seeds 21 22] [--trees 4]
         [--frames 40] [--size 800x600] [--kind trees|hard|row] [--rules default|paper] [--set NAME=VALUE ...]
+        [--try "NAME=VALUE ..." ...]
+
+``--try`` (repeatable) adds a row per preset for each set of changed rules, beside the rules as
+they are: how the settings were chosen, with the mistakes of each (extra counts, true fruit missed,
+counted things that are no fruit of the truth or of another tree) summed in the last column.
 
 ``--kind hard`` renders denser foliage of smaller leaves (more fruit cut in two and hidden for
 longer) passed at a faster walk (fewer frames for the same pass); ``--kind row`` one pass past
 ``--trees`` trees with trees.csv, each tree judged against its own fruit. The renders and their
 stages are kept under ``--work``: a second call only re-counts. The settings were chosen on seeds 11-12
-(validation); the results below are of seed 21.
+(validation, ``--try``); the results below are of seed 21.
 """
 
 from __future__ import annotations
@@ -74,6 +79,30 @@ def judge(data: Path, run: Path, correct: CorrectConfig) -> tuple[FruitErrors, l
     return total, errors_pct
 
 
+def _changed(correct: CorrectConfig, items: list[str]) -> CorrectConfig:
+    for item in items:
+        key, _, text = item.partition("=")
+        correct = dataclasses.replace(correct, **{key: ast.literal_eval(text)})
+    return correct
+
+
+def _row(label: str, total: FruitErrors, per_tree: list[float]) -> str:
+    t = max(total.truth, 1)
+
+    def pct(n: int) -> str:
+        return f"{100 * n / t:.1f}%"
+
+    rules = sum(v for k, v in total.missed.items() if k not in ("too_short", "merged", "never_tracked"))
+    std = statistics.stdev(per_tree) if len(per_tree) > 1 else float("nan")
+    mistakes = total.extra + total.missed_total + total.not_in_truth + total.not_a_fruit + total.other_tree
+    return (f"| {label} | {total.truth} | {total.counted} | {100 * (total.counted - total.truth) / t:+.1f}% | "
+            f"{statistics.mean(per_tree):+.1f}% / {std:.1f}% | {pct(total.distinct)} | "
+            f"{pct(total.extra)} ({total.extra_together} / {total.extra_apart}) | "
+            f"{total.not_in_truth} / {total.not_a_fruit} / {total.other_tree} | {pct(total.missed_total)} "
+            f"({total.missed.get('too_short', 0)} / {rules} / {total.missed.get('merged', 0)} / "
+            f"{total.missed.get('never_tracked', 0)}) | {mistakes} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path, default=WORK)
@@ -86,39 +115,30 @@ def main() -> None:
     parser.add_argument("--rules", choices=sorted(PRESETS), default="default",
                         help="the preset whose counting rules judge (the stages are the default's)")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a counting rule changed")
+    parser.add_argument("--try", dest="tries", action="append", default=[], metavar='"NAME=VALUE ..."',
+                        help="one more row per preset with these rules changed (repeatable)")
     args = parser.parse_args()
-    correct = PRESETS[args.rules].correct
-    for item in args.set:
-        key, _, text = item.partition("=")
-        correct = dataclasses.replace(correct, **{key: ast.literal_eval(text)})
+    correct = _changed(PRESETS[args.rules].correct, args.set)
+    tries = [("as they are", correct)] + [(text, _changed(correct, text.split())) for text in args.tries]
     changed = ", ".join(args.set) or "none"
     print(f"Rendered {args.kind} ({args.trees} {'trees per row' if args.kind == 'row' else 'trees'}, "
           f"{args.frames} frames at {args.size}), seeds {' '.join(map(str, args.seeds))}; rules: {args.rules}, "
           f"changed: {changed}. Shares are of the true count.\n")
-    print("| preset | truth | counted | error | per-tree error mean / std | distinct | extra (cut in two / lost and found) "
-          "| not in truth / no fruit / other tree | missed (too short / rules / merged / never tracked) |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    first = "preset, rules changed" if args.tries else "preset"
+    print(f"| {first} | truth | counted | error | per-tree error mean / std | distinct | extra (cut in two / lost and found) "
+          "| not in truth / no fruit / other tree | missed (too short / rules / merged / never tracked) | mistakes |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for preset in args.presets:
-        total, per_tree = FruitErrors(), []
+        found: list[list[tuple[FruitErrors, list[float]]]] = [[] for _ in tries]
         for seed in args.seeds:
             data = render(args.work, preset, args.kind, seed, args.trees, args.frames, args.size)
             run = args.work / "runs" / data.name
             count_dataset(data, run)
-            found, errors_pct = judge(data, run, correct)
-            total, per_tree = total + found, per_tree + errors_pct
-        t = max(total.truth, 1)
-
-        def pct(n: int) -> str:
-            return f"{100 * n / t:.1f}%"
-
-        rules = sum(v for k, v in total.missed.items() if k not in ("too_short", "merged", "never_tracked"))
-        std = statistics.stdev(per_tree) if len(per_tree) > 1 else float("nan")
-        print(f"| {preset} | {total.truth} | {total.counted} | {100 * (total.counted - total.truth) / t:+.1f}% | "
-              f"{statistics.mean(per_tree):+.1f}% / {std:.1f}% | {pct(total.distinct)} | "
-              f"{pct(total.extra)} ({total.extra_together} / {total.extra_apart}) | "
-              f"{total.not_in_truth} / {total.not_a_fruit} / {total.other_tree} | {pct(total.missed_total)} "
-              f"({total.missed.get('too_short', 0)} / {rules} / {total.missed.get('merged', 0)} / "
-              f"{total.missed.get('never_tracked', 0)}) |")
+            for k, (_, rules) in enumerate(tries):
+                found[k].append(judge(data, run, rules))
+        for (label, _), results in zip(tries, found):
+            total = sum((f for f, _ in results), FruitErrors())
+            print(_row(f"{preset}, {label}" if args.tries else preset, total, [e for _, errors in results for e in errors]))
 
 
 if __name__ == "__main__":

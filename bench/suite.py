@@ -28,6 +28,11 @@ from bench.common import (ACCURATE_MODEL, APPLES, DEMO, FAST_MODEL, PEARS, REPO,
 from bench.orchards import DEFAULT_DATA
 
 BENCH = Path(__file__).resolve().parent
+CHOICE_TRIES = ["--try", "size_min=0.5 duplicate_reprojection=0.25", "--try", "size_min=0.5", "--try",
+                "duplicate_reprojection=0.25", "--try", "size_min=0.35", "--try", "duplicate_reprojection=0.45",
+                "--try", "together_extent=1.5"]
+"""The counting rules' alternatives ``fruit_errors --try`` compares on the validation seeds: the paper's
+smallest size and the duplicate rule before the image's candidates, and a step either side."""
 SUITE_MODULES = {"__init__", "__main__", "common", "suite"}
 COMMANDS = {"list": "every script, with what it does", "all": "render the orchards, run every benchmark, then docs (hours)",
             "docs": "write docs/BENCHMARKS.md from the result files in docs/benchmarks/"}
@@ -57,6 +62,8 @@ GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
         ("triangulation", "Triangulating blob centres: pycolmap against a hand-written DLT"),
     ]),
     ("Correction and counting", [
+        ("fruit_errors_choice", "How the counting rules were chosen: validation orchards"),
+        ("fruit_errors_row_choice", "How the counting rules were chosen: validation rows"),
         ("fruit_errors", "Each fruit counted once: the per-fruit error breakdown"),
         ("fruit_errors_hard", "Each fruit counted once, on denser foliage and a faster walk"),
         ("fruit_errors_row", "Each fruit counted once, in rows"),
@@ -280,6 +287,8 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
         ("sfm", "sfm", [], ""),
         ("sfm_stages", "sfm_stages", [], ""),
         ("triangulation", "triangulation", [], ""),
+        ("fruit_errors_choice", "fruit_errors", ["--seeds", "11", "12", *CHOICE_TRIES], ""),
+        ("fruit_errors_row_choice", "fruit_errors", ["--seeds", "11", "--kind", "row", *CHOICE_TRIES], ""),
         ("fruit_errors", "fruit_errors", ["--seeds", "21"], ""),
         ("fruit_errors_hard", "fruit_errors", ["--seeds", "21", "--kind", "hard"], ""),
         ("fruit_errors_row", "fruit_errors", ["--seeds", "21", "--kind", "row"], ""),

@@ -19,7 +19,7 @@ def test_every_preset_round_trips_through_json(name, tmp_path):
 def test_missing_keys_take_defaults():
     config = PipelineConfig.from_dict({"correct": {"size_max": 3}})
     assert config.correct.size_max == 3.0
-    assert config.correct.size_min == 0.5
+    assert config.correct.size_min == CorrectConfig().size_min
     assert config.track == TrackConfig()
 
 

@@ -173,6 +173,26 @@ def test_two_tracks_of_one_fruit_are_rejoin_candidates_and_two_neighbours_are_no
     assert pairs.tolist() == [[0, 1]] and scores[0] < 0.05
 
 
+def test_a_fruit_found_again_is_a_rejoin_candidate_where_the_image_says_though_its_landmarks_scatter():
+    from fruitapp.sfm.landmarks import rejoin_candidates
+
+    camera = CameraIntrinsics(width=640, height=480, fx=500, fy=500, cx=320, cy=240)
+    poses = np.array([np.hstack([np.eye(3), [[-0.05 * k], [0], [0]]]) for k in range(12)])
+    sfm = SfmResult([f"{k}.png" for k in range(12)], np.ones(12, bool), poses, np.zeros((0, 3)), np.zeros(0), {},
+                    1, 0.2, "fruit")
+    fruit, neighbour = np.array([0.2, 0.1, 2.0]), np.array([0.3, 0.1, 2.0])
+    tracks = SequenceTracks((_track_of(0, fruit, [0, 1, 2, 3], camera, poses), _track_of(1, fruit, [7, 8, 9], camera, poses),
+                             _track_of(2, neighbour, [7, 8, 9], camera, poses)), num_frames=12, frames_in_view=6.0)
+    # the second track's landmark 10 radii too deep: too far to be tried in 3D, but it starts where
+    # the first one's fruit would be, and its blob centres meet the first one's in one point
+    scattered = np.array([fruit, fruit + [0, 0, 0.4], neighbour])
+    pairs, scores = rejoin_candidates(tracks, sfm, camera, scattered, np.full(3, 0.04))
+    assert pairs.tolist() == [[0, 1]] and scores[0] < 0.05
+    # without the image's word (the fruit found again far from where it was going) it is not tried
+    far = SequenceTracks((tracks.tracks[0], _track_of(1, fruit + [0, 0.3, 0], [7, 8, 9], camera, poses)), 12, 6.0)
+    assert rejoin_candidates(far, sfm, camera, scattered[:2], np.full(2, 0.04))[0].tolist() == []
+
+
 def test_rejoined_tracks_are_duplicates_even_when_their_3d_centres_scatter():
     lm = _landmarks([2.0, 2.1, 2.0], [1.0, 1.0, 1.0], positions=[[0, 0, 2], [0, 0, 2.5], [1, 0, 2]],
                     radii=[0.04] * 3, spans=[(0, 3), (6, 9), (10, 12)])

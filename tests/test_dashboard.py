@@ -189,7 +189,7 @@ def test_fit_needs_three_trees_counted_by_hand_and_says_so(tmp_path, rendered_or
     assert board.controller.correct == before
     board.thresholds.size_range.value = (1.0, 4.0)
     board.fit_panel.reset()
-    assert board.thresholds.size_range.value == (0.5, 4.0) and board.controller.correct.size_min == 0.5
+    assert board.thresholds.size_range.value == (0.4, 4.0) and board.controller.correct.size_min == 0.4
 
 
 def test_export_writes_counts_and_a_self_contained_report(tmp_path, rendered_orchard, counted_orchard):
@@ -270,7 +270,7 @@ def test_switching_dataset_leaves_nothing_of_the_old_one_on_screen(tmp_path, ren
     assert board.progress.tree_progress.description == "Trees" and board.progress.tree_progress.value == 0
     assert "appear here once" in board.counts_tab.summary.value and board.counts_tab.charts.layout.display == "none"
     assert not board.counts_tab.counts_chart.data and not board.size_tab.size_chart.data and board.tree_tab.tree_view.value == b""
-    assert board.thresholds.size_range.value == (0.5, 4.0) and board.thresholds.auto_age.value  # the new dataset's thresholds
+    assert board.thresholds.size_range.value == (0.4, 4.0) and board.thresholds.auto_age.value  # the new dataset's thresholds
     # the Tree view: no old legend numbers, frame or broken image, the player at one frame; no old age
     assert all("(" not in box.description for box in board.tree_tab.fate_boxes.values())
     assert board.tree_tab.tree_view.layout.display == "none" and board.tree_tab.legend.layout.display == "none"

@@ -17,11 +17,11 @@ TRUTH = {"a": 100, "b": 80, "c": 120, "d": 60}
 
 
 def counter(bias: dict[str, float] | None = None):
-    """Counts that are right at size_min 0.4 and depth 1.8, off elsewhere (a tree may carry a bias)."""
+    """Counts that are right at size_min 0.5 and depth 1.8, off elsewhere (a tree may carry a bias)."""
     bias = bias or {}
 
     def count(rules: CorrectConfig) -> dict[str, TreeView]:
-        factor = 1 + 1.5 * (rules.size_min - 0.4) - 0.4 * (rules.depth_factor - 1.8)
+        factor = 1 + 1.5 * (rules.size_min - 0.5) - 0.4 * (rules.depth_factor - 1.8)
         return {t: TreeView(TreeResult(t, 2 * n, round(n * factor * (1 + bias.get(t, 0))), n), None, 3)
                 for t, n in TRUTH.items()}
     return count
@@ -29,7 +29,7 @@ def counter(bias: dict[str, float] | None = None):
 
 def test_the_fit_finds_the_rules_that_count_every_tree_and_says_what_it_changes():
     fit = fit_rules(counter(), CorrectConfig(), TRUTH)
-    assert fit.best.size_min == 0.4 and fit.best.depth_factor == 1.8
+    assert fit.best.size_min == 0.5 and fit.best.depth_factor == 1.8
     assert fit.held_out_l1 == fit.fitted_l1 == 0 and fit.current_l1 > 0
     assert set(fit.changes(CorrectConfig())) == {"size_min", "depth_factor"}
     assert fit.held_out == {t: (n, n) for t, n in TRUTH.items()}
@@ -41,7 +41,7 @@ def test_held_out_error_is_not_the_fitted_error_when_one_tree_disagrees():
 
 
 def test_rules_already_best_change_nothing():
-    best = CorrectConfig(size_min=0.4, depth_factor=1.8)
+    best = CorrectConfig(size_min=0.5, depth_factor=1.8)
     assert fit_rules(counter(), best, TRUTH).changes(best) == {}
 
 

@@ -22,7 +22,7 @@ def test_the_line_names_model_speed_rules_and_the_change_since_the_count_before(
     history = [_entry(237, None, "2026-12-22T05:10:00+0000"), _entry(205, "/data/models/finetuned-1.pt", "2026-12-22T05:40:00+0000")]
     text = provenance_html(history, "/data/models/finetuned-1.pt", "Accurate (3D model from every frame)", CorrectConfig(), 205)
     assert "Counted 2026-12-22 05:40 with the model finetuned-1.pt, speed Accurate (3D model from every frame)" in text
-    assert "seen in at least an automatic number of frames, size 0.5-4 x the average" in text
+    assert "seen in at least an automatic number of frames, size 0.4-4 x the average" in text
     chosen = provenance_html(history, None, None, CorrectConfig(), 205, (3, 3, 3))
     assert "seen in at least 3 frames (chosen automatically), size" in chosen
     assert "at least 2-4 frames (chosen for each tree)" in provenance_html(history, None, None, CorrectConfig(), 205, (2, 4))

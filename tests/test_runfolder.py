@@ -125,7 +125,7 @@ def test_run_files_through_the_run_folder(tmp_path):
     run = RunFolder(tmp_path / "run")
     with pytest.raises(RunFolderError, match="not a run folder"):
         run.read_info()
-    config = PipelineConfig(correct=CorrectConfig(size_min=0.4))
+    config = PipelineConfig(correct=CorrectConfig(size_min=0.6))
     with run.lock():
         run.start(RunInfo(dataset="/data/orchard", trees=("a", "b"), ground_truth={"a": 3}), config)
         run.write_counts([TreeResult("a", 4, 3, 3), TreeResult("b", 2, 2)], failed={"c": "broken"})

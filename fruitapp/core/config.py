@@ -238,8 +238,11 @@ class CorrectConfig:
     behind it, 1/10 counted best on rendered day and night orchards (docs/BENCHMARKS.md), because fruit
     behind leaves are seen in short stretches: a lower bar counts them, and the correction then
     drops the row behind and the doubles that a lower bar lets in."""
-    size_min: float = 0.5
-    """Landmarks smaller than this times the mean relative size are rejected (size_small)."""
+    size_min: float = 0.4
+    """Landmarks smaller than this times the mean relative size are rejected (size_small). The paper's
+    0.5 rejects fruit seen only partly, in a few frames (a fruit seen in 3-4 frames shows a median 0.7
+    of its size); 0.4 made the fewest per-fruit errors on rendered validation orchards, now that the
+    pieces it used to drop are joined to their fruit instead (docs/BENCHMARKS.md)."""
     size_max: float = 4.0
     """Landmarks larger than this times the mean relative size are rejected (size_large)."""
     depth_factor: float = 1.5
@@ -248,9 +251,10 @@ class CorrectConfig:
     """Reference depth: "paper" = mean depth of all fruit; "near_cluster" = robust, the near row's."""
     duplicate_distance: float = 1.0
     """Two tracks whose 3D centres are closer than this times their mean radius are one fruit."""
-    duplicate_reprojection: float = 0.25
+    duplicate_reprojection: float = 0.35
     """Two tracks never seen in one frame are also one fruit when their blob centres, triangulated
-    together as one point, reproject within this many blob radii (median over their frames); 0 = off."""
+    together as one point, reproject within this many blob radii (median over their frames); 0 = off.
+    Chosen on rendered validation orchards with the per-fruit error breakdown (docs/BENCHMARKS.md)."""
     merge_tracks: bool = True
     """Count fruit, not tracks (count.fruits): every track, however short, joined with the other tracks
     of its fruit (pieces seen together, the fruit lost and found again, by the two duplicate rules
@@ -377,13 +381,14 @@ class PipelineConfig:
 
 PRESETS: dict[str, PipelineConfig] = {
     # fruitapp's defaults, chosen on rendered validation orchards (docs/BENCHMARKS.md). From the paper:
-    # the size rule (0.5-4 x the mean size) and the depth factor (1.5); our own: the near-cluster
-    # reference depth, the track-age share of 0.1 (the paper's is 1/3) and the duplicate rules.
+    # the largest size (4 x the mean size) and the depth factor (1.5); our own: the smallest size 0.4
+    # (the paper's is 0.5), the near-cluster reference depth, the track-age share of 0.1 (the paper's
+    # is 1/3), fruit counted, not tracks, and the duplicate rules.
     "default": PipelineConfig(),
     # The paper's counting rules as written: a third of the frames in view, the mean depth of all fruit,
-    # tracks counted (not fruit).
+    # the size rule 0.5-4, tracks counted (not fruit).
     "paper": PipelineConfig(correct=CorrectConfig(track_age_fraction=PAPER_TRACK_AGE_FRACTION, depth_rule="paper",
-                                                  merge_tracks=False)),
+                                                  size_min=0.5, merge_tracks=False)),
     # A quick look at a block: every second frame, the network's input at most 960 px (the SfM
     # settings are the defaults: they are already the fast ones, docs/BENCHMARKS.md).
     "fast": PipelineConfig(

@@ -31,6 +31,7 @@ import numpy as np
 
 from ..core.config import CorrectConfig
 from ..core.types import Landmarks, SequenceTracks
+from ..track.refind import RefindCandidates, refind_candidates
 
 SIZE_QUANTILE = 0.75
 """A track's typical full view: this quantile of its boxes' longer sides (pieces and partly hidden
@@ -123,65 +124,18 @@ def _apart(landmarks: Landmarks, config: CorrectConfig) -> list[tuple[float, int
     return sorted((score, i, j) for (i, j), score in found.items())
 
 
-def _motion(tracks: SequenceTracks) -> np.ndarray:
-    """``(frames, 2)`` the image's typical motion: the cumulative median step of the tracks' centres from
-    each frame to the next (the camera's walk as the fruit see it)."""
-    steps: dict[int, list[np.ndarray]] = {}
-    for track in tracks.tracks:
-        gaps = np.diff(track.frames)
-        for k in np.flatnonzero(gaps == 1):
-            steps.setdefault(int(track.frames[k]), []).append(track.centers[k + 1] - track.centers[k])
-    frames = max((int(t.last_frame) for t in tracks.tracks), default=0) + 1
-    median = np.zeros((frames, 2))
-    for frame, found in steps.items():
-        median[frame + 1] = np.median(np.array(found), axis=0)
-    return np.cumsum(median, axis=0)
-
-
 REFIND_GAP_LIMIT = 12
 """The longest gap (frames) whose re-found candidates are measured once per tree; a longer
 ``refind_gap`` measures again."""
 
 
-def _refind_candidates(tracks: SequenceTracks, max_gap: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Track index pairs (i, j) where j starts at most ``max_gap`` frames after i ends: the frame gap, the
-    distance from j's first centre to where i's fruit would be by then (moved on at i's own image speed,
-    or the image's typical motion for a track too short to have one) in i's radii, and the ratio of
-    their blob areas there."""
-    motion = _motion(tracks)
-    items = tracks.tracks
-    first = np.array([t.first_frame for t in items])
-    last = np.array([t.last_frame for t in items])
-    starts = np.array([t.centers[0] for t in items])
-    start_areas = np.array([np.median(t.areas[:3]) for t in items])
-    pairs, gaps, reaches, ratios = [], [], [], []
-    for i, a in enumerate(items):
-        later = np.flatnonzero((first > last[i]) & (first <= last[i] + max_gap))
-        if not len(later):
-            continue
-        gap = (first[later] - last[i]).astype(np.float64)
-        if a.age >= 3:
-            moved = gap[:, None] * ((a.centers[-1] - a.centers[0]) / max(a.last_frame - a.first_frame, 1))
-        else:
-            moved = motion[first[later]] - motion[last[i]]
-        radius = max(float(np.sqrt(np.median(a.areas) / np.pi)), 1.0)
-        pairs.append(np.c_[np.full(len(later), i), later])
-        gaps.append(gap)
-        reaches.append(np.linalg.norm(starts[later] - (a.centers[-1] + moved), axis=1) / radius)
-        ratios.append(start_areas[later] / max(float(np.median(a.areas[-3:])), 1e-9))
-    if not pairs:
-        return np.zeros((0, 2), np.int64), np.zeros(0), np.zeros((0, 2))
-    return np.concatenate(pairs), np.concatenate(gaps), np.c_[np.concatenate(reaches), np.concatenate(ratios)]
-
-
-def _refound(candidates, max_gap: int, reach: float) -> list[tuple[float, int, int]]:
+def _refound(candidates: RefindCandidates, max_gap: int, reach: float) -> list[tuple[float, int, int]]:
     """(score, i, j): the candidates within ``max_gap`` frames and ``reach`` radii, with blobs of one size
     (half to twice the area); the score is the distance over the reach."""
-    pairs, gaps, measures = candidates
-    if max_gap <= 0 or reach <= 0 or not len(pairs):
+    if max_gap <= 0 or reach <= 0 or not len(candidates.pairs):
         return []
-    ok = (gaps <= max_gap) & (measures[:, 0] <= reach) & (measures[:, 1] >= 0.5) & (measures[:, 1] <= 2.0)
-    return [(float(d / reach), int(i), int(j)) for d, (i, j) in zip(measures[ok, 0], pairs[ok])]
+    ok = candidates.within(max_gap, reach) & (candidates.area_ratios >= 0.5) & (candidates.area_ratios <= 2.0)
+    return [(float(d / reach), int(i), int(j)) for d, (i, j) in zip(candidates.reaches[ok], candidates.pairs[ok])]
 
 
 class _Evidence:
@@ -190,12 +144,11 @@ class _Evidence:
     def __init__(self, tracks: SequenceTracks):
         self.tracks = tracks
         self.together = _together_ratios(tracks)
-        self.refind_gap = REFIND_GAP_LIMIT
-        self.refind = _refind_candidates(tracks, REFIND_GAP_LIMIT)
+        self.refind = refind_candidates(tracks, REFIND_GAP_LIMIT)
 
-    def refind_candidates(self, gap: int):
-        if gap > self.refind_gap:
-            self.refind_gap, self.refind = gap, _refind_candidates(self.tracks, gap)
+    def refind_within(self, gap: int) -> RefindCandidates:
+        if gap > self.refind.max_gap:
+            self.refind = refind_candidates(self.tracks, gap)
         return self.refind
 
 
@@ -268,7 +221,7 @@ def _associate(tracks: SequenceTracks, landmarks: Landmarks, config: CorrectConf
     for k in np.argsort(worst[fits], kind="stable"):  # the tightest pieces first
         join(*pairs[fits][k].tolist())
     apart = _apart(landmarks, config) if len(landmarks) == n else []
-    refound = _refound(evidence.refind_candidates(config.refind_gap), config.refind_gap, config.refind_reach)
+    refound = _refound(evidence.refind_within(config.refind_gap), config.refind_gap, config.refind_reach)
     for _, a, b in sorted(apart + refound):
         join(a, b)
     frames = [track.frames for track in tracks.tracks]

@@ -305,8 +305,8 @@ DEFAULT_STAGES: tuple[Stage, ...] = (
     Stage(SFM, ("input", "sfm"), (DETECTIONS, TRACKS), True, 6, sfm_stage, *_sfm_codec(),
           extra_key=lambda config: config.segment.threads, overlaps=True),
     # version 3: raw sizes from the 90th percentile of the frames, not their mean; 4: blob centres
-    # triangulated by pycolmap
-    Stage(LANDMARKS, (), (TRACKS, SFM), True, 4, landmarks_stage, *npz_codec(Landmarks), overlaps=True),
+    # triangulated by pycolmap; 5: rejoin candidates from the image too (track.refind)
+    Stage(LANDMARKS, (), (TRACKS, SFM), True, 5, landmarks_stage, *npz_codec(Landmarks), overlaps=True),
 )
 
 

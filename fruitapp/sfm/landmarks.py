@@ -24,6 +24,7 @@ import numpy as np
 
 from .colmap import SfmResult
 from ..core.types import CameraIntrinsics, Landmarks, SequenceTracks, Track
+from ..track.refind import refind_candidates
 
 MIN_POINTS = 3
 SIZE_PERCENTILE = 90.0
@@ -126,6 +127,16 @@ def localize(tracks: SequenceTracks, sfm: SfmResult, camera: CameraIntrinsics, m
 REJOIN_SEARCH_RADII = 8.0
 """Pairs of tracks whose landmarks lie within this many mean radii are tried as one fruit (the
 landmarks of two tracks of one fruit lie a median 3 radii apart, docs/BENCHMARKS.md)."""
+REJOIN_GAP = 12
+"""Pairs where the later track starts at most this many frames after the earlier one ends ...
+"""
+REJOIN_REACH = 12.0
+"""... within this many blob radii of where the earlier one's fruit would be by then (track.refind)
+are tried too, whatever their landmarks say: a short track's landmark scatters in depth by several
+radii, its blob centres seen from the registered cameras do not (docs/BENCHMARKS.md)."""
+REJOIN_DEPTH_RATIO = 1.25
+"""An image-near pair's joint point must lie within this factor of each placed track's own depth: on a
+straight pass at constant speed, a point far deeper explains two neighbours' centres."""
 REJOIN_MAX_SCORE = 1.0
 """Pairs whose joint reprojection error exceeds this many blob radii are not kept as candidates."""
 
@@ -162,24 +173,46 @@ def rejoin_candidates(tracks: SequenceTracks, sfm: SfmResult, camera: CameraIntr
                       radii: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """``(m, 2)`` track-id pairs (earlier, later) and their :func:`joint_fit` scores.
 
-    Only pairs never seen in one frame, with both landmarks placed and within
-    ``REJOIN_SEARCH_RADII`` mean radii, are tried; a pair is kept when its score is under
-    ``REJOIN_MAX_SCORE`` and the joint point lies within half that search distance of both landmarks.
+    Only pairs never seen in one frame are tried, of two kinds: both landmarks placed within
+    ``REJOIN_SEARCH_RADII`` mean radii (kept when the joint point lies within half that distance of
+    both landmarks), or the later track starting where the image says the earlier one's fruit would
+    be (``REJOIN_GAP``, ``REJOIN_REACH``; kept when the joint point's depth is within
+    ``REJOIN_DEPTH_RATIO`` of each placed track's own). A pair is kept when its score is under
+    ``REJOIN_MAX_SCORE``.
     """
+    found: dict[tuple[int, int], float] = {}
     ok = np.flatnonzero(np.isfinite(positions).all(axis=1) & np.isfinite(radii))
-    if len(ok) < 2:
-        return np.zeros((0, 2), np.int64), np.zeros(0)
-    items = [tracks.tracks[i] for i in ok]
-    first = np.array([t.first_frame for t in items])
-    last = np.array([t.last_frame for t in items])
-    pairs, scores = [], []
-    for i, j in _near_pairs(positions[ok], radii[ok], first, last):
-        score, point = joint_fit(items[i], items[j], sfm, camera)
-        reach = REJOIN_SEARCH_RADII / 2 * (radii[ok[i]] + radii[ok[j]]) / 2
-        if score < REJOIN_MAX_SCORE and all(np.linalg.norm(point - positions[ok[k]]) < reach for k in (i, j)):
-            pairs.append((items[i].track_id, items[j].track_id))
-            scores.append(score)
-    return np.array(pairs, np.int64).reshape(-1, 2), np.array(scores, np.float64)
+    if len(ok) >= 2:
+        first = np.array([tracks.tracks[i].first_frame for i in ok])
+        last = np.array([tracks.tracks[i].last_frame for i in ok])
+        for a, b in _near_pairs(positions[ok], radii[ok], first, last):
+            i, j = int(ok[a]), int(ok[b])
+            score, point = joint_fit(tracks.tracks[i], tracks.tracks[j], sfm, camera)
+            reach = REJOIN_SEARCH_RADII / 2 * (radii[i] + radii[j]) / 2
+            if score < REJOIN_MAX_SCORE and all(np.linalg.norm(point - positions[k]) < reach for k in (i, j)):
+                found[(i, j)] = score
+    image = refind_candidates(tracks, REJOIN_GAP)
+    for i, j in image.pairs[image.within(REJOIN_GAP, REJOIN_REACH)].tolist():
+        if (i, j) in found:
+            continue
+        score, point = joint_fit(tracks.tracks[i], tracks.tracks[j], sfm, camera)
+        if score < REJOIN_MAX_SCORE and all(_depth_agrees(point, positions[k], tracks.tracks[k], sfm) for k in (i, j)):
+            found[(i, j)] = score
+    ids = [(tracks.tracks[i].track_id, tracks.tracks[j].track_id) for i, j in sorted(found)]
+    return np.array(ids, np.int64).reshape(-1, 2), np.array([found[k] for k in sorted(found)], np.float64)
+
+
+def _depth_agrees(point: np.ndarray, own: np.ndarray, track: Track, sfm: SfmResult) -> bool:
+    """Whether ``point`` lies within ``REJOIN_DEPTH_RATIO`` of the track's own landmark ``own`` in depth,
+    seen from its registered frames (a track not placed has no depth to disagree with)."""
+    if not np.isfinite(own).all():
+        return True
+    cam_from_world = sfm.cam_from_world[track.frames[_registered(track.frames, sfm)]]
+    if not len(cam_from_world):
+        return True
+    depth = lambda p: float(np.mean(cam_from_world[:, 2, :3] @ p + cam_from_world[:, 2, 3]))  # noqa: E731
+    ratio = depth(point) / max(depth(own), 1e-9)
+    return 1 / REJOIN_DEPTH_RATIO <= ratio <= REJOIN_DEPTH_RATIO
 
 
 def _near_pairs(positions: np.ndarray, radii: np.ndarray, first: np.ndarray, last: np.ndarray) -> list[tuple[int, int]]:
