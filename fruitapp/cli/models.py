@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 from pathlib import Path
 
 from ..core.config import PipelineConfig
 from ..core.errors import FruitappError
-from .options import progress_bar
+from .options import EXIT_INTERRUPTED, progress_bar
 
 def cmd_detect(args: argparse.Namespace) -> int:
     from ..segment.detect import detect_images
@@ -59,12 +60,19 @@ def cmd_train(args: argparse.Namespace) -> int:
     bar = tqdm(total=config.epochs, desc="train", unit="epoch", disable=args.quiet)
 
     def progress(epoch: int, total: int, row: dict) -> None:
-        bar.update(1)
+        bar.n = epoch  # a resumed run starts at its checkpoint's epoch
         bar.set_postfix({k: v for k, v in row.items() if k != "epoch"}, refresh=False)
+        bar.refresh()
 
     try:
         card = train_to_file(items, args.out, config, base_model=base,
-                             data_note=f"{len(items)} images from {args.images}", progress=progress)
+                             data_note=f"{len(items)} images from {args.images}", progress=progress,
+                             resume=args.resume)
+    except KeyboardInterrupt:
+        bar.close()
+        print(f"fruitapp train: interrupted; the epochs finished are kept in {args.out}.checkpoint: run the same "
+              "command with --resume to go on from there.", file=sys.stderr)
+        return EXIT_INTERRUPTED
     finally:
         bar.close()
     if not args.quiet:
@@ -122,4 +130,7 @@ def add_parsers(sub, common) -> None:
                    help="share of trees held out for early stopping (default 0.2; 0 = none)")
     p.add_argument("--classes", type=int, nargs="+", metavar="ID", help="YOLO classes that are fruit (default: all)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--resume", action="store_true",
+                   help="go on from MODEL.pt.checkpoint, which an interrupted run of the same command leaves after "
+                        "every finished epoch (a long run can be stopped and started again)")
     p.set_defaults(func=cmd_train)

@@ -34,6 +34,7 @@ from .. import __version__
 from ..core.errors import InputError, RunCancelled
 from .infer import load_model, save_model
 from .network import resolve_precision
+from .checkpoint import TrainState, checkpoint_path, fingerprint, load_checkpoint, save_checkpoint
 from .labels import LabelledImage
 from .samples import Sample, load_samples, split_by_group
 from .trainconfig import ENCODER, TrainConfig
@@ -143,21 +144,29 @@ class TrainResult:
 
 def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, base_model: Path | None = None,
           progress: Callable[[int, int, dict], None] | None = None,
-          should_stop: Callable[[], bool] | None = None) -> TrainResult:
+          should_stop: Callable[[], bool] | None = None, checkpoint: Path | None = None,
+          resume: bool = False) -> TrainResult:
     """Train (or fine-tune from ``base_model``) and return the best model by validation F1;
-    ``should_stop`` is asked before every step and True raises RunCancelled (the dashboard's Cancel)."""
+    ``should_stop`` is asked before every step and True raises RunCancelled (the dashboard's Cancel).
+    ``checkpoint``: written after every epoch (segment.checkpoint); with ``resume`` the run goes on
+    from it."""
     if not samples:
         raise InputError("no labelled images to train on")
+    if resume and checkpoint is None:
+        raise ValueError("resume needs a checkpoint path")
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.threads)
     try:
-        return _train(samples, config, base_model, progress, should_stop)
+        return _train(samples, config, base_model, progress, should_stop, checkpoint, resume)
     finally:
         torch.set_num_threads(previous_threads)
 
 
 def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | None,
-           progress: Callable[[int, int, dict], None] | None, should_stop: Callable[[], bool] | None) -> TrainResult:
+           progress: Callable[[int, int, dict], None] | None, should_stop: Callable[[], bool] | None,
+           checkpoint: Path | None, resume: bool) -> TrainResult:
+    made_with = fingerprint(config, base_model, samples)
+    saved = load_checkpoint(checkpoint, made_with) if resume else None
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     train_set, val_set = split_by_group(samples, config.validation_fraction, config.seed)
@@ -176,12 +185,23 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
     scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=[g["lr"] for g in groups], total_steps=total_steps,
                                                     pct_start=0.15 if base_model is None else 0.05)
     best_score, best_state, best_epoch, history = -math.inf, None, 0, []
-    started = time.perf_counter()
+    first_epoch, started = 1, time.perf_counter()
+    if saved is not None:
+        model.load_state_dict(saved.model)
+        optimizer.load_state_dict(saved.optimizer)
+        scheduler.load_state_dict(saved.scheduler)
+        rng.bit_generator.state = saved.numpy_rng
+        torch.set_rng_state(saved.torch_rng)
+        best_score, best_state, best_epoch, history = saved.best_score, saved.best_state, saved.best_epoch, saved.history
+        first_epoch, started = saved.epoch + 1, started - saved.seconds
+        log.info("resumed from %s after epoch %d", checkpoint, saved.epoch)
+        if progress and history:
+            progress(saved.epoch, config.epochs, history[-1])
     weights = np.array([1.0 + s.mask.mean() * 5 for s in train_set])  # images with more fruit a bit more often
     weights /= weights.sum()
     fruit_pixels = [np.flatnonzero(s.mask) for s in train_set]
     bfloat16 = config.precision == "auto" and resolve_precision("auto") == "bfloat16"
-    for epoch in range(1, config.epochs + 1):
+    for epoch in range(first_epoch, config.epochs + 1):
         losses = []
         for _ in range(config.steps_per_epoch):
             if should_stop is not None and should_stop():
@@ -221,6 +241,12 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
         if epoch - max(best_epoch, (3 * config.epochs) // 4) >= config.patience:
             log.info("early stop: no better validation F1 for %d epochs", config.patience)
             break
+        if checkpoint is not None:
+            save_checkpoint(checkpoint, TrainState(
+                epoch=epoch, model=model.state_dict(), optimizer=optimizer.state_dict(),
+                scheduler=scheduler.state_dict(), numpy_rng=rng.bit_generator.state, torch_rng=torch.get_rng_state(),
+                best_score=best_score, best_epoch=best_epoch, best_state=best_state, history=history,
+                seconds=time.perf_counter() - started), made_with)
     assert best_state is not None
     model.load_state_dict(best_state)
     model.eval()
@@ -259,15 +285,23 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
 
 
 def train_to_file(items: Sequence[LabelledImage], out: Path, config: TrainConfig, *, base_model: Path | None = None,
-                  data_note: str = "", progress: Callable[[int, int, dict], None] | None = None) -> dict[str, Any]:
-    """Train, then write ``out`` (weights with the card embedded) and ``out`` + ``.card.md``."""
+                  data_note: str = "", progress: Callable[[int, int, dict], None] | None = None,
+                  resume: bool = False) -> dict[str, Any]:
+    """Train, then write ``out`` (weights with the card embedded) and ``out`` + ``.card.md``. Every
+    finished epoch is kept in ``out`` + ``.checkpoint`` until the model is written; ``resume`` goes on
+    from it. Without ``resume``, a checkpoint left by an interrupted run is refused, not overwritten."""
     from ..core.atomic import atomic_write_text
 
+    checkpoint = checkpoint_path(out)
+    if not resume and checkpoint.exists():
+        raise InputError(f"{checkpoint} holds an interrupted training run: add --resume to go on from it, or "
+                         "delete it to start again")
     result = train(load_samples(items, separate=config.separate_touching), config, base_model=base_model,
-                   progress=progress)
+                   progress=progress, checkpoint=checkpoint, resume=resume)
     card = dict(result.card, data=data_note)
     save_model(out, result.model, card)
     atomic_write_text(Path(str(out) + ".card.md"), model_card_markdown(card))
+    checkpoint.unlink(missing_ok=True)
     return card
 
 
