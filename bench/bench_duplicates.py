@@ -1,7 +1,10 @@
 """Is the duplicate rule's distance right? For pairs of counted tracks never seen in one frame together,
 the 3D distance between their landmarks in units of their mean radius: pairs on the same true fruit
 (doubles the rule should merge) against pairs on different fruit (which it must not merge); and the
-same for the joint-triangulation scores of the landmarks' rejoin pairs.
+same for the joint-triangulation scores of the landmarks' rejoin pairs (tracks near in 3D, or starting
+where the image says a lost fruit would be). Pairs on two fruit are not all joined: the association
+never joins two groups that hold two things seen at once (count.fruits); what the rules do to the
+count is in the per-fruit breakdown's choice tables (fruit_errors --try).
 
     python -m bench duplicates RUN [RUN ...]
 """
@@ -38,10 +41,11 @@ def main() -> None:
             for i, a in enumerate(keep):
                 for b in keep[i + 1:]:
                     fa, fb = labels[int(lm.track_ids[a])], labels[int(lm.track_ids[b])]
-                    together = lm.first_frames[b] <= lm.last_frames[a] and lm.first_frames[a] <= lm.last_frames[b]
+                    marks = lm.landmarks
+                    together = marks.first_frames[b] <= marks.last_frames[a] and marks.first_frames[a] <= marks.last_frames[b]
                     if not fa or not fb or together:
                         continue
-                    d = np.linalg.norm(lm.positions_world[a] - lm.positions_world[b]) / ((lm.radii[a] + lm.radii[b]) / 2)
+                    d = np.linalg.norm(marks.positions_world[a] - marks.positions_world[b]) / ((marks.radii[a] + marks.radii[b]) / 2)
                     (same if fa == fb else diff).append(d)
     same, diff = np.array(same), np.array(diff)
     print(f"{len(same)} pairs on one fruit (median distance {np.median(same):.1f} radii), {len(diff)} pairs on two\n")

@@ -124,6 +124,11 @@ def main() -> None:
     print(f"Rendered {args.kind} ({args.trees} {'trees per row' if args.kind == 'row' else 'trees'}, "
           f"{args.frames} frames at {args.size}), seeds {' '.join(map(str, args.seeds))}; rules: {args.rules}, "
           f"changed: {changed}. Shares are of the true count.\n")
+    if args.tries:
+        print("Each row below the first changes the rules as they are; mistakes (the last column) are the extra "
+              "counts, the true fruit missed and the counted things not in the truth together. The defaults were "
+              "chosen on these tables: the fewest mistakes over the validation trees and rows together, to within "
+              "1% (a change that saves fewer is not taken).\n")
     first = "preset, rules changed" if args.tries else "preset"
     print(f"| {first} | truth | counted | error | per-tree error mean / std | distinct | extra (cut in two / lost and found) "
           "| not in truth / no fruit / other tree | missed (too short / rules / merged / never tracked) | mistakes |")

@@ -30,9 +30,9 @@ from bench.orchards import DEFAULT_DATA
 BENCH = Path(__file__).resolve().parent
 CHOICE_TRIES = ["--try", "size_min=0.5 duplicate_reprojection=0.25", "--try", "size_min=0.5", "--try",
                 "duplicate_reprojection=0.25", "--try", "size_min=0.35", "--try", "duplicate_reprojection=0.45",
-                "--try", "together_extent=1.5"]
+                "--try", "together_extent=1.25", "--try", "together_extent=1.6"]
 """The counting rules' alternatives ``fruit_errors --try`` compares on the validation seeds: the paper's
-smallest size and the duplicate rule before the image's candidates, and a step either side."""
+smallest size with the duplicate rule of before, and a step either side of each default."""
 SUITE_MODULES = {"__init__", "__main__", "common", "suite"}
 COMMANDS = {"list": "every script, with what it does", "all": "render the orchards, run every benchmark, then docs (hours)",
             "docs": "write docs/BENCHMARKS.md from the result files in docs/benchmarks/"}
@@ -262,6 +262,11 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
     """(result key, script, arguments, what it needs: "" | "shared" | "orchards" | "dashboard") in order."""
     day, night = ([str(d) for d in orchard_datasets(data, (p,))] for p in ("day", "night"))
     day_runs, night_runs = ([str(r) for r in orchard_runs(data, (p,))] for p in ("day", "night"))
+
+    def validation_runs(preset: str) -> list[str]:  # counted by fruit_errors_choice, earlier in the plan
+        from bench.bench_fruit_errors import WORK
+
+        return [str(WORK / "runs" / f"{preset}_trees_800x600_40_4_s{seed}") for seed in (11, 12)]
     blocks = data / "blocks"
     block = {(p, s): blocks / f"{p}_1280x960_60_{s}" for p in ("day", "night") for s in (52, 7, 3)}
     runs = {(p, s, setting): str(blocks / f"run_{block[p, s].name}_{setting}") for p, s in block
@@ -297,8 +302,8 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
         ("fruit_errors_row_tracks", "fruit_errors", ["--seeds", "21", "--kind", "row", "--set", "merge_tracks=False"], ""),
         ("correction", "correction", day_runs, "orchards"),
         ("correction_night", "correction", night_runs, "orchards"),
-        ("duplicates", "duplicates", day_runs, "orchards"),
-        ("duplicates_night", "duplicates", night_runs, "orchards"),
+        ("duplicates", "duplicates", validation_runs("day"), ""),
+        ("duplicates_night", "duplicates", validation_runs("night"), ""),
         ("recount", "recount", day_runs + night_runs, "orchards"),
         ("fit", "fit", day_runs + night_runs, "orchards"),
         ("split", "split", [f"{demo}/day", f"{demo}/night"], ""),

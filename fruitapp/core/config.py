@@ -266,9 +266,11 @@ class CorrectConfig:
     refind_reach: float = 1.5
     """How near (x the fruit's radius in the image) the new track must start to where the lost one's fruit
     would be."""
-    together_extent: float = 1.25
+    together_extent: float = 1.4
     """Two tracks seen in the same frames are pieces of one fruit when, in every frame they share, the
-    box around both is at most this many times the fruit's size (its tracks' typical box side); 0 = off."""
+    box around both is at most this many times the fruit's size (its tracks' typical box side); 0 = off.
+    The pieces' own boxes understate the fruit they are cut from, so the bar sits above 1; 1.4 made the
+    fewest per-fruit mistakes on rendered validation orchards (docs/BENCHMARKS.md)."""
 
     def __post_init__(self) -> None:
         _check(self.track_age is None or self.track_age >= 1, "correct.track_age",
