@@ -139,3 +139,38 @@ def test_app_labelled_frames_are_grouped_by_their_tree():
     assert group_of(Path("tree_07__frame00012.jpg")) == "tree_07"  # as earlier versions named it
     assert group_of(Path("my__tree__frame00003.png")) == "my__tree"
     assert group_of(Path("tree_07__frame12.jpg")) == "tree_07__frame12"  # not the app's 5-digit form
+
+
+def _small_samples() -> list[Sample]:
+    """Four 128 px images of red discs on green, two trees: training with a held-back tree in seconds."""
+    import cv2
+
+    rng = np.random.default_rng(0)
+    samples = []
+    for k in range(4):
+        image = np.zeros((128, 128, 3), np.uint8)
+        image[:] = (40, 120, 40)
+        mask = np.zeros((128, 128), np.uint8)
+        centres = rng.integers(20, 108, size=(3, 2))
+        for x, y in centres:
+            cv2.circle(image, (int(x), int(y)), 10, (200, 30, 30), -1)
+            cv2.circle(mask, (int(x), int(y)), 10, 1, -1)
+        boxes = np.array([[x - 10, y - 10, x + 10, y + 10] for x, y in centres], float)
+        samples.append(Sample(image, mask, boxes, f"tree{k % 2}", f"DSC_1_tree{k % 2}_{k}.jpg"))
+    return samples
+
+
+def test_a_fine_tune_that_never_comes_up_to_its_base_stops_and_says_so(tmp_path):
+    from fruitapp.adapt.tuning import FineTuneResult, result_html
+    from fruitapp.segment.train import train
+
+    samples = _small_samples()
+    config = dataclasses.replace(TINY, epochs=8, patience=2, validation_fraction=0.5)
+    result = train(samples, config, must_beat=1.01)  # an F1 no model reaches
+    assert result.card["validation_images"] == 2
+    assert result.card["epochs_run"] == 2 and "stopped after 2 epochs" in result.card["stopped"]
+    assert "never the base model's 1.010" in result.card["stopped"]
+    outcome = FineTuneResult(model=tmp_path / "m.pt", before_f1=0.87, after_f1=0.78, train_frames=2, validation_frames=2,
+                             validation_trees=("t2",), seconds=40.0, base="fast", stopped=result.card["stopped"])
+    text = result_html(outcome)
+    assert "keeps its model" in text and "Training stopped after 2 epochs" in text

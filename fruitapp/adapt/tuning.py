@@ -131,6 +131,8 @@ class FineTuneResult:
     base: str
     chosen: bool = False
     """Chosen for the dataset: it scored at least the model it started from (or no tree was held back)."""
+    stopped: str | None = None
+    """Why training stopped before its epochs, when it never came up to the model it started from."""
 
 
 def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epochs: int | None = None,
@@ -162,11 +164,13 @@ def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epoch
     samples = at_fruit_radius(load_samples(items, separate=config.separate_touching), radius,
                               SegmentConfig().max_side)
     _, held = split_by_group(samples, config.validation_fraction, config.seed)
-    before = None
+    before = must_beat = None
     if held:
         before = evaluate_samples(loaded.model, held, 1.0, threshold=float(loaded.card.get("threshold", 0.5))).f1
+        must_beat = evaluate_samples(loaded.model, held, 1.0).f1  # as training scores its epochs
     should_stop = (lambda: stop.is_set()) if stop is not None else None
-    result = train(samples, config, base_model=base_path, progress=progress, should_stop=should_stop)
+    result = train(samples, config, base_model=base_path, progress=progress, should_stop=should_stop,
+                   must_beat=must_beat)
     after = result.card.get("validation", {}).get("1.0", {}).get("f1")
     created = datetime.datetime.now()
     out = models_dir(dataset.root) / f"{name or 'finetuned-' + created.strftime('%Y%m%d-%H%M%S')}.pt"
@@ -181,7 +185,8 @@ def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epoch
     outcome = FineTuneResult(model=out, before_f1=before, after_f1=after, train_frames=len(samples) - len(held),
                              validation_frames=len(held), validation_trees=tuple(sorted({s.group for s in held})),
                              seconds=round(time.perf_counter() - started, 1), base=str(base or "fast"),
-                             chosen=choose and (before is None or after is None or after >= before))
+                             chosen=choose and (before is None or after is None or after >= before),
+                             stopped=result.card.get("stopped"))
     write_model_summary(out, {**dataclasses.asdict(outcome), "model": out.name,
                               "created": created.strftime("%Y-%m-%d %H:%M")})
     if outcome.chosen:
@@ -202,6 +207,8 @@ def result_html(result: FineTuneResult) -> str:
             if result.chosen else
             "<b>It scored below the model it started from, so the dataset keeps its model.</b> Label more frames "
             "(of more trees), or pick it below to count with it anyway.")
+    if result.stopped:
+        then += f" Training {html.escape(result.stopped)}, so it was not run to the end."
     gain = ("" if result.before_f1 is None or result.after_f1 is None else
             f" ({result.after_f1 - result.before_f1:+.3f})")
     return (f"<table class='fruitapp-summary'><thead><tr><th></th><th>model</th><th>detection F1</th></tr></thead>"

@@ -145,11 +145,12 @@ class TrainResult:
 def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, base_model: Path | None = None,
           progress: Callable[[int, int, dict], None] | None = None,
           should_stop: Callable[[], bool] | None = None, checkpoint: Path | None = None,
-          resume: bool = False) -> TrainResult:
+          resume: bool = False, must_beat: float | None = None) -> TrainResult:
     """Train (or fine-tune from ``base_model``) and return the best model by validation F1;
     ``should_stop`` is asked before every step and True raises RunCancelled (the dashboard's Cancel).
     ``checkpoint``: written after every epoch (segment.checkpoint); with ``resume`` the run goes on
-    from it."""
+    from it. ``must_beat``: the validation F1 to pass (the base model's, scored as the epochs are):
+    training stops after ``patience`` epochs that never reached it, and the card says so."""
     if not samples:
         raise InputError("no labelled images to train on")
     if resume and checkpoint is None:
@@ -157,14 +158,14 @@ def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, bas
     previous_threads = torch.get_num_threads()
     torch.set_num_threads(config.threads)
     try:
-        return _train(samples, config, base_model, progress, should_stop, checkpoint, resume)
+        return _train(samples, config, base_model, progress, should_stop, checkpoint, resume, must_beat)
     finally:
         torch.set_num_threads(previous_threads)
 
 
 def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | None,
            progress: Callable[[int, int, dict], None] | None, should_stop: Callable[[], bool] | None,
-           checkpoint: Path | None, resume: bool) -> TrainResult:
+           checkpoint: Path | None, resume: bool, must_beat: float | None) -> TrainResult:
     made_with = fingerprint(config, base_model, samples)
     saved = load_checkpoint(checkpoint, made_with) if resume else None
     torch.manual_seed(config.seed)
@@ -185,7 +186,7 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
     scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=[g["lr"] for g in groups], total_steps=total_steps,
                                                     pct_start=0.15 if base_model is None else 0.05)
     best_score, best_state, best_epoch, history = -math.inf, None, 0, []
-    first_epoch, started = 1, time.perf_counter()
+    first_epoch, started, stopped = 1, time.perf_counter(), None
     if saved is not None:
         model.load_state_dict(saved.model)
         optimizer.load_state_dict(saved.optimizer)
@@ -241,6 +242,13 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
         if epoch - max(best_epoch, (3 * config.epochs) // 4) >= config.patience:
             log.info("early stop: no better validation F1 for %d epochs", config.patience)
             break
+        if must_beat is not None and val_set and epoch >= config.patience and best_score < must_beat:
+            # a fine-tune that has not come up to its base in this many epochs would only cost more
+            # time to be thrown away (the Label tab keeps the base when the new one scores lower)
+            stopped = (f"stopped after {epoch} epochs: the held-back F1 reached {best_score:.3f}, never the "
+                       f"base model's {must_beat:.3f}")
+            log.info("early stop: %s", stopped)
+            break
         if checkpoint is not None:
             save_checkpoint(checkpoint, TrainState(
                 epoch=epoch, model=model.state_dict(), optimizer=optimizer.state_dict(),
@@ -260,6 +268,7 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
         "train_images": len(train_set), "train_groups": sorted({s.group for s in train_set}),
         "validation_images": len(val_set), "validation_groups": sorted({s.group for s in val_set}),
         "best_epoch": best_epoch, "epochs_run": len(history), "seconds": round(time.perf_counter() - started, 1),
+        **({"stopped": stopped} if stopped else {}),
         "settings": {k: v for k, v in dataclasses.asdict(config).items()},
         "history": history,
     }
