@@ -100,7 +100,16 @@ def _check_every_tab(page, trees: dict[str, list[str]], counted: bool, step: str
 
     _tab(page, "Tree view")
     if counted:
-        page.wait_for_function(f"() => ({PICKED_TREE})() !== null", timeout=30_000)
+        from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+        try:
+            page.wait_for_function(f"() => ({PICKED_TREE})() !== null", timeout=15_000)
+        except PlaywrightTimeout:  # the open's own late switch to the Counts tab hid this one: once more
+            shown = page.evaluate("() => document.querySelector('.lm-TabBar-tab.lm-mod-current, "
+                                  ".p-TabBar-tab.p-mod-current')?.innerText")
+            print(f"{where}: the tree picker was not shown within 15 s (tab shown: {shown}); the tab clicked again")
+            _tab(page, "Tree view")
+            page.wait_for_function(f"() => ({PICKED_TREE})() !== null", timeout=30_000)
         picked = page.evaluate(PICKED_TREE)
         assert picked in mine, (where, picked)
         corrected = next(r[2] for r in rows if r[0] == picked)

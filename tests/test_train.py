@@ -58,7 +58,8 @@ def test_training_writes_a_loadable_model_with_its_card(pear_items, tmp_path):
     for k, item in enumerate(pear_items[:2]):
         shutil.copy(item.image_path, tmp_path / f"DSC_1_othertree_{k}.jpg")
         copies.append(LabelledImage(tmp_path / f"DSC_1_othertree_{k}.jpg", item.labels))
-    items = pear_items + copies
+    pears = pear_items[:3]  # half the bundled tiles: the calibration after training costs most of the time
+    items = pears + copies
     card = train_to_file(items, out, TINY, data_note="bundled pear tiles")
     loaded = load_model(out)
     assert loaded.card["data"] == "bundled pear tiles"
@@ -67,7 +68,7 @@ def test_training_writes_a_loadable_model_with_its_card(pear_items, tmp_path):
     text = (tmp_path / "pear.pt.card.md").read_text()
     assert "# Model card" in text and "split by tree, never by tile" in text
     assert card["train_images"] + card["validation_images"] == len(items)
-    assert card["validation_images"] in (2, len(pear_items)) and "validation" in card
+    assert card["validation_images"] in (2, len(pears)) and "validation" in card
     from fruitapp.segment.validate import FRUIT_RADIUS_CANDIDATES
 
     assert card["fruit_radius_px"] in FRUIT_RADIUS_CANDIDATES and "auto" in card["validation"]
@@ -160,10 +161,15 @@ def _small_samples() -> list[Sample]:
     return samples
 
 
-def test_a_fine_tune_that_never_comes_up_to_its_base_stops_and_says_so(tmp_path):
+def test_a_fine_tune_that_never_comes_up_to_its_base_stops_and_says_so(tmp_path, monkeypatch):
+    import fruitapp.segment.train as training
     from fruitapp.adapt.tuning import FineTuneResult, result_html
     from fruitapp.segment.train import train
+    from fruitapp.metrics.counts import DetectionMetrics
 
+    # the fruit-radius calibration after training is not what this test is about, and the slowest part
+    monkeypatch.setattr(training, "calibrate_fruit_radius",
+                        lambda model, samples, threshold: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
     samples = _small_samples()
     config = dataclasses.replace(TINY, epochs=8, patience=2, validation_fraction=0.5)
     result = train(samples, config, must_beat=1.01)  # an F1 no model reaches
