@@ -103,3 +103,12 @@ def shoot_map(context, map_url: str, path: Path) -> float:
         viewer.close()
     image = cv2.imread(str(path))
     return 0.0 if image is None else float(np.std(image))
+
+
+def type_caliper_mean(page, mm: str, trees: int) -> None:
+    """Type a caliper mean on the Yield tab (shown) and wait for the yield of ``trees`` trees."""
+    box = page.locator(".widget-inline-hbox:has-text('Caliper mean') input").first
+    box.fill(mm)
+    box.press("Enter")
+    page.wait_for_function(f"() => {{ const e = document.querySelector('.fruitapp-yield');"
+                           f" return e && / kg on {trees} trees/.test(e.innerText); }}", timeout=30_000)

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from browserkit import ARGS, CHROMIUM, offline_route, serve_dashboard, shoot_map
+from browserkit import ARGS, CHROMIUM, offline_route, serve_dashboard, shoot_map, type_caliper_mean
 
 pytestmark = pytest.mark.browser
 
@@ -198,11 +198,7 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             # sizes and yield: the user types a caliper mean on the Yield tab
             page.get_by_role("tab", name="Yield").click()
             page.get_by_text("The 3D model has no unit yet").wait_for(timeout=30_000)
-            box = page.locator(".widget-inline-hbox:has-text('Caliper mean') input").first
-            box.fill("80")
-            box.press("Enter")
-            page.wait_for_function("() => { const e = document.querySelector('.fruitapp-yield');"
-                                   " return e && / kg on 2 trees/.test(e.innerText); }", timeout=30_000)
+            type_caliper_mean(page, "80", trees=2)
             page.wait_for_function("() => Array.from(document.querySelectorAll('.js-plotly-plot')).some(p =>"
                                    " p.offsetParent && p.layout && p.layout.title && p.layout.title.text === "
                                    "'Yield per tree (kg)' && (p.data || []).some(t => (t.y || []).length === 2))",

@@ -17,7 +17,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from browserkit import CHROMIUM, open_dashboard, serve_dashboard
+from browserkit import CHROMIUM, open_dashboard, serve_dashboard, type_caliper_mean
 
 pytestmark = pytest.mark.browser
 
@@ -251,11 +251,7 @@ def test_no_stale_number_on_any_tab_through_a_random_walk(tmp_path, rendered_orc
             # a caliper mean typed over calipers.csv: the page says which tree it sizes, and it sizes only that one
             _tab(page, "Yield")
             page.get_by_text("1 of 2 trees have their own caliper sample in calipers.csv").wait_for(timeout=30_000)
-            box = page.locator(".widget-inline-hbox:has-text('Caliper mean') input").first
-            box.fill("80")
-            box.press("Enter")
-            page.wait_for_function("() => { const e = document.querySelector('.fruitapp-yield');"
-                                   " return e && / kg on 2 trees/.test(e.innerText); }", timeout=30_000)
+            type_caliper_mean(page, "80", trees=2)
             assert "sizes only the other 1 (tree_02)" in page.inner_text("body")
             rows = _counts_table(page)
             heads = page.evaluate("() => Array.from(document.querySelectorAll('table.fruitapp-counts thead th'))"

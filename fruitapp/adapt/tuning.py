@@ -166,8 +166,10 @@ def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epoch
     _, held = split_by_group(samples, config.validation_fraction, config.seed)
     before = must_beat = None
     if held:
-        before = evaluate_samples(loaded.model, held, 1.0, threshold=float(loaded.card.get("threshold", 0.5))).f1
-        must_beat = evaluate_samples(loaded.model, held, 1.0).f1  # as training scores its epochs
+        threshold = float(loaded.card.get("threshold", 0.5))
+        before = evaluate_samples(loaded.model, held, 1.0, threshold=threshold).f1
+        # as training scores its epochs (at 0.5): scored again only where the card's threshold differs
+        must_beat = before if threshold == 0.5 else evaluate_samples(loaded.model, held, 1.0).f1
     should_stop = (lambda: stop.is_set()) if stop is not None else None
     result = train(samples, config, base_model=base_path, progress=progress, should_stop=should_stop,
                    must_beat=must_beat)

@@ -12,8 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import os
-import tempfile
+import io
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from ..core.atomic import atomic_write_bytes
 from ..core.errors import InputError
 from .samples import Sample
 from .trainconfig import TrainConfig
@@ -66,18 +66,12 @@ class TrainState:
 
 
 def save_checkpoint(path: Path, state: TrainState, made_with: dict[str, Any]) -> None:
-    """Write the checkpoint through a temporary file and a rename: a run killed while writing keeps
-    the previous epoch's."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(handle, "wb") as f:
-            torch.save({"format": CHECKPOINT_FORMAT, "format_version": CHECKPOINT_VERSION, "made_with": made_with,
-                        **dataclasses.asdict(state)}, f)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """Write the checkpoint atomically (as ``infer.save_model`` writes a model): a run killed while
+    writing keeps the previous epoch's."""
+    buffer = io.BytesIO()
+    torch.save({"format": CHECKPOINT_FORMAT, "format_version": CHECKPOINT_VERSION, "made_with": made_with,
+                **dataclasses.asdict(state)}, buffer)
+    atomic_write_bytes(path, buffer.getvalue())
 
 
 def load_checkpoint(path: Path, made_with: dict[str, Any]) -> TrainState:
