@@ -1,7 +1,14 @@
-"""Fine-tuning benchmark: the shipped apple model adapted to pears with 10 and 30 labelled tiles,
-scored on pear trees held out of fine-tuning; and the time to fine-tune on 10 frames of 1280x960.
+"""Fine-tuning benchmark: the shipped apple model adapted to pears (or green apples) with 10 and 30
+labelled tiles, scored on trees held out of fine-tuning; and the time to fine-tune on 10 frames of
+1280x960. Each fine-tune runs with the defaults (the best epoch on held-back trees) and, with
+``--compare-refit``, also with ``refit`` (the final model trained again on every tile for the
+epochs chosen, kept where it scores at least as well on the held-back tiles).
 
-    python -m bench finetune [--base fruitapp/segment/weights/apple_fcn8s.pt] [--frames-only]
+    python -m bench finetune [--base fruitapp/segment/weights/apple_fcn8s.pt] [--fruit pear|green]
+        [--compare-refit] [--frames-only]
+
+Green apples: the test tiles are the shipped models' green test trees (``bench.common.apple_sets_split``),
+the labelled tiles are drawn from the other green trees.
 """
 
 from __future__ import annotations
@@ -13,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from bench.common import pear_items, stopwatch
+from bench.common import apple_sets_split, pear_items, stopwatch
 from fruitapp.segment.infer import SHIPPED_MODEL, load_model
 from fruitapp.segment.labels import FruitLabels, LabelledImage
 from fruitapp.segment.train import train_to_file, TrainConfig, validation_scales
@@ -48,15 +55,25 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--base", type=Path, default=SHIPPED_MODEL)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--fruit", choices=["pear", "green"], default="pear")
+    parser.add_argument("--compare-refit", action="store_true",
+                        help="also fine-tune with the final model trained again on every tile (refit)")
     parser.add_argument("--frames-only", action="store_true", help="only time the fine-tune on 10 frames")
     args = parser.parse_args()
-    items = pear_items()
-    trees = sorted({group_of(i.image_path) for i in items})
     rng = np.random.default_rng(args.seed)
-    held = set(rng.choice(trees, TEST_TREES, replace=False).tolist())
-    pool = [i for i in items if group_of(i.image_path) not in held]
-    test = load_samples([i for i in items if group_of(i.image_path) in held])
-    print(f"Base {args.base.name}; pear test: {len(test)} tiles of held-out trees {', '.join(sorted(held))}\n")
+    if args.fruit == "pear":
+        items = pear_items()
+        trees = sorted({group_of(i.image_path) for i in items})
+        held = set(rng.choice(trees, TEST_TREES, replace=False).tolist())
+        pool = [i for i in items if group_of(i.image_path) not in held]
+        test = load_samples([i for i in items if group_of(i.image_path) in held])
+    else:
+        train_items, tests, _ = apple_sets_split()
+        pool = [i for i in train_items if "applebbch76" in i.image_path.parts]
+        test = load_samples(tests["green"])
+        held = {s.group for s in test}
+    print(f"Base {args.base.name}; {args.fruit} test: {len(test)} tiles of {len(held)} held-out trees "
+          f"{', '.join(sorted(held))}\n")
     print("| training | tiles | minutes | test P | test R | test F1 (tile scale) | test F1 (frame scale 0.45) "
           "| test P, R, F1 (automatic scale, as fruitapp detect) |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |")
@@ -79,14 +96,20 @@ def main() -> None:
     print(f"| apple model as shipped | 0 | 0 | {m1.precision:.3f} | {m1.recall:.3f} | {m1.f1:.3f} | {m2.f1:.3f} | "
           f"{auto(m3)} |", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
+        variants = [("fine-tuned (defaults)", TrainConfig.fine_tune(seed=args.seed))]
+        if args.compare_refit:
+            variants.append(("with the refit", TrainConfig.fine_tune(seed=args.seed, refit=True)))
         for count in (10, 30):
             chosen = [pool[i] for i in sorted(rng.choice(len(pool), count, replace=False))]
-            out = Path(tmp) / f"pear{count}.pt"
-            with stopwatch() as watch:
-                train_to_file(chosen, out, TrainConfig.fine_tune(seed=args.seed), base_model=args.base)
-            m1, m2, m3 = scores(out)
-            print(f"| fine-tuned (defaults) | {count} | {watch.seconds / 60:.1f} | {m1.precision:.3f} | {m1.recall:.3f} | "
-                  f"{m1.f1:.3f} | {m2.f1:.3f} | {auto(m3)} |", flush=True)
+            for label, config in variants:
+                out = Path(tmp) / f"{args.fruit}{count}.pt"
+                with stopwatch() as watch:
+                    card = train_to_file(chosen, out, config, base_model=args.base)
+                m1, m2, m3 = scores(out)
+                epochs = (f"; {card['refit']['epochs']} epochs chosen" if card.get("refit") else
+                          "; discarded" if card.get("refit_discarded") else "")
+                print(f"| {label}{epochs} | {count} | {watch.seconds / 60:.1f} | {m1.precision:.3f} | {m1.recall:.3f} | "
+                      f"{m1.f1:.3f} | {m2.f1:.3f} | {auto(m3)} |", flush=True)
         time_frames(pool, Path(tmp), args)
 
 
@@ -96,9 +119,10 @@ def time_frames(pool, tmp: Path, args) -> None:
     config = TrainConfig.fine_tune(seed=args.seed, eval_scales=validation_scales(frames))
     with stopwatch() as watch:
         card = train_to_file(frames, tmp / "frames.pt", config, base_model=args.base)
+    final = (f", then {card['refit']['epochs']} epochs on all 10 frames" if card.get("refit") else "")
     print(f"\nFine-tuning with default settings on 10 labelled 1280x960 frames: "
           f"{watch.seconds / 60:.1f} minutes (validation scales {config.eval_scales}, "
-          f"{card['epochs_run']} epochs of {config.steps_per_epoch} batches)")
+          f"{card['epochs_run']} epochs of {config.steps_per_epoch} batches{final})")
 
 
 if __name__ == "__main__":

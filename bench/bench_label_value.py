@@ -84,12 +84,24 @@ def time_only(args, width: int, height: int) -> None:
     session = LabelSession(dataset)
     truth = {t: truth_boxes(root / t, VISIBLE) for t in dataset.trees}
     label_from_truth(dataset, session, session.suggestions(10), truth)
+    said: dict = {}
+
+    def progress(epoch: int, epochs: int, row: dict) -> None:
+        if "at_most_seconds" in row:  # what the page says up front, from the first steps measured
+            said.update(row, epochs=epochs)
+        elif not row.get("final"):
+            said["choosing"] = epoch
+
     with stopwatch() as watch:
-        result = fine_tune_dataset(dataset, "fast", choose=False)
+        result = fine_tune_dataset(dataset, "fast", choose=False, progress=progress)
+    final = (f", then the final model on all {result.train_frames} frames for the {result.final_epochs} epochs "
+             "chosen" if result.final_epochs else "")
     print(f"The Label tab's fine-tune with default settings on 10 labelled {width}x{height} frames of "
           f"{len(dataset.trees)} trees: {watch.seconds / 60:.1f} minutes (held-back F1 "
           f"{result.before_f1:.3f} -> {result.after_f1:.3f}, {result.validation_frames} frames of "
-          f"{', '.join(result.validation_trees)} held back)")
+          f"{', '.join(result.validation_trees)} held back; {said.get('choosing')} of {said.get('epochs')} epochs "
+          f"run to choose{final}). Said up front: at most {said.get('at_most_seconds', 0) / 60:.1f} minutes for "
+          f"the {said.get('epochs')} epochs (measured {said.get('step_seconds')} s a step).")
 
 
 def main() -> None:

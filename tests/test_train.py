@@ -3,6 +3,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from conftest import SAMPLE_TILES
 from fruitapp.core.config import SegmentConfig
@@ -35,13 +36,29 @@ def test_augment_keeps_image_and_mask_aligned():
     image = np.zeros((200, 300, 3), np.uint8)
     image[..., 0] = mask * 255  # red where the mask is
     sample = Sample(image, mask, np.zeros((0, 4)), "t", "x")
-    config = dataclasses.replace(TINY, crop=96, hue_shift=0, saturation=0, brightness=0, blur_probability=0)
+    config = dataclasses.replace(TINY, crop=96, hue_shift=0, saturation=0, brightness=0, blur_probability=0, jpeg_probability=0)
     for _ in range(10):
         crop, crop_mask = augment(sample, config, rng)
         assert crop.shape == (96, 96, 3) and crop_mask.shape == (96, 96)
         assert set(np.unique(crop_mask)) <= {0, 1}
         agree = ((crop[..., 0] > 127) == (crop_mask == 1)).mean()
         assert agree > 0.97
+
+
+def test_jpeg_augmentation_compresses_the_crop_only():
+    noise = np.random.default_rng(0).integers(0, 256, (200, 300, 3), dtype=np.uint8)
+    mask = np.zeros((200, 300), np.uint8)
+    mask[50:120, 80:150] = 1
+    sample = Sample(noise, mask, np.zeros((0, 4)), "t", "x")
+    plain = dataclasses.replace(TINY, crop=96, rotation_deg=0, hue_shift=0, saturation=0, brightness=0,
+                                blur_probability=0, jpeg_probability=0)
+    compressed = dataclasses.replace(plain, jpeg_probability=1.0)
+    for seed in range(3):
+        image, crop_mask = augment(sample, plain, np.random.default_rng(seed))
+        jpeg_image, jpeg_mask = augment(sample, compressed, np.random.default_rng(seed))
+        assert jpeg_image.shape == image.shape and jpeg_image.dtype == np.uint8
+        assert np.array_equal(jpeg_mask, crop_mask)  # the label is untouched
+        assert np.abs(jpeg_image.astype(int) - image.astype(int)).mean() > 5  # noise does not survive JPEG
 
 
 @pytest.fixture(scope="module")
@@ -171,8 +188,9 @@ def test_a_fine_tune_that_never_comes_up_to_its_base_stops_and_says_so(tmp_path,
     monkeypatch.setattr(training, "calibrate_fruit_radius",
                         lambda model, samples, threshold: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
     samples = _small_samples()
-    config = dataclasses.replace(TINY, epochs=8, patience=2, validation_fraction=0.5)
+    config = dataclasses.replace(TINY, epochs=8, patience=2, validation_fraction=0.5, refit=True)
     result = train(samples, config, must_beat=1.01)  # an F1 no model reaches
+    assert "refit" not in result.card  # a model that will not be chosen is not trained again
     assert result.card["validation_images"] == 2
     assert result.card["epochs_run"] == 2 and "stopped after 2 epochs" in result.card["stopped"]
     assert "never the base model's 1.010" in result.card["stopped"]
@@ -180,3 +198,78 @@ def test_a_fine_tune_that_never_comes_up_to_its_base_stops_and_says_so(tmp_path,
                              validation_trees=("t2",), seconds=40.0, base="fast", stopped=result.card["stopped"])
     text = result_html(outcome)
     assert "keeps its model" in text and "Training stopped after 2 epochs" in text
+
+
+def test_a_refit_trains_the_epochs_chosen_on_held_back_trees_again_on_every_image(monkeypatch):
+    import fruitapp.segment.train as training
+    from fruitapp.metrics.counts import DetectionMetrics
+
+    monkeypatch.setattr(training, "calibrate_fruit_radius",
+                        lambda model, samples, threshold: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
+    samples = _small_samples()
+    config = dataclasses.replace(TINY, epochs=3, steps_per_epoch=4, patience=10, validation_fraction=0.5)
+    rows = []
+    chosen = training.train(samples, config)
+    refitted = training.train(samples, dataclasses.replace(config, refit=True),
+                              progress=lambda epoch, total, row: rows.append((epoch, total, row)))
+    card = refitted.card
+    best = chosen.card["best_epoch"]
+    assert card["best_epoch"] == best and card["refit"]["epochs"] == best
+    assert card["refit"]["images"] == len(samples) == card["train_images"]
+    assert len(card["refit"]["history"]) == best
+    # calibrated on the held-back trees by the choosing run, which is what the card reports
+    assert card["threshold"] == chosen.card["threshold"] and card["validation"] == chosen.card["validation"]
+    assert "validation ones included" in training.model_card_markdown(card)
+    a, b = chosen.model.state_dict(), refitted.model.state_dict()
+    assert any(not torch.equal(a[k], b[k]) for k in a)  # the held-back images trained it too
+    # progress: the measured cost per step first, then the choosing epochs, then the final ones after them
+    assert rows[0][0] == 0 and rows[0][2]["step_seconds"] > 0
+    choosing = [r for r in rows[1:] if not r[2].get("final")]
+    final = [r for r in rows if r[2].get("final")]
+    assert [r[0] for r in choosing] == [1, 2, 3]
+    assert [(e, t) for e, t, _ in final] == [(3 + k, 3 + best) for k in range(1, best + 1)]
+
+
+def test_the_label_tabs_progress_says_up_front_how_long_training_takes():
+    from fruitapp.adapt.tuning import FineTuneJob
+
+    said = []
+    job = FineTuneJob(None, on_progress=lambda text, fraction: said.append((text, fraction)))
+    job._started = 0.0
+    job._epoch(0, 30, {"epoch": 0, "step_seconds": 0.25, "at_most_seconds": 262.5, "refit": True,
+                       "steps_per_epoch": 30})
+    assert "at most 4 min 22 s for 30 epochs" in said[-1][0] and "0.25 s a step" in said[-1][0]
+    assert "then the final model on every labelled frame" in said[-1][0]
+    job._epoch(1, 30, {"epoch": 1, "f1@1.0": 0.81})
+    assert said[-1][0].startswith("Epoch 1 of 30, held-back F1 0.81")
+    job._epoch(13, 20, {"epoch": 13, "final": True})
+    job._epoch(14, 20, {"epoch": 14, "final": True})
+    assert said[-1][0].startswith("The final model on every labelled frame: epoch 2 of 8; about 45 s left")
+
+
+def test_a_refit_that_scores_below_the_choosing_model_is_discarded(monkeypatch):
+    import fruitapp.segment.train as training
+    from fruitapp.metrics.counts import DetectionMetrics
+
+    monkeypatch.setattr(training, "calibrate_fruit_radius",
+                        lambda model, samples, threshold: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
+    monkeypatch.setattr(training, "refit_scores", lambda model, held, config, card: (0.41, 0.62))
+    config = dataclasses.replace(TINY, epochs=2, steps_per_epoch=2, patience=10, validation_fraction=0.5)
+    samples = _small_samples()
+    chosen = training.train(samples, config)
+    kept = training.train(samples, dataclasses.replace(config, refit=True))
+    assert "refit" not in kept.card and "scored 0.410 on the held-back images" in kept.card["refit_discarded"]
+    assert kept.card["train_images"] == chosen.card["train_images"] < len(samples)
+    a, b = chosen.model.state_dict(), kept.model.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)  # the choosing run's model, as if no refit had run
+
+
+def test_the_fine_tune_result_says_which_model_it_kept(tmp_path):
+    from fruitapp.adapt.tuning import FineTuneResult, result_html
+
+    common = dict(model=tmp_path / "m.pt", before_f1=0.70, after_f1=0.78, validation_frames=2,
+                  validation_trees=("t2",), seconds=90.0, base="fast", chosen=True)
+    refitted = result_html(FineTuneResult(train_frames=10, final_epochs=9, **common))
+    assert "the held-back frames chose 9 epochs" in refitted and "on all 10 labelled frames" in refitted
+    kept = result_html(FineTuneResult(train_frames=8, refit_discarded="it scored 0.41", **common))
+    assert "trained on 8 frames" in kept and "was not kept: it scored 0.41" in kept

@@ -133,6 +133,11 @@ class FineTuneResult:
     """Chosen for the dataset: it scored at least the model it started from (or no tree was held back)."""
     stopped: str | None = None
     """Why training stopped before its epochs, when it never came up to the model it started from."""
+    final_epochs: int | None = None
+    """The epochs the held-back frames chose, for which the final model trained again on every labelled
+    frame (``TrainConfig.refit``); None when the chosen model is the one that trained without them."""
+    refit_discarded: str | None = None
+    """Why the model trained again on every frame was not kept (the one that chose is)."""
 
 
 def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epochs: int | None = None,
@@ -145,7 +150,7 @@ def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epoch
     from ..core.config import SegmentConfig
     from ..segment.infer import SEQUENCE_FRUIT_RADIUS_PX, load_model, model_path, save_model
     from ..segment.samples import at_fruit_radius, load_samples, split_by_group
-    from ..segment.train import TrainConfig, model_card_markdown, train
+    from ..segment.train import TrainConfig, model_card_markdown, seconds_at_most, train
     from ..segment.validate import evaluate_samples
     from ..core.atomic import atomic_write_text
 
@@ -165,13 +170,25 @@ def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epoch
                               SegmentConfig().max_side)
     _, held = split_by_group(samples, config.validation_fraction, config.seed)
     before = must_beat = None
+    scoring_seconds = 0.0
     if held:
         threshold = float(loaded.card.get("threshold", 0.5))
+        clock = time.perf_counter()
         before = evaluate_samples(loaded.model, held, 1.0, threshold=threshold).f1
+        scoring_seconds = time.perf_counter() - clock  # what scoring an epoch costs (the same frames, scale)
         # as training scores its epochs (at 0.5): scored again only where the card's threshold differs
         must_beat = before if threshold == 0.5 else evaluate_samples(loaded.model, held, 1.0).f1
     should_stop = (lambda: stop.is_set()) if stop is not None else None
-    result = train(samples, config, base_model=base_path, progress=progress, should_stop=should_stop,
+
+    def report(epoch: int, epochs: int, row: dict) -> None:
+        if progress is None:
+            return
+        if "step_seconds" in row:
+            row = {**row, "at_most_seconds": round(seconds_at_most(config, row["step_seconds"], scoring_seconds), 1),
+                   "refit": bool(held) and config.refit, "steps_per_epoch": config.steps_per_epoch}
+        progress(epoch, epochs, row)
+
+    result = train(samples, config, base_model=base_path, progress=report, should_stop=should_stop,
                    must_beat=must_beat)
     after = result.card.get("validation", {}).get("1.0", {}).get("f1")
     created = datetime.datetime.now()
@@ -184,11 +201,14 @@ def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epoch
         atomic_write_text(Path(str(out) + ".card.md"), model_card_markdown(card))
     except OSError as exc:
         raise InputError(f"cannot save the model ({exc.strerror})", out.parent) from exc
-    outcome = FineTuneResult(model=out, before_f1=before, after_f1=after, train_frames=len(samples) - len(held),
+    refit = result.card.get("refit")
+    outcome = FineTuneResult(model=out, before_f1=before, after_f1=after,
+                             train_frames=len(samples) if refit else len(samples) - len(held),
                              validation_frames=len(held), validation_trees=tuple(sorted({s.group for s in held})),
                              seconds=round(time.perf_counter() - started, 1), base=str(base or "fast"),
                              chosen=choose and (before is None or after is None or after >= before),
-                             stopped=result.card.get("stopped"))
+                             stopped=result.card.get("stopped"), final_epochs=refit["epochs"] if refit else None,
+                             refit_discarded=result.card.get("refit_discarded"))
     write_model_summary(out, {**dataclasses.asdict(outcome), "model": out.name,
                               "created": created.strftime("%Y-%m-%d %H:%M")})
     if outcome.chosen:
@@ -211,12 +231,18 @@ def result_html(result: FineTuneResult) -> str:
             "(of more trees), or pick it below to count with it anyway.")
     if result.stopped:
         then += f" Training {html.escape(result.stopped)}, so it was not run to the end."
+    if result.refit_discarded:
+        then += (" The model trained again on every labelled frame was not kept: "
+                 f"{html.escape(result.refit_discarded)}.")
+    trained = (f"the held-back frames chose {_n(result.final_epochs, 'epoch')}, for which the final model trained "
+               f"again on all {_n(result.train_frames, 'labelled frame')} (their F1 above is of the run that chose)"
+               if result.final_epochs else f"trained on {_n(result.train_frames, 'frame')}")
     gain = ("" if result.before_f1 is None or result.after_f1 is None else
             f" ({result.after_f1 - result.before_f1:+.3f})")
     return (f"<table class='fruitapp-summary'><thead><tr><th></th><th>model</th><th>detection F1</th></tr></thead>"
             f"<tr><td>before</td><td>{html.escape(Path(result.base).name)}</td><td>{f1(result.before_f1)}</td></tr>"
             f"<tr><td>after</td><td>{html.escape(result.model.name)}</td><td><b>{f1(result.after_f1)}</b>{gain}</td></tr>"
-            f"</table><p>F1 on {held}; trained on {_n(result.train_frames, 'frame')} in {result.seconds:.0f} s. "
+            f"</table><p>F1 on {held}; {trained} in {result.seconds:.0f} s. "
             f"Saved as <code>{html.escape(str(result.model))}</code> with its model card. {then}</p>")
 
 
@@ -238,6 +264,9 @@ class FineTuneJob:
         self.error: str | None = None
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._started = 0.0
+        self._training_started: float | None = None
+        self._final_from: int | None = None
+        self._epoch_seconds = 0.0
         self._finished = False
 
     def start(self) -> FineTuneJob:
@@ -258,7 +287,21 @@ class FineTuneJob:
         self.stop.set()
 
     def _epoch(self, epoch: int, epochs: int, row: dict) -> None:
-        elapsed = time.perf_counter() - self._started
+        if "at_most_seconds" in row:  # measured on the first training steps, before any epoch ends
+            self._training_started = time.perf_counter()
+            self._epoch_seconds = row["steps_per_epoch"] * row["step_seconds"]
+            then = (", then the final model on every labelled frame for the epochs they choose"
+                    if row.get("refit") else "")
+            self.on_progress(f"Training: at most {_duration(row['at_most_seconds'])} for {epochs} epochs "
+                             f"(measured: {row['step_seconds']:.2f} s a step; it may stop early), then a short "
+                             f"calibration{then}.", 0.0)
+            return
+        elapsed = time.perf_counter() - (self._training_started or self._started)
+        if row.get("final"):
+            first = self._final_from = self._final_from or epoch - 1
+            self.on_progress(f"The final model on every labelled frame: epoch {epoch - first} of {epochs - first}; "
+                             f"about {_duration(self._epoch_seconds * (epochs - epoch))} left.", epoch / epochs)
+            return
         left = elapsed / epoch * (epochs - epoch)
         f1 = next((v for k, v in row.items() if k.startswith("f1@")), None)
         score = f", held-back F1 {f1:.2f}" if f1 is not None else ""

@@ -36,7 +36,7 @@ def cmd_detect(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     from ..segment.infer import model_path
     from ..segment.labels import load_labelled_images
-    from ..segment.train import TrainConfig, train_to_file, validation_scales
+    from ..segment.train import TrainConfig, seconds_at_most, train_to_file, validation_scales
 
     new_model = args.from_scratch or args.encoder is not None
     if args.model is not None and new_model:
@@ -48,7 +48,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     changes = {k: v for k, v in (("epochs", args.epochs), ("steps_per_epoch", args.steps_per_epoch),
                                  ("width", args.width), ("stem", args.stem), ("encoder", args.encoder),
                                  ("validation_fraction", args.validation_fraction),
-                                 ("seed", args.seed)) if v is not None}
+                                 ("seed", args.seed), ("refit", args.refit or None)) if v is not None}
     try:
         config = dataclasses.replace(config, **changes)
     except ValueError as exc:
@@ -60,6 +60,15 @@ def cmd_train(args: argparse.Namespace) -> int:
     bar = tqdm(total=config.epochs, desc="train", unit="epoch", disable=args.quiet)
 
     def progress(epoch: int, total: int, row: dict) -> None:
+        if "step_seconds" in row:  # measured on the first steps
+            if not args.quiet:
+                bar.write(f"training: at most {seconds_at_most(config, row['step_seconds']) / 60:.1f} min for "
+                          f"{config.epochs} epochs at {row['step_seconds']:.2f} s a step, plus scoring the "
+                          "validation images (early stopping ends sooner)"
+                          + (", then the final model on every image for the epochs chosen"
+                             if config.refit and config.validation_fraction > 0 else ""))
+            return
+        bar.total = total  # the final model's epochs follow the choosing run's (refit)
         bar.n = epoch  # a resumed run starts at its checkpoint's epoch
         bar.set_postfix({k: v for k, v in row.items() if k != "epoch"}, refresh=False)
         bar.refresh()
@@ -88,8 +97,8 @@ def add_parsers(sub, common) -> None:
                                    "results (image, bbox [x,y,w,h], score, area).")
     p.add_argument("images", type=Path, metavar="IMAGES", help="an image file or a folder of images")
     p.add_argument("--out", required=True, type=Path, metavar="DIR")
-    p.add_argument("--model", type=Path, metavar="PATH|NAME", help="model from `fruitapp train`, or fast / accurate "
-                   "(shipped; default fast)")
+    p.add_argument("--model", type=Path, metavar="PATH|NAME", help="model from `fruitapp train`, or fast / accurate / "
+                   "apples (shipped; default fast; apples for green apples)")
     p.add_argument("--threshold", type=float,
                    help="fruit probability threshold (default: the one calibrated for the model, in its card)")
     p.add_argument("--min-area", type=int, metavar="PX",
@@ -130,6 +139,9 @@ def add_parsers(sub, common) -> None:
                    help="share of trees held out for early stopping (default 0.2; 0 = none)")
     p.add_argument("--classes", type=int, nargs="+", metavar="ID", help="YOLO classes that are fruit (default: all)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--refit", action="store_true",
+                   help="after choosing the epochs on the validation trees, train again on every image for that many "
+                        "(kept only where it scores at least as well on them; on pears it did not pay)")
     p.add_argument("--resume", action="store_true",
                    help="go on from MODEL.pt.checkpoint, which an interrupted run of the same command leaves after "
                         "every finished epoch (a long run can be stopped and started again)")

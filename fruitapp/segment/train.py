@@ -1,7 +1,7 @@
 """Training and fine-tuning the FCN from a few labelled images (the paper: "training the FCN for
 fruit segmentation using only a few labeled images ... achieves reasonable performance").
 
-* Augmentation: flips, scale, rotation, colour and brightness jitter, blur. The shared tiles are
+* Augmentation: flips, scale, rotation, colour and brightness jitter, blur, JPEG re-encoding. The shared tiles are
   640 px crops of 3008x2000 photos, while a 1280x960 frame shows fruit at about 0.4-0.5x their tile
   size; the default scale range (0.3-1.2) covers both, and more: within one orchard frame, near
   fruit are several times the size of far ones. (A model trained on 0.3-0.75 only scored held-out
@@ -43,6 +43,9 @@ from .lite import IMAGENET_ATTRIBUTION, LiteFCN8s
 from .model import FCN8s, SegmentationNet
 
 log = logging.getLogger(__name__)
+
+STEP_PROBE = 3
+"""Training steps timed at the start (after one warm-up step) for the measured cost per step."""
 
 
 def new_model(config: TrainConfig) -> SegmentationNet:
@@ -123,6 +126,10 @@ def augment(sample: Sample, config: TrainConfig, rng: np.random.Generator,
         kernel = np.zeros((k, k), np.float32)
         kernel[k // 2] = 1.0 / k  # motion blur along the walking direction
         image = cv2.filter2D(image, -1, kernel)
+    if config.jpeg_probability > 0 and rng.random() < config.jpeg_probability:  # no draw when off: as before
+        quality = int(rng.integers(30, 91))
+        encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])[1]
+        image = cv2.imdecode(encoded, cv2.IMREAD_UNCHANGED)
     return image, mask
 
 
@@ -140,6 +147,12 @@ def segmentation_loss(logits: torch.Tensor, target: torch.Tensor, config: TrainC
 class TrainResult:
     model: SegmentationNet
     card: dict[str, Any]
+
+
+def seconds_at_most(config: TrainConfig, step_seconds: float, validation_seconds: float = 0.0) -> float:
+    """How long the epochs of ``config`` take at most (early stopping ends sooner), from a measured cost
+    per step and per scoring of the validation images; a refit then adds its chosen epochs' steps."""
+    return config.epochs * (config.steps_per_epoch * step_seconds + validation_seconds)
 
 
 def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, base_model: Path | None = None,
@@ -202,9 +215,17 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
     weights /= weights.sum()
     fruit_pixels = [np.flatnonzero(s.mask) for s in train_set]
     bfloat16 = config.precision == "auto" and resolve_precision("auto") == "bfloat16"
+    step_clock: list[float] = []
     for epoch in range(first_epoch, config.epochs + 1):
         losses = []
         for _ in range(config.steps_per_epoch):
+            if epoch == first_epoch and len(step_clock) < STEP_PROBE + 1:
+                # the first step warms up; the next STEP_PROBE give a measured cost per step, reported
+                # once (progress's epoch 0) so that a caller can say up front how long training takes
+                step_clock.append(time.perf_counter())
+                if len(step_clock) == STEP_PROBE + 1 and progress and first_epoch == 1:
+                    progress(0, config.epochs, {"epoch": 0, "step_seconds": round(
+                        (step_clock[-1] - step_clock[1]) / (STEP_PROBE - 1), 4)})
             if should_stop is not None and should_stop():
                 raise RunCancelled("training cancelled")
             batch = [augment(train_set[i], config, rng, fruit_pixels[i])
@@ -227,8 +248,8 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
                 row[f"p@{scale}"] = round(m.precision, 3)
                 row[f"r@{scale}"] = round(m.recall, 3)
             score = float(np.mean([m.f1 for m in scores.values()]))
-        else:
-            score = -row["loss"]
+        else:  # nothing held back: the schedule's end is the model
+            score = float(epoch)
         history.append(row)
         if score > best_score:
             best_score, best_epoch = score, epoch
@@ -290,7 +311,46 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
         card["validation"]["auto"] = auto.to_dict()
     elif "fruit_radius_px" in base_card:
         card["fruit_radius_px"] = base_card["fruit_radius_px"]
+    if config.refit and val_set and stopped is None and (must_beat is None or best_score >= must_beat):
+        model = _refit(samples, config, base_model, best_epoch, len(history), progress, should_stop, card) or model
     return TrainResult(model=model, card=card)
+
+
+def _refit(samples: Sequence[Sample], config: TrainConfig, base_model: Path | None, epochs: int, done: int,
+           progress: Callable[[int, int, dict], None] | None, should_stop: Callable[[], bool] | None,
+           card: dict[str, Any]) -> SegmentationNet | None:
+    """``config.refit``: the chosen number of epochs, its schedule run whole (warm-up and anneal in
+    ``epochs``), from the same start, on every image; ``card`` (the choosing run's) says so. Progress
+    goes on from the ``done`` epochs. (Stopping the choosing run's schedule at its best epoch instead
+    left the learning rate high: pears refitted on 10 tiles scored F1 0.26 against 0.59.)"""
+    def final_progress(epoch: int, total: int, row: dict) -> None:
+        if progress is not None and epoch:
+            progress(done + epoch, done + epochs, {**row, "epoch": done + epoch, "final": True})
+
+    final = _train(samples, dataclasses.replace(config, epochs=epochs, validation_fraction=0.0, refit=False),
+                   base_model, final_progress, should_stop, None, False, None)
+    card["seconds"] = round(card["seconds"] + final.card["seconds"], 1)
+    held = [s for s in samples if s.group in set(card["validation_groups"])]
+    refit_f1, chosen_f1 = refit_scores(final.model, held, config, card)
+    if refit_f1 < chosen_f1:
+        card["refit_discarded"] = (f"the model trained again on every image scored {refit_f1:.3f} on the held-back "
+                                   f"images it learnt, below the {chosen_f1:.3f} of the one that never saw them")
+        log.info("refit discarded: %s", card["refit_discarded"])
+        return None
+    card["refit"] = {"epochs": epochs, "images": len(samples), "seconds": final.card["seconds"],
+                     "history": final.card["history"], "held_back_f1": round(refit_f1, 4)}
+    card["train_images"], card["train_groups"] = len(samples), sorted({s.group for s in samples})
+    return final.model
+
+
+def refit_scores(model: SegmentationNet, held: Sequence[Sample], config: TrainConfig,
+                 card: dict[str, Any]) -> tuple[float, float]:
+    """(the refitted model's, the choosing model's) mean F1 on the held-back images at the card's
+    threshold. The refit learnt those images, so its score can only flatter it: one below the choosing
+    model's means the refit went wrong, and the choosing model is kept."""
+    threshold = float(card.get("threshold", 0.5))
+    refit = float(np.mean([evaluate_samples(model, held, scale, threshold=threshold).f1 for scale in config.eval_scales]))
+    return refit, float(np.mean([card["validation"][str(scale)]["f1"] for scale in config.eval_scales]))
 
 
 def train_to_file(items: Sequence[LabelledImage], out: Path, config: TrainConfig, *, base_model: Path | None = None,
@@ -324,6 +384,9 @@ def model_card_markdown(card: dict[str, Any]) -> str:
              f"- Validation images: {card['validation_images']} from groups "
              f"{', '.join(card['validation_groups']) or '(none)'} (split by tree, never by tile)",
              f"- Best epoch: {card['best_epoch']} of {card['epochs_run']} run; training time {card['seconds']} s",
+             *([f"- Final model: trained again on all {card['refit']['images']} images (the validation ones "
+                f"included) for the {card['refit']['epochs']} epochs chosen on validation; the validation scores "
+                "below are of the run that chose them"] if card.get("refit") else []),
              f"- Probability threshold: {card.get('threshold', 0.5)} (best mean validation F1; used when the "
              "config's segment.threshold is null)",
              f"- Fruit radius for the automatic scale: {card.get('fruit_radius_px', 'none (14 px used)')} px "

@@ -41,11 +41,21 @@ class TrainConfig:
     saturation: float = 0.3
     brightness: float = 0.35
     blur_probability: float = 0.25
+    jpeg_probability: float = 0.25
+    """Share of crops re-encoded as JPEG at quality 30-90: orchard video and phone photos are compressed.
+    Off when fine-tuning (``fine_tune``), whose images are the user's own frames, JPEG already."""
     separate_touching: bool = True
     """Train on masks where touching fruit are kept apart by a background gap (one blob per fruit)."""
     fruit_weight: float = 3.0
     dice_weight: float = 1.0
     validation_fraction: float = 0.2
+    refit: bool = False
+    """After choosing the best epoch on the held-back trees, train again from the same start on every
+    image (held-back ones included) for that many epochs, the schedule fitted to them; its threshold and
+    fruit radius stay those calibrated on the held-back trees, and a refit that scores below the
+    choosing model on those images (which it learnt) is discarded. Off by default: on pears it did not
+    pay (10 tiles: discarded, +41% time; 30 tiles: held-out F1 0.599 against 0.592, +54% time;
+    `python -m bench finetune --compare-refit`, 2026-12-22)."""
     patience: int = 8
     """Stop after this many epochs without a better validation F1 (counted in the last quarter)."""
     eval_scales: tuple[float, ...] = (1.0, 0.45)
@@ -75,5 +85,6 @@ class TrainConfig:
     def fine_tune(cls, **changes: Any) -> TrainConfig:
         """Defaults for fine-tuning: fewer steps from a trained start, sized so that 10 labelled
         1280x960 frames fine-tune in under 5 minutes on 2 cores (docs/BENCHMARKS.md)."""
-        return dataclasses.replace(cls(epochs=30, steps_per_epoch=30, learning_rate=2e-3, patience=6, precision="auto"),
+        return dataclasses.replace(cls(epochs=30, steps_per_epoch=30, learning_rate=2e-3, patience=6, precision="auto",
+                                       jpeg_probability=0.0),
                                    **changes)
