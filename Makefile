@@ -12,7 +12,7 @@ PORT ?= 8866
 QUIET_PIP := { grep -v "is ignored: it is neither a file nor a directory" || true; }
 PIP := $(PY) -m pip --disable-pip-version-check --quiet
 
-.PHONY: install bench-install app test test-fast bench train-model demo-data chromium clean help walkthrough
+.PHONY: install bench-install app test test-fast bench train-model train-apples-model demo-data chromium clean help walkthrough
 
 help:
 	@echo "make app     install (first time) and serve the dashboard on http://127.0.0.1:$(PORT)/"
@@ -80,9 +80,14 @@ demo-data: install
 	  --set jpeg_quality=85 -q --out data_samples/demo/row
 	du -sh data_samples/demo
 
-# Retrains the shipped model from scratch (about 20 minutes on 2 cores); review its card before committing.
+# Retrain the shipped fast models from scratch: red apples only (the default, about 20 minutes on 2
+# cores) and red + green apples (`apples`, about 45 minutes); review their cards before committing.
+# An interrupted run goes on with: $(PY) -m bench train_apple_model ... --resume
 train-model: install
-	$(PY) -m bench train_apple_model --out fruitapp/segment/weights/apple_fcn8s.pt
+	$(PY) -m bench train_apple_model --sets red --epochs 80 --out fruitapp/segment/weights/apple_fcn8s.pt
+train-apples-model: install
+	$(PY) -m bench train_apple_model --sets red green --epochs 100 --patience 10 \
+	  --out fruitapp/segment/weights/apples_fcn8s.pt
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -6,7 +6,7 @@ another fruit's count, never tracked).
 
     python -m bench fruit_errors [--work DIR] [--presets day night] [--seeds 21 22] [--trees 4]
         [--frames 40] [--size 800x600] [--kind trees|hard|row] [--rules default|paper] [--set NAME=VALUE ...]
-        [--try "NAME=VALUE ..." ...]
+        [--try "NAME=VALUE ..." ...] [--model PATH]
 
 ``--try`` (repeatable) adds a row per preset for each set of changed rules, beside the rules as
 they are: how the settings were chosen, with the mistakes of each (extra counts, true fruit missed,
@@ -15,7 +15,8 @@ counted things that are no fruit of the truth or of another tree) summed in the 
 ``--kind hard`` renders denser foliage of smaller leaves (more fruit cut in two and hidden for
 longer) passed at a faster walk (fewer frames for the same pass); ``--kind row`` one pass past
 ``--trees`` trees with trees.csv, each tree judged against its own fruit. The renders and their
-stages are kept under ``--work``: a second call only re-counts. The settings were chosen on seeds 11-12
+stages are kept under ``--work``: a second call only re-counts. ``--model`` counts with another
+segmentation model (its runs kept apart, named after the model's file). The settings were chosen on seeds 11-12
 (validation, ``--try``); the results below are of seed 21.
 """
 
@@ -27,7 +28,7 @@ import dataclasses
 import statistics
 from pathlib import Path
 
-from fruitapp.core.config import PRESETS, CorrectConfig
+from fruitapp.core.config import PRESETS, CorrectConfig, PipelineConfig, SegmentConfig
 from fruitapp.count.counting import track_fates
 from fruitapp.metrics.fruits import FruitErrors, fruit_errors, match_observations
 from fruitapp.metrics.mot import read_mot
@@ -117,13 +118,15 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a counting rule changed")
     parser.add_argument("--try", dest="tries", action="append", default=[], metavar='"NAME=VALUE ..."',
                         help="one more row per preset with these rules changed (repeatable)")
+    parser.add_argument("--model", type=Path, help="count with this segmentation model (default: the shipped one)")
     args = parser.parse_args()
+    config = PipelineConfig(segment=SegmentConfig(model=str(args.model.resolve()))) if args.model else None
     correct = _changed(PRESETS[args.rules].correct, args.set)
     tries = [("as they are", correct)] + [(text, _changed(correct, text.split())) for text in args.tries]
     changed = ", ".join(args.set) or "none"
     print(f"Rendered {args.kind} ({args.trees} {'trees per row' if args.kind == 'row' else 'trees'}, "
           f"{args.frames} frames at {args.size}), seeds {' '.join(map(str, args.seeds))}; rules: {args.rules}, "
-          f"changed: {changed}. Shares are of the true count.\n")
+          f"changed: {changed}; model: {args.model.name if args.model else 'shipped'}. Shares are of the true count.\n")
     if args.tries:
         print("Each row below the first changes the rules as they are; mistakes (the last column) are the extra "
               "counts, the true fruit missed and the counted things not in the truth together. The defaults were "
@@ -137,8 +140,8 @@ def main() -> None:
         found: list[list[tuple[FruitErrors, list[float]]]] = [[] for _ in tries]
         for seed in args.seeds:
             data = render(args.work, preset, args.kind, seed, args.trees, args.frames, args.size)
-            run = args.work / "runs" / data.name
-            count_dataset(data, run)
+            run = args.work / "runs" / (data.name + (f"_{args.model.stem}" if args.model else ""))
+            count_dataset(data, run, config)
             for k, (_, rules) in enumerate(tries):
                 found[k].append(judge(data, run, rules))
         for (label, _), results in zip(tries, found):

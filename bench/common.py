@@ -23,15 +23,20 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "data"
 """The real labelled photos beside the checkout (the segmentation and fine-tuning benchmarks need them)."""
 APPLES = SHARED / "applebbch81"
+GREEN_APPLES = SHARED / "applebbch76"
+"""Green apples (BBCH 76) of the same orchard group; 13 of their trees are also in APPLES (red, BBCH 81)."""
 PEARS = SHARED / "pear640"
 DEMO = REPO / "data_samples" / "demo"
 WEIGHTS = REPO / "fruitapp" / "segment" / "weights"
 FAST_MODEL = WEIGHTS / "apple_fcn8s.pt"
 ACCURATE_MODEL = WEIGHTS / "apple_lite0.pt"
+APPLES_MODEL = WEIGHTS / "apples_fcn8s.pt"
 RESULTS = REPO / "docs" / "benchmarks"
 """One Markdown file per benchmark result, written when the benchmark runs (``write_result``)."""
 TEST_TREES = 10
 """Apple trees held out of training: the shipped model never saw them."""
+GREEN_TEST_TREES = 20
+"""Green-apple trees held out of training besides TEST_TREES."""
 
 
 def size(text: str) -> tuple[int, int]:
@@ -58,6 +63,22 @@ def apple_split(seed: int = 0, items=None):
     test = held_out_trees({group_of(i.image_path) for i in items}, seed)
     return ([i for i in items if group_of(i.image_path) not in test],
             [i for i in items if group_of(i.image_path) in test], test)
+
+
+def apple_sets_split(seed: int = 0):
+    """Both apple sets, whole trees held out of both: (training items, {"red": test items, "green": test
+    items}, held-out trees). The red test tiles are ``apple_split``'s; a tree held out in one set is held
+    out in the other too (13 trees were photographed at both ripening stages)."""
+    from fruitapp.segment.labels import load_labelled_images
+    from fruitapp.segment.samples import group_of
+
+    red = load_labelled_images(APPLES / "images", APPLES / "labels")
+    green = load_labelled_images(GREEN_APPLES / "images", GREEN_APPLES / "labels")
+    _, red_test, red_trees = apple_split(seed, red)
+    green_trees = sorted({group_of(i.image_path) for i in green} - red_trees)
+    held = red_trees | set(np.random.default_rng(seed).choice(green_trees, GREEN_TEST_TREES, replace=False).tolist())
+    train = [i for i in red + green if group_of(i.image_path) not in held]
+    return train, {"red": red_test, "green": [i for i in green if group_of(i.image_path) in held]}, held
 
 
 def pear_items():

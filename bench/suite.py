@@ -22,7 +22,7 @@ import sys
 import time
 from pathlib import Path
 
-from bench.common import (ACCURATE_MODEL, APPLES, DEMO, FAST_MODEL, PEARS, REPO, RESULTS, SHARED, machine,
+from bench.common import (ACCURATE_MODEL, APPLES, APPLES_MODEL, DEMO, FAST_MODEL, PEARS, REPO, RESULTS, SHARED, machine,
                           orchard_datasets, orchard_runs, render_and_count, result_text, stopwatch, today,
                           write_result)
 from bench.orchards import DEFAULT_DATA
@@ -40,7 +40,7 @@ COMMANDS = {"list": "every script, with what it does", "all": "render the orchar
 GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
     ("Segmentation and detection", [
         ("segment", "The shipped model on 1280x960 frames of held-out trees"),
-        ("models", "The fast and accurate models side by side"),
+        ("models", "The shipped models side by side, on red and green apples"),
         ("misses", "Where the fast model's misses come from"),
         ("misses_accurate", "Where the accurate model's misses come from"),
         ("detect_scale", "`fruitapp detect` on photos of any resolution"),
@@ -64,6 +64,7 @@ GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
     ("Correction and counting", [
         ("fruit_errors_choice", "How the counting rules were chosen: validation orchards"),
         ("fruit_errors_row_choice", "How the counting rules were chosen: validation rows"),
+        ("fruit_errors_apples", "Which model counts: the validation orchards with the red-and-green model"),
         ("fruit_errors", "Each fruit counted once: the per-fruit error breakdown"),
         ("fruit_errors_hard", "Each fruit counted once, on denser foliage and a faster walk"),
         ("fruit_errors_row", "Each fruit counted once, in rows"),
@@ -112,6 +113,7 @@ GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
         ("label_value", "What a few labelled frames are worth"),
         ("label_value_time", "The Label tab's fine-tune, timed"),
         ("finetune", "Fine-tuning the fast model to pears"),
+        ("finetune_green", "Fine-tuning the fast model to green apples"),
         ("finetune_accurate", "Fine-tuning the accurate model to pears"),
     ]),
 ]
@@ -278,7 +280,7 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
                                                       ("night", 52, "tree_06"), ("day", 7, "tree_01"), ("night", 7, "tree_03"))]
     return [
         ("segment", "segment", [fast, "--max-side", "1280"], "shared"),
-        ("models", "models", [fast, accurate], "shared"),
+        ("models", "models", [fast, accurate, _rel(APPLES_MODEL)], "shared"),
         ("misses", "misses", [fast], "shared"),
         ("misses_accurate", "misses", [accurate], "shared"),
         ("detect_scale", "detect_scale", ["--enlarge"], "shared"),
@@ -295,6 +297,7 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
         ("triangulation", "triangulation", [], ""),
         ("fruit_errors_choice", "fruit_errors", ["--seeds", "11", "12", *CHOICE_TRIES], ""),
         ("fruit_errors_row_choice", "fruit_errors", ["--seeds", "11", "--kind", "row", *CHOICE_TRIES], ""),
+        ("fruit_errors_apples", "fruit_errors", ["--seeds", "11", "12", "--model", _rel(APPLES_MODEL)], ""),
         ("fruit_errors", "fruit_errors", ["--seeds", "21"], ""),
         ("fruit_errors_hard", "fruit_errors", ["--seeds", "21", "--kind", "hard"], ""),
         ("fruit_errors_row", "fruit_errors", ["--seeds", "21", "--kind", "row"], ""),
@@ -334,7 +337,8 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
         ("labelling_time", "labelling_time", ["--data", day[0], night[0]], "orchards"),
         ("label_value", "label_value", ["--out", labels], ""),
         ("label_value_time", "label_value", ["--time-only", "--out", labels], ""),
-        ("finetune", "finetune", [], "shared"),
+        ("finetune", "finetune", ["--compare-refit"], "shared"),
+        ("finetune_green", "finetune", ["--fruit", "green"], "shared"),
         ("finetune_accurate", "finetune", ["--base", accurate], "shared"),
     ]
 

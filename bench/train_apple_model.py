@@ -1,10 +1,13 @@
-"""Train the shipped apple model on ../shared/data/applebbch81 and score it on held-out trees.
+"""Train the shipped apple model on ../shared/data/applebbch81 (red) and applebbch76 (green) and
+score it on held-out trees of each.
 
-Trees (tree codes in the file names) are split three ways with a fixed seed: TEST trees are never
-seen in training; the rest are split again by ``train()`` into training and validation (early
-stopping). The held-out F1 printed here is the number to quote.
+Trees (tree codes in the file names) are split three ways with a fixed seed: test trees are never
+seen in training, in either set (``bench.common.apple_sets_split``); the rest are split again by
+``train()`` into training and validation trees (early stopping, threshold). The held-out F1 printed
+here is the number to quote. A run stopped part-way goes on with ``--resume``.
 
-    python -m bench train_apple_model [--width 0.125] [--out fruitapp/segment/weights/apple_fcn8s.pt]
+    python -m bench train_apple_model [--sets red green] [--encoder efficientnet-lite0] [--resume]
+        [--out fruitapp/segment/weights/apple_fcn8s.pt]
 """
 
 from __future__ import annotations
@@ -16,16 +19,18 @@ import json
 import logging
 from pathlib import Path
 
-from bench.common import APPLES, FAST_MODEL, TEST_TREES, apple_split, stopwatch
-from fruitapp.segment.infer import load_model
-from fruitapp.segment.labels import load_labelled_images
-from fruitapp.segment.train import train_to_file, TrainConfig
+from bench.common import FAST_MODEL, apple_sets_split, stopwatch
+from fruitapp.segment.infer import load_model, save_model
+from fruitapp.segment.train import model_card_markdown, train_to_file, TrainConfig
 from fruitapp.segment.trainconfig import ENCODERS
 from fruitapp.segment.samples import group_of, load_samples
 from fruitapp.segment.validate import evaluate_samples
 
-ATTRIBUTION = ("AppleBBCH81 (LatHort orchard, Dobele, Latvia; CC BY 4.0), Kaggle set projectlzp201910094/applebbch81, "
-               "commit 982445d15077531a3bff0da27aa1764c64863fca")
+ATTRIBUTION = {
+    "red": "AppleBBCH81 (LatHort orchard, Dobele, Latvia; CC BY 4.0), Kaggle set projectlzp201910094/applebbch81, "
+           "commit 982445d15077531a3bff0da27aa1764c64863fca",
+    "green": "AppleBBCH76 (LatHort orchard, Dobele, Latvia; CC BY 4.0), commit b3d65559b8aaf54156d1cc65727ed25c429859d9",
+}
 
 
 def main() -> None:
@@ -41,37 +46,58 @@ def main() -> None:
     parser.add_argument("--scale-max", type=float, default=TrainConfig.scale_max)
     parser.add_argument("--eval-scales", type=float, nargs="+", default=list(TrainConfig.eval_scales),
                         help="validation scales (early stopping and the threshold)")
+    parser.add_argument("--sets", nargs="+", choices=list(ATTRIBUTION), default=list(ATTRIBUTION),
+                        help="apple sets to train on (the test trees of both are scored either way)")
+    parser.add_argument("--patience", type=int, default=TrainConfig.patience)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--resume", action="store_true", help="go on from OUT.checkpoint (an interrupted run)")
+    parser.add_argument("--default-radius", action="store_true",
+                        help="leave the calibrated fruit radius out of the card, so that the count keeps its own "
+                             "defaults (16 px a sequence, 14 px a photo, chosen on rendered sequences): the fast "
+                             "model's speed at 1280x960 depends on it")
+    parser.add_argument("--score-only", action="store_true", help="only score OUT on the test trees (no training)")
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
-    items = load_labelled_images(APPLES / "images", APPLES / "labels")
-    trees = sorted({group_of(i.image_path) for i in items})
-    train_items, test_items, test_trees = apple_split(args.seed, items)
-    config = dataclasses.replace(TrainConfig(), encoder=args.encoder, learning_rate=args.learning_rate, width=args.width, stem=args.stem, epochs=args.epochs,
+    all_train, tests, test_trees = apple_sets_split(args.seed)
+    kinds = {"red": "applebbch81", "green": "applebbch76"}
+    train_items = [i for i in all_train if any(kinds[s] in i.image_path.parts for s in args.sets)]
+    trees = {group_of(i.image_path) for i in train_items}
+    config = dataclasses.replace(TrainConfig(), encoder=args.encoder, learning_rate=args.learning_rate, width=args.width,
+                                 stem=args.stem, epochs=args.epochs, patience=args.patience,
                                  steps_per_epoch=args.steps_per_epoch, seed=args.seed, threads=args.threads,
                                  scale_min=args.scale_min, scale_max=args.scale_max,
                                  eval_scales=tuple(args.eval_scales))
+    data_note = (f"{'; '.join(ATTRIBUTION[s] for s in args.sets)}; {len(train_items)} tiles of {len(trees)} trees "
+                 f"(test trees held out of every set: {', '.join(sorted(test_trees))})")
     with stopwatch() as watch:
-        card = train_to_file(train_items, args.out, config,
-                             data_note=f"{ATTRIBUTION}; {len(train_items)} tiles of {len(trees) - TEST_TREES} trees "
-                                       f"(test trees held out: {', '.join(sorted(test_trees))})",
-                             progress=lambda e, n, row: print(f"epoch {e}/{n}: {row}", flush=True))
+        if not args.score_only:
+            train_to_file(train_items, args.out, config, data_note=data_note, resume=args.resume,
+                          progress=lambda e, n, row: print(f"epoch {e}/{n}: {row}", flush=True))
     seconds = watch.seconds
     loaded = load_model(args.out)
+    if args.default_radius and "fruit_radius_px" in loaded.card:
+        card = {k: v for k, v in loaded.card.items() if k != "fruit_radius_px"}
+        card["fruit_radius_note"] = (f"calibrated {loaded.card['fruit_radius_px']} px on validation tiles, left out: "
+                                     "the count's own defaults apply")
+        save_model(args.out, loaded.model, card)
+        Path(str(args.out) + ".card.md").write_text(model_card_markdown(card))
+        loaded = load_model(args.out)
     model, threshold = loaded.model, float(loaded.card.get("threshold", 0.5))
-    test = load_samples(test_items)
-    print(f"\n{datetime.date.today()} {loaded.card.get('architecture')}, {args.stem} stem, {len(train_items)} training tiles, "
-          f"{len(test_items)} test tiles from {TEST_TREES} held-out trees, {seconds / 60:.1f} min training, "
-          f"threshold {threshold} (calibrated on validation trees)")
-    print("| test scale | precision | recall | F1 |\n| --- | ---: | ---: | ---: |")
-    results = {}
-    for scale in (1.0, 0.7, 0.55, 0.45, None):
-        m = evaluate_samples(model, test, scale, threshold=threshold, fruit_radius=loaded.card.get("fruit_radius_px"))
-        results[str(scale or "auto")] = m.to_dict()
-        print(f"| {scale or 'automatic (as fruitapp detect)'} | {m.precision:.3f} | {m.recall:.3f} | {m.f1:.3f} |")
-    card["test"] = {"trees": sorted(test_trees), "tiles": len(test_items), "metrics": results}
-    Path(str(args.out) + ".test.json").write_text(json.dumps(card["test"], indent=2) + "\n")
+    print(f"\n{datetime.date.today()} {loaded.card.get('architecture')}, {args.stem} stem, {len(train_items)} training tiles "
+          f"({' + '.join(args.sets)}), {len(test_trees)} held-out trees, {seconds / 60:.1f} min training "
+          f"(this run), threshold {threshold} (calibrated on validation trees)")
+    report = {"trees": sorted(test_trees)}
+    for kind, items in tests.items():
+        test = load_samples(items)
+        print(f"\n{kind} apples, {len(items)} test tiles\n| test scale | precision | recall | F1 |\n| --- | ---: | ---: | ---: |")
+        results = {}
+        for scale in (1.0, 0.7, 0.55, 0.45, None):
+            m = evaluate_samples(model, test, scale, threshold=threshold, fruit_radius=loaded.card.get("fruit_radius_px"))
+            results[str(scale or "auto")] = m.to_dict()
+            print(f"| {scale or 'automatic (as fruitapp detect)'} | {m.precision:.3f} | {m.recall:.3f} | {m.f1:.3f} |")
+        report[kind] = {"tiles": len(items), "metrics": results}
+    Path(str(args.out) + ".test.json").write_text(json.dumps(report, indent=2) + "\n")
 
 
 if __name__ == "__main__":

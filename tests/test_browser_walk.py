@@ -242,7 +242,7 @@ def test_no_stale_number_on_any_tab_through_a_random_walk(tmp_path, rendered_orc
             accurate_rows = _check_every_tab(page, trees, True, "counting with the accurate model")
             assert detections.read_text() != fast_record  # segmented again, with the other model
             _tab(page, "Label")
-            picker.locator("select").first.select_option(label="fast: the shipped apple model")
+            picker.locator("select").first.select_option(label="fast: the shipped red-apple model (default)")
             page.get_by_role("button", name="Use and count").click()
             _counted_with(page, "fast", "accurate")
             assert _check_every_tab(page, trees, True, "back to the fast model") == fast_rows, (fast_rows, accurate_rows)

@@ -382,6 +382,9 @@ def test_shipped_models_are_chosen_by_name():
     accurate = load_model("accurate")
     assert isinstance(accurate.model, LiteFCN8s) and accurate.path == NAMED_MODELS["accurate"]
     assert "Apache License 2.0" in accurate.card["base_weights"] and 0 < accurate.card["threshold"] < 1
+    apples = load_model("apples")  # both apple sets named in its card, the test trees held out of both
+    assert apples.path == NAMED_MODELS["apples"] and "AppleBBCH76" in apples.card["data"]
+    assert "AppleBBCH81" in apples.card["data"] and "test trees held out of every set" in apples.card["data"]
     assert model_path("my/model.pt").name == "model.pt"
 
 

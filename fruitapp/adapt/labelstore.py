@@ -213,7 +213,12 @@ def write_model_summary(path: Path, summary: dict) -> None:
     atomic_write_json(Path(str(path) + ".json"), summary)
 
 
-SHIPPED_CHOICES = ("fast", "accurate")
+SHIPPED_CHOICES = {
+    "fast": "the shipped red-apple model (default)",
+    "accurate": "the shipped model with a pretrained encoder",
+    "apples": "the shipped model for red and green apples",
+}
+"""The shipped models a dataset may count with (``segment.infer.NAMED_MODELS``), as the page names them."""
 
 
 def chosen_model(root: Path) -> str | None:
@@ -231,7 +236,7 @@ def chosen_model(root: Path) -> str | None:
     if name in SHIPPED_CHOICES:
         return name
     if not isinstance(name, str) or "/" in name or "\\" in name or name.startswith("."):
-        raise InputError(f"'model' must be fast, accurate or a file name in {MODELS_DIR}/, got {name!r}", path)
+        raise InputError(f"'model' must be {', '.join(SHIPPED_CHOICES)} or a file name in {MODELS_DIR}/, got {name!r}", path)
     model = models_dir(root) / name
     if present(model):
         inside(root, model, lambda why: InputError(why, model))
@@ -242,7 +247,7 @@ def chosen_model(root: Path) -> str | None:
 
 
 def choose_model(root: Path, model: str | Path) -> None:
-    """Count the dataset with ``model``: "fast", "accurate" or a file in its models/."""
+    """Count the dataset with ``model``: a name of SHIPPED_CHOICES or a file in its models/."""
     if str(model) not in SHIPPED_CHOICES and Path(model).resolve().parent != models_dir(root).resolve():
         raise InputError(f"a dataset's own model must be in {models_dir(root)}", Path(model))
     name = str(model) if str(model) in SHIPPED_CHOICES else Path(model).name

@@ -115,8 +115,7 @@ class TunePanel:
             return
         root = self.tab.session.dataset.root
         own = [(model_label(e), str(e.path.resolve())) for e in dataset_models(root)]
-        shipped = [("fast: the shipped apple model", "fast"),
-                   ("accurate: the shipped model with a pretrained encoder", "accurate")]
+        shipped = [(f"{name}: {words}", name) for name, words in SHIPPED_CHOICES.items()]
         try:
             chosen = chosen_model(root) or self.tab.session.model
         except FruitappError as exc:

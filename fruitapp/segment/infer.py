@@ -39,6 +39,10 @@ NAMED_MODELS = {
     # the pretrained encoder: held-out F1 0.819 against 0.805 at frame scale, 0.785 against 0.668 on
     # near fruit, at a third of the speed (5-6 against 13-18 frames/s at 1280x960; docs/BENCHMARKS.md)
     "accurate": WEIGHTS / "apple_lite0.pt",
+    # the fast network trained on red and green apples (BBCH 81 + 76): held-out green F1 0.728 against
+    # 0.565 at the automatic scale, red 0.798 against 0.806; it counts the rendered (red) validation
+    # orchards with more misses (day -17.3% against -13.6%), so it is not the default (docs/BENCHMARKS.md)
+    "apples": WEIGHTS / "apples_fcn8s.pt",
 }
 """Models shipped with the package, by the name ``segment.model`` / ``--model`` may give instead of a path."""
 

@@ -14,8 +14,8 @@ def model_words(model: str | None) -> str:
     """A ``segment.model`` as a person names it."""
     if model in (None, "fast", "shipped"):
         return "the shipped fast model"
-    if model == "accurate":
-        return "the shipped accurate model"
+    if model in ("accurate", "apples"):
+        return f"the shipped {model} model"
     return f"the model {Path(str(model)).name}"
 
 
