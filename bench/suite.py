@@ -114,6 +114,7 @@ GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
         ("label_value_time", "The Label tab's fine-tune, timed"),
         ("finetune", "Fine-tuning the fast model to pears"),
         ("finetune_green", "Fine-tuning the fast model to green apples"),
+        ("finetune_apples", "Fine-tuning the red-and-green model to pears"),
         ("finetune_accurate", "Fine-tuning the accurate model to pears"),
     ]),
 ]
@@ -339,6 +340,7 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
         ("label_value_time", "label_value", ["--time-only", "--out", labels], ""),
         ("finetune", "finetune", ["--compare-refit"], "shared"),
         ("finetune_green", "finetune", ["--fruit", "green"], "shared"),
+        ("finetune_apples", "finetune", ["--base", _rel(APPLES_MODEL)], "shared"),
         ("finetune_accurate", "finetune", ["--base", accurate], "shared"),
     ]
 
