@@ -20,7 +20,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from bench.common import apple_sets_split, pear_items, stopwatch
+from bench.common import GREEN_APPLES, apple_sets_split, pear_items, stopwatch
 from fruitapp.segment.infer import SHIPPED_MODEL, load_model
 from fruitapp.segment.labels import FruitLabels, LabelledImage
 from fruitapp.segment.train import train_to_file, TrainConfig, validation_scales
@@ -69,7 +69,7 @@ def main() -> None:
         test = load_samples([i for i in items if group_of(i.image_path) in held])
     else:
         train_items, tests, _ = apple_sets_split()
-        pool = [i for i in train_items if "applebbch76" in i.image_path.parts]
+        pool = [i for i in train_items if GREEN_APPLES.name in i.image_path.parts]
         test = load_samples(tests["green"])
         held = {s.group for s in test}
     print(f"Base {args.base.name}; {args.fruit} test: {len(test)} tiles of {len(held)} held-out trees "

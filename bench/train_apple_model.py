@@ -19,9 +19,9 @@ import json
 import logging
 from pathlib import Path
 
-from bench.common import FAST_MODEL, apple_sets_split, stopwatch
-from fruitapp.segment.infer import load_model, save_model
-from fruitapp.segment.train import model_card_markdown, train_to_file, TrainConfig
+from bench.common import APPLES, FAST_MODEL, GREEN_APPLES, apple_sets_split, stopwatch
+from fruitapp.segment.infer import load_model
+from fruitapp.segment.train import train_to_file, TrainConfig
 from fruitapp.segment.trainconfig import ENCODERS
 from fruitapp.segment.samples import group_of, load_samples
 from fruitapp.segment.validate import evaluate_samples
@@ -52,16 +52,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--resume", action="store_true", help="go on from OUT.checkpoint (an interrupted run)")
-    parser.add_argument("--default-radius", action="store_true",
-                        help="leave the calibrated fruit radius out of the card, so that the count keeps its own "
-                             "defaults (16 px a sequence, 14 px a photo, chosen on rendered sequences): the fast "
-                             "model's speed at 1280x960 depends on it")
     parser.add_argument("--score-only", action="store_true", help="only score OUT on the test trees (no training)")
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     all_train, tests, test_trees = apple_sets_split(args.seed)
-    kinds = {"red": "applebbch81", "green": "applebbch76"}
-    train_items = [i for i in all_train if any(kinds[s] in i.image_path.parts for s in args.sets)]
+    folders = {"red": APPLES.name, "green": GREEN_APPLES.name}
+    train_items = [i for i in all_train if any(folders[s] in i.image_path.parts for s in args.sets)]
     trees = {group_of(i.image_path) for i in train_items}
     config = dataclasses.replace(TrainConfig(), encoder=args.encoder, learning_rate=args.learning_rate, width=args.width,
                                  stem=args.stem, epochs=args.epochs, patience=args.patience,
@@ -76,13 +72,6 @@ def main() -> None:
                           progress=lambda e, n, row: print(f"epoch {e}/{n}: {row}", flush=True))
     seconds = watch.seconds
     loaded = load_model(args.out)
-    if args.default_radius and "fruit_radius_px" in loaded.card:
-        card = {k: v for k, v in loaded.card.items() if k != "fruit_radius_px"}
-        card["fruit_radius_note"] = (f"calibrated {loaded.card['fruit_radius_px']} px on validation tiles, left out: "
-                                     "the count's own defaults apply")
-        save_model(args.out, loaded.model, card)
-        Path(str(args.out) + ".card.md").write_text(model_card_markdown(card))
-        loaded = load_model(args.out)
     model, threshold = loaded.model, float(loaded.card.get("threshold", 0.5))
     print(f"\n{datetime.date.today()} {loaded.card.get('architecture')}, {args.stem} stem, {len(train_items)} training tiles "
           f"({' + '.join(args.sets)}), {len(test_trees)} held-out trees, {seconds / 60:.1f} min training "
