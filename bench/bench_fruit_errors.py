@@ -6,7 +6,7 @@ another fruit's count, never tracked).
 
     python -m bench fruit_errors [--work DIR] [--presets day night] [--seeds 21 22] [--trees 4]
         [--frames 40] [--size 800x600] [--kind trees|hard|row] [--rules default|paper] [--set NAME=VALUE ...]
-        [--try "NAME=VALUE ..." ...] [--model PATH]
+        [--try "NAME=VALUE ..." ...] [--model PATH] [--segment NAME=VALUE ...]
 
 ``--try`` (repeatable) adds a row per preset for each set of changed rules, beside the rules as
 they are: how the settings were chosen, with the mistakes of each (extra counts, true fruit missed,
@@ -16,7 +16,8 @@ counted things that are no fruit of the truth or of another tree) summed in the 
 longer) passed at a faster walk (fewer frames for the same pass); ``--kind row`` one pass past
 ``--trees`` trees with trees.csv, each tree judged against its own fruit. The renders and their
 stages are kept under ``--work``: a second call only re-counts. ``--model`` counts with another
-segmentation model (its runs kept apart, named after the model's file). The settings were chosen on seeds 11-12
+segmentation model, ``--segment`` with segmentation settings changed (their runs kept apart, named
+after the model's file and the settings). The settings were chosen on seeds 11-12
 (validation, ``--try``); the results below are of seed 21.
 """
 
@@ -30,7 +31,7 @@ from pathlib import Path
 
 from fruitapp.core.config import PRESETS, CorrectConfig, PipelineConfig, SegmentConfig
 from fruitapp.count.counting import track_fates
-from fruitapp.metrics.fruits import FruitErrors, fruit_errors, match_observations
+from fruitapp.metrics.fruits import SEEN_CLASSES, FruitErrors, fruit_errors, match_observations, peak_visibility
 from fruitapp.metrics.mot import read_mot
 from fruitapp.run.pipeline import count_dataset
 from fruitapp.run.session import LoadedRun
@@ -69,10 +70,11 @@ def judge(data: Path, run: Path, correct: CorrectConfig) -> tuple[FruitErrors, l
         unit = loaded.unit_of[tree]
         sequence = data / unit
         tracks = loaded.outputs[tree]["tracks"]
-        observations = match_observations(tracks, read_mot(sequence / "gt" / "mot_gt.txt"), loaded.config.input.frame_step)
+        mot = read_mot(sequence / "gt" / "mot_gt.txt")
+        observations = match_observations(tracks, mot, loaded.config.input.frame_step)
         fates = track_fates(tracks, view.correction)
         found = fruit_errors(tracks, fates, observations, read_truth(sequence),
-                             tree=tree if unit != tree else None)
+                             tree=tree if unit != tree else None, visibility=peak_visibility(mot))
         total = total + found
         truth = view.result.ground_truth
         if truth:
@@ -104,6 +106,14 @@ def _row(label: str, total: FruitErrors, per_tree: list[float]) -> str:
             f"{total.missed.get('never_tracked', 0)}) | {mistakes} |")
 
 
+def _seen_row(label: str, total: FruitErrors) -> str:
+    cells = []
+    for name, _ in SEEN_CLASSES:
+        truth, counted = total.seen_truth.get(name, 0), total.seen_counted.get(name, 0)
+        cells.append(f"{counted} / {truth} ({100 * counted / truth:.0f}%)" if truth else "-")
+    return f"| {label} | " + " | ".join(cells) + " |"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path, default=WORK)
@@ -119,14 +129,23 @@ def main() -> None:
     parser.add_argument("--try", dest="tries", action="append", default=[], metavar='"NAME=VALUE ..."',
                         help="one more row per preset with these rules changed (repeatable)")
     parser.add_argument("--model", type=Path, help="count with this segmentation model (default: the shipped one)")
+    parser.add_argument("--segment", action="append", default=[], metavar="NAME=VALUE",
+                        help="a segmentation setting changed (its stages run apart from the default's)")
     args = parser.parse_args()
-    config = PipelineConfig(segment=SegmentConfig(model=str(args.model.resolve()))) if args.model else None
+    segment = SegmentConfig(model=str(args.model.resolve())) if args.model else SegmentConfig()
+    for item in args.segment:
+        key, _, text = item.partition("=")
+        segment = dataclasses.replace(segment, **{key: ast.literal_eval(text)})
+    config = PipelineConfig(segment=segment) if segment != SegmentConfig() else None
+    run_suffix = (f"_{args.model.stem}" if args.model else "") + "".join(
+        "_" + item.replace("=", "-") for item in args.segment)
     correct = _changed(PRESETS[args.rules].correct, args.set)
     tries = [("as they are", correct)] + [(text, _changed(correct, text.split())) for text in args.tries]
     changed = ", ".join(args.set) or "none"
     print(f"Rendered {args.kind} ({args.trees} {'trees per row' if args.kind == 'row' else 'trees'}, "
           f"{args.frames} frames at {args.size}), seeds {' '.join(map(str, args.seeds))}; rules: {args.rules}, "
-          f"changed: {changed}; model: {args.model.name if args.model else 'shipped'}. Shares are of the true count.\n")
+          f"changed: {changed}; model: {args.model.name if args.model else 'shipped'}"
+          f"{'; segmentation: ' + ', '.join(args.segment) if args.segment else ''}. Shares are of the true count.\n")
     if args.tries:
         print("Each row below the first changes the rules as they are; mistakes (the last column) are the extra "
               "counts, the true fruit missed and the counted things not in the truth together. The defaults were "
@@ -136,17 +155,26 @@ def main() -> None:
     print(f"| {first} | truth | counted | error | per-tree error mean / std | distinct | extra (cut in two / lost and found) "
           "| not in truth / no fruit / other tree | missed (too short / rules / merged / never tracked) | mistakes |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    totals: list[tuple[str, FruitErrors]] = []
     for preset in args.presets:
         found: list[list[tuple[FruitErrors, list[float]]]] = [[] for _ in tries]
         for seed in args.seeds:
             data = render(args.work, preset, args.kind, seed, args.trees, args.frames, args.size)
-            run = args.work / "runs" / (data.name + (f"_{args.model.stem}" if args.model else ""))
+            run = args.work / "runs" / (data.name + run_suffix)
             count_dataset(data, run, config)
             for k, (_, rules) in enumerate(tries):
                 found[k].append(judge(data, run, rules))
         for (label, _), results in zip(tries, found):
             total = sum((f for f, _ in results), FruitErrors())
-            print(_row(f"{preset}, {label}" if args.tries else preset, total, [e for _, errors in results for e in errors]))
+            name = f"{preset}, {label}" if args.tries else preset
+            totals.append((name, total))
+            print(_row(name, total, [e for _, errors in results for e in errors]))
+    print("\nTrue fruit counted, by the most of each ever seen (the renderer's visible share at its best frame): "
+          "the fruit always mostly hidden are where the detector, not the counting, loses them.\n")
+    print(f"| {first} | " + " | ".join(f"seen {name}" for name, _ in SEEN_CLASSES) + " |")
+    print("| --- |" + " ---: |" * len(SEEN_CLASSES))
+    for name, total in totals:
+        print(_seen_row(name, total))
 
 
 if __name__ == "__main__":

@@ -9,7 +9,8 @@ from fruitapp.core.config import CorrectConfig
 from fruitapp.core.types import Landmarks, Reason, SequenceTracks, Track
 from fruitapp.count.counting import correct_counted, track_fates
 from fruitapp.count.fruits import FruitGroups, associate, fruit_landmarks
-from fruitapp.metrics.fruits import TrackFate, TruthFruit, fruit_errors, match_observations
+from fruitapp.metrics.fruits import (TrackFate, TruthFruit, fruit_errors, match_observations, peak_visibility,
+                                     seen_class)
 
 
 def _track(track_id: int, frames, boxes) -> Track:
@@ -102,6 +103,28 @@ def test_the_breakdown_tells_counted_twice_from_missed():
     # the two halves merged into one fruit: counted once
     fates[3] = TrackFate("merged", 2)
     assert fruit_errors(tracks, fates, match_observations(tracks, mot), truth).extra_together == 0
+
+
+def test_the_breakdown_classes_true_fruit_by_the_most_of_them_ever_seen():
+    truth = {1: TruthFruit(1, "target", "fruit", True), 2: TruthFruit(2, "target", "fruit", True),
+             3: TruthFruit(3, "target", "fruit", True)}
+    # visibility (the 9th column): fruit 1 seen whole at its best, 2 at most 40%, 3 at most 60%
+    mot = np.array([[f + 1, 1, 100, 100, 20, 20, 1, 1, 0.5 + 0.05 * f] for f in range(10)]
+                   + [[f + 1, 2, 300, 100, 20, 20, 1, 1, 0.4] for f in range(10)]
+                   + [[f + 1, 3, 500, 100, 20, 20, 1, 1, 0.6 - 0.05 * f] for f in range(10)], np.float64)
+    assert peak_visibility(mot) == {1: 0.95, 2: 0.4, 3: 0.6}
+    assert peak_visibility(mot[:, :6]) == {}
+    assert [seen_class(v) for v in (0.3, 0.5, 0.69, 0.7, 0.95, 1.0)] == [
+        "under 50%", "50-70%", "50-70%", "70-90%", "90% or more", "90% or more"]
+    tracks = SequenceTracks((_track(0, range(10), [100, 100, 120, 120]), _track(1, range(10), [500, 100, 520, 120])),
+                            10, 10.0)
+    fates = {0: TrackFate("counted", 0), 1: TrackFate("too_short")}
+    found = fruit_errors(tracks, fates, match_observations(tracks, mot), truth, visibility=peak_visibility(mot))
+    assert found.seen_truth == {"90% or more": 1, "under 50%": 1, "50-70%": 1}
+    assert found.seen_counted == {"90% or more": 1, "under 50%": 0, "50-70%": 0}
+    both = found + found
+    assert both.seen_truth["under 50%"] == 2 and both.seen_counted["90% or more"] == 2
+    assert fruit_errors(tracks, fates, match_observations(tracks, mot), truth).seen_truth == {}
 
 
 def _fruit_landmarks_one_by_one(landmarks: Landmarks, groups: FruitGroups, rows: np.ndarray) -> Landmarks:

@@ -9,6 +9,10 @@ fruit cut by a leaf shows as a piece of its box). A track, and a counted fruit m
 tracks, is the true fruit most of its observations match. This module knows nothing of how the
 count was made: it reads, per track, its observations and its fate (counted as fruit N, merged into
 N, rejected by a rule, too short).
+
+Given the truth's visibility column, the true fruit are also classed by the most of them ever seen
+(``SEEN_CLASSES``): whether the misses are fruit a person sees at a glance or fruit always mostly
+behind leaves tells a counting fault from a detector's limit.
 """
 
 from __future__ import annotations
@@ -24,6 +28,9 @@ from ..core.types import SequenceTracks
 MIN_IOU = 0.3
 MIN_INSIDE = 0.6
 """An observation whose box lies this much inside a truth box matches it, whatever the IoU."""
+
+SEEN_CLASSES = (("under 50%", 0.5), ("50-70%", 0.7), ("70-90%", 0.9), ("90% or more", np.inf))
+"""(label, upper bound) of the classes of a true fruit's largest visible share over its frames."""
 
 COUNTED = "counted"
 MERGED = "merged"
@@ -78,6 +85,10 @@ class FruitErrors:
     missed: dict[str, int] = field(default_factory=dict)
     """True fruit not counted, by cause: too_short, a rule's label, merged (into another fruit's count),
     never_tracked."""
+    seen_truth: dict[str, int] = field(default_factory=dict)
+    """True fruit per ``SEEN_CLASSES`` label (when the truth has visibilities)."""
+    seen_counted: dict[str, int] = field(default_factory=dict)
+    """Of them, the ones counted (at least once)."""
 
     @property
     def extra(self) -> int:
@@ -88,11 +99,14 @@ class FruitErrors:
         return sum(self.missed.values())
 
     def __add__(self, other: FruitErrors) -> FruitErrors:
-        missed = Counter(self.missed)
-        missed.update(other.missed)
+        def summed(name: str) -> dict[str, int]:
+            total = Counter(getattr(self, name))
+            total.update(getattr(other, name))
+            return dict(total)
+
         return FruitErrors(*(getattr(self, f) + getattr(other, f) for f in (
             "truth", "counted", "distinct", "extra_together", "extra_apart", "not_in_truth", "not_a_fruit", "other_tree")),
-            missed=dict(missed))
+            missed=summed("missed"), seen_truth=summed("seen_truth"), seen_counted=summed("seen_counted"))
 
     def to_dict(self) -> dict:
         return {**asdict(self), "extra": self.extra, "missed_total": self.missed_total}
@@ -134,6 +148,22 @@ def match_observations(tracks: SequenceTracks, mot: np.ndarray, frame_step: int 
     return found
 
 
+def peak_visibility(mot: np.ndarray) -> dict[int, float]:
+    """Truth id -> its largest visible share over its frames: the visibility column (the 9th) of the
+    renderer's MOT truth; empty when the truth has none."""
+    if mot.shape[1] < 9 or not len(mot):
+        return {}
+    peaks: dict[int, float] = {}
+    for truth_id, visible in zip(mot[:, 1].astype(int).tolist(), mot[:, 8].tolist()):
+        peaks[truth_id] = max(peaks.get(truth_id, 0.0), visible)
+    return peaks
+
+
+def seen_class(visible: float) -> str:
+    """The ``SEEN_CLASSES`` label of a fruit whose largest visible share is ``visible``."""
+    return next(label for label, upper in SEEN_CLASSES if visible < upper)
+
+
 def _majority(ids: list[int]) -> int:
     """The truth id most observations match; -1 when most match none."""
     if not ids:
@@ -142,10 +172,12 @@ def _majority(ids: list[int]) -> int:
 
 
 def fruit_errors(tracks: SequenceTracks, fates: Mapping[int, TrackFate], observations: Mapping[int, list[int]],
-                 truth: Mapping[int, TruthFruit], tree: str | None = None) -> FruitErrors:
+                 truth: Mapping[int, TruthFruit], tree: str | None = None,
+                 visibility: Mapping[int, float] | None = None) -> FruitErrors:
     """The breakdown of one tree's count: ``fates`` per track id, ``observations`` from
     :func:`match_observations`, ``truth`` the renderer's objects by id; ``tree``: in a row, the tree
-    counted (the others' fruit are ``other_tree``, and only its own are its truth)."""
+    counted (the others' fruit are ``other_tree``, and only its own are its truth); ``visibility``
+    (:func:`peak_visibility`): the true fruit classed by the most of them ever seen as well."""
     truth = {i: f for i, f in truth.items()} if tree is None else \
         {i: (f if f.tree == tree else TruthFruit(f.id, f.row, f.kind, False, f.tree, other=f.in_truth))
          for i, f in truth.items()}
@@ -196,4 +228,12 @@ def fruit_errors(tracks: SequenceTracks, fates: Mapping[int, TrackFate], observa
         rules = [s for s in statuses if s not in (TOO_SHORT, MERGED)]
         missed[rules[0] if rules else MERGED if MERGED in statuses else TOO_SHORT if statuses else "never_tracked"] += 1
     errors.missed = dict(missed)
+    if visibility:
+        seen_truth, seen_counted = Counter(), Counter()
+        for fruit in truth.values():
+            if fruit.in_truth:
+                label = seen_class(visibility.get(fruit.id, 0.0))
+                seen_truth[label] += 1
+                seen_counted[label] += fruit.id in counted_as
+        errors.seen_truth, errors.seen_counted = dict(seen_truth), dict(seen_counted)
     return errors
