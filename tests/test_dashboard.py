@@ -342,6 +342,9 @@ def test_the_progress_line_shows_a_tree_behind_the_one_in_front():
     assert (panel.stage_progress.value, panel.stage_progress.max) == (10, 60)  # the bar stays with t2
     panel.update(ProgressEvent("detections", 0, 60, tree="t3"))   # t1 done, t2's SfM not begun
     assert status.value == "t3: finding fruit (0 of 60 frames)"
+    panel.reset()
+    panel.done(3)  # a counted run opened again (a reload): both bars full
+    assert (panel.tree_progress.value, panel.stage_progress.value) == (3, panel.stage_progress.max) != (3, 0)
 
 
 def test_the_table_order_button_and_the_frame_steps_say_and_do_what_they_show(tmp_path, rendered_orchard, counted_orchard):

@@ -363,8 +363,11 @@ class ProgressPanel:
         self.clock_text.value = ""
 
     def done(self, trees: int) -> None:
+        """A counted run on screen (at the end of a count, or opened again after a reload): both bars
+        full, not the last tree's bar left empty."""
         self.tree_progress.max = self.tree_progress.value = max(trees, 1)
         self.tree_progress.description = f"Trees {trees}/{trees}"
+        self.stage_progress.value = self.stage_progress.max
 
     def finished(self) -> None:
         from ..core.progress import clock_text
