@@ -12,7 +12,7 @@ PORT ?= 8866
 QUIET_PIP := { grep -v "is ignored: it is neither a file nor a directory" || true; }
 PIP := $(PY) -m pip --disable-pip-version-check --quiet
 
-.PHONY: install bench-install app test test-fast bench train-model train-apples-model demo-data chromium clean help walkthrough
+.PHONY: install bench-install app test test-fast bench train-model train-apples-model train-accurate-model demo-data chromium clean help walkthrough
 
 help:
 	@echo "make app     install (first time) and serve the dashboard on http://127.0.0.1:$(PORT)/"
@@ -88,6 +88,9 @@ train-model: install
 train-apples-model: install
 	$(PY) -m bench train_apple_model --sets red green --epochs 100 --patience 10 \
 	  --out fruitapp/segment/weights/apples_fcn8s.pt
+train-accurate-model: install
+	$(PY) -m bench train_apple_model --sets red green --encoder efficientnet-lite0 --learning-rate 0.002 \
+	  --steps-per-epoch 50 --epochs 30 --patience 8 --half --out fruitapp/segment/weights/apple_lite0.pt
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -59,9 +59,12 @@ def main() -> None:
     print(f"2 threads, int8 engine {int8_engine()}\n")
     print("| model | network | data | fruit | precision | recall | F1 | ms a 1248x936 frame |")
     print("| --- | --- | --- | ---: | ---: | ---: | ---: | ---: |")
+    runs_in_int8: list[str] = []
     for name in args.models:
         loaded = load_model(name)
         threshold = float(loaded.card.get("threshold", 0.5))
+        runs_in_int8.append(f"{name} {'yes' if loaded.model.runs_in_int8 else 'no (float32 always)'}")
+        loaded.model.runs_in_int8 = True  # quantized whatever the model's own choice: this table is what it rests on
         net = Network(loaded.model, "int8", threads=2)
         net.calibrate([frame])
         ms = {int8: network_ms(net, frame, int8, args.repeats) for int8 in (False, True)}
@@ -71,6 +74,7 @@ def main() -> None:
                 m = blob_metrics(net, samples, threshold, int8)
                 print(f"| {name} | {'int8' if int8 else 'float32'} | {data} | {fruit} | {m.precision:.3f} | "
                       f"{m.recall:.3f} | {m.f1:.3f} | {ms[int8]:.0f} |", flush=True)
+    print(f"\nRuns in int8 where `segment.precision` asks for it (`SegmentationNet.runs_in_int8`): {'; '.join(runs_in_int8)}.")
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ seen in training, in either set (``bench.common.apple_sets_split``); the rest ar
 here is the number to quote. A run stopped part-way goes on with ``--resume``.
 
     python -m bench train_apple_model [--sets red green] [--encoder efficientnet-lite0] [--resume]
-        [--out fruitapp/segment/weights/apple_fcn8s.pt]
+        [--half] [--out fruitapp/segment/weights/apple_fcn8s.pt]
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import logging
 from pathlib import Path
 
 from bench.common import APPLES, FAST_MODEL, GREEN_APPLES, apple_sets_split, stopwatch
-from fruitapp.segment.infer import load_model
+from fruitapp.segment.infer import load_model, save_model
 from fruitapp.segment.train import train_to_file, TrainConfig
 from fruitapp.segment.trainconfig import ENCODERS
 from fruitapp.segment.samples import group_of, load_samples
@@ -53,6 +53,8 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--resume", action="store_true", help="go on from OUT.checkpoint (an interrupted run)")
     parser.add_argument("--score-only", action="store_true", help="only score OUT on the test trees (no training)")
+    parser.add_argument("--half", action="store_true",
+                        help="store the trained weights as float16 (half the file, as the shipped ones), then score that")
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
     all_train, tests, test_trees = apple_sets_split(args.seed)
@@ -71,6 +73,9 @@ def main() -> None:
             train_to_file(train_items, args.out, config, data_note=data_note, resume=args.resume,
                           progress=lambda e, n, row: print(f"epoch {e}/{n}: {row}", flush=True))
     seconds = watch.seconds
+    if args.half and not args.score_only:
+        trained = load_model(args.out)
+        save_model(args.out, trained.model, trained.card, half=True)
     loaded = load_model(args.out)
     model, threshold = loaded.model, float(loaded.card.get("threshold", 0.5))
     print(f"\n{datetime.date.today()} {loaded.card.get('architecture')}, {args.stem} stem, {len(train_items)} training tiles "

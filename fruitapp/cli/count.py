@@ -120,8 +120,8 @@ def add_parsers(sub, common) -> None:
     p.add_argument("--preset", choices=sorted(PRESETS), help="a named preset instead of --config (default: default)")
     p.add_argument("--model", type=Path, metavar="PATH|NAME", help="segmentation model from `fruitapp train`, or a "
                    "shipped one: fast (default: trained from scratch, 13-18 frames/s at 1280x960) or accurate "
-                   "(pretrained encoder, better on near and partly hidden fruit, 5-6 frames/s) or apples (as fast, "
-                   "trained on red and green apples: for green ones)")
+                   "(pretrained encoder, trained on red and green apples: better on near, partly hidden and green "
+                   "fruit, 5-6 frames/s) or apples (as fast, trained on red and green apples)")
     p.add_argument("--frame-step", type=int, metavar="N", help="use every N-th frame")
     p.add_argument("--tree", action="append", metavar="NAME", help="count only this tree (repeatable)")
     p.add_argument("--force", action="store_true", help="recompute every stage, ignoring the cache")

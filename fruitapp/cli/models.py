@@ -98,7 +98,7 @@ def add_parsers(sub, common) -> None:
     p.add_argument("images", type=Path, metavar="IMAGES", help="an image file or a folder of images")
     p.add_argument("--out", required=True, type=Path, metavar="DIR")
     p.add_argument("--model", type=Path, metavar="PATH|NAME", help="model from `fruitapp train`, or fast / accurate / "
-                   "apples (shipped; default fast; apples for green apples)")
+                   "apples (shipped; default fast; accurate or apples for green apples)")
     p.add_argument("--threshold", type=float,
                    help="fruit probability threshold (default: the one calibrated for the model, in its card)")
     p.add_argument("--min-area", type=int, metavar="PX",

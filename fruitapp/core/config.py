@@ -51,9 +51,9 @@ class SegmentConfig:
 
     model: str | None = None
     """Path of a model file from ``fruitapp train``, or a shipped model's name: "fast" (the default,
-    trained from scratch on red apples), "accurate" (the pretrained EfficientNet-Lite0 encoder: better on
-    near and partly hidden fruit, a third of the speed) or "apples" (the fast network trained on red and
-    green apples); None = "fast"."""
+    trained from scratch on red apples), "accurate" (the pretrained EfficientNet-Lite0 encoder, trained on
+    red and green apples: better on near, partly hidden and green fruit, a third of the speed) or
+    "apples" (the fast network trained on red and green apples); None = "fast"."""
     threshold: float | None = None
     """Fruit probability above which a pixel is fruit; None = the model's own, calibrated on its
     validation trees when it was trained (0.5 for a model without one)."""

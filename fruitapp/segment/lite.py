@@ -79,7 +79,7 @@ class LiteFCN8s(SegmentationNet):
 
     architecture = "efficientnet-lite0-fcn8s"
     train_channels_last = True
-    runs_in_int8 = False  # depthwise convolutions and ReLU6 lost pear recall in int8: 0.236 -> 0.195 (bench/bench_int8.py)
+    runs_in_int8 = False  # depthwise convolutions and ReLU6 lose blob F1 in int8: apples 0.818 -> 0.780 (bench/bench_int8.py)
 
     def __init__(self, decoder_channels: int = 64, num_classes: int = 2):
         super().__init__()
