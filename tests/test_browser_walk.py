@@ -44,6 +44,22 @@ def _tab(page, name: str) -> None:
     page.get_by_role("tab", name=name).click()
 
 
+def _shown_on_tab(page, tab: str, script: str, where: str, what: str, arg=None, timeout: int = 30_000):
+    """What ``script`` returns once it is truthy on ``tab``, read in the same look that found it. A
+    count's or an open's late re-render of the tabs can hide or redraw the tab just clicked (on 2
+    busy cores, for longer than a wait): then the tab is clicked again, once, as a person would."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    try:
+        return page.wait_for_function(script, arg=arg, timeout=timeout).json_value()
+    except PlaywrightTimeout:
+        shown = page.evaluate("() => document.querySelector('.lm-TabBar-tab.lm-mod-current, "
+                              ".p-TabBar-tab.p-mod-current')?.innerText")
+        print(f"{where}: {what} not shown within {timeout // 1000} s (tab shown: {shown}); the tab clicked again")
+        _tab(page, tab)
+        return page.wait_for_function(script, arg=arg, timeout=timeout).json_value()
+
+
 def _open_dataset_name(page) -> str:
     return page.locator("select").first.evaluate("s => s.options[s.selectedIndex].text.replace(/\u00a0/g, ' ')")
 
@@ -100,22 +116,12 @@ def _check_every_tab(page, trees: dict[str, list[str]], counted: bool, step: str
 
     _tab(page, "Tree view")
     if counted:
-        from playwright.sync_api import TimeoutError as PlaywrightTimeout
-
-        try:
-            page.wait_for_function(f"() => ({PICKED_TREE})() !== null", timeout=15_000)
-        except PlaywrightTimeout:  # the open's own late switch to the Counts tab hid this one: once more
-            shown = page.evaluate("() => document.querySelector('.lm-TabBar-tab.lm-mod-current, "
-                                  ".p-TabBar-tab.p-mod-current')?.innerText")
-            print(f"{where}: the tree picker was not shown within 15 s (tab shown: {shown}); the tab clicked again")
-            _tab(page, "Tree view")
-            page.wait_for_function(f"() => ({PICKED_TREE})() !== null", timeout=30_000)
-        picked = page.evaluate(PICKED_TREE)
+        picked = _shown_on_tab(page, "Tree view", f"() => ({PICKED_TREE})()", where, "the tree picker")
         assert picked in mine, (where, picked)
         corrected = next(r[2] for r in rows if r[0] == picked)
         page.get_by_text(f"counted ({corrected})", exact=True).wait_for(timeout=30_000)
-        page.wait_for_function("() => Array.from(document.querySelectorAll('img')).some(i => i.offsetParent"
-                               " && i.naturalWidth > 0)", timeout=30_000)
+        _shown_on_tab(page, "Tree view", "() => Array.from(document.querySelectorAll('img')).some(i => i.offsetParent"
+                      " && i.naturalWidth > 0)", where, "the tree view's frame")
     else:
         page.wait_for_timeout(500)
         assert page.get_by_text(re.compile(r"^counted \(\d+\)$")).count() == 0, where
@@ -123,9 +129,9 @@ def _check_every_tab(page, trees: dict[str, list[str]], counted: bool, step: str
 
     _tab(page, "3D map")
     if counted:
-        page.wait_for_function("(tree) => { const e = document.querySelector('.fruitapp-map-legend');"
-                               " return e && e.offsetParent && e.innerText.startsWith(tree + ' in 3D:')"
-                               " && /\\d+ counted/.test(e.innerText); }", arg=picked, timeout=60_000)
+        _shown_on_tab(page, "3D map", "(tree) => { const e = document.querySelector('.fruitapp-map-legend');"
+                      " return e && e.offsetParent && e.innerText.startsWith(tree + ' in 3D:')"
+                      " && /\\d+ counted/.test(e.innerText); }", where, "the 3D map's legend", arg=picked, timeout=60_000)
     else:
         page.wait_for_timeout(300)
         assert not page.locator(".fruitapp-map-legend").first.is_visible() if page.locator(
@@ -133,9 +139,9 @@ def _check_every_tab(page, trees: dict[str, list[str]], counted: bool, step: str
 
     _tab(page, "Yield")
     if counted:
-        page.wait_for_function("() => { const e = document.querySelector('.fruitapp-yield'); const t = e &&"
-                               " e.offsetParent ? e.innerText : (document.body.innerText.includes("
-                               "'The 3D model has no unit yet') ? 'no unit' : null); return t; }", timeout=30_000)
+        _shown_on_tab(page, "Yield", "() => { const e = document.querySelector('.fruitapp-yield'); const t = e &&"
+                      " e.offsetParent ? e.innerText : (document.body.innerText.includes("
+                      "'The 3D model has no unit yet') ? 'no unit' : null); return t; }", where, "the yield")
         shown = page.locator(".fruitapp-yield")
         if shown.count() and shown.first.is_visible():
             sized = int(re.search(r"kg on (\d+) tree", shown.first.inner_text()).group(1))
@@ -215,7 +221,12 @@ def test_no_stale_number_on_any_tab_through_a_random_walk(tmp_path, rendered_orc
                     move = f"size floor up (table {'changed' if page.evaluate(TABLE) != before else 'unchanged'})"
                 taken.append(move)
                 name = _open_dataset_name(page)
-                rows = _check_every_tab(page, trees, name in counted, f"step {k + 1}: {move}")
+                try:
+                    rows = _check_every_tab(page, trees, name in counted, f"step {k + 1}: {move}")
+                except Exception:  # what the page showed, for whoever reads the failure
+                    page.screenshot(path=str(shots / "walk_failed.png"), full_page=True)
+                    print(f"failed at step {k + 1} ({move}) of the walk: {'; '.join(taken)}")
+                    raise
                 if move.startswith(("open", "reload")) and name in saved:
                     assert rows == saved[name], (f"step {k + 1}: {move}", rows, saved[name], taken)
                 if move == "count" or name not in saved and rows is not None:
