@@ -82,11 +82,12 @@ def judge(data: Path, run: Path, correct: CorrectConfig) -> tuple[FruitErrors, l
     return total, errors_pct
 
 
-def _changed(correct: CorrectConfig, items: list[str]) -> CorrectConfig:
+def _changed(settings, items: list[str]):
+    """``settings`` (a config dataclass) with each ``NAME=VALUE`` of ``items`` changed."""
     for item in items:
         key, _, text = item.partition("=")
-        correct = dataclasses.replace(correct, **{key: ast.literal_eval(text)})
-    return correct
+        settings = dataclasses.replace(settings, **{key: ast.literal_eval(text)})
+    return settings
 
 
 def _row(label: str, total: FruitErrors, per_tree: list[float]) -> str:
@@ -132,10 +133,7 @@ def main() -> None:
     parser.add_argument("--segment", action="append", default=[], metavar="NAME=VALUE",
                         help="a segmentation setting changed (its stages run apart from the default's)")
     args = parser.parse_args()
-    segment = SegmentConfig(model=str(args.model.resolve())) if args.model else SegmentConfig()
-    for item in args.segment:
-        key, _, text = item.partition("=")
-        segment = dataclasses.replace(segment, **{key: ast.literal_eval(text)})
+    segment = _changed(SegmentConfig(model=str(args.model.resolve())) if args.model else SegmentConfig(), args.segment)
     config = PipelineConfig(segment=segment) if segment != SegmentConfig() else None
     run_suffix = (f"_{args.model.stem}" if args.model else "") + "".join(
         "_" + item.replace("=", "-") for item in args.segment)
