@@ -38,6 +38,28 @@ def test_unknown_keys_are_rejected_by_name(data, names):
         PipelineConfig.from_dict(data)
 
 
+@pytest.mark.parametrize("data, names", [
+    ({"\n": None}, r"^'\\n' is not a known key"),
+    ({"correct": {"size\tmin": 1}}, r"^correct\.'size\\tmin' is not a known key"),
+    ({"correct": {" size_min": 1}}, r"^correct\.' size_min' is not a known key"),
+])
+def test_a_key_that_cannot_be_printed_is_quoted_and_the_error_stays_one_line(data, names):
+    with pytest.raises(ConfigError, match=names) as caught:
+        PipelineConfig.from_dict(data)
+    assert "\n" not in str(caught.value) and "\t" not in str(caught.value)
+
+
+def test_a_run_json_count_under_a_key_with_a_newline_names_it_on_one_line(tmp_path):
+    from fruitapp.core.errors import FruitappError
+    from fruitapp.run.runfolder import RunFolder
+
+    run = RunFolder(tmp_path)
+    run.info_path.write_text(json.dumps({"dataset": "d", "trees": ["tree\n1"], "ground_truth": {"tree\n1": 2.5}}))
+    with pytest.raises(FruitappError, match=r"ground_truth\.'tree\\n1' must be a whole number") as caught:
+        run.read_info()
+    assert "\n" not in str(caught.value)
+
+
 @pytest.mark.parametrize("data, message", [
     ({"correct": {"size_min": "big"}}, "correct.size_min must be a finite number"),
     ({"correct": {"track_age": 2.5}}, "correct.track_age must be a whole number"),

@@ -24,6 +24,13 @@ def dotted(key: str) -> str:
     return key
 
 
+def _part(key: Any) -> str:
+    """A key read from the file as it appears in a dotted name: as written where it is printable, else
+    quoted (``'a\\nb'``), so an error about it stays one readable line."""
+    text = str(key)
+    return text if text.isprintable() and text.strip() == text and text else repr(text)
+
+
 def load(cls: type, data: Any, *, where: str = "", name: Callable[[str], str] = dotted,
          error: Callable[[str], Exception] = ConfigError) -> Any:
     """``cls`` built from ``data`` (a JSON object), every field checked against its type. Unknown keys and
@@ -49,7 +56,7 @@ def _fields(cls: type, data: Any, where: str, name, error, *, partial: bool) -> 
     known = {f.name: f for f in dataclasses.fields(cls)}
     for key in data:
         if key not in known:
-            raise error(f"{name(where + str(key))} is not a known key; known keys"
+            raise error(f"{name(where + _part(key))} is not a known key; known keys"
                         f"{' in ' + name(where.rstrip('.')) if where else ''}: {', '.join(sorted(known))}")
     if not partial:
         for key, f in known.items():
@@ -95,7 +102,7 @@ def _value(hint: Any, value: Any, key: str, name, error) -> Any:
     if origin is dict:
         if not isinstance(value, Mapping):
             raise refuse("an object")
-        return {_value(args[0], k, f"{key} key", name, error): _value(args[1], v, f"{key}.{k}", name, error)
+        return {_value(args[0], k, f"{key} key", name, error): _value(args[1], v, f"{key}.{_part(k)}", name, error)
                 for k, v in value.items()}
     if hint is bool:
         if isinstance(value, bool):
