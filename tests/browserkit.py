@@ -112,3 +112,14 @@ def type_caliper_mean(page, mm: str, trees: int) -> None:
     box.press("Enter")
     page.wait_for_function(f"() => {{ const e = document.querySelector('.fruitapp-yield');"
                            f" return e && / kg on {trees} trees/.test(e.innerText); }}", timeout=30_000)
+
+
+def count_fruit(page, timeout: int = 240_000) -> None:
+    """Press Count fruit and wait for this count's own "Counted.". A "Counted." left on the page by an
+    earlier count is marked first: it is shown until the click reaches the kernel, and a test that took
+    it for this count would check the tabs while the count still runs, then see its end switch to the
+    Counts tab."""
+    page.evaluate("() => document.querySelectorAll('b').forEach(b => { if (b.innerText.trim() === 'Counted.')"
+                  " b.dataset.earlier = '1'; })")
+    page.get_by_role("button", name="Count fruit").click()
+    page.locator("b:not([data-earlier])").filter(has_text=re.compile(r"^Counted\.$")).first.wait_for(timeout=timeout)

@@ -17,7 +17,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from browserkit import CHROMIUM, open_dashboard, serve_dashboard, type_caliper_mean
+from browserkit import CHROMIUM, count_fruit, open_dashboard, serve_dashboard, type_caliper_mean
 
 pytestmark = pytest.mark.browser
 
@@ -45,9 +45,9 @@ def _tab(page, name: str) -> None:
 
 
 def _shown_on_tab(page, tab: str, script: str, where: str, what: str, arg=None, timeout: int = 30_000):
-    """What ``script`` returns once it is truthy on ``tab``, read in the same look that found it. A
-    count's or an open's late re-render of the tabs can hide or redraw the tab just clicked (on 2
-    busy cores, for longer than a wait): then the tab is clicked again, once, as a person would."""
+    """What ``script`` returns once it is truthy on ``tab``, read in the same look that found it. An
+    open's late re-render of the tabs can hide or redraw the tab just clicked (on 2 busy cores, for
+    longer than a wait): then the tab is clicked again, once, as a person would."""
     from playwright.sync_api import TimeoutError as PlaywrightTimeout
 
     try:
@@ -94,12 +94,11 @@ def _check_every_tab(page, trees: dict[str, list[str]], counted: bool, step: str
     where = f"after {step} ({name})"
     _tab(page, "Counts")
     if counted:
-        page.wait_for_function(f"(trees) => {{ const b = ({BARS})(), t = ({TABLE})(); return b && t &&"
-                               " JSON.stringify(t.map(r => r[0])) === JSON.stringify(trees) &&"
-                               " JSON.stringify(b['corrected count']) === JSON.stringify(t.map(r => +r[2])) &&"
-                               " JSON.stringify(b['before correction']) === JSON.stringify(t.map(r => +r[1])); }",
-                               arg=mine, timeout=30_000)
-        rows = page.evaluate(TABLE)
+        rows = _shown_on_tab(page, "Counts", f"(trees) => {{ const b = ({BARS})(), t = ({TABLE})(); return b && t &&"
+                             " JSON.stringify(t.map(r => r[0])) === JSON.stringify(trees) &&"
+                             " JSON.stringify(b['corrected count']) === JSON.stringify(t.map(r => +r[2])) &&"
+                             " JSON.stringify(b['before correction']) === JSON.stringify(t.map(r => +r[1])) && t; }",
+                             where, "the counts table and bars", arg=mine)
     else:
         page.get_by_text("Not counted yet").wait_for(timeout=30_000)
         page.wait_for_timeout(300)
@@ -109,7 +108,7 @@ def _check_every_tab(page, trees: dict[str, list[str]], counted: bool, step: str
 
     _tab(page, "Fruit size")
     if counted:
-        page.wait_for_function(f"() => ({SHOWN_POINTS})() > 0", timeout=30_000)
+        _shown_on_tab(page, "Fruit size", f"() => ({SHOWN_POINTS})() > 0", where, "the size charts")
     else:
         page.wait_for_timeout(300)
         assert page.evaluate(SHOWN_POINTS) == 0, where
@@ -119,7 +118,9 @@ def _check_every_tab(page, trees: dict[str, list[str]], counted: bool, step: str
         picked = _shown_on_tab(page, "Tree view", f"() => ({PICKED_TREE})()", where, "the tree picker")
         assert picked in mine, (where, picked)
         corrected = next(r[2] for r in rows if r[0] == picked)
-        page.get_by_text(f"counted ({corrected})", exact=True).wait_for(timeout=30_000)
+        _shown_on_tab(page, "Tree view", "(n) => Array.from(document.querySelectorAll('.widget-checkbox'))"
+                      ".some(b => b.offsetParent && b.innerText.trim() === n)", where, "the legend's count",
+                      arg=f"counted ({corrected})")
         _shown_on_tab(page, "Tree view", "() => Array.from(document.querySelectorAll('img')).some(i => i.offsetParent"
                       " && i.naturalWidth > 0)", where, "the tree view's frame")
     else:
@@ -206,8 +207,7 @@ def test_no_stale_number_on_any_tab_through_a_random_walk(tmp_path, rendered_orc
                     _settled(page)
                 elif move == "count":
                     _tab(page, "Counts")
-                    page.get_by_role("button", name="Count fruit").click()
-                    page.get_by_text("Counted.", exact=True).wait_for(timeout=240_000)
+                    count_fruit(page)
                     counted.add(name)
                     saved.pop(name, None)  # counted at the rules set now: it opens with these from now on
                 else:  # the size floor one step up, with the arrow key
