@@ -5,7 +5,9 @@ labelled tiles, scored on trees held out of fine-tuning; and the time to fine-tu
 epochs chosen, kept where it scores at least as well on the held-back tiles).
 
     python -m bench finetune [--base fruitapp/segment/weights/apple_fcn8s.pt] [--fruit pear|green]
-        [--compare-refit] [--frames-only]
+        [--compare-refit] [--frames-only] [--set NAME=VALUE ...]
+
+``--set`` changes a fine-tuning setting (``TrainConfig``) from ``TrainConfig.fine_tune``'s defaults.
 
 Green apples: the test tiles are the shipped models' green test trees (``bench.common.apple_sets_split``),
 the labelled tiles are drawn from the other green trees.
@@ -14,13 +16,14 @@ the labelled tiles are drawn from the other green trees.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import tempfile
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from bench.common import GREEN_APPLES, apple_sets_split, pear_items, stopwatch
+from bench.common import GREEN_APPLES, apple_sets_split, changed, pear_items, stopwatch
 from fruitapp.segment.infer import SHIPPED_MODEL, load_model
 from fruitapp.segment.labels import FruitLabels, LabelledImage
 from fruitapp.segment.train import train_to_file, TrainConfig, validation_scales
@@ -59,7 +62,12 @@ def main() -> None:
     parser.add_argument("--compare-refit", action="store_true",
                         help="also fine-tune with the final model trained again on every tile (refit)")
     parser.add_argument("--frames-only", action="store_true", help="only time the fine-tune on 10 frames")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="a fine-tuning setting changed (TrainConfig), e.g. steps_per_epoch=15")
     args = parser.parse_args()
+    args.config = changed(TrainConfig.fine_tune(seed=args.seed), args.set)
+    if args.set:
+        print(f"Fine-tuning settings changed: {', '.join(args.set)}\n")
     rng = np.random.default_rng(args.seed)
     if args.fruit == "pear":
         items = pear_items()
@@ -96,9 +104,9 @@ def main() -> None:
     print(f"| apple model as shipped | 0 | 0 | {m1.precision:.3f} | {m1.recall:.3f} | {m1.f1:.3f} | {m2.f1:.3f} | "
           f"{auto(m3)} |", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
-        variants = [("fine-tuned (defaults)", TrainConfig.fine_tune(seed=args.seed))]
+        variants = [(f"fine-tuned ({', '.join(args.set) or 'defaults'})", args.config)]
         if args.compare_refit:
-            variants.append(("with the refit", TrainConfig.fine_tune(seed=args.seed, refit=True)))
+            variants.append(("with the refit", dataclasses.replace(args.config, refit=True)))
         for count in (10, 30):
             chosen = [pool[i] for i in sorted(rng.choice(len(pool), count, replace=False))]
             for label, config in variants:
@@ -116,11 +124,11 @@ def main() -> None:
 def time_frames(pool, tmp: Path, args) -> None:
     """Fine-tune on 10 labelled 1280x960 frames as `fruitapp train` does (its validation scales)."""
     frames = frame_items(pool, tmp)
-    config = TrainConfig.fine_tune(seed=args.seed, eval_scales=validation_scales(frames))
+    config = dataclasses.replace(args.config, eval_scales=validation_scales(frames))
     with stopwatch() as watch:
         card = train_to_file(frames, tmp / "frames.pt", config, base_model=args.base)
     final = (f", then {card['refit']['epochs']} epochs on all 10 frames" if card.get("refit") else "")
-    print(f"\nFine-tuning with default settings on 10 labelled 1280x960 frames: "
+    print(f"\nFine-tuning with {'the changed settings' if args.set else 'default settings'} on 10 labelled 1280x960 frames: "
           f"{watch.seconds / 60:.1f} minutes (validation scales {config.eval_scales}, "
           f"{card['epochs_run']} epochs of {config.steps_per_epoch} batches{final})")
 

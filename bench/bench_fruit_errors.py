@@ -24,8 +24,6 @@ after the model's file and the settings). The settings were chosen on seeds 11-1
 from __future__ import annotations
 
 import argparse
-import ast
-import dataclasses
 import statistics
 from pathlib import Path
 
@@ -39,7 +37,7 @@ from fruitapp.synth import preset as synth_preset
 from fruitapp.synth import render_dataset, render_row_dataset
 from fruitapp.synth.dataset import read_truth
 
-from bench.common import size
+from bench.common import changed, size
 
 WORK = Path("/tmp/fruitapp-bench/fruit_errors")
 
@@ -80,14 +78,6 @@ def judge(data: Path, run: Path, correct: CorrectConfig) -> tuple[FruitErrors, l
         if truth:
             errors_pct.append(100.0 * (view.result.corrected - truth) / truth)
     return total, errors_pct
-
-
-def _changed(settings, items: list[str]):
-    """``settings`` (a config dataclass) with each ``NAME=VALUE`` of ``items`` changed."""
-    for item in items:
-        key, _, text = item.partition("=")
-        settings = dataclasses.replace(settings, **{key: ast.literal_eval(text)})
-    return settings
 
 
 def _row(label: str, total: FruitErrors, per_tree: list[float]) -> str:
@@ -133,16 +123,16 @@ def main() -> None:
     parser.add_argument("--segment", action="append", default=[], metavar="NAME=VALUE",
                         help="a segmentation setting changed (its stages run apart from the default's)")
     args = parser.parse_args()
-    segment = _changed(SegmentConfig(model=str(args.model.resolve())) if args.model else SegmentConfig(), args.segment)
+    segment = changed(SegmentConfig(model=str(args.model.resolve())) if args.model else SegmentConfig(), args.segment)
     config = PipelineConfig(segment=segment) if segment != SegmentConfig() else None
     run_suffix = (f"_{args.model.stem}" if args.model else "") + "".join(
         "_" + item.replace("=", "-") for item in args.segment)
-    correct = _changed(PRESETS[args.rules].correct, args.set)
-    tries = [("as they are", correct)] + [(text, _changed(correct, text.split())) for text in args.tries]
-    changed = ", ".join(args.set) or "none"
+    correct = changed(PRESETS[args.rules].correct, args.set)
+    tries = [("as they are", correct)] + [(text, changed(correct, text.split())) for text in args.tries]
+    set_rules = ", ".join(args.set) or "none"
     print(f"Rendered {args.kind} ({args.trees} {'trees per row' if args.kind == 'row' else 'trees'}, "
           f"{args.frames} frames at {args.size}), seeds {' '.join(map(str, args.seeds))}; rules: {args.rules}, "
-          f"changed: {changed}; model: {args.model.name if args.model else 'shipped'}"
+          f"changed: {set_rules}; model: {args.model.name if args.model else 'shipped'}"
           f"{'; segmentation: ' + ', '.join(args.segment) if args.segment else ''}. Shares are of the true count.\n")
     if args.tries:
         print("Each row below the first changes the rules as they are; mistakes (the last column) are the extra "

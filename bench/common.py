@@ -4,7 +4,9 @@ and the result files that ``python -m bench docs`` assembles into docs/BENCHMARK
 
 from __future__ import annotations
 
+import ast
 import contextlib
+import dataclasses
 import importlib.util
 import json
 import os
@@ -37,6 +39,14 @@ TEST_TREES = 10
 """Apple trees held out of training: the shipped model never saw them."""
 GREEN_TEST_TREES = 20
 """Green-apple trees held out of training besides TEST_TREES."""
+
+
+def changed(settings, items: list[str]):
+    """``settings`` (a config dataclass) with each ``NAME=VALUE`` of ``items`` changed (``--set``)."""
+    for item in items:
+        key, _, text = item.partition("=")
+        settings = dataclasses.replace(settings, **{key: ast.literal_eval(text)})
+    return settings
 
 
 def size(text: str) -> tuple[int, int]:

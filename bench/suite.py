@@ -39,6 +39,7 @@ COMMANDS = {"list": "every script, with what it does", "all": "render the orchar
 
 GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
     ("Segmentation and detection", [
+        ("detectors", "The shipped detectors side by side: accuracy, adapting, speed and the count"),
         ("segment", "The shipped model on 1280x960 frames of held-out trees"),
         ("models", "The shipped models side by side, on red and green apples"),
         ("misses", "Where the fast model's misses come from"),
@@ -117,6 +118,7 @@ GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
         ("finetune_green", "Fine-tuning the fast model to green apples"),
         ("finetune_apples", "Fine-tuning the red-and-green model to pears"),
         ("finetune_accurate", "Fine-tuning the accurate model to pears"),
+        ("finetune_green_accurate", "Fine-tuning the accurate model to green apples"),
     ]),
 ]
 TITLES = {key: title for _, entries in GROUPS for key, title in entries}
@@ -344,6 +346,8 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
         ("finetune_green", "finetune", ["--fruit", "green"], "shared"),
         ("finetune_apples", "finetune", ["--base", _rel(APPLES_MODEL)], "shared"),
         ("finetune_accurate", "finetune", ["--base", accurate], "shared"),
+        ("finetune_green_accurate", "finetune", ["--fruit", "green", "--base", accurate], "shared"),
+        ("detectors", "detectors", [], ""),  # last: it reads the results recorded above
     ]
 
 

@@ -112,3 +112,19 @@ def test_a_run_records_its_output_and_help_records_nothing(tmp_path, monkeypatch
         assert stop.code == 0
     assert written == {}
     capsys.readouterr()
+
+
+def test_the_detectors_table_reads_each_number_from_its_result_file():
+    from bench import bench_detectors as detectors
+
+    text = ("| training | tiles | test P, R, F1 (automatic scale, as fruitapp detect) |\n| --- | ---: | --- |\n"
+            "| apple model as shipped | 0 | 0.6, 0.7, **0.650** |\n| fine-tuned (defaults) | 10 | 0.7, 0.7, **0.700** |\n"
+            "| fine-tuned (refit) | 10 | 0.1, 0.1, **0.100** |\n\n"
+            "Fine-tuning with default settings on 10 labelled 1280x960 frames: 2.5 minutes (28 epochs)\n")
+    assert detectors.finetune_scores(text) == {"0": "0.650", "10": "0.700", "fine-tune": "2.5"}
+    counts = ("| preset, rules changed | error | mistakes |\n| --- | ---: | ---: |\n| day, as they are | -13.6% | 224 |\n"
+              "| day, size_min=0.5 | -17.1% | 239 |\n| night, as they are | -2.0% | 61 |\n")
+    assert detectors.orchard_counts(counts) == {"day": "-13.6%, 224", "night": "-2.0%, 61"}
+    rows = detectors.side_by_side(detectors.result("models"))  # the recorded results
+    assert [r[1] for r in rows] == [d.weights for d in detectors.DETECTORS]
+    assert all(re.fullmatch(r"0\.\d{3}", r[2]) and re.fullmatch(r"0\.\d{3}", r[3]) for r in rows), rows
