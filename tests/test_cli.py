@@ -108,6 +108,27 @@ def test_train_command_fine_tunes_on_a_few_tiles(tmp_path, tiny_model, capsys):
     assert out.is_file() and (tmp_path / "pear.pt.card.md").is_file()
 
 
+def test_a_fine_tune_below_its_base_says_so_and_to_keep_the_base(tmp_path, tiny_model, capsys, monkeypatch):
+    import shutil
+
+    import fruitapp.segment.train as training
+    from conftest import SAMPLE_TILES
+
+    images, labels = tmp_path / "images", tmp_path / "labels"
+    shutil.copytree(SAMPLE_TILES / "pear" / "images", images)
+    shutil.copytree(SAMPLE_TILES / "pear" / "labels", labels)
+    for k in range(2):  # a second tree, held back to score the two models on
+        shutil.copy(images / f"DSC_1354_12kv2r3k_{k}.jpg", images / f"DSC_1_othertree_{k}.jpg")
+        shutil.copy(labels / f"DSC_1354_12kv2r3k_{k}.txt", labels / f"DSC_1_othertree_{k}.txt")
+    monkeypatch.setattr(training, "base_f1", lambda model, held, config: 1.01)  # a score no fine-tune reaches
+    out = tmp_path / "pear.pt"
+    assert main(["train", "--images", str(images), "--labels", str(labels), "--out", str(out), "--model",
+                 str(tiny_model), "--epochs", "1", "--steps-per-epoch", "1", "--validation-fraction", "0.5", "-q"]) == 0
+    err = capsys.readouterr().err
+    assert "the base model tiny.pt 1.010" in err and "Keep counting with the base model" in err, err
+    assert "\n" not in err.strip()
+
+
 @pytest.mark.parametrize("argv, message", [
     (["count", "{tmp}/missing", "--out", "{tmp}/run"], "dataset not found"),
     (["count", "{dataset}", "--out", "{tmp}/run", "--size-min", "5", "--size-max", "4"],

@@ -273,3 +273,28 @@ def test_the_fine_tune_result_says_which_model_it_kept(tmp_path):
     assert "the held-back frames chose 9 epochs" in refitted and "on all 10 labelled frames" in refitted
     kept = result_html(FineTuneResult(train_frames=8, refit_discarded="it scored 0.41", **common))
     assert "trained on 8 frames" in kept and "was not kept: it scored 0.41" in kept
+
+
+def test_a_fine_tune_to_file_is_scored_against_its_base_on_the_same_held_back_images(pear_items, tiny_model, tmp_path,
+                                                                                      monkeypatch):
+    import shutil
+
+    import fruitapp.segment.train as training
+    from fruitapp.metrics.counts import DetectionMetrics
+
+    monkeypatch.setattr(training, "calibrate_fruit_radius",
+                        lambda model, samples, threshold: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
+    copies = []
+    for k, item in enumerate(pear_items[:2]):  # a second tree, so that one is held back
+        shutil.copy(item.image_path, tmp_path / f"DSC_1_othertree_{k}.jpg")
+        copies.append(LabelledImage(tmp_path / f"DSC_1_othertree_{k}.jpg", item.labels))
+    held_sizes = []
+    monkeypatch.setattr(training, "base_f1", lambda model, held, config: held_sizes.append(len(held)) or 1.01)
+    config = TrainConfig.fine_tune(crop=64, batch_size=2, epochs=2, steps_per_epoch=1, eval_scales=(0.5,), threads=1,
+                                   validation_fraction=0.5)
+    card = train_to_file(pear_items[:2] + copies, tmp_path / "ft.pt", config, base_model=tiny_model, beat_base=True)
+    assert held_sizes == [card["validation_images"]] and held_sizes[0] > 0  # the images the epochs are scored on
+    assert card["base_f1"] == 1.01 and not card["beats_base"]
+    assert card["best_f1"] == max(row["f1@0.5"] for row in card["history"])
+    plain = train_to_file(pear_items[:2] + copies, tmp_path / "plain.pt", config, base_model=tiny_model)
+    assert "base_f1" not in plain and len(held_sizes) == 1  # not asked: the base is not scored

@@ -150,7 +150,7 @@ def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epoch
     from ..core.config import SegmentConfig
     from ..segment.infer import SEQUENCE_FRUIT_RADIUS_PX, load_model, model_path, save_model
     from ..segment.samples import at_fruit_radius, load_samples, split_by_group
-    from ..segment.train import TrainConfig, model_card_markdown, seconds_at_most, train
+    from ..segment.train import TrainConfig, base_f1, model_card_markdown, seconds_at_most, train
     from ..segment.validate import evaluate_samples
     from ..core.atomic import atomic_write_text
 
@@ -177,7 +177,7 @@ def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epoch
         before = evaluate_samples(loaded.model, held, 1.0, threshold=threshold).f1
         scoring_seconds = time.perf_counter() - clock  # what scoring an epoch costs (the same frames, scale)
         # as training scores its epochs (at 0.5): scored again only where the card's threshold differs
-        must_beat = before if threshold == 0.5 else evaluate_samples(loaded.model, held, 1.0).f1
+        must_beat = before if threshold == 0.5 else base_f1(loaded.model, held, config)
     should_stop = (lambda: stop.is_set()) if stop is not None else None
 
     def report(epoch: int, epochs: int, row: dict) -> None:

@@ -76,7 +76,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     try:
         card = train_to_file(items, args.out, config, base_model=base,
                              data_note=f"{len(items)} images from {args.images}", progress=progress,
-                             resume=args.resume)
+                             resume=args.resume, beat_base=base is not None)
     except KeyboardInterrupt:
         bar.close()
         print(f"fruitapp train: interrupted; the epochs finished are kept in {args.out}.checkpoint: run the same "
@@ -88,6 +88,15 @@ def cmd_train(args: argparse.Namespace) -> int:
         print(f"wrote {args.out} and {args.out}.card.md (best epoch {card['best_epoch']})")
         for scale, m in card.get("validation", {}).items():
             print(f"  validation at scale {scale}: precision {m['precision']:.3f} recall {m['recall']:.3f} F1 {m['f1']:.3f}")
+    if "base_f1" in card:
+        # a fine-tune is only worth using where it passes the model it started from on the same images
+        compared = (f"on the {card['validation_images']} held-back images the fine-tuned model scores F1 "
+                    f"{card['best_f1']:.3f}, the base model {base.name} {card['base_f1']:.3f} (threshold 0.5)")
+        if card["beats_base"]:
+            print(f"  {compared}: use it with --model {args.out}")
+        else:
+            print(f"fruitapp train: {compared}; {card.get('stopped') or 'it never passed the base'}. Keep counting "
+                  f"with the base model; more labelled frames, of other trees, may help.", file=sys.stderr)
     return 0
 
 

@@ -353,21 +353,39 @@ def refit_scores(model: SegmentationNet, held: Sequence[Sample], config: TrainCo
     return refit, float(np.mean([card["validation"][str(scale)]["f1"] for scale in config.eval_scales]))
 
 
+def base_f1(model: SegmentationNet, held: Sequence[Sample], config: TrainConfig) -> float:
+    """A base model's F1 on the held-back images as training scores its epochs (threshold 0.5, the
+    mean over ``eval_scales``): what a fine-tune must pass to be worth keeping."""
+    return float(np.mean([evaluate_samples(model, held, scale).f1 for scale in config.eval_scales]))
+
+
 def train_to_file(items: Sequence[LabelledImage], out: Path, config: TrainConfig, *, base_model: Path | None = None,
                   data_note: str = "", progress: Callable[[int, int, dict], None] | None = None,
-                  resume: bool = False) -> dict[str, Any]:
+                  resume: bool = False, beat_base: bool = False) -> dict[str, Any]:
     """Train, then write ``out`` (weights with the card embedded) and ``out`` + ``.card.md``. Every
     finished epoch is kept in ``out`` + ``.checkpoint`` until the model is written; ``resume`` goes on
-    from it. Without ``resume``, a checkpoint left by an interrupted run is refused, not overwritten."""
+    from it. Without ``resume``, a checkpoint left by an interrupted run is refused, not overwritten.
+
+    ``beat_base`` (a fine-tune): the base model is scored on the held-back images first, training stops
+    once it cannot pass that score (``train``'s ``must_beat``), and the card's ``base_f1`` /
+    ``beats_base`` say how the two compare."""
     from ..core.atomic import atomic_write_text
 
     checkpoint = checkpoint_path(out)
     if not resume and checkpoint.exists():
         raise InputError(f"{checkpoint} holds an interrupted training run: add --resume to go on from it, or "
                          "delete it to start again")
-    result = train(load_samples(items, separate=config.separate_touching), config, base_model=base_model,
-                   progress=progress, checkpoint=checkpoint, resume=resume)
+    samples = load_samples(items, separate=config.separate_touching)
+    must_beat = None
+    if beat_base and base_model is not None:
+        _, held = split_by_group(samples, config.validation_fraction, config.seed)  # the split train() makes
+        must_beat = base_f1(load_model(base_model).model, held, config) if held else None
+    result = train(samples, config, base_model=base_model, progress=progress, checkpoint=checkpoint, resume=resume,
+                   must_beat=must_beat)
     card = dict(result.card, data=data_note)
+    if must_beat is not None:
+        best = max(float(np.mean([row[f"f1@{scale}"] for scale in config.eval_scales])) for row in card["history"])
+        card.update(base_f1=round(must_beat, 4), best_f1=round(best, 4), beats_base=best >= must_beat)
     save_model(out, result.model, card)
     atomic_write_text(Path(str(out) + ".card.md"), model_card_markdown(card))
     checkpoint.unlink(missing_ok=True)
