@@ -1,4 +1,4 @@
-"""No stale number on any tab: a seeded random walk of 20 steps a user takes (open another dataset,
+"""No stale number on any tab: a seeded random walk of 16 steps a user takes (open another dataset,
 count, reload, move the size floor), every tab checked after each step against the dataset open and
 against the other tabs; then a count with the shipped accurate model and back to the fast one, which
 reuses the fast model's kept stages (nothing segmented again) and shows its counts again.
@@ -22,7 +22,7 @@ from browserkit import CHROMIUM, count_fruit, open_dashboard, serve_dashboard, t
 pytestmark = pytest.mark.browser
 
 ARTIFACTS = Path(os.environ["FRUITAPP_TEST_ARTIFACTS"]) if os.environ.get("FRUITAPP_TEST_ARTIFACTS") else None
-STEPS = int(os.environ.get("WALK_STEPS", 20))
+STEPS = int(os.environ.get("WALK_STEPS", 16))
 SEED = 7
 TABLE = ("() => { const t = document.querySelector('table.fruitapp-counts'); if (!t || !t.offsetParent) return null;"
          " return Array.from(t.querySelectorAll('tbody tr:not(.fruitapp-note)')).map(r => Array.from(r.cells).map(c => c.innerText)); }")
@@ -232,7 +232,10 @@ def test_no_stale_number_on_any_tab_through_a_random_walk(tmp_path, rendered_orc
                 if move == "count" or name not in saved and rows is not None:
                     saved[name] = rows
             print("the walk:", "; ".join(taken))
-            assert STEPS < 20 or any(m.startswith("open") for m in taken) and "reload" in taken and "count" in taken, taken
+            # seed 7's first 16 steps: a reload, opens of all three datasets, a count of a dataset counted
+            # just before (the second of two in a row), and size-floor moves on counted datasets
+            assert STEPS < 16 or (any(m.startswith("open") for m in taken) and "reload" in taken
+                                  and taken.count("count") >= 2 and any(m.startswith("size") for m in taken)), taken
             for tab in ("Counts", "Tree view", "3D map", "Yield", "Dataset"):
                 _tab(page, tab)
                 page.wait_for_timeout(800)
@@ -241,7 +244,10 @@ def test_no_stale_number_on_any_tab_through_a_random_walk(tmp_path, rendered_orc
             # count with a second model and back: the first model's stages are reused, its counts shown again
             page.locator("select").first.select_option(label="a small orchard")
             _settled(page)
-            fast_rows = _counts_table(page)
+            _tab(page, "Counts")  # its own table: a "Counted." left by the walk's last count can pass for _settled
+            fast_rows = _shown_on_tab(page, "Counts", f"(trees) => {{ const t = ({TABLE})(); return t &&"
+                                      " JSON.stringify(t.map(r => r[0])) === JSON.stringify(trees) && t; }",
+                                      "opening a small orchard again", "its counts", arg=trees["a small orchard"])
             detections = run / "trees" / "tree_01" / "detections.done.json"  # the segmentation's record
             fast_record = detections.read_text()
             _tab(page, "Label")

@@ -114,13 +114,20 @@ def test_a_fine_tune_below_its_base_says_so_and_to_keep_the_base(tmp_path, tiny_
     import fruitapp.segment.train as training
     from conftest import SAMPLE_TILES
 
+    from fruitapp.metrics.counts import DetectionMetrics
+
     images, labels = tmp_path / "images", tmp_path / "labels"
-    shutil.copytree(SAMPLE_TILES / "pear" / "images", images)
-    shutil.copytree(SAMPLE_TILES / "pear" / "labels", labels)
-    for k in range(2):  # a second tree, held back to score the two models on
-        shutil.copy(images / f"DSC_1354_12kv2r3k_{k}.jpg", images / f"DSC_1_othertree_{k}.jpg")
-        shutil.copy(labels / f"DSC_1354_12kv2r3k_{k}.txt", labels / f"DSC_1_othertree_{k}.txt")
+    images.mkdir()
+    labels.mkdir()
+    for k in range(2):  # two tiles of the bundled tree, and the same two as a second tree held back to score on
+        for stem in (f"DSC_1354_12kv2r3k_{k}", f"DSC_1_othertree_{k}"):
+            shutil.copy(SAMPLE_TILES / "pear" / "images" / f"DSC_1354_12kv2r3k_{k}.jpg", images / f"{stem}.jpg")
+            shutil.copy(SAMPLE_TILES / "pear" / "labels" / f"DSC_1354_12kv2r3k_{k}.txt", labels / f"{stem}.txt")
     monkeypatch.setattr(training, "base_f1", lambda model, held, config: 1.01)  # a score no fine-tune reaches
+    # the calibration after training is not what this test is about, and the slowest part
+    monkeypatch.setattr(training, "calibrate_threshold", lambda model, samples, scales: (0.5, {}))
+    monkeypatch.setattr(training, "calibrate_fruit_radius",
+                        lambda model, samples, threshold: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
     out = tmp_path / "pear.pt"
     assert main(["train", "--images", str(images), "--labels", str(labels), "--out", str(out), "--model",
                  str(tiny_model), "--epochs", "1", "--steps-per-epoch", "1", "--validation-fraction", "0.5", "-q"]) == 0
