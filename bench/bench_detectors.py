@@ -43,18 +43,23 @@ DETECTORS = (
 
 def tables(text: str) -> list[list[dict[str, str]]]:
     """The markdown tables of a result file, each a list of rows keyed by its header."""
-    found, header, rows = [], None, []
+    found, header, table = [], None, []
     for line in [*text.splitlines(), ""]:
         cells = [c.strip() for c in line.strip().strip("|").split("|")] if line.startswith("|") else None
         if cells is None:
             if header is not None:
-                found.append(rows)
-            header, rows = None, []
+                found.append(table)
+            header, table = None, []
         elif header is None:
             header = cells
         elif not all(set(c) <= set("-: ") for c in cells):
-            rows.append(dict(zip(header, cells)))
+            table.append(dict(zip(header, cells)))
     return found
+
+
+def rows(text: str):
+    """Every row of every table of a result file."""
+    return (row for table in tables(text) for row in table)
 
 
 def bold(cell: str) -> str:
@@ -71,11 +76,10 @@ def result(key: str | None) -> str | None:
 def model_scores(text: str, weights: str) -> dict[str, str]:
     """F1 at the automatic scale on red and green apples, and full-frame frames/s (bench models)."""
     scores = {}
-    for rows in tables(text):
-        for row in rows:
-            if row.get("model") == weights:
-                scores[row["apples"]] = bold(row["P / R / F1 at auto"])
-                scores["frames/s"] = row["frames/s 1280x960 full"]
+    for row in rows(text):
+        if row.get("model") == weights:
+            scores[row["apples"]] = bold(row["P / R / F1 at auto"])
+            scores["frames/s"] = row["frames/s 1280x960 full"]
     return scores
 
 
@@ -84,11 +88,10 @@ def finetune_scores(text: str | None) -> dict[str, str]:
     if text is None:
         return {}
     scores = {}
-    for rows in tables(text):
-        for row in rows:
-            cell = row.get("test P, R, F1 (automatic scale, as fruitapp detect)")
-            if cell and row.get("training", "").startswith(("apple model as shipped", "fine-tuned (defaults)")):
-                scores[row["tiles"]] = bold(cell)
+    for row in rows(text):
+        cell = row.get("test P, R, F1 (automatic scale, as fruitapp detect)")
+        if cell and row.get("training", "").startswith(("apple model as shipped", "fine-tuned (defaults)")):
+            scores[row["tiles"]] = bold(cell)
     timed = re.search(r"on 10 labelled 1280x960 frames: ([\d.]+) minutes", text)
     if timed:
         scores["fine-tune"] = timed.group(1)
@@ -100,12 +103,10 @@ def orchard_counts(text: str | None) -> dict[str, str]:
     if text is None:
         return {}
     counts = {}
-    for rows in tables(text):
-        for row in rows:
-            preset = row.get("preset") or row.get("preset, rules changed", "")
-            preset = preset.removesuffix(", as they are")
-            if preset in ("day", "night") and "mistakes" in row:
-                counts.setdefault(preset, f"{row['error']}, {row['mistakes']}")
+    for row in rows(text):
+        preset = (row.get("preset") or row.get("preset, rules changed", "")).removesuffix(", as they are")
+        if preset in ("day", "night") and "mistakes" in row:
+            counts.setdefault(preset, f"{row['error']}, {row['mistakes']}")
     return counts
 
 
