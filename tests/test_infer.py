@@ -102,6 +102,30 @@ def test_shipped_model_finds_apples_on_unseen_trees():
     assert auto.f1 >= 0.65 and auto.precision > tile.precision + 0.2, auto.to_dict()
 
 
+@pytest.mark.skipif(not SHIPPED_MODEL.is_file(), reason="no shipped model in this checkout")
+def test_calibrating_the_fruit_radius_scores_each_radius_as_detect_would_with_fewer_runs(monkeypatch):
+    """One scale search per candidate radius on the same tiles: the runs they share are made once, and
+    every radius scores exactly what evaluating the tiles with it alone scores."""
+    from fruitapp.segment.labels import load_labelled_images
+    from fruitapp.segment.samples import load_samples
+    from fruitapp.segment.validate import FRUIT_RADIUS_CANDIDATES, calibrate_fruit_radius, evaluate_samples
+
+    loaded = load_model(None)
+    threshold = loaded.card["threshold"]
+    samples = load_samples(load_labelled_images(SAMPLE_TILES / "apple" / "images", SAMPLE_TILES / "apple" / "labels"))[:4]
+    runs = []
+    run = Segmenter._detect_at
+    monkeypatch.setattr(Segmenter, "_detect_at", lambda self, *args, **kw: runs.append(1) or run(self, *args, **kw))
+    each = {r: evaluate_samples(loaded.model, samples, None, threshold=threshold, fruit_radius=r)
+            for r in FRUIT_RADIUS_CANDIDATES}
+    separate, runs[:] = len(runs), []
+    radius, metrics = calibrate_fruit_radius(loaded.model, samples, threshold)
+    assert {r: m.to_dict() for r, m in metrics.items()} == {r: m.to_dict() for r, m in each.items()}
+    assert radius == max(FRUIT_RADIUS_CANDIDATES, key=lambda r: each[r].f1)
+    assert len(runs) < 0.7 * separate, (len(runs), separate)
+    assert loaded.model.training is False
+
+
 def test_segmenter_reads_bgr_frames_like_the_network_reads_rgb(tiny_model):
     """The inference copy has batch norm folded and its first convolution reads BGR: same map."""
     model = load_model(tiny_model).model

@@ -399,17 +399,22 @@ class Segmenter:
             self.network.finish_calibration((height, width))
         return scale, detections
 
+    def input_plan(self, height: int, width: int, scale: float) -> tuple[tuple[int, int], int]:
+        """The network input's (width, height) for ``scale`` x a frame (:func:`_network_size`), and the
+        OpenCV interpolation that makes it: two scales with one plan give the network the same input."""
+        # Pixel areas where a shrink would alias; bilinear, 5x faster, where it would not (see the config).
+        by_area = scale < 0.5 or (scale < 1 and not self.config.linear_shrink)
+        return _network_size(height, width, scale)[::-1], cv2.INTER_AREA if by_area else cv2.INTER_LINEAR
+
     def _resized(self, image_bgr: np.ndarray, scale: float) -> np.ndarray:
-        """The network's input: ``scale`` x the image (:func:`_network_size`)."""
+        """The network's input: ``scale`` x the image (:meth:`input_plan`)."""
         if image_bgr.ndim != 3 or image_bgr.shape[2] != 3:
             raise ValueError(f"expected an (H, W, 3) BGR image, got shape {image_bgr.shape}")
         height, width = image_bgr.shape[:2]
-        size = _network_size(height, width, scale)[::-1]
+        size, interpolation = self.input_plan(height, width, scale)
         if size == (width, height):
             return np.ascontiguousarray(image_bgr)
-        # Pixel areas where a shrink would alias; bilinear, 5x faster, where it would not (see the config).
-        by_area = scale < 0.5 or (scale < 1 and not self.config.linear_shrink)
-        return np.ascontiguousarray(cv2.resize(image_bgr, size, interpolation=cv2.INTER_AREA if by_area else cv2.INTER_LINEAR))
+        return np.ascontiguousarray(cv2.resize(image_bgr, size, interpolation=interpolation))
 
     def probability(self, image_bgr: np.ndarray) -> np.ndarray:
         """``(H, W)`` float32 fruit probability, at the frame's own size (``max_side``/``min_side`` scale)."""

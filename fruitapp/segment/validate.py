@@ -9,6 +9,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..core.config import SegmentConfig
+from ..core.types import Detections
 from ..metrics.counts import DetectionMetrics, match_detections
 from .infer import Segmenter, spread_sample
 from .model import SegmentationNet
@@ -24,22 +25,50 @@ def evaluate_samples(model: SegmentationNet, samples: Sequence[Sample], scale: f
     was_training = model.training
     if scale is None:
         segmenter = Segmenter(model, segment, model_threshold=threshold, model_fruit_radius=fruit_radius)
-        by_size: dict[tuple[int, ...], list[Sample]] = {}
-        for s in samples:
-            by_size.setdefault(s.image.shape, []).append(s)
-        scales = {}
-        for shape, group in by_size.items():
-            scales[shape] = segmenter.choose_scale([scaled_bgr(s, 1.0) for s in spread_sample(group)])[0]
-        found = [(segmenter.detect(scaled_bgr(s, 1.0), scale=scales[s.image.shape]), s.boxes) for s in samples]
+        found = _found_at_automatic_scale(segmenter, samples, [scaled_bgr(s, 1.0) for s in samples])
     else:
         fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=0)
         segmenter = Segmenter(model, fixed, model_threshold=threshold)
         found = [(segmenter.detect(scaled_bgr(s, scale)), s.boxes * scale) for s in samples]
+    model.train(was_training)
+    return _scored(found)
+
+
+def _scored(found: Sequence[tuple[Detections, np.ndarray]]) -> DetectionMetrics:
     total = DetectionMetrics(0, 0, 0)
     for det, boxes in found:
         total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
-    model.train(was_training)
     return total
+
+
+def _found_at_automatic_scale(segmenter: Segmenter, samples: Sequence[Sample],
+                              images: Sequence[np.ndarray]) -> list[tuple[Detections, np.ndarray]]:
+    """Each sample's detections and boxes, its image (``images``, BGR as given) run at the scale its
+    size's images choose together, as ``fruitapp detect`` runs a folder."""
+    by_size: dict[tuple[int, ...], list[int]] = {}
+    for i, image in enumerate(images):
+        by_size.setdefault(image.shape, []).append(i)
+    scales = {shape: segmenter.choose_scale([images[i] for i in spread_sample(group)])[0]
+              for shape, group in by_size.items()}
+    return [(segmenter.detect(image, scale=scales[image.shape]), s.boxes) for s, image in zip(samples, images)]
+
+
+class _RememberingSegmenter(Segmenter):
+    """A Segmenter that keeps each image's detections at each network input (:meth:`input_plan`).
+    Calibrating the fruit radius runs one scale search per candidate on the same images: the searches
+    share their first looks (they start at one scale and double), and nearby radii land on one input
+    size, so most of those runs would repeat."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._seen: dict[tuple, tuple[np.ndarray, Detections]] = {}
+
+    def _detect_at(self, image_bgr: np.ndarray, scale: float, int8: bool = False) -> Detections:
+        key = (id(image_bgr), self.input_plan(*image_bgr.shape[:2], scale))
+        if key not in self._seen or int8:
+            # The image is kept with its detections, so its id names it for as long as the cache lives.
+            self._seen[key] = (image_bgr, super()._detect_at(image_bgr, scale, int8))
+        return self._seen[key][1]
 
 
 CALIBRATION_MIN_FRUIT = 100
@@ -53,8 +82,14 @@ def calibrate_fruit_radius(model: SegmentationNet, samples: Sequence[Sample],
     """The automatic scale's target radius with the best F1 on ``samples`` (their own size as given,
     the scale chosen as ``fruitapp detect`` does): the fruit size this model detects best; and the
     metrics of every candidate radius."""
-    metrics = {r: evaluate_samples(model, samples, None, threshold=threshold, fruit_radius=r)
-               for r in FRUIT_RADIUS_CANDIDATES}
+    was_training = model.training
+    segmenter = _RememberingSegmenter(model, SegmentConfig(), model_threshold=threshold)
+    images = [scaled_bgr(s, 1.0) for s in samples]
+    metrics = {}
+    for radius in FRUIT_RADIUS_CANDIDATES:
+        segmenter.target_radius = radius
+        metrics[radius] = _scored(_found_at_automatic_scale(segmenter, samples, images))
+    model.train(was_training)
     return max(FRUIT_RADIUS_CANDIDATES, key=lambda r: metrics[r].f1), metrics
 
 
