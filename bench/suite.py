@@ -42,6 +42,10 @@ GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
         ("detectors", "The shipped detectors side by side: accuracy, adapting, speed and the count"),
         ("segment", "The shipped model on 1280x960 frames of held-out trees"),
         ("models", "The shipped models side by side, on red and green apples"),
+        ("models_distilled", "A fast student distilled from the accurate model (not shipped), beside its base: made "
+                             "by `python -m bench train_apple_model --base fruitapp/segment/weights/apples_fcn8s.pt "
+                             "--teacher accurate --epochs 30 --learning-rate 1e-3 --half --out /tmp/student/student.pt` "
+                             "(10 min)"),
         ("misses", "Where the fast model's misses come from"),
         ("misses_accurate", "Where the accurate model's misses come from"),
         ("detect_scale", "`fruitapp detect` on photos of any resolution"),

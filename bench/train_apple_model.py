@@ -7,7 +7,10 @@ seen in training, in either set (``bench.common.apple_sets_split``); the rest ar
 here is the number to quote. A run stopped part-way goes on with ``--resume``.
 
     python -m bench train_apple_model [--sets red green] [--encoder efficientnet-lite0] [--resume]
-        [--half] [--out fruitapp/segment/weights/apple_fcn8s.pt]
+        [--half] [--out fruitapp/segment/weights/apple_fcn8s.pt] [--base MODEL] [--teacher accurate]
+
+``--teacher``: a distilled student, the teacher's fruit maps of the training tiles as soft targets
+beside the labels (``TrainConfig.teacher``); ``--base``: start from that model's weights.
 """
 
 from __future__ import annotations
@@ -49,6 +52,9 @@ def main() -> None:
     parser.add_argument("--sets", nargs="+", choices=list(ATTRIBUTION), default=list(ATTRIBUTION),
                         help="apple sets to train on (the test trees of both are scored either way)")
     parser.add_argument("--patience", type=int, default=TrainConfig.patience)
+    parser.add_argument("--base", type=Path, help="start from this model's weights (its architecture kept)")
+    parser.add_argument("--teacher", help="distil this model (path or shipped name): its maps as soft targets")
+    parser.add_argument("--distill-weight", type=float, default=TrainConfig.distill_weight)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--resume", action="store_true", help="go on from OUT.checkpoint (an interrupted run)")
@@ -65,12 +71,13 @@ def main() -> None:
                                  stem=args.stem, epochs=args.epochs, patience=args.patience,
                                  steps_per_epoch=args.steps_per_epoch, seed=args.seed, threads=args.threads,
                                  scale_min=args.scale_min, scale_max=args.scale_max,
-                                 eval_scales=tuple(args.eval_scales))
+                                 eval_scales=tuple(args.eval_scales), teacher=args.teacher,
+                                 distill_weight=args.distill_weight)
     data_note = (f"{'; '.join(ATTRIBUTION[s] for s in args.sets)}; {len(train_items)} tiles of {len(trees)} trees "
                  f"(test trees held out of every set: {', '.join(sorted(test_trees))})")
     with stopwatch() as watch:
         if not args.score_only:
-            train_to_file(train_items, args.out, config, data_note=data_note, resume=args.resume,
+            train_to_file(train_items, args.out, config, base_model=args.base, data_note=data_note, resume=args.resume,
                           progress=lambda e, n, row: print(f"epoch {e}/{n}: {row}", flush=True))
     seconds = watch.seconds
     if args.half and not args.score_only:

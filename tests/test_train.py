@@ -38,11 +38,41 @@ def test_augment_keeps_image_and_mask_aligned():
     sample = Sample(image, mask, np.zeros((0, 4)), "t", "x")
     config = dataclasses.replace(TINY, crop=96, hue_shift=0, saturation=0, brightness=0, blur_probability=0, jpeg_probability=0)
     for _ in range(10):
-        crop, crop_mask = augment(sample, config, rng)
+        crop, crop_mask, soft = augment(sample, config, rng)
+        assert soft is None
         assert crop.shape == (96, 96, 3) and crop_mask.shape == (96, 96)
         assert set(np.unique(crop_mask)) <= {0, 1}
         agree = ((crop[..., 0] > 127) == (crop_mask == 1)).mean()
         assert agree > 0.97
+
+
+def test_augment_crops_a_teachers_map_with_the_image():
+    rng = np.random.default_rng(2)
+    mask = np.zeros((200, 300), np.uint8)
+    mask[50:120, 80:150] = 1
+    sample = Sample(np.zeros((200, 300, 3), np.uint8), mask, np.zeros((0, 4)), "t", "x")
+    config = dataclasses.replace(TINY, crop=96)
+    for _ in range(10):
+        _, crop_mask, soft = augment(sample, config, rng, soft=mask * 255)
+        assert soft.shape == crop_mask.shape == (96, 96) and soft.dtype == np.uint8
+        assert ((soft > 127) == (crop_mask == 1)).mean() > 0.97
+
+
+def test_the_teacher_term_pulls_towards_the_teachers_map():
+    from fruitapp.segment.train import segmentation_loss
+
+    logits = torch.zeros(1, 2, 8, 8)
+    logits[:, 1, :, :4] = 4.0  # fruit on the left half
+    labels = torch.zeros(1, 8, 8, dtype=torch.int64)
+    agreeing, disagreeing = torch.zeros(1, 8, 8), torch.zeros(1, 8, 8)
+    agreeing[..., :4] = 1.0
+    disagreeing[..., 4:] = 1.0
+    config = dataclasses.replace(TINY, distill_weight=1.0)
+    plain = segmentation_loss(logits, labels, config)
+    assert segmentation_loss(logits, labels, config, agreeing) < segmentation_loss(logits, labels, config, disagreeing)
+    assert segmentation_loss(logits, labels, dataclasses.replace(config, distill_weight=0.0), disagreeing) == plain
+    with pytest.raises(ValueError, match="distill_weight"):
+        TrainConfig(distill_weight=-1)
 
 
 def test_jpeg_augmentation_compresses_the_crop_only():
@@ -54,8 +84,8 @@ def test_jpeg_augmentation_compresses_the_crop_only():
                                 blur_probability=0, jpeg_probability=0)
     compressed = dataclasses.replace(plain, jpeg_probability=1.0)
     for seed in range(3):
-        image, crop_mask = augment(sample, plain, np.random.default_rng(seed))
-        jpeg_image, jpeg_mask = augment(sample, compressed, np.random.default_rng(seed))
+        image, crop_mask, _ = augment(sample, plain, np.random.default_rng(seed))
+        jpeg_image, jpeg_mask, _ = augment(sample, compressed, np.random.default_rng(seed))
         assert jpeg_image.shape == image.shape and jpeg_image.dtype == np.uint8
         assert np.array_equal(jpeg_mask, crop_mask)  # the label is untouched
         assert np.abs(jpeg_image.astype(int) - image.astype(int)).mean() > 5  # noise does not survive JPEG
@@ -93,6 +123,29 @@ def test_training_writes_a_loadable_model_with_its_card(pear_items, tmp_path):
     assert Segmenter.from_config(SegmentConfig(model=str(out))).target_radius == card["fruit_radius_px"]
     assert Segmenter.from_config(SegmentConfig(model=str(out), fruit_radius_px=9.0)).target_radius == 9.0
     assert Segmenter.from_config(SegmentConfig(model=str(out), fruit_radius_px=0)).target_radius is None
+
+
+def test_a_distilled_student_names_its_teacher(pear_items, tiny_model, tmp_path):
+    from fruitapp.segment.teacher import teacher_maps
+
+    samples = load_samples(pear_items[:2])
+    maps = teacher_maps(samples, tiny_model, threads=1)
+    assert [m.shape for m in maps] == [s.mask.shape for s in samples] and maps[0].dtype == np.uint8
+    config = dataclasses.replace(TINY, epochs=1, validation_fraction=0.0, teacher=str(tiny_model))
+    card = train_to_file(pear_items[:2], tmp_path / "student.pt", config)
+    assert card["teacher"] == str(tiny_model) and card["settings"]["teacher"] == str(tiny_model)
+    assert f"Distilled from: {tiny_model}" in (tmp_path / "student.pt.card.md").read_text()
+
+
+def test_freeze_early_keeps_the_full_size_layers_as_the_base_has_them(pear_items, tiny_model, tmp_path):
+    config = TrainConfig.fine_tune(crop=64, batch_size=2, epochs=1, steps_per_epoch=3, eval_scales=(0.5,), threads=1,
+                                   freeze_early=True, validation_fraction=0.0)
+    train_to_file(pear_items[:2], tmp_path / "ft.pt", config, base_model=tiny_model)
+    base, tuned = load_model(tiny_model).model.state_dict(), load_model(tmp_path / "ft.pt").model.state_dict()
+    early = [k for k in base if k.startswith(("block1.", "block2."))]
+    assert early and any(k.endswith("running_mean") for k in early)
+    assert all(torch.equal(base[k], tuned[k]) for k in early)  # weights and batch norm statistics
+    assert not torch.equal(base["block3.0.weight"], tuned["block3.0.weight"])
 
 
 def test_fine_tuning_starts_from_the_given_model(pear_items, tiny_model, tmp_path):

@@ -114,6 +114,10 @@ class LiteFCN8s(SegmentationNet):
     def layout(self) -> dict:
         return {"decoder_channels": int(self.decoder_channels)}
 
+    def early_layers(self) -> list[nn.Module]:
+        first_at_eighth = sum(stage[0] for stage in LITE0_STAGES[:2])  # stages 1-2 end at stride 4
+        return [self.stem, *self.blocks[:first_at_eighth]]
+
     def describe(self) -> str:
         return (f"FCN-8s-style decoder ({self.decoder_channels} channels, features fused at 1/32, 1/16, 1/8) on an "
                 f"{ENCODER} encoder, {parameter_count(self)} parameters")

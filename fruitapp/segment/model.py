@@ -86,6 +86,11 @@ class SegmentationNet(nn.Module):
     def layout(self) -> dict:
         raise NotImplementedError
 
+    def early_layers(self) -> list[nn.Module]:
+        """The layers before stride 8, which read edges and colour blobs at full and half size: the
+        costliest per parameter to train, and what ``TrainConfig.freeze_early`` keeps as they are."""
+        raise NotImplementedError
+
     def describe(self) -> str:
         """One line for the model card."""
         raise NotImplementedError
@@ -183,6 +188,9 @@ class FCN8s(SegmentationNet):
 
     def layout(self) -> dict:
         return {"width": float(self.width), "stem": self.stem}
+
+    def early_layers(self) -> list[nn.Module]:
+        return [self.block1, self.block2]
 
     def describe(self) -> str:
         return (f"FCN-8s (VGG-16 layout, batch norm, bilinear upsampling), width {self.width}, {self.stem} stem, "

@@ -19,6 +19,9 @@ LABEL_NAME = re.compile(r"^(?P<tree>.+)__frame(?P<numbered>-)?(?P<index>\d{5,})$
 """A frame labelled in the dashboard: ``<tree>__frame-<n>`` with the page's frame number n (from 1),
 or ``<tree>__frame<index>`` (from 0), as labels were named before (``labelstore``)."""
 
+FRAME_LONG_SIDE = 1000
+"""Labelled images this large (long side, px) are whole orchard frames, not the shared 640 px tiles."""
+
 
 def group_of(image_path: Path) -> str:
     """The tree an image shows (labels are split by tree, never by tile or frame): from the shared

@@ -36,7 +36,8 @@ from .infer import load_model, save_model
 from .network import resolve_precision
 from .checkpoint import TrainState, checkpoint_path, fingerprint, load_checkpoint, save_checkpoint
 from .labels import LabelledImage
-from .samples import Sample, load_samples, split_by_group
+from .samples import FRAME_LONG_SIDE, Sample, load_samples, split_by_group
+from .teacher import teacher_maps
 from .trainconfig import ENCODER, TrainConfig
 from .validate import CALIBRATION_MIN_FRUIT, calibrate_fruit_radius, calibrate_threshold, evaluate_samples
 from .lite import IMAGENET_ATTRIBUTION, LiteFCN8s
@@ -66,8 +67,6 @@ def parameter_groups(model: SegmentationNet, config: TrainConfig) -> list[dict[s
             {"params": [p for p in model.parameters() if id(p) not in encoder], "lr": config.learning_rate}]
 
 
-FRAME_LONG_SIDE = 1000
-"""Labelled images this large (long side, px) are whole orchard frames, not the shared 640 px tiles."""
 TILE_FRAME_SCALE = 0.45
 """The shared tiles shrunk to the fruit size of a 1280x960 frame."""
 
@@ -89,10 +88,12 @@ def validation_scales(items) -> tuple[float, ...]:
 
 
 def augment(sample: Sample, config: TrainConfig, rng: np.random.Generator,
-            fruit_pixels: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """One random crop ``(crop, crop, 3)`` RGB and its ``(crop, crop)`` mask. ``fruit_pixels`` (the flat
-    indices of the mask's fruit pixels, computed once per sample) keeps a step's cost independent of
-    the image size."""
+            fruit_pixels: np.ndarray | None = None,
+            soft: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """One random crop ``(crop, crop, 3)`` RGB, its ``(crop, crop)`` mask, and ``soft`` (a teacher's
+    ``(H, W)`` uint8 fruit probability of the sample, 0-255) cropped alike, or None. ``fruit_pixels``
+    (the flat indices of the mask's fruit pixels, computed once per sample) keeps a step's cost
+    independent of the image size."""
     height, width = sample.mask.shape
     scale = math.exp(rng.uniform(math.log(config.scale_min), math.log(config.scale_max)))
     angle = rng.uniform(-config.rotation_deg, config.rotation_deg)
@@ -116,6 +117,8 @@ def augment(sample: Sample, config: TrainConfig, rng: np.random.Generator,
     size = (config.crop, config.crop)
     image = cv2.warpAffine(sample.image, matrix, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
     mask = cv2.warpAffine(sample.mask, matrix, size, flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_REFLECT_101)
+    if soft is not None:
+        soft = cv2.warpAffine(soft, matrix, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
     hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV).astype(np.float32)
     hsv[..., 0] = (hsv[..., 0] + rng.uniform(-config.hue_shift, config.hue_shift)) % 180
     hsv[..., 1] *= rng.uniform(1 - config.saturation, 1 + config.saturation)
@@ -130,17 +133,25 @@ def augment(sample: Sample, config: TrainConfig, rng: np.random.Generator,
         quality = int(rng.integers(30, 91))
         encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])[1]
         image = cv2.imdecode(encoded, cv2.IMREAD_UNCHANGED)
-    return image, mask
+    return image, mask, soft
 
 
-def segmentation_loss(logits: torch.Tensor, target: torch.Tensor, config: TrainConfig) -> torch.Tensor:
-    """Weighted cross-entropy + soft Dice of the fruit class."""
+def segmentation_loss(logits: torch.Tensor, target: torch.Tensor, config: TrainConfig,
+                      soft: torch.Tensor | None = None) -> torch.Tensor:
+    """Weighted cross-entropy + soft Dice of the fruit class; with ``soft`` (a teacher's ``(B, H, W)``
+    fruit probability), + ``distill_weight`` x the cross-entropy against it, fruit weighted as the labels."""
     weight = torch.tensor([1.0, config.fruit_weight], device=logits.device)
     ce = F.cross_entropy(logits, target, weight=weight)
     prob = logits.softmax(dim=1)[:, 1]
     fruit = (target == 1).float()
     dice = 1 - (2 * (prob * fruit).sum() + 1) / (prob.sum() + fruit.sum() + 1)
-    return ce + config.dice_weight * dice
+    loss = ce + config.dice_weight * dice
+    if soft is not None:
+        log_p = logits.log_softmax(dim=1)
+        per_pixel = -(config.fruit_weight * soft * log_p[:, 1] + (1 - soft) * log_p[:, 0])
+        # normalised as F.cross_entropy's weighted mean, so that both terms weigh alike
+        loss = loss + config.distill_weight * per_pixel.sum() / (config.fruit_weight * soft + (1 - soft)).sum()
+    return loss
 
 
 @dataclass
@@ -191,6 +202,9 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
     else:
         model = new_model(config)
     model.train()
+    frozen = model.early_layers() if config.freeze_early else []
+    for layer in frozen:
+        layer.requires_grad_(False)
     memory_format = torch.channels_last if model.train_channels_last else torch.contiguous_format
     model = model.to(memory_format=memory_format)
     groups = parameter_groups(model, config)
@@ -214,6 +228,7 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
     weights = np.array([1.0 + s.mask.mean() * 5 for s in train_set])  # images with more fruit a bit more often
     weights /= weights.sum()
     fruit_pixels = [np.flatnonzero(s.mask) for s in train_set]
+    soft_maps = teacher_maps(train_set, config.teacher, config.threads) if config.teacher else [None] * len(train_set)
     bfloat16 = config.precision == "auto" and resolve_precision("auto") == "bfloat16"
     step_clock: list[float] = []
     for epoch in range(first_epoch, config.epochs + 1):
@@ -228,13 +243,16 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
                         (step_clock[-1] - step_clock[1]) / (STEP_PROBE - 1), 4)})
             if should_stop is not None and should_stop():
                 raise RunCancelled("training cancelled")
-            batch = [augment(train_set[i], config, rng, fruit_pixels[i])
+            for layer in frozen:  # their batch norm statistics too (validation puts them back in training mode)
+                layer.eval()
+            batch = [augment(train_set[i], config, rng, fruit_pixels[i], soft_maps[i])
                      for i in rng.choice(len(train_set), config.batch_size, p=weights)]
             x = torch.from_numpy(np.stack([b[0] for b in batch])).permute(0, 3, 1, 2).contiguous(memory_format=memory_format)
             y = torch.from_numpy(np.stack([b[1] for b in batch]).astype(np.int64))
+            soft = torch.from_numpy(np.stack([b[2] for b in batch])).float() / 255 if config.teacher else None
             with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bfloat16):
                 logits = model(model.normalize(x))
-            loss = segmentation_loss(logits.float(), y, config)
+            loss = segmentation_loss(logits.float(), y, config, soft)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
@@ -279,6 +297,8 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
     assert best_state is not None
     model.load_state_dict(best_state)
     model.eval()
+    for layer in frozen:
+        layer.requires_grad_(True)
     card: dict[str, Any] = {
         "fruitapp_version": __version__,
         "architecture": model.describe(),
@@ -286,6 +306,7 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
         ("scratch (no pretrained weights)" if config.encoder == "scratch" else f"{ENCODER} ImageNet weights"),
         "base_weights": base_card.get("base_weights") if base_model else
         (IMAGENET_ATTRIBUTION if config.encoder != "scratch" else None),
+        **({"teacher": str(config.teacher)} if config.teacher else {}),
         "train_images": len(train_set), "train_groups": sorted({s.group for s in train_set}),
         "validation_images": len(val_set), "validation_groups": sorted({s.group for s in val_set}),
         "best_epoch": best_epoch, "epochs_run": len(history), "seconds": round(time.perf_counter() - started, 1),
@@ -397,6 +418,8 @@ def model_card_markdown(card: dict[str, Any]) -> str:
              f"- Architecture: {card['architecture']}",
              f"- Trained from: {card['trained_from']}",
              *([f"- Base weights: {card['base_weights']}"] if card.get("base_weights") else []),
+             *([f"- Distilled from: {card['teacher']} (its fruit probability maps of the training images as soft "
+                f"targets beside the labels, weight {card['settings']['distill_weight']})"] if card.get("teacher") else []),
              f"- Data: {card.get('data') or 'see train groups below'}",
              f"- Training images: {card['train_images']} from groups {', '.join(card['train_groups'])}",
              f"- Validation images: {card['validation_images']} from groups "

@@ -48,6 +48,22 @@ class TrainConfig:
     """Train on masks where touching fruit are kept apart by a background gap (one blob per fruit)."""
     fruit_weight: float = 3.0
     dice_weight: float = 1.0
+    freeze_early: bool = False
+    """Keep the network's layers before stride 8 (``SegmentationNet.early_layers``: weights and batch
+    norm statistics) as the start model has them, so no gradient flows through the full-size layers.
+    Off by default: the fast model fine-tuned to pears on 10 tiles scored F1 0.480 with it
+    (`python -m bench --no-record finetune --set freeze_early=True`, 2026-12-24), against 0.591
+    without (docs/benchmarks/finetune.md)."""
+    teacher: str | None = None
+    """A model (path, or a shipped model's name such as "accurate") to distil: its fruit probability maps
+    of the training images are soft targets beside the labels (``train.teacher_maps``), so a fast
+    network learns what a slower, better one sees. None: labels only. The shipped models use none: the
+    red-and-green fast model trained 30 more epochs with the accurate one as teacher scored as its base
+    on held-out trees (red F1 0.803 against 0.806, green 0.727 against 0.722 at the automatic scale;
+    docs/benchmarks/models_distilled.md, 2026-12-25): the fast network's size, not its labels, seems
+    to hold it back."""
+    distill_weight: float = 1.0
+    """The teacher term's weight against the labels' cross-entropy (with ``teacher``)."""
     validation_fraction: float = 0.2
     refit: bool = False
     """After choosing the best epoch on the held-back trees, train again from the same start on every
@@ -78,6 +94,8 @@ class TrainConfig:
             raise ValueError(f"encoder must be one of {', '.join(ENCODERS)}, got {self.encoder!r}")
         if not 0 < self.encoder_lr_factor <= 1:
             raise ValueError(f"encoder_lr_factor must be in (0, 1], got {self.encoder_lr_factor}")
+        if self.distill_weight < 0:
+            raise ValueError(f"distill_weight must be >= 0, got {self.distill_weight}")
         if self.precision not in ("float32", "auto"):
             raise ValueError(f"precision must be float32 or auto, got {self.precision!r}")
 
