@@ -102,7 +102,15 @@ class TrainConfig:
     @classmethod
     def fine_tune(cls, **changes: Any) -> TrainConfig:
         """Defaults for fine-tuning: fewer steps from a trained start, sized so that 10 labelled
-        1280x960 frames fine-tune in under 5 minutes on 2 cores (docs/BENCHMARKS.md)."""
+        1280x960 frames fine-tune in under 5 minutes on 2 cores (docs/BENCHMARKS.md).
+
+        The crops stay 256 px. At 192 a step costs 40% less (10 frames in 1.2-1.5 minutes against
+        2.1-2.2, one machine, 2026-12-25) but F1 fell as often as it rose: automatic-scale F1 on
+        held-out trees, 256 / 192 px (``python -m bench --no-record finetune [--fruit green] [--base
+        MODEL] --set crop=192``): the fast model on pears, 10 tiles 0.577 / 0.615 and 30 tiles 0.575 /
+        0.643; on green apples, 10 tiles 0.698 / 0.671 and 30 tiles 0.700 / 0.683; red-and-green on
+        pears, 10 tiles 0.626 / 0.476; accurate on pears, 10 tiles 0.703 / 0.492 (the 256 px figures of
+        the last two from docs/benchmarks/, 2026-12-22)."""
         return dataclasses.replace(cls(epochs=30, steps_per_epoch=30, learning_rate=2e-3, patience=6, precision="auto",
                                        jpeg_probability=0.0),
                                    **changes)
