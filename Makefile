@@ -53,7 +53,7 @@ app: install
 
 test: install chromium
 	$(PY) -m ruff check fruitapp tests bench
-	$(PY) -m pytest --nbval-lax -p no:cacheprovider
+	$(PY) -m pytest --nbval-lax -p no:cacheprovider --durations=25
 	$(PY) -m pytest --nbval -p no:cacheprovider notebooks/walkthrough.ipynb
 
 # Re-runs the walkthrough notebook and stores its outputs (after a deliberate change of a count);
