@@ -25,7 +25,7 @@ def teacher_maps(samples: Sequence[Sample], teacher: str | Path, threads: int) -
     network = Network(load_model(model_path(teacher)).model, precision="float32", threads=threads)
     maps = []
     for sample in samples:
-        bgr = scaled_bgr(sample, TEACHER_SCALE) if max(sample.mask.shape) < FRAME_LONG_SIDE else scaled_bgr(sample, 1.0)
+        bgr = scaled_bgr(sample, TEACHER_SCALE if max(sample.mask.shape) < FRAME_LONG_SIDE else 1.0)
         prob = network.probability(bgr, sample.mask.shape)
         maps.append(np.round(prob * 255).astype(np.uint8))
     return maps

@@ -233,6 +233,8 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
     step_clock: list[float] = []
     for epoch in range(first_epoch, config.epochs + 1):
         losses = []
+        for layer in frozen:  # their batch norm statistics too (each epoch's validation puts them back in training mode)
+            layer.eval()
         for _ in range(config.steps_per_epoch):
             if epoch == first_epoch and len(step_clock) < STEP_PROBE + 1:
                 # the first step warms up; the next STEP_PROBE give a measured cost per step, reported
@@ -243,8 +245,6 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
                         (step_clock[-1] - step_clock[1]) / (STEP_PROBE - 1), 4)})
             if should_stop is not None and should_stop():
                 raise RunCancelled("training cancelled")
-            for layer in frozen:  # their batch norm statistics too (validation puts them back in training mode)
-                layer.eval()
             batch = [augment(train_set[i], config, rng, fruit_pixels[i], soft_maps[i])
                      for i in rng.choice(len(train_set), config.batch_size, p=weights)]
             x = torch.from_numpy(np.stack([b[0] for b in batch])).permute(0, 3, 1, 2).contiguous(memory_format=memory_format)

@@ -64,8 +64,8 @@ class _RememberingSegmenter(Segmenter):
         self._seen: dict[tuple, tuple[np.ndarray, Detections]] = {}
 
     def _detect_at(self, image_bgr: np.ndarray, scale: float, int8: bool = False) -> Detections:
-        key = (id(image_bgr), self.input_plan(*image_bgr.shape[:2], scale))
-        if key not in self._seen or int8:
+        key = (id(image_bgr), self.input_plan(*image_bgr.shape[:2], scale), int8)
+        if key not in self._seen:
             # The image is kept with its detections, so its id names it for as long as the cache lives.
             self._seen[key] = (image_bgr, super()._detect_at(image_bgr, scale, int8))
         return self._seen[key][1]
