@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import glob
 import json
-import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,7 +23,7 @@ import numpy as np
 
 from ..core.atomic import atomic_write_bytes, atomic_write_json, atomic_write_text
 from ..core.errors import InputError
-from ..core.files import inside, present, read_text
+from ..core.files import inside, present, read_bytes, read_text
 from ..inputs.datasets import Dataset
 from ..segment.samples import LABEL_NAME
 
@@ -33,6 +32,8 @@ IMAGES_DIR = "images"
 CIRCLES_DIR = "circles"
 MODELS_DIR = "models"
 CHOICE_FILE = "chosen.json"
+FRAME_FILE_LIMIT = 512 * 1024 * 1024
+"""A frame copied into labels/ is read whole first: more than this is no frame of an orchard video."""
 
 
 @dataclass(frozen=True)
@@ -118,16 +119,15 @@ def save_frame_labels(dataset: Dataset, tree: str, index: int, circles, frame_im
         if frame_file is not None and frame_file.is_file():
             target = images / f"{stem}{frame_file.suffix.lower()}"
             if not target.is_file():
-                tmp = target.with_name(f".{target.name}.tmp")
-                shutil.copyfile(frame_file, tmp)
-                tmp.replace(target)
+                frame_bytes = read_bytes(frame_file, lambda why: InputError(why, frame_file), limit=FRAME_FILE_LIMIT)
+                atomic_write_bytes(target, frame_bytes, dataset.root)
         else:
             ok, data = cv2.imencode(".jpg", frame_image, [cv2.IMWRITE_JPEG_QUALITY, 95])
             if not ok:
                 raise InputError("could not encode the frame as JPEG", images / f"{stem}.jpg")
-            atomic_write_bytes(images / f"{stem}.jpg", data.tobytes())
+            atomic_write_bytes(images / f"{stem}.jpg", data.tobytes(), dataset.root)
         path = svgs / f"{stem}.svg"
-        atomic_write_text(path, svg_text(checked, width, height))
+        atomic_write_text(path, svg_text(checked, width, height), dataset.root)
     except OSError as exc:
         raise InputError(f"cannot save labels ({exc.strerror}); is the dataset folder writable?",
                          Path(exc.filename or dataset.root)) from exc
@@ -254,7 +254,7 @@ def choose_model(root: Path, model: str | Path) -> None:
     try:
         models_dir(root).mkdir(parents=True, exist_ok=True)
         inside(root, models_dir(root), lambda why: InputError(f"cannot save the model choice: {why}", models_dir(root)))
-        atomic_write_json(models_dir(root) / CHOICE_FILE, {"model": name})
+        atomic_write_json(models_dir(root) / CHOICE_FILE, {"model": name}, root)
     except OSError as exc:
         raise InputError(f"cannot save the model choice ({exc.strerror})", models_dir(root)) from exc
 

@@ -16,9 +16,10 @@ import cv2
 
 from ..views.blockmap import PositionsCache
 from .browse import TreeRow, configured_scheduler, data_roots, describe, resolve_inside_roots
+from ..core.atomic import atomic_write_bytes, atomic_write_text
 from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig
 from ..count.counting import TreeView
-from ..core.errors import FruitappError, RunCancelled
+from ..core.errors import FruitappError, RunCancelled, RunFolderError
 from ..inputs.datasets import Dataset, open_dataset
 from ..adapt.labelstore import with_dataset_model
 from ..core.progress import ProgressEvent
@@ -305,24 +306,24 @@ class Controller:
         thumbnails = {tree: jpeg for tree in list(views)[:REPORT_THUMBNAILS] if (jpeg := self.tree_frame_jpeg(
             tree, middle_frame(self.loaded, tree), width=REPORT_THUMBNAIL_WIDTH, quality=70))}
         positions = _positions_for_export(self)
+        run = self.loaded.run.path
         report = write_report(self.loaded.run.report_path, views, self.correct, self.loaded.config,
-                              str(self.loaded.dataset), thumbnails, report_block(views, positions))
-        exports = self.loaded.run.path / "exports"
-        named = export_names(exports, self.loaded.dataset.name)
-        write_xlsx(named.spreadsheet, views, self.correct, self.harvest, str(self.loaded.dataset))
-        named = export_map(named, views, positions)
+                              str(self.loaded.dataset), thumbnails, report_block(views, positions), root=run)
+        named = export_names(run / "exports", self.loaded.dataset.name)
+        write_xlsx(named.spreadsheet, views, self.correct, self.harvest, str(self.loaded.dataset), root=run)
+        named = export_map(named, views, positions, root=run)
         for source, target in ((self.loaded.run.counts_path, named.counts), (report, named.report)):
-            _copy_whole(source, target)
+            _copy_whole(source, target, run)
         return named
 
 
-def _copy_whole(source: Path, target: Path) -> None:
-    """A copy under a temporary name, renamed into place: a download never sees half a file."""
-    import shutil
+def _copy_whole(source: Path, target: Path, run: Path) -> None:
+    """The run's own file, copied through the one safe writer (core.atomic): a download never sees half
+    a file, and a link planted in ``exports/`` is replaced, never written through."""
+    from ..core.files import read_bytes
 
-    temporary = target.with_name(target.name + ".part")
-    shutil.copyfile(source, temporary)
-    temporary.replace(target)
+    data = read_bytes(source, lambda why: RunFolderError(f"{source}: {why}"))
+    atomic_write_bytes(target, data, root=run)
 
 
 def _positions_for_export(controller: Controller):
@@ -347,12 +348,11 @@ def provenance_line(loaded: LoadedRun, correct: CorrectConfig, views) -> str:
                            sum(v.result.corrected for v in views.values()), tuple(v.min_age for v in views.values()))
 
 
-def export_map(named: ExportedReport, views, positions) -> ExportedReport:
+def export_map(named: ExportedReport, views, positions, root: Path | None = None) -> ExportedReport:
     """The GeoJSON of the trees beside the CSV and XLSX, where their degrees are known."""
     import dataclasses
     import json
 
-    from ..core.atomic import atomic_write_text
     from ..views.blockmap import trees_geojson
 
     if positions is None or positions.latlon is None:
@@ -362,7 +362,7 @@ def export_map(named: ExportedReport, views, positions) -> ExportedReport:
         if named.trees_map is not None:
             named.trees_map.unlink(missing_ok=True)  # never an earlier export's map beside new counts
         return dataclasses.replace(named, trees_map=None, map_note=note)
-    atomic_write_text(named.trees_map, json.dumps(trees_geojson(views, positions), indent=1) + "\n")
+    atomic_write_text(named.trees_map, json.dumps(trees_geojson(views, positions), indent=1) + "\n", root)
     return named
 
 

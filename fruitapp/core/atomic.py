@@ -1,4 +1,10 @@
-"""Files written whole or not at all: a temporary name in the same folder, fsync, then a rename.
+"""The one writer of every file fruitapp makes: whole or not at all, and only where it should.
+
+A file is written to a fresh temporary name in the same folder (created exclusively, so a link
+planted under a predictable name is never followed), fsync'd, then renamed into place (a rename
+replaces a link at the target, never the file it names). With ``root`` (a run folder, a dataset),
+the folder written into must really be inside it, every link on the way resolved, checked just
+before the temporary file is made: an ``exports/`` or ``trees/<tree>`` linked elsewhere is an error.
 
 A killed process leaves either the old file or the new one, never half of one; its temporaries
 (names starting with ``TMP_MARK``) are removed by the next run that takes the run folder's lock.
@@ -20,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from .errors import WriteError
+from .files import inside
 
 TMP_MARK = ".tmp-"
 # mkstemp makes files readable by their owner only; results are meant to be shared like any file.
@@ -30,12 +37,22 @@ def _tmp_name(path: Path) -> str:
     return f"{TMP_MARK}{path.name}-"
 
 
+def _refuse_outside(root: Path, path: Path) -> None:
+    def error(why: str) -> WriteError:
+        return WriteError(path, OSError(errno.EPERM, f"not written: the folder {why}"))
+
+    inside(root, path.parent, error)
+
+
 @contextlib.contextmanager
-def _atomic_file(path: Path) -> Iterator[Any]:
-    """A binary file that replaces ``path`` (fsync'd, renamed into place) only if the block succeeds."""
+def atomic_writer(path: Path, root: Path | None = None) -> Iterator[Any]:
+    """A binary file that replaces ``path`` (fsync'd, renamed into place) only if the block succeeds;
+    with ``root``, only when ``path``'s folder is really inside ``root``."""
     path = Path(path)
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
+        if root is not None:
+            _refuse_outside(Path(root), path)
         fd, tmp = tempfile.mkstemp(prefix=_tmp_name(path), dir=path.parent)
     except OSError as exc:
         raise WriteError(path, exc) from None
@@ -56,23 +73,23 @@ def _atomic_file(path: Path) -> Iterator[Any]:
         raise
 
 
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file and a rename."""
-    with _atomic_file(path) as f:
+def atomic_write_bytes(path: Path, data: bytes, root: Path | None = None) -> None:
+    """Write ``data`` to ``path`` through a temporary file and a rename (see :func:`atomic_writer`)."""
+    with atomic_writer(path, root) as f:
         f.write(data)
 
 
-def atomic_write_text(path: Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode("utf-8"))
+def atomic_write_text(path: Path, text: str, root: Path | None = None) -> None:
+    atomic_write_bytes(path, text.encode("utf-8"), root)
 
 
-def atomic_write_json(path: Path, obj: Any) -> None:
-    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, ensure_ascii=False) + "\n")
+def atomic_write_json(path: Path, obj: Any, root: Path | None = None) -> None:
+    atomic_write_text(path, json.dumps(obj, indent=2, sort_keys=True, ensure_ascii=False) + "\n", root)
 
 
-def atomic_save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+def atomic_save_npz(path: Path, arrays: dict[str, np.ndarray], root: Path | None = None) -> None:
     """``np.savez_compressed`` through a temporary file; loading never needs pickle."""
-    with _atomic_file(path) as f:
+    with atomic_writer(path, root) as f:
         np.savez_compressed(f, **arrays)
 
 

@@ -93,7 +93,7 @@ def run_tree(run: RunFolder, sequence: Sequence, config: PipelineConfig, pipelin
                                scratch=cache.folder)
             started = time.perf_counter()
             value = stage.compute(ctx)
-            stage.save(path, value)
+            stage.save(path, value, cache.root)  # written only inside the run folder
             cache.mark_done(stage.name, fingerprint, time.perf_counter() - started)
             log.debug("%s/%s: computed in %.2fs", sequence.name, stage.name, time.perf_counter() - started)
             return value

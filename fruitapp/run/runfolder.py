@@ -207,7 +207,7 @@ class TreeCache:
         atomic_write_json(self._marker(stage), {
             "stage": stage, "fingerprint": fingerprint, "seconds": round(seconds, 3),
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        })
+        }, self.root)
 
     def invalidate(self, stage: str) -> None:
         with contextlib.suppress(FileNotFoundError):
@@ -298,7 +298,7 @@ class RunFolder:
     def start(self, info: RunInfo, config: PipelineConfig) -> None:
         """A run begins (under :meth:`lock`): its config and which trees it counts."""
         self.write_config(config)
-        atomic_write_json(self.info_path, info.to_dict())
+        atomic_write_json(self.info_path, info.to_dict(), self.path)
 
     def read_info(self) -> RunInfo:
         if not (self.info_path.exists() or self.info_path.is_symlink()):
@@ -321,7 +321,7 @@ class RunFolder:
         return PipelineConfig.from_json(_run_file(self.path, self.config_path))
 
     def write_config(self, config: PipelineConfig) -> None:
-        atomic_write_text(self.config_path, config.to_json())
+        atomic_write_text(self.config_path, config.to_json(), self.path)
 
     def write_counts(self, results: Sequence[TreeResult], failed: Mapping[str, str] | None = None, *,
                      config: PipelineConfig | None = None, info: RunInfo | None = None) -> None:
@@ -345,8 +345,8 @@ class RunFolder:
                                      else round(e, 2)}
                                for row, trees in rows.items()
                                if (total := row_totals(results, {row: trees}).get(row)) is not None}
-        atomic_write_text(self.counts_path, counts_csv_text(results, rules, rows))
-        atomic_write_json(self.summary_path, summary)
+        atomic_write_text(self.counts_path, counts_csv_text(results, rules, rows), self.path)
+        atomic_write_json(self.summary_path, summary, self.path)
 
     def record_count(self, results: Sequence[TreeResult], config: PipelineConfig) -> None:
         """Add a finished count to ``history.json`` (its totals, when, the whole config): the page says
@@ -354,7 +354,7 @@ class RunFolder:
         entry = {"finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "trees": len(results),
                  "corrected": sum(r.corrected for r in results), "uncorrected": sum(r.uncorrected for r in results),
                  "config": config.to_dict()}
-        atomic_write_json(self.path / HISTORY, [*self.read_history()[-(HISTORY_LENGTH - 1):], entry])
+        atomic_write_json(self.path / HISTORY, [*self.read_history()[-(HISTORY_LENGTH - 1):], entry], self.path)
 
     def read_history(self) -> list[dict[str, Any]]:
         """The counts recorded by :meth:`record_count`, oldest first; a damaged history is an empty one."""

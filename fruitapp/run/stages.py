@@ -85,7 +85,7 @@ class Stage:
     version: int
     """Bump when the stage's algorithm changes, so old caches are recomputed."""
     compute: Callable[[StageContext], Any]
-    save: Callable[[Path, Any], None]
+    save: Callable[[Path, Any, Path], None]
     load: Callable[[Path], Any]
     suffix: str = ".npz"
     """File suffix of the cached output; "" for a folder."""
@@ -101,7 +101,7 @@ class Stage:
 
 def npz_codec(cls: Any) -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
     """save/load for a type with ``to_arrays``/``from_arrays``."""
-    return (lambda path, value: atomic_save_npz(path, value.to_arrays()),
+    return (lambda path, value, root: atomic_save_npz(path, value.to_arrays(), root),
             lambda path: cls.from_arrays(load_npz(path)))
 
 
@@ -287,7 +287,7 @@ def landmarks_stage(ctx: StageContext) -> Landmarks:
 def _sfm_codec() -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
     from ..sfm.colmap import CachedSfm
 
-    return (lambda path, value: atomic_save_npz(path, value.full().to_arrays()), CachedSfm)
+    return (lambda path, value, root: atomic_save_npz(path, value.full().to_arrays(), root), CachedSfm)
 
 
 DEFAULT_STAGES: tuple[Stage, ...] = (

@@ -11,6 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..core.atomic import atomic_write_bytes
 from ..core.types import SequenceTracks, Track, TrackState
 
 # BGR, after the paper's figure.
@@ -83,7 +84,7 @@ def export_annotated(images: Iterable[np.ndarray], tracks: SequenceTracks, min_a
             else:
                 out.mkdir(parents=True, exist_ok=True)
                 path = out / f"frame_{k + 1:04d}.jpg"
-                cv2.imwrite(str(path), frame, [cv2.IMWRITE_JPEG_QUALITY, 90])
+                atomic_write_bytes(path, cv2.imencode(".jpg", frame, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes())
                 written.append(path)
             if progress is not None:
                 progress(k + 1, tracks.num_frames)

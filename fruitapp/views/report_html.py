@@ -153,6 +153,7 @@ count against the count by hand.</p>
 
 
 def write_report(path: Path, views: dict[str, TreeView], correct: CorrectConfig, config: PipelineConfig,
-                 dataset: str, thumbnails: dict[str, bytes] | None = None, block=None) -> Path:
-    atomic_write_text(Path(path), report_html(views, correct, config, dataset, thumbnails, block))
+                 dataset: str, thumbnails: dict[str, bytes] | None = None, block=None, root: Path | None = None) -> Path:
+    """The report at ``path``; with ``root``, written only inside it (core.atomic)."""
+    atomic_write_text(Path(path), report_html(views, correct, config, dataset, thumbnails, block), root)
     return Path(path)

@@ -7,10 +7,9 @@ yield settings, in words). Written whole or not at all, like every other run fil
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
+from ..core.atomic import atomic_writer
 from .charts import TABLE_COLUMNS, shown_columns, totals_row, tree_rows
 from ..core.config import CorrectConfig, HarvestConfig
 from ..count.counting import TreeView
@@ -36,7 +35,8 @@ def _cell(key: str, value):
 
 
 def write_xlsx(path: Path, views: dict[str, TreeView], correct: CorrectConfig, harvest: HarvestConfig,
-               dataset: str) -> Path:
+               dataset: str, root: Path | None = None) -> Path:
+    """The XLSX at ``path``; with ``root``, written only inside it (core.atomic)."""
     from openpyxl import Workbook
     from openpyxl.styles import Font
 
@@ -80,18 +80,11 @@ def write_xlsx(path: Path, views: dict[str, TreeView], correct: CorrectConfig, h
     rules.column_dimensions["B"].width = 30
 
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".part")
-    os.close(handle)
-    try:
-        for sheet in book.worksheets:  # names and notes stay text: openpyxl would make "=..." a live formula
-            for row in sheet.iter_rows():
-                for cell in row:
-                    if isinstance(cell.value, str):
-                        cell.data_type = "s"
-        book.save(temporary)
-        os.replace(temporary, path)
-    finally:
-        if os.path.exists(temporary):
-            os.unlink(temporary)
+    for sheet in book.worksheets:  # names and notes stay text: openpyxl would make "=..." a live formula
+        for row in sheet.iter_rows():
+            for cell in row:
+                if isinstance(cell.value, str):
+                    cell.data_type = "s"
+    with atomic_writer(path, root) as handle:
+        book.save(handle)
     return path
