@@ -60,7 +60,7 @@ def test_the_outer_bar_counts_sequences_where_a_row_holds_several_trees(tmp_path
     from fruitapp.run.pipeline import progress_unit
 
     row = write_sequence(tmp_path / "orchard" / "row", frames=6)
-    (row / "trees.csv").write_text("tree,start_frame,end_frame\nt1,0,2\nt2,2,4\nt3,4,5\n")
+    (row / "trees.csv").write_text("tree,start_frame,end_frame\nt1,0,1\nt2,2,3\nt3,4,5\n")
     write_sequence(tmp_path / "orchard" / "alone", frames=3)
     sequences = open_dataset(tmp_path / "orchard").sequences
     assert progress_unit(sequences) == "sequence" and progress_unit([s for s in sequences if not s.is_row]) == "tree"

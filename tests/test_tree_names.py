@@ -45,7 +45,10 @@ def test_a_tree_inside_another_trees_frames_is_refused(tmp_path):
     path.write_text("tree,start_frame,end_frame\nt1,0,40\nt2,10,30\nt3,35,60\n")
     with pytest.raises(InputError, match=r"line 3: tree 't2' \(frames 10-30\) lies inside 't1'"):
         read_tree_spans(path, frames=61)
-    path.write_text("tree,start_frame,end_frame\nt1,0,40\nt2,30,60\n")  # neighbours overlapping: fine
+    path.write_text("tree,start_frame,end_frame\nt1,0,40\nt2,30,60\n")  # a frame shows one tree
+    with pytest.raises(InputError, match=r"line 3: tree 't2' \(frames 30-60\) overlaps 't1'"):
+        read_tree_spans(path, frames=61)
+    path.write_text("tree,start_frame,end_frame\nt1,0,40\nt2,41,60\n")
     assert [s.tree for s in read_tree_spans(path, frames=61)] == ["t1", "t2"]
 
 

@@ -12,6 +12,7 @@ import cv2
 import numpy as np
 
 from ..core.errors import InputError
+from ..core.printable import printable
 from ..inputs.datasets import Dataset, is_sequence
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
@@ -57,7 +58,7 @@ def resolve_inside_roots(path: str | Path, roots: list[Path]) -> Path:
 
 def _shortened(text: str) -> str:
     """A path fit for a one-line message: control characters escaped, a long one cut."""
-    text = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+    text = printable(text)
     return text if len(text) <= 160 else text[:80] + f"... ({len(text)} characters)"
 
 

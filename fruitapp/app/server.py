@@ -1,5 +1,6 @@
-"""Serving the dashboard: Voila behind a per-launch token, a Host check, idle-kernel culling and a cap
-on live kernels; stopped with its kernels on SIGTERM as on Ctrl-C. README, "Security", says why.
+"""Serving the dashboard: Voila behind a per-launch token (its cookie SameSite=Strict), a Host check
+and a refusal of what other sites' pages send on every handler, idle-kernel culling and a cap on live
+kernels; stopped with its kernels on SIGTERM as on Ctrl-C. README, "Security", says why.
 
 ``fruitapp app`` runs :func:`serve`. Voila reads its settings from a ``voila.py`` written to a
 temporary folder for the launch (:func:`configure` is what that file calls).
@@ -9,6 +10,7 @@ from __future__ import annotations
 
 import ipaddress
 import os
+import posixpath
 import secrets
 import shutil
 import signal
@@ -20,7 +22,7 @@ import time
 from pathlib import Path
 
 from ..core.errors import FruitappError
-from ..core.hosts import LOOPBACK_NAMES, host_allowed
+from ..core.hosts import LOOPBACK_NAMES, host_allowed, refusal
 from ..run.pipeline import WAIT_POLICY
 from .plotlywidget import serve_bundle
 
@@ -67,12 +69,16 @@ class KernelSlots:
 SLOTS = KernelSlots()
 
 
+def allowed_hosts() -> tuple[str, ...]:
+    """The names this launch answers to (``serve`` passes them to Voila's process)."""
+    return tuple(os.environ.get(ALLOWED_HOSTS_ENV, ",".join(LOOPBACK_NAMES)).split(","))
+
+
 def prelaunch(req_handler, notebook, cwd):
     """Voila's hook before a page starts its kernel: refuse a foreign Host and a kernel over the cap."""
     import tornado.web
 
-    allowed = tuple(os.environ.get(ALLOWED_HOSTS_ENV, ",".join(LOOPBACK_NAMES)).split(","))
-    if not host_allowed(req_handler.request.host or "", allowed):
+    if not host_allowed(req_handler.request.host or "", allowed_hosts()):
         raise tornado.web.HTTPError(403, "Host %s is not this dashboard's address", req_handler.request.host)
     cap = int(os.environ.get(MAX_KERNELS_ENV, MAX_KERNELS))
     busy = SLOTS.reserve(req_handler.kernel_manager.list_kernel_ids(), cap)
@@ -85,20 +91,83 @@ def prelaunch(req_handler, notebook, cwd):
 def configure(c) -> None:
     """Fill Voila's traitlets config ``c`` (called from the launch's voila.py)."""
     idle = int(os.environ.get(KERNEL_IDLE_ENV, KERNEL_IDLE_S))
-    allowed = tuple(os.environ.get(ALLOWED_HOSTS_ENV, ",".join(LOOPBACK_NAMES)).split(","))
+    allowed = allowed_hosts()
     c.VoilaConfiguration.prelaunch_hook = prelaunch
+    # Every Jupyter handler (the page, the kernels' API and websockets, the login page) asks the
+    # identity provider who is calling, before anything else: there, a request another site made is
+    # refused (hosts.refusal), with the token's cookie or not. The cookie itself is not sent with one
+    # (SameSite=Strict), but another port of this machine is the same site to a browser.
+    c.Voila.identity_provider_class = own_pages_only()
+    c.IdentityProvider.cookie_options = {"samesite": "Strict", "httponly": True}
+    guard_statics()
     # Voila's /voila/files/ serves images under its root with no token and no Host check; the page
     # needs none of them (its frames come through the kernel), so none are served.
     c.VoilaConfiguration.file_allowlist = []
-    # Every Jupyter handler (page, kernel API, websockets) checks the Host, not only the page's hook.
-    # Jupyter takes any IP for a remote one unless it is a loopback address, so a server bound to a
-    # LAN address keeps the hook's check alone.
+    # Jupyter's own Host check on every handler too, where it works: it takes any IP for a remote one
+    # unless it is a loopback address, so for a server bound to a LAN address it stays off (the
+    # identity provider's refusal checks the Host there).
     if not any(_is_remote_ip(name) for name in allowed):
         c.Voila.tornado_settings = {"allow_remote_access": False,
                                     "local_hostnames": [n.strip("[]") for n in allowed]}
     c.MappingKernelManager.cull_idle_timeout = idle
     c.MappingKernelManager.cull_interval = max(1, min(10, idle // 3))
     c.MappingKernelManager.cull_connected = False
+
+
+def own_pages_only():
+    """Voila's identity provider (the token, its cookie) refusing, with 403, every request that
+    :func:`hosts.refusal <fruitapp.core.hosts.refusal>` refuses."""
+    import tornado.web
+    from jupyter_server.auth.identity import PasswordIdentityProvider
+
+    class OwnPagesOnly(PasswordIdentityProvider):
+        def get_user(self, handler):
+            why = refusal(handler.request.headers, allowed_hosts())
+            if why is not None:
+                handler.current_user = None  # as Jupyter's own Host check does: its error page asks for it
+                raise tornado.web.HTTPError(403, "refused: " + why.replace("%", "%%"))
+            return super().get_user(handler)
+
+    return OwnPagesOnly
+
+
+def guard_statics() -> None:
+    """Voila's template files handler (/voila/templates/NAME/static/PATH) asserts the shape of the path
+    it is given after normalising it, so an encoded ``%2e%2e`` answered 500 from an AssertionError (no
+    file outside was served); its /voila/static/ answered 403 to the same. Voila has no setting for its
+    handlers: their path parsers are wrapped, once, to answer 404 to a path that does not stay in its
+    folder."""
+    import tornado.web
+    from voila.static_file_handler import MultiStaticFileHandler, TemplateStaticFileHandler
+
+    for handler, inside in ((TemplateStaticFileHandler, template_path_inside), (MultiStaticFileHandler, path_inside)):
+        parse = handler.parse_url_path
+        if getattr(parse, "guarded", False):
+            continue
+
+        def parse_url_path(self, path, parse=parse, inside=inside):
+            if not inside(path):
+                raise tornado.web.HTTPError(404)
+            return parse(self, path)
+
+        parse_url_path.guarded = True
+        handler.parse_url_path = parse_url_path
+
+
+def path_inside(path: str) -> bool:
+    """Whether a URL's file path stays in its folder however it normalises: relative, not above it once
+    normalised, no NUL or backslash."""
+    inside = posixpath.normpath(path or ".")
+    return ("\\" not in path and "\0" not in path and not path.startswith("/") and inside != ".."
+            and not inside.startswith("../"))
+
+
+def template_path_inside(path: str) -> bool:
+    """Whether ``TEMPLATE/static/FILE`` names a file in a template's static folder: the template one
+    plain name, FILE in the folder (:func:`path_inside`) and not the folder itself."""
+    template, static, rest = (path.split("/", 2) + ["", ""])[:3]
+    return (static == "static" and template not in ("", ".", "..") and posixpath.normpath(rest or ".") != "."
+            and path_inside(rest))
 
 
 def _is_remote_ip(name: str) -> bool:

@@ -2,5 +2,5 @@
 configuration (one frozen dataclass per stage, the presets), the typed data that flows between the
 stages, and files written whole or not at all.
 
-Modules: errors, progress, config, types, atomic.
+Modules: errors, printable (the one rule for showing outside text), progress, config, types, atomic.
 """

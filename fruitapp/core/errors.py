@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from .printable import printable
+
 
 class FruitappError(Exception):
     """Base of every error fruitapp raises on purpose."""
@@ -28,7 +30,7 @@ class InputError(FruitappError, ValueError):
         self.line = line
         where = ""
         if path is not None:
-            where = f"{path}"
+            where = printable(path)  # a name from outside must not act on the terminal or the page
             if line is not None:
                 where += f", line {line}"
             where += ": "
@@ -52,4 +54,4 @@ class WriteError(FruitappError, OSError):
         self.filename = str(path)
 
     def __str__(self) -> str:
-        return f"{self.filename}: cannot write the file ({self.strerror})"
+        return f"{printable(self.filename)}: cannot write the file ({self.strerror})"

@@ -1,13 +1,20 @@
-"""Which names a local server answers to: the one check of a request's Host (and a websocket's
-Origin) for the dashboard and its 3D map. A page served under another name is a DNS-rebinding
-attempt, even when it reached 127.0.0.1; a websocket opened from another origin is a foreign web
-site reaching into this machine."""
+"""Which requests a local server answers: the one check (:func:`refusal`) of a request's Host, Origin
+and Sec-Fetch-Site for the dashboard and its 3D map. A page served under another name is a
+DNS-rebinding attempt, even when it reached 127.0.0.1; a request that another web site's page made
+(a websocket opened from it, a navigation it started) is a foreign site reaching into this machine,
+and a page on another port of this machine is as foreign as any (a browser calls it same-site)."""
 
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
+
+from .printable import printable
 
 LOOPBACK_NAMES = ("127.0.0.1", "localhost", "::1", "[::1]")
+OWN_FETCHES = ("same-origin", "none")
+"""The Sec-Fetch-Site values of a request this server's own page made, or the user did (typed into the
+address bar, a bookmark). "same-site" is not one: a page on another port of 127.0.0.1 is same-site."""
 
 
 def host_allowed(host_header: str, allowed: tuple[str, ...], port: int | None = None) -> bool:
@@ -23,3 +30,35 @@ def origin_allowed(origin: str | None, allowed: tuple[str, ...], port: int) -> b
     """Whether an Origin header is this server's own page (``http://NAME:PORT``, NAME in ``allowed``)."""
     found = re.fullmatch(r"https?://(.+)", (origin or "").strip().lower())
     return found is not None and host_allowed(found.group(1), allowed, port) and f":{port}" in found.group(1)
+
+
+def refusal(headers: Mapping[str, str], allowed: tuple[str, ...], port: int | None = None, *,
+            framed: bool = False) -> str | None:
+    """Why a request is refused (None: it is this server's own page's, or no page's):
+
+    - its Host is not one of ``allowed`` (on ``port`` when given);
+    - a browser says another site made it: Sec-Fetch-Site is neither same-origin nor none;
+    - it carries an Origin other than this server's own (``port``'s, or the Host's when no port is
+      given: a page reached through a forwarded port); a websocket must carry its own, as every browser
+      sends one.
+
+    A request with neither header (curl, a script, an old browser's navigation) is judged by its Host
+    alone. ``framed``: this server's page is shown inside another's (the 3D map in the dashboard), so a
+    page request may come from another site; its websocket may not."""
+    host = (headers.get("Host") or "").strip()
+    if not host_allowed(host, allowed, port):
+        return f"Host {printable(host) or '(none)'} is not this server's address"
+    websocket = (headers.get("Upgrade") or "").strip().lower() == "websocket"
+    fetched = headers.get("Sec-Fetch-Site")
+    if fetched is not None and fetched.strip().lower() not in OWN_FETCHES and (websocket or not framed):
+        return f"a request from another site (Sec-Fetch-Site: {printable(fetched)})"
+    origin = headers.get("Origin")
+    if origin is None:
+        return "a websocket from no page (no Origin)" if websocket else None
+    own = origin_allowed(origin, allowed, port) if port is not None else _same_origin(origin, host)
+    return None if own else f"a request from another origin ({printable(origin)})"
+
+
+def _same_origin(origin: str, host: str) -> bool:
+    found = re.fullmatch(r"https?://([^/?#@]+)", origin.strip().lower())
+    return found is not None and found.group(1) == host.lower()

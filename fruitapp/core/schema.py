@@ -17,6 +17,7 @@ from collections.abc import Callable, Mapping
 from typing import Any, Literal
 
 from .errors import ConfigError
+from .printable import is_printable, printable
 
 
 def dotted(key: str) -> str:
@@ -28,7 +29,7 @@ def _part(key: Any) -> str:
     """A key read from the file as it appears in a dotted name: as written where it is printable, else
     quoted (``'a\\nb'``), so an error about it stays one readable line."""
     text = str(key)
-    return text if text.isprintable() and text.strip() == text and text else repr(text)
+    return text if is_printable(text) and text.strip() == text and text else f"'{printable(text)}'"
 
 
 def load(cls: type, data: Any, *, where: str = "", name: Callable[[str], str] = dotted,

@@ -19,7 +19,8 @@ import threading
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..core.hosts import LOOPBACK_NAMES, host_allowed, origin_allowed
+from ..core.hosts import LOOPBACK_NAMES
+from ..core.hosts import refusal as hosts_refusal
 from .review import Fate, rgb, tree_rgb
 from .rowview import RowMap
 from ..sfm.colmap import SfmResult
@@ -52,12 +53,9 @@ _SERVE_LOCK = threading.Lock()
 def refusal(headers, port: int) -> str | None:
     """Why a request to the map's server on ``port`` is refused (None: it is the map's own page or
     its websocket): a Host other than this machine's names (DNS rebinding), or a websocket opened
-    from another origin than the map's page (a foreign web site reading the scene)."""
-    if not host_allowed(headers.get("Host", ""), LOOPBACK_NAMES, port):
-        return "Host is not this map's address"
-    if headers.get("Upgrade", "").lower() == "websocket" and not origin_allowed(headers.get("Origin"), LOOPBACK_NAMES, port):
-        return "websocket from another origin than the map's page"
-    return None
+    from another origin than the map's page (a foreign web site reading the scene). The dashboard's
+    rule (``hosts.refusal``); the map's page is framed by the dashboard, another site to a browser."""
+    return hosts_refusal(headers, LOOPBACK_NAMES, port, framed=True)
 
 
 @contextlib.contextmanager
