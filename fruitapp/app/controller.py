@@ -12,25 +12,20 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 
 from ..views.blockmap import PositionsCache
 from .browse import TreeRow, configured_scheduler, data_roots, describe, resolve_inside_roots
-from ..core.atomic import atomic_write_bytes, atomic_write_text
 from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig
 from ..count.counting import TreeView
-from ..core.errors import FruitappError, RunCancelled, RunFolderError
+from ..core.errors import FruitappError, RunCancelled
 from ..inputs.datasets import Dataset, open_dataset
 from ..adapt.labelstore import with_dataset_model
 from ..core.progress import ProgressEvent
-from ..views.rowview import middle_frame, neighbours
+from ..views.rowview import middle_frame
 from ..run.runfolder import RunFolder
 from ..run.session import LoadedRun, run_dir_for
 
 TREE_VIEW_WIDTH = 640
-REPORT_THUMBNAILS = 6
-"""Trees with a picture in the report (the first ones; a block's report stays a few MB)."""
-REPORT_THUMBNAIL_WIDTH = 420
 
 
 class Listener:
@@ -269,14 +264,13 @@ class Controller:
                         highlight: int | None = None, quality: int = 85) -> bytes | None:
         """Frame ``index`` (0-based) of a counted tree with its tracks boxed in their fates' colours
         (``shown``: the fates drawn, all by default), as JPEG; None before a count."""
-        from ..views.review import Fate, draw_fates
+        from ..views.exports import fate_frame, jpeg
 
         if self.loaded is None or tree not in self.views:
             return None
-        drawn = draw_fates(self._read_frame(tree, index), self.loaded.outputs[tree]["tracks"], index,
-                           self.fates(tree), tuple(Fate) if shown is None else shown, highlight,
-                           neighbours(self.loaded, self.views, tree, self.fates))
-        return _jpeg(drawn, width, quality)
+        drawn = fate_frame(self.loaded, self.views, tree, index, self._read_frame(tree, index), self.fates, shown,
+                           highlight)
+        return jpeg(drawn, width, quality)
 
     def fruit_crops(self, tree: str) -> dict[int, bytes]:
         """A JPEG crop of every track of ``tree`` at its best view (read once per tree and kept)."""
@@ -293,11 +287,11 @@ class Controller:
     # -- export -------------------------------------------------------------------------------------
 
     def export(self) -> ExportedReport | None:
-        """counts.csv, summary.json and report.html into the run folder at the thresholds in use, and
-        copies named after the dataset and the date in ``RUN/exports`` (what the download offers)."""
-        from ..views.blockmap import report_block
-        from ..views.report_html import write_report
-        from ..views.spreadsheet import write_xlsx
+        """counts.csv, summary.json and report.html into the run folder at the thresholds in use, and the
+        exports (views.exports) named after the dataset and the date in ``RUN/exports`` (what the download
+        offers), each written only inside the run folder."""
+        from ..views.exports import (REPORT_THUMBNAIL_WIDTH, REPORT_THUMBNAILS, WRITERS, ExportInputs,
+                                     write_exports)
 
         if self.loaded is None:
             return None
@@ -305,25 +299,13 @@ class Controller:
         views = self.loaded.count(self.correct, self.harvest)
         thumbnails = {tree: jpeg for tree in list(views)[:REPORT_THUMBNAILS] if (jpeg := self.tree_frame_jpeg(
             tree, middle_frame(self.loaded, tree), width=REPORT_THUMBNAIL_WIDTH, quality=70))}
-        positions = _positions_for_export(self)
+        inputs = ExportInputs(self.loaded, self.correct, self.harvest, views, _positions_for_export(self), thumbnails)
         run = self.loaded.run.path
-        report = write_report(self.loaded.run.report_path, views, self.correct, self.loaded.config,
-                              str(self.loaded.dataset), thumbnails, report_block(views, positions), root=run)
-        named = export_names(run / "exports", self.loaded.dataset.name)
-        write_xlsx(named.spreadsheet, views, self.correct, self.harvest, str(self.loaded.dataset), root=run)
-        named = export_map(named, views, positions, root=run)
-        for source, target in ((self.loaded.run.counts_path, named.counts), (report, named.report)):
-            _copy_whole(source, target, run)
-        return named
-
-
-def _copy_whole(source: Path, target: Path, run: Path) -> None:
-    """The run's own file, copied through the one safe writer (core.atomic): a download never sees half
-    a file, and a link planted in ``exports/`` is replaced, never written through."""
-    from ..core.files import read_bytes
-
-    data = read_bytes(source, lambda why: RunFolderError(f"{source}: {why}"))
-    atomic_write_bytes(target, data, root=run)
+        report = WRITERS["report"].render(inputs)  # made once: the run's report.html and its export are one file
+        WRITERS["report"].write(inputs, self.loaded.run.report_path, run, report)
+        written, skipped = write_exports(inputs, run / "exports", root=run, rendered={"report": report})
+        return ExportedReport(counts=written["csv"], report=written["report"], spreadsheet=written["xlsx"],
+                              trees_map=written.get("geojson"), map_note=skipped.get("geojson", ""))
 
 
 def _positions_for_export(controller: Controller):
@@ -348,24 +330,6 @@ def provenance_line(loaded: LoadedRun, correct: CorrectConfig, views) -> str:
                            sum(v.result.corrected for v in views.values()), tuple(v.min_age for v in views.values()))
 
 
-def export_map(named: ExportedReport, views, positions, root: Path | None = None) -> ExportedReport:
-    """The GeoJSON of the trees beside the CSV and XLSX, where their degrees are known."""
-    import dataclasses
-    import json
-
-    from ..views.blockmap import trees_geojson
-
-    if positions is None or positions.latlon is None:
-        note = ("no map file: the trees' positions are row numbers and metres; give positions.csv as "
-                "tree,lat,lon for one" if positions is not None else
-                "no map file: add positions.csv (tree,lat,lon) or film with GPS in the frames' EXIF for one")
-        if named.trees_map is not None:
-            named.trees_map.unlink(missing_ok=True)  # never an earlier export's map beside new counts
-        return dataclasses.replace(named, trees_map=None, map_note=note)
-    atomic_write_text(named.trees_map, json.dumps(trees_geojson(views, positions), indent=1) + "\n", root)
-    return named
-
-
 def run_config(run_path: Path, dataset_root: Path, speed: str | None) -> tuple[PipelineConfig, str]:
     """What the next count of a dataset runs with: its run folder's config (the defaults where none is,
     or it is damaged) at ``speed`` (None: as it is), with the model chosen for the dataset; and a note."""
@@ -376,21 +340,3 @@ def run_config(run_path: Path, dataset_root: Path, speed: str | None) -> tuple[P
     except FruitappError:
         config = PipelineConfig()
     return with_dataset_model(with_speed(config, speed) if speed else config, dataset_root)
-
-
-def export_names(folder: Path, dataset_name: str) -> ExportedReport:
-    """The exported files in ``folder`` (created), named after the dataset and today's date."""
-    import re
-    import time
-
-    stem = re.sub(r"[^A-Za-z0-9._-]+", "_", dataset_name).strip("._") or "dataset"
-    stem = f"{stem}_{time.strftime('%Y-%m-%d')}"
-    folder.mkdir(exist_ok=True)
-    return ExportedReport(counts=folder / f"{stem}_counts.csv", report=folder / f"{stem}_report.html",
-                          spreadsheet=folder / f"{stem}_counts.xlsx", trees_map=folder / f"{stem}_trees.geojson")
-
-
-def _jpeg(image, width: int, quality: int = 85) -> bytes:
-    scale = width / image.shape[1]
-    image = cv2.resize(image, (width, max(1, round(image.shape[0] * scale))), interpolation=cv2.INTER_AREA)
-    return cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])[1].tobytes()

@@ -24,6 +24,7 @@ from ..inputs.datasets import Dataset
 from .labeltab import LabelTab
 from .panels import CountsTab, DatasetTab, MapTab, SizeTab, Tab
 from .panels import ProgressPanel, Quiet, SpeedPicker
+from ..core.printable import printable
 from ..core.progress import ProgressEvent
 from .rulespanel import FitPanel, ThresholdPanel
 from .speeds import DEFAULT_SPEED, speed_of
@@ -234,9 +235,11 @@ class Dashboard(Listener, Quiet):
     # -- Listener: what the controller says ---------------------------------------------------------
 
     def on_error(self, text: str) -> None:
+        text = printable(text)  # a bidi override or a NUL from a crafted name shows as an escape
         self.message.value = f"<p class='bad' style='color:#b00'>{html.escape(text)}</p>"
 
     def on_status(self, text: str) -> None:
+        text = printable(text)
         if text.startswith("Not counted yet"):
             self.status.value = f"<i>{html.escape(text)}</i>"
         elif text.startswith(("Cancelled.", "Stopped by an error")):
@@ -250,7 +253,7 @@ class Dashboard(Listener, Quiet):
 
     def on_opened(self, dataset: Dataset, rows) -> None:
         self._show_open(dataset.root)
-        self.message.value = (f"<p>{html.escape(str(dataset.root))}: {len(rows)} trees, "
+        self.message.value = (f"<p>{html.escape(printable(dataset.root))}: {len(rows)} trees, "
                               f"{sum(r.frames for r in rows)} frames, ground truth for {len(dataset.ground_truth)}.</p>")
         self.dataset_tab.table.value = rows_html(rows)
         for tab in self.tabs_list:  # nothing of the dataset open before stays on screen
@@ -278,7 +281,8 @@ class Dashboard(Listener, Quiet):
         for tab in self.tabs_list:
             tab.loaded()
         self.tabs.selected_index = self.tabs_list.index(self.counts_tab)
-        self.status.value = f"<b>{html.escape(note)}</b> Run folder: <code>{html.escape(str(loaded.run.path))}</code>"
+        shown = html.escape(printable(loaded.run.path))
+        self.status.value = f"<b>{html.escape(note)}</b> Run folder: <code>{shown}</code>"
         self.select_tree(self.tree_picker.value)
         self.refresh()
 
@@ -310,10 +314,12 @@ def download_links_html(exported) -> str:
     """Where the report was saved, and links that download its files under their own names (the
     trees' GeoJSON among them where their positions are known in degrees)."""
     links = []
-    files = [(exported.counts, "text/csv"), (exported.report, "text/html"),
-             (exported.spreadsheet, "application/vnd.openxmlformats-officedocument.spreadsheetml.sheet")]
+    from ..views.exports import WRITERS
+
+    files = [(exported.counts, WRITERS["csv"].mime), (exported.report, WRITERS["report"].mime),
+             (exported.spreadsheet, WRITERS["xlsx"].mime)]
     if exported.trees_map is not None:
-        files.append((exported.trees_map, "application/geo+json"))
+        files.append((exported.trees_map, WRITERS["geojson"].mime))
     for path, kind in files:
         data = base64.b64encode(path.read_bytes()).decode()
         size = f"{path.stat().st_size / 1e6:.1f} MB" if path.stat().st_size > 1e5 else f"{path.stat().st_size / 1e3:.0f} kB"

@@ -7,16 +7,16 @@ from __future__ import annotations
 import dataclasses
 import html
 
-from ..core.config import PAPER_TRACK_AGE_FRACTION, CorrectConfig
+from ..core.config import CorrectConfig
+from ..core.rules import BY_NAME as RULE
 from ..core.errors import FruitappError
 from .panels import Board
 
 SLIDER_LAYOUT = {"width": "330px"}
-AUTO_AGE_HELP = (f"auto: a share ({CorrectConfig.track_age_fraction:g} by default) of the frames a fruit stays in view; "
-                 f"the paper used {PAPER_TRACK_AGE_FRACTION:.2f}, which misses fruit seen only between leaves")
+AUTO_AGE_HELP = f"auto: {RULE['track_age_fraction'].tip} Default {CorrectConfig.track_age_fraction:g}."
 
 
-SIZE_SLIDER_MAX = 5.0
+SIZE_SLIDER_MAX = RULE["size_max"].high
 """The size slider's end (x the average fruit): 0-5 over the slider, so a short drag moves a rule a little."""
 
 
@@ -34,54 +34,57 @@ class ThresholdPanel:
                                    tooltip=AUTO_AGE_HELP, layout=w.Layout(width="80px"))
         self.auto_age_in_use = w.HTML(layout=w.Layout(width="250px"))
         self._idle_age = defaults.track_age or 6  # shown, disabled, while auto has no age in use
-        self.track_age = w.IntSlider(value=self._idle_age, min=1, max=40, disabled=defaults.track_age is None,
+        age = RULE["track_age"]
+        self.track_age = w.IntSlider(value=self._idle_age, min=age.low, max=age.high, disabled=defaults.track_age is None,
                                      style=style, layout=slider, continuous_update=False)
         self.size_range = w.FloatRangeSlider(value=(defaults.size_min, defaults.size_max), min=0.0, max=SIZE_SLIDER_MAX, step=0.05,
                                              style=style, layout=slider, continuous_update=False, readout_format=".2f")
-        self.depth_factor = w.FloatSlider(value=defaults.depth_factor, min=1.0, max=3.0, step=0.05, style=style,
-                                          layout=slider, continuous_update=False)
-        self.depth_rule = w.ToggleButtons(options=[("nearest row", "near_cluster"), ("all fruit (paper)", "paper")],
+        def rule_slider(name: str, **extra):
+            rule = RULE[name]
+            return w.FloatSlider(value=getattr(defaults, name), min=rule.low, max=rule.high, step=rule.step, style=style,
+                                 layout=slider, continuous_update=False, **extra)
+
+        self.depth_factor = rule_slider("depth_factor")
+        self.depth_rule = w.ToggleButtons(options=[("the nearest row", "near_cluster"), ("all fruit (paper)", "paper")],
                                           value=defaults.depth_rule, style=style,
                                           tooltips=["the distance of the row being counted",
                                                     "the mean distance of every fruit, as in the paper"])
-        self.duplicate_distance = w.FloatSlider(value=defaults.duplicate_distance, min=0.0, max=4.0, step=0.1,
-                                                style=style, layout=slider, continuous_update=False)
-        self.duplicate_reprojection = w.FloatSlider(value=defaults.duplicate_reprojection, min=0.0, max=1.0, step=0.05,
-                                                    style=style, layout=slider, continuous_update=False)
-        self.merge_tracks = w.Checkbox(value=defaults.merge_tracks, description="count fruit, not tracks", indent=False,
-                                       tooltip="join the tracks of one fruit (pieces cut by a leaf, the fruit lost and "
-                                               "found again) and count the fruit once; off: every track counts (paper)")
-        self.together_extent = w.FloatSlider(value=defaults.together_extent, min=0.0, max=2.0, step=0.05, style=style,
-                                             layout=slider, continuous_update=False, disabled=not defaults.merge_tracks)
+        self.duplicate_distance = rule_slider("duplicate_distance")
+        self.duplicate_reprojection = rule_slider("duplicate_reprojection")
+        merge = RULE["merge_tracks"]
+        self.merge_tracks = w.Checkbox(value=defaults.merge_tracks, description=merge.short, indent=False,
+                                       tooltip=merge.tip)
+        self.together_extent = rule_slider("together_extent", disabled=not defaults.merge_tracks)
+        self.track_age_fraction = rule_slider("track_age_fraction", disabled=defaults.track_age is not None)
+        gap = RULE["refind_gap"]
+        self.refind_gap = w.IntSlider(value=defaults.refind_gap, min=gap.low, max=gap.high, step=gap.step, style=style,
+                                      layout=slider, continuous_update=False, disabled=not defaults.merge_tracks)
+        self.refind_reach = rule_slider("refind_reach", disabled=not defaults.merge_tracks)
 
-        def labelled(widget, text: str, tip: str):
-            return w.VBox([w.HTML(f"<span title='{html.escape(tip)}'>{html.escape(text)}</span>"), widget],
-                          layout=w.Layout(margin="0 0 6px 0"))
+        def labelled(widget, *names: str, text: str | None = None):
+            tip = " ".join(RULE[n].tip for n in names)
+            return w.VBox([w.HTML(f"<span title='{html.escape(tip)}'>{html.escape(text or RULE[names[0]].words)}</span>"),
+                           widget], layout=w.Layout(margin="0 0 6px 0"))
 
         self.rows = [
-            labelled(self.track_age, "Frames a fruit must be followed to count",
-                     "A fruit seen in fewer frames is not counted (flicker, leaves, passing glints)."),
+            labelled(self.track_age, "track_age"),
             w.HBox([self.auto_age, self.auto_age_in_use]),
-            labelled(self.size_range, "Fruit size kept (x the average fruit)",
-                     "Smaller or larger blobs are not fruit: specks, tags, clusters of leaves."),
-            labelled(self.depth_factor, "Fruit from the row behind: farther than (x the row distance)",
-                     "Fruit this much farther than the row you film belong to the next row."),
-            labelled(self.depth_rule, "Row distance measured from",
-                     "'nearest row' keeps working when the row behind shows as many fruit as yours."),
-            labelled(self.duplicate_distance, "One fruit seen twice: closer than (x its radius)",
-                     "A fruit lost behind a leaf and found again is counted once: its two tracks' 3D centres "
-                     "lie this close."),
-            labelled(self.duplicate_reprojection, "One fruit found again: tracks meet within (x the fruit's radius in the image)",
-                     "The same, judged in the images: the two tracks' blobs, placed in 3D as one point, fall within "
-                     "this many times the fruit's radius of where they were seen; 0 = off. Either rule makes a duplicate."),
+            labelled(self.size_range, "size_min", "size_max", text="Fruit size kept (x the average fruit)"),
+            labelled(self.depth_factor, "depth_factor"),
+            labelled(self.depth_rule, "depth_rule"),
+            labelled(self.duplicate_distance, "duplicate_distance"),
+            labelled(self.duplicate_reprojection, "duplicate_reprojection"),
             self.merge_tracks,
-            labelled(self.together_extent, "Pieces of one fruit: both fit in (x its size)",
-                     "Two tracks seen at once are one fruit cut by a leaf when a box this many times the fruit's "
-                     "size holds both in every frame; 0 = never."),
+            labelled(self.together_extent, "together_extent"),
         ]
+        more = w.VBox([labelled(self.track_age_fraction, "track_age_fraction"),
+                       labelled(self.refind_gap, "refind_gap"), labelled(self.refind_reach, "refind_reach")])
+        self.more = w.Accordion(children=[more], titles=("More rules",), selected_index=None)
+        self.rows.append(self.more)
         self.auto_age.observe(lambda change: self._auto_toggled(), names="value")
         for widget in (self.track_age, self.size_range, self.depth_factor, self.depth_rule, self.duplicate_distance,
-                       self.duplicate_reprojection, self.merge_tracks, self.together_extent):
+                       self.duplicate_reprojection, self.merge_tracks, self.together_extent, self.track_age_fraction,
+                       self.refind_gap, self.refind_reach):
             widget.observe(lambda change: self.changed(), names="value")
 
     def values(self) -> dict:
@@ -92,7 +95,9 @@ class ThresholdPanel:
                 "depth_factor": float(self.depth_factor.value), "depth_rule": self.depth_rule.value,
                 "duplicate_distance": float(self.duplicate_distance.value),
                 "duplicate_reprojection": float(self.duplicate_reprojection.value), "merge_tracks": bool(self.merge_tracks.value),
-                "together_extent": float(self.together_extent.value)}
+                "together_extent": float(self.together_extent.value),
+                "track_age_fraction": float(self.track_age_fraction.value), "refind_gap": int(self.refind_gap.value),
+                "refind_reach": float(self.refind_reach.value)}
 
     def show(self, correct: CorrectConfig) -> None:
         """Move the widgets to ``correct`` without re-counting."""
@@ -109,7 +114,10 @@ class ThresholdPanel:
             self.duplicate_reprojection.value = correct.duplicate_reprojection
             self.merge_tracks.value = correct.merge_tracks
             self.together_extent.value = correct.together_extent
-            self.together_extent.disabled = not correct.merge_tracks
+            self.track_age_fraction.value = correct.track_age_fraction
+            self.refind_gap.value = correct.refind_gap
+            self.refind_reach.value = correct.refind_reach
+            self._enable(correct.merge_tracks, correct.track_age is None)
 
     def show_ages(self, views) -> None:
         """With auto on, the slider shows the age in use (the range when trees differ); off, nothing."""
@@ -133,17 +141,16 @@ class ThresholdPanel:
                 self.track_age.value = next(iter(views.values())).min_age
         self.changed()
 
+    def _enable(self, merge_tracks: bool, auto_age: bool) -> None:
+        """The rules that act only with fruit counted (not tracks), or with the automatic age, greyed out without."""
+        for widget in (self.together_extent, self.refind_gap, self.refind_reach):
+            widget.disabled = not merge_tracks
+        self.track_age_fraction.disabled = not auto_age
+
     def changed(self) -> None:
-        self.together_extent.disabled = not self.merge_tracks.value
+        self._enable(self.merge_tracks.value, self.auto_age.value)
         if not self.board.is_quiet:
             self.board.recount()
-
-
-RULE_WORDS = {"track_age_fraction": "auto track age (share of the frames in view)", "track_age": "track age",
-              "size_min": "smallest size kept", "size_max": "largest size kept", "depth_factor": "row-behind depth",
-              "duplicate_distance": "seen-twice distance", "duplicate_reprojection": "found-again distance in the images",
-              "merge_tracks": "count fruit, not tracks",
-              "together_extent": "pieces of one fruit"}
 
 
 class FitPanel:
@@ -210,7 +217,7 @@ class FitPanel:
         current = self.board.controller.correct
         changes = fit.changes(current)
         trees = len(fit.held_out)
-        lines = "".join(f"<li>{html.escape(RULE_WORDS[f])}: {_word(now)} &rarr; <b>{_word(new)}</b></li>"
+        lines = "".join(f"<li>{html.escape(RULE[f].short)}: {_word(now)} &rarr; <b>{_word(new)}</b></li>"
                         for f, (now, new) in changes.items())
         verdict = ("The fitted rules count trees they have not seen better than the rules in use."
                    if fit.held_out_l1 < fit.current_l1 else

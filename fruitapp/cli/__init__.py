@@ -9,7 +9,8 @@ import sys
 
 from .. import __version__
 from ..core.errors import FruitappError
-from . import count, models, results, serve, synth
+from ..core.printable import PrintableFormatter, printable
+from . import count, export, models, results, serve, synth
 from .options import EXIT_ERROR, EXIT_INTERRUPTED
 
 
@@ -27,7 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     common.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    for group in (count, models, synth, results, serve):
+    for group in (count, models, synth, results, export, serve):
         group.add_parsers(sub, common)
     return parser
 
@@ -35,12 +36,15 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(format="%(levelname)s %(name)s: %(message)s",
-                        level=logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO)
+    shown = logging.StreamHandler()  # names in log lines as in messages: one line, no control character
+    shown.setFormatter(PrintableFormatter("%(levelname)s %(name)s: %(message)s"))
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO,
+                        handlers=[shown])
     try:
         return args.func(args)
-    except FruitappError as exc:
-        print(f"fruitapp {args.command}: error: {exc}", file=sys.stderr)
+    except (FruitappError, OSError) as exc:
+        # a name or a path in the message may come from a crafted file: escaped, and one line
+        print(f"fruitapp {args.command}: error: {printable(exc)}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt:
         print(f"fruitapp {args.command}: interrupted; finished stages are cached, run the same command to resume.",

@@ -8,7 +8,9 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from ..core.config import PAPER_TRACK_AGE_FRACTION, CorrectConfig, HarvestConfig, PipelineConfig, preset
+from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig, preset
+from ..core.rules import RULES, Rule
+from ..core.printable import printable
 
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130
@@ -26,28 +28,34 @@ def track_age_arg(text: str) -> int | None:
     return value
 
 
+def yes_no_arg(text: str) -> bool:
+    if text.strip().lower() in ("yes", "true", "on", "1"):
+        return True
+    if text.strip().lower() in ("no", "false", "off", "0"):
+        return False
+    raise argparse.ArgumentTypeError(f"expected yes or no, got {text!r}")
+
+
+def _rule_type(rule: Rule):
+    """The flag's parser, from the rule's default (core.rules)."""
+    if rule.name == "track_age":
+        return {"type": track_age_arg, "metavar": "N|auto"}
+    if rule.choices and not isinstance(rule.default, bool):
+        return {"choices": list(rule.choices)}
+    kind = type(rule.default)
+    return {"type": yes_no_arg, "metavar": "yes|no"} if kind is bool else \
+        {"type": kind, "metavar": "N" if kind is int else "X"}
+
+
 def add_threshold_options(p: argparse.ArgumentParser) -> None:
-    """The counting rules and yield settings as flags; each flag's dest is its CorrectConfig or HarvestConfig
-    field, so config_from_args needs no list of its own."""
-    d = CorrectConfig()  # the help quotes the one source of the defaults
+    """The counting rules (one flag each, from core.rules) and the yield settings as flags; each flag's dest
+    is its CorrectConfig or HarvestConfig field, so config_from_args needs no list of its own."""
     g = p.add_argument_group("count thresholds (applied from cache, cheap to change)")
-    g.add_argument("--track-age", type=track_age_arg, metavar="N|auto", default=argparse.SUPPRESS,
-                   help="count a lost track if it was seen in at least N frames; auto (default) = "
-                        "--track-age-fraction of the frames a fruit stays in view")
-    g.add_argument("--track-age-fraction", type=float, metavar="F", default=argparse.SUPPRESS,
-                   help=f"the auto threshold's share of the frames in view (default {d.track_age_fraction:g}; "
-                        f"the paper's is {PAPER_TRACK_AGE_FRACTION:.3f})")
-    g.add_argument("--size-min", type=float, metavar="X", default=argparse.SUPPRESS,
-                   help=f"reject fruit smaller than X times the mean relative size (default {d.size_min:g})")
-    g.add_argument("--size-max", type=float, metavar="X", default=argparse.SUPPRESS,
-                   help=f"reject fruit larger than X times the mean relative size (default {d.size_max:g})")
-    g.add_argument("--depth-factor", type=float, metavar="X", default=argparse.SUPPRESS,
-                   help=f"reject fruit deeper than X times the reference depth: the row behind (default {d.depth_factor:g})")
-    g.add_argument("--depth-rule", choices=["paper", "near_cluster"], default=argparse.SUPPRESS,
-                   help=f"reference depth: the near row's (near_cluster: robust to a wide gap) or "
-                        f"the mean of all fruit (paper); default {d.depth_rule}")
-    g.add_argument("--duplicate-distance", type=float, metavar="X", default=argparse.SUPPRESS,
-                   help=f"two tracks closer in 3D than X times their radius are one fruit (default {d.duplicate_distance:g})")
+    for rule in RULES:
+        default = "auto" if rule.default is None else (
+            rule.choices[rule.default] if isinstance(rule.default, bool) else rule.default)
+        g.add_argument(rule.flag, dest=rule.name, default=argparse.SUPPRESS, **_rule_type(rule),
+                       help=f"{rule.words}: {rule.tip} Default {default}.".replace("%", "%%"))
 
     h = HarvestConfig()
     g = p.add_argument_group("fruit size and yield (applied from cache; calipers.csv in the dataset folder "
@@ -95,4 +103,4 @@ def progress_bar(args: argparse.Namespace):
 def print_warnings(results) -> None:
     for r in results:
         if r.warning:
-            print(f"{r.tree}: WARNING: {r.warning}", file=sys.stderr)
+            print(f"{r.tree}: WARNING: {printable(r.warning)}", file=sys.stderr)

@@ -16,20 +16,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.rules import FIT_GRID
 from ..core.config import CorrectConfig
 from .counting import TreeView
 from ..core.errors import FruitappError
 from ..core.progress import ProgressCallback, ProgressEvent, no_progress
 
-FIT_GRID: dict[str, tuple] = {
-    "track_age_fraction": (0.05, 0.1, 0.15, 0.2, 0.33),
-    "size_min": (0.3, 0.4, 0.5, 0.6),
-    "size_max": (2.5, 4.0),
-    "depth_factor": (1.3, 1.5, 1.8, 2.2),
-    "duplicate_distance": (0.5, 1.0, 1.5),
-}
-"""The rules searched (around the defaults, within the ranges the sliders offer); the track age is
-searched as the automatic share of the frames in view, which adapts to each tree's pass."""
 MIN_TREES = 3
 """Leave-one-out needs trees to fit on: with fewer than 3 trees counted by hand there is nothing honest to say."""
 

@@ -31,12 +31,16 @@ def tracks_to_rows(tracks: SequenceTracks, min_age: int = 1) -> np.ndarray:
     return array[np.lexsort((array[:, 1], array[:, 0]))] if len(array) else array
 
 
-def write_mot(path: str | Path, tracks: SequenceTracks, min_age: int = 1) -> None:
+def mot_text(tracks: SequenceTracks, min_age: int = 1) -> str:
     """MOTChallenge text: ``frame,id,left,top,width,height,conf,-1,-1,-1`` per observation."""
     out = io.StringIO()
     for f, i, x, y, w, h in tracks_to_rows(tracks, min_age):
         out.write(f"{int(f)},{int(i)},{x:.2f},{y:.2f},{w:.2f},{h:.2f},1,-1,-1,-1\n")
-    atomic_write_text(Path(path), out.getvalue())
+    return out.getvalue()
+
+
+def write_mot(path: str | Path, tracks: SequenceTracks, min_age: int = 1) -> None:
+    atomic_write_text(Path(path), mot_text(tracks, min_age))
 
 
 def read_mot(path: str | Path) -> np.ndarray:

@@ -7,6 +7,7 @@ import io
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
+from ..core.rules import COLUMNS, column_values
 from ..core.config import CorrectConfig
 from ..core.errors import InputError
 from ..core.files import read_text
@@ -15,9 +16,8 @@ from ..inputs.datasets import csv_rows
 from .counts import error_pct
 
 REJECTION_COLUMNS = tuple(r.label for r in Reason if r not in (Reason.KEPT, Reason.UNLOCALIZED))
-RULE_COLUMNS = ("rule_track_age", "rule_size_min", "rule_size_max", "rule_depth_factor", "rule_depth_rule",
-                "rule_duplicate_distance", "rule_duplicate_reprojection", "rule_merge_tracks", "rule_together_extent")
-"""The counting rules of the run, repeated on every row so that a row pasted elsewhere keeps them."""
+RULE_COLUMNS = COLUMNS
+"""The counting rules of the run (core.rules), repeated on every row so that a row pasted elsewhere keeps them."""
 COUNT_COLUMNS = ("tree", "uncorrected", "corrected", "ground_truth", "error_pct", *REJECTION_COLUMNS,
                  "track_age_used", "mean_diameter_mm", "kg", "size_source", "sfm_mode", *RULE_COLUMNS, "note")
 
@@ -38,12 +38,7 @@ def read_text_cell(text: str) -> str:
 
 
 def rule_values(correct: CorrectConfig | None) -> list:
-    if correct is None:
-        return [""] * len(RULE_COLUMNS)
-    age = f"auto {correct.track_age_fraction:g}" if correct.track_age is None else correct.track_age
-    return [age, correct.size_min, correct.size_max, correct.depth_factor, correct.depth_rule,
-            correct.duplicate_distance, correct.duplicate_reprojection, "yes" if correct.merge_tracks else "no",
-            correct.together_extent]
+    return column_values(correct)
 
 
 def _blank(value) -> str:

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from ..core.config import CorrectConfig
+from ..core.rules import rules_phrase
 
 
 def model_words(model: str | None) -> str:
@@ -20,19 +21,9 @@ def model_words(model: str | None) -> str:
 
 
 def rules_words(rules: CorrectConfig, ages_used: tuple[int, ...] = ()) -> str:
-    """The counting rules in one short phrase (the report and the rules panel give them whole);
-    ``ages_used``: the track ages the automatic rule chose for the trees."""
-    if rules.track_age is not None:
-        frames = f"{rules.track_age} frames"
-    elif ages_used:
-        low, high = min(ages_used), max(ages_used)
-        frames = f"{low} frames (chosen automatically)" if low == high else f"{low}-{high} frames (chosen for each tree)"
-    else:
-        frames = "an automatic number of frames"
-    merged = "tracks of one fruit joined" if rules.merge_tracks else "tracks counted as in the paper"
-    return (f"seen in at least {frames}, size {rules.size_min:g}-{rules.size_max:g} x the average, "
-            f"row behind past {rules.depth_factor:g} x the row's distance, duplicates within "
-            f"{rules.duplicate_distance:g} x a fruit's radius, {merged}")
+    """The counting rules in one short phrase (core.rules; the report and the rules panel give them
+    whole); ``ages_used``: the track ages the automatic rule chose for the trees."""
+    return rules_phrase(rules, ages_used)
 
 
 def _when(entry: dict[str, Any]) -> str:

@@ -15,6 +15,7 @@ from plotly.offline import get_plotlyjs
 
 from .. import __version__
 from .charts import calibre_figure, counts_figure, error_figure, size_figure, summary_table_html, tree_table_html
+from ..core.rules import RULES
 from ..core.config import CorrectConfig, PipelineConfig
 from ..core.atomic import atomic_write_text
 from ..count.counting import TreeView
@@ -22,18 +23,6 @@ from ..count.harvest import UNCERTAINTY
 from ..metrics.counts import block_yield, error_pct
 from .review import FATE_COLOURS, Fate
 
-THRESHOLD_WORDS = {
-    "track_age": "Frames a fruit must be followed before it counts",
-    "size_min": "Smallest size kept (x the average fruit)",
-    "size_max": "Largest size kept (x the average fruit)",
-    "depth_factor": "Farther than this x the row's distance is the row behind",
-    "depth_rule": "Row distance measured as",
-    "duplicate_distance": "Two tracks closer than this x the fruit radius are one fruit",
-    "duplicate_reprojection": "A fruit lost and found again: its two tracks meet within this x the fruit's radius in the images",
-    "merge_tracks": "Count fruit, not tracks (the tracks of one fruit joined)",
-    "together_extent": "Two tracks seen together are one fruit when both fit in this x its size",
-}
-DEPTH_RULE_WORDS = {"paper": "the mean distance of all fruit (paper)", "near_cluster": "the nearest row's distance"}
 STYLE = """
 body { font-family: "Segoe UI", Helvetica, Arial, sans-serif; margin: 24px; color: #222; max-width: 1100px; }
 table { border-collapse: collapse; margin: 8px 0 16px; }
@@ -55,16 +44,6 @@ table.fruitapp-counts tr.fruitapp-note td { text-align: left; color: #555; font-
 @media print { body { margin: 8mm; max-width: none; } table.fruitapp-counts { font-size: 70%; }
   .wide { overflow: visible; } }
 """
-
-
-def _threshold_value(key: str, value) -> str:
-    if key == "track_age" and value is None:
-        return "auto (a share of the frames a fruit stays in view)"
-    if key == "depth_rule":
-        return DEPTH_RULE_WORDS[value]
-    if key == "merge_tracks":
-        return "yes" if value else "no: tracks counted, as in the paper"
-    return html.escape(str(value))
 
 
 def _legend() -> str:
@@ -118,10 +97,10 @@ def report_html(views: dict[str, TreeView], correct: CorrectConfig, config: Pipe
         figures.append(calibre_figure(views))
     if block is not None:
         figures.append(block)
-    charts = "".join(f.to_html(full_html=False, include_plotlyjs="inline" if i == 0 else False,
+    charts = "".join(f.to_html(full_html=False, include_plotlyjs="inline" if i == 0 else False, div_id=f"fruitapp-chart-{i}",
                                config={"displaylogo": False}) for i, f in enumerate(figures))
-    thresholds = "".join(f"<tr><th>{html.escape(THRESHOLD_WORDS[k])}</th><td>{_threshold_value(k, getattr(correct, k))}</td></tr>"
-                         for k in THRESHOLD_WORDS)
+    thresholds = "".join(f"<tr><th>{html.escape(rule.words)}</th><td>{html.escape(rule.said(getattr(correct, rule.name)))}</td></tr>"
+                         for rule in RULES)
     pictures = "".join(
         f"<figure><img src='data:image/jpeg;base64,{base64.b64encode(jpeg).decode()}' alt='{html.escape(tree)}'>"
         f"<figcaption>{html.escape(tree)}: {views[tree].result.corrected} fruit counted</figcaption></figure>"

@@ -9,17 +9,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..core.atomic import atomic_writer
+from ..core.atomic import atomic_write_bytes
 from .charts import TABLE_COLUMNS, shown_columns, totals_row, tree_rows
 from ..core.config import CorrectConfig, HarvestConfig
+from ..core.rules import RULES
 from ..count.counting import TreeView
 from ..metrics.counts import block_yield
-from .report_html import DEPTH_RULE_WORDS, THRESHOLD_WORDS
 
-RULE_WORDS = {**THRESHOLD_WORDS, "track_age": f"{THRESHOLD_WORDS['track_age']} (empty: automatic)",
-              "track_age_fraction": "Automatic track age: share of the frames a fruit stays in view"}
-"""The report's words for the counting rules, and the one rule the report folds into "auto"."""
-RULE_VALUE_WORDS = {"depth_rule": lambda v: DEPTH_RULE_WORDS[v], "merge_tracks": lambda v: "yes" if v else "no"}
 HARVEST_WORDS = {
     "fruit_diameter_mm": "Mean caliper diameter for the dataset (mm)",
     "camera_distance_m": "Camera distance to the canopy (m)", "density_g_cm3": "Fruit density (g/cm3)",
@@ -37,6 +33,13 @@ def _cell(key: str, value):
 def write_xlsx(path: Path, views: dict[str, TreeView], correct: CorrectConfig, harvest: HarvestConfig,
                dataset: str, root: Path | None = None) -> Path:
     """The XLSX at ``path``; with ``root``, written only inside it (core.atomic)."""
+    atomic_write_bytes(Path(path), xlsx_bytes(views, correct, harvest, dataset), root)
+    return Path(path)
+
+
+def xlsx_bytes(views: dict[str, TreeView], correct: CorrectConfig, harvest: HarvestConfig, dataset: str) -> bytes:
+    import io
+
     from openpyxl import Workbook
     from openpyxl.styles import Font
 
@@ -70,21 +73,21 @@ def write_xlsx(path: Path, views: dict[str, TreeView], correct: CorrectConfig, h
 
     rules = book.create_sheet("Rules")
     rules.append(["Dataset", dataset])
-    for key, words in RULE_WORDS.items():
-        value = getattr(correct, key)
-        # words where the value is a name (the depth rule) or a switch, as the report says them
-        rules.append([words, RULE_VALUE_WORDS[key](value) if key in RULE_VALUE_WORDS else value])
+    for rule in RULES:
+        value = getattr(correct, rule.name)
+        # numbers stay numbers; a name (the depth rule), a switch or "auto" in the report's words
+        rules.append([rule.words, value if isinstance(value, (int, float)) and not isinstance(value, bool)
+                      else rule.said(value)])
     for key, words in HARVEST_WORDS.items():
         rules.append([words, getattr(harvest, key)])
     rules.column_dimensions["A"].width = 62
     rules.column_dimensions["B"].width = 30
 
-    path = Path(path)
     for sheet in book.worksheets:  # names and notes stay text: openpyxl would make "=..." a live formula
         for row in sheet.iter_rows():
             for cell in row:
                 if isinstance(cell.value, str):
                     cell.data_type = "s"
-    with atomic_writer(path, root) as handle:
-        book.save(handle)
-    return path
+    out = io.BytesIO()
+    book.save(out)
+    return out.getvalue()
