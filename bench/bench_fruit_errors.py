@@ -70,7 +70,7 @@ def judge(data: Path, run: Path, correct: CorrectConfig) -> tuple[FruitErrors, l
         tracks = loaded.outputs[tree]["tracks"]
         mot = read_mot(sequence / "gt" / "mot_gt.txt")
         observations = match_observations(tracks, mot, loaded.config.input.frame_step)
-        fates = track_fates(tracks, view.correction)
+        fates = track_fates(tracks, view)
         found = fruit_errors(tracks, fates, observations, read_truth(sequence),
                              tree=tree if unit != tree else None, visibility=peak_visibility(mot))
         total = total + found

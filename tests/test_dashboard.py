@@ -135,7 +135,7 @@ def test_a_page_opens_saved_counts_without_loading_torch_or_colmap(tmp_path, ren
 
 
 def test_the_tree_view_shows_every_fate_with_the_table_numbers(tmp_path, rendered_orchard, counted_orchard):
-    from fruitapp.views.review import Fate
+    from fruitapp.core.types import Fate
 
     board = _board_on(tmp_path, rendered_orchard, counted_orchard)
     board.thresholds.size_range.value = (0.8, 1.6)            # rejects fruit on both sides

@@ -7,9 +7,10 @@ import numpy as np
 
 from fruitapp.core.config import CorrectConfig
 from fruitapp.core.types import Landmarks, Reason, SequenceTracks, Track
-from fruitapp.count.counting import correct_counted, track_fates
+from fruitapp.count.counting import TreeView, correct_counted, track_fates
 from fruitapp.count.fruits import FruitGroups, associate, fruit_landmarks
-from fruitapp.metrics.fruits import (TrackFate, TruthFruit, fruit_errors, match_observations, peak_visibility,
+from fruitapp.core.types import Fate, TrackFate, TreeResult
+from fruitapp.metrics.fruits import (TruthFruit, fruit_errors, match_observations, peak_visibility,
                                      seen_class)
 
 
@@ -59,8 +60,8 @@ def test_a_fruit_lost_and_found_is_counted_once_by_its_joint_age():
     assert int(correction.fruit.sum()) == 1
     merged = correction.reasons == Reason.MERGED
     assert merged.sum() == 1 and correction.duplicate_of[merged][0] in (0, 1)
-    fates = track_fates(tracks, correction)
-    assert sorted(f.status for f in fates.values()) == ["counted", "merged", "too_short"]
+    fates = track_fates(tracks, TreeView(TreeResult("t", 0, 0, sfm_mode="fruit"), correction, 6))
+    assert sorted(f.fate.key for f in fates.values()) == ["counted", "merged", "too_short"]
     # the paper's rules count tracks: none of them is old enough
     _, paper = correct_counted(tracks, landmarks, CorrectConfig(track_age=6, merge_tracks=False))
     assert len(paper) == 0
@@ -94,14 +95,14 @@ def test_the_breakdown_tells_counted_twice_from_missed():
         _track(5, range(0, 10), [900, 100, 920, 120]),  # nothing there
         _track(6, range(0, 2), [700, 100, 720, 120]),   # fruit 4, too short
     ), 10, 10.0)
-    fates = {0: TrackFate("counted", 0), 1: TrackFate("counted", 1), 2: TrackFate("counted", 2),
-             3: TrackFate("counted", 3), 4: TrackFate("counted", 4), 5: TrackFate("counted", 5), 6: TrackFate("too_short")}
+    fates = {0: TrackFate(0, Fate.COUNTED), 1: TrackFate(1, Fate.COUNTED), 2: TrackFate(2, Fate.COUNTED),
+             3: TrackFate(3, Fate.COUNTED), 4: TrackFate(4, Fate.COUNTED), 5: TrackFate(5, Fate.COUNTED), 6: TrackFate(6, Fate.TOO_SHORT)}
     found = fruit_errors(tracks, fates, match_observations(tracks, mot), truth)
     assert (found.truth, found.counted, found.distinct) == (3, 6, 2)
     assert (found.extra_together, found.extra_apart, found.not_in_truth, found.not_a_fruit) == (1, 1, 1, 1)
     assert found.missed == {"too_short": 1}
     # the two halves merged into one fruit: counted once
-    fates[3] = TrackFate("merged", 2)
+    fates[3] = TrackFate(3, Fate.MERGED, duplicate_of=2)
     assert fruit_errors(tracks, fates, match_observations(tracks, mot), truth).extra_together == 0
 
 
@@ -118,7 +119,7 @@ def test_the_breakdown_classes_true_fruit_by_the_most_of_them_ever_seen():
         "under 50%", "50-70%", "50-70%", "70-90%", "90% or more", "90% or more"]
     tracks = SequenceTracks((_track(0, range(10), [100, 100, 120, 120]), _track(1, range(10), [500, 100, 520, 120])),
                             10, 10.0)
-    fates = {0: TrackFate("counted", 0), 1: TrackFate("too_short")}
+    fates = {0: TrackFate(0, Fate.COUNTED), 1: TrackFate(1, Fate.TOO_SHORT)}
     found = fruit_errors(tracks, fates, match_observations(tracks, mot), truth, visibility=peak_visibility(mot))
     assert found.seen_truth == {"90% or more": 1, "under 50%": 1, "50-70%": 1}
     assert found.seen_counted == {"90% or more": 1, "under 50%": 0, "50-70%": 0}

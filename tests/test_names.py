@@ -11,7 +11,7 @@ from pathlib import Path
 from fruitapp.metrics.tables import COUNT_COLUMNS
 from fruitapp.views.charts import REJECTION_WORDS, TABLE_COLUMNS, shown_columns, tree_rows
 from fruitapp.views.map3d import GROUPS
-from fruitapp.views.review import Fate
+from fruitapp.core.types import Fate
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 

@@ -231,7 +231,7 @@ class Controller:
 
     def fates(self, tree: str) -> dict:
         """Every track of a counted tree with its fate at the thresholds in use (``review.TrackFate``)."""
-        from ..views.review import track_fates
+        from ..count.counting import track_fates
 
         if self.loaded is None or tree not in self.views:
             return {}

@@ -13,7 +13,8 @@ import html
 
 from .panels import Board, Tab
 from ..views.rowview import middle_frame
-from ..views.review import FATE_COLOURS, FATE_HELP, Fate, best_views, fate_counts
+from ..core.types import Fate
+from ..views.review import FATE_COLOURS, FATE_HELP, best_views, fate_counts
 
 EMPTY_TREE = "<p><i>A frame of the picked tree, with its tracks, appears here once the fruit are counted.</i></p>"
 GRID_LIMIT = 400

@@ -492,6 +492,89 @@ class Reason(enum.IntEnum):
         return self.name.lower()
 
 
+class Fate(enum.Enum):
+    """What the count did with one track: the one vocabulary of the count, the views and the metrics.
+    The value is the word a grower reads; :attr:`key` the name in tables and breakdowns."""
+
+    COUNTED = "counted"
+    TOO_SMALL = "too small"
+    TOO_LARGE = "too large"
+    ROW_BEHIND = "row behind"
+    DUPLICATE = "duplicate"
+    MERGED = "merged"
+    TOO_SHORT = "too short to count"
+
+    @property
+    def key(self) -> str:
+        """``counted``, ``too_short``, ``merged`` or the rejection's :class:`Reason` label (``size_small``, ...)."""
+        return _FATE_KEYS[self]
+
+    @classmethod
+    def of_reason(cls, reason: Reason) -> Fate:
+        """The fate of a track the correction decided (an unlocalized one is kept, so counted)."""
+        return _FATE_OF_REASON[Reason(reason)]
+
+
+_FATE_OF_REASON = {Reason.KEPT: Fate.COUNTED, Reason.UNLOCALIZED: Fate.COUNTED, Reason.SIZE_SMALL: Fate.TOO_SMALL,
+                   Reason.SIZE_LARGE: Fate.TOO_LARGE, Reason.DEPTH: Fate.ROW_BEHIND, Reason.DUPLICATE: Fate.DUPLICATE,
+                   Reason.MERGED: Fate.MERGED}
+_FATE_KEYS = {Fate.COUNTED: "counted", Fate.TOO_SHORT: "too_short",
+              **{fate: reason.label for reason, fate in _FATE_OF_REASON.items() if fate is not Fate.COUNTED}}
+
+
+@dataclass(frozen=True)
+class TrackFate:
+    """One track's fate under the rules in use, and the numbers behind it (count.counting.track_fates)."""
+
+    track_id: int
+    fate: Fate
+    first_frame: int = -1
+    last_frame: int = -1
+    age: int = 0
+    duplicate_of: int = -1
+    """The fruit's track this one duplicates (DUPLICATE) or was merged into (MERGED)."""
+    relative_size: float = float("nan")
+    relative_depth: float = float("nan")
+    tracks: int = 1
+    """The tracks of this fruit (for the track that stands for it; 1 for the others)."""
+
+    @property
+    def fruit(self) -> int:
+        """The track that stands for this track's fruit: itself when counted, the one it was merged into
+        when merged; -1 otherwise."""
+        return self.track_id if self.fate is Fate.COUNTED else self.duplicate_of if self.fate is Fate.MERGED else -1
+
+    @property
+    def label(self) -> str:
+        if self.fate is Fate.DUPLICATE:
+            return f"duplicate of #{self.duplicate_of}"
+        if self.fate is Fate.MERGED:
+            return f"merged into #{self.duplicate_of}"
+        if self.tracks > 1:
+            return f"{self.fate.value} ({self.tracks} tracks, one fruit)"
+        return self.fate.value
+
+    def describe(self) -> str:
+        """One line for a tooltip or the map's panel."""
+        parts = [f"fruit #{self.track_id}: {self.label}", f"frames {self.first_frame + 1}-{self.last_frame + 1} "
+                 f"({self.age} seen)"]
+        if math.isfinite(self.relative_size):
+            parts.append(f"size {self.relative_size:.2f}x the average")
+        if math.isfinite(self.relative_depth):
+            parts.append(f"depth {self.relative_depth:.2f}x the row's")
+        return ", ".join(parts)
+
+
+def fruit_fate(fates: dict[int, TrackFate], fate: TrackFate) -> Fate:
+    """What became of a track's fruit: a track merged into a fruit the correction rejected shares
+    that fruit's fate (a piece of a fruit of the row behind is of the row behind)."""
+    if fate.fate is Fate.MERGED and fate.duplicate_of in fates:
+        into = fates[fate.duplicate_of].fate
+        if into not in (Fate.COUNTED, Fate.TOO_SHORT):
+            return into
+    return fate.fate
+
+
 @dataclass(eq=False)
 class Correction:
     """What the count correction (``correct.correct``) decided for the counted tracks' landmarks.

@@ -18,8 +18,8 @@ import numpy as np
 from ..core.config import CorrectConfig
 from .correct import correct as apply_correction
 from .fruits import associate, fruit_landmarks
-from ..core.types import Correction, Landmarks, Reason, SequenceDetections, SequenceTracks, TreeResult
-from ..metrics.fruits import COUNTED, MERGED, TOO_SHORT, TrackFate
+from ..core.types import (Correction, Fate, Landmarks, Reason, SequenceDetections, SequenceTracks, TrackFate,
+                          TreeResult)
 
 
 @dataclass(frozen=True)
@@ -124,18 +124,35 @@ def with_warnings(views: Mapping[str, TreeView], summaries: Mapping[str, Detecti
             if tree in warnings else view for tree, view in views.items()}
 
 
-def track_fates(tracks: SequenceTracks, correction: Correction | None) -> dict[int, TrackFate]:
-    """Every track's fate as the per-fruit error breakdown reads it (metrics.fruits): counted as its
-    own fruit, merged into another's, rejected by a rule (its label), or too short to count."""
+def track_fates(tracks: SequenceTracks, view: TreeView) -> dict[int, TrackFate]:
+    """Every track of a tree with its fate under ``view``'s rules (by track id): the one reading of a
+    correction that the tree view, the 3D map, the report and the per-fruit metrics share. Without a
+    3D model (SfM failed) every counted track stays counted; without a correction the tracks that
+    reach the age are."""
+    correction = view.correction
     decided = {}
     if correction is not None:
-        for track_id, reason, into in zip(correction.track_ids.tolist(), correction.reasons.tolist(),
-                                          correction.duplicate_of.tolist()):
-            reason = Reason(reason)
-            decided[int(track_id)] = (TrackFate(COUNTED, int(track_id)) if reason in (Reason.KEPT, Reason.UNLOCALIZED)
-                                      else TrackFate(MERGED, int(into)) if reason == Reason.MERGED
-                                      else TrackFate(reason.label))
-    for track_id, fate in decided.items():  # a track merged into a rejected fruit shares its fate
-        if fate.status == MERGED and decided.get(fate.fruit, fate).status != COUNTED:
-            decided[track_id] = TrackFate(decided[fate.fruit].status)
-    return {int(t.track_id): decided.get(int(t.track_id), TrackFate(TOO_SHORT)) for t in tracks.tracks}
+        failed = view.result.sfm_mode == "failed"
+        for i, track_id in enumerate(correction.track_ids.tolist()):
+            reason = Reason(int(correction.reasons[i]))
+            fate = Fate.COUNTED if failed and reason != Reason.MERGED else Fate.of_reason(reason)
+            decided[int(track_id)] = (fate, int(correction.duplicate_of[i]), float(correction.relative_sizes[i]),
+                                      float(correction.relative_depths[i]))
+    merged_into: dict[int, int] = {}
+    for fate, into, _, _ in decided.values():
+        if fate is Fate.MERGED:
+            merged_into[into] = merged_into.get(into, 0) + 1
+    fates = {}
+    for track in tracks.tracks:
+        tid = int(track.track_id)
+        if tid in decided:
+            fate, duplicate_of, size, depth = decided[tid]
+        elif track.age >= view.min_age and correction is None:
+            fate, duplicate_of, size, depth = Fate.COUNTED, -1, float("nan"), float("nan")
+        else:
+            fate, duplicate_of, size, depth = Fate.TOO_SHORT, -1, float("nan"), float("nan")
+        fates[tid] = TrackFate(tid, fate, track.first_frame, track.last_frame, track.age,
+                               duplicate_of if fate in (Fate.DUPLICATE, Fate.MERGED) else -1, size, depth,
+                               tracks=1 + merged_into.get(tid, 0))
+    return fates
+

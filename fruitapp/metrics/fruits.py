@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..core.types import SequenceTracks
+from ..core.types import Fate, SequenceTracks, TrackFate, fruit_fate
 
 MIN_IOU = 0.3
 MIN_INSIDE = 0.6
@@ -31,21 +31,6 @@ MIN_INSIDE = 0.6
 
 SEEN_CLASSES = (("under 50%", 0.5), ("50-70%", 0.7), ("70-90%", 0.9), ("90% or more", np.inf))
 """(label, upper bound) of the classes of a true fruit's largest visible share over its frames."""
-
-COUNTED = "counted"
-MERGED = "merged"
-TOO_SHORT = "too_short"
-
-
-@dataclass(frozen=True)
-class TrackFate:
-    """What the count did with one track: ``status`` is ``counted`` (the representative of fruit
-    ``fruit``), ``merged`` (one more track of fruit ``fruit``), ``too_short`` or a rejection rule's
-    label (``size_small``, ``depth``, ``duplicate``, ...)."""
-
-    status: str
-    fruit: int = -1
-
 
 @dataclass(frozen=True)
 class TruthFruit:
@@ -182,9 +167,9 @@ def fruit_errors(tracks: SequenceTracks, fates: Mapping[int, TrackFate], observa
         {i: (f if f.tree == tree else TruthFruit(f.id, f.row, f.kind, False, f.tree, other=f.in_truth))
          for i, f in truth.items()}
     by_id = {t.track_id: t for t in tracks.tracks}
-    members: dict[int, list[int]] = {f.fruit: [] for f in fates.values() if f.status == COUNTED}
+    members: dict[int, list[int]] = {f.fruit: [] for f in fates.values() if f.fate is Fate.COUNTED}
     for track_id, fate in fates.items():
-        if fate.status in (COUNTED, MERGED) and fate.fruit in members:
+        if fate.fate in (Fate.COUNTED, Fate.MERGED) and fate.fruit in members:
             members[fate.fruit].append(track_id)
     errors = FruitErrors(truth=sum(1 for f in truth.values() if f.in_truth), counted=len(members))
     counted_as: dict[int, list[tuple[int, int]]] = {}  # truth id -> (first frame, last frame) of each count
@@ -212,21 +197,22 @@ def fruit_errors(tracks: SequenceTracks, fates: Mapping[int, TrackFate], observa
                 errors.extra_together += 1
             else:
                 errors.extra_apart += 1
-    fate_of_truth: dict[int, list[str]] = {}
+    fate_of_truth: dict[int, list[Fate]] = {}
     for track_id, fate in fates.items():
         owner = _majority(observations.get(track_id, []))
         if owner >= 0:
-            status = fate.status
-            if status in (COUNTED, MERGED):
-                status = MERGED  # its fruit's count belongs to another true fruit (else it was counted)
+            status = fruit_fate(fates, fate)
+            if status in (Fate.COUNTED, Fate.MERGED):
+                status = Fate.MERGED  # its fruit's count belongs to another true fruit (else it was counted)
             fate_of_truth.setdefault(owner, []).append(status)
     missed: Counter = Counter()
     for fruit in truth.values():
         if not fruit.in_truth or fruit.id in counted_as:
             continue
         statuses = fate_of_truth.get(fruit.id, [])
-        rules = [s for s in statuses if s not in (TOO_SHORT, MERGED)]
-        missed[rules[0] if rules else MERGED if MERGED in statuses else TOO_SHORT if statuses else "never_tracked"] += 1
+        rules = [s for s in statuses if s not in (Fate.TOO_SHORT, Fate.MERGED)]
+        cause = rules[0] if rules else Fate.MERGED if Fate.MERGED in statuses else Fate.TOO_SHORT if statuses else None
+        missed[cause.key if cause is not None else "never_tracked"] += 1
     errors.missed = dict(missed)
     if visibility:
         seen_truth, seen_counted = Counter(), Counter()

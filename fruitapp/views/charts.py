@@ -14,8 +14,7 @@ from ..metrics.counts import summarize
 from ..count.counting import TreeView
 from ..metrics.counts import block_yield, error_pct
 from ..metrics.tables import REJECTION_COLUMNS
-from ..core.types import Reason
-from .review import FATE_OF_REASON
+from ..core.types import Fate, Reason
 
 COLOURS = {"uncorrected": "#9aa5b1", "corrected": "#c0392b", "truth": "#2c3e50"}
 FONT = dict(family="Segoe UI, Helvetica, Arial, sans-serif", size=13)
@@ -139,7 +138,7 @@ def size_histogram_data(views: dict[str, TreeView]) -> np.ndarray:
     return sizes[np.isfinite(sizes)]
 
 
-REJECTION_WORDS = {r.label: FATE_OF_REASON[r].value for r in Reason if r.label in REJECTION_COLUMNS}
+REJECTION_WORDS = {r.label: Fate.of_reason(r).value for r in Reason if r.label in REJECTION_COLUMNS}
 """counts.csv's rejection columns in the words of the tree view's fates (too small, row behind, ...)."""
 TABLE_COLUMNS = {"tree": "tree", "uncorrected": "before correction", "corrected": "corrected",
                  "ground_truth": "ground truth", "error_pct": "error (%)", **REJECTION_WORDS, "track_age_used": "track age",

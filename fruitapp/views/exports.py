@@ -22,13 +22,14 @@ import numpy as np
 from ..core.atomic import atomic_write_bytes
 from ..core.config import CorrectConfig, HarvestConfig
 from ..core.errors import FruitappError, InputError
-from ..count.counting import TreeView
+from ..core.types import Fate
+from ..count.counting import TreeView, track_fates
 from ..metrics.mot import mot_text
 from ..metrics.tables import counts_csv_text
 from ..run.session import LoadedRun
 from .blockmap import TreePositions, report_block, trees_geojson
 from .report_html import report_html
-from .review import Fate, draw_fates, track_fates
+from .review import draw_fates
 from .rowview import middle_frame, neighbours
 from .spreadsheet import xlsx_bytes
 

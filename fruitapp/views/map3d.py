@@ -21,7 +21,8 @@ from scipy.spatial.transform import Rotation
 
 from ..core.hosts import LOOPBACK_NAMES
 from ..core.hosts import refusal as hosts_refusal
-from .review import Fate, rgb, tree_rgb
+from ..core.types import Fate
+from .review import rgb, tree_rgb
 from .rowview import RowMap
 from ..sfm.colmap import SfmResult
 from ..core.types import Correction, Reason

@@ -21,7 +21,8 @@ from ..core.atomic import atomic_write_text
 from ..count.counting import TreeView
 from ..count.harvest import UNCERTAINTY
 from ..metrics.counts import block_yield, error_pct
-from .review import FATE_COLOURS, Fate
+from ..core.types import Fate
+from .review import FATE_COLOURS
 
 STYLE = """
 body { font-family: "Segoe UI", Helvetica, Arial, sans-serif; margin: 24px; color: #222; max-width: 1100px; }

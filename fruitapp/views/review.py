@@ -9,26 +9,14 @@ numbers (counted = the corrected count; the other fates = its rejection columns)
 
 from __future__ import annotations
 
-import enum
 from collections.abc import Callable, Collection, Iterable, Mapping
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
-from ..count.counting import TreeView
 from .draw import draw_tracks, put_label
-from ..core.types import Reason, SequenceTracks
-
-
-class Fate(enum.Enum):
-    COUNTED = "counted"
-    TOO_SMALL = "too small"
-    TOO_LARGE = "too large"
-    ROW_BEHIND = "row behind"
-    DUPLICATE = "duplicate"
-    MERGED = "merged"
-    TOO_SHORT = "too short to count"
+from ..core.types import Fate, SequenceTracks, TrackFate
 
 
 FATE_COLOURS = {Fate.COUNTED: "#00d000", Fate.TOO_SMALL: "#1f6fff", Fate.TOO_LARGE: "#b04cff",
@@ -43,10 +31,6 @@ FATE_HELP = {
     Fate.MERGED: "one more track of a fruit counted once: a piece cut off by a leaf, or the fruit found again",
     Fate.TOO_SHORT: "followed in fewer frames than the track-age threshold",
 }
-FATE_OF_REASON = {Reason.KEPT: Fate.COUNTED, Reason.UNLOCALIZED: Fate.COUNTED, Reason.SIZE_SMALL: Fate.TOO_SMALL,
-              Reason.SIZE_LARGE: Fate.TOO_LARGE, Reason.DEPTH: Fate.ROW_BEHIND, Reason.DUPLICATE: Fate.DUPLICATE,
-              Reason.MERGED: Fate.MERGED}
-"""What the correction decided for a track, as the tree view, the 3D map and the per-tree table name it."""
 
 
 TREE_COLOURS = ("#e6194b", "#4363d8", "#f58231", "#911eb4", "#42d4f4", "#f032e6", "#bfef45", "#469990")
@@ -73,73 +57,6 @@ def tree_rgb(index: int) -> tuple[int, int, int]:
 
 def bgr(fate: Fate) -> tuple[int, int, int]:
     return rgb(fate)[::-1]
-
-
-@dataclass(frozen=True)
-class TrackFate:
-    """One track's fate under the thresholds in use, and the numbers behind it."""
-
-    track_id: int
-    fate: Fate
-    first_frame: int
-    last_frame: int
-    age: int
-    duplicate_of: int = -1
-    """The fruit's track this one duplicates (DUPLICATE) or was merged into (MERGED)."""
-    relative_size: float = float("nan")
-    relative_depth: float = float("nan")
-    tracks: int = 1
-    """The tracks of this fruit (for the track that stands for it; 1 for the others)."""
-
-    @property
-    def label(self) -> str:
-        if self.fate is Fate.DUPLICATE:
-            return f"duplicate of #{self.duplicate_of}"
-        if self.fate is Fate.MERGED:
-            return f"merged into #{self.duplicate_of}"
-        if self.tracks > 1:
-            return f"{self.fate.value} ({self.tracks} tracks, one fruit)"
-        return self.fate.value
-
-    def describe(self) -> str:
-        """One line for a tooltip or the map's panel."""
-        parts = [f"fruit #{self.track_id}: {self.label}", f"frames {self.first_frame + 1}-{self.last_frame + 1} "
-                 f"({self.age} seen)"]
-        if np.isfinite(self.relative_size):
-            parts.append(f"size {self.relative_size:.2f}x the average")
-        if np.isfinite(self.relative_depth):
-            parts.append(f"depth {self.relative_depth:.2f}x the row's")
-        return ", ".join(parts)
-
-
-def track_fates(tracks: SequenceTracks, view: TreeView) -> dict[int, TrackFate]:
-    """Every track of a tree with its fate under ``view``'s thresholds (by track id)."""
-    correction = view.correction
-    decided = {}
-    if correction is not None:
-        failed = view.result.sfm_mode == "failed"  # no 3D model: every counted track stays counted
-        for i, track_id in enumerate(correction.track_ids.tolist()):
-            reason = Reason(int(correction.reasons[i]))
-            fate = Fate.COUNTED if failed and reason != Reason.MERGED else FATE_OF_REASON[reason]
-            decided[int(track_id)] = (fate, int(correction.duplicate_of[i]), float(correction.relative_sizes[i]),
-                                      float(correction.relative_depths[i]))
-    merged_into: dict[int, int] = {}
-    for fate, into, _, _ in decided.values():
-        if fate is Fate.MERGED:
-            merged_into[into] = merged_into.get(into, 0) + 1
-    fates = {}
-    for track in tracks.tracks:
-        tid = int(track.track_id)
-        if tid in decided:
-            fate, duplicate_of, size, depth = decided[tid]
-        elif track.age >= view.min_age and correction is None:
-            fate, duplicate_of, size, depth = Fate.COUNTED, -1, float("nan"), float("nan")
-        else:
-            fate, duplicate_of, size, depth = Fate.TOO_SHORT, -1, float("nan"), float("nan")
-        fates[tid] = TrackFate(tid, fate, track.first_frame, track.last_frame, track.age,
-                               duplicate_of if fate in (Fate.DUPLICATE, Fate.MERGED) else -1, size, depth,
-                               tracks=1 + merged_into.get(tid, 0))
-    return fates
 
 
 def fate_counts(fates: Mapping[int, TrackFate]) -> dict[Fate, int]:

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..count.counting import TreeView
-from .review import Fate, Neighbour, TrackFate, tree_rgb
+from ..core.types import Fate, TrackFate
+from .review import Neighbour, tree_rgb
 from ..count.rows import RowSections
 from ..run.session import LoadedRun
 from ..core.types import Correction, Landmarks, SequenceTracks
