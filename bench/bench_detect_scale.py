@@ -21,7 +21,7 @@ import numpy as np
 
 from bench.common import apple_split, stopwatch
 from fruitapp.core.config import SegmentConfig
-from fruitapp.metrics.counts import DetectionMetrics, match_detections
+from fruitapp.metrics.detection import DetectionMetrics, match_detections
 from fruitapp.segment.detect import detect_images
 
 SETTINGS = {

@@ -14,7 +14,7 @@ import numpy as np
 
 from bench.common import apple_split, pear_items, per_call_ms
 from fruitapp.core.config import SegmentConfig
-from fruitapp.metrics.counts import DetectionMetrics, match_detections
+from fruitapp.metrics.detection import DetectionMetrics, match_detections
 from fruitapp.segment.blobs import blobs_from_probability
 from fruitapp.segment.infer import load_model, spread_sample
 from fruitapp.segment.network import Network, int8_engine

@@ -23,7 +23,7 @@ import numpy as np
 
 from bench.common import size, stopwatch, truth_boxes
 from fruitapp.core.config import PipelineConfig
-from fruitapp.metrics.counts import DetectionMetrics, match_detections
+from fruitapp.metrics.detection import DetectionMetrics, match_detections
 from fruitapp.inputs.datasets import open_dataset
 from fruitapp.adapt.labelstore import choose_model, save_frame_labels, with_dataset_model
 from fruitapp.run.pipeline import count_dataset

@@ -31,7 +31,7 @@ import numpy as np
 
 from bench.common import apple_split
 from fruitapp.core.config import SegmentConfig
-from fruitapp.metrics.counts import DetectionMetrics, detection_matches, match_detections
+from fruitapp.metrics.detection import DetectionMetrics, detection_matches, match_detections
 from fruitapp.segment.blobs import blobs_from_probability
 from fruitapp.segment.infer import Segmenter, load_model
 from fruitapp.core.types import Detections

@@ -21,7 +21,7 @@ import numpy as np
 
 from bench.common import apple_split
 from fruitapp.core.config import SegmentConfig
-from fruitapp.metrics.counts import DetectionMetrics, match_detections, matched_detections
+from fruitapp.metrics.detection import DetectionMetrics, match_detections, matched_detections
 from fruitapp.segment.infer import Segmenter, load_model
 from fruitapp.segment.samples import load_samples
 from fruitapp.segment.validate import evaluate_samples

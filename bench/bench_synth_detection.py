@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 
 from fruitapp.core.config import SegmentConfig
-from fruitapp.metrics.counts import DetectionMetrics, matched_detections
+from fruitapp.metrics.detection import DetectionMetrics, matched_detections
 from fruitapp.segment.infer import Segmenter
 
 

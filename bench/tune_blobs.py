@@ -17,7 +17,7 @@ import numpy as np
 
 from bench.common import APPLES
 from fruitapp.core.config import SegmentConfig
-from fruitapp.metrics.counts import DetectionMetrics, match_detections
+from fruitapp.metrics.detection import DetectionMetrics, match_detections
 from fruitapp.segment.blobs import blobs_from_probability
 from fruitapp.segment.infer import Segmenter, load_model
 from fruitapp.segment.labels import load_labelled_images

@@ -11,7 +11,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "fruitapp"
 MAX_MODULE_LINES = 450
 MAX_CLASS_LINES = 250
 # Each package imports only from itself and the packages before it (docs/ARCHITECTURE.md draws the same).
-LAYERS = ("core", "inputs", "metrics", "synth", "segment", "track", "sfm", "count", "run", "adapt", "views", "app", "cli")
+LAYERS = ("core", "geometry", "inputs", "metrics", "synth", "segment", "track", "sfm", "count", "run", "adapt", "views", "app", "cli")
 LONG_MODULES = {
     "fruitapp.core.types": "the whole data model that flows between the stages, meant to be read in one file",
 }

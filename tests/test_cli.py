@@ -114,7 +114,7 @@ def test_a_fine_tune_below_its_base_says_so_and_to_keep_the_base(tmp_path, tiny_
     import fruitapp.segment.train as training
     from conftest import SAMPLE_TILES
 
-    from fruitapp.metrics.counts import DetectionMetrics
+    from fruitapp.metrics.detection import DetectionMetrics
 
     images, labels = tmp_path / "images", tmp_path / "labels"
     images.mkdir()

@@ -54,7 +54,10 @@ def test_the_terminal_summary_gives_an_orchard_without_truth_its_count():
     assert "counted" not in scored and "corrected: total 10 / truth 11, L1 1" in scored
 
 
-from fruitapp.metrics.counts import DetectionMetrics, box_iou, detection_matches, match_detections  # noqa: E402
+from fruitapp.metrics.detection import DetectionMetrics, detection_matches, match_detections  # noqa: E402
+
+
+from fruitapp.geometry.boxes import box_iou
 
 
 def test_center_rule_uses_each_box_once():
@@ -92,7 +95,7 @@ def test_box_iou_table():
 
 
 def test_pixel_iou():
-    from fruitapp.metrics.counts import pixel_iou
+    from fruitapp.metrics.detection import pixel_iou
 
     a = np.zeros((4, 4)); a[:2] = 1
     b = np.zeros((4, 4)); b[1:3] = 1

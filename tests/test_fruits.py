@@ -9,8 +9,8 @@ from fruitapp.core.config import CorrectConfig
 from fruitapp.core.types import Landmarks, Reason, SequenceTracks, Track
 from fruitapp.count.counting import TreeView, correct_counted, track_fates
 from fruitapp.count.fruits import FruitGroups, associate, fruit_landmarks
-from fruitapp.core.types import Fate, TrackFate, TreeResult
-from fruitapp.metrics.fruits import (TruthFruit, fruit_errors, match_observations, peak_visibility,
+from fruitapp.core.types import Fate, TrackFate, TreeResult, TruthFruit
+from fruitapp.metrics.fruits import (fruit_errors, match_observations, peak_visibility,
                                      seen_class)
 
 

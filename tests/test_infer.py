@@ -326,7 +326,7 @@ def test_the_automatic_scale_follows_the_photos_resolution():
     sees the fruit at one size, and the blob F1 beats the fixed enlargement to 1280 px."""
     import cv2
 
-    from fruitapp.metrics.counts import DetectionMetrics, match_detections
+    from fruitapp.metrics.detection import DetectionMetrics, match_detections
     from fruitapp.segment.labels import load_labelled_images
     from fruitapp.segment.samples import load_samples
 

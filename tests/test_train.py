@@ -235,7 +235,7 @@ def test_a_fine_tune_that_never_comes_up_to_its_base_stops_and_says_so(tmp_path,
     import fruitapp.segment.train as training
     from fruitapp.adapt.tuning import FineTuneResult, result_html
     from fruitapp.segment.train import train
-    from fruitapp.metrics.counts import DetectionMetrics
+    from fruitapp.metrics.detection import DetectionMetrics
 
     # the fruit-radius calibration after training is not what this test is about, and the slowest part
     monkeypatch.setattr(training, "calibrate_fruit_radius",
@@ -255,7 +255,7 @@ def test_a_fine_tune_that_never_comes_up_to_its_base_stops_and_says_so(tmp_path,
 
 def test_a_refit_trains_the_epochs_chosen_on_held_back_trees_again_on_every_image(monkeypatch):
     import fruitapp.segment.train as training
-    from fruitapp.metrics.counts import DetectionMetrics
+    from fruitapp.metrics.detection import DetectionMetrics
 
     monkeypatch.setattr(training, "calibrate_fruit_radius",
                         lambda model, samples, threshold: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
@@ -302,7 +302,7 @@ def test_the_label_tabs_progress_says_up_front_how_long_training_takes():
 
 def test_a_refit_that_scores_below_the_choosing_model_is_discarded(monkeypatch):
     import fruitapp.segment.train as training
-    from fruitapp.metrics.counts import DetectionMetrics
+    from fruitapp.metrics.detection import DetectionMetrics
 
     monkeypatch.setattr(training, "calibrate_fruit_radius",
                         lambda model, samples, threshold: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
@@ -333,7 +333,7 @@ def test_a_fine_tune_to_file_is_scored_against_its_base_on_the_same_held_back_im
     import shutil
 
     import fruitapp.segment.train as training
-    from fruitapp.metrics.counts import DetectionMetrics
+    from fruitapp.metrics.detection import DetectionMetrics
 
     monkeypatch.setattr(training, "calibrate_fruit_radius",
                         lambda model, samples, threshold: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))

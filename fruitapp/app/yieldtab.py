@@ -11,7 +11,7 @@ import html
 
 from ..core.errors import FruitappError
 from ..count.harvest import UNCERTAINTY
-from ..metrics.counts import block_yield
+from ..metrics.yields import block_yield
 from .panels import Board, Tab, new_figures
 from .plotlywidget import figure_widget
 

@@ -575,6 +575,23 @@ def fruit_fate(fates: dict[int, TrackFate], fate: TrackFate) -> Fate:
     return fate.fate
 
 
+@dataclass(frozen=True)
+class TruthFruit:
+    """One object of a rendered orchard's truth (``gt/fruits.csv``): what the per-fruit breakdown scores a count against."""
+
+    id: int
+    row: str
+    """``target`` or ``background`` (the row behind)."""
+    kind: str
+    """``fruit`` or a decoy's kind."""
+    in_truth: bool
+    """Counted in ground_truth.csv (target-row fruit seen at least ``visible_min``)."""
+    tree: str = ""
+    """In a row, the tree it grows on."""
+    other: bool = False
+    """In the truth of another tree of the row than the one scored."""
+
+
 @dataclass(eq=False)
 class Correction:
     """What the count correction (``correct.correct``) decided for the counted tracks' landmarks.

@@ -1,6 +1,8 @@
-"""How good a count, a detection or a track is: the per-tree error and the paper's L1, mean and std
-(counts), blob precision/recall/F1 (counts.DetectionMetrics), MOTChallenge export and metrics (mot),
-and the tables every output formats them into (tables: counts.csv, the paper's table).
+"""How good a count, a detection or a track is, one module per measure (as TrackEval has one class
+per metric): counts (the per-tree error, the paper's L1, mean and std, summary.json), fruits (a count
+judged fruit by fruit against a renderer's truth), detection (blob precision / recall / F1, pixel
+IoU), mot (MOTChallenge files and tracking metrics), yields (the block's yield and calibres); and
+tables, the files they are written to (counts.csv, the paper's table).
 
-Modules: counts, mot, tables.
+Modules: counts, fruits, detection, mot, yields, tables.
 """

@@ -23,7 +23,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from ..core.types import Fate, SequenceTracks, TrackFate, fruit_fate
+from ..core.types import Fate, SequenceTracks, TrackFate, TruthFruit, fruit_fate
 
 MIN_IOU = 0.3
 MIN_INSIDE = 0.6
@@ -31,23 +31,6 @@ MIN_INSIDE = 0.6
 
 SEEN_CLASSES = (("under 50%", 0.5), ("50-70%", 0.7), ("70-90%", 0.9), ("90% or more", np.inf))
 """(label, upper bound) of the classes of a true fruit's largest visible share over its frames."""
-
-@dataclass(frozen=True)
-class TruthFruit:
-    """One object of the renderer's truth (``gt/fruits.csv``)."""
-
-    id: int
-    row: str
-    """``target`` or ``background`` (the row behind)."""
-    kind: str
-    """``fruit`` or a decoy's kind."""
-    in_truth: bool
-    """Counted in ground_truth.csv (target-row fruit seen at least ``visible_min``)."""
-    tree: str = ""
-    """In a row, the tree it grows on."""
-    other: bool = False
-    """In the truth of another tree of the row than the one scored."""
-
 
 @dataclass
 class FruitErrors:

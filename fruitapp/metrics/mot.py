@@ -15,7 +15,7 @@ import numpy as np
 
 from ..core.atomic import atomic_write_text
 from ..core.errors import InputError
-from .counts import box_iou
+from ..geometry.boxes import box_iou
 from ..core.types import SequenceTracks
 
 

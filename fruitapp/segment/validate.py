@@ -10,7 +10,7 @@ import numpy as np
 
 from ..core.config import SegmentConfig
 from ..core.types import Detections
-from ..metrics.counts import DetectionMetrics, match_detections
+from ..metrics.detection import DetectionMetrics, match_detections
 from .infer import Segmenter, spread_sample
 from .model import SegmentationNet
 from .samples import Sample, scaled_bgr

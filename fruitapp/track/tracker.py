@@ -33,7 +33,7 @@ from filterpy.kalman import predict as kalman_predict
 from scipy.optimize import linear_sum_assignment
 
 from ..core.config import TrackConfig
-from ..metrics.counts import box_iou
+from ..geometry.boxes import box_iou
 from ..core.types import Detections, SequenceDetections, SequenceTracks, Track
 
 A = np.array([[1.0, 0, 1, 0], [0, 1, 0, 1], [0, 0, 1, 0], [0, 0, 0, 1]])

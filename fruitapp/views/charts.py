@@ -12,7 +12,8 @@ import plotly.graph_objects as go
 from ..core.config import CorrectConfig
 from ..metrics.counts import summarize
 from ..count.counting import TreeView
-from ..metrics.counts import block_yield, error_pct
+from ..metrics.yields import block_yield
+from ..metrics.counts import error_pct
 from ..metrics.tables import REJECTION_COLUMNS
 from ..core.types import Fate, Reason
 

@@ -20,7 +20,8 @@ from ..core.config import CorrectConfig, PipelineConfig
 from ..core.atomic import atomic_write_text
 from ..count.counting import TreeView
 from ..count.harvest import UNCERTAINTY
-from ..metrics.counts import block_yield, error_pct
+from ..metrics.yields import block_yield
+from ..metrics.counts import error_pct
 from ..core.types import Fate
 from .review import FATE_COLOURS
 

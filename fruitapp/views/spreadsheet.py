@@ -14,7 +14,7 @@ from .charts import TABLE_COLUMNS, shown_columns, totals_row, tree_rows
 from ..core.config import CorrectConfig, HarvestConfig
 from ..core.rules import RULES
 from ..count.counting import TreeView
-from ..metrics.counts import block_yield
+from ..metrics.yields import block_yield
 
 HARVEST_WORDS = {
     "fruit_diameter_mm": "Mean caliper diameter for the dataset (mm)",

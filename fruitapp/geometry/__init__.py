@@ -1,0 +1,4 @@
+"""Geometry shared by the steps and the measures: boxes and their overlap.
+
+Modules: boxes.
+"""
