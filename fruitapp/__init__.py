@@ -12,24 +12,18 @@ __version__ = "0.1.0"
 logger = logging.getLogger("fruitapp")
 logger.addHandler(logging.NullHandler())
 
-from .core.config import PRESETS, CorrectConfig, InputConfig, PipelineConfig, SegmentConfig, SfmConfig, TrackConfig, preset  # noqa: E402
-from .core.errors import ConfigError, FruitappError, InputError, RunCancelled, RunFolderError  # noqa: E402
-from .core.types import (  # noqa: E402
-    CameraIntrinsics,
-    Correction,
-    Detections,
-    Landmarks,
-    Reason,
-    SequenceDetections,
-    SequenceTracks,
-    Track,
-    TrackState,
-    TreeResult,
-)
+from .core.face import public_face  # noqa: E402
 
-__all__ = [
-    "__version__", "logger", "PRESETS", "preset", "PipelineConfig", "InputConfig", "SegmentConfig", "TrackConfig",
-    "SfmConfig", "CorrectConfig", "FruitappError", "ConfigError", "InputError", "RunFolderError",
-    "RunCancelled", "CameraIntrinsics", "Detections", "SequenceDetections", "Track",
-    "TrackState", "SequenceTracks", "Landmarks", "Correction", "Reason", "TreeResult",
-]
+__all__, __getattr__ = public_face(__name__, {
+    "core.config": ("PRESETS", "CorrectConfig", "HarvestConfig", "InputConfig", "PipelineConfig", "SegmentConfig",
+                    "SfmConfig", "TrackConfig", "preset"),
+    "core.errors": ("ConfigError", "FruitappError", "InputError", "RunCancelled", "RunFolderError"),
+    "core.types": ("CameraIntrinsics", "Correction", "Detections", "Fate", "Landmarks", "Reason", "SequenceDetections",
+                   "SequenceTracks", "Track", "TrackFate", "TrackState", "TreeResult"),
+    "run.pipeline": ("count_dataset", "recount"),
+    "run.session": ("LoadedRun",),
+    "views.exports": ("export_run",),
+})
+__all__ += ["__version__", "logger"]
+"""What a user of the library imports: ``from fruitapp import count_dataset, recount, LoadedRun, PipelineConfig``.
+Each name loads its module when first used, so ``import fruitapp`` stays light."""

@@ -1,6 +1,8 @@
 """The package's shape, checked: imports run one way (no cycle, counting delayed imports inside
 functions too), every import goes down the layer order of the packages, no private name is imported
-from another module, and modules stay small."""
+from another module, every name one package takes from another is on that package's public face
+(its ``__all__``) and the notebooks use only the faces, each package says which modules it holds,
+and modules stay small."""
 
 from __future__ import annotations
 
@@ -138,3 +140,61 @@ def test_classes_stay_small():
             if isinstance(node, ast.ClassDef) and node.end_lineno - node.lineno + 1 > MAX_CLASS_LINES:
                 over.append(f"{path.name}: {node.name} ({node.end_lineno - node.lineno + 1} lines)")
     assert over == []
+
+
+def _outside_imports() -> list[tuple[str, str, str]]:
+    """(where, module imported, name) for every name the package's modules, the benchmarks and the
+    notebooks import from a module of another fruitapp package (tests may reach inside)."""
+    import json
+
+    found = []
+    sources = list(PACKAGE.rglob("*.py")) + list((PACKAGE.parent / "bench").glob("*.py"))
+    for path in sources:
+        if path.name == "__init__.py":
+            continue  # a face, not a user of one
+        own = _module_name(path).split(".")[1] if path.is_relative_to(PACKAGE) and path.parent != PACKAGE else None
+        for target, names in _imports(path):
+            parts = target.split(".")
+            if parts[0] == "fruitapp" and len(parts) > 2 and parts[1] != own:
+                found += [(path.name, target, n) for n in names]
+    for notebook in [*(PACKAGE.parent / "notebooks").glob("*.ipynb"), PACKAGE.parent / "app.ipynb"]:
+        cells = json.loads(notebook.read_text(encoding="utf-8"))["cells"]
+        code = "\n".join("".join(c["source"]) for c in cells if c["cell_type"] == "code")
+        for node in ast.walk(ast.parse("\n".join(l for l in code.splitlines() if not l.lstrip().startswith("%")))):
+            if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("fruitapp"):
+                found += [(notebook.name, node.module, a.name) for a in node.names]
+    return found
+
+
+def test_every_name_taken_from_another_package_is_on_its_public_face():
+    import importlib
+
+    missing = []
+    for where, target, name in _outside_imports():
+        parts = target.split(".")
+        package = importlib.import_module(".".join(parts[:2])) if len(parts) > 1 else importlib.import_module(target)
+        if name not in getattr(package, "__all__", ()):
+            missing.append(f"{where}: {target}.{name} is not in {package.__name__}.__all__")
+    assert missing == []
+
+
+def test_the_notebooks_use_only_the_public_faces():
+    inside = [f"{where}: from {target} import {name}" for where, target, name in _outside_imports()
+              if where.endswith(".ipynb") and len(target.split(".")) > 2]
+    assert inside == []
+
+
+def test_each_face_names_what_its_package_holds():
+    import importlib
+
+    for package in ["fruitapp"] + [f"fruitapp.{p}" for p in LAYERS]:
+        face = importlib.import_module(package)
+        for name in face.__all__:
+            assert getattr(face, name) is not None, f"{package}.{name}"
+        doc = face.__doc__ or ""
+        if package != "fruitapp":  # the docstring's list of modules is the folder's
+            assert "Modules:" in doc, f"{package}: its docstring lists no modules"
+            listed = {m.strip(" .") for m in doc.split("Modules:")[1].split(".")[0].split(",")}
+            listed = {m.split(" ")[0] for m in listed}
+            held = {p.stem for p in (PACKAGE / package.split(".")[1]).glob("*.py") if p.stem != "__init__"}
+            assert listed == held, f"{package}: docstring lists {sorted(listed)}, folder holds {sorted(held)}"

@@ -1,5 +1,16 @@
 """The dashboard: its state and actions without widgets (controller, browse, speeds), the widgets and
 tabs (dashboard, panels, treeview, rulespanel, yieldtab, labeltab, tunepanel, annotator with
-annotator.js, plotlywidget), and `fruitapp app`'s Voila server with its token, Host check and kernel cap
-(server).
+annotator.js, plotlywidget), and `fruitapp app`'s Voila server with its token, request checks and
+kernel cap (server).
+
+Modules: controller, browse, speeds, dashboard, panels, treeview, rulespanel, yieldtab, labeltab, tunepanel, annotator, plotlywidget, server.
 """
+
+from __future__ import annotations
+
+from ..core.face import public_face
+
+__all__, __getattr__ = public_face(__name__, {
+    "dashboard": ("Dashboard", "build_dashboard"),
+    "server": ("serve",),
+})

@@ -1,5 +1,8 @@
 """The ``fruitapp`` command line: one module per group of subcommands, each parser beside its handler.
-``fruitapp SUBCOMMAND --help`` explains each subcommand; package errors become one line and exit 2."""
+``fruitapp SUBCOMMAND --help`` explains each subcommand; package errors become one line and exit 2.
+
+Modules: options, count, models, synth, results, export, serve, __main__.
+"""
 
 from __future__ import annotations
 
@@ -12,6 +15,8 @@ from ..core.errors import FruitappError
 from ..core.printable import PrintableFormatter, printable
 from . import count, export, models, results, serve, synth
 from .options import EXIT_ERROR, EXIT_INTERRUPTED
+
+__all__ = ["build_parser", "main"]
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -50,4 +55,3 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fruitapp {args.command}: interrupted; finished stages are cached, run the same command to resume.",
               file=sys.stderr)
         return EXIT_INTERRUPTED
-

@@ -6,3 +6,17 @@ tables, the files they are written to (counts.csv, the paper's table).
 
 Modules: counts, fruits, detection, mot, yields, tables.
 """
+
+from __future__ import annotations
+
+from ..core.face import public_face
+
+__all__, __getattr__ = public_face(__name__, {
+    "counts": ("count_metrics", "error_pct", "summarize"),
+    "detection": ("DetectionMetrics", "detection_matches", "match_detections", "matched_detections"),
+    "fruits": ("FruitErrors", "SEEN_CLASSES", "fruit_errors", "match_observations", "peak_visibility"),
+    "mot": ("mot_text", "read_mot", "tracking_metrics", "tracks_to_rows", "write_mot"),
+    "tables": ("REJECTION_COLUMNS", "counts_csv_text", "paper_table_markdown", "read_counts", "row_totals",
+        "summary_text"),
+    "yields": ("block_yield",),
+})

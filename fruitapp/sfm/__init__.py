@@ -5,3 +5,16 @@ centre, depth and size (landmarks).
 
 Modules: colmap, fruitfocus, merge, chunks, klt, register, keyframes, landmarks.
 """
+
+from __future__ import annotations
+
+from ..core.face import public_face
+
+__all__, __getattr__ = public_face(__name__, {
+    "colmap": ("CachedSfm", "ColmapOptions", "SfmResult", "colmap_options", "model_image_name", "reconstruct"),
+    "fruitfocus": ("background_colour", "fruit_focused", "fruit_mask"),
+    "keyframes": ("interpolate_poses", "reconstruct_keyframes"),
+    "landmarks": ("MIN_POINTS", "localize", "points_on_fruit", "robust_mean", "triangulate"),
+    "merge": ("centres", "similarity_between"),
+    "register": ("register_between",),
+})

@@ -1,6 +1,17 @@
-"""Synthetic orchard sequences with exact truth (counts, 3D fruit, per-frame boxes and camera poses)."""
+"""Synthetic orchard sequences with exact truth (counts, 3D fruit, per-frame boxes and camera poses):
+the scene and its presets (scene), the renderer (render), the dataset folders it writes (dataset),
+and sequences whose first frames mislead the inference scale (starts).
 
-from fruitapp.synth.dataset import read_poses, render_dataset, render_row_dataset, render_tree
-from fruitapp.synth.scene import PRESETS, SynthPreset, preset
+Modules: scene, render, dataset, starts.
+"""
 
-__all__ = ["PRESETS", "SynthPreset", "preset", "read_poses", "render_dataset", "render_row_dataset", "render_tree"]
+from __future__ import annotations
+
+from ..core.face import public_face
+
+__all__, __getattr__ = public_face(__name__, {
+    "dataset": ("PER_SEQUENCE_TRUTH_FILE", "ROW_NAME", "read_poses", "read_truth", "render_dataset",
+        "render_row_dataset", "render_tree"),
+    "scene": ("PRESETS", "SynthPreset", "fruit_textures", "preset"),
+    "starts": ("STARTS", "copy_with_start"),
+})
