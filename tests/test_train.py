@@ -9,7 +9,8 @@ from conftest import SAMPLE_TILES
 from fruitapp.core.config import SegmentConfig
 from fruitapp.segment.infer import Segmenter, load_model
 from fruitapp.segment.labels import FruitLabels, LabelledImage, load_labelled_images
-from fruitapp.segment.train import augment, train_to_file, TrainConfig
+from fruitapp.segment.batches import augment
+from fruitapp.segment.train import train_to_file, TrainConfig
 from fruitapp.segment.samples import group_of, load_samples, Sample, split_by_group
 
 TINY = TrainConfig(width=0.125, crop=64, batch_size=2, epochs=2, steps_per_epoch=2, eval_scales=(0.5,), threads=1)
@@ -59,7 +60,7 @@ def test_augment_crops_a_teachers_map_with_the_image():
 
 
 def test_the_teacher_term_pulls_towards_the_teachers_map():
-    from fruitapp.segment.train import segmentation_loss
+    from fruitapp.segment.batches import segmentation_loss
 
     logits = torch.zeros(1, 2, 8, 8)
     logits[:, 1, :, :4] = 4.0  # fruit on the left half

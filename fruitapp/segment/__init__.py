@@ -1,8 +1,9 @@
 """Fruit segmentation: the networks (model, lite) and their inference (network, infer), probability
 map -> blobs (blobs), label import (labels), labelled samples (samples), training and its settings
-(train, trainconfig, teacher, checkpoint), validation (validate) and `fruitapp detect` (detect).
+(batches: augmented crops and the loss; train, trainconfig, teacher, checkpoint), validation (validate) and
+`fruitapp detect` (detect).
 
-Modules: model, lite, network, infer, blobs, labels, samples, train, trainconfig, teacher, checkpoint, validate, detect.
+Modules: model, lite, network, infer, blobs, labels, samples, batches, train, trainconfig, teacher, checkpoint, validate, detect.
 """
 
 from __future__ import annotations

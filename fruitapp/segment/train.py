@@ -25,10 +25,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import cv2
 import numpy as np
 import torch
-import torch.nn.functional as F
 
 from .. import __version__
 from ..core.errors import InputError, RunCancelled
@@ -37,6 +35,7 @@ from .network import resolve_precision
 from .checkpoint import TrainState, checkpoint_path, fingerprint, load_checkpoint, save_checkpoint
 from .labels import LabelledImage
 from .samples import FRAME_LONG_SIDE, Sample, load_samples, split_by_group
+from .batches import augment, segmentation_loss
 from .teacher import teacher_maps
 from .trainconfig import ENCODER, TrainConfig
 from .validate import CALIBRATION_MIN_FRUIT, calibrate_fruit_radius, calibrate_threshold, evaluate_samples
@@ -87,73 +86,6 @@ def validation_scales(items) -> tuple[float, ...]:
     return (1.0,) if frames else (1.0, TILE_FRAME_SCALE)
 
 
-def augment(sample: Sample, config: TrainConfig, rng: np.random.Generator,
-            fruit_pixels: np.ndarray | None = None,
-            soft: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """One random crop ``(crop, crop, 3)`` RGB, its ``(crop, crop)`` mask, and ``soft`` (a teacher's
-    ``(H, W)`` uint8 fruit probability of the sample, 0-255) cropped alike, or None. ``fruit_pixels``
-    (the flat indices of the mask's fruit pixels, computed once per sample) keeps a step's cost
-    independent of the image size."""
-    height, width = sample.mask.shape
-    scale = math.exp(rng.uniform(math.log(config.scale_min), math.log(config.scale_max)))
-    angle = rng.uniform(-config.rotation_deg, config.rotation_deg)
-    # Crop centres favour fruit half of the time, so a crop is rarely all leaves.
-    if fruit_pixels is None:
-        fruit_pixels = np.flatnonzero(sample.mask)
-    if rng.random() < 0.5 and len(fruit_pixels):
-        y, x = divmod(int(fruit_pixels[rng.integers(len(fruit_pixels))]), width)
-        cx, cy = x + rng.normal(0, 20), y + rng.normal(0, 20)
-    else:
-        cx, cy = rng.uniform(0, width), rng.uniform(0, height)
-    half = config.crop / 2
-    matrix = cv2.getRotationMatrix2D((float(cx), float(cy)), angle, scale)
-    matrix[:, 2] += (half - cx, half - cy)
-    if rng.random() < 0.5:  # horizontal flip
-        matrix[0] = -matrix[0]
-        matrix[0, 2] += config.crop
-    if rng.random() < 0.2:  # vertical flip
-        matrix[1] = -matrix[1]
-        matrix[1, 2] += config.crop
-    size = (config.crop, config.crop)
-    image = cv2.warpAffine(sample.image, matrix, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
-    mask = cv2.warpAffine(sample.mask, matrix, size, flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_REFLECT_101)
-    if soft is not None:
-        soft = cv2.warpAffine(soft, matrix, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
-    hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV).astype(np.float32)
-    hsv[..., 0] = (hsv[..., 0] + rng.uniform(-config.hue_shift, config.hue_shift)) % 180
-    hsv[..., 1] *= rng.uniform(1 - config.saturation, 1 + config.saturation)
-    hsv[..., 2] *= rng.uniform(1 - config.brightness, 1 + config.brightness)
-    image = cv2.cvtColor(np.clip(hsv, 0, 255).astype(np.uint8), cv2.COLOR_HSV2RGB)
-    if rng.random() < config.blur_probability:
-        k = int(rng.choice([3, 5]))
-        kernel = np.zeros((k, k), np.float32)
-        kernel[k // 2] = 1.0 / k  # motion blur along the walking direction
-        image = cv2.filter2D(image, -1, kernel)
-    if config.jpeg_probability > 0 and rng.random() < config.jpeg_probability:  # no draw when off: as before
-        quality = int(rng.integers(30, 91))
-        encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])[1]
-        image = cv2.imdecode(encoded, cv2.IMREAD_UNCHANGED)
-    return image, mask, soft
-
-
-def segmentation_loss(logits: torch.Tensor, target: torch.Tensor, config: TrainConfig,
-                      soft: torch.Tensor | None = None) -> torch.Tensor:
-    """Weighted cross-entropy + soft Dice of the fruit class; with ``soft`` (a teacher's ``(B, H, W)``
-    fruit probability), + ``distill_weight`` x the cross-entropy against it, fruit weighted as the labels."""
-    weight = torch.tensor([1.0, config.fruit_weight], device=logits.device)
-    ce = F.cross_entropy(logits, target, weight=weight)
-    prob = logits.softmax(dim=1)[:, 1]
-    fruit = (target == 1).float()
-    dice = 1 - (2 * (prob * fruit).sum() + 1) / (prob.sum() + fruit.sum() + 1)
-    loss = ce + config.dice_weight * dice
-    if soft is not None:
-        log_p = logits.log_softmax(dim=1)
-        per_pixel = -(config.fruit_weight * soft * log_p[:, 1] + (1 - soft) * log_p[:, 0])
-        # normalised as F.cross_entropy's weighted mean, so that both terms weigh alike
-        loss = loss + config.distill_weight * per_pixel.sum() / (config.fruit_weight * soft + (1 - soft)).sum()
-    return loss
-
-
 @dataclass
 class TrainResult:
     model: SegmentationNet
@@ -187,14 +119,24 @@ def train(samples: Sequence[Sample], config: TrainConfig = TrainConfig(), *, bas
         torch.set_num_threads(previous_threads)
 
 
-def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | None,
-           progress: Callable[[int, int, dict], None] | None, should_stop: Callable[[], bool] | None,
-           checkpoint: Path | None, resume: bool, must_beat: float | None) -> TrainResult:
-    made_with = fingerprint(config, base_model, samples)
-    saved = load_checkpoint(checkpoint, made_with) if resume else None
-    torch.manual_seed(config.seed)
-    rng = np.random.default_rng(config.seed)
-    train_set, val_set = split_by_group(samples, config.validation_fraction, config.seed)
+@dataclass
+class _Run:
+    """One training run's state, as a checkpoint keeps it."""
+
+    model: SegmentationNet
+    optimizer: torch.optim.Optimizer
+    scheduler: Any
+    rng: np.random.Generator
+    best_score: float = -math.inf
+    best_state: dict | None = None
+    best_epoch: int = 0
+    history: list = dataclasses.field(default_factory=list)
+    first_epoch: int = 1
+    started: float = dataclasses.field(default_factory=time.perf_counter)
+
+
+def _start(config: TrainConfig, base_model: Path | None) -> tuple[SegmentationNet, dict[str, Any], list, Any]:
+    """The network to train (a new one, or the base model's), its frozen early layers and memory layout."""
     base_card: dict[str, Any] = {}
     if base_model is not None:
         loaded = load_model(base_model)
@@ -206,99 +148,96 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
     for layer in frozen:
         layer.requires_grad_(False)
     memory_format = torch.channels_last if model.train_channels_last else torch.contiguous_format
-    model = model.to(memory_format=memory_format)
+    return model.to(memory_format=memory_format), base_card, frozen, memory_format
+
+
+def _schedule(model: SegmentationNet, config: TrainConfig, base_model: Path | None, rng: np.random.Generator) -> _Run:
+    """AdamW with the one-cycle learning rate over every step (a shorter warm-up for a fine-tune)."""
     groups = parameter_groups(model, config)
     optimizer = torch.optim.AdamW(groups, lr=config.learning_rate, weight_decay=config.weight_decay)
-    total_steps = config.epochs * config.steps_per_epoch
-    scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=[g["lr"] for g in groups], total_steps=total_steps,
+    scheduler = torch.optim.lr_scheduler.OneCycleLR(optimizer, max_lr=[g["lr"] for g in groups],
+                                                    total_steps=config.epochs * config.steps_per_epoch,
                                                     pct_start=0.15 if base_model is None else 0.05)
-    best_score, best_state, best_epoch, history = -math.inf, None, 0, []
-    first_epoch, started, stopped = 1, time.perf_counter(), None
-    if saved is not None:
-        model.load_state_dict(saved.model)
-        optimizer.load_state_dict(saved.optimizer)
-        scheduler.load_state_dict(saved.scheduler)
-        rng.bit_generator.state = saved.numpy_rng
-        torch.set_rng_state(saved.torch_rng)
-        best_score, best_state, best_epoch, history = saved.best_score, saved.best_state, saved.best_epoch, saved.history
-        first_epoch, started = saved.epoch + 1, started - saved.seconds
-        log.info("resumed from %s after epoch %d", checkpoint, saved.epoch)
-        if progress and history:
-            progress(saved.epoch, config.epochs, history[-1])
-    weights = np.array([1.0 + s.mask.mean() * 5 for s in train_set])  # images with more fruit a bit more often
-    weights /= weights.sum()
-    fruit_pixels = [np.flatnonzero(s.mask) for s in train_set]
-    soft_maps = teacher_maps(train_set, config.teacher, config.threads) if config.teacher else [None] * len(train_set)
-    bfloat16 = config.precision == "auto" and resolve_precision("auto") == "bfloat16"
-    step_clock: list[float] = []
-    for epoch in range(first_epoch, config.epochs + 1):
-        losses = []
-        for layer in frozen:  # their batch norm statistics too (each epoch's validation puts them back in training mode)
-            layer.eval()
-        for _ in range(config.steps_per_epoch):
-            if epoch == first_epoch and len(step_clock) < STEP_PROBE + 1:
-                # the first step warms up; the next STEP_PROBE give a measured cost per step, reported
-                # once (progress's epoch 0) so that a caller can say up front how long training takes
-                step_clock.append(time.perf_counter())
-                if len(step_clock) == STEP_PROBE + 1 and progress and first_epoch == 1:
-                    progress(0, config.epochs, {"epoch": 0, "step_seconds": round(
-                        (step_clock[-1] - step_clock[1]) / (STEP_PROBE - 1), 4)})
-            if should_stop is not None and should_stop():
-                raise RunCancelled("training cancelled")
-            batch = [augment(train_set[i], config, rng, fruit_pixels[i], soft_maps[i])
-                     for i in rng.choice(len(train_set), config.batch_size, p=weights)]
-            x = torch.from_numpy(np.stack([b[0] for b in batch])).permute(0, 3, 1, 2).contiguous(memory_format=memory_format)
-            y = torch.from_numpy(np.stack([b[1] for b in batch]).astype(np.int64))
-            soft = torch.from_numpy(np.stack([b[2] for b in batch])).float() / 255 if config.teacher else None
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bfloat16):
-                logits = model(model.normalize(x))
-            loss = segmentation_loss(logits.float(), y, config, soft)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            scheduler.step()
-            losses.append(loss.item())
-        row: dict[str, Any] = {"epoch": epoch, "loss": round(float(np.mean(losses)), 4)}
-        if val_set:
-            scores = {scale: evaluate_samples(model, val_set, scale) for scale in config.eval_scales}
-            for scale, m in scores.items():
-                row[f"f1@{scale}"] = round(m.f1, 4)
-                row[f"p@{scale}"] = round(m.precision, 3)
-                row[f"r@{scale}"] = round(m.recall, 3)
-            score = float(np.mean([m.f1 for m in scores.values()]))
-        else:  # nothing held back: the schedule's end is the model
-            score = float(epoch)
-        history.append(row)
-        if score > best_score:
-            best_score, best_epoch = score, epoch
-            best_state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-        if progress:
-            progress(epoch, config.epochs, row)
-        log.info("epoch %d: %s", epoch, row)
-        # The one-cycle learning rate is high for most of the run and validation F1 is noisy there;
-        # the best epochs come as it anneals, so patience only counts in the last quarter (counting
-        # from the half stopped an 80-epoch apple run at epoch 48, before the anneal).
-        if epoch - max(best_epoch, (3 * config.epochs) // 4) >= config.patience:
-            log.info("early stop: no better validation F1 for %d epochs", config.patience)
-            break
-        if must_beat is not None and val_set and epoch >= config.patience and best_score < must_beat:
-            # a fine-tune that has not come up to its base in this many epochs would only cost more
-            # time to be thrown away (the Label tab keeps the base when the new one scores lower)
-            stopped = (f"stopped after {epoch} epochs: the held-back F1 reached {best_score:.3f}, never the "
-                       f"base model's {must_beat:.3f}")
-            log.info("early stop: %s", stopped)
-            break
-        if checkpoint is not None:
-            save_checkpoint(checkpoint, TrainState(
-                epoch=epoch, model=model.state_dict(), optimizer=optimizer.state_dict(),
-                scheduler=scheduler.state_dict(), numpy_rng=rng.bit_generator.state, torch_rng=torch.get_rng_state(),
-                best_score=best_score, best_epoch=best_epoch, best_state=best_state, history=history,
-                seconds=time.perf_counter() - started), made_with)
-    assert best_state is not None
-    model.load_state_dict(best_state)
-    model.eval()
-    for layer in frozen:
-        layer.requires_grad_(True)
+    return _Run(model, optimizer, scheduler, rng)
+
+
+def _resume(run: _Run, saved: TrainState, checkpoint: Path | None) -> None:
+    run.model.load_state_dict(saved.model)
+    run.optimizer.load_state_dict(saved.optimizer)
+    run.scheduler.load_state_dict(saved.scheduler)
+    run.rng.bit_generator.state = saved.numpy_rng
+    torch.set_rng_state(saved.torch_rng)
+    run.best_score, run.best_state, run.best_epoch, run.history = (saved.best_score, saved.best_state,
+                                                                   saved.best_epoch, saved.history)
+    run.first_epoch, run.started = saved.epoch + 1, run.started - saved.seconds
+    log.info("resumed from %s after epoch %d", checkpoint, saved.epoch)
+
+
+def _step(run: _Run, batch: list, config: TrainConfig, memory_format, bfloat16: bool) -> float:
+    """One optimiser step on a batch of augmented crops; its loss."""
+    x = torch.from_numpy(np.stack([b[0] for b in batch])).permute(0, 3, 1, 2).contiguous(memory_format=memory_format)
+    y = torch.from_numpy(np.stack([b[1] for b in batch]).astype(np.int64))
+    soft = torch.from_numpy(np.stack([b[2] for b in batch])).float() / 255 if config.teacher else None
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bfloat16):
+        logits = run.model(run.model.normalize(x))
+    loss = segmentation_loss(logits.float(), y, config, soft)
+    run.optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    run.optimizer.step()
+    run.scheduler.step()
+    return loss.item()
+
+
+def _score(run: _Run, val_set: Sequence[Sample], config: TrainConfig, epoch: int, losses: list[float]) -> dict:
+    """The epoch's row (loss, F1 / P / R at each validation scale); the best epoch kept."""
+    row: dict[str, Any] = {"epoch": epoch, "loss": round(float(np.mean(losses)), 4)}
+    if val_set:
+        scores = {scale: evaluate_samples(run.model, val_set, scale) for scale in config.eval_scales}
+        for scale, m in scores.items():
+            row[f"f1@{scale}"] = round(m.f1, 4)
+            row[f"p@{scale}"] = round(m.precision, 3)
+            row[f"r@{scale}"] = round(m.recall, 3)
+        score = float(np.mean([m.f1 for m in scores.values()]))
+    else:  # nothing held back: the schedule's end is the model
+        score = float(epoch)
+    run.history.append(row)
+    if score > run.best_score:
+        run.best_score, run.best_epoch = score, epoch
+        run.best_state = {k: v.detach().clone() for k, v in run.model.state_dict().items()}
+    return row
+
+
+def _stop(run: _Run, epoch: int, config: TrainConfig, must_beat: float | None, held_back: bool) -> str | None:
+    """Why training ends after this epoch ("" for patience run out), or None to go on."""
+    # The one-cycle learning rate is high for most of the run and validation F1 is noisy there;
+    # the best epochs come as it anneals, so patience only counts in the last quarter (counting
+    # from the half stopped an 80-epoch apple run at epoch 48, before the anneal).
+    if epoch - max(run.best_epoch, (3 * config.epochs) // 4) >= config.patience:
+        log.info("early stop: no better validation F1 for %d epochs", config.patience)
+        return ""
+    if must_beat is not None and held_back and epoch >= config.patience and run.best_score < must_beat:
+        # a fine-tune that has not come up to its base in this many epochs would only cost more
+        # time to be thrown away (the Label tab keeps the base when the new one scores lower)
+        stopped = (f"stopped after {epoch} epochs: the held-back F1 reached {run.best_score:.3f}, never the "
+                   f"base model's {must_beat:.3f}")
+        log.info("early stop: %s", stopped)
+        return stopped
+    return None
+
+
+def _keep(run: _Run, epoch: int, checkpoint: Path, made_with: str) -> None:
+    save_checkpoint(checkpoint, TrainState(
+        epoch=epoch, model=run.model.state_dict(), optimizer=run.optimizer.state_dict(),
+        scheduler=run.scheduler.state_dict(), numpy_rng=run.rng.bit_generator.state, torch_rng=torch.get_rng_state(),
+        best_score=run.best_score, best_epoch=run.best_epoch, best_state=run.best_state, history=run.history,
+        seconds=time.perf_counter() - run.started), made_with)
+
+
+def _card(run: _Run, config: TrainConfig, base_model: Path | None, base_card: dict, train_set, val_set,
+          stopped: str | None) -> dict[str, Any]:
+    """The model card: what it was trained from and on, its history, and (with held-back images) its
+    calibrated threshold and fruit radius and its validation scores."""
+    model = run.model
     card: dict[str, Any] = {
         "fruitapp_version": __version__,
         "architecture": model.describe(),
@@ -309,10 +248,11 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
         **({"teacher": str(config.teacher)} if config.teacher else {}),
         "train_images": len(train_set), "train_groups": sorted({s.group for s in train_set}),
         "validation_images": len(val_set), "validation_groups": sorted({s.group for s in val_set}),
-        "best_epoch": best_epoch, "epochs_run": len(history), "seconds": round(time.perf_counter() - started, 1),
+        "best_epoch": run.best_epoch, "epochs_run": len(run.history),
+        "seconds": round(time.perf_counter() - run.started, 1),
         **({"stopped": stopped} if stopped else {}),
         "settings": {k: v for k, v in dataclasses.asdict(config).items()},
-        "history": history,
+        "history": run.history,
     }
     if val_set:
         threshold, by_threshold = calibrate_threshold(model, val_set, config.eval_scales)
@@ -332,8 +272,65 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
         card["validation"]["auto"] = auto.to_dict()
     elif "fruit_radius_px" in base_card:
         card["fruit_radius_px"] = base_card["fruit_radius_px"]
-    if config.refit and val_set and stopped is None and (must_beat is None or best_score >= must_beat):
-        model = _refit(samples, config, base_model, best_epoch, len(history), progress, should_stop, card) or model
+    return card
+
+
+def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | None,
+           progress: Callable[[int, int, dict], None] | None, should_stop: Callable[[], bool] | None,
+           checkpoint: Path | None, resume: bool, must_beat: float | None) -> TrainResult:
+    made_with = fingerprint(config, base_model, samples)
+    saved = load_checkpoint(checkpoint, made_with) if resume else None
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    train_set, val_set = split_by_group(samples, config.validation_fraction, config.seed)
+    model, base_card, frozen, memory_format = _start(config, base_model)
+    run = _schedule(model, config, base_model, rng)
+    stopped = None
+    if saved is not None:
+        _resume(run, saved, checkpoint)
+        if progress and run.history:
+            progress(saved.epoch, config.epochs, run.history[-1])
+    weights = np.array([1.0 + s.mask.mean() * 5 for s in train_set])  # images with more fruit a bit more often
+    weights /= weights.sum()
+    fruit_pixels = [np.flatnonzero(s.mask) for s in train_set]
+    soft_maps = teacher_maps(train_set, config.teacher, config.threads) if config.teacher else [None] * len(train_set)
+    bfloat16 = config.precision == "auto" and resolve_precision("auto") == "bfloat16"
+    step_clock: list[float] = []
+    for epoch in range(run.first_epoch, config.epochs + 1):
+        losses = []
+        for layer in frozen:  # their batch norm statistics too (each epoch's validation puts them back in training mode)
+            layer.eval()
+        for _ in range(config.steps_per_epoch):
+            if epoch == run.first_epoch and len(step_clock) < STEP_PROBE + 1:
+                # the first step warms up; the next STEP_PROBE give a measured cost per step, reported
+                # once (progress's epoch 0) so that a caller can say up front how long training takes
+                step_clock.append(time.perf_counter())
+                if len(step_clock) == STEP_PROBE + 1 and progress and run.first_epoch == 1:
+                    progress(0, config.epochs, {"epoch": 0, "step_seconds": round(
+                        (step_clock[-1] - step_clock[1]) / (STEP_PROBE - 1), 4)})
+            if should_stop is not None and should_stop():
+                raise RunCancelled("training cancelled")
+            batch = [augment(train_set[i], config, rng, fruit_pixels[i], soft_maps[i])
+                     for i in rng.choice(len(train_set), config.batch_size, p=weights)]
+            losses.append(_step(run, batch, config, memory_format, bfloat16))
+        row = _score(run, val_set, config, epoch, losses)
+        if progress:
+            progress(epoch, config.epochs, row)
+        log.info("epoch %d: %s", epoch, row)
+        stopped = _stop(run, epoch, config, must_beat, bool(val_set))
+        if stopped is not None:
+            break
+        if checkpoint is not None:
+            _keep(run, epoch, checkpoint, made_with)
+    stopped = stopped or None
+    assert run.best_state is not None
+    model.load_state_dict(run.best_state)
+    model.eval()
+    for layer in frozen:
+        layer.requires_grad_(True)
+    card = _card(run, config, base_model, base_card, train_set, val_set, stopped)
+    if config.refit and val_set and stopped is None and (must_beat is None or run.best_score >= must_beat):
+        model = _refit(samples, config, base_model, run.best_epoch, len(run.history), progress, should_stop, card) or model
     return TrainResult(model=model, card=card)
 
 
