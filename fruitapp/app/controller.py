@@ -305,7 +305,8 @@ class Controller:
         WRITERS["report"].write(inputs, self.loaded.run.report_path, run, report)
         written, skipped = write_exports(inputs, run / "exports", root=run, rendered={"report": report})
         return ExportedReport(counts=written["csv"], report=written["report"], spreadsheet=written["xlsx"],
-                              trees_map=written.get("geojson"), map_note=skipped.get("geojson", ""))
+                              trees_map=written.get("geojson"), map_note=skipped.get("geojson", "") or (
+                                  inputs.positions.left_off_note(views) if inputs.positions else ""))
 
 
 def _positions_for_export(controller: Controller):

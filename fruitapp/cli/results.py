@@ -39,6 +39,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
             raise FruitappError("--write needs --ground-truth (there is nothing new to store)")
         with run.lock():
             run.write_counts(results)
+            try:
+                info = run.read_info() if run.is_run() else None
+            except FruitappError:  # a damaged run.json: the counts still go out, as write_counts does
+                info = None
+            if info is not None:  # run.json is what a recount scores against: else the next one undoes --write
+                run.write_info(dataclasses.replace(info, ground_truth={
+                    r.tree: r.ground_truth for r in results if r.ground_truth is not None}))
     return 0
 
 

@@ -15,7 +15,11 @@ stretches of frames is one track and one landmark. Each track then goes to one t
 
 The first tree starts and the last one ends where ``trees.csv`` says: where the camera looks at the
 first tree's first frame and the last tree's last frame (half a frame beyond), in 3D as the cuts, or
-in time. A fruit beyond them grows on a tree the pass did not film whole, and is no tree's.
+in time. A fruit beyond them grows on a tree the pass did not film whole, and is no tree's. So is a
+fruit in the frames ``trees.csv`` gives no tree between two trees (a gap: from half a frame after
+one tree's last frame to half a frame before the next one's first, in 3D or in time), and each of
+the two trees says so (:func:`gap_warnings`). Trees whose frames touch leave no gap: the cut between
+them is all there is.
 
 Each tree is then counted on its own tracks and landmarks (``counting.count_tree``), so the depth and
 size rules compare a fruit with its own tree's, as for a tree filmed alone, and a scale drift along
@@ -51,6 +55,12 @@ class RowSections:
     """``(2,)`` where the first tree starts and the last one ends, in the pass's frames (None: unbounded)."""
     ends: np.ndarray | None = None
     """``(2,)`` the same along the axis (model units); NaN where the SfM model does not reach."""
+    frame_gaps: np.ndarray | None = None
+    """``(trees - 1, 2)`` the frames between two trees that are no tree's, in the pass's frames (from
+    half a frame after one tree's last to half a frame before the next one's first: empty, both the
+    cut, where they touch); None: none anywhere."""
+    gaps: np.ndarray | None = None
+    """``(trees - 1, 2)`` the same along the axis (model units); NaN where the SfM model does not reach."""
 
     def along(self, points: np.ndarray) -> np.ndarray:
         """Positions of ``points`` ``(n, 3)`` along the row's axis (NaN without an axis)."""
@@ -73,14 +83,36 @@ def frame_ends(spans: Sequence[tuple[str, int, int]], step: int = 1) -> np.ndarr
     return np.array([(spans[0][1] - 0.5) / step, (spans[-1][2] + 0.5) / step], np.float64)
 
 
+def frame_gaps(spans: Sequence[tuple[str, int, int]], step: int = 1) -> np.ndarray | None:
+    """``(trees - 1, 2)`` the frames between consecutive trees that belong to neither, in the pass's
+    frames (see :attr:`RowSections.frame_gaps`); None when every tree's frames touch the next one's."""
+    if all(b[1] <= a[2] + 1 for a, b in zip(spans, spans[1:])):
+        return None
+    return np.array([((a[2] + 0.5) / step, (b[1] - 0.5) / step) for a, b in zip(spans, spans[1:])],
+                    np.float64).reshape(-1, 2)
+
+
+def gap_warnings(row: str, spans: Sequence[tuple[str, int, int]]) -> dict[str, str]:
+    """Per tree, the warning for the frames of its row next to it that no tree of ``trees.csv`` holds:
+    the fruit seen there are counted into no tree."""
+    warnings: dict[str, list[str]] = {}
+    for a, b in zip(spans, spans[1:]):
+        if b[1] > a[2] + 1:
+            text = (f"frames {a[2] + 1}-{b[1] - 1} of row {row!r} lie between {a[0]!r} and {b[0]!r} and belong to "
+                    "no tree in its trees.csv: the fruit seen there are counted into neither")
+            for tree in (a[0], b[0]):
+                warnings.setdefault(tree, []).append(text)
+    return {tree: "; ".join(texts) for tree, texts in warnings.items()}
+
+
 def row_sections(spans: Sequence[tuple[str, int, int]], cam_from_world: np.ndarray | None, registered: np.ndarray | None,
                  step: int = 1, depth: float = 0.0) -> RowSections:
     """The row's axis and tree cuts from the registered cameras looking ``depth`` ahead (model units:
     the fruit's median depth; 0 = the camera centres), time cuts only without cameras."""
     trees = tuple(s[0] for s in spans)
-    in_time, time_ends = frame_cuts(spans, step), frame_ends(spans, step)
+    in_time, time_ends, time_gaps = frame_cuts(spans, step), frame_ends(spans, step), frame_gaps(spans, step)
     if cam_from_world is None or registered is None or registered.sum() < 2:
-        return RowSections(trees, in_time, frame_ends=time_ends)
+        return RowSections(trees, in_time, frame_ends=time_ends, frame_gaps=time_gaps)
     frames = np.flatnonzero(registered)
     poses = cam_from_world[frames]
     centres = -np.einsum("kji,kj->ki", poses[:, :, :3], poses[:, :, 3])
@@ -92,7 +124,7 @@ def row_sections(spans: Sequence[tuple[str, int, int]], cam_from_world: np.ndarr
     looked_at = centres + (depth if np.isfinite(depth) else 0.0) * poses[:, 2, :3]  # the optical axis: R's third row
     along = (looked_at - origin) @ axis
     if np.ptp((centres - origin) @ axis) < 1e-9:  # a camera that never moved along the row: no axis to cut
-        return RowSections(trees, in_time, frame_ends=time_ends)
+        return RowSections(trees, in_time, frame_ends=time_ends, frame_gaps=time_gaps)
 
     def at(c: float) -> float:
         return float(np.interp(c, frames, along)) if frames[0] - 0.5 <= c <= frames[-1] + 0.5 else np.nan
@@ -100,7 +132,14 @@ def row_sections(spans: Sequence[tuple[str, int, int]], cam_from_world: np.ndarr
     cuts = np.array([at(c) for c in in_time])
     if np.isfinite(cuts).all():
         cuts = np.maximum.accumulate(cuts)  # a jitter of the camera never orders two cuts backwards
-    return RowSections(trees, in_time, origin, axis, cuts, time_ends, np.array([at(c) for c in time_ends]))
+    gaps = None
+    if time_gaps is not None:
+        gaps = np.array([at(c) for c in time_gaps.reshape(-1)])
+        if np.isfinite(gaps).all():
+            gaps = np.maximum.accumulate(gaps)
+        gaps = gaps.reshape(-1, 2)
+    return RowSections(trees, in_time, origin, axis, cuts, time_ends, np.array([at(c) for c in time_ends]),
+                       time_gaps, gaps)
 
 
 def assign_tracks(tracks: SequenceTracks, landmarks: Landmarks | None, sections: RowSections) -> np.ndarray:
@@ -110,6 +149,8 @@ def assign_tracks(tracks: SequenceTracks, landmarks: Landmarks | None, sections:
     by_time = np.searchsorted(sections.frame_cuts, middle, side="right")
     if sections.frame_ends is not None:
         by_time = np.where((middle < sections.frame_ends[0]) | (middle > sections.frame_ends[1]), -1, by_time)
+    if sections.frame_gaps is not None:
+        by_time = np.where(_in_gaps(middle, sections.frame_gaps), -1, by_time)
     if landmarks is None or not sections.placed or not len(tracks.tracks):
         return by_time
     row_of = {int(t): i for i, t in enumerate(landmarks.track_ids)}
@@ -123,7 +164,20 @@ def assign_tracks(tracks: SequenceTracks, landmarks: Landmarks | None, sections:
         start, end = sections.ends
         beyond = (np.isfinite(start) & (along < start)) | (np.isfinite(end) & (along > end))
         by_place = np.where(beyond, -1, by_place)
+    if sections.gaps is not None:
+        placed_gaps = np.isfinite(sections.gaps).all(axis=1)
+        by_place = np.where(_in_gaps(along, sections.gaps[placed_gaps]), -1, by_place)
+        # a gap the model does not reach is looked for in time
+        by_place = np.where(_in_gaps(middle, sections.frame_gaps[~placed_gaps]), -1, by_place)
     return np.where(np.isfinite(along), by_place, by_time)
+
+
+def _in_gaps(values: np.ndarray, gaps: np.ndarray) -> np.ndarray:
+    """Which ``values`` lie strictly inside one of ``gaps`` (``(n, 2)``; an empty gap holds nothing)."""
+    inside = np.zeros(len(values), bool)
+    for low, high in gaps:
+        inside |= (values > low) & (values < high)
+    return inside
 
 
 class TreeOutputs(Mapping[str, Any]):

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from ..core.errors import InputError
 from ..core.files import inside, is_regular, present, read_text
+from ..core.printable import is_printable, printable
 from ..core.schema import load
 from .frames import VIDEO_SUFFIXES, FrameSource, ImageFolderSource, VideoSource, image_files, natural_key
 from ..core.types import CameraIntrinsics
@@ -37,6 +38,8 @@ FRAMES_DIR = "frames"
 CAMERA_FILE = "camera.json"
 GROUND_TRUTH_FILE = "ground_truth.csv"
 TREES_FILE = "trees.csv"
+CALIPERS_FILE = "calipers.csv"
+POSITIONS_FILE = "positions.csv"
 
 
 MAX_TREE_NAME = 100
@@ -46,18 +49,18 @@ leave room for what is added to it within a file system's 255 bytes."""
 
 def check_tree_name(name: str, where: Path, line: int | None = None) -> str:
     """The one rule for a tree's name, wherever it comes from (a sequence folder, a video, trees.csv):
-    1 to 100 characters, none of them a control character (NUL, newline, tab), no ``/`` or ``\\``,
-    not starting with ``.`` and without spaces at its ends. Returns ``name``; else an InputError naming
-    the file (and line) it came from."""
-    shown = "".join(c if c.isprintable() else repr(c)[1:-1] for c in name[:40]) + ("..." if len(name) > 40 else "")
+    1 to 100 characters, none of them hidden (``core.printable``: NUL, newline, tab, ESC, a bidi
+    override), no ``/`` or ``\\``, not starting with ``.`` and without spaces at its ends. Returns
+    ``name``; else an InputError naming the file (and line) it came from."""
+    shown = printable(name[:40]) + ("..." if len(name) > 40 else "")
     if not name or name != name.strip():
-        why = "an empty tree name" if not name.strip() else f"tree name {shown!r} begins or ends with a space"
+        why = "an empty tree name" if not name.strip() else f"tree name '{shown}' begins or ends with a space"
     elif len(name) > MAX_TREE_NAME:
-        why = f"tree name {shown!r} has {len(name):,} characters (at most {MAX_TREE_NAME})"
-    elif not name.isprintable():
-        why = f"tree name {shown!r} holds a control character (a NUL, a newline or a tab)"
+        why = f"tree name '{shown}' has {len(name):,} characters (at most {MAX_TREE_NAME})"
+    elif not is_printable(name):
+        why = f"tree name '{shown}' holds a control character (a NUL, a newline, a tab, an escape or a bidi override)"
     elif "/" in name or "\\" in name or name.startswith("."):
-        why = f"tree name {shown!r} holds / or \\ or begins with '.'"
+        why = f"tree name '{shown}' holds / or \\ or begins with '.'"
     else:
         return name
     raise InputError(f"{why}: a tree name is 1-{MAX_TREE_NAME} printable characters, no / or \\, not "
@@ -187,8 +190,9 @@ def _with_spans(sequence: Sequence, folder: Path) -> Sequence:
 
 def read_tree_spans(path: str | Path, frames: int | None = None) -> tuple[TreeSpan, ...]:
     """``trees.csv`` (header ``tree,start_frame,end_frame``): a row's trees in the order the camera
-    passes them. Ends are inclusive; a tree starts and ends after the one before it, so neighbours may
-    overlap but one never lies inside another. Errors name the file and line."""
+    passes them. Ends are inclusive; a tree starts after the one before it ends (a frame shows one
+    tree: a fruit seen in two trees' frames would be either's), frames between two trees are no tree's.
+    Errors name the file and line."""
     path = Path(path)
     spans: list[TreeSpan] = []
     for line_no, tree, row in table_rows(path, ("tree", "start_frame", "end_frame"), "the row's trees"):
@@ -210,8 +214,12 @@ def read_tree_spans(path: str | Path, frames: int | None = None) -> tuple[TreeSp
                              path, line_no)
         if spans and end <= spans[-1].end_frame:
             raise InputError(f"tree {tree!r} (frames {start}-{end}) lies inside {spans[-1].tree!r}'s frames "
-                             f"{spans[-1].start_frame}-{spans[-1].end_frame}: a tree ends after the one before it "
-                             "(neighbours may overlap, one may not hold another)", path, line_no)
+                             f"{spans[-1].start_frame}-{spans[-1].end_frame}: a frame shows one tree", path, line_no)
+        if spans and start <= spans[-1].end_frame:
+            raise InputError(f"tree {tree!r} (frames {start}-{end}) overlaps {spans[-1].tree!r}'s frames "
+                             f"{spans[-1].start_frame}-{spans[-1].end_frame}: a frame shows one tree; start "
+                             f"{tree!r} after frame {spans[-1].end_frame} (or end {spans[-1].tree!r} before {start})",
+                             path, line_no)
         spans.append(TreeSpan(tree, start, end))
     if not spans:
         raise InputError("no trees listed", path)
@@ -276,7 +284,7 @@ def _with_tables(root: Path, sequences: tuple[Sequence, ...]) -> Dataset:
     """The dataset with its optional ground_truth.csv and calipers.csv read (and checked) now."""
     trees = [tree for s in sequences for tree in s.trees]
     for s in sequences:
-        _check_inside(root, s)
+        check_inside(root, s)
     seen: dict[str, str] = {}
     for s in sequences:
         for name in {s.name, *s.trees}:
@@ -296,7 +304,7 @@ def _outside(path: Path):
     return lambda why: InputError(why, path)
 
 
-def _check_inside(root: Path, sequence: Sequence) -> None:
+def check_inside(root: Path, sequence: Sequence) -> None:
     """Every file of the sequence (its folder, frames, video, camera.json, trees.csv) is in the dataset's
     folder: a link out of it is refused (core.files), so a dataset handed over cannot make fruitapp read
     files elsewhere on the machine."""
@@ -371,7 +379,6 @@ def table_rows(path: str | Path, header: tuple[str, ...], what: str, known_trees
         yield line_no, tree, row
 
 
-CALIPERS_FILE = "calipers.csv"
 MAX_DIAMETER_MM = 500.0
 """No fruit grown in an orchard is half a metre across: a larger number is a unit mistake."""
 MIN_DIAMETER_MM = 5.0

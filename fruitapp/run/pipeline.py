@@ -21,13 +21,14 @@ from typing import Any
 
 from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig
 from ..inputs.datasets import Dataset, Sequence, open_dataset
+from ..inputs.fingerprint import sequence_fingerprint, table_fingerprints
 from ..core.progress import ProgressCallback, ProgressEvent, iterate, no_progress
 from ..core.atomic import npz_damage
 from ..core.errors import RunFolderError
 from .runfolder import LazyOutputs, RunFolder, RunInfo, load_cached
 from ..count.counting import with_warnings
 from ..count.harvest import focal_px, with_harvest
-from .session import LoadedRun, detection_summaries, expand_rows
+from .session import LoadedRun, detection_summaries, expand_rows, with_row_warnings
 from .stages import Pipeline, Stage, StageContext
 from ..core.types import TreeResult
 
@@ -39,7 +40,8 @@ def run_info(dataset: Dataset, sequences: Seq[Sequence]) -> RunInfo:
     return RunInfo(dataset=str(Path(dataset.root).resolve()), trees=tuple(s.name for s in sequences),
                    ground_truth={t: dataset.ground_truth[t] for s in sequences for t in s.trees if t in dataset.ground_truth},
                    rows={s.name: tuple((span.tree, span.start_frame, span.end_frame) for span in s.spans)
-                         for s in sequences if s.is_row})
+                         for s in sequences if s.is_row},
+                   inputs={s.name: sequence_fingerprint(s) for s in sequences}, tables=table_fingerprints(dataset.root))
 
 
 def sequences_of(dataset: Dataset, trees: Seq[str] | None) -> tuple[Sequence, ...]:
@@ -153,7 +155,7 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
             views[tree] = pipeline.counter(tree, tree_outputs, config.correct, dataset.ground_truth.get(tree))
             if "detections" in tree_outputs:
                 focal[tree] = focal_px(dataset.sequence(tree).camera, tree_outputs["detections"].image_size)
-        views = with_warnings(views, detection_summaries(run, unit_of, pipeline, units))
+        views = with_row_warnings(with_warnings(views, detection_summaries(run, unit_of, pipeline, units)), info.rows)
         if (config.harvest.has_scale or dataset.calipers) and len(focal) == len(views):
             views = with_harvest(views, config.harvest, focal, dataset.calipers,
                                  rows={s[0]: row for row, spans in info.rows.items() for s in spans})
@@ -230,10 +232,17 @@ def _run_overlapped(run: RunFolder, sequences: Seq[Sequence], config: PipelineCo
 
 
 def recount(run_path: str | Path, correct: CorrectConfig | None = None, *, pipeline: Pipeline | None = None,
-            harvest: HarvestConfig | None = None) -> list[TreeResult]:
+            harvest: HarvestConfig | None = None, note: Callable[[str], None] | None = None) -> list[TreeResult]:
     """Re-apply the counting thresholds to a finished run's cache: no segmentation, tracking or SfM.
 
     ``correct`` (and ``harvest``) replace the run's sections (and are saved in its config.json).
+    ``note`` hears what changed in the dataset since the count (``session.check_dataset``; logged
+    without it); a dataset that is not the one counted is a RunFolderError.
     """
     loaded = LoadedRun(run_path, pipeline or Pipeline())
+    for text in loaded.notes:
+        if note is not None:
+            note(text)
+        else:
+            log.warning("%s", text)
     return loaded.save(correct or loaded.config.correct, harvest)

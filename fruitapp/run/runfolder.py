@@ -28,23 +28,22 @@ import fcntl
 import json
 import os
 import shutil
+import stat
 import time
 import zipfile
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from .. import __version__
 from ..core.atomic import atomic_write_json, atomic_write_text, remove_stale_temporaries
 from ..core.config import PipelineConfig
 from ..core.errors import FruitappError, InputError, RunFolderError
 from ..core.files import inside, is_regular, open_lock, read_text
-from ..core.schema import load
 from ..inputs.datasets import check_tree_name
 from ..metrics.counts import error_pct, summarize
 from ..metrics.tables import counts_csv_text, read_counts, row_totals
 from ..core.types import TreeResult
+from .runinfo import RunInfo
 
 TREES_DIR = "trees"
 RUN_INFO = "run.json"
@@ -56,49 +55,6 @@ LOCK = ".lock"
 HISTORY = "history.json"
 HISTORY_LENGTH = 20
 """The counts kept in history.json: what each of the last counts gave, and with what settings."""
-
-
-@dataclass(frozen=True)
-class RunInfo:
-    """``run.json``: which dataset and trees a run counted, with the ground truth it had then."""
-
-    dataset: str
-    """The dataset folder's absolute path."""
-    trees: tuple[str, ...]
-    """The sequences counted: a tree each, or a row (whose trees are in ``rows``)."""
-    ground_truth: dict[str, int] = field(default_factory=dict)
-    fruitapp_version: str = __version__
-    rows: dict[str, tuple[tuple[str, int, int], ...]] = field(default_factory=dict)
-    """Row -> its trees as (tree, first frame, last frame), from its trees.csv when counted."""
-
-    def to_dict(self) -> dict[str, Any]:
-        return {"dataset": self.dataset, "trees": list(self.trees), "ground_truth": dict(self.ground_truth),
-                "fruitapp_version": self.fruitapp_version,
-                **({"rows": {row: [list(s) for s in spans] for row, spans in self.rows.items()}} if self.rows else {})}
-
-    def counted_trees(self) -> list[str]:
-        """Every tree counted, a row's in its place."""
-        return [tree for unit in self.trees for tree in ([s[0] for s in self.rows[unit]] if unit in self.rows else [unit])]
-
-    @classmethod
-    def from_dict(cls, data: Any, where: Path) -> RunInfo:
-        """Checked: a damaged run.json is a RunFolderError naming it, never a KeyError later."""
-        def bad(why: str) -> RunFolderError:
-            return RunFolderError(f"{where}: damaged run file ({why}); count the dataset again into a new --out")
-
-        if not isinstance(data, dict):
-            raise bad("not a JSON object")
-        info = load(cls, data, error=bad)
-        if not info.dataset:
-            raise bad("no dataset path")
-        if not all(info.trees):
-            raise bad("trees must be a list of names")
-        if not all(0 <= v < 2 ** 53 for v in info.ground_truth.values()):
-            raise bad("ground_truth must map trees to counts")
-        if not all(r in info.trees and spans and all(s[0] and s[1] >= 0 and s[2] >= 0 for s in spans)
-                   for r, spans in info.rows.items()):
-            raise bad("rows must map counted rows to lists of [tree, first frame, last frame]")
-        return info
 
 
 class StageFile(Protocol):
@@ -253,6 +209,13 @@ class TreeCache:
         return True
 
 
+def _holder(handle: Any) -> str:
+    """What a held lock file says of its holder ("pid N"), kept short and printable."""
+    handle.seek(0)
+    text = handle.read(64).strip()
+    return text if text and text.isprintable() else "another process"
+
+
 class RunFolder:
     """A run's folder. Use :meth:`lock` around anything that writes to it."""
 
@@ -298,10 +261,16 @@ class RunFolder:
     def start(self, info: RunInfo, config: PipelineConfig) -> None:
         """A run begins (under :meth:`lock`): its config and which trees it counts."""
         self.write_config(config)
+        self.write_info(info)
+
+    def write_info(self, info: RunInfo) -> None:
         atomic_write_json(self.info_path, info.to_dict(), self.path)
 
     def read_info(self) -> RunInfo:
         if not (self.info_path.exists() or self.info_path.is_symlink()):
+            holder = self.writer()
+            if holder is not None:
+                raise self.busy(holder, f"no {RUN_INFO} yet", "wait for it to finish")
             raise RunFolderError(f"{self.path}: not a run folder (no {RUN_INFO}); run `fruitapp count` first")
         text = self._read(self.info_path, "run file")
         try:
@@ -390,6 +359,31 @@ class RunFolder:
             outputs.set_loader(stage.name, lambda s=stage, p=path: load_cached(s, p))
         return outputs
 
+    def busy(self, holder: str, why: str = "", advice: str = "wait for it or choose another --out") -> RunFolderError:
+        """The one error for a run folder another run is writing (``holder``: "pid N", from its lock)."""
+        return RunFolderError(f"{self.path}: another fruitapp run is writing this run folder ({holder})"
+                              f"{': ' + why if why else ''}; {advice}")
+
+    def writer(self) -> str | None:
+        """Who holds this run folder's lock now ("pid N"), None when no other process does: a reader
+        that finds a stage missing says a count is under way instead of "run fruitapp count"."""
+        try:
+            fd = os.open(self.path / LOCK, os.O_RDONLY | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC)
+        except OSError:
+            return None
+        with os.fdopen(fd) as handle:
+            if not stat.S_ISREG(os.fstat(fd).st_mode):
+                return None
+            try:
+                fcntl.flock(handle, fcntl.LOCK_SH | fcntl.LOCK_NB)
+            except OSError as exc:
+                if exc.errno not in (errno.EAGAIN, errno.EACCES):
+                    return None
+                holder = _holder(handle)
+                return None if holder == f"pid {os.getpid()}" else holder  # this process's own lock
+            fcntl.flock(handle, fcntl.LOCK_UN)
+        return None
+
     @contextlib.contextmanager
     def lock(self) -> Iterator[RunFolder]:
         """Hold the run's lock; a second writer gets a RunFolderError instead of interleaving."""
@@ -403,12 +397,10 @@ class RunFolder:
         try:
             fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:
-            handle.seek(0)
-            holder = handle.read().strip() or "another process"
+            holder = _holder(handle)
             handle.close()
             if exc.errno in (errno.EAGAIN, errno.EACCES):
-                raise RunFolderError(f"{self.path}: another fruitapp run is writing this run folder "
-                                     f"({holder}); wait for it or choose another --out") from None
+                raise self.busy(holder) from None
             raise
         try:
             handle.seek(0)

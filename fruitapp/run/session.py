@@ -16,11 +16,14 @@ from pathlib import Path
 
 from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig
 from ..count.counting import DetectionSummary, TreeView, with_warnings
-from ..core.errors import FruitappError, RunFolderError
+from ..core.errors import FruitappError, InputError, RunFolderError
+from ..core.files import inside, present
 from ..count.harvest import focal_px, with_harvest
-from ..inputs.datasets import CALIPERS_FILE, CAMERA_FILE, read_calipers, read_camera
-from ..count.rows import RowSections, split_row
-from .runfolder import LazyOutputs, RunFolder
+from ..inputs.datasets import (CALIPERS_FILE, GROUND_TRUTH_FILE, POSITIONS_FILE, TREES_FILE, Sequence, read_calipers,
+                               read_ground_truth)
+from ..inputs.fingerprint import find_sequence, sequence_fingerprint, table_fingerprints
+from ..count.rows import RowSections, gap_warnings, split_row
+from .runfolder import LazyOutputs, RunFolder, RunInfo
 from .stages import Pipeline, detection_summary
 from ..core.types import SequenceDetections, TreeResult
 
@@ -60,6 +63,93 @@ def detection_summaries(run: RunFolder, unit_of: Mapping[str, str], pipeline: Pi
     return {tree: summary for tree, summary in found.items() if summary is not None}
 
 
+def with_row_warnings(views: Mapping[str, TreeView], rows: Mapping[str, Sequence_[tuple[str, int, int]]]
+                      ) -> dict[str, TreeView]:
+    """``views`` with the warning of each row's frames that no tree holds (``rows.gap_warnings``)
+    added to the trees beside them."""
+    out = dict(views)
+    for row, spans in rows.items():
+        for tree, text in gap_warnings(row, spans).items():
+            if tree in out:
+                result = out[tree].result
+                out[tree] = dataclasses.replace(out[tree], result=dataclasses.replace(
+                    result, warning="; ".join(w for w in (result.warning, text) if w)))
+    return out
+
+
+TABLE_CHANGED = {
+    GROUND_TRUTH_FILE: "the counts are still scored against the hand counts recorded at the count "
+                       "(`fruitapp evaluate RUN --ground-truth FILE --write` takes new ones)",
+    CALIPERS_FILE: "the sizes and kg are from the one there now",
+    POSITIONS_FILE: "the block map shows the one there now",
+}
+"""What a side table changed since the count means for a recount: said, not refused (README, "The run folder")."""
+
+
+def check_dataset(run: RunFolder, info: RunInfo) -> tuple[dict[str, Sequence], list[str]]:
+    """The counted sequences as the run's dataset holds them now, and notes for the user (a side table
+    changed since the count, a run folder too old to hold a fingerprint). A dataset that is not the
+    one counted (another orchard, a folder that is none, frames added, removed or replaced, another
+    camera.json or trees.csv) is a RunFolderError naming the run folder, the dataset and what differs:
+    its counts would be another orchard's sizes and kg. A dataset gone from its folder: nothing to
+    check (a recount goes on without what needs it, ``LoadedRun.count``)."""
+    root = Path(info.dataset)
+    if not (root.exists() or root.is_symlink()):
+        return {}, []
+
+    def mismatch(why: str) -> RunFolderError:
+        return RunFolderError(f"{run.path}: run.json says this run counted {root}, but {why}; count the dataset "
+                              f"again (`fruitapp count DATASET --out {run.path}` reuses what still matches)")
+
+    if not root.is_dir():
+        raise mismatch("that is not a folder")
+    sequences: dict[str, Sequence] = {}
+    differences: list[str] = []
+    for unit in info.trees:
+        try:
+            sequence = find_sequence(root, unit)
+            now = sequence_fingerprint(sequence) if sequence is not None and info.inputs else None
+        except InputError as exc:
+            raise mismatch(f"its {unit!r} cannot be read ({exc})") from None
+        if sequence is None:
+            differences.append(f"no tree or row {unit!r} in it")
+            continue
+        sequences[unit] = sequence
+        changed = info.inputs[unit].differences(now) if now is not None else []
+        spans = tuple((s.tree, s.start_frame, s.end_frame) for s in sequence.spans)
+        if spans != tuple(tuple(s) for s in info.rows.get(unit, ())) and not any(TREES_FILE in c for c in changed):
+            changed.append(f"its {TREES_FILE} is not the spans run.json records" if spans else
+                           f"run.json records it as a row, with no {TREES_FILE} now")
+        differences += [f"{unit!r}: {c}" for c in changed]
+    if differences:
+        shown = "; ".join(differences[:4]) + (f"; {len(differences) - 4} more" if len(differences) > 4 else "")
+        raise mismatch(f"that is not the dataset it counted ({shown})")
+    now_tables = table_fingerprints(root)
+    notes = [f"{root / name} changed since the count: {TABLE_CHANGED[name]}" for name, digest in info.tables.items()
+             if name != GROUND_TRUTH_FILE and now_tables.get(name, "") != digest]
+    if info.tables.get(GROUND_TRUTH_FILE) != now_tables[GROUND_TRUTH_FILE]:
+        notes += _truth_changed(root, info)
+    if not info.inputs:
+        notes.insert(0, f"run.json holds no fingerprint of its dataset (a run folder of fruitapp "
+                        f"{info.fruitapp_version[:20]!r}): only that {root} holds its trees was checked; count "
+                        "the dataset again to record one")
+    return sequences, notes
+
+
+def _truth_changed(root: Path, info: RunInfo) -> list[str]:
+    """A note where the dataset's ground_truth.csv no longer gives the counted trees the hand counts
+    run.json recorded (and a recount scores against)."""
+    path = root / GROUND_TRUTH_FILE
+    try:
+        now = read_ground_truth(inside(root, path, lambda why: InputError(why, path)), None) if present(path) else {}
+    except InputError as exc:
+        return [f"{exc} ({TABLE_CHANGED[GROUND_TRUTH_FILE]})"]
+    counted = set(info.counted_trees())
+    if {tree: count for tree, count in now.items() if tree in counted} == info.ground_truth:
+        return []
+    return [f"{path} changed since the count: {TABLE_CHANGED[GROUND_TRUTH_FILE]}"]
+
+
 def expand_rows(units: Mapping[str, Mapping], rows: Mapping[str, Sequence_[tuple[str, int, int]]], step: int = 1
                 ) -> tuple[dict[str, Mapping], dict[str, str], dict[str, RowSections]]:
     """Per tree: its outputs (a row's split into its trees, ``rows.split_row``) and the sequence it
@@ -87,12 +177,19 @@ class LoadedRun:
         self.info = self.run.read_info()
         self.config: PipelineConfig = self.run.read_config()
         self.pipeline = pipeline or Pipeline()
+        self.sequences, self.notes = check_dataset(self.run, self.info)
+        """The counted sequences as the dataset holds them (none where it is gone), and what the user
+        should know of the dataset's changes since the count (``check_dataset``)."""
         units: dict[str, LazyOutputs] = {}
         for unit in self.info.trees:
             outputs = self.run.cached_outputs(unit, self.pipeline.stages)
             if isinstance(outputs, LazyOutputs):
                 units[unit] = outputs
             elif not skip_incomplete:
+                holder = self.run.writer()
+                if holder is not None:  # a count under way: its stages are not written yet
+                    raise self.run.busy(holder, f"tree {unit!r} has no cached {outputs} yet",
+                                        "wait for it to finish, then recount")
                 raise RunFolderError(f"{self.run.path}: tree {unit!r} has no cached {outputs}; "
                                      "run `fruitapp count` on it first")
         self.units = units
@@ -142,7 +239,7 @@ class LoadedRun:
         harvest = harvest or self.config.harvest
         views = {tree: self.pipeline.counter(tree, outputs, correct, self.ground_truth(tree))
                  for tree, outputs in self.outputs.items()}
-        views = with_warnings(views, self.summaries)
+        views = with_row_warnings(with_warnings(views, self.summaries), self.info.rows)
         if not self.dataset.is_dir():
             self._check_yield_without_dataset(harvest)
             return views
@@ -173,7 +270,9 @@ class LoadedRun:
         """The dataset's calipers.csv as it is now (a file added after the count counts too)."""
         if self._calipers is None:
             path = self.dataset / CALIPERS_FILE
-            self._calipers = read_calipers(path, self.trees) if path.is_file() else {}
+            # as open_dataset reads it: no link out of the dataset
+            self._calipers = (read_calipers(inside(self.dataset, path, lambda why: InputError(why, path)), self.trees)
+                              if path.is_file() else {})
         return self._calipers
 
     def focal_lengths(self) -> dict[str, float]:
@@ -181,10 +280,8 @@ class LoadedRun:
         if self._focal is None:
             self._focal = {}
             for tree, outputs in self.outputs.items():
-                camera = None
-                folder = self.dataset / self.unit_of[tree]
-                if (folder / CAMERA_FILE).is_file():
-                    camera = read_camera(folder / CAMERA_FILE)
+                sequence = self.sequences.get(self.unit_of[tree])  # a lone sequence's camera.json too
+                camera = sequence.camera if sequence is not None else None
                 size = outputs["detections"].image_size if "detections" in outputs else (0, 0)
                 self._focal[tree] = focal_px(camera, size)
         return self._focal
@@ -197,4 +294,13 @@ class LoadedRun:
             self.config = dataclasses.replace(self.config, correct=correct, harvest=harvest)
             self.run.write_config(self.config)
             self.run.write_counts(results, config=self.config, info=self.info)
+            if self.info.tables and self.sequences:
+                # calipers.csv and positions.csv are used as they are now: noted once, not at every recount
+                # (ground_truth.csv is not: its note compares the hand counts, ``_truth_changed``)
+                now = table_fingerprints(self.dataset)
+                tables = {name: now[name] if name != GROUND_TRUTH_FILE else digest
+                          for name, digest in self.info.tables.items()}
+                if tables != self.info.tables:
+                    self.info = dataclasses.replace(self.info, tables=tables)
+                    self.run.write_info(self.info)
         return results

@@ -6,12 +6,15 @@ Positions come from the dataset folder, first found wins:
 2. the EXIF GPS position of each tree's first frame (phones and many cameras write it).
 
 Latitude and longitude become metres east and north of the block's centre (an equirectangular
-projection: exact to a few centimetres over an orchard block). No map tiles are drawn: they would
-need the internet, and the page and the report work offline.
+projection: exact to a few centimetres over an orchard block; longitudes across the 180th meridian
+are unwrapped first, so a block in Fiji is one block). A tree with no position is left off the map,
+and the map, its caption and the GeoJSON's note name it. No map tiles are drawn: they would need
+the internet, and the page and the report work offline.
 """
 
 from __future__ import annotations
 
+import html
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,9 +24,8 @@ import plotly.graph_objects as go
 from ..count.counting import TreeView
 from ..core.errors import InputError
 from ..core.files import inside, present, read_text
-from ..inputs.datasets import Dataset, table_number, table_rows
+from ..inputs.datasets import POSITIONS_FILE, Dataset, table_number, table_rows
 
-POSITIONS_FILE = "positions.csv"
 ROW_SPACING_M = 4.0
 """Distance drawn between rows given by number only (``tree,row,position_m``): a typical orchard's."""
 EARTH_RADIUS_M = 6_371_000.0
@@ -42,6 +44,18 @@ class TreePositions:
     latlon: dict[str, tuple[float, float]] | None = None
     """The same trees in WGS84 degrees (latitude, longitude), where the source gives them (a
     ``tree,lat,lon`` positions.csv or EXIF GPS; not row numbers and metres)."""
+
+    def left_off(self, trees) -> list[str]:
+        """The ``trees`` that have no position here, so the map leaves them off."""
+        return [tree for tree in trees if tree not in self.metres]
+
+    def left_off_note(self, trees) -> str:
+        """The sentence naming the trees the map leaves off; empty when every tree is on it."""
+        missing = self.left_off(trees)
+        if not missing:
+            return ""
+        shown = ", ".join(missing[:10]) + (f" and {len(missing) - 10} more" if len(missing) > 10 else "")
+        return f"{len(missing)} of {len(list(trees))} trees are not on the map, with no position in {self.source}: {shown}"
 
 
 def read_positions(path: Path, trees: list[str]) -> dict[str, tuple[float, float]]:
@@ -97,6 +111,10 @@ def _check_one_block(metres: dict[str, tuple[float, float]], lines: dict[str, in
 def _local_metres(latlon: dict[str, tuple[float, float]]) -> dict[str, tuple[float, float]]:
     if not latlon:
         return {}
+    longitudes = [lon for _, lon in latlon.values()]
+    if max(longitudes) - min(longitudes) > 180:
+        # across the 180th meridian: 179.9999 and -179.9999 are 0.0002 degrees apart, not 359.9998
+        latlon = {t: (lat, lon + 360 if lon < 0 else lon) for t, (lat, lon) in latlon.items()}
     lat0 = sum(a for a, _ in latlon.values()) / len(latlon)
     lon0 = sum(b for _, b in latlon.values()) / len(latlon)
     k = math.pi / 180 * EARTH_RADIUS_M
@@ -110,7 +128,7 @@ def exif_latlon(image: Path) -> tuple[float, float] | None:
     try:
         with Image.open(image) as opened:
             gps = opened.getexif().get_ifd(0x8825)
-    except (OSError, ValueError, SyntaxError):
+    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError):  # a header declaring gigapixels
         return None
     try:
         lat = _degrees(gps[2]) * (-1 if str(gps.get(1, "N")).upper().startswith("S") else 1)
@@ -175,9 +193,13 @@ def block_figure(views: dict[str, TreeView], positions: TreePositions, colour_by
         if r.kg is not None:
             parts.append(f"{r.kg:.1f} kg, mean diameter {r.mean_diameter_mm or float('nan'):.0f} mm")
         text.append("<br>".join(parts))
+    left_off = positions.left_off_note(views)
     fig = go.Figure(layout=dict(title=dict(text=f"The block: {label} per tree", x=0.01), template="plotly_white",
-                                height=420, margin=dict(l=50, r=10, t=40, b=40),
+                                height=420, margin=dict(l=50, r=10, t=40, b=60 if left_off else 40),
                                 xaxis=dict(title="metres", scaleanchor="y", scaleratio=1), yaxis=dict(title="metres")))
+    if left_off:
+        fig.add_annotation(text=html.escape(left_off), xref="paper", yref="paper", x=0, y=-0.2, xanchor="left",
+                           yanchor="top", showarrow=False, font=dict(color="#b00"))
     fig.add_scatter(x=[positions.metres[t][0] for t in trees], y=[positions.metres[t][1] for t in trees],
                     mode="markers+text", text=trees, textposition="top center", hovertext=text, hoverinfo="text",
                     marker=dict(size=18, color=[v if v is not None else 0 for v in values], colorscale="YlOrRd",
@@ -195,7 +217,8 @@ def report_block(views: dict[str, TreeView], positions: TreePositions | None) ->
 def trees_geojson(views: dict[str, TreeView], positions: TreePositions) -> dict:
     """The trees as a GeoJSON FeatureCollection (RFC 7946: WGS84 longitude, latitude), one Point per
     tree with its count, yield, size and warnings as properties, for the farm's map (QGIS, farm
-    software). Only trees with a position in degrees; ``positions.latlon`` must be known."""
+    software). Only trees with a position in degrees (``positions.latlon`` must be known); the others
+    are named in the collection's ``note``."""
     if positions.latlon is None:
         raise InputError("the trees' positions are row numbers and metres, not latitude and longitude: a map "
                          "export needs positions.csv as tree,lat,lon (or GPS in the frames' EXIF)")
@@ -209,4 +232,5 @@ def trees_geojson(views: dict[str, TreeView], positions: TreePositions) -> dict:
                          "properties": {"tree": tree, "fruit": r.corrected, "fruit_before_correction": r.uncorrected,
                                         "hand_count": r.ground_truth, "kg": r.kg,
                                         "mean_diameter_mm": r.mean_diameter_mm, "warnings": r.note or ""}})
-    return {"type": "FeatureCollection", "features": features}
+    note = positions.left_off_note(views)
+    return {"type": "FeatureCollection", "features": features, **({"note": note} if note else {})}
