@@ -168,9 +168,12 @@ def test_the_dashboard_does_not_reopen_a_run_of_a_changed_dataset_it_is_named_to
     _point(run, str(data.resolve()))
     first = sorted((data / "tree_01" / "frames").iterdir())[0]
     first.write_bytes(first.read_bytes() + b"\0")  # one frame file changed since the count
-    controller = Controller([(tmp_path / "data").resolve()], tmp_path / "runs", listener=Recorder())
+    recorder = Recorder()
+    controller = Controller([(tmp_path / "data").resolve()], tmp_path / "runs", listener=recorder)
     assert controller.open(data)
     assert controller.loaded is None  # not the counts of these frames: counted again, not shown as theirs
+    errors = [text for kind, text in recorder.events if kind == "error"]
+    assert errors and "tree_01" in errors[-1] and "Count the fruit again" in errors[-1]  # said, not silent
 
 
 # -- item 11: rows' frames to no tree or to two, trees off the map -----------------------------------

@@ -130,10 +130,11 @@ class Controller:
             return
         try:
             loaded = LoadedRun(run.path)
-        except FruitappError:
+        except FruitappError as exc:  # e.g. the dataset changed since: say so, never a silent "not counted"
+            self.listener.on_error(f"{exc}. Count the fruit again to replace these saved counts.")
             return
         if sorted(loaded.trees) == sorted(self.dataset.trees):
-            self._set_loaded(loaded, "Opened the saved counts of this dataset.")
+            self._set_loaded(loaded, " ".join(["Opened the saved counts of this dataset.", *loaded.notes]))
 
     # -- running ------------------------------------------------------------------------------------
 
