@@ -1,6 +1,7 @@
 """Every bad-input and intrusion test, run and tallied by class of fault; a hypothesis test counts its
 examples as tried inputs, and a test passes when the fault is handled (a one-line named error, a note
-in the result, or the refusal it expects).
+in the result, or the refusal it expects). A second table runs each crafted file of tests/hostile_files.py
+(small files that declare gigabytes) through its command and lists the command's peak memory.
 
     python -m bench robustness
 """
@@ -14,13 +15,14 @@ import xml.etree.ElementTree as ET
 from collections import defaultdict
 from pathlib import Path
 
-from bench.common import REPO
+from bench.common import REPO, tests_module
 
 FILES = ["tests/test_bad_inputs.py", "tests/test_fuzz.py", "tests/test_fuzz_readers.py", "tests/test_appserver.py",
          "tests/test_controller.py", "tests/test_io.py", "tests/test_labels.py", "tests/test_infer.py",
          "tests/test_runfolder.py", "tests/test_config.py", "tests/test_cli.py", "tests/test_pipeline.py",
          "tests/test_links_and_types.py", "tests/test_csv_limits.py", "tests/test_formula_cells.py",
-         "tests/test_tree_names.py", "tests/test_table_values.py", "tests/test_local_servers.py"]
+         "tests/test_tree_names.py", "tests/test_table_values.py", "tests/test_local_servers.py",
+         "tests/test_hostile_memory.py"]
 CLASSES = [  # (class, words in a test's name); the first match wins
     ("intrusion: token, Host, Origin, kernel cap, served files", ("stranger", "kernel", "own_names", "host", "origin",
                                                                   "serves_no_files", "map", "outside_the_data")),
@@ -82,6 +84,24 @@ def main() -> None:
             print(f"| {label} | {tried} | {handled} | {tests} |")
     tried, handled, tests = (sum(r[i] for r in tally.values()) for i in range(3))
     print(f"| all | {tried} | {handled} | {tests} |")
+    hostile_file_peaks()
+
+
+def hostile_file_peaks() -> None:
+    """Each crafted file of tests/hostile_files.py read by its command in a child process: the exit
+    code and the child's peak resident memory (ru_maxrss), which must stay under a gigabyte."""
+    hostile = tests_module("hostile_files")
+    with tempfile.TemporaryDirectory() as tmp:
+        cases = hostile.write_cases(Path(tmp) / "crafted", hostile.counted_run(Path(tmp) / "counted"))
+        print()
+        print(f"Small files that declare gigabytes, each through the command that reads it in a child process "
+              f"(exit 2 and one line expected; peak memory under {hostile.MAX_PEAK_MB} MB):")
+        print()
+        print("| hostile file | command | exit | peak memory (MB) |")
+        print("| --- | --- | ---: | ---: |")
+        for case in cases:
+            outcome = hostile.run_case(case)
+            print(f"| {case.name} | `fruitapp {case.command}` | {outcome.exit} | {outcome.peak_mb:.0f} |", flush=True)
 
 
 if __name__ == "__main__":

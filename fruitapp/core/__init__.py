@@ -4,7 +4,7 @@ the typed data that flows between the stages (with the fates of tracks), the one
 and the one rule for reading them, the servers' request rule, the one escaping rule for text shown,
 image sizes read before decoding, JSON into dataclasses, and the packages' public faces.
 
-Modules: errors, printable, progress, config, rules, types, atomic, files, imagesize, hosts, schema, face.
+Modules: errors, printable, progress, config, rules, types, atomic, files, imagesize, codedheaders, hosts, schema, face.
 """
 
 from __future__ import annotations
@@ -14,15 +14,15 @@ from .face import public_face
 __all__, __getattr__ = public_face(__name__, {
     "atomic": ("atomic_directory", "atomic_save_npz", "atomic_write_bytes", "atomic_write_json",
         "atomic_write_text", "load_npz", "npz_damage", "remove_stale_temporaries"),
-    "config": ("CorrectConfig", "HarvestConfig", "InputConfig", "PAPER_TRACK_AGE_FRACTION", "PRESETS",
-        "PipelineConfig", "SegmentConfig", "SfmConfig", "TrackConfig", "preset"),
+    "codedheaders": ("BadHeader", "BitReader", "av1_sequence_size"),
+    "config": ("CorrectConfig", "HarvestConfig", "PAPER_TRACK_AGE_FRACTION", "PRESETS", "PipelineConfig",
+        "SegmentConfig", "SfmConfig", "TRACK_METHODS", "TrackConfig", "preset"),
     "errors": ("ConfigError", "FruitappError", "InputError", "RunCancelled", "RunFolderError"),
-    "files": ("check_npz", "check_torch_file", "inside", "is_regular", "open_lock", "present", "read_bytes",
-        "read_text"),
+    "files": ("MAX_MODEL_BYTES", "check_npz", "check_torch_file", "inside", "is_regular", "open_lock", "present",
+        "read_bytes", "read_text"),
     "hosts": ("LOOPBACK_NAMES", "host_allowed", "refusal"),
-    "imagesize": ("BitReader", "Declared", "UnknownSize", "av1_sequence_size", "declared_size",
-        "declared_size_of_file"),
-    "printable": ("PrintableFormatter", "is_printable", "printable"),
+    "imagesize": ("Declared", "UnknownSize", "declared_size", "declared_size_of_file"),
+    "printable": ("is_printable", "printable"),
     "progress": ("ProgressCallback", "ProgressEvent", "RunClock", "SFM_CHUNKS_TASK", "STAGES", "STAGE_NAMES",
         "TqdmProgress", "clock_text", "iterate", "no_progress"),
     "rules": ("BY_NAME", "COLUMNS", "FIT_GRID", "RULES", "Rule", "column_values", "rules_phrase"),

@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from .errors import WriteError
-from .files import inside
+from .files import check_npz, inside
 
 TMP_MARK = ".tmp-"
 # mkstemp makes files readable by their owner only; results are meant to be shared like any file.
@@ -94,12 +94,16 @@ def atomic_save_npz(path: Path, arrays: dict[str, np.ndarray], root: Path | None
 
 
 def load_npz(path: Path) -> dict[str, np.ndarray]:
+    """The arrays of an npz file; ValueError (or zipfile.BadZipFile) for one whose declared sizes are
+    too large or do not add up (``files.check_npz``), found before any array is unpacked."""
+    check_npz(path)
     with np.load(path, allow_pickle=False) as data:
         return {key: data[key] for key in data.files}
 
 
 def npz_damage(path: Path) -> str | None:
-    """Why the npz file at ``path`` cannot be read back whole (every member's CRC is checked), or None."""
+    """Why the npz file at ``path`` cannot be read back whole (its declared sizes, then every member's
+    CRC, are checked), or None."""
     import stat
 
     try:
@@ -108,6 +112,7 @@ def npz_damage(path: Path) -> str | None:
     except OSError as exc:
         return f"{type(exc).__name__}: {exc}"
     try:
+        check_npz(path)  # the sizes first: testing an 8 GB member's checksum took 48 s
         with zipfile.ZipFile(path) as archive:
             bad = archive.testzip()
     except (OSError, EOFError, zipfile.BadZipFile, ValueError) as exc:

@@ -1,12 +1,14 @@
 """Frames of a sequence: image folders and videos streamed one frame at a time, with the checks that
 keep a bad frame from becoming a traceback or a memory blow-up (unreadable files skipped and listed,
-a video cut short noted, frames over ``MAX_FRAME_PIXELS`` refused before they are decoded)."""
+a video cut short noted, frames over ``MAX_FRAME_PIXELS`` refused before they are decoded, and a
+video whose frames change size refused). Every image fruitapp decodes (frames, detect's photos,
+labelled images, label masks) goes through :func:`read_image` and its size rule."""
 
 from __future__ import annotations
 
 import logging
 import re
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -14,7 +16,9 @@ import cv2
 import numpy as np
 
 from ..core.errors import InputError
-from ..core.files import is_regular, present
+from ..core.files import is_regular, present, read_bytes
+from ..core.imagesize import Declared, UnknownSize, declared_size, declared_size_of_file
+from .videosize import coded_sizes
 
 log = logging.getLogger(__name__)
 
@@ -22,7 +26,11 @@ IMAGE_SUFFIXES = frozenset({".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".
 VIDEO_SUFFIXES = frozenset({".mp4", ".avi", ".mov", ".mkv", ".m4v", ".mpg", ".mpeg", ".webm"})
 MAX_FRAME_PIXELS = 40_000_000
 """Larger frames (8K video is 33 MP) are refused before they are decoded: a 12000x9000 frame took
-4.8 GB resident through the pipeline, and segmentation shrinks frames to 1280 px anyway."""
+4.8 GB resident through the pipeline, and segmentation shrinks frames to 1280 px anyway. The size is
+the one the file's header declares (``core.imagesize``, by its first bytes, whatever its suffix); a
+file whose size cannot be read there is not decoded."""
+MAX_IMAGE_FILE_BYTES = 512 * 1024 * 1024
+"""An image file larger than any ``MAX_FRAME_PIXELS`` frame needs (uncompressed 16-bit RGBA: 320 MB)."""
 
 
 def natural_key(name: str) -> tuple[tuple, str]:
@@ -95,47 +103,57 @@ class FrameSource:
 
 def read_image(path: Path, flags: int = cv2.IMREAD_COLOR, what: str = "image") -> np.ndarray:
     """Decode an image file (``(H, W, 3)`` uint8 BGR by default); an InputError names a missing or
-    unreadable file. ``flags`` are OpenCV's (e.g. ``cv2.IMREAD_GRAYSCALE`` for masks)."""
+    unreadable file. ``flags`` are OpenCV's (e.g. ``cv2.IMREAD_GRAYSCALE`` for masks). The size its
+    header declares (``core.imagesize``) is checked first: nothing above ``MAX_FRAME_PIXELS``, and
+    nothing whose size cannot be known, is decoded."""
+    data = np.frombuffer(read_bytes(path, lambda why: InputError(f"cannot read {what}: {why}", path),
+                                    limit=MAX_IMAGE_FILE_BYTES), dtype=np.uint8)
+    declared = _checked(lambda: declared_size(data), path, what)
     # imdecode over imread: works with any characters in the path and reports unreadable files.
     try:
-        data = np.fromfile(str(path), dtype=np.uint8)
-    except OSError as exc:
-        raise InputError(f"cannot read {what} ({exc.strerror})", path) from exc
-    _check_pixels(_header_size(data), path, what)
-    image = cv2.imdecode(data, flags) if data.size else None
+        image = cv2.imdecode(data, flags)
+    except cv2.error:  # OpenCV raises for some headers it refuses (a zero height), returns None for others
+        image = None
     if image is None:
-        raise InputError(f"not a readable {what}", path)
+        raise InputError(f"not a readable {what} (its {declared.format} data does not decode)", path)
+    if image.shape[0] * image.shape[1] > MAX_FRAME_PIXELS:  # a header that said less than the decoder found
+        _check_pixels(Declared(declared.format, image.shape[1], image.shape[0]), path, what)
     return image
 
 
-def _header_size(data: np.ndarray) -> tuple[int, int] | None:
-    """(width, height) from an encoded image's header, without decoding it; None if unknown."""
-    import io
-    import warnings
+def image_size(path: Path, what: str = "image") -> tuple[int, int]:
+    """``(width, height)`` from the file's header alone; the InputError of :func:`read_image` for a
+    file it would refuse (unreadable, of no known format, or above ``MAX_FRAME_PIXELS``)."""
+    if not is_regular(path):
+        raise InputError(f"cannot read {what}: not a regular file (a pipe, a device, a socket or a folder)", path)
+    declared = _checked(lambda: declared_size_of_file(path), path, what)
+    return declared.width, declared.height
 
-    from PIL import Image, UnidentifiedImageError
 
+def _checked(measure: Callable[[], Declared], path: Path, what: str) -> Declared:
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
-            with Image.open(io.BytesIO(data.tobytes())) as image:
-                return image.size
-    except Image.DecompressionBombError:  # Pillow's own limit, far above ours
-        return (MAX_FRAME_PIXELS + 1, 1)
-    except (UnidentifiedImageError, OSError, ValueError):
-        return None  # OpenCV may still read it, or says it cannot
+        declared = measure()
+    except UnknownSize as exc:
+        raise InputError(f"not a readable {what} ({exc})", path) from None
+    except OSError as exc:
+        raise InputError(f"cannot read {what} ({exc.strerror or exc})", path) from None
+    _check_pixels(declared, path, what)
+    return declared
 
 
 class FrameTooLarge(InputError):
     """An image above ``MAX_FRAME_PIXELS``: the sequence is refused, not the frame skipped."""
 
 
-def _check_pixels(size: tuple[int, int] | None, path: Path, what: str) -> None:
-    if size is not None and size[0] * size[1] > MAX_FRAME_PIXELS:
-        shown = f"{size[0]}x{size[1]} ({size[0] * size[1] / 1e6:.0f} MP)" if size[1] > 1 else "far too large"
-        raise FrameTooLarge(f"{what} is {shown}, above the "
-                         f"{MAX_FRAME_PIXELS // 1_000_000} MP this tool reads; downscale the frames first "
-                         "(and camera.json with them)", path)
+def _check_pixels(declared: Declared, path: Path, what: str) -> None:
+    if declared.pixels <= MAX_FRAME_PIXELS:
+        return
+    width, height = declared.width, declared.height
+    shown = f"{width}x{height} ({width * height / 1e6:.0f} MP)"
+    if declared.pixels > width * height:
+        shown += f" but decodes as {declared.pixels / 1e6:.0f} MP at once (its tiles or coded frames are larger)"
+    raise FrameTooLarge(f"{what} is {shown}, above the {MAX_FRAME_PIXELS // 1_000_000} MP this tool reads; "
+                        "downscale the frames first (and camera.json with them)", path)
 
 
 def image_files(folder: Path) -> list[Path]:
@@ -210,6 +228,34 @@ class ImageFolderSource(FrameSource):
         return out
 
 
+_CODED_SIZES: dict[tuple, tuple[str, list] | None] = {}
+"""The packet scan of each video (by path, size and modification time): a count opens a video once per stage."""
+
+
+def _check_coded_sizes(path: Path, opened: tuple[int, int]) -> None:
+    """Refuse a video whose packets declare frames of another size than its first (OpenCV would scale
+    them to it, unsaid) or above ``MAX_FRAME_PIXELS``, before any of them is decoded."""
+    st = path.stat()
+    key = (str(path), st.st_size, st.st_mtime_ns)
+    if key not in _CODED_SIZES:
+        _CODED_SIZES[key] = coded_sizes(path)
+    scan = _CODED_SIZES[key]
+    if not scan or not scan[1]:
+        return
+    codec, changes = scan
+    first = changes[0][1]
+    if first not in (opened, opened[::-1]):  # rotated by its metadata, or a header not read right
+        log.debug("%s: %s headers declare %dx%d, OpenCV opened %dx%d: sizes not checked", path, codec, *first, *opened)
+        return
+    for position, size in changes:
+        _check_pixels(Declared("video", *size), path, f"the video's frame_{position:06d}")
+    if len(changes) > 1:
+        position, size = changes[1]
+        raise InputError(f"the video's frames change size: {first[0]}x{first[1]} at first, {size[0]}x{size[1]} from "
+                         f"frame_{position:06d} on; OpenCV would scale them all to the first size, so fruitapp reads "
+                         "one frame size per video (one camera): re-encode it at one size, or cut it there", path)
+
+
 class VideoSource(FrameSource):
     """The frames of a video file (cv2.VideoCapture), every ``step``-th one."""
 
@@ -229,10 +275,11 @@ class VideoSource(FrameSource):
                 raise InputError("cannot open as a video", self.path)
             reported = int(capture.get(cv2.CAP_PROP_FRAME_COUNT))
             self.fps = float(capture.get(cv2.CAP_PROP_FPS)) or 0.0
-            _check_pixels((int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)), int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT))),
-                          self.path, "the video's frame")
+            opened = (int(capture.get(cv2.CAP_PROP_FRAME_WIDTH)), int(capture.get(cv2.CAP_PROP_FRAME_HEIGHT)))
+            _check_pixels(Declared("video", *opened), self.path, "the video's frame")
         finally:
             capture.release()
+        _check_coded_sizes(self.path, opened)
         if reported <= 0:
             # Some containers do not store a frame count: count by decoding once (grab, no decode).
             reported = self._count_frames()

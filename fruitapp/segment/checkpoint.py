@@ -23,6 +23,7 @@ import torch
 
 from ..core.atomic import atomic_write_bytes
 from ..core.errors import InputError
+from ..core.files import MAX_MODEL_BYTES, check_torch_file
 from .samples import Sample
 from .trainconfig import TrainConfig
 
@@ -80,6 +81,9 @@ def load_checkpoint(path: Path, made_with: dict[str, Any]) -> TrainState:
     if not path.is_file():
         raise InputError(f"no checkpoint to resume at {path}: the run finished, or never started; "
                          "train again without --resume")
+    # a compressed record would be inflated whole by torch first; a checkpoint holds the optimiser's state too
+    check_torch_file(path, lambda why: InputError(f"{path} is not a readable training checkpoint ({why}); delete "
+                                                  "it and train again without --resume"), limit=4 * MAX_MODEL_BYTES)
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # a truncated file, or not a checkpoint at all

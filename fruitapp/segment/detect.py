@@ -11,7 +11,8 @@ import numpy as np
 
 from ..core.config import SegmentConfig
 from ..core.errors import InputError
-from ..inputs.frames import IMAGE_SUFFIXES, image_files, read_image
+from ..inputs.frames import IMAGE_SUFFIXES, FrameTooLarge, image_files, read_image
+from ..inputs.frames import image_size as header_size
 from ..core.progress import ProgressCallback, iterate, no_progress
 from ..core.atomic import atomic_write_bytes, atomic_write_text
 from ..core.types import Detections
@@ -53,13 +54,12 @@ def draw_overlay(image_bgr: np.ndarray, detections: Detections) -> np.ndarray:
 
 def image_size(path: Path) -> tuple[int, int] | None:
     """``(width, height)`` from the file's header, without decoding it; None when unreadable (the
-    full decode then reports the error)."""
-    from PIL import Image, UnidentifiedImageError
-
+    full decode then reports the error). An image above the pixel limit is refused here."""
     try:
-        with Image.open(path) as image:
-            return image.size
-    except (OSError, UnidentifiedImageError, ValueError):
+        return header_size(path)
+    except FrameTooLarge:
+        raise
+    except InputError:
         return None
 
 

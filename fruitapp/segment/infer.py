@@ -20,6 +20,7 @@ import torch
 
 from ..core.config import SegmentConfig
 from ..core.errors import InputError
+from ..core.files import check_torch_file
 from ..core.types import Detections
 from .blobs import blobs_from_probability
 from .lite import LiteFCN8s
@@ -107,6 +108,8 @@ def load_model(path: str | Path | None = None) -> LoadedModel:
     if not path.is_file():
         hint = " (a shipped model is missing from the installation)" if path.parent == WEIGHTS else ""
         raise InputError(f"model file not found{hint}", path)
+    # Before torch inflates a record: a 4 MB file whose compressed record declared 1 GiB was unpacked whole.
+    check_torch_file(path, lambda why: InputError(f"not a fruitapp model file: {why}", path))
     try:
         data = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several types for foreign or damaged files

@@ -18,6 +18,7 @@ import json
 import logging
 import math
 import xml.parsers.expat
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,7 +27,7 @@ import numpy as np
 
 from ..core.errors import InputError
 from ..core.files import read_bytes, read_text
-from ..inputs.frames import image_files, read_image
+from ..inputs.frames import MAX_FRAME_PIXELS, image_files, image_size, read_image
 
 LABEL_SUFFIXES = (".txt", ".svg", ".png")
 
@@ -207,6 +208,9 @@ def read_svg_circles(path: str | Path, width: int | None = None, height: int | N
 def read_mask(path: str | Path, width: int | None = None, height: int | None = None) -> FruitLabels:
     """A mask PNG (non-zero = fruit); boxes are those of its connected components."""
     path = Path(path)
+    declared = image_size(path, what="mask image")  # a mask of another size is refused before it is decoded
+    if (width and declared[0] != width) or (height and declared[1] != height):
+        raise InputError(f"mask is {declared[0]}x{declared[1]} but its image is {width}x{height}", path)
     image = read_image(path, cv2.IMREAD_GRAYSCALE, what="mask image")
     if (width and image.shape[1] != width) or (height and image.shape[0] != height):
         raise InputError(f"mask is {image.shape[1]}x{image.shape[0]} but its image is {width}x{height}", path)
@@ -227,6 +231,9 @@ def _rle_polygons(segmentation: dict, height: int, width: int, where: str, path:
         raise InputError(f"{where}: a COCO RLE mask needs 'size': [height, width]", path) from None
     if size != [height, width]:
         raise InputError(f"{where}: RLE mask is {size[1]}x{size[0]} but its image is {width}x{height}", path)
+    if height * width > MAX_FRAME_PIXELS:  # decoded, it would take a byte a pixel; no image this large is read
+        raise InputError(f"{where}: RLE mask is {width}x{height} ({width * height / 1e6:.0f} MP), above the "
+                         f"{MAX_FRAME_PIXELS // 1_000_000} MP of any image fruitapp reads", path)
     try:
         counts = segmentation["counts"]
         rle = coco_mask.frPyObjects(segmentation, *size) if isinstance(counts, list) else \
@@ -242,9 +249,11 @@ def _rle_polygons(segmentation: dict, height: int, width: int, where: str, path:
     return polygons
 
 
-def read_coco(path: str | Path) -> dict[str, FruitLabels]:
+def read_coco(path: str | Path, image_sizes: Mapping[str, tuple[int, int]] | None = None) -> dict[str, FruitLabels]:
     """A COCO JSON file: labels keyed by image file stem. Polygons and RLE masks are used where given,
-    else boxes."""
+    else boxes. ``image_sizes`` (``(width, height)`` by stem, from the images' headers): only these
+    images' annotations are read, and one whose image is not the size the file says is refused before
+    any of its masks is decoded."""
     path = Path(path)
     text = read_text(path, lambda why: InputError(f"cannot read COCO file ({why})", path), limit=1 << 30)
     try:
@@ -265,6 +274,10 @@ def read_coco(path: str | Path) -> dict[str, FruitLabels]:
         size = (images[image["id"]]["width"], images[image["id"]]["height"])
         if not all(1 <= side <= 100_000 for side in size):
             raise InputError(f"images[{i}]: width and height must lie in 1..100000, got {size[0]}x{size[1]}", path)
+        actual = image_sizes.get(images[image["id"]]["stem"]) if image_sizes is not None else None
+        if actual is not None and actual != size:
+            raise InputError(f"images[{i}]: labels are for a {size[0]}x{size[1]} image, the image "
+                             f"{images[image['id']]['stem']} is {actual[0]}x{actual[1]}", path)
     for i, ann in enumerate(data["annotations"]):
         where = f"annotations[{i}]"
         image_id = ann.get("image_id") if isinstance(ann, dict) else None
@@ -272,6 +285,8 @@ def read_coco(path: str | Path) -> dict[str, FruitLabels]:
             raise InputError(f"{where}: image_id {ann.get('image_id') if isinstance(ann, dict) else ann!r} "
                              "is not in 'images'", path)
         entry = images[ann["image_id"]]
+        if image_sizes is not None and entry["stem"] not in image_sizes:
+            continue  # an image not in the folder: its labels are not used
         polygons = []
         segmentation = ann.get("segmentation")
         if isinstance(segmentation, dict):  # run-length encoded mask (iscrowd, or exported masks)
@@ -326,11 +341,6 @@ class LabelledImage:
     labels: FruitLabels
 
 
-def _image_size(path: Path) -> tuple[int, int]:
-    image = read_image(path, cv2.IMREAD_UNCHANGED)
-    return image.shape[1], image.shape[0]
-
-
 def load_labelled_images(images: str | Path, labels: str | Path, classes: set[int] | None = None) -> list[LabelledImage]:
     """Pair ``images/NAME.jpg|png`` with ``labels/NAME.txt|.svg|.png`` (or one COCO ``.json``).
 
@@ -345,10 +355,12 @@ def load_labelled_images(images: str | Path, labels: str | Path, classes: set[in
     found_images = image_files(images)
     if not found_images:
         raise InputError("no images in the folder", images)
+    # Sizes from the headers: an image or a label is checked against them before anything is decoded.
+    sizes = {p: image_size(p) for p in found_images}
     coco_files = [labels] if labels.is_file() else sorted(labels.glob("*.json"))
     coco: dict[str, FruitLabels] = {}
     for f in coco_files:
-        coco.update(read_coco(f))
+        coco.update(read_coco(f, {p.stem: size for p, size in sizes.items()}))
     stems = {p.stem for p in found_images}
     if labels.is_dir():
         for f in labels.iterdir():
@@ -356,7 +368,7 @@ def load_labelled_images(images: str | Path, labels: str | Path, classes: set[in
                 raise InputError(f"label file has no image named {f.stem}.* in {images}", f)
     out = []
     for image_path in found_images:
-        width, height = _image_size(image_path)
+        width, height = sizes[image_path]
         found = None
         if image_path.stem in coco:
             found = coco[image_path.stem]
