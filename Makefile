@@ -27,18 +27,17 @@ $(PY):
 # torch==2.13.0 first: it is the CPU build on this machine's disk; any other spec pulls a CUDA build.
 $(STAMP): pyproject.toml | $(PY)
 	$(PIP) install torch==2.13.0 2>&1 | $(QUIET_PIP)
-	$(PIP) install -e '.[app,dev]' 2>&1 | $(QUIET_PIP)
-	$(PIP) install --no-deps 'trackeval==1.3.0' 2>&1 | $(QUIET_PIP)
-	$(PY) -c "import fruitapp, torch, cv2, pycolmap, filterpy, voila, plotly, viser, motmetrics, trackeval"
+	$(PIP) install -e '.[app,dev,bytetrack]' 2>&1 | $(QUIET_PIP)
+	$(PIP) install --no-deps 'trackeval==1.3.0' 'trackers==2.6.1' 'supervision==0.31.3' 2>&1 | $(QUIET_PIP)
+	$(PY) -c "import fruitapp, torch, cv2, pycolmap, filterpy, voila, plotly, viser, motmetrics, trackeval, trackers, supervision"
 	touch $@
 
-# The generic trackers compared in bench/bench_trackers.py (without their opencv-python pin).
+# What the benchmarks add (the trackers they compare are in the main install).
 BENCH_STAMP := $(VENV)/.fruitapp-bench-installed
 bench-install: $(BENCH_STAMP)
 $(BENCH_STAMP): $(STAMP)
 	$(PIP) install -e '.[bench]' 2>&1 | $(QUIET_PIP)
-	$(PIP) install --no-deps 'trackers==2.6.1' 'supervision==0.31.3' 2>&1 | $(QUIET_PIP)
-	$(PY) -c "import trackers, supervision"
+	$(PY) -c "import av"
 	touch $@
 
 # Browser tests drive Debian's chromium (never a downloaded browser).

@@ -8,8 +8,9 @@ frames per second (detection excluded; KLT and camera-motion compensation includ
 
     python -m bench trackers DATASET [DATASET ...] --run-root /tmp/bench_runs
 
-Needs the bench extras: `make bench-install` (trackers, supervision, installed without their
-opencv-python dependency, which would clash with opencv-python-headless).
+The `trackers` and `supervision` packages are in the main install (`make install` adds them without
+their opencv-python dependency, which would clash with opencv-python-headless): ByteTrack is also
+fruitapp's second tracker (``track.method = "bytetrack"``, fruitapp/track/bytetrack.py).
 """
 
 from __future__ import annotations

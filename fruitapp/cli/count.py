@@ -8,8 +8,9 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from ..core.config import PRESETS, PipelineConfig
+from ..core.config import PRESETS, TRACK_METHODS, PipelineConfig
 from ..core.errors import ConfigError
+from ..core.printable import printable
 from .options import EXIT_ERROR, add_threshold_options, base_config, config_from_args, print_warnings, progress_bar
 
 def cmd_count(args: argparse.Namespace) -> int:
@@ -26,7 +27,7 @@ def cmd_count(args: argparse.Namespace) -> int:
     if not args.model:  # a model chosen for the dataset in the dashboard's Label tab counts it here too
         config, note = with_dataset_model(config, dataset.root)
         if note and not args.quiet:
-            print(note)
+            print(printable(note))  # names a model file in the dataset: any name
     overlap = args.overlap == "on"
     if overlap:
         wait_passively()
@@ -39,7 +40,7 @@ def cmd_count(args: argparse.Namespace) -> int:
     finally:
         progress.close()
     for tree, error in failed.items():
-        print(f"{tree}: FAILED ({error})", file=sys.stderr)
+        print(f"{tree}: FAILED ({printable(error)})", file=sys.stderr)
     print_warnings(results)
     if not args.quiet:
         for r in results:
@@ -61,7 +62,8 @@ def cmd_recount(args: argparse.Namespace) -> int:
     run = RunFolder(args.run)
     run.read_info()  # not a run folder: say so before anything else
     config = config_from_args(args, run.read_config(default=PipelineConfig()))
-    print_warnings(recount(run.path, config.correct, harvest=config.harvest))
+    print_warnings(recount(run.path, config.correct, harvest=config.harvest,
+                           note=lambda text: print(f"note: {printable(text)}", file=sys.stderr)))
     if not args.quiet:
         print(summary_text(run.read_summary()))
     return 0
@@ -123,6 +125,8 @@ def add_parsers(sub, common) -> None:
                    "(pretrained encoder, trained on red and green apples: better on near, partly hidden and green "
                    "fruit, 5-6 frames/s) or apples (as fast, trained on red and green apples)")
     p.add_argument("--frame-step", type=int, metavar="N", help="use every N-th frame")
+    p.add_argument("--tracker", choices=TRACK_METHODS, help="the tracker: paper (KLT + Kalman + Hungarian, the "
+                   "default) or bytetrack (the trackers package's ByteTrack on the same detections)")
     p.add_argument("--tree", action="append", metavar="NAME", help="count only this tree (repeatable)")
     p.add_argument("--force", action="store_true", help="recompute every stage, ignoring the cache")
     p.add_argument("--overlap", choices=("on", "off"), default="on",

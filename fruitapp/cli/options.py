@@ -83,6 +83,8 @@ def config_from_args(args: argparse.Namespace, base: PipelineConfig) -> Pipeline
 
         model = str(args.model) if str(args.model) in NAMED_MODELS else str(Path(args.model).resolve())
         config = dataclasses.replace(config, segment=dataclasses.replace(config.segment, model=model))
+    if getattr(args, "tracker", None):
+        config = dataclasses.replace(config, track=dataclasses.replace(config.track, method=args.tracker))
     if getattr(args, "frame_step", None) is not None:
         config = dataclasses.replace(config, input=dataclasses.replace(config.input, frame_step=args.frame_step))
     return config

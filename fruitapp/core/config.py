@@ -114,6 +114,10 @@ class SegmentConfig:
                f"must be >= 0 (0 = every image at every look), got {self.scale_search_frames}")
 
 
+TRACK_METHODS = ("paper", "bytetrack")
+"""The trackers ``TrackConfig.method`` chooses from (track/methods.py has one for each)."""
+
+
 @dataclass(frozen=True)
 class TrackConfig:
     """KLT optical flow + Kalman filter + Hungarian assignment (paper, "Tracking between frames")."""
@@ -135,8 +139,13 @@ class TrackConfig:
     max_missed: int = 0
     """Frames a track may go unmatched (carried on by its Kalman prediction) before it is lost.
     0 = the paper: a track is lost at its first missed detection."""
+    method: str = "paper"
+    """The tracker: "paper" (KLT + Kalman + Hungarian with the paper's cost; every field above) or
+    "bytetrack" (the ``trackers`` package's ByteTrack on the same detections, which reads none of
+    them: track/bytetrack.py)."""
 
     def __post_init__(self) -> None:
+        _check(self.method in TRACK_METHODS, "track.method", f"must be one of {', '.join(TRACK_METHODS)}, got {self.method!r}")
         _check(self.klt_window >= 3 and self.klt_window % 2 == 1, "track.klt_window",
                f"must be an odd number >= 3, got {self.klt_window}")
         _check(self.klt_levels >= 0, "track.klt_levels", f"must be >= 0, got {self.klt_levels}")

@@ -28,6 +28,7 @@ from ..core.atomic import atomic_save_npz, load_npz
 from ..core.config import PipelineConfig
 from ..count.counting import Counter, DetectionSummary, count_tree
 from ..core.errors import InputError
+from ..core.files import check_npz
 from ..inputs.datasets import Sequence
 from ..core.progress import STAGE_NAMES, ProgressCallback, ProgressEvent
 from ..core.types import CameraIntrinsics, Landmarks, SequenceDetections, SequenceTracks
@@ -195,6 +196,7 @@ def detection_summary(path: Path) -> DetectionSummary | None:
     """Frames, blobs per frame and inference scale of a cached detections stage, read without
     loading its blobs (an npz reads each array on demand); None when it cannot be read."""
     try:
+        check_npz(path)  # its declared sizes, before a member is unpacked
         with np.load(path, allow_pickle=False) as data:
             counts = np.asarray(data["counts"], dtype=np.float64).reshape(-1)
             scale = float(data["inference_scale"]) if "inference_scale" in data.files else 1.0
@@ -207,10 +209,11 @@ def detection_summary(path: Path) -> DetectionSummary | None:
 
 
 def track_sequence_stage(ctx: StageContext) -> SequenceTracks:
-    """Tracking stage: the paper's KLT + Kalman + Hungarian tracker over the cached detections."""
+    """Tracking stage: the tracker ``track.method`` names (the paper's KLT + Kalman + Hungarian by
+    default) over the cached detections."""
     import cv2
 
-    from ..track.tracker import track_sequence
+    from ..track.methods import track_with
 
     detections: SequenceDetections = ctx.upstream[DETECTIONS]
     source = ctx.sequence.open(step=ctx.config.input.frame_step)
@@ -220,7 +223,7 @@ def track_sequence_stage(ctx: StageContext) -> SequenceTracks:
         if done % 25 == 0:
             release_freed_memory()
 
-    return track_sequence(grays, detections, ctx.config.track, progress=progress)
+    return track_with(grays, detections, ctx.config.track, progress=progress)
 
 
 def _camera(ctx: StageContext, size: tuple[int, int] | None = None) -> CameraIntrinsics:
