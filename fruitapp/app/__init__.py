@@ -1,9 +1,10 @@
-"""The dashboard: its state and actions without widgets (controller, browse, speeds), the widgets and
+"""The dashboard: its state and actions without widgets (controller, browse, speeds, memory: what the
+user set, kept for the next visit), the widgets and
 tabs (dashboard, panels, treeview, rulespanel, yieldtab, labeltab, tunepanel, annotator with
 annotator.js, plotlywidget), and `fruitapp app`'s Voila server with its token, request checks and
 kernel cap (server).
 
-Modules: controller, browse, speeds, dashboard, panels, treeview, rulespanel, yieldtab, labeltab, tunepanel, annotator, plotlywidget, server.
+Modules: controller, memory, browse, speeds, dashboard, panels, treeview, rulespanel, yieldtab, labeltab, tunepanel, annotator, plotlywidget, server.
 """
 
 from __future__ import annotations

@@ -24,6 +24,7 @@ from ..core.progress import ProgressEvent
 from ..views.rowview import middle_frame
 from ..run.runfolder import RunFolder
 from ..run.session import LoadedRun, run_dir_for
+from .memory import PageMemory
 
 TREE_VIEW_WIDTH = 640
 
@@ -88,6 +89,9 @@ class Controller:
         self._crops: dict[str, dict[int, bytes]] = {}
         self._fates: dict[str, tuple] = {}  # tree -> (the view they were drawn from, its fates)
         self._positions = PositionsCache()
+        self.page: dict[str, str] = {}
+        """The tree and tab the page's user left the open run at (page.json), for the page to show again."""
+        self.memory = PageMemory(self.runs_dir, self.roots)
 
     # -- datasets -----------------------------------------------------------------------------------
 
@@ -112,9 +116,15 @@ class Controller:
         self.dataset = dataset
         self.loaded, self.views, self._frame, self._sources, self._crops, self._fates = None, {}, None, {}, {}, {}
         self.correct, self.harvest = CorrectConfig(), HarvestConfig()
+        self.page = {}
+        self.memory.remember_dataset(dataset.root)
         self.listener.on_opened(dataset, rows)
         self._reopen_cached()
         return True
+
+    def last_dataset(self) -> Path | None:
+        """The dataset opened last on this machine (a reload reopens it), if it is still under the roots."""
+        return self.memory.last_dataset()
 
     @property
     def run_path(self) -> Path:
@@ -190,8 +200,18 @@ class Controller:
     def _set_loaded(self, loaded: LoadedRun, note: str) -> None:
         self.loaded, self._frame, self._sources, self._crops, self._fates = loaded, None, {}, {}, {}
         self.correct, self.harvest = loaded.config.correct, loaded.config.harvest
+        self.correct, self.harvest, self.page, kept = self.memory.restore(loaded, self.correct, self.harvest)
         self.views = loaded.count(self.correct, self.harvest)
-        self.listener.on_loaded(note)
+        self.listener.on_loaded(f"{note} {kept}" if kept else note)
+
+    def remember(self, **page: str | None) -> None:
+        """Keep the tree or tab shown with the run (page.json), so a reload or a return shows them again."""
+        self.page.update({k: v for k, v in page.items() if v is not None})
+        self._save_page()
+
+    def _save_page(self) -> None:
+        if self.loaded is not None and (why := self.memory.save(self.loaded, self.correct, self.harvest, self.page)):
+            self.listener.on_error(why)
 
     # -- thresholds ---------------------------------------------------------------------------------
 
@@ -201,6 +221,7 @@ class Controller:
         self.correct = dataclasses.replace(self.correct, **changes)
         if self.loaded is not None:
             self.views = self.loaded.count(self.correct, self.harvest)
+            self._save_page()
         return self.views
 
     def fit(self, report=None):
@@ -221,6 +242,7 @@ class Controller:
         self.harvest = dataclasses.replace(self.harvest, **changes)
         if self.loaded is not None:
             self.views = self.loaded.count(self.correct, self.harvest)
+            self._save_page()
         return self.views
 
     # -- one tree -----------------------------------------------------------------------------------
@@ -290,24 +312,26 @@ class Controller:
     def export(self) -> ExportedReport | None:
         """counts.csv, summary.json and report.html into the run folder at the thresholds in use, and the
         exports (views.exports) named after the dataset and the date in ``RUN/exports`` (what the download
-        offers), each written only inside the run folder."""
-        from ..views.exports import (REPORT_THUMBNAIL_WIDTH, REPORT_THUMBNAILS, WRITERS, ExportInputs,
-                                     write_exports)
+        offers), each written only inside the run folder; None before a count."""
+        return _export(self) if self.loaded is not None else None
 
-        if self.loaded is None:
-            return None
-        self.loaded.save(self.correct, self.harvest)
-        views = self.loaded.count(self.correct, self.harvest)
-        thumbnails = {tree: jpeg for tree in list(views)[:REPORT_THUMBNAILS] if (jpeg := self.tree_frame_jpeg(
-            tree, middle_frame(self.loaded, tree), width=REPORT_THUMBNAIL_WIDTH, quality=70))}
-        inputs = ExportInputs(self.loaded, self.correct, self.harvest, views, _positions_for_export(self), thumbnails)
-        run = self.loaded.run.path
-        report = WRITERS["report"].render(inputs)  # made once: the run's report.html and its export are one file
-        WRITERS["report"].write(inputs, self.loaded.run.report_path, run, report)
-        written, skipped = write_exports(inputs, run / "exports", root=run, rendered={"report": report})
-        return ExportedReport(counts=written["csv"], report=written["report"], spreadsheet=written["xlsx"],
-                              trees_map=written.get("geojson"), map_note=skipped.get("geojson", "") or (
-                                  inputs.positions.left_off_note(views) if inputs.positions else ""))
+
+def _export(controller: Controller) -> ExportedReport:
+    from ..views.exports import REPORT_THUMBNAIL_WIDTH, REPORT_THUMBNAILS, WRITERS, ExportInputs, write_exports
+
+    loaded, correct, harvest = controller.loaded, controller.correct, controller.harvest
+    loaded.save(correct, harvest)
+    views = loaded.count(correct, harvest)
+    thumbnails = {tree: jpeg for tree in list(views)[:REPORT_THUMBNAILS] if (jpeg := controller.tree_frame_jpeg(
+        tree, middle_frame(loaded, tree), width=REPORT_THUMBNAIL_WIDTH, quality=70))}
+    inputs = ExportInputs(loaded, correct, harvest, views, _positions_for_export(controller), thumbnails)
+    run = loaded.run.path
+    report = WRITERS["report"].render(inputs)  # made once: the run's report.html and its export are one file
+    WRITERS["report"].write(inputs, loaded.run.report_path, run, report)
+    written, skipped = write_exports(inputs, run / "exports", root=run, rendered={"report": report})
+    return ExportedReport(counts=written["csv"], report=written["report"], spreadsheet=written["xlsx"],
+                          trees_map=written.get("geojson"), map_note=skipped.get("geojson", "") or (
+                              inputs.positions.left_off_note(views) if inputs.positions else ""))
 
 
 def _positions_for_export(controller: Controller):

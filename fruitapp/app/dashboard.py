@@ -134,8 +134,8 @@ class Dashboard(Listener, Quiet):
         self.tree_picker.observe(lambda change: self.select_tree(change["new"]), names="value")
         self.tabs.observe(lambda change: self._tab_picked(), names="selected_index")
         self._stale: set[int] = set()  # lazy tabs changed while hidden
-        if datasets:
-            self.open(str(datasets[0]))
+        if datasets:  # the dataset of the last visit (a reload comes back to it), else the first
+            self.open(str(self.controller.last_dataset() or datasets[0]))
         else:
             self.message.value = (f"<p>No dataset found under {html.escape(', '.join(map(str, self.controller.roots)))}. "
                                   "Type a folder path above, or start with <code>fruitapp app --data-root DIR</code>.</p>")
@@ -188,6 +188,8 @@ class Dashboard(Listener, Quiet):
             self.tabs_list[i].refresh()
         if i is not None:
             self.tabs_list[i].picked()
+            if not self.is_quiet:
+                self.controller.remember(tab=self.tabs_list[i].title)
 
     def show_tree(self, tree: str) -> None:
         """A bar clicked: that tree in the tree view."""
@@ -203,6 +205,8 @@ class Dashboard(Listener, Quiet):
         if not tree or self.controller.dataset is None:
             return
         self.selected_tree = tree
+        if not self.is_quiet:
+            self.controller.remember(tree=tree)
         self.dataset_tab.tree_changed(tree)
         self.tree_tab.tree_changed(tree)
         if self.controller.loaded is not None:
@@ -280,11 +284,19 @@ class Dashboard(Listener, Quiet):
         self.fit_panel.enable(True, sum(n is not None for n in loaded.info.ground_truth.values()))
         for tab in self.tabs_list:
             tab.loaded()
-        self.tabs.selected_index = self.tabs_list.index(self.counts_tab)
+        page = self.controller.page  # the tree and tab this run was left at, where there are
+        titles = [t.title for t in self.tabs_list]
+        with self.quiet():
+            if page.get("tree") in self.tree_picker.options:
+                self.tree_picker.value = page["tree"]
+            # a count ends on its table; a run opened again on the tab it was left at
+            reopened = note.startswith("Opened") and page.get("tab") in titles
+            self.tabs.selected_index = titles.index(page["tab"]) if reopened else self.tabs_list.index(self.counts_tab)
         shown = html.escape(printable(loaded.run.path))
         self.status.value = f"<b>{html.escape(note)}</b> Run folder: <code>{shown}</code>"
         self.select_tree(self.tree_picker.value)
         self.refresh()
+        self._tab_picked()  # a tab shown again by the quiet switch above draws itself
 
     def on_run_finished(self) -> None:
         self.run_button.disabled, self.cancel_button.disabled = False, True

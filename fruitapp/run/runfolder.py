@@ -54,6 +54,8 @@ REPORT = "report.html"
 LOCK = ".lock"
 HISTORY = "history.json"
 HISTORY_LENGTH = 20
+PAGE = "page.json"
+"""What the dashboard's user set for this run: the rules, the yield settings, the tree and tab shown."""
 """The counts kept in history.json: what each of the last counts gave, and with what settings."""
 
 
@@ -335,6 +337,22 @@ class RunFolder:
         except (RunFolderError, json.JSONDecodeError, RecursionError):
             return []
         return [e for e in history if isinstance(e, dict)] if isinstance(history, list) else []
+
+    def write_page(self, state: dict[str, Any]) -> None:
+        """Keep what the page's user set (rules, tree, tab) with the run, through the one safe writer."""
+        atomic_write_json(self.path / PAGE, state, self.path)
+
+    def read_page(self) -> dict[str, Any]:
+        """What :meth:`write_page` kept; empty when there is none or it is damaged (the page then starts
+        from the run's own rules)."""
+        path = self.path / PAGE
+        if not path.exists():
+            return {}
+        try:
+            state = json.loads(self._read(path, "page settings"))
+        except (RunFolderError, json.JSONDecodeError, RecursionError):
+            return {}
+        return state if isinstance(state, dict) else {}
 
     def read_counts(self) -> list[TreeResult]:
         return read_counts(_run_file(self.path, self.counts_path))
