@@ -229,7 +229,8 @@ def test_no_stale_number_on_any_tab_through_a_random_walk(tmp_path, rendered_orc
                     raise
                 if move.startswith(("open", "reload")) and name in saved:
                     assert rows == saved[name], (f"step {k + 1}: {move}", rows, saved[name], taken)
-                if move == "count" or name not in saved and rows is not None:
+                # a count, or rules tuned, is what the dataset opens with from now on (page.json keeps them)
+                if move == "count" or move.startswith("size") or name not in saved and rows is not None:
                     saved[name] = rows
             print("the walk:", "; ".join(taken))
             # seed 7's first 16 steps: a reload, opens of all three datasets, a count of a dataset counted

@@ -13,7 +13,7 @@ __all__, __getattr__ = public_face(__name__, {
     "batch": ("count_dataset_distributed", "count_trees"),
     "pipeline": ("WAIT_POLICY", "count_dataset", "overlap_pays", "recount", "wait_passively"),
     "runfolder": ("RunFolder",),
-    "session": ("LoadedRun", "run_dir_for"),
+    "session": ("LoadedRun", "default_runs_dir", "run_dir_for"),
     "split": ("blob_areas_per_frame", "gaps_to_ranges", "near_row_counts", "read_ranges",
         "write_dataset_from_video", "write_trees_csv"),
     "stages": ("DEFAULT_STAGES", "Pipeline", "SCALE_PROBE_FRAMES", "detection_summary"),
