@@ -59,11 +59,12 @@ def merge_chunks(names: list[str], pieces: list[SfmResult]) -> tuple[SfmResult, 
     modes = [p.mode for p in used]
     points, errors = best.joined_points()
     weights = np.array([max(len(p.points), 1) for p in used], np.float64)
+    # a tie goes to the first chunk's mode: a set of strings has another order in each process
     result = SfmResult(
         image_names=list(names), registered=best.registered, cam_from_world=best.cam_from_world, points=points,
         point_error=errors, observations=best.observations, models=sum(p.models for p in pieces),
         mean_reprojection_error=float(np.average([p.mean_reprojection_error for p in used], weights=weights)),
-        mode=max(set(modes), key=modes.count), features_per_image=float(np.mean([p.features_per_image for p in used])),
+        mode=max(dict.fromkeys(modes), key=modes.count), features_per_image=float(np.mean([p.features_per_image for p in used])),
         stage_seconds={k: sum(p.stage_seconds.get(k, 0.0) for p in pieces) for k in ("features", "matching", "mapping")})
     parts = [f"{len(pieces)} chunks merged into one frame"]
     if len(used) < len(pieces):

@@ -3,6 +3,14 @@
 The intrinsics are known (camera.json) and kept fixed: a camera sliding sideways along a row cannot
 pin down its focal length, so refining it lets the model drift. The largest reconstruction is kept.
 COLMAP's glog output is quieted unless ``FRUITAPP_COLMAP_VERBOSE`` is set.
+
+A count repeats: the same frames and settings give the same model (:data:`RANDOM_SEED`). COLMAP's
+worker threads made three things depend on which thread finished first: image ids (given in the
+order the extraction threads finished; the mapper's choices of initial pair and next image break
+ties by id), each pair's two-view RANSAC (unseeded, it drew from its worker thread's random stream,
+so from the pairs that thread verified before) and the mapper's parallel RANSAC and bundle
+adjustment. So the images are put in the database in order before extraction, every RANSAC is
+seeded, and the mapper runs on one thread; extraction and matching keep their threads.
 """
 
 from __future__ import annotations
@@ -19,6 +27,7 @@ import cv2
 import numpy as np
 
 from fruitapp.core.config import SfmConfig
+from fruitapp.core.files import check_npz
 from fruitapp.sfm.fruitfocus import background_colour, fruit_focused
 from fruitapp.core.progress import ProgressEvent, no_progress
 from fruitapp.sfm.merge import extended, unregistered_ends
@@ -100,6 +109,7 @@ class CachedSfm:
     def __init__(self, path: Path):
         self._path = Path(path)
         self._full: SfmResult | None = None
+        check_npz(self._path)  # its declared sizes, before a member is unpacked
         with np.load(self._path, allow_pickle=False) as data:
             self.mode = str(data["mode"])
             self.message = str(data["message"])
@@ -150,7 +160,11 @@ class ColmapOptions:
     pairing: object
     matching: object
     mapping: object
+    verification: object
 
+
+RANDOM_SEED = 0
+"""Seeds COLMAP's every RANSAC (each call starts from it, whatever thread runs it) and the mapper."""
 
 MAX_FEATURES = 4096
 """SIFT features kept per image by default (a fruit-focused image has about a quarter of that)."""
@@ -179,13 +193,17 @@ def colmap_options(camera: CameraIntrinsics, *, first_octave: int, max_features:
     matching = pycolmap.FeatureMatchingOptions()
     matching.num_threads = threads
     matching.use_gpu = False
+    verification = pycolmap.TwoViewGeometryOptions()
+    verification.ransac.random_seed = RANDOM_SEED  # unseeded, a pair's inliers depended on its worker thread
     mapping = pycolmap.IncrementalPipelineOptions()
     mapping.ba_refine_focal_length = False
     mapping.ba_refine_principal_point = False
     mapping.ba_refine_extra_params = False
-    mapping.num_threads = threads
-    mapping.random_seed = 0
-    return ColmapOptions(reader, extraction, pairing, matching, mapping)
+    # One thread: its parallel RANSAC (structure-less registration) and multi-threaded bundle adjustment
+    # do not repeat, even seeded; it is the least of SfM's time
+    mapping.num_threads = 1
+    mapping.random_seed = RANDOM_SEED
+    return ColmapOptions(reader, extraction, pairing, matching, mapping, verification)
 
 
 def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, image_names: Sequence[str] | None = None,
@@ -217,6 +235,9 @@ def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, im
                                  threads=threads, max_image_size=max_image_size, mask_dir=mask_dir)
     times = [time.perf_counter()]
     progress(ProgressEvent("sfm", 0, 3, tree=tree, unit="step", message="features"))
+    # ids in name order: extraction itself gives them in the order its threads finish
+    pycolmap.Database.open(str(database)).close()
+    pycolmap.import_images(database, image_dir, pycolmap.CameraMode.SINGLE, names, options.reader)
     pycolmap.extract_features(database, image_dir, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
                               reader_options=options.reader, extraction_options=options.extraction,
                               device=pycolmap.Device.cpu)
@@ -233,7 +254,7 @@ def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, im
         return result
     progress(ProgressEvent("sfm", 1, 3, tree=tree, unit="step", message="matching"))
     pycolmap.match_sequential(database, matching_options=options.matching, pairing_options=options.pairing,
-                              device=pycolmap.Device.cpu)
+                              verification_options=options.verification, device=pycolmap.Device.cpu)
     times.append(time.perf_counter())
     progress(ProgressEvent("sfm", 2, 3, tree=tree, unit="step", message="mapping"))
     models = pycolmap.incremental_mapping(database, image_dir, work_dir / "sparse", options=options.mapping)

@@ -24,7 +24,7 @@ from collections.abc import Iterable
 import cv2
 import numpy as np
 
-from .colmap import SfmResult
+from .colmap import RANDOM_SEED, SfmResult
 from .merge import centres, turn_degrees
 from ..core.types import CameraIntrinsics
 
@@ -129,6 +129,8 @@ class _PoseFit:
                                              params=[camera.fx, camera.fy, camera.cx, camera.cy])
         self.estimation = pycolmap.AbsolutePoseEstimationOptions()
         self.estimation.ransac.max_error = MAX_ERROR_PX
+        # unseeded, each fit drew on from the fits this thread made before (another tree, another count)
+        self.estimation.ransac.random_seed = RANDOM_SEED
         self.refinement = pycolmap.AbsolutePoseRefinementOptions()
         self.refinement.refine_focal_length = False
         self.refinement.refine_extra_params = False
