@@ -8,7 +8,6 @@ a file (tests/ is not a package; hence named tuples, which need no entry in sys.
 
 from __future__ import annotations
 
-import os
 import shutil
 import struct
 import subprocess
@@ -49,36 +48,31 @@ class Outcome(NamedTuple):
     peak_mb: float
 
 
+SPAWN_AND_MEASURE = """
+import json, os, sys
+devnull = os.open(os.devnull, os.O_WRONLY)
+pid = os.posix_spawn(sys.argv[1], sys.argv[1:], os.environ, file_actions=[(os.POSIX_SPAWN_DUP2, devnull, 1)])
+_, status, usage = os.wait4(pid, 0)
+print(json.dumps([os.waitstatus_to_exitcode(status), usage.ru_maxrss]))
+"""
+"""A small Python that starts the command and reports its exit and peak. A child forked straight from
+the test process would count the test process's own memory (hundreds of MB once a long test run has
+grown) in its ru_maxrss until it execs; started from this small one, the command's peak is its own."""
+
+
 def run_case(case: Case, timeout: float = 600) -> Outcome:
     """Run the case's command in a child process: its exit code, its stderr, and its own peak resident
-    memory from ``os.wait4`` (ru_maxrss, KiB on Linux)."""
+    memory (ru_maxrss, KiB on Linux, measured by :data:`SPAWN_AND_MEASURE`)."""
+    import json
     import tempfile
 
     with tempfile.TemporaryFile("w+") as err:
-        child = subprocess.Popen([sys.executable, "-m", "fruitapp.cli", *case.argv, "-q"], cwd=REPO,
-                                 stdout=subprocess.DEVNULL, stderr=err, text=True)
-        try:
-            _, status, usage = _wait4(child.pid, timeout)
-        except TimeoutError:
-            child.kill()
-            child.wait()
-            raise
-        child.returncode = os.waitstatus_to_exitcode(status)
+        done = subprocess.run([sys.executable, "-c", SPAWN_AND_MEASURE, sys.executable, "-m", "fruitapp.cli",
+                               *case.argv, "-q"], cwd=REPO, stdout=subprocess.PIPE, stderr=err, text=True,
+                              timeout=timeout, check=True)
+        exit_code, peak_kib = json.loads(done.stdout)
         err.seek(0)
-        return Outcome(child.returncode, err.read(), usage.ru_maxrss / 1024)
-
-
-def _wait4(pid: int, timeout: float):
-    import time
-
-    deadline = time.monotonic() + timeout
-    while True:
-        done, status, usage = os.wait4(pid, os.WNOHANG)
-        if done:
-            return done, status, usage
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"fruitapp (pid {pid}) still running after {timeout} s")
-        time.sleep(0.05)
+        return Outcome(exit_code, err.read(), peak_kib / 1024)
 
 
 def one_line(outcome: Outcome) -> bool:
