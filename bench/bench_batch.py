@@ -12,8 +12,8 @@ import tempfile
 from pathlib import Path
 
 from bench.common import size, stage_seconds, stopwatch
-from fruitapp.run.batch import count_dataset_distributed
 from fruitapp.core.config import PipelineConfig, SegmentConfig
+from fruitapp.run.batch import count_dataset_distributed
 from fruitapp.synth import preset, render_dataset
 
 

@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 
 from bench.common import label_tracks
+from fruitapp.core.atomic import load_npz
 from fruitapp.core.config import CorrectConfig, PipelineConfig
+from fruitapp.core.types import Landmarks, Reason, SequenceTracks
 from fruitapp.count.correct import correct
 from fruitapp.metrics.counts import count_metrics
 from fruitapp.metrics.mot import read_mot
-from fruitapp.core.atomic import load_npz
-from fruitapp.core.types import Landmarks, Reason, SequenceTracks
 
 
 def load(run: Path):

@@ -15,7 +15,7 @@ import argparse
 import re
 from dataclasses import dataclass
 
-from bench.common import APPLES_MODEL, ACCURATE_MODEL, FAST_MODEL, RESULTS
+from bench.common import ACCURATE_MODEL, APPLES_MODEL, FAST_MODEL, RESULTS
 
 NOT_MEASURED = "not measured"
 TARGETS = {"red": ">= 0.88", "green": ">= 0.85", "green 30": ">= 0.88", "pears 10": ">= 0.75", "pears 30": ">= 0.80",

@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 
 from bench.bench_correction import load
-from fruitapp.count.correct import correct
 from fruitapp.core.types import Reason
+from fruitapp.count.correct import correct
 
 
 def main() -> None:

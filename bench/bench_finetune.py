@@ -26,8 +26,8 @@ import numpy as np
 from bench.common import GREEN_APPLES, apple_sets_split, changed, pear_items, stopwatch
 from fruitapp.segment.infer import SHIPPED_MODEL, load_model
 from fruitapp.segment.labels import FruitLabels, LabelledImage
-from fruitapp.segment.train import train_to_file, TrainConfig, validation_scales
 from fruitapp.segment.samples import group_of, load_samples
+from fruitapp.segment.train import TrainConfig, train_to_file, validation_scales
 from fruitapp.segment.validate import evaluate_samples
 
 TEST_TREES = 3

@@ -61,8 +61,8 @@ def scale_search(data: Path) -> None:
 
     from fruitapp.core.config import PipelineConfig
     from fruitapp.inputs.frames import image_files, read_image
-    from fruitapp.segment import infer
     from fruitapp.run.stages import SCALE_PROBE_FRAMES
+    from fruitapp.segment import infer
 
     segmenter = infer.Segmenter.from_config(PipelineConfig().segment)
     every_look = segmenter.config

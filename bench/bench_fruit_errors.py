@@ -27,6 +27,7 @@ import argparse
 import statistics
 from pathlib import Path
 
+from bench.common import changed, size
 from fruitapp.core.config import PRESETS, CorrectConfig, PipelineConfig, SegmentConfig
 from fruitapp.count.counting import track_fates
 from fruitapp.metrics.fruits import SEEN_CLASSES, FruitErrors, fruit_errors, match_observations, peak_visibility
@@ -36,8 +37,6 @@ from fruitapp.run.session import LoadedRun
 from fruitapp.synth import preset as synth_preset
 from fruitapp.synth import render_dataset, render_row_dataset
 from fruitapp.synth.dataset import read_truth
-
-from bench.common import changed, size
 
 WORK = Path("/tmp/fruitapp-bench/fruit_errors")
 

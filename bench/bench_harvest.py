@@ -25,9 +25,9 @@ from pathlib import Path
 import numpy as np
 
 from fruitapp.core.config import HarvestConfig
+from fruitapp.core.types import Reason
 from fruitapp.count.harvest import SOURCE_CALIPER_TREE, harvest, sphere_grams
 from fruitapp.run.session import LoadedRun
-from fruitapp.core.types import Reason
 
 
 def truth_of(tree_dir: Path) -> tuple[dict[int, dict], dict[int, np.ndarray]]:
@@ -110,7 +110,7 @@ def main() -> None:
     print("| run | tree | scale source | fruit matched | mean diameter mm | truth mm | error | kg | truth kg | "
           "kg error | kg error at the true count |")
     print("| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
-    for run, tree, name, n, mean, truth, kg, tkg, kg_true_count, count, true_count in rows:
+    for run, tree, name, n, mean, truth, kg, tkg, kg_true_count, _count, _true_count in rows:
         print(f"| {run} | {tree} | {name} | {n} | {mean:.1f} | {truth:.1f} | {100 * (mean - truth) / truth:+.1f}% | "
               f"{kg:.2f} | {tkg:.2f} | {100 * (kg - tkg) / tkg:+.1f}% | {100 * (kg_true_count - tkg) / tkg:+.1f}% |")
     print()

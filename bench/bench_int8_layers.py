@@ -27,11 +27,11 @@ import cv2
 import numpy as np
 
 from fruitapp.core.config import preset
+from fruitapp.run.stages import SCALE_PROBE_FRAMES
 from fruitapp.segment import network
 from fruitapp.segment.blobs import blobs_from_probability
 from fruitapp.segment.infer import Segmenter, load_model, spread_sample
 from fruitapp.segment.network import Network
-from fruitapp.run.stages import SCALE_PROBE_FRAMES
 
 SEGMENT = dataclasses.replace(preset("realtime").segment, precision="int8")  # the preset's, in int8 wherever it runs
 KEPT_ROW_STEP = network.OBSERVED_ROW_STEP
@@ -67,7 +67,7 @@ def tree_costs(trees: list, precision: str) -> tuple[float, float, float]:
         seg = Segmenter(load_model(SEGMENT.model).model, dataclasses.replace(SEGMENT, precision=precision))
         detect_at = seg._detect_at
         calls = []
-        seg._detect_at = lambda *a, **kw: (calls.append(1), detect_at(*a, **kw))[1]
+        seg._detect_at = lambda *a, calls=calls, detect_at=detect_at, **kw: (calls.append(1), detect_at(*a, **kw))[1]
         started = time.perf_counter()
         seg.set_sequence_scale(probes, focal_px=None)
         searched = time.perf_counter() - started

@@ -27,15 +27,15 @@ from scipy.spatial.transform import Rotation, Slerp
 
 from fruitapp.core.atomic import load_npz
 from fruitapp.core.config import CorrectConfig
+from fruitapp.core.types import CameraIntrinsics, SequenceTracks
 from fruitapp.count.counting import count_tree
-from fruitapp.inputs.frames import read_image
 from fruitapp.inputs.datasets import read_camera
+from fruitapp.inputs.frames import read_image
+from fruitapp.sfm.colmap import SfmResult, model_image_name
 from fruitapp.sfm.keyframes import interpolate_poses
 from fruitapp.sfm.landmarks import MIN_POINTS, localize, points_on_fruit, robust_mean
-from fruitapp.sfm.register import register_between
-from fruitapp.sfm.colmap import SfmResult, model_image_name
 from fruitapp.sfm.merge import centres, similarity_between
-from fruitapp.core.types import CameraIntrinsics, SequenceTracks
+from fruitapp.sfm.register import register_between
 
 
 def straight_lines(cam_from_world: np.ndarray, registered: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -152,7 +152,7 @@ def main() -> None:
                       line_model, between, tracks, camera)),
                   "registered": dataclasses.replace(keyed, cam_from_world=registered, registered=filled)}
 
-        def counted(tr: SequenceTracks, model: SfmResult) -> tuple[int, int]:
+        def counted(tr: SequenceTracks, model: SfmResult, tree=tree, camera=camera) -> tuple[int, int]:
             view = count_tree(tree, {"tracks": tr, "landmarks": localize(tr, model, camera), "sfm": model},
                               CorrectConfig(), None)
             return view.result.corrected, view.result.rejected.get("duplicate", 0)

@@ -22,14 +22,14 @@ from pathlib import Path
 import numpy as np
 
 from bench.common import size, stopwatch, truth_boxes
-from fruitapp.core.config import PipelineConfig
-from fruitapp.metrics.detection import DetectionMetrics, match_detections
-from fruitapp.inputs.datasets import open_dataset
 from fruitapp.adapt.labelstore import choose_model, save_frame_labels, with_dataset_model
+from fruitapp.adapt.tuning import LabelSession, fine_tune_dataset
+from fruitapp.core.config import PipelineConfig
+from fruitapp.inputs.datasets import open_dataset
+from fruitapp.metrics.detection import DetectionMetrics, match_detections
 from fruitapp.run.pipeline import count_dataset
 from fruitapp.run.session import LoadedRun
 from fruitapp.synth import preset, render_dataset
-from fruitapp.adapt.tuning import LabelSession, fine_tune_dataset
 
 VISIBLE = 0.25
 LABEL_COUNTS = (3, 5, 10)

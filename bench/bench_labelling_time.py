@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from bench.common import DEMO, tests_module, truth_boxes
-from fruitapp.inputs.datasets import open_dataset
 from fruitapp.adapt.labelstore import read_frame_labels
+from fruitapp.inputs.datasets import open_dataset
 
 MENTAL, POINT, CLICK, KEY, LOOK = 1.35, 1.1, 0.2, 0.28, 0.3
 VISIBLE = 0.25
@@ -44,7 +44,7 @@ def truth(tree_folder: Path, frame: int) -> np.ndarray:
 def plan(guesses: list[tuple[float, float, float]], boxes: np.ndarray) -> tuple[list[int], list[tuple], int]:
     """(guesses to delete, fruit to add as (x, y, r), adds that land inside a kept guess)."""
     kept, used = set(), set()
-    for g, (x, y, r) in sorted(enumerate(guesses), key=lambda item: item[1][2]):
+    for g, (x, y, _r) in sorted(enumerate(guesses), key=lambda item: item[1][2]):
         for k, (x1, y1, x2, y2) in enumerate(boxes):
             if k not in used and x1 <= x <= x2 and y1 <= y <= y2:
                 kept.add(g)
@@ -116,7 +116,7 @@ def main() -> None:
                     page.mouse.click(svg["x"] + x * scale, svg["y"] + y * scale, button="right")
                     actions += 1
                     page.wait_for_timeout(60)
-                for x, y, r in add:  # click each missed fruit (on ground free of circles)
+                for x, y, _r in add:  # click each missed fruit (on ground free of circles)
                     circles = page.evaluate(CIRCLES)
                     if any(np.hypot(x - cx, y - cy) <= cr * 1.1 for cx, cy, cr in circles):
                         continue  # needs a shrink first: counted as two actions in the estimate

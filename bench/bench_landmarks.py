@@ -38,11 +38,11 @@ def main() -> None:
             camera_file = loaded.dataset / unit / "camera.json"
             camera = (CameraIntrinsics(**json.loads(camera_file.read_text())) if camera_file.is_file()
                       else CameraIntrinsics.guess(*outputs["detections"].image_size))
-            seconds, both = _seconds(lambda: landmarks_module.localize(tracks, sfm, camera))
+            seconds, both = _seconds(lambda t=tracks, s=sfm, c=camera: landmarks_module.localize(t, s, c))
             reach = landmarks_module.REJOIN_REACH
             landmarks_module.REJOIN_REACH = 0.0
             try:
-                near_seconds, near = _seconds(lambda: landmarks_module.localize(tracks, sfm, camera))
+                near_seconds, near = _seconds(lambda t=tracks, s=sfm, c=camera: landmarks_module.localize(t, s, c))
             finally:
                 landmarks_module.REJOIN_REACH = reach
             done = run / "trees" / unit / "sfm.done.json"

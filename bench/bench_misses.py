@@ -31,10 +31,10 @@ import numpy as np
 
 from bench.common import apple_split
 from fruitapp.core.config import SegmentConfig
+from fruitapp.core.types import Detections
 from fruitapp.metrics.detection import DetectionMetrics, detection_matches, match_detections
 from fruitapp.segment.blobs import blobs_from_probability
 from fruitapp.segment.infer import Segmenter, load_model
-from fruitapp.core.types import Detections
 from fruitapp.segment.samples import load_samples, scaled_bgr
 
 UNSEEN_BELOW = 0.3

@@ -24,14 +24,14 @@ from pathlib import Path
 import numpy as np
 
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # as `fruitapp count` sets it for an overlapped count
-from bench.common import label_tracks, rendered_orchard, stage_seconds, stopwatch, fit_similarity  # noqa: E402
+from bench.common import fit_similarity, label_tracks, rendered_orchard, stage_seconds, stopwatch  # noqa: E402
 from fruitapp.core.atomic import load_npz  # noqa: E402
 from fruitapp.core.config import PipelineConfig  # noqa: E402
 from fruitapp.core.config import preset as config_preset  # noqa: E402
+from fruitapp.core.types import Landmarks, SequenceTracks  # noqa: E402
 from fruitapp.metrics.mot import read_mot  # noqa: E402
 from fruitapp.run.pipeline import count_dataset  # noqa: E402
 from fruitapp.synth import preset  # noqa: E402
-from fruitapp.core.types import Landmarks, SequenceTracks  # noqa: E402
 
 
 def sfm_setting(config: PipelineConfig, **changes) -> PipelineConfig:

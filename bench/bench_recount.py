@@ -26,8 +26,8 @@ def main() -> None:
     for run in args.runs:
         loaded = LoadedRun(run)
         configs = iter([CorrectConfig(size_min=0.3 + 0.02 * i) for i in range(args.repeat + 5)])
-        in_memory = per_call_ms(lambda: loaded.count(next(configs)), args.repeat, warmup=0, reduce=statistics.median_high)
-        disk = per_call_ms(lambda: recount(run, next(configs)), 5, warmup=0, reduce=statistics.median_high)
+        in_memory = per_call_ms(lambda loaded=loaded, configs=configs: loaded.count(next(configs)), args.repeat, warmup=0, reduce=statistics.median_high)
+        disk = per_call_ms(lambda run=run, configs=configs: recount(run, next(configs)), 5, warmup=0, reduce=statistics.median_high)
         views = loaded.count()
         counted = sum(v.result.uncorrected for v in views.values())
         print(f"| {run.name} | {len(views)} | {counted} | {in_memory:.1f} | {disk:.1f} |")

@@ -22,10 +22,26 @@ FILES = ["tests/test_bad_inputs.py", "tests/test_fuzz.py", "tests/test_fuzz_read
          "tests/test_runfolder.py", "tests/test_config.py", "tests/test_cli.py", "tests/test_pipeline.py",
          "tests/test_links_and_types.py", "tests/test_csv_limits.py", "tests/test_formula_cells.py",
          "tests/test_tree_names.py", "tests/test_table_values.py", "tests/test_local_servers.py",
-         "tests/test_hostile_memory.py"]
+         "tests/test_hostile_memory.py", "tests/test_hostile_writes.py", "tests/test_hostile_requests.py",
+         "tests/test_escapes.py", "tests/test_hostile_runs.py", "tests/test_reproducible.py", "tests/test_page_memory.py"]
 CLASSES = [  # (class, words in a test's name); the first match wins
     ("intrusion: token, Host, Origin, kernel cap, served files", ("stranger", "kernel", "own_names", "host", "origin",
-                                                                  "serves_no_files", "map", "outside_the_data")),
+                                                                  "serves_no_files", "map", "outside_the_data",
+                                                                  "other_sites", "framed", "traversal")),
+    ("small files declaring gigabytes (read before decoding)", ("gigabytes", "declaring", "declared", "compressed_record",
+                                                                "size_cannot_be_known", "rle_mask", "headers_give",
+                                                                "frames_change_size", "from_its_header")),
+    ("exports and stages written only where they should", ("planted", "exports_folder", "linked_out_of_the_run",
+                                                          "linked_out_of_the_dataset", "temporary")),
+    ("names and paths shown escaped (terminal, log, page)", ("escape", "crafted_name", "shown_by_one_rule", "nul",
+                                                             "crafted_error", "log_lines")),
+    ("a run bound to its dataset; rows, positions, the same count twice", ("another_dataset", "dataset_changed",
+                                                                           "fingerprint", "side_table", "spans",
+                                                                           "between_two_trees", "meridian",
+                                                                           "no_line_in_positions", "writes_the_run_folder",
+                                                                           "counted_twice", "changed_dataset",
+                                                                           "map_file_leaves_off", "hand_counts")),
+    ("the page's settings kept (page.json, last dataset)", ("page_file", "last_dataset", "survive", "reset_to_defaults")),
     ("links out, pipes, devices and file sizes", ("link", "pipe", "any_kind", "gigabytes", "wrong_type", "no_file",
                                                   "lock")),
     ("formula cells in CSV and XLSX", ("formula",)),
@@ -40,7 +56,10 @@ CLASSES = [  # (class, words in a test's name); the first match wins
     ("config and command-line values", ("config", "set", "step", "workers", "argument", "option", "ranges", "mot")),
 ]
 HARDENING_FILES = {"tests/test_links_and_types.py", "tests/test_csv_limits.py", "tests/test_formula_cells.py",
-                   "tests/test_tree_names.py", "tests/test_table_values.py", "tests/test_local_servers.py"}
+                   "tests/test_tree_names.py", "tests/test_table_values.py", "tests/test_local_servers.py",
+                   "tests/test_hostile_memory.py", "tests/test_hostile_writes.py", "tests/test_hostile_requests.py",
+                   "tests/test_escapes.py", "tests/test_hostile_runs.py", "tests/test_reproducible.py",
+                   "tests/test_page_memory.py"}
 """Files of hostile and boundary inputs only: every test in them counts."""
 FUZZ_EXAMPLES = {"tests/test_fuzz.py": 150, "tests/test_fuzz_readers.py": 80}
 RUN_FOLDER_FUZZ_EXAMPLES = 30  # tests/test_links_and_types.py, the run folder's files fuzzed

@@ -22,7 +22,8 @@ import statistics
 import time
 from pathlib import Path
 
-from bench.common import place_frame, size as parse_size, stage_seconds
+from bench.common import place_frame, stage_seconds
+from bench.common import size as parse_size
 from fruitapp.core.config import PipelineConfig
 from fruitapp.core.config import preset as config_preset
 from fruitapp.inputs.datasets import open_dataset, read_ground_truth

@@ -20,8 +20,8 @@ from pathlib import Path
 from fruitapp.core.config import PipelineConfig
 from fruitapp.inputs.datasets import open_dataset
 from fruitapp.run.pipeline import count_dataset
-from fruitapp.segment import infer
 from fruitapp.run.stages import detection_summary
+from fruitapp.segment import infer
 
 RULES = {"before": (1.05, float("inf")), "now": (infer.AUTO_SCALE_STEP, infer.OUTLIER_IMAGE_RATIO)}
 """The automatic scale's search rules: ``now`` (fruitapp's) stops within 3% of the scale the fruit ask

@@ -20,8 +20,8 @@ from pathlib import Path
 from bench.bench_scale import RULES, use_rule
 from fruitapp.core.config import PipelineConfig
 from fruitapp.run.pipeline import count_dataset
-from fruitapp.segment import network
 from fruitapp.run.stages import detection_summary
+from fruitapp.segment import network
 from fruitapp.synth import preset, render_dataset
 from fruitapp.synth.starts import STARTS, copy_with_start
 

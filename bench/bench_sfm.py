@@ -15,19 +15,19 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from bench.common import label_tracks, size, stopwatch, fit_similarity
+from bench.common import fit_similarity, label_tracks, size, stopwatch
+from fruitapp.core.atomic import load_npz
 from fruitapp.core.config import PipelineConfig, SfmConfig
-from fruitapp.inputs.datasets import open_dataset, read_camera
-from fruitapp.sfm.landmarks import localize
-from fruitapp.metrics.mot import read_mot
+from fruitapp.core.types import SequenceDetections, SequenceTracks, TreeResult
 from fruitapp.count.counting import TreeView
+from fruitapp.inputs.datasets import open_dataset, read_camera
+from fruitapp.metrics.mot import read_mot
 from fruitapp.run.pipeline import count_dataset
 from fruitapp.run.stages import DEFAULT_STAGES, Pipeline
-from fruitapp.core.atomic import load_npz
-from fruitapp.sfm.fruitfocus import background_colour, fruit_focused, fruit_mask
 from fruitapp.sfm.colmap import reconstruct
+from fruitapp.sfm.fruitfocus import background_colour, fruit_focused, fruit_mask
+from fruitapp.sfm.landmarks import localize
 from fruitapp.synth import preset, render_dataset
-from fruitapp.core.types import SequenceDetections, SequenceTracks, TreeResult
 
 
 @dataclass

@@ -16,8 +16,8 @@ import cv2
 from bench.bench_sfm import landmark_error, render_tree
 from bench.common import size
 from fruitapp.core.config import SfmConfig
-from fruitapp.sfm.fruitfocus import background_colour, fruit_focused
 from fruitapp.sfm.colmap import ColmapOptions, colmap_options, reconstruct
+from fruitapp.sfm.fruitfocus import background_colour, fruit_focused
 
 
 def _global_ba(ratio: float, iterations: int):

@@ -14,8 +14,8 @@ from pathlib import Path
 import cv2
 
 from fruitapp.core.config import SegmentConfig
-from fruitapp.segment.infer import Segmenter
 from fruitapp.run.split import blob_areas_per_frame, gaps_to_ranges, near_row_counts
+from fruitapp.segment.infer import Segmenter
 
 
 def main() -> None:

@@ -23,16 +23,16 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from fruitapp.core.atomic import load_npz
 from fruitapp.core.config import PipelineConfig, TrackConfig
-from fruitapp.metrics.counts import count_metrics
-from fruitapp.inputs.datasets import open_dataset
-from fruitapp.metrics.mot import read_mot, tracking_metrics, tracks_to_rows
+from fruitapp.core.types import SequenceDetections, TreeResult
 from fruitapp.count.counting import TreeView
+from fruitapp.inputs.datasets import open_dataset
+from fruitapp.metrics.counts import count_metrics
+from fruitapp.metrics.mot import read_mot, tracking_metrics, tracks_to_rows
 from fruitapp.run.pipeline import count_dataset
 from fruitapp.run.stages import DEFAULT_STAGES, Pipeline
-from fruitapp.core.atomic import load_npz
 from fruitapp.track.tracker import track_sequence
-from fruitapp.core.types import SequenceDetections, TreeResult
 
 
 def _detections(dataset: Path, run: Path) -> dict[str, SequenceDetections]:

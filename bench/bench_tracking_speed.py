@@ -13,8 +13,8 @@ import cv2
 import numpy as np
 
 from fruitapp.core.config import TrackConfig
-from fruitapp.track.tracker import track_sequence
 from fruitapp.core.types import Detections, SequenceDetections
+from fruitapp.track.tracker import track_sequence
 
 
 def scene(fruit: int, frames: int, width: int = 1280, height: int = 960, shift: float = 20.0, seed: int = 0):

@@ -36,7 +36,7 @@ def main() -> None:
         cells = []
         for max_side in args.max_side:
             segmenter = Segmenter(model, SegmentConfig(max_side=max_side, threads=2, precision=precision))
-            ms = per_call_ms(lambda: segmenter.probability(frame), args.repeats, reduce=np.mean)
+            ms = per_call_ms(lambda segmenter=segmenter: segmenter.probability(frame), args.repeats, reduce=np.mean)
             cells.append(f"{1000 / ms:.1f}")
         params = parameter_count(model)
         print(f"| {width} | {stem} | {precision} | {params / 1e6:.2f} M | {params * 4 / 1e6:.1f} MB | " + " | ".join(cells) + " |", flush=True)

@@ -103,7 +103,8 @@ def pear_items():
 
 def rendered_orchard(work: Path, preset: str, frame_size: str, trees: int, frames: int, seed: int) -> Path:
     """``trees`` rendered trees of ``frames`` frames under ``work`` (kept: a second call reuses them)."""
-    from fruitapp.synth import preset as synth_preset, render_dataset
+    from fruitapp.synth import preset as synth_preset
+    from fruitapp.synth import render_dataset
 
     width, height = size(frame_size)
     data = Path(work) / f"{preset}_{frame_size}_{frames}_{seed}"

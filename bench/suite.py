@@ -22,9 +22,25 @@ import sys
 import time
 from pathlib import Path
 
-from bench.common import (ACCURATE_MODEL, APPLES, APPLES_MODEL, DEMO, FAST_MODEL, PEARS, REPO, RESULTS, SHARED, machine,
-                          orchard_datasets, orchard_runs, render_and_count, result_text, stopwatch, today,
-                          write_result)
+from bench.common import (
+    ACCURATE_MODEL,
+    APPLES,
+    APPLES_MODEL,
+    DEMO,
+    FAST_MODEL,
+    PEARS,
+    REPO,
+    RESULTS,
+    SHARED,
+    machine,
+    orchard_datasets,
+    orchard_runs,
+    render_and_count,
+    result_text,
+    stopwatch,
+    today,
+    write_result,
+)
 from bench.orchards import DEFAULT_DATA
 
 BENCH = Path(__file__).resolve().parent

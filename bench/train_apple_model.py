@@ -24,9 +24,9 @@ from pathlib import Path
 
 from bench.common import APPLES, FAST_MODEL, GREEN_APPLES, apple_sets_split, stopwatch
 from fruitapp.segment.infer import load_model, save_model
-from fruitapp.segment.train import train_to_file, TrainConfig
-from fruitapp.segment.trainconfig import ENCODERS
 from fruitapp.segment.samples import group_of, load_samples
+from fruitapp.segment.train import TrainConfig, train_to_file
+from fruitapp.segment.trainconfig import ENCODERS
 from fruitapp.segment.validate import evaluate_samples
 
 ATTRIBUTION = {

@@ -107,7 +107,7 @@ def tiled_tiff(width: int, height: int, tile: int) -> bytes:
 
 
 def npy_header(shape: tuple[int, ...], descr: str = "<f8") -> bytes:
-    text = "{'descr': '%s', 'fortran_order': False, 'shape': %r, }" % (descr, shape)
+    text = f"{{'descr': '{descr}', 'fortran_order': False, 'shape': {shape!r}, }}"
     text += " " * (63 - (10 + len(text)) % 64) + "\n"
     return b"\x93NUMPY\x01\x00" + struct.pack("<H", len(text)) + text.encode()
 

@@ -19,8 +19,9 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 
-from fruitapp.app.server import host_allowed, prelaunch
 from browserkit import free_port, wait_for_port
+
+from fruitapp.app.server import host_allowed, prelaunch
 
 
 @pytest.mark.parametrize("host, ok", [("127.0.0.1:8866", True), ("localhost", True), ("[::1]:8866", True),

@@ -9,8 +9,8 @@ import shutil
 import cv2
 import numpy as np
 import pytest
-
 from conftest import write_dataset, write_sequence
+
 from fruitapp.cli import main
 
 

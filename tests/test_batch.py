@@ -6,11 +6,11 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from conftest import write_dataset
-from fruitapp.run.batch import count_dataset_distributed
+
 from fruitapp.cli import main
 from fruitapp.core.config import PipelineConfig, SegmentConfig
+from fruitapp.run.batch import count_dataset_distributed
 from fruitapp.run.pipeline import count_dataset
 
 pytestmark = pytest.mark.slow
@@ -53,7 +53,6 @@ def test_a_worker_killed_mid_run_still_finishes_with_the_right_counts(tmp_path, 
     import functools
 
     import cloudpickle
-
     import faults
 
     root = write_dataset(tmp_path / "orchard", trees={"a": 4, "b": 4, "c": 4, "d": 4})

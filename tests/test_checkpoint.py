@@ -5,8 +5,8 @@ import dataclasses
 
 import pytest
 import torch
-
 from conftest import SAMPLE_TILES
+
 from fruitapp.cli import main
 from fruitapp.core.errors import InputError, RunCancelled
 from fruitapp.segment.checkpoint import checkpoint_path, load_checkpoint

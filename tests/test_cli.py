@@ -1,8 +1,7 @@
 import json
+import re
 import subprocess
 import sys
-
-import re
 
 import pytest
 
@@ -86,6 +85,7 @@ def test_train_fine_tunes_the_shipped_model_unless_told_to_start_from_scratch(tm
     import json
 
     from conftest import SAMPLE_TILES
+
     from fruitapp.segment.infer import SHIPPED_MODEL, load_model
 
     common = ["--images", str(SAMPLE_TILES / "pear" / "images"), "--labels", str(SAMPLE_TILES / "pear" / "labels"),
@@ -111,9 +111,9 @@ def test_train_command_fine_tunes_on_a_few_tiles(tmp_path, tiny_model, capsys):
 def test_a_fine_tune_below_its_base_says_so_and_to_keep_the_base(tmp_path, tiny_model, capsys, monkeypatch):
     import shutil
 
-    import fruitapp.segment.train as training
     from conftest import SAMPLE_TILES
 
+    import fruitapp.segment.train as training
     from fruitapp.metrics.detection import DetectionMetrics
 
     images, labels = tmp_path / "images", tmp_path / "labels"

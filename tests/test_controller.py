@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import csv
 import json
-import time
 import shutil
+import time
 
 import pytest
-
 from conftest import write_dataset
+
 from fruitapp.app.controller import Controller, Listener
 from fruitapp.core.errors import ConfigError
 from fruitapp.run.session import run_dir_for

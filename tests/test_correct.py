@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from fruitapp.core.config import CorrectConfig, SfmConfig
-from fruitapp.count.correct import correct, reference_depth
-from fruitapp.sfm.landmarks import localize, robust_mean, triangulate
-from fruitapp.sfm.fruitfocus import fruit_focused
-from fruitapp.sfm.colmap import SfmResult
 from fruitapp.core.types import CameraIntrinsics, Landmarks, SequenceTracks, Track
+from fruitapp.count.correct import correct, reference_depth
+from fruitapp.sfm.colmap import SfmResult
+from fruitapp.sfm.fruitfocus import fruit_focused
+from fruitapp.sfm.landmarks import localize, robust_mean, triangulate
 
 
 def _landmarks(depths, sizes, positions=None, radii=None, spans=None) -> Landmarks:

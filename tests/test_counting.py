@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from conftest import write_dataset
+
 from fruitapp.count.counting import DetectionSummary, check_trees
 
 

@@ -7,8 +7,8 @@ import subprocess
 import sys
 
 import pytest
-
 from conftest import write_dataset, write_sequence, write_video
+
 from fruitapp.app.browse import data_roots, find_datasets, resolve_inside_roots
 from fruitapp.app.dashboard import Dashboard
 from fruitapp.core.errors import InputError
@@ -295,8 +295,8 @@ def test_the_picker_and_the_path_box_say_which_dataset_is_open(tmp_path):
 
 
 def test_the_counting_speed_is_used_kept_and_shown_again(tmp_path, tiny_model, monkeypatch):
-    from fruitapp.core.config import PRESETS, PipelineConfig, SegmentConfig
     from fruitapp.app.panels import OWN_SETTINGS
+    from fruitapp.core.config import PRESETS, PipelineConfig, SegmentConfig
     from fruitapp.run.runfolder import RunFolder
 
     write_dataset(tmp_path / "data" / "orchard", trees={"t1": 4, "t2": 4, "t3": 4})

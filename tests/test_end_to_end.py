@@ -7,11 +7,11 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.common import label_tracks, fit_similarity
+from bench.common import fit_similarity, label_tracks
 from fruitapp.core.config import CorrectConfig
+from fruitapp.core.types import Reason
 from fruitapp.metrics.mot import read_mot
 from fruitapp.run.session import LoadedRun
-from fruitapp.core.types import Reason
 
 
 def _truth_positions(tree: Path) -> dict[int, np.ndarray]:

@@ -17,8 +17,8 @@ from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
-
 from conftest import write_dataset
+
 from fruitapp.cli import main
 from fruitapp.core.errors import InputError
 from fruitapp.core.printable import PrintableFormatter, printable

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from fruitapp.metrics.counts import count_metrics, summarize
 from fruitapp.core.types import TreeResult
+from fruitapp.metrics.counts import count_metrics, summarize
 
 
 @pytest.mark.parametrize("estimates, truth, l1, mean, std", [
@@ -54,10 +54,8 @@ def test_the_terminal_summary_gives_an_orchard_without_truth_its_count():
     assert "counted" not in scored and "corrected: total 10 / truth 11, L1 1" in scored
 
 
-from fruitapp.metrics.detection import DetectionMetrics, detection_matches, match_detections  # noqa: E402
-
-
 from fruitapp.geometry.boxes import box_iou
+from fruitapp.metrics.detection import DetectionMetrics, detection_matches, match_detections  # noqa: E402
 
 
 def test_center_rule_uses_each_box_once():

@@ -8,10 +8,10 @@ import json
 import pytest
 
 from fruitapp.core.config import CorrectConfig
-from fruitapp.count.counting import TreeView
 from fruitapp.core.errors import FruitappError
-from fruitapp.count.fit import fit_rules
 from fruitapp.core.types import TreeResult
+from fruitapp.count.counting import TreeView
+from fruitapp.count.fit import fit_rules
 
 TRUTH = {"a": 100, "b": 80, "c": 120, "d": 60}
 
@@ -51,9 +51,9 @@ def test_fewer_than_three_trees_counted_by_hand_is_a_named_error():
 
 
 def test_fit_from_the_dashboard_applies_only_on_confirm(tmp_path, rendered_orchard, counted_orchard, monkeypatch):
-    import fruitapp.count.fit
-
     from test_dashboard import _board_on
+
+    import fruitapp.count.fit
 
     monkeypatch.setattr(fruitapp.count.fit, "MIN_TREES", 2)  # the small rendered orchard has two trees
     board = _board_on(tmp_path, rendered_orchard, counted_orchard)

@@ -6,12 +6,10 @@ from __future__ import annotations
 import numpy as np
 
 from fruitapp.core.config import CorrectConfig
-from fruitapp.core.types import Landmarks, Reason, SequenceTracks, Track
+from fruitapp.core.types import Fate, Landmarks, Reason, SequenceTracks, Track, TrackFate, TreeResult, TruthFruit
 from fruitapp.count.counting import TreeView, correct_counted, track_fates
 from fruitapp.count.fruits import FruitGroups, associate, fruit_landmarks
-from fruitapp.core.types import Fate, TrackFate, TreeResult, TruthFruit
-from fruitapp.metrics.fruits import (fruit_errors, match_observations, peak_visibility,
-                                     seen_class)
+from fruitapp.metrics.fruits import fruit_errors, match_observations, peak_visibility, seen_class
 
 
 def _track(track_id: int, frames, boxes) -> Track:

@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import toy_pipeline
+from conftest import write_dataset
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import toy_pipeline
-from conftest import write_dataset
 from fruitapp.app.browse import resolve_inside_roots
 from fruitapp.core.config import PipelineConfig
 from fruitapp.core.errors import FruitappError

@@ -114,7 +114,6 @@ def test_harvest_config_round_trips():
 
 def test_the_yield_tab_takes_a_caliper_mean_and_exports_a_spreadsheet(tmp_path, rendered_orchard, counted_orchard):
     from openpyxl import load_workbook
-
     from test_dashboard import _board_on
 
     board = _board_on(tmp_path, rendered_orchard, counted_orchard)

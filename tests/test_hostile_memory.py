@@ -13,10 +13,10 @@ import zlib
 from pathlib import Path
 
 import cv2
+import hostile_files
 import numpy as np
 import pytest
 
-import hostile_files
 from fruitapp.core.errors import InputError
 from fruitapp.core.imagesize import UnknownSize, declared_size, declared_size_of_file
 from fruitapp.inputs.frames import MAX_FRAME_PIXELS, FrameTooLarge, image_size, read_image

@@ -13,11 +13,11 @@ from urllib.parse import urlsplit
 
 import psutil
 import pytest
-
 from browserkit import serve_dashboard
 from conftest import write_dataset
-from fruitapp.core.hosts import refusal
 from test_appserver import _kernels
+
+from fruitapp.core.hosts import refusal
 
 ALLOWED = ("127.0.0.1", "localhost", "::1", "[::1]")
 

@@ -14,9 +14,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-
 import toy_pipeline
 from conftest import CAMERA, write_dataset, write_sequence
+
 from fruitapp.cli import main
 from fruitapp.core.config import PipelineConfig
 from fruitapp.core.errors import InputError, RunFolderError

@@ -3,13 +3,13 @@ import pickle
 import numpy as np
 import pytest
 import torch
-
 from conftest import SAMPLE_TILES
+
 from fruitapp.core.config import SegmentConfig
 from fruitapp.core.errors import InputError
+from fruitapp.core.types import Detections
 from fruitapp.segment.infer import SHIPPED_MODEL, Segmenter, load_model, save_model
 from fruitapp.segment.model import FCN8s
-from fruitapp.core.types import Detections
 
 
 def test_model_file_round_trip_gives_the_same_output(tiny_model, tmp_path):

@@ -3,8 +3,8 @@ import types
 
 import numpy as np
 import pytest
-
 from conftest import CAMERA, write_dataset, write_sequence, write_video
+
 from fruitapp.core.errors import InputError
 from fruitapp.inputs.datasets import open_dataset, open_sequence, read_camera, read_ground_truth
 from fruitapp.inputs.frames import ImageFolderSource, VideoSource, natural_key

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation, Slerp
 
+from fruitapp.core.types import SequenceTracks, Track
 from fruitapp.sfm.keyframes import choose_keyframes, frame_motion, interpolate_poses
 from fruitapp.sfm.merge import centres
-from fruitapp.core.types import SequenceTracks, Track
 
 
 def _moving(track_id: int, first: int, last: int, speed: float) -> Track:

@@ -11,11 +11,11 @@ import numpy as np
 
 from fruitapp.core.atomic import load_npz
 from fruitapp.core.config import PipelineConfig, SfmConfig
-from fruitapp.sfm.klt import PointTracks, outlier_points, track_points
+from fruitapp.core.types import CameraIntrinsics, Detections, SequenceDetections
 from fruitapp.run.pipeline import count_dataset
 from fruitapp.sfm.colmap import SfmResult
+from fruitapp.sfm.klt import PointTracks, outlier_points, track_points
 from fruitapp.sfm.merge import centres, similarity_between
-from fruitapp.core.types import CameraIntrinsics, Detections, SequenceDetections
 
 
 def _texture(seed: int = 0, size: tuple[int, int] = (240, 320)) -> np.ndarray:

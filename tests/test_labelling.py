@@ -9,17 +9,27 @@ import shutil
 
 import numpy as np
 import pytest
-
 from conftest import frame_image, write_dataset, write_video
-from fruitapp.core.config import PipelineConfig
-from fruitapp.app.dashboard import Dashboard
-from fruitapp.core.errors import InputError
-from fruitapp.inputs.datasets import open_dataset
-from fruitapp.adapt.labelstore import (chosen_model, choose_model, circles_dir, dataset_models, images_dir, labelled_frames,
-                                 labelled_items, read_frame_labels, save_frame_labels, with_dataset_model)
-from fruitapp.segment.samples import group_of, load_samples, split_by_group
+
+from fruitapp.adapt.labelstore import (
+    choose_model,
+    chosen_model,
+    circles_dir,
+    dataset_models,
+    images_dir,
+    labelled_frames,
+    labelled_items,
+    read_frame_labels,
+    save_frame_labels,
+    with_dataset_model,
+)
 from fruitapp.adapt.tuning import FineTuneJob, LabelSession, suggest_frames
+from fruitapp.app.dashboard import Dashboard
+from fruitapp.core.config import PipelineConfig
+from fruitapp.core.errors import InputError
 from fruitapp.core.types import Detections
+from fruitapp.inputs.datasets import open_dataset
+from fruitapp.segment.samples import group_of, load_samples, split_by_group
 
 
 def test_labels_are_saved_beside_the_trees_and_train_reads_them_by_tree(tmp_path):

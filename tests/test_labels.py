@@ -181,7 +181,7 @@ def test_coco_boxes_with_absurd_numbers_are_named_errors(tmp_path, bbox, why):
 
     path = tmp_path / "labels.json"
     path.write_text('{"images":[{"id":1,"file_name":"a.png","width":64,"height":64}],'
-                    '"annotations":[{"image_id":1,"bbox":%s,"category_id":1}]}' % bbox)
+                    f'"annotations":[{{"image_id":1,"bbox":{bbox},"category_id":1}}]}}')
     with pytest.raises(InputError, match=why) as error:
         read_coco(path)
     assert len(str(error.value)) < 300

@@ -8,10 +8,10 @@ import csv
 import re
 from pathlib import Path
 
+from fruitapp.core.types import Fate
 from fruitapp.metrics.tables import COUNT_COLUMNS
 from fruitapp.views.charts import REJECTION_WORDS, TABLE_COLUMNS, shown_columns, tree_rows
 from fruitapp.views.map3d import GROUPS
-from fruitapp.core.types import Fate
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -23,7 +23,6 @@ def _headings(table_html: str) -> list[str]:
 
 def test_the_page_the_report_and_the_xlsx_name_every_column_alike(tmp_path, rendered_orchard, counted_orchard):
     from openpyxl import load_workbook
-
     from test_dashboard import _board_on
 
     board = _board_on(tmp_path, rendered_orchard, counted_orchard)

@@ -9,13 +9,13 @@ import json
 import threading
 
 import pytest
-
 import toy_pipeline
+
 from fruitapp.core.config import PipelineConfig
 from fruitapp.core.errors import RunCancelled
-from fruitapp.run.pipeline import count_dataset, run_tree
 from fruitapp.core.progress import ProgressEvent
 from fruitapp.inputs.datasets import open_dataset
+from fruitapp.run.pipeline import count_dataset, run_tree
 from fruitapp.run.runfolder import RunFolder
 from fruitapp.run.stages import Pipeline
 

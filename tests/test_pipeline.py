@@ -8,14 +8,14 @@ import time
 from pathlib import Path
 
 import pytest
-
 import toy_pipeline
 from conftest import frame_image, write_dataset
+
 from fruitapp.core.config import CorrectConfig, PipelineConfig, SegmentConfig, TrackConfig
 from fruitapp.core.errors import RunFolderError
-from fruitapp.run.pipeline import count_dataset, recount
 from fruitapp.core.progress import ProgressEvent
 from fruitapp.metrics.tables import read_counts
+from fruitapp.run.pipeline import count_dataset, recount
 
 TESTS = Path(__file__).parent
 

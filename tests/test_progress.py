@@ -52,8 +52,8 @@ def test_the_pipeline_stages_are_the_progress_display_s_stages():
 
 def test_the_outer_bar_counts_sequences_where_a_row_holds_several_trees(tmp_path):
     import ipywidgets as w
-
     from conftest import write_sequence
+
     from fruitapp.app.panels import ProgressPanel
     from fruitapp.core.progress import ProgressEvent
     from fruitapp.inputs.datasets import open_dataset

@@ -8,7 +8,6 @@ import dataclasses
 from fruitapp.core.config import CorrectConfig, PipelineConfig
 from fruitapp.run.runfolder import HISTORY_LENGTH, RunFolder
 from fruitapp.views.provenance import provenance_html
-
 from tests.test_controller import _counted
 
 
@@ -34,7 +33,7 @@ def test_the_line_names_model_speed_rules_and_the_change_since_the_count_before(
 
 def test_each_count_is_recorded_and_the_history_stays_short(tmp_path):
     run = RunFolder(tmp_path / "run")
-    for i in range(HISTORY_LENGTH + 5):
+    for _i in range(HISTORY_LENGTH + 5):
         run.record_count([], PipelineConfig())
     history = run.read_history()
     assert len(history) == HISTORY_LENGTH and history[-1]["corrected"] == 0

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from fruitapp.sfm import register
-from fruitapp.sfm.keyframes import interpolate_poses
-from fruitapp.sfm.register import register_between
-from fruitapp.sfm.colmap import SfmResult
-from fruitapp.sfm.merge import centres
 from fruitapp.core.types import CameraIntrinsics
+from fruitapp.sfm import register
+from fruitapp.sfm.colmap import SfmResult
+from fruitapp.sfm.keyframes import interpolate_poses
+from fruitapp.sfm.merge import centres
+from fruitapp.sfm.register import register_between
 
 CAMERA = CameraIntrinsics(width=640, height=480, fx=500.0, fy=500.0, cx=320.0, cy=240.0)
 FRAMES = 13
@@ -157,9 +157,9 @@ def test_a_model_of_fewer_than_two_keyframes_registers_nothing_between(registere
 
 
 def test_sfm_on_keyframes_registers_the_frames_between_and_says_so(monkeypatch, tmp_path):
-    from fruitapp.sfm import keyframes
     from fruitapp.core.config import SfmConfig
     from fruitapp.core.types import Detections, SequenceDetections, SequenceTracks
+    from fruitapp.sfm import keyframes
 
     points, truth = _scene()
     frames = _frames(points, truth, blank={6})
@@ -186,9 +186,10 @@ def test_a_keyframe_model_short_at_its_end_is_retried_on_whole_images_only_when_
     """The last keyframe did not register (3 of 4: under ``min_registered_fraction``). When the
     frames past keyframe 8 register from it, 13 of 13 frames have a pose and no whole-image try runs;
     when they show nothing to follow, 9 of 13 do, and the ends and then the whole pass are tried."""
-    from fruitapp.sfm import colmap as sfm, keyframes
     from fruitapp.core.config import SfmConfig
     from fruitapp.core.types import Detections, SequenceDetections, SequenceTracks
+    from fruitapp.sfm import sequence as sfm  # reconstruct_sequence calls reconstruct from here
+    from fruitapp.sfm import keyframes
 
     points, truth = _scene()
     frames = _frames(points, truth, blank=blank)

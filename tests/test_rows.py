@@ -9,18 +9,18 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cameras import camera_walk
+from conftest import write_sequence
 from scipy.spatial.transform import Rotation
 
-from conftest import write_sequence
 from fruitapp.core.errors import InputError
+from fruitapp.core.types import Landmarks, SequenceTracks, Track, TreeResult
+from fruitapp.count.rows import assign_tracks, row_sections
 from fruitapp.inputs.datasets import open_dataset
 from fruitapp.metrics.tables import counts_csv_text, read_counts
-from fruitapp.count.rows import assign_tracks, row_sections
-from fruitapp.sfm.colmap import SfmResult
-from cameras import camera_walk
 from fruitapp.sfm.chunks import chunk_ranges, merge_chunks
+from fruitapp.sfm.colmap import SfmResult
 from fruitapp.sfm.merge import Similarity, centres, similarity_between
-from fruitapp.core.types import Landmarks, SequenceTracks, Track, TreeResult
 
 
 def _row(root: Path, frames: int = 12, spans: str = "tree,start_frame,end_frame\na,0,4\nb,5,11\n") -> Path:
@@ -235,8 +235,8 @@ def test_the_dashboard_opens_a_row_like_a_dataset(counted_row, rendered_row, tmp
 
     from fruitapp.app.browse import describe
     from fruitapp.app.controller import Controller
-    from fruitapp.views.rowview import neighbours, row_map
     from fruitapp.run.session import run_dir_for
+    from fruitapp.views.rowview import neighbours, row_map
 
     dataset = open_dataset(rendered_row)
     rows = describe(dataset)

@@ -5,8 +5,8 @@ import sys
 import numpy as np
 import pytest
 
-from fruitapp.core.errors import RunFolderError
 from fruitapp.core.atomic import atomic_directory, atomic_save_npz, atomic_write_text, load_npz, remove_stale_temporaries
+from fruitapp.core.errors import RunFolderError
 from fruitapp.run.runfolder import RunFolder, RunInfo
 
 

@@ -8,15 +8,16 @@ import dataclasses
 
 import numpy as np
 import pytest
+from cameras import camera_walk
 from scipy.spatial.transform import Rotation
 
-from cameras import camera_walk
 from fruitapp.core.atomic import load_npz
 from fruitapp.core.config import SfmConfig
-from fruitapp.inputs.datasets import open_dataset
-from fruitapp.sfm.colmap import SfmResult, reconstruct_sequence
-from fruitapp.sfm.merge import Similarity, centres, extended, unregistered_ends
 from fruitapp.core.types import CameraIntrinsics, Detections, SequenceDetections
+from fruitapp.inputs.datasets import open_dataset
+from fruitapp.sfm.colmap import SfmResult
+from fruitapp.sfm.merge import Similarity, centres, extended, unregistered_ends
+from fruitapp.sfm.sequence import reconstruct_sequence
 
 
 def test_the_unregistered_ends_come_with_registered_frames_beside_them():
@@ -127,7 +128,7 @@ class _FakeColmap:
 ])
 def test_the_whole_pass_is_tried_again_only_when_the_ends_fall_short(monkeypatch, tmp_path, ends_register,
                                                                      full_registers, kept, tries):
-    import fruitapp.sfm.colmap as sfm
+    import fruitapp.sfm.sequence as sfm  # reconstruct_sequence calls reconstruct from here
 
     names = [f"f{k:03d}.png" for k in range(16)]
     fruit = np.zeros(16, bool)

@@ -12,10 +12,11 @@ import pytest
 
 from fruitapp.core.atomic import load_npz
 from fruitapp.core.config import SfmConfig
-from fruitapp.inputs.datasets import open_dataset
-from fruitapp.sfm.fruitfocus import fruit_focused, fruit_mask
-from fruitapp.sfm.colmap import SfmResult, reconstruct, reconstruct_sequence, scaled_camera, sift_scale, with_full_size
 from fruitapp.core.types import CameraIntrinsics, SequenceDetections
+from fruitapp.inputs.datasets import open_dataset
+from fruitapp.sfm.colmap import SfmResult, reconstruct, scaled_camera, sift_scale, with_full_size
+from fruitapp.sfm.fruitfocus import fruit_focused, fruit_mask
+from fruitapp.sfm.sequence import reconstruct_sequence
 
 
 def test_fruit_focused_blends_the_boxes_into_the_background_as_the_float_formula_does():

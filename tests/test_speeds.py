@@ -4,9 +4,9 @@ import dataclasses
 
 import pytest
 
+from fruitapp.app.speeds import SPEEDS, speed_fields, speed_of, with_speed
 from fruitapp.core.config import PRESETS, CorrectConfig, InputConfig, PipelineConfig, SfmConfig
 from fruitapp.core.errors import ConfigError
-from fruitapp.app.speeds import SPEEDS, speed_fields, speed_of, with_speed
 
 
 def test_each_speed_is_its_preset_and_switching_back_is_exact():

@@ -10,10 +10,9 @@ import pytest
 from filterpy.kalman import KalmanFilter
 
 from fruitapp.core.config import TrackConfig
-from fruitapp.metrics.mot import read_mot, tracking_metrics, tracks_to_rows, write_mot
-from fruitapp.track.tracker import (A, H, assign, frames_in_view, kalman_correct, noise_matrices, paper_cost,
-                            track_sequence)
 from fruitapp.core.types import Detections, SequenceDetections
+from fruitapp.metrics.mot import read_mot, tracking_metrics, tracks_to_rows, write_mot
+from fruitapp.track.tracker import A, H, assign, frames_in_view, kalman_correct, noise_matrices, paper_cost, track_sequence
 
 
 def test_matrices_are_the_papers():
@@ -195,8 +194,8 @@ def test_the_batched_kalman_gain_is_filterpys():
 
 
 def test_annotated_video_is_webm_that_reads_back(tmp_path):
-    from fruitapp.views.draw import export_annotated
     from fruitapp.core.types import SequenceTracks
+    from fruitapp.views.draw import export_annotated
 
     tracks = SequenceTracks(tracks=(), num_frames=6, frames_in_view=3)
     images = (np.full((48, 64, 3), 30 * k, np.uint8) for k in range(6))

@@ -4,14 +4,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
 from conftest import SAMPLE_TILES
+
 from fruitapp.core.config import SegmentConfig
+from fruitapp.segment.batches import augment
 from fruitapp.segment.infer import Segmenter, load_model
 from fruitapp.segment.labels import FruitLabels, LabelledImage, load_labelled_images
-from fruitapp.segment.batches import augment
-from fruitapp.segment.train import train_to_file, TrainConfig
-from fruitapp.segment.samples import group_of, load_samples, Sample, split_by_group
+from fruitapp.segment.samples import Sample, group_of, load_samples, split_by_group
+from fruitapp.segment.train import TrainConfig, train_to_file
 
 TINY = TrainConfig(width=0.125, crop=64, batch_size=2, epochs=2, steps_per_epoch=2, eval_scales=(0.5,), threads=1)
 
@@ -235,8 +235,8 @@ def _small_samples() -> list[Sample]:
 def test_a_fine_tune_that_never_comes_up_to_its_base_stops_and_says_so(tmp_path, monkeypatch):
     import fruitapp.segment.train as training
     from fruitapp.adapt.tuning import FineTuneResult, result_html
-    from fruitapp.segment.train import train
     from fruitapp.metrics.detection import DetectionMetrics
+    from fruitapp.segment.train import train
 
     # the fruit-radius calibration after training is not what this test is about, and the slowest part
     monkeypatch.setattr(training, "calibrate_fruit_radius",

@@ -3,8 +3,8 @@ import pytest
 
 from fruitapp.core.types import (
     CameraIntrinsics,
-    Detections,
     Correction,
+    Detections,
     Landmarks,
     Reason,
     SequenceDetections,

@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 
 from fruitapp.core.config import CorrectConfig
+from fruitapp.core.types import Detections, SequenceDetections, SequenceTracks, Track, TreeResult
 from fruitapp.count.counting import TreeView
 from fruitapp.run.stages import Pipeline, Stage, StageContext, npz_codec
-from fruitapp.core.types import Detections, SequenceDetections, SequenceTracks, Track, TreeResult
 
 calls: Counter[str] = Counter()
 

@@ -197,7 +197,7 @@ def dataset_models(root: Path) -> list[ModelEntry]:
         card = {}
         if card_path.is_file():
             try:
-                card = json.loads(read_text(card_path, lambda why: InputError(why, card_path), limit=1 << 20))
+                card = json.loads(read_text(card_path, lambda why, p=card_path: InputError(why, p), limit=1 << 20))
             except (InputError, ValueError, RecursionError):
                 card = {}
             card = card if isinstance(card, dict) else {}

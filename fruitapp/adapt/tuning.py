@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import InputError, RunCancelled
-from ..inputs.datasets import Dataset
 from ..core.files import inside
-from .labelstore import (Circle, choose_model, labelled_items, models_dir, write_model_summary)
 from ..core.types import Detections, SequenceDetections
+from ..inputs.datasets import Dataset
+from .labelstore import Circle, choose_model, labelled_items, models_dir, write_model_summary
 
 UNCERTAIN_SCORE = 0.7
 """A blob whose mean fruit probability is below this is one the model is unsure of: frames with many
@@ -147,12 +147,12 @@ def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epoch
     """Fine-tune ``base`` (a shipped model's name or a file; None = the default) on the dataset's labelled
     frames; write it to the dataset's models/ with its card and, with ``choose``, count the dataset
     with it from now on. ``stop`` set cancels within one training step (RunCancelled; nothing written)."""
+    from ..core.atomic import atomic_write_text
     from ..core.config import SegmentConfig
     from ..segment.infer import SEQUENCE_FRUIT_RADIUS_PX, load_model, model_path, save_model
     from ..segment.samples import at_fruit_radius, load_samples, split_by_group
     from ..segment.train import TrainConfig, base_f1, model_card_markdown, seconds_at_most, train
     from ..segment.validate import evaluate_samples
-    from ..core.atomic import atomic_write_text
 
     items = labelled_items(dataset.root)
     if len(items) < MIN_LABELLED_FRAMES:

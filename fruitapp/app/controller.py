@@ -12,18 +12,17 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-
-from ..views.blockmap import PositionsCache
-from .browse import TreeRow, configured_scheduler, data_roots, describe, resolve_inside_roots
-from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig
-from ..count.counting import TreeView
-from ..core.errors import FruitappError, RunCancelled
-from ..inputs.datasets import Dataset, open_dataset
 from ..adapt.labelstore import with_dataset_model
+from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig
+from ..core.errors import FruitappError, RunCancelled
 from ..core.progress import ProgressEvent
-from ..views.rowview import middle_frame
+from ..count.counting import TreeView
+from ..inputs.datasets import Dataset, open_dataset
 from ..run.runfolder import RunFolder
 from ..run.session import LoadedRun, run_dir_for
+from ..views.blockmap import PositionsCache
+from ..views.rowview import middle_frame
+from .browse import TreeRow, configured_scheduler, data_roots, describe, resolve_inside_roots
 from .memory import PageMemory
 
 TREE_VIEW_WIDTH = 640
@@ -227,8 +226,8 @@ class Controller:
     def fit(self, report=None):
         """The counting rules fitted to the trees counted by hand, leave-one-tree-out (``fit.FitResult``);
         nothing changes until the rules are applied."""
-        from ..count.fit import fit_rules
         from ..core.progress import no_progress
+        from ..count.fit import fit_rules
 
         if self.loaded is None:
             raise FruitappError("count the fruit before fitting the rules")

@@ -17,15 +17,14 @@ import base64
 import html
 from pathlib import Path
 
-from .browse import data_roots, rows_html
-from .controller import Controller, Listener
 from ..core.errors import FruitappError
-from ..inputs.datasets import Dataset
-from .labeltab import LabelTab
-from .panels import CountsTab, DatasetTab, MapTab, SizeTab, Tab
-from .panels import ProgressPanel, Quiet, SpeedPicker
 from ..core.printable import printable
 from ..core.progress import ProgressEvent
+from ..inputs.datasets import Dataset
+from .browse import data_roots, rows_html
+from .controller import Controller, Listener
+from .labeltab import LabelTab
+from .panels import CountsTab, DatasetTab, MapTab, ProgressPanel, Quiet, SizeTab, SpeedPicker, Tab
 from .rulespanel import FitPanel, ThresholdPanel
 from .speeds import DEFAULT_SPEED, speed_of
 from .treeview import TreeViewTab

@@ -9,13 +9,13 @@ from collections.abc import Iterator
 from contextlib import AbstractContextManager, contextmanager
 from typing import Any, Protocol
 
-from .browse import PREVIEW_WIDTH, preview_jpeg
-from .controller import Controller
-from ..views.rowview import row_trees
-from .speeds import DEFAULT_SPEED, SPEEDS
 from ..core.errors import FruitappError
 from ..core.progress import SFM_CHUNKS_TASK, STAGES
+from ..views.rowview import row_trees
+from .browse import PREVIEW_WIDTH, preview_jpeg
+from .controller import Controller
 from .plotlywidget import figure_widget
+from .speeds import DEFAULT_SPEED, SPEEDS
 
 
 class Board(Protocol):
@@ -54,7 +54,7 @@ class Tab:
     """A lazy tab redraws only while it is shown (and once when it is picked after a change): its
     redraw costs more than a slider change should wait for."""
 
-    def __init__(self, board: "Board"):
+    def __init__(self, board: Board):
         self.board = board
         self.widget = None
 
@@ -74,7 +74,7 @@ class Tab:
 class CountsTab(Tab):
     title = "Counts"
 
-    def __init__(self, board: "Board"):
+    def __init__(self, board: Board):
         import ipywidgets as w
 
         from ..views.charts import TABLE_COLUMNS
@@ -142,7 +142,7 @@ class CountsTab(Tab):
 class SizeTab(Tab):
     title = "Fruit size"
 
-    def __init__(self, board: "Board"):
+    def __init__(self, board: Board):
         import ipywidgets as w
 
         super().__init__(board)
@@ -179,7 +179,7 @@ class MapTab(Tab):
     title = "3D map"
     lazy = True
 
-    def __init__(self, board: "Board", show_map: bool = True):
+    def __init__(self, board: Board, show_map: bool = True):
         import ipywidgets as w
 
         super().__init__(board)
@@ -201,7 +201,6 @@ class MapTab(Tab):
             return
         try:
             from ..views.map3d import GROUPS, FruitMap
-
             from ..views.rowview import row_map
 
             if self._map is None:
@@ -246,7 +245,7 @@ class MapTab(Tab):
 class DatasetTab(Tab):
     title = "Dataset"
 
-    def __init__(self, board: "Board"):
+    def __init__(self, board: Board):
         import ipywidgets as w
 
         super().__init__(board)

@@ -8,8 +8,8 @@ import dataclasses
 import html
 
 from ..core.config import CorrectConfig
-from ..core.rules import BY_NAME as RULE
 from ..core.errors import FruitappError
+from ..core.rules import BY_NAME as RULE
 from .panels import Board
 
 SLIDER_LAYOUT = {"width": "330px"}
@@ -23,7 +23,7 @@ SIZE_SLIDER_MAX = RULE["size_max"].high
 class ThresholdPanel:
     """The counting rules on the left: one widget per ``CorrectConfig`` field a user tunes."""
 
-    def __init__(self, board: "Board"):
+    def __init__(self, board: Board):
         import ipywidgets as w
 
         self.board = board

@@ -11,10 +11,10 @@ from __future__ import annotations
 import base64
 import html
 
-from .panels import Board, Tab
-from ..views.rowview import middle_frame
 from ..core.types import Fate
 from ..views.review import FATE_COLOURS, FATE_HELP, best_views, fate_counts
+from ..views.rowview import middle_frame
+from .panels import Board, Tab
 
 EMPTY_TREE = "<p><i>A frame of the picked tree, with its tracks, appears here once the fruit are counted.</i></p>"
 GRID_LIMIT = 400

@@ -13,14 +13,14 @@ from ..core.errors import ConfigError
 from ..core.printable import printable
 from .options import EXIT_ERROR, add_threshold_options, base_config, config_from_args, print_warnings, progress_bar
 
+
 def cmd_count(args: argparse.Namespace) -> int:
+    from ..adapt.labelstore import with_dataset_model
+    from ..inputs.datasets import open_dataset
+    from ..metrics.tables import summary_text
     from ..run.batch import count_trees
     from ..run.pipeline import wait_passively
-    from ..metrics.tables import summary_text
     from ..run.runfolder import RunFolder
-
-    from ..inputs.datasets import open_dataset
-    from ..adapt.labelstore import with_dataset_model
 
     config = config_from_args(args, base_config(args))
     dataset = open_dataset(args.dataset)
@@ -55,8 +55,8 @@ def cmd_count(args: argparse.Namespace) -> int:
 
 
 def cmd_recount(args: argparse.Namespace) -> int:
-    from ..run.pipeline import recount
     from ..metrics.tables import summary_text
+    from ..run.pipeline import recount
     from ..run.runfolder import RunFolder
 
     run = RunFolder(args.run)
@@ -72,8 +72,14 @@ def cmd_recount(args: argparse.Namespace) -> int:
 def cmd_split(args: argparse.Namespace) -> int:
     """A whole row in one video -> a dataset with one sequence per tree."""
     from ..inputs.frames import VideoSource
-    from ..run.split import (blob_areas_per_frame, gaps_to_ranges, near_row_counts, read_ranges, write_dataset_from_video,
-                        write_trees_csv)
+    from ..run.split import (
+        blob_areas_per_frame,
+        gaps_to_ranges,
+        near_row_counts,
+        read_ranges,
+        write_dataset_from_video,
+        write_trees_csv,
+    )
 
     if (args.out is None) == (not args.row):
         raise ConfigError("give --out DATASET (one folder per tree) or --row (trees.csv beside the video), not both")

@@ -11,6 +11,7 @@ from ..core.config import PipelineConfig
 from ..core.errors import FruitappError
 from .options import EXIT_INTERRUPTED, progress_bar
 
+
 def cmd_detect(args: argparse.Namespace) -> int:
     from ..segment.detect import detect_images
 

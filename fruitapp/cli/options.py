@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig, preset
-from ..core.rules import RULES, Rule
 from ..core.printable import printable
+from ..core.rules import RULES, Rule
 
 EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130

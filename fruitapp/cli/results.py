@@ -9,11 +9,12 @@ from pathlib import Path
 
 from ..core.errors import FruitappError
 
+
 def cmd_evaluate(args: argparse.Namespace) -> int:
     import json
 
-    from ..metrics.counts import summarize
     from ..inputs.datasets import read_ground_truth
+    from ..metrics.counts import summarize
     from ..metrics.tables import summary_text
     from ..run.runfolder import RunFolder
 
@@ -69,10 +70,10 @@ def _tracking_metrics(run) -> dict[str, dict]:
 
 def cmd_export_tracks(args: argparse.Namespace) -> int:
     """MOTChallenge files and annotated frames (or a WebM video) of a run's cached tracks."""
-    from ..views.draw import export_annotated
     from ..inputs.datasets import open_dataset
     from ..metrics.mot import write_mot
     from ..run.session import LoadedRun
+    from ..views.draw import export_annotated
 
     loaded = LoadedRun(args.run, skip_incomplete=True)
     trees = args.tree or loaded.trees

@@ -9,6 +9,7 @@ from ..core.errors import ConfigError, FruitappError
 from ..core.schema import load_fields
 from .options import progress_bar
 
+
 def synth_overrides(args: argparse.Namespace) -> dict:
     """``--size WxH``, ``--fruit``, ``--visible-min`` and ``--set NAME=VALUE`` as SynthPreset fields."""
     import ast

@@ -296,7 +296,7 @@ class CorrectConfig:
         _check(self.duplicate_reprojection >= 0, "correct.duplicate_reprojection",
                f"must be >= 0, got {self.duplicate_reprojection}")
 
-    def min_age(self, tracks: "SequenceTracks") -> int:
+    def min_age(self, tracks: SequenceTracks) -> int:
         """The track-age threshold for ``tracks``: ``track_age``, or the automatic one."""
         return self.track_age if self.track_age is not None else tracks.auto_min_age(self.track_age_fraction)
 

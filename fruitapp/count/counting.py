@@ -16,10 +16,9 @@ from typing import Any
 import numpy as np
 
 from ..core.config import CorrectConfig
+from ..core.types import Correction, Fate, Landmarks, Reason, SequenceDetections, SequenceTracks, TrackFate, TreeResult
 from .correct import correct as apply_correction
 from .fruits import associate, fruit_landmarks
-from ..core.types import (Correction, Fate, Landmarks, Reason, SequenceDetections, SequenceTracks, TrackFate,
-                          TreeResult)
 
 
 @dataclass(frozen=True)

@@ -16,11 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.rules import FIT_GRID
 from ..core.config import CorrectConfig
-from .counting import TreeView
 from ..core.errors import FruitappError
 from ..core.progress import ProgressCallback, ProgressEvent, no_progress
+from ..core.rules import FIT_GRID
+from .counting import TreeView
 
 MIN_TREES = 3
 """Leave-one-out needs trees to fit on: with fewer than 3 trees counted by hand there is nothing honest to say."""

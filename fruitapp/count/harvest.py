@@ -25,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.config import HarvestConfig
-from .counting import TreeView
 from ..core.types import CameraIntrinsics, Reason
+from .counting import TreeView
 
 SOURCE_CALIPER_TREE = "calipers (tree)"
 SOURCE_CALIPER = "calipers (dataset)"

@@ -14,12 +14,12 @@ Frames are streamed one at a time: nothing here holds a whole sequence of full f
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
-import math
-import re
 import json
 import logging
-import dataclasses
+import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,8 +27,8 @@ from ..core.errors import InputError
 from ..core.files import inside, is_regular, present, read_text
 from ..core.printable import is_printable, printable
 from ..core.schema import load
-from .frames import VIDEO_SUFFIXES, FrameSource, ImageFolderSource, VideoSource, image_files, natural_key
 from ..core.types import CameraIntrinsics
+from .frames import VIDEO_SUFFIXES, FrameSource, ImageFolderSource, VideoSource, image_files, natural_key
 
 log = logging.getLogger(__name__)
 

@@ -11,8 +11,18 @@ from pathlib import Path
 
 from ..core.errors import InputError
 from ..core.files import present, read_bytes
-from .datasets import (CALIPERS_FILE, CAMERA_FILE, GROUND_TRUTH_FILE, POSITIONS_FILE, TREES_FILE, Sequence,
-                       check_inside, check_tree_name, is_sequence, open_sequence)
+from .datasets import (
+    CALIPERS_FILE,
+    CAMERA_FILE,
+    GROUND_TRUTH_FILE,
+    POSITIONS_FILE,
+    TREES_FILE,
+    Sequence,
+    check_inside,
+    check_tree_name,
+    is_sequence,
+    open_sequence,
+)
 from .frames import VIDEO_SUFFIXES, image_files
 
 

@@ -157,7 +157,7 @@ def fruit_errors(tracks: SequenceTracks, fates: Mapping[int, TrackFate], observa
     errors = FruitErrors(truth=sum(1 for f in truth.values() if f.in_truth), counted=len(members))
     counted_as: dict[int, list[tuple[int, int]]] = {}  # truth id -> (first frame, last frame) of each count
     spans: dict[int, list[tuple[int, int]]] = {}
-    for fruit, tracks_of in members.items():
+    for tracks_of in members.values():
         ids = [i for t in tracks_of for i in observations.get(t, [])]
         owner = _majority(ids)
         frames = [(by_id[t].first_frame, by_id[t].last_frame) for t in tracks_of]
@@ -171,7 +171,7 @@ def fruit_errors(tracks: SequenceTracks, fates: Mapping[int, TrackFate], observa
         else:
             counted_as.setdefault(owner, []).append((min(a for a, _ in frames), max(b for _, b in frames)))
             spans.setdefault(owner, []).extend(frames)
-    for owner, counts in counted_as.items():
+    for counts in counted_as.values():
         errors.distinct += 1
         counts.sort()
         first = counts[0]

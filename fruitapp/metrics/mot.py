@@ -15,8 +15,8 @@ import numpy as np
 
 from ..core.atomic import atomic_write_text
 from ..core.errors import InputError
-from ..geometry.boxes import box_iou
 from ..core.types import SequenceTracks
+from ..geometry.boxes import box_iou
 
 
 def tracks_to_rows(tracks: SequenceTracks, min_age: int = 1) -> np.ndarray:

@@ -7,10 +7,10 @@ import io
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
-from ..core.rules import COLUMNS, column_values
 from ..core.config import CorrectConfig
 from ..core.errors import InputError
 from ..core.files import read_text
+from ..core.rules import COLUMNS, column_values
 from ..core.types import Reason, TreeResult
 from ..inputs.datasets import csv_rows
 from .counts import error_pct

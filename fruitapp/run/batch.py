@@ -10,19 +10,20 @@ without stopping the others. The run folder must be on storage every worker can 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Sequence as Seq
+from collections.abc import Callable
+from collections.abc import Sequence as Seq
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..core.config import PipelineConfig
 from ..core.errors import FruitappError, RunCancelled
+from ..core.progress import ProgressCallback, ProgressEvent, no_progress
+from ..core.types import TreeResult
 from ..inputs.datasets import Dataset, open_dataset
 from .pipeline import run_info, run_tree, sequences_of
-from ..core.progress import ProgressCallback, ProgressEvent, no_progress
 from .runfolder import RunFolder
 from .session import LoadedRun
 from .stages import Pipeline
-from ..core.types import TreeResult
 
 log = logging.getLogger(__name__)
 

@@ -14,23 +14,24 @@ import os
 import sys
 import threading
 import time
+from collections.abc import Callable, Mapping
+from collections.abc import Sequence as Seq
 from concurrent.futures import Future, ThreadPoolExecutor, wait
-from collections.abc import Callable, Mapping, Sequence as Seq
 from pathlib import Path
 from typing import Any
 
-from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig
-from ..inputs.datasets import Dataset, Sequence, open_dataset
-from ..inputs.fingerprint import sequence_fingerprint, table_fingerprints
-from ..core.progress import ProgressCallback, ProgressEvent, iterate, no_progress
 from ..core.atomic import npz_damage
+from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig
 from ..core.errors import RunFolderError
-from .runfolder import LazyOutputs, RunFolder, RunInfo, load_cached
+from ..core.progress import ProgressCallback, ProgressEvent, iterate, no_progress
+from ..core.types import TreeResult
 from ..count.counting import with_warnings
 from ..count.harvest import focal_px, with_harvest
+from ..inputs.datasets import Dataset, Sequence, open_dataset
+from ..inputs.fingerprint import sequence_fingerprint, table_fingerprints
+from .runfolder import LazyOutputs, RunFolder, RunInfo, load_cached
 from .session import LoadedRun, detection_summaries, expand_rows, with_row_warnings
 from .stages import Pipeline, Stage, StageContext
-from ..core.types import TreeResult
 
 log = logging.getLogger(__name__)
 

@@ -39,10 +39,10 @@ from ..core.atomic import atomic_write_json, atomic_write_text, remove_stale_tem
 from ..core.config import PipelineConfig
 from ..core.errors import FruitappError, InputError, RunFolderError
 from ..core.files import inside, is_regular, open_lock, read_text
+from ..core.types import TreeResult
 from ..inputs.datasets import check_tree_name
 from ..metrics.counts import error_pct, summarize
 from ..metrics.tables import counts_csv_text, read_counts, row_totals
-from ..core.types import TreeResult
 from .runinfo import RunInfo
 
 TREES_DIR = "trees"

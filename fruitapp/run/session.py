@@ -15,17 +15,24 @@ from collections.abc import Sequence as Sequence_
 from pathlib import Path
 
 from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig
-from ..count.counting import DetectionSummary, TreeView, with_warnings
 from ..core.errors import FruitappError, InputError, RunFolderError
 from ..core.files import inside, present
+from ..core.types import SequenceDetections, TreeResult
+from ..count.counting import DetectionSummary, TreeView, with_warnings
 from ..count.harvest import focal_px, with_harvest
-from ..inputs.datasets import (CALIPERS_FILE, GROUND_TRUTH_FILE, POSITIONS_FILE, TREES_FILE, Sequence, read_calipers,
-                               read_ground_truth)
-from ..inputs.fingerprint import find_sequence, sequence_fingerprint, table_fingerprints
 from ..count.rows import RowSections, gap_warnings, split_row
+from ..inputs.datasets import (
+    CALIPERS_FILE,
+    GROUND_TRUTH_FILE,
+    POSITIONS_FILE,
+    TREES_FILE,
+    Sequence,
+    read_calipers,
+    read_ground_truth,
+)
+from ..inputs.fingerprint import find_sequence, sequence_fingerprint, table_fingerprints
 from .runfolder import LazyOutputs, RunFolder, RunInfo
 from .stages import Pipeline, detection_summary
-from ..core.types import SequenceDetections, TreeResult
 
 
 def default_runs_dir() -> Path:

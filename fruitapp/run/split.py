@@ -16,12 +16,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..core.atomic import atomic_directory, atomic_write_text
 from ..core.errors import InputError
 from ..core.files import read_text
+from ..core.progress import ProgressEvent, no_progress
 from ..inputs.datasets import check_tree_name, csv_rows
 from ..inputs.frames import VIDEO_SUFFIXES, VideoSource
-from ..core.progress import ProgressEvent, no_progress
-from ..core.atomic import atomic_directory, atomic_write_text
 
 
 @dataclass(frozen=True)

@@ -26,12 +26,12 @@ import numpy as np
 
 from ..core.atomic import atomic_save_npz, load_npz
 from ..core.config import PipelineConfig
-from ..count.counting import Counter, DetectionSummary, count_tree
 from ..core.errors import InputError
 from ..core.files import check_npz
-from ..inputs.datasets import Sequence
 from ..core.progress import STAGE_NAMES, ProgressCallback, ProgressEvent
 from ..core.types import CameraIntrinsics, Landmarks, SequenceDetections, SequenceTracks
+from ..count.counting import Counter, DetectionSummary, count_tree
+from ..inputs.datasets import Sequence
 
 DETECTIONS, TRACKS, SFM, LANDMARKS = STAGE_NAMES
 
@@ -253,8 +253,8 @@ def _scratch_folder(ctx: StageContext, name: str) -> Iterator[Path]:
 def sfm_stage(ctx: StageContext) -> Any:
     """SfM stage: fruit-focused (or whole) images through pycolmap; a failed model is an output, not an
     error. Its message says why it fell back or failed, and what the tree's inputs lacked."""
-    from ..sfm.keyframes import reconstruct_keyframes
     from ..sfm.colmap import SfmResult
+    from ..sfm.keyframes import reconstruct_keyframes
 
     detections: SequenceDetections = ctx.upstream[DETECTIONS]
     camera = _camera(ctx)

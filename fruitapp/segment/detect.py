@@ -9,13 +9,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..core.atomic import atomic_write_bytes, atomic_write_text
 from ..core.config import SegmentConfig
 from ..core.errors import InputError
+from ..core.progress import ProgressCallback, iterate, no_progress
+from ..core.types import Detections
 from ..inputs.frames import IMAGE_SUFFIXES, FrameTooLarge, image_files, read_image
 from ..inputs.frames import image_size as header_size
-from ..core.progress import ProgressCallback, iterate, no_progress
-from ..core.atomic import atomic_write_bytes, atomic_write_text
-from ..core.types import Detections
 from .infer import Segmenter, spread_sample
 
 

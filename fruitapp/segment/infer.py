@@ -7,7 +7,6 @@ A model file is a ``torch.save`` of a plain dict (tensors, numbers, strings) loa
 from __future__ import annotations
 
 import functools
-
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -58,8 +57,9 @@ def model_path(model: str | Path | None) -> Path:
 def save_model(path: str | Path, model: SegmentationNet, card: dict[str, Any], *, half: bool = False) -> None:
     """Write a model file (atomically) with its model card embedded. ``half`` stores the float
     tensors as float16 (half the file; they load back as float32): for shipped weights."""
-    from ..core.atomic import atomic_write_bytes
     import io
+
+    from ..core.atomic import atomic_write_bytes
 
     buffer = io.BytesIO()
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}

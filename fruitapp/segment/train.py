@@ -30,17 +30,17 @@ import torch
 
 from .. import __version__
 from ..core.errors import InputError, RunCancelled
-from .infer import load_model, save_model
-from .network import resolve_precision
-from .checkpoint import TrainState, checkpoint_path, fingerprint, load_checkpoint, save_checkpoint
-from .labels import LabelledImage
-from .samples import FRAME_LONG_SIDE, Sample, load_samples, split_by_group
 from .batches import augment, segmentation_loss
+from .checkpoint import TrainState, checkpoint_path, fingerprint, load_checkpoint, save_checkpoint
+from .infer import load_model, save_model
+from .labels import LabelledImage
+from .lite import IMAGENET_ATTRIBUTION, LiteFCN8s
+from .model import FCN8s, SegmentationNet
+from .network import resolve_precision
+from .samples import FRAME_LONG_SIDE, Sample, load_samples, split_by_group
 from .teacher import teacher_maps
 from .trainconfig import ENCODER, TrainConfig
 from .validate import CALIBRATION_MIN_FRUIT, calibrate_fruit_radius, calibrate_threshold, evaluate_samples
-from .lite import IMAGENET_ATTRIBUTION, LiteFCN8s
-from .model import FCN8s, SegmentationNet
 
 log = logging.getLogger(__name__)
 

@@ -19,9 +19,10 @@ import numpy as np
 
 from ..core.config import SfmConfig
 from ..core.progress import SFM_CHUNKS_TASK, ProgressEvent, no_progress
-from .colmap import SfmResult, model_image_name, reconstruct_sequence
-from .merge import ModelGroup, similarity_between
 from ..core.types import CameraIntrinsics, SequenceDetections
+from .colmap import SfmResult, model_image_name
+from .merge import ModelGroup, similarity_between
+from .sequence import reconstruct_sequence
 
 
 def chunk_ranges(frames: int, size: int, overlap: int) -> list[tuple[int, int]]:
@@ -79,7 +80,7 @@ def reconstruct_pass(frames_at: Callable[[range | None], Iterable[tuple[str, np.
                      detections: SequenceDetections, camera: CameraIntrinsics, config: SfmConfig, work_dir: Path, *,
                      threads: int = 2, progress: Callable[[ProgressEvent], None] = no_progress,
                      tree: str | None = None, ends_covered: Callable[[SfmResult], str | None] | None = None) -> SfmResult:
-    """:func:`colmap.reconstruct_sequence` on the whole pass, or chunk by chunk when it is longer than
+    """:func:`sequence.reconstruct_sequence` on the whole pass, or chunk by chunk when it is longer than
     ``config.chunk_frames``. ``frames_at(positions)`` yields (name, image) of the frames at those
     positions of the pass (all for None); a few more are fine, they are skipped by name.
     ``ends_covered`` (see ``reconstruct_sequence``) speaks for the whole pass, so chunks never use it."""

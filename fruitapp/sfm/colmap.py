@@ -19,7 +19,7 @@ import logging
 import os
 import shutil
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -28,10 +28,8 @@ import numpy as np
 
 from fruitapp.core.config import SfmConfig
 from fruitapp.core.files import check_npz
-from fruitapp.sfm.fruitfocus import background_colour, fruit_focused
 from fruitapp.core.progress import ProgressEvent, no_progress
-from fruitapp.sfm.merge import extended, unregistered_ends
-from fruitapp.core.types import CameraIntrinsics, SequenceDetections
+from fruitapp.core.types import CameraIntrinsics
 
 log = logging.getLogger(__name__)
 
@@ -79,7 +77,7 @@ class SfmResult:
         }
 
     @classmethod
-    def from_arrays(cls, a: dict[str, np.ndarray]) -> "SfmResult":
+    def from_arrays(cls, a: dict[str, np.ndarray]) -> SfmResult:
         ends = np.cumsum(a["obs_lengths"])
         observations = {str(n): (a["obs_xy"][e - k:e], a["obs_rows"][e - k:e].astype(np.int64))
                         for n, e, k in zip(a["obs_names"], ends, a["obs_lengths"])}
@@ -97,7 +95,7 @@ class SfmResult:
         return self.cam_from_world, self.registered
 
     @classmethod
-    def failed(cls, names: list[str], message: str) -> "SfmResult":
+    def failed(cls, names: list[str], message: str) -> SfmResult:
         return cls(list(names), np.zeros(len(names), bool), np.full((len(names), 3, 4), np.nan), np.zeros((0, 3)),
                    np.zeros(0), {}, 0, float("nan"), "failed", 0.0, message)
 
@@ -294,13 +292,7 @@ def result_from_models(models: dict, names: list[str]) -> SfmResult:
                      float(best.compute_mean_reprojection_error()))
 
 
-KEEP_DECODED_BYTES = 400 * 2**20
-"""A pass whose frames take at most this much memory decoded is decoded once, not once per use
-(a 100-frame chunk of 1280x960 frames fits); a longer one is streamed again for each try."""
 
-END_SHARED = 6
-"""Registered frames reconstructed again beside each unregistered end of a pass, on whole images,
-so the end's model can be brought into the pass's frame (:func:`reconstruct_sequence`)."""
 
 SIFT_IMAGE_SUFFIX = ".bmp"
 """The images SfM writes for COLMAP: written and read 3x faster than PNG; scratch, removed after."""
@@ -334,108 +326,3 @@ def with_full_size(result: SfmResult, names: list[str], sx: float, sy: float) ->
 def model_image_name(frame_name: str) -> str:
     """The name a frame has in an SfmResult (and in COLMAP's database): its file name as ``.png``."""
     return Path(frame_name).with_suffix(".png").name
-
-
-def reconstruct_sequence(frames: Callable[[], Iterable[tuple[str, np.ndarray]]], detections: SequenceDetections,
-                         camera: CameraIntrinsics, config: SfmConfig, work_dir: Path, *, threads: int = 2,
-                         progress: Callable[[ProgressEvent], None] = no_progress, tree: str | None = None,
-                         ends_covered: Callable[[SfmResult], str | None] | None = None) -> SfmResult:
-    """The paper's SfM: fruit-focused images first, whole images when too few features lie near fruit.
-    A fruit-focused model registering under ``min_registered_fraction`` of the frames has mostly lost
-    them at the pass's ends, where the tree's fruit come into view: whole images of those ends (with
-    ``END_SHARED`` registered frames beside each) are reconstructed and merged into it first, and the
-    whole pass on whole images is tried only when that falls short too (the model registering more is
-    kept). ``ends_covered(model)``, when given, says (a note) that the caller covers such a model's
-    lost frames itself, so no whole-image retry runs (keyframes: the frames past its ends registered
-    by followed keypoints), or None to retry. ``frames()`` yields (name, image) pairs of the frames
-    that have detections, and is called once per pass, so the images are streamed. Never raises on a
-    failed model.
-
-    The images are shrunk to ``max_image_side`` here, once, and written uncompressed: COLMAP reading
-    and shrinking full-size PNGs itself took a third of its feature time. A fruit-focused try with
-    too few features stops before matching, so the whole-image retry costs only its own run."""
-    work_dir = Path(work_dir)
-    names = [model_image_name(n) for n in detections.frame_names]
-    if len(names) < 3:
-        return SfmResult.failed(names, f"only {len(names)} frames: SfM needs at least 3")
-    wanted = set(detections.frame_names)
-    width, height = detections.image_size
-    if len(names) * width * height * 3 <= KEEP_DECODED_BYTES:  # decoded once for the background and every try
-        kept = [(name, image) for name, image in frames() if name in wanted]
-        frames = lambda: kept  # noqa: E731
-    background = background_colour(image for name, image in frames() if name in wanted)
-    position = {name: i for i, name in enumerate(detections.frame_names)}
-    small = scaled_camera(camera, sift_scale(detections.image_size, config.max_image_side))
-    sx, sy = small.width / camera.width, small.height / camera.height
-    notes: list[str] = []
-
-    def attempt(mode: str, chosen: np.ndarray | None = None, label: str = "") -> SfmResult | None:
-        """One reconstruction of the frames at positions ``chosen`` (all by default) on ``mode``
-        images; None when COLMAP raised."""
-        chosen = np.arange(len(names)) if chosen is None else np.sort(chosen)
-        keep = set(chosen.tolist())
-        folder = work_dir / f"images_{mode}{label}"
-        folder.mkdir(parents=True, exist_ok=True)
-        for source_name, image in frames():
-            k = position.get(source_name)
-            if k is None or k not in keep:
-                continue
-            out = fruit_focused(image, detections.frames[k].boxes, background, config) if mode == "fruit" else image
-            if (small.width, small.height) != (out.shape[1], out.shape[0]):
-                out = cv2.resize(out, (small.width, small.height), interpolation=cv2.INTER_AREA)
-            cv2.imwrite(str((folder / names[k]).with_suffix(SIFT_IMAGE_SUFFIX)), out)
-        try:
-            result = reconstruct(folder, small, work_dir / f"colmap_{mode}{label}",
-                                 image_names=[Path(names[k]).with_suffix(SIFT_IMAGE_SUFFIX).name for k in chosen],
-                                 overlap=config.sequential_overlap, threads=threads,
-                                 max_image_size=config.max_image_side, first_octave=config.sift_first_octave,
-                                 min_features=config.min_fruit_features if mode == "fruit" else 0,
-                                 max_features=MAX_FEATURES if mode == "fruit" else config.whole_image_features,
-                                 progress=progress, tree=tree)
-        except Exception as exc:  # COLMAP raises RuntimeError on degenerate input; a tree must never crash a run
-            log.warning("%s: SfM on %s images%s failed: %s", tree, mode, label, exc)
-            notes.append(f"SfM on {mode} images{label} failed ({exc})")
-            return None
-        finally:
-            shutil.rmtree(folder, ignore_errors=True)
-        result = with_full_size(result, [names[k] for k in chosen], sx, sy)
-        result.mode = mode
-        return result
-
-    best = attempt("fruit") if config.fruit_focused else None
-    merged = None
-    if best is not None and best.features_per_image < config.min_fruit_features:
-        notes.append(f"{best.features_per_image:.0f} features per fruit-focused image "
-                     f"(< {config.min_fruit_features}): tried whole images")
-        best = None  # too few features near fruit: the paper's fallback, whatever registered
-    elif best is not None and best.registered_fraction < config.min_registered_fraction:
-        short = f"fruit-focused SfM registered {best.registered_fraction:.0%} of the frames"
-        covered = ends_covered(best) if ends_covered is not None else None
-        if covered:  # kept as it is: the caller's work on this very model stands
-            notes.append(f"{short}: {covered}")
-            merged = best
-        else:
-            ends = unregistered_ends(best.registered, END_SHARED)
-            merged = extended(best, [p for p in (attempt("full", end, f"_end{i}") for i, end in enumerate(ends))
-                                     if p is not None])
-            if merged.registered_fraction >= config.min_registered_fraction:
-                notes.append(f"{short}: whole images tried at its unregistered ends, now "
-                             f"{merged.registered_fraction:.0%}")
-                best = merged
-            else:
-                notes.append(f"{short} ({merged.registered_fraction:.0%} with whole images at its ends): "
-                             "tried whole images too")
-                full = attempt("full")
-                best = full if full is not None and full.registered.sum() > merged.registered.sum() else merged
-                if best is merged:
-                    notes.append(f"kept the fruit-focused model with its ends ({int(merged.registered.sum())}/"
-                                 f"{len(names)} frames)")
-    if best is None:
-        best = attempt("full")
-    if best is None or best.registered.sum() < 3:
-        registered = 0 if best is None else int(best.registered.sum())
-        return SfmResult.failed(names, "; ".join(notes + [f"SfM registered {registered} of {len(names)} frames"]))
-    if notes and best is not merged:
-        notes.append(f"kept the {best.mode} model ({int(best.registered.sum())}/{len(names)} frames)")
-    best.message = "; ".join(notes)
-    return best

@@ -24,11 +24,11 @@ from scipy.spatial.transform import Rotation, RotationSpline
 
 from ..core.config import SfmConfig
 from ..core.progress import ProgressEvent, no_progress
-from .register import register_between
-from .colmap import SfmResult, model_image_name
-from .chunks import reconstruct_pass
-from .merge import centres
 from ..core.types import CameraIntrinsics, SequenceDetections, SequenceTracks
+from .chunks import reconstruct_pass
+from .colmap import SfmResult, model_image_name
+from .merge import centres
+from .register import register_between
 
 
 def frame_motion(tracks: SequenceTracks, frames: int) -> np.ndarray:

@@ -27,10 +27,10 @@ import numpy as np
 
 from ..core.config import SfmConfig
 from ..core.progress import ProgressEvent, no_progress
-from .fruitfocus import fruit_mask
-from .colmap import SfmResult, colmap_options, model_image_name, quiet_colmap, result_from_models
-from .chunks import chunk_ranges, merge_chunks
 from ..core.types import CameraIntrinsics, SequenceDetections
+from .chunks import chunk_ranges, merge_chunks
+from .colmap import SfmResult, colmap_options, model_image_name, quiet_colmap, result_from_models
+from .fruitfocus import fruit_mask
 
 KLT_WINDOW = 15
 KLT_LEVELS = 3

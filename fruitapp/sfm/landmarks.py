@@ -22,9 +22,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .colmap import SfmResult
 from ..core.types import CameraIntrinsics, Landmarks, SequenceTracks, Track
 from ..track.refind import refind_candidates
+from .colmap import SfmResult
 
 MIN_POINTS = 3
 SIZE_PERCENTILE = 90.0

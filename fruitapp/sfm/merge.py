@@ -1,7 +1,7 @@
 """Models of overlapping sets of frames brought into one frame: the similarity that maps the poses of
 the frames both register, and a group that gathers the models' cameras and points in the first
 one's frame. Chunks of a long pass (``chunks``) and the whole-image retry of a model's
-unregistered ends (``colmap.reconstruct_sequence``) are merged with it.
+unregistered ends (``sequence.reconstruct_sequence``) are merged with it.
 
 The similarity (scale, rotation, translation) comes from the shared cameras: the rotation from
 their orientations (a chordal mean, so cameras on a straight line, whose centres alone leave the roll

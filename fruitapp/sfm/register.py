@@ -24,9 +24,9 @@ from collections.abc import Iterable
 import cv2
 import numpy as np
 
+from ..core.types import CameraIntrinsics
 from .colmap import RANDOM_SEED, SfmResult
 from .merge import centres, turn_degrees
-from ..core.types import CameraIntrinsics
 
 FOLLOW_SIDE = 640
 """The keypoints are followed in the frames shrunk to this longer side (at most halved): at full size

@@ -32,10 +32,10 @@ import cv2
 import numpy as np
 
 from fruitapp import __version__
+from fruitapp.core.atomic import atomic_directory, atomic_write_json, atomic_write_text
 from fruitapp.core.errors import InputError
 from fruitapp.core.progress import ProgressEvent, no_progress
 from fruitapp.core.types import TruthFruit
-from fruitapp.core.atomic import atomic_directory, atomic_write_json, atomic_write_text
 from fruitapp.synth.render import FrameTruth, Pose, render_frame, trajectory
 from fruitapp.synth.scene import FRUIT, TARGET, SynthPreset, build_scene, row_tree_name
 

@@ -85,7 +85,7 @@ class SynthPreset:
     visible_min: float = 0.3
     """A target fruit counts in ``ground_truth.csv`` when at least this fraction of it shows in at least one frame."""
 
-    def replace(self, **changes) -> "SynthPreset":
+    def replace(self, **changes) -> SynthPreset:
         return dataclasses.replace(self, **changes)
 
     @property
@@ -167,7 +167,7 @@ def leafy_alpha(rng: np.random.Generator, size: int = FOLIAGE_CELL) -> np.ndarra
 def clump_textures(rng: np.random.Generator, count: int = 48) -> list[np.ndarray]:
     patches = foliage_patches()
     out = []
-    for i in range(count):
+    for _i in range(count):
         rgb = patches[int(rng.integers(len(patches)))]
         rgb = np.rot90(rgb, int(rng.integers(4)))
         out.append(np.dstack([rgb, leafy_alpha(rng)]))

@@ -79,7 +79,7 @@ def track_sequence_bytetrack(grays: Iterable[np.ndarray], detections: SequenceDe
     observations: dict[int, list[tuple[int, int, np.ndarray]]] = {}  # id -> (frame, detection, centre)
     seen = 0
     unmatched: set[int] = set()  # the detections of the frame before that no track took
-    for k, gray in enumerate(grays):
+    for k, _gray in enumerate(grays):
         if k >= total:
             break
         seen = k + 1

@@ -33,8 +33,8 @@ from filterpy.kalman import predict as kalman_predict
 from scipy.optimize import linear_sum_assignment
 
 from ..core.config import TrackConfig
-from ..geometry.boxes import box_iou
 from ..core.types import Detections, SequenceDetections, SequenceTracks, Track
+from ..geometry.boxes import box_iou
 
 A = np.array([[1.0, 0, 1, 0], [0, 1, 0, 1], [0, 0, 1, 0], [0, 0, 0, 1]])
 H = np.eye(4)

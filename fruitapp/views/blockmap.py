@@ -21,9 +21,9 @@ from pathlib import Path
 
 import plotly.graph_objects as go
 
-from ..count.counting import TreeView
 from ..core.errors import InputError
 from ..core.files import inside, present, read_text
+from ..count.counting import TreeView
 from ..inputs.datasets import POSITIONS_FILE, Dataset, table_number, table_rows
 
 ROW_SPACING_M = 4.0

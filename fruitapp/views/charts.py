@@ -10,12 +10,11 @@ import numpy as np
 import plotly.graph_objects as go
 
 from ..core.config import CorrectConfig
-from ..metrics.counts import summarize
-from ..count.counting import TreeView
-from ..metrics.yields import block_yield
-from ..metrics.counts import error_pct
-from ..metrics.tables import REJECTION_COLUMNS
 from ..core.types import Fate, Reason
+from ..count.counting import TreeView
+from ..metrics.counts import error_pct, summarize
+from ..metrics.tables import REJECTION_COLUMNS
+from ..metrics.yields import block_yield
 
 COLOURS = {"uncorrected": "#9aa5b1", "corrected": "#c0392b", "truth": "#2c3e50"}
 FONT = dict(family="Segoe UI, Helvetica, Arial, sans-serif", size=13)

@@ -21,11 +21,10 @@ from scipy.spatial.transform import Rotation
 
 from ..core.hosts import LOOPBACK_NAMES
 from ..core.hosts import refusal as hosts_refusal
-from ..core.types import Fate
+from ..core.types import Correction, Fate, Reason
+from ..sfm.colmap import SfmResult
 from .review import rgb, tree_rgb
 from .rowview import RowMap
-from ..sfm.colmap import SfmResult
-from ..core.types import Correction, Reason
 
 GROUPS = {
     "kept": (Fate.COUNTED, (Reason.KEPT, Reason.UNLOCALIZED)),
@@ -125,7 +124,7 @@ def free_port(host: str = "127.0.0.1") -> int:
 class FruitMap:
     """A viser server and the scene of the tree last shown."""
 
-    _shared: "FruitMap | None" = None
+    _shared: FruitMap | None = None
     _lock = threading.Lock()
 
     def __init__(self, host: str = "127.0.0.1", port: int | None = None):
@@ -167,7 +166,7 @@ class FruitMap:
         """How many times the scene's fruit were redrawn (the tests see the map follow a slider)."""
 
     @classmethod
-    def shared(cls) -> "FruitMap":
+    def shared(cls) -> FruitMap:
         with cls._lock:
             if cls._shared is None:
                 cls._shared = cls()

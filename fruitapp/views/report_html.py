@@ -14,15 +14,15 @@ from pathlib import Path
 from plotly.offline import get_plotlyjs
 
 from .. import __version__
-from .charts import calibre_figure, counts_figure, error_figure, size_figure, summary_table_html, tree_table_html
-from ..core.rules import RULES
-from ..core.config import CorrectConfig, PipelineConfig
 from ..core.atomic import atomic_write_text
+from ..core.config import CorrectConfig, PipelineConfig
+from ..core.rules import RULES
+from ..core.types import Fate
 from ..count.counting import TreeView
 from ..count.harvest import UNCERTAINTY
-from ..metrics.yields import block_yield
 from ..metrics.counts import error_pct
-from ..core.types import Fate
+from ..metrics.yields import block_yield
+from .charts import calibre_figure, counts_figure, error_figure, size_figure, summary_table_html, tree_table_html
 from .review import FATE_COLOURS
 
 STYLE = """

@@ -15,9 +15,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .draw import draw_tracks, put_label
 from ..core.types import Fate, SequenceTracks, TrackFate
-
+from .draw import draw_tracks, put_label
 
 FATE_COLOURS = {Fate.COUNTED: "#00d000", Fate.TOO_SMALL: "#1f6fff", Fate.TOO_LARGE: "#b04cff",
                 Fate.ROW_BEHIND: "#9a9a9a", Fate.DUPLICATE: "#ff9900", Fate.MERGED: "#00a5a5",

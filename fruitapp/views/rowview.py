@@ -13,12 +13,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core.types import Correction, Fate, Landmarks, SequenceTracks, TrackFate
 from ..count.counting import TreeView
-from ..core.types import Fate, TrackFate
-from .review import Neighbour, tree_rgb
 from ..count.rows import RowSections
 from ..run.session import LoadedRun
-from ..core.types import Correction, Landmarks, SequenceTracks
+from .review import Neighbour, tree_rgb
 
 
 def row_trees(loaded: LoadedRun, tree: str) -> list[str]:

@@ -10,11 +10,11 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..core.atomic import atomic_write_bytes
-from .charts import TABLE_COLUMNS, shown_columns, totals_row, tree_rows
 from ..core.config import CorrectConfig, HarvestConfig
 from ..core.rules import RULES
 from ..count.counting import TreeView
 from ..metrics.yields import block_yield
+from .charts import TABLE_COLUMNS, shown_columns, totals_row, tree_rows
 
 HARVEST_WORDS = {
     "fruit_diameter_mm": "Mean caliper diameter for the dataset (mm)",

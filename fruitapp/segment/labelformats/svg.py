@@ -11,7 +11,6 @@ from ...core.errors import InputError
 from ...core.files import read_bytes
 from .shapes import FruitLabels, number
 
-
 MAX_LABEL_SIDE = 20_000
 """The longest side of an image a label may describe (frames are at most 40 MP)."""
 
