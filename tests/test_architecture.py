@@ -198,3 +198,19 @@ def test_each_face_names_what_its_package_holds():
             listed = {m.split(" ")[0] for m in listed}
             held = {p.stem for p in (PACKAGE / package.split(".")[1]).glob("*.py") if p.stem != "__init__"}
             assert listed == held, f"{package}: docstring lists {sorted(listed)}, folder holds {sorted(held)}"
+
+
+def test_imports_inside_functions_say_why():
+    """An import is at the top of its module unless a comment on it (or the line above) says why: a
+    slow import (torch, plotly, ipywidgets, pycolmap...) the page or the command line starts without."""
+    silent = []
+    for path in PACKAGE.rglob("*.py"):
+        lines = path.read_text(encoding="utf-8").splitlines()
+        for node in ast.walk(ast.parse("\n".join(lines))):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                for inner in ast.walk(node):
+                    if isinstance(inner, (ast.Import, ast.ImportFrom)):
+                        here, above = lines[inner.lineno - 1], lines[inner.lineno - 2]
+                        if "#" not in here and not above.strip().startswith("#"):
+                            silent.append(f"{path.relative_to(PACKAGE)}:{inner.lineno}: {here.strip()}")
+    assert silent == []

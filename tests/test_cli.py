@@ -198,6 +198,7 @@ def test_count_and_recount_through_the_cli_with_a_working_pipeline(dataset, tmp_
 def test_count_overlaps_trees_unless_told_not_to(dataset, tmp_path, monkeypatch, capsys):
     import toy_pipeline
 
+    import fruitapp.run.batch as batch
     import fruitapp.run.pipeline as pipeline
 
     real, asked = pipeline.count_dataset, []
@@ -207,7 +208,7 @@ def test_count_overlaps_trees_unless_told_not_to(dataset, tmp_path, monkeypatch,
         return real(*args, **kwargs)
 
     monkeypatch.setattr(pipeline, "Pipeline", lambda: toy_pipeline.PIPELINE)
-    monkeypatch.setattr(pipeline, "count_dataset", recording)
+    monkeypatch.setattr(batch, "count_dataset", recording)  # what count_trees calls
     assert main(["count", str(dataset), "--out", str(tmp_path / "a"), "-q"]) == 0
     assert main(["count", str(dataset), "--out", str(tmp_path / "b"), "-q", "--overlap", "off"]) == 0
     assert asked == [True, False]

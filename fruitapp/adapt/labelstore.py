@@ -13,6 +13,7 @@ they are, and splits them by tree (the part of the name before ``__frame``).
 
 from __future__ import annotations
 
+import dataclasses
 import glob
 import json
 from dataclasses import dataclass
@@ -25,6 +26,7 @@ from ..core.atomic import atomic_write_bytes, atomic_write_json, atomic_write_te
 from ..core.errors import InputError
 from ..core.files import inside, present, read_bytes, read_text
 from ..inputs.datasets import Dataset
+from ..segment.labels import load_labelled_images, read_svg_circles
 from ..segment.samples import LABEL_NAME
 
 LABELS_DIR = "labels"
@@ -136,8 +138,6 @@ def save_frame_labels(dataset: Dataset, tree: str, index: int, circles, frame_im
 
 def read_frame_labels(root: Path, tree: str, index: int) -> list[Circle] | None:
     """The saved circles of one frame, or None when it has no labels."""
-    from ..segment.labels import read_svg_circles
-
     path = circles_dir(root) / f"{label_stem(tree, index)}.svg"
     if not path.is_file():
         path = circles_dir(root) / f"{_older_stem(tree, index)}.svg"
@@ -162,8 +162,6 @@ def labelled_frames(root: Path) -> dict[str, list[int]]:
 def labelled_items(root: Path):
     """The dataset's labelled frames as ``fruitapp train`` reads them (frames without an SVG are skipped:
     an image copied just before a crash is not a frame with no fruit)."""
-    from ..segment.labels import load_labelled_images
-
     images, svgs = images_dir(root), circles_dir(root)
     if not svgs.is_dir() or not any(svgs.glob("*.svg")):
         return []
@@ -261,8 +259,6 @@ def choose_model(root: Path, model: str | Path) -> None:
 
 def with_dataset_model(config, root: Path):
     """``config`` counting with the dataset's chosen model, when one was chosen; and a note saying so."""
-    import dataclasses
-
     chosen = chosen_model(root)
     if chosen == "fast":
         chosen = None  # the default's own spelling, so a cache counted with the default stays valid

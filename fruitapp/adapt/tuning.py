@@ -17,11 +17,24 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core.atomic import atomic_write_text
+from ..core.config import SegmentConfig
 from ..core.errors import InputError, RunCancelled
 from ..core.files import inside
 from ..core.types import Detections, SequenceDetections
 from ..inputs.datasets import Dataset
-from .labelstore import Circle, choose_model, labelled_items, models_dir, write_model_summary
+from ..segment.samples import at_fruit_radius, load_samples, split_by_group
+from .labelstore import (
+    Circle,
+    choose_model,
+    chosen_model,
+    labelled_frames,
+    labelled_items,
+    models_dir,
+    read_frame_labels,
+    save_frame_labels,
+    write_model_summary,
+)
 
 UNCERTAIN_SCORE = 0.7
 """A blob whose mean fruit probability is below this is one the model is unsure of: frames with many
@@ -147,12 +160,9 @@ def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epoch
     """Fine-tune ``base`` (a shipped model's name or a file; None = the default) on the dataset's labelled
     frames; write it to the dataset's models/ with its card and, with ``choose``, count the dataset
     with it from now on. ``stop`` set cancels within one training step (RunCancelled; nothing written)."""
-    from ..core.atomic import atomic_write_text
-    from ..core.config import SegmentConfig
-    from ..segment.infer import SEQUENCE_FRUIT_RADIUS_PX, load_model, model_path, save_model
-    from ..segment.samples import at_fruit_radius, load_samples, split_by_group
-    from ..segment.train import TrainConfig, base_f1, model_card_markdown, seconds_at_most, train
-    from ..segment.validate import evaluate_samples
+    from ..segment.infer import SEQUENCE_FRUIT_RADIUS_PX, load_model, model_path, save_model  # lazy: torch is slow to import
+    from ..segment.train import TrainConfig, base_f1, model_card_markdown, seconds_at_most, train  # lazy: torch is slow to import
+    from ..segment.validate import evaluate_samples  # lazy: torch is slow to import
 
     items = labelled_items(dataset.root)
     if len(items) < MIN_LABELLED_FRAMES:
@@ -349,8 +359,6 @@ class LabelSession:
     @property
     def model(self) -> str:
         """The model counting this dataset now (what the proposals come from)."""
-        from .labelstore import chosen_model
-
         chosen = chosen_model(self.dataset.root)
         if chosen is not None:
             return chosen
@@ -377,8 +385,7 @@ class LabelSession:
 
     def proposals(self, tree: str, image: np.ndarray) -> list[Circle]:
         """The current model's fruit in ``image``, at the tree's inference scale when it was counted."""
-        from ..core.config import SegmentConfig
-        from ..segment.infer import Segmenter
+        from ..segment.infer import Segmenter  # lazy: torch is slow to import
 
         model = self.model
         if self._segmenter is None or self._segmenter_model != model:
@@ -394,19 +401,13 @@ class LabelSession:
         return (counted or "fast") == model
 
     def suggestions(self, count: int) -> list[tuple[str, int]]:
-        from .labelstore import labelled_frames
-
         detections = {t: d for t in self.dataset.trees if (d := detections_of(self.loaded, t)) is not None}
         windows = {t: (span.start_frame, span.end_frame) for t in self.dataset.trees if (span := self.dataset.span(t))}
         return suggest_frames(self.frame_counts(), count, labelled_frames(self.dataset.root), detections, windows)
 
     def saved(self, tree: str, index: int) -> list[Circle] | None:
-        from .labelstore import read_frame_labels
-
         return read_frame_labels(self.dataset.root, tree, index)
 
     def save(self, tree: str, index: int, circles) -> Path:
-        from .labelstore import save_frame_labels
-
         image, path = self.frame(tree, index)
         return save_frame_labels(self.dataset, tree, index, circles, image, path)

@@ -15,15 +15,21 @@ from pathlib import Path
 from ..adapt.labelstore import with_dataset_model
 from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig
 from ..core.errors import FruitappError, RunCancelled
-from ..core.progress import ProgressEvent
-from ..count.counting import TreeView
+from ..core.progress import ProgressEvent, no_progress
+from ..count.counting import TreeView, track_fates
+from ..count.fit import fit_rules
 from ..inputs.datasets import Dataset, open_dataset
+from ..run.batch import count_trees
+from ..run.pipeline import overlap_pays
 from ..run.runfolder import RunFolder
 from ..run.session import LoadedRun, run_dir_for
 from ..views.blockmap import PositionsCache
+from ..views.provenance import provenance_html
+from ..views.review import fruit_crops
 from ..views.rowview import middle_frame
 from .browse import TreeRow, configured_scheduler, data_roots, describe, resolve_inside_roots
 from .memory import PageMemory
+from .speeds import SPEEDS, speed_of, with_speed
 
 TREE_VIEW_WIDTH = 640
 
@@ -172,9 +178,6 @@ class Controller:
         self.listener.on_progress(event)
 
     def _run(self, workers: int, scheduler: str, speed: str | None) -> None:
-        from ..run.batch import count_trees
-        from ..run.pipeline import overlap_pays
-
         try:
             run_path = self.run_path
             config, note = run_config(run_path, self.dataset.root, speed)
@@ -226,9 +229,6 @@ class Controller:
     def fit(self, report=None):
         """The counting rules fitted to the trees counted by hand, leave-one-tree-out (``fit.FitResult``);
         nothing changes until the rules are applied."""
-        from ..core.progress import no_progress
-        from ..count.fit import fit_rules
-
         if self.loaded is None:
             raise FruitappError("count the fruit before fitting the rules")
         truth = {t: self.loaded.ground_truth(t) for t in self.loaded.trees if self.loaded.ground_truth(t) is not None}
@@ -253,8 +253,6 @@ class Controller:
 
     def fates(self, tree: str) -> dict:
         """Every track of a counted tree with its fate at the thresholds in use (``review.TrackFate``)."""
-        from ..count.counting import track_fates
-
         if self.loaded is None or tree not in self.views:
             return {}
         view = self.views[tree]
@@ -286,7 +284,7 @@ class Controller:
                         highlight: int | None = None, quality: int = 85) -> bytes | None:
         """Frame ``index`` (0-based) of a counted tree with its tracks boxed in their fates' colours
         (``shown``: the fates drawn, all by default), as JPEG; None before a count."""
-        from ..views.exports import fate_frame, jpeg
+        from ..views.exports import fate_frame, jpeg  # lazy: plotly is slow to import
 
         if self.loaded is None or tree not in self.views:
             return None
@@ -296,8 +294,6 @@ class Controller:
 
     def fruit_crops(self, tree: str) -> dict[int, bytes]:
         """A JPEG crop of every track of ``tree`` at its best view (read once per tree and kept)."""
-        from ..views.review import fruit_crops
-
         if self.loaded is None or tree not in self.views:
             return {}
         if tree not in self._crops:
@@ -316,7 +312,13 @@ class Controller:
 
 
 def _export(controller: Controller) -> ExportedReport:
-    from ..views.exports import REPORT_THUMBNAIL_WIDTH, REPORT_THUMBNAILS, WRITERS, ExportInputs, write_exports
+    from ..views.exports import (  # lazy: plotly is slow to import
+        REPORT_THUMBNAIL_WIDTH,
+        REPORT_THUMBNAILS,
+        WRITERS,
+        ExportInputs,
+        write_exports,
+    )
 
     loaded, correct, harvest = controller.loaded, controller.correct, controller.harvest
     loaded.save(correct, harvest)
@@ -346,9 +348,6 @@ def _positions_for_export(controller: Controller):
 def provenance_line(loaded: LoadedRun, correct: CorrectConfig, views) -> str:
     """The model, speed, rules and time behind the numbers shown, and the change since the count
     before (views.provenance)."""
-    from ..views.provenance import provenance_html
-    from .speeds import SPEEDS, speed_of
-
     speed = speed_of(loaded.config)
     return provenance_html(loaded.run.read_history(), loaded.config.segment.model,
                            SPEEDS[speed].label if speed else None, correct,
@@ -358,8 +357,6 @@ def provenance_line(loaded: LoadedRun, correct: CorrectConfig, views) -> str:
 def run_config(run_path: Path, dataset_root: Path, speed: str | None) -> tuple[PipelineConfig, str]:
     """What the next count of a dataset runs with: its run folder's config (the defaults where none is,
     or it is damaged) at ``speed`` (None: as it is), with the model chosen for the dataset; and a note."""
-    from .speeds import with_speed
-
     try:
         config = RunFolder(run_path).read_config(default=PipelineConfig())
     except FruitappError:

@@ -21,7 +21,7 @@ from ..core.errors import FruitappError
 from ..core.printable import printable
 from ..core.progress import ProgressEvent
 from ..inputs.datasets import Dataset
-from .browse import data_roots, rows_html
+from .browse import data_roots, find_datasets, rows_html
 from .controller import Controller, Listener
 from .labeltab import LabelTab
 from .panels import CountsTab, DatasetTab, MapTab, ProgressPanel, Quiet, SizeTab, SpeedPicker, Tab
@@ -61,9 +61,7 @@ class Dashboard(Listener, Quiet):
     """The widget tree over a :class:`Controller`. ``widget`` is what the notebook displays."""
 
     def __init__(self, roots: list[Path] | None = None, runs_dir: Path | None = None, show_map: bool = True):
-        import ipywidgets as w
-
-        from .browse import find_datasets
+        import ipywidgets as w  # lazy: ipywidgets is slow to import
 
         self.controller = Controller(roots if roots is not None else data_roots(), runs_dir, listener=self)
         self.selected_tree: str | None = None
@@ -325,7 +323,7 @@ def download_links_html(exported) -> str:
     """Where the report was saved, and links that download its files under their own names (the
     trees' GeoJSON among them where their positions are known in degrees)."""
     links = []
-    from ..views.exports import WRITERS
+    from ..views.exports import WRITERS  # lazy: plotly is slow to import
 
     files = [(exported.counts, WRITERS["csv"].mime), (exported.report, WRITERS["report"].mime),
              (exported.spreadsheet, WRITERS["xlsx"].mime)]

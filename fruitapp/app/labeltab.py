@@ -14,6 +14,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from ..adapt.labelstore import labelled_frames
+from ..adapt.tuning import LabelSession
 from ..core.errors import FruitappError
 from .panels import Board, Tab
 from .tunepanel import TunePanel
@@ -37,9 +39,9 @@ class LabelTab(Tab):
     title = "Label"
 
     def __init__(self, board: Board):
-        import ipywidgets as w
+        import ipywidgets as w  # lazy: ipywidgets is slow to import
 
-        from .annotator import CircleAnnotator
+        from .annotator import CircleAnnotator  # lazy: traitlets is slow to import
 
         super().__init__(board)
         self.session = None
@@ -89,8 +91,6 @@ class LabelTab(Tab):
 
     def clear(self) -> None:
         """Another dataset: its own labels and models; the first frame is read when the tab is shown."""
-        from ..adapt.tuning import LabelSession
-
         dataset = self.board.controller.dataset
         self.session = LabelSession(dataset, None) if dataset is not None else None
         self.frames, self.position, self.dirty = [], -1, False
@@ -113,8 +113,6 @@ class LabelTab(Tab):
     # -- frames -------------------------------------------------------------------------------------
 
     def more_frames(self) -> None:
-        from ..adapt.labelstore import labelled_frames
-
         if self.session is None:
             return
         try:
@@ -133,8 +131,6 @@ class LabelTab(Tab):
             self.go(first_new if first_new < len(self.frames) else 0)
 
     def _show_frame_options(self) -> None:
-        from ..adapt.labelstore import labelled_frames
-
         done = labelled_frames(self.session.dataset.root)
         options = [(f"{tree} · frame {i + 1}" + (" ✓ labelled" if i in done.get(tree, []) else ""), k)
                    for k, (tree, i) in enumerate(self.frames)]

@@ -5,13 +5,18 @@ controller) and ``dashboard.Dashboard`` lays them out; a new tab is one more
 from __future__ import annotations
 
 import html
+import threading
+import time
 from collections.abc import Iterator
 from contextlib import AbstractContextManager, contextmanager
 from typing import Any, Protocol
 
+import numpy as np
+
 from ..core.errors import FruitappError
-from ..core.progress import SFM_CHUNKS_TASK, STAGES
-from ..views.rowview import row_trees
+from ..core.progress import SFM_CHUNKS_TASK, STAGES, RunClock, clock_text
+from ..views.review import FATE_COLOURS, tree_colour
+from ..views.rowview import row_map, row_trees
 from .browse import PREVIEW_WIDTH, preview_jpeg
 from .controller import Controller
 from .plotlywidget import figure_widget
@@ -75,9 +80,9 @@ class CountsTab(Tab):
     title = "Counts"
 
     def __init__(self, board: Board):
-        import ipywidgets as w
+        import ipywidgets as w  # lazy: ipywidgets is slow to import
 
-        from ..views.charts import TABLE_COLUMNS
+        from ..views.charts import TABLE_COLUMNS  # lazy: plotly is slow to import
 
         super().__init__(board)
         self.provenance = w.HTML()
@@ -107,7 +112,12 @@ class CountsTab(Tab):
         self._rebuild = True  # a new run: fresh figures, never old bars moved into place
 
     def refresh(self) -> None:
-        from ..views.charts import counts_figure, error_figure, summary_table_html, update_charts
+        from ..views.charts import (  # lazy: plotly is slow to import
+            counts_figure,
+            error_figure,
+            summary_table_html,
+            update_charts,
+        )
 
         views = self.board.controller.views
         if not views:
@@ -125,7 +135,7 @@ class CountsTab(Tab):
         self._draw_table()
 
     def _draw_table(self) -> None:
-        from ..views.charts import tree_table_html
+        from ..views.charts import tree_table_html  # lazy: plotly is slow to import
 
         views = self.board.controller.views
         if views:
@@ -143,7 +153,7 @@ class SizeTab(Tab):
     title = "Fruit size"
 
     def __init__(self, board: Board):
-        import ipywidgets as w
+        import ipywidgets as w  # lazy: ipywidgets is slow to import
 
         super().__init__(board)
         self.size_chart = figure_widget()
@@ -156,7 +166,7 @@ class SizeTab(Tab):
         self._rebuild = True
 
     def refresh(self) -> None:
-        from ..views.charts import size_figure, update_size_chart
+        from ..views.charts import size_figure, update_size_chart  # lazy: plotly is slow to import
 
         views, correct = self.board.controller.views, self.board.controller.correct
         if not views:
@@ -180,7 +190,7 @@ class MapTab(Tab):
     lazy = True
 
     def __init__(self, board: Board, show_map: bool = True):
-        import ipywidgets as w
+        import ipywidgets as w  # lazy: ipywidgets is slow to import
 
         super().__init__(board)
         self.show_map = show_map
@@ -194,14 +204,11 @@ class MapTab(Tab):
         self.map_caption.value = EMPTY_MAP
 
     def refresh(self) -> None:
-        from ..views.review import FATE_COLOURS, tree_colour
-
         controller, tree = self.board.controller, self.board.selected_tree
         if not self.show_map or controller.loaded is None or tree not in controller.views:
             return
         try:
-            from ..views.map3d import GROUPS, FruitMap
-            from ..views.rowview import row_map
+            from ..views.map3d import GROUPS, FruitMap  # lazy: scipy is slow to import
 
             if self._map is None:
                 self._map = FruitMap.shared()
@@ -246,7 +253,7 @@ class DatasetTab(Tab):
     title = "Dataset"
 
     def __init__(self, board: Board):
-        import ipywidgets as w
+        import ipywidgets as w  # lazy: ipywidgets is slow to import
 
         super().__init__(board)
         self.table = w.HTML()
@@ -261,7 +268,7 @@ class DatasetTab(Tab):
 
 
 def go_figure():
-    import plotly.graph_objects as go
+    import plotly.graph_objects as go  # lazy: plotly is slow to import
 
     return go.Figure()
 
@@ -279,9 +286,7 @@ def new_figures(box, *figures) -> tuple:
 def _not_placed(correction) -> dict[str, int]:
     """Per 3D-map group, the tracks of that fate that SfM could not place (in the table and the
     tree view, absent from the map): the map's legend says so, so its numbers agree with theirs."""
-    import numpy as np
-
-    from ..views.map3d import GROUPS
+    from ..views.map3d import GROUPS  # lazy: scipy is slow to import
 
     unplaced = ~correction.landmarks.localized
     return {key: int((unplaced & np.isin(correction.reasons, [int(r) for r in reasons])).sum())
@@ -298,7 +303,7 @@ class ProgressPanel:
     estimate of the time left (ticking every second, also through a long step's silence)."""
 
     def __init__(self, status, running):
-        import ipywidgets as w
+        import ipywidgets as w  # lazy: ipywidgets is slow to import
 
         self.status, self._running = status, running
         bar = dict(min=0, max=1, value=0, layout=w.Layout(width="360px"), style={"description_width": "90px"})
@@ -310,11 +315,6 @@ class ProgressPanel:
         self.widget = w.HBox([self.tree_progress, self.stage_progress, self.clock_text])
 
     def start(self) -> None:
-        import threading
-        import time
-
-        from ..core.progress import RunClock
-
         self.tree_progress.value = 0
         self._doing = {}
         self.clock = clock = RunClock()
@@ -369,8 +369,6 @@ class ProgressPanel:
         self.stage_progress.value = self.stage_progress.max
 
     def finished(self) -> None:
-        from ..core.progress import clock_text
-
         if self.clock is not None:
             self.clock_text.value = f"the whole count took {html.escape(clock_text(self.clock.elapsed()))}"
             self.clock = None
@@ -385,7 +383,7 @@ class SpeedPicker:
     settings of its own shows them as such, and the next count keeps them."""
 
     def __init__(self):
-        import ipywidgets as w
+        import ipywidgets as w  # lazy: ipywidgets is slow to import
 
         self.dropdown = w.Dropdown(options=self._options(False), value=DEFAULT_SPEED, description="Speed",
                                    tooltip="how the next count builds the 3D model", layout=w.Layout(width="380px"))

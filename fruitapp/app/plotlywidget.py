@@ -34,7 +34,7 @@ def serve_bundle(jupyter_root: Path) -> dict[str, str]:
     """Put plotly's widget bundle where Voila's ``/voila/static/`` finds it (the ``fruitapp``
     template's static folder under ``jupyter_root``, a folder to add to JUPYTER_PATH); returns the
     environment that tells the kernels to load it from there. Nothing when plotly has no bundle."""
-    import plotly
+    import plotly  # lazy: plotly is slow to import
 
     source = Path(plotly.__file__).parent / "package_data" / "widgetbundle.js"
     if not source.is_file():
@@ -48,7 +48,7 @@ def serve_bundle(jupyter_root: Path) -> dict[str, str]:
 
 @functools.cache
 def _loading_class(path: str) -> type:
-    import plotly.graph_objects as go
+    import plotly.graph_objects as go  # lazy: plotly is slow to import
 
     class SharedBundleFigureWidget(go.FigureWidget):
         _esm = LOADER.replace("{path}", path)
@@ -58,7 +58,7 @@ def _loading_class(path: str) -> type:
 
 def figure_widget(figure: Any = None) -> Any:
     """A FigureWidget of ``figure`` (empty for None) that loads the served bundle when there is one."""
-    import plotly.graph_objects as go
+    import plotly.graph_objects as go  # lazy: plotly is slow to import
 
     path = os.environ.get(BUNDLE_ENV)
     widget_class = _loading_class(path) if path else go.FigureWidget

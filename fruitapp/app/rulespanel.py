@@ -6,10 +6,13 @@ from __future__ import annotations
 
 import dataclasses
 import html
+import threading
 
 from ..core.config import CorrectConfig
 from ..core.errors import FruitappError
+from ..core.progress import ProgressEvent
 from ..core.rules import BY_NAME as RULE
+from ..count import fit
 from .panels import Board
 
 SLIDER_LAYOUT = {"width": "330px"}
@@ -24,7 +27,7 @@ class ThresholdPanel:
     """The counting rules on the left: one widget per ``CorrectConfig`` field a user tunes."""
 
     def __init__(self, board: Board):
-        import ipywidgets as w
+        import ipywidgets as w  # lazy: ipywidgets is slow to import
 
         self.board = board
         defaults = CorrectConfig()
@@ -158,7 +161,7 @@ class FitPanel:
     and "Reset to defaults"."""
 
     def __init__(self, board: Board, thresholds: ThresholdPanel):
-        import ipywidgets as w
+        import ipywidgets as w  # lazy: ipywidgets is slow to import
 
         self.board, self.thresholds = board, thresholds
         self.proposal = None
@@ -180,8 +183,6 @@ class FitPanel:
 
     def enable(self, loaded: bool, trees_with_truth: int = 0) -> None:
         """After a run is loaded (or a dataset opened: ``loaded`` False). A fit needs trees counted by hand."""
-        from ..count import fit
-
         self.reset_button.disabled = not loaded
         self.fit_button.disabled = not loaded or trees_with_truth < fit.MIN_TREES
         self.proposal, self.apply_button.layout.display = None, "none"
@@ -191,10 +192,6 @@ class FitPanel:
 
     def fit(self, wait: bool = False) -> None:
         """Search in the background (a large dataset takes a while), then show the proposal."""
-        import threading
-
-        from ..core.progress import ProgressEvent
-
         def progress(event: ProgressEvent) -> None:
             self.result.value = f"<i>Fitting: {event.done} of {event.total} rule sets tried...</i>"
 

@@ -76,7 +76,7 @@ def allowed_hosts() -> tuple[str, ...]:
 
 def prelaunch(req_handler, notebook, cwd):
     """Voila's hook before a page starts its kernel: refuse a foreign Host and a kernel over the cap."""
-    import tornado.web
+    import tornado.web  # lazy: tornado is slow to import
 
     if not host_allowed(req_handler.request.host or "", allowed_hosts()):
         raise tornado.web.HTTPError(403, "Host %s is not this dashboard's address", req_handler.request.host)
@@ -117,8 +117,8 @@ def configure(c) -> None:
 def own_pages_only():
     """Voila's identity provider (the token, its cookie) refusing, with 403, every request that
     :func:`hosts.refusal <fruitapp.core.hosts.refusal>` refuses."""
-    import tornado.web
-    from jupyter_server.auth.identity import PasswordIdentityProvider
+    import tornado.web  # lazy: tornado is slow to import
+    from jupyter_server.auth.identity import PasswordIdentityProvider  # lazy: jupyter_server is slow to import
 
     class OwnPagesOnly(PasswordIdentityProvider):
         def get_user(self, handler):
@@ -137,8 +137,8 @@ def guard_statics() -> None:
     file outside was served); its /voila/static/ answered 403 to the same. Voila has no setting for its
     handlers: their path parsers are wrapped, once, to answer 404 to a path that does not stay in its
     folder."""
-    import tornado.web
-    from voila.static_file_handler import MultiStaticFileHandler, TemplateStaticFileHandler
+    import tornado.web  # lazy: tornado is slow to import
+    from voila.static_file_handler import MultiStaticFileHandler, TemplateStaticFileHandler  # lazy: voila is slow to import
 
     for handler, inside in ((TemplateStaticFileHandler, template_path_inside), (MultiStaticFileHandler, path_inside)):
         parse = handler.parse_url_path

@@ -29,7 +29,7 @@ class TreeViewTab(Tab):
     lazy = True
 
     def __init__(self, board: Board):
-        import ipywidgets as w
+        import ipywidgets as w  # lazy: ipywidgets is slow to import
 
         super().__init__(board)
         self.highlight: int | None = None

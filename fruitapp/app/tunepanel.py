@@ -7,7 +7,10 @@ from __future__ import annotations
 import html
 from pathlib import Path
 
+from ..adapt.labelstore import SHIPPED_CHOICES, choose_model, chosen_model, dataset_models, model_label
+from ..adapt.tuning import MIN_LABELLED_FRAMES, FineTuneJob, result_html
 from ..core.errors import FruitappError
+from ..segment.trainconfig import TrainConfig
 from .panels import Board
 
 
@@ -15,7 +18,7 @@ class TunePanel:
     """Fine-tune and model choice for the :class:`~fruitapp.app.labeltab.LabelTab` ``tab``."""
 
     def __init__(self, board: Board, tab):
-        import ipywidgets as w
+        import ipywidgets as w  # lazy: ipywidgets is slow to import
 
         self.board, self.tab = board, tab
         self.job = None
@@ -58,8 +61,6 @@ class TunePanel:
     # -- fine-tuning -----------------------------------------------------------------------------
 
     def enable(self, frames: int, trees: int) -> None:
-        from ..adapt.tuning import MIN_LABELLED_FRAMES
-
         busy = self.tuning
         self.tune_button.disabled = busy or frames < MIN_LABELLED_FRAMES
         if busy:
@@ -73,8 +74,6 @@ class TunePanel:
             self.tune_status.value = ""
 
     def start_fine_tune(self) -> None:
-        from ..adapt.tuning import FineTuneJob
-
         if self.tab.session is None or self.tuning or self.board.controller.running:
             self.board.on_error("Wait for the count to finish before fine-tuning." if self.board.controller.running
                                 else "A fine-tune is running.")
@@ -92,8 +91,6 @@ class TunePanel:
         self.tune_status.value = html.escape(text)
 
     def _tune_done(self, result, error: str | None) -> None:
-        from ..adapt.tuning import result_html
-
         self.tune_cancel.disabled, self.use_button.disabled = True, False
         self.tune_button.disabled = False
         if error:
@@ -109,8 +106,6 @@ class TunePanel:
     # -- models -------------------------------------------------------------------------------------
 
     def show_models(self) -> None:
-        from ..adapt.labelstore import SHIPPED_CHOICES, chosen_model, dataset_models, model_label
-
         if self.tab.session is None:
             return
         root = self.tab.session.dataset.root
@@ -132,8 +127,6 @@ class TunePanel:
                                     "with its model card beside it)") + ".</p>")
 
     def use_model(self) -> None:
-        from ..adapt.labelstore import choose_model
-
         if self.tab.session is None or self.board.controller.running or self.tuning:
             self.board.on_error("Wait for the running count or fine-tune to finish.")
             return
@@ -149,6 +142,4 @@ class TunePanel:
 
 
 def _default_epochs() -> int:
-    from ..segment.trainconfig import TrainConfig
-
     return TrainConfig.fine_tune().epochs

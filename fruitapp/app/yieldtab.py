@@ -11,6 +11,7 @@ import html
 
 from ..core.errors import FruitappError
 from ..count.harvest import UNCERTAINTY
+from ..inputs.datasets import table_number
 from ..metrics.yields import block_yield
 from .panels import Board, Tab, new_figures
 from .plotlywidget import figure_widget
@@ -26,7 +27,7 @@ class YieldTab(Tab):
     lazy = True  # its charts cost most of a threshold change: drawn only while shown
 
     def __init__(self, board: Board):
-        import ipywidgets as w
+        import ipywidgets as w  # lazy: ipywidgets is slow to import
 
         super().__init__(board)
         number = dict(style={"description_width": "initial"}, layout=w.Layout(width="260px"))
@@ -106,7 +107,7 @@ class YieldTab(Tab):
         self.board.refresh()
 
     def refresh(self) -> None:
-        from ..views.charts import calibre_figure, yield_figure
+        from ..views.charts import calibre_figure, yield_figure  # lazy: plotly is slow to import
 
         controller = self.board.controller
         views = controller.views
@@ -134,7 +135,7 @@ class YieldTab(Tab):
         self._draw_map(views)
 
     def _draw_map(self, views) -> None:
-        from ..views.blockmap import block_figure
+        from ..views.blockmap import block_figure  # lazy: plotly is slow to import
 
         try:
             positions = self.board.controller.tree_positions()
@@ -143,7 +144,7 @@ class YieldTab(Tab):
             positions = None
         if positions is None or not positions.metres:
             self.colour_by.layout.display = "none"
-            import ipywidgets as w
+            import ipywidgets as w  # lazy: ipywidgets is slow to import
 
             self.block_box.children = (w.HTML("<p class='muted'>Add <code>positions.csv</code> (<code>tree,lat,lon</code> or "
                                             "<code>tree,row,position_m</code>) to the dataset folder, or film with GPS in "
@@ -154,7 +155,7 @@ class YieldTab(Tab):
         new_figures(self.block_box, block_figure(views, positions, colour))
 
     def clear(self) -> None:
-        import plotly.graph_objects as go
+        import plotly.graph_objects as go  # lazy: plotly is slow to import
 
         self.caliper_note.value = self.box_error.value = ""
         self.diameter.disabled = self.distance.disabled = False
@@ -172,8 +173,6 @@ def _shown(value: float | None) -> str:
 
 def _typed(box, low: float, high: float) -> float | None:
     """A number typed in a text box (empty: not known); anything else is an error naming the box."""
-    from ..inputs.datasets import table_number
-
     text = box.value.strip().replace(",", ".")  # a decimal comma, as many growers type it
     if not text:
         return None

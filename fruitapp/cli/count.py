@@ -8,20 +8,28 @@ import dataclasses
 import sys
 from pathlib import Path
 
+from ..adapt.labelstore import with_dataset_model
 from ..core.config import PRESETS, TRACK_METHODS, PipelineConfig
 from ..core.errors import ConfigError
 from ..core.printable import printable
+from ..inputs.datasets import open_dataset
+from ..inputs.frames import VideoSource
+from ..metrics.tables import summary_text
+from ..run.batch import count_trees
+from ..run.pipeline import recount, wait_passively
+from ..run.runfolder import RunFolder
+from ..run.split import (
+    blob_areas_per_frame,
+    gaps_to_ranges,
+    near_row_counts,
+    read_ranges,
+    write_dataset_from_video,
+    write_trees_csv,
+)
 from .options import EXIT_ERROR, add_threshold_options, base_config, config_from_args, print_warnings, progress_bar
 
 
 def cmd_count(args: argparse.Namespace) -> int:
-    from ..adapt.labelstore import with_dataset_model
-    from ..inputs.datasets import open_dataset
-    from ..metrics.tables import summary_text
-    from ..run.batch import count_trees
-    from ..run.pipeline import wait_passively
-    from ..run.runfolder import RunFolder
-
     config = config_from_args(args, base_config(args))
     dataset = open_dataset(args.dataset)
     if not args.model:  # a model chosen for the dataset in the dashboard's Label tab counts it here too
@@ -55,10 +63,6 @@ def cmd_count(args: argparse.Namespace) -> int:
 
 
 def cmd_recount(args: argparse.Namespace) -> int:
-    from ..metrics.tables import summary_text
-    from ..run.pipeline import recount
-    from ..run.runfolder import RunFolder
-
     run = RunFolder(args.run)
     run.read_info()  # not a run folder: say so before anything else
     config = config_from_args(args, run.read_config(default=PipelineConfig()))
@@ -71,16 +75,6 @@ def cmd_recount(args: argparse.Namespace) -> int:
 
 def cmd_split(args: argparse.Namespace) -> int:
     """A whole row in one video -> a dataset with one sequence per tree."""
-    from ..inputs.frames import VideoSource
-    from ..run.split import (
-        blob_areas_per_frame,
-        gaps_to_ranges,
-        near_row_counts,
-        read_ranges,
-        write_dataset_from_video,
-        write_trees_csv,
-    )
-
     if (args.out is None) == (not args.row):
         raise ConfigError("give --out DATASET (one folder per tree) or --row (trees.csv beside the video), not both")
     video = VideoSource(args.video)
@@ -89,7 +83,7 @@ def cmd_split(args: argparse.Namespace) -> int:
         if args.ranges:
             ranges = read_ranges(args.ranges, frames=len(video))
         else:
-            from ..segment.infer import Segmenter
+            from ..segment.infer import Segmenter  # lazy: torch is slow to import
 
             segment = PipelineConfig().segment
             if args.model:

@@ -7,13 +7,12 @@ import argparse
 from pathlib import Path
 
 from ..core.config import PipelineConfig
+from ..run.runfolder import RunFolder
 from ..views.exports import WRITERS, export_run
 from .options import add_threshold_options, config_from_args
 
 
 def cmd_export(args: argparse.Namespace) -> int:
-    from ..run.runfolder import RunFolder
-
     config = config_from_args(args, RunFolder(args.run).read_config(default=PipelineConfig()))
     out = export_run(args.run, args.format, args.out, config.correct, config.harvest)
     if not args.quiet:

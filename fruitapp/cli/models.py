@@ -7,13 +7,16 @@ import dataclasses
 import sys
 from pathlib import Path
 
+from tqdm.auto import tqdm
+
 from ..core.config import PipelineConfig
 from ..core.errors import FruitappError
+from ..segment.labels import load_labelled_images
 from .options import EXIT_INTERRUPTED, progress_bar
 
 
 def cmd_detect(args: argparse.Namespace) -> int:
-    from ..segment.detect import detect_images
+    from ..segment.detect import detect_images  # lazy: torch is slow to import
 
     segment = PipelineConfig().segment
     changes = {"model": str(args.model) if args.model else None}
@@ -35,9 +38,8 @@ def cmd_detect(args: argparse.Namespace) -> int:
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    from ..segment.infer import model_path
-    from ..segment.labels import load_labelled_images
-    from ..segment.train import TrainConfig, seconds_at_most, train_to_file, validation_scales
+    from ..segment.infer import model_path  # lazy: torch is slow to import
+    from ..segment.train import TrainConfig, seconds_at_most, train_to_file, validation_scales  # lazy: torch is slow to import
 
     new_model = args.from_scratch or args.encoder is not None
     if args.model is not None and new_model:
@@ -56,7 +58,6 @@ def cmd_train(args: argparse.Namespace) -> int:
         raise FruitappError(str(exc)) from None
     items = load_labelled_images(args.images, args.labels, classes=set(args.classes) if args.classes else None)
     config = dataclasses.replace(config, eval_scales=validation_scales(items))
-    from tqdm.auto import tqdm
 
     bar = tqdm(total=config.epochs, desc="train", unit="epoch", disable=args.quiet)
 

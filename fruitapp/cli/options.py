@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig, preset
 from ..core.printable import printable
+from ..core.progress import TqdmProgress
 from ..core.rules import RULES, Rule
 
 EXIT_ERROR = 2
@@ -79,7 +80,7 @@ def config_from_args(args: argparse.Namespace, base: PipelineConfig) -> Pipeline
                                                    if f.name in given})
     config = dataclasses.replace(base, correct=correct, harvest=harvest)
     if getattr(args, "model", None):
-        from ..segment.infer import NAMED_MODELS
+        from ..segment.infer import NAMED_MODELS  # lazy: torch is slow to import
 
         model = str(args.model) if str(args.model) in NAMED_MODELS else str(Path(args.model).resolve())
         config = dataclasses.replace(config, segment=dataclasses.replace(config.segment, model=model))
@@ -97,8 +98,6 @@ def base_config(args: argparse.Namespace) -> PipelineConfig:
 
 
 def progress_bar(args: argparse.Namespace):
-    from ..core.progress import TqdmProgress
-
     return TqdmProgress(disable=args.quiet)
 
 

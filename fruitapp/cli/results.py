@@ -5,19 +5,20 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 from pathlib import Path
 
 from ..core.errors import FruitappError
+from ..inputs.datasets import open_dataset, read_ground_truth
+from ..metrics.counts import summarize
+from ..metrics.mot import read_mot, tracking_metrics, tracks_to_rows, write_mot
+from ..metrics.tables import paper_table_markdown, summary_text
+from ..run.runfolder import RunFolder
+from ..run.session import LoadedRun
+from ..views.draw import export_annotated
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    import json
-
-    from ..inputs.datasets import read_ground_truth
-    from ..metrics.counts import summarize
-    from ..metrics.tables import summary_text
-    from ..run.runfolder import RunFolder
-
     run = RunFolder(args.run)
     results = run.read_counts()
     if args.ground_truth:
@@ -30,8 +31,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary, indent=2))
     elif args.markdown:
-        from ..metrics.tables import paper_table_markdown
-
         print(paper_table_markdown(summary, results, tracking))
     else:
         print(summary_text(summary))
@@ -53,9 +52,6 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 def _tracking_metrics(run) -> dict[str, dict]:
     """MOTA / IDF1 / HOTA of the counted tracks per tree (a row's over the whole row), where the
     dataset has gt/mot_gt.txt."""
-    from ..metrics.mot import read_mot, tracking_metrics, tracks_to_rows
-    from ..run.session import LoadedRun
-
     if not run.is_run():
         return {}
     loaded = LoadedRun(run.path, skip_incomplete=True)
@@ -70,11 +66,6 @@ def _tracking_metrics(run) -> dict[str, dict]:
 
 def cmd_export_tracks(args: argparse.Namespace) -> int:
     """MOTChallenge files and annotated frames (or a WebM video) of a run's cached tracks."""
-    from ..inputs.datasets import open_dataset
-    from ..metrics.mot import write_mot
-    from ..run.session import LoadedRun
-    from ..views.draw import export_annotated
-
     loaded = LoadedRun(args.run, skip_incomplete=True)
     trees = args.tree or loaded.trees
     config = loaded.config

@@ -7,6 +7,8 @@ import os
 import sys
 from pathlib import Path
 
+from ..app.server import serve
+from ..core.atomic import atomic_write_text
 from ..core.config import PRESETS
 from ..core.errors import FruitappError
 from .options import base_config
@@ -17,8 +19,6 @@ DEFAULT_PORT = 8866
 def cmd_config(args: argparse.Namespace) -> int:
     text = base_config(args).to_json()
     if args.out:
-        from ..core.atomic import atomic_write_text
-
         atomic_write_text(Path(args.out), text)
         print(f"wrote {args.out}")
     else:
@@ -34,8 +34,6 @@ def find_notebook() -> Path:
 
 
 def cmd_app(args: argparse.Namespace) -> int:
-    from ..app.server import serve
-
     notebook = find_notebook()
     env = dict(os.environ)
     if args.data_root:

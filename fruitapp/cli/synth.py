@@ -3,20 +3,19 @@
 from __future__ import annotations
 
 import argparse
+import ast
+import dataclasses as dc
 from pathlib import Path
 
 from ..core.errors import ConfigError, FruitappError
 from ..core.schema import load_fields
+from ..synth import preset as synth_preset
+from ..synth.scene import SynthPreset, fruit_textures
 from .options import progress_bar
 
 
 def synth_overrides(args: argparse.Namespace) -> dict:
     """``--size WxH``, ``--fruit``, ``--visible-min`` and ``--set NAME=VALUE`` as SynthPreset fields."""
-    import ast
-    import dataclasses as dc
-
-    from ..synth.scene import SynthPreset
-
     fields = {f.name: f for f in dc.fields(SynthPreset) if f.name != "name"}
     changes: dict = {}
     if args.size:
@@ -56,13 +55,10 @@ def synth_overrides(args: argparse.Namespace) -> dict:
 
 
 def cmd_synth(args: argparse.Namespace) -> int:
-    from ..synth import preset as synth_preset
-    from ..synth import render_dataset
+    from ..synth import render_dataset  # lazy: scipy is slow to import
 
     p = synth_preset(args.preset, **synth_overrides(args))
     try:
-        from ..synth.scene import fruit_textures
-
         fruit_textures(p.fruit_texture)
     except KeyError as exc:
         raise ConfigError(str(exc.args[0])) from None
@@ -71,7 +67,7 @@ def cmd_synth(args: argparse.Namespace) -> int:
     progress = progress_bar(args)
     try:
         if args.row:
-            from ..synth import render_row_dataset
+            from ..synth import render_row_dataset  # lazy: scipy is slow to import
 
             row = render_row_dataset(args.out, p, trees=args.trees, frames=args.frames, seed=args.seed,
                                      masks=args.masks, calipers=args.calipers, progress=progress)

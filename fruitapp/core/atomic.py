@@ -17,6 +17,7 @@ import errno
 import json
 import os
 import shutil
+import stat
 import tempfile
 import zipfile
 from collections.abc import Iterator
@@ -104,8 +105,6 @@ def load_npz(path: Path) -> dict[str, np.ndarray]:
 def npz_damage(path: Path) -> str | None:
     """Why the npz file at ``path`` cannot be read back whole (its declared sizes, then every member's
     CRC, are checked), or None."""
-    import stat
-
     try:
         if not stat.S_ISREG(os.stat(path).st_mode):
             return "not a regular file"

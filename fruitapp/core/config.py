@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+from .atomic import atomic_write_text
 from .errors import ConfigError
 from .files import read_text
 from .schema import load
@@ -358,8 +359,6 @@ class PipelineConfig:
         """The config as JSON text; also written (atomically) to ``path`` when given."""
         text = json.dumps(self.to_dict(), indent=2, sort_keys=True) + "\n"
         if path is not None:
-            from .atomic import atomic_write_text
-
             atomic_write_text(Path(path), text)
         return text
 

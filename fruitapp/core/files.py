@@ -14,10 +14,14 @@
 
 from __future__ import annotations
 
+import math
 import os
 import stat
+import zipfile
 from collections.abc import Callable
 from pathlib import Path
+
+import numpy as np
 
 Error = Callable[[str], Exception]
 """Makes the error to raise from a reason (the caller's type, naming the file)."""
@@ -103,11 +107,6 @@ def check_npz(path: Path, limit: int = MAX_NPZ_BYTES) -> None:
     bytes and each member is a .npy array of exactly the bytes its header's shape and dtype declare:
     read from the zip's directory and the arrays' headers alone, before anything is unpacked. (zipfile
     then stops each member at its declared size, and a member that holds more fails its checksum.)"""
-    import math
-    import zipfile
-
-    import numpy as np
-
     with zipfile.ZipFile(path) as archive:
         members = archive.infolist()
         if len(members) > MAX_NPZ_MEMBERS:
@@ -141,8 +140,6 @@ def check_torch_file(path: Path, error: Error, limit: int = MAX_MODEL_BYTES) -> 
     """Refuse a ``torch.save`` file that would unpack to more than it holds, before torch reads it:
     torch.save stores each record of its zip as it is, so a compressed record (which may inflate to
     any size) is not one it wrote; nor is a file over ``limit`` bytes."""
-    import zipfile
-
     try:
         size = os.stat(path).st_size
         compressed = None

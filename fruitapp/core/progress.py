@@ -6,6 +6,7 @@ A long step calls ``report(ProgressEvent(...))`` as it goes. A reporter may rais
 
 from __future__ import annotations
 
+import time
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Protocol, TypeVar
@@ -127,8 +128,6 @@ class RunClock:
     trees finish in the order they started."""
 
     def __init__(self, now=None):
-        import time
-
         self._now = now or time.monotonic
         self.start = self._now()
         self.trees_total = 1

@@ -108,7 +108,7 @@ def _apart(landmarks: Landmarks, config: CorrectConfig) -> list[tuple[float, int
                 found[pair] = min(found.get(pair, np.inf), score / config.duplicate_reprojection)
     placed = np.flatnonzero(landmarks.localized & np.isfinite(landmarks.radii))
     if config.duplicate_distance > 0 and len(placed) > 1:
-        from scipy.spatial import cKDTree
+        from scipy.spatial import cKDTree  # lazy: scipy is slow to import
 
         positions, radii = landmarks.positions_world[placed], landmarks.radii[placed]
         first, last = landmarks.first_frames[placed], landmarks.last_frames[placed]

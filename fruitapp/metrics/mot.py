@@ -8,6 +8,7 @@ nor wrong.
 
 from __future__ import annotations
 
+import contextlib
 import io
 from pathlib import Path
 
@@ -93,7 +94,7 @@ def _per_frame(truth: np.ndarray, hyp: np.ndarray, min_visibility: float):
 
 def tracking_metrics(truth: np.ndarray, hyp: np.ndarray, min_visibility: float = 0.3, iou: float = 0.5) -> dict:
     """MOTA, IDF1, ID switches (motmetrics, IoU >= ``iou``) and HOTA (TrackEval) of ``hyp`` against ``truth``."""
-    import motmetrics as mm
+    import motmetrics as mm  # lazy: motmetrics is slow to import
 
     acc = mm.MOTAccumulator(auto_id=True)
     frames = list(_per_frame(truth, hyp, min_visibility))
@@ -111,10 +112,8 @@ def tracking_metrics(truth: np.ndarray, hyp: np.ndarray, min_visibility: float =
 
 def hota(frames: list) -> float:
     """HOTA (TrackEval's implementation, averaged over IoU thresholds 0.05-0.95)."""
-    import contextlib
-
     with contextlib.redirect_stdout(io.StringIO()):  # TrackEval prints about optional datasets on import
-        from trackeval.metrics import HOTA
+        from trackeval.metrics import HOTA  # lazy: trackeval is slow to import
 
     gt_index: dict[int, int] = {}
     hyp_index: dict[int, int] = {}

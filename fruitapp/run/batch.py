@@ -20,7 +20,7 @@ from ..core.errors import FruitappError, RunCancelled
 from ..core.progress import ProgressCallback, ProgressEvent, no_progress
 from ..core.types import TreeResult
 from ..inputs.datasets import Dataset, open_dataset
-from .pipeline import run_info, run_tree, sequences_of
+from .pipeline import count_dataset, run_info, run_tree, sequences_of
 from .runfolder import RunFolder
 from .session import LoadedRun
 from .stages import Pipeline
@@ -52,7 +52,7 @@ def count_dataset_distributed(dataset: str | Path | Dataset, run_path: str | Pat
                               task: TreeTask = run_one_tree) -> BatchResult:
     """Like :func:`fruitapp.run.pipeline.count_dataset`, with the trees spread over Dask workers
     (``task``: what each worker runs; the tests wrap it to kill a worker)."""
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, LocalCluster, as_completed  # lazy: dask is slow to import
 
     dataset = dataset if isinstance(dataset, Dataset) else open_dataset(dataset)
     config = config or PipelineConfig()
@@ -111,8 +111,6 @@ def count_trees(dataset: str | Path | Dataset, run_path: str | Path, config: Pip
     """Count a dataset in this process, or on Dask when ``workers`` or ``scheduler`` asks for it: the
     one place that chooses (the command line and the dashboard both call it). ``overlap`` and ``force``
     are for this process; a Dask run refuses ``force`` (delete the run folder instead)."""
-    from .pipeline import count_dataset
-
     if workers is None and not scheduler:
         return BatchResult(count_dataset(dataset, run_path, config, force=force, trees=trees, report=report,
                                          overlap=overlap))

@@ -11,6 +11,7 @@ camera. The four stages: ``detections`` (segment/), ``tracks`` (track/), ``sfm``
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import dataclasses
 import hashlib
 import math
@@ -22,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from ..core.atomic import atomic_save_npz, load_npz
@@ -32,14 +34,14 @@ from ..core.progress import STAGE_NAMES, ProgressCallback, ProgressEvent
 from ..core.types import CameraIntrinsics, Landmarks, SequenceDetections, SequenceTracks
 from ..count.counting import Counter, DetectionSummary, count_tree
 from ..inputs.datasets import Sequence
+from ..sfm.colmap import CachedSfm, SfmResult
+from ..sfm.landmarks import localize
 
 DETECTIONS, TRACKS, SFM, LANDMARKS = STAGE_NAMES
 
 
 def _load_malloc_trim():
     try:
-        import ctypes
-
         return ctypes.CDLL("libc.so.6").malloc_trim
     except (OSError, AttributeError):  # not glibc: nothing to do
         return None
@@ -108,7 +110,7 @@ def npz_codec(cls: Any) -> tuple[Callable[[Path, Any], None], Callable[[Path], A
 
 def check_model(config: PipelineConfig) -> None:
     """The segmentation model loads (kept loaded for the stage, so the check costs nothing later)."""
-    from ..segment.infer import Segmenter
+    from ..segment.infer import Segmenter  # lazy: torch is slow to import
 
     Segmenter.from_config(config.segment)
 
@@ -117,8 +119,8 @@ def model_signature(config: PipelineConfig) -> Any:
     """Identifies the segmentation model file by content, so retraining into the same path (or a new
     shipped model) invalidates the cached detections; and the arithmetic ``precision: auto`` chose on
     this machine, so a run folder moved to another CPU is not mixed."""
-    from ..segment.infer import model_path
-    from ..segment.network import resolve_precision
+    from ..segment.infer import model_path  # lazy: torch is slow to import
+    from ..segment.network import resolve_precision  # lazy: torch is slow to import
 
     path = model_path(config.segment.model)
     precision = resolve_precision(config.segment.precision)
@@ -145,7 +147,7 @@ def detect_sequence(ctx: StageContext) -> SequenceDetections:
     ``SCALE_PROBE_FRAMES`` frames spread over the sequence first choose its one inference scale (the
     camera's focal length bounding it); their detections at that scale are kept, so no frame runs
     twice."""
-    from ..segment.infer import Segmenter, spread_sample
+    from ..segment.infer import Segmenter, spread_sample  # lazy: torch is slow to import
 
     segmenter = Segmenter.from_config(ctx.config.segment)
     source = ctx.sequence.open(step=ctx.config.input.frame_step)
@@ -211,9 +213,7 @@ def detection_summary(path: Path) -> DetectionSummary | None:
 def track_sequence_stage(ctx: StageContext) -> SequenceTracks:
     """Tracking stage: the tracker ``track.method`` names (the paper's KLT + Kalman + Hungarian by
     default) over the cached detections."""
-    import cv2
-
-    from ..track.methods import track_with
+    from ..track.methods import track_with  # lazy: scipy is slow to import
 
     detections: SequenceDetections = ctx.upstream[DETECTIONS]
     source = ctx.sequence.open(step=ctx.config.input.frame_step)
@@ -253,8 +253,7 @@ def _scratch_folder(ctx: StageContext, name: str) -> Iterator[Path]:
 def sfm_stage(ctx: StageContext) -> Any:
     """SfM stage: fruit-focused (or whole) images through pycolmap; a failed model is an output, not an
     error. Its message says why it fell back or failed, and what the tree's inputs lacked."""
-    from ..sfm.colmap import SfmResult
-    from ..sfm.keyframes import reconstruct_keyframes
+    from ..sfm.keyframes import reconstruct_keyframes  # lazy: scipy is slow to import
 
     detections: SequenceDetections = ctx.upstream[DETECTIONS]
     camera = _camera(ctx)
@@ -282,14 +281,10 @@ def sfm_stage(ctx: StageContext) -> Any:
 
 def landmarks_stage(ctx: StageContext) -> Landmarks:
     """Landmarks stage: every track placed in 3D with its depth and raw size."""
-    from ..sfm.landmarks import localize
-
     return localize(ctx.upstream[TRACKS], ctx.upstream[SFM].full(), _camera(ctx))
 
 
 def _sfm_codec() -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
-    from ..sfm.colmap import CachedSfm
-
     return (lambda path, value, root: atomic_save_npz(path, value.full().to_arrays(), root), CachedSfm)
 
 

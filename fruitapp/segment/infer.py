@@ -7,6 +7,7 @@ A model file is a ``torch.save`` of a plain dict (tensors, numbers, strings) loa
 from __future__ import annotations
 
 import functools
+import io
 import json
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -17,6 +18,7 @@ import cv2
 import numpy as np
 import torch
 
+from ..core.atomic import atomic_write_bytes
 from ..core.config import SegmentConfig
 from ..core.errors import InputError
 from ..core.files import check_torch_file
@@ -57,10 +59,6 @@ def model_path(model: str | Path | None) -> Path:
 def save_model(path: str | Path, model: SegmentationNet, card: dict[str, Any], *, half: bool = False) -> None:
     """Write a model file (atomically) with its model card embedded. ``half`` stores the float
     tensors as float16 (half the file; they load back as float32): for shipped weights."""
-    import io
-
-    from ..core.atomic import atomic_write_bytes
-
     buffer = io.BytesIO()
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
     if half:

@@ -151,7 +151,7 @@ class Network:
         self._observed.clear()
         if observed is None:
             return
-        from torch.ao.quantization.quantize_fx import convert_fx
+        from torch.ao.quantization.quantize_fx import convert_fx  # lazy: torch is slow to import
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # FX graph mode's notices of its own deprecation
@@ -165,8 +165,8 @@ class Network:
             return self._observed[key]
         with torch.inference_mode(False):  # convert_fx makes parameters of these weights
             if self._template is None:
-                from torch.ao.quantization import QConfig, get_default_qconfig_mapping
-                from torch.ao.quantization.quantize_fx import prepare_fx
+                from torch.ao.quantization import QConfig, get_default_qconfig_mapping  # lazy: torch is slow to import
+                from torch.ao.quantization.quantize_fx import prepare_fx  # lazy: torch is slow to import
 
                 torch.backends.quantized.engine = self.engine
                 qconfig = QConfig(

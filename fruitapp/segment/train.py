@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from .. import __version__
+from ..core.atomic import atomic_write_text
 from ..core.errors import InputError, RunCancelled
 from .batches import augment, segmentation_loss
 from .checkpoint import TrainState, checkpoint_path, fingerprint, load_checkpoint, save_checkpoint
@@ -73,7 +74,7 @@ TILE_FRAME_SCALE = 0.45
 def validation_scales(items) -> tuple[float, ...]:
     """The scales to validate at follow the labelled images: frames as they are (they already show
     the fruit at the size the count sees them); smaller photos also at ``TILE_FRAME_SCALE``."""
-    from PIL import Image
+    from PIL import Image  # lazy: PIL is slow to import
 
     sides = []
     for item in list(items)[:16]:
@@ -387,8 +388,6 @@ def train_to_file(items: Sequence[LabelledImage], out: Path, config: TrainConfig
     ``beat_base`` (a fine-tune): the base model is scored on the held-back images first, training stops
     once it cannot pass that score (``train``'s ``must_beat``), and the card's ``base_f1`` /
     ``beats_base`` say how the two compare."""
-    from ..core.atomic import atomic_write_text
-
     checkpoint = checkpoint_path(out)
     if not resume and checkpoint.exists():
         raise InputError(f"{checkpoint} holds an interrupted training run: add --resume to go on from it, or "

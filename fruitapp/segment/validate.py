@@ -99,7 +99,7 @@ CALIBRATION_THRESHOLDS = (0.3, 0.35, 0.4, 0.45, 0.5, 0.55, 0.6, 0.65, 0.7, 0.75,
 def calibrate_threshold(model: SegmentationNet, samples: Sequence[Sample], scales: Sequence[float],
                         segment: SegmentConfig = SegmentConfig()) -> tuple[float, dict[str, float]]:
     """The probability threshold with the best mean F1 over ``scales`` on ``samples``."""
-    from .blobs import blobs_from_probability
+    from .blobs import blobs_from_probability  # lazy: scipy is slow to import
 
     was_training = model.training
     fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=0)

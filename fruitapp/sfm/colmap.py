@@ -26,6 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from fruitapp.core.atomic import load_npz
 from fruitapp.core.config import SfmConfig
 from fruitapp.core.files import check_npz
 from fruitapp.core.progress import ProgressEvent, no_progress
@@ -121,8 +122,6 @@ class CachedSfm:
 
     def full(self) -> SfmResult:
         if self._full is None:
-            from fruitapp.core.atomic import load_npz
-
             self._full = SfmResult.from_arrays(load_npz(self._path))
         return self._full
 
@@ -130,7 +129,7 @@ class CachedSfm:
 def quiet_colmap() -> None:
     if os.environ.get("FRUITAPP_COLMAP_VERBOSE"):
         return
-    import pycolmap
+    import pycolmap  # lazy: pycolmap is slow to import
 
     try:
         pycolmap.logging.minloglevel = 3  # fatal only: failed models are reported in the summary instead
@@ -172,7 +171,7 @@ def colmap_options(camera: CameraIntrinsics, *, first_octave: int, max_features:
                    overlap: int = SfmConfig.sequential_overlap, threads: int = 2,
                    max_image_size: int = SfmConfig.max_image_side, mask_dir: Path | None = None) -> ColmapOptions:
     """SIFT on the CPU, sequential matching, incremental mapping with the intrinsics held fixed."""
-    import pycolmap
+    import pycolmap  # lazy: pycolmap is slow to import
 
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = "PINHOLE"
@@ -215,7 +214,7 @@ def reconstruct(image_dir: Path, camera: CameraIntrinsics, work_dir: Path, *, im
     With fewer than ``min_features`` SIFT features per image it stops before matching and returns a
     model-less result that says how many there were (the caller's fallback needs no more).
     """
-    import pycolmap
+    import pycolmap  # lazy: pycolmap is slow to import
 
     quiet_colmap()
     work_dir = Path(work_dir)

@@ -27,6 +27,7 @@ from ..core.progress import ProgressEvent, no_progress
 from ..core.types import CameraIntrinsics, SequenceDetections, SequenceTracks
 from .chunks import reconstruct_pass
 from .colmap import SfmResult, model_image_name
+from .klt import reconstruct_klt
 from .merge import centres
 from .register import register_between
 
@@ -141,8 +142,6 @@ def reconstruct_keyframes(frames_at: Callable[[Iterable[int] | None], Iterable[t
                                 threads=threads, progress=progress, tree=tree, ends_covered=ends_covered)
 
     if config.features == "klt":
-        from .klt import reconstruct_klt
-
         model = reconstruct_klt(lambda: frames_at(None), detections, keys, camera, config, work_dir, threads=threads,
                                 progress=progress, tree=tree)
         matched = ", matched on points followed by KLT"

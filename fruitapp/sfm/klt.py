@@ -125,7 +125,7 @@ def outlier_points(tracks: PointTracks, positions: np.ndarray, camera: CameraInt
 def reconstruct_points(tracks: PointTracks, positions: np.ndarray, names: list[str], camera: CameraIntrinsics,
                        config: SfmConfig, work_dir: Path, *, threads: int = 2) -> SfmResult:
     """COLMAP's incremental mapping on the points of the frames at ``positions`` (named ``names``)."""
-    import pycolmap
+    import pycolmap  # lazy: pycolmap is slow to import
 
     quiet_colmap()
     work_dir = Path(work_dir)

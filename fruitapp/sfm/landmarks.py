@@ -66,7 +66,7 @@ def triangulate(centres: np.ndarray, cam_from_world: np.ndarray, camera: CameraI
     [R | t]: pycolmap's multi-view triangulation of the bearing rays (as accurate and as fast as a
     hand-written DLT on noisy blob centres: ``python -m bench triangulation``). None for fewer than two
     views or no baseline (every camera at one place gives no depth)."""
-    import pycolmap
+    import pycolmap  # lazy: pycolmap is slow to import
 
     if len(centres) < 2:
         return None
@@ -219,7 +219,7 @@ def _near_pairs(positions: np.ndarray, radii: np.ndarray, first: np.ndarray, las
     """Index pairs (i, j), in row-major order, of landmarks within ``REJOIN_SEARCH_RADII`` mean radii
     of each other where i ends before j starts. A k-d tree finds the near ones: a row has thousands
     of tracks, and all their distances would be hundreds of MB and most of a minute."""
-    from scipy.spatial import cKDTree
+    from scipy.spatial import cKDTree  # lazy: scipy is slow to import
 
     reach = REJOIN_SEARCH_RADII * float(radii.max())
     candidates = cKDTree(positions).query_pairs(reach, output_type="ndarray")

@@ -121,7 +121,7 @@ class _PoseFit:
     (the model's points, the camera, COLMAP's options, the scale the frames are followed at)."""
 
     def __init__(self, points: np.ndarray, camera: CameraIntrinsics, step: float):
-        import pycolmap
+        import pycolmap  # lazy: pycolmap is slow to import
 
         self.points, self.camera, self.step = points, camera, step
         self.scale = max(min(1.0, FOLLOW_SIDE / max(camera.width, camera.height)), 0.5)

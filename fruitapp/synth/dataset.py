@@ -162,7 +162,7 @@ def _write_poses(path: Path, poses: list[Pose]) -> None:
 
 def read_poses(path: Path) -> list[Pose]:
     """Poses written by :func:`render_tree` (for tests and evaluation)."""
-    from scipy.spatial.transform import Rotation
+    from scipy.spatial.transform import Rotation  # lazy: scipy is slow to import
 
     poses = []
     with open(path, newline="") as f:

@@ -33,8 +33,8 @@ FRAME_RATE = 10.0
 
 def _tracker():
     try:
-        import supervision
-        import trackers
+        import supervision  # lazy: supervision is slow to import
+        import trackers  # lazy: trackers is slow to import
     except ImportError as exc:
         raise ConfigError(f"track.method 'bytetrack' needs the packages trackers and supervision ({exc}); "
                           "install them with: pip install --no-deps trackers==2.6.1 supervision==0.31.3, and "

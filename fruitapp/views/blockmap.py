@@ -123,7 +123,7 @@ def _local_metres(latlon: dict[str, tuple[float, float]]) -> dict[str, tuple[flo
 
 def exif_latlon(image: Path) -> tuple[float, float] | None:
     """An image's EXIF GPS position in degrees, or None when it has none (or cannot be read)."""
-    from PIL import Image
+    from PIL import Image  # lazy: PIL is slow to import
 
     try:
         with Image.open(image) as opened:

@@ -24,10 +24,11 @@ from ..core.config import CorrectConfig, HarvestConfig
 from ..core.errors import FruitappError, InputError
 from ..core.types import Fate
 from ..count.counting import TreeView, track_fates
+from ..inputs.datasets import open_dataset
 from ..metrics.mot import mot_text
 from ..metrics.tables import counts_csv_text
 from ..run.session import LoadedRun
-from .blockmap import TreePositions, report_block, trees_geojson
+from .blockmap import TreePositions, report_block, tree_positions, trees_geojson
 from .report_html import report_html
 from .review import draw_fates
 from .rowview import middle_frame, neighbours
@@ -167,8 +168,6 @@ def jpeg(image: np.ndarray, width: int, quality: int = 85) -> bytes:
 
 def report_thumbnails(loaded: LoadedRun, views: Mapping[str, TreeView]) -> dict[str, bytes]:
     """The report's pictures without a page: each of the first trees' middle frame, read from the dataset."""
-    from ..inputs.datasets import open_dataset
-
     dataset = open_dataset(loaded.dataset)
     fates: dict[str, Mapping] = {}
 
@@ -189,9 +188,6 @@ def report_thumbnails(loaded: LoadedRun, views: Mapping[str, TreeView]) -> dict[
 def export_run(run: Path, fmt: str, out: Path, correct: CorrectConfig | None = None,
                harvest: HarvestConfig | None = None) -> Path:
     """``fruitapp export``: one format of a counted run at its own rules (or ``correct``/``harvest``) to ``out``."""
-    from ..inputs.datasets import open_dataset
-    from .blockmap import tree_positions
-
     if fmt not in WRITERS:
         raise InputError(f"unknown export format {fmt!r}; one of {', '.join(WRITERS)}")
     loaded = LoadedRun(run)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import http
 import io
 import socket
 import threading
@@ -63,9 +64,7 @@ def _guarded_websockets(port: int):
     """viser serves its page and websocket with ``websockets.asyncio.server.serve`` and has no hook
     for either; while the server starts, that ``serve`` gets a ``process_request`` that answers 403
     to what :func:`refusal` refuses, before viser's own (which serves the page's files)."""
-    import http
-
-    import websockets.asyncio.server as ws_server
+    import websockets.asyncio.server as ws_server  # lazy: websockets is slow to import
 
     original = ws_server.serve
 
@@ -128,7 +127,7 @@ class FruitMap:
     _lock = threading.Lock()
 
     def __init__(self, host: str = "127.0.0.1", port: int | None = None):
-        import viser
+        import viser  # lazy: viser is slow to import
 
         self.host = host
         self.port = port or free_port(host)

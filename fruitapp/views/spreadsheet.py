@@ -7,6 +7,7 @@ yield settings, in words). Written whole or not at all, like every other run fil
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 
 from ..core.atomic import atomic_write_bytes
@@ -38,10 +39,8 @@ def write_xlsx(path: Path, views: dict[str, TreeView], correct: CorrectConfig, h
 
 
 def xlsx_bytes(views: dict[str, TreeView], correct: CorrectConfig, harvest: HarvestConfig, dataset: str) -> bytes:
-    import io
-
-    from openpyxl import Workbook
-    from openpyxl.styles import Font
+    from openpyxl import Workbook  # lazy: openpyxl is slow to import
+    from openpyxl.styles import Font  # lazy: openpyxl is slow to import
 
     bold = Font(bold=True)
     book = Workbook()

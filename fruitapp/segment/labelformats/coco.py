@@ -21,7 +21,7 @@ from .shapes import FruitLabels, ellipses_from_boxes
 def _rle_polygons(segmentation: dict, height: int, width: int, where: str, path: Path) -> list[np.ndarray]:
     """A COCO run-length encoded mask (compressed or not) as the outlines of its pieces, decoded with
     pycocotools (the COCO API's own codec)."""
-    from pycocotools import mask as coco_mask
+    from pycocotools import mask as coco_mask  # lazy: pycocotools is slow to import
 
     try:
         size = [int(v) for v in segmentation["size"]]
