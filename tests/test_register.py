@@ -188,8 +188,8 @@ def test_a_keyframe_model_short_at_its_end_is_retried_on_whole_images_only_when_
     when they show nothing to follow, 9 of 13 do, and the ends and then the whole pass are tried."""
     from fruitapp.core.config import SfmConfig
     from fruitapp.core.types import Detections, SequenceDetections, SequenceTracks
-    from fruitapp.sfm import sequence as sfm  # reconstruct_sequence calls reconstruct from here
     from fruitapp.sfm import keyframes
+    from fruitapp.sfm import sequence as sfm  # reconstruct_sequence calls reconstruct from here
 
     points, truth = _scene()
     frames = _frames(points, truth, blank=blank)
