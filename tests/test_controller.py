@@ -154,4 +154,6 @@ def test_the_export_gives_the_farm_map_a_geojson_of_the_trees(tmp_path, rendered
         "tree,row,position_m\n" + "".join(f"{t},1,{4 * i}\n" for i, t in enumerate(trees)))
     again = controller.export()
     assert again.trees_map is None and "row numbers and metres" in again.map_note
-    assert not exported.trees_map.exists()  # no stale map beside the new counts
+    # the new export is a set of its own (no export replaces another), and it has no map of old positions
+    assert again.counts.name.endswith("_2_counts.csv") and exported.trees_map.exists()
+    assert not again.counts.with_name(again.counts.name.replace("_counts.csv", "_trees.geojson")).exists()

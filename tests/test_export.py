@@ -4,6 +4,7 @@ and read back by the reader a grower's tool would use."""
 from __future__ import annotations
 
 import csv
+import json
 
 import pytest
 
@@ -40,18 +41,26 @@ def test_export_writes_every_format_and_each_reads_back(counted_with_positions, 
     rows = list(csv.DictReader((out / "c.csv").open()))
     assert [r["tree"] for r in rows] == list(views)
     assert [int(r["corrected"]) for r in rows] == [v.result.corrected for v in views.values()]
-    assert (out / "c.csv").read_bytes() == (run / "counts.csv").read_bytes()  # the run's own rules
+    own = list(csv.DictReader((run / "counts.csv").open()))  # the run's own rules, and what made them
+    assert [{k: v for k, v in r.items() if not k.startswith("made_with_")} for r in rows] == own
+    assert {r["made_with_model"] for r in rows} == {"shipped fast model"}
+    assert len(rows[0]["made_with_model_sha256"]) == 20 and rows[0]["made_with_fruitapp"]
+    assert rows[0]["made_with_counted"] and rows[0]["made_with_rules"].startswith("seen in at least")
 
+    made = dict(load_workbook(out / "c.xlsx")["Made with"].iter_rows(values_only=True))
+    assert made["model"] == "shipped fast model" and made["dataset"] == str(controller.loaded.dataset)
     sheet = load_workbook(out / "c.xlsx")["Trees"]
     table = list(sheet.iter_rows(values_only=True))
     assert table[0][0] == "tree" and [r[0] for r in table[1:1 + len(views)]] == list(views)
 
     meta, _, geometry, fields = pyogrio.raw.read(out / "t.geojson")  # GDAL's reader, as QGIS uses
     assert meta["crs"] == "EPSG:4326" and len(geometry) == len(views)
+    assert json.loads((out / "t.geojson").read_text())["made_with"]["model_sha256"] == rows[0]["made_with_model_sha256"]
 
     report = (out / "r.html").read_text()
     assert report.lower().startswith("<!doctype html>") and all(t in report for t in views)
     assert report.count("data:image/jpeg") == len(views)  # the trees' pictures, drawn without a page
+    assert "Made with: counted" in report and rows[0]["made_with_model_sha256"][:12] in report
 
     for tree, view in views.items():
         mot = read_mot(out / "mot" / f"{tree}.txt")
@@ -90,4 +99,23 @@ def test_the_dashboard_export_and_the_command_line_write_the_same_files(counted_
     run = controller.loaded.run.path
     for fmt, path in (("csv", exported.counts), ("geojson", exported.trees_map)):
         assert main(["export", str(run), "--format", fmt, "--out", str(tmp_path / path.name), "-q"]) == 0
-        assert (tmp_path / path.name).read_bytes() == path.read_bytes(), fmt
+        # the same but for the minute each was exported
+        mine, theirs = ((p.read_text().replace(json.loads(json.dumps(_exported(p))), "WHEN")) for p in
+                        (tmp_path / path.name, path))
+        assert mine == theirs, fmt
+
+
+def _exported(path) -> str:
+    """The time an export says it was made (made_with's "exported")."""
+    text = path.read_text()
+    if path.suffix == ".geojson":
+        return json.loads(text)["made_with"]["exported"]
+    return list(csv.DictReader(text.splitlines()))[0]["made_with_exported"]
+
+
+def test_two_exports_of_one_day_never_overwrite_each_other(counted_with_positions):
+    first = counted_with_positions.export()
+    firsts = {p: p.read_bytes() for p in (first.counts, first.report, first.spreadsheet, first.trees_map)}
+    second = counted_with_positions.export()
+    assert second.counts.name.endswith("_2_counts.csv") and second.report.name.endswith("_2_report.html")
+    assert all(p.read_bytes() == data for p, data in firsts.items())

@@ -137,7 +137,7 @@ def test_the_yield_tab_takes_a_caliper_mean_and_exports_a_spreadsheet(tmp_path, 
     board.export()
     exported = board.controller.export()
     book = load_workbook(exported.spreadsheet)
-    assert book.sheetnames == ["Trees", "Calibres", "Rules"]
+    assert book.sheetnames == ["Trees", "Calibres", "Rules", "Made with"]
     calibres = list(book["Calibres"].values)
     assert calibres[-1][0] == "share of the fruit (%)" and abs(sum(calibres[-1][1:-1]) - 100) < 0.5
     trees = list(book["Trees"].values)

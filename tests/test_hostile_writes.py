@@ -42,7 +42,8 @@ def test_a_link_planted_at_an_export_name_is_replaced_not_written_through(tmp_pa
     assert precious.read_text() == "the owner's data\n"
     for path in (exported.counts, exported.report, exported.spreadsheet, exported.trees_map):
         assert path.is_file() and not path.is_symlink()
-    assert exported.counts.read_bytes() == controller.loaded.run.counts_path.read_bytes()
+    exported_rows = [line.split(",")[:3] for line in exported.counts.read_text().splitlines()]
+    assert exported_rows == [line.split(",")[:3] for line in controller.loaded.run.counts_path.read_text().splitlines()]
 
 
 def test_an_exports_folder_linked_out_of_the_run_is_refused_and_nothing_written_there(tmp_path, rendered_orchard,

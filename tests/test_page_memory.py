@@ -79,3 +79,15 @@ def test_a_last_dataset_outside_the_roots_is_refused_and_the_first_opened(tmp_pa
     assert controller.last_dataset() is None
     (controller.runs_dir / "last_dataset.json").write_text("{damaged")
     assert controller.last_dataset() is None
+
+
+def test_a_count_after_tuning_counts_with_the_rules_on_the_page(tmp_path, rendered_orchard, counted_orchard):
+    import csv
+
+    controller, recorder = _counted(tmp_path, rendered_orchard, counted_orchard)
+    shown = controller.recount(size_min=0.6)
+    assert controller.start_run(wait=True)  # the stages are cached: only the count runs
+    assert [text for kind, text in recorder.events if kind == "loaded"][-1] == "Counted."  # nothing to say
+    rows = list(csv.DictReader(controller.loaded.run.counts_path.open()))
+    assert {r["rule_size_min"] for r in rows} == {"0.6"}
+    assert [int(r["corrected"]) for r in rows] == [v.result.corrected for v in shown.values()]

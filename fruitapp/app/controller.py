@@ -181,6 +181,8 @@ class Controller:
         try:
             run_path = self.run_path
             config, note = run_config(run_path, self.dataset.root, speed)
+            # the rules on the page are the ones counted with: the counts saved are the counts shown
+            config = dataclasses.replace(config, correct=self.correct, harvest=self.harvest)
             if note:
                 self.listener.on_status(note[0].upper() + note[1:] + ".")
             batch = count_trees(self.dataset, run_path, config, workers=workers if workers > 1 else None,

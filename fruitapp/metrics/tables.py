@@ -75,10 +75,12 @@ def row_totals(results: Iterable[TreeResult], rows: Mapping[str, Sequence[str]])
 
 
 def counts_csv_text(results: Iterable[TreeResult], correct: CorrectConfig | None = None,
-                    rows: Mapping[str, Sequence[str]] | None = None) -> str:
+                    rows: Mapping[str, Sequence[str]] | None = None, made_with: Mapping[str, str] | None = None) -> str:
     """counts.csv: one row per tree; ``error_pct`` of the corrected count; the rules it was counted with.
     With ``rows`` (row -> its trees), a ``row`` column after ``tree`` names each tree's row, and each
-    row's total follows its last tree, on a line whose ``tree`` and ``row`` are both the row's name."""
+    row's total follows its last tree, on a line whose ``tree`` and ``row`` are both the row's name.
+    ``made_with`` (an export's provenance: model, checksum, version, when): a ``made_with_<key>`` column
+    each, the same on every row, so a row pasted elsewhere keeps it."""
     results = list(results)
     rows = dict(rows or {})
     row_of = {tree: row for row, trees in rows.items() for tree in trees}
@@ -89,8 +91,11 @@ def counts_csv_text(results: Iterable[TreeResult], correct: CorrectConfig | None
             last_of = {t: row for t, row in last_of.items() if row != row_of[r.tree]} | {r.tree: row_of[r.tree]}
     buffer = io.StringIO()
     writer = csv.writer(buffer, lineterminator="\n")
-    writer.writerow(COUNT_COLUMNS[:1] + (("row",) if rows else ()) + COUNT_COLUMNS[1:])
+    made_with = dict(made_with or {})
+    writer.writerow(COUNT_COLUMNS[:1] + (("row",) if rows else ()) + COUNT_COLUMNS[1:]
+                    + tuple(f"made_with_{k}" for k in made_with))
     rules = rule_values(correct)
+    made = [text_cell(str(v)) for v in made_with.values()]
 
     def write(r: TreeResult, row: str | None) -> None:
         note = "; ".join(part for part in (f"WARNING: {r.warning}" if r.warning else "", r.note) if part)
@@ -99,7 +104,7 @@ def counts_csv_text(results: Iterable[TreeResult], correct: CorrectConfig | None
                          "" if r.ground_truth is None else r.ground_truth,
                          "" if error is None else f"{error:.1f}", *(r.rejected.get(c, 0) for c in REJECTION_COLUMNS),
                          "" if r.min_age is None else r.min_age, _blank(r.mean_diameter_mm), _blank(r.kg),
-                         text_cell(r.size_source), text_cell(r.sfm_mode), *rules, text_cell(note)])
+                         text_cell(r.size_source), text_cell(r.sfm_mode), *rules, text_cell(note), *made])
 
     for r in results:
         write(r, row_of.get(r.tree))

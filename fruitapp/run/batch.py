@@ -23,7 +23,7 @@ from ..inputs.datasets import Dataset, open_dataset
 from .pipeline import count_dataset, run_info, run_tree, sequences_of
 from .runfolder import RunFolder
 from .session import LoadedRun
-from .stages import Pipeline
+from .stages import Pipeline, model_signature
 
 log = logging.getLogger(__name__)
 
@@ -99,7 +99,7 @@ def count_dataset_distributed(dataset: str | Path | Dataset, run_path: str | Pat
         if not results:
             raise FruitappError("every tree failed: " + "; ".join(f"{t}: {e}" for t, e in failed.items()))
         run.write_counts(results, failed, config=config, info=info)
-        run.record_count(results, config)
+        run.record_count(results, config, model_signature(config)[0])  # what made them: the model's checksum
     return BatchResult(results, failed)
 
 

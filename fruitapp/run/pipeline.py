@@ -31,7 +31,7 @@ from ..inputs.datasets import Dataset, Sequence, open_dataset
 from ..inputs.fingerprint import sequence_fingerprint, table_fingerprints
 from .runfolder import LazyOutputs, RunFolder, RunInfo, load_cached
 from .session import LoadedRun, detection_summaries, expand_rows, with_row_warnings
-from .stages import Pipeline, Stage, StageContext
+from .stages import Pipeline, Stage, StageContext, model_signature
 
 log = logging.getLogger(__name__)
 
@@ -162,7 +162,7 @@ def count_dataset(dataset: str | Path | Dataset, run_path: str | Path, config: P
                                  rows={s[0]: row for row, spans in info.rows.items() for s in spans})
         results = [v.result for v in views.values()]
         run.write_counts(results, config=config, info=info)
-        run.record_count(results, config)
+        run.record_count(results, config, model_signature(config)[0])  # what made them: the model's checksum
     return results
 
 

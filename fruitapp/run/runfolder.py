@@ -319,12 +319,12 @@ class RunFolder:
         atomic_write_text(self.counts_path, counts_csv_text(results, rules, rows), self.path)
         atomic_write_json(self.summary_path, summary, self.path)
 
-    def record_count(self, results: Sequence[TreeResult], config: PipelineConfig) -> None:
+    def record_count(self, results: Sequence[TreeResult], config: PipelineConfig, model_sha256: str = "") -> None:
         """Add a finished count to ``history.json`` (its totals, when, the whole config): the page says
         what made its numbers and how they changed since the count before."""
         entry = {"finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "trees": len(results),
                  "corrected": sum(r.corrected for r in results), "uncorrected": sum(r.uncorrected for r in results),
-                 "config": config.to_dict()}
+                 "config": config.to_dict(), **({"model_sha256": model_sha256} if model_sha256 else {})}
         atomic_write_json(self.path / HISTORY, [*self.read_history()[-(HISTORY_LENGTH - 1):], entry], self.path)
 
     def read_history(self) -> list[dict[str, Any]]:

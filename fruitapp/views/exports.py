@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import re
 import time
 from collections.abc import Callable, Mapping
@@ -29,6 +30,7 @@ from ..metrics.mot import mot_text
 from ..metrics.tables import counts_csv_text
 from ..run.session import LoadedRun
 from .blockmap import TreePositions, report_block, tree_positions, trees_geojson
+from .provenance import made_with, made_with_line
 from .report_html import report_html
 from .review import draw_fates
 from .rowview import middle_frame, neighbours
@@ -54,6 +56,12 @@ class ExportInputs:
     positions: TreePositions | None = None
     thumbnails: Mapping[str, bytes] = field(default_factory=dict)
     """tree -> a JPEG of one of its frames with the fruit in fate colours, for the report."""
+
+    @property
+    def made(self) -> dict[str, str]:
+        """What made the numbers (provenance.made_with), carried by every export in the file itself."""
+        return made_with(self.loaded.run.read_history(), self.loaded.config.segment.model, self.correct, self.dataset,
+                         tuple(v.min_age for v in self.views.values()))
 
     @property
     def dataset(self) -> str:
@@ -86,17 +94,17 @@ def _rows(loaded: LoadedRun) -> dict[str, list[str]]:
 
 def _csv(inputs: ExportInputs) -> bytes:
     results = [v.result for v in inputs.views.values()]
-    return counts_csv_text(results, inputs.correct, _rows(inputs.loaded)).encode("utf-8")
+    return counts_csv_text(results, inputs.correct, _rows(inputs.loaded), inputs.made).encode("utf-8")
 
 
 def _report(inputs: ExportInputs) -> bytes:
     config = dataclasses.replace(inputs.loaded.config, correct=inputs.correct, harvest=inputs.harvest)
     return report_html(inputs.views, inputs.correct, config, inputs.dataset, dict(inputs.thumbnails),
-                       report_block(inputs.views, inputs.positions)).encode("utf-8")
+                       report_block(inputs.views, inputs.positions), made_with_line(inputs.made)).encode("utf-8")
 
 
 def _xlsx(inputs: ExportInputs) -> bytes:
-    return xlsx_bytes(inputs.views, inputs.correct, inputs.harvest, inputs.dataset)
+    return xlsx_bytes(inputs.views, inputs.correct, inputs.harvest, inputs.dataset, inputs.made)
 
 
 def _geojson(inputs: ExportInputs) -> bytes:
@@ -105,7 +113,8 @@ def _geojson(inputs: ExportInputs) -> bytes:
         raise NotExported("no map file: the trees' positions are row numbers and metres; give positions.csv as "
                           "tree,lat,lon for one" if positions is not None else
                           "no map file: add positions.csv (tree,lat,lon) or film with GPS in the frames' EXIF for one")
-    return (json.dumps(trees_geojson(inputs.views, positions), indent=1) + "\n").encode("utf-8")
+    collection = {**trees_geojson(inputs.views, positions), "made_with": inputs.made}  # a foreign member (RFC 7946)
+    return (json.dumps(collection, indent=1) + "\n").encode("utf-8")
 
 
 def _mot(inputs: ExportInputs) -> dict[str, bytes]:
@@ -133,12 +142,22 @@ def file_stem(dataset_name: str) -> str:
     return f"{stem}_{time.strftime('%Y-%m-%d')}"
 
 
+def free_stem(folder: Path, dataset_name: str, formats=DASHBOARD_FORMATS) -> str:
+    """:func:`file_stem`, or with ``_2``, ``_3``... where an export of that name is already there: an
+    export never replaces another silently (two exports of one day are two sets of files)."""
+    stem, n = file_stem(dataset_name), 1
+    candidate = stem
+    while any(os.path.lexists(folder / f"{candidate}{WRITERS[name].suffix}") for name in formats):
+        n += 1
+        candidate = f"{stem}_{n}"
+    return candidate
+
+
 def write_exports(inputs: ExportInputs, folder: Path, formats=DASHBOARD_FORMATS, root: Path | None = None,
                   rendered: Mapping[str, bytes] | None = None) -> tuple[dict[str, Path], dict[str, str]]:
-    """Each format's file in ``folder``, named by :func:`file_stem` (``rendered``: formats already made):
-    (format -> path written, format -> why not). A format that cannot be made leaves no earlier file of
-    its name behind."""
-    stem = file_stem(inputs.loaded.dataset.name)
+    """Each format's file in ``folder``, named by :func:`free_stem` (``rendered``: formats already made):
+    (format -> path written, format -> why not)."""
+    stem = free_stem(folder, inputs.loaded.dataset.name, formats)
     written, skipped = {}, {}
     for name in formats:
         writer = WRITERS[name]
@@ -146,8 +165,6 @@ def write_exports(inputs: ExportInputs, folder: Path, formats=DASHBOARD_FORMATS,
         try:
             written[name] = writer.write(inputs, path, root, (rendered or {}).get(name))
         except NotExported as why:
-            if path.is_file() or path.is_symlink():
-                path.unlink()  # never an earlier export's file beside new counts
             skipped[name] = str(why)
     return written, skipped
 

@@ -4,9 +4,11 @@ Counts tab, with the change since the count before ("237 -> 205")."""
 from __future__ import annotations
 
 import html
+import time
 from pathlib import Path
 from typing import Any
 
+from .. import __version__
 from ..core.config import CorrectConfig
 from ..core.rules import rules_phrase
 
@@ -55,3 +57,23 @@ def provenance_html(history: list[dict[str, Any]], model: str | None, speed: str
     if latest is not None and int(latest.get("corrected", total_now)) != total_now:
         parts.append(f"At the rules set now: {total_now} fruit.")
     return f"<p class='provenance muted'>{html.escape(' '.join(parts))}</p>"
+
+
+def made_with(history: list[dict[str, Any]], model: str | None, rules: CorrectConfig, dataset: str,
+              ages_used: tuple[int, ...] = ()) -> dict[str, str]:
+    """What made an export's numbers, carried in the file itself (CSV columns, an XLSX sheet, the
+    GeoJSON's ``made_with``, the report's line): the model by name and checksum, the rules, the
+    fruitapp version, when the fruit were counted and exported, and the dataset."""
+    latest = history[-1] if history else {}
+    return {"model": model_words(model).removeprefix("the "), "model_sha256": str(latest.get("model_sha256", "")),
+            "rules": rules_words(rules, ages_used), "fruitapp": __version__,
+            "counted": str(latest.get("finished", "")), "exported": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "dataset": dataset}
+
+
+def made_with_line(made: dict[str, str]) -> str:
+    """:func:`made_with` as one line of words."""
+    checksum = f" (sha256 {made['model_sha256'][:12]})" if made.get("model_sha256") else ""
+    counted = f"counted {made['counted'][:16].replace('T', ' ')}" if made.get("counted") else "counted"
+    return (f"{counted} with {made['model']}{checksum}, fruitapp {made['fruitapp']}, exported "
+            f"{made['exported'][:16].replace('T', ' ')}; dataset {made['dataset']}; rules: {made['rules']}.")

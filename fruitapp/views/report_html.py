@@ -90,9 +90,10 @@ def _in_short(views: dict[str, TreeView]) -> str:
 
 
 def report_html(views: dict[str, TreeView], correct: CorrectConfig, config: PipelineConfig, dataset: str,
-                thumbnails: dict[str, bytes] | None = None, block=None) -> str:
+                thumbnails: dict[str, bytes] | None = None, block=None, made: str = "") -> str:
     """The report. ``thumbnails``: tree -> a JPEG of one of its frames with the fruit in fate colours;
-    ``block``: the plotly map of the block (``blockmap.block_figure``) when the trees' positions are known."""
+    ``block``: the plotly map of the block (``blockmap.block_figure``) when the trees' positions are known;
+    ``made``: what made its numbers, in one line (provenance.made_with_line)."""
     figures = [counts_figure(views), error_figure(views), size_figure(views, correct)]
     sized = [v.result for v in views.values() if v.result.kg is not None]
     if sized:
@@ -115,6 +116,7 @@ def report_html(views: dict[str, TreeView], correct: CorrectConfig, config: Pipe
 <style>{STYLE}</style></head><body>
 <h1>Fruit count: {name}</h1>
 <p class="muted">Dataset <code>{html.escape(dataset)}</code> &middot; {stamp} &middot; fruitapp {__version__}</p>
+{f'<p class="muted made-with">Made with: {html.escape(made)}</p>' if made else ""}
 {_in_short(views)}
 <h2>Per tree</h2><div class='wide'>{tree_table_html(views)}</div>
 <p class="muted">Before correction: every fruit followed long enough to count. The correction then removes what is

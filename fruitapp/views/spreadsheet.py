@@ -38,7 +38,9 @@ def write_xlsx(path: Path, views: dict[str, TreeView], correct: CorrectConfig, h
     return Path(path)
 
 
-def xlsx_bytes(views: dict[str, TreeView], correct: CorrectConfig, harvest: HarvestConfig, dataset: str) -> bytes:
+def xlsx_bytes(views: dict[str, TreeView], correct: CorrectConfig, harvest: HarvestConfig, dataset: str,
+               made: dict[str, str] | None = None) -> bytes:
+    """The workbook's bytes; ``made`` (provenance.made_with) becomes its "Made with" sheet."""
     from openpyxl import Workbook  # lazy: openpyxl is slow to import
     from openpyxl.styles import Font  # lazy: openpyxl is slow to import
 
@@ -82,6 +84,12 @@ def xlsx_bytes(views: dict[str, TreeView], correct: CorrectConfig, harvest: Harv
     rules.column_dimensions["A"].width = 62
     rules.column_dimensions["B"].width = 30
 
+    if made:
+        sheet = book.create_sheet("Made with")
+        for key, value in made.items():
+            sheet.append([key, value])
+        sheet.column_dimensions["A"].width = 16
+        sheet.column_dimensions["B"].width = 100
     for sheet in book.worksheets:  # names and notes stay text: openpyxl would make "=..." a live formula
         for row in sheet.iter_rows():
             for cell in row:
