@@ -148,8 +148,8 @@ def test_the_export_gives_the_farm_map_a_geojson_of_the_trees(tmp_path, rendered
     assert meta["crs"] == "EPSG:4326" and meta["geometry_type"] == "Point" and len(geometry) == len(trees)
     columns = dict(zip(meta["fields"], fields))
     assert list(columns["tree"]) == trees
-    assert [int(n) for n in columns["fruit"]] == [controller.views[t].result.corrected for t in trees]
-    assert {"kg", "mean_diameter_mm", "warnings", "hand_count", "fruit_before_correction"} <= set(meta["fields"])
+    assert [int(n) for n in columns["corrected"]] == [controller.views[t].result.corrected for t in trees]
+    assert {"kg", "mean_diameter_mm", "warnings", "ground_truth", "uncorrected"} <= set(meta["fields"])
     (controller.dataset.root / "positions.csv").write_text(
         "tree,row,position_m\n" + "".join(f"{t},1,{4 * i}\n" for i, t in enumerate(trees)))
     again = controller.export()

@@ -29,7 +29,7 @@ def test_the_page_the_report_and_the_xlsx_name_every_column_alike(tmp_path, rend
     board.yield_tab.diameter.value = "75"  # the size columns too
     views = board.controller.views
     expected = [TABLE_COLUMNS[k] for k in shown_columns(tree_rows(views))]
-    assert "yield (kg)" in expected and "merged" in expected
+    assert "yield (kg)" in expected and "merged tracks" in expected
     on_screen = [h for h in expected if h != TABLE_COLUMNS["note"]]  # the notes: a line under their tree's row
     assert _headings(board.counts_tab.trees_table.value) == on_screen
     exported = board.controller.export()
@@ -39,7 +39,8 @@ def test_the_page_the_report_and_the_xlsx_name_every_column_alike(tmp_path, rend
     assert [c.value for c in load_workbook(exported.spreadsheet)["Trees"][1]] == expected
     with open(exported.counts) as f:
         header = next(csv.reader(f))
-    assert set(TABLE_COLUMNS) <= set(header) <= set(COUNT_COLUMNS) | {"row"}  # the keys are counts.csv's columns
+    made = {h for h in header if h.startswith("made_with_")}  # an export's provenance (views.exports)
+    assert set(TABLE_COLUMNS) <= set(header) - made <= set(COUNT_COLUMNS) | {"row"}  # the keys are counts.csv's columns
     # the tree view's fates and the 3D map's groups use the table's words for what each rule removed
     fates = {box.description for box in board.tree_tab.fate_boxes.values()}
     assert set(REJECTION_WORDS.values()) <= fates == {f.value for f in Fate}

@@ -229,8 +229,8 @@ def trees_geojson(views: dict[str, TreeView], positions: TreePositions) -> dict:
         lat, lon = positions.latlon[tree]
         r = view.result
         features.append({"type": "Feature", "geometry": {"type": "Point", "coordinates": [round(lon, 8), round(lat, 8)]},
-                         "properties": {"tree": tree, "fruit": r.corrected, "fruit_before_correction": r.uncorrected,
-                                        "hand_count": r.ground_truth, "kg": r.kg,
+                         "properties": {"tree": tree, "corrected": r.corrected, "uncorrected": r.uncorrected,
+                                        "ground_truth": r.ground_truth, "kg": r.kg,
                                         "mean_diameter_mm": r.mean_diameter_mm, "warnings": r.note or ""}})
     note = positions.left_off_note(views)
     return {"type": "FeatureCollection", "features": features, **({"note": note} if note else {})}

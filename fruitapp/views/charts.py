@@ -141,7 +141,9 @@ def size_histogram_data(views: dict[str, TreeView]) -> np.ndarray:
 REJECTION_WORDS = {r.label: Fate.of_reason(r).value for r in Reason if r.label in REJECTION_COLUMNS}
 """counts.csv's rejection columns in the words of the tree view's fates (too small, row behind, ...)."""
 TABLE_COLUMNS = {"tree": "tree", "uncorrected": "before correction", "corrected": "corrected",
-                 "ground_truth": "ground truth", "error_pct": "error (%)", **REJECTION_WORDS, "track_age_used": "track age",
+                 "ground_truth": "ground truth", "error_pct": "error (%)", **REJECTION_WORDS,
+                 "merged": "merged tracks",  # tracks, not fruit: it may pass the count, and is not subtracted
+                 "track_age_used": "track age",
                  "mean_diameter_mm": "mean diameter (mm)", "kg": "yield (kg)", "sfm_mode": "3D model", "note": "notes"}
 """The per-tree table's columns (key: counts.csv's column, value: its heading on the page, in the
 report and in the XLSX); every one sorts. The size columns show once a
