@@ -25,7 +25,7 @@ def test_the_line_names_model_speed_rules_and_the_change_since_the_count_before(
     chosen = provenance_html(history, None, None, CorrectConfig(), 205, (3, 3, 3))
     assert "seen in at least 3 frames (chosen automatically), size" in chosen
     assert "at least 2-4 frames (chosen for each tree)" in provenance_html(history, None, None, CorrectConfig(), 205, (2, 4))
-    assert "The count before (2026-12-22 05:10, the shipped fast model): 237 fruit -&gt; this count 205 (-32)." in text
+    assert "The count before (2026-12-22 05:10, the shipped fast model): 237 fruit -&gt; this count 205 (-32, from the model)." in text
     assert "At the rules set now" not in text
     moved = provenance_html(history, None, None, dataclasses.replace(CorrectConfig(), size_min=1.0), 180)
     assert "At the rules set now: 180 fruit." in moved and "a speed set in its config" in moved
@@ -50,3 +50,27 @@ def test_the_counts_tab_says_what_made_its_numbers(tmp_path, rendered_orchard, c
     controller.recount(size_min=2.5)
     assert f"At the rules set now: {sum(v.result.corrected for v in controller.views.values())} fruit" in \
         controller.provenance_html() and total
+
+
+def test_the_change_since_the_count_before_compares_like_with_like_and_names_what_changed():
+    old = _entry(225, None, "2026-12-22T05:10:00+0000")
+    new = _entry(174, "/data/models/finetuned-1.pt", "2026-12-22T05:40:00+0000")
+    new["config"]["correct"]["size_min"] = 0.6
+    mixed = provenance_html([old, new], "/data/models/finetuned-1.pt", None, CorrectConfig(size_min=0.6), 174)
+    assert "225 fruit -&gt; this count 174 (-51, from the model and the rules)" in mixed
+    # the page knew the count before's total at the new rules: the model's own effect
+    new["before_at_these_rules"] = 257
+    fair = provenance_html([old, new], "/data/models/finetuned-1.pt", None, CorrectConfig(size_min=0.6), 174)
+    assert "257 fruit at this count&#x27;s rules -&gt; this count 174 (-83, from the model)" in fair
+    same = _entry(225, None, "2026-12-22T06:00:00+0000")
+    assert "(no change)" in provenance_html([old, same], None, None, CorrectConfig(), 225)
+
+
+def test_a_count_from_the_page_records_the_count_before_at_its_rules(tmp_path, rendered_orchard, counted_orchard):
+    from tests.test_controller import _counted
+
+    controller, _ = _counted(tmp_path, rendered_orchard, counted_orchard)
+    before = sum(v.result.corrected for v in controller.recount(size_min=0.6).values())
+    assert controller.start_run(wait=True)
+    assert controller.loaded.run.read_history()[-1]["before_at_these_rules"] == before
+    assert "at this count's rules" in controller.provenance_html().replace("&#x27;", "'")

@@ -183,12 +183,15 @@ class Controller:
             config, note = run_config(run_path, self.dataset.root, speed)
             # the rules on the page are the ones counted with: the counts saved are the counts shown
             config = dataclasses.replace(config, correct=self.correct, harvest=self.harvest)
+            baseline = sum(v.result.corrected for v in self.views.values()) if self.loaded is not None else None
             if note:
                 self.listener.on_status(note[0].upper() + note[1:] + ".")
             batch = count_trees(self.dataset, run_path, config, workers=workers if workers > 1 else None,
                                 scheduler=scheduler or None, overlap=overlap_pays(), report=self._progress)
             if batch.failed:
                 self.listener.on_error("Not counted: " + "; ".join(f"{t} ({e})" for t, e in batch.failed.items()))
+            if baseline is not None:  # the count before, at these very rules: the change line compares like with like
+                RunFolder(run_path).note_baseline(baseline)
             self._set_loaded(LoadedRun(run_path, skip_incomplete=True), "Counted.")
         except RunCancelled:
             self.listener.on_status("Cancelled. Finished steps are kept; Count fruit resumes from there.")

@@ -327,6 +327,14 @@ class RunFolder:
                  "config": config.to_dict(), **({"model_sha256": model_sha256} if model_sha256 else {})}
         atomic_write_json(self.path / HISTORY, [*self.read_history()[-(HISTORY_LENGTH - 1):], entry], self.path)
 
+    def note_baseline(self, total: int) -> None:
+        """Add to the latest count the total the count before gave at its rules (the page knew it when
+        the count started): the page then compares like with like."""
+        history = self.read_history()
+        if history:
+            history[-1]["before_at_these_rules"] = int(total)
+            atomic_write_json(self.path / HISTORY, history, self.path)
+
     def read_history(self) -> list[dict[str, Any]]:
         """The counts recorded by :meth:`record_count`, oldest first; a damaged history is an empty one."""
         path = self.path / HISTORY

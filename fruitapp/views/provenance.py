@@ -38,6 +38,35 @@ def _model_of(entry: dict[str, Any]) -> str:
     return model_words(segment.get("model") if isinstance(segment, dict) else None)
 
 
+def _what_changed(before: dict[str, Any], after: dict[str, Any]) -> str:
+    """"the model", "the rules", "the model and the rules", or "" between two counts of history.json."""
+    def part(entry: dict[str, Any], section: str) -> Any:
+        config = entry.get("config") if isinstance(entry.get("config"), dict) else {}
+        return config.get(section)
+
+    model = (part(before, "segment") or {}, before.get("model_sha256")) != (part(after, "segment") or {},
+                                                                           after.get("model_sha256"))
+    rules = part(before, "correct") != part(after, "correct")
+    return " and ".join(word for word, changed in (("the model", model), ("the rules", rules)) if changed)
+
+
+def _change(before: dict[str, Any], after: dict[str, Any]) -> str:
+    """The change since the count before, like with like: at this count's rules where the page knew the
+    count before's total at them (``before_at_these_rules``), and what changed between the two."""
+    now = int(after.get("corrected", 0))
+    same_rules = after.get("before_at_these_rules")
+    changed = _what_changed(before, after)
+    if isinstance(same_rules, int) and not isinstance(same_rules, bool):
+        then, at = same_rules, " at this count's rules"
+        changed = changed.replace(" and the rules", "").replace("the rules", "")  # the same rules on both sides
+    else:
+        then, at = int(before.get("corrected", 0)), ""
+    change = f"{now - then:+d}" if now != then else "no change"
+    cause = f", from {changed}" if changed and now != then else ""
+    return (f"The count before ({_when(before)}, {_model_of(before)}): {then} fruit{at} -> this count {now} "
+            f"({change}{cause}).")
+
+
 def provenance_html(history: list[dict[str, Any]], model: str | None, speed: str | None, rules: CorrectConfig,
                     total_now: int, ages_used: tuple[int, ...] = ()) -> str:
     """The line over the Counts tab. ``history``: the run's counts, oldest first (the last is the one
@@ -49,11 +78,7 @@ def provenance_html(history: list[dict[str, Any]], model: str | None, speed: str
     speed_text = f", speed {speed}" if speed else ", a speed set in its config"
     parts = [f"{made} with {model_words(model)}{speed_text}; rules: {rules_words(rules, ages_used)}."]
     if len(history) >= 2:
-        before, after = history[-2], history[-1]
-        then, now = int(before.get("corrected", 0)), int(after.get("corrected", 0))
-        change = f"{now - then:+d}" if now != then else "no change"
-        parts.append(f"The count before ({_when(before)}, {_model_of(before)}): {then} fruit -> this count {now} "
-                     f"({change}).")
+        parts.append(_change(history[-2], history[-1]))
     if latest is not None and int(latest.get("corrected", total_now)) != total_now:
         parts.append(f"At the rules set now: {total_now} fruit.")
     return f"<p class='provenance muted'>{html.escape(' '.join(parts))}</p>"
