@@ -250,7 +250,7 @@ def tree_table_html(views: dict[str, TreeView], sort_by: str = "tree", descendin
         help_text = f"{COLUMN_HELP[key]}. " if key in COLUMN_HELP else ""
         if not clickable:
             title = help_text + (f"The trees are sorted by this column, {order} first." if key == sort_by else "")
-            return f"<th{f' title={html.escape(title)!r}' if title else ''}>{label}{arrow if key == sort_by else ''}</th>"
+            return f"<th{f' title={html.escape(title)!r}' if title else ''}>{label}</th>"  # no arrow where nothing sorts
         title = help_text + (f"Sorted by this column, {order} first: click for {'smallest' if descending else 'largest'} "
                              "first." if key == sort_by else "Click to sort the trees by this column.")
         return (f"<th title=\"{html.escape(title)}\" data-label=\"{label}\" style='cursor:pointer' "
