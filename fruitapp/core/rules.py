@@ -165,7 +165,3 @@ def rules_phrase(correct: CorrectConfig, ages_used: tuple[int, ...] = ()) -> str
         parts.append(rule.phrase.format(**values))
     return ", ".join(parts).replace(", and ", " and ")
 
-
-def from_flags(given: Mapping[str, Any], base: CorrectConfig) -> CorrectConfig:
-    """``base`` with the rules named in ``given`` (a rule's flag's dest is its name)."""
-    return dataclasses.replace(base, **{rule.name: given[rule.name] for rule in RULES if rule.name in given})

@@ -306,7 +306,7 @@ class RunFolder:
         except FruitappError:  # a damaged config.json: the counts still go out, without their rules
             rules = None
         try:
-            rows = {row: [s[0] for s in spans] for row, spans in (info or self.read_info()).rows.items()}
+            rows = (info or self.read_info()).row_trees()
         except FruitappError:
             rows = {}
         if rows:

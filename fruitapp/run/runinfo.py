@@ -38,6 +38,10 @@ class RunInfo:
                 **({"inputs": {unit: dataclasses.asdict(f) for unit, f in self.inputs.items()}} if self.inputs else {}),
                 **({"tables": dict(self.tables)} if self.tables else {})}
 
+    def row_trees(self) -> dict[str, list[str]]:
+        """Each row's trees, in their order along it."""
+        return {row: [s[0] for s in spans] for row, spans in self.rows.items()}
+
     def counted_trees(self) -> list[str]:
         """Every tree counted, a row's in its place."""
         return [tree for unit in self.trees for tree in ([s[0] for s in self.rows[unit]] if unit in self.rows else [unit])]

@@ -9,6 +9,7 @@ Each writer writes through the one safe writer (core.atomic), inside ``root`` wh
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import os
 import re
@@ -57,7 +58,7 @@ class ExportInputs:
     thumbnails: Mapping[str, bytes] = field(default_factory=dict)
     """tree -> a JPEG of one of its frames with the fruit in fate colours, for the report."""
 
-    @property
+    @functools.cached_property  # read once per export: every file of it says the same
     def made(self) -> dict[str, str]:
         """What made the numbers (provenance.made_with), carried by every export in the file itself."""
         return made_with(self.loaded.run.read_history(), self.loaded.config.segment.model, self.correct, self.dataset,
@@ -88,13 +89,9 @@ class Writer:
         return path
 
 
-def _rows(loaded: LoadedRun) -> dict[str, list[str]]:
-    return {row: [s[0] for s in spans] for row, spans in loaded.info.rows.items()}
-
-
 def _csv(inputs: ExportInputs) -> bytes:
     results = [v.result for v in inputs.views.values()]
-    return counts_csv_text(results, inputs.correct, _rows(inputs.loaded), inputs.made).encode("utf-8")
+    return counts_csv_text(results, inputs.correct, inputs.loaded.info.row_trees(), inputs.made).encode("utf-8")
 
 
 def _report(inputs: ExportInputs) -> bytes:
