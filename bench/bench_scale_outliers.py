@@ -20,7 +20,8 @@ import numpy as np
 from fruitapp.core.config import SegmentConfig
 from fruitapp.inputs.frames import image_files, read_image
 from fruitapp.run.stages import SCALE_PROBE_FRAMES
-from fruitapp.segment.infer import Segmenter, image_fruit_radius, spread_sample
+from fruitapp.segment.fruitsize import image_fruit_radius
+from fruitapp.segment.infer import Segmenter, spread_sample
 
 
 def ratios(segmenter: Segmenter, images: list[np.ndarray], target: float | None) -> tuple[float, list[float]]:

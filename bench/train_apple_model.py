@@ -23,6 +23,7 @@ import logging
 from pathlib import Path
 
 from bench.common import APPLES, FAST_MODEL, GREEN_APPLES, apple_sets_split, stopwatch
+from fruitapp.core.config import SegmentConfig
 from fruitapp.segment.infer import load_model, save_model
 from fruitapp.segment.samples import group_of, load_samples
 from fruitapp.segment.train import TrainConfig, train_to_file
@@ -59,6 +60,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--resume", action="store_true", help="go on from OUT.checkpoint (an interrupted run)")
     parser.add_argument("--score-only", action="store_true", help="only score OUT on the test trees (no training)")
+    parser.add_argument("--lr-base", type=float, help="with --base: the learning rate (default --learning-rate)")
     parser.add_argument("--half", action="store_true",
                         help="store the trained weights as float16 (half the file, as the shipped ones), then score that")
     args = parser.parse_args()
@@ -67,7 +69,8 @@ def main() -> None:
     folders = {"red": APPLES.name, "green": GREEN_APPLES.name}
     train_items = [i for i in all_train if any(folders[s] in i.image_path.parts for s in args.sets)]
     trees = {group_of(i.image_path) for i in train_items}
-    config = dataclasses.replace(TrainConfig(), encoder=args.encoder, learning_rate=args.learning_rate, width=args.width,
+    config = dataclasses.replace(TrainConfig(), encoder=args.encoder, learning_rate=args.lr_base or args.learning_rate,
+                                 width=args.width,
                                  stem=args.stem, epochs=args.epochs, patience=args.patience,
                                  steps_per_epoch=args.steps_per_epoch, seed=args.seed, threads=args.threads,
                                  scale_min=args.scale_min, scale_max=args.scale_max,
@@ -85,19 +88,26 @@ def main() -> None:
         save_model(args.out, trained.model, trained.card, half=True)
     loaded = load_model(args.out)
     model, threshold = loaded.model, float(loaded.card.get("threshold", 0.5))
+    ways = ("centres", "blobs") if model.centres else ("blobs",)
     print(f"\n{datetime.date.today()} {loaded.card.get('architecture')}, {args.stem} stem, {len(train_items)} training tiles "
           f"({' + '.join(args.sets)}), {len(test_trees)} held-out trees, {seconds / 60:.1f} min training "
           f"(this run), threshold {threshold} (calibrated on validation trees)")
     report = {"trees": sorted(test_trees)}
     for kind, items in tests.items():
         test = load_samples(items)
-        print(f"\n{kind} apples, {len(items)} test tiles\n| test scale | precision | recall | F1 |\n| --- | ---: | ---: | ---: |")
-        results = {}
-        for scale in (1.0, 0.7, 0.55, 0.45, None):
-            m = evaluate_samples(model, test, scale, threshold=threshold, fruit_radius=loaded.card.get("fruit_radius_px"))
-            results[str(scale or "auto")] = m.to_dict()
-            print(f"| {scale or 'automatic (as fruitapp detect)'} | {m.precision:.3f} | {m.recall:.3f} | {m.f1:.3f} |")
-        report[kind] = {"tiles": len(items), "metrics": results}
+        print(f"\n{kind} apples, {len(items)} test tiles\n| fruit by | test scale | precision | recall | F1 |\n"
+              "| --- | --- | ---: | ---: | ---: |")
+        results: dict = {}
+        for way in ways:
+            for scale in (1.0, 0.7, 0.55, 0.45, None):
+                m = evaluate_samples(model, test, scale, SegmentConfig(fruit_by=way), threshold=threshold,
+                                     fruit_radius=loaded.card.get("fruit_radius_px"),
+                                     centre_threshold=loaded.card.get("centre_threshold"))
+                key = str(scale or "auto")
+                results[key if way == ways[0] else f"{way}@{key}"] = m.to_dict()
+                print(f"| {way} | {scale or 'automatic (as fruitapp detect)'} | {m.precision:.3f} | {m.recall:.3f} | "
+                      f"{m.f1:.3f} |")
+        report[kind] = {"tiles": len(items), "fruit_by": ways[0], "metrics": results}
     Path(str(args.out) + ".test.json").write_text(json.dumps(report, indent=2) + "\n")
 
 

@@ -16,6 +16,8 @@ MAX_CLASS_LINES = 250
 LAYERS = ("core", "geometry", "inputs", "metrics", "synth", "segment", "track", "sfm", "count", "run", "adapt", "views", "app", "cli")
 LONG_MODULES = {
     "fruitapp.core.types": "the whole data model that flows between the stages, meant to be read in one file",
+    "fruitapp.core.config": "every setting with its reason and its check, read in one file as `fruitapp config` "
+                            "prints them",
 }
 
 

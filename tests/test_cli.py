@@ -127,7 +127,7 @@ def test_a_fine_tune_below_its_base_says_so_and_to_keep_the_base(tmp_path, tiny_
     # the calibration after training is not what this test is about, and the slowest part
     monkeypatch.setattr(training, "calibrate_threshold", lambda model, samples, scales: (0.5, {}))
     monkeypatch.setattr(training, "calibrate_fruit_radius",
-                        lambda model, samples, threshold: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
+                        lambda model, samples, threshold, centre_threshold=None: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
     out = tmp_path / "pear.pt"
     assert main(["train", "--images", str(images), "--labels", str(labels), "--out", str(out), "--model",
                  str(tiny_model), "--epochs", "1", "--steps-per-epoch", "1", "--validation-fraction", "0.5", "-q"]) == 0

@@ -76,6 +76,26 @@ def test_a_chain_of_near_tracks_never_joins_two_fruit_seen_at_once():
     assert groups.fruit_of[2] in (groups.fruit_of[0], groups.fruit_of[1])
 
 
+def test_pieces_the_image_would_join_stay_two_fruit_when_3d_places_them_apart():
+    whole = _track(0, range(0, 10), [100, 100, 120, 120])
+    left = _track(1, range(10, 16), [100, 100, 109, 120])  # in the image: two pieces of one fruit
+    right = _track(2, range(10, 16), [112, 100, 120, 120])
+    tracks = SequenceTracks((whole, left, right), 16, 10.0)
+    # radii 0.04: the right piece's landmark lies 0.2 from the others, 2.5 times their two radii
+    landmarks = _landmarks(list(tracks.tracks), [[0, 0, 2], [0.005, 0, 2], [0.2, 0, 2]])
+    joined = associate(tracks, landmarks, CorrectConfig(together_extent=1.25, separate_distance=0.0))
+    assert joined.fruit_of[1] == joined.fruit_of[2]
+    kept = associate(tracks, landmarks, CorrectConfig(together_extent=1.25, separate_distance=2.0))
+    assert kept.fruit_of[1] != kept.fruit_of[2]
+    assert kept.fruit_of[1] == kept.fruit_of[0]  # the pieces that share a place are still one fruit
+    close = associate(tracks, landmarks, CorrectConfig(together_extent=1.25, separate_distance=3.0))
+    assert close.fruit_of[1] == close.fruit_of[2]  # within 3 x two radii: the image decides
+    # a piece that could not be placed is left to the image rules
+    unplaced = _landmarks(list(tracks.tracks), [[0, 0, 2], [0.005, 0, 2], [np.nan] * 3])
+    assert associate(tracks, unplaced, CorrectConfig(together_extent=1.25, separate_distance=2.0)).fruit_of[2] \
+        == joined.fruit_of[2]
+
+
 def test_the_breakdown_tells_counted_twice_from_missed():
     # truth: fruit 1 and 2 in the truth, 3 a target fruit never visible enough, 9 of the row behind
     truth = {1: TruthFruit(1, "target", "fruit", True), 2: TruthFruit(2, "target", "fruit", True),

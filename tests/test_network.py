@@ -51,9 +51,9 @@ def test_a_sequence_in_int8_calibrates_on_its_probes_and_runs_its_frames_in_int8
     assert calibrated == [segmenter._resized(frames[0], scale).shape[:2]] and segmenter.network.int8 is not None
     assert not segmenter.network._observed
     ran = []
-    probability = segmenter.network.probability
-    monkeypatch.setattr(segmenter.network, "probability",
-                        lambda *a, int8=False, observe=False: (ran.append((int8, observe)), probability(*a, int8=int8))[1])
+    maps = segmenter.network.maps
+    monkeypatch.setattr(segmenter.network, "maps",
+                        lambda *a, int8=False, observe=False: (ran.append((int8, observe)), maps(*a, int8=int8))[1])
     int8 = segmenter.detect(frames[5])
     segmenter.detect(frames[5], scale=scale)
     assert ran == [(True, False), (False, False)]  # an explicit scale (a photo, a look of the search) stays float32

@@ -18,7 +18,7 @@ from fruitapp.core.rules import BY_NAME, COLUMNS, FIT_GRID, RULES, column_values
 FIELDS = [f.name for f in dataclasses.fields(CorrectConfig)]
 CHANGED = {"track_age": 7, "track_age_fraction": 0.2, "size_min": 0.55, "size_max": 3.5, "depth_factor": 1.7,
            "depth_rule": "paper", "duplicate_distance": 1.25, "duplicate_reprojection": 0.45, "merge_tracks": False,
-           "refind_gap": 9, "refind_reach": 2.5, "together_extent": 1.1}
+           "refind_gap": 9, "refind_reach": 2.5, "together_extent": 1.1, "separate_distance": 2.0}
 """A value other than the default for every rule (a new rule must add one)."""
 
 

@@ -10,6 +10,7 @@ from fruitapp.core.config import SegmentConfig
 from fruitapp.segment.batches import augment
 from fruitapp.segment.infer import Segmenter, load_model
 from fruitapp.segment.labels import FruitLabels, LabelledImage, load_labelled_images
+from fruitapp.segment.modelcard import model_card_markdown
 from fruitapp.segment.samples import Sample, group_of, load_samples, split_by_group
 from fruitapp.segment.train import TrainConfig, train_to_file
 
@@ -39,7 +40,7 @@ def test_augment_keeps_image_and_mask_aligned():
     sample = Sample(image, mask, np.zeros((0, 4)), "t", "x")
     config = dataclasses.replace(TINY, crop=96, hue_shift=0, saturation=0, brightness=0, blur_probability=0, jpeg_probability=0)
     for _ in range(10):
-        crop, crop_mask, soft = augment(sample, config, rng)
+        crop, crop_mask, soft, _ = augment(sample, config, rng)
         assert soft is None
         assert crop.shape == (96, 96, 3) and crop_mask.shape == (96, 96)
         assert set(np.unique(crop_mask)) <= {0, 1}
@@ -54,7 +55,7 @@ def test_augment_crops_a_teachers_map_with_the_image():
     sample = Sample(np.zeros((200, 300, 3), np.uint8), mask, np.zeros((0, 4)), "t", "x")
     config = dataclasses.replace(TINY, crop=96)
     for _ in range(10):
-        _, crop_mask, soft = augment(sample, config, rng, soft=mask * 255)
+        _, crop_mask, soft, _ = augment(sample, config, rng, soft=mask * 255)
         assert soft.shape == crop_mask.shape == (96, 96) and soft.dtype == np.uint8
         assert ((soft > 127) == (crop_mask == 1)).mean() > 0.97
 
@@ -85,8 +86,8 @@ def test_jpeg_augmentation_compresses_the_crop_only():
                                 blur_probability=0, jpeg_probability=0)
     compressed = dataclasses.replace(plain, jpeg_probability=1.0)
     for seed in range(3):
-        image, crop_mask, _ = augment(sample, plain, np.random.default_rng(seed))
-        jpeg_image, jpeg_mask, _ = augment(sample, compressed, np.random.default_rng(seed))
+        image, crop_mask, _, _ = augment(sample, plain, np.random.default_rng(seed))
+        jpeg_image, jpeg_mask, _, _ = augment(sample, compressed, np.random.default_rng(seed))
         assert jpeg_image.shape == image.shape and jpeg_image.dtype == np.uint8
         assert np.array_equal(jpeg_mask, crop_mask)  # the label is untouched
         assert np.abs(jpeg_image.astype(int) - image.astype(int)).mean() > 5  # noise does not survive JPEG
@@ -240,7 +241,7 @@ def test_a_fine_tune_that_never_comes_up_to_its_base_stops_and_says_so(tmp_path,
 
     # the fruit-radius calibration after training is not what this test is about, and the slowest part
     monkeypatch.setattr(training, "calibrate_fruit_radius",
-                        lambda model, samples, threshold: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
+                        lambda model, samples, threshold, centre_threshold=None: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
     samples = _small_samples()
     config = dataclasses.replace(TINY, epochs=8, patience=2, validation_fraction=0.5, refit=True)
     result = train(samples, config, must_beat=1.01)  # an F1 no model reaches
@@ -259,7 +260,7 @@ def test_a_refit_trains_the_epochs_chosen_on_held_back_trees_again_on_every_imag
     from fruitapp.metrics.detection import DetectionMetrics
 
     monkeypatch.setattr(training, "calibrate_fruit_radius",
-                        lambda model, samples, threshold: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
+                        lambda model, samples, threshold, centre_threshold=None: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
     samples = _small_samples()
     config = dataclasses.replace(TINY, epochs=3, steps_per_epoch=4, patience=10, validation_fraction=0.5)
     rows = []
@@ -273,7 +274,7 @@ def test_a_refit_trains_the_epochs_chosen_on_held_back_trees_again_on_every_imag
     assert len(card["refit"]["history"]) == best
     # calibrated on the held-back trees by the choosing run, which is what the card reports
     assert card["threshold"] == chosen.card["threshold"] and card["validation"] == chosen.card["validation"]
-    assert "validation ones included" in training.model_card_markdown(card)
+    assert "validation ones included" in model_card_markdown(card)
     a, b = chosen.model.state_dict(), refitted.model.state_dict()
     assert any(not torch.equal(a[k], b[k]) for k in a)  # the held-back images trained it too
     # progress: the measured cost per step first, then the choosing epochs, then the final ones after them
@@ -306,7 +307,7 @@ def test_a_refit_that_scores_below_the_choosing_model_is_discarded(monkeypatch):
     from fruitapp.metrics.detection import DetectionMetrics
 
     monkeypatch.setattr(training, "calibrate_fruit_radius",
-                        lambda model, samples, threshold: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
+                        lambda model, samples, threshold, centre_threshold=None: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
     monkeypatch.setattr(training, "refit_scores", lambda model, held, config, card: (0.41, 0.62))
     config = dataclasses.replace(TINY, epochs=2, steps_per_epoch=2, patience=10, validation_fraction=0.5)
     samples = _small_samples()
@@ -337,7 +338,7 @@ def test_a_fine_tune_to_file_is_scored_against_its_base_on_the_same_held_back_im
     from fruitapp.metrics.detection import DetectionMetrics
 
     monkeypatch.setattr(training, "calibrate_fruit_radius",
-                        lambda model, samples, threshold: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
+                        lambda model, samples, threshold, centre_threshold=None: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
     copies = []
     for k, item in enumerate(pear_items[:2]):  # a second tree, so that one is held back
         shutil.copy(item.image_path, tmp_path / f"DSC_1_othertree_{k}.jpg")

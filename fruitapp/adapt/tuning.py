@@ -161,7 +161,8 @@ def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epoch
     frames; write it to the dataset's models/ with its card and, with ``choose``, count the dataset
     with it from now on. ``stop`` set cancels within one training step (RunCancelled; nothing written)."""
     from ..segment.infer import SEQUENCE_FRUIT_RADIUS_PX, load_model, model_path, save_model  # lazy: torch is slow to import
-    from ..segment.train import TrainConfig, base_f1, model_card_markdown, seconds_at_most, train  # lazy: torch is slow to import
+    from ..segment.modelcard import model_card_markdown  # lazy: with the training below
+    from ..segment.train import TrainConfig, base_f1, seconds_at_most, train  # lazy: torch is slow to import
     from ..segment.validate import evaluate_samples  # lazy: torch is slow to import
 
     items = labelled_items(dataset.root)

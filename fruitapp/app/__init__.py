@@ -12,6 +12,7 @@ from __future__ import annotations
 from ..core.face import public_face
 
 __all__, __getattr__ = public_face(__name__, {
+    "browse": ("DEVICE_ENV",),
     "dashboard": ("Dashboard", "build_dashboard"),
     "server": ("serve",),
 })

@@ -18,6 +18,7 @@ from ..inputs.datasets import Dataset, is_sequence
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DATA_ROOTS_ENV = "FRUITAPP_DATA_ROOTS"
 SCHEDULER_ENV = "FRUITAPP_SCHEDULER"
+DEVICE_ENV = "FRUITAPP_DEVICE"
 PREVIEW_WIDTH = 480
 
 
@@ -35,6 +36,12 @@ MAX_PATH_CHARS = 4096
 def configured_scheduler() -> str:
     """The Dask scheduler the dashboard was started with (``fruitapp app --scheduler``), or ""."""
     return os.environ.get(SCHEDULER_ENV, "").strip()
+
+
+def configured_device() -> str | None:
+    """Where the page's counts run the network (``fruitapp app --device``), or None (the config's)."""
+    value = os.environ.get(DEVICE_ENV, "").strip()
+    return value if value in ("cpu", "cuda", "auto") else None
 
 
 def resolve_inside_roots(path: str | Path, roots: list[Path]) -> Path:

@@ -27,7 +27,7 @@ from ..views.blockmap import PositionsCache
 from ..views.provenance import provenance_html
 from ..views.review import fruit_crops
 from ..views.rowview import middle_frame
-from .browse import TreeRow, configured_scheduler, data_roots, describe, resolve_inside_roots
+from .browse import TreeRow, configured_device, configured_scheduler, data_roots, describe, resolve_inside_roots
 from .memory import PageMemory
 from .speeds import SPEEDS, speed_of, with_speed
 
@@ -366,4 +366,7 @@ def run_config(run_path: Path, dataset_root: Path, speed: str | None) -> tuple[P
         config = RunFolder(run_path).read_config(default=PipelineConfig())
     except FruitappError:
         config = PipelineConfig()
+    device = configured_device()
+    if device is not None:  # a fact of the machine the page runs on, not of the run
+        config = dataclasses.replace(config, segment=dataclasses.replace(config.segment, device=device))
     return with_dataset_model(with_speed(config, speed) if speed else config, dataset_root)

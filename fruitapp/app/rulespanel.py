@@ -63,6 +63,7 @@ class ThresholdPanel:
         self.refind_gap = w.IntSlider(value=defaults.refind_gap, min=gap.low, max=gap.high, step=gap.step, style=style,
                                       layout=slider, continuous_update=False, disabled=not defaults.merge_tracks)
         self.refind_reach = rule_slider("refind_reach", disabled=not defaults.merge_tracks)
+        self.separate_distance = rule_slider("separate_distance", disabled=not defaults.merge_tracks)
 
         def labelled(widget, *names: str, text: str | None = None):
             tip = " ".join(RULE[n].tip for n in names)
@@ -81,13 +82,14 @@ class ThresholdPanel:
             labelled(self.together_extent, "together_extent"),
         ]
         more = w.VBox([labelled(self.track_age_fraction, "track_age_fraction"),
-                       labelled(self.refind_gap, "refind_gap"), labelled(self.refind_reach, "refind_reach")])
+                       labelled(self.refind_gap, "refind_gap"), labelled(self.refind_reach, "refind_reach"),
+                       labelled(self.separate_distance, "separate_distance")])
         self.more = w.Accordion(children=[more], titles=("More rules",), selected_index=None)
         self.rows.append(self.more)
         self.auto_age.observe(lambda change: self._auto_toggled(), names="value")
         for widget in (self.track_age, self.size_range, self.depth_factor, self.depth_rule, self.duplicate_distance,
                        self.duplicate_reprojection, self.merge_tracks, self.together_extent, self.track_age_fraction,
-                       self.refind_gap, self.refind_reach):
+                       self.refind_gap, self.refind_reach, self.separate_distance):
             widget.observe(lambda change: self.changed(), names="value")
 
     def values(self) -> dict:
@@ -100,7 +102,8 @@ class ThresholdPanel:
                 "duplicate_reprojection": float(self.duplicate_reprojection.value), "merge_tracks": bool(self.merge_tracks.value),
                 "together_extent": float(self.together_extent.value),
                 "track_age_fraction": float(self.track_age_fraction.value), "refind_gap": int(self.refind_gap.value),
-                "refind_reach": float(self.refind_reach.value)}
+                "refind_reach": float(self.refind_reach.value),
+                "separate_distance": float(self.separate_distance.value)}
 
     def show(self, correct: CorrectConfig) -> None:
         """Move the widgets to ``correct`` without re-counting."""
@@ -120,6 +123,7 @@ class ThresholdPanel:
             self.track_age_fraction.value = correct.track_age_fraction
             self.refind_gap.value = correct.refind_gap
             self.refind_reach.value = correct.refind_reach
+            self.separate_distance.value = correct.separate_distance
             self._enable(correct.merge_tracks, correct.track_age is None)
 
     def show_ages(self, views) -> None:
@@ -146,7 +150,7 @@ class ThresholdPanel:
 
     def _enable(self, merge_tracks: bool, auto_age: bool) -> None:
         """The rules that act only with fruit counted (not tracks), or with the automatic age, greyed out without."""
-        for widget in (self.together_extent, self.refind_gap, self.refind_reach):
+        for widget in (self.together_extent, self.refind_gap, self.refind_reach, self.separate_distance):
             widget.disabled = not merge_tracks
         self.track_age_fraction.disabled = not auto_age
 

@@ -26,7 +26,15 @@ from ..run.split import (
     write_dataset_from_video,
     write_trees_csv,
 )
-from .options import EXIT_ERROR, add_threshold_options, base_config, config_from_args, print_warnings, progress_bar
+from .options import (
+    EXIT_ERROR,
+    add_device_option,
+    add_threshold_options,
+    base_config,
+    config_from_args,
+    print_warnings,
+    progress_bar,
+)
 
 
 def cmd_count(args: argparse.Namespace) -> int:
@@ -125,6 +133,7 @@ def add_parsers(sub, common) -> None:
                    "(pretrained encoder, trained on red and green apples: better on near, partly hidden and green "
                    "fruit, 5-6 frames/s) or apples (as fast, trained on red and green apples)")
     p.add_argument("--frame-step", type=int, metavar="N", help="use every N-th frame")
+    add_device_option(p)
     p.add_argument("--tracker", choices=TRACK_METHODS, help="the tracker: paper (KLT + Kalman + Hungarian, the "
                    "default) or bytetrack (the trackers package's ByteTrack on the same detections)")
     p.add_argument("--tree", action="append", metavar="NAME", help="count only this tree (repeatable)")

@@ -12,7 +12,7 @@ from tqdm.auto import tqdm
 from ..core.config import PipelineConfig
 from ..core.errors import FruitappError
 from ..segment.labels import load_labelled_images
-from .options import EXIT_INTERRUPTED, progress_bar
+from .options import EXIT_INTERRUPTED, add_device_option, progress_bar
 
 
 def cmd_detect(args: argparse.Namespace) -> int:
@@ -21,7 +21,8 @@ def cmd_detect(args: argparse.Namespace) -> int:
     segment = PipelineConfig().segment
     changes = {"model": str(args.model) if args.model else None}
     for key, value in (("threshold", args.threshold), ("min_area_px", args.min_area), ("max_side", args.max_side),
-                       ("fruit_radius_px", args.fruit_radius)):
+                       ("fruit_radius_px", args.fruit_radius), ("device", args.device), ("fruit_by", args.fruit_by),
+                       ("centre_threshold", args.centre_threshold)):
         if value is not None:
             changes[key] = value
     if args.split_touching:
@@ -51,7 +52,8 @@ def cmd_train(args: argparse.Namespace) -> int:
     changes = {k: v for k, v in (("epochs", args.epochs), ("steps_per_epoch", args.steps_per_epoch),
                                  ("width", args.width), ("stem", args.stem), ("encoder", args.encoder),
                                  ("validation_fraction", args.validation_fraction),
-                                 ("seed", args.seed), ("refit", args.refit or None)) if v is not None}
+                                 ("seed", args.seed), ("refit", args.refit or None), ("device", args.device),
+                                 ("centres", False if args.no_centres else None)) if v is not None}
     try:
         config = dataclasses.replace(config, **changes)
     except ValueError as exc:
@@ -104,8 +106,8 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 def add_parsers(sub, common) -> None:
     p = sub.add_parser("detect", parents=[common], help="detect fruit in images (COCO results JSON)",
-                       description="Segment fruit in every image of IMAGES and write DIR/detections.json as COCO "
-                                   "results (image, bbox [x,y,w,h], score, area).")
+                       description="Detect fruit in every image of IMAGES and write DIR/detections.json as COCO "
+                                   "results (image, bbox [x,y,w,h], score, area, center [x,y], radius).")
     p.add_argument("images", type=Path, metavar="IMAGES", help="an image file or a folder of images")
     p.add_argument("--out", required=True, type=Path, metavar="DIR")
     p.add_argument("--model", type=Path, metavar="PATH|NAME", help="model from `fruitapp train`, or fast / accurate / "
@@ -120,7 +122,13 @@ def add_parsers(sub, common) -> None:
                    help="images of one size run at the scale that shows their fruit about this large "
                         "(default: the model's own, 14 px for the shipped one; 0 = only --max-side decides)")
     p.add_argument("--split-touching", action="store_true", help="split touching fruit (distance transform)")
-    p.add_argument("--overlays", action="store_true", help="also write DIR/overlays/NAME.jpg with the blobs drawn")
+    p.add_argument("--fruit-by", choices=("auto", "centres", "blobs"),
+                   help="fruit as the centre map's peaks (a model with centre heads, the shipped ones), or as blobs "
+                        "of the fruit probability (default auto: centres where the model has them)")
+    p.add_argument("--centre-threshold", type=float, metavar="P",
+                   help="with centres: the peak probability a fruit needs (default: the model card's)")
+    add_device_option(p)
+    p.add_argument("--overlays", action="store_true", help="also write DIR/overlays/NAME.jpg with the fruit drawn")
     p.set_defaults(func=cmd_detect)
 
     p = sub.add_parser("train", parents=[common], help="train or fine-tune the segmentation model",
@@ -153,6 +161,9 @@ def add_parsers(sub, common) -> None:
     p.add_argument("--refit", action="store_true",
                    help="after choosing the epochs on the validation trees, train again on every image for that many "
                         "(kept only where it scores at least as well on them; on pears it did not pay)")
+    p.add_argument("--no-centres", action="store_true",
+                   help="a new model without the centre and radius heads (fruit found as blobs only)")
+    add_device_option(p)
     p.add_argument("--resume", action="store_true",
                    help="go on from MODEL.pt.checkpoint, which an interrupted run of the same command leaves after "
                         "every finished epoch (a long run can be stopped and started again)")

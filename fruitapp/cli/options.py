@@ -17,6 +17,14 @@ EXIT_ERROR = 2
 EXIT_INTERRUPTED = 130
 
 
+DEVICE_HELP = ("where the network runs: cpu (the default), cuda (an NVIDIA GPU, with a CUDA build of torch: "
+               "README, 'A GPU') or auto (CUDA when torch sees one)")
+
+
+def add_device_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--device", choices=("cpu", "cuda", "auto"), help=DEVICE_HELP)
+
+
 def track_age_arg(text: str) -> int | None:
     if text.strip().lower() == "auto":
         return None
@@ -84,6 +92,8 @@ def config_from_args(args: argparse.Namespace, base: PipelineConfig) -> Pipeline
 
         model = str(args.model) if str(args.model) in NAMED_MODELS else str(Path(args.model).resolve())
         config = dataclasses.replace(config, segment=dataclasses.replace(config.segment, model=model))
+    if getattr(args, "device", None):
+        config = dataclasses.replace(config, segment=dataclasses.replace(config.segment, device=args.device))
     if getattr(args, "tracker", None):
         config = dataclasses.replace(config, track=dataclasses.replace(config.track, method=args.tracker))
     if getattr(args, "frame_step", None) is not None:

@@ -7,11 +7,12 @@ import os
 import sys
 from pathlib import Path
 
+from ..app.browse import DEVICE_ENV
 from ..app.server import serve
 from ..core.atomic import atomic_write_text
 from ..core.config import PRESETS
 from ..core.errors import FruitappError
-from .options import base_config
+from .options import add_device_option, base_config
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 DEFAULT_PORT = 8866
@@ -40,6 +41,8 @@ def cmd_app(args: argparse.Namespace) -> int:
         env["FRUITAPP_DATA_ROOTS"] = os.pathsep.join(str(Path(p).resolve()) for p in args.data_root)
     if args.scheduler:
         env["FRUITAPP_SCHEDULER"] = args.scheduler
+    if args.device:
+        env[DEVICE_ENV] = args.device
     return serve(notebook, args.host, args.port, args.token, env, extra_hosts=tuple(args.allow_host or ()))
 
 
@@ -60,6 +63,7 @@ def add_parsers(sub, common) -> None:
                         "e.g. this machine's name with --host 0.0.0.0)")
     p.add_argument("--scheduler", metavar="tcp://HOST:PORT", default=None,
                    help="the Dask scheduler the page's parallel runs go to (only here: the page cannot set one)")
+    add_device_option(p)
     p.add_argument("--data-root", action="append", type=Path, metavar="DIR",
                    help="folder the dashboard may open datasets from (repeatable; default data_samples/)")
     p.set_defaults(func=cmd_app)

@@ -46,6 +46,10 @@ class InputConfig:
         _check(self.frame_step >= 1, "input.frame_step", f"must be >= 1, got {self.frame_step}")
 
 
+FRUIT_BY = ("auto", "centres", "blobs")
+DEVICES = ("cpu", "cuda", "auto")
+
+
 @dataclass(frozen=True)
 class SegmentConfig:
     """Fruit segmentation (FCN) and blob extraction."""
@@ -58,8 +62,18 @@ class SegmentConfig:
     threshold: float | None = None
     """Fruit probability above which a pixel is fruit; None = the model's own, calibrated on its
     validation trees when it was trained (0.5 for a model without one)."""
+    fruit_by: str = "auto"
+    """How a frame's fruit are read from the network: "centres" (its centre map's peaks, each with its
+    radius, ``segment.centres``), "blobs" (the paper's: the probability thresholded, touching blobs
+    split by the distance transform) or "auto" (centres where the model has the heads)."""
+    centre_threshold: float | None = None
+    """With centres: a centre-map peak above this is a fruit; None = the model's own (calibrated), 0.3."""
+    centre_blobs: bool = True
+    """With centres: a blob whose centre no found fruit's circle covers is a fruit too (one the heads missed)."""
+    device: str = "cpu"
+    """Where the network runs: "cpu", "cuda" (a CUDA build of torch) or "auto" (CUDA if torch sees one)."""
     min_area_px: int = 20
-    """Blobs smaller than this many pixels at the network's input size are dropped (noise, specks)."""
+    """Blobs (or centres' circles) under this many pixels at the network's input size are dropped."""
     split_touching: bool = True
     """Split touching fruit (distance-transform seeds + watershed); on by default because it
     raised blob F1 at frame scale from 0.64 to 0.73 on validation apple trees (docs/BENCHMARKS.md)."""
@@ -105,6 +119,10 @@ class SegmentConfig:
         _check(self.threshold is None or 0.0 < self.threshold < 1.0, "segment.threshold",
                f"must be in (0, 1) or null (the model's own), got {self.threshold}")
         _check(self.min_area_px >= 0, "segment.min_area_px", f"must be >= 0, got {self.min_area_px}")
+        _check(self.fruit_by in FRUIT_BY, "segment.fruit_by", f"must be one of {', '.join(FRUIT_BY)}, got {self.fruit_by!r}")
+        _check(self.centre_threshold is None or 0.0 < self.centre_threshold < 1.0, "segment.centre_threshold",
+               f"must be in (0, 1) or null (the model's own), got {self.centre_threshold}")
+        _check(self.device in DEVICES, "segment.device", f"must be one of {', '.join(DEVICES)}, got {self.device!r}")
         _check(self.max_side >= 0, "segment.max_side", f"must be >= 0, got {self.max_side}")
         _check(self.min_side >= 0, "segment.min_side", f"must be >= 0, got {self.min_side}")
         _check(self.min_radius_px > 0, "segment.min_radius_px", f"must be > 0, got {self.min_radius_px}")
@@ -283,7 +301,12 @@ class CorrectConfig:
     The pieces' own boxes understate the fruit they are cut from, so the bar sits above 1; 1.4 made the
     fewest per-fruit mistakes on rendered validation orchards (docs/BENCHMARKS.md)."""
 
+    separate_distance: float = 0.0
+    """Two groups of tracks both placed in 3D whose centres lie further apart than this x the sum of
+    their fruit's radii are two fruit, whatever the image rules say (``count.fruits``); 0 = off."""
+
     def __post_init__(self) -> None:
+        _check(self.separate_distance >= 0, "correct.separate_distance", f"must be >= 0, got {self.separate_distance}")
         _check(self.track_age is None or self.track_age >= 1, "correct.track_age",
                f"must be >= 1 or null (auto), got {self.track_age}")
         _check(0 < self.track_age_fraction <= 1, "correct.track_age_fraction",

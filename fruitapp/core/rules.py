@@ -113,6 +113,11 @@ RULES: tuple[Rule, ...] = (
          "Two tracks seen at once are one fruit cut by a leaf when a box this many times the fruit's size holds "
          "both in every frame; 0 = never.", unit="x the fruit's size", low=0.0, high=2.0, step=0.05,
          phrase="pieces within {together_extent:g} x a fruit's size"),
+    Rule("separate_distance", "Two fruit, never one: tracks farther apart than this x their radii (in 3D)",
+         "apart in 3D",
+         "Tracks whose 3D centres lie farther apart than this many times their two radii are two fruit, even where "
+         "the image says one; 0 = never.", unit="x the fruits' radii", low=0.0, high=6.0, step=0.25,
+         phrase="never one fruit beyond {separate_distance:g} x two radii in 3D"),
 )
 BY_NAME: dict[str, Rule] = {rule.name: rule for rule in RULES}
 COLUMNS: tuple[str, ...] = tuple(f"rule_{rule.name}" for rule in RULES if rule.column)

@@ -81,13 +81,15 @@ class CameraIntrinsics:
 
 @dataclass(eq=False)
 class Detections:
-    """The fruit candidates (blobs) of one frame, ``n`` of them.
+    """The fruit candidates of one frame, ``n`` of them: blobs, or fruit found by their centres.
 
     Attributes:
         boxes: ``(n, 4)`` float64, ``[x1, y1, x2, y2]`` pixels, ``x1 <= x2`` and ``y1 <= y2``.
         centers: ``(n, 2)`` float64, ``[x, y]`` pixels (the blob's centroid, or the box centre).
-        areas: ``(n,)`` float64, blob area in pixels (> 0).
-        scores: ``(n,)`` float32 in ``[0, 1]``, mean fruit probability inside the blob.
+        areas: ``(n,)`` float64, area in pixels (> 0): a blob's pixels, or pi r^2 of a fruit found by
+            its centre with radius r (``radii``).
+        scores: ``(n,)`` float32 in ``[0, 1]``: the mean fruit probability inside a blob, or a centre's
+            peak probability.
         contours: ``n`` int32 arrays of shape ``(k_i, 2)``, the blob outlines ``[x, y]``; an empty
             tuple when the outlines are unknown (e.g. detections imported from boxes).
     """
@@ -146,6 +148,12 @@ class Detections:
             contours = tuple(np.clip(c, 0, [width - 1, height - 1]) for c in contours)
         return Detections(boxes=boxes, centers=self.centers * scale, areas=self.areas * (fx * fy),
                           scores=self.scores, contours=contours)
+
+    @property
+    def radii(self) -> np.ndarray:
+        """``(n,)`` fruit radii in pixels: a centre-map fruit's own radius (its area is the circle's,
+        pi r^2), a blob's equivalent radius sqrt(area / pi). Every rule that sizes a fruit reads this."""
+        return np.sqrt(self.areas / np.pi)
 
     @property
     def box_areas(self) -> np.ndarray:
@@ -271,7 +279,7 @@ class Track:
         detection_indices: ``(k,)`` int64, the row of the detection in that frame's :class:`Detections`.
         centers: ``(k, 2)`` float64 observed centres ``[x, y]``.
         boxes: ``(k, 4)`` float64 observed boxes ``[x1, y1, x2, y2]``.
-        areas: ``(k,)`` float64 blob areas in pixels.
+        areas: ``(k,)`` float64 detection areas in pixels (``Detections.areas``).
     """
 
     track_id: int
@@ -294,6 +302,11 @@ class Track:
         self.centers = _as_array(self.centers, np.float64, (k, 2), "centers")
         self.boxes = _as_array(self.boxes, np.float64, (k, 4), "boxes")
         self.areas = _as_array(self.areas, np.float64, (k,), "areas")
+
+    @property
+    def radii(self) -> np.ndarray:
+        """``(k,)`` the fruit's radius in pixels in each frame (``Detections.radii``)."""
+        return np.sqrt(self.areas / np.pi)
 
     @property
     def age(self) -> int:

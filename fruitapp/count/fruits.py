@@ -15,7 +15,9 @@ A fruit's observations split over several tracks in two ways, and both are joine
   ``refind_reach`` x its radius, with a blob of its size: tracks too short to place in 3D too.
 
 Joins are made strongest first (together, then apart by score), and never between two groups that
-hold two tracks seen in one frame as two things: a chain of near pairs cannot make two fruit one.
+hold two tracks seen in one frame as two things: a chain of near pairs cannot make two fruit one;
+nor, with ``separate_distance``, between two groups placed in 3D farther apart than that many
+times their two radii: neighbours the image rules would join stay two fruit where 3D can tell.
 
 A fruit is counted when its tracks together were seen in at least the age threshold's frames: a
 fruit seen for 4 frames, lost for 2 and found for 5 more counts as 9, where each track alone was too
@@ -177,7 +179,7 @@ def associate(tracks: SequenceTracks, landmarks: Landmarks, config: CorrectConfi
     (what the memo knows a tree by), when they were reordered for the call."""
     source = landmarks if source is None else source
     key = (id(tracks), id(source), config.duplicate_distance, config.duplicate_reprojection,
-           config.together_extent, config.refind_gap, config.refind_reach)
+           config.together_extent, config.refind_gap, config.refind_reach, config.separate_distance)
     held = _MEMO.get(key)
     if held is not None and held[0] is tracks and held[1] is source:
         return held[2]
@@ -186,6 +188,31 @@ def associate(tracks: SequenceTracks, landmarks: Landmarks, config: CorrectConfi
         _MEMO.pop(next(iter(_MEMO)))
     _MEMO[key] = (tracks, source, groups)
     return groups
+
+
+class _ApartIn3D:
+    """Each group's place in 3D (its placed tracks' centres weighted by their frames, its largest
+    radius), and the rule that two groups placed farther apart than ``factor`` x their two radii are
+    two fruit (``separate_distance``; 0 = never)."""
+
+    def __init__(self, landmarks: Landmarks, factor: float):
+        self.factor = factor
+        placed = landmarks.localized & np.isfinite(landmarks.radii)
+        frames = (landmarks.last_frames - landmarks.first_frames + 1).astype(np.float64)
+        self.weight = np.where(placed, frames, 0.0)
+        self.sum = np.where(placed[:, None], landmarks.positions_world * frames[:, None], 0.0)
+        self.radius = np.where(placed, landmarks.radii, 0.0)
+
+    def apart(self, a: int, b: int) -> bool:
+        if self.factor <= 0 or self.weight[a] <= 0 or self.weight[b] <= 0:
+            return False
+        distance = float(np.linalg.norm(self.sum[a] / self.weight[a] - self.sum[b] / self.weight[b]))
+        return distance > self.factor * (self.radius[a] + self.radius[b])
+
+    def merge(self, into: int, other: int) -> None:
+        self.weight[into] += self.weight[other]
+        self.sum[into] += self.sum[other]
+        self.radius[into] = max(self.radius[into], self.radius[other])
 
 
 def _associate(tracks: SequenceTracks, landmarks: Landmarks, config: CorrectConfig) -> FruitGroups:
@@ -200,6 +227,8 @@ def _associate(tracks: SequenceTracks, landmarks: Landmarks, config: CorrectConf
         conflicts.setdefault(a, set()).add(b)
         conflicts.setdefault(b, set()).add(a)
 
+    apart_in_3d = _ApartIn3D(landmarks, config.separate_distance) if len(landmarks) == n else None
+
     def root(i: int) -> int:
         while parent[i] != i:
             parent[i] = parent[parent[i]]
@@ -213,10 +242,14 @@ def _associate(tracks: SequenceTracks, landmarks: Landmarks, config: CorrectConf
         group_b = set(members[rb])
         if any(conflicts.get(m, set()) & group_b for m in members[ra]):
             return  # the two groups hold two things seen at once: they are two fruit
+        if apart_in_3d is not None and apart_in_3d.apart(ra, rb):
+            return
         if len(members[ra]) < len(members[rb]):
             ra, rb = rb, ra
         parent[rb] = ra
         members[ra].extend(members.pop(rb))
+        if apart_in_3d is not None:
+            apart_in_3d.merge(ra, rb)
 
     for k in np.argsort(worst[fits], kind="stable"):  # the tightest pieces first
         join(*pairs[fits][k].tolist())

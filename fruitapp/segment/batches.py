@@ -1,6 +1,7 @@
 """What one training step sees: a random crop of a labelled sample, augmented (scale, rotation,
-flips, colour, motion blur, JPEG re-encoding), and the loss it is scored by (weighted cross-entropy
-and soft Dice, with a teacher's soft targets when distilling)."""
+flips, colour, motion blur, JPEG re-encoding), with its fruit's centres and radii moved alike, and
+the loss it is scored by (weighted cross-entropy and soft Dice, with a teacher's soft targets when
+distilling; the centre heads' own loss is ``centres.centre_loss``)."""
 
 from __future__ import annotations
 
@@ -17,11 +18,12 @@ from .trainconfig import TrainConfig
 
 def augment(sample: Sample, config: TrainConfig, rng: np.random.Generator,
             fruit_pixels: np.ndarray | None = None,
-            soft: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """One random crop ``(crop, crop, 3)`` RGB, its ``(crop, crop)`` mask, and ``soft`` (a teacher's
-    ``(H, W)`` uint8 fruit probability of the sample, 0-255) cropped alike, or None. ``fruit_pixels``
-    (the flat indices of the mask's fruit pixels, computed once per sample) keeps a step's cost
-    independent of the image size."""
+            soft: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray]:
+    """One random crop ``(crop, crop, 3)`` RGB, its ``(crop, crop)`` mask, ``soft`` (a teacher's
+    ``(H, W)`` uint8 fruit probability of the sample, 0-255) cropped alike or None, and the labelled
+    fruit as ``(k, 3)`` ``[x, y, radius]`` in the crop's pixels (the centre heads' targets: each box's
+    centre, and half its mean side). ``fruit_pixels`` (the flat indices of the mask's fruit pixels,
+    computed once per sample) keeps a step's cost independent of the image size."""
     height, width = sample.mask.shape
     scale = math.exp(rng.uniform(math.log(config.scale_min), math.log(config.scale_max)))
     angle = rng.uniform(-config.rotation_deg, config.rotation_deg)
@@ -43,6 +45,7 @@ def augment(sample: Sample, config: TrainConfig, rng: np.random.Generator,
         matrix[1] = -matrix[1]
         matrix[1, 2] += config.crop
     size = (config.crop, config.crop)
+    fruit = _crop_fruit(sample.boxes, matrix, scale, width, height, config.crop)
     image = cv2.warpAffine(sample.image, matrix, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT_101)
     mask = cv2.warpAffine(sample.mask, matrix, size, flags=cv2.INTER_NEAREST, borderMode=cv2.BORDER_REFLECT_101)
     if soft is not None:
@@ -61,7 +64,26 @@ def augment(sample: Sample, config: TrainConfig, rng: np.random.Generator,
         quality = int(rng.integers(30, 91))
         encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_QUALITY, quality])[1]
         image = cv2.imdecode(encoded, cv2.IMREAD_UNCHANGED)
-    return image, mask, soft
+    return image, mask, soft, fruit
+
+
+def _crop_fruit(boxes: np.ndarray, matrix: np.ndarray, scale: float, width: int, height: int,
+                crop: int) -> np.ndarray:
+    """The labelled fruit as ``(k, 3)`` ``[x, y, radius]`` in a crop warped by ``matrix``: each box's
+    centre and half its mean side, and their mirror images across the image's edges, which the warp's
+    reflected border shows as fruit too (a head taught that a mirrored fruit is none would learn to
+    doubt fruit near an edge). Only those that reach the crop are kept."""
+    boxes = np.asarray(boxes, np.float64).reshape(-1, 4)
+    x, y = (boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2
+    radius = ((boxes[:, 2] - boxes[:, 0]) + (boxes[:, 3] - boxes[:, 1])) / 4 * scale
+    # BORDER_REFLECT_101 mirrors about the first and last pixel centres
+    mirrored_x = (x, 1 - x, 2 * width - 1 - x)
+    mirrored_y = (y, 1 - y, 2 * height - 1 - y)
+    copies = [np.stack([mx, my, np.ones(len(x))], axis=1) for mx in mirrored_x for my in mirrored_y]
+    points = np.concatenate(copies) @ matrix.T
+    radii = np.tile(radius, 9)
+    reach = (points > -radii[:, None]).all(axis=1) & (points < crop + radii[:, None]).all(axis=1)
+    return np.column_stack([points, radii])[reach]
 
 
 def segmentation_loss(logits: torch.Tensor, target: torch.Tensor, config: TrainConfig,

@@ -43,7 +43,7 @@ def fingerprint(config: TrainConfig, base_model: Path | None, samples: Sequence[
         digest.update(sample.name.encode("utf-8", "surrogateescape"))
         digest.update(np.ascontiguousarray(sample.mask).tobytes())
     settings = {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(config).items()
-                if k != "threads"}  # another machine may go on with another number of cores
+                if k not in ("threads", "device")}  # another machine may go on with other cores, or a GPU
     return {"settings": settings,
             "base_model": str(base_model) if base_model is not None else None,
             "images": digest.hexdigest(), "image_count": len(samples)}

@@ -34,12 +34,16 @@ def list_images(path: Path) -> list[Path]:
 
 
 def coco_results(image_name: str, detections: Detections) -> list[dict]:
-    """COCO results rows: ``bbox`` is ``[x, y, width, height]`` in pixels."""
+    """COCO results rows: ``bbox`` is ``[x, y, width, height]`` in pixels; each fruit's circle beside it,
+    ``center`` ``[x, y]`` and ``radius`` (a centre-map fruit's own; a blob's equivalent radius)."""
     rows = []
-    for box, score, area in zip(detections.boxes, detections.scores, detections.areas):
+    for box, score, area, centre, radius in zip(detections.boxes, detections.scores, detections.areas,
+                                                detections.centers, detections.radii):
         x1, y1, x2, y2 = (float(v) for v in box)
         rows.append({"image": image_name, "category_id": 1, "bbox": [x1, y1, x2 - x1, y2 - y1],
-                     "score": round(float(score), 4), "area": float(area)})
+                     "score": round(float(score), 4), "area": float(area),
+                     "center": [round(float(centre[0]), 2), round(float(centre[1]), 2)],
+                     "radius": round(float(radius), 2)})
     return rows
 
 

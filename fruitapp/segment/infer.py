@@ -24,6 +24,8 @@ from ..core.errors import InputError
 from ..core.files import check_torch_file
 from ..core.types import Detections
 from .blobs import blobs_from_probability
+from .centres import fruit_from_centres, with_uncovered_blobs
+from .fruitsize import AUTO_SCALE_MIN_BLOBS, upper_quartile_radius
 from .lite import LiteFCN8s
 from .model import FCN8s, SegmentationNet
 from .network import Network
@@ -94,8 +96,9 @@ def _build(data: dict, path: Path) -> SegmentationNet:
         raise InputError("model file has a bad layout field (expected a mapping)", path)
     try:
         if architecture == "fcn8s":
-            return FCN8s(width=float(layout["width"]), stem=str(layout.get("stem", "vgg")))
-        return LiteFCN8s(decoder_channels=int(layout["decoder_channels"]))
+            return FCN8s(width=float(layout["width"]), stem=str(layout.get("stem", "vgg")),
+                         centres=bool(layout.get("centres", False)))
+        return LiteFCN8s(decoder_channels=int(layout["decoder_channels"]), centres=bool(layout.get("centres", False)))
     except (TypeError, ValueError, KeyError, OverflowError) as exc:
         raise InputError(f"model file has a bad layout field ({type(exc).__name__}: {exc})", path) from None
 
@@ -132,16 +135,19 @@ def load_model(path: str | Path | None = None) -> LoadedModel:
         card = {}
     if not isinstance(card, dict):
         card = {}
-    for key in ("threshold", "fruit_radius_px"):
+    for key in ("threshold", "fruit_radius_px", "centre_threshold"):
         value = card.get(key)
         if value is not None and not (isinstance(value, (int, float)) and not isinstance(value, bool)
                                       and 0 <= value < 1e6):
             raise InputError(f"model card's {key} is not a number ({value!r})", path)
-    if card.get("threshold") is not None and not 0 < card["threshold"] < 1:
-        raise InputError(f"model card's threshold must be in (0, 1), got {card['threshold']}", path)
+    for key in ("threshold", "centre_threshold"):
+        if card.get(key) is not None and not 0 < card[key] < 1:
+            raise InputError(f"model card's {key} must be in (0, 1), got {card[key]}", path)
     return LoadedModel(model=model, card=card, path=path)
 
 
+DEFAULT_CENTRE_THRESHOLD = 0.3
+"""A centre-map peak above this is a fruit, for a model whose card has no ``centre_threshold``."""
 DEFAULT_FRUIT_RADIUS_PX = 14.0
 """The automatic scale's target for a model whose card has none, the shipped one included. Its
 validation tile F1 peaks higher (0.804 at 18 px against 0.785 at 14), but counting rendered night
@@ -162,7 +168,6 @@ AUTO_SCALE_STEP = 1.03
 a limit (``max_side``, the plausible range) go to the limit even from within this factor: a 4-probe
 search otherwise stopped a seed-7 day tree at 0.975 where every probe asked for more than 1.0, and
 counted 90 fruit against the default's 99 at 1.0 (docs/BENCHMARKS.md)."""
-AUTO_SCALE_MIN_BLOBS = 3
 AUTO_SCALE_MIN_BLOBS_PER_IMAGE = 2
 """A fruit-size estimate needs at least max(AUTO_SCALE_MIN_BLOBS, this x the images) blobs: a rendered
 tree whose first frames showed a large red tag, and few fruit yet at the search's first small look,
@@ -202,54 +207,6 @@ def plausible_scales(focal_px: float, target_radius: float) -> tuple[float, floa
     return target_radius / largest, target_radius / smallest
 
 
-OUTLIER_IMAGE_RATIO = 1.6
-"""An image whose own blobs' upper-quartile radius runs this far above the median image's is left out
-of the fruit-size measure (a tag, a sign, a branch close to the lens). Measured at the chosen scale,
-the images of the bundled demo trees and 16 real apple photos of applebbch81 ran at most 1.22x the
-median one; the three probe frames a red tag covered in rendered trees ran 1.63-2.59x and pulled the
-pooled measure, so the scale, 8% down (bench/bench_scale_outliers.py, tests/test_scale_decoys.py)."""
-OUTLIER_MIN_BLOBS = 3
-"""Blobs an image needs to have a size of its own in the outlier test."""
-
-
-def _upper_quartile(areas: np.ndarray) -> float:
-    return float(np.percentile(np.sqrt(areas / np.pi), 75))
-
-
-def image_fruit_radius(detections: Detections) -> float | None:
-    """One image's own upper-quartile blob radius; None under ``OUTLIER_MIN_BLOBS`` blobs."""
-    return _upper_quartile(detections.areas) if len(detections) >= OUTLIER_MIN_BLOBS else None
-
-
-def _sized_images(detections: Sequence[Detections]) -> list[Detections]:
-    """``detections`` without the images whose blobs are outliers in size (``OUTLIER_IMAGE_RATIO``);
-    all of them where fewer than three images have a size of their own, or where the outliers would
-    be half of those that do (then the odd one out is the median, not they)."""
-    sizes = [image_fruit_radius(d) for d in detections]
-    known = [size for size in sizes if size is not None]
-    if len(known) < 3:
-        return list(detections)
-    limit = OUTLIER_IMAGE_RATIO * float(np.median(known))
-    odd = [size is not None and size > limit for size in sizes]
-    if 2 * sum(odd) >= len(known):
-        return list(detections)
-    return [d for d, out in zip(detections, odd) if not out]
-
-
-def upper_quartile_radius(detections: Sequence[Detections], min_blobs: int = AUTO_SCALE_MIN_BLOBS) -> float | None:
-    """The 75th percentile of the blobs' equivalent radii, sqrt(area / pi), pooled over images, the
-    images whose own blobs are far larger than the others' left out (``OUTLIER_IMAGE_RATIO``).
-
-    The upper quartile follows the image scale nearly linearly (within 12% over a 3x range of scales
-    on validation tiles, docs/BENCHMARKS.md): the median is pulled down by the small blobs of the row
-    behind, which appear only at large scales, and by leaf-cut fragments."""
-    kept = _sized_images(detections)
-    areas = np.concatenate([d.areas for d in kept]) if kept else np.zeros(0)
-    if len(areas) < max(1, min_blobs):
-        return None
-    return _upper_quartile(areas)
-
-
 @functools.lru_cache(maxsize=4)
 def _model_for_inference(path: str, mtime_ns: int, size: int) -> LoadedModel:
     """A model file loaded once per process and version (a run of many trees pays it once):
@@ -273,10 +230,18 @@ class Segmenter:
     """
 
     def __init__(self, model: SegmentationNet, config: SegmentConfig = SegmentConfig(), model_threshold: float = 0.5,
-                 model_fruit_radius: float | None = None):
-        self.network = Network(model, config.precision, config.threads)
+                 model_fruit_radius: float | None = None, model_centre_threshold: float | None = None):
+        self.network = Network(model, config.precision, config.threads, config.device)
         self.config = config
         self.threshold = config.threshold if config.threshold is not None else model_threshold
+        if config.fruit_by == "centres" and not model.centres:
+            raise InputError("segment.fruit_by = centres needs a model with centre heads; this one finds blobs "
+                             "(train one with `fruitapp train`, or use fruit_by = auto)")
+        self.by_centres = model.centres and config.fruit_by != "blobs"
+        """Whether a frame's fruit are the peaks of the centre map (``segment.centres``), not blobs."""
+        self.centre_threshold = (config.centre_threshold if config.centre_threshold is not None else
+                                 model_centre_threshold if model_centre_threshold is not None else
+                                 DEFAULT_CENTRE_THRESHOLD)
         radius = config.fruit_radius_px if config.fruit_radius_px is not None else model_fruit_radius
         self.target_radius: float | None = (DEFAULT_FRUIT_RADIUS_PX if radius is None else radius) or None
         """The automatic scale's target (network pixels) for photos; None: fixed sizes."""
@@ -292,7 +257,8 @@ class Segmenter:
         stat = path.stat() if path.is_file() else None
         loaded = _model_for_inference(str(path), stat.st_mtime_ns if stat else 0, stat.st_size if stat else 0)
         return cls(loaded.model, config, model_threshold=float(loaded.card.get("threshold", 0.5)),
-                   model_fruit_radius=loaded.card.get("fruit_radius_px"))
+                   model_fruit_radius=loaded.card.get("fruit_radius_px"),
+                   model_centre_threshold=loaded.card.get("centre_threshold"))
 
     def size_scale(self, height: int, width: int) -> float:
         """The scale from ``max_side`` / ``min_side`` alone."""
@@ -422,14 +388,24 @@ class Segmenter:
         height, width = image_bgr.shape[:2]
         return self.network.probability(self._resized(image_bgr, self.size_scale(height, width)), (height, width))
 
+    def fruit_in(self, probability: np.ndarray, heads: np.ndarray | None) -> Detections:
+        """A network input's fruit, in its pixels: the centre map's peaks (:attr:`by_centres`), else the
+        probability's blobs."""
+        if self.by_centres and heads is not None:
+            fruit = fruit_from_centres(heads[0], heads[1], self.centre_threshold,
+                                       min_radius_px=float(np.sqrt(self.config.min_area_px / np.pi)))
+            if not self.config.centre_blobs:
+                return fruit
+            blobs = blobs_from_probability(probability, threshold=self.threshold, min_area_px=self.config.min_area_px)
+            return with_uncovered_blobs(fruit, blobs)
+        return blobs_from_probability(probability, threshold=self.threshold, min_area_px=self.config.min_area_px,
+                                      split_touching=self.config.split_touching, min_radius_px=self.config.min_radius_px)
+
     def _detect_at(self, image_bgr: np.ndarray, scale: float, int8: bool = False) -> Detections:
         small = self._resized(image_bgr, scale)
-        prob = self.network.probability(small, small.shape[:2], int8=int8, observe=self._observing)
-        blobs = blobs_from_probability(prob, threshold=self.threshold, min_area_px=self.config.min_area_px,
-                                       split_touching=self.config.split_touching,
-                                       min_radius_px=self.config.min_radius_px)
+        prob, heads = self.network.maps(small, small.shape[:2], int8=int8, observe=self._observing)
         height, width = image_bgr.shape[:2]
-        return blobs.rescaled(width / small.shape[1], height / small.shape[0], (width, height))
+        return self.fruit_in(prob, heads).rescaled(width / small.shape[1], height / small.shape[0], (width, height))
 
     def detect(self, image_bgr: np.ndarray, scale: float | None = None) -> Detections:
         """Fruit blobs in the frame's pixels, at ``scale`` (network input / frame size) when given,

@@ -27,7 +27,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .model import SegmentationNet, parameter_count
+from .model import CENTRE_CHANNELS, SegmentationNet, parameter_count
 from .trainconfig import ENCODER
 
 # (repeats, kernel, stride, expand ratio, output channels) per stage, from efficientnet_lite_builder.py
@@ -81,8 +81,9 @@ class LiteFCN8s(SegmentationNet):
     train_channels_last = True
     runs_in_int8 = False  # depthwise convolutions and ReLU6 lose blob F1 in int8: apples 0.818 -> 0.780 (bench/bench_int8.py)
 
-    def __init__(self, decoder_channels: int = 64, num_classes: int = 2):
+    def __init__(self, decoder_channels: int = 64, num_classes: int = 2, centres: bool = False):
         super().__init__()
+        self.centres = centres
         if decoder_channels < 8:
             raise ValueError(f"decoder_channels must be >= 8, got {decoder_channels}")
         self.decoder_channels = decoder_channels
@@ -100,27 +101,31 @@ class LiteFCN8s(SegmentationNet):
         self.lateral8, self.lateral16, self.lateral32 = (_lateral(channels[k], d) for k in ("stride8", "stride16", "stride32"))
         self.fuse = nn.Sequential(nn.Conv2d(d, d, 3, padding=1, bias=False), nn.BatchNorm2d(d), nn.ReLU(inplace=True),
                                   nn.Dropout2d(0.1))
-        self.score = nn.Conv2d(d, num_classes, 1)
+        self.score = nn.Conv2d(d, num_classes + (CENTRE_CHANNELS if centres else 0), 1)
         for m in [*self.lateral8.modules(), *self.lateral16.modules(), *self.lateral32.modules(), *self.fuse.modules()]:
             if isinstance(m, nn.Conv2d):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
         nn.init.normal_(self.score.weight, std=0.01)
         nn.init.zeros_(self.score.bias)
+        if centres:
+            with torch.no_grad():
+                self.score.bias[num_classes:] = torch.tensor([-4.6, 1.0])  # as model.init_centre_output
 
     @property
     def first_conv(self) -> nn.Conv2d:
         return self.stem[0]
 
     def layout(self) -> dict:
-        return {"decoder_channels": int(self.decoder_channels)}
+        return {"decoder_channels": int(self.decoder_channels), "centres": self.centres}
 
     def early_layers(self) -> list[nn.Module]:
         first_at_eighth = sum(stage[0] for stage in LITE0_STAGES[:2])  # stages 1-2 end at stride 4
         return [self.stem, *self.blocks[:first_at_eighth]]
 
     def describe(self) -> str:
-        return (f"FCN-8s-style decoder ({self.decoder_channels} channels, features fused at 1/32, 1/16, 1/8) on an "
-                f"{ENCODER} encoder, {parameter_count(self)} parameters")
+        heads = ", centre and radius heads" if self.centres else ""
+        return (f"FCN-8s-style decoder ({self.decoder_channels} channels, features fused at 1/32, 1/16, 1/8{heads}) on "
+                f"an {ENCODER} encoder, {parameter_count(self)} parameters")
 
     def scores_at_eighth(self, x: torch.Tensor) -> torch.Tensor:
         x = self.stem(x)

@@ -24,6 +24,9 @@ import torch.nn.functional as F
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
+CENTRE_CHANNELS = 2
+"""The centre and radius heads' channels after the two class scores: centre logit, log radius (1/8 cells)."""
+
 VGG16_BLOCKS = ((64, 2), (128, 2), (256, 3), (512, 3), (512, 3))
 FC_CHANNELS = 4096
 
@@ -75,6 +78,14 @@ class SegmentationNet(nn.Module):
     float_in_int8: tuple[str, ...] = ()
     """Submodules (attribute names) that stay float32 inside the int8 network."""
     normalize = staticmethod(normalize)
+    centres = False
+    """Whether the network has the centre and radius heads (``centres.CENTRE_CHANNELS``): its 1/8 scores
+    then hold, after the two class scores, a fruit-centre logit and the log of the fruit's radius in
+    1/8 cells (``segment.centres``). Set by the constructor."""
+
+    @property
+    def output_channels(self) -> int:
+        return 2 + (CENTRE_CHANNELS if self.centres else 0)
 
     def scores_at_eighth(self, x: torch.Tensor) -> torch.Tensor:
         raise NotImplementedError
@@ -96,7 +107,9 @@ class SegmentationNet(nn.Module):
         raise NotImplementedError
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return F.interpolate(self.scores_at_eighth(x), size=x.shape[-2:], mode="bilinear", align_corners=False)
+        """``(B, 2, H, W)`` class logits at the input's size (the centre heads, if any, left out: training
+        reads them at 1/8 from :meth:`scores_at_eighth`)."""
+        return F.interpolate(self.scores_at_eighth(x)[:, :2], size=x.shape[-2:], mode="bilinear", align_corners=False)
 
     def fruit_probability(self, logits: torch.Tensor) -> torch.Tensor:
         """``(B, H, W)`` probability of the fruit class from full-size logits."""
@@ -128,8 +141,9 @@ class FCN8s(SegmentationNet):
     ``(B, 2, H, W)`` class logits (0 = not fruit, 1 = fruit) for any ``H``, ``W``.
     """
 
-    def __init__(self, width: float = 0.25, num_classes: int = 2, stem: str = "vgg"):
+    def __init__(self, width: float = 0.25, num_classes: int = 2, stem: str = "vgg", centres: bool = False):
         super().__init__()
+        self.centres = centres
         if not 0 < width <= 1:
             raise ValueError(f"width must be in (0, 1], got {width}")
         if stem not in STEMS:
@@ -156,9 +170,15 @@ class FCN8s(SegmentationNet):
             nn.Conv2d(fc, fc, 1, bias=False), nn.BatchNorm2d(fc), nn.ReLU(inplace=True),
             nn.Dropout2d(0.2),
         )
-        self.score_fr = nn.Conv2d(fc, num_classes, 1)
-        self.score_pool4 = nn.Conv2d(chans[3], num_classes, 1)
-        self.score_pool3 = nn.Conv2d(chans[2], num_classes, 1)
+        outputs = num_classes + (CENTRE_CHANNELS if centres else 0)
+        self.score_fr = nn.Conv2d(fc, outputs, 1)
+        self.score_pool4 = nn.Conv2d(chans[3], outputs, 1)
+        self.score_pool3 = nn.Conv2d(chans[2], outputs, 1)
+        # The heads also read pool3 through a 3x3 convolution of their own: where a fruit's centre lies
+        # is a question of its neighbourhood at 1/8, which the 1x1 skip scores alone do not see.
+        self.centre_head = (nn.Sequential(nn.Conv2d(chans[2], chans[2], 3, padding=1, bias=False),
+                                          nn.BatchNorm2d(chans[2]), nn.ReLU(inplace=True),
+                                          nn.Conv2d(chans[2], CENTRE_CHANNELS, 1)) if centres else None)
         # FCN-8s zero-initialises the skip scores, so training starts from the coarse prediction.
         for layer in (self.score_pool4, self.score_pool3):
             nn.init.zeros_(layer.weight)
@@ -166,6 +186,8 @@ class FCN8s(SegmentationNet):
         for m in self.modules():
             if isinstance(m, nn.Conv2d) and m not in (self.score_fr, self.score_pool4, self.score_pool3):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+        if self.centre_head is not None:
+            init_centre_output(self.centre_head[-1])
         # Small initial scores: the first steps start near p = 0.5 instead of saturated logits.
         nn.init.normal_(self.score_fr.weight, std=0.01)
         nn.init.zeros_(self.score_fr.bias)
@@ -178,7 +200,10 @@ class FCN8s(SegmentationNet):
         score = F.interpolate(score, size=pool4.shape[-2:], mode="bilinear", align_corners=False)
         score = score + self.score_pool4(pool4)                    # fuse at 1/16
         score = F.interpolate(score, size=pool3.shape[-2:], mode="bilinear", align_corners=False)
-        return score + self.score_pool3(pool3)                     # fuse at 1/8
+        score = score + self.score_pool3(pool3)                    # fuse at 1/8
+        if self.centre_head is None:
+            return score
+        return torch.cat([score[:, :2], score[:, 2:] + self.centre_head(pool3)], dim=1)
 
     architecture = "fcn8s"
 
@@ -187,14 +212,39 @@ class FCN8s(SegmentationNet):
         return self.block1[0]
 
     def layout(self) -> dict:
-        return {"width": float(self.width), "stem": self.stem}
+        return {"width": float(self.width), "stem": self.stem, "centres": self.centres}
 
     def early_layers(self) -> list[nn.Module]:
         return [self.block1, self.block2]
 
     def describe(self) -> str:
-        return (f"FCN-8s (VGG-16 layout, batch norm, bilinear upsampling), width {self.width}, {self.stem} stem, "
+        heads = ", centre and radius heads" if self.centres else ""
+        return (f"FCN-8s (VGG-16 layout, batch norm, bilinear upsampling), width {self.width}, {self.stem} stem{heads}, "
                 f"{parameter_count(self)} parameters")
+
+
+def init_centre_output(conv: nn.Conv2d) -> None:
+    """The heads start from a low centre probability everywhere (CenterNet's prior of 0.1 per cell would
+    flood a frame of few fruit: 0.01) and a radius of e^1 = 2.7 cells (22 network pixels)."""
+    nn.init.normal_(conv.weight, std=0.01)
+    with torch.no_grad():
+        conv.bias.copy_(torch.tensor([-4.6, 1.0]))
+
+
+def with_centre_heads(model: SegmentationNet) -> SegmentationNet:
+    """A copy of ``model`` with new centre and radius heads, every other weight as ``model`` has them:
+    a trained blob model is the start of one that also marks centres."""
+    if model.centres:
+        return copy.deepcopy(model)
+    fresh = type(model)(**{**model.layout(), "centres": True})
+    state = fresh.state_dict()
+    for name, value in model.state_dict().items():
+        if state[name].shape == value.shape:
+            state[name] = value.clone()
+        else:  # a score layer: its class channels are the old ones, its head channels stay new
+            state[name][:value.shape[0]] = value
+    fresh.load_state_dict(state)
+    return fresh
 
 
 def fold_batch_norm(model: SegmentationNet) -> SegmentationNet:

@@ -70,6 +70,19 @@ def native_bfloat16() -> bool:
         return False
 
 
+def resolve_device(device: str) -> torch.device:
+    """``segment.device`` as a torch device: "auto" is CUDA when torch sees a GPU, else the CPU; "cuda"
+    without one is an error that says how to get one."""
+    if device == "cpu" or (device == "auto" and not torch.cuda.is_available()):
+        return torch.device("cpu")
+    if not torch.cuda.is_available():
+        from ..core.errors import InputError  # lazy: only this error needs it
+
+        raise InputError("--device cuda: this torch sees no CUDA GPU (a CPU build, or no NVIDIA driver); "
+                         "install a CUDA build of torch (README, 'A GPU') or use --device cpu")
+    return torch.device("cuda")
+
+
 def resolve_precision(precision: str) -> str:
     """``"auto"`` -> ``"bfloat16"`` where oneDNN runs bfloat16 natively on this CPU, else ``"float32"``;
     ``"fastest"`` -> ``"bfloat16"`` there, else ``"int8"``; ``"int8"`` -> ``"float32"`` where torch
@@ -109,9 +122,10 @@ def _without_dropout(model: nn.Module) -> nn.Module:
 class Network:
     """Fruit probability maps from BGR uint8 images, in the precision asked for."""
 
-    def __init__(self, model: SegmentationNet, precision: str = "auto", threads: int = 2):
+    def __init__(self, model: SegmentationNet, precision: str = "auto", threads: int = 2, device: str = "cpu"):
+        self.device = resolve_device(device)
         # A folded copy: the caller's model (perhaps in the middle of training) is left as it is.
-        self.model = fold_batch_norm(model).to(memory_format=torch.channels_last)
+        self.model = fold_batch_norm(model).to(self.device, memory_format=torch.channels_last)
         # The network was trained on RGB; reversing its first convolution's input channels lets it
         # read OpenCV's BGR frames as they are, without a flipped copy of every frame.
         first = self.model.first_conv
@@ -119,6 +133,10 @@ class Network:
         self.precision = resolve_precision(precision)
         if self.precision == "int8" and not model.runs_in_int8:
             self.precision = "float32"
+        if self.device.type == "cuda":
+            # a GPU's own arithmetic: bfloat16 where it has it, no int8 path (torch's is CPU-only)
+            self.precision = "bfloat16" if precision in ("auto", "fastest", "bfloat16") and \
+                torch.cuda.is_bf16_supported() else "float32"
         self.threads = threads
         if self.precision == "bfloat16":
             # bfloat16 weights, not autocast: autocast converts every layer's weights again on every
@@ -133,7 +151,7 @@ class Network:
 
     def _input(self, bgr: np.ndarray) -> torch.Tensor:
         x = torch.from_numpy(bgr).permute(2, 0, 1).unsqueeze(0).contiguous(memory_format=torch.channels_last)
-        x = self.model.normalize(x)
+        x = self.model.normalize(x.to(self.device))
         return x.to(torch.bfloat16) if self.precision == "bfloat16" else x
 
     def calibrate(self, images_bgr: Sequence[np.ndarray]) -> None:
@@ -188,17 +206,26 @@ class Network:
         """``(height, width)`` = ``size`` float32 fruit probability of the network-input image ``bgr``.
         ``int8``: by the calibrated int8 network where there is one. ``observe`` (int8 precision):
         in float32, its activation ranges recorded for :meth:`finish_calibration`, at no extra pass."""
+        return self.maps(bgr, size, int8=int8, observe=observe)[0]
+
+    def maps(self, bgr: np.ndarray, size: tuple[int, int], int8: bool = False,
+             observe: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+        """The fruit probability at ``size`` (:meth:`probability`) and, for a network with centre heads,
+        its ``(2, h, w)`` float32 heads at 1/8 (centre logit, log radius in cells; ``segment.centres``),
+        both from one pass; None for a network without them."""
         with self._threads(), torch.inference_mode():
             x = self._input(bgr)
             if int8 and self.int8 is not None:
                 torch.backends.quantized.engine = self.engine
-                prob = probability_from_scores(self.int8(x), size)
+                scores = self.int8(x)
             elif observe and self.precision == "int8":
-                prob = probability_from_scores(self._observer(x)(x), size)
+                scores = self._observer(x)(x)
             else:
-                # straight to the wanted size, from the network's 1/8 scores (upsampled in float32)
-                prob = self.model.fruit_probability_map(x, size=size)
-            return prob[0].float().numpy().astype(np.float32, copy=False)
+                scores = self.model.scores_at_eighth(x)
+            # straight to the wanted size, from the network's 1/8 scores (upsampled in float32)
+            prob = probability_from_scores(scores, size)[0].float().cpu().numpy().astype(np.float32, copy=False)
+            heads = scores[0, 2:].float().cpu().numpy() if self.model.centres else None
+            return prob, heads
 
     @contextlib.contextmanager
     def _threads(self) -> Iterator[None]:

@@ -27,21 +27,30 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from .. import __version__
 from ..core.atomic import atomic_write_text
 from ..core.errors import InputError, RunCancelled
 from .batches import augment, segmentation_loss
+from .centres import centre_loss, centre_targets
 from .checkpoint import TrainState, checkpoint_path, fingerprint, load_checkpoint, save_checkpoint
 from .infer import load_model, save_model
 from .labels import LabelledImage
 from .lite import IMAGENET_ATTRIBUTION, LiteFCN8s
-from .model import FCN8s, SegmentationNet
-from .network import resolve_precision
+from .model import FCN8s, SegmentationNet, with_centre_heads
+from .modelcard import TILE_FRAME_SCALE, model_card_markdown
+from .network import resolve_device, resolve_precision
 from .samples import FRAME_LONG_SIDE, Sample, load_samples, split_by_group
 from .teacher import teacher_maps
 from .trainconfig import ENCODER, TrainConfig
-from .validate import CALIBRATION_MIN_FRUIT, calibrate_fruit_radius, calibrate_threshold, evaluate_samples
+from .validate import (
+    CALIBRATION_MIN_FRUIT,
+    calibrate_centre_threshold,
+    calibrate_fruit_radius,
+    calibrate_threshold,
+    evaluate_samples,
+)
 
 log = logging.getLogger(__name__)
 
@@ -52,8 +61,8 @@ STEP_PROBE = 3
 def new_model(config: TrainConfig) -> SegmentationNet:
     """An untrained network for ``config.encoder`` (the pretrained one with its ImageNet weights)."""
     if config.encoder == "scratch":
-        return FCN8s(width=config.width, stem=config.stem)
-    model = LiteFCN8s(decoder_channels=config.decoder_channels)
+        return FCN8s(width=config.width, stem=config.stem, centres=config.centres)
+    model = LiteFCN8s(decoder_channels=config.decoder_channels, centres=config.centres)
     model.load_imagenet()
     return model
 
@@ -65,10 +74,6 @@ def parameter_groups(model: SegmentationNet, config: TrainConfig) -> list[dict[s
     encoder = {id(p) for p in model.encoder_parameters()}
     return [{"params": model.encoder_parameters(), "lr": config.learning_rate * config.encoder_lr_factor},
             {"params": [p for p in model.parameters() if id(p) not in encoder], "lr": config.learning_rate}]
-
-
-TILE_FRAME_SCALE = 0.45
-"""The shared tiles shrunk to the fruit size of a 1280x960 frame."""
 
 
 def validation_scales(items) -> tuple[float, ...]:
@@ -142,9 +147,11 @@ def _start(config: TrainConfig, base_model: Path | None) -> tuple[SegmentationNe
     if base_model is not None:
         loaded = load_model(base_model)
         model, base_card = loaded.model, loaded.card
+        if config.centres and not model.centres:
+            model = with_centre_heads(model)
     else:
         model = new_model(config)
-    model.train()
+    model.to(resolve_device(config.device)).train()
     frozen = model.early_layers() if config.freeze_early else []
     for layer in frozen:
         layer.requires_grad_(False)
@@ -176,12 +183,19 @@ def _resume(run: _Run, saved: TrainState, checkpoint: Path | None) -> None:
 
 def _step(run: _Run, batch: list, config: TrainConfig, memory_format, bfloat16: bool) -> float:
     """One optimiser step on a batch of augmented crops; its loss."""
-    x = torch.from_numpy(np.stack([b[0] for b in batch])).permute(0, 3, 1, 2).contiguous(memory_format=memory_format)
-    y = torch.from_numpy(np.stack([b[1] for b in batch]).astype(np.int64))
-    soft = torch.from_numpy(np.stack([b[2] for b in batch])).float() / 255 if config.teacher else None
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bfloat16):
-        logits = run.model(run.model.normalize(x))
-    loss = segmentation_loss(logits.float(), y, config, soft)
+    device = next(run.model.parameters()).device
+    x = torch.from_numpy(np.stack([b[0] for b in batch])).permute(0, 3, 1, 2).to(device).contiguous(
+        memory_format=memory_format)
+    y = torch.from_numpy(np.stack([b[1] for b in batch]).astype(np.int64)).to(device)
+    soft = torch.from_numpy(np.stack([b[2] for b in batch])).float().to(device) / 255 if config.teacher else None
+    with torch.autocast(device.type, dtype=torch.bfloat16, enabled=bfloat16):
+        scores = run.model.scores_at_eighth(run.model.normalize(x))
+    logits = F.interpolate(scores[:, :2].float(), size=x.shape[-2:], mode="bilinear", align_corners=False)
+    loss = segmentation_loss(logits, y, config, soft)
+    if run.model.centres:
+        targets = [centre_targets(b[3], *x.shape[-2:]) for b in batch]
+        heat, peaks, log_radius, weight = (torch.from_numpy(np.stack(t)).to(device) for t in zip(*targets))
+        loss = loss + config.centre_weight * centre_loss(scores[:, 2:], heat, peaks, log_radius, weight)
     run.optimizer.zero_grad(set_to_none=True)
     loss.backward()
     run.optimizer.step()
@@ -259,20 +273,29 @@ def _card(run: _Run, config: TrainConfig, base_model: Path | None, base_card: di
         threshold, by_threshold = calibrate_threshold(model, val_set, config.eval_scales)
         card["threshold"] = threshold
         card["threshold_f1"] = by_threshold
+        centre_threshold = None
+        if model.centres:
+            centre_threshold, by_centre = calibrate_centre_threshold(model, val_set, config.eval_scales)
+            card["centre_threshold"] = centre_threshold
+            card["centre_threshold_f1"] = by_centre
         # A few validation fruit choose the radius badly (pears fine-tuned on 10 tiles: one held-out
         # tree chose a radius that scored 0.43 on the test trees against 0.65 at the tiles' size):
         # below CALIBRATION_MIN_FRUIT the training images help choose it too.
         enough = sum(len(s.boxes) for s in val_set) >= CALIBRATION_MIN_FRUIT
-        radius, by_radius = calibrate_fruit_radius(model, val_set if enough else [*val_set, *train_set], threshold)
+        radius, by_radius = calibrate_fruit_radius(model, val_set if enough else [*val_set, *train_set], threshold,
+                                                   centre_threshold)
         card["fruit_radius_px"] = radius
         card["fruit_radius_f1"] = {str(r): round(m.f1, 4) for r, m in by_radius.items()}
-        card["validation"] = {str(scale): evaluate_samples(model, val_set, scale, threshold=threshold).to_dict()
+        card["validation"] = {str(scale): evaluate_samples(model, val_set, scale, threshold=threshold,
+                                                           centre_threshold=centre_threshold).to_dict()
                               for scale in config.eval_scales}
         auto = by_radius[radius] if enough else evaluate_samples(model, val_set, None, threshold=threshold,
-                                                                  fruit_radius=radius)
+                                                                  fruit_radius=radius, centre_threshold=centre_threshold)
         card["validation"]["auto"] = auto.to_dict()
-    elif "fruit_radius_px" in base_card:
-        card["fruit_radius_px"] = base_card["fruit_radius_px"]
+    else:
+        for key in ("fruit_radius_px", "centre_threshold"):
+            if key in base_card:
+                card[key] = base_card[key]
     return card
 
 
@@ -295,7 +318,9 @@ def _train(samples: Sequence[Sample], config: TrainConfig, base_model: Path | No
     weights /= weights.sum()
     fruit_pixels = [np.flatnonzero(s.mask) for s in train_set]
     soft_maps = teacher_maps(train_set, config.teacher, config.threads) if config.teacher else [None] * len(train_set)
-    bfloat16 = config.precision == "auto" and resolve_precision("auto") == "bfloat16"
+    on_gpu = resolve_device(config.device).type == "cuda"
+    bfloat16 = config.precision == "auto" and (torch.cuda.is_bf16_supported() if on_gpu else
+                                               resolve_precision("auto") == "bfloat16")
     step_clock: list[float] = []
     for epoch in range(run.first_epoch, config.epochs + 1):
         losses = []
@@ -367,8 +392,9 @@ def refit_scores(model: SegmentationNet, held: Sequence[Sample], config: TrainCo
     """(the refitted model's, the choosing model's) mean F1 on the held-back images at the card's
     threshold. The refit learnt those images, so its score can only flatter it: one below the choosing
     model's means the refit went wrong, and the choosing model is kept."""
-    threshold = float(card.get("threshold", 0.5))
-    refit = float(np.mean([evaluate_samples(model, held, scale, threshold=threshold).f1 for scale in config.eval_scales]))
+    threshold, centre_threshold = float(card.get("threshold", 0.5)), card.get("centre_threshold")
+    refit = float(np.mean([evaluate_samples(model, held, scale, threshold=threshold, centre_threshold=centre_threshold).f1
+                           for scale in config.eval_scales]))
     return refit, float(np.mean([card["validation"][str(scale)]["f1"] for scale in config.eval_scales]))
 
 
@@ -407,38 +433,3 @@ def train_to_file(items: Sequence[LabelledImage], out: Path, config: TrainConfig
     atomic_write_text(Path(str(out) + ".card.md"), model_card_markdown(card))
     checkpoint.unlink(missing_ok=True)
     return card
-
-
-def model_card_markdown(card: dict[str, Any]) -> str:
-    lines = ["# Model card: fruitapp fruit segmentation", "",
-             f"- Architecture: {card['architecture']}",
-             f"- Trained from: {card['trained_from']}",
-             *([f"- Base weights: {card['base_weights']}"] if card.get("base_weights") else []),
-             *([f"- Distilled from: {card['teacher']} (its fruit probability maps of the training images as soft "
-                f"targets beside the labels, weight {card['settings']['distill_weight']})"] if card.get("teacher") else []),
-             f"- Data: {card.get('data') or 'see train groups below'}",
-             f"- Training images: {card['train_images']} from groups {', '.join(card['train_groups'])}",
-             f"- Validation images: {card['validation_images']} from groups "
-             f"{', '.join(card['validation_groups']) or '(none)'} (split by tree, never by tile)",
-             f"- Best epoch: {card['best_epoch']} of {card['epochs_run']} run; training time {card['seconds']} s",
-             *([f"- Final model: trained again on all {card['refit']['images']} images (the validation ones "
-                f"included) for the {card['refit']['epochs']} epochs chosen on validation; the validation scores "
-                "below are of the run that chose them"] if card.get("refit") else []),
-             f"- Probability threshold: {card.get('threshold', 0.5)} (best mean validation F1; used when the "
-             "config's segment.threshold is null)",
-             f"- Fruit radius for the automatic scale: {card.get('fruit_radius_px', 'none (14 px used)')} px "
-             "(best validation F1 at the automatic scale; used when segment.fruit_radius_px is null)",
-             ""]
-    if "validation" in card:
-        lines += ["## Validation (blob centre inside a labelled box, each box once)", "",
-                  "| image scale | precision | recall | F1 |", "| --- | ---: | ---: | ---: |"]
-        for scale, m in card["validation"].items():
-            lines.append(f"| {scale} | {m['precision']:.3f} | {m['recall']:.3f} | {m['f1']:.3f} |")
-        scales = ("1.0 is the labelled images as they are; "
-                  + (f"{TILE_FRAME_SCALE} is the fruit size of a 1280x960 orchard frame; "
-                     if str(TILE_FRAME_SCALE) in card["validation"] else ""))
-        lines += ["", f"Scale {scales}auto is the automatic scale "
-                      "(`fruitapp detect` on a folder of these images); only fruit on the photographed tree "
-                      "is labelled, so detections of fruit on the row behind count as false positives here.", ""]
-    lines += ["## Settings", "", "```", *(f"{k} = {v}" for k, v in card["settings"].items()), "```", ""]
-    return "\n".join(lines)

@@ -48,6 +48,12 @@ class TrainConfig:
     """Train on masks where touching fruit are kept apart by a background gap (one blob per fruit)."""
     fruit_weight: float = 3.0
     dice_weight: float = 1.0
+    centres: bool = True
+    """A new model gets the centre and radius heads (``segment.centres``): a frame's fruit are then
+    the peaks of its centre map, one per fruit, each with its radius. A fine-tune keeps its base
+    model's heads, and gives a base without them new ones."""
+    centre_weight: float = 1.0
+    """The heads' loss (``centres.centre_loss``) beside the mask's."""
     freeze_early: bool = False
     """Keep the network's layers before stride 8 (``SegmentationNet.early_layers``: weights and batch
     norm statistics) as the start model has them, so no gradient flows through the full-size layers.
@@ -79,6 +85,9 @@ class TrainConfig:
     fruit size of a 1280x960 frame."""
     seed: int = 0
     threads: int = 2
+    device: str = "cpu"
+    """Where the network trains: "cpu", "cuda" or "auto" (CUDA when torch sees a GPU); validation
+    runs on the CPU either way (``segment.device``'s default)."""
     precision: str = "float32"
     """Arithmetic of the forward pass while training: "float32", or "auto" (bfloat16 autocast where the
     CPU runs it fast, as inference decides; weights, gradients and the loss stay float32)."""
@@ -96,6 +105,8 @@ class TrainConfig:
             raise ValueError(f"encoder_lr_factor must be in (0, 1], got {self.encoder_lr_factor}")
         if self.distill_weight < 0:
             raise ValueError(f"distill_weight must be >= 0, got {self.distill_weight}")
+        if self.device not in ("cpu", "cuda", "auto"):
+            raise ValueError(f"device must be cpu, cuda or auto, got {self.device!r}")
         if self.precision not in ("float32", "auto"):
             raise ValueError(f"precision must be float32 or auto, got {self.precision!r}")
 

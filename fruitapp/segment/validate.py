@@ -18,17 +18,20 @@ from .samples import Sample, scaled_bgr
 
 def evaluate_samples(model: SegmentationNet, samples: Sequence[Sample], scale: float | None,
                      segment: SegmentConfig = SegmentConfig(), threshold: float = 0.5,
-                     fruit_radius: float | None = None) -> DetectionMetrics:
-    """Blob precision / recall / F1 (centre-in-box) on samples resized by ``scale``; ``None`` = the
+                     fruit_radius: float | None = None, centre_threshold: float | None = None) -> DetectionMetrics:
+    """Detection precision / recall / F1 (centre-in-box) on samples resized by ``scale``; ``None`` = the
     automatic scale for ``fruit_radius`` (the model card's ``fruit_radius_px``; ``segment``'s wins when
-    set), one per image size chosen from up to 16 of them, as ``fruitapp detect`` runs a folder."""
+    set), one per image size chosen from up to 16 of them, as ``fruitapp detect`` runs a folder. The
+    fruit are found as ``segment.fruit_by`` says: a model with heads by its centres (at
+    ``centre_threshold``, the card's), else by blobs (at ``threshold``)."""
     was_training = model.training
     if scale is None:
-        segmenter = Segmenter(model, segment, model_threshold=threshold, model_fruit_radius=fruit_radius)
+        segmenter = Segmenter(model, segment, model_threshold=threshold, model_fruit_radius=fruit_radius,
+                              model_centre_threshold=centre_threshold)
         found = _found_at_automatic_scale(segmenter, samples, [scaled_bgr(s, 1.0) for s in samples])
     else:
         fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=0)
-        segmenter = Segmenter(model, fixed, model_threshold=threshold)
+        segmenter = Segmenter(model, fixed, model_threshold=threshold, model_centre_threshold=centre_threshold)
         found = [(segmenter.detect(scaled_bgr(s, scale)), s.boxes * scale) for s in samples]
     model.train(was_training)
     return _scored(found)
@@ -77,13 +80,14 @@ FRUIT_RADIUS_CANDIDATES = (10.0, 12.0, 14.0, 17.0, 20.0, 24.0, 29.0, 35.0, 42.0)
 detect best at their own size (pears fine-tuned on 10 tiles: F1 0.645 as they are, 0.519 at 0.45)."""
 
 
-def calibrate_fruit_radius(model: SegmentationNet, samples: Sequence[Sample],
-                           threshold: float) -> tuple[float, dict[float, DetectionMetrics]]:
+def calibrate_fruit_radius(model: SegmentationNet, samples: Sequence[Sample], threshold: float,
+                           centre_threshold: float | None = None) -> tuple[float, dict[float, DetectionMetrics]]:
     """The automatic scale's target radius with the best F1 on ``samples`` (their own size as given,
     the scale chosen as ``fruitapp detect`` does): the fruit size this model detects best; and the
     metrics of every candidate radius."""
     was_training = model.training
-    segmenter = _RememberingSegmenter(model, SegmentConfig(), model_threshold=threshold)
+    segmenter = _RememberingSegmenter(model, SegmentConfig(), model_threshold=threshold,
+                                      model_centre_threshold=centre_threshold)
     images = [scaled_bgr(s, 1.0) for s in samples]
     metrics = {}
     for radius in FRUIT_RADIUS_CANDIDATES:
@@ -118,4 +122,39 @@ def calibrate_threshold(model: SegmentationNet, samples: Sequence[Sample], scale
             per_scale.append(total.f1)
         scores[str(threshold)] = round(float(np.mean(per_scale)), 4)
     best = max(CALIBRATION_THRESHOLDS, key=lambda t: scores[str(t)])
+    return best, scores
+
+
+CENTRE_THRESHOLDS = (0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.6)
+
+
+def calibrate_centre_threshold(model: SegmentationNet, samples: Sequence[Sample], scales: Sequence[float],
+                               segment: SegmentConfig = SegmentConfig()) -> tuple[float, dict[str, float]]:
+    """For a model with centre heads: the centre-peak threshold with the best mean F1 over ``scales``
+    on ``samples`` (the heads run once per image; each threshold only reads their peaks again)."""
+    from .centres import fruit_from_centres  # lazy: scipy is slow to import
+
+    was_training = model.training
+    fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=0, fruit_by="centres")
+    segmenter = Segmenter(model, fixed)
+    heads = []
+    for scale in scales:
+        for s in samples:
+            image = scaled_bgr(s, scale)
+            small = segmenter._resized(image, 1.0)
+            factor = np.array([image.shape[1] / small.shape[1], image.shape[0] / small.shape[0]])
+            heads.append((segmenter.network.maps(small, small.shape[:2])[1], factor, s.boxes * scale))
+    model.train(was_training)
+    min_radius = float(np.sqrt(segment.min_area_px / np.pi))
+    scores: dict[str, float] = {}
+    for threshold in CENTRE_THRESHOLDS:
+        per_scale = []
+        for k in range(len(scales)):
+            total = DetectionMetrics(0, 0, 0)
+            for maps, factor, boxes in heads[k * len(samples):(k + 1) * len(samples)]:
+                det = fruit_from_centres(maps[0], maps[1], threshold, min_radius).rescaled(*factor)
+                total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
+            per_scale.append(total.f1)
+        scores[str(threshold)] = round(float(np.mean(per_scale)), 4)
+    best = max(CENTRE_THRESHOLDS, key=lambda t: scores[str(t)])
     return best, scores

@@ -116,7 +116,7 @@ def localize(tracks: SequenceTracks, sfm: SfmResult, camera: CameraIntrinsics, m
         positions[i] = centre
         depths[i] = z.mean()
         sizes[i] = float(np.percentile(areas * z ** 2, SIZE_PERCENTILE))
-        radii[i] = float(np.mean(np.sqrt(areas / np.pi) * z / focal))
+        radii[i] = float(np.mean(track.radii[registered] * z / focal))
     pairs, scores = rejoin_candidates(tracks, sfm, camera, positions, radii)
     return Landmarks(
         track_ids=[t.track_id for t in tracks.tracks], positions_world=positions, depths=depths, radii=radii, sizes=sizes,

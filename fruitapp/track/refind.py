@@ -75,7 +75,7 @@ def refind_candidates(tracks: SequenceTracks, max_gap: int) -> RefindCandidates:
             moved = gap[:, None] * ((a.centers[-1] - a.centers[0]) / max(a.last_frame - a.first_frame, 1))
         else:
             moved = motion[first[later]] - motion[last[i]]
-        radius = max(float(np.sqrt(np.median(a.areas) / np.pi)), 1.0)
+        radius = max(float(np.median(a.radii)), 1.0)
         pairs.append(np.c_[np.full(len(later), i), later])
         gaps.append(gap)
         reaches.append(np.linalg.norm(starts[later] - (a.centers[-1] + moved), axis=1) / radius)
