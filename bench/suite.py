@@ -26,6 +26,7 @@ from bench.common import (
     ACCURATE_MODEL,
     APPLES,
     APPLES_MODEL,
+    CENTRES_MODEL,
     DEMO,
     FAST_MODEL,
     PEARS,
@@ -62,6 +63,7 @@ GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
                              "by `python -m bench train_apple_model --base fruitapp/segment/weights/apples_fcn8s.pt "
                              "--teacher accurate --epochs 30 --learning-rate 1e-3 --half --out /tmp/student/student.pt` "
                              "(10 min)"),
+        ("fruit_by", "Blobs against centres: each model's fruit read three ways from one network pass"),
         ("misses", "Where the fast model's misses come from"),
         ("misses_accurate", "Where the accurate model's misses come from"),
         ("detect_scale", "`fruitapp detect` on photos of any resolution"),
@@ -87,6 +89,7 @@ GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
         ("fruit_errors_row_choice", "How the counting rules were chosen: validation rows"),
         ("fruit_errors_apples", "Which model counts: the validation orchards with the red-and-green model"),
         ("fruit_errors_accurate", "Which model counts: the validation orchards with the accurate model"),
+        ("fruit_errors_centres", "Which model counts: the validation orchards with the centres model (fruit as points)"),
         ("fruit_errors", "Each fruit counted once: the per-fruit error breakdown"),
         ("fruit_errors_hard", "Each fruit counted once, on denser foliage and a faster walk"),
         ("fruit_errors_row", "Each fruit counted once, in rows"),
@@ -305,6 +308,7 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
     return [
         ("segment", "segment", [fast, "--max-side", "1280"], "shared"),
         ("models", "models", [fast, accurate, _rel(APPLES_MODEL)], "shared"),
+        ("fruit_by", "fruit_by", [fast, _rel(CENTRES_MODEL)], "shared"),
         ("misses", "misses", [fast], "shared"),
         ("misses_accurate", "misses", [accurate], "shared"),
         ("detect_scale", "detect_scale", ["--enlarge"], "shared"),
@@ -323,6 +327,7 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
         ("fruit_errors_row_choice", "fruit_errors", ["--seeds", "11", "--kind", "row", *CHOICE_TRIES], ""),
         ("fruit_errors_apples", "fruit_errors", ["--seeds", "11", "12", "--model", _rel(APPLES_MODEL)], ""),
         ("fruit_errors_accurate", "fruit_errors", ["--seeds", "11", "12", "--model", accurate], ""),
+        ("fruit_errors_centres", "fruit_errors", ["--seeds", "11", "--model", _rel(CENTRES_MODEL)], ""),
         ("fruit_errors", "fruit_errors", ["--seeds", "21"], ""),
         ("fruit_errors_hard", "fruit_errors", ["--seeds", "21", "--kind", "hard"], ""),
         ("fruit_errors_row", "fruit_errors", ["--seeds", "21", "--kind", "row"], ""),

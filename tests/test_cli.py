@@ -3,11 +3,18 @@ import re
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from fruitapp.cli import main
 
 SUBCOMMANDS = ["count", "recount", "detect", "train", "synth", "export-tracks", "split", "evaluate", "app"]
+
+
+def _cuda() -> bool:
+    import torch
+
+    return torch.cuda.is_available()
 
 
 def run_cli(*args, cwd=None):
@@ -59,6 +66,7 @@ def test_detect_writes_coco_results_and_overlays(tmp_path, tiny_model, capsys):
     for row in rows:
         assert row["image"] in names and len(row["bbox"]) == 4 and row["bbox"][2] > 0
         assert 0 <= row["score"] <= 1 and row["area"] > 0
+        assert len(row["center"]) == 2 and row["radius"] == pytest.approx((row["area"] / np.pi) ** 0.5, abs=0.01)
     assert len(list((tmp_path / "det" / "overlays").iterdir())) == len(names)
 
 
@@ -66,6 +74,10 @@ def test_detect_writes_coco_results_and_overlays(tmp_path, tiny_model, capsys):
     (["detect", "{tmp}/none", "--out", "{tmp}/o"], "image file or folder not found"),
     (["detect", "{tmp}", "--out", "{tmp}/o", "--model", "{tmp}/fake.pt"], "not a fruitapp model file"),
     (["detect", "{tmp}", "--out", "{tmp}/o", "--fruit-radius", "-1"], "segment.fruit_radius_px: must be >= 0"),
+    (["detect", "{tmp}", "--out", "{tmp}/o", "--centre-threshold", "1.5"], "segment.centre_threshold: must be in (0, 1)"),
+    pytest.param(["detect", "{tmp}", "--out", "{tmp}/o", "--device", "cuda"], "this torch sees no CUDA GPU",
+                 marks=pytest.mark.skipif(_cuda(), reason="a GPU is here")),
+    (["detect", "{tmp}", "--out", "{tmp}/o", "--fruit-by", "centres"], "needs a model with centre heads"),
     (["train", "--images", "{tmp}/none", "--labels", "{tmp}", "--out", "{tmp}/m.pt"], "images folder not found"),
     (["train", "--images", "{tmp}", "--labels", "{tmp}", "--out", "{tmp}/m.pt", "--model", "fast", "--encoder",
       "efficientnet-lite0"], "--encoder and --from-scratch are for a new model"),

@@ -58,6 +58,29 @@ def test_dashboard_opens_a_dataset_and_previews_its_first_tree(tmp_path):
     assert board.dataset_tab.preview.value[:2] == b"\xff\xd8"
 
 
+def test_a_folder_of_files_that_are_no_images_says_so_once_and_cannot_be_counted(tmp_path):
+    write_dataset(tmp_path / "orchard", trees={"t1": 2})
+    frames = tmp_path / "junk" / "tree" / "frames"
+    frames.mkdir(parents=True)
+    for name in ("a.jpg", "b.png"):
+        (frames / name).write_text("not an image")
+    (frames / "notes.txt").write_text("hello")
+    board = Dashboard(roots=[tmp_path.resolve()])
+    board.open(str(tmp_path / "orchard"))
+    assert board.dataset_tab.preview.value[:2] == b"\xff\xd8" and not board.run_button.disabled
+    board.open(str(tmp_path / "junk"))
+    assert board.controller.dataset.trees == ["tree"]
+    assert board.message.value.count("no frame of it can be read as an image") == 1
+    assert "Nothing here can be counted" in board.message.value
+    assert "<th>problem</th>" in board.dataset_tab.table.value
+    # the orchard's frame is not shown as this one's, and Count fruit is off
+    assert board.dataset_tab.preview.value == b"" and board.dataset_tab.preview.layout.display == "none"
+    assert board.run_button.disabled
+    board.open(str(tmp_path / "orchard"))
+    assert not board.run_button.disabled and board.dataset_tab.preview.layout.display is None
+    assert "problem" not in board.dataset_tab.table.value
+
+
 def test_dashboard_refuses_outside_paths_and_keeps_the_open_dataset(tmp_path):
     write_dataset(tmp_path / "data" / "orchard", trees={"t1": 2})
     write_dataset(tmp_path / "secret", trees={"s": 2})
@@ -275,7 +298,7 @@ def test_switching_dataset_leaves_nothing_of_the_old_one_on_screen(tmp_path, ren
     assert all("(" not in box.description for box in board.tree_tab.fate_boxes.values())
     assert board.tree_tab.tree_view.layout.display == "none" and board.tree_tab.legend.layout.display == "none"
     assert board.tree_tab.tree_frame.max == 1 and "appears here once" in board.tree_tab.tree_caption.value
-    assert board.thresholds.track_age.value == 6 and board.thresholds.auto_age_in_use.value == ""
+    assert board.thresholds.track_age.value == 6 and "when it is counted" in board.thresholds.auto_age_in_use.value
     assert board.counts_tab.provenance.value == ""
 
 

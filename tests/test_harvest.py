@@ -73,7 +73,7 @@ def test_a_caliper_mean_gives_millimetres_and_kilograms_in_every_output(sized_ru
     rows = _rows(run)
     for r in rows.values():
         assert float(r["mean_diameter_mm"]) == pytest.approx(80.0, abs=0.1)
-        assert r["size_source"] == "calipers (dataset)"
+        assert r["size_source"] == "one caliper mean for every tree"
         # mass: the counted fruit at about 228 g each (their spread adds a little)
         assert 0.2 * int(r["corrected"]) < float(r["kg"]) < 0.3 * int(r["corrected"])
     summary = json.loads((run / "summary.json").read_text())["harvest"]
@@ -86,7 +86,7 @@ def test_a_caliper_mean_gives_millimetres_and_kilograms_in_every_output(sized_ru
     assert main(["recount", str(run), "-q"]) == 0
     rows = _rows(run)
     assert float(rows["tree_01"]["mean_diameter_mm"]) == pytest.approx(64.0, abs=0.1)
-    assert rows["tree_01"]["size_source"] == "calipers (tree)" and rows["tree_02"]["size_source"] == "calipers (dataset)"
+    assert rows["tree_01"]["size_source"] == "calipers (tree)" and rows["tree_02"]["size_source"] == "one caliper mean for every tree"
 
 
 def test_the_camera_distance_gives_sizes_too(sized_run):

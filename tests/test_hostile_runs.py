@@ -61,7 +61,7 @@ def _one_error_line(capsys) -> str:
 def test_a_run_json_naming_another_dataset_is_refused_naming_both(tmp_path, counted_copy, capsys, where):
     data, run = counted_copy
     with_yield = (run / "counts.csv").read_text()
-    assert "calipers (dataset)" in with_yield
+    assert "one caliper mean for every tree" in with_yield
     if where == "another orchard":  # the same tree names, other frames
         other = tmp_path / "other"
         for tree in ("tree_01", "tree_02"):

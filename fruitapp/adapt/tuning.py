@@ -37,8 +37,9 @@ from .labelstore import (
 )
 
 UNCERTAIN_SCORE = 0.7
-"""A blob whose mean fruit probability is below this is one the model is unsure of: frames with many
-of them teach it the most."""
+"""A detection scored below this is one the model is unsure of (a blob's mean fruit probability; a
+centre-map fruit's peak probability: where the model sees a fruit it doubts): frames with many of them
+teach it the most, and are suggested first."""
 MIN_SPACING = 5
 """Suggested frames of one tree are at least this many frames apart (neighbours show the same fruit)."""
 MIN_LABELLED_FRAMES = 2

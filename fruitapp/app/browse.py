@@ -11,7 +11,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..core.errors import InputError
+from ..core.errors import FruitappError, InputError
 from ..core.printable import printable
 from ..inputs.datasets import Dataset, is_sequence
 
@@ -98,32 +98,59 @@ class TreeRow:
     source: str
     camera: str
     ground_truth: int | None
+    problem: str = ""
+    """Why the tree cannot be counted (none of its frames decodes), or ""."""
 
 
 def describe(dataset: Dataset) -> list[TreeRow]:
     """One line per tree; a row's trees each with their frames of the row."""
     rows = []
     for s in dataset.sequences:
-        frames = len(s.open())
+        opened = s.open()
+        frames = len(opened)
+        problem = _unreadable(opened)
         camera = (f"{s.camera.width}x{s.camera.height}, f={s.camera.fx:.0f}px" if s.camera
                   else "none (a guess from the image size will be used)")
         source = "video" if s.is_video else "frames/"
         if not s.is_row:
             rows.append(TreeRow(tree=s.name, frames=frames, source=source, camera=camera,
-                                ground_truth=dataset.ground_truth.get(s.name)))
+                                ground_truth=dataset.ground_truth.get(s.name), problem=problem))
         for span in s.spans:
             rows.append(TreeRow(tree=span.tree, frames=span.end_frame - span.start_frame + 1,
                                 source=f"row {s.name} ({source}), frames {span.start_frame + 1}-{span.end_frame + 1} of "
                                        f"{frames} (trees.csv, counting from 0: {span.start_frame}-{span.end_frame})",
-                                camera=camera, ground_truth=dataset.ground_truth.get(span.tree)))
+                                camera=camera, ground_truth=dataset.ground_truth.get(span.tree), problem=problem))
     return rows
 
 
+def _unreadable(source) -> str:
+    """Why a sequence has nothing to count (no frame of it decodes), or "": a folder of files named like
+    images that are none is refused here, where the user looks, not after Count fruit."""
+    try:
+        source.first_frame()
+    except FruitappError:
+        return "no frame of it can be read as an image" if len(source) else "it has no frames"
+    return ""
+
+
+def problems(rows: list[TreeRow]) -> str:
+    """The trees that cannot be counted and why, in one sentence, or ""."""
+    bad = [r for r in rows if r.problem]
+    if not bad:
+        return ""
+    listed = "; ".join(f"{r.tree}: {r.problem}" for r in bad[:5]) + (f"; and {len(bad) - 5} more" if len(bad) > 5 else "")
+    return (("Nothing here can be counted" if len(bad) == len(rows) else f"{len(bad)} of {len(rows)} trees cannot be "
+             "counted") + f" ({listed}).")
+
+
 def rows_html(rows: list[TreeRow]) -> str:
-    head = "<tr><th>tree</th><th>frames</th><th>source</th><th>camera</th><th>ground truth</th></tr>"
+    any_problem = any(r.problem for r in rows)
+    head = ("<tr><th>tree</th><th>frames</th><th>source</th><th>camera</th><th>ground truth</th>"
+            + ("<th>problem</th>" if any_problem else "") + "</tr>")
     body = "".join(
         f"<tr><td>{html.escape(r.tree)}</td><td>{r.frames}</td><td>{r.source}</td><td>{html.escape(r.camera)}</td>"
-        f"<td>{'' if r.ground_truth is None else r.ground_truth}</td></tr>" for r in rows)
+        f"<td>{'' if r.ground_truth is None else r.ground_truth}</td>"
+        + (f"<td class='bad'>{html.escape(r.problem)}</td>" if any_problem else "") + "</tr>" for r in rows)
     style = ("<style>table.fruitapp-trees{border-collapse:collapse;margin:6px 0}"
              "table.fruitapp-trees td,table.fruitapp-trees th{border:1px solid #ccc;padding:3px 10px;text-align:left}"
              "table.fruitapp-trees th{background:#f3f3f3}</style>")

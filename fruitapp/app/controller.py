@@ -197,10 +197,10 @@ class Controller:
             self.listener.on_status("Cancelled. Finished steps are kept; Count fruit resumes from there.")
         except FruitappError as exc:
             self.listener.on_error(str(exc))
-            self.listener.on_status("Stopped by an error (see above).")
+            self.listener.on_status("Stopped by an error (the message in red on this page).")
         except Exception as exc:  # noqa: BLE001 - the page must say what went wrong, not die silently
             self.listener.on_error(f"Unexpected error: {exc!r}")
-            self.listener.on_status("Stopped by an error (see above).")
+            self.listener.on_status("Stopped by an error (the message in red on this page).")
         finally:
             self.listener.on_run_finished()
 

@@ -21,7 +21,7 @@ from ..core.errors import FruitappError
 from ..core.printable import printable
 from ..core.progress import ProgressEvent
 from ..inputs.datasets import Dataset
-from .browse import data_roots, find_datasets, rows_html
+from .browse import data_roots, find_datasets, problems, rows_html
 from .controller import Controller, Listener
 from .labeltab import LabelTab
 from .panels import CountsTab, DatasetTab, MapTab, ProgressPanel, Quiet, SizeTab, SpeedPicker, Tab
@@ -54,6 +54,9 @@ CSS = """<style>
 /* A button never shrinks below its words ("Count fr...", "Apply fitted rul..."); a row of them wraps. */
 .fruitapp .widget-button, .fruitapp .widget-toggle-button {flex-shrink:0; min-width:max-content}
 .fruitapp .fruitapp-buttons {flex-wrap:wrap; row-gap:4px}
+/* The frame player's stop button sent the view back to frame 1, losing the frame a grower paused on:
+   play and pause are kept (the Play widget's buttons: play, pause, stop, repeat). */
+.fruitapp .fruitapp-play button:nth-child(3) {display:none}
 </style>"""
 
 
@@ -256,6 +259,9 @@ class Dashboard(Listener, Quiet):
         self._show_open(dataset.root)
         self.message.value = (f"<p>{html.escape(printable(dataset.root))}: {len(rows)} trees, "
                               f"{sum(r.frames for r in rows)} frames, ground truth for {len(dataset.ground_truth)}.</p>")
+        trouble = problems(rows)
+        if trouble:  # said once, where the user looks; nothing to count leaves Count fruit off
+            self.message.value += f"<p class='bad' style='color:#b00'>{html.escape(printable(trouble))}</p>"
         self.dataset_tab.table.value = rows_html(rows)
         for tab in self.tabs_list:  # nothing of the dataset open before stays on screen
             tab.clear()
@@ -267,6 +273,7 @@ class Dashboard(Listener, Quiet):
             self.tree_picker.options = dataset.trees
             self.tree_picker.value = dataset.trees[0]
         self.select_tree(dataset.trees[0])
+        self.run_button.disabled = all(r.problem for r in rows)
         self.export_button.disabled = True
         self.fit_panel.enable(False)
         self.download.value = ""

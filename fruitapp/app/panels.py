@@ -263,8 +263,12 @@ class DatasetTab(Tab):
     def tree_changed(self, tree: str) -> None:
         try:
             self.preview.value = preview_jpeg(self.board.controller.dataset, tree)
-        except FruitappError as exc:
-            self.board.on_error(str(exc))
+            self.preview.layout.display = None
+        except FruitappError:
+            # no frame of another tree or dataset stays shown as if it were this one's; the table and the
+            # message above say why (browse.problems)
+            self.preview.value = b""
+            self.preview.layout.display = "none"
 
 
 def go_figure():

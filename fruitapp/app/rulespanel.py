@@ -133,6 +133,9 @@ class ThresholdPanel:
             if not views and self.auto_age.value:  # nothing counted: no age of another dataset's stays shown
                 with self.board.quiet():
                     self.track_age.value = self._idle_age
+                # the greyed slider's number is no tree's: say the age comes with the count
+                self.auto_age_in_use.value = ("<span title='the automatic threshold per tree'>in use: chosen for "
+                                              "each tree when it is counted</span>")
             return
         ages = sorted({v.min_age for v in views.values()})
         with self.board.quiet():

@@ -38,7 +38,8 @@ class TreeViewTab(Tab):
         self.tree_frame = w.IntSlider(description="Frame", min=1, max=1, value=1, continuous_update=False,
                                       layout=w.Layout(width="520px"))
         self.play = w.Play(min=1, max=1, value=1, interval=400, description="play the frames", show_repeat=False,
-                           tooltip="play or pause the frames (the square goes back to the first)", layout=w.Layout(width="120px"))
+                           tooltip="play or pause the frames", layout=w.Layout(width="90px"))
+        self.play.add_class("fruitapp-play")
         w.jslink((self.play, "value"), (self.tree_frame, "value"))
         self.tree_caption = w.HTML()
         self.fate_boxes = {fate: w.Checkbox(value=fate in DEFAULT_SHOWN, description=fate.value, indent=False,
@@ -74,7 +75,7 @@ class TreeViewTab(Tab):
                 self.tree_frame.value = middle_frame(controller.loaded, tree) + 1
 
     def step(self, by: int) -> None:
-        """One frame back or on (the play button's stop goes back to the first)."""
+        """One frame back or on."""
         self.tree_frame.value = min(self.tree_frame.max, max(self.tree_frame.min, self.tree_frame.value + by))
 
     def show_track(self, track_id: int) -> None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import html
 
 from ..core.errors import FruitappError
-from ..count.harvest import UNCERTAINTY
+from ..count.harvest import SOURCE_CALIPER, UNCERTAINTY
 from ..inputs.datasets import table_number
 from ..metrics.yields import block_yield
 from .panels import Board, Tab, new_figures
@@ -126,6 +126,10 @@ class YieldTab(Tab):
             unsized = (f" The calibre classes hold the {in_classes} fruit placed in 3D; the other {fruit - in_classes} "
                        "counted fruit have no size of their own and weigh in at their tree's mean."
                        if in_classes < fruit else "")
+            if SOURCE_CALIPER in {r.size_source for r in sized}:
+                # the unit comes from that mean: each such tree's mean is it by construction, not a measure
+                unsized += (" With one caliper mean for every tree, each tree's mean diameter is that mean; what the "
+                            "3D model measures is the spread of sizes within the tree, so the calibre classes and kg.")
             self.yield_summary.value = (f"<p class='fruitapp-yield'><b>{total:.1f} kg</b> on {len(sized)} trees ({fruit} fruit, "
                                   f"{1000 * total / fruit if fruit else 0:.0f} g each on average); sizes from "
                                   f"{html.escape(sources)}.{unsized}</p><p class='muted' style='color:#666'>Measured on "

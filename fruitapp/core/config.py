@@ -302,8 +302,9 @@ class CorrectConfig:
     fewest per-fruit mistakes on rendered validation orchards (docs/BENCHMARKS.md)."""
 
     separate_distance: float = 0.0
-    """Two groups of tracks both placed in 3D whose centres lie further apart than this x the sum of
-    their fruit's radii are two fruit, whatever the image rules say (``count.fruits``); 0 = off."""
+    """Two groups of tracks placed in 3D farther apart than this x their two radii are two fruit, whatever
+    the image says; 0 = off: the pieces' own landmarks scatter too far (validation day: 1-3 all made more
+    mistakes, 130-138 against 115, the pieces of a fruit kept apart; docs/BENCHMARKS.md)."""
 
     def __post_init__(self) -> None:
         _check(self.separate_distance >= 0, "correct.separate_distance", f"must be >= 0, got {self.separate_distance}")

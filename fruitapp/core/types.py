@@ -544,6 +544,8 @@ class TrackFate:
     first_frame: int = -1
     last_frame: int = -1
     age: int = 0
+    """The frames it was seen in (for the track that stands for a fruit of several tracks: the whole
+    fruit's span, and the frames any of them saw it in)."""
     duplicate_of: int = -1
     """The fruit's track this one duplicates (DUPLICATE) or was merged into (MERGED)."""
     relative_size: float = float("nan")
@@ -569,8 +571,9 @@ class TrackFate:
 
     def describe(self) -> str:
         """One line for a tooltip or the map's panel."""
+        over = f" over its {self.tracks} tracks" if self.tracks > 1 else ""
         parts = [f"fruit #{self.track_id}: {self.label}", f"frames {self.first_frame + 1}-{self.last_frame + 1} "
-                 f"({self.age} seen)"]
+                 f"({self.age} seen{over})"]
         if math.isfinite(self.relative_size):
             parts.append(f"size {self.relative_size:.2f}x the average")
         if math.isfinite(self.relative_depth):

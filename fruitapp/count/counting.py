@@ -137,10 +137,11 @@ def track_fates(tracks: SequenceTracks, view: TreeView) -> dict[int, TrackFate]:
             fate = Fate.COUNTED if failed and reason != Reason.MERGED else Fate.of_reason(reason)
             decided[int(track_id)] = (fate, int(correction.duplicate_of[i]), float(correction.relative_sizes[i]),
                                       float(correction.relative_depths[i]))
-    merged_into: dict[int, int] = {}
-    for fate, into, _, _ in decided.values():
-        if fate is Fate.MERGED:
-            merged_into[into] = merged_into.get(into, 0) + 1
+    by_id = {int(t.track_id): t for t in tracks.tracks}
+    pieces: dict[int, list[np.ndarray]] = {}
+    for tid, (fate, into, _, _) in decided.items():
+        if fate is Fate.MERGED and tid in by_id:
+            pieces.setdefault(into, []).append(by_id[tid].frames)
     fates = {}
     for track in tracks.tracks:
         tid = int(track.track_id)
@@ -150,8 +151,11 @@ def track_fates(tracks: SequenceTracks, view: TreeView) -> dict[int, TrackFate]:
             fate, duplicate_of, size, depth = Fate.COUNTED, -1, float("nan"), float("nan")
         else:
             fate, duplicate_of, size, depth = Fate.TOO_SHORT, -1, float("nan"), float("nan")
-        fates[tid] = TrackFate(tid, fate, track.first_frame, track.last_frame, track.age,
+        # the track that stands for a fruit of several tracks speaks for the whole fruit: its span and
+        # the frames any of its tracks was seen in
+        seen = np.unique(np.concatenate([track.frames, *pieces[tid]])) if tid in pieces else track.frames
+        fates[tid] = TrackFate(tid, fate, int(seen[0]), int(seen[-1]), len(seen),
                                duplicate_of if fate in (Fate.DUPLICATE, Fate.MERGED) else -1, size, depth,
-                               tracks=1 + merged_into.get(tid, 0))
+                               tracks=1 + len(pieces.get(tid, ())))
     return fates
 

@@ -29,7 +29,7 @@ from ..core.types import CameraIntrinsics, Reason
 from .counting import TreeView
 
 SOURCE_CALIPER_TREE = "calipers (tree)"
-SOURCE_CALIPER = "calipers (dataset)"
+SOURCE_CALIPER = "one caliper mean for every tree"
 SOURCE_DISTANCE = "camera distance"
 UNCERTAINTY = {
     SOURCE_CALIPER_TREE: "a fruit's diameter within about 5 mm (median error), a tree's mean within 2-4% "

@@ -47,6 +47,11 @@ NAMED_MODELS = {
     # 0.565 at the automatic scale, red 0.798 against 0.806; it counts the rendered (red) validation
     # orchards with more misses (day -17.3% against -13.6%), so it is not the default (docs/BENCHMARKS.md)
     "apples": WEIGHTS / "apples_fcn8s.pt",
+    # the fast network with the centre and radius heads (segment.centres), trained on red apples from the
+    # fast model: held-out red F1 0.821 and green 0.670 at the automatic scale against 0.806 and 0.565,
+    # but it counts the rendered validation orchards with more mistakes (day 113 and night 32 against 115
+    # and 19), so it is not the default (docs/BENCHMARKS.md)
+    "centres": WEIGHTS / "apple_centres.pt",
 }
 """Models shipped with the package, by the name ``segment.model`` / ``--model`` may give instead of a path."""
 
@@ -135,7 +140,7 @@ def load_model(path: str | Path | None = None) -> LoadedModel:
         card = {}
     if not isinstance(card, dict):
         card = {}
-    for key in ("threshold", "fruit_radius_px", "centre_threshold"):
+    for key in ("threshold", "fruit_radius_px", "centre_threshold", "sequence_fruit_radius_px"):
         value = card.get(key)
         if value is not None and not (isinstance(value, (int, float)) and not isinstance(value, bool)
                                       and 0 <= value < 1e6):
@@ -230,7 +235,8 @@ class Segmenter:
     """
 
     def __init__(self, model: SegmentationNet, config: SegmentConfig = SegmentConfig(), model_threshold: float = 0.5,
-                 model_fruit_radius: float | None = None, model_centre_threshold: float | None = None):
+                 model_fruit_radius: float | None = None, model_centre_threshold: float | None = None,
+                 model_sequence_radius: float | None = None):
         self.network = Network(model, config.precision, config.threads, config.device)
         self.config = config
         self.threshold = config.threshold if config.threshold is not None else model_threshold
@@ -245,6 +251,8 @@ class Segmenter:
         radius = config.fruit_radius_px if config.fruit_radius_px is not None else model_fruit_radius
         self.target_radius: float | None = (DEFAULT_FRUIT_RADIUS_PX if radius is None else radius) or None
         """The automatic scale's target (network pixels) for photos; None: fixed sizes."""
+        if config.fruit_radius_px is None and model_sequence_radius is not None:
+            radius = model_sequence_radius  # chosen on the counts of validation orchards, not on photos
         self.sequence_target_radius: float | None = (SEQUENCE_FRUIT_RADIUS_PX if radius is None else radius) or None
         """The same for a sequence (:meth:`set_sequence_scale`)."""
         self.sequence_scale: float | None = None
@@ -258,7 +266,8 @@ class Segmenter:
         loaded = _model_for_inference(str(path), stat.st_mtime_ns if stat else 0, stat.st_size if stat else 0)
         return cls(loaded.model, config, model_threshold=float(loaded.card.get("threshold", 0.5)),
                    model_fruit_radius=loaded.card.get("fruit_radius_px"),
-                   model_centre_threshold=loaded.card.get("centre_threshold"))
+                   model_centre_threshold=loaded.card.get("centre_threshold"),
+                   model_sequence_radius=loaded.card.get("sequence_fruit_radius_px"))
 
     def size_scale(self, height: int, width: int) -> float:
         """The scale from ``max_side`` / ``min_side`` alone."""

@@ -27,10 +27,13 @@ def model_card_markdown(card: dict[str, Any]) -> str:
              f"- Probability threshold: {card.get('threshold', 0.5)} (best mean validation F1; used when the "
              "config's segment.threshold is null)",
              *([f"- Fruit found by: the centre map's peaks above {card['centre_threshold']} (centre and radius "
-                "heads; segment.fruit_by), the mask kept for the fruit-focused SfM"] if card.get("centre_threshold")
+                "heads; segment.fruit_by) and the blobs no peak's circle covers (segment.centre_blobs); the mask kept for "
+                "the fruit-focused SfM"] if card.get("centre_threshold")
                else []),
              f"- Fruit radius for the automatic scale: {card.get('fruit_radius_px', 'none (14 px used)')} px "
              "(best validation F1 at the automatic scale; used when segment.fruit_radius_px is null)",
+             *([f"- Fruit radius for a sequence's automatic scale: {card['sequence_fruit_radius_px']} px, chosen "
+                f"{card.get('sequence_fruit_radius_chosen', 'on counts')}"] if card.get("sequence_fruit_radius_px") else []),
              ""]
     if "validation" in card:
         lines += ["## Validation (a detection's centre inside a labelled box, each box once)", "",

@@ -275,7 +275,7 @@ def _card(run: _Run, config: TrainConfig, base_model: Path | None, base_card: di
         card["threshold_f1"] = by_threshold
         centre_threshold = None
         if model.centres:
-            centre_threshold, by_centre = calibrate_centre_threshold(model, val_set, config.eval_scales)
+            centre_threshold, by_centre = calibrate_centre_threshold(model, val_set, config.eval_scales, threshold)
             card["centre_threshold"] = centre_threshold
             card["centre_threshold_f1"] = by_centre
         # A few validation fruit choose the radius badly (pears fine-tuned on 10 tiles: one held-out

@@ -129,32 +129,31 @@ CENTRE_THRESHOLDS = (0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.6)
 
 
 def calibrate_centre_threshold(model: SegmentationNet, samples: Sequence[Sample], scales: Sequence[float],
-                               segment: SegmentConfig = SegmentConfig()) -> tuple[float, dict[str, float]]:
+                               threshold: float, segment: SegmentConfig = SegmentConfig()) -> tuple[float, dict[str, float]]:
     """For a model with centre heads: the centre-peak threshold with the best mean F1 over ``scales``
-    on ``samples`` (the heads run once per image; each threshold only reads their peaks again)."""
-    from .centres import fruit_from_centres  # lazy: scipy is slow to import
-
+    on ``samples``, fruit read as ``segment`` reads them (with or without the uncovered blobs, at the
+    mask ``threshold``). The network runs once per image; each threshold only reads its maps again."""
     was_training = model.training
     fixed = dataclasses.replace(segment, max_side=0, min_side=0, fruit_radius_px=0, fruit_by="centres")
-    segmenter = Segmenter(model, fixed)
-    heads = []
+    segmenter = Segmenter(model, fixed, model_threshold=threshold)
+    maps = []
     for scale in scales:
         for s in samples:
             image = scaled_bgr(s, scale)
             small = segmenter._resized(image, 1.0)
-            factor = np.array([image.shape[1] / small.shape[1], image.shape[0] / small.shape[0]])
-            heads.append((segmenter.network.maps(small, small.shape[:2])[1], factor, s.boxes * scale))
+            factor = (image.shape[1] / small.shape[1], image.shape[0] / small.shape[0])
+            maps.append((*segmenter.network.maps(small, small.shape[:2]), factor, s.boxes * scale))
     model.train(was_training)
-    min_radius = float(np.sqrt(segment.min_area_px / np.pi))
     scores: dict[str, float] = {}
-    for threshold in CENTRE_THRESHOLDS:
+    for centre_threshold in CENTRE_THRESHOLDS:
+        segmenter.centre_threshold = centre_threshold
         per_scale = []
         for k in range(len(scales)):
             total = DetectionMetrics(0, 0, 0)
-            for maps, factor, boxes in heads[k * len(samples):(k + 1) * len(samples)]:
-                det = fruit_from_centres(maps[0], maps[1], threshold, min_radius).rescaled(*factor)
+            for probability, heads, factor, boxes in maps[k * len(samples):(k + 1) * len(samples)]:
+                det = segmenter.fruit_in(probability, heads).rescaled(*factor)
                 total = total + match_detections(det.centers, det.boxes, det.scores, boxes)
             per_scale.append(total.f1)
-        scores[str(threshold)] = round(float(np.mean(per_scale)), 4)
+        scores[str(centre_threshold)] = round(float(np.mean(per_scale)), 4)
     best = max(CENTRE_THRESHOLDS, key=lambda t: scores[str(t)])
     return best, scores

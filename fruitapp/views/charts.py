@@ -53,10 +53,18 @@ def error_figure(views: dict[str, TreeView]) -> go.Figure:
     return fig
 
 
+def size_title(views: dict[str, TreeView]) -> str:
+    """The size histogram's title, saying whose fruit it shows."""
+    trees = list(views)
+    whose = (f"tree {trees[0]}" if len(trees) == 1 else f"trees {', '.join(trees)}" if len(trees) <= 3
+             else f"all {len(trees)} trees")
+    return html.escape(f"Relative fruit size, {whose} (1 = each tree's average)")
+
+
 def size_figure(views: dict[str, TreeView], correct: CorrectConfig) -> go.Figure:
     """Histogram of relative sizes of the fruit in the counted row, with the two size limits."""
     sizes = size_histogram_data(views)
-    fig = go.Figure(layout=_layout("Relative fruit size (1 = the tree's average)", showlegend=False,
+    fig = go.Figure(layout=_layout(size_title(views), showlegend=False,
                                    xaxis=dict(title="relative size"), yaxis=dict(title="fruit")))
     fig.add_histogram(x=sizes, xbins=dict(start=0, end=8.0, size=0.1),
                       marker_color="#e67e22", hovertemplate="size %{x}: %{y} fruit<extra></extra>")
@@ -125,6 +133,7 @@ def update_size_chart(sizes: go.Figure, views: dict[str, TreeView], correct: Cor
     """The size histogram and its two threshold lines, in place."""
     with sizes.batch_update():
         sizes.data[0].x = size_histogram_data(views)
+        sizes.layout.title.text = size_title(views)
         for shape, annotation, value, label in zip(sizes.layout.shapes, sizes.layout.annotations,
                                                    (correct.size_min, correct.size_max), ("too small", "too large")):
             shape.x0 = shape.x1 = value
