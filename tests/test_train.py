@@ -255,6 +255,45 @@ def test_a_fine_tune_that_never_comes_up_to_its_base_stops_and_says_so(tmp_path,
     assert "keeps its model" in text and "Training stopped after 2 epochs" in text
 
 
+def test_a_short_fine_tune_below_its_base_stops_after_a_third_of_its_epochs(monkeypatch):
+    import fruitapp.segment.train as training
+    from fruitapp.metrics.detection import DetectionMetrics
+
+    monkeypatch.setattr(training, "calibrate_fruit_radius",
+                        lambda model, samples, threshold, centre_threshold=None: (14.0, {14.0: DetectionMetrics(0, 0, 0)}))
+    config = dataclasses.replace(TINY, epochs=8, patience=6, validation_fraction=0.5)
+    result = training.train(_small_samples(), config, must_beat=1.01)
+    assert result.card["epochs_run"] == 3 and "stopped after 3 epochs" in result.card["stopped"]
+
+
+def test_the_label_tabs_fine_tune_scores_its_epochs_where_it_scores_the_base(tmp_path, monkeypatch):
+    from conftest import write_dataset
+
+    import fruitapp.adapt.tuning as tuning
+    import fruitapp.segment.train as training
+    from fruitapp.adapt.tuning import LabelSession
+    from fruitapp.inputs.datasets import open_dataset
+    from fruitapp.segment.infer import load_model as load
+
+    root = write_dataset(tmp_path / "orchard", trees={"t1": 3, "t2": 3})
+    dataset = open_dataset(root)
+    for tree in ("t1", "t2"):
+        LabelSession(dataset).save(tree, 1, [[11, 24, 5]])
+    seen = {}
+
+    def fake_train(samples, config, **kw):
+        seen.update(threshold=config.score_threshold, must_beat=kw["must_beat"])
+        raise RuntimeError("enough")
+
+    scored = []
+    monkeypatch.setattr(training, "train", fake_train)
+    monkeypatch.setattr(training, "base_f1", lambda model, held, config: scored.append(config.score_threshold) or 0.9)
+    with pytest.raises(RuntimeError, match="enough"):
+        tuning.fine_tune_dataset(dataset, "fast")
+    base_threshold = float(load("fast").card.get("threshold", 0.5))
+    assert seen == {"threshold": base_threshold, "must_beat": 0.9} and scored == [base_threshold]
+
+
 def test_a_refit_trains_the_epochs_chosen_on_held_back_trees_again_on_every_image(monkeypatch):
     import fruitapp.segment.train as training
     from fruitapp.metrics.detection import DetectionMetrics
@@ -297,6 +336,8 @@ def test_the_label_tabs_progress_says_up_front_how_long_training_takes():
     assert "then the final model on every labelled frame" in said[-1][0]
     job._epoch(1, 30, {"epoch": 1, "f1@1.0": 0.81})
     assert said[-1][0].startswith("Epoch 1 of 30, held-back F1 0.81")
+    job._epoch(2, 30, {"epoch": 2, "f1@1.0": 0.77, "base_f1": 0.915})
+    assert said[-1][0].startswith("Epoch 2 of 30, held-back F1 0.77 (the current model: 0.92)")
     job._epoch(13, 20, {"epoch": 13, "final": True})
     job._epoch(14, 20, {"epoch": 14, "final": True})
     assert said[-1][0].startswith("The final model on every labelled frame: epoch 2 of 8; about 45 s left")

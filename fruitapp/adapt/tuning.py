@@ -164,7 +164,6 @@ def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epoch
     from ..segment.infer import SEQUENCE_FRUIT_RADIUS_PX, load_model, model_path, save_model  # lazy: torch is slow to import
     from ..segment.modelcard import model_card_markdown  # lazy: with the training below
     from ..segment.train import TrainConfig, base_f1, seconds_at_most, train  # lazy: torch is slow to import
-    from ..segment.validate import evaluate_samples  # lazy: torch is slow to import
 
     items = labelled_items(dataset.root)
     if len(items) < MIN_LABELLED_FRAMES:
@@ -183,18 +182,19 @@ def fine_tune_dataset(dataset: Dataset, base: str | Path | None = None, *, epoch
     _, held = split_by_group(samples, config.validation_fraction, config.seed)
     before = must_beat = None
     scoring_seconds = 0.0
+    # every epoch is scored as the base is, at the base's calibrated threshold: like with like
+    config = dataclasses.replace(config, score_threshold=float(loaded.card.get("threshold", 0.5)))
     if held:
-        threshold = float(loaded.card.get("threshold", 0.5))
         clock = time.perf_counter()
-        before = evaluate_samples(loaded.model, held, 1.0, threshold=threshold).f1
+        before = must_beat = base_f1(loaded.model, held, config)
         scoring_seconds = time.perf_counter() - clock  # what scoring an epoch costs (the same frames, scale)
-        # as training scores its epochs (at 0.5): scored again only where the card's threshold differs
-        must_beat = before if threshold == 0.5 else base_f1(loaded.model, held, config)
     should_stop = (lambda: stop.is_set()) if stop is not None else None
 
     def report(epoch: int, epochs: int, row: dict) -> None:
         if progress is None:
             return
+        if before is not None:
+            row = {**row, "base_f1": round(before, 4)}
         if "step_seconds" in row:
             row = {**row, "at_most_seconds": round(seconds_at_most(config, row["step_seconds"], scoring_seconds), 1),
                    "refit": bool(held) and config.refit, "steps_per_epoch": config.steps_per_epoch}
@@ -317,6 +317,9 @@ class FineTuneJob:
         left = elapsed / epoch * (epochs - epoch)
         f1 = next((v for k, v in row.items() if k.startswith("f1@")), None)
         score = f", held-back F1 {f1:.2f}" if f1 is not None else ""
+        if f1 is not None and row.get("base_f1") is not None:
+            # beside the model it must pass: training stops once it cannot (segment.train's must_beat)
+            score += f" (the current model: {row['base_f1']:.2f})"
         self.on_progress(f"Epoch {epoch} of {epochs}{score}; about {_duration(left)} left "
                          "(it may stop early), then a short calibration.", epoch / epochs)
 

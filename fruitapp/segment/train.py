@@ -207,7 +207,8 @@ def _score(run: _Run, val_set: Sequence[Sample], config: TrainConfig, epoch: int
     """The epoch's row (loss, F1 / P / R at each validation scale); the best epoch kept."""
     row: dict[str, Any] = {"epoch": epoch, "loss": round(float(np.mean(losses)), 4)}
     if val_set:
-        scores = {scale: evaluate_samples(run.model, val_set, scale) for scale in config.eval_scales}
+        scores = {scale: evaluate_samples(run.model, val_set, scale, threshold=config.score_threshold)
+                  for scale in config.eval_scales}
         for scale, m in scores.items():
             row[f"f1@{scale}"] = round(m.f1, 4)
             row[f"p@{scale}"] = round(m.precision, 3)
@@ -230,7 +231,7 @@ def _stop(run: _Run, epoch: int, config: TrainConfig, must_beat: float | None, h
     if epoch - max(run.best_epoch, (3 * config.epochs) // 4) >= config.patience:
         log.info("early stop: no better validation F1 for %d epochs", config.patience)
         return ""
-    if must_beat is not None and held_back and epoch >= config.patience and run.best_score < must_beat:
+    if must_beat is not None and held_back and epoch >= _base_patience(config) and run.best_score < must_beat:
         # a fine-tune that has not come up to its base in this many epochs would only cost more
         # time to be thrown away (the Label tab keeps the base when the new one scores lower)
         stopped = (f"stopped after {epoch} epochs: the held-back F1 reached {run.best_score:.3f}, never the "
@@ -238,6 +239,12 @@ def _stop(run: _Run, epoch: int, config: TrainConfig, must_beat: float | None, h
         log.info("early stop: %s", stopped)
         return stopped
     return None
+
+
+def _base_patience(config: TrainConfig) -> int:
+    """The epochs a fine-tune gets to come up to its base: ``patience``, but at most a third of a short
+    run's epochs (8 epochs that never passed the base all ran with a patience of 6)."""
+    return max(2, min(config.patience, math.ceil(config.epochs / 3)))
 
 
 def _keep(run: _Run, epoch: int, checkpoint: Path, made_with: str) -> None:
@@ -399,9 +406,10 @@ def refit_scores(model: SegmentationNet, held: Sequence[Sample], config: TrainCo
 
 
 def base_f1(model: SegmentationNet, held: Sequence[Sample], config: TrainConfig) -> float:
-    """A base model's F1 on the held-back images as training scores its epochs (threshold 0.5, the
-    mean over ``eval_scales``): what a fine-tune must pass to be worth keeping."""
-    return float(np.mean([evaluate_samples(model, held, scale).f1 for scale in config.eval_scales]))
+    """A base model's F1 on the held-back images as training scores its epochs (at ``score_threshold``,
+    the mean over ``eval_scales``): what a fine-tune must pass to be worth keeping."""
+    return float(np.mean([evaluate_samples(model, held, scale, threshold=config.score_threshold).f1
+                          for scale in config.eval_scales]))
 
 
 def train_to_file(items: Sequence[LabelledImage], out: Path, config: TrainConfig, *, base_model: Path | None = None,
@@ -422,7 +430,10 @@ def train_to_file(items: Sequence[LabelledImage], out: Path, config: TrainConfig
     must_beat = None
     if beat_base and base_model is not None:
         _, held = split_by_group(samples, config.validation_fraction, config.seed)  # the split train() makes
-        must_beat = base_f1(load_model(base_model).model, held, config) if held else None
+        base = load_model(base_model)
+        # the epochs are scored where the base is: at its own calibrated threshold
+        config = dataclasses.replace(config, score_threshold=float(base.card.get("threshold", 0.5)))
+        must_beat = base_f1(base.model, held, config) if held else None
     result = train(samples, config, base_model=base_model, progress=progress, checkpoint=checkpoint, resume=resume,
                    must_beat=must_beat)
     card = dict(result.card, data=data_note)

@@ -78,6 +78,11 @@ class TrainConfig:
     choosing model on those images (which it learnt) is discarded. Off by default: on pears it did not
     pay (10 tiles: discarded, +41% time; 30 tiles: held-out F1 0.599 against 0.592, +54% time;
     `python -m bench finetune --compare-refit`, 2026-12-22)."""
+    score_threshold: float = 0.5
+    """The probability threshold each epoch is scored at on the held-back images (a new model's own is
+    calibrated only at the end). A fine-tune scores at its base model's calibrated threshold, where the
+    base is scored too: a base at 0.8 scored at 0.5 looked weaker than it is, and a fine-tune that could
+    not pass it ran all its epochs."""
     patience: int = 8
     """Stop after this many epochs without a better validation F1 (counted in the last quarter)."""
     eval_scales: tuple[float, ...] = (1.0, 0.45)
