@@ -103,7 +103,7 @@ def test_label_fine_tune_and_recount_in_the_browser(tmp_path, rendered_orchard):
             assert kept in [s.read_text().count("<circle") for s in svgs]
 
             # a short fine-tune from the page, then count with the new model
-            epochs = page.locator(".widget-inline-hbox:has-text('Epochs') input").first
+            epochs = page.locator(".widget-inline-hbox:has-text('Training passes') input").first
             epochs.fill("1")
             epochs.press("Enter")
             page.get_by_role("button", name="Fine-tune").click()

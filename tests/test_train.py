@@ -335,9 +335,9 @@ def test_the_label_tabs_progress_says_up_front_how_long_training_takes():
     assert "at most 4 min 22 s for 30 epochs" in said[-1][0] and "0.25 s a step" in said[-1][0]
     assert "then the final model on every labelled frame" in said[-1][0]
     job._epoch(1, 30, {"epoch": 1, "f1@1.0": 0.81})
-    assert said[-1][0].startswith("Epoch 1 of 30, held-back F1 0.81")
+    assert said[-1][0].startswith("Epoch 1 of 30, score on the frames kept back 0.81")
     job._epoch(2, 30, {"epoch": 2, "f1@1.0": 0.77, "base_f1": 0.915})
-    assert said[-1][0].startswith("Epoch 2 of 30, held-back F1 0.77 (the current model: 0.92)")
+    assert said[-1][0].startswith("Epoch 2 of 30, score on the frames kept back 0.77 (the current model: 0.92)")
     job._epoch(13, 20, {"epoch": 13, "final": True})
     job._epoch(14, 20, {"epoch": 14, "final": True})
     assert said[-1][0].startswith("The final model on every labelled frame: epoch 2 of 8; about 45 s left")

@@ -316,7 +316,8 @@ class FineTuneJob:
             return
         left = elapsed / epoch * (epochs - epoch)
         f1 = next((v for k, v in row.items() if k.startswith("f1@")), None)
-        score = f", held-back F1 {f1:.2f}" if f1 is not None else ""
+        # F1 on the held-back frames: how well it finds the fruit a person marked there (1 = all, no extras)
+        score = f", score on the frames kept back {f1:.2f}" if f1 is not None else ""
         if f1 is not None and row.get("base_f1") is not None:
             # beside the model it must pass: training stops once it cannot (segment.train's must_beat)
             score += f" (the current model: {row['base_f1']:.2f})"

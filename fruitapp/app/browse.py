@@ -109,7 +109,7 @@ def describe(dataset: Dataset) -> list[TreeRow]:
         opened = s.open()
         frames = len(opened)
         problem = _unreadable(opened)
-        camera = (f"{s.camera.width}x{s.camera.height}, f={s.camera.fx:.0f}px" if s.camera
+        camera = (f"{s.camera.width}x{s.camera.height}, focal length {s.camera.fx:.0f} px" if s.camera
                   else "none (a guess from the image size will be used)")
         source = "video" if s.is_video else "frames/"
         if not s.is_row:

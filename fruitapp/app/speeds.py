@@ -27,7 +27,7 @@ class Speed:
 
 SPEEDS: dict[str, Speed] = {s.name: s for s in (
     Speed("accurate", "Accurate (3D model from every frame)", "default",
-          "every frame goes into the 3D model (structure from motion): the counts measured in the project's benchmarks"),
+          "every frame goes into the 3D model (structure from motion, SfM): the counts measured in the project's benchmarks"),
     Speed("realtime", "Real time (3D model from keyframes)", "realtime",
           "the 3D model from keyframes, the frames between and beyond them registered to it, a quicker scale "
           "search and the network in native bfloat16 where the CPU has it, else 8-bit integers (fruitapp count "

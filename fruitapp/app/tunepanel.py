@@ -24,9 +24,9 @@ class TunePanel:
         self.job = None
         number = dict(style={"description_width": "initial"})
         self.base_picker = w.Dropdown(description="Start from", options=[], layout=w.Layout(width="330px"), **number)
-        self.epochs = w.BoundedIntText(value=_default_epochs(), min=1, max=200, description="Epochs",
-                                       tooltip="training passes; fewer are faster, the default is chosen on "
-                                       "held-out trees", layout=w.Layout(width="140px"), **number)
+        self.epochs = w.BoundedIntText(value=_default_epochs(), min=1, max=200, description="Training passes",
+                                       tooltip="epochs: passes over the labelled frames; fewer are faster, the "
+                                       "default is chosen on held-out trees", layout=w.Layout(width="190px"), **number)
         self.tune_button = w.Button(description="Fine-tune", icon="graduation-cap", button_style="success",
                                     tooltip="train the model on the labelled frames, then count the dataset with it")
         self.tune_cancel = w.Button(description="Cancel", icon="stop", disabled=True,

@@ -77,7 +77,7 @@ RULES: tuple[Rule, ...] = (
     Rule("size_max", "Largest size kept (x the average fruit)", "largest size kept",
          "Larger blobs are not one fruit: tags, clusters of leaves.", unit="x the average fruit",
          low=0.0, high=5.0, step=0.05, fit=(2.5, 4.0)),
-    Rule("depth_factor", "Fruit from the row behind: farther than this x the row's distance", "row-behind depth",
+    Rule("depth_factor", "Fruit of the row behind: farther than this many times the row you film", "row-behind depth",
          "Fruit this much farther than the row you film belong to the next row.", unit="x the row's distance",
          low=1.0, high=3.0, step=0.05, fit=(1.3, 1.5, 1.8, 2.2),
          phrase="row behind past {depth_factor:g} x {depth_rule_said}"),
@@ -95,7 +95,7 @@ RULES: tuple[Rule, ...] = (
          "times the fruit's radius of where they were seen; 0 = off. Either rule makes a duplicate.",
          unit="x the fruit's radius", low=0.0, high=1.0, step=0.05,
          phrase="found again within {duplicate_reprojection:g} x its radius in the images"),
-    Rule("merge_tracks", "Count fruit, not tracks (the tracks of one fruit joined)", "count fruit, not tracks",
+    Rule("merge_tracks", "Count each fruit once, however often it was lost and found", "each fruit once",
          "Join the tracks of one fruit (pieces cut by a leaf, the fruit lost and found again) and count the fruit "
          "once; no: every track counts (paper).",
          choices={True: "yes", False: "no: tracks counted, as in the paper"}, phrase="{merge_tracks_said}"),

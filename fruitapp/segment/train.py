@@ -234,7 +234,8 @@ def _stop(run: _Run, epoch: int, config: TrainConfig, must_beat: float | None, h
     if must_beat is not None and held_back and epoch >= _base_patience(config) and run.best_score < must_beat:
         # a fine-tune that has not come up to its base in this many epochs would only cost more
         # time to be thrown away (the Label tab keeps the base when the new one scores lower)
-        stopped = (f"stopped after {epoch} epochs: the held-back F1 reached {run.best_score:.3f}, never the "
+        stopped = (f"stopped after {epoch} epochs: its score on the held-back images (F1) reached "
+                   f"{run.best_score:.3f}, never the "
                    f"base model's {must_beat:.3f}")
         log.info("early stop: %s", stopped)
         return stopped
