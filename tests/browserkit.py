@@ -123,3 +123,21 @@ def count_fruit(page, timeout: int = 240_000) -> None:
                   " b.dataset.earlier = '1'; })")
     page.get_by_role("button", name="Count fruit").click()
     page.locator("b:not([data-earlier])").filter(has_text=re.compile(r"^Counted\.$")).first.wait_for(timeout=timeout)
+
+
+PAGE_LIMIT_MS = 600_000
+"""How long a browser test waits for the page to reach a state before it gives up: a guard against a
+hung page, not a pace. On a loaded machine a kernel took over 90 s to draw the page; the waits end as
+soon as the page shows the state (or an error, which fails the test at once with its words)."""
+
+
+def wait_for_page_state(page, text: str, limit_ms: int = PAGE_LIMIT_MS, exact: bool = False) -> None:
+    """Wait until the page shows ``text``; an error the page shows in red first fails the test with it."""
+    found = page.wait_for_function(
+        "([text, exact]) => { const b = document.body ? document.body.innerText : '';"
+        " const bad = [...document.querySelectorAll('.fruitapp p.bad')].map(e => e.innerText).join(' ');"
+        " if (exact ? b.split('\\n').some(l => l.trim() === text) : b.includes(text)) return 'ok';"
+        " return bad ? 'error: ' + bad : null; }", arg=[text, exact], timeout=limit_ms)
+    said = found.json_value()
+    if said != "ok":
+        raise AssertionError(f"waiting for {text!r}, the page said {said}")

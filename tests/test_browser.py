@@ -18,7 +18,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from browserkit import ARGS, CHROMIUM, offline_route, serve_dashboard, shoot_map, type_caliper_mean
+from browserkit import (
+    ARGS,
+    CHROMIUM,
+    offline_route,
+    serve_dashboard,
+    shoot_map,
+    type_caliper_mean,
+    wait_for_page_state,
+)
 
 pytestmark = pytest.mark.browser
 
@@ -139,7 +147,7 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             context.route("**/*", offline_route(outside))
             page = context.new_page()
             page.goto(url, timeout=90_000)
-            page.get_by_text("fruitapp: fruit counts per tree").wait_for(timeout=90_000)
+            wait_for_page_state(page, "fruitapp: fruit counts per tree")
             page.get_by_text("Not counted yet").wait_for(timeout=30_000)
             page.get_by_role("button", name="Count fruit").click()
             page.locator("table.fruitapp-summary").wait_for(timeout=240_000)
@@ -254,7 +262,7 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             page.locator("select").first.select_option(label="small orchard")
             page.get_by_text("Opened the saved counts").wait_for(timeout=60_000)
             page.reload(timeout=90_000)  # a user reloading: the run reopens with its charts drawn
-            page.get_by_text("Opened the saved counts").wait_for(timeout=90_000)
+            wait_for_page_state(page, "Opened the saved counts")
             page.wait_for_function(f"() => ({PLOTTED_POINTS})().some(n => n > 0)", timeout=30_000)
             page.wait_for_timeout(1000)
             _bars_match_the_table(page)

@@ -11,7 +11,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from browserkit import CHROMIUM, open_dashboard, serve_dashboard
+from browserkit import CHROMIUM, open_dashboard, serve_dashboard, wait_for_page_state
 
 pytestmark = pytest.mark.browser
 
@@ -60,7 +60,7 @@ def test_label_fine_tune_and_recount_in_the_browser(tmp_path, rendered_orchard):
     with serve_dashboard(data, tmp_path) as (url, _runs, _pid), sync_playwright() as p:
         browser, context, page = open_dashboard(p, url, outside)
         try:
-            page.get_by_text("Not counted yet").wait_for(timeout=90_000)
+            wait_for_page_state(page, "Not counted yet")
             page.get_by_role("button", name="Count fruit").click()
             page.get_by_text("Counted.", exact=True).wait_for(timeout=240_000)
             page.wait_for_function(f"() => ({TABLE})() !== null", timeout=30_000)

@@ -11,7 +11,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from browserkit import CHROMIUM, open_dashboard, serve_dashboard, shoot_map
+from browserkit import CHROMIUM, open_dashboard, serve_dashboard, shoot_map, wait_for_page_state
 
 pytestmark = pytest.mark.browser
 
@@ -35,7 +35,7 @@ def test_a_row_opened_and_shown_in_the_browser(tmp_path, rendered_row, counted_r
     with serve_dashboard(rendered_row.parent, tmp_path) as (url, _runs, _pid), sync_playwright() as p:
         browser, context, page = open_dashboard(p, url, outside)
         try:
-            page.get_by_text("Opened the saved counts of this dataset.").wait_for(timeout=90_000)
+            wait_for_page_state(page, "Opened the saved counts of this dataset.")
             page.get_by_role("tab", name="Dataset").click()
             listed = page.locator("table.fruitapp-trees")
             listed.wait_for(timeout=30_000)

@@ -17,7 +17,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from browserkit import CHROMIUM, count_fruit, open_dashboard, serve_dashboard, type_caliper_mean
+from browserkit import CHROMIUM, count_fruit, open_dashboard, serve_dashboard, type_caliper_mean, wait_for_page_state
 
 pytestmark = pytest.mark.browser
 
@@ -187,7 +187,7 @@ def test_no_stale_number_on_any_tab_through_a_random_walk(tmp_path, rendered_orc
     with serve_dashboard(data, tmp_path) as (url, _runs, _pid), sync_playwright() as p:
         browser, context, page = open_dashboard(p, url, outside)
         try:
-            page.get_by_text("fruitapp: fruit counts per tree").wait_for(timeout=90_000)
+            wait_for_page_state(page, "fruitapp: fruit counts per tree")
             _settled(page)
             saved["a small orchard"] = _check_every_tab(page, trees, True, "the first load")
             for k in range(STEPS):
@@ -203,7 +203,7 @@ def test_no_stale_number_on_any_tab_through_a_random_walk(tmp_path, rendered_orc
                     move = f"open {target}"
                 elif move == "reload":
                     page.reload(timeout=90_000)
-                    page.get_by_text("fruitapp: fruit counts per tree").wait_for(timeout=90_000)
+                    wait_for_page_state(page, "fruitapp: fruit counts per tree")
                     _settled(page)
                 elif move == "count":
                     _tab(page, "Counts")
