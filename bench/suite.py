@@ -25,6 +25,7 @@ from pathlib import Path
 from bench.common import (
     ACCURATE_MODEL,
     APPLES,
+    APPLES_CENTRES_MODEL,
     APPLES_MODEL,
     CENTRES_MODEL,
     DEMO,
@@ -308,7 +309,7 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
     return [
         ("segment", "segment", [fast, "--max-side", "1280"], "shared"),
         ("models", "models", [fast, accurate, _rel(APPLES_MODEL)], "shared"),
-        ("fruit_by", "fruit_by", [fast, _rel(CENTRES_MODEL)], "shared"),
+        ("fruit_by", "fruit_by", [fast, _rel(CENTRES_MODEL), _rel(APPLES_MODEL), _rel(APPLES_CENTRES_MODEL)], "shared"),
         ("misses", "misses", [fast], "shared"),
         ("misses_accurate", "misses", [accurate], "shared"),
         ("detect_scale", "detect_scale", ["--enlarge"], "shared"),

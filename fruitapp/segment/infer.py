@@ -48,10 +48,13 @@ NAMED_MODELS = {
     # orchards with more misses (day -17.3% against -13.6%), so it is not the default (docs/BENCHMARKS.md)
     "apples": WEIGHTS / "apples_fcn8s.pt",
     # the fast network with the centre and radius heads (segment.centres), trained on red apples from the
-    # fast model: held-out red F1 0.821 and green 0.670 at the automatic scale against 0.806 and 0.565,
+    # fast model: held-out red F1 0.853 and green 0.701 at the automatic scale against 0.807 and 0.564,
     # but it counts the rendered validation orchards with more mistakes (day 113 and night 32 against 115
     # and 19), so it is not the default (docs/BENCHMARKS.md)
     "centres": WEIGHTS / "apple_centres.pt",
+    # the same, trained on red and green apples from "apples": held-out red F1 0.822 and green 0.729 at the
+    # automatic scale against "apples"' 0.798 and 0.728 (its counts are not measured)
+    "apples-centres": WEIGHTS / "apples_centres.pt",
 }
 """Models shipped with the package, by the name ``segment.model`` / ``--model`` may give instead of a path."""
 
