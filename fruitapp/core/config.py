@@ -303,8 +303,8 @@ class CorrectConfig:
 
     separate_distance: float = 0.0
     """Two groups of tracks placed in 3D farther apart than this x their two radii are two fruit, whatever
-    the image says; 0 = off: the pieces' own landmarks scatter too far (validation day: 1-3 all made more
-    mistakes, 130-138 against 115, the pieces of a fruit kept apart; docs/BENCHMARKS.md)."""
+    the image says; 0 = off: the pieces' own landmarks scatter too far (validation, 1-3: day 130-138 and
+    night 22-31 mistakes against 115 and 19, the pieces of a fruit kept apart; docs/BENCHMARKS.md)."""
 
     def __post_init__(self) -> None:
         _check(self.separate_distance >= 0, "correct.separate_distance", f"must be >= 0, got {self.separate_distance}")
