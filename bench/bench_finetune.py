@@ -87,10 +87,10 @@ def main() -> None:
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | --- |")
     def scores(path: Path):
         loaded = load_model(path)
-        threshold = float(loaded.card.get("threshold", 0.5))
-        return (evaluate_samples(loaded.model, test, 1.0, threshold=threshold),
-                evaluate_samples(loaded.model, test, 0.45, threshold=threshold),
-                evaluate_samples(loaded.model, test, None, threshold=threshold,
+        threshold, centre = float(loaded.card.get("threshold", 0.5)), loaded.card.get("centre_threshold")
+        return (evaluate_samples(loaded.model, test, 1.0, threshold=threshold, centre_threshold=centre),
+                evaluate_samples(loaded.model, test, 0.45, threshold=threshold, centre_threshold=centre),
+                evaluate_samples(loaded.model, test, None, threshold=threshold, centre_threshold=centre,
                                  fruit_radius=loaded.card.get("fruit_radius_px")))
 
     def auto(m) -> str:

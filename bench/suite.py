@@ -144,6 +144,7 @@ GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
         ("finetune", "Fine-tuning the fast model to pears"),
         ("finetune_green", "Fine-tuning the fast model to green apples"),
         ("finetune_apples", "Fine-tuning the red-and-green model to pears"),
+        ("finetune_centres", "Fine-tuning the centres model (fruit as points) to pears"),
         ("finetune_accurate", "Fine-tuning the accurate model to pears"),
         ("finetune_green_accurate", "Fine-tuning the accurate model to green apples"),
     ]),
@@ -377,6 +378,7 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
         ("finetune", "finetune", ["--compare-refit"], "shared"),
         ("finetune_green", "finetune", ["--fruit", "green"], "shared"),
         ("finetune_apples", "finetune", ["--base", _rel(APPLES_MODEL)], "shared"),
+        ("finetune_centres", "finetune", ["--base", _rel(CENTRES_MODEL)], "shared"),
         ("finetune_accurate", "finetune", ["--base", accurate], "shared"),
         ("finetune_green_accurate", "finetune", ["--fruit", "green", "--base", accurate], "shared"),
         ("detectors", "detectors", [], ""),  # last: it reads the results recorded above

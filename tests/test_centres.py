@@ -155,3 +155,24 @@ def test_detect_writes_each_fruits_circle(tmp_path):
     row = coco_results("a.jpg", found)[0]
     assert row["center"] == [20.0, 30.0] and row["radius"] == pytest.approx(10.0)
     json.dumps(row)
+
+
+def test_a_cards_sequence_radius_sets_the_scale_of_sequences_not_of_photos(tmp_path):
+    path = tmp_path / "m.pt"
+    save_model(path, with_centre_heads(FCN8s(width=0.125, stem="strided")),
+               {"fruit_radius_px": 17.0, "sequence_fruit_radius_px": 24.0})
+    segmenter = Segmenter.from_config(SegmentConfig(model=str(path)))
+    assert segmenter.target_radius == 17.0 and segmenter.sequence_target_radius == 24.0
+    given = Segmenter.from_config(SegmentConfig(model=str(path), fruit_radius_px=12.0))
+    assert given.target_radius == given.sequence_target_radius == 12.0  # the user's setting wins for both
+
+
+def test_the_shipped_centre_models_have_heads_and_their_cards_say_how_they_find_fruit():
+    from fruitapp.segment.infer import NAMED_MODELS
+
+    for name in ("centres", "apples-centres"):
+        loaded = load_model(name)
+        assert loaded.model.centres and 0 < loaded.card["centre_threshold"] < 1
+        assert loaded.card["sequence_fruit_radius_px"] == 24.0
+        assert NAMED_MODELS[name].with_suffix(".pt.card.md").is_file()
+    assert not load_model("fast").model.centres  # the default counts by blobs (docs/BENCHMARKS.md)
