@@ -215,6 +215,8 @@ SHIPPED_CHOICES = {
     "fast": "the shipped red-apple model (default)",
     "accurate": "the shipped model with a pretrained encoder",
     "apples": "the shipped model for red and green apples",
+    "centres": "the shipped red-apple model that marks each fruit's centre",
+    "apples-centres": "the shipped red-and-green model that marks each fruit's centre",
 }
 """The shipped models a dataset may count with (``segment.infer.NAMED_MODELS``), as the page names them."""
 
