@@ -92,7 +92,9 @@ class CountsTab(Tab):
                                   layout=w.Layout(width="260px"))
         self.descending = w.ToggleButton(value=False, description="smallest first", icon="sort-amount-asc",
                                          tooltip="press to sort the other way", layout=w.Layout(width="140px"))
-        self.trees_table = w.HTML()
+        # its own horizontal scroll bar, under the table: on a 1024 px screen the columns from "merged tracks" on
+        # were cut, with the only scroll bar at the foot of the long panel
+        self.trees_table = w.HTML(layout=w.Layout(overflow="auto", max_width="100%"))
         self.counts_chart, self.error_chart = figure_widget(), figure_widget()
         self.charts = w.VBox([self.counts_chart, self.error_chart], layout=w.Layout(display="none"))
         self.table_box = w.VBox([w.HBox([self.sort_by, self.descending]), self.trees_table],
