@@ -203,8 +203,8 @@ def test_count_and_recount_through_the_cli_with_a_working_pipeline(dataset, tmp_
     assert "tree1: 1 (uncorrected 1, truth 3)" in out and "L1 3" in out
     assert main(["recount", str(run), "--track-age", "4", "-q"]) == 0
     assert (run / "counts.csv").read_text().splitlines()[1:] == [
-            "tree1,1,1,3,-66.7,0,0,0,0,0,,,,,,4,0.4,4.0,1.5,near_cluster,1.0,0.35,yes,6,1.5,1.4,",
-            "tree2,0,0,2,-100.0,0,0,0,0,0,,,,,,4,0.4,4.0,1.5,near_cluster,1.0,0.35,yes,6,1.5,1.4,"]
+            "tree1,1,1,3,-66.7,0,0,0,0,0,,,,,,4,0.4,4.0,1.5,near_cluster,1.0,0.35,yes,6,1.5,1.4,0.0,",
+            "tree2,0,0,2,-100.0,0,0,0,0,0,,,,,,4,0.4,4.0,1.5,near_cluster,1.0,0.35,yes,6,1.5,1.4,0.0,"]
 
 
 def test_count_overlaps_trees_unless_told_not_to(dataset, tmp_path, monkeypatch, capsys):
