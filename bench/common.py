@@ -35,6 +35,7 @@ ACCURATE_MODEL = WEIGHTS / "apple_lite0.pt"
 APPLES_MODEL = WEIGHTS / "apples_fcn8s.pt"
 CENTRES_MODEL = WEIGHTS / "apple_centres.pt"
 APPLES_CENTRES_MODEL = WEIGHTS / "apples_centres.pt"
+ACCURATE_CENTRES_MODEL = WEIGHTS / "apple_lite0_centres.pt"
 RESULTS = REPO / "docs" / "benchmarks"
 """One Markdown file per benchmark result, written when the benchmark runs (``write_result``)."""
 TEST_TREES = 10

@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 
 from bench.common import (
+    ACCURATE_CENTRES_MODEL,
     ACCURATE_MODEL,
     APPLES,
     APPLES_CENTRES_MODEL,
@@ -65,6 +66,7 @@ GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
                              "--teacher accurate --epochs 30 --learning-rate 1e-3 --half --out /tmp/student/student.pt` "
                              "(10 min)"),
         ("fruit_by", "Blobs against centres: each model's fruit read three ways from one network pass"),
+        ("fruit_by_accurate", "Blobs against centres: the pretrained-encoder models"),
         ("misses", "Where the fast model's misses come from"),
         ("misses_accurate", "Where the accurate model's misses come from"),
         ("detect_scale", "`fruitapp detect` on photos of any resolution"),
@@ -314,6 +316,7 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
         ("segment", "segment", [fast, "--max-side", "1280"], "shared"),
         ("models", "models", [fast, accurate, _rel(APPLES_MODEL)], "shared"),
         ("fruit_by", "fruit_by", [fast, _rel(CENTRES_MODEL), _rel(APPLES_MODEL), _rel(APPLES_CENTRES_MODEL)], "shared"),
+        ("fruit_by_accurate", "fruit_by", [accurate, _rel(ACCURATE_CENTRES_MODEL), "--no-speed"], "shared"),
         ("misses", "misses", [fast], "shared"),
         ("misses_accurate", "misses", [accurate], "shared"),
         ("detect_scale", "detect_scale", ["--enlarge"], "shared"),

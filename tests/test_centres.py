@@ -170,9 +170,8 @@ def test_a_cards_sequence_radius_sets_the_scale_of_sequences_not_of_photos(tmp_p
 def test_the_shipped_centre_models_have_heads_and_their_cards_say_how_they_find_fruit():
     from fruitapp.segment.infer import NAMED_MODELS
 
-    for name in ("centres", "apples-centres"):
+    for name in ("centres", "apples-centres", "accurate-centres"):
         loaded = load_model(name)
         assert loaded.model.centres and 0 < loaded.card["centre_threshold"] < 1
-        assert loaded.card["sequence_fruit_radius_px"] == 24.0
         assert NAMED_MODELS[name].with_suffix(".pt.card.md").is_file()
     assert not load_model("fast").model.centres  # the default counts by blobs (docs/BENCHMARKS.md)

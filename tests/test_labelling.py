@@ -192,8 +192,9 @@ def test_the_label_tab_suggests_edits_and_saves_frames(tmp_path):
     assert "Labelled: <b>2</b> frames of 2 trees" in tab.label_summary.value and not tab.tune.tune_button.disabled
     tab.go(0)  # back to the first: its saved labels, not the model's guesses
     assert [c["state"] for c in tab.annotator.circles] == ["label"] and not tab.dirty
-    assert [label for label, _ in tab.tune.model_picker.options][-5:] == [
+    assert [label for label, _ in tab.tune.model_picker.options][-6:] == [
         "fast: the shipped red-apple model (default)", "accurate: the shipped model with a pretrained encoder",
         "apples: the shipped model for red and green apples",
         "centres: the shipped red-apple model that marks each fruit's centre",
-        "apples-centres: the shipped red-and-green model that marks each fruit's centre"]
+        "apples-centres: the shipped red-and-green model that marks each fruit's centre",
+        "accurate-centres: the shipped pretrained-encoder model that marks each fruit's centre"]

@@ -217,6 +217,7 @@ SHIPPED_CHOICES = {
     "apples": "the shipped model for red and green apples",
     "centres": "the shipped red-apple model that marks each fruit's centre",
     "apples-centres": "the shipped red-and-green model that marks each fruit's centre",
+    "accurate-centres": "the shipped pretrained-encoder model that marks each fruit's centre",
 }
 """The shipped models a dataset may count with (``segment.infer.NAMED_MODELS``), as the page names them."""
 
