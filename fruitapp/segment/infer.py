@@ -56,7 +56,7 @@ NAMED_MODELS = {
     # automatic scale against "apples"' 0.798 and 0.728 (its counts are not measured)
     "apples-centres": WEIGHTS / "apples_centres.pt",
     # the accurate network with the heads, trained from "accurate" on red and green apples: held-out red F1
-    # 0.852 and green 0.815 at the automatic scale against "accurate"'s 0.811 and 0.801 (counts not measured)
+    # 0.852 and green 0.815 at the automatic scale against "accurate"'s 0.817 and 0.803 (counts not measured)
     "accurate-centres": WEIGHTS / "apple_lite0_centres.pt",
 }
 """Models shipped with the package, by the name ``segment.model`` / ``--model`` may give instead of a path."""
