@@ -55,8 +55,8 @@ CSS = """<style>
 .fruitapp .widget-button, .fruitapp .widget-toggle-button {flex-shrink:0; min-width:max-content}
 .fruitapp .fruitapp-buttons {flex-wrap:wrap; row-gap:4px}
 /* The frame player's stop button sent the view back to frame 1, losing the frame a grower paused on:
-   play and pause are kept (the Play widget's buttons: play, pause, stop, repeat). */
-.fruitapp .fruitapp-play button:nth-child(3) {display:none}
+   play/pause is kept (ipywidgets 8's Play: a play/pause button, then stop, then repeat). */
+.fruitapp .fruitapp-play button:has(i.fa-stop), .fruitapp .fruitapp-play button:nth-child(2) {display:none}
 </style>"""
 
 
