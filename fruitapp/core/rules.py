@@ -167,6 +167,8 @@ def rules_phrase(correct: CorrectConfig, ages_used: tuple[int, ...] = ()) -> str
             continue  # said only where it acts
         if rule.name == "together_extent" and not correct.merge_tracks:
             continue
+        if rule.name == "separate_distance" and (not correct.merge_tracks or not correct.separate_distance):
+            continue  # off (0): said only where it acts
         parts.append(rule.phrase.format(**values))
     return ", ".join(parts).replace(", and ", " and ")
 
