@@ -20,7 +20,8 @@ def model_card_markdown(card: dict[str, Any]) -> str:
              f"- Training images: {card['train_images']} from groups {', '.join(card['train_groups'])}",
              f"- Validation images: {card['validation_images']} from groups "
              f"{', '.join(card['validation_groups']) or '(none)'} (split by tree, never by tile)",
-             f"- Best epoch: {card['best_epoch']} of {card['epochs_run']} run; training time {card['seconds']} s",
+             f"- Best epoch: {card['best_epoch']} of {card['epochs_run']} run; training time {card['seconds']} s"
+             + (f" on the {card['trained_on']}" if card.get("trained_on") else ""),
              *([f"- Final model: trained again on all {card['refit']['images']} images (the validation ones "
                 f"included) for the {card['refit']['epochs']} epochs chosen on validation; the validation scores "
                 "below are of the run that chose them"] if card.get("refit") else []),

@@ -242,6 +242,14 @@ def _stop(run: _Run, epoch: int, config: TrainConfig, must_beat: float | None, h
     return None
 
 
+def trained_on(config: TrainConfig) -> str:
+    """Where the training ran, in words for the model card: the GPU's name, or the CPU and its threads."""
+    device = resolve_device(config.device)
+    if device.type == "cuda":
+        return f"GPU ({torch.cuda.get_device_name(device)})"
+    return f"CPU ({config.threads} threads, no GPU)"
+
+
 def _base_patience(config: TrainConfig) -> int:
     """The epochs a fine-tune gets to come up to its base: ``patience``, but at most a third of a short
     run's epochs (8 epochs that never passed the base all ran with a patience of 6)."""
@@ -273,6 +281,7 @@ def _card(run: _Run, config: TrainConfig, base_model: Path | None, base_card: di
         "validation_images": len(val_set), "validation_groups": sorted({s.group for s in val_set}),
         "best_epoch": run.best_epoch, "epochs_run": len(run.history),
         "seconds": round(time.perf_counter() - run.started, 1),
+        "trained_on": trained_on(config),
         **({"stopped": stopped} if stopped else {}),
         "settings": {k: v for k, v in dataclasses.asdict(config).items()},
         "history": run.history,
