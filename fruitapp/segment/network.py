@@ -83,6 +83,14 @@ def resolve_device(device: str) -> torch.device:
     return torch.device("cuda")
 
 
+def device_words(device: str, threads: int) -> str:
+    """Where work on ``device`` runs, in words for a model card: the GPU's name, or the CPU's threads."""
+    resolved = resolve_device(device)
+    if resolved.type == "cuda":
+        return f"GPU ({torch.cuda.get_device_name(resolved)})"
+    return f"CPU ({threads} threads, no GPU)"
+
+
 def resolve_precision(precision: str) -> str:
     """``"auto"`` -> ``"bfloat16"`` where oneDNN runs bfloat16 natively on this CPU, else ``"float32"``;
     ``"fastest"`` -> ``"bfloat16"`` there, else ``"int8"``; ``"int8"`` -> ``"float32"`` where torch

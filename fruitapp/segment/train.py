@@ -40,7 +40,7 @@ from .labels import LabelledImage
 from .lite import IMAGENET_ATTRIBUTION, LiteFCN8s
 from .model import FCN8s, SegmentationNet, with_centre_heads
 from .modelcard import TILE_FRAME_SCALE, model_card_markdown
-from .network import resolve_device, resolve_precision
+from .network import device_words, resolve_device, resolve_precision
 from .samples import FRAME_LONG_SIDE, Sample, load_samples, split_by_group
 from .teacher import teacher_maps
 from .trainconfig import ENCODER, TrainConfig
@@ -242,14 +242,6 @@ def _stop(run: _Run, epoch: int, config: TrainConfig, must_beat: float | None, h
     return None
 
 
-def trained_on(config: TrainConfig) -> str:
-    """Where the training ran, in words for the model card: the GPU's name, or the CPU and its threads."""
-    device = resolve_device(config.device)
-    if device.type == "cuda":
-        return f"GPU ({torch.cuda.get_device_name(device)})"
-    return f"CPU ({config.threads} threads, no GPU)"
-
-
 def _base_patience(config: TrainConfig) -> int:
     """The epochs a fine-tune gets to come up to its base: ``patience``, but at most a third of a short
     run's epochs (8 epochs that never passed the base all ran with a patience of 6)."""
@@ -281,7 +273,7 @@ def _card(run: _Run, config: TrainConfig, base_model: Path | None, base_card: di
         "validation_images": len(val_set), "validation_groups": sorted({s.group for s in val_set}),
         "best_epoch": run.best_epoch, "epochs_run": len(run.history),
         "seconds": round(time.perf_counter() - run.started, 1),
-        "trained_on": trained_on(config),
+        "trained_on": device_words(config.device, config.threads),
         **({"stopped": stopped} if stopped else {}),
         "settings": {k: v for k, v in dataclasses.asdict(config).items()},
         "history": run.history,
