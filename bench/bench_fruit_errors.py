@@ -5,7 +5,7 @@ the true fruit missed, by cause (only in tracks too short to count, rejected by 
 another fruit's count, never tracked).
 
     python -m bench fruit_errors [--work DIR] [--presets day night] [--seeds 21 22] [--trees 4]
-        [--frames 40] [--size 800x600] [--kind trees|hard|row] [--rules default|paper] [--set NAME=VALUE ...]
+        [--frames 40] [--size 800x600] [--kind trees|hard|row|dense] [--rules default|paper] [--set NAME=VALUE ...]
         [--try "NAME=VALUE ..." ...] [--model PATH] [--segment NAME=VALUE ...]
 
 ``--try`` (repeatable) adds a row per preset for each set of changed rules, beside the rules as
@@ -14,7 +14,8 @@ counted things that are no fruit of the truth or of another tree) summed in the 
 
 ``--kind hard`` renders denser foliage of smaller leaves (more fruit cut in two and hidden for
 longer) passed at a faster walk (fewer frames for the same pass); ``--kind row`` one pass past
-``--trees`` trees with trees.csv, each tree judged against its own fruit. The renders and their
+``--trees`` trees with trees.csv, each tree judged against its own fruit; ``--kind dense`` heavy trees
+of 200-260 fruit in clusters of touching neighbours, at 1280x960. The renders and their
 stages are kept under ``--work``: a second call only re-counts. ``--model`` counts with another
 segmentation model, ``--segment`` with segmentation settings changed (their runs kept apart, named
 after the model's file and the settings). The settings were chosen on seeds 11-12
@@ -29,7 +30,7 @@ from pathlib import Path
 
 from bench.common import changed, size
 from fruitapp.core.config import PRESETS, CorrectConfig, PipelineConfig, SegmentConfig
-from fruitapp.count.counting import track_fates
+from fruitapp.count.counting import fruit_tracks, track_fates
 from fruitapp.metrics.fruits import SEEN_CLASSES, FruitErrors, fruit_errors, match_observations, peak_visibility
 from fruitapp.metrics.mot import read_mot
 from fruitapp.run.pipeline import count_dataset
@@ -46,11 +47,19 @@ def hard(p):
     return p.replace(clumps=int(p.clumps * 1.8), clump_size=tuple(0.75 * s for s in p.clump_size))
 
 
+def dense(p):
+    """A heavy tree: 200-260 fruit hanging in clusters of touching neighbours (the orchards the
+    project is judged on: denser trees than the sparse presets, at 1280x960)."""
+    return p.replace(fruit_count=(330, 400), fruit_clusters=45)
+
+
 def render(work: Path, preset: str, kind: str, seed: int, trees: int, frames: int, frame_size: str) -> Path:
     width, height = size(frame_size)
     p = synth_preset(preset, width=width, height=height)
     if kind == "hard":
         p, frames = hard(p), max(12, int(frames * 0.7))
+    if kind == "dense":
+        p = dense(p)
     data = work / f"{preset}_{kind}_{frame_size}_{frames}_{trees}_s{seed}"
     if kind == "row":
         render_row_dataset(data, p, trees=trees, frames=frames, seed=seed)
@@ -66,7 +75,7 @@ def judge(data: Path, run: Path, correct: CorrectConfig) -> tuple[FruitErrors, l
     for tree, view in views.items():
         unit = loaded.unit_of[tree]
         sequence = data / unit
-        tracks = loaded.outputs[tree]["tracks"]
+        tracks = fruit_tracks(loaded.outputs[tree]).tracks
         mot = read_mot(sequence / "gt" / "mot_gt.txt")
         observations = match_observations(tracks, mot, loaded.config.input.frame_step)
         fates = track_fates(tracks, view)
@@ -111,8 +120,8 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, nargs="+", default=[21, 22])
     parser.add_argument("--trees", type=int, default=4)
     parser.add_argument("--frames", type=int, default=40)
-    parser.add_argument("--size", default="800x600")
-    parser.add_argument("--kind", choices=["trees", "hard", "row"], default="trees")
+    parser.add_argument("--size", help="frame size (default 800x600; 1280x960 for --kind dense)")
+    parser.add_argument("--kind", choices=["trees", "hard", "row", "dense"], default="trees")
     parser.add_argument("--rules", choices=sorted(PRESETS), default="default",
                         help="the preset whose counting rules judge (the stages are the default's)")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a counting rule changed")
@@ -122,6 +131,7 @@ def main() -> None:
     parser.add_argument("--segment", action="append", default=[], metavar="NAME=VALUE",
                         help="a segmentation setting changed (its stages run apart from the default's)")
     args = parser.parse_args()
+    args.size = args.size or ("1280x960" if args.kind == "dense" else "800x600")
     segment = changed(SegmentConfig(model=str(args.model.resolve())) if args.model else SegmentConfig(), args.segment)
     config = PipelineConfig(segment=segment) if segment != SegmentConfig() else None
     run_suffix = (f"_{args.model.stem}" if args.model else "") + "".join(

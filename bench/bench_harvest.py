@@ -26,6 +26,7 @@ import numpy as np
 
 from fruitapp.core.config import HarvestConfig
 from fruitapp.core.types import Reason
+from fruitapp.count.counting import fruit_tracks
 from fruitapp.count.harvest import SOURCE_CALIPER_TREE, harvest, sphere_grams
 from fruitapp.run.session import LoadedRun
 
@@ -91,7 +92,7 @@ def main() -> None:
             truth_mm = np.array([2000 * float(f["radius"]) for f in counted_truth])
             truth_kg = float(sphere_grams(truth_mm, HarvestConfig().density_g_cm3).sum() / 1000)
             sample = rng.choice([2000 * float(f["radius"]) for f in own], size=min(args.sample, len(own)), replace=False)
-            matched = match_tracks(run.outputs[tree]["tracks"], boxes)
+            matched = match_tracks(fruit_tracks(run.outputs[tree]).tracks, boxes)
             correction = view.correction
             placed = (correction.kept & correction.landmarks.localized & np.isfinite(correction.landmarks.sizes)
                       & (correction.landmarks.sizes > 0) & (correction.reasons != Reason.UNLOCALIZED))

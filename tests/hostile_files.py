@@ -263,13 +263,13 @@ def write_cases(root: Path, run: Path | None = None) -> list[Case]:
          "frames change size")
 
     if run is not None:
-        tracks = next((run / "trees").glob("*/tracks.npz"))
+        tracks = next((run / "trees").glob("*/fruit.npz"))  # the tracks a re-count reads
         original = zip_members(tracks)
         huge, deep = npy_header((1 << 31,), "|u1"), npy_header((1 << 40,))
         for id_, name, member, message in (
-                ("npz_unpacking_to_2gib", "tracks.npz of 2 MB unpacking to 2 GiB",
+                ("npz_unpacking_to_2gib", "fruit.npz (the counted tracks) of 2 MB unpacking to 2 GiB",
                  (zipfile.ZIP_DEFLATED, deflated_zeros(huge, 1 << 31), 0, len(huge) + (1 << 31)), "unpack to"),
-                ("npz_shape_2_40", "tracks.npz member declaring shape (2^40,)",
+                ("npz_shape_2_40", "fruit.npz (the counted tracks) member declaring shape (2^40,)",
                  (zipfile.ZIP_STORED, deep + bytes(8), zlib.crc32(deep + bytes(8)), len(deep) + 8),
                  "(1099511627776,)")):
             copy = root / f"run-{id_}"

@@ -10,6 +10,7 @@ import numpy as np
 from bench.common import fit_similarity, label_tracks
 from fruitapp.core.config import CorrectConfig
 from fruitapp.core.types import Reason
+from fruitapp.count.counting import fruit_tracks
 from fruitapp.metrics.mot import read_mot
 from fruitapp.run.session import LoadedRun
 
@@ -53,7 +54,7 @@ def test_the_row_behind_is_rejected_by_depth_and_the_target_row_kept(counted_orc
     views = loaded.count(CorrectConfig(track_age=3))
     on_target = behind = target_rejected = behind_rejected = 0
     for tree, view in views.items():
-        tracks = loaded.outputs[tree]["tracks"]
+        tracks = fruit_tracks(loaded.outputs[tree]).tracks
         labels = label_tracks(tracks.tracks, read_mot(rendered_orchard / tree / "gt" / "mot_gt.txt"))
         for track_id, reason, depth in zip(view.correction.track_ids, view.correction.reasons, view.correction.relative_depths):
             if labels[int(track_id)]:
@@ -74,7 +75,7 @@ def test_what_the_correction_removes_is_mostly_not_this_trees_fruit(counted_orch
     views = loaded.count(CorrectConfig(track_age=2))
     removed = wrong = 0
     for tree, view in views.items():
-        tracks = {t.track_id: t for t in loaded.outputs[tree]["tracks"].tracks}
+        tracks = {t.track_id: t for t in fruit_tracks(loaded.outputs[tree]).tracks.tracks}
         labels = label_tracks(tracks.values(), read_mot(rendered_orchard / tree / "gt" / "mot_gt.txt"))
         kept_fruit = {labels[int(t)] for t, k in zip(view.correction.track_ids, view.correction.kept) if k}
         for track_id, kept in zip(view.correction.track_ids, view.correction.kept):
@@ -109,7 +110,7 @@ def test_a_planted_red_tag_is_rejected_by_size(tmp_path):
     loaded = LoadedRun(tmp_path / "run")
     view = loaded.count(CorrectConfig(track_age=3, size_max=3.5))["tree_01"]
     camera, poses = read_camera(tree / "camera.json"), read_poses(tree / "gt" / "poses.csv")
-    tracks = {t.track_id: t for t in loaded.outputs["tree_01"]["tracks"].tracks}
+    tracks = {t.track_id: t for t in fruit_tracks(loaded.outputs["tree_01"]).tracks.tracks}
     centre = np.array([tag["x"], tag["y"], tag["z"]])
 
     def distance_to_tag(track) -> float:

@@ -64,7 +64,7 @@ def test_export_writes_every_format_and_each_reads_back(counted_with_positions, 
 
     for tree, view in views.items():
         mot = read_mot(out / "mot" / f"{tree}.txt")
-        counted = {t.track_id + 1 for t in controller.loaded.outputs[tree]["tracks"].tracks if t.age >= view.min_age}
+        counted = {t.track_id + 1 for t in controller.tracks(tree).tracks if t.age >= view.min_age}
         assert set(mot[:, 1].astype(int)) == counted
     after = {p.name: p.read_bytes() for p in run.iterdir() if p.is_file()}
     assert after == before  # an export changes nothing in the run

@@ -15,6 +15,7 @@ from scipy.spatial.transform import Rotation
 
 from fruitapp.core.errors import InputError
 from fruitapp.core.types import Landmarks, SequenceTracks, Track, TreeResult
+from fruitapp.count.counting import fruit_tracks
 from fruitapp.count.rows import assign_tracks, row_sections
 from fruitapp.inputs.datasets import open_dataset
 from fruitapp.metrics.tables import counts_csv_text, read_counts
@@ -224,7 +225,7 @@ def test_a_row_is_counted_once_with_one_line_per_tree_and_its_total(counted_row,
     assert "chunks merged into one frame" in sfm.message and sfm.registered.mean() > 0.7
     # every track of the row belongs to one tree at most; the others lie beyond the first and last trees
     ids = [int(t.track_id) for tree in loaded.trees for t in loaded.outputs[tree]["tracks"].tracks]
-    row_tracks = loaded.units["row_01"]["tracks"].tracks
+    row_tracks = fruit_tracks(loaded.units["row_01"]).tracks.tracks
     assert len(ids) == len(set(ids)) and 0.9 * len(row_tracks) <= len(ids) <= len(row_tracks)
     views = loaded.count()
     assert [v.result.corrected for v in views.values()] == [int(r["corrected"]) for r in trees]

@@ -16,7 +16,7 @@ from ..adapt.labelstore import with_dataset_model
 from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig
 from ..core.errors import FruitappError, RunCancelled
 from ..core.progress import ProgressEvent, no_progress
-from ..count.counting import TreeView, track_fates
+from ..count.counting import TreeView, fruit_tracks, track_fates
 from ..count.fit import fit_rules
 from ..inputs.datasets import Dataset, open_dataset
 from ..run.batch import count_trees
@@ -252,9 +252,14 @@ class Controller:
     # -- one tree -----------------------------------------------------------------------------------
 
     def frame_count(self, tree: str) -> int:
+        tracks = self.tracks(tree)
+        return tracks.num_frames if tracks is not None else 0
+
+    def tracks(self, tree: str):
+        """The tracks a counted tree's count counts (``count.fruit_tracks``), or None."""
         if self.loaded is None or tree not in self.loaded.outputs:
-            return 0
-        return self.loaded.outputs[tree]["tracks"].num_frames
+            return None
+        return fruit_tracks(self.loaded.outputs[tree]).tracks
 
     def fates(self, tree: str) -> dict:
         """Every track of a counted tree with its fate at the thresholds in use (``review.TrackFate``)."""
@@ -263,7 +268,7 @@ class Controller:
         view = self.views[tree]
         cached = self._fates.get(tree)
         if cached is None or cached[0] is not view:  # a re-count makes new views: the fates follow
-            cached = self._fates[tree] = (view, track_fates(self.loaded.outputs[tree]["tracks"], view))
+            cached = self._fates[tree] = (view, track_fates(fruit_tracks(self.loaded.outputs[tree]).tracks, view))
         return cached[1]
 
     def provenance_html(self) -> str:
@@ -303,7 +308,7 @@ class Controller:
             return {}
         if tree not in self._crops:
             source = self._source(tree)
-            self._crops[tree] = fruit_crops(self.loaded.outputs[tree]["tracks"],
+            self._crops[tree] = fruit_crops(fruit_tracks(self.loaded.outputs[tree]).tracks,
                                             lambda indices: ((f.index, f.image) for f in source.iter_at(indices)))
         return self._crops[tree]
 

@@ -81,7 +81,7 @@ class TreeViewTab(Tab):
     def show_track(self, track_id: int) -> None:
         """Jump to one fruit's best view and mark it (a fruit clicked in the 3D map)."""
         tree = self.board.selected_tree
-        tracks = self.board.controller.loaded.outputs[tree]["tracks"] if tree else None
+        tracks = self.board.controller.tracks(tree) if tree else None
         view = best_views(tracks).get(int(track_id)) if tracks is not None else None
         if view is None:
             return

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ..core.errors import FruitappError
 from ..inputs.datasets import open_dataset, read_ground_truth
+from ..count.counting import fruit_tracks
 from ..metrics.counts import summarize
 from ..metrics.mot import read_mot, tracking_metrics, tracks_to_rows, write_mot
 from ..metrics.tables import paper_table_markdown, summary_text
@@ -59,7 +60,7 @@ def _tracking_metrics(run) -> dict[str, dict]:
     for tree, outputs in loaded.units.items():
         truth = loaded.dataset / tree / "gt" / "mot_gt.txt"
         if truth.is_file():
-            tracks = outputs["tracks"]
+            tracks = fruit_tracks(outputs).tracks
             out[tree] = tracking_metrics(read_mot(truth), tracks_to_rows(tracks, loaded.config.correct.min_age(tracks)))
     return out
 
@@ -75,7 +76,7 @@ def cmd_export_tracks(args: argparse.Namespace) -> int:
         if tree not in loaded.outputs:
             raise FruitappError(f"{loaded.run.path}: tree {tree!r} is not fully counted in this run; "
                                 "run `fruitapp count` on it first")
-        tracks = loaded.outputs[tree]["tracks"]
+        tracks = fruit_tracks(loaded.outputs[tree]).tracks
         min_age = args.track_age or config.correct.min_age(tracks)
         write_mot(out / tree / "mot.txt", tracks)
         write_mot(out / tree / "mot_counted.txt", tracks, min_age=min_age)

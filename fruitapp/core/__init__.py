@@ -16,7 +16,7 @@ __all__, __getattr__ = public_face(__name__, {
         "atomic_write_text", "load_npz", "npz_damage", "remove_stale_temporaries"),
     "codedheaders": ("BadHeader", "BitReader", "av1_sequence_size"),
     "config": ("CorrectConfig", "HarvestConfig", "PAPER_TRACK_AGE_FRACTION", "PRESETS", "PipelineConfig",
-        "SegmentConfig", "SfmConfig", "TRACK_METHODS", "TrackConfig", "preset"),
+        "FruitConfig", "SegmentConfig", "SfmConfig", "TRACK_METHODS", "TrackConfig", "preset"),
     "errors": ("ConfigError", "FruitappError", "InputError", "RunCancelled", "RunFolderError"),
     "files": ("MAX_MODEL_BYTES", "check_npz", "check_torch_file", "inside", "is_regular", "open_lock", "present",
         "read_bytes", "read_text"),
@@ -27,6 +27,6 @@ __all__, __getattr__ = public_face(__name__, {
         "TqdmProgress", "clock_text", "iterate", "no_progress"),
     "rules": ("BY_NAME", "COLUMNS", "FIT_GRID", "RULES", "Rule", "column_values", "rules_phrase"),
     "schema": ("load", "load_fields"),
-    "types": ("CameraIntrinsics", "Correction", "Detections", "Fate", "Landmarks", "Reason", "SequenceDetections",
+    "types": ("CameraIntrinsics", "Correction", "Detections", "Fate", "FruitTracks", "Landmarks", "Reason", "SequenceDetections",
         "SequenceTracks", "Track", "TrackFate", "TrackState", "TreeResult", "TruthFruit", "fruit_fate"),
 })

@@ -175,6 +175,32 @@ class TrackConfig:
 
 
 @dataclass(frozen=True)
+class FruitConfig:
+    """Tracking in 3D (sfm/aided.py): each placed fruit's landmark projected into the frames of the
+    SfM model and offered to the assignment beside the 2D tracks, once the poses exist."""
+
+    landmark_aid: bool = True
+    """Run the landmark-aided pass; off: the 2D tracks are counted as they are."""
+    reach: float = 0.8
+    """A detection is a landmark's when its centre lies within this many projected radii of it."""
+    gap: int = 8
+    """Frames before and after a fruit's tracks where its landmark is still looked for."""
+    min_seen: int = 4
+    """Frames a track needs to carry its landmark into other frames (shorter ones scatter in depth)."""
+    max_error: float = 0.5
+    """A landmark is carried only when it projects within this many radii of its own track's blobs
+    (median over their frames): a track that switched fruit has no single point."""
+    count_bridged: bool = False
+    """Frames a placed fruit was predicted in, between frames it was seen in, count towards its age."""
+
+    def __post_init__(self) -> None:
+        for key in ("reach", "max_error"):
+            _check(getattr(self, key) > 0, f"fruit.{key}", f"must be > 0, got {getattr(self, key)}")
+        for key in ("gap", "min_seen"):
+            _check(getattr(self, key) >= 0, f"fruit.{key}", f"must be >= 0, got {getattr(self, key)}")
+
+
+@dataclass(frozen=True)
 class SfmConfig:
     """Structure from motion on fruit-focused images (paper, "3D Fruit Localization")."""
 
@@ -373,6 +399,7 @@ class PipelineConfig:
     segment: SegmentConfig = field(default_factory=SegmentConfig)
     track: TrackConfig = field(default_factory=TrackConfig)
     sfm: SfmConfig = field(default_factory=SfmConfig)
+    fruit: FruitConfig = field(default_factory=FruitConfig)
     correct: CorrectConfig = field(default_factory=CorrectConfig)
     harvest: HarvestConfig = field(default_factory=HarvestConfig)
 

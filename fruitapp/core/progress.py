@@ -106,8 +106,9 @@ class StageInfo:
 
 
 STAGES = (StageInfo("detections", 0.41, "finding fruit"), StageInfo("tracks", 0.04, "following fruit"),
-          StageInfo("sfm", 0.54, "building the 3D model", behind=True),
-          StageInfo("landmarks", 0.01, "placing fruit in 3D", behind=True))
+          StageInfo("sfm", 0.53, "building the 3D model", behind=True),
+          StageInfo("landmarks", 0.01, "placing fruit in 3D", behind=True),
+          StageInfo("fruit", 0.01, "following each fruit in 3D", behind=True))
 """The pipeline's stages in order: the one list of their names."""
 STAGE_NAMES = tuple(s.name for s in STAGES)
 STAGE_SHARE = {s.name: s.share for s in STAGES}

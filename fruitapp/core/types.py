@@ -483,6 +483,65 @@ class Landmarks:
         return cls(**{name: arrays[name] for name in cls.FIELDS + cls.PAIR_FIELDS})
 
 
+@dataclass(eq=False)
+class FruitTracks:
+    """A tree's tracks after the landmark-aided pass (sfm/aided.py) with their landmarks: what the count
+    counts. Without that pass (switched off, or no 3D model) the 2D tracks and their landmarks.
+
+    Attributes:
+        tracks, landmarks: the tracks and one landmark per track, in the same order.
+        bridged_ids, bridged_frames: ``(m,)`` int64, the frames a placed fruit's track was predicted
+            in (its landmark projected there, no blob matched), between frames it was seen in; never
+            observations of the track.
+        bridged_centers: ``(m, 2)`` float64 the projected centres; ``bridged_radii``: ``(m,)`` their radii (px).
+        aided: the landmark-aided pass made these tracks.
+        count_bridged: bridged frames count towards a fruit's age (``fruit.count_bridged``).
+        carried: ``(n,)`` bool per track, it carried a landmark its own blobs agree with (seen long
+            enough, projecting onto them): a place in 3D the count can trust to tell two fruit apart.
+    """
+
+    tracks: SequenceTracks
+    landmarks: Landmarks
+    bridged_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    bridged_frames: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    bridged_centers: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    bridged_radii: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    aided: bool = False
+    count_bridged: bool = False
+    carried: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        n = len(self.tracks.tracks)
+        if len(self.landmarks) != n:
+            raise ValueError(f"{len(self.landmarks)} landmarks for {n} tracks")
+        self.carried = _as_array(np.zeros(n, bool) if self.carried is None else self.carried, bool, (n,), "carried")
+        self.bridged_ids = _as_array(self.bridged_ids, np.int64, (None,), "bridged_ids")
+        m = len(self.bridged_ids)
+        self.bridged_frames = _as_array(self.bridged_frames, np.int64, (m,), "bridged_frames")
+        self.bridged_centers = _as_array(self.bridged_centers, np.float64, (m, 2), "bridged_centers")
+        self.bridged_radii = _as_array(self.bridged_radii, np.float64, (m,), "bridged_radii")
+
+    def bridged_of(self, track_id: int) -> np.ndarray:
+        """The frames ``track_id`` was bridged over (predicted, not seen)."""
+        return self.bridged_frames[self.bridged_ids == track_id]
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {**{f"tracks_{k}": v for k, v in self.tracks.to_arrays().items()},
+                **{f"landmarks_{k}": v for k, v in self.landmarks.to_arrays().items()},
+                "bridged_ids": self.bridged_ids, "bridged_frames": self.bridged_frames,
+                "bridged_centers": self.bridged_centers, "bridged_radii": self.bridged_radii,
+                "aided": np.array(self.aided), "count_bridged": np.array(self.count_bridged), "carried": self.carried}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray]) -> FruitTracks:
+        def part(prefix: str) -> dict[str, np.ndarray]:
+            return {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
+
+        return cls(SequenceTracks.from_arrays(part("tracks_")), Landmarks.from_arrays(part("landmarks_")),
+                   arrays["bridged_ids"], arrays["bridged_frames"], arrays["bridged_centers"], arrays["bridged_radii"],
+                   bool(arrays["aided"]), bool(arrays["count_bridged"]), arrays["carried"])
+
+
 class Reason(enum.IntEnum):
     """Why a landmark is kept or rejected by the count correction."""
 

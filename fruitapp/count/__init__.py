@@ -12,7 +12,8 @@ from ..core.face import public_face
 
 __all__, __getattr__ = public_face(__name__, {
     "correct": ("correct",),
-    "counting": ("Counter", "DetectionSummary", "TreeView", "count_tree", "track_fates", "with_warnings"),
+    "counting": ("Counter", "DetectionSummary", "TreeView", "count_tree", "fruit_tracks", "track_fates",
+        "with_warnings"),
     "fit": ("fit_rules",),
     "harvest": ("SOURCE_CALIPER", "SOURCE_CALIPER_TREE", "UNCERTAINTY", "focal_px", "harvest", "sphere_grams", "with_harvest"),
     "rows": ("RowSections", "gap_warnings", "split_row"),

@@ -16,7 +16,8 @@ from typing import Any
 import numpy as np
 
 from ..core.config import CorrectConfig
-from ..core.types import Correction, Fate, Landmarks, Reason, SequenceDetections, SequenceTracks, TrackFate, TreeResult
+from ..core.types import (Correction, Fate, FruitTracks, Landmarks, Reason, SequenceDetections, SequenceTracks,
+                          TrackFate, TreeResult)
 from .correct import correct as apply_correction
 from .fruits import associate, fruit_landmarks
 
@@ -36,17 +37,27 @@ Counter = Callable[[str, Mapping[str, Any], CorrectConfig, "int | None"], TreeVi
 """(tree, its stage outputs, thresholds, ground truth) -> its TreeView."""
 
 
-def correct_counted(tracks: SequenceTracks, landmarks: Landmarks, correct: CorrectConfig) -> tuple[int, Correction]:
+def fruit_tracks(outputs: Mapping[str, Any]) -> FruitTracks:
+    """The tracks a tree's count counts, with their landmarks: the fruit stage's (the landmark-aided
+    tracks, run/stages.py), else the 2D tracks and theirs."""
+    if "fruit" in outputs:
+        return outputs["fruit"]
+    return FruitTracks(outputs["tracks"], outputs["landmarks"])
+
+
+def correct_counted(tracks: SequenceTracks, landmarks: Landmarks, correct: CorrectConfig,
+                    fruit: FruitTracks | None = None) -> tuple[int, Correction]:
     """The age threshold in use, and the correction of what reaches it: the fruit whose tracks together
     were seen that long, each track of such a fruit in the correction (the ones merged into the
-    fruit's track as MERGED); with ``merge_tracks`` off, the tracks that reach it (the paper's)."""
+    fruit's track as MERGED); with ``merge_tracks`` off, the tracks that reach it (the paper's).
+    ``fruit``: the landmark-aided pass's tracks these are (``fruits.associate``)."""
     min_age = correct.min_age(tracks)
     row_of = {int(t): i for i, t in enumerate(landmarks.track_ids)}
     if not correct.merge_tracks:
         subset = landmarks[np.array([row_of[t.track_id] for t in tracks.counted(min_age)], dtype=np.int64)]
         return min_age, apply_correction(subset, correct)
     per_track = landmarks[np.array([row_of[t.track_id] for t in tracks.tracks], dtype=np.int64)]
-    groups = associate(tracks, per_track, correct, source=landmarks)
+    groups = associate(tracks, per_track, correct, source=landmarks, fruit=fruit)
     rows = np.flatnonzero(groups.ages >= min_age)
     ids = per_track.track_ids[rows]
     merged_into = np.where(groups.fruit_of[rows] == ids, -1, groups.fruit_of[rows])
@@ -55,7 +66,8 @@ def correct_counted(tracks: SequenceTracks, landmarks: Landmarks, correct: Corre
 
 def count_tree(tree: str, outputs: Mapping[str, Any], correct: CorrectConfig, ground_truth: int | None) -> TreeView:
     """Count by track age, then correct with the landmarks (uncorrected when SfM failed)."""
-    min_age, correction = correct_counted(outputs["tracks"], outputs["landmarks"], correct)
+    fruit = fruit_tracks(outputs)
+    min_age, correction = correct_counted(fruit.tracks, fruit.landmarks, correct, fruit)
     counted = int(correction.fruit.sum())
     sfm = outputs["sfm"]
     notes = [sfm.message] if sfm.message else []

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.config import CorrectConfig
-from ..core.types import Landmarks, SequenceTracks
+from ..core.types import FruitTracks, Landmarks, SequenceTracks
 from ..track.refind import RefindCandidates, refind_candidates
 
 SIZE_QUANTILE = 0.75
@@ -173,17 +173,19 @@ own settings alone (track age, size, depth) re-counts without joining the tracks
 
 
 def associate(tracks: SequenceTracks, landmarks: Landmarks, config: CorrectConfig,
-              source: Landmarks | None = None) -> FruitGroups:
+              source: Landmarks | None = None, fruit: FruitTracks | None = None) -> FruitGroups:
     """Group every track with the other tracks of its fruit (see the module docstring). ``landmarks``:
     one per track, in ``tracks.tracks`` order; ``source``: the cached landmarks they were taken from
-    (what the memo knows a tree by), when they were reordered for the call."""
+    (what the memo knows a tree by), when they were reordered for the call; ``fruit``: the landmark-aided
+    pass's tracks these are, whose bridged frames count towards a fruit's age with ``count_bridged``,
+    and whose carried landmarks alone tell two fruit apart in 3D."""
     source = landmarks if source is None else source
     key = (id(tracks), id(source), config.duplicate_distance, config.duplicate_reprojection,
-           config.together_extent, config.refind_gap, config.refind_reach, config.separate_distance)
+           config.together_extent, config.refind_gap, config.refind_reach, config.separate_distance, id(fruit))
     held = _MEMO.get(key)
     if held is not None and held[0] is tracks and held[1] is source:
         return held[2]
-    groups = _associate(tracks, landmarks, config)
+    groups = _associate(tracks, landmarks, config, fruit)
     if len(_MEMO) >= MEMO_SIZE:
         _MEMO.pop(next(iter(_MEMO)))
     _MEMO[key] = (tracks, source, groups)
@@ -195,9 +197,11 @@ class _ApartIn3D:
     radius), and the rule that two groups placed farther apart than ``factor`` x their two radii are
     two fruit (``separate_distance``; 0 = never)."""
 
-    def __init__(self, landmarks: Landmarks, factor: float):
+    def __init__(self, landmarks: Landmarks, factor: float, trusted: np.ndarray | None = None):
         self.factor = factor
         placed = landmarks.localized & np.isfinite(landmarks.radii)
+        if trusted is not None:  # the landmark-aided pass's carried landmarks: short tracks scatter in depth
+            placed &= trusted
         frames = (landmarks.last_frames - landmarks.first_frames + 1).astype(np.float64)
         self.weight = np.where(placed, frames, 0.0)
         self.sum = np.where(placed[:, None], landmarks.positions_world * frames[:, None], 0.0)
@@ -215,7 +219,8 @@ class _ApartIn3D:
         self.radius[into] = max(self.radius[into], self.radius[other])
 
 
-def _associate(tracks: SequenceTracks, landmarks: Landmarks, config: CorrectConfig) -> FruitGroups:
+def _associate(tracks: SequenceTracks, landmarks: Landmarks, config: CorrectConfig,
+               fruit: FruitTracks | None = None) -> FruitGroups:
     n = len(tracks.tracks)
     parent = np.arange(n)
     members: dict[int, list[int]] = {i: [i] for i in range(n)}
@@ -227,7 +232,8 @@ def _associate(tracks: SequenceTracks, landmarks: Landmarks, config: CorrectConf
         conflicts.setdefault(a, set()).add(b)
         conflicts.setdefault(b, set()).add(a)
 
-    apart_in_3d = _ApartIn3D(landmarks, config.separate_distance) if len(landmarks) == n else None
+    trusted = fruit.carried if fruit is not None and fruit.aided and len(fruit.carried) == n else None
+    apart_in_3d = _ApartIn3D(landmarks, config.separate_distance, trusted) if len(landmarks) == n else None
 
     def root(i: int) -> int:
         while parent[i] != i:
@@ -258,7 +264,9 @@ def _associate(tracks: SequenceTracks, landmarks: Landmarks, config: CorrectConf
     for _, a, b in sorted(apart + refound):
         join(a, b)
     frames = [track.frames for track in tracks.tracks]
-    lengths = np.array([len(f) for f in frames], dtype=np.int64)
+    if fruit is not None and fruit.count_bridged and len(fruit.bridged_ids):
+        frames = [np.concatenate([track.frames, fruit.bridged_of(track.track_id)]) for track in tracks.tracks]
+    lengths = np.array([len(track.frames) for track in tracks.tracks], dtype=np.int64)
     fruit_of = np.zeros(n, dtype=np.int64)
     ages = np.zeros(n, dtype=np.int64)
     for group in members.values():

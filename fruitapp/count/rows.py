@@ -35,7 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from ..core.types import Landmarks, SequenceTracks
+from ..core.types import FruitTracks, Landmarks, SequenceTracks
+from .counting import fruit_tracks
 
 
 @dataclass(frozen=True)
@@ -184,9 +185,11 @@ class TreeOutputs(Mapping[str, Any]):
     """One tree's share of its row's stage outputs: its own tracks and landmarks; the detections and
     the SfM model are the row's (read on first use, as the row's are)."""
 
-    def __init__(self, row: Mapping[str, Any], tracks: SequenceTracks, landmarks: Landmarks | None):
+    def __init__(self, row: Mapping[str, Any], tracks: SequenceTracks, landmarks: Landmarks | None,
+                 fruit: FruitTracks | None = None):
         self._row = row
-        self._own = {"tracks": tracks, **({"landmarks": landmarks} if landmarks is not None else {})}
+        self._own = {"tracks": tracks, **({"landmarks": landmarks} if landmarks is not None else {}),
+                     **({"fruit": fruit} if fruit is not None else {})}
 
     def __getitem__(self, name: str) -> Any:
         return self._own[name] if name in self._own else self._row[name]
@@ -201,8 +204,9 @@ class TreeOutputs(Mapping[str, Any]):
 def split_row(outputs: Mapping[str, Any], spans: Sequence[tuple[str, int, int]], step: int = 1
               ) -> tuple[dict[str, TreeOutputs], RowSections]:
     """Each tree's outputs (:class:`TreeOutputs`) and the row's sections, from the row's outputs."""
-    tracks: SequenceTracks = outputs["tracks"]
-    landmarks: Landmarks | None = outputs["landmarks"] if "landmarks" in outputs else None
+    counted = fruit_tracks(outputs) if "landmarks" in outputs or "fruit" in outputs else None
+    tracks: SequenceTracks = counted.tracks if counted is not None else outputs["tracks"]
+    landmarks: Landmarks | None = counted.landmarks if counted is not None else None
     poses = outputs["sfm"].poses() if "sfm" in outputs else (None, None)
     depths = landmarks.depths[landmarks.localized] if landmarks is not None else np.zeros(0)
     sections = row_sections(spans, *poses, step=step, depth=float(np.median(depths)) if len(depths) else 0.0)
@@ -210,11 +214,18 @@ def split_row(outputs: Mapping[str, Any], spans: Sequence[tuple[str, int, int]],
     row_of = {} if landmarks is None else {int(t): i for i, t in enumerate(landmarks.track_ids)}
     trees: dict[str, TreeOutputs] = {}
     for index, (tree, _, _) in enumerate(spans):
-        own = [t for t, k in zip(tracks.tracks, tree_of) if k == index]
+        mine = np.flatnonzero(np.asarray(tree_of) == index)
+        own = [tracks.tracks[i] for i in mine]
         own_tracks = SequenceTracks(tuple(own), tracks.num_frames, tracks.frames_in_view)
         own_landmarks = None
         if landmarks is not None:
             own_landmarks = landmarks[np.array([row_of[int(t.track_id)] for t in own if int(t.track_id) in row_of],
                                                dtype=np.int64)]
-        trees[tree] = TreeOutputs(outputs, own_tracks, own_landmarks)
+        own_fruit = None
+        if counted is not None and own_landmarks is not None:
+            keep = np.isin(counted.bridged_ids, [t.track_id for t in own])
+            own_fruit = FruitTracks(own_tracks, own_landmarks, counted.bridged_ids[keep], counted.bridged_frames[keep],
+                                    counted.bridged_centers[keep], counted.bridged_radii[keep], counted.aided,
+                                    counted.count_bridged, counted.carried[mine])
+        trees[tree] = TreeOutputs(outputs, own_tracks, own_landmarks, own_fruit)
     return trees, sections

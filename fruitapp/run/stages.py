@@ -4,8 +4,8 @@ A stage is a function of (config sections, upstream outputs, frames) returning a
 a codec that caches it in the run folder. Its fingerprint (``pipeline.run_tree``) hashes exactly what
 it depends on: its code version, the config sections it reads, the fingerprints of its upstream
 stages and, for stages that read frames, the frames' names, sizes and modification times plus the
-camera. The four stages: ``detections`` (segment/), ``tracks`` (track/), ``sfm`` (sfm/) and
-``landmarks`` (sfm/landmarks.py). Counting and correction (count/counting.py) are cheap and never cached.
+camera. The five stages: ``detections`` (segment/), ``tracks`` (track/), ``sfm`` (sfm/),
+``landmarks`` (sfm/landmarks.py) and ``fruit``, the landmark-aided tracks (sfm/aided.py). Counting and correction (count/counting.py) are cheap and never cached.
 """
 
 from __future__ import annotations
@@ -31,13 +31,13 @@ from ..core.config import PipelineConfig
 from ..core.errors import InputError
 from ..core.files import check_npz
 from ..core.progress import STAGE_NAMES, ProgressCallback, ProgressEvent
-from ..core.types import CameraIntrinsics, Landmarks, SequenceDetections, SequenceTracks
+from ..core.types import CameraIntrinsics, FruitTracks, Landmarks, SequenceDetections, SequenceTracks
 from ..count.counting import Counter, DetectionSummary, count_tree
 from ..inputs.datasets import Sequence
 from ..sfm.colmap import CachedSfm, SfmResult
 from ..sfm.landmarks import localize
 
-DETECTIONS, TRACKS, SFM, LANDMARKS = STAGE_NAMES
+DETECTIONS, TRACKS, SFM, LANDMARKS, FRUIT = STAGE_NAMES
 
 
 def _load_malloc_trim():
@@ -284,6 +284,17 @@ def landmarks_stage(ctx: StageContext) -> Landmarks:
     return localize(ctx.upstream[TRACKS], ctx.upstream[SFM].full(), _camera(ctx))
 
 
+def fruit_stage(ctx: StageContext) -> FruitTracks:
+    """Fruit stage: the landmark-aided pass over the cached detections (sfm/aided.py), the 2D tracks
+    as they are when it is off or no 3D model was made."""
+    from ..sfm.aided import aided_tracks  # lazy: scipy is slow to import
+
+    tracks, landmarks, sfm = ctx.upstream[TRACKS], ctx.upstream[LANDMARKS], ctx.upstream[SFM]
+    if not ctx.config.fruit.landmark_aid or sfm.mode == "failed":
+        return FruitTracks(tracks, landmarks)
+    return aided_tracks(tracks, landmarks, ctx.upstream[DETECTIONS], sfm.full(), _camera(ctx), ctx.config.fruit)
+
+
 def _sfm_codec() -> tuple[Callable[[Path, Any], None], Callable[[Path], Any]]:
     return (lambda path, value, root: atomic_save_npz(path, value.full().to_arrays(), root), CachedSfm)
 
@@ -305,6 +316,8 @@ DEFAULT_STAGES: tuple[Stage, ...] = (
     # version 3: raw sizes from the 90th percentile of the frames, not their mean; 4: blob centres
     # triangulated by pycolmap; 5: rejoin candidates from the image too (track.refind)
     Stage(LANDMARKS, (), (TRACKS, SFM), True, 5, landmarks_stage, *npz_codec(Landmarks), overlaps=True),
+    Stage(FRUIT, ("fruit",), (DETECTIONS, TRACKS, SFM, LANDMARKS), True, 1, fruit_stage, *npz_codec(FruitTracks),
+          overlaps=True),
 )
 
 

@@ -60,6 +60,11 @@ class SynthPreset:
     fruit_radius: tuple[float, float] = (0.035, 0.045)
     fruit_shell: float = 0.85
     """Share of fruit placed in the outer shell of the canopy (the rest anywhere inside)."""
+    fruit_clusters: int = 0
+    """Fruit hang in this many clusters per tree, each fruit within ``cluster_spread`` of its cluster's
+    centre (touching neighbours, as on a heavy apple tree); 0 = spread over the canopy one by one."""
+    cluster_spread: float = 0.09
+    """Standard deviation (m) of a fruit's offset from its cluster's centre."""
     background_fruit_factor: float = 1.0
     """Fruit on a background tree relative to a target tree."""
     tree_spacing: float = 3.2
@@ -318,9 +323,14 @@ def _add_tree(b: _Builder, rng: np.random.Generator, p: SynthPreset, x: float, z
     n_fruit = int(round(rng.integers(lo, hi + 1) * (p.background_fruit_factor if far else 1.0)))
     placed = np.zeros((0, 4))
     attempts = 0
+    clusters = _canopy_points(rng, p.fruit_clusters, p, shell=p.fruit_shell, lo=0.8) * 0.9 if p.fruit_clusters else None
     while len(placed) < n_fruit and attempts < n_fruit * 40:
         attempts += 1
-        offset = _canopy_points(rng, 1, p, shell=p.fruit_shell, lo=0.8)[0] * 0.95
+        if clusters is None:
+            offset = _canopy_points(rng, 1, p, shell=p.fruit_shell, lo=0.8)[0] * 0.95
+        else:  # around a cluster's centre, kept inside the canopy's ellipsoid
+            offset = clusters[int(rng.integers(len(clusters)))] + rng.normal(0, p.cluster_spread, 3)
+            offset /= max(1.0, float(np.linalg.norm(offset / radii)) / 0.97)
         radius = rng.uniform(*p.fruit_radius)
         position = centre + offset
         if np.any(np.linalg.norm(placed[:, :3] - position, axis=1) < placed[:, 3] + radius + 0.01):

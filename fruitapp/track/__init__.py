@@ -13,5 +13,5 @@ from ..core.face import public_face
 __all__, __getattr__ = public_face(__name__, {
     "methods": ("track_with",),
     "refind": ("RefindCandidates", "refind_candidates"),
-    "tracker": ("track_sequence",),
+    "tracker": ("assign", "track_sequence"),
 })

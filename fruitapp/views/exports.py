@@ -25,7 +25,7 @@ from ..core.atomic import atomic_write_bytes
 from ..core.config import CorrectConfig, HarvestConfig
 from ..core.errors import FruitappError, InputError
 from ..core.types import Fate
-from ..count.counting import TreeView, track_fates
+from ..count.counting import TreeView, fruit_tracks, track_fates
 from ..inputs.datasets import open_dataset
 from ..metrics.mot import mot_text
 from ..metrics.tables import counts_csv_text
@@ -117,7 +117,7 @@ def _geojson(inputs: ExportInputs) -> bytes:
 def _mot(inputs: ExportInputs) -> dict[str, bytes]:
     """``<tree>.txt`` each (TrackEval's layout for a tracker's sequences): the counted fruit's tracks at
     the track age in use, a tree of a row in its row's frame numbers."""
-    return {f"{tree}.txt": mot_text(inputs.loaded.outputs[tree]["tracks"], view.min_age).encode("utf-8")
+    return {f"{tree}.txt": mot_text(fruit_tracks(inputs.loaded.outputs[tree]).tracks, view.min_age).encode("utf-8")
             for tree, view in inputs.views.items()}
 
 
@@ -170,7 +170,7 @@ def fate_frame(loaded: LoadedRun, views: Mapping[str, TreeView], tree: str, inde
                fates_of: Callable[[str], Mapping], shown=None, highlight: int | None = None) -> np.ndarray:
     """Frame ``index`` of a counted tree with its tracks boxed in their fates' colours (``shown``: the
     fates drawn, all by default), its row's neighbours named."""
-    return draw_fates(image, loaded.outputs[tree]["tracks"], index, fates_of(tree),
+    return draw_fates(image, fruit_tracks(loaded.outputs[tree]).tracks, index, fates_of(tree),
                       tuple(Fate) if shown is None else shown, highlight, neighbours(loaded, views, tree, fates_of))
 
 
@@ -187,7 +187,7 @@ def report_thumbnails(loaded: LoadedRun, views: Mapping[str, TreeView]) -> dict[
 
     def fates_of(tree: str) -> Mapping:
         if tree not in fates:
-            fates[tree] = track_fates(loaded.outputs[tree]["tracks"], views[tree])
+            fates[tree] = track_fates(fruit_tracks(loaded.outputs[tree]).tracks, views[tree])
         return fates[tree]
 
     out = {}

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core.types import Correction, Fate, Landmarks, SequenceTracks, TrackFate
-from ..count.counting import TreeView
+from ..count.counting import TreeView, fruit_tracks
 from ..count.rows import RowSections
 from ..run.session import LoadedRun
 from .review import Neighbour, tree_rgb
@@ -47,7 +47,7 @@ def neighbours(loaded: LoadedRun, views: Mapping[str, TreeView], tree: str,
         if not 0 <= i < len(trees) or trees[i] not in views:
             continue
         counted = {tid for tid, fate in fates_of(trees[i]).items() if fate.fate is Fate.COUNTED}
-        tracks = loaded.outputs[trees[i]]["tracks"]
+        tracks = fruit_tracks(loaded.outputs[trees[i]]).tracks
         own = SequenceTracks(tuple(t for t in tracks.tracks if int(t.track_id) in counted), tracks.num_frames,
                              tracks.frames_in_view)
         found.append(Neighbour(trees[i], own, tree_rgb(i)[::-1]))
