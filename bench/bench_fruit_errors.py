@@ -1,8 +1,8 @@
 """Each fruit counted once? The count of rendered orchards judged fruit by fruit against the
 renderer's truth: true fruit counted, extra counts of a fruit already counted (seen beside it: cut in
 two by a leaf; or later: lost and found again), counted things that are no fruit of the truth, and
-the true fruit missed, by cause (only in tracks too short to count, rejected by a rule, merged into
-another fruit's count, never tracked).
+the true fruit missed, by cause (only in tracks too short to count, rejected by a rule, joined into
+a neighbouring fruit's count: a wrong join, never tracked).
 
     python -m bench fruit_errors [--work DIR] [--presets day night] [--seeds 21 22] [--trees 4]
         [--frames 40] [--size 800x600] [--kind trees|hard|row|dense] [--rules default|paper] [--set NAME=VALUE ...]
@@ -150,7 +150,8 @@ def main() -> None:
               "1% (a change that saves fewer is not taken).\n")
     first = "preset, rules changed" if args.tries else "preset"
     print(f"| {first} | truth | counted | error | per-tree error mean / std | distinct | extra (cut in two / lost and found) "
-          "| not in truth / no fruit / other tree | missed (too short / rules / merged / never tracked) | mistakes |")
+          "| not in truth / no fruit / other tree | missed (too short / rules / joined into a neighbour / never tracked) "
+          "| mistakes |")
     print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     totals: list[tuple[str, FruitErrors]] = []
     for preset in args.presets:

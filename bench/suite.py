@@ -57,6 +57,11 @@ COMMANDS = {"list": "every script, with what it does", "all": "render the orchar
             "docs": "write docs/BENCHMARKS.md from the result files in docs/benchmarks/"}
 
 GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
+    ("The count, fruit by fruit", [
+        ("fruit_errors", "Each fruit counted once: the per-fruit error breakdown of held-out trees"),
+        ("fruit_errors_dense", "Each fruit counted once, on dense trees (200-260 fruit in clusters, 1280x960)"),
+        ("aided", "How the landmark-aided pass's settings were chosen: validation trees, sparse and dense"),
+    ]),
     ("Segmentation and detection", [
         ("detectors", "The shipped detectors side by side: accuracy, adapting, speed and the count"),
         ("segment", "The shipped model on 1280x960 frames of held-out trees"),
@@ -96,7 +101,6 @@ GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
         ("fruit_errors_fast_s11", "Which model counts: the same validation orchards (seed 11) with the default model"),
         ("fruit_errors_separate", "Joins decided in 3D: groups placed apart never one fruit (separate_distance), "
                                   "validation orchards"),
-        ("fruit_errors", "Each fruit counted once: the per-fruit error breakdown"),
         ("fruit_errors_hard", "Each fruit counted once, on denser foliage and a faster walk"),
         ("fruit_errors_row", "Each fruit counted once, in rows"),
         ("fruit_errors_paper", "The per-fruit error breakdown of the paper's count of tracks"),
@@ -341,6 +345,8 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
                                                    "separate_distance=2", "--try", "separate_distance=3"], ""),
         ("fruit_errors", "fruit_errors", ["--seeds", "21"], ""),
         ("fruit_errors_hard", "fruit_errors", ["--seeds", "21", "--kind", "hard"], ""),
+        ("fruit_errors_dense", "fruit_errors", ["--seeds", "21", "--kind", "dense", "--trees", "3"], ""),
+        ("aided", "aided", [], ""),
         ("fruit_errors_row", "fruit_errors", ["--seeds", "21", "--kind", "row"], ""),
         ("fruit_errors_paper", "fruit_errors", ["--seeds", "21", "--rules", "paper"], ""),
         ("fruit_errors_tracks", "fruit_errors", ["--seeds", "21", "--set", "merge_tracks=False"], ""),

@@ -139,3 +139,21 @@ def test_fruit_tracks_round_trip_through_their_arrays():
 def test_bad_fruit_settings_are_refused(field, value):
     with pytest.raises(Exception, match=f"fruit.{field}"):
         FruitConfig(**{field: value})
+
+
+def test_the_tree_view_circles_a_bridged_frame_thinly_in_its_fruits_colour():
+    from fruitapp.core.types import Fate, TrackFate
+    from fruitapp.views.review import bgr, draw_fates
+
+    fruit = np.array([[0.3, 0.0, 2.0]])
+    detections, which, sfm = scene(fruit, missing={(6, 0)})
+    tracks = tracks_of(track_of(0, detections, which, 0, range(0, 6)), track_of(1, detections, which, 0, range(7, 12)))
+    aided = aided_tracks(tracks, localize(tracks, sfm, CAMERA), detections, sfm, CAMERA, FruitConfig())
+    fates = {0: TrackFate(0, Fate.COUNTED, 0, 11, 11, -1, 1.0, 1.0)}
+    image = np.zeros((CAMERA.height, CAMERA.width, 3), np.uint8)
+    drawn = draw_fates(image, aided.tracks, 6, fates, bridged=aided).astype(int)
+    plain = draw_fates(image, aided.tracks, 6, fates).astype(int)  # no observation in frame 6: no box
+    ys, xs = np.nonzero(np.abs(drawn - plain).sum(axis=2))
+    (u, v), r = aided.bridged_centers[0], aided.bridged_radii[0]
+    assert len(xs) > 20 and np.allclose(np.hypot(xs - u, ys - v), r, atol=1.5)  # a ring: no box, no fill
+    assert (drawn[ys, xs, 1] > drawn[ys, xs, 0]).all() and (drawn[ys, xs, 1] > drawn[ys, xs, 2]).all()  # counted green

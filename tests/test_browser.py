@@ -173,6 +173,17 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             legend.wait_for(timeout=30_000)
             assert legend.inner_text() == f"counted ({rows[0][2]})", (legend.inner_text(), rows[0])
             assert page.locator("img.fruitapp-crop").count() == int(rows[0][1])
+            # a crop's click opens the fruit's best view: a frame it was seen in, the fruit marked
+            crop = page.locator("img.fruitapp-crop").last
+            first, last = (int(n) for n in re.search(r"frames (\d+)-(\d+)", crop.get_attribute("title")).groups())
+            frame_src = "() => Array.from(document.querySelectorAll('.widget-image')).find(i => i.offsetParent).src"
+            before_click = page.evaluate(frame_src)
+            crop.click()
+            page.wait_for_function(f"(before) => ({frame_src})() !== before", arg=before_click, timeout=30_000)
+            readout = page.evaluate("() => Array.from(document.querySelectorAll('.widget-slider')).find(s => s.offsetParent"
+                                    " && s.querySelector('label').innerText.trim() === 'Frame')"
+                                    ".querySelector('.widget-readout').innerText")
+            assert first <= int(readout) <= last, (readout, first, last)
             # the 3D map open while a slider moves: the same iframe, new colours
             page.get_by_role("tab", name="3D map").click()
             map_link = page.get_by_role("link", name="Open the map full-page")

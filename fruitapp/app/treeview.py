@@ -12,7 +12,7 @@ import base64
 import html
 
 from ..core.types import Fate
-from ..views.review import FATE_COLOURS, FATE_HELP, best_views, fate_counts
+from ..views.review import FATE_COLOURS, FATE_HELP, PREDICTED_HELP, best_views, fate_counts
 from ..views.rowview import middle_frame
 from .panels import Board, Tab
 
@@ -22,6 +22,13 @@ GRID_LIMIT = 400
 DEFAULT_SHOWN = tuple(f for f in Fate if f not in (Fate.TOO_SHORT, Fate.MERGED))
 """The fates shown at first: one box and one crop per fruit (its other tracks, merged into it, and the
 tracks too short to count, mostly flicker, are a tick away)."""
+CROP_ON_CLICK = ("const box = (this.closest('.fruitapp') || document).querySelector('.fruitapp-crop-pick input');"
+                 " if (!box) return; box.value = this.dataset.track + ':' + Date.now();"
+                 " box.dispatchEvent(new Event('input', {bubbles: true}));"
+                 " box.dispatchEvent(new Event('change', {bubbles: true}));")
+"""A crop's click on the page: its fruit into the hidden picker, which the kernel watches (then the
+frame of its best view, the fruit marked)."""
+
 
 
 class TreeViewTab(Tab):
@@ -46,8 +53,15 @@ class TreeViewTab(Tab):
                                             tooltip=FATE_HELP[fate], layout=w.Layout(width="auto"))
                            for fate in Fate}
         self.legend = w.HBox([w.HBox([w.HTML(_swatch(fate)), box], layout=w.Layout(margin="0 10px 0 0"))
-                              for fate, box in self.fate_boxes.items()], layout=w.Layout(flex_flow="row wrap"))
+                              for fate, box in self.fate_boxes.items()]
+                             + [w.HTML(f"<span class='fruitapp-predicted' title='{html.escape(PREDICTED_HELP)}'>"
+                                       "&#9711; thin circle: predicted from its 3D place</span>")],
+                             layout=w.Layout(flex_flow="row wrap"))
         self.grid = w.HTML()
+        # a crop's click writes its fruit here (CROP_ON_CLICK): the HTML grid cannot call the kernel itself
+        self.crop_pick = w.Text(layout=w.Layout(display="none"))
+        self.crop_pick.add_class("fruitapp-crop-pick")
+        self.crop_pick.observe(lambda change: self._crop_clicked(change["new"]), names="value")
         self.grid_title = w.HTML("<h4>Every fruit at its best view</h4>")
         self.tree_frame.observe(lambda change: self.refresh_frame(), names="value")
         for box in self.fate_boxes.values():
@@ -58,7 +72,7 @@ class TreeViewTab(Tab):
         self.forward.on_click(lambda _: self.step(1))
         self.player = w.HBox([self.play, self.back, self.forward, self.tree_frame])
         self.widget = w.VBox([board.tree_picker, self.tree_caption, self.legend, self.player, self.tree_view,
-                              self.grid_title, self.grid])
+                              self.grid_title, self.grid, self.crop_pick])
 
     @property
     def shown(self) -> tuple[Fate, ...]:
@@ -78,8 +92,13 @@ class TreeViewTab(Tab):
         """One frame back or on."""
         self.tree_frame.value = min(self.tree_frame.max, max(self.tree_frame.min, self.tree_frame.value + by))
 
+    def _crop_clicked(self, value: str) -> None:
+        track, _, _ = value.partition(":")
+        if track.isdigit():
+            self.show_track(int(track))
+
     def show_track(self, track_id: int) -> None:
-        """Jump to one fruit's best view and mark it (a fruit clicked in the 3D map)."""
+        """Jump to one fruit's best view and mark it (a fruit clicked in the 3D map or the grid)."""
         tree = self.board.selected_tree
         tracks = self.board.controller.tracks(tree) if tree else None
         view = best_views(tracks).get(int(track_id)) if tracks is not None else None
@@ -149,8 +168,10 @@ class TreeViewTab(Tab):
                 if jpeg is None:
                     continue
                 cells.append(f"<img src='data:image/jpeg;base64,{base64.b64encode(jpeg).decode()}' "
-                             f"title='{html.escape(f.describe(), quote=True)}' class='fruitapp-crop' "
-                             f"style='width:64px;height:64px;border:3px solid {FATE_COLOURS[fate]};margin:1px'>")
+                             f"title='{html.escape(f.describe() + ' (click: its best view above)', quote=True)}' "
+                             f"class='fruitapp-crop' data-track='{int(f.track_id)}' "
+                             f"onclick=\"{html.escape(CROP_ON_CLICK)}\" style='width:64px;height:64px;cursor:pointer;"
+                             f"border:3px solid {FATE_COLOURS[fate]};margin:1px'>")
             more = f" (the first {GRID_LIMIT} shown)" if len(members) > GRID_LIMIT else ""
             parts.append(f"<div class='fruitapp-fate'><b>{_swatch(fate)} {html.escape(fate.value)}: "
                          f"{len(members)}</b>{more}<div style='display:flex;flex-wrap:wrap'>{''.join(cells)}</div></div>")

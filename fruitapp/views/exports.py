@@ -169,9 +169,11 @@ def write_exports(inputs: ExportInputs, folder: Path, formats=DASHBOARD_FORMATS,
 def fate_frame(loaded: LoadedRun, views: Mapping[str, TreeView], tree: str, index: int, image: np.ndarray,
                fates_of: Callable[[str], Mapping], shown=None, highlight: int | None = None) -> np.ndarray:
     """Frame ``index`` of a counted tree with its tracks boxed in their fates' colours (``shown``: the
-    fates drawn, all by default), its row's neighbours named."""
-    return draw_fates(image, fruit_tracks(loaded.outputs[tree]).tracks, index, fates_of(tree),
-                      tuple(Fate) if shown is None else shown, highlight, neighbours(loaded, views, tree, fates_of))
+    fates drawn, all by default), the fruit predicted there from their 3D place circled thinly, its
+    row's neighbours named."""
+    counted = fruit_tracks(loaded.outputs[tree])
+    return draw_fates(image, counted.tracks, index, fates_of(tree), tuple(Fate) if shown is None else shown, highlight,
+                      neighbours(loaded, views, tree, fates_of), bridged=counted)
 
 
 def jpeg(image: np.ndarray, width: int, quality: int = 85) -> bytes:

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..core.types import Fate, SequenceTracks, TrackFate
+from ..core.types import Fate, FruitTracks, SequenceTracks, TrackFate
 from .draw import draw_tracks, put_label
 
 FATE_COLOURS = {Fate.COUNTED: "#00d000", Fate.TOO_SMALL: "#1f6fff", Fate.TOO_LARGE: "#b04cff",
@@ -75,11 +75,16 @@ class Neighbour:
     bgr: tuple[int, int, int]
 
 
+PREDICTED_HELP = ("a thin circle: where a fruit's place in 3D puts it in a frame it was not seen in "
+                  "(predicted, not counted as seen)")
+
+
 def draw_fates(image: np.ndarray, tracks: SequenceTracks, frame: int, fates: Mapping[int, TrackFate],
                shown: Collection[Fate] = tuple(Fate), highlight: int | None = None,
-               neighbours: Iterable[Neighbour] = ()) -> np.ndarray:
+               neighbours: Iterable[Neighbour] = (), bridged: FruitTracks | None = None) -> np.ndarray:
     """A copy of ``image`` with the tracks seen in ``frame`` boxed in their fate's colour (the shown
-    fates only), their recent path, and ``highlight``'s box doubled; in a row, the counted fruit of
+    fates only), their recent path, and ``highlight``'s box doubled; the fruit ``bridged`` predicts in
+    ``frame`` a thin circle in their fate's colour (``PREDICTED_HELP``); in a row, the counted fruit of
     the ``neighbours`` thinly in their tree's colour, named. The corner says the frame only: the
     counts belong to the caption, where they match the table."""
     out = image.copy()
@@ -98,6 +103,12 @@ def draw_fates(image: np.ndarray, tracks: SequenceTracks, frame: int, fates: Map
         return None if fate is None or fate.fate not in shown else (bgr(fate.fate), 2 * thickness)
 
     draw_tracks(out, tracks, frame, by_fate)
+    if bridged is not None:
+        for i in np.flatnonzero(bridged.bridged_frames == frame).tolist():
+            fate = fates.get(int(bridged.bridged_ids[i]))
+            if fate is not None and fate.fate in shown:
+                (u, v), radius = bridged.bridged_centers[i].round().astype(int), int(round(bridged.bridged_radii[i]))
+                cv2.circle(out, (int(u), int(v)), max(radius, 2), bgr(fate.fate), 1, cv2.LINE_AA)
     marked = next((t for t in tracks.tracks if int(t.track_id) == highlight and frame in t.frames), None)
     if marked is not None:
         x1, y1, x2, y2 = marked.boxes[int(np.flatnonzero(marked.frames == frame)[0])].round().astype(int)
