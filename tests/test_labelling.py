@@ -119,6 +119,22 @@ def test_suggestions_spread_over_the_trees_and_start_with_the_unsure_frames():
     assert len(picks) == 6 and ("b", 15) not in picks
 
 
+def test_the_first_suggestion_is_a_frame_of_this_trees_unsure_fruit_not_of_the_row_behind():
+    from fruitapp.core.types import SequenceDetections
+
+    def frame(big_scores, small_scores) -> Detections:
+        sides = [24.0] * len(big_scores) + [6.0] * len(small_scores)  # the row behind: a quarter of the size
+        boxes = np.array([[30 * i, 0, 30 * i + s, s] for i, s in enumerate(sides)], dtype=np.float64)
+        return Detections(boxes=boxes, centers=boxes[:, :2] + np.c_[sides, sides] / 2,
+                          areas=np.array(sides) ** 2, scores=np.array(big_scores + small_scores))
+
+    frames = [frame([0.95] * 6, [0.95] * 4)] * 20
+    frames[3] = frame([0.95] * 6, [0.5] * 12)      # a dozen unsure specks of the row behind
+    frames[14] = frame([0.55, 0.6, 0.65, 0.95, 0.95, 0.95], [0.95] * 4)  # three unsure fruit of this tree
+    counted = {"a": SequenceDetections(frame_names=tuple(map(str, range(20))), image_size=(640, 48), frames=tuple(frames))}
+    assert suggest_frames({"a": 20}, 1, {}, counted) == [("a", 14)]
+
+
 def test_the_dataset_model_choice_and_what_it_refuses(tmp_path, tiny_model):
     root = write_dataset(tmp_path / "orchard", trees={"t1": 2})
     assert chosen_model(root) is None and with_dataset_model(PipelineConfig(), root) == (PipelineConfig(), "")

@@ -69,8 +69,14 @@ def without_small(circles: list[Circle]) -> tuple[list[Circle], int]:
 
 
 def frame_uncertainty(detections: Detections) -> float:
-    """How much labelling this frame would teach: its unsure blobs, then (a tie-break) all its blobs."""
-    return float((detections.scores < UNCERTAIN_SCORE).sum()) + 0.01 * len(detections)
+    """How much labelling this frame would teach: its unsure blobs, then (a tie-break) all its blobs,
+    of the tree's own fruit only. The small ones (``without_small``'s rule) are mostly the row behind,
+    unsure because they are far: a frame full of them is one the user would spend deleting guesses in."""
+    near = np.ones(len(detections), bool)
+    if len(detections) >= SMALL_GUESS_MIN:
+        radii = detections.radii
+        near = radii >= SMALL_GUESS_FACTOR * float(np.percentile(radii, 75))
+    return float((near & (detections.scores < UNCERTAIN_SCORE)).sum()) + 0.01 * float(near.sum())
 
 
 def suggest_frames(frame_counts: dict[str, int], count: int, labelled: dict[str, list[int]] | None = None,
