@@ -33,8 +33,8 @@ from fruitapp.sfm.aided import aided_tracks
 from fruitapp.synth.dataset import read_truth
 
 DEFAULT_TRIES = ["2D |", "|", "reach=0.6 |", "reach=1.0 |", "min_seen=2 |", "min_seen=6 |", "gap=3 |", "gap=15 |",
-                 "max_error=0.3 |", "max_error=1.0 |", "count_bridged=True |", "| separate_distance=1.0",
-                 "| separate_distance=1.5", "max_error=0.8 | separate_distance=1.0"]
+                 "max_error=0.3 |", "max_error=1.0 |", "count_bridged=True |", "outside=0 |", "outside=1.5 |",
+                 "outside=2.0 |", "outside=2.5 |", "| separate_distance=1.0", "| separate_distance=1.5"]
 
 
 def judge(data: Path, run: Path, fruit: FruitConfig | None, rules: list[str]) -> tuple[FruitErrors, list[float], float]:

@@ -192,11 +192,14 @@ class FruitConfig:
     (median over their frames): a track that switched fruit has no single point."""
     count_bridged: bool = False
     """Frames a placed fruit was predicted in, between frames it was seen in, count towards its age."""
+    outside: float = 3.0
+    """A blob seen in a frame beside a carried fruit, its centre farther than this many projected radii
+    from the fruit's, is never a piece of it (the count never joins their tracks); 0 = the image decides."""
 
     def __post_init__(self) -> None:
         for key in ("reach", "max_error"):
             _check(getattr(self, key) > 0, f"fruit.{key}", f"must be > 0, got {getattr(self, key)}")
-        for key in ("gap", "min_seen"):
+        for key in ("gap", "min_seen", "outside"):
             _check(getattr(self, key) >= 0, f"fruit.{key}", f"must be >= 0, got {getattr(self, key)}")
 
 

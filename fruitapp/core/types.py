@@ -498,6 +498,8 @@ class FruitTracks:
         count_bridged: bridged frames count towards a fruit's age (``fruit.count_bridged``).
         carried: ``(n,)`` bool per track, it carried a landmark its own blobs agree with (seen long
             enough, projecting onto them): a place in 3D the count can trust to tell two fruit apart.
+        apart_pairs: ``(m, 2)`` int64 track ids (carried, other) of tracks seen in one frame where the
+            other's blob lies outside the carried fruit's projected disc: never one fruit.
     """
 
     tracks: SequenceTracks
@@ -509,12 +511,14 @@ class FruitTracks:
     aided: bool = False
     count_bridged: bool = False
     carried: np.ndarray | None = None
+    apart_pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.int64))
 
     def __post_init__(self) -> None:
         n = len(self.tracks.tracks)
         if len(self.landmarks) != n:
             raise ValueError(f"{len(self.landmarks)} landmarks for {n} tracks")
         self.carried = _as_array(np.zeros(n, bool) if self.carried is None else self.carried, bool, (n,), "carried")
+        self.apart_pairs = _as_array(self.apart_pairs, np.int64, (None, 2), "apart_pairs")
         self.bridged_ids = _as_array(self.bridged_ids, np.int64, (None,), "bridged_ids")
         m = len(self.bridged_ids)
         self.bridged_frames = _as_array(self.bridged_frames, np.int64, (m,), "bridged_frames")
@@ -530,7 +534,8 @@ class FruitTracks:
                 **{f"landmarks_{k}": v for k, v in self.landmarks.to_arrays().items()},
                 "bridged_ids": self.bridged_ids, "bridged_frames": self.bridged_frames,
                 "bridged_centers": self.bridged_centers, "bridged_radii": self.bridged_radii,
-                "aided": np.array(self.aided), "count_bridged": np.array(self.count_bridged), "carried": self.carried}
+                "aided": np.array(self.aided), "count_bridged": np.array(self.count_bridged), "carried": self.carried,
+                "apart_pairs": self.apart_pairs}
 
     @classmethod
     def from_arrays(cls, arrays: dict[str, np.ndarray]) -> FruitTracks:
@@ -539,7 +544,7 @@ class FruitTracks:
 
         return cls(SequenceTracks.from_arrays(part("tracks_")), Landmarks.from_arrays(part("landmarks_")),
                    arrays["bridged_ids"], arrays["bridged_frames"], arrays["bridged_centers"], arrays["bridged_radii"],
-                   bool(arrays["aided"]), bool(arrays["count_bridged"]), arrays["carried"])
+                   bool(arrays["aided"]), bool(arrays["count_bridged"]), arrays["carried"], arrays["apart_pairs"])
 
 
 class Reason(enum.IntEnum):

@@ -228,7 +228,12 @@ def _associate(tracks: SequenceTracks, landmarks: Landmarks, config: CorrectConf
     pairs, worst = evidence.together
     fits = worst <= config.together_extent if config.together_extent > 0 else np.zeros(len(pairs), bool)
     conflicts: dict[int, set[int]] = {}
-    for a, b in pairs[~fits].tolist():
+    outside = np.zeros((0, 2), np.int64)  # blobs beside a carried fruit, outside its projected disc
+    if fruit is not None and fruit.aided and len(fruit.apart_pairs):
+        row_of = {t.track_id: i for i, t in enumerate(tracks.tracks)}
+        outside = np.array([(row_of[a], row_of[b]) for a, b in fruit.apart_pairs.tolist()
+                            if a in row_of and b in row_of], np.int64).reshape(-1, 2)
+    for a, b in np.concatenate([pairs[~fits], outside]).tolist():
         conflicts.setdefault(a, set()).add(b)
         conflicts.setdefault(b, set()).add(a)
 

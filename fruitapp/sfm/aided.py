@@ -39,6 +39,9 @@ from .landmarks import localize
 SWITCH_COST = 0.3
 """Added to a detection's cost for a landmark when the detection's own 2D track carries another one:
 the 2D link outweighs a third of a radius of the projection's error."""
+NEAR_RADII = 4.0
+"""Blobs farther than this many projected radii from a carried fruit are too far for any image rule to
+join to it: no pair is kept for them."""
 RADIUS_RATIO = (0.4, 2.5)
 """A detection's radius within these times the projected radius (a piece of the fruit, a blob of two)."""
 
@@ -214,12 +217,43 @@ def _rebuilt(tracks: SequenceTracks, detections: SequenceDetections, found: list
     new.sort(key=lambda t: t.track_id)
     aided = SequenceTracks(tracks=tuple(new), num_frames=tracks.num_frames, frames_in_view=tracks.frames_in_view)
     columns = list(zip(*bridged)) if bridged else [[], [], [], [], []]
-    carrying = {found[c].track_id for c, seen in by_carrier.items() if seen}
-    carried = np.array([t.track_id in carrying for t in new], dtype=bool)
+    carrying = {c: found[c].track_id for c, seen in by_carrier.items() if seen}
+    carried = np.array([t.track_id in carrying.values() for t in new], dtype=bool)
     return FruitTracks(aided, localize(aided, sfm, camera), np.array(columns[0], np.int64),
                        np.array(columns[1], np.int64), np.c_[np.array(columns[2], float), np.array(columns[3], float)],
                        np.array(columns[4], float), aided=True, count_bridged=config.count_bridged,
-                       carried=carried)
+                       carried=carried, apart_pairs=_outside_pairs(new, carrying, predicted, frames, config.outside))
+
+
+def _outside_pairs(new: list[Track], carrying: dict[int, int], predicted: dict, frames: tuple,
+                   outside: float) -> np.ndarray:
+    """``(m, 2)`` track ids (carried, other): the other track's blob, in a frame where the carried
+    fruit is projected, lies beyond ``outside`` projected radii of it (and within ``NEAR_RADII``, where
+    the count's image rules could join them)."""
+    if outside <= 0:
+        return np.zeros((0, 2), np.int64)
+    owner = [np.full(len(d), -1, np.int64) for d in frames]
+    for track in new:
+        for k, j in zip(track.frames.tolist(), track.detection_indices.tolist()):
+            owner[k][j] = track.track_id
+    by_frame: dict[int, list[tuple[int, float, float, float]]] = {}
+    for (c, k), (u, v, r) in predicted.items():
+        if c in carrying:
+            by_frame.setdefault(k, []).append((carrying[c], u, v, r))
+    distances: dict[tuple[int, int], list[float]] = {}
+    for k, projected in by_frame.items():
+        if not len(frames[k]):
+            continue
+        ids, where, radii = np.array([p[0] for p in projected]), np.array([p[1:3] for p in projected]), \
+            np.array([p[3] for p in projected])
+        distance = np.linalg.norm(where[:, None, :] - frames[k].centers[None, :, :], axis=2) / radii[:, None]
+        for a, j in zip(*np.nonzero(distance < NEAR_RADII)):
+            other = int(owner[k][j])
+            if other >= 0 and other != ids[a]:
+                distances.setdefault((int(ids[a]), other), []).append(float(distance[a, j]))
+    # the median over the frames both are seen in: one frame's pose error does not part a fruit's pieces
+    pairs = [pair for pair, found in distances.items() if np.median(found) > outside]
+    return np.array(sorted(pairs), np.int64).reshape(-1, 2)
 
 
 def _track(track_id: int, observed: list[tuple[int, int]], frames: tuple) -> Track:
