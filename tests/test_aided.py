@@ -157,3 +157,18 @@ def test_the_tree_view_circles_a_bridged_frame_thinly_in_its_fruits_colour():
     (u, v), r = aided.bridged_centers[0], aided.bridged_radii[0]
     assert len(xs) > 20 and np.allclose(np.hypot(xs - u, ys - v), r, atol=1.5)  # a ring: no box, no fill
     assert (drawn[ys, xs, 1] > drawn[ys, xs, 0]).all() and (drawn[ys, xs, 1] > drawn[ys, xs, 2]).all()  # counted green
+
+
+def test_a_blob_far_outside_a_carried_fruits_disc_is_never_joined_to_it():
+    from fruitapp.count.fruits import associate
+
+    fruit = np.array([[0.3, 0.0, 2.0], [0.3, 0.14, 2.0]])  # 3.5 radii apart, one above the other
+    detections, which, sfm = scene(fruit)
+    tracks = tracks_of(track_of(0, detections, which, 0, range(0, FRAMES)), track_of(1, detections, which, 1, range(3, 5)))
+    aided = aided_tracks(tracks, localize(tracks, sfm, CAMERA), detections, sfm, CAMERA, FruitConfig(min_seen=6))
+    assert aided.apart_pairs.tolist() == [[0, 1]]  # the short track of the neighbour, beside the carried fruit
+    assert aided_tracks(tracks, localize(tracks, sfm, CAMERA), detections, sfm, CAMERA,
+                        FruitConfig(min_seen=6, outside=0)).apart_pairs.size == 0
+    loose = CorrectConfig(together_extent=10.0)  # the image rule alone would call them one fruit
+    assert len(set(associate(aided.tracks, aided.landmarks, loose).fruit_of.tolist())) == 1
+    assert len(set(associate(aided.tracks, aided.landmarks, loose, fruit=aided).fruit_of.tolist())) == 2
