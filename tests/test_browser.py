@@ -113,6 +113,20 @@ def _nothing_cut(page, shots: Path) -> None:
         page.wait_for_timeout(500)
         if width == 1366:
             assert page.evaluate(TABLE_SCROLLS) is False, "the per-tree table runs past its tab at 1366 px"
+    # 1024 x 768: the tabs start in the screen's upper 40% (the header took 420 px), every Label button lies
+    # inside the page
+    page.set_viewport_size({"width": 1024, "height": 768})
+    page.get_by_role("tab", name="Label").click()
+    page.wait_for_timeout(1200)
+    page.evaluate("() => window.scrollTo(0, 0)")
+    page.screenshot(path=str(shots / "screen_1024x768_label.png"))
+    assert page.get_by_role("tab", name="Counts").bounding_box()["y"] < 0.4 * 768
+    for name in ("Use and count", "Fine-tune"):
+        box = page.get_by_role("button", name=name).bounding_box()
+        assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= 1024, (name, box)
+    page.get_by_role("tab", name="Counts").click()
+    page.wait_for_timeout(800)
+    page.screenshot(path=str(shots / "screen_1024x768_counts.png"))
     page.set_viewport_size({"width": 1366, "height": 768})
 
 
@@ -240,7 +254,8 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             text = report.read_text()
             assert "Fruit count: small orchard" in text and "Counting rules used" in text and "plotly" in text
             assert "all 2 trees" in text and text.count("data:image/jpeg") == 2 and "Size and yield" in text
-            assert (next(runs.iterdir()) / "report.html").exists() and (next(runs.iterdir()) / "counts.csv").exists()
+            run = next(p for p in runs.iterdir() if p.is_dir())  # beside it: last_dataset.json, the page's memory
+            assert (run / "report.html").exists() and (run / "counts.csv").exists()
             assert map_url.startswith("http://127.0.0.1:")
             assert shoot_map(context, map_url, shots / "map.png") > 5, "the 3D map drew a blank page"
             assert "Traceback" not in page.content()

@@ -31,7 +31,7 @@ from .treeview import TreeViewTab
 from .yieldtab import YieldTab
 
 HELP_HTML = (
-    "<details><summary><b>How to use this page</b></summary><ol>"
+    "<details class='fruitapp-help'><summary><b>How to use this page</b></summary><ol>"
     "<li>Pick a dataset (one folder per tree, each with <code>frames/</code> or a video).</li>"
     "<li>Press <b>Count fruit</b>. The first run finds fruit in every frame, follows them from frame to frame and "
     "builds a 3D model of each tree; it takes a minute or two per tree. Results are kept, so the next time "
@@ -57,6 +57,11 @@ CSS = """<style>
 /* The frame player's stop button sent the view back to frame 1, losing the frame a grower paused on:
    play/pause is kept (ipywidgets 8's Play: a play/pause button, then stop, then repeat). */
 .fruitapp .fruitapp-play button:has(i.fa-stop), .fruitapp .fruitapp-play button:nth-child(2) {display:none}
+/* A compact header: at 1024 x 768 the tabs start in the first half of the screen. */
+.fruitapp h2.fruitapp-title {margin:2px 0 4px;font-size:1.3em}
+.fruitapp h2.fruitapp-title small {font-size:60%;font-weight:normal;color:#555;margin-left:10px}
+.fruitapp details.fruitapp-help summary {margin:0}
+.fruitapp .fruitapp-message p {margin:2px 0}
 </style>"""
 
 
@@ -93,6 +98,7 @@ class Dashboard(Listener, Quiet):
         self.status = w.HTML()
         self.progress = ProgressPanel(self.status, lambda: self.controller.running)
         self.message = w.HTML()
+        self.message.add_class("fruitapp-message")
         self.tree_picker = w.Dropdown(description="Tree", options=[])
         self.export_button = w.Button(description="Export report", icon="download", disabled=True,
                                       tooltip="write counts.csv and report.html to the run folder")
@@ -109,18 +115,20 @@ class Dashboard(Listener, Quiet):
         for i, tab in enumerate(self.tabs_list):
             self.tabs.set_title(i, tab.title)
 
-        header = w.HTML(CSS + "<h2>fruitapp: fruit counts per tree</h2>"
-                        f"<p>Data roots: {html.escape(', '.join(map(str, self.controller.roots)))}.</p>" + HELP_HTML)
+        header = w.HTML(CSS + "<h2 class='fruitapp-title'>fruitapp: fruit counts per tree <small>data roots: "
+                        f"{html.escape(', '.join(map(str, self.controller.roots)))}</small></h2>" + HELP_HTML)
+        # parallel runs are for many trees: below the rules, not in the header a grower reads first
+        many = w.Accordion(children=[w.VBox([self.workers, self.scheduler])], titles=("Many trees: parallel runs",))
+        many.selected_index = None
         panel = w.VBox([w.HTML("<b>Counting rules</b>"), *self.thresholds.rows, self.fit_panel.widget, w.HTML("<hr>"),
-                        self.export_button,
-                        self.download], layout=w.Layout(width="360px", min_width="360px", padding="0 12px 0 0"))
+                        self.export_button, self.download, many],
+                       layout=w.Layout(width="360px", min_width="360px", padding="0 12px 0 0"))
         self.widget = w.VBox([
             header,
             w.HBox([self.dataset_picker, self.path_box, self.open_button]),
-            w.HBox([self.run_button, self.speed, self.cancel_button, self.status]).add_class("fruitapp-buttons"),
+            w.HBox([self.run_button, self.speed, self.cancel_button, self.progress.widget]).add_class("fruitapp-buttons"),
+            self.status,
             self.speed_help,
-            w.Accordion(children=[w.HBox([self.workers, self.scheduler])], titles=("Many trees: parallel runs",)),
-            self.progress.widget,
             self.message,
             w.HBox([panel, self.tabs]),
         ])

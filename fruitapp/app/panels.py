@@ -234,8 +234,8 @@ class MapTab(Tab):
                     f"{trees}; rejected fruit in their fates' colours: {legend}")
         self.map_caption.value = (
             f"<p class='fruitapp-map-legend'>{what}; cameras in dark grey. "
-            f"Drag to turn, scroll to zoom; click a fruit to see it in the Tree view; the checkboxes in the map's "
-            f"panel hide a group. <a href='{url}' target='_blank'>Open the map full-page</a></p>")
+            f"Drag to turn, scroll to zoom; click a fruit to see it in the Tree view; the map panel's <i>Groups shown</i> "
+            f"hides a group. <a href='{url}' target='_blank'>Open the map full-page</a></p>")
         frame = f"<iframe src='{url}' style='width:100%;height:520px;border:1px solid #ccc'></iframe>"
         if self.map_box.value != frame:
             self.map_box.value = frame
@@ -312,15 +312,18 @@ class ProgressPanel:
         import ipywidgets as w  # lazy: ipywidgets is slow to import
 
         self.status, self._running = status, running
-        bar = dict(min=0, max=1, value=0, layout=w.Layout(width="360px"), style={"description_width": "90px"})
+        bar = dict(min=0, max=1, value=0, layout=w.Layout(width="190px"), style={"description_width": "80px"})
         self.tree_progress = w.IntProgress(description="Trees", **bar)
         self.stage_progress = w.IntProgress(description="This tree", **bar)
         self.clock_text = w.HTML()
         self.clock = None
         self._doing: dict[str | None, str] = {}  # tree -> its step in words, the tree in front first
-        self.widget = w.HBox([self.tree_progress, self.stage_progress, self.clock_text])
+        # shown from a count's start on: a dataset only opened takes no header row for empty bars
+        self.widget = w.HBox([self.tree_progress, self.stage_progress, self.clock_text],
+                             layout=w.Layout(display="none"))
 
     def start(self) -> None:
+        self.widget.layout.display = None
         self.tree_progress.value = 0
         self._doing = {}
         self.clock = clock = RunClock()
@@ -363,6 +366,7 @@ class ProgressPanel:
         self.status.value = " &middot; ".join(html.escape(line) for line in self._doing.values())
 
     def reset(self) -> None:
+        self.widget.layout.display = "none"
         self.tree_progress.value = self.stage_progress.value = 0
         self.tree_progress.description = "Trees"  # not the last dataset's "Trees 2/2"
         self.clock_text.value = ""

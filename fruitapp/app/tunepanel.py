@@ -40,10 +40,10 @@ class TunePanel:
         self.model_note = w.HTML()
         self.widget = w.VBox([
             w.HTML("<hr><b>Fine-tune the detector on these labels</b>"),
-            w.HBox([self.base_picker, self.epochs, self.tune_button, self.tune_cancel]),
+            w.HBox([self.base_picker, self.epochs, self.tune_button, self.tune_cancel]).add_class("fruitapp-buttons"),
             w.HBox([self.tune_progress, self.tune_status]), self.tune_result,
             w.HTML("<hr><b>This dataset's models</b>"),
-            w.HBox([self.model_picker, self.use_button]), self.model_note,
+            w.HBox([self.model_picker, self.use_button]).add_class("fruitapp-buttons"), self.model_note,
         ])
         self.tune_button.on_click(lambda _: self.start_fine_tune())
         self.tune_cancel.on_click(lambda _: self.job.cancel() if self.job else None)

@@ -144,13 +144,17 @@ class FruitMap:
         finally:
             console.quiet = quiet
         self.server.scene.set_up_direction("-y")  # COLMAP's camera frame: y points down
+        # a narrow panel whose groups fold away: at 1024 px the map's frame is 600 px wide, and the
+        # default panel covered half of it
+        self.server.gui.configure_theme(control_width="small", show_share_button=False)
         self.toggles = {}
-        for key, (fate, _) in GROUPS.items():
-            box = self.server.gui.add_checkbox(fate.value, initial_value=True)
-            box.on_update(lambda event, k=key: self._set_visible(k))
-            self.toggles[key] = box
-        self.toggles["cameras"] = self.server.gui.add_checkbox("camera path", initial_value=True)
-        self.toggles["sections"] = self.server.gui.add_checkbox("tree sections", initial_value=True)
+        with self.server.gui.add_folder("Groups shown", expand_by_default=False):
+            for key, (fate, _) in GROUPS.items():
+                box = self.server.gui.add_checkbox(fate.value, initial_value=True)
+                box.on_update(lambda event, k=key: self._set_visible(k))
+                self.toggles[key] = box
+            self.toggles["cameras"] = self.server.gui.add_checkbox("camera path", initial_value=True)
+            self.toggles["sections"] = self.server.gui.add_checkbox("tree sections", initial_value=True)
         self.toggles["sections"].on_update(lambda event: self._set_visible("sections"))
         self.toggles["cameras"].on_update(lambda event: self._set_visible("cameras"))
         self.picked = self.server.gui.add_markdown("Click a fruit to name it.")
