@@ -256,8 +256,19 @@ def test_count_tune_export_and_map_in_the_browser(served_dashboard, tmp_path):
             assert "all 2 trees" in text and text.count("data:image/jpeg") == 2 and "Size and yield" in text
             run = next(p for p in runs.iterdir() if p.is_dir())  # beside it: last_dataset.json, the page's memory
             assert (run / "report.html").exists() and (run / "counts.csv").exists()
-            assert map_url.startswith("http://127.0.0.1:")
-            assert shoot_map(context, map_url, shots / "map.png") > 5, "the 3D map drew a blank page"
+            # the map comes through the page's own server (one port, the page's token): it works wherever
+            # the page does (an SSH tunnel, an office server)
+            own = re.match(r"(http://[^/]+)/", page.url).group(1)
+            assert re.fullmatch(r"/fruitapp-map/\d+/", map_url), map_url
+            assert shoot_map(context, own + map_url, shots / "map.png") > 5, "the 3D map drew a blank page"
+            stranger = browser.new_context()  # no token, no cookie: sent to the token's login page, no map
+            try:
+                refused = stranger.request.get(own + map_url)
+                assert "/login" in refused.url and "viser" not in refused.text().lower(), refused.url
+            finally:
+                stranger.close()
+            other_port = int(map_url.split("/")[2]) + 1
+            assert context.request.get(f"{own}/fruitapp-map/{other_port}/").status == 404  # only the maps' ports
             assert "Traceback" not in page.content()
             # a click on a heading sorts by it, a second click turns the order
             sort_picker = page.locator(".widget-dropdown").filter(has=page.locator("label", has_text="Sort trees by"))

@@ -14,6 +14,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from ..core.errors import FruitappError
+from ..core.hosts import map_address
 from ..core.progress import SFM_CHUNKS_TASK, STAGES, RunClock, clock_text
 from ..views.review import FATE_COLOURS, tree_colour
 from ..views.rowview import row_map, row_trees
@@ -220,7 +221,7 @@ class MapTab(Tab):
         except Exception as exc:  # noqa: BLE001 - a 3D view problem must not break the counts
             self.map_caption.value = f"<p class='bad'>The 3D map could not start: {html.escape(repr(exc))}</p>"
             return
-        url = self._map.url
+        url = map_address(self._map.port, self._map.url)
         unplaced = _not_placed(controller.views[tree].correction)
         legend = ", ".join(f"<span style='color:{FATE_COLOURS[fate]};font-size:140%'>&#9679;</span> "
                            f"{shown[key]} {html.escape(fate.value)}"

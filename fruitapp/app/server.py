@@ -1,6 +1,7 @@
 """Serving the dashboard: Voila behind a per-launch token (its cookie SameSite=Strict), a Host check
 and a refusal of what other sites' pages send on every handler, idle-kernel culling and a cap on live
-kernels; stopped with its kernels on SIGTERM as on Ctrl-C. README, "Security", says why.
+kernels, the kernels' 3D maps on the page's own port (mapproxy); stopped with its kernels on SIGTERM
+as on Ctrl-C. README, "Security", says why.
 
 ``fruitapp app`` runs :func:`serve`. Voila reads its settings from a ``voila.py`` written to a
 temporary folder for the launch (:func:`configure` is what that file calls).
@@ -22,7 +23,7 @@ import time
 from pathlib import Path
 
 from ..core.errors import FruitappError
-from ..core.hosts import LOOPBACK_NAMES, host_allowed, refusal
+from ..core.hosts import LOOPBACK_NAMES, MAP_REGISTRY_ENV, host_allowed, refusal
 from ..run.pipeline import WAIT_POLICY
 from .plotlywidget import serve_bundle
 
@@ -100,6 +101,7 @@ def configure(c) -> None:
     c.Voila.identity_provider_class = own_pages_only()
     c.IdentityProvider.cookie_options = {"samesite": "Strict", "httponly": True}
     guard_statics()
+    serve_maps()
     # Voila's /voila/files/ serves images under its root with no token and no Host check; the page
     # needs none of them (its frames come through the kernel), so none are served.
     c.VoilaConfiguration.file_allowlist = []
@@ -129,6 +131,24 @@ def own_pages_only():
             return super().get_user(handler)
 
     return OwnPagesOnly
+
+
+def serve_maps() -> None:
+    """The kernels' 3D maps through this server (app/mapproxy.py): Voila has no setting for more
+    handlers, so its handler list gets the map's two in front, once."""
+    from voila.app import Voila  # lazy: voila is slow to import
+
+    from .mapproxy import handlers
+
+    original = Voila.init_handlers
+    if getattr(original, "with_maps", False):
+        return
+
+    def init_handlers(self):
+        return handlers(self.server_url) + original(self)
+
+    init_handlers.with_maps = True
+    Voila.init_handlers = init_handlers
 
 
 def guard_statics() -> None:
@@ -191,8 +211,10 @@ def serve(notebook: Path, host: str, port: int, token: str | None, env: dict[str
     # JUPYTER_PATH; so is plotly's chart script, served once for all the charts of a page (plotlywidget.py).
     jupyter_path = os.pathsep.join(p for p in (str(TEMPLATES_ROOT), env.get("JUPYTER_PATH", ""),
                                                str(config_dir / "jupyter")) if p)
-    env = dict(env, **{ALLOWED_HOSTS_ENV: ",".join(sorted(allowed)), "JUPYTER_PATH": jupyter_path},
-               **serve_bundle(config_dir / "jupyter"))
+    maps = config_dir / "maps"  # the kernels' 3D map ports (hosts.register_map), in the launch's private folder
+    maps.mkdir()
+    env = dict(env, **{ALLOWED_HOSTS_ENV: ",".join(sorted(allowed)), "JUPYTER_PATH": jupyter_path,
+                       MAP_REGISTRY_ENV: str(maps)}, **serve_bundle(config_dir / "jupyter"))
     # The kernels' torch waits passively, so a count overlaps one tree's SfM with the next tree's
     # segmentation (pipeline.overlap_pays); set before any kernel starts, as OpenMP reads it once.
     env.setdefault(*WAIT_POLICY)

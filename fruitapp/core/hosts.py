@@ -6,8 +6,10 @@ and a page on another port of this machine is as foreign as any (a browser calls
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Mapping
+from pathlib import Path
 
 from .printable import printable
 
@@ -62,3 +64,33 @@ def refusal(headers: Mapping[str, str], allowed: tuple[str, ...], port: int | No
 def _same_origin(origin: str, host: str) -> bool:
     found = re.fullmatch(r"https?://([^/?#@]+)", origin.strip().lower())
     return found is not None and found.group(1) == host.lower()
+
+
+MAP_REGISTRY_ENV = "FRUITAPP_MAP_REGISTRY"
+"""A folder (``fruitapp app`` makes one per launch, only its user can read it) where each dashboard
+kernel's 3D map writes its port: the dashboard's server passes requests on to those ports and no
+other (app/mapproxy.py), so the map is reached through the page's own address and token."""
+MAP_PREFIX = "fruitapp-map"
+
+
+def register_map(port: int, on: bool = True) -> None:
+    """Enter (or, ``on`` False, remove) a 3D map's port in the launch's registry, when there is one."""
+    folder = os.environ.get(MAP_REGISTRY_ENV)
+    if not folder:
+        return
+    entry = Path(folder) / str(int(port))
+    if on:
+        entry.touch()
+    else:
+        entry.unlink(missing_ok=True)
+
+
+def map_registered(port: int) -> bool:
+    folder = os.environ.get(MAP_REGISTRY_ENV)
+    return bool(folder) and 0 < port < 65536 and (Path(folder) / str(int(port))).is_file()
+
+
+def map_address(port: int, direct: str) -> str:
+    """Where the page shows the 3D map on ``port``: through the dashboard's own server (the path
+    ``/fruitapp-map/PORT/``, on the page's address and token) under ``fruitapp app``, else ``direct``."""
+    return f"/{MAP_PREFIX}/{int(port)}/" if map_registered(port) else direct

@@ -20,7 +20,7 @@ import threading
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from ..core.hosts import LOOPBACK_NAMES
+from ..core.hosts import LOOPBACK_NAMES, register_map
 from ..core.hosts import refusal as hosts_refusal
 from ..core.types import Correction, Fate, Reason
 from ..sfm.colmap import SfmResult
@@ -143,6 +143,7 @@ class FruitMap:
                 self.server = viser.ViserServer(host=host, port=self.port, label="fruitapp 3D fruit map", verbose=False)
         finally:
             console.quiet = quiet
+        register_map(self.port)  # under fruitapp app, the page's server passes requests on to it
         self.server.scene.set_up_direction("-y")  # COLMAP's camera frame: y points down
         # a narrow panel whose groups fold away: at 1024 px the map's frame is 600 px wide, and the
         # default panel covered half of it
@@ -334,6 +335,7 @@ class FruitMap:
 
     def stop(self) -> None:
         try:
+            register_map(self.port, on=False)
             self.server.stop()
         except Exception:  # noqa: BLE001 - stopping at exit must never raise
             pass
