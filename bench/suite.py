@@ -61,6 +61,7 @@ GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
         ("fruit_errors", "Each fruit counted once: the per-fruit error breakdown of held-out trees"),
         ("fruit_errors_dense", "Each fruit counted once, on dense trees (200-260 fruit in clusters, 1280x960)"),
         ("aided", "How the landmark-aided pass's settings were chosen: validation trees, sparse and dense"),
+        ("aided_heldout", "What the landmark-aided pass and its 3D joins gain on held-out trees, sparse and dense"),
     ]),
     ("Segmentation and detection", [
         ("detectors", "The shipped detectors side by side: accuracy, adapting, speed and the count"),
@@ -347,6 +348,7 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
         ("fruit_errors_hard", "fruit_errors", ["--seeds", "21", "--kind", "hard"], ""),
         ("fruit_errors_dense", "fruit_errors", ["--seeds", "21", "--kind", "dense", "--trees", "3"], ""),
         ("aided", "aided", [], ""),
+        ("aided_heldout", "aided", ["--seeds", "21", "--try", "2D |", "--try", "outside=0 |", "--try", "|"], ""),
         ("fruit_errors_row", "fruit_errors", ["--seeds", "21", "--kind", "row"], ""),
         ("fruit_errors_paper", "fruit_errors", ["--seeds", "21", "--rules", "paper"], ""),
         ("fruit_errors_tracks", "fruit_errors", ["--seeds", "21", "--set", "merge_tracks=False"], ""),

@@ -226,6 +226,7 @@ class MapTab(Tab):
         legend = ", ".join(f"<span style='color:{FATE_COLOURS[fate]};font-size:140%'>&#9679;</span> "
                            f"{shown[key]} {html.escape(fate.value)}"
                            + (f" (and {unplaced[key]} not placed in 3D)" if unplaced.get(key) else "")
+                           + (" (hidden at first: each fruit shows once)" if key == "merged" else "")
                            for key, (fate, _) in GROUPS.items() if key in shown)
         what = f"<b>{html.escape(tree)}</b> in 3D: {legend}"
         if row is not None:

@@ -151,7 +151,8 @@ class FruitMap:
         self.toggles = {}
         with self.server.gui.add_folder("Groups shown", expand_by_default=False):
             for key, (fate, _) in GROUPS.items():
-                box = self.server.gui.add_checkbox(fate.value, initial_value=True)
+                # a fruit's other tracks are hidden at first: each fruit shows once, at its tracks' joined place
+                box = self.server.gui.add_checkbox(fate.value, initial_value=key != "merged")
                 box.on_update(lambda event, k=key: self._set_visible(k))
                 self.toggles[key] = box
             self.toggles["cameras"] = self.server.gui.add_checkbox("camera path", initial_value=True)
