@@ -73,7 +73,7 @@ def main() -> None:
     parser.add_argument("--try", dest="tries", action="append", default=[], metavar='"FRUIT | RULES"')
     args = parser.parse_args()
     tries = args.tries or DEFAULT_TRIES
-    print(f"Validation orchards: {args.trees} sparse trees (40 frames at 800x600) and {args.dense_trees} dense "
+    print(f"Rendered orchards: {args.trees} sparse trees (40 frames at 800x600) and {args.dense_trees} dense "
           f"trees (40 frames at 1280x960) per preset, seeds {' '.join(map(str, args.seeds))}; the shipped model and "
           "the counting rules as they are. Settings: `fruit` settings | counting rules changed (fruit.* defaults: "
           f"{', '.join(f'{k}={v}' for k, v in dataclasses.asdict(FruitConfig()).items())}). Seconds: the pass alone, "

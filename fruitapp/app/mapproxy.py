@@ -34,11 +34,11 @@ def _upstream_headers(port: int) -> dict[str, str]:
 def handlers(server_url: str) -> list:
     """The two tornado handlers under ``server_url`` (Voila's base URL)."""
     import tornado.httpclient  # lazy: tornado is slow to import
-    import tornado.web
-    import tornado.websocket
+    import tornado.web  # lazy: tornado is slow to import
+    import tornado.websocket  # lazy: tornado is slow to import
     from jupyter_server.base.handlers import JupyterHandler  # lazy: jupyter_server is slow to import
-    from jupyter_server.base.websocket import WebSocketMixin
-    from jupyter_server.utils import url_path_join
+    from jupyter_server.base.websocket import WebSocketMixin  # lazy: jupyter_server is slow to import
+    from jupyter_server.utils import url_path_join  # lazy: jupyter_server is slow to import
 
     class MapPage(JupyterHandler):
         async def get(self, port: str, path: str) -> None:

@@ -25,6 +25,7 @@ from pathlib import Path
 from ..core.errors import FruitappError
 from ..core.hosts import LOOPBACK_NAMES, MAP_REGISTRY_ENV, host_allowed, refusal
 from ..run.pipeline import WAIT_POLICY
+from .mapproxy import handlers
 from .plotlywidget import serve_bundle
 
 TEMPLATES_ROOT = Path(__file__).with_name("jupyter")
@@ -137,8 +138,6 @@ def serve_maps() -> None:
     """The kernels' 3D maps through this server (app/mapproxy.py): Voila has no setting for more
     handlers, so its handler list gets the map's two in front, once."""
     from voila.app import Voila  # lazy: voila is slow to import
-
-    from .mapproxy import handlers
 
     original = Voila.init_handlers
     if getattr(original, "with_maps", False):

@@ -16,5 +16,5 @@ __all__, __getattr__ = public_face(__name__, {
     "session": ("LoadedRun", "default_runs_dir", "run_dir_for"),
     "split": ("blob_areas_per_frame", "gaps_to_ranges", "near_row_counts", "read_ranges",
         "write_dataset_from_video", "write_trees_csv"),
-    "stages": ("DEFAULT_STAGES", "Pipeline", "SCALE_PROBE_FRAMES", "detection_summary"),
+    "stages": ("DEFAULT_STAGES", "FRUIT", "Pipeline", "SCALE_PROBE_FRAMES", "detection_summary"),
 })

@@ -22,6 +22,6 @@ __all__, __getattr__ = public_face(__name__, {
     "map3d": ("FruitMap", "GROUPS"),
     "provenance": ("provenance_html",),
     "report_html": ("write_report",),
-    "review": ("FATE_COLOURS", "FATE_HELP", "best_views", "fate_counts", "fruit_crops", "tree_colour"),
+    "review": ("FATE_COLOURS", "FATE_HELP", "PREDICTED_HELP", "best_views", "fate_counts", "fruit_crops", "tree_colour"),
     "rowview": ("middle_frame", "row_map", "row_trees"),
 })
