@@ -2,14 +2,15 @@
 chart and the summary table on the page show the new numbers (kernel, websocket and drawing included).
 
     python -m bench dashboard_browser DATA_ROOT RUNS_DIR [--changes 20] [--tabs Counts 'Tree view' '3D map']
-                                        [--reloads 0]
+                                        [--reloads 0] [--load 0]
 
 DATA_ROOT's first dataset must already be counted into RUNS_DIR (``make bench`` does it with the
 dashboard's run folder layout); the served page reopens it. The slider's lower handle steps by 0.1
 with the arrow keys, first up then down, so every change moves fruit between "counted" and "too
 small". A change that shows no new number within 5 s is reported, not timed. ``--reloads N`` then
 reloads the page N times (each reload starts a new kernel, as a user's visit does), timing each to
-the saved counts' table.
+the saved counts' table. ``--load N`` keeps N more processes busy on the CPU all along (a count
+running beside the page, a test suite): how a loaded machine changes what a user waits.
 """
 
 from __future__ import annotations
@@ -65,6 +66,11 @@ def open_page(page, url: str | None) -> tuple[float, float, float]:
     return loaded, header, time.perf_counter() - start
 
 
+def busy(n: int) -> list[subprocess.Popen]:
+    """``n`` processes spinning on the CPU until killed."""
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("data_root", type=Path)
@@ -73,9 +79,11 @@ def main() -> None:
     parser.add_argument("--reloads", type=int, default=0, help="reloads timed after the slider's changes")
     parser.add_argument("--tabs", nargs="+", default=list(SNAPSHOTS), choices=list(SNAPSHOTS),
                         help="the tabs shown while the slider moves, one after the other")
+    parser.add_argument("--load", type=int, default=0, help="processes kept busy beside the page all along")
     args = parser.parse_args()
     from playwright.sync_api import sync_playwright
 
+    spinning = busy(args.load)
     with tempfile.TemporaryDirectory() as tmp:
         proc, url = serve(args.data_root.resolve(), args.runs_dir.resolve(), Path(tmp) / "app.log")
         try:
@@ -110,6 +118,10 @@ def main() -> None:
         finally:
             os.killpg(proc.pid, 15)
             proc.wait(timeout=30)
+            for spinner in spinning:
+                spinner.kill()
+                spinner.wait()
+    print(f"machine: {os.cpu_count()} cores, {args.load} more processes kept busy beside the page\n")
     print(f"page loaded {loaded:.1f} s, widgets drawn {header:.1f} s, saved counts shown {ready:.1f} s "
           "after the first request")
     for k, (loaded, header, ready) in enumerate(reloads, 1):

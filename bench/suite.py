@@ -136,6 +136,7 @@ GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
     ("Dashboard", [
         ("dashboard", "Kernel-side latency of a threshold change"),
         ("dashboard_browser", "Latency in the browser, and page loads"),
+        ("dashboard_browser_loaded", "Latency in the browser on a loaded machine (two more processes busy)"),
     ]),
     ("Robustness and setup", [
         ("robustness", "Bad inputs and intrusions, by class of fault"),
@@ -380,6 +381,8 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
         ("memory", "memory", [], ""),
         ("dashboard", "dashboard", [f"{demo}/day", str(data / "dashboard_runs")], "dashboard"),
         ("dashboard_browser", "dashboard_browser", [demo, str(data / "dashboard_runs"), "--reloads", "2"], "dashboard"),
+        ("dashboard_browser_loaded", "dashboard_browser", [demo, str(data / "dashboard_runs"), "--reloads", "2",
+                                                            "--load", "2"], "dashboard"),
         ("robustness", "robustness", [], ""),
         ("setup", "setup", ["--once"], ""),
         ("harvest", "harvest", day_runs + night_runs, "orchards"),
