@@ -59,6 +59,7 @@ COMMANDS = {"list": "every script, with what it does", "all": "render the orchar
 GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
     ("The count, fruit by fruit", [
         ("fruit_errors", "Each fruit counted once: the per-fruit error breakdown of held-out trees"),
+        ("fruit_errors_row", "Each fruit counted once, in rows"),
         ("fruit_errors_dense", "Each fruit counted once, on dense trees (200-260 fruit in clusters, 1280x960)"),
         ("aided", "How the landmark-aided pass's settings were chosen: validation trees, sparse and dense"),
         ("aided_heldout", "What the landmark-aided pass and its 3D joins gain on held-out trees, sparse and dense"),
@@ -103,7 +104,6 @@ GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
         ("fruit_errors_separate", "Joins decided in 3D: groups placed apart never one fruit (separate_distance), "
                                   "validation orchards"),
         ("fruit_errors_hard", "Each fruit counted once, on denser foliage and a faster walk"),
-        ("fruit_errors_row", "Each fruit counted once, in rows"),
         ("fruit_errors_paper", "The per-fruit error breakdown of the paper's count of tracks"),
         ("fruit_errors_tracks", "The per-fruit error breakdown with tracks counted, not fruit"),
         ("fruit_errors_row_tracks", "The per-fruit error breakdown of rows with tracks counted, not fruit"),
