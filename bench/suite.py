@@ -56,6 +56,12 @@ SUITE_MODULES = {"__init__", "__main__", "common", "suite"}
 COMMANDS = {"list": "every script, with what it does", "all": "render the orchards, run every benchmark, then docs (hours)",
             "docs": "write docs/BENCHMARKS.md from the result files in docs/benchmarks/"}
 
+AIDED_RULE_TRIES = ["|", "| together_extent=1.2", "| together_extent=1.6", "| refind_gap=0", "| refind_gap=10",
+                    "| duplicate_reprojection=0.25", "| duplicate_reprojection=0.5", "| duplicate_distance=0.5",
+                    "| duplicate_distance=1.5", "| track_age_fraction=0.07", "| track_age_fraction=0.15",
+                    "| size_min=0.3", "| size_min=0.5", "| depth_factor=1.3", "| depth_factor=1.7"]
+"""The counting rules tried again with the landmark-aided pass, on sparse and dense validation trees."""
+
 GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
     ("The count, fruit by fruit", [
         ("fruit_errors", "Each fruit counted once: the per-fruit error breakdown of held-out trees"),
@@ -63,6 +69,7 @@ GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
         ("fruit_errors_dense", "Each fruit counted once, on dense trees (200-260 fruit in clusters, 1280x960)"),
         ("aided", "How the landmark-aided pass's settings were chosen: validation trees, sparse and dense"),
         ("aided_heldout", "What the landmark-aided pass and its 3D joins gain on held-out trees, sparse and dense"),
+        ("aided_rules", "The counting rules tried again with the pass, on validation trees sparse and dense"),
     ]),
     ("Segmentation and detection", [
         ("detectors", "The shipped detectors side by side: accuracy, adapting, speed and the count"),
@@ -349,6 +356,7 @@ def plan(data: Path) -> list[tuple[str, str, list[str], str]]:
         ("fruit_errors_hard", "fruit_errors", ["--seeds", "21", "--kind", "hard"], ""),
         ("fruit_errors_dense", "fruit_errors", ["--seeds", "21", "--kind", "dense", "--trees", "3"], ""),
         ("aided", "aided", [], ""),
+        ("aided_rules", "aided", [a for t in AIDED_RULE_TRIES for a in ("--try", t)], ""),
         ("aided_heldout", "aided", ["--seeds", "21", "--try", "2D |", "--try", "outside=0 |", "--try", "|"], ""),
         ("fruit_errors_row", "fruit_errors", ["--seeds", "21", "--kind", "row"], ""),
         ("fruit_errors_paper", "fruit_errors", ["--seeds", "21", "--rules", "paper"], ""),

@@ -143,7 +143,7 @@ def test_bad_fruit_settings_are_refused(field, value):
 
 def test_the_tree_view_circles_a_bridged_frame_thinly_in_its_fruits_colour():
     from fruitapp.core.types import Fate, TrackFate
-    from fruitapp.views.review import bgr, draw_fates
+    from fruitapp.views.review import draw_fates
 
     fruit = np.array([[0.3, 0.0, 2.0]])
     detections, which, sfm = scene(fruit, missing={(6, 0)})

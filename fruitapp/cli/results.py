@@ -9,8 +9,8 @@ import json
 from pathlib import Path
 
 from ..core.errors import FruitappError
-from ..inputs.datasets import open_dataset, read_ground_truth
 from ..count.counting import fruit_tracks
+from ..inputs.datasets import open_dataset, read_ground_truth
 from ..metrics.counts import summarize
 from ..metrics.mot import read_mot, tracking_metrics, tracks_to_rows, write_mot
 from ..metrics.tables import paper_table_markdown, summary_text
