@@ -16,7 +16,17 @@ from typing import Any
 import numpy as np
 
 from ..core.config import CorrectConfig
-from ..core.types import Correction, Fate, FruitTracks, Landmarks, Reason, SequenceDetections, SequenceTracks, TrackFate, TreeResult
+from ..core.types import (
+    Correction,
+    Fate,
+    FruitTracks,
+    Landmarks,
+    Reason,
+    SequenceDetections,
+    SequenceTracks,
+    TrackFate,
+    TreeResult,
+)
 from .correct import correct as apply_correction
 from .fruits import associate, fruit_landmarks
 
