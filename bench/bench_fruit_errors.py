@@ -15,7 +15,7 @@ counted things that are no fruit of the truth or of another tree) summed in the 
 ``--kind hard`` renders denser foliage of smaller leaves (more fruit cut in two and hidden for
 longer) passed at a faster walk (fewer frames for the same pass); ``--kind row`` one pass past
 ``--trees`` trees with trees.csv, each tree judged against its own fruit; ``--kind dense`` heavy trees
-of 200-260 fruit in clusters of touching neighbours, at 1280x960. The renders and their
+of 330-400 fruit in clusters of touching neighbours (190-280 of them in view), at 1280x960. The renders and their
 stages are kept under ``--work``: a second call only re-counts. ``--model`` counts with another
 segmentation model, ``--segment`` with segmentation settings changed (their runs kept apart, named
 after the model's file and the settings). The settings were chosen on seeds 11-12
@@ -48,7 +48,7 @@ def hard(p):
 
 
 def dense(p):
-    """A heavy tree: 200-260 fruit hanging in clusters of touching neighbours (the orchards the
+    """A heavy tree: 330-400 fruit (190-280 in view) in clusters of touching neighbours (the orchards the
     project is judged on: denser trees than the sparse presets, at 1280x960)."""
     return p.replace(fruit_count=(330, 400), fruit_clusters=45)
 

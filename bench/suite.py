@@ -66,7 +66,7 @@ GROUPS: list[tuple[str, list[tuple[str, str]]]] = [
     ("The count, fruit by fruit", [
         ("fruit_errors", "Each fruit counted once: the per-fruit error breakdown of held-out trees"),
         ("fruit_errors_row", "Each fruit counted once, in rows"),
-        ("fruit_errors_dense", "Each fruit counted once, on dense trees (200-260 fruit in clusters, 1280x960)"),
+        ("fruit_errors_dense", "Each fruit counted once, on dense trees (190-280 fruit in view, in clusters, 1280x960)"),
         ("aided", "How the landmark-aided pass's settings were chosen: validation trees, sparse and dense"),
         ("aided_heldout", "What the landmark-aided pass and its 3D joins gain on held-out trees, sparse and dense"),
         ("aided_rules", "The counting rules tried again with the pass, on validation trees sparse and dense"),
