@@ -285,7 +285,8 @@ def test_a_recount_while_a_count_writes_the_run_folder_is_refused_naming_its_pid
     empty = tmp_path / "starting"
     empty.mkdir()
     assert main(["recount", str(run), "-q"]) == 2
-    assert "has no cached sfm; run `fruitapp count`" in _one_error_line(capsys)
+    line = _one_error_line(capsys)
+    assert "has no cached sfm ('building the 3D model' never finished" in line and "run `fruitapp count`" in line
     for folder, message in ((run, "tree 'tree1' has no cached sfm yet"), (empty, "no run.json yet")):
         holder = subprocess.Popen([sys.executable, "-c", HOLD_LOCK, str(folder)], stdin=subprocess.PIPE,
                                   stdout=subprocess.PIPE, text=True)

@@ -17,6 +17,7 @@ from pathlib import Path
 from ..core.config import CorrectConfig, HarvestConfig, PipelineConfig
 from ..core.errors import FruitappError, InputError, RunFolderError
 from ..core.files import inside, present
+from ..core.progress import STAGES
 from ..core.types import SequenceDetections, TreeResult
 from ..count.counting import DetectionSummary, TreeView, with_warnings
 from ..count.harvest import focal_px, with_harvest
@@ -197,8 +198,10 @@ class LoadedRun:
                 if holder is not None:  # a count under way: its stages are not written yet
                     raise self.run.busy(holder, f"tree {unit!r} has no cached {outputs} yet",
                                         "wait for it to finish, then recount")
-                raise RunFolderError(f"{self.run.path}: tree {unit!r} has no cached {outputs}; "
-                                     "run `fruitapp count` on it first")
+                step = next((s.words for s in STAGES if s.name == outputs), None)
+                raise RunFolderError(f"{self.run.path}: tree {unit!r} has no cached {outputs}"
+                                     + (f" ('{step}' never finished: a count stopped early, or made by an older fruitapp)" if step else "")
+                                     + "; run `fruitapp count` on it first (only the missing steps run)")
         self.units = units
         """Each counted sequence's cached outputs (a row's whole)."""
         self.outputs: dict[str, Mapping] = {}
