@@ -167,7 +167,7 @@ def aided_tracks(tracks: SequenceTracks, landmarks: Landmarks, detections: Seque
             continue
         distance = np.linalg.norm(uv[:, None, :] - current.centers[None, :, :], axis=2) / r[:, None]
         ratio = current.radii[None, :] / r[:, None]
-        theirs = carrier_of[owner[k]]
+        theirs = np.where(owner[k] >= 0, carrier_of[owner[k]], -1)  # a detection no 2D track took: nobody's
         cost = distance ** 2 + np.where((theirs[None, :] >= 0) & (theirs[None, :] != active[:, None]), SWITCH_COST, 0.0)
         allowed = (distance <= config.reach) & (ratio >= RADIUS_RATIO[0]) & (ratio <= RADIUS_RATIO[1])
         rows, cols = assign(np.where(allowed, cost, np.inf), max_cost)
