@@ -59,7 +59,8 @@ def test_a_row_opened_and_shown_in_the_browser(tmp_path, rendered_row, counted_r
             legend = page.locator(".fruitapp-map-legend").inner_text()
             assert all(f"counted on {t}" in legend for t in ("tree_01", "tree_02", "tree_03")), legend
             map_url = page.get_by_role("link", name="Open the map full-page").get_attribute("href")
-            assert shoot_map(context, map_url, shots / "row_map.png") > 5, "the 3D map drew a blank page"
+            own = re.match(r"(http://[^/]+)/", page.url).group(1)  # the map comes through the page's own server
+            assert shoot_map(context, own + map_url, shots / "row_map.png") > 5, "the 3D map drew a blank page"
             assert "Traceback" not in page.content()
             assert not outside, outside
         finally:
