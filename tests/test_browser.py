@@ -126,7 +126,11 @@ def _nothing_cut(page, shots: Path) -> None:
         assert box is not None and box["x"] >= 0 and box["x"] + box["width"] <= 1024, (name, box)
     page.get_by_role("tab", name="Counts").click()
     page.wait_for_timeout(800)
-    page.screenshot(path=str(shots / "screen_1024x768_counts.png"))
+    page.screenshot(path=str(shots / "screen_1024x768_counts.png"), full_page=True)
+    # the charts fit the page: none runs past the window's right edge
+    overflow = page.evaluate("() => Array.from(document.querySelectorAll('.js-plotly-plot')).filter(p => p.offsetParent)"
+                             ".map(p => p.getBoundingClientRect().right - document.documentElement.clientWidth)")
+    assert overflow and max(overflow) <= 1, overflow
     page.set_viewport_size({"width": 1366, "height": 768})
 
 
