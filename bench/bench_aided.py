@@ -18,19 +18,16 @@ import dataclasses
 import time
 from pathlib import Path
 
-from bench.bench_fruit_errors import WORK, _row, render
+from bench.bench_fruit_errors import WORK, _row, judge_loaded, render
 from bench.common import changed
 from fruitapp.core.config import FruitConfig
 from fruitapp.core.types import CameraIntrinsics
-from fruitapp.count.counting import fruit_tracks, track_fates
 from fruitapp.inputs.datasets import open_dataset
-from fruitapp.metrics.fruits import FruitErrors, fruit_errors, match_observations, peak_visibility
-from fruitapp.metrics.mot import read_mot
+from fruitapp.metrics.fruits import FruitErrors
 from fruitapp.run.pipeline import count_dataset
 from fruitapp.run.session import LoadedRun
 from fruitapp.run.stages import DEFAULT_STAGES, FRUIT, Pipeline
 from fruitapp.sfm.aided import aided_tracks
-from fruitapp.synth.dataset import read_truth
 
 DEFAULT_TRIES = ["2D |", "|", "reach=0.6 |", "reach=1.0 |", "min_seen=2 |", "min_seen=6 |", "gap=3 |", "gap=15 |",
                  "max_error=0.3 |", "max_error=1.0 |", "count_bridged=True |", "outside=0 |", "outside=1.5 |",
@@ -50,16 +47,7 @@ def judge(data: Path, run: Path, fruit: FruitConfig | None, rules: list[str]) ->
             outputs.set(FRUIT, aided_tracks(outputs["tracks"], outputs["landmarks"], detections, outputs["sfm"].full(),
                                             camera, fruit))
             seconds += time.perf_counter() - started
-    views = loaded.count(changed(loaded.config.correct, rules))
-    total, errors_pct = FruitErrors(), []
-    for tree, view in views.items():
-        sequence = data / tree
-        tracks = fruit_tracks(loaded.outputs[tree]).tracks
-        mot = read_mot(sequence / "gt" / "mot_gt.txt")
-        observations = match_observations(tracks, mot, loaded.config.input.frame_step)
-        total = total + fruit_errors(tracks, track_fates(tracks, view), observations, read_truth(sequence),
-                                     visibility=peak_visibility(mot))
-        errors_pct.append(100.0 * (view.result.corrected - view.result.ground_truth) / view.result.ground_truth)
+    total, errors_pct = judge_loaded(data, loaded, changed(loaded.config.correct, rules))
     return total, errors_pct, seconds
 
 

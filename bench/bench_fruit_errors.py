@@ -69,7 +69,12 @@ def render(work: Path, preset: str, kind: str, seed: int, trees: int, frames: in
 
 
 def judge(data: Path, run: Path, correct: CorrectConfig) -> tuple[FruitErrors, list[float]]:
-    loaded = LoadedRun(run)
+    return judge_loaded(data, LoadedRun(run), correct)
+
+
+def judge_loaded(data: Path, loaded: LoadedRun, correct: CorrectConfig) -> tuple[FruitErrors, list[float]]:
+    """A loaded run of the renders in ``data`` counted with ``correct``, fruit by fruit: the breakdown
+    summed over its trees, and each tree's error (% of its truth)."""
     views = loaded.count(correct)
     total, errors_pct = FruitErrors(), []
     for tree, view in views.items():
