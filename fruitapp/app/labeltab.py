@@ -145,7 +145,7 @@ class LabelTab(Tab):
                                     f"tree{'s' * (len(trees) != 1)}, {fruit} fruit, "
                                     f"saved in <code>{where}</code>.</p>" if frames else
                                     "<p>No frame labelled yet. Suggested frames come first: spread over the trees, "
-                                    "the ones with the most blobs the model is unsure of first.</p>")
+                                    "the ones where the model is unsure of the most of this tree's own fruit first (not the row behind).</p>")
         self.tune.enable(frames, len(trees))
 
     def _picked(self, value) -> None:
