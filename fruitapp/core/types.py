@@ -529,6 +529,16 @@ class FruitTracks:
         """The frames ``track_id`` was bridged over (predicted, not seen)."""
         return self.bridged_frames[self.bridged_ids == track_id]
 
+    def subset(self, rows: np.ndarray, tracks: SequenceTracks, landmarks: Landmarks) -> FruitTracks:
+        """These tracks' ``rows`` (``tracks`` and ``landmarks`` hold them, in order: a row's tree),
+        with their bridged frames, carried flags and apart pairs."""
+        ids = [t.track_id for t in tracks.tracks]
+        keep = np.isin(self.bridged_ids, ids)
+        pairs = self.apart_pairs[np.isin(self.apart_pairs, ids).all(axis=1)]
+        return FruitTracks(tracks, landmarks, self.bridged_ids[keep], self.bridged_frames[keep],
+                           self.bridged_centers[keep], self.bridged_radii[keep], self.aided, self.count_bridged,
+                           self.carried[rows], pairs)
+
     def to_arrays(self) -> dict[str, np.ndarray]:
         return {**{f"tracks_{k}": v for k, v in self.tracks.to_arrays().items()},
                 **{f"landmarks_{k}": v for k, v in self.landmarks.to_arrays().items()},

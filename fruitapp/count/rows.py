@@ -221,11 +221,6 @@ def split_row(outputs: Mapping[str, Any], spans: Sequence[tuple[str, int, int]],
         if landmarks is not None:
             own_landmarks = landmarks[np.array([row_of[int(t.track_id)] for t in own if int(t.track_id) in row_of],
                                                dtype=np.int64)]
-        own_fruit = None
-        if counted is not None and own_landmarks is not None:
-            keep = np.isin(counted.bridged_ids, [t.track_id for t in own])
-            own_fruit = FruitTracks(own_tracks, own_landmarks, counted.bridged_ids[keep], counted.bridged_frames[keep],
-                                    counted.bridged_centers[keep], counted.bridged_radii[keep], counted.aided,
-                                    counted.count_bridged, counted.carried[mine])
+        own_fruit = counted.subset(mine, own_tracks, own_landmarks) if counted is not None else None
         trees[tree] = TreeOutputs(outputs, own_tracks, own_landmarks, own_fruit)
     return trees, sections
